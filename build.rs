@@ -1,0 +1,299 @@
+//! Compiles every kernel permutation in `glsl/` to SPIR-V with shaderc and reflects each module
+//! into `OUT_DIR/kernels.rs`: bindings (set, binding, name, kind, readonly), push-constant size,
+//! local size and the member offsets of every named struct (checked against the Rust ABI structs
+//! by `tests/abi_layout.rs`). All compile errors are reported together.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rspirv::dr::{Instruction, Module, Operand};
+use rspirv::spirv::{Decoration, Op, StorageClass};
+
+struct Permutation {
+    name: String,
+    source: PathBuf,
+    defines: Vec<(String, Option<String>)>,
+}
+
+fn read_permutations(glsl: &Path) -> Result<Vec<Permutation>, String> {
+    let list = glsl.join("permutations");
+    let text = std::fs::read_to_string(&list).map_err(|e| format!("{}: {e}", list.display()))?;
+    let mut perms = Vec::new();
+    for (lineno, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let (name, rest) = line.split_once(':').ok_or_else(|| format!("{}:{}: expected `name: source.comp [DEFINE[=value] ...]`", list.display(), lineno + 1))?;
+        let mut words = rest.split_whitespace();
+        let source = words.next().ok_or_else(|| format!("{}:{}: missing source file", list.display(), lineno + 1))?;
+        let defines = words
+            .map(|w| match w.split_once('=') {
+                Some((k, v)) => (k.to_string(), Some(v.to_string())),
+                None => (w.to_string(), None),
+            })
+            .collect();
+        perms.push(Permutation { name: name.trim().to_string(), source: glsl.join(source), defines });
+    }
+    Ok(perms)
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, out);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+}
+
+#[derive(Default)]
+struct Reflection {
+    bindings: Vec<(u32, u32, String, &'static str, bool)>,
+    push_size: u32,
+    local_size: [u32; 3],
+    structs: Vec<(String, u32, Vec<(String, u32)>)>,
+}
+
+fn reflect(words: &[u32]) -> Result<Reflection, String> {
+    let module: Module = rspirv::dr::load_words(words).map_err(|e| e.to_string())?;
+    let mut names: HashMap<u32, String> = HashMap::new();
+    let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
+    for i in &module.debug_names {
+        match i.class.opcode {
+            Op::Name => {
+                if let (Operand::IdRef(id), Operand::LiteralString(s)) = (&i.operands[0], &i.operands[1]) {
+                    names.insert(*id, s.clone());
+                }
+            }
+            Op::MemberName => {
+                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::LiteralString(s)) = (&i.operands[0], &i.operands[1], &i.operands[2]) {
+                    member_names.insert((*id, *m), s.clone());
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut decos: HashMap<u32, Vec<(Decoration, Option<u32>)>> = HashMap::new();
+    let mut member_decos: HashMap<(u32, u32), Vec<(Decoration, Option<u32>)>> = HashMap::new();
+    for i in &module.annotations {
+        let lit = |k: usize| match i.operands.get(k) {
+            Some(Operand::LiteralBit32(v)) => Some(*v),
+            _ => None,
+        };
+        match i.class.opcode {
+            Op::Decorate => {
+                if let (Operand::IdRef(id), Operand::Decoration(d)) = (&i.operands[0], &i.operands[1]) {
+                    decos.entry(*id).or_default().push((*d, lit(2)));
+                }
+            }
+            Op::MemberDecorate => {
+                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::Decoration(d)) = (&i.operands[0], &i.operands[1], &i.operands[2]) {
+                    member_decos.entry((*id, *m)).or_default().push((*d, lit(3)));
+                }
+            }
+            _ => {}
+        }
+    }
+    let types: HashMap<u32, &Instruction> = module.types_global_values.iter().filter_map(|i| i.result_id.map(|id| (id, i))).collect();
+    let deco = |id: u32, d: Decoration| decos.get(&id).and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)));
+    let mdeco = |id: u32, m: u32, d: Decoration| member_decos.get(&(id, m)).and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)));
+    let constant = |id: u32| -> Option<u32> {
+        types.get(&id).and_then(|i| match (i.class.opcode, i.operands.first()) {
+            (Op::Constant | Op::SpecConstant, Some(Operand::LiteralBit32(v))) => Some(*v),
+            _ => None,
+        })
+    };
+    // Byte extent of a type under its explicit layout decorations.
+    fn size_of(id: u32, types: &HashMap<u32, &Instruction>, mdeco: &dyn Fn(u32, u32, Decoration) -> Option<u32>, deco: &dyn Fn(u32, Decoration) -> Option<u32>, constant: &dyn Fn(u32) -> Option<u32>) -> u32 {
+        let Some(t) = types.get(&id) else { return 0 };
+        let id_op = |k: usize| match t.operands.get(k) {
+            Some(Operand::IdRef(v)) => *v,
+            _ => 0,
+        };
+        match t.class.opcode {
+            Op::TypeInt | Op::TypeFloat => match t.operands.first() {
+                Some(Operand::LiteralBit32(w)) => w / 8,
+                _ => 4,
+            },
+            Op::TypeBool => 4,
+            Op::TypeVector => {
+                let n = match t.operands.get(1) {
+                    Some(Operand::LiteralBit32(n)) => *n,
+                    _ => 1,
+                };
+                n * size_of(id_op(0), types, mdeco, deco, constant)
+            }
+            Op::TypeArray => {
+                let stride = deco(id, Decoration::ArrayStride).unwrap_or_else(|| size_of(id_op(0), types, mdeco, deco, constant));
+                stride * constant(id_op(1)).unwrap_or(0)
+            }
+            Op::TypeRuntimeArray => 0,
+            Op::TypeStruct => (0..t.operands.len() as u32)
+                .map(|m| {
+                    let mt = match &t.operands[m as usize] {
+                        Operand::IdRef(v) => *v,
+                        _ => 0,
+                    };
+                    mdeco(id, m, Decoration::Offset).unwrap_or(0) + size_of(mt, types, mdeco, deco, constant)
+                })
+                .max()
+                .unwrap_or(0),
+            _ => 0,
+        }
+    }
+    let sz = |id: u32| size_of(id, &types, &mdeco, &deco, &constant);
+    let mut r = Reflection::default();
+    for i in &module.types_global_values {
+        if i.class.opcode == Op::TypeStruct {
+            let id = i.result_id.expect("struct has an id");
+            let Some(name) = names.get(&id).filter(|n| !n.is_empty()) else { continue };
+            let members: Vec<(String, u32)> = (0..i.operands.len() as u32)
+                .filter_map(|m| Some((member_names.get(&(id, m))?.clone(), mdeco(id, m, Decoration::Offset)?)))
+                .collect();
+            if members.len() == i.operands.len() {
+                r.structs.push((name.clone(), sz(id), members));
+            }
+        }
+        if i.class.opcode != Op::Variable {
+            continue;
+        }
+        let Some(Operand::StorageClass(sc)) = i.operands.first() else { continue };
+        let var = i.result_id.expect("variable has an id");
+        let ptr = types.get(&i.result_type.expect("variable has a type")).expect("pointer type");
+        let pointee = match ptr.operands.get(1) {
+            Some(Operand::IdRef(v)) => *v,
+            _ => continue,
+        };
+        match sc {
+            StorageClass::PushConstant => r.push_size = sz(pointee),
+            StorageClass::StorageBuffer | StorageClass::Uniform => {
+                let st = types.get(&pointee).expect("block type");
+                let n_members = st.operands.len() as u32;
+                let readonly = deco(var, Decoration::NonWritable).is_some() || (0..n_members).all(|m| mdeco(pointee, m, Decoration::NonWritable).is_some());
+                let kind = if *sc == StorageClass::Uniform && deco(pointee, Decoration::BufferBlock).is_none() { "Uniform" } else { "Storage" };
+                let name = names.get(&var).filter(|n| !n.is_empty()).or_else(|| names.get(&pointee)).cloned().unwrap_or_default();
+                let set = deco(var, Decoration::DescriptorSet).unwrap_or(0);
+                let binding = deco(var, Decoration::Binding).ok_or_else(|| format!("buffer `{name}` has no binding"))?;
+                r.bindings.push((set, binding, name, kind, readonly));
+            }
+            _ => {}
+        }
+    }
+    r.bindings.sort_by_key(|b| (b.0, b.1));
+    for i in &module.execution_modes {
+        if let Some(Operand::ExecutionMode(m)) = i.operands.get(1) {
+            let lits: Vec<u32> = i.operands[2..].iter().filter_map(|o| if let Operand::LiteralBit32(v) = o { Some(*v) } else { None }).collect();
+            let ids: Vec<u32> = i.operands[2..].iter().filter_map(|o| if let Operand::IdRef(v) = o { Some(*v) } else { None }).collect();
+            match m {
+                rspirv::spirv::ExecutionMode::LocalSize if lits.len() == 3 => r.local_size = [lits[0], lits[1], lits[2]],
+                rspirv::spirv::ExecutionMode::LocalSizeId if ids.len() == 3 => r.local_size = [constant(ids[0]).unwrap_or(0), constant(ids[1]).unwrap_or(0), constant(ids[2]).unwrap_or(0)],
+                _ => {}
+            }
+        }
+    }
+    Ok(r)
+}
+
+fn main() {
+    let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let glsl = root.join("glsl");
+    let out = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
+    println!("cargo:rerun-if-changed=glsl");
+    let mut files = Vec::new();
+    walk(&glsl, &mut files);
+    for f in &files {
+        println!("cargo:rerun-if-changed={}", f.display());
+    }
+    let perms = match read_permutations(&glsl) {
+        Ok(p) => p,
+        Err(e) => panic!("{e}"),
+    };
+    let mut errors: Vec<String> = Vec::new();
+    for f in files.iter().filter(|f| f.extension().map(|e| e == "comp").unwrap_or(false)) {
+        if !perms.iter().any(|p| &p.source == f) {
+            errors.push(format!("{}: not listed in glsl/permutations", f.display()));
+        }
+    }
+    let compiler = shaderc::Compiler::new().expect("shaderc compiler");
+    let mut table = String::new();
+    let mut consts = String::new();
+    writeln!(table, "pub static KERNELS: &[Kernel] = &[").ok();
+    let mut index = 0usize;
+    for p in &perms {
+        let src = match std::fs::read_to_string(&p.source) {
+            Ok(s) => s,
+            Err(e) => {
+                errors.push(format!("{} ({}): {e}", p.source.display(), p.name));
+                continue;
+            }
+        };
+        let mut opts = shaderc::CompileOptions::new().expect("shaderc options");
+        opts.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_3 as u32);
+        opts.set_target_spirv(shaderc::SpirvVersion::V1_6);
+        opts.set_source_language(shaderc::SourceLanguage::GLSL);
+        opts.set_optimization_level(shaderc::OptimizationLevel::Performance);
+        opts.set_warnings_as_errors();
+        opts.set_generate_debug_info();
+        for (k, v) in &p.defines {
+            opts.add_macro_definition(k, v.as_deref());
+        }
+        let glsl_root = glsl.clone();
+        opts.set_include_callback(move |requested, ty, requester, _depth| {
+            let base = match ty {
+                shaderc::IncludeType::Relative => Path::new(requester).parent().map(Path::to_path_buf).unwrap_or_else(|| glsl_root.clone()),
+                shaderc::IncludeType::Standard => glsl_root.clone(),
+            };
+            let candidates = [base.join(requested), glsl_root.join(requested)];
+            for c in candidates {
+                if let Ok(content) = std::fs::read_to_string(&c) {
+                    return Ok(shaderc::ResolvedInclude { resolved_name: c.display().to_string(), content });
+                }
+            }
+            Err(format!("include `{requested}` not found (searched relative to {requester} and glsl/)"))
+        });
+        let file_name = p.source.display().to_string();
+        match compiler.compile_into_spirv(&src, shaderc::ShaderKind::Compute, &file_name, "main", Some(&opts)) {
+            Err(e) => errors.push(format!("kernel `{}` ({}):\n{e}", p.name, file_name)),
+            Ok(artifact) => {
+                if artifact.get_num_warnings() > 0 {
+                    errors.push(format!("kernel `{}`: warnings:\n{}", p.name, artifact.get_warning_messages()));
+                }
+                let words = artifact.as_binary();
+                let spv = out.join(format!("{}.spv", p.name));
+                std::fs::write(&spv, artifact.as_binary_u8()).expect("write SPIR-V to OUT_DIR");
+                let refl = match reflect(words) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        errors.push(format!("kernel `{}`: reflection failed: {e}", p.name));
+                        continue;
+                    }
+                };
+                let defines: Vec<String> = p.defines.iter().map(|(k, v)| match v { Some(v) => format!("{k}={v}"), None => k.clone() }).collect();
+                writeln!(table, "    Kernel {{ name: {:?}, source: {:?}, defines: &{:?}, spirv: include_bytes!({:?}), push_constant_size: {}, local_size: {:?},", p.name, p.source.strip_prefix(&root).unwrap_or(&p.source).display().to_string(), defines, spv.display().to_string(), refl.push_size, refl.local_size).ok();
+                writeln!(table, "        bindings: &[").ok();
+                for (set, binding, name, kind, ro) in &refl.bindings {
+                    writeln!(table, "            Binding {{ set: {set}, binding: {binding}, name: {name:?}, kind: DescriptorKind::{kind}, readonly: {ro} }},").ok();
+                }
+                writeln!(table, "        ],\n        structs: &[").ok();
+                for (name, size, members) in &refl.structs {
+                    writeln!(table, "            StructLayout {{ name: {name:?}, extent: {size}, members: &{members:?} }},").ok();
+                }
+                writeln!(table, "        ],\n    }},").ok();
+                writeln!(consts, "    pub const {}: &Kernel = &super::KERNELS[{index}];", p.name.to_uppercase()).ok();
+                index += 1;
+            }
+        }
+    }
+    writeln!(table, "];\n\n/// One constant per kernel permutation, named after it.\npub mod k {{\n    use super::Kernel;\n{consts}}}").ok();
+    if !errors.is_empty() {
+        eprintln!("{} shader error(s):\n\n{}", errors.len(), errors.join("\n\n"));
+        panic!("{} shader error(s); see above", errors.len());
+    }
+    std::fs::write(out.join("kernels.rs"), table).expect("write kernel table");
+}

@@ -1,0 +1,69 @@
+// Shader/host interface of the forward pipeline. Twin: src/abi/render.rs (tests/abi_layout.rs
+// checks every member offset against the Rust structs). std430, no vec3.
+#ifndef ABI_RENDER_GLSL
+#define ABI_RENDER_GLSL
+
+// Largest architecture the fused kernels hold on chip (the paper's); the host rejects larger.
+#define MAX_WIDTH 256          // hidden width W (remap is 256 too)
+#define MAX_POS_EMBED 84       // 4 * (1 + 2 * 10)
+#define MAX_DIR_EMBED 27       // 3 * (1 + 2 * 4)
+#define MAX_LAYERS 16          // base layers + sigma + remap + rgb0 + rgb2
+#define MAX_SAMPLES 512        // samples per ray at one level
+
+// One ray: xyz of origin, w = near bound (min_depth); xyz of direction (not normalised).
+struct RayIn {
+    vec4 origin_near;
+    vec4 dir;
+};
+
+// One nn.Linear inside the parameter arena (floats): W row-major [n_out][n_in], then b.
+struct LayerDesc {
+    uint w_off;
+    uint b_off;
+    uint n_in;
+    uint n_out;
+};
+
+// One MLPNet (fg or bg of one level). Layers: base[0..n_base), sigma, remap, rgb0, rgb2.
+struct NetDesc {
+    LayerDesc layers[MAX_LAYERS];
+    uint n_base;
+    uint width;
+    uint pos_freqs;
+    uint dir_freqs;
+    uint skip_mask;      // bit l: concat the encoded position in front of base layer l's input
+    uint pos_dim;        // raw position dimension: 3 (fg) or 4 (bg)
+    uint pos_embed_dim;
+    uint dir_embed_dim;
+};
+
+// Per-ray result of one level.
+struct RayOut {
+    vec4 rgb_lambda;     // rgb = fg_rgb + bg_rgb, w = bg_lambda
+    vec4 fg_rgb_depth;   // fg_rgb, w = fg_depth
+    vec4 bg_rgb_depth;   // bg_rgb (times bg_lambda), w = bg_depth (times bg_lambda)
+    vec4 far_pad;        // x = fg far bound
+};
+
+struct SamplePush {
+    uint n_rays;
+    uint level;          // 0: uniform samples; >0: importance samples from the previous level
+    uint n_prev;         // samples per ray of the previous level (0 at level 0)
+    uint n_new;          // samples added at this level
+};
+
+struct MlpPush {
+    uint n_samples;      // total samples in the batch (rays x samples per ray)
+    uint samples_per_ray;
+    uint net;            // index into nets[]
+    uint pad0;
+};
+
+struct CompositePush {
+    uint n_rays;
+    uint n_samples;      // per ray, fg and bg alike
+    uint write_weights;  // 1: write fg_w / bg_w (needed for the next level or debug output)
+    uint pad0;
+};
+
+#endif

@@ -1,0 +1,89 @@
+// sample_fg / sample_bg: where the samples of one level go along each ray.
+// Twin: src/reference/sample.rs (+ sphere.rs for the far bound).
+//   level 0, fg: far = intersect_sphere(o, d); z[i] = near + i·(far − near)/(N−1)
+//   level 0, bg: z[i] = torch.linspace(0, 1, N)[i]              (1/r, ascending)
+//   level >0   : z = sort(z_prev ∪ sample_pdf(mid(z_prev), w_prev[1:-1], n_new))
+// In:  rays [n_rays] RayIn; z_prev, w_prev [n_rays][n_prev] (level > 0; bg weights in the
+//      official flipped order, paired with ascending bins as the official code does).
+// Out: z_out [n_rays][n_prev + n_new]; far [n_rays] (fg, level 0).
+#version 460
+#extension GL_GOOGLE_include_directive : require
+#include "abi/render.glsl"
+#include "lib/sphere.glsl"
+#include "lib/sample_pdf.glsl"
+
+layout(local_size_x = 64) in;
+
+layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
+layout(std430, binding = 1) readonly buffer ZPrev_ { float v[]; } z_prev;
+layout(std430, binding = 2) readonly buffer WPrev_ { float v[]; } w_prev;
+layout(std430, binding = 3) writeonly buffer ZOut_ { float v[]; } z_out;
+layout(std430, binding = 4) buffer Far_ { float v[]; } far;
+layout(push_constant) uniform Push_ { SamplePush pc; };
+
+float cdf_buf[MAX_SAMPLES];
+float new_z[MAX_SAMPLES];
+
+void main() {
+    uint r = gl_GlobalInvocationID.x;
+    if (r >= pc.n_rays) return;
+    uint n_out = pc.n_prev + pc.n_new;
+    uint out_base = r * n_out;
+    if (pc.level == 0u) {
+#ifdef VOLUME_BG
+        for (uint i = 0u; i < pc.n_new; i++) z_out.v[out_base + i] = torch_linspace01(i, pc.n_new);
+#else
+        vec3 o = rays.v[r].origin_near.xyz;
+        vec3 d = rays.v[r].dir.xyz;
+        float near = rays.v[r].origin_near.w;
+        float f = intersect_sphere(o, d);
+        far.v[r] = f;
+        precise float step = (f - near) / float(pc.n_new - 1u);
+        for (uint i = 0u; i < pc.n_new; i++) {
+            precise float t = float(i) * step;
+            precise float z = near + t;
+            z_out.v[out_base + i] = z;
+        }
+#endif
+        return;
+    }
+
+    // Importance sampling from the previous level: M = n_prev − 2 weights, M + 1 bins.
+    uint in_base = r * pc.n_prev;
+    uint m = pc.n_prev - 2u;
+    float total = 0.0;
+    for (uint k = 0u; k < m; k++) total += w_prev.v[in_base + k + 1u] + TINY_NUMBER;
+    cdf_buf[0] = 0.0;
+    float acc = 0.0;
+    for (uint k = 0u; k < m; k++) {
+        acc += (w_prev.v[in_base + k + 1u] + TINY_NUMBER) / total;
+        cdf_buf[k + 1u] = acc;
+    }
+    uint above = 0u;
+    for (uint j = 0u; j < pc.n_new; j++) {
+        float u = torch_linspace01(j, pc.n_new);
+        // above = #{k < M : u ≥ cdf[k]}; u ascends and cdf is non-decreasing.
+        while (above < m && u >= cdf_buf[above]) above++;
+        uint below = above == 0u ? 0u : above - 1u;
+        float denom = cdf_buf[above] - cdf_buf[below];
+        if (denom < TINY_NUMBER) denom = 1.0;
+        float t = (u - cdf_buf[below]) / denom;
+        float bin_lo = 0.5 * (z_prev.v[in_base + below] + z_prev.v[in_base + below + 1u]);
+        float bin_hi = 0.5 * (z_prev.v[in_base + above] + z_prev.v[in_base + above + 1u]);
+        new_z[j] = bin_lo + t * (bin_hi - bin_lo + TINY_NUMBER);
+    }
+    // The samples ascend up to ±1e-6 (the bin-width quirk): insertion sort is linear here.
+    for (uint j = 1u; j < pc.n_new; j++) {
+        float v = new_z[j];
+        uint i = j;
+        while (i > 0u && new_z[i - 1u] > v) { new_z[i] = new_z[i - 1u]; i--; }
+        new_z[i] = v;
+    }
+    // Merge with the (sorted) previous samples.
+    uint a = 0u, b = 0u;
+    for (uint i = 0u; i < n_out; i++) {
+        bool take_prev = b >= pc.n_new || (a < pc.n_prev && z_prev.v[in_base + a] <= new_z[b]);
+        if (take_prev) { z_out.v[out_base + i] = z_prev.v[in_base + a]; a++; }
+        else { z_out.v[out_base + i] = new_z[b]; b++; }
+    }
+}

@@ -1,0 +1,3 @@
+//! `#[repr(C)]` Pod structs shared with the shaders: one Rust file per `glsl/abi/*.glsl` header.
+
+pub mod render;

@@ -1,0 +1,76 @@
+//! Twin of `glsl/abi/render.glsl`: the forward pipeline's shader/host structs.
+//! `tests/abi_layout.rs` checks these against the SPIR-V member offsets.
+
+use bytemuck::{Pod, Zeroable};
+
+pub const MAX_WIDTH: usize = 256;
+pub const MAX_POS_EMBED: usize = 84;
+pub const MAX_DIR_EMBED: usize = 27;
+pub const MAX_LAYERS: usize = 16;
+pub const MAX_SAMPLES: usize = 512;
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct RayIn {
+    pub origin_near: [f32; 4],
+    pub dir: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct LayerDesc {
+    pub w_off: u32,
+    pub b_off: u32,
+    pub n_in: u32,
+    pub n_out: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct NetDesc {
+    pub layers: [LayerDesc; MAX_LAYERS],
+    pub n_base: u32,
+    pub width: u32,
+    pub pos_freqs: u32,
+    pub dir_freqs: u32,
+    pub skip_mask: u32,
+    pub pos_dim: u32,
+    pub pos_embed_dim: u32,
+    pub dir_embed_dim: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct RayOut {
+    pub rgb_lambda: [f32; 4],
+    pub fg_rgb_depth: [f32; 4],
+    pub bg_rgb_depth: [f32; 4],
+    pub far_pad: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct SamplePush {
+    pub n_rays: u32,
+    pub level: u32,
+    pub n_prev: u32,
+    pub n_new: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct MlpPush {
+    pub n_samples: u32,
+    pub samples_per_ray: u32,
+    pub net: u32,
+    pub pad0: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct CompositePush {
+    pub n_rays: u32,
+    pub n_samples: u32,
+    pub write_weights: u32,
+    pub pad0: u32,
+}

@@ -1,0 +1,146 @@
+//! RAII storage buffers. Dropping a buffer waits for the timeline value of its last use, then
+//! frees its memory, so a buffer can never be destroyed under a running dispatch.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use ash::vk;
+use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
+use gpu_allocator::MemoryLocation;
+
+use super::context::Context;
+use super::error::{GpuError, Result, VkResultExt};
+
+/// Where a buffer lives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Memory {
+    /// Device-local; host-mapped only on unified-memory devices (lavapipe).
+    Device,
+    /// Host-visible, written by the CPU, read by the GPU.
+    Upload,
+    /// Host-visible, written by the GPU, read by the CPU.
+    Readback,
+}
+
+pub struct Buffer {
+    ctx: Context,
+    pub(crate) raw: vk::Buffer,
+    allocation: Option<Allocation>,
+    size: u64,
+    name: String,
+    pub(crate) last_use: AtomicU64,
+}
+
+impl Buffer {
+    /// A storage buffer of `size` bytes (rounded up to 16), usable as copy source and destination.
+    pub fn new(ctx: &Context, name: &str, size: u64, memory: Memory) -> Result<Self> {
+        let size = size.max(16).div_ceil(16) * 16;
+        let dev = ctx.device();
+        let info = vk::BufferCreateInfo::default()
+            .size(size)
+            .usage(vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid device and create info.
+        let raw = unsafe { dev.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
+        // SAFETY: raw was just created on this device.
+        let requirements = unsafe { dev.get_buffer_memory_requirements(raw) };
+        let location = match memory {
+            Memory::Device => MemoryLocation::GpuOnly,
+            Memory::Upload => MemoryLocation::CpuToGpu,
+            Memory::Readback => MemoryLocation::GpuToCpu,
+        };
+        let alloc = {
+            let mut guard = ctx.inner.allocator.lock().expect("allocator mutex poisoned");
+            let allocator = guard.as_mut().expect("allocator lives as long as the context");
+            allocator.allocate(&AllocationCreateDesc { name, requirements, location, linear: true, allocation_scheme: AllocationScheme::GpuAllocatorManaged })
+        };
+        let allocation = match alloc {
+            Ok(a) => a,
+            Err(e) => {
+                // SAFETY: raw is unused.
+                unsafe { dev.destroy_buffer(raw, None) };
+                return Err(GpuError::Alloc { name: name.into(), size, reason: e.to_string() });
+            }
+        };
+        // SAFETY: memory and buffer belong to this device; offset satisfies the requirements.
+        unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }.vk("vkBindBufferMemory")?;
+        ctx.set_name(raw, name);
+        let live = ctx.inner.bytes_live.fetch_add(size, Ordering::SeqCst) + size;
+        ctx.inner.bytes_peak.fetch_max(live, Ordering::SeqCst);
+        Ok(Self { ctx: ctx.clone(), raw, allocation: Some(allocation), size, name: name.into(), last_use: AtomicU64::new(0) })
+    }
+
+    /// A device buffer holding `data`.
+    pub fn from_slice<T: bytemuck::Pod>(ctx: &Context, name: &str, data: &[T]) -> Result<Self> {
+        let mut b = Self::new(ctx, name, std::mem::size_of_val(data) as u64, Memory::Device)?;
+        b.upload(data)?;
+        Ok(b)
+    }
+
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn is_mapped(&self) -> bool {
+        self.allocation.as_ref().map(|a| a.mapped_ptr().is_some()).unwrap_or(false)
+    }
+
+    fn wait_last_use(&self) -> Result<()> {
+        self.ctx.wait(self.last_use.load(Ordering::SeqCst))
+    }
+
+    /// Writes `data` at the start of the buffer (waits for the buffer's last GPU use first).
+    /// Mapped buffers are written in place; others through a staging copy.
+    pub fn upload<T: bytemuck::Pod>(&mut self, data: &[T]) -> Result<()> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        assert!(bytes.len() as u64 <= self.size, "upload of {} bytes into `{}` ({} bytes)", bytes.len(), self.name, self.size);
+        self.wait_last_use()?;
+        if let Some(slice) = self.allocation.as_mut().and_then(|a| a.mapped_slice_mut()) {
+            slice[..bytes.len()].copy_from_slice(bytes);
+            return Ok(());
+        }
+        let mut staging = Buffer::new(&self.ctx, &format!("{}.staging", self.name), bytes.len() as u64, Memory::Upload)?;
+        staging.upload(data)?;
+        let mut rec = super::submit::Recorder::new(&self.ctx)?;
+        rec.copy(&staging, self, bytes.len() as u64);
+        rec.finish()?;
+        Ok(())
+    }
+
+    /// Reads the first `n` elements (waits for the buffer's last GPU use first).
+    pub fn download<T: bytemuck::Pod>(&self, n: usize) -> Result<Vec<T>> {
+        let len = n * std::mem::size_of::<T>();
+        assert!(len as u64 <= self.size, "download of {len} bytes from `{}` ({} bytes)", self.name, self.size);
+        self.wait_last_use()?;
+        if let Some(slice) = self.allocation.as_ref().and_then(|a| a.mapped_slice()) {
+            return Ok(bytemuck::pod_collect_to_vec(&slice[..len]));
+        }
+        let staging = Buffer::new(&self.ctx, &format!("{}.readback", self.name), len as u64, Memory::Readback)?;
+        let mut rec = super::submit::Recorder::new(&self.ctx)?;
+        rec.copy(self, &staging, len as u64);
+        rec.finish()?;
+        staging.download(n)
+    }
+}
+
+impl Drop for Buffer {
+    fn drop(&mut self) {
+        if let Err(e) = self.wait_last_use() {
+            log::error!("buffer `{}`: waiting for its last use failed ({e}); destroying anyway", self.name);
+        }
+        let dev = self.ctx.device();
+        if let Some(a) = self.allocation.take() {
+            if let Ok(mut guard) = self.ctx.inner.allocator.lock() {
+                if let Some(allocator) = guard.as_mut() {
+                    if let Err(e) = allocator.free(a) {
+                        log::error!("buffer `{}`: free failed: {e}", self.name);
+                    }
+                }
+            }
+        }
+        // SAFETY: the GPU has passed the buffer's last use; nothing references it any more.
+        unsafe { dev.destroy_buffer(self.raw, None) };
+        self.ctx.inner.bytes_live.fetch_sub(self.size, Ordering::SeqCst);
+    }
+}

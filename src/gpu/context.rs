@@ -1,0 +1,478 @@
+//! The Vulkan context: instance (with the validation layer and debug messenger on request),
+//! device selection, one compute queue, the allocator, one timeline semaphore, and the feature
+//! probe (subgroup size, shared memory, fp16, cooperative-matrix shapes).
+
+use std::ffi::{c_char, CStr, CString};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+
+use super::debug::{messenger_callback, ValidationCanary};
+use super::error::{GpuError, Result, VkResultExt};
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// How to pick and set up the device.
+#[derive(Clone, Debug, Default)]
+pub struct ContextDesc {
+    /// Device index (as `nerfpp info` lists them) or a case-insensitive substring of its name.
+    /// `None`: first discrete GPU, else integrated, else virtual, else CPU.
+    pub device: Option<String>,
+    /// Enable VK_LAYER_KHRONOS_validation and route its messages to the canary.
+    pub validation: bool,
+}
+
+impl ContextDesc {
+    /// Reads `NERFPP_DEVICE` and `NERFPP_VALIDATION` (1/true) from the environment.
+    pub fn from_env() -> Self {
+        let validation = std::env::var("NERFPP_VALIDATION").map(|v| v == "1" || v.eq_ignore_ascii_case("true")).unwrap_or(false);
+        Self { device: std::env::var("NERFPP_DEVICE").ok().filter(|s| !s.is_empty()), validation }
+    }
+}
+
+/// One cooperative-matrix shape the device offers (`vkGetPhysicalDeviceCooperativeMatrixPropertiesKHR`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CoopMatShape {
+    pub m: u32,
+    pub n: u32,
+    pub k: u32,
+    pub a: String,
+    pub b: String,
+    pub c: String,
+    pub result: String,
+    pub scope: String,
+}
+
+/// What `nerfpp info` prints about a device, and what kernels specialise on.
+#[derive(Clone, Debug)]
+pub struct DeviceInfo {
+    pub index: usize,
+    pub name: String,
+    pub kind: String,
+    pub api_version: String,
+    pub driver: String,
+    pub subgroup_size: u32,
+    pub min_subgroup_size: u32,
+    pub max_subgroup_size: u32,
+    pub max_shared_memory: u32,
+    pub max_workgroup_invocations: u32,
+    pub shader_float16: bool,
+    pub shader_float64: bool,
+    pub storage_16bit: bool,
+    pub timeline_semaphore: bool,
+    pub push_descriptor: bool,
+    pub timestamp_period_ns: f32,
+    pub cooperative_matrix: Vec<CoopMatShape>,
+    pub device_local_bytes: u64,
+}
+
+pub(crate) struct Inner {
+    pub entry: ash::Entry,
+    pub instance: ash::Instance,
+    pub debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    pub debug_device: Option<ash::ext::debug_utils::Device>,
+    pub canary: Box<ValidationCanary>,
+    pub physical: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub push_descriptor: ash::khr::push_descriptor::Device,
+    pub queue: Mutex<vk::Queue>,
+    pub queue_family: u32,
+    pub allocator: Mutex<Option<Allocator>>,
+    pub timeline: vk::Semaphore,
+    /// Last value a submission will signal on `timeline`.
+    pub submitted: AtomicU64,
+    pub command_pool: Mutex<vk::CommandPool>,
+    pub info: DeviceInfo,
+    pub bytes_live: AtomicU64,
+    pub bytes_peak: AtomicU64,
+}
+
+/// Shared handle to the device; cheap to clone. Dropping the last clone waits for the GPU,
+/// then destroys everything in reverse order.
+#[derive(Clone)]
+pub struct Context {
+    pub(crate) inner: Arc<Inner>,
+}
+
+fn api_string(v: u32) -> String {
+    format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v))
+}
+
+fn kind_rank(t: vk::PhysicalDeviceType) -> u32 {
+    match t {
+        vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+        vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+        vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+        vk::PhysicalDeviceType::CPU => 3,
+        _ => 4,
+    }
+}
+
+fn kind_name(t: vk::PhysicalDeviceType) -> &'static str {
+    match t {
+        vk::PhysicalDeviceType::DISCRETE_GPU => "discrete GPU",
+        vk::PhysicalDeviceType::INTEGRATED_GPU => "integrated GPU",
+        vk::PhysicalDeviceType::VIRTUAL_GPU => "virtual GPU",
+        vk::PhysicalDeviceType::CPU => "CPU",
+        _ => "other",
+    }
+}
+
+fn component_name(t: vk::ComponentTypeKHR) -> String {
+    match t {
+        vk::ComponentTypeKHR::FLOAT16 => "f16".into(),
+        vk::ComponentTypeKHR::FLOAT32 => "f32".into(),
+        vk::ComponentTypeKHR::FLOAT64 => "f64".into(),
+        vk::ComponentTypeKHR::SINT8 => "i8".into(),
+        vk::ComponentTypeKHR::UINT8 => "u8".into(),
+        vk::ComponentTypeKHR::SINT32 => "i32".into(),
+        vk::ComponentTypeKHR::UINT32 => "u32".into(),
+        other => format!("{other:?}"),
+    }
+}
+
+fn has_extension(instance: &ash::Instance, pd: vk::PhysicalDevice, name: &CStr) -> bool {
+    // SAFETY: pd comes from this instance.
+    unsafe { instance.enumerate_device_extension_properties(pd) }
+        .map(|exts| exts.iter().any(|e| e.extension_name_as_c_str().map(|n| n == name).unwrap_or(false)))
+        .unwrap_or(false)
+}
+
+fn probe(entry: &ash::Entry, instance: &ash::Instance, pd: vk::PhysicalDevice, index: usize) -> DeviceInfo {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut size_ctl = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
+    let mut driver = vk::PhysicalDeviceDriverProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup).push_next(&mut size_ctl).push_next(&mut driver);
+    // SAFETY: pd belongs to instance; the pNext chain lives on this stack frame.
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let p = props2.properties;
+    let mut f12 = vk::PhysicalDeviceVulkan12Features::default();
+    let mut f11 = vk::PhysicalDeviceVulkan11Features::default();
+    let mut feats2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12).push_next(&mut f11);
+    // SAFETY: as above.
+    unsafe { instance.get_physical_device_features2(pd, &mut feats2) };
+    let shader_float64 = feats2.features.shader_float64 == vk::TRUE;
+    // SAFETY: as above.
+    let mem = unsafe { instance.get_physical_device_memory_properties(pd) };
+    let device_local_bytes = mem.memory_heaps_as_slice().iter().filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL)).map(|h| h.size).sum();
+    let mut cooperative_matrix = Vec::new();
+    if has_extension(instance, pd, ash::khr::cooperative_matrix::NAME) {
+        let cm = ash::khr::cooperative_matrix::Instance::new(entry, instance);
+        // SAFETY: the extension is present on pd.
+        if let Ok(list) = unsafe { cm.get_physical_device_cooperative_matrix_properties(pd) } {
+            for c in list {
+                cooperative_matrix.push(CoopMatShape {
+                    m: c.m_size,
+                    n: c.n_size,
+                    k: c.k_size,
+                    a: component_name(c.a_type),
+                    b: component_name(c.b_type),
+                    c: component_name(c.c_type),
+                    result: component_name(c.result_type),
+                    scope: format!("{:?}", c.scope),
+                });
+            }
+        }
+    }
+    let name = p.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let drv_name = driver.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let drv_info = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    DeviceInfo {
+        index,
+        name,
+        kind: kind_name(p.device_type).into(),
+        api_version: api_string(p.api_version),
+        driver: format!("{drv_name} {drv_info}").trim().to_string(),
+        subgroup_size: subgroup.subgroup_size,
+        min_subgroup_size: size_ctl.min_subgroup_size,
+        max_subgroup_size: size_ctl.max_subgroup_size,
+        max_shared_memory: p.limits.max_compute_shared_memory_size,
+        max_workgroup_invocations: p.limits.max_compute_work_group_invocations,
+        shader_float16: f12.shader_float16 == vk::TRUE,
+        shader_float64,
+        storage_16bit: f11.storage_buffer16_bit_access == vk::TRUE,
+        timeline_semaphore: f12.timeline_semaphore == vk::TRUE,
+        push_descriptor: has_extension(instance, pd, ash::khr::push_descriptor::NAME),
+        timestamp_period_ns: p.limits.timestamp_period,
+        cooperative_matrix,
+        device_local_bytes,
+    }
+}
+
+fn load_entry() -> Result<ash::Entry> {
+    // SAFETY: loading the system Vulkan loader; no other Vulkan state exists yet.
+    unsafe { ash::Entry::load() }.map_err(|e| GpuError::Loader(e.to_string()))
+}
+
+fn make_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+    let app = vk::ApplicationInfo::default()
+        .application_name(c"nerfpp")
+        .engine_name(c"nerfpp")
+        .api_version(vk::API_VERSION_1_3);
+    let mut layers: Vec<*const c_char> = Vec::new();
+    let mut exts: Vec<*const c_char> = Vec::new();
+    // SAFETY: plain enumeration on a loaded entry.
+    let available_exts = unsafe { entry.enumerate_instance_extension_properties(None) }.vk("vkEnumerateInstanceExtensionProperties")?;
+    let has_debug = available_exts.iter().any(|e| e.extension_name_as_c_str().map(|n| n == ash::ext::debug_utils::NAME).unwrap_or(false));
+    if validation {
+        // SAFETY: as above.
+        let available = unsafe { entry.enumerate_instance_layer_properties() }.vk("vkEnumerateInstanceLayerProperties")?;
+        if !available.iter().any(|l| l.layer_name_as_c_str().map(|n| n == VALIDATION_LAYER).unwrap_or(false)) {
+            return Err(GpuError::NoValidationLayer);
+        }
+        layers.push(VALIDATION_LAYER.as_ptr());
+    }
+    if has_debug {
+        exts.push(ash::ext::debug_utils::NAME.as_ptr());
+    }
+    let info = vk::InstanceCreateInfo::default().application_info(&app).enabled_layer_names(&layers).enabled_extension_names(&exts);
+    // SAFETY: all pointers in `info` outlive the call.
+    unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")
+}
+
+/// Lists every Vulkan device without creating one (for `nerfpp info`).
+pub fn list_devices() -> Result<Vec<DeviceInfo>> {
+    let entry = load_entry()?;
+    let instance = make_instance(&entry, false)?;
+    // SAFETY: the instance is valid; destroyed below.
+    let pds = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices");
+    let infos = pds.map(|pds| pds.iter().enumerate().map(|(i, &pd)| probe(&entry, &instance, pd, i)).collect());
+    // SAFETY: nothing created from the instance remains.
+    unsafe { instance.destroy_instance(None) };
+    infos
+}
+
+fn select(infos: &[DeviceInfo], want: Option<&str>) -> Result<usize> {
+    if infos.is_empty() {
+        return Err(GpuError::NoDevice(" (is mesa-vulkan-drivers installed? VK_ICD_FILENAMES set?)".into()));
+    }
+    match want {
+        Some(w) => {
+            if let Ok(i) = w.parse::<usize>() {
+                return if i < infos.len() { Ok(i) } else { Err(GpuError::NoSuchDevice(w.into())) };
+            }
+            let lw = w.to_lowercase();
+            infos.iter().position(|d| d.name.to_lowercase().contains(&lw)).ok_or_else(|| GpuError::NoSuchDevice(w.into()))
+        }
+        None => {
+            let rank = |d: &DeviceInfo| match d.kind.as_str() {
+                "discrete GPU" => kind_rank(vk::PhysicalDeviceType::DISCRETE_GPU),
+                "integrated GPU" => kind_rank(vk::PhysicalDeviceType::INTEGRATED_GPU),
+                "virtual GPU" => kind_rank(vk::PhysicalDeviceType::VIRTUAL_GPU),
+                "CPU" => kind_rank(vk::PhysicalDeviceType::CPU),
+                _ => 4,
+            };
+            Ok(infos.iter().min_by_key(|d| (rank(d), d.index)).map(|d| d.index).expect("non-empty"))
+        }
+    }
+}
+
+impl Context {
+    /// Creates the instance and device chosen by `desc`.
+    pub fn new(desc: &ContextDesc) -> Result<Self> {
+        let entry = load_entry()?;
+        let instance = make_instance(&entry, desc.validation)?;
+        let canary = Box::<ValidationCanary>::default();
+        let debug = {
+            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+                .message_severity(
+                    vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
+                )
+                .message_type(
+                    vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                        | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+                )
+                .pfn_user_callback(Some(messenger_callback))
+                .user_data(&*canary as *const ValidationCanary as *mut std::ffi::c_void);
+            // SAFETY: the canary box outlives the messenger (destroyed first in Drop).
+            match unsafe { loader.create_debug_utils_messenger(&info, None) } {
+                Ok(m) => Some((loader, m)),
+                Err(e) if desc.validation => return Err(GpuError::Vk { call: "vkCreateDebugUtilsMessengerEXT", result: e }),
+                Err(_) => None,
+            }
+        };
+        // SAFETY: the instance is valid.
+        let pds = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
+        let infos: Vec<DeviceInfo> = pds.iter().enumerate().map(|(i, &pd)| probe(&entry, &instance, pd, i)).collect();
+        let index = select(&infos, desc.device.as_deref())?;
+        let info = infos[index].clone();
+        let physical = pds[index];
+        if !info.timeline_semaphore {
+            return Err(GpuError::MissingFeature("timeline semaphores (Vulkan 1.2)".into()));
+        }
+        if !info.push_descriptor {
+            return Err(GpuError::MissingFeature("VK_KHR_push_descriptor".into()));
+        }
+        // SAFETY: physical belongs to instance.
+        let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
+        let queue_family = families
+            .iter()
+            .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            .ok_or_else(|| GpuError::MissingFeature("a compute queue".into()))? as u32;
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
+        let mut ext_names: Vec<*const c_char> = vec![ash::khr::push_descriptor::NAME.as_ptr()];
+        if !info.cooperative_matrix.is_empty() {
+            ext_names.push(ash::khr::cooperative_matrix::NAME.as_ptr());
+        }
+        let mut f12 = vk::PhysicalDeviceVulkan12Features::default()
+            .timeline_semaphore(true)
+            .shader_float16(info.shader_float16)
+            .vulkan_memory_model(true)
+            .host_query_reset(true);
+        let mut f11 = vk::PhysicalDeviceVulkan11Features::default().storage_buffer16_bit_access(info.storage_16bit);
+        let base = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
+        let mut coop = vk::PhysicalDeviceCooperativeMatrixFeaturesKHR::default().cooperative_matrix(true);
+        let mut dev_info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .enabled_extension_names(&ext_names)
+            .enabled_features(&base)
+            .push_next(&mut f12)
+            .push_next(&mut f11);
+        if !info.cooperative_matrix.is_empty() {
+            dev_info = dev_info.push_next(&mut coop);
+        }
+        // SAFETY: every pointer in dev_info lives on this stack frame.
+        let device = unsafe { instance.create_device(physical, &dev_info, None) }.vk("vkCreateDevice")?;
+        // SAFETY: the queue family/index were requested above.
+        let queue = unsafe { device.get_device_queue(queue_family, 0) };
+        let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
+        let debug_device = debug.as_ref().map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
+        let mut tl_type = vk::SemaphoreTypeCreateInfo::default().semaphore_type(vk::SemaphoreType::TIMELINE).initial_value(0);
+        // SAFETY: valid device.
+        let timeline = unsafe { device.create_semaphore(&vk::SemaphoreCreateInfo::default().push_next(&mut tl_type), None) }
+            .vk("vkCreateSemaphore")?;
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(queue_family)
+            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER | vk::CommandPoolCreateFlags::TRANSIENT);
+        // SAFETY: valid device.
+        let command_pool = unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: device.clone(),
+            physical_device: physical,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        })
+        .map_err(|e| GpuError::Alloc { name: "allocator".into(), size: 0, reason: e.to_string() })?;
+        log::info!("device {}: {} ({}, {}), subgroup {}", info.index, info.name, info.kind, info.driver, info.subgroup_size);
+        Ok(Self {
+            inner: Arc::new(Inner {
+                entry,
+                instance,
+                debug,
+                debug_device,
+                canary,
+                physical,
+                device,
+                push_descriptor,
+                queue: Mutex::new(queue),
+                queue_family,
+                allocator: Mutex::new(Some(allocator)),
+                timeline,
+                submitted: AtomicU64::new(0),
+                command_pool: Mutex::new(command_pool),
+                info,
+                bytes_live: AtomicU64::new(0),
+                bytes_peak: AtomicU64::new(0),
+            }),
+        })
+    }
+
+    pub fn info(&self) -> &DeviceInfo {
+        &self.inner.info
+    }
+
+    /// The validation canary of this device (errors seen since creation).
+    pub fn canary(&self) -> &ValidationCanary {
+        &self.inner.canary
+    }
+
+    /// Bytes of device buffers allocated at the peak since creation (or the last reset).
+    pub fn peak_bytes(&self) -> u64 {
+        self.inner.bytes_peak.load(Ordering::SeqCst)
+    }
+
+    /// Resets the peak-memory counter to the currently live bytes.
+    pub fn reset_peak(&self) {
+        self.inner.bytes_peak.store(self.inner.bytes_live.load(Ordering::SeqCst), Ordering::SeqCst);
+    }
+
+    pub(crate) fn device(&self) -> &ash::Device {
+        &self.inner.device
+    }
+
+    /// Names a Vulkan object for validation messages and debuggers.
+    pub(crate) fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
+        if let Some(dd) = &self.inner.debug_device {
+            if let Ok(cname) = CString::new(name) {
+                let info = vk::DebugUtilsObjectNameInfoEXT::default().object_handle(handle).object_name(&cname);
+                // SAFETY: handle belongs to this device; naming failures are harmless.
+                let _ = unsafe { dd.set_debug_utils_object_name(&info) };
+            }
+        }
+    }
+
+    /// The timeline value the GPU has completed.
+    pub fn completed(&self) -> Result<u64> {
+        // SAFETY: the semaphore belongs to this device.
+        unsafe { self.inner.device.get_semaphore_counter_value(self.inner.timeline) }.vk("vkGetSemaphoreCounterValue")
+    }
+
+    /// Blocks until the timeline reaches `value`.
+    pub fn wait(&self, value: u64) -> Result<()> {
+        if value == 0 {
+            return Ok(());
+        }
+        let timeout = std::time::Duration::from_secs(600);
+        let sems = [self.inner.timeline];
+        let vals = [value];
+        let info = vk::SemaphoreWaitInfo::default().semaphores(&sems).values(&vals);
+        // SAFETY: the semaphore belongs to this device.
+        match unsafe { self.inner.device.wait_semaphores(&info, timeout.as_nanos() as u64) } {
+            Ok(()) => Ok(()),
+            Err(vk::Result::TIMEOUT) => Err(GpuError::Timeout(timeout)),
+            Err(result) => Err(GpuError::Vk { call: "vkWaitSemaphores", result }),
+        }
+    }
+
+    /// Waits for all submitted work.
+    pub fn wait_idle(&self) -> Result<()> {
+        self.wait(self.inner.submitted.load(Ordering::SeqCst))
+    }
+}
+
+impl Drop for Inner {
+    fn drop(&mut self) {
+        // SAFETY: last owner: every Buffer/Pipeline holds a Context clone, so none remains. Wait for
+        // the GPU, then destroy in reverse creation order.
+        unsafe {
+            let _ = self.device.device_wait_idle();
+            if let Ok(mut a) = self.allocator.lock() {
+                if let Some(alloc) = a.take() {
+                    alloc.report_memory_leaks(log::Level::Warn);
+                    drop(alloc);
+                }
+            }
+            if let Ok(pool) = self.command_pool.lock() {
+                self.device.destroy_command_pool(*pool, None);
+            }
+            self.device.destroy_semaphore(self.timeline, None);
+            self.device.destroy_device(None);
+            if let Some((loader, m)) = self.debug.take() {
+                loader.destroy_debug_utils_messenger(m, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+        let _ = &self.entry;
+        let _ = self.physical;
+        let _ = self.queue_family;
+    }
+}

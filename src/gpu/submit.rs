@@ -1,0 +1,155 @@
+//! Recording and submission: a [`Recorder`] records dispatches (descriptors bound by name,
+//! checked against the reflected table), copies and barriers into one command buffer, submits it
+//! with a timeline-semaphore signal, and marks every buffer it used with that value.
+
+use std::sync::atomic::Ordering;
+
+use ash::vk;
+
+use super::buffer::Buffer;
+use super::context::Context;
+use super::error::{GpuError, Result, VkResultExt};
+use super::pipeline::Pipeline;
+
+pub struct Recorder<'a> {
+    ctx: Context,
+    cmd: vk::CommandBuffer,
+    used: Vec<&'a Buffer>,
+    submitted: bool,
+    free_value: u64,
+}
+
+impl<'a> Recorder<'a> {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let dev = ctx.device();
+        let pool = ctx.inner.command_pool.lock().expect("command pool mutex poisoned");
+        let info = vk::CommandBufferAllocateInfo::default().command_pool(*pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1);
+        // SAFETY: the pool belongs to this device and is externally synchronised by the mutex.
+        let cmd = unsafe { dev.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0];
+        drop(pool);
+        // SAFETY: freshly allocated command buffer.
+        unsafe { dev.begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT)) }
+            .vk("vkBeginCommandBuffer")?;
+        Ok(Self { ctx: ctx.clone(), cmd, used: Vec::new(), submitted: false, free_value: 0 })
+    }
+
+    /// Records one dispatch of `pipeline` with `buffers` bound by their GLSL instance names and
+    /// `push` as push constants, followed by a compute→compute/transfer barrier.
+    pub fn dispatch<P: bytemuck::Pod>(&mut self, pipeline: &Pipeline, buffers: &[(&str, &'a Buffer)], push: &P, groups: [u32; 3]) -> Result<()> {
+        let k = pipeline.kernel;
+        for (name, _) in buffers {
+            if !k.bindings.iter().any(|b| b.name == *name) {
+                return Err(GpuError::Layout { kernel: k.name.into(), reason: format!("has no binding named `{name}`") });
+            }
+        }
+        let infos: Vec<(u32, vk::DescriptorType, [vk::DescriptorBufferInfo; 1])> = k
+            .bindings
+            .iter()
+            .map(|b| {
+                let buf = buffers.iter().find(|(n, _)| *n == b.name).map(|(_, buf)| *buf).ok_or_else(|| GpuError::Layout {
+                    kernel: k.name.into(),
+                    reason: format!("binding `{}` was not given a buffer", b.name),
+                })?;
+                let ty = match b.kind {
+                    crate::kernels::DescriptorKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
+                    crate::kernels::DescriptorKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
+                };
+                Ok((b.binding, ty, [vk::DescriptorBufferInfo { buffer: buf.raw, offset: 0, range: vk::WHOLE_SIZE }]))
+            })
+            .collect::<Result<_>>()?;
+        let writes: Vec<vk::WriteDescriptorSet<'_>> = infos
+            .iter()
+            .map(|(binding, ty, info)| vk::WriteDescriptorSet::default().dst_binding(*binding).descriptor_type(*ty).buffer_info(info))
+            .collect();
+        let bytes: &[u8] = bytemuck::bytes_of(push);
+        if bytes.len() as u32 != k.push_constant_size {
+            return Err(GpuError::Layout { kernel: k.name.into(), reason: format!("push constants are {} bytes, the kernel declares {}", bytes.len(), k.push_constant_size) });
+        }
+        let dev = self.ctx.device();
+        // SAFETY: the command buffer is recording; pipeline, layout and buffers are alive for 'a.
+        unsafe {
+            dev.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+            self.ctx.inner.push_descriptor.cmd_push_descriptor_set(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.layout, 0, &writes);
+            if !bytes.is_empty() {
+                dev.cmd_push_constants(self.cmd, pipeline.layout, vk::ShaderStageFlags::COMPUTE, 0, bytes);
+            }
+            dev.cmd_dispatch(self.cmd, groups[0], groups[1], groups[2]);
+        }
+        self.barrier();
+        self.used.extend(buffers.iter().map(|(_, b)| *b));
+        Ok(())
+    }
+
+    /// Copies `bytes` from the start of `src` to the start of `dst`.
+    pub fn copy(&mut self, src: &'a Buffer, dst: &'a Buffer, bytes: u64) {
+        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: bytes }];
+        // SAFETY: recording; both buffers are alive for 'a and large enough (checked by callers).
+        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw, dst.raw, &region) };
+        self.barrier();
+        self.used.push(src);
+        self.used.push(dst);
+    }
+
+    /// A full compute/transfer → compute/transfer/host memory barrier.
+    fn barrier(&mut self) {
+        let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
+        let mb = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::HOST_READ)];
+        // SAFETY: recording command buffer.
+        unsafe {
+            self.ctx.device().cmd_pipeline_barrier(self.cmd, stages, stages | vk::PipelineStageFlags::HOST, vk::DependencyFlags::empty(), &mb, &[], &[])
+        };
+    }
+
+    /// Submits; returns the timeline value that marks completion.
+    pub fn submit(mut self) -> Result<u64> {
+        self.submit_inner()
+    }
+
+    fn submit_inner(&mut self) -> Result<u64> {
+        let dev = self.ctx.device();
+        // SAFETY: recording command buffer.
+        unsafe { dev.end_command_buffer(self.cmd) }.vk("vkEndCommandBuffer")?;
+        let queue = self.ctx.inner.queue.lock().expect("queue mutex poisoned");
+        let value = self.ctx.inner.submitted.fetch_add(1, Ordering::SeqCst) + 1;
+        let signal = [self.ctx.inner.timeline];
+        let values = [value];
+        let mut tl = vk::TimelineSemaphoreSubmitInfo::default().signal_semaphore_values(&values);
+        let cmds = [self.cmd];
+        let submit = [vk::SubmitInfo::default().command_buffers(&cmds).signal_semaphores(&signal).push_next(&mut tl)];
+        // SAFETY: the queue is externally synchronised by its mutex; timeline values increase.
+        unsafe { dev.queue_submit(*queue, &submit, vk::Fence::null()) }.vk("vkQueueSubmit")?;
+        drop(queue);
+        for b in &self.used {
+            b.last_use.fetch_max(value, Ordering::SeqCst);
+        }
+        self.submitted = true;
+        // The command buffer is freed once the GPU passes `value` (Drop waits for it).
+        self.free_value = value;
+        Ok(value)
+    }
+
+    /// Submits and waits for completion.
+    pub fn finish(mut self) -> Result<()> {
+        let v = self.submit_inner()?;
+        self.ctx.wait(v)
+    }
+}
+
+impl Drop for Recorder<'_> {
+    fn drop(&mut self) {
+        let dev = self.ctx.device();
+        if self.submitted {
+            if let Err(e) = self.ctx.wait(self.free_value) {
+                log::error!("waiting for a submission before freeing its command buffer failed: {e}");
+            }
+        } else {
+            // SAFETY: never submitted; ending it only makes it freeable.
+            let _ = unsafe { dev.end_command_buffer(self.cmd) };
+        }
+        let pool = self.ctx.inner.command_pool.lock().expect("command pool mutex poisoned");
+        // SAFETY: the GPU no longer uses the command buffer; the pool is guarded by its mutex.
+        unsafe { dev.free_command_buffers(*pool, &[self.cmd]) };
+    }
+}

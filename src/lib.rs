@@ -1,0 +1,15 @@
+//! nerfpp: NeRF++ (Zhang et al. 2020) on raw Vulkan.
+//!
+//! Data flow (forward): rays → samples (fg depths in the unit sphere, bg inverse radii outside it)
+//! → positional encoding → fused MLP → compositing (Eq. 4) → image. Every GPU stage has an f64
+//! CPU twin in [`reference`]; [`nerf`] holds the GPU pipeline, [`gpu`] the Vulkan layer.
+
+pub mod abi;
+pub mod gpu;
+pub mod io;
+pub mod kernels;
+pub mod model;
+pub mod nerf;
+pub mod output;
+pub mod reference;
+pub mod rays_json;

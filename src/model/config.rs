@@ -1,0 +1,130 @@
+//! Architecture of a NeRF++ model: the official `MLPNet` hyper-parameters shared by the
+//! foreground and background networks of every cascade level.
+
+use serde::{Deserialize, Serialize};
+
+/// Which arithmetic the renderer follows (see the README, "Numeric modes").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum NumericMode {
+    /// The official PyTorch code's arithmetic, quirks included (TINY_NUMBER inside the
+    /// transmittance cumprod, HUGE_NUMBER last background interval, mirrored background pdf).
+    #[default]
+    Official,
+}
+
+/// The official NeRF++ network configuration (`ddp_train_nerf.py` arguments).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Number of base layers `D` (official `netdepth`).
+    pub netdepth: usize,
+    /// Hidden width `W` (official `netwidth`).
+    pub netwidth: usize,
+    /// Positional-encoding frequencies `L` for positions (official `max_freq_log2`).
+    pub max_freq_log2: usize,
+    /// Positional-encoding frequencies for view directions (`max_freq_log2_viewdirs`).
+    pub max_freq_log2_viewdirs: usize,
+    /// Samples per cascade level: level 0 uniform, level 1 importance samples added to level 0.
+    pub cascade_samples: Vec<usize>,
+    /// Base-layer indices after which the encoded position is concatenated (official `[4]`).
+    pub skips: Vec<usize>,
+}
+
+/// Width of the remap layer: hard-coded to 256 in the official `MLPNet`, whatever `W` is.
+pub const REMAP_WIDTH: usize = 256;
+
+impl ModelConfig {
+    /// The official paper configuration (8x256, γ10/γ4, 64+128 samples).
+    pub fn paper() -> Self {
+        Self {
+            netdepth: 8,
+            netwidth: 256,
+            max_freq_log2: 10,
+            max_freq_log2_viewdirs: 4,
+            cascade_samples: vec![64, 128],
+            skips: vec![4],
+        }
+    }
+
+    /// The CPU/CI configuration of the oracle (4x64, γ6/γ2, 16+32 samples).
+    pub fn tiny() -> Self {
+        Self {
+            netdepth: 4,
+            netwidth: 64,
+            max_freq_log2: 6,
+            max_freq_log2_viewdirs: 2,
+            cascade_samples: vec![16, 32],
+            skips: vec![4],
+        }
+    }
+
+    /// Encoded position width: `dim·(1 + 2L)`, `dim` = 3 (foreground) or 4 (background).
+    pub fn pos_embed_dim(&self, volume: Volume) -> usize {
+        volume.input_dim() * (1 + 2 * self.max_freq_log2)
+    }
+
+    /// Encoded view-direction width: `3·(1 + 2L_dir)`.
+    pub fn dir_embed_dim(&self) -> usize {
+        3 * (1 + 2 * self.max_freq_log2_viewdirs)
+    }
+
+    /// Whether the skip concatenation happens before base layer `i + 1` (official `MLPNet`:
+    /// the loop only reaches `i ≤ D - 2`, so a skip at `D - 1` or later never triggers).
+    pub fn skip_before(&self, layer: usize) -> bool {
+        layer >= 1 && self.skips.contains(&(layer - 1)) && layer - 1 < self.netdepth - 1
+    }
+
+    /// Input width of base layer `i`.
+    pub fn base_in_dim(&self, volume: Volume, layer: usize) -> usize {
+        let pos = self.pos_embed_dim(volume);
+        match layer {
+            0 => pos,
+            l if self.skip_before(l) => pos + self.netwidth,
+            _ => self.netwidth,
+        }
+    }
+
+    /// Number of samples evaluated at `level` (level 1 evaluates level-0 plus importance samples).
+    pub fn samples_at(&self, level: usize) -> usize {
+        self.cascade_samples[..=level].iter().sum()
+    }
+
+    /// Total fp32 multiply-accumulates of one MLP evaluation (used by throughput reports).
+    pub fn macs_per_eval(&self, volume: Volume) -> usize {
+        let w = self.netwidth;
+        let mut macs = 0;
+        for l in 0..self.netdepth {
+            macs += self.base_in_dim(volume, l) * w;
+        }
+        macs += w; // sigma
+        macs += w * REMAP_WIDTH;
+        macs += (REMAP_WIDTH + self.dir_embed_dim()) * (w / 2);
+        macs += (w / 2) * 3;
+        macs
+    }
+}
+
+/// The two volumes of NeRF++: inside the unit sphere and the inverted sphere outside it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Volume {
+    Fg,
+    Bg,
+}
+
+impl Volume {
+    pub const ALL: [Volume; 2] = [Volume::Fg, Volume::Bg];
+    /// Raw position dimension: (x, y, z) inside, (x', y', z', 1/r) outside.
+    pub fn input_dim(self) -> usize {
+        match self {
+            Volume::Fg => 3,
+            Volume::Bg => 4,
+        }
+    }
+    /// The official sub-module name (`fg_net` / `bg_net`).
+    pub fn net_name(self) -> &'static str {
+        match self {
+            Volume::Fg => "fg_net",
+            Volume::Bg => "bg_net",
+        }
+    }
+}

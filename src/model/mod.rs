@@ -1,0 +1,8 @@
+//! NeRF++ models: architecture ([`ModelConfig`]) and weights ([`Model`]) in the official
+//! parameter naming, loaded from and saved to safetensors.
+
+mod config;
+mod weights;
+
+pub use config::{ModelConfig, NumericMode, Volume, REMAP_WIDTH};
+pub use weights::{Linear, MlpNet, Model, ModelError, NerfNet};

@@ -1,0 +1,7 @@
+//! The GPU NeRF++ pipeline: the parameter arena ([`params`]) and the forward renderer
+//! ([`renderer`]): rays → samples → encoding → fused MLP → compositing.
+
+pub mod params;
+pub mod renderer;
+
+pub use renderer::{check_rays, RenderError, RenderOptions, Renderer};

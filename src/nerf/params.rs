@@ -1,0 +1,57 @@
+//! The parameter arena: every layer of every net (level × volume) in one contiguous f32 buffer,
+//! described by one [`NetDesc`] per net (`index = level·2 + volume`).
+
+use crate::abi::render::{LayerDesc, NetDesc, MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH};
+use crate::model::{Model, Volume, REMAP_WIDTH};
+
+/// Why a model cannot run on the fused kernels.
+#[derive(Debug, thiserror::Error)]
+#[error("the fused kernels hold at most {what} = {max}; this model needs {found}")]
+pub struct Unsupported {
+    pub what: &'static str,
+    pub max: usize,
+    pub found: usize,
+}
+
+pub fn net_index(level: usize, volume: Volume) -> usize {
+    level * 2 + if volume == Volume::Fg { 0 } else { 1 }
+}
+
+/// Packs `model` into the arena and its net descriptors.
+pub fn pack(model: &Model) -> Result<(Vec<f32>, Vec<NetDesc>), Unsupported> {
+    let cfg = &model.config;
+    let check = |what, max: usize, found: usize| if found > max { Err(Unsupported { what, max, found }) } else { Ok(()) };
+    check("hidden width", MAX_WIDTH, cfg.netwidth)?;
+    check("encoded position width", MAX_POS_EMBED, cfg.pos_embed_dim(Volume::Bg))?;
+    check("encoded direction width", MAX_DIR_EMBED, cfg.dir_embed_dim())?;
+    check("layers per net", MAX_LAYERS, cfg.netdepth + 4)?;
+    check("samples per ray", MAX_SAMPLES, cfg.samples_at(cfg.cascade_samples.len() - 1))?;
+    check("remap width", MAX_WIDTH, REMAP_WIDTH)?;
+    let mut arena = Vec::with_capacity(model.n_params());
+    let mut nets = vec![NetDesc::default(); model.levels.len() * 2];
+    for (m, level) in model.levels.iter().enumerate() {
+        for volume in Volume::ALL {
+            let net = level.net(volume);
+            let mut desc = NetDesc {
+                n_base: cfg.netdepth as u32,
+                width: cfg.netwidth as u32,
+                pos_freqs: cfg.max_freq_log2 as u32,
+                dir_freqs: cfg.max_freq_log2_viewdirs as u32,
+                skip_mask: (1..cfg.netdepth).filter(|&l| cfg.skip_before(l)).fold(0u32, |acc, l| acc | (1 << l)),
+                pos_dim: volume.input_dim() as u32,
+                pos_embed_dim: cfg.pos_embed_dim(volume) as u32,
+                dir_embed_dim: cfg.dir_embed_dim() as u32,
+                ..Default::default()
+            };
+            for (slot, layer) in desc.layers.iter_mut().zip(net.layers()) {
+                let w_off = arena.len() as u32;
+                arena.extend_from_slice(&layer.weight);
+                let b_off = arena.len() as u32;
+                arena.extend_from_slice(&layer.bias);
+                *slot = LayerDesc { w_off, b_off, n_in: layer.n_in as u32, n_out: layer.n_out as u32 };
+            }
+            nets[net_index(m, volume)] = desc;
+        }
+    }
+    Ok((arena, nets))
+}

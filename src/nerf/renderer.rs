@@ -1,0 +1,274 @@
+//! The GPU forward renderer. Per tile of rays, each cascade level is one readable list of
+//! dispatches: `sample_fg`, `sample_bg` → `mlp_fwd_fg`, `mlp_fwd_bg` → `composite_fwd`;
+//! the fine level samples from the coarse level's weights. fg and bg are two instances of the
+//! same stages, joined in `composite_fwd` via `bg_lambda`.
+
+use crate::abi::render::{CompositePush, MlpPush, RayIn, RayOut, SamplePush};
+use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::kernels::k;
+use crate::model::{Model, ModelConfig, Volume};
+use crate::nerf::params::{net_index, pack, Unsupported};
+use crate::output::{LevelOutput, RenderOutput};
+use crate::reference::rays::Rays;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Unsupported(#[from] Unsupported),
+    #[error("ray {index}: {reason}")]
+    BadRay { index: usize, reason: String },
+    #[error("{0}")]
+    Option(String),
+}
+
+/// Options of a forward render.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// Rays per GPU batch: device memory is bounded by this, not by the number of rays.
+    pub tile_rays: usize,
+    /// Return per-sample depths and weights (`fg_z_vals`, `bg_z_vals`, `fg_weights`, `bg_weights`).
+    pub debug: bool,
+    /// Samples per workgroup of the fused MLP (specialisation constant `TILE`, a divisor of 64);
+    /// 0 picks the largest that fits the device's shared memory.
+    pub mlp_tile: u32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self { tile_rays: 4096, debug: false, mlp_tile: 0 }
+    }
+}
+
+/// Shared memory of the fused MLP for `tile` samples: the activation rows plus σ per sample
+/// (mirrors `glsl/mlp/mlp_fwd.comp`).
+pub fn mlp_shared_bytes(tile: u32) -> u32 {
+    use crate::abi::render::{MAX_DIR_EMBED, MAX_POS_EMBED, MAX_WIDTH};
+    let rows = (MAX_POS_EMBED + MAX_DIR_EMBED + 2 * MAX_WIDTH) as u32;
+    (rows * tile + tile) * 4
+}
+
+/// Resolves `requested` (0 = auto) against the device limits.
+pub fn resolve_mlp_tile(requested: u32, max_shared: u32) -> Result<u32, RenderError> {
+    const WG: u32 = 64;
+    if requested == 0 {
+        return Ok([32u32, 16, 8, 4, 2, 1].into_iter().find(|&t| mlp_shared_bytes(t) <= max_shared).unwrap_or(1));
+    }
+    if WG % requested != 0 {
+        return Err(RenderError::Option(format!("--mlp-tile {requested}: must divide 64 (1, 2, 4, 8, 16, 32 or 64)")));
+    }
+    if mlp_shared_bytes(requested) > max_shared {
+        return Err(RenderError::Option(format!(
+            "--mlp-tile {requested} needs {} bytes of shared memory; the device has {max_shared}",
+            mlp_shared_bytes(requested)
+        )));
+    }
+    Ok(requested)
+}
+
+/// Rejects rays the official code cannot render (it raises for the whole batch), naming the ray.
+pub fn check_rays(rays: &Rays) -> Result<(), RenderError> {
+    for i in 0..rays.len() {
+        let (o, d, near) = (rays.origin[i], rays.dir[i], rays.min_depth[i]);
+        let bad = |reason: String| Err(RenderError::BadRay { index: i, reason });
+        if !o.iter().chain(&d).all(|v| v.is_finite()) || !near.is_finite() {
+            return bad(format!("non-finite origin {o:?} / direction {d:?} / min_depth {near}"));
+        }
+        let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        if dd == 0.0 {
+            return bad("zero direction".into());
+        }
+        // intersect_sphere in float32, as the official code computes it.
+        let d1 = -(d[0] * o[0] + d[1] * o[1] + d[2] * o[2]) / dd;
+        let p = [o[0] + d1 * d[0], o[1] + d1 * d[1], o[2] + d1 * d[2]];
+        if !(p[0] * p[0] + p[1] * p[1] + p[2] * p[2] < 1.0) {
+            return bad(format!("origin {o:?} direction {d:?}: the ray's line does not cross the unit sphere (cameras must lie inside it; normalise the scene)"));
+        }
+    }
+    Ok(())
+}
+
+struct Pipelines {
+    sample_fg: Pipeline,
+    sample_bg: Pipeline,
+    mlp_fg: Pipeline,
+    mlp_bg: Pipeline,
+    composite: Pipeline,
+}
+
+/// Per-tile device buffers, allocated once for the largest tile.
+struct Workspace {
+    tile: usize,
+    rays: Buffer,
+    far: Buffer,
+    dummy: Buffer,
+    fg_raw: Buffer,
+    bg_raw: Buffer,
+    /// Per level: z and weights of both volumes, and the per-ray result.
+    fg_z: Vec<Buffer>,
+    bg_z: Vec<Buffer>,
+    fg_w: Vec<Buffer>,
+    bg_w: Vec<Buffer>,
+    out: Vec<Buffer>,
+}
+
+pub struct Renderer {
+    ctx: Context,
+    config: ModelConfig,
+    pipes: Pipelines,
+    params: Buffer,
+    nets: Buffer,
+    mlp_tile: u32,
+    ws: Option<Workspace>,
+}
+
+impl Renderer {
+    pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
+        let (arena, nets) = pack(model)?;
+        let tile = resolve_mlp_tile(opts.mlp_tile, ctx.info().max_shared_memory)?;
+        let pipes = Pipelines {
+            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[])?,
+            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[])?,
+            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile)])?,
+            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile)])?,
+            composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[])?,
+        };
+        Ok(Self {
+            ctx: ctx.clone(),
+            config: model.config.clone(),
+            pipes,
+            params: Buffer::from_slice(ctx, "params", &arena)?,
+            nets: Buffer::from_slice(ctx, "nets", &nets)?,
+            mlp_tile: tile,
+            ws: None,
+        })
+    }
+
+    pub fn context(&self) -> &Context {
+        &self.ctx
+    }
+
+    /// Samples per workgroup of the fused MLP actually in use.
+    pub fn mlp_tile(&self) -> u32 {
+        self.mlp_tile
+    }
+
+    fn workspace(&mut self, tile: usize) -> Result<(), GpuError> {
+        if self.ws.as_ref().map(|w| w.tile >= tile).unwrap_or(false) {
+            return Ok(());
+        }
+        self.ws = None;
+        let ctx = &self.ctx;
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1);
+        let f = 4u64;
+        let per_level = |name: &str| -> Result<Vec<Buffer>, GpuError> {
+            (0..levels).map(|m| Buffer::new(ctx, &format!("{name}[{m}]"), (tile * self.config.samples_at(m)) as u64 * f, Memory::Device)).collect()
+        };
+        self.ws = Some(Workspace {
+            tile,
+            rays: Buffer::new(ctx, "rays", (tile * std::mem::size_of::<RayIn>()) as u64, Memory::Device)?,
+            far: Buffer::new(ctx, "far", tile as u64 * f, Memory::Device)?,
+            dummy: Buffer::new(ctx, "dummy", 16, Memory::Device)?,
+            fg_raw: Buffer::new(ctx, "fg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            bg_raw: Buffer::new(ctx, "bg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            fg_z: per_level("fg_z")?,
+            bg_z: per_level("bg_z")?,
+            fg_w: per_level("fg_w")?,
+            bg_w: per_level("bg_w")?,
+            out: (0..levels).map(|m| Buffer::new(ctx, &format!("out[{m}]"), (tile * std::mem::size_of::<RayOut>()) as u64, Memory::Device)).collect::<Result<_, _>>()?,
+        });
+        Ok(())
+    }
+
+    /// Renders `rays` through every cascade level.
+    pub fn render(&mut self, rays: &Rays, opts: &RenderOptions) -> Result<RenderOutput, RenderError> {
+        check_rays(rays)?;
+        let levels = self.config.cascade_samples.len();
+        let mut out = RenderOutput {
+            levels: (0..levels).map(|m| LevelOutput { n_rays: rays.len(), n_samples: self.config.samples_at(m), ..Default::default() }).collect(),
+        };
+        let tile = opts.tile_rays.max(1).min(rays.len().max(1));
+        self.workspace(tile)?;
+        let mut start = 0;
+        while start < rays.len() {
+            let end = (start + tile).min(rays.len());
+            self.render_tile(&rays.slice(start, end), opts, &mut out)?;
+            start = end;
+        }
+        Ok(out)
+    }
+
+    fn render_tile(&mut self, rays: &Rays, opts: &RenderOptions, out: &mut RenderOutput) -> Result<(), RenderError> {
+        let n = rays.len();
+        let cfg = self.config.clone();
+        let levels = cfg.cascade_samples.len();
+        let ray_in: Vec<RayIn> = (0..n)
+            .map(|i| {
+                let (o, d) = (rays.origin[i], rays.dir[i]);
+                RayIn { origin_near: [o[0], o[1], o[2], rays.min_depth[i]], dir: [d[0], d[1], d[2], 0.0] }
+            })
+            .collect();
+        let ws = self.ws.as_mut().expect("workspace allocated by render()");
+        ws.rays.upload(&ray_in)?;
+        let ws = self.ws.as_ref().expect("workspace allocated by render()");
+        let p = &self.pipes;
+        let mut rec = Recorder::new(&self.ctx)?;
+        for m in 0..levels {
+            let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
+            let n_s = cfg.samples_at(m);
+            let push = SamplePush { n_rays: n as u32, level: m as u32, n_prev: n_prev as u32, n_new: cfg.cascade_samples[m] as u32 };
+            let groups = [(n as u32).div_ceil(64), 1, 1];
+            let (fz_prev, fw_prev, bz_prev, bw_prev) =
+                if m == 0 { (&ws.dummy, &ws.dummy, &ws.dummy, &ws.dummy) } else { (&ws.fg_z[m - 1], &ws.fg_w[m - 1], &ws.bg_z[m - 1], &ws.bg_w[m - 1]) };
+            // rays → samples
+            rec.dispatch(&p.sample_fg, &[("rays", &ws.rays), ("z_prev", fz_prev), ("w_prev", fw_prev), ("z_out", &ws.fg_z[m]), ("far", &ws.far)], &push, groups)?;
+            rec.dispatch(&p.sample_bg, &[("z_prev", bz_prev), ("w_prev", bw_prev), ("z_out", &ws.bg_z[m])], &push, groups)?;
+            // samples → encoding → MLP
+            let total = (n * n_s) as u32;
+            let wgs = total.div_ceil(self.mlp_tile);
+            let gx = wgs.min(65535);
+            let mlp_groups = [gx, wgs.div_ceil(gx), 1];
+            for (pipe, z, raw, volume) in [(&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg), (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg)] {
+                let push = MlpPush { n_samples: total, samples_per_ray: n_s as u32, net: net_index(m, volume) as u32, pad0: 0 };
+                rec.dispatch(pipe, &[("rays", &ws.rays), ("z", z), ("params", &self.params), ("nets", &self.nets), ("raw", raw)], &push, mlp_groups)?;
+            }
+            // MLP → compositing
+            let push = CompositePush { n_rays: n as u32, n_samples: n_s as u32, write_weights: u32::from(opts.debug || m + 1 < levels), pad0: 0 };
+            rec.dispatch(
+                &p.composite,
+                &[("rays", &ws.rays), ("far", &ws.far), ("fg_z", &ws.fg_z[m]), ("bg_z", &ws.bg_z[m]), ("fg_raw", &ws.fg_raw), ("bg_raw", &ws.bg_raw), ("result", &ws.out[m]), ("fg_w", &ws.fg_w[m]), ("bg_w", &ws.bg_w[m])],
+                &push,
+                groups,
+            )?;
+        }
+        rec.finish()?;
+        for m in 0..levels {
+            let res: Vec<RayOut> = ws.out[m].download(n)?;
+            let lo = &mut out.levels[m];
+            for r in &res {
+                let v = |a: &[f32; 4]| [a[0] as f64, a[1] as f64, a[2] as f64];
+                lo.rgb.push(v(&r.rgb_lambda));
+                lo.bg_lambda.push(r.rgb_lambda[3] as f64);
+                lo.fg_rgb.push(v(&r.fg_rgb_depth));
+                lo.fg_depth.push(r.fg_rgb_depth[3] as f64);
+                lo.bg_rgb.push(v(&r.bg_rgb_depth));
+                lo.bg_depth.push(r.bg_rgb_depth[3] as f64);
+            }
+            if opts.debug {
+                let n_s = cfg.samples_at(m);
+                let rows = |b: &Buffer| -> Result<Vec<Vec<f64>>, GpuError> {
+                    let v: Vec<f32> = b.download(n * n_s)?;
+                    Ok(v.chunks(n_s).map(|c| c.iter().map(|x| *x as f64).collect()).collect())
+                };
+                lo.fg_z_max.extend(res.iter().map(|r| r.far_pad[0] as f64));
+                lo.fg_z_vals.extend(rows(&ws.fg_z[m])?);
+                lo.bg_z_vals.extend(rows(&ws.bg_z[m])?);
+                lo.fg_weights.extend(rows(&ws.fg_w[m])?);
+                lo.bg_weights.extend(rows(&ws.bg_w[m])?);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,47 @@
+//! The CPU twin: a plain-Rust, f64 implementation of every GPU stage, written from the math
+//! (and the official code's semantics, see `README.md` "Official semantics"), never from the GLSL.
+//! It is the readable specification and what every kernel test compares against.
+//!
+//! Data flow, one file per stage: [`rays`] → [`sphere`] (far bound, inverted-sphere points) →
+//! [`sample`] (depths, importance sampling) → [`encode`] → [`mlp`] → [`composite`]; [`render`]
+//! strings them into the official two-level render.
+
+pub mod composite;
+pub mod encode;
+pub mod mlp;
+pub mod rays;
+pub mod render;
+pub mod sample;
+pub mod sphere;
+
+/// `TINY_NUMBER` of the official `utils.py`.
+pub const TINY_NUMBER: f64 = 1e-6;
+/// `HUGE_NUMBER` of the official `utils.py`: the length of the last background interval.
+pub const HUGE_NUMBER: f64 = 1e10;
+
+pub type V3 = [f64; 3];
+
+#[inline]
+pub fn dot(a: V3, b: V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline]
+pub fn cross(a: V3, b: V3) -> V3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+#[inline]
+pub fn norm(a: V3) -> f64 {
+    dot(a, a).sqrt()
+}
+#[inline]
+pub fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline]
+pub fn scale(a: V3, s: f64) -> V3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+#[inline]
+pub fn to64(v: [f32; 3]) -> V3 {
+    [v[0] as f64, v[1] as f64, v[2] as f64]
+}

@@ -1,0 +1,89 @@
+//! The official deterministic two-level render (`render_single_image` → `NerfNet.forward` per
+//! level) on the CPU twin's stages, in f64.
+
+use super::{composite, encode, mlp, sample, sphere, to64};
+use crate::model::{Model, MlpNet, ModelConfig, Volume};
+use crate::output::{LevelOutput, RenderOutput};
+use crate::reference::rays::Rays;
+
+/// Why the twin could not render a ray.
+#[derive(Debug, thiserror::Error)]
+pub enum TwinError {
+    #[error("ray {index}: its line does not cross the unit sphere (the official intersect_sphere raises)")]
+    OutsideSphere { index: usize },
+}
+
+fn eval(net: &MlpNet, cfg: &ModelConfig, volume: Volume, pos: &[f64], dir: [f64; 3]) -> ([f64; 3], f64) {
+    let pe = encode::embed(pos, cfg.max_freq_log2);
+    let de = encode::embed(&dir, cfg.max_freq_log2_viewdirs);
+    debug_assert_eq!(pe.len(), cfg.pos_embed_dim(volume));
+    mlp::forward(net, cfg, &pe, &de)
+}
+
+/// Renders every ray at every level, keeping per-sample debug arrays.
+pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
+    let cfg = &model.config;
+    let n_levels = model.levels.len();
+    let mut levels: Vec<LevelOutput> = (0..n_levels)
+        .map(|m| LevelOutput { n_rays: rays.len(), n_samples: cfg.samples_at(m), ..Default::default() })
+        .collect();
+    for r in 0..rays.len() {
+        let o = to64(rays.origin[r]);
+        let d = to64(rays.dir[r]);
+        let near = rays.min_depth[r] as f64;
+        let far = sphere::intersect_sphere(o, d).ok_or(TwinError::OutsideSphere { index: r })?;
+        let d_norm = super::norm(d);
+        let viewdir = [d[0] / d_norm, d[1] / d_norm, d[2] / d_norm];
+
+        let n0 = cfg.cascade_samples[0];
+        let mut fg_z = sample::fg_uniform(near, far, n0);
+        let mut bg_z: Vec<f64> =
+            sample::torch_linspace_f32(0.0, 1.0, n0).into_iter().map(f64::from).collect();
+        for (m, level) in model.levels.iter().enumerate() {
+            if m > 0 {
+                let prev = &levels[m - 1];
+                let u: Vec<f64> = sample::torch_linspace_f32(0.0, 1.0, cfg.cascade_samples[m])
+                    .into_iter()
+                    .map(f64::from)
+                    .collect();
+                let fw = &prev.fg_weights[r];
+                let fs = sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &u);
+                // Official quirk: the flipped bg weights are paired with ascending bins.
+                let bw = &prev.bg_weights[r];
+                let bs = sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &u);
+                fg_z = sample::sorted_union(&fg_z, &fs);
+                bg_z = sample::sorted_union(&bg_z, &bs);
+            }
+            let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
+            for &z in &fg_z {
+                let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+                let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir);
+                fg_rgb.push(rgb);
+                fg_sigma.push(s);
+            }
+            let (mut bg_sigma, mut bg_rgb) = (Vec::new(), Vec::new());
+            for &z in &bg_z {
+                let (p4, _) = sphere::depth2pts_outside(o, d, z);
+                let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir);
+                bg_rgb.push(rgb);
+                bg_sigma.push(s);
+            }
+            let f = composite::fg(&fg_z, far, d_norm, &fg_sigma, &fg_rgb);
+            let b = composite::bg(&bg_z, &bg_sigma, &bg_rgb);
+            let out = &mut levels[m];
+            let bg_rgb_l = [b.rgb[0] * f.bg_lambda, b.rgb[1] * f.bg_lambda, b.rgb[2] * f.bg_lambda];
+            out.rgb.push([f.rgb[0] + bg_rgb_l[0], f.rgb[1] + bg_rgb_l[1], f.rgb[2] + bg_rgb_l[2]]);
+            out.fg_rgb.push(f.rgb);
+            out.bg_rgb.push(bg_rgb_l);
+            out.fg_depth.push(f.depth);
+            out.bg_depth.push(b.depth * f.bg_lambda);
+            out.bg_lambda.push(f.bg_lambda);
+            out.fg_z_max.push(far);
+            out.fg_z_vals.push(fg_z.clone());
+            out.bg_z_vals.push(bg_z.clone());
+            out.fg_weights.push(f.weights);
+            out.bg_weights.push(b.weights_flipped);
+        }
+    }
+    Ok(RenderOutput { levels })
+}

@@ -1,0 +1,128 @@
+//! Helpers shared by the integration tests: fixture paths, oracle JSON with NaN/Inf strings,
+//! the Vulkan test context (validation on; a validation error fails the test).
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use serde_json::Value;
+
+pub fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+pub fn load_json(name: &str) -> Value {
+    let text = std::fs::read_to_string(fixture(name)).expect("fixture present");
+    serde_json::from_str(&text).expect("fixture is JSON")
+}
+
+/// A number of the oracle files: a JSON number or one of the strings "NaN", "Infinity", "-Infinity".
+pub fn num(v: &Value) -> f64 {
+    match v {
+        Value::Number(n) => n.as_f64().expect("finite number"),
+        Value::String(s) if s == "NaN" => f64::NAN,
+        Value::String(s) if s == "Infinity" => f64::INFINITY,
+        Value::String(s) if s == "-Infinity" => f64::NEG_INFINITY,
+        other => panic!("not a number: {other}"),
+    }
+}
+
+pub fn vec1(v: &Value) -> Vec<f64> {
+    v.as_array().expect("array").iter().map(num).collect()
+}
+
+pub fn vec2(v: &Value) -> Vec<Vec<f64>> {
+    v.as_array().expect("array").iter().map(vec1).collect()
+}
+
+pub fn vec3(v: &Value) -> Vec<[f64; 3]> {
+    vec2(v).into_iter().map(|r| [r[0], r[1], r[2]]).collect()
+}
+
+/// The oracle rays of `oracle_{cfg}.json`.
+pub fn oracle_rays(oracle: &Value) -> nerfpp::reference::rays::Rays {
+    let o = vec3(&oracle["rays"]["ray_o"]);
+    let d = vec3(&oracle["rays"]["ray_d"]);
+    let md = num(&oracle["min_depth"]) as f32;
+    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    nerfpp::reference::rays::Rays {
+        origin: o.iter().map(f).collect(),
+        dir: d.iter().map(f).collect(),
+        min_depth: vec![md; o.len()],
+    }
+}
+
+/// Max |a - b| over matching entries.
+pub fn max_abs(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+/// Max |a - b| / max(|b|, floor).
+pub fn max_rel(a: &[f64], b: &[f64], floor: f64) -> f64 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    a.iter().zip(b).map(|(x, y)| (x - y).abs() / y.abs().max(floor)).fold(0.0, f64::max)
+}
+
+pub fn flat3(v: &[[f64; 3]]) -> Vec<f64> {
+    v.iter().flatten().copied().collect()
+}
+
+pub fn flat2(v: &[Vec<f64>]) -> Vec<f64> {
+    v.iter().flatten().copied().collect()
+}
+
+/// Compares one level of a render against the oracle with the tolerances:
+/// max |Δ| ≤ `abs_tol` on colours and bg_lambda, relative ≤ `rel_tol` on depths and sample positions.
+pub fn assert_level_matches(
+    what: &str,
+    got: &nerfpp::output::LevelOutput,
+    want: &Value,
+    abs_tol: f64,
+    rel_tol: f64,
+) {
+    let mut report = Vec::new();
+    let mut check = |name: &str, err: f64, tol: f64| {
+        report.push(format!("{name}: {err:.3e} (tol {tol:.0e})"));
+        err <= tol
+    };
+    let mut ok = true;
+    ok &= check("rgb", max_abs(&flat3(&got.rgb), &flat3(&vec3(&want["rgb"]))), abs_tol);
+    ok &= check("fg_rgb", max_abs(&flat3(&got.fg_rgb), &flat3(&vec3(&want["fg_rgb"]))), abs_tol);
+    ok &= check("bg_rgb", max_abs(&flat3(&got.bg_rgb), &flat3(&vec3(&want["bg_rgb"]))), abs_tol);
+    ok &= check("bg_lambda", max_abs(&got.bg_lambda, &vec1(&want["bg_lambda"])), abs_tol);
+    ok &= check("fg_depth", max_rel(&got.fg_depth, &vec1(&want["fg_depth"]), 1e-6), rel_tol);
+    ok &= check("bg_depth", max_rel(&got.bg_depth, &vec1(&want["bg_depth"]), 1e-6), rel_tol);
+    if !got.fg_z_vals.is_empty() {
+        ok &= check("fg_z_vals", max_rel(&flat2(&got.fg_z_vals), &flat2(&vec2(&want["fg_z_vals"])), 1e-6), rel_tol);
+        ok &= check("bg_z_vals", max_rel(&flat2(&got.bg_z_vals), &flat2(&vec2(&want["bg_z_vals"])), 1e-3), rel_tol);
+        ok &= check("fg_weights", max_abs(&flat2(&got.fg_weights), &flat2(&vec2(&want["fg_weights"]))), abs_tol);
+        ok &= check("bg_weights", max_abs(&flat2(&got.bg_weights), &flat2(&vec2(&want["bg_weights"]))), abs_tol);
+    }
+    eprintln!("{what}: {}", report.join(", "));
+    assert!(ok, "{what} does not match the oracle: {}", report.join(", "));
+}
+
+/// A Vulkan context for tests, with the validation layer on (unless NERFPP_VALIDATION=0).
+/// Without a device the test is skipped loudly, unless NERFPP_REQUIRE_GPU=1 (set by CI), where
+/// a missing device fails the test.
+pub fn gpu() -> Option<nerfpp::gpu::Context> {
+    let _ = env_logger::builder().is_test(true).try_init();
+    let validation = std::env::var("NERFPP_VALIDATION").map(|v| v != "0").unwrap_or(true);
+    let desc = nerfpp::gpu::ContextDesc { device: std::env::var("NERFPP_DEVICE").ok(), validation };
+    match nerfpp::gpu::Context::new(&desc) {
+        Ok(ctx) => Some(ctx),
+        Err(e) => {
+            if std::env::var("NERFPP_REQUIRE_GPU").map(|v| v == "1").unwrap_or(false) {
+                panic!("NERFPP_REQUIRE_GPU=1 but no usable Vulkan device: {e}");
+            }
+            eprintln!("SKIPPED: no usable Vulkan device ({e})");
+            None
+        }
+    }
+}
+
+/// Fails the test if the validation layer reported any error on `ctx`.
+pub fn assert_no_validation_errors(ctx: &nerfpp::gpu::Context) {
+    let c = ctx.canary();
+    assert_eq!(c.errors(), 0, "validation errors: {:#?}", c.messages());
+}
