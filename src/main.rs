@@ -1,1 +1,23 @@
-fn main() {}
+//! `nerfpp`: parse the command line and dispatch to `cli::*`.
+
+mod cli;
+
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    let args = cli::Cli::parse();
+    let result = match args.command {
+        cli::Command::Info(a) => cli::info::run(a),
+        cli::Command::RenderRays(a) => cli::render_rays::run(a),
+        cli::Command::Render(a) => cli::render::run(a),
+        cli::Command::Bench(a) => cli::bench::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -14,7 +14,7 @@ fn check(cfg: &str, opts: RenderOptions) {
     let mut r = Renderer::new(&ctx, &model, &opts).expect("renderer");
     let out = r.render(&rays, &RenderOptions { debug: true, ..opts.clone() }).expect("renders");
     for (m, level) in out.levels.iter().enumerate() {
-        assert_level_matches(&format!("gpu {cfg} L{m} (tile {} rays, mlp tile {})", opts.tile_rays, opts.mlp_tile), level, &oracle["levels"][m], 1e-4, 1e-4);
+        assert_level_matches(&format!("gpu {cfg} L{m} (tile {} rays, mlp {}x{})", opts.tile_rays, opts.mlp_spt, opts.mlp_acc), level, &oracle["levels"][m], 1e-4, 1e-4);
     }
     let twin = nerfpp::reference::render::render(&model, &rays).expect("twin renders");
     for (m, (g, t)) in out.levels.iter().zip(&twin.levels).enumerate() {
@@ -38,22 +38,19 @@ fn gpu_matches_official_paper() {
 
 #[test]
 fn tiling_does_not_change_results() {
-    // Ray tiles of 7 (a partial last tile) and MLP tiles of 4 and 2 samples: same numbers.
-    check("tiny", RenderOptions { tile_rays: 7, mlp_tile: 4, ..Default::default() });
-    check("tiny", RenderOptions { tile_rays: 64, mlp_tile: 2, ..Default::default() });
+    // Ray tiles of 7 (a partial last tile), other MLP tile shapes: the same numbers.
+    check("tiny", RenderOptions { tile_rays: 7, mlp_spt: 1, mlp_acc: 1, ..Default::default() });
+    check("tiny", RenderOptions { tile_rays: 64, mlp_spt: 3, mlp_acc: 2, ..Default::default() });
+    check("tiny", RenderOptions { tile_rays: 33, mlp_spt: 5, mlp_acc: 8, ..Default::default() });
 }
 
 #[test]
-fn oversized_mlp_tile_is_a_clear_error() {
+fn bad_mlp_option_is_a_clear_error() {
     let Some(ctx) = gpu() else { return };
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
-    let max = ctx.info().max_shared_memory;
-    let too_big = [1u32, 2, 4, 8, 16, 32, 64].into_iter().find(|&t| nerfpp::nerf::renderer::mlp_shared_bytes(t) > max);
-    if let Some(t) = too_big {
-        let err = Renderer::new(&ctx, &model, &RenderOptions { mlp_tile: t, ..Default::default() }).err().expect("rejected");
-        assert!(err.to_string().contains("shared memory"), "{err}");
-    }
-    let err = Renderer::new(&ctx, &model, &RenderOptions { mlp_tile: 3, ..Default::default() }).err().expect("rejected");
-    assert!(err.to_string().contains("must divide 64"), "{err}");
+    let err = Renderer::new(&ctx, &model, &RenderOptions { mlp_spt: 9, ..Default::default() }).err().expect("rejected");
+    assert!(err.to_string().contains("1..=8"), "{err}");
+    let err = Renderer::new(&ctx, &model, &RenderOptions { mlp_acc: 9, ..Default::default() }).err().expect("rejected");
+    assert!(err.to_string().contains("1..=8"), "{err}");
     assert_no_validation_errors(&ctx);
 }

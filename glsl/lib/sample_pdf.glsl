@@ -4,7 +4,8 @@
 #ifndef LIB_SAMPLE_PDF_GLSL
 #define LIB_SAMPLE_PDF_GLSL
 
-// torch.linspace(0, 1, n)[i] in float32: first half from the start, second half from the end.
+// torch.linspace(0, 1, n)[i] in float32: first half step·i, second half fma(−step, n−1−i, 1)
+// (one rounding, as ATen's vectorised kernel). Twin: reference::sample::torch_linspace_f32.
 float torch_linspace01(uint i, uint n) {
     if (n == 1u) return 0.0;
     precise float step = 1.0 / float(n - 1u);
@@ -12,8 +13,7 @@ float torch_linspace01(uint i, uint n) {
         precise float v = step * float(i);
         return v;
     }
-    precise float v = 1.0 - step * float(n - 1u - i);
-    return v;
+    return fma(-step, float(n - 1u - i), 1.0);
 }
 
 #endif

@@ -1,39 +1,49 @@
 // Tile operations of the fused MLP, portable implementation (plain FMA loops; runs on lavapipe).
-// A tile is ACC_N consecutive output neurons of one sample, held by one invocation. The layer
-// loop (glsl/mlp/mlp_fwd.comp) only calls tile_load_bias / tile_mac / tile_store, so a
-// cooperative-matrix implementation can replace this file without touching it.
-// Activations live in shared memory transposed: act[row * TILE + sample].
+// A tile is 4·ACC_V consecutive output neurons × SPT samples, held by one invocation. Weights
+// are packed in blocks of four outputs ([⌈n_out/4⌉][n_in] vec4, see src/nerf/params.rs), so each
+// uniform vec4 load feeds 4·SPT FMAs and each activation read feeds 4·ACC_V FMAs. Every
+// invocation walks the same outputs: weight addresses are uniform across the subgroup
+// (broadcast loads), activations are per-invocation (`act`).
+// The layer loop in glsl/mlp/mlp_fwd.comp only calls tile_load_bias / tile_mac / tile_store, so
+// a cooperative-matrix implementation can replace this file without touching it.
 #ifndef LIB_TILE_OPS_PORTABLE_GLSL
 #define LIB_TILE_OPS_PORTABLE_GLSL
 
-#define ACC_N 4
-#define Tile vec4
+const uint TILE_ACC = SPT * ACC_V;
 
-// Bias of outputs [o0, o0 + ACC_N) of layer `L` (rows past n_out read the last row; not stored).
-Tile tile_load_bias(LayerDesc L, uint o0) {
-    uint last = L.n_out - 1u;
-    return vec4(params.v[L.b_off + min(o0, last)], params.v[L.b_off + min(o0 + 1u, last)],
-                params.v[L.b_off + min(o0 + 2u, last)], params.v[L.b_off + min(o0 + 3u, last)]);
-}
-
-// acc += W[o0 .. o0+ACC_N)[col0 .. col0+n) · act[in_row .. in_row+n)[s]
-void tile_mac(inout Tile acc, LayerDesc L, uint o0, uint col0, uint in_row, uint n, uint s) {
-    uint last = L.n_out - 1u;
-    uint w0 = L.w_off + min(o0, last) * L.n_in + col0;
-    uint w1 = L.w_off + min(o0 + 1u, last) * L.n_in + col0;
-    uint w2 = L.w_off + min(o0 + 2u, last) * L.n_in + col0;
-    uint w3 = L.w_off + min(o0 + 3u, last) * L.n_in + col0;
-    for (uint i = 0u; i < n; i++) {
-        float a = act[(in_row + i) * TILE + s];
-        acc = fma(vec4(params.v[w0 + i], params.v[w1 + i], params.v[w2 + i], params.v[w3 + i]), vec4(a), acc);
+// acc[s][k] = bias of the four outputs of block ob·ACC_V + k.
+void tile_load_bias(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob) {
+    uint blocks = (L.n_out + 3u) / 4u;
+    for (uint k = 0u; k < ACC_V; k++) {
+        vec4 b = params.v[L.b_off + min(ob * ACC_V + k, blocks - 1u)];
+        for (uint s = 0u; s < SPT; s++) acc[s * ACC_V + k] = b;
     }
 }
 
-// act[out_row + o][s] = relu?(acc) for the outputs that exist.
-void tile_store(Tile acc, LayerDesc L, uint o0, uint out_row, uint s, bool relu) {
-    if (relu) acc = max(acc, vec4(0.0));
-    for (uint j = 0u; j < ACC_N; j++)
-        if (o0 + j < L.n_out) act[(out_row + o0 + j) * TILE + s] = acc[j];
+// acc[s][k] += W[block ob·ACC_V + k][col0 + i] · act[s][in_row + i], i < n
+void tile_mac(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob, uint col0, uint in_row, uint n) {
+    uint blocks = (L.n_out + 3u) / 4u;
+    uint w[ACC_V];
+    for (uint k = 0u; k < ACC_V; k++) w[k] = L.w_off + min(ob * ACC_V + k, blocks - 1u) * L.n_in + col0;
+    for (uint i = 0u; i < n; i++) {
+        vec4 wv[ACC_V];
+        for (uint k = 0u; k < ACC_V; k++) wv[k] = params.v[w[k] + i];
+        for (uint s = 0u; s < SPT; s++) {
+            vec4 a = vec4(act[s * ROWS + in_row + i]);
+            for (uint k = 0u; k < ACC_V; k++) acc[s * ACC_V + k] = fma(wv[k], a, acc[s * ACC_V + k]);
+        }
+    }
+}
+
+// act[s][out_row + o] = relu?(acc) for the outputs o of the tile that exist.
+void tile_store(vec4 acc[TILE_ACC], LayerDesc L, uint ob, uint out_row, bool relu) {
+    for (uint s = 0u; s < SPT; s++)
+        for (uint k = 0u; k < ACC_V; k++) {
+            vec4 a = relu ? max(acc[s * ACC_V + k], vec4(0.0)) : acc[s * ACC_V + k];
+            uint o0 = 4u * (ob * ACC_V + k);
+            for (uint j = 0u; j < 4u; j++)
+                if (o0 + j < L.n_out) act[s * ROWS + out_row + o0 + j] = a[j];
+        }
 }
 
 #endif

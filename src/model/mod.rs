@@ -2,7 +2,9 @@
 //! parameter naming, loaded from and saved to safetensors.
 
 mod config;
+mod init;
 mod weights;
 
+pub use init::SplitMix64;
 pub use config::{ModelConfig, NumericMode, Volume, REMAP_WIDTH};
 pub use weights::{Linear, MlpNet, Model, ModelError, NerfNet};

@@ -1,5 +1,8 @@
-//! The parameter arena: every layer of every net (level × volume) in one contiguous f32 buffer,
-//! described by one [`NetDesc`] per net (`index = level·2 + volume`).
+//! The parameter arena: every layer of every net (level × volume) in one contiguous buffer,
+//! described by one [`NetDesc`] per net (`index = level·2 + volume`). Layout, in vec4 units:
+//! a layer's weights are blocks of four outputs, `W4[ob][i] = (W[4ob][i], …, W[4ob+3][i])`
+//! (`ob < ⌈n_out/4⌉`, missing outputs zero), then its bias in the same blocks. One uniform vec4
+//! load thus feeds four output neurons in the fused kernel.
 
 use crate::abi::render::{LayerDesc, NetDesc, MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH};
 use crate::model::{Model, Volume, REMAP_WIDTH};
@@ -18,7 +21,7 @@ pub fn net_index(level: usize, volume: Volume) -> usize {
 }
 
 /// Packs `model` into the arena and its net descriptors.
-pub fn pack(model: &Model) -> Result<(Vec<f32>, Vec<NetDesc>), Unsupported> {
+pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported> {
     let cfg = &model.config;
     let check = |what, max: usize, found: usize| if found > max { Err(Unsupported { what, max, found }) } else { Ok(()) };
     check("hidden width", MAX_WIDTH, cfg.netwidth)?;
@@ -27,7 +30,7 @@ pub fn pack(model: &Model) -> Result<(Vec<f32>, Vec<NetDesc>), Unsupported> {
     check("layers per net", MAX_LAYERS, cfg.netdepth + 4)?;
     check("samples per ray", MAX_SAMPLES, cfg.samples_at(cfg.cascade_samples.len() - 1))?;
     check("remap width", MAX_WIDTH, REMAP_WIDTH)?;
-    let mut arena = Vec::with_capacity(model.n_params());
+    let mut arena: Vec<[f32; 4]> = Vec::with_capacity(model.n_params() / 4 + 64);
     let mut nets = vec![NetDesc::default(); model.levels.len() * 2];
     for (m, level) in model.levels.iter().enumerate() {
         for volume in Volume::ALL {
@@ -44,10 +47,30 @@ pub fn pack(model: &Model) -> Result<(Vec<f32>, Vec<NetDesc>), Unsupported> {
                 ..Default::default()
             };
             for (slot, layer) in desc.layers.iter_mut().zip(net.layers()) {
+                let blocks = layer.n_out.div_ceil(4);
                 let w_off = arena.len() as u32;
-                arena.extend_from_slice(&layer.weight);
+                for ob in 0..blocks {
+                    for i in 0..layer.n_in {
+                        let mut v = [0f32; 4];
+                        for (j, vj) in v.iter_mut().enumerate() {
+                            let o = 4 * ob + j;
+                            if o < layer.n_out {
+                                *vj = layer.weight[o * layer.n_in + i];
+                            }
+                        }
+                        arena.push(v);
+                    }
+                }
                 let b_off = arena.len() as u32;
-                arena.extend_from_slice(&layer.bias);
+                for ob in 0..blocks {
+                    let mut v = [0f32; 4];
+                    for (j, vj) in v.iter_mut().enumerate() {
+                        if 4 * ob + j < layer.n_out {
+                            *vj = layer.bias[4 * ob + j];
+                        }
+                    }
+                    arena.push(v);
+                }
                 *slot = LayerDesc { w_off, b_off, n_in: layer.n_in as u32, n_out: layer.n_out as u32 };
             }
             nets[net_index(m, volume)] = desc;

@@ -30,41 +30,42 @@ pub struct RenderOptions {
     pub tile_rays: usize,
     /// Return per-sample depths and weights (`fg_z_vals`, `bg_z_vals`, `fg_weights`, `bg_weights`).
     pub debug: bool,
-    /// Samples per workgroup of the fused MLP (specialisation constant `TILE`, a divisor of 64);
-    /// 0 picks the largest that fits the device's shared memory.
-    pub mlp_tile: u32,
+    /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
+    /// 0 = default). More samples reuse each weight load more often but need more private memory.
+    pub mlp_spt: u32,
+    /// Vec4 output blocks per fused-MLP tile (specialisation constant `ACC_V`, 1..=8; 0 = default).
+    /// More blocks reuse each activation read more often but need more registers.
+    pub mlp_acc: u32,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        Self { tile_rays: 4096, debug: false, mlp_tile: 0 }
+        Self { tile_rays: 4096, debug: false, mlp_spt: 0, mlp_acc: 0 }
     }
 }
 
-/// Shared memory of the fused MLP for `tile` samples: the activation rows plus σ per sample
-/// (mirrors `glsl/mlp/mlp_fwd.comp`).
-pub fn mlp_shared_bytes(tile: u32) -> u32 {
-    use crate::abi::render::{MAX_DIR_EMBED, MAX_POS_EMBED, MAX_WIDTH};
-    let rows = (MAX_POS_EMBED + MAX_DIR_EMBED + 2 * MAX_WIDTH) as u32;
-    (rows * tile + tile) * 4
+/// Largest number of samples one invocation of the fused MLP may carry.
+pub const MAX_SAMPLES_PER_THREAD: u32 = 8;
+
+/// Largest number of vec4 output blocks one fused-MLP tile may hold.
+pub const MAX_ACC_BLOCKS: u32 = 8;
+
+/// Resolves the samples-per-invocation option (0 = the default, 8: fastest measured on lavapipe).
+pub fn resolve_samples_per_thread(requested: u32) -> Result<u32, RenderError> {
+    match requested {
+        0 => Ok(8),
+        n if n <= MAX_SAMPLES_PER_THREAD => Ok(n),
+        n => Err(RenderError::Option(format!("--mlp-spt {n}: samples per invocation must be 1..={MAX_SAMPLES_PER_THREAD}"))),
+    }
 }
 
-/// Resolves `requested` (0 = auto) against the device limits.
-pub fn resolve_mlp_tile(requested: u32, max_shared: u32) -> Result<u32, RenderError> {
-    const WG: u32 = 64;
-    if requested == 0 {
-        return Ok([32u32, 16, 8, 4, 2, 1].into_iter().find(|&t| mlp_shared_bytes(t) <= max_shared).unwrap_or(1));
+/// Resolves the output-blocks option (0 = the default, 4: 16 outputs per tile).
+pub fn resolve_acc_blocks(requested: u32) -> Result<u32, RenderError> {
+    match requested {
+        0 => Ok(4),
+        n if n <= MAX_ACC_BLOCKS => Ok(n),
+        n => Err(RenderError::Option(format!("--mlp-acc {n}: vec4 output blocks per tile must be 1..={MAX_ACC_BLOCKS}"))),
     }
-    if WG % requested != 0 {
-        return Err(RenderError::Option(format!("--mlp-tile {requested}: must divide 64 (1, 2, 4, 8, 16, 32 or 64)")));
-    }
-    if mlp_shared_bytes(requested) > max_shared {
-        return Err(RenderError::Option(format!(
-            "--mlp-tile {requested} needs {} bytes of shared memory; the device has {max_shared}",
-            mlp_shared_bytes(requested)
-        )));
-    }
-    Ok(requested)
 }
 
 /// Rejects rays the official code cannot render (it raises for the whole batch), naming the ray.
@@ -119,19 +120,21 @@ pub struct Renderer {
     pipes: Pipelines,
     params: Buffer,
     nets: Buffer,
-    mlp_tile: u32,
+    mlp_spt: u32,
+    mlp_acc: u32,
     ws: Option<Workspace>,
 }
 
 impl Renderer {
     pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
-        let tile = resolve_mlp_tile(opts.mlp_tile, ctx.info().max_shared_memory)?;
+        let tile = resolve_samples_per_thread(opts.mlp_spt)?;
+        let acc = resolve_acc_blocks(opts.mlp_acc)?;
         let pipes = Pipelines {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[])?,
             sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[])?,
-            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile)])?,
-            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile)])?,
+            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile), (1, acc)])?,
+            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc)])?,
             composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[])?,
         };
         Ok(Self {
@@ -140,7 +143,8 @@ impl Renderer {
             pipes,
             params: Buffer::from_slice(ctx, "params", &arena)?,
             nets: Buffer::from_slice(ctx, "nets", &nets)?,
-            mlp_tile: tile,
+            mlp_spt: tile,
+            mlp_acc: acc,
             ws: None,
         })
     }
@@ -149,9 +153,9 @@ impl Renderer {
         &self.ctx
     }
 
-    /// Samples per workgroup of the fused MLP actually in use.
-    pub fn mlp_tile(&self) -> u32 {
-        self.mlp_tile
+    /// Samples per invocation and vec4 output blocks per tile of the fused MLP in use.
+    pub fn mlp_shape(&self) -> (u32, u32) {
+        (self.mlp_spt, self.mlp_acc)
     }
 
     fn workspace(&mut self, tile: usize) -> Result<(), GpuError> {
@@ -227,7 +231,7 @@ impl Renderer {
             rec.dispatch(&p.sample_bg, &[("z_prev", bz_prev), ("w_prev", bw_prev), ("z_out", &ws.bg_z[m])], &push, groups)?;
             // samples → encoding → MLP
             let total = (n * n_s) as u32;
-            let wgs = total.div_ceil(self.mlp_tile);
+            let wgs = total.div_ceil(64 * self.mlp_spt);
             let gx = wgs.min(65535);
             let mlp_groups = [gx, wgs.div_ceil(gx), 1];
             for (pipe, z, raw, volume) in [(&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg), (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg)] {

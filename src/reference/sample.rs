@@ -9,9 +9,11 @@ pub fn fg_uniform(near: f64, far: f64, n: usize) -> Vec<f64> {
     (0..n).map(|i| near + i as f64 * step).collect()
 }
 
-/// `torch.linspace(start, end, n)` in float32, bit for bit: the first half counts up from `start`,
-/// the second half down from `end` (ATen's `RangeFactoriesKernel`). The official background depths
-/// and the deterministic `u` of `sample_pdf` are these values.
+/// `torch.linspace(start, end, n)` in float32, bit for bit: the first half counts up from `start`
+/// (`start + step·i`), the second half down from `end` with a fused multiply-add
+/// (`fma(−step, n−1−i, end)`, one rounding; ATen's vectorised kernel). Verified against the oracle
+/// tables for n = 16, 32, 64, 128. The official background depths and the deterministic `u` of
+/// `sample_pdf` are these values.
 pub fn torch_linspace_f32(start: f32, end: f32, n: usize) -> Vec<f32> {
     if n == 1 {
         return vec![start];
@@ -19,7 +21,7 @@ pub fn torch_linspace_f32(start: f32, end: f32, n: usize) -> Vec<f32> {
     let step = (end - start) / (n - 1) as f32;
     let half = (n / 2) as i64;
     (0..n as i64)
-        .map(|i| if i < half { start + step * i as f32 } else { end - step * (n as i64 - i - 1) as f32 })
+        .map(|i| if i < half { start + step * i as f32 } else { (-step).mul_add((n as i64 - i - 1) as f32, end) })
         .collect()
 }
 

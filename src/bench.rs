@@ -1,0 +1,64 @@
+//! Forward-throughput measurement shared by `nerfpp bench` and `benches/forward.rs`.
+
+use std::time::Instant;
+
+use crate::model::{Model, Volume};
+use crate::nerf::{RenderError, RenderOptions, Renderer};
+use crate::reference::rays::{Camera, Rays};
+
+/// The camera of the official timing run (`oracle/timing.json`): 64x64 pinhole, f = 64,
+/// centre (0.2, −0.3, 0.1) inside the unit sphere.
+pub fn timing_camera(width: usize, height: usize) -> Camera {
+    let f = 64.0 * width as f64 / 64.0;
+    Camera {
+        width,
+        height,
+        intrinsics: [[f, 0.0, width as f64 / 2.0, 0.0], [0.0, f, height as f64 / 2.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+        c2w: [
+            [0.9701424837112427, 0.02919785864651203, -0.24077171087265015, 0.2],
+            [0.24253562092781067, -0.11679143458604813, 0.9630868434906006, -0.3],
+            [0.0, -0.9927271604537964, -0.12038585543632507, 0.1],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
+    }
+}
+
+/// One throughput measurement.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Throughput {
+    pub rays: usize,
+    pub seconds: f64,
+    pub rays_per_s: f64,
+    /// MLP evaluations per ray over all levels and both volumes.
+    pub mlp_evals_per_ray: usize,
+    /// Achieved MLP arithmetic (2 FLOP per multiply-accumulate).
+    pub mlp_gflops: f64,
+}
+
+/// Multiply-accumulates of the MLPs for one ray through every level, both volumes.
+pub fn macs_per_ray(model: &Model) -> usize {
+    let c = &model.config;
+    (0..c.cascade_samples.len()).map(|m| c.samples_at(m) * (c.macs_per_eval(Volume::Fg) + c.macs_per_eval(Volume::Bg))).sum()
+}
+
+/// Renders `rays` once to warm up, then `repeats` times; reports the median.
+pub fn forward(renderer: &mut Renderer, model: &Model, rays: &Rays, opts: &RenderOptions, repeats: usize) -> Result<Throughput, RenderError> {
+    renderer.render(rays, opts)?;
+    let mut times = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        renderer.render(rays, opts)?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    let seconds = times[times.len() / 2];
+    let c = &model.config;
+    let evals = 2 * (0..c.cascade_samples.len()).map(|m| c.samples_at(m)).sum::<usize>();
+    Ok(Throughput {
+        rays: rays.len(),
+        seconds,
+        rays_per_s: rays.len() as f64 / seconds,
+        mlp_evals_per_ray: evals,
+        mlp_gflops: 2.0 * macs_per_ray(model) as f64 * rays.len() as f64 / seconds / 1e9,
+    })
+}

@@ -1,0 +1,152 @@
+//! Command-line interface: every clap type lives here; one module per subcommand.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+pub mod bench;
+pub mod info;
+pub mod render;
+pub mod render_rays;
+
+#[derive(Parser, Debug)]
+#[command(name = "nerfpp", version, about = "NeRF++ on Vulkan: render, evaluate and benchmark NeRF++ models on any Vulkan device (lavapipe included)", long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// List Vulkan devices: driver, subgroup size, shared memory, fp16, cooperative-matrix shapes.
+    Info(InfoArgs),
+    /// Render rays given as JSON through every cascade level; output uses the oracle's key names.
+    RenderRays(RenderRaysArgs),
+    /// Render one view (NeRF++ 4x4 intrinsics and camera-to-world text files) to a PNG.
+    Render(RenderArgs),
+    /// Measure forward render throughput (rays/s) for a model or a preset with random weights.
+    Bench(BenchArgs),
+}
+
+/// Which Vulkan device to use and whether to validate.
+#[derive(Args, Debug, Clone)]
+pub struct DeviceArgs {
+    /// Device index (see `nerfpp info`) or a substring of its name. Default: first discrete GPU,
+    /// else integrated, else CPU (lavapipe).
+    #[arg(long, env = "NERFPP_DEVICE", global = true)]
+    pub device: Option<String>,
+    /// Enable the Khronos validation layer (needs vulkan-validationlayers).
+    #[arg(long, env = "NERFPP_VALIDATION", global = true)]
+    pub validation: bool,
+}
+
+impl DeviceArgs {
+    pub fn context(&self) -> anyhow::Result<nerfpp::gpu::Context> {
+        use anyhow::Context as _;
+        nerfpp::gpu::Context::new(&nerfpp::gpu::ContextDesc { device: self.device.clone(), validation: self.validation }).context("cannot open the Vulkan device")
+    }
+}
+
+/// How the forward renderer batches work.
+#[derive(Args, Debug, Clone)]
+pub struct RenderTuning {
+    /// Rays per GPU batch (device memory is bounded by this, not by the image).
+    #[arg(long, default_value_t = 4096)]
+    pub tile_rays: usize,
+    /// Samples each fused-MLP invocation carries (1..=8; 0 = default 8).
+    #[arg(long, default_value_t = 0)]
+    pub mlp_spt: u32,
+    /// Vec4 output blocks per fused-MLP tile, i.e. 4·N output neurons (1..=8; 0 = default 4).
+    #[arg(long, default_value_t = 0)]
+    pub mlp_acc: u32,
+}
+
+impl RenderTuning {
+    pub fn options(&self, debug: bool) -> nerfpp::nerf::RenderOptions {
+        nerfpp::nerf::RenderOptions { tile_rays: self.tile_rays, debug, mlp_spt: self.mlp_spt, mlp_acc: self.mlp_acc }
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct RenderRaysArgs {
+    /// Model file (safetensors, official parameter names).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Rays JSON: {"ray_o": [[x,y,z],…], "ray_d": [[x,y,z],…], "min_depth": 1e-4 or [..]}.
+    #[arg(long)]
+    pub rays: PathBuf,
+    /// Output JSON: {"levels": [coarse, fine]} with rgb, fg_rgb, bg_rgb, fg_depth, bg_depth, bg_lambda.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write per-sample fg_z_vals, bg_z_vals, fg_weights, bg_weights and fg_z_max.
+    #[arg(long)]
+    pub debug: bool,
+    /// Render with the f64 CPU twin instead of the GPU (slow; the readable reference).
+    #[arg(long)]
+    pub cpu_reference: bool,
+    #[command(flatten)]
+    pub tuning: RenderTuning,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// Model file (safetensors, official parameter names).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Intrinsics: 4x4 row-major text (NeRF++ `intrinsics/*.txt`).
+    #[arg(long)]
+    pub intrinsics: PathBuf,
+    /// Camera-to-world pose: 4x4 row-major text, OpenCV axes (NeRF++ `pose/*.txt`).
+    #[arg(long)]
+    pub pose: PathBuf,
+    #[arg(long)]
+    pub width: usize,
+    #[arg(long)]
+    pub height: usize,
+    /// Near bound of the foreground samples.
+    #[arg(long, default_value_t = 1e-4)]
+    pub min_depth: f32,
+    /// Output PNG (the fine level's rgb).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub tuning: RenderTuning,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Model to benchmark; without it, seeded random weights of `--preset` (stated as such).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Architecture for random weights: tiny (4x64, 16+32 samples) or paper (8x256, 64+128).
+    #[arg(long, default_value = "tiny")]
+    pub preset: String,
+    /// Rays per timed render (from the official timing camera).
+    #[arg(long, default_value_t = 4096)]
+    pub rays: usize,
+    /// Timed repeats after one warm-up (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Frame size for the seconds-per-frame estimate (extrapolated from the timed rays).
+    #[arg(long, default_value_t = 1280)]
+    pub width: usize,
+    #[arg(long, default_value_t = 720)]
+    pub height: usize,
+    /// Also write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub tuning: RenderTuning,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
