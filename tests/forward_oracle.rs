@@ -54,3 +54,69 @@ fn bad_mlp_option_is_a_clear_error() {
     assert!(err.to_string().contains("1..=8"), "{err}");
     assert_no_validation_errors(&ctx);
 }
+
+/// The GPU inverted-sphere mapping (official arithmetic) against the official values.
+/// Well-conditioned points (the official f32 result agrees with its own f64 result to 1e-6, an
+/// order below the tolerance): within 1e-5 of the official f32. Ill-conditioned points (|o| → 1
+/// with the ray leaving the sphere: `o × p_sphere` is rounding residue, and the official f32
+/// result is itself up to 6e-3 off its f64 result, see the oracle README) are rounding noise in
+/// any f32 port of the official formula: they must be finite here, and their distance to the f64
+/// truth is printed. Accuracy there is the robust mapping's job (stable axis `o × d`).
+#[test]
+fn gpu_sphere_mapping_matches_official_where_finite() {
+    let Some(ctx) = gpu() else { return };
+    let sv = load_json("sphere_vectors.json");
+    let depths = vec1(&sv["depths"]);
+    let mut items = Vec::new();
+    let mut want = Vec::new();
+    let mut rejected = 0;
+    for case in sv["cases"].as_array().expect("cases") {
+        let f = &case["f32"];
+        let o = vec1(&f["ray_o"]);
+        let d = vec1(&f["ray_d"]);
+        if f["intersect_sphere"].is_null() {
+            // The official code raises for these rays; nerfpp rejects them up front, naming the ray.
+            let rays = nerfpp::reference::rays::Rays {
+                origin: vec![[o[0] as f32, o[1] as f32, o[2] as f32]],
+                dir: vec![[d[0] as f32, d[1] as f32, d[2] as f32]],
+                min_depth: vec![1e-4],
+            };
+            let e = nerfpp::nerf::check_rays(&rays).expect_err("rejected");
+            assert!(e.to_string().contains("ray 0") && e.to_string().contains("unit sphere"), "{e}");
+            rejected += 1;
+            continue;
+        }
+        for (k, &z) in depths.iter().enumerate() {
+            items.push(([o[0] as f32, o[1] as f32, o[2] as f32], [d[0] as f32, d[1] as f32, d[2] as f32], z as f32));
+            want.push((case["id"].as_u64().expect("id"), z, vec1(&f["pts"][k]), vec1(&case["f64"]["pts"][k])));
+        }
+    }
+    let got = nerfpp::nerf::renderer::bg_points(&ctx, &items).expect("bg_points");
+    let (mut well, mut ill, mut worst_well, mut failures) = (0, 0, 0.0f64, Vec::new());
+    for (g, (id, z, w32, w64)) in got.iter().zip(&want) {
+        if w32.iter().chain(w64).any(|v| !v.is_finite()) {
+            continue;
+        }
+        let g64: Vec<f64> = g.iter().map(|v| *v as f64).collect();
+        let official_err = max_abs(w32, w64);
+        if official_err <= 1e-6 {
+            well += 1;
+            let e = max_abs(&g64, w32);
+            worst_well = worst_well.max(e);
+            if e > 1e-5 {
+                failures.push(format!("case {id}, 1/r = {z}: |gpu − official f32| = {e:.2e}"));
+            }
+        } else {
+            ill += 1;
+            if !g64.iter().all(|v| v.is_finite()) {
+                failures.push(format!("case {id}, 1/r = {z}: non-finite {g:?} where the official value is finite"));
+            }
+            eprintln!("  ill-conditioned case {id}, 1/r = {z}: |gpu − f64| = {:.2e}, |official f32 − f64| = {official_err:.2e}", max_abs(&g64, w64));
+        }
+    }
+    eprintln!("bg_points: {well} well-conditioned points (worst |Δ| {worst_well:.2e}), {ill} ill-conditioned, {rejected} rays rejected as the official code raises");
+    assert_eq!(rejected, 2, "official f32 intersect_sphere raises for cases 194 and 195");
+    assert!(failures.is_empty(), "{} failures:\n{}", failures.len(), failures.join("\n"));
+    assert!(well > 1300, "{well} well-conditioned points checked");
+    assert_no_validation_errors(&ctx);
+}

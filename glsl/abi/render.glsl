@@ -66,4 +66,11 @@ struct CompositePush {
     uint pad0;
 };
 
+struct CountPush {
+    uint n;
+    uint pad0;
+    uint pad1;
+    uint pad2;
+};
+
 #endif

@@ -6,32 +6,87 @@
 const float TINY_NUMBER = 1e-6;
 const float HUGE_NUMBER = 1e10;
 
+// asin to ~1 ulp on [-1, 1]. Drivers may lower GLSL asin to a short polynomial (NIR's is
+// accurate to ~1e-5 only); this is the classic single-precision minimax form: |x| ≤ 0.5 directly,
+// otherwise asin(x) = π/2 − 2·asin(√((1−x)/2)).
+float asin_precise(float x) {
+    float a = abs(x);
+    bool big = a > 0.5;
+    float z = big ? 0.5 * (1.0 - a) : a * a;
+    float t = big ? sqrt(z) : a;
+    float p = ((((4.2163199048e-2 * z + 2.4181311049e-2) * z + 4.5470025998e-2) * z + 7.4953002686e-2) * z
+               + 1.6666752422e-1) * z * t + t;
+    if (big) p = 1.5707963267948966 - 2.0 * p;
+    return sign(x) * p;
+}
+
+// The official functions run in float32 torch ops: every product and sum rounded on its own
+// (no fused multiply-add), 3-vector sums left to right. `precise` keeps the compiler from
+// contracting or reordering, which matters where the arithmetic cancels (|o| → 1).
+float dot3(vec3 a, vec3 b) {
+    precise float x = a.x * b.x;
+    precise float y = a.y * b.y;
+    precise float z = a.z * b.z;
+    precise float r = (x + y) + z;
+    return r;
+}
+float norm3(vec3 a) { return sqrt(dot3(a, a)); }
+vec3 axpy(float t, vec3 d, vec3 o) {   // o + t·d, rounded as two ops
+    precise vec3 td = t * d;
+    precise vec3 r = o + td;
+    return r;
+}
+vec3 cross_exact(vec3 a, vec3 b) {
+    precise float x0 = a.y * b.z;
+    precise float x1 = a.z * b.y;
+    precise float y0 = a.z * b.x;
+    precise float y1 = a.x * b.z;
+    precise float z0 = a.x * b.y;
+    precise float z1 = a.y * b.x;
+    precise vec3 r = vec3(x0 - x1, y0 - y1, z0 - z1);
+    return r;
+}
+
 // Far ray parameter of the unit sphere; negative infinity where the chord midpoint is on or
 // outside the sphere (the official code raises there; the host rejects such rays up front).
 float intersect_sphere(vec3 o, vec3 d) {
-    float d1 = -dot(d, o) / dot(d, d);
-    vec3 p = o + d1 * d;
-    float p_norm_sq = dot(p, p);
+    precise float d1 = -dot3(d, o) / dot3(d, d);
+    vec3 p = axpy(d1, d, o);
+    float p_norm_sq = dot3(p, p);
     if (!(p_norm_sq < 1.0)) return -1.0 / 0.0;
-    return d1 + sqrt(1.0 - p_norm_sq) / length(d);
+    precise float ds2 = sqrt(1.0 - p_norm_sq) / norm3(d);
+    precise float r = d1 + ds2;
+    return r;
 }
 
-// (x', y', z', 1/r) of the background point at inverse radius `depth` on the ray.
+// (x', y', z', 1/r) of the background point at inverse radius `depth` on the ray
+// (official depth2pts_outside, op for op).
 vec4 depth2pts_outside(vec3 o, vec3 d, float depth) {
-    float d1 = -dot(d, o) / dot(d, d);
-    vec3 p_mid = o + d1 * d;
-    float p_mid_norm = length(p_mid);
-    float ray_d_cos = 1.0 / length(d);
-    float d2 = sqrt(1.0 - p_mid_norm * p_mid_norm) * ray_d_cos;
-    vec3 p_sphere = o + (d1 + d2) * d;
-    vec3 axis = cross(o, p_sphere);
-    axis = axis / length(axis);
-    float phi = asin(p_mid_norm);
-    float theta = asin(p_mid_norm * depth);
-    float a = phi - theta;
+    precise float d1 = -dot3(d, o) / dot3(d, d);
+    vec3 p_mid = axpy(d1, d, o);
+    float p_mid_norm = norm3(p_mid);
+    precise float ray_d_cos = 1.0 / norm3(d);
+    precise float m2 = p_mid_norm * p_mid_norm;
+    precise float d2 = sqrt(1.0 - m2) * ray_d_cos;
+    precise float t = d1 + d2;
+    vec3 p_sphere = axpy(t, d, o);
+    vec3 axis = cross_exact(o, p_sphere);
+    precise vec3 k = axis / norm3(axis);
+    float phi = asin_precise(p_mid_norm);
+    precise float md = p_mid_norm * depth;
+    float theta = asin_precise(md);
+    precise float a = phi - theta;
     float c = cos(a);
-    vec3 p = p_sphere * c + cross(axis, p_sphere) * sin(a) + axis * dot(axis, p_sphere) * (1.0 - c);
-    return vec4(p / length(p), depth);
+    float sn = sin(a);
+    vec3 kxp = cross_exact(k, p_sphere);
+    float kdp = dot3(k, p_sphere);
+    precise float omc = 1.0 - c;
+    precise vec3 term0 = p_sphere * c;
+    precise vec3 term1 = kxp * sn;
+    precise vec3 term2 = (k * kdp) * omc;
+    precise vec3 p = (term0 + term1) + term2;
+    precise vec3 pn = p / norm3(p);
+    return vec4(pn, depth);
 }
 
 #endif

@@ -74,3 +74,12 @@ pub struct CompositePush {
     pub write_weights: u32,
     pub pad0: u32,
 }
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct CountPush {
+    pub n: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+}

@@ -276,3 +276,16 @@ impl Renderer {
         Ok(())
     }
 }
+
+/// Evaluates the inverted-sphere mapping on the GPU for `(origin, direction, 1/r)` triples
+/// (the `bg_points` kernel; the background MLP computes the same points inline).
+pub fn bg_points(ctx: &Context, items: &[([f32; 3], [f32; 3], f32)]) -> Result<Vec<[f32; 4]>, RenderError> {
+    let pipe = Pipeline::new(ctx, k::BG_POINTS, &[])?;
+    let input: Vec<RayIn> = items.iter().map(|(o, d, z)| RayIn { origin_near: [o[0], o[1], o[2], 0.0], dir: [d[0], d[1], d[2], *z] }).collect();
+    let rays = Buffer::from_slice(ctx, "bg_points.rays", &input)?;
+    let pts = Buffer::new(ctx, "bg_points.pts", (items.len() * 16) as u64, Memory::Device)?;
+    let mut rec = Recorder::new(ctx)?;
+    rec.dispatch(&pipe, &[("rays", &rays), ("pts", &pts)], &crate::abi::render::CountPush { n: items.len() as u32, ..Default::default() }, [(items.len() as u32).div_ceil(64), 1, 1])?;
+    rec.finish()?;
+    Ok(pts.download(items.len())?)
+}
