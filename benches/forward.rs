@@ -1,1 +1,31 @@
-fn main(){}
+//! Forward-render throughput of the tiny and paper configurations (seeded random weights) on the
+//! selected Vulkan device: `cargo bench --bench forward` (set NERFPP_BENCH_RAYS to change the batch).
+
+use nerfpp::gpu::{Context, ContextDesc};
+use nerfpp::model::{Model, ModelConfig};
+use nerfpp::nerf::{RenderOptions, Renderer};
+
+fn main() {
+    let ctx = match Context::new(&ContextDesc::from_env()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("forward bench skipped: no Vulkan device ({e})");
+            return;
+        }
+    };
+    println!("device: {} ({})", ctx.info().name, ctx.info().driver);
+    let rays_env = std::env::var("NERFPP_BENCH_RAYS").ok().and_then(|v| v.parse().ok());
+    for (name, cfg, default_rays) in [("tiny", ModelConfig::tiny(), 4096usize), ("paper", ModelConfig::paper(), 256)] {
+        let n = rays_env.unwrap_or(default_rays);
+        let model = Model::random(cfg, 0);
+        let opts = RenderOptions::default();
+        let mut r = Renderer::new(&ctx, &model, &opts).expect("renderer");
+        let side = (n as f64).sqrt().ceil() as usize;
+        let rays = nerfpp::bench::timing_camera(side, side).rays(1e-4).slice(0, n);
+        let t = nerfpp::bench::forward(&mut r, &model, &rays, &opts, 3).expect("render");
+        println!(
+            "forward/{name}: {} rays in {:.3} s: {:.0} rays/s, {:.1} MLP GFLOP/s, 1280x720 ≈ {:.0} s",
+            t.rays, t.seconds, t.rays_per_s, t.mlp_gflops, 1280.0 * 720.0 / t.rays_per_s
+        );
+    }
+}
