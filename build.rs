@@ -25,16 +25,28 @@ fn read_permutations(glsl: &Path) -> Result<Vec<Permutation>, String> {
         if line.is_empty() {
             continue;
         }
-        let (name, rest) = line.split_once(':').ok_or_else(|| format!("{}:{}: expected `name: source.comp [DEFINE[=value] ...]`", list.display(), lineno + 1))?;
+        let (name, rest) = line.split_once(':').ok_or_else(|| {
+            format!(
+                "{}:{}: expected `name: source.comp [DEFINE[=value] ...]`",
+                list.display(),
+                lineno + 1
+            )
+        })?;
         let mut words = rest.split_whitespace();
-        let source = words.next().ok_or_else(|| format!("{}:{}: missing source file", list.display(), lineno + 1))?;
+        let source = words
+            .next()
+            .ok_or_else(|| format!("{}:{}: missing source file", list.display(), lineno + 1))?;
         let defines = words
             .map(|w| match w.split_once('=') {
                 Some((k, v)) => (k.to_string(), Some(v.to_string())),
                 None => (w.to_string(), None),
             })
             .collect();
-        perms.push(Permutation { name: name.trim().to_string(), source: glsl.join(source), defines });
+        perms.push(Permutation {
+            name: name.trim().to_string(),
+            source: glsl.join(source),
+            defines,
+        });
     }
     Ok(perms)
 }
@@ -67,12 +79,16 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
     for i in &module.debug_names {
         match i.class.opcode {
             Op::Name => {
-                if let (Operand::IdRef(id), Operand::LiteralString(s)) = (&i.operands[0], &i.operands[1]) {
+                if let (Operand::IdRef(id), Operand::LiteralString(s)) =
+                    (&i.operands[0], &i.operands[1])
+                {
                     names.insert(*id, s.clone());
                 }
             }
             Op::MemberName => {
-                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::LiteralString(s)) = (&i.operands[0], &i.operands[1], &i.operands[2]) {
+                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::LiteralString(s)) =
+                    (&i.operands[0], &i.operands[1], &i.operands[2])
+                {
                     member_names.insert((*id, *m), s.clone());
                 }
             }
@@ -88,29 +104,56 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
         };
         match i.class.opcode {
             Op::Decorate => {
-                if let (Operand::IdRef(id), Operand::Decoration(d)) = (&i.operands[0], &i.operands[1]) {
+                if let (Operand::IdRef(id), Operand::Decoration(d)) =
+                    (&i.operands[0], &i.operands[1])
+                {
                     decos.entry(*id).or_default().push((*d, lit(2)));
                 }
             }
             Op::MemberDecorate => {
-                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::Decoration(d)) = (&i.operands[0], &i.operands[1], &i.operands[2]) {
-                    member_decos.entry((*id, *m)).or_default().push((*d, lit(3)));
+                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::Decoration(d)) =
+                    (&i.operands[0], &i.operands[1], &i.operands[2])
+                {
+                    member_decos
+                        .entry((*id, *m))
+                        .or_default()
+                        .push((*d, lit(3)));
                 }
             }
             _ => {}
         }
     }
-    let types: HashMap<u32, &Instruction> = module.types_global_values.iter().filter_map(|i| i.result_id.map(|id| (id, i))).collect();
-    let deco = |id: u32, d: Decoration| decos.get(&id).and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)));
-    let mdeco = |id: u32, m: u32, d: Decoration| member_decos.get(&(id, m)).and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)));
+    let types: HashMap<u32, &Instruction> = module
+        .types_global_values
+        .iter()
+        .filter_map(|i| i.result_id.map(|id| (id, i)))
+        .collect();
+    let deco = |id: u32, d: Decoration| {
+        decos
+            .get(&id)
+            .and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)))
+    };
+    let mdeco = |id: u32, m: u32, d: Decoration| {
+        member_decos
+            .get(&(id, m))
+            .and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)))
+    };
     let constant = |id: u32| -> Option<u32> {
-        types.get(&id).and_then(|i| match (i.class.opcode, i.operands.first()) {
-            (Op::Constant | Op::SpecConstant, Some(Operand::LiteralBit32(v))) => Some(*v),
-            _ => None,
-        })
+        types
+            .get(&id)
+            .and_then(|i| match (i.class.opcode, i.operands.first()) {
+                (Op::Constant | Op::SpecConstant, Some(Operand::LiteralBit32(v))) => Some(*v),
+                _ => None,
+            })
     };
     // Byte extent of a type under its explicit layout decorations.
-    fn size_of(id: u32, types: &HashMap<u32, &Instruction>, mdeco: &dyn Fn(u32, u32, Decoration) -> Option<u32>, deco: &dyn Fn(u32, Decoration) -> Option<u32>, constant: &dyn Fn(u32) -> Option<u32>) -> u32 {
+    fn size_of(
+        id: u32,
+        types: &HashMap<u32, &Instruction>,
+        mdeco: &dyn Fn(u32, u32, Decoration) -> Option<u32>,
+        deco: &dyn Fn(u32, Decoration) -> Option<u32>,
+        constant: &dyn Fn(u32) -> Option<u32>,
+    ) -> u32 {
         let Some(t) = types.get(&id) else { return 0 };
         let id_op = |k: usize| match t.operands.get(k) {
             Some(Operand::IdRef(v)) => *v,
@@ -130,7 +173,8 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
                 n * size_of(id_op(0), types, mdeco, deco, constant)
             }
             Op::TypeArray => {
-                let stride = deco(id, Decoration::ArrayStride).unwrap_or_else(|| size_of(id_op(0), types, mdeco, deco, constant));
+                let stride = deco(id, Decoration::ArrayStride)
+                    .unwrap_or_else(|| size_of(id_op(0), types, mdeco, deco, constant));
                 stride * constant(id_op(1)).unwrap_or(0)
             }
             Op::TypeRuntimeArray => 0,
@@ -140,7 +184,8 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
                         Operand::IdRef(v) => *v,
                         _ => 0,
                     };
-                    mdeco(id, m, Decoration::Offset).unwrap_or(0) + size_of(mt, types, mdeco, deco, constant)
+                    mdeco(id, m, Decoration::Offset).unwrap_or(0)
+                        + size_of(mt, types, mdeco, deco, constant)
                 })
                 .max()
                 .unwrap_or(0),
@@ -152,9 +197,16 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
     for i in &module.types_global_values {
         if i.class.opcode == Op::TypeStruct {
             let id = i.result_id.expect("struct has an id");
-            let Some(name) = names.get(&id).filter(|n| !n.is_empty()) else { continue };
+            let Some(name) = names.get(&id).filter(|n| !n.is_empty()) else {
+                continue;
+            };
             let members: Vec<(String, u32)> = (0..i.operands.len() as u32)
-                .filter_map(|m| Some((member_names.get(&(id, m))?.clone(), mdeco(id, m, Decoration::Offset)?)))
+                .filter_map(|m| {
+                    Some((
+                        member_names.get(&(id, m))?.clone(),
+                        mdeco(id, m, Decoration::Offset)?,
+                    ))
+                })
                 .collect();
             if members.len() == i.operands.len() {
                 r.structs.push((name.clone(), sz(id), members));
@@ -163,9 +215,13 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
         if i.class.opcode != Op::Variable {
             continue;
         }
-        let Some(Operand::StorageClass(sc)) = i.operands.first() else { continue };
+        let Some(Operand::StorageClass(sc)) = i.operands.first() else {
+            continue;
+        };
         let var = i.result_id.expect("variable has an id");
-        let ptr = types.get(&i.result_type.expect("variable has a type")).expect("pointer type");
+        let ptr = types
+            .get(&i.result_type.expect("variable has a type"))
+            .expect("pointer type");
         let pointee = match ptr.operands.get(1) {
             Some(Operand::IdRef(v)) => *v,
             _ => continue,
@@ -175,11 +231,24 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
             StorageClass::StorageBuffer | StorageClass::Uniform => {
                 let st = types.get(&pointee).expect("block type");
                 let n_members = st.operands.len() as u32;
-                let readonly = deco(var, Decoration::NonWritable).is_some() || (0..n_members).all(|m| mdeco(pointee, m, Decoration::NonWritable).is_some());
-                let kind = if *sc == StorageClass::Uniform && deco(pointee, Decoration::BufferBlock).is_none() { "Uniform" } else { "Storage" };
-                let name = names.get(&var).filter(|n| !n.is_empty()).or_else(|| names.get(&pointee)).cloned().unwrap_or_default();
+                let readonly = deco(var, Decoration::NonWritable).is_some()
+                    || (0..n_members).all(|m| mdeco(pointee, m, Decoration::NonWritable).is_some());
+                let kind = if *sc == StorageClass::Uniform
+                    && deco(pointee, Decoration::BufferBlock).is_none()
+                {
+                    "Uniform"
+                } else {
+                    "Storage"
+                };
+                let name = names
+                    .get(&var)
+                    .filter(|n| !n.is_empty())
+                    .or_else(|| names.get(&pointee))
+                    .cloned()
+                    .unwrap_or_default();
                 let set = deco(var, Decoration::DescriptorSet).unwrap_or(0);
-                let binding = deco(var, Decoration::Binding).ok_or_else(|| format!("buffer `{name}` has no binding"))?;
+                let binding = deco(var, Decoration::Binding)
+                    .ok_or_else(|| format!("buffer `{name}` has no binding"))?;
                 r.bindings.push((set, binding, name, kind, readonly));
             }
             _ => {}
@@ -188,11 +257,37 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
     r.bindings.sort_by_key(|b| (b.0, b.1));
     for i in &module.execution_modes {
         if let Some(Operand::ExecutionMode(m)) = i.operands.get(1) {
-            let lits: Vec<u32> = i.operands[2..].iter().filter_map(|o| if let Operand::LiteralBit32(v) = o { Some(*v) } else { None }).collect();
-            let ids: Vec<u32> = i.operands[2..].iter().filter_map(|o| if let Operand::IdRef(v) = o { Some(*v) } else { None }).collect();
+            let lits: Vec<u32> = i.operands[2..]
+                .iter()
+                .filter_map(|o| {
+                    if let Operand::LiteralBit32(v) = o {
+                        Some(*v)
+                    } else {
+                        None
+                    }
+                })
+                .collect();
+            let ids: Vec<u32> = i.operands[2..]
+                .iter()
+                .filter_map(|o| {
+                    if let Operand::IdRef(v) = o {
+                        Some(*v)
+                    } else {
+                        None
+                    }
+                })
+                .collect();
             match m {
-                rspirv::spirv::ExecutionMode::LocalSize if lits.len() == 3 => r.local_size = [lits[0], lits[1], lits[2]],
-                rspirv::spirv::ExecutionMode::LocalSizeId if ids.len() == 3 => r.local_size = [constant(ids[0]).unwrap_or(0), constant(ids[1]).unwrap_or(0), constant(ids[2]).unwrap_or(0)],
+                rspirv::spirv::ExecutionMode::LocalSize if lits.len() == 3 => {
+                    r.local_size = [lits[0], lits[1], lits[2]]
+                }
+                rspirv::spirv::ExecutionMode::LocalSizeId if ids.len() == 3 => {
+                    r.local_size = [
+                        constant(ids[0]).unwrap_or(0),
+                        constant(ids[1]).unwrap_or(0),
+                        constant(ids[2]).unwrap_or(0),
+                    ]
+                }
                 _ => {}
             }
         }
@@ -201,7 +296,8 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
 }
 
 fn main() {
-    let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let root =
+        PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let glsl = root.join("glsl");
     let out = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     println!("cargo:rerun-if-changed=glsl");
@@ -215,7 +311,10 @@ fn main() {
         Err(e) => panic!("{e}"),
     };
     let mut errors: Vec<String> = Vec::new();
-    for f in files.iter().filter(|f| f.extension().map(|e| e == "comp").unwrap_or(false)) {
+    for f in files
+        .iter()
+        .filter(|f| f.extension().map(|e| e == "comp").unwrap_or(false))
+    {
         if !perms.iter().any(|p| &p.source == f) {
             errors.push(format!("{}: not listed in glsl/permutations", f.display()));
         }
@@ -234,7 +333,10 @@ fn main() {
             }
         };
         let mut opts = shaderc::CompileOptions::new().expect("shaderc options");
-        opts.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_3 as u32);
+        opts.set_target_env(
+            shaderc::TargetEnv::Vulkan,
+            shaderc::EnvVersion::Vulkan1_3 as u32,
+        );
         opts.set_target_spirv(shaderc::SpirvVersion::V1_6);
         opts.set_source_language(shaderc::SourceLanguage::GLSL);
         opts.set_optimization_level(shaderc::OptimizationLevel::Performance);
@@ -246,23 +348,41 @@ fn main() {
         let glsl_root = glsl.clone();
         opts.set_include_callback(move |requested, ty, requester, _depth| {
             let base = match ty {
-                shaderc::IncludeType::Relative => Path::new(requester).parent().map(Path::to_path_buf).unwrap_or_else(|| glsl_root.clone()),
+                shaderc::IncludeType::Relative => Path::new(requester)
+                    .parent()
+                    .map(Path::to_path_buf)
+                    .unwrap_or_else(|| glsl_root.clone()),
                 shaderc::IncludeType::Standard => glsl_root.clone(),
             };
             let candidates = [base.join(requested), glsl_root.join(requested)];
             for c in candidates {
                 if let Ok(content) = std::fs::read_to_string(&c) {
-                    return Ok(shaderc::ResolvedInclude { resolved_name: c.display().to_string(), content });
+                    return Ok(shaderc::ResolvedInclude {
+                        resolved_name: c.display().to_string(),
+                        content,
+                    });
                 }
             }
-            Err(format!("include `{requested}` not found (searched relative to {requester} and glsl/)"))
+            Err(format!(
+                "include `{requested}` not found (searched relative to {requester} and glsl/)"
+            ))
         });
         let file_name = p.source.display().to_string();
-        match compiler.compile_into_spirv(&src, shaderc::ShaderKind::Compute, &file_name, "main", Some(&opts)) {
+        match compiler.compile_into_spirv(
+            &src,
+            shaderc::ShaderKind::Compute,
+            &file_name,
+            "main",
+            Some(&opts),
+        ) {
             Err(e) => errors.push(format!("kernel `{}` ({}):\n{e}", p.name, file_name)),
             Ok(artifact) => {
                 if artifact.get_num_warnings() > 0 {
-                    errors.push(format!("kernel `{}`: warnings:\n{}", p.name, artifact.get_warning_messages()));
+                    errors.push(format!(
+                        "kernel `{}`: warnings:\n{}",
+                        p.name,
+                        artifact.get_warning_messages()
+                    ));
                 }
                 let words = artifact.as_binary();
                 let spv = out.join(format!("{}.spv", p.name));
@@ -274,7 +394,14 @@ fn main() {
                         continue;
                     }
                 };
-                let defines: Vec<String> = p.defines.iter().map(|(k, v)| match v { Some(v) => format!("{k}={v}"), None => k.clone() }).collect();
+                let defines: Vec<String> = p
+                    .defines
+                    .iter()
+                    .map(|(k, v)| match v {
+                        Some(v) => format!("{k}={v}"),
+                        None => k.clone(),
+                    })
+                    .collect();
                 writeln!(table, "    Kernel {{ name: {:?}, source: {:?}, defines: &{:?}, spirv: include_bytes!({:?}), push_constant_size: {}, local_size: {:?},", p.name, p.source.strip_prefix(&root).unwrap_or(&p.source).display().to_string(), defines, spv.display().to_string(), refl.push_size, refl.local_size).ok();
                 writeln!(table, "        bindings: &[").ok();
                 for (set, binding, name, kind, ro) in &refl.bindings {
@@ -285,14 +412,23 @@ fn main() {
                     writeln!(table, "            StructLayout {{ name: {name:?}, extent: {size}, members: &{members:?} }},").ok();
                 }
                 writeln!(table, "        ],\n    }},").ok();
-                writeln!(consts, "    pub const {}: &Kernel = &super::KERNELS[{index}];", p.name.to_uppercase()).ok();
+                writeln!(
+                    consts,
+                    "    pub const {}: &Kernel = &super::KERNELS[{index}];",
+                    p.name.to_uppercase()
+                )
+                .ok();
                 index += 1;
             }
         }
     }
     writeln!(table, "];\n\n/// One constant per kernel permutation, named after it.\npub mod k {{\n    use super::Kernel;\n{consts}}}").ok();
     if !errors.is_empty() {
-        eprintln!("{} shader error(s):\n\n{}", errors.len(), errors.join("\n\n"));
+        eprintln!(
+            "{} shader error(s):\n\n{}",
+            errors.len(),
+            errors.join("\n\n")
+        );
         panic!("{} shader error(s); see above", errors.len());
     }
     std::fs::write(out.join("kernels.rs"), table).expect("write kernel table");

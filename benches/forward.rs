@@ -14,14 +14,21 @@ fn main() {
         }
     };
     println!("device: {} ({})", ctx.info().name, ctx.info().driver);
-    let rays_env = std::env::var("NERFPP_BENCH_RAYS").ok().and_then(|v| v.parse().ok());
-    for (name, cfg, default_rays) in [("tiny", ModelConfig::tiny(), 4096usize), ("paper", ModelConfig::paper(), 256)] {
+    let rays_env = std::env::var("NERFPP_BENCH_RAYS")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    for (name, cfg, default_rays) in [
+        ("tiny", ModelConfig::tiny(), 4096usize),
+        ("paper", ModelConfig::paper(), 256),
+    ] {
         let n = rays_env.unwrap_or(default_rays);
         let model = Model::random(cfg, 0);
         let opts = RenderOptions::default();
         let mut r = Renderer::new(&ctx, &model, &opts).expect("renderer");
         let side = (n as f64).sqrt().ceil() as usize;
-        let rays = nerfpp::bench::timing_camera(side, side).rays(1e-4).slice(0, n);
+        let rays = nerfpp::bench::timing_camera(side, side)
+            .rays(1e-4)
+            .slice(0, n);
         let t = nerfpp::bench::forward(&mut r, &model, &rays, &opts, 3).expect("render");
         println!(
             "forward/{name}: {} rays in {:.3} s: {:.0} rays/s, {:.1} MLP GFLOP/s, 1280x720 ≈ {:.0} s",

@@ -13,10 +13,25 @@ pub fn timing_camera(width: usize, height: usize) -> Camera {
     Camera {
         width,
         height,
-        intrinsics: [[f, 0.0, width as f64 / 2.0, 0.0], [0.0, f, height as f64 / 2.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+        intrinsics: [
+            [f, 0.0, width as f64 / 2.0, 0.0],
+            [0.0, f, height as f64 / 2.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
         c2w: [
-            [0.9701424837112427, 0.02919785864651203, -0.24077171087265015, 0.2],
-            [0.24253562092781067, -0.11679143458604813, 0.9630868434906006, -0.3],
+            [
+                0.9701424837112427,
+                0.02919785864651203,
+                -0.24077171087265015,
+                0.2,
+            ],
+            [
+                0.24253562092781067,
+                -0.11679143458604813,
+                0.9630868434906006,
+                -0.3,
+            ],
             [0.0, -0.9927271604537964, -0.12038585543632507, 0.1],
             [0.0, 0.0, 0.0, 1.0],
         ],
@@ -38,11 +53,19 @@ pub struct Throughput {
 /// Multiply-accumulates of the MLPs for one ray through every level, both volumes.
 pub fn macs_per_ray(model: &Model) -> usize {
     let c = &model.config;
-    (0..c.cascade_samples.len()).map(|m| c.samples_at(m) * (c.macs_per_eval(Volume::Fg) + c.macs_per_eval(Volume::Bg))).sum()
+    (0..c.cascade_samples.len())
+        .map(|m| c.samples_at(m) * (c.macs_per_eval(Volume::Fg) + c.macs_per_eval(Volume::Bg)))
+        .sum()
 }
 
 /// Renders `rays` once to warm up, then `repeats` times; reports the median.
-pub fn forward(renderer: &mut Renderer, model: &Model, rays: &Rays, opts: &RenderOptions, repeats: usize) -> Result<Throughput, RenderError> {
+pub fn forward(
+    renderer: &mut Renderer,
+    model: &Model,
+    rays: &Rays,
+    opts: &RenderOptions,
+    repeats: usize,
+) -> Result<Throughput, RenderError> {
     renderer.render(rays, opts)?;
     let mut times = Vec::new();
     for _ in 0..repeats.max(1) {
@@ -53,7 +76,10 @@ pub fn forward(renderer: &mut Renderer, model: &Model, rays: &Rays, opts: &Rende
     times.sort_by(f64::total_cmp);
     let seconds = times[times.len() / 2];
     let c = &model.config;
-    let evals = 2 * (0..c.cascade_samples.len()).map(|m| c.samples_at(m)).sum::<usize>();
+    let evals = 2
+        * (0..c.cascade_samples.len())
+            .map(|m| c.samples_at(m))
+            .sum::<usize>();
     Ok(Throughput {
         rays: rays.len(),
         seconds,

@@ -3,17 +3,31 @@
 use std::path::Path;
 
 /// Encodes `rgb` (row-major, `width·height` pixels, linear values in [0, 1]) as PNG at `path`.
-pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[[f64; 3]]) -> std::io::Result<()> {
+pub fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    rgb: &[[f64; 3]],
+) -> std::io::Result<()> {
     assert_eq!(rgb.len(), width * height, "pixel count");
     let mut bytes = Vec::with_capacity(width * height * 3);
     for p in rgb {
         for c in p {
-            let v = if c.is_finite() { c.clamp(0.0, 1.0) } else { 0.0 };
+            let v = if c.is_finite() {
+                c.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             bytes.push((v * 255.0 + 0.5) as u8);
         }
     }
-    let img = image::RgbImage::from_raw(width as u32, height as u32, bytes).expect("buffer matches dimensions");
+    let img = image::RgbImage::from_raw(width as u32, height as u32, bytes)
+        .expect("buffer matches dimensions");
     let mut encoded = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut encoded), image::ImageFormat::Png).map_err(std::io::Error::other)?;
+    img.write_to(
+        &mut std::io::Cursor::new(&mut encoded),
+        image::ImageFormat::Png,
+    )
+    .map_err(std::io::Error::other)?;
     crate::io::write_atomic(path, &encoded)
 }

@@ -5,7 +5,9 @@
 //! CPU twin in [`reference`]; [`nerf`] holds the GPU pipeline, [`gpu`] the Vulkan layer.
 
 pub mod abi;
+pub mod bench;
 pub mod gpu;
+pub mod image_io;
 pub mod io;
 pub mod kernels;
 pub mod model;
@@ -14,5 +16,3 @@ pub mod output;
 pub mod rays_json;
 pub mod reference;
 pub mod scene;
-pub mod bench;
-pub mod image_io;

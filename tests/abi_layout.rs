@@ -11,12 +11,25 @@ fn check(name: &str, size: usize, members: &[(&str, usize)]) {
     for k in KERNELS {
         for s in k.structs.iter().filter(|s| s.name == name) {
             seen += 1;
-            assert_eq!(s.members.len(), members.len(), "{name} in {}: member count", k.name);
+            assert_eq!(
+                s.members.len(),
+                members.len(),
+                "{name} in {}: member count",
+                k.name
+            );
             for ((gname, goff), (rname, roff)) in s.members.iter().zip(members) {
                 assert_eq!(gname, rname, "{name} in {}: member order", k.name);
-                assert_eq!(*goff as usize, *roff, "{name}.{gname} in {}: GLSL offset {goff}, Rust {roff}", k.name);
+                assert_eq!(
+                    *goff as usize, *roff,
+                    "{name}.{gname} in {}: GLSL offset {goff}, Rust {roff}",
+                    k.name
+                );
             }
-            assert_eq!(s.extent as usize, size, "{name} in {}: GLSL extent {} vs Rust size {size}", k.name, s.extent);
+            assert_eq!(
+                s.extent as usize, size,
+                "{name} in {}: GLSL extent {} vs Rust size {size}",
+                k.name, s.extent
+            );
         }
     }
     assert!(seen > 0, "struct {name} appears in no kernel");
@@ -32,7 +45,20 @@ macro_rules! layout {
 fn abi_structs_match_spirv() {
     layout!(RayIn, [origin_near, dir]);
     layout!(LayerDesc, [w_off, b_off, n_in, n_out]);
-    layout!(NetDesc, [layers, n_base, width, pos_freqs, dir_freqs, skip_mask, pos_dim, pos_embed_dim, dir_embed_dim]);
+    layout!(
+        NetDesc,
+        [
+            layers,
+            n_base,
+            width,
+            pos_freqs,
+            dir_freqs,
+            skip_mask,
+            pos_dim,
+            pos_embed_dim,
+            dir_embed_dim
+        ]
+    );
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
     layout!(SamplePush, [n_rays, level, n_prev, n_new]);
     layout!(MlpPush, [n_samples, samples_per_ray, net, pad0]);
@@ -43,23 +69,45 @@ fn abi_structs_match_spirv() {
 #[test]
 fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
     let expect: &[(&str, &[&str], u32)] = &[
-        ("sample_fg", &["rays", "z_prev", "w_prev", "z_out", "far"], 16),
+        (
+            "sample_fg",
+            &["rays", "z_prev", "w_prev", "z_out", "far"],
+            16,
+        ),
         ("sample_bg", &["z_prev", "w_prev", "z_out"], 16),
         ("mlp_fwd_fg", &["rays", "z", "params", "nets", "raw"], 16),
         ("mlp_fwd_bg", &["rays", "z", "params", "nets", "raw"], 16),
-        ("composite_fwd", &["rays", "far", "fg_z", "bg_z", "fg_raw", "bg_raw", "result", "fg_w", "bg_w"], 16),
+        (
+            "composite_fwd",
+            &[
+                "rays", "far", "fg_z", "bg_z", "fg_raw", "bg_raw", "result", "fg_w", "bg_w",
+            ],
+            16,
+        ),
     ];
     for (name, bindings, push) in expect {
         let k = nerfpp::kernels::kernel(name).unwrap_or_else(|| panic!("kernel {name} missing"));
         let got: Vec<&str> = k.bindings.iter().map(|b| b.name).collect();
         assert_eq!(&got, bindings, "{name}: bindings (in binding order)");
-        assert!(k.bindings.iter().all(|b| b.kind == DescriptorKind::Storage && b.set == 0), "{name}: storage buffers in set 0");
+        assert!(
+            k.bindings
+                .iter()
+                .all(|b| b.kind == DescriptorKind::Storage && b.set == 0),
+            "{name}: storage buffers in set 0"
+        );
         assert_eq!(k.push_constant_size, *push, "{name}: push constants");
         assert_eq!(k.local_size, [64, 1, 1], "{name}: local size");
-        assert!(k.spirv.len() > 100 && k.spirv[..4] == [0x03, 0x02, 0x23, 0x07], "{name}: SPIR-V magic");
+        assert!(
+            k.spirv.len() > 100 && k.spirv[..4] == [0x03, 0x02, 0x23, 0x07],
+            "{name}: SPIR-V magic"
+        );
     }
     // Inputs are readonly, outputs writable: what the descriptor layout and barriers rely on.
-    let ro = |k: &str, b: &str| nerfpp::kernels::kernel(k).and_then(|k| k.bindings.iter().find(|x| x.name == b)).map(|x| x.readonly);
+    let ro = |k: &str, b: &str| {
+        nerfpp::kernels::kernel(k)
+            .and_then(|k| k.bindings.iter().find(|x| x.name == b))
+            .map(|x| x.readonly)
+    };
     assert_eq!(ro("mlp_fwd_fg", "params"), Some(true));
     assert_eq!(ro("mlp_fwd_fg", "raw"), Some(false));
     assert_eq!(ro("composite_fwd", "result"), Some(false));

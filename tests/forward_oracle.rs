@@ -12,9 +12,26 @@ fn check(cfg: &str, opts: RenderOptions) {
     let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model loads");
     let rays = oracle_rays(&oracle);
     let mut r = Renderer::new(&ctx, &model, &opts).expect("renderer");
-    let out = r.render(&rays, &RenderOptions { debug: true, ..opts.clone() }).expect("renders");
+    let out = r
+        .render(
+            &rays,
+            &RenderOptions {
+                debug: true,
+                ..opts.clone()
+            },
+        )
+        .expect("renders");
     for (m, level) in out.levels.iter().enumerate() {
-        assert_level_matches(&format!("gpu {cfg} L{m} (tile {} rays, mlp {}x{})", opts.tile_rays, opts.mlp_spt, opts.mlp_acc), level, &oracle["levels"][m], 1e-4, 1e-4);
+        assert_level_matches(
+            &format!(
+                "gpu {cfg} L{m} (tile {} rays, mlp {}x{})",
+                opts.tile_rays, opts.mlp_spt, opts.mlp_acc
+            ),
+            level,
+            &oracle["levels"][m],
+            1e-4,
+            1e-4,
+        );
     }
     let twin = nerfpp::reference::render::render(&model, &rays).expect("twin renders");
     for (m, (g, t)) in out.levels.iter().zip(&twin.levels).enumerate() {
@@ -39,18 +56,60 @@ fn gpu_matches_official_paper() {
 #[test]
 fn tiling_does_not_change_results() {
     // Ray tiles of 7 (a partial last tile), other MLP tile shapes: the same numbers.
-    check("tiny", RenderOptions { tile_rays: 7, mlp_spt: 1, mlp_acc: 1, ..Default::default() });
-    check("tiny", RenderOptions { tile_rays: 64, mlp_spt: 3, mlp_acc: 2, ..Default::default() });
-    check("tiny", RenderOptions { tile_rays: 33, mlp_spt: 5, mlp_acc: 8, ..Default::default() });
+    check(
+        "tiny",
+        RenderOptions {
+            tile_rays: 7,
+            mlp_spt: 1,
+            mlp_acc: 1,
+            ..Default::default()
+        },
+    );
+    check(
+        "tiny",
+        RenderOptions {
+            tile_rays: 64,
+            mlp_spt: 3,
+            mlp_acc: 2,
+            ..Default::default()
+        },
+    );
+    check(
+        "tiny",
+        RenderOptions {
+            tile_rays: 33,
+            mlp_spt: 5,
+            mlp_acc: 8,
+            ..Default::default()
+        },
+    );
 }
 
 #[test]
 fn bad_mlp_option_is_a_clear_error() {
     let Some(ctx) = gpu() else { return };
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
-    let err = Renderer::new(&ctx, &model, &RenderOptions { mlp_spt: 9, ..Default::default() }).err().expect("rejected");
+    let err = Renderer::new(
+        &ctx,
+        &model,
+        &RenderOptions {
+            mlp_spt: 9,
+            ..Default::default()
+        },
+    )
+    .err()
+    .expect("rejected");
     assert!(err.to_string().contains("1..=8"), "{err}");
-    let err = Renderer::new(&ctx, &model, &RenderOptions { mlp_acc: 9, ..Default::default() }).err().expect("rejected");
+    let err = Renderer::new(
+        &ctx,
+        &model,
+        &RenderOptions {
+            mlp_acc: 9,
+            ..Default::default()
+        },
+    )
+    .err()
+    .expect("rejected");
     assert!(err.to_string().contains("1..=8"), "{err}");
     assert_no_validation_errors(&ctx);
 }
@@ -82,13 +141,25 @@ fn gpu_sphere_mapping_matches_official_where_finite() {
                 min_depth: vec![1e-4],
             };
             let e = nerfpp::nerf::check_rays(&rays).expect_err("rejected");
-            assert!(e.to_string().contains("ray 0") && e.to_string().contains("unit sphere"), "{e}");
+            assert!(
+                e.to_string().contains("ray 0") && e.to_string().contains("unit sphere"),
+                "{e}"
+            );
             rejected += 1;
             continue;
         }
         for (k, &z) in depths.iter().enumerate() {
-            items.push(([o[0] as f32, o[1] as f32, o[2] as f32], [d[0] as f32, d[1] as f32, d[2] as f32], z as f32));
-            want.push((case["id"].as_u64().expect("id"), z, vec1(&f["pts"][k]), vec1(&case["f64"]["pts"][k])));
+            items.push((
+                [o[0] as f32, o[1] as f32, o[2] as f32],
+                [d[0] as f32, d[1] as f32, d[2] as f32],
+                z as f32,
+            ));
+            want.push((
+                case["id"].as_u64().expect("id"),
+                z,
+                vec1(&f["pts"][k]),
+                vec1(&case["f64"]["pts"][k]),
+            ));
         }
     }
     let got = nerfpp::nerf::renderer::bg_points(&ctx, &items).expect("bg_points");
@@ -104,19 +175,31 @@ fn gpu_sphere_mapping_matches_official_where_finite() {
             let e = max_abs(&g64, w32);
             worst_well = worst_well.max(e);
             if e > 1e-5 {
-                failures.push(format!("case {id}, 1/r = {z}: |gpu − official f32| = {e:.2e}"));
+                failures.push(format!(
+                    "case {id}, 1/r = {z}: |gpu − official f32| = {e:.2e}"
+                ));
             }
         } else {
             ill += 1;
             if !g64.iter().all(|v| v.is_finite()) {
-                failures.push(format!("case {id}, 1/r = {z}: non-finite {g:?} where the official value is finite"));
+                failures.push(format!(
+                    "case {id}, 1/r = {z}: non-finite {g:?} where the official value is finite"
+                ));
             }
             eprintln!("  ill-conditioned case {id}, 1/r = {z}: |gpu − f64| = {:.2e}, |official f32 − f64| = {official_err:.2e}", max_abs(&g64, w64));
         }
     }
     eprintln!("bg_points: {well} well-conditioned points (worst |Δ| {worst_well:.2e}), {ill} ill-conditioned, {rejected} rays rejected as the official code raises");
-    assert_eq!(rejected, 2, "official f32 intersect_sphere raises for cases 194 and 195");
-    assert!(failures.is_empty(), "{} failures:\n{}", failures.len(), failures.join("\n"));
+    assert_eq!(
+        rejected, 2,
+        "official f32 intersect_sphere raises for cases 194 and 195"
+    );
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
     assert!(well > 1300, "{well} well-conditioned points checked");
     assert_no_validation_errors(&ctx);
 }

@@ -9,11 +9,18 @@ use nerfpp::reference::{encode, sample, sphere};
 fn twin_matches_official_render_tiny_and_paper() {
     for cfg in ["tiny", "paper"] {
         let oracle = load_json(&format!("oracle_{cfg}.json"));
-        let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model loads");
+        let model =
+            Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model loads");
         let rays = oracle_rays(&oracle);
         let out = nerfpp::reference::render::render(&model, &rays).expect("renders");
         for (m, level) in out.levels.iter().enumerate() {
-            assert_level_matches(&format!("twin {cfg} L{m}"), level, &oracle["levels"][m], 1e-4, 1e-4);
+            assert_level_matches(
+                &format!("twin {cfg} L{m}"),
+                level,
+                &oracle["levels"][m],
+                1e-4,
+                1e-4,
+            );
         }
     }
 }
@@ -22,7 +29,10 @@ fn twin_matches_official_render_tiny_and_paper() {
 fn torch_linspace_matches_the_oracle_table() {
     for cfg in ["tiny", "paper"] {
         let oracle = load_json(&format!("oracle_{cfg}.json"));
-        for (n, table) in oracle["torch_linspace_0_1_float32"].as_object().expect("table") {
+        for (n, table) in oracle["torch_linspace_0_1_float32"]
+            .as_object()
+            .expect("table")
+        {
             let n: usize = n.parse().expect("size");
             let want = vec1(&table["values"]);
             let got = sample::torch_linspace_f32(0.0, 1.0, n);
@@ -37,11 +47,19 @@ fn torch_linspace_matches_the_oracle_table() {
 fn embedder_matches_the_oracle() {
     let oracle = load_json("oracle_tiny.json");
     let e = &oracle["embedder_check"];
-    for (inp, outp, l) in [("fg_position_input", "fg_position_output", 6), ("bg_position_input", "bg_position_output", 6), ("viewdir_input", "viewdir_output", 2)] {
+    for (inp, outp, l) in [
+        ("fg_position_input", "fg_position_output", 6),
+        ("bg_position_input", "bg_position_output", 6),
+        ("viewdir_input", "viewdir_output", 2),
+    ] {
         for (x, want) in vec2(&e[inp]).iter().zip(vec2(&e[outp])) {
             let x32: Vec<f64> = x.iter().map(|v| *v as f32 as f64).collect();
             let got = encode::embed(&x32, l);
-            assert!(max_abs(&got, &want) < 1e-6, "{inp}: {:.3e}", max_abs(&got, &want));
+            assert!(
+                max_abs(&got, &want) < 1e-6,
+                "{inp}: {:.3e}",
+                max_abs(&got, &want)
+            );
         }
     }
 }
@@ -57,9 +75,18 @@ fn sphere_mapping_matches_official_f64_where_finite() {
         let (o, d) = ([o[0], o[1], o[2]], [d[0], d[1], d[2]]);
         let f = &case["f64"];
         match (&f["intersect_sphere"], sphere::intersect_sphere(o, d)) {
-            (serde_json::Value::Null, got) => assert!(got.is_none(), "case {}: official raised", case["id"]),
-            (want, Some(got)) => assert!((got - num(want)).abs() <= 1e-9 * num(want).abs().max(1.0), "case {} far", case["id"]),
-            (_, None) => panic!("case {}: twin rejects a ray the official code accepts", case["id"]),
+            (serde_json::Value::Null, got) => {
+                assert!(got.is_none(), "case {}: official raised", case["id"])
+            }
+            (want, Some(got)) => assert!(
+                (got - num(want)).abs() <= 1e-9 * num(want).abs().max(1.0),
+                "case {} far",
+                case["id"]
+            ),
+            (_, None) => panic!(
+                "case {}: twin rejects a ray the official code accepts",
+                case["id"]
+            ),
         }
         for (k, &depth) in depths.iter().enumerate() {
             let want = vec1(&f["pts"][k]);
@@ -67,9 +94,19 @@ fn sphere_mapping_matches_official_f64_where_finite() {
                 continue;
             }
             let (p, dr) = sphere::depth2pts_outside(o, d, depth);
-            assert!(max_abs(&p, &want) <= 1e-5, "case {} depth {depth}: {:?} vs {:?}", case["id"], p, want);
+            assert!(
+                max_abs(&p, &want) <= 1e-5,
+                "case {} depth {depth}: {:?} vs {:?}",
+                case["id"],
+                p,
+                want
+            );
             let want_dr = num(&f["depth_real"][k]);
-            assert!((dr - want_dr).abs() <= 1e-5 * want_dr.abs().max(1.0), "case {} depth_real", case["id"]);
+            assert!(
+                (dr - want_dr).abs() <= 1e-5 * want_dr.abs().max(1.0),
+                "case {} depth_real",
+                case["id"]
+            );
             checked += 1;
         }
     }

@@ -14,7 +14,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "paper" => ModelConfig::paper(),
                 other => anyhow::bail!("unknown preset `{other}` (tiny, paper)"),
             };
-            (Model::random(cfg, 0), format!("preset {} with seeded random weights (seed 0)", args.preset))
+            (
+                Model::random(cfg, 0),
+                format!("preset {} with seeded random weights (seed 0)", args.preset),
+            )
         }
     };
     let ctx = args.device.context()?;
@@ -29,20 +32,42 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let info = ctx.info();
     println!("device      {} ({}, {})", info.name, info.kind, info.driver);
     println!("weights     {origin}");
-    println!("config      {}x{}, samples {:?}, {} MLP evaluations per ray", model.config.netdepth, model.config.netwidth, model.config.cascade_samples, t.mlp_evals_per_ray);
+    println!(
+        "config      {}x{}, samples {:?}, {} MLP evaluations per ray",
+        model.config.netdepth,
+        model.config.netwidth,
+        model.config.cascade_samples,
+        t.mlp_evals_per_ray
+    );
     let (spt, acc) = renderer.mlp_shape();
-    println!("MLP path    portable fp32, {spt} samples per invocation, {} outputs per tile", 4 * acc);
-    println!("timed       {} rays, median of {} after a warm-up: {:.3} s", t.rays, args.repeats, t.seconds);
-    println!("throughput  {:.0} rays/s, {:.1} GFLOP/s in the MLPs", t.rays_per_s, t.mlp_gflops);
-    println!("frame       {}x{}: {:.1} s (extrapolated from the timed rays)", args.width, args.height, frame_s);
-    println!("peak device memory {:.1} MiB", ctx.peak_bytes() as f64 / (1 << 20) as f64);
+    println!(
+        "MLP path    portable fp32, {spt} samples per invocation, {} outputs per tile",
+        4 * acc
+    );
+    println!(
+        "timed       {} rays, median of {} after a warm-up: {:.3} s",
+        t.rays, args.repeats, t.seconds
+    );
+    println!(
+        "throughput  {:.0} rays/s, {:.1} GFLOP/s in the MLPs",
+        t.rays_per_s, t.mlp_gflops
+    );
+    println!(
+        "frame       {}x{}: {:.1} s (extrapolated from the timed rays)",
+        args.width, args.height, frame_s
+    );
+    println!(
+        "peak device memory {:.1} MiB",
+        ctx.peak_bytes() as f64 / (1 << 20) as f64
+    );
     if let Some(path) = &args.json {
         let v = serde_json::json!({
             "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
             "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
             "peak_device_bytes": ctx.peak_bytes(),
         });
-        nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes()).with_context(|| format!("cannot write {}", path.display()))?;
+        nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
 }

@@ -5,29 +5,55 @@ use super::InfoArgs;
 pub fn run(args: InfoArgs) -> anyhow::Result<()> {
     let devices = nerfpp::gpu::list_devices()?;
     if devices.is_empty() {
-        anyhow::bail!("no Vulkan device found (install mesa-vulkan-drivers for lavapipe, or a GPU driver)");
+        anyhow::bail!(
+            "no Vulkan device found (install mesa-vulkan-drivers for lavapipe, or a GPU driver)"
+        );
     }
     let chosen = args.device.context().ok().map(|c| c.info().index);
     for d in &devices {
-        let mark = if Some(d.index) == chosen { " (selected)" } else { "" };
+        let mark = if Some(d.index) == chosen {
+            " (selected)"
+        } else {
+            ""
+        };
         println!("device {}{mark}: {}", d.index, d.name);
         println!("  type                 {}", d.kind);
         println!("  Vulkan               {}", d.api_version);
         println!("  driver               {}", d.driver);
-        println!("  subgroup size        {} (min {}, max {})", d.subgroup_size, d.min_subgroup_size, d.max_subgroup_size);
-        println!("  shared memory        {} bytes per workgroup", d.max_shared_memory);
-        println!("  workgroup size       ≤ {} invocations", d.max_workgroup_invocations);
+        println!(
+            "  subgroup size        {} (min {}, max {})",
+            d.subgroup_size, d.min_subgroup_size, d.max_subgroup_size
+        );
+        println!(
+            "  shared memory        {} bytes per workgroup",
+            d.max_shared_memory
+        );
+        println!(
+            "  workgroup size       ≤ {} invocations",
+            d.max_workgroup_invocations
+        );
         println!("  shaderFloat16        {}", d.shader_float16);
         println!("  shaderFloat64        {}", d.shader_float64);
         println!("  16-bit storage       {}", d.storage_16bit);
-        println!("  device-local memory  {:.1} GiB", d.device_local_bytes as f64 / (1u64 << 30) as f64);
+        println!(
+            "  device-local memory  {:.1} GiB",
+            d.device_local_bytes as f64 / (1u64 << 30) as f64
+        );
         println!("  push descriptors     {}", d.push_descriptor);
         if d.cooperative_matrix.is_empty() {
-            println!("  cooperative matrix   none (VK_KHR_cooperative_matrix absent): portable MLP path");
+            println!(
+                "  cooperative matrix   none (VK_KHR_cooperative_matrix absent): portable MLP path"
+            );
         } else {
-            println!("  cooperative matrix   {} shapes:", d.cooperative_matrix.len());
+            println!(
+                "  cooperative matrix   {} shapes:",
+                d.cooperative_matrix.len()
+            );
             for s in &d.cooperative_matrix {
-                println!("    {}x{}x{}  A {} B {} C {} -> {}  ({})", s.m, s.n, s.k, s.a, s.b, s.c, s.result, s.scope);
+                println!(
+                    "    {}x{}x{}  A {} B {} C {} -> {}  ({})",
+                    s.m, s.n, s.k, s.a, s.b, s.c, s.result, s.scope
+                );
             }
         }
     }

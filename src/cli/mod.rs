@@ -36,14 +36,18 @@ pub struct DeviceArgs {
     #[arg(long, env = "NERFPP_DEVICE", global = true)]
     pub device: Option<String>,
     /// Enable the Khronos validation layer (needs vulkan-validationlayers).
-    #[arg(long, env = "NERFPP_VALIDATION", global = true)]
+    #[arg(long, env = "NERFPP_VALIDATION", global = true, action = clap::ArgAction::SetTrue, value_parser = clap::builder::BoolishValueParser::new())]
     pub validation: bool,
 }
 
 impl DeviceArgs {
     pub fn context(&self) -> anyhow::Result<nerfpp::gpu::Context> {
         use anyhow::Context as _;
-        nerfpp::gpu::Context::new(&nerfpp::gpu::ContextDesc { device: self.device.clone(), validation: self.validation }).context("cannot open the Vulkan device")
+        nerfpp::gpu::Context::new(&nerfpp::gpu::ContextDesc {
+            device: self.device.clone(),
+            validation: self.validation,
+        })
+        .context("cannot open the Vulkan device")
     }
 }
 
@@ -63,7 +67,12 @@ pub struct RenderTuning {
 
 impl RenderTuning {
     pub fn options(&self, debug: bool) -> nerfpp::nerf::RenderOptions {
-        nerfpp::nerf::RenderOptions { tile_rays: self.tile_rays, debug, mlp_spt: self.mlp_spt, mlp_acc: self.mlp_acc }
+        nerfpp::nerf::RenderOptions {
+            tile_rays: self.tile_rays,
+            debug,
+            mlp_spt: self.mlp_spt,
+            mlp_acc: self.mlp_acc,
+        }
     }
 }
 

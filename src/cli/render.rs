@@ -16,7 +16,12 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     matrix_txt::check_intrinsics(&k, &args.intrinsics)?;
     let c2w = matrix_txt::load(&args.pose)?;
     matrix_txt::check_pose(&c2w, &args.pose)?;
-    let cam = Camera { width: args.width, height: args.height, intrinsics: k, c2w };
+    let cam = Camera {
+        width: args.width,
+        height: args.height,
+        intrinsics: k,
+        c2w,
+    };
     let rays = cam.rays(args.min_depth);
     nerfpp::nerf::check_rays(&rays).with_context(|| format!("camera {}", args.pose.display()))?;
     let ctx = args.device.context()?;
@@ -26,7 +31,15 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     let out = r.render(&rays, &opts)?;
     let secs = t.elapsed().as_secs_f64();
     let fine = out.levels.last().expect("at least one level");
-    nerfpp::image_io::write_png(&args.out, args.width, args.height, &fine.rgb).with_context(|| format!("cannot write {}", args.out.display()))?;
-    println!("{}x{} in {secs:.2} s ({:.0} rays/s) on {} -> {}", args.width, args.height, rays.len() as f64 / secs, ctx.info().name, args.out.display());
+    nerfpp::image_io::write_png(&args.out, args.width, args.height, &fine.rgb)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    println!(
+        "{}x{} in {secs:.2} s ({:.0} rays/s) on {} -> {}",
+        args.width,
+        args.height,
+        rays.len() as f64 / secs,
+        ctx.info().name,
+        args.out.display()
+    );
     Ok(())
 }

@@ -21,7 +21,13 @@ pub fn run(args: RenderRaysArgs) -> anyhow::Result<()> {
         out.strip_debug();
     }
     let text = serde_json::to_string(&out)?;
-    nerfpp::io::write_atomic(&args.out, text.as_bytes()).with_context(|| format!("cannot write {}", args.out.display()))?;
-    eprintln!("rendered {} rays through {} levels -> {}", rays.len(), out.levels.len(), args.out.display());
+    nerfpp::io::write_atomic(&args.out, text.as_bytes())
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    eprintln!(
+        "rendered {} rays through {} levels -> {}",
+        rays.len(),
+        out.levels.len(),
+        args.out.display()
+    );
     Ok(())
 }

@@ -37,7 +37,11 @@ impl Buffer {
         let dev = ctx.device();
         let info = vk::BufferCreateInfo::default()
             .size(size)
-            .usage(vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST)
+            .usage(
+                vk::BufferUsageFlags::STORAGE_BUFFER
+                    | vk::BufferUsageFlags::TRANSFER_SRC
+                    | vk::BufferUsageFlags::TRANSFER_DST,
+            )
             .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid device and create info.
         let raw = unsafe { dev.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
@@ -49,29 +53,58 @@ impl Buffer {
             Memory::Readback => MemoryLocation::GpuToCpu,
         };
         let alloc = {
-            let mut guard = ctx.inner.allocator.lock().expect("allocator mutex poisoned");
-            let allocator = guard.as_mut().expect("allocator lives as long as the context");
-            allocator.allocate(&AllocationCreateDesc { name, requirements, location, linear: true, allocation_scheme: AllocationScheme::GpuAllocatorManaged })
+            let mut guard = ctx
+                .inner
+                .allocator
+                .lock()
+                .expect("allocator mutex poisoned");
+            let allocator = guard
+                .as_mut()
+                .expect("allocator lives as long as the context");
+            allocator.allocate(&AllocationCreateDesc {
+                name,
+                requirements,
+                location,
+                linear: true,
+                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+            })
         };
         let allocation = match alloc {
             Ok(a) => a,
             Err(e) => {
                 // SAFETY: raw is unused.
                 unsafe { dev.destroy_buffer(raw, None) };
-                return Err(GpuError::Alloc { name: name.into(), size, reason: e.to_string() });
+                return Err(GpuError::Alloc {
+                    name: name.into(),
+                    size,
+                    reason: e.to_string(),
+                });
             }
         };
         // SAFETY: memory and buffer belong to this device; offset satisfies the requirements.
-        unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }.vk("vkBindBufferMemory")?;
+        unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }
+            .vk("vkBindBufferMemory")?;
         ctx.set_name(raw, name);
         let live = ctx.inner.bytes_live.fetch_add(size, Ordering::SeqCst) + size;
         ctx.inner.bytes_peak.fetch_max(live, Ordering::SeqCst);
-        Ok(Self { ctx: ctx.clone(), raw, allocation: Some(allocation), size, name: name.into(), last_use: AtomicU64::new(0) })
+        Ok(Self {
+            ctx: ctx.clone(),
+            raw,
+            allocation: Some(allocation),
+            size,
+            name: name.into(),
+            last_use: AtomicU64::new(0),
+        })
     }
 
     /// A device buffer holding `data`.
     pub fn from_slice<T: bytemuck::Pod>(ctx: &Context, name: &str, data: &[T]) -> Result<Self> {
-        let mut b = Self::new(ctx, name, std::mem::size_of_val(data) as u64, Memory::Device)?;
+        let mut b = Self::new(
+            ctx,
+            name,
+            std::mem::size_of_val(data) as u64,
+            Memory::Device,
+        )?;
         b.upload(data)?;
         Ok(b)
     }
@@ -83,7 +116,10 @@ impl Buffer {
         &self.name
     }
     pub fn is_mapped(&self) -> bool {
-        self.allocation.as_ref().map(|a| a.mapped_ptr().is_some()).unwrap_or(false)
+        self.allocation
+            .as_ref()
+            .map(|a| a.mapped_ptr().is_some())
+            .unwrap_or(false)
     }
 
     fn wait_last_use(&self) -> Result<()> {
@@ -94,13 +130,24 @@ impl Buffer {
     /// Mapped buffers are written in place; others through a staging copy.
     pub fn upload<T: bytemuck::Pod>(&mut self, data: &[T]) -> Result<()> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
-        assert!(bytes.len() as u64 <= self.size, "upload of {} bytes into `{}` ({} bytes)", bytes.len(), self.name, self.size);
+        assert!(
+            bytes.len() as u64 <= self.size,
+            "upload of {} bytes into `{}` ({} bytes)",
+            bytes.len(),
+            self.name,
+            self.size
+        );
         self.wait_last_use()?;
         if let Some(slice) = self.allocation.as_mut().and_then(|a| a.mapped_slice_mut()) {
             slice[..bytes.len()].copy_from_slice(bytes);
             return Ok(());
         }
-        let mut staging = Buffer::new(&self.ctx, &format!("{}.staging", self.name), bytes.len() as u64, Memory::Upload)?;
+        let mut staging = Buffer::new(
+            &self.ctx,
+            &format!("{}.staging", self.name),
+            bytes.len() as u64,
+            Memory::Upload,
+        )?;
         staging.upload(data)?;
         let mut rec = super::submit::Recorder::new(&self.ctx)?;
         rec.copy(&staging, self, bytes.len() as u64);
@@ -111,12 +158,22 @@ impl Buffer {
     /// Reads the first `n` elements (waits for the buffer's last GPU use first).
     pub fn download<T: bytemuck::Pod>(&self, n: usize) -> Result<Vec<T>> {
         let len = n * std::mem::size_of::<T>();
-        assert!(len as u64 <= self.size, "download of {len} bytes from `{}` ({} bytes)", self.name, self.size);
+        assert!(
+            len as u64 <= self.size,
+            "download of {len} bytes from `{}` ({} bytes)",
+            self.name,
+            self.size
+        );
         self.wait_last_use()?;
         if let Some(slice) = self.allocation.as_ref().and_then(|a| a.mapped_slice()) {
             return Ok(bytemuck::pod_collect_to_vec(&slice[..len]));
         }
-        let staging = Buffer::new(&self.ctx, &format!("{}.readback", self.name), len as u64, Memory::Readback)?;
+        let staging = Buffer::new(
+            &self.ctx,
+            &format!("{}.readback", self.name),
+            len as u64,
+            Memory::Readback,
+        )?;
         let mut rec = super::submit::Recorder::new(&self.ctx)?;
         rec.copy(self, &staging, len as u64);
         rec.finish()?;
@@ -127,7 +184,10 @@ impl Buffer {
 impl Drop for Buffer {
     fn drop(&mut self) {
         if let Err(e) = self.wait_last_use() {
-            log::error!("buffer `{}`: waiting for its last use failed ({e}); destroying anyway", self.name);
+            log::error!(
+                "buffer `{}`: waiting for its last use failed ({e}); destroying anyway",
+                self.name
+            );
         }
         let dev = self.ctx.device();
         if let Some(a) = self.allocation.take() {
@@ -141,6 +201,9 @@ impl Drop for Buffer {
         }
         // SAFETY: the GPU has passed the buffer's last use; nothing references it any more.
         unsafe { dev.destroy_buffer(self.raw, None) };
-        self.ctx.inner.bytes_live.fetch_sub(self.size, Ordering::SeqCst);
+        self.ctx
+            .inner
+            .bytes_live
+            .fetch_sub(self.size, Ordering::SeqCst);
     }
 }

@@ -27,8 +27,15 @@ pub struct ContextDesc {
 impl ContextDesc {
     /// Reads `NERFPP_DEVICE` and `NERFPP_VALIDATION` (1/true) from the environment.
     pub fn from_env() -> Self {
-        let validation = std::env::var("NERFPP_VALIDATION").map(|v| v == "1" || v.eq_ignore_ascii_case("true")).unwrap_or(false);
-        Self { device: std::env::var("NERFPP_DEVICE").ok().filter(|s| !s.is_empty()), validation }
+        let validation = std::env::var("NERFPP_VALIDATION")
+            .map(|v| v == "1" || v.eq_ignore_ascii_case("true"))
+            .unwrap_or(false);
+        Self {
+            device: std::env::var("NERFPP_DEVICE")
+                .ok()
+                .filter(|s| !s.is_empty()),
+            validation,
+        }
     }
 }
 
@@ -97,7 +104,12 @@ pub struct Context {
 }
 
 fn api_string(v: u32) -> String {
-    format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v))
+    format!(
+        "{}.{}.{}",
+        vk::api_version_major(v),
+        vk::api_version_minor(v),
+        vk::api_version_patch(v)
+    )
 }
 
 fn kind_rank(t: vk::PhysicalDeviceType) -> u32 {
@@ -136,27 +148,48 @@ fn component_name(t: vk::ComponentTypeKHR) -> String {
 fn has_extension(instance: &ash::Instance, pd: vk::PhysicalDevice, name: &CStr) -> bool {
     // SAFETY: pd comes from this instance.
     unsafe { instance.enumerate_device_extension_properties(pd) }
-        .map(|exts| exts.iter().any(|e| e.extension_name_as_c_str().map(|n| n == name).unwrap_or(false)))
+        .map(|exts| {
+            exts.iter().any(|e| {
+                e.extension_name_as_c_str()
+                    .map(|n| n == name)
+                    .unwrap_or(false)
+            })
+        })
         .unwrap_or(false)
 }
 
-fn probe(entry: &ash::Entry, instance: &ash::Instance, pd: vk::PhysicalDevice, index: usize) -> DeviceInfo {
+fn probe(
+    entry: &ash::Entry,
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+    index: usize,
+) -> DeviceInfo {
     let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
     let mut size_ctl = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
     let mut driver = vk::PhysicalDeviceDriverProperties::default();
-    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup).push_next(&mut size_ctl).push_next(&mut driver);
+    let mut props2 = vk::PhysicalDeviceProperties2::default()
+        .push_next(&mut subgroup)
+        .push_next(&mut size_ctl)
+        .push_next(&mut driver);
     // SAFETY: pd belongs to instance; the pNext chain lives on this stack frame.
     unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
     let p = props2.properties;
     let mut f12 = vk::PhysicalDeviceVulkan12Features::default();
     let mut f11 = vk::PhysicalDeviceVulkan11Features::default();
-    let mut feats2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12).push_next(&mut f11);
+    let mut feats2 = vk::PhysicalDeviceFeatures2::default()
+        .push_next(&mut f12)
+        .push_next(&mut f11);
     // SAFETY: as above.
     unsafe { instance.get_physical_device_features2(pd, &mut feats2) };
     let shader_float64 = feats2.features.shader_float64 == vk::TRUE;
     // SAFETY: as above.
     let mem = unsafe { instance.get_physical_device_memory_properties(pd) };
-    let device_local_bytes = mem.memory_heaps_as_slice().iter().filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL)).map(|h| h.size).sum();
+    let device_local_bytes = mem
+        .memory_heaps_as_slice()
+        .iter()
+        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .sum();
     let mut cooperative_matrix = Vec::new();
     if has_extension(instance, pd, ash::khr::cooperative_matrix::NAME) {
         let cm = ash::khr::cooperative_matrix::Instance::new(entry, instance);
@@ -176,9 +209,18 @@ fn probe(entry: &ash::Entry, instance: &ash::Instance, pd: vk::PhysicalDevice, i
             }
         }
     }
-    let name = p.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let drv_name = driver.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let drv_info = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = p
+        .device_name_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let drv_name = driver
+        .driver_name_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let drv_info = driver
+        .driver_info_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     DeviceInfo {
         index,
         name,
@@ -214,12 +256,22 @@ fn make_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> 
     let mut layers: Vec<*const c_char> = Vec::new();
     let mut exts: Vec<*const c_char> = Vec::new();
     // SAFETY: plain enumeration on a loaded entry.
-    let available_exts = unsafe { entry.enumerate_instance_extension_properties(None) }.vk("vkEnumerateInstanceExtensionProperties")?;
-    let has_debug = available_exts.iter().any(|e| e.extension_name_as_c_str().map(|n| n == ash::ext::debug_utils::NAME).unwrap_or(false));
+    let available_exts = unsafe { entry.enumerate_instance_extension_properties(None) }
+        .vk("vkEnumerateInstanceExtensionProperties")?;
+    let has_debug = available_exts.iter().any(|e| {
+        e.extension_name_as_c_str()
+            .map(|n| n == ash::ext::debug_utils::NAME)
+            .unwrap_or(false)
+    });
     if validation {
         // SAFETY: as above.
-        let available = unsafe { entry.enumerate_instance_layer_properties() }.vk("vkEnumerateInstanceLayerProperties")?;
-        if !available.iter().any(|l| l.layer_name_as_c_str().map(|n| n == VALIDATION_LAYER).unwrap_or(false)) {
+        let available = unsafe { entry.enumerate_instance_layer_properties() }
+            .vk("vkEnumerateInstanceLayerProperties")?;
+        if !available.iter().any(|l| {
+            l.layer_name_as_c_str()
+                .map(|n| n == VALIDATION_LAYER)
+                .unwrap_or(false)
+        }) {
             return Err(GpuError::NoValidationLayer);
         }
         layers.push(VALIDATION_LAYER.as_ptr());
@@ -227,7 +279,10 @@ fn make_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> 
     if has_debug {
         exts.push(ash::ext::debug_utils::NAME.as_ptr());
     }
-    let info = vk::InstanceCreateInfo::default().application_info(&app).enabled_layer_names(&layers).enabled_extension_names(&exts);
+    let info = vk::InstanceCreateInfo::default()
+        .application_info(&app)
+        .enabled_layer_names(&layers)
+        .enabled_extension_names(&exts);
     // SAFETY: all pointers in `info` outlive the call.
     unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")
 }
@@ -238,7 +293,12 @@ pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     let instance = make_instance(&entry, false)?;
     // SAFETY: the instance is valid; destroyed below.
     let pds = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices");
-    let infos = pds.map(|pds| pds.iter().enumerate().map(|(i, &pd)| probe(&entry, &instance, pd, i)).collect());
+    let infos = pds.map(|pds| {
+        pds.iter()
+            .enumerate()
+            .map(|(i, &pd)| probe(&entry, &instance, pd, i))
+            .collect()
+    });
     // SAFETY: nothing created from the instance remains.
     unsafe { instance.destroy_instance(None) };
     infos
@@ -246,15 +306,24 @@ pub fn list_devices() -> Result<Vec<DeviceInfo>> {
 
 fn select(infos: &[DeviceInfo], want: Option<&str>) -> Result<usize> {
     if infos.is_empty() {
-        return Err(GpuError::NoDevice(" (is mesa-vulkan-drivers installed? VK_ICD_FILENAMES set?)".into()));
+        return Err(GpuError::NoDevice(
+            " (is mesa-vulkan-drivers installed? VK_ICD_FILENAMES set?)".into(),
+        ));
     }
     match want {
         Some(w) => {
             if let Ok(i) = w.parse::<usize>() {
-                return if i < infos.len() { Ok(i) } else { Err(GpuError::NoSuchDevice(w.into())) };
+                return if i < infos.len() {
+                    Ok(i)
+                } else {
+                    Err(GpuError::NoSuchDevice(w.into()))
+                };
             }
             let lw = w.to_lowercase();
-            infos.iter().position(|d| d.name.to_lowercase().contains(&lw)).ok_or_else(|| GpuError::NoSuchDevice(w.into()))
+            infos
+                .iter()
+                .position(|d| d.name.to_lowercase().contains(&lw))
+                .ok_or_else(|| GpuError::NoSuchDevice(w.into()))
         }
         None => {
             let rank = |d: &DeviceInfo| match d.kind.as_str() {
@@ -264,7 +333,11 @@ fn select(infos: &[DeviceInfo], want: Option<&str>) -> Result<usize> {
                 "CPU" => kind_rank(vk::PhysicalDeviceType::CPU),
                 _ => 4,
             };
-            Ok(infos.iter().min_by_key(|d| (rank(d), d.index)).map(|d| d.index).expect("non-empty"))
+            Ok(infos
+                .iter()
+                .min_by_key(|d| (rank(d), d.index))
+                .map(|d| d.index)
+                .expect("non-empty"))
         }
     }
 }
@@ -293,18 +366,30 @@ impl Context {
             // SAFETY: the canary box outlives the messenger (destroyed first in Drop).
             match unsafe { loader.create_debug_utils_messenger(&info, None) } {
                 Ok(m) => Some((loader, m)),
-                Err(e) if desc.validation => return Err(GpuError::Vk { call: "vkCreateDebugUtilsMessengerEXT", result: e }),
+                Err(e) if desc.validation => {
+                    return Err(GpuError::Vk {
+                        call: "vkCreateDebugUtilsMessengerEXT",
+                        result: e,
+                    })
+                }
                 Err(_) => None,
             }
         };
         // SAFETY: the instance is valid.
-        let pds = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
-        let infos: Vec<DeviceInfo> = pds.iter().enumerate().map(|(i, &pd)| probe(&entry, &instance, pd, i)).collect();
+        let pds =
+            unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
+        let infos: Vec<DeviceInfo> = pds
+            .iter()
+            .enumerate()
+            .map(|(i, &pd)| probe(&entry, &instance, pd, i))
+            .collect();
         let index = select(&infos, desc.device.as_deref())?;
         let info = infos[index].clone();
         let physical = pds[index];
         if !info.timeline_semaphore {
-            return Err(GpuError::MissingFeature("timeline semaphores (Vulkan 1.2)".into()));
+            return Err(GpuError::MissingFeature(
+                "timeline semaphores (Vulkan 1.2)".into(),
+            ));
         }
         if !info.push_descriptor {
             return Err(GpuError::MissingFeature("VK_KHR_push_descriptor".into()));
@@ -314,9 +399,12 @@ impl Context {
         let queue_family = families
             .iter()
             .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
-            .ok_or_else(|| GpuError::MissingFeature("a compute queue".into()))? as u32;
+            .ok_or_else(|| GpuError::MissingFeature("a compute queue".into()))?
+            as u32;
         let priorities = [1.0f32];
-        let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
+        let queue_info = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&priorities)];
         let mut ext_names: Vec<*const c_char> = vec![ash::khr::push_descriptor::NAME.as_ptr()];
         if !info.cooperative_matrix.is_empty() {
             ext_names.push(ash::khr::cooperative_matrix::NAME.as_ptr());
@@ -326,9 +414,11 @@ impl Context {
             .shader_float16(info.shader_float16)
             .vulkan_memory_model(true)
             .host_query_reset(true);
-        let mut f11 = vk::PhysicalDeviceVulkan11Features::default().storage_buffer16_bit_access(info.storage_16bit);
+        let mut f11 = vk::PhysicalDeviceVulkan11Features::default()
+            .storage_buffer16_bit_access(info.storage_16bit);
         let base = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
-        let mut coop = vk::PhysicalDeviceCooperativeMatrixFeaturesKHR::default().cooperative_matrix(true);
+        let mut coop =
+            vk::PhysicalDeviceCooperativeMatrixFeaturesKHR::default().cooperative_matrix(true);
         let mut dev_info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_info)
             .enabled_extension_names(&ext_names)
@@ -339,20 +429,34 @@ impl Context {
             dev_info = dev_info.push_next(&mut coop);
         }
         // SAFETY: every pointer in dev_info lives on this stack frame.
-        let device = unsafe { instance.create_device(physical, &dev_info, None) }.vk("vkCreateDevice")?;
+        let device =
+            unsafe { instance.create_device(physical, &dev_info, None) }.vk("vkCreateDevice")?;
         // SAFETY: the queue family/index were requested above.
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
         let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
-        let debug_device = debug.as_ref().map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
-        let mut tl_type = vk::SemaphoreTypeCreateInfo::default().semaphore_type(vk::SemaphoreType::TIMELINE).initial_value(0);
+        let debug_device = debug
+            .as_ref()
+            .map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
+        let mut tl_type = vk::SemaphoreTypeCreateInfo::default()
+            .semaphore_type(vk::SemaphoreType::TIMELINE)
+            .initial_value(0);
         // SAFETY: valid device.
-        let timeline = unsafe { device.create_semaphore(&vk::SemaphoreCreateInfo::default().push_next(&mut tl_type), None) }
-            .vk("vkCreateSemaphore")?;
+        let timeline = unsafe {
+            device.create_semaphore(
+                &vk::SemaphoreCreateInfo::default().push_next(&mut tl_type),
+                None,
+            )
+        }
+        .vk("vkCreateSemaphore")?;
         let pool_info = vk::CommandPoolCreateInfo::default()
             .queue_family_index(queue_family)
-            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER | vk::CommandPoolCreateFlags::TRANSIENT);
+            .flags(
+                vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER
+                    | vk::CommandPoolCreateFlags::TRANSIENT,
+            );
         // SAFETY: valid device.
-        let command_pool = unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let command_pool =
+            unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.clone(),
             device: device.clone(),
@@ -361,8 +465,19 @@ impl Context {
             buffer_device_address: false,
             allocation_sizes: Default::default(),
         })
-        .map_err(|e| GpuError::Alloc { name: "allocator".into(), size: 0, reason: e.to_string() })?;
-        log::info!("device {}: {} ({}, {}), subgroup {}", info.index, info.name, info.kind, info.driver, info.subgroup_size);
+        .map_err(|e| GpuError::Alloc {
+            name: "allocator".into(),
+            size: 0,
+            reason: e.to_string(),
+        })?;
+        log::info!(
+            "device {}: {} ({}, {}), subgroup {}",
+            info.index,
+            info.name,
+            info.kind,
+            info.driver,
+            info.subgroup_size
+        );
         Ok(Self {
             inner: Arc::new(Inner {
                 entry,
@@ -402,7 +517,10 @@ impl Context {
 
     /// Resets the peak-memory counter to the currently live bytes.
     pub fn reset_peak(&self) {
-        self.inner.bytes_peak.store(self.inner.bytes_live.load(Ordering::SeqCst), Ordering::SeqCst);
+        self.inner.bytes_peak.store(
+            self.inner.bytes_live.load(Ordering::SeqCst),
+            Ordering::SeqCst,
+        );
     }
 
     pub(crate) fn device(&self) -> &ash::Device {
@@ -413,7 +531,9 @@ impl Context {
     pub(crate) fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
         if let Some(dd) = &self.inner.debug_device {
             if let Ok(cname) = CString::new(name) {
-                let info = vk::DebugUtilsObjectNameInfoEXT::default().object_handle(handle).object_name(&cname);
+                let info = vk::DebugUtilsObjectNameInfoEXT::default()
+                    .object_handle(handle)
+                    .object_name(&cname);
                 // SAFETY: handle belongs to this device; naming failures are harmless.
                 let _ = unsafe { dd.set_debug_utils_object_name(&info) };
             }
@@ -423,7 +543,12 @@ impl Context {
     /// The timeline value the GPU has completed.
     pub fn completed(&self) -> Result<u64> {
         // SAFETY: the semaphore belongs to this device.
-        unsafe { self.inner.device.get_semaphore_counter_value(self.inner.timeline) }.vk("vkGetSemaphoreCounterValue")
+        unsafe {
+            self.inner
+                .device
+                .get_semaphore_counter_value(self.inner.timeline)
+        }
+        .vk("vkGetSemaphoreCounterValue")
     }
 
     /// Blocks until the timeline reaches `value`.
@@ -434,12 +559,21 @@ impl Context {
         let timeout = std::time::Duration::from_secs(600);
         let sems = [self.inner.timeline];
         let vals = [value];
-        let info = vk::SemaphoreWaitInfo::default().semaphores(&sems).values(&vals);
+        let info = vk::SemaphoreWaitInfo::default()
+            .semaphores(&sems)
+            .values(&vals);
         // SAFETY: the semaphore belongs to this device.
-        match unsafe { self.inner.device.wait_semaphores(&info, timeout.as_nanos() as u64) } {
+        match unsafe {
+            self.inner
+                .device
+                .wait_semaphores(&info, timeout.as_nanos() as u64)
+        } {
             Ok(()) => Ok(()),
             Err(vk::Result::TIMEOUT) => Err(GpuError::Timeout(timeout)),
-            Err(result) => Err(GpuError::Vk { call: "vkWaitSemaphores", result }),
+            Err(result) => Err(GpuError::Vk {
+                call: "vkWaitSemaphores",
+                result,
+            }),
         }
     }
 

@@ -51,12 +51,18 @@ pub(crate) unsafe extern "system" fn messenger_callback(
     // SAFETY: the loader passes a valid callback-data pointer for the duration of the call.
     let text = unsafe {
         data.as_ref()
-            .and_then(|d| (!d.p_message.is_null()).then(|| CStr::from_ptr(d.p_message).to_string_lossy().into_owned()))
+            .and_then(|d| {
+                (!d.p_message.is_null())
+                    .then(|| CStr::from_ptr(d.p_message).to_string_lossy().into_owned())
+            })
             .unwrap_or_default()
     };
     let is_error = severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR);
     let is_warning = severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::WARNING);
-    let validation = kind.intersects(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE);
+    let validation = kind.intersects(
+        vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+            | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+    );
     if is_error {
         log::error!(target: "vulkan", "{text}");
     } else if is_warning {

@@ -7,13 +7,20 @@ pub enum GpuError {
     #[error("cannot load the Vulkan loader (libvulkan.so.1): {0}. Install it (Debian: libvulkan1 mesa-vulkan-drivers)")]
     Loader(String),
     #[error("{call} failed: {result:?}")]
-    Vk { call: &'static str, result: vk::Result },
+    Vk {
+        call: &'static str,
+        result: vk::Result,
+    },
     #[error("no Vulkan device found{0}")]
     NoDevice(String),
     #[error("device selection `{0}` matches no device; `nerfpp info` lists them")]
     NoSuchDevice(String),
     #[error("allocation of `{name}` ({size} bytes) failed: {reason}")]
-    Alloc { name: String, size: u64, reason: String },
+    Alloc {
+        name: String,
+        size: u64,
+        reason: String,
+    },
     #[error("the device lacks {0}")]
     MissingFeature(String),
     #[error("the validation layer VK_LAYER_KHRONOS_validation was requested but is not installed (Debian: vulkan-validationlayers)")]

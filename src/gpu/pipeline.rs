@@ -26,40 +26,90 @@ impl Pipeline {
             .iter()
             .map(|b| {
                 if b.set != 0 {
-                    return Err(GpuError::Layout { kernel: kernel.name.into(), reason: format!("binding `{}` uses set {} (only set 0 is supported)", b.name, b.set) });
+                    return Err(GpuError::Layout {
+                        kernel: kernel.name.into(),
+                        reason: format!(
+                            "binding `{}` uses set {} (only set 0 is supported)",
+                            b.name, b.set
+                        ),
+                    });
                 }
                 let ty = match b.kind {
                     DescriptorKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
                     DescriptorKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
                 };
-                Ok(vk::DescriptorSetLayoutBinding::default().binding(b.binding).descriptor_type(ty).descriptor_count(1).stage_flags(vk::ShaderStageFlags::COMPUTE))
+                Ok(vk::DescriptorSetLayoutBinding::default()
+                    .binding(b.binding)
+                    .descriptor_type(ty)
+                    .descriptor_count(1)
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE))
             })
             .collect::<Result<_>>()?;
-        let set_info = vk::DescriptorSetLayoutCreateInfo::default().flags(vk::DescriptorSetLayoutCreateFlags::PUSH_DESCRIPTOR_KHR).bindings(&bindings);
+        let set_info = vk::DescriptorSetLayoutCreateInfo::default()
+            .flags(vk::DescriptorSetLayoutCreateFlags::PUSH_DESCRIPTOR_KHR)
+            .bindings(&bindings);
         // SAFETY: valid device and create info.
-        let set_layout = unsafe { dev.create_descriptor_set_layout(&set_info, None) }.vk("vkCreateDescriptorSetLayout")?;
-        let ranges = [vk::PushConstantRange::default().stage_flags(vk::ShaderStageFlags::COMPUTE).offset(0).size(kernel.push_constant_size)];
+        let set_layout = unsafe { dev.create_descriptor_set_layout(&set_info, None) }
+            .vk("vkCreateDescriptorSetLayout")?;
+        let ranges = [vk::PushConstantRange::default()
+            .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            .offset(0)
+            .size(kernel.push_constant_size)];
         let set_layouts = [set_layout];
         let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
         if kernel.push_constant_size > 0 {
             layout_info = layout_info.push_constant_ranges(&ranges);
         }
         // SAFETY: as above.
-        let layout = unsafe { dev.create_pipeline_layout(&layout_info, None) }.vk("vkCreatePipelineLayout")?;
-        let words = ash::util::read_spv(&mut std::io::Cursor::new(kernel.spirv)).map_err(|e| GpuError::Layout { kernel: kernel.name.into(), reason: e.to_string() })?;
+        let layout = unsafe { dev.create_pipeline_layout(&layout_info, None) }
+            .vk("vkCreatePipelineLayout")?;
+        let words = ash::util::read_spv(&mut std::io::Cursor::new(kernel.spirv)).map_err(|e| {
+            GpuError::Layout {
+                kernel: kernel.name.into(),
+                reason: e.to_string(),
+            }
+        })?;
         // SAFETY: the SPIR-V was produced and validated by shaderc at build time.
-        let module = unsafe { dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None) }.vk("vkCreateShaderModule")?;
-        let entries: Vec<vk::SpecializationMapEntry> =
-            spec.iter().enumerate().map(|(i, (id, _))| vk::SpecializationMapEntry { constant_id: *id, offset: (i * 4) as u32, size: 4 }).collect();
+        let module = unsafe {
+            dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
+        }
+        .vk("vkCreateShaderModule")?;
+        let entries: Vec<vk::SpecializationMapEntry> = spec
+            .iter()
+            .enumerate()
+            .map(|(i, (id, _))| vk::SpecializationMapEntry {
+                constant_id: *id,
+                offset: (i * 4) as u32,
+                size: 4,
+            })
+            .collect();
         let data: Vec<u32> = spec.iter().map(|(_, v)| *v).collect();
-        let spec_info = vk::SpecializationInfo::default().map_entries(&entries).data(bytemuck::cast_slice(&data));
-        let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main").specialization_info(&spec_info);
-        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
+        let spec_info = vk::SpecializationInfo::default()
+            .map_entries(&entries)
+            .data(bytemuck::cast_slice(&data));
+        let stage = vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::COMPUTE)
+            .module(module)
+            .name(c"main")
+            .specialization_info(&spec_info);
+        let info = [vk::ComputePipelineCreateInfo::default()
+            .stage(stage)
+            .layout(layout)];
         // SAFETY: as above; module and layout are valid.
         let raw = unsafe { dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
-            .map_err(|(_, result)| GpuError::Vk { call: "vkCreateComputePipelines", result })?[0];
+            .map_err(|(_, result)| GpuError::Vk {
+            call: "vkCreateComputePipelines",
+            result,
+        })?[0];
         ctx.set_name(raw, kernel.name);
-        Ok(Self { ctx: ctx.clone(), kernel, raw, layout, set_layout, module })
+        Ok(Self {
+            ctx: ctx.clone(),
+            kernel,
+            raw,
+            layout,
+            set_layout,
+            module,
+        })
     }
 
     pub fn name(&self) -> &'static str {

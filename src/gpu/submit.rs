@@ -22,56 +22,120 @@ pub struct Recorder<'a> {
 impl<'a> Recorder<'a> {
     pub fn new(ctx: &Context) -> Result<Self> {
         let dev = ctx.device();
-        let pool = ctx.inner.command_pool.lock().expect("command pool mutex poisoned");
-        let info = vk::CommandBufferAllocateInfo::default().command_pool(*pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1);
+        let pool = ctx
+            .inner
+            .command_pool
+            .lock()
+            .expect("command pool mutex poisoned");
+        let info = vk::CommandBufferAllocateInfo::default()
+            .command_pool(*pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
         // SAFETY: the pool belongs to this device and is externally synchronised by the mutex.
         let cmd = unsafe { dev.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0];
         drop(pool);
         // SAFETY: freshly allocated command buffer.
-        unsafe { dev.begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT)) }
-            .vk("vkBeginCommandBuffer")?;
-        Ok(Self { ctx: ctx.clone(), cmd, used: Vec::new(), submitted: false, free_value: 0 })
+        unsafe {
+            dev.begin_command_buffer(
+                cmd,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
+        }
+        .vk("vkBeginCommandBuffer")?;
+        Ok(Self {
+            ctx: ctx.clone(),
+            cmd,
+            used: Vec::new(),
+            submitted: false,
+            free_value: 0,
+        })
     }
 
     /// Records one dispatch of `pipeline` with `buffers` bound by their GLSL instance names and
     /// `push` as push constants, followed by a compute→compute/transfer barrier.
-    pub fn dispatch<P: bytemuck::Pod>(&mut self, pipeline: &Pipeline, buffers: &[(&str, &'a Buffer)], push: &P, groups: [u32; 3]) -> Result<()> {
+    pub fn dispatch<P: bytemuck::Pod>(
+        &mut self,
+        pipeline: &Pipeline,
+        buffers: &[(&str, &'a Buffer)],
+        push: &P,
+        groups: [u32; 3],
+    ) -> Result<()> {
         let k = pipeline.kernel;
         for (name, _) in buffers {
             if !k.bindings.iter().any(|b| b.name == *name) {
-                return Err(GpuError::Layout { kernel: k.name.into(), reason: format!("has no binding named `{name}`") });
+                return Err(GpuError::Layout {
+                    kernel: k.name.into(),
+                    reason: format!("has no binding named `{name}`"),
+                });
             }
         }
         let infos: Vec<(u32, vk::DescriptorType, [vk::DescriptorBufferInfo; 1])> = k
             .bindings
             .iter()
             .map(|b| {
-                let buf = buffers.iter().find(|(n, _)| *n == b.name).map(|(_, buf)| *buf).ok_or_else(|| GpuError::Layout {
-                    kernel: k.name.into(),
-                    reason: format!("binding `{}` was not given a buffer", b.name),
-                })?;
+                let buf = buffers
+                    .iter()
+                    .find(|(n, _)| *n == b.name)
+                    .map(|(_, buf)| *buf)
+                    .ok_or_else(|| GpuError::Layout {
+                        kernel: k.name.into(),
+                        reason: format!("binding `{}` was not given a buffer", b.name),
+                    })?;
                 let ty = match b.kind {
                     crate::kernels::DescriptorKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
                     crate::kernels::DescriptorKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
                 };
-                Ok((b.binding, ty, [vk::DescriptorBufferInfo { buffer: buf.raw, offset: 0, range: vk::WHOLE_SIZE }]))
+                Ok((
+                    b.binding,
+                    ty,
+                    [vk::DescriptorBufferInfo {
+                        buffer: buf.raw,
+                        offset: 0,
+                        range: vk::WHOLE_SIZE,
+                    }],
+                ))
             })
             .collect::<Result<_>>()?;
         let writes: Vec<vk::WriteDescriptorSet<'_>> = infos
             .iter()
-            .map(|(binding, ty, info)| vk::WriteDescriptorSet::default().dst_binding(*binding).descriptor_type(*ty).buffer_info(info))
+            .map(|(binding, ty, info)| {
+                vk::WriteDescriptorSet::default()
+                    .dst_binding(*binding)
+                    .descriptor_type(*ty)
+                    .buffer_info(info)
+            })
             .collect();
         let bytes: &[u8] = bytemuck::bytes_of(push);
         if bytes.len() as u32 != k.push_constant_size {
-            return Err(GpuError::Layout { kernel: k.name.into(), reason: format!("push constants are {} bytes, the kernel declares {}", bytes.len(), k.push_constant_size) });
+            return Err(GpuError::Layout {
+                kernel: k.name.into(),
+                reason: format!(
+                    "push constants are {} bytes, the kernel declares {}",
+                    bytes.len(),
+                    k.push_constant_size
+                ),
+            });
         }
         let dev = self.ctx.device();
         // SAFETY: the command buffer is recording; pipeline, layout and buffers are alive for 'a.
         unsafe {
             dev.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
-            self.ctx.inner.push_descriptor.cmd_push_descriptor_set(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.layout, 0, &writes);
+            self.ctx.inner.push_descriptor.cmd_push_descriptor_set(
+                self.cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                pipeline.layout,
+                0,
+                &writes,
+            );
             if !bytes.is_empty() {
-                dev.cmd_push_constants(self.cmd, pipeline.layout, vk::ShaderStageFlags::COMPUTE, 0, bytes);
+                dev.cmd_push_constants(
+                    self.cmd,
+                    pipeline.layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    bytes,
+                );
             }
             dev.cmd_dispatch(self.cmd, groups[0], groups[1], groups[2]);
         }
@@ -82,9 +146,17 @@ impl<'a> Recorder<'a> {
 
     /// Copies `bytes` from the start of `src` to the start of `dst`.
     pub fn copy(&mut self, src: &'a Buffer, dst: &'a Buffer, bytes: u64) {
-        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: bytes }];
+        let region = [vk::BufferCopy {
+            src_offset: 0,
+            dst_offset: 0,
+            size: bytes,
+        }];
         // SAFETY: recording; both buffers are alive for 'a and large enough (checked by callers).
-        unsafe { self.ctx.device().cmd_copy_buffer(self.cmd, src.raw, dst.raw, &region) };
+        unsafe {
+            self.ctx
+                .device()
+                .cmd_copy_buffer(self.cmd, src.raw, dst.raw, &region)
+        };
         self.barrier();
         self.used.push(src);
         self.used.push(dst);
@@ -95,10 +167,24 @@ impl<'a> Recorder<'a> {
         let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
         let mb = [vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
-            .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::HOST_READ)];
+            .dst_access_mask(
+                vk::AccessFlags::SHADER_READ
+                    | vk::AccessFlags::SHADER_WRITE
+                    | vk::AccessFlags::TRANSFER_READ
+                    | vk::AccessFlags::TRANSFER_WRITE
+                    | vk::AccessFlags::HOST_READ,
+            )];
         // SAFETY: recording command buffer.
         unsafe {
-            self.ctx.device().cmd_pipeline_barrier(self.cmd, stages, stages | vk::PipelineStageFlags::HOST, vk::DependencyFlags::empty(), &mb, &[], &[])
+            self.ctx.device().cmd_pipeline_barrier(
+                self.cmd,
+                stages,
+                stages | vk::PipelineStageFlags::HOST,
+                vk::DependencyFlags::empty(),
+                &mb,
+                &[],
+                &[],
+            )
         };
     }
 
@@ -117,7 +203,10 @@ impl<'a> Recorder<'a> {
         let values = [value];
         let mut tl = vk::TimelineSemaphoreSubmitInfo::default().signal_semaphore_values(&values);
         let cmds = [self.cmd];
-        let submit = [vk::SubmitInfo::default().command_buffers(&cmds).signal_semaphores(&signal).push_next(&mut tl)];
+        let submit = [vk::SubmitInfo::default()
+            .command_buffers(&cmds)
+            .signal_semaphores(&signal)
+            .push_next(&mut tl)];
         // SAFETY: the queue is externally synchronised by its mutex; timeline values increase.
         unsafe { dev.queue_submit(*queue, &submit, vk::Fence::null()) }.vk("vkQueueSubmit")?;
         drop(queue);
@@ -142,13 +231,20 @@ impl Drop for Recorder<'_> {
         let dev = self.ctx.device();
         if self.submitted {
             if let Err(e) = self.ctx.wait(self.free_value) {
-                log::error!("waiting for a submission before freeing its command buffer failed: {e}");
+                log::error!(
+                    "waiting for a submission before freeing its command buffer failed: {e}"
+                );
             }
         } else {
             // SAFETY: never submitted; ending it only makes it freeable.
             let _ = unsafe { dev.end_command_buffer(self.cmd) };
         }
-        let pool = self.ctx.inner.command_pool.lock().expect("command pool mutex poisoned");
+        let pool = self
+            .ctx
+            .inner
+            .command_pool
+            .lock()
+            .expect("command pool mutex poisoned");
         // SAFETY: the GPU no longer uses the command buffer; the pool is guarded by its mutex.
         unsafe { dev.free_command_buffers(*pool, &[self.cmd]) };
     }

@@ -28,7 +28,12 @@ impl Model {
         let mut rng = SplitMix64(seed);
         for level in &mut model.levels {
             for net in [&mut level.fg, &mut level.bg] {
-                for layer in net.base.iter_mut().chain([&mut net.sigma, &mut net.remap, &mut net.rgb0, &mut net.rgb2]) {
+                for layer in net.base.iter_mut().chain([
+                    &mut net.sigma,
+                    &mut net.remap,
+                    &mut net.rgb0,
+                    &mut net.rgb2,
+                ]) {
                     let bound = 1.0 / (layer.n_in as f64).sqrt();
                     for w in layer.weight.iter_mut().chain(layer.bias.iter_mut()) {
                         *w = ((rng.next_f64() * 2.0 - 1.0) * bound) as f32;
@@ -36,7 +41,10 @@ impl Model {
                 }
             }
         }
-        model.metadata.insert("init".into(), format!("random U(±1/sqrt(fan_in)), splitmix64 seed {seed}"));
+        model.metadata.insert(
+            "init".into(),
+            format!("random U(±1/sqrt(fan_in)), splitmix64 seed {seed}"),
+        );
         model
     }
 }

@@ -5,6 +5,6 @@ mod config;
 mod init;
 mod weights;
 
-pub use init::SplitMix64;
 pub use config::{ModelConfig, NumericMode, Volume, REMAP_WIDTH};
+pub use init::SplitMix64;
 pub use weights::{Linear, MlpNet, Model, ModelError, NerfNet};

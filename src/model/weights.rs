@@ -14,17 +14,34 @@ use super::config::{ModelConfig, Volume, REMAP_WIDTH};
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a safetensors file: {reason}")]
     Format { path: PathBuf, reason: String },
     #[error("{path}: tensor `{tensor}` is missing")]
     Missing { path: PathBuf, tensor: String },
     #[error("{path}: tensor `{tensor}` has shape {found:?}, expected {expected:?}")]
-    Shape { path: PathBuf, tensor: String, found: Vec<usize>, expected: Vec<usize> },
+    Shape {
+        path: PathBuf,
+        tensor: String,
+        found: Vec<usize>,
+        expected: Vec<usize>,
+    },
     #[error("{path}: tensor `{tensor}` has dtype {found}, expected F32")]
-    Dtype { path: PathBuf, tensor: String, found: String },
+    Dtype {
+        path: PathBuf,
+        tensor: String,
+        found: String,
+    },
     #[error("{path}: tensor `{tensor}` holds a non-finite value ({value}) at flat index {index}")]
-    NonFinite { path: PathBuf, tensor: String, index: usize, value: f32 },
+    NonFinite {
+        path: PathBuf,
+        tensor: String,
+        index: usize,
+        value: f32,
+    },
     #[error("{path}: metadata `config` is invalid: {reason}")]
     Config { path: PathBuf, reason: String },
     #[error("{path}: unexpected tensor `{tensor}` (not part of a NeRF++ model)")]
@@ -42,7 +59,12 @@ pub struct Linear {
 
 impl Linear {
     pub fn zeros(n_in: usize, n_out: usize) -> Self {
-        Self { n_in, n_out, weight: vec![0.0; n_in * n_out], bias: vec![0.0; n_out] }
+        Self {
+            n_in,
+            n_out,
+            weight: vec![0.0; n_in * n_out],
+            bias: vec![0.0; n_out],
+        }
     }
 }
 
@@ -65,19 +87,34 @@ impl MlpNet {
     }
     fn layers_mut(&mut self) -> Vec<&mut Linear> {
         let mut v: Vec<&mut Linear> = self.base.iter_mut().collect();
-        v.extend([&mut self.sigma, &mut self.remap, &mut self.rgb0, &mut self.rgb2]);
+        v.extend([
+            &mut self.sigma,
+            &mut self.remap,
+            &mut self.rgb0,
+            &mut self.rgb2,
+        ]);
         v
     }
     /// Official tensor-name stems, in the order of [`MlpNet::layers`].
     pub fn layer_names(depth: usize) -> Vec<String> {
         let mut v: Vec<String> = (0..depth).map(|i| format!("base_layers.{i}.0")).collect();
-        v.extend(["sigma_layers.0", "base_remap_layers.0", "rgb_layers.0", "rgb_layers.2"].map(String::from));
+        v.extend(
+            [
+                "sigma_layers.0",
+                "base_remap_layers.0",
+                "rgb_layers.0",
+                "rgb_layers.2",
+            ]
+            .map(String::from),
+        );
         v
     }
     /// Expected `(n_in, n_out)` of every layer, in order.
     pub fn layer_shapes(cfg: &ModelConfig, volume: Volume) -> Vec<(usize, usize)> {
         let w = cfg.netwidth;
-        let mut v: Vec<(usize, usize)> = (0..cfg.netdepth).map(|l| (cfg.base_in_dim(volume, l), w)).collect();
+        let mut v: Vec<(usize, usize)> = (0..cfg.netdepth)
+            .map(|l| (cfg.base_in_dim(volume, l), w))
+            .collect();
         v.push((w, 1));
         v.push((w, REMAP_WIDTH));
         v.push((REMAP_WIDTH + cfg.dir_embed_dim(), w / 2));
@@ -85,13 +122,21 @@ impl MlpNet {
         v
     }
     pub fn zeros(cfg: &ModelConfig, volume: Volume) -> Self {
-        let mut layers: Vec<Linear> =
-            Self::layer_shapes(cfg, volume).into_iter().map(|(i, o)| Linear::zeros(i, o)).collect();
+        let mut layers: Vec<Linear> = Self::layer_shapes(cfg, volume)
+            .into_iter()
+            .map(|(i, o)| Linear::zeros(i, o))
+            .collect();
         let rgb2 = layers.pop().expect("shape list has the heads");
         let rgb0 = layers.pop().expect("shape list has the heads");
         let remap = layers.pop().expect("shape list has the heads");
         let sigma = layers.pop().expect("shape list has the heads");
-        Self { base: layers, sigma, remap, rgb0, rgb2 }
+        Self {
+            base: layers,
+            sigma,
+            remap,
+            rgb0,
+            rgb2,
+        }
     }
 }
 
@@ -142,9 +187,16 @@ impl Model {
         for (m, level) in self.levels.iter().enumerate() {
             for volume in Volume::ALL {
                 let net = level.net(volume);
-                for (stem, layer) in MlpNet::layer_names(self.config.netdepth).iter().zip(net.layers()) {
+                for (stem, layer) in MlpNet::layer_names(self.config.netdepth)
+                    .iter()
+                    .zip(net.layers())
+                {
                     let p = format!("net_{m}.{}.{stem}", volume.net_name());
-                    out.push((format!("{p}.weight"), vec![layer.n_out, layer.n_in], &layer.weight[..]));
+                    out.push((
+                        format!("{p}.weight"),
+                        vec![layer.n_out, layer.n_in],
+                        &layer.weight[..],
+                    ));
                     out.push((format!("{p}.bias"), vec![layer.n_out], &layer.bias[..]));
                 }
             }
@@ -155,9 +207,16 @@ impl Model {
     /// A zero-initialised model of `config` (for tests and for initialisers to fill).
     pub fn zeros(config: ModelConfig) -> Self {
         let levels = (0..config.cascade_samples.len())
-            .map(|_| NerfNet { fg: MlpNet::zeros(&config, Volume::Fg), bg: MlpNet::zeros(&config, Volume::Bg) })
+            .map(|_| NerfNet {
+                fg: MlpNet::zeros(&config, Volume::Fg),
+                bg: MlpNet::zeros(&config, Volume::Bg),
+            })
             .collect();
-        Self { config, levels, metadata: BTreeMap::new() }
+        Self {
+            config,
+            levels,
+            metadata: BTreeMap::new(),
+        }
     }
 
     /// Total number of parameters.
@@ -167,17 +226,27 @@ impl Model {
 
     /// Reads a model from a safetensors file (see the module docs for the naming).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.into(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_bytes(&bytes, path)
     }
 
     /// Parses safetensors bytes; `path` is only used in error messages.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self, ModelError> {
-        let fmt = |reason: String| ModelError::Format { path: path.into(), reason };
+        let fmt = |reason: String| ModelError::Format {
+            path: path.into(),
+            reason,
+        };
         let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| fmt(e.to_string()))?;
         let st = SafeTensors::deserialize(bytes).map_err(|e| fmt(e.to_string()))?;
-        let metadata: BTreeMap<String, String> =
-            meta.metadata().clone().unwrap_or_default().into_iter().collect();
+        let metadata: BTreeMap<String, String> = meta
+            .metadata()
+            .clone()
+            .unwrap_or_default()
+            .into_iter()
+            .collect();
         let mut tensors: HashMap<String, safetensors::tensor::TensorView<'_>> =
             st.tensors().into_iter().collect();
 
@@ -196,9 +265,11 @@ impl Model {
                     Volume::Fg => &mut model.levels[m].fg,
                     Volume::Bg => &mut model.levels[m].bg,
                 };
-                for ((stem, (n_in, n_out)), layer) in names.iter().zip(shapes).zip(net.layers_mut()) {
+                for ((stem, (n_in, n_out)), layer) in names.iter().zip(shapes).zip(net.layers_mut())
+                {
                     let p = format!("net_{m}.{}.{stem}", volume.net_name());
-                    layer.weight = take_f32(&mut tensors, &format!("{p}.weight"), &[n_out, n_in], path)?;
+                    layer.weight =
+                        take_f32(&mut tensors, &format!("{p}.weight"), &[n_out, n_in], path)?;
                     layer.bias = take_f32(&mut tensors, &format!("{p}.bias"), &[n_out], path)?;
                 }
             }
@@ -208,7 +279,10 @@ impl Model {
             rest.sort();
             rest.first().map(|s| s.to_string())
         } {
-            return Err(ModelError::Unexpected { path: path.into(), tensor: extra });
+            return Err(ModelError::Unexpected {
+                path: path.into(),
+                tensor: extra,
+            });
         }
         Ok(model)
     }
@@ -218,19 +292,34 @@ impl Model {
         tensors: &HashMap<String, safetensors::tensor::TensorView<'_>>,
         path: &Path,
     ) -> Result<ModelConfig, ModelError> {
-        let bad = |reason: String| ModelError::Config { path: path.into(), reason };
+        let bad = |reason: String| ModelError::Config {
+            path: path.into(),
+            reason,
+        };
         let oc: OfficialConfig = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
         let cascade_samples: Vec<usize> = match &oc.cascade_samples {
             None => vec![64, 128],
             Some(serde_json::Value::String(s)) => s
                 .split(',')
-                .map(|t| t.trim().parse::<usize>().map_err(|e| bad(format!("cascade_samples `{s}`: {e}"))))
+                .map(|t| {
+                    t.trim()
+                        .parse::<usize>()
+                        .map_err(|e| bad(format!("cascade_samples `{s}`: {e}")))
+                })
                 .collect::<Result<_, _>>()?,
             Some(serde_json::Value::Array(a)) => a
                 .iter()
-                .map(|v| v.as_u64().map(|x| x as usize).ok_or_else(|| bad(format!("cascade_samples entry {v}"))))
+                .map(|v| {
+                    v.as_u64()
+                        .map(|x| x as usize)
+                        .ok_or_else(|| bad(format!("cascade_samples entry {v}")))
+                })
                 .collect::<Result<_, _>>()?,
-            Some(v) => return Err(bad(format!("cascade_samples must be a string or a list, found {v}"))),
+            Some(v) => {
+                return Err(bad(format!(
+                    "cascade_samples must be a string or a list, found {v}"
+                )))
+            }
         };
         if let Some(levels) = oc.cascade_level {
             if levels != cascade_samples.len() {
@@ -240,9 +329,14 @@ impl Model {
                 )));
             }
         }
-        let n_levels = (0..).take_while(|m| tensors.contains_key(&format!("net_{m}.fg_net.base_layers.0.0.weight"))).count();
+        let n_levels = (0..)
+            .take_while(|m| tensors.contains_key(&format!("net_{m}.fg_net.base_layers.0.0.weight")))
+            .count();
         if n_levels > 0 && n_levels != cascade_samples.len() {
-            return Err(bad(format!("config lists {} cascade levels but the file holds {n_levels}", cascade_samples.len())));
+            return Err(bad(format!(
+                "config lists {} cascade levels but the file holds {n_levels}",
+                cascade_samples.len()
+            )));
         }
         let cfg = ModelConfig {
             netdepth: oc.netdepth,
@@ -266,26 +360,49 @@ impl Model {
             tensors
                 .get(name)
                 .map(|t| t.shape().to_vec())
-                .ok_or_else(|| ModelError::Missing { path: path.into(), tensor: name.into() })
+                .ok_or_else(|| ModelError::Missing {
+                    path: path.into(),
+                    tensor: name.into(),
+                })
         };
-        let n_levels = (0..).take_while(|m| tensors.contains_key(&format!("net_{m}.fg_net.base_layers.0.0.weight"))).count();
+        let n_levels = (0..)
+            .take_while(|m| tensors.contains_key(&format!("net_{m}.fg_net.base_layers.0.0.weight")))
+            .count();
         if n_levels == 0 {
-            return Err(ModelError::Missing { path: path.into(), tensor: "net_0.fg_net.base_layers.0.0.weight".into() });
+            return Err(ModelError::Missing {
+                path: path.into(),
+                tensor: "net_0.fg_net.base_layers.0.0.weight".into(),
+            });
         }
-        let depth = (0..).take_while(|i| tensors.contains_key(&format!("net_0.fg_net.base_layers.{i}.0.weight"))).count();
+        let depth = (0..)
+            .take_while(|i| tensors.contains_key(&format!("net_0.fg_net.base_layers.{i}.0.weight")))
+            .count();
         let l0 = shape("net_0.fg_net.base_layers.0.0.weight")?;
         let (width, pos_dim) = (l0[0], l0[1]);
         let rgb0 = shape("net_0.fg_net.rgb_layers.0.weight")?;
-        let bad = |reason: String| ModelError::Config { path: path.into(), reason };
+        let bad = |reason: String| ModelError::Config {
+            path: path.into(),
+            reason,
+        };
         if pos_dim % 3 != 0 || (pos_dim / 3) % 2 != 1 {
-            return Err(bad(format!("cannot infer position frequencies from input width {pos_dim}")));
+            return Err(bad(format!(
+                "cannot infer position frequencies from input width {pos_dim}"
+            )));
         }
-        let dir_dim = rgb0[1].checked_sub(REMAP_WIDTH).ok_or_else(|| bad(format!("rgb_layers.0 input width {} < 256", rgb0[1])))?;
+        let dir_dim = rgb0[1]
+            .checked_sub(REMAP_WIDTH)
+            .ok_or_else(|| bad(format!("rgb_layers.0 input width {} < 256", rgb0[1])))?;
         if dir_dim % 3 != 0 || (dir_dim / 3) % 2 != 1 {
-            return Err(bad(format!("cannot infer view-direction frequencies from width {dir_dim}")));
+            return Err(bad(format!(
+                "cannot infer view-direction frequencies from width {dir_dim}"
+            )));
         }
         let skips = (1..depth)
-            .filter(|i| shape(&format!("net_0.fg_net.base_layers.{i}.0.weight")).map(|s| s[1] == width + pos_dim).unwrap_or(false))
+            .filter(|i| {
+                shape(&format!("net_0.fg_net.base_layers.{i}.0.weight"))
+                    .map(|s| s[1] == width + pos_dim)
+                    .unwrap_or(false)
+            })
             .map(|i| i - 1)
             .collect::<Vec<_>>();
         let defaults = [64usize, 128, 128, 128];
@@ -297,14 +414,20 @@ impl Model {
             cascade_samples: defaults.iter().copied().take(n_levels).collect(),
             skips: if skips.is_empty() { vec![4] } else { skips },
         };
-        log::warn!("{}: no `config` metadata; inferred {cfg:?} (sample counts are the paper's defaults)", path.display());
+        log::warn!(
+            "{}: no `config` metadata; inferred {cfg:?} (sample counts are the paper's defaults)",
+            path.display()
+        );
         validate_config(&cfg).map_err(bad)?;
         Ok(cfg)
     }
 
     /// Writes the model as safetensors with the config in the metadata, atomically (temp + rename).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        let io = |source| ModelError::Io { path: path.into(), source };
+        let io = |source| ModelError::Io {
+            path: path.into(),
+            source,
+        };
         let tensors = self.named_tensors();
         let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
             .iter()
@@ -328,18 +451,26 @@ impl Model {
             })
             .to_string(),
         );
-        let bytes = safetensors::serialize(views, Some(meta))
-            .map_err(|e| ModelError::Format { path: path.into(), reason: e.to_string() })?;
+        let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| ModelError::Format {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
         crate::io::write_atomic(path, &bytes).map_err(io)
     }
 }
 
 fn validate_config(c: &ModelConfig) -> Result<(), String> {
     if c.netdepth == 0 || c.netwidth < 2 || c.netwidth % 2 != 0 {
-        return Err(format!("netdepth {} / netwidth {} must be ≥ 1 / even", c.netdepth, c.netwidth));
+        return Err(format!(
+            "netdepth {} / netwidth {} must be ≥ 1 / even",
+            c.netdepth, c.netwidth
+        ));
     }
     if c.cascade_samples.is_empty() || c.cascade_samples.iter().any(|&n| n < 3) {
-        return Err(format!("cascade_samples {:?}: every level needs at least 3 samples", c.cascade_samples));
+        return Err(format!(
+            "cascade_samples {:?}: every level needs at least 3 samples",
+            c.cascade_samples
+        ));
     }
     Ok(())
 }
@@ -350,9 +481,16 @@ fn take_f32(
     expected: &[usize],
     path: &Path,
 ) -> Result<Vec<f32>, ModelError> {
-    let t = tensors.remove(name).ok_or_else(|| ModelError::Missing { path: path.into(), tensor: name.into() })?;
+    let t = tensors.remove(name).ok_or_else(|| ModelError::Missing {
+        path: path.into(),
+        tensor: name.into(),
+    })?;
     if t.dtype() != Dtype::F32 {
-        return Err(ModelError::Dtype { path: path.into(), tensor: name.into(), found: format!("{:?}", t.dtype()) });
+        return Err(ModelError::Dtype {
+            path: path.into(),
+            tensor: name.into(),
+            found: format!("{:?}", t.dtype()),
+        });
     }
     if t.shape() != expected {
         return Err(ModelError::Shape {
@@ -362,9 +500,18 @@ fn take_f32(
             expected: expected.to_vec(),
         });
     }
-    let data: Vec<f32> = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    let data: Vec<f32> = t
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
     if let Some((index, &value)) = data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(ModelError::NonFinite { path: path.into(), tensor: name.into(), index, value });
+        return Err(ModelError::NonFinite {
+            path: path.into(),
+            tensor: name.into(),
+            index,
+            value,
+        });
     }
     Ok(data)
 }

@@ -4,7 +4,9 @@
 //! (`ob < ⌈n_out/4⌉`, missing outputs zero), then its bias in the same blocks. One uniform vec4
 //! load thus feeds four output neurons in the fused kernel.
 
-use crate::abi::render::{LayerDesc, NetDesc, MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH};
+use crate::abi::render::{
+    LayerDesc, NetDesc, MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH,
+};
 use crate::model::{Model, Volume, REMAP_WIDTH};
 
 /// Why a model cannot run on the fused kernels.
@@ -23,12 +25,30 @@ pub fn net_index(level: usize, volume: Volume) -> usize {
 /// Packs `model` into the arena and its net descriptors.
 pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported> {
     let cfg = &model.config;
-    let check = |what, max: usize, found: usize| if found > max { Err(Unsupported { what, max, found }) } else { Ok(()) };
+    let check = |what, max: usize, found: usize| {
+        if found > max {
+            Err(Unsupported { what, max, found })
+        } else {
+            Ok(())
+        }
+    };
     check("hidden width", MAX_WIDTH, cfg.netwidth)?;
-    check("encoded position width", MAX_POS_EMBED, cfg.pos_embed_dim(Volume::Bg))?;
-    check("encoded direction width", MAX_DIR_EMBED, cfg.dir_embed_dim())?;
+    check(
+        "encoded position width",
+        MAX_POS_EMBED,
+        cfg.pos_embed_dim(Volume::Bg),
+    )?;
+    check(
+        "encoded direction width",
+        MAX_DIR_EMBED,
+        cfg.dir_embed_dim(),
+    )?;
     check("layers per net", MAX_LAYERS, cfg.netdepth + 4)?;
-    check("samples per ray", MAX_SAMPLES, cfg.samples_at(cfg.cascade_samples.len() - 1))?;
+    check(
+        "samples per ray",
+        MAX_SAMPLES,
+        cfg.samples_at(cfg.cascade_samples.len() - 1),
+    )?;
     check("remap width", MAX_WIDTH, REMAP_WIDTH)?;
     let mut arena: Vec<[f32; 4]> = Vec::with_capacity(model.n_params() / 4 + 64);
     let mut nets = vec![NetDesc::default(); model.levels.len() * 2];
@@ -40,7 +60,9 @@ pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported>
                 width: cfg.netwidth as u32,
                 pos_freqs: cfg.max_freq_log2 as u32,
                 dir_freqs: cfg.max_freq_log2_viewdirs as u32,
-                skip_mask: (1..cfg.netdepth).filter(|&l| cfg.skip_before(l)).fold(0u32, |acc, l| acc | (1 << l)),
+                skip_mask: (1..cfg.netdepth)
+                    .filter(|&l| cfg.skip_before(l))
+                    .fold(0u32, |acc, l| acc | (1 << l)),
                 pos_dim: volume.input_dim() as u32,
                 pos_embed_dim: cfg.pos_embed_dim(volume) as u32,
                 dir_embed_dim: cfg.dir_embed_dim() as u32,
@@ -71,7 +93,12 @@ pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported>
                     }
                     arena.push(v);
                 }
-                *slot = LayerDesc { w_off, b_off, n_in: layer.n_in as u32, n_out: layer.n_out as u32 };
+                *slot = LayerDesc {
+                    w_off,
+                    b_off,
+                    n_in: layer.n_in as u32,
+                    n_out: layer.n_out as u32,
+                };
             }
             nets[net_index(m, volume)] = desc;
         }

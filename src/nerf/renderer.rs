@@ -40,7 +40,12 @@ pub struct RenderOptions {
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        Self { tile_rays: 4096, debug: false, mlp_spt: 0, mlp_acc: 0 }
+        Self {
+            tile_rays: 4096,
+            debug: false,
+            mlp_spt: 0,
+            mlp_acc: 0,
+        }
     }
 }
 
@@ -55,7 +60,9 @@ pub fn resolve_samples_per_thread(requested: u32) -> Result<u32, RenderError> {
     match requested {
         0 => Ok(8),
         n if n <= MAX_SAMPLES_PER_THREAD => Ok(n),
-        n => Err(RenderError::Option(format!("--mlp-spt {n}: samples per invocation must be 1..={MAX_SAMPLES_PER_THREAD}"))),
+        n => Err(RenderError::Option(format!(
+            "--mlp-spt {n}: samples per invocation must be 1..={MAX_SAMPLES_PER_THREAD}"
+        ))),
     }
 }
 
@@ -64,21 +71,31 @@ pub fn resolve_acc_blocks(requested: u32) -> Result<u32, RenderError> {
     match requested {
         0 => Ok(4),
         n if n <= MAX_ACC_BLOCKS => Ok(n),
-        n => Err(RenderError::Option(format!("--mlp-acc {n}: vec4 output blocks per tile must be 1..={MAX_ACC_BLOCKS}"))),
+        n => Err(RenderError::Option(format!(
+            "--mlp-acc {n}: vec4 output blocks per tile must be 1..={MAX_ACC_BLOCKS}"
+        ))),
     }
 }
 
-/// Rejects rays the official code cannot render (it raises for the whole batch), naming the ray.
+/// Rejects rays NeRF++ cannot render, naming the ray: non-finite or zero input; origins on or
+/// outside the unit sphere (the official check misses those whose line still crosses the sphere,
+/// and then samples behind the camera); lines that miss the sphere (the official code raises).
 pub fn check_rays(rays: &Rays) -> Result<(), RenderError> {
     for i in 0..rays.len() {
         let (o, d, near) = (rays.origin[i], rays.dir[i], rays.min_depth[i]);
         let bad = |reason: String| Err(RenderError::BadRay { index: i, reason });
         if !o.iter().chain(&d).all(|v| v.is_finite()) || !near.is_finite() {
-            return bad(format!("non-finite origin {o:?} / direction {d:?} / min_depth {near}"));
+            return bad(format!(
+                "non-finite origin {o:?} / direction {d:?} / min_depth {near}"
+            ));
         }
         let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         if dd == 0.0 {
             return bad("zero direction".into());
+        }
+        let oo = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+        if !(oo < 1.0) {
+            return bad(format!("origin {o:?} is on or outside the unit sphere (|o| = {:.6}); cameras must lie inside it: normalise the scene", oo.sqrt()));
         }
         // intersect_sphere in float32, as the official code computes it.
         let d1 = -(d[0] * o[0] + d[1] * o[1] + d[2] * o[2]) / dd;
@@ -168,11 +185,25 @@ impl Renderer {
         let n_max = self.config.samples_at(levels - 1);
         let f = 4u64;
         let per_level = |name: &str| -> Result<Vec<Buffer>, GpuError> {
-            (0..levels).map(|m| Buffer::new(ctx, &format!("{name}[{m}]"), (tile * self.config.samples_at(m)) as u64 * f, Memory::Device)).collect()
+            (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("{name}[{m}]"),
+                        (tile * self.config.samples_at(m)) as u64 * f,
+                        Memory::Device,
+                    )
+                })
+                .collect()
         };
         self.ws = Some(Workspace {
             tile,
-            rays: Buffer::new(ctx, "rays", (tile * std::mem::size_of::<RayIn>()) as u64, Memory::Device)?,
+            rays: Buffer::new(
+                ctx,
+                "rays",
+                (tile * std::mem::size_of::<RayIn>()) as u64,
+                Memory::Device,
+            )?,
             far: Buffer::new(ctx, "far", tile as u64 * f, Memory::Device)?,
             dummy: Buffer::new(ctx, "dummy", 16, Memory::Device)?,
             fg_raw: Buffer::new(ctx, "fg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
@@ -181,17 +212,36 @@ impl Renderer {
             bg_z: per_level("bg_z")?,
             fg_w: per_level("fg_w")?,
             bg_w: per_level("bg_w")?,
-            out: (0..levels).map(|m| Buffer::new(ctx, &format!("out[{m}]"), (tile * std::mem::size_of::<RayOut>()) as u64, Memory::Device)).collect::<Result<_, _>>()?,
+            out: (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("out[{m}]"),
+                        (tile * std::mem::size_of::<RayOut>()) as u64,
+                        Memory::Device,
+                    )
+                })
+                .collect::<Result<_, _>>()?,
         });
         Ok(())
     }
 
     /// Renders `rays` through every cascade level.
-    pub fn render(&mut self, rays: &Rays, opts: &RenderOptions) -> Result<RenderOutput, RenderError> {
+    pub fn render(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+    ) -> Result<RenderOutput, RenderError> {
         check_rays(rays)?;
         let levels = self.config.cascade_samples.len();
         let mut out = RenderOutput {
-            levels: (0..levels).map(|m| LevelOutput { n_rays: rays.len(), n_samples: self.config.samples_at(m), ..Default::default() }).collect(),
+            levels: (0..levels)
+                .map(|m| LevelOutput {
+                    n_rays: rays.len(),
+                    n_samples: self.config.samples_at(m),
+                    ..Default::default()
+                })
+                .collect(),
         };
         let tile = opts.tile_rays.max(1).min(rays.len().max(1));
         self.workspace(tile)?;
@@ -204,14 +254,22 @@ impl Renderer {
         Ok(out)
     }
 
-    fn render_tile(&mut self, rays: &Rays, opts: &RenderOptions, out: &mut RenderOutput) -> Result<(), RenderError> {
+    fn render_tile(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+        out: &mut RenderOutput,
+    ) -> Result<(), RenderError> {
         let n = rays.len();
         let cfg = self.config.clone();
         let levels = cfg.cascade_samples.len();
         let ray_in: Vec<RayIn> = (0..n)
             .map(|i| {
                 let (o, d) = (rays.origin[i], rays.dir[i]);
-                RayIn { origin_near: [o[0], o[1], o[2], rays.min_depth[i]], dir: [d[0], d[1], d[2], 0.0] }
+                RayIn {
+                    origin_near: [o[0], o[1], o[2], rays.min_depth[i]],
+                    dir: [d[0], d[1], d[2], 0.0],
+                }
             })
             .collect();
         let ws = self.ws.as_mut().expect("workspace allocated by render()");
@@ -222,27 +280,94 @@ impl Renderer {
         for m in 0..levels {
             let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
             let n_s = cfg.samples_at(m);
-            let push = SamplePush { n_rays: n as u32, level: m as u32, n_prev: n_prev as u32, n_new: cfg.cascade_samples[m] as u32 };
+            let push = SamplePush {
+                n_rays: n as u32,
+                level: m as u32,
+                n_prev: n_prev as u32,
+                n_new: cfg.cascade_samples[m] as u32,
+            };
             let groups = [(n as u32).div_ceil(64), 1, 1];
-            let (fz_prev, fw_prev, bz_prev, bw_prev) =
-                if m == 0 { (&ws.dummy, &ws.dummy, &ws.dummy, &ws.dummy) } else { (&ws.fg_z[m - 1], &ws.fg_w[m - 1], &ws.bg_z[m - 1], &ws.bg_w[m - 1]) };
+            let (fz_prev, fw_prev, bz_prev, bw_prev) = if m == 0 {
+                (&ws.dummy, &ws.dummy, &ws.dummy, &ws.dummy)
+            } else {
+                (
+                    &ws.fg_z[m - 1],
+                    &ws.fg_w[m - 1],
+                    &ws.bg_z[m - 1],
+                    &ws.bg_w[m - 1],
+                )
+            };
             // rays → samples
-            rec.dispatch(&p.sample_fg, &[("rays", &ws.rays), ("z_prev", fz_prev), ("w_prev", fw_prev), ("z_out", &ws.fg_z[m]), ("far", &ws.far)], &push, groups)?;
-            rec.dispatch(&p.sample_bg, &[("z_prev", bz_prev), ("w_prev", bw_prev), ("z_out", &ws.bg_z[m])], &push, groups)?;
+            rec.dispatch(
+                &p.sample_fg,
+                &[
+                    ("rays", &ws.rays),
+                    ("z_prev", fz_prev),
+                    ("w_prev", fw_prev),
+                    ("z_out", &ws.fg_z[m]),
+                    ("far", &ws.far),
+                ],
+                &push,
+                groups,
+            )?;
+            rec.dispatch(
+                &p.sample_bg,
+                &[
+                    ("z_prev", bz_prev),
+                    ("w_prev", bw_prev),
+                    ("z_out", &ws.bg_z[m]),
+                ],
+                &push,
+                groups,
+            )?;
             // samples → encoding → MLP
             let total = (n * n_s) as u32;
             let wgs = total.div_ceil(64 * self.mlp_spt);
             let gx = wgs.min(65535);
             let mlp_groups = [gx, wgs.div_ceil(gx), 1];
-            for (pipe, z, raw, volume) in [(&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg), (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg)] {
-                let push = MlpPush { n_samples: total, samples_per_ray: n_s as u32, net: net_index(m, volume) as u32, pad0: 0 };
-                rec.dispatch(pipe, &[("rays", &ws.rays), ("z", z), ("params", &self.params), ("nets", &self.nets), ("raw", raw)], &push, mlp_groups)?;
+            for (pipe, z, raw, volume) in [
+                (&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg),
+                (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg),
+            ] {
+                let push = MlpPush {
+                    n_samples: total,
+                    samples_per_ray: n_s as u32,
+                    net: net_index(m, volume) as u32,
+                    pad0: 0,
+                };
+                rec.dispatch(
+                    pipe,
+                    &[
+                        ("rays", &ws.rays),
+                        ("z", z),
+                        ("params", &self.params),
+                        ("nets", &self.nets),
+                        ("raw", raw),
+                    ],
+                    &push,
+                    mlp_groups,
+                )?;
             }
             // MLP → compositing
-            let push = CompositePush { n_rays: n as u32, n_samples: n_s as u32, write_weights: u32::from(opts.debug || m + 1 < levels), pad0: 0 };
+            let push = CompositePush {
+                n_rays: n as u32,
+                n_samples: n_s as u32,
+                write_weights: u32::from(opts.debug || m + 1 < levels),
+                pad0: 0,
+            };
             rec.dispatch(
                 &p.composite,
-                &[("rays", &ws.rays), ("far", &ws.far), ("fg_z", &ws.fg_z[m]), ("bg_z", &ws.bg_z[m]), ("fg_raw", &ws.fg_raw), ("bg_raw", &ws.bg_raw), ("result", &ws.out[m]), ("fg_w", &ws.fg_w[m]), ("bg_w", &ws.bg_w[m])],
+                &[
+                    ("rays", &ws.rays),
+                    ("far", &ws.far),
+                    ("fg_z", &ws.fg_z[m]),
+                    ("bg_z", &ws.bg_z[m]),
+                    ("fg_raw", &ws.fg_raw),
+                    ("bg_raw", &ws.bg_raw),
+                    ("result", &ws.out[m]),
+                    ("fg_w", &ws.fg_w[m]),
+                    ("bg_w", &ws.bg_w[m]),
+                ],
                 &push,
                 groups,
             )?;
@@ -264,7 +389,9 @@ impl Renderer {
                 let n_s = cfg.samples_at(m);
                 let rows = |b: &Buffer| -> Result<Vec<Vec<f64>>, GpuError> {
                     let v: Vec<f32> = b.download(n * n_s)?;
-                    Ok(v.chunks(n_s).map(|c| c.iter().map(|x| *x as f64).collect()).collect())
+                    Ok(v.chunks(n_s)
+                        .map(|c| c.iter().map(|x| *x as f64).collect())
+                        .collect())
                 };
                 lo.fg_z_max.extend(res.iter().map(|r| r.far_pad[0] as f64));
                 lo.fg_z_vals.extend(rows(&ws.fg_z[m])?);
@@ -279,13 +406,35 @@ impl Renderer {
 
 /// Evaluates the inverted-sphere mapping on the GPU for `(origin, direction, 1/r)` triples
 /// (the `bg_points` kernel; the background MLP computes the same points inline).
-pub fn bg_points(ctx: &Context, items: &[([f32; 3], [f32; 3], f32)]) -> Result<Vec<[f32; 4]>, RenderError> {
+pub fn bg_points(
+    ctx: &Context,
+    items: &[([f32; 3], [f32; 3], f32)],
+) -> Result<Vec<[f32; 4]>, RenderError> {
     let pipe = Pipeline::new(ctx, k::BG_POINTS, &[])?;
-    let input: Vec<RayIn> = items.iter().map(|(o, d, z)| RayIn { origin_near: [o[0], o[1], o[2], 0.0], dir: [d[0], d[1], d[2], *z] }).collect();
+    let input: Vec<RayIn> = items
+        .iter()
+        .map(|(o, d, z)| RayIn {
+            origin_near: [o[0], o[1], o[2], 0.0],
+            dir: [d[0], d[1], d[2], *z],
+        })
+        .collect();
     let rays = Buffer::from_slice(ctx, "bg_points.rays", &input)?;
-    let pts = Buffer::new(ctx, "bg_points.pts", (items.len() * 16) as u64, Memory::Device)?;
+    let pts = Buffer::new(
+        ctx,
+        "bg_points.pts",
+        (items.len() * 16) as u64,
+        Memory::Device,
+    )?;
     let mut rec = Recorder::new(ctx)?;
-    rec.dispatch(&pipe, &[("rays", &rays), ("pts", &pts)], &crate::abi::render::CountPush { n: items.len() as u32, ..Default::default() }, [(items.len() as u32).div_ceil(64), 1, 1])?;
+    rec.dispatch(
+        &pipe,
+        &[("rays", &rays), ("pts", &pts)],
+        &crate::abi::render::CountPush {
+            n: items.len() as u32,
+            ..Default::default()
+        },
+        [(items.len() as u32).div_ceil(64), 1, 1],
+    )?;
     rec.finish()?;
     Ok(pts.download(items.len())?)
 }

@@ -33,7 +33,12 @@ pub fn fg(z: &[f64], far: f64, d_norm: f64, sigma: &[f64], rgb: &[[f64; 3]]) -> 
         depth += w * z[i];
         t_excl *= 1.0 - alpha + TINY_NUMBER;
     }
-    FgComposite { weights, rgb: out_rgb, depth, bg_lambda: t_excl }
+    FgComposite {
+        weights,
+        rgb: out_rgb,
+        depth,
+        bg_lambda: t_excl,
+    }
 }
 
 /// Background compositing result, before the multiplication by `bg_lambda`.
@@ -56,7 +61,11 @@ pub fn bg(z: &[f64], sigma: &[f64], rgb: &[[f64; 3]]) -> BgComposite {
     let mut depth = 0.0;
     for j in 0..n {
         let i = n - 1 - j; // flipped index
-        let dist = if j + 1 < n { z[i] - z[i - 1] } else { HUGE_NUMBER };
+        let dist = if j + 1 < n {
+            z[i] - z[i - 1]
+        } else {
+            HUGE_NUMBER
+        };
         let alpha = 1.0 - (-sigma[i] * dist).exp();
         let w = alpha * t_excl;
         weights_flipped.push(w);
@@ -66,5 +75,9 @@ pub fn bg(z: &[f64], sigma: &[f64], rgb: &[[f64; 3]]) -> BgComposite {
         depth += w * z[i];
         t_excl *= 1.0 - alpha + TINY_NUMBER;
     }
-    BgComposite { weights_flipped, rgb: out_rgb, depth }
+    BgComposite {
+        weights_flipped,
+        rgb: out_rgb,
+        depth,
+    }
 }

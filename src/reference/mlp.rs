@@ -9,14 +9,24 @@ fn dense(layer: &Linear, x: &[f64], relu: bool) -> Vec<f64> {
     (0..layer.n_out)
         .map(|o| {
             let row = &layer.weight[o * layer.n_in..(o + 1) * layer.n_in];
-            let y = layer.bias[o] as f64 + row.iter().zip(x).map(|(w, v)| *w as f64 * v).sum::<f64>();
-            if relu { y.max(0.0) } else { y }
+            let y =
+                layer.bias[o] as f64 + row.iter().zip(x).map(|(w, v)| *w as f64 * v).sum::<f64>();
+            if relu {
+                y.max(0.0)
+            } else {
+                y
+            }
         })
         .collect()
 }
 
 /// Raw network outputs of one sample: `(rgb, sigma)`.
-pub fn forward(net: &MlpNet, cfg: &ModelConfig, pos_embed: &[f64], dir_embed: &[f64]) -> ([f64; 3], f64) {
+pub fn forward(
+    net: &MlpNet,
+    cfg: &ModelConfig,
+    pos_embed: &[f64],
+    dir_embed: &[f64],
+) -> ([f64; 3], f64) {
     let mut h = dense(&net.base[0], pos_embed, true);
     for l in 1..net.base.len() {
         if cfg.skip_before(l) {

@@ -43,7 +43,11 @@ impl Camera {
         let k = &self.intrinsics;
         // K⁻¹ for an upper-triangular pinhole K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]].
         let (fx, s, cx, fy, cy) = (k[0][0], k[0][1], k[0][2], k[1][1], k[1][2]);
-        let o = [self.c2w[0][3] as f32, self.c2w[1][3] as f32, self.c2w[2][3] as f32];
+        let o = [
+            self.c2w[0][3] as f32,
+            self.c2w[1][3] as f32,
+            self.c2w[2][3] as f32,
+        ];
         let mut rays = Rays::default();
         for v in 0..self.height {
             for u in 0..self.width {
@@ -53,7 +57,9 @@ impl Camera {
                 let cam = [xc, yc, 1.0];
                 let mut d = [0f32; 3];
                 for (r, di) in d.iter_mut().enumerate() {
-                    *di = (self.c2w[r][0] * cam[0] + self.c2w[r][1] * cam[1] + self.c2w[r][2] * cam[2]) as f32;
+                    *di = (self.c2w[r][0] * cam[0]
+                        + self.c2w[r][1] * cam[1]
+                        + self.c2w[r][2] * cam[2]) as f32;
                 }
                 rays.origin.push(o);
                 rays.dir.push(d);

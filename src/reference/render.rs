@@ -2,7 +2,7 @@
 //! level) on the CPU twin's stages, in f64.
 
 use super::{composite, encode, mlp, sample, sphere, to64};
-use crate::model::{Model, MlpNet, ModelConfig, Volume};
+use crate::model::{MlpNet, Model, ModelConfig, Volume};
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
 
@@ -13,7 +13,13 @@ pub enum TwinError {
     OutsideSphere { index: usize },
 }
 
-fn eval(net: &MlpNet, cfg: &ModelConfig, volume: Volume, pos: &[f64], dir: [f64; 3]) -> ([f64; 3], f64) {
+fn eval(
+    net: &MlpNet,
+    cfg: &ModelConfig,
+    volume: Volume,
+    pos: &[f64],
+    dir: [f64; 3],
+) -> ([f64; 3], f64) {
     let pe = encode::embed(pos, cfg.max_freq_log2);
     let de = encode::embed(&dir, cfg.max_freq_log2_viewdirs);
     debug_assert_eq!(pe.len(), cfg.pos_embed_dim(volume));
@@ -25,7 +31,11 @@ pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
     let cfg = &model.config;
     let n_levels = model.levels.len();
     let mut levels: Vec<LevelOutput> = (0..n_levels)
-        .map(|m| LevelOutput { n_rays: rays.len(), n_samples: cfg.samples_at(m), ..Default::default() })
+        .map(|m| LevelOutput {
+            n_rays: rays.len(),
+            n_samples: cfg.samples_at(m),
+            ..Default::default()
+        })
         .collect();
     for r in 0..rays.len() {
         let o = to64(rays.origin[r]);
@@ -37,8 +47,10 @@ pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
 
         let n0 = cfg.cascade_samples[0];
         let mut fg_z = sample::fg_uniform(near, far, n0);
-        let mut bg_z: Vec<f64> =
-            sample::torch_linspace_f32(0.0, 1.0, n0).into_iter().map(f64::from).collect();
+        let mut bg_z: Vec<f64> = sample::torch_linspace_f32(0.0, 1.0, n0)
+            .into_iter()
+            .map(f64::from)
+            .collect();
         for (m, level) in model.levels.iter().enumerate() {
             if m > 0 {
                 let prev = &levels[m - 1];
@@ -71,8 +83,16 @@ pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
             let f = composite::fg(&fg_z, far, d_norm, &fg_sigma, &fg_rgb);
             let b = composite::bg(&bg_z, &bg_sigma, &bg_rgb);
             let out = &mut levels[m];
-            let bg_rgb_l = [b.rgb[0] * f.bg_lambda, b.rgb[1] * f.bg_lambda, b.rgb[2] * f.bg_lambda];
-            out.rgb.push([f.rgb[0] + bg_rgb_l[0], f.rgb[1] + bg_rgb_l[1], f.rgb[2] + bg_rgb_l[2]]);
+            let bg_rgb_l = [
+                b.rgb[0] * f.bg_lambda,
+                b.rgb[1] * f.bg_lambda,
+                b.rgb[2] * f.bg_lambda,
+            ];
+            out.rgb.push([
+                f.rgb[0] + bg_rgb_l[0],
+                f.rgb[1] + bg_rgb_l[1],
+                f.rgb[2] + bg_rgb_l[2],
+            ]);
             out.fg_rgb.push(f.rgb);
             out.bg_rgb.push(bg_rgb_l);
             out.fg_depth.push(f.depth);

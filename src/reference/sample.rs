@@ -21,7 +21,13 @@ pub fn torch_linspace_f32(start: f32, end: f32, n: usize) -> Vec<f32> {
     let step = (end - start) / (n - 1) as f32;
     let half = (n / 2) as i64;
     (0..n as i64)
-        .map(|i| if i < half { start + step * i as f32 } else { (-step).mul_add((n as i64 - i - 1) as f32, end) })
+        .map(|i| {
+            if i < half {
+                start + step * i as f32
+            } else {
+                (-step).mul_add((n as i64 - i - 1) as f32, end)
+            }
+        })
         .collect()
 }
 
@@ -62,6 +68,9 @@ pub fn sample_pdf(bins: &[f64], weights: &[f64], u: &[f64]) -> Vec<f64> {
 /// `sort(cat(a, b))` with NaN last, as `torch.sort` orders them.
 pub fn sorted_union(a: &[f64], b: &[f64]) -> Vec<f64> {
     let mut v: Vec<f64> = a.iter().chain(b).copied().collect();
-    v.sort_by(|x, y| x.partial_cmp(y).unwrap_or_else(|| x.is_nan().cmp(&y.is_nan())));
+    v.sort_by(|x, y| {
+        x.partial_cmp(y)
+            .unwrap_or_else(|| x.is_nan().cmp(&y.is_nan()))
+    });
     v
 }

@@ -7,7 +7,9 @@ use std::path::PathBuf;
 use serde_json::Value;
 
 pub fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
 }
 
 pub fn load_json(name: &str) -> Value {
@@ -54,13 +56,19 @@ pub fn oracle_rays(oracle: &Value) -> nerfpp::reference::rays::Rays {
 /// Max |a - b| over matching entries.
 pub fn max_abs(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "length mismatch");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Max |a - b| / max(|b|, floor).
 pub fn max_rel(a: &[f64], b: &[f64], floor: f64) -> f64 {
     assert_eq!(a.len(), b.len(), "length mismatch");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs() / y.abs().max(floor)).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(floor))
+        .fold(0.0, f64::max)
 }
 
 pub fn flat3(v: &[[f64; 3]]) -> Vec<f64> {
@@ -86,20 +94,72 @@ pub fn assert_level_matches(
         err <= tol
     };
     let mut ok = true;
-    ok &= check("rgb", max_abs(&flat3(&got.rgb), &flat3(&vec3(&want["rgb"]))), abs_tol);
-    ok &= check("fg_rgb", max_abs(&flat3(&got.fg_rgb), &flat3(&vec3(&want["fg_rgb"]))), abs_tol);
-    ok &= check("bg_rgb", max_abs(&flat3(&got.bg_rgb), &flat3(&vec3(&want["bg_rgb"]))), abs_tol);
-    ok &= check("bg_lambda", max_abs(&got.bg_lambda, &vec1(&want["bg_lambda"])), abs_tol);
-    ok &= check("fg_depth", max_rel(&got.fg_depth, &vec1(&want["fg_depth"]), 1e-6), rel_tol);
-    ok &= check("bg_depth", max_rel(&got.bg_depth, &vec1(&want["bg_depth"]), 1e-6), rel_tol);
+    ok &= check(
+        "rgb",
+        max_abs(&flat3(&got.rgb), &flat3(&vec3(&want["rgb"]))),
+        abs_tol,
+    );
+    ok &= check(
+        "fg_rgb",
+        max_abs(&flat3(&got.fg_rgb), &flat3(&vec3(&want["fg_rgb"]))),
+        abs_tol,
+    );
+    ok &= check(
+        "bg_rgb",
+        max_abs(&flat3(&got.bg_rgb), &flat3(&vec3(&want["bg_rgb"]))),
+        abs_tol,
+    );
+    ok &= check(
+        "bg_lambda",
+        max_abs(&got.bg_lambda, &vec1(&want["bg_lambda"])),
+        abs_tol,
+    );
+    ok &= check(
+        "fg_depth",
+        max_rel(&got.fg_depth, &vec1(&want["fg_depth"]), 1e-6),
+        rel_tol,
+    );
+    ok &= check(
+        "bg_depth",
+        max_rel(&got.bg_depth, &vec1(&want["bg_depth"]), 1e-6),
+        rel_tol,
+    );
     if !got.fg_z_vals.is_empty() {
-        ok &= check("fg_z_vals", max_rel(&flat2(&got.fg_z_vals), &flat2(&vec2(&want["fg_z_vals"])), 1e-6), rel_tol);
-        ok &= check("bg_z_vals", max_rel(&flat2(&got.bg_z_vals), &flat2(&vec2(&want["bg_z_vals"])), 1e-3), rel_tol);
-        ok &= check("fg_weights", max_abs(&flat2(&got.fg_weights), &flat2(&vec2(&want["fg_weights"]))), abs_tol);
-        ok &= check("bg_weights", max_abs(&flat2(&got.bg_weights), &flat2(&vec2(&want["bg_weights"]))), abs_tol);
+        ok &= check(
+            "fg_z_vals",
+            max_rel(
+                &flat2(&got.fg_z_vals),
+                &flat2(&vec2(&want["fg_z_vals"])),
+                1e-6,
+            ),
+            rel_tol,
+        );
+        ok &= check(
+            "bg_z_vals",
+            max_rel(
+                &flat2(&got.bg_z_vals),
+                &flat2(&vec2(&want["bg_z_vals"])),
+                1e-3,
+            ),
+            rel_tol,
+        );
+        ok &= check(
+            "fg_weights",
+            max_abs(&flat2(&got.fg_weights), &flat2(&vec2(&want["fg_weights"]))),
+            abs_tol,
+        );
+        ok &= check(
+            "bg_weights",
+            max_abs(&flat2(&got.bg_weights), &flat2(&vec2(&want["bg_weights"]))),
+            abs_tol,
+        );
     }
     eprintln!("{what}: {}", report.join(", "));
-    assert!(ok, "{what} does not match the oracle: {}", report.join(", "));
+    assert!(
+        ok,
+        "{what} does not match the oracle: {}",
+        report.join(", ")
+    );
 }
 
 /// A Vulkan context for tests, with the validation layer on (unless NERFPP_VALIDATION=0).
@@ -107,12 +167,20 @@ pub fn assert_level_matches(
 /// a missing device fails the test.
 pub fn gpu() -> Option<nerfpp::gpu::Context> {
     let _ = env_logger::builder().is_test(true).try_init();
-    let validation = std::env::var("NERFPP_VALIDATION").map(|v| v != "0").unwrap_or(true);
-    let desc = nerfpp::gpu::ContextDesc { device: std::env::var("NERFPP_DEVICE").ok(), validation };
+    let validation = std::env::var("NERFPP_VALIDATION")
+        .map(|v| v != "0")
+        .unwrap_or(true);
+    let desc = nerfpp::gpu::ContextDesc {
+        device: std::env::var("NERFPP_DEVICE").ok(),
+        validation,
+    };
     match nerfpp::gpu::Context::new(&desc) {
         Ok(ctx) => Some(ctx),
         Err(e) => {
-            if std::env::var("NERFPP_REQUIRE_GPU").map(|v| v == "1").unwrap_or(false) {
+            if std::env::var("NERFPP_REQUIRE_GPU")
+                .map(|v| v == "1")
+                .unwrap_or(false)
+            {
                 panic!("NERFPP_REQUIRE_GPU=1 but no usable Vulkan device: {e}");
             }
             eprintln!("SKIPPED: no usable Vulkan device ({e})");

@@ -1,0 +1,257 @@
+//! The `nerfpp` binary end to end: render-rays against the oracle, single-view render, and bad
+//! input giving a clear error that names the file, never a panic.
+
+mod common;
+use common::*;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_nerfpp"));
+    c.env(
+        "NERFPP_VALIDATION",
+        std::env::var("NERFPP_VALIDATION").unwrap_or_else(|_| "1".into()),
+    );
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nerfpp-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn run_err(args: &[&str]) -> String {
+    let out = bin().args(args).output().expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "expected failure for {args:?}");
+    assert!(!stderr.contains("panicked"), "panic for {args:?}: {stderr}");
+    stderr
+}
+
+#[test]
+fn render_rays_matches_the_oracle_and_documents_its_schema() {
+    if gpu().is_none() {
+        return;
+    }
+    let oracle = load_json("oracle_tiny.json");
+    let dir = tmp("rr");
+    let rays = dir.join("rays.json");
+    let input = serde_json::json!({"ray_o": oracle["rays"]["ray_o"], "ray_d": oracle["rays"]["ray_d"], "min_depth": oracle["min_depth"]});
+    std::fs::write(&rays, input.to_string()).expect("write rays");
+    let model = fixture("nerfnet_tiny.safetensors");
+    for debug in [false, true] {
+        let out = dir.join(format!("out-{debug}.json"));
+        let mut args = vec![
+            "render-rays",
+            "--model",
+            model.to_str().expect("utf8"),
+            "--rays",
+            rays.to_str().expect("utf8"),
+            "--out",
+            out.to_str().expect("utf8"),
+        ];
+        if debug {
+            args.push("--debug");
+        }
+        let st = bin().args(&args).output().expect("runs");
+        assert!(
+            st.status.success(),
+            "render-rays failed: {}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+        let got: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).expect("output")).expect("json");
+        let levels = got["levels"].as_array().expect("levels");
+        assert_eq!(levels.len(), 2);
+        for (m, l) in levels.iter().enumerate() {
+            for key in [
+                "rgb",
+                "fg_rgb",
+                "bg_rgb",
+                "fg_depth",
+                "bg_depth",
+                "bg_lambda",
+            ] {
+                assert!(l.get(key).is_some(), "level {m} lacks {key}");
+            }
+            assert_eq!(
+                l.get("fg_z_vals").is_some(),
+                debug,
+                "debug arrays only with --debug"
+            );
+            let e = max_abs(
+                &flat3(&vec3(&l["rgb"])),
+                &flat3(&vec3(&oracle["levels"][m]["rgb"])),
+            );
+            assert!(e <= 1e-4, "level {m} rgb {e:.2e}");
+            if debug {
+                let e = max_rel(
+                    &flat2(&vec2(&l["bg_z_vals"])),
+                    &flat2(&vec2(&oracle["levels"][m]["bg_z_vals"])),
+                    1e-3,
+                );
+                assert!(e <= 1e-4, "level {m} bg_z_vals {e:.2e}");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn render_writes_a_png_of_the_requested_size() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = tmp("render");
+    let (k, p, png) = (dir.join("K.txt"), dir.join("pose.txt"), dir.join("img.png"));
+    std::fs::write(&k, "6 0 4 0\n0 6 3 0\n0 0 1 0\n0 0 0 1\n").expect("K");
+    std::fs::write(&p, "1 0 0 0.1\n0 1 0 -0.2\n0 0 1 0.05\n0 0 0 1\n").expect("pose");
+    let st = bin()
+        .args([
+            "render",
+            "--model",
+            fixture("nerfnet_tiny.safetensors").to_str().expect("utf8"),
+            "--intrinsics",
+            k.to_str().expect("utf8"),
+            "--pose",
+            p.to_str().expect("utf8"),
+            "--width",
+            "8",
+            "--height",
+            "6",
+            "--out",
+            png.to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let img = image::open(&png).expect("png decodes").to_rgb8();
+    assert_eq!((img.width(), img.height()), (8, 6));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_a_clear_error_naming_the_file() {
+    let dir = tmp("bad");
+    let model = fixture("nerfnet_tiny.safetensors");
+    let m = model.to_str().expect("utf8");
+    let rays = dir.join("rays.json");
+    let out = dir.join("out.json");
+    let (r, o) = (rays.to_str().expect("utf8"), out.to_str().expect("utf8"));
+
+    std::fs::write(&rays, r#"{"ray_o": [[0,0,0]]}"#).expect("write");
+    let e = run_err(&["render-rays", "--model", m, "--rays", r, "--out", o]);
+    assert!(
+        e.contains("rays.json") && e.contains("ray_d") && e.contains("missing"),
+        "{e}"
+    );
+
+    std::fs::write(&rays, r#"{"ray_o": [[0,0,0]], "ray_d": [[1,0]]}"#).expect("write");
+    let e = run_err(&["render-rays", "--model", m, "--rays", r, "--out", o]);
+    assert!(e.contains("ray_d") && e.contains("entry 0"), "{e}");
+
+    // Camera outside the sphere whose line crosses it: the official check lets it through.
+    std::fs::write(
+        &rays,
+        r#"{"ray_o": [[0,0,0], [2,0,0]], "ray_d": [[1,0,0], [-1,0,0]]}"#,
+    )
+    .expect("write");
+    let e = run_err(&["render-rays", "--model", m, "--rays", r, "--out", o]);
+    assert!(
+        e.contains("ray 1") && e.contains("outside the unit sphere"),
+        "{e}"
+    );
+
+    std::fs::write(&rays, "not json").expect("write");
+    let e = run_err(&["render-rays", "--model", m, "--rays", r, "--out", o]);
+    assert!(e.contains("rays.json") && e.contains("not JSON"), "{e}");
+
+    let e = run_err(&[
+        "render-rays",
+        "--model",
+        "/nonexistent/m.safetensors",
+        "--rays",
+        r,
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("/nonexistent/m.safetensors"), "{e}");
+
+    let (k, p) = (dir.join("K.txt"), dir.join("pose.txt"));
+    std::fs::write(&k, "6 0 4 0\n0 6 3 0\n0 0 1 0\n0 0 0 1\n").expect("K");
+    std::fs::write(&p, "1 0 0 0\n0 1 x 0\n0 0 1 0\n0 0 0 1\n").expect("pose");
+    let (ks, ps) = (k.to_str().expect("utf8"), p.to_str().expect("utf8"));
+    let e = run_err(&[
+        "render",
+        "--model",
+        m,
+        "--intrinsics",
+        ks,
+        "--pose",
+        ps,
+        "--width",
+        "4",
+        "--height",
+        "4",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("pose.txt:2") && e.contains("`x`"), "{e}");
+    std::fs::write(&p, "2 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").expect("pose");
+    let e = run_err(&[
+        "render",
+        "--model",
+        m,
+        "--intrinsics",
+        ks,
+        "--pose",
+        ps,
+        "--width",
+        "4",
+        "--height",
+        "4",
+        "--out",
+        o,
+    ]);
+    assert!(
+        e.contains("pose.txt") && e.contains("not a rotation"),
+        "{e}"
+    );
+    std::fs::write(&p, "1 0 0 0\n0 1 0 0\n0 0 1 0\n").expect("pose");
+    let e = run_err(&[
+        "render",
+        "--model",
+        m,
+        "--intrinsics",
+        ks,
+        "--pose",
+        ps,
+        "--width",
+        "4",
+        "--height",
+        "4",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("expected 16 numbers"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn help_explains_every_command() {
+    let out = bin().arg("--help").output().expect("runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for c in ["info", "render-rays", "render", "bench"] {
+        assert!(text.contains(c), "--help lists {c}");
+    }
+    let out = bin()
+        .args(["render-rays", "--help"])
+        .output()
+        .expect("runs");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("min_depth"));
+}
