@@ -162,7 +162,8 @@ fn gpu_sphere_mapping_matches_official_where_finite() {
             ));
         }
     }
-    let got = nerfpp::nerf::renderer::bg_points(&ctx, &items).expect("bg_points");
+    let got = nerfpp::nerf::renderer::bg_points(&ctx, &items, nerfpp::model::NumericMode::Official)
+        .expect("bg_points");
     let (mut well, mut ill, mut worst_well, mut failures) = (0, 0, 0.0f64, Vec::new());
     for (g, (id, z, w32, w64)) in got.iter().zip(&want) {
         if w32.iter().chain(w64).any(|v| !v.is_finite()) {

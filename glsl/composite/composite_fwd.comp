@@ -12,6 +12,10 @@
 #include "lib/sphere.glsl"
 
 layout(local_size_x = 64) in;
+// Numeric mode: false = official arithmetic, true = robust: optical depths σ·δ with no Inf·0 and
+// no negative intervals, α = 1 − exp(−τ) without cancellation, transmittance exp(−Σ τ) with no
+// TINY_NUMBER fudge (weights sum to ≤ 1), the last bg interval as its limit (α = 1 where σ > 0).
+layout(constant_id = 10) const bool ROBUST = false;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Far_ { float v[]; } far;
@@ -34,6 +38,7 @@ void main() {
 
     // Foreground.
     float t_excl = 1.0;
+    float tau_sum = 0.0;
     vec3 fg_rgb = vec3(0.0);
     float fg_depth = 0.0;
     for (uint i = 0u; i < n; i++) {
@@ -41,30 +46,48 @@ void main() {
         float next = i + 1u < n ? fg_z.v[base + i + 1u] : f;
         float dist = d_norm * (next - zi);
         vec4 rs = fg_raw.v[base + i];
-        float alpha = 1.0 - exp(-rs.w * dist);
-        float w = alpha * t_excl;
+        float alpha, w;
+        if (ROBUST) {
+            float tau = optical_depth(rs.w, dist);
+            alpha = alpha_from_tau(tau);
+            w = alpha * exp(-tau_sum);
+            tau_sum += tau;
+        } else {
+            alpha = 1.0 - exp(-rs.w * dist);
+            w = alpha * t_excl;
+            t_excl *= 1.0 - alpha + TINY_NUMBER;
+        }
         if (pc.write_weights != 0u) fg_w.v[base + i] = w;
         fg_rgb += w * rs.xyz;
         fg_depth += w * zi;
-        t_excl *= 1.0 - alpha + TINY_NUMBER;
     }
-    float bg_lambda = t_excl;
+    float bg_lambda = ROBUST ? exp(-tau_sum) : t_excl;
 
     // Background, near → far (descending 1/r).
     t_excl = 1.0;
+    tau_sum = 0.0;
     vec3 bg_rgb = vec3(0.0);
     float bg_depth = 0.0;
     for (uint j = 0u; j < n; j++) {
         uint i = n - 1u - j;
         float zi = bg_z.v[base + i];
-        float dist = j + 1u < n ? zi - bg_z.v[base + i - 1u] : HUGE_NUMBER;
         vec4 rs = bg_raw.v[base + i];
-        float alpha = 1.0 - exp(-rs.w * dist);
-        float w = alpha * t_excl;
+        float alpha, w;
+        if (ROBUST) {
+            bool last = j + 1u == n;
+            float tau = last ? 0.0 : optical_depth(rs.w, zi - bg_z.v[base + i - 1u]);
+            alpha = last ? (rs.w > 0.0 ? 1.0 : 0.0) : alpha_from_tau(tau);
+            w = alpha * exp(-tau_sum);
+            tau_sum += tau;
+        } else {
+            float dist = j + 1u < n ? zi - bg_z.v[base + i - 1u] : HUGE_NUMBER;
+            alpha = 1.0 - exp(-rs.w * dist);
+            w = alpha * t_excl;
+            t_excl *= 1.0 - alpha + TINY_NUMBER;
+        }
         if (pc.write_weights != 0u) bg_w.v[base + j] = w;
         bg_rgb += w * rs.xyz;
         bg_depth += w * zi;
-        t_excl *= 1.0 - alpha + TINY_NUMBER;
     }
     bg_rgb *= bg_lambda;
     bg_depth *= bg_lambda;

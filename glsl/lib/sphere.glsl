@@ -71,7 +71,11 @@ vec4 depth2pts_outside(vec3 o, vec3 d, float depth) {
     precise float t = d1 + d2;
     vec3 p_sphere = axpy(t, d, o);
     vec3 axis = cross_exact(o, p_sphere);
-    precise vec3 k = axis / norm3(axis);
+    // Where o × p_sphere is exactly 0 (o ∥ d, camera at the centre) the official code divides
+    // 0/0 and returns NaN; the rotation angle is 0 there, so a zero axis gives its limit,
+    // p_sphere, instead of a NaN that a later max() could silently turn into garbage.
+    float an = norm3(axis);
+    precise vec3 k = an > 0.0 ? axis / an : vec3(0.0);
     float phi = asin_precise(p_mid_norm);
     precise float md = p_mid_norm * depth;
     float theta = asin_precise(md);
@@ -87,6 +91,50 @@ vec4 depth2pts_outside(vec3 o, vec3 d, float depth) {
     precise vec3 p = (term0 + term1) + term2;
     precise vec3 pn = p / norm3(p);
     return vec4(pn, depth);
+}
+
+// ---- robust mode ----------------------------------------------------------------------------
+// Far root of |o + t·d| = 1 without cancellation: a t² + 2 b t + c = 0, a = d·d, b = d·o,
+// c = o·o − 1 < 0 inside the sphere, so the roots have opposite signs and the far one is positive.
+float intersect_sphere_robust(vec3 o, vec3 d) {
+    float a = dot(d, d);
+    float b = dot(d, o);
+    float c = dot(o, o) - 1.0;
+    float disc = max(b * b - a * c, 0.0);
+    float sq = sqrt(disc);
+    return b <= 0.0 ? (sq - b) / a : -c / (b + sq);
+}
+
+// Inverted-sphere point with a well-conditioned rotation axis: o × p_sphere = t·(o × d), so the
+// axis is (o × d)/|o × d|, and the chord distance is |o × d|/|d| (no 1 − m² cancellation). Where
+// o × d = 0 (camera at the centre, rays through it) the rotation angle is 0 and the point is
+// p_sphere itself: the limit the official formula's 0/0 stands for. 1/r = 0 gives the direction
+// at infinity.
+vec4 depth2pts_outside_robust(vec3 o, vec3 d, float depth) {
+    float t = intersect_sphere_robust(o, d);
+    vec3 p_sphere = o + t * d;
+    p_sphere /= length(p_sphere);
+    vec3 oxd = cross(o, d);
+    float l = length(oxd);
+    float m = clamp(l / length(d), 0.0, 1.0);
+    float a = asin_precise(m) - asin_precise(m * clamp(depth, 0.0, 1.0));
+    vec3 p = p_sphere;
+    if (l > 0.0 && a != 0.0) {
+        vec3 k = oxd / l;
+        p = p_sphere * cos(a) + cross(k, p_sphere) * sin(a) + k * dot(k, p_sphere) * (1.0 - cos(a));
+    }
+    return vec4(p / length(p), depth);
+}
+
+// 1 − exp(−τ) for τ ≥ 0 (Inf allowed), without cancellation for small τ; in [0, 1].
+float alpha_from_tau(float tau) {
+    if (tau < 1e-3) return tau * (1.0 - tau * (0.5 - tau * (1.0 / 6.0)));
+    return clamp(1.0 - exp(-tau), 0.0, 1.0);
+}
+
+// σ·δ that is never NaN: 0 where the interval is empty (σ = Inf included), Inf stays Inf.
+float optical_depth(float sigma, float dist) {
+    return (dist > 0.0 && sigma > 0.0) ? sigma * dist : 0.0;
 }
 
 #endif

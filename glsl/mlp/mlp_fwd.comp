@@ -18,6 +18,8 @@ layout(local_size_x = WG) in;
 // (each activation read feeds 4·ACC_V FMAs).
 layout(constant_id = 0) const uint SPT = 2;
 layout(constant_id = 1) const uint ACC_V = 1;
+// Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
+layout(constant_id = 10) const bool ROBUST = false;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Z_ { float v[]; } z;
@@ -63,7 +65,7 @@ void main() {
         vec3 d = rays.v[ray].dir.xyz;
         float zs = z.v[sid];
 #ifdef VOLUME_BG
-        vec4 pos = depth2pts_outside(o, d, zs);
+        vec4 pos = ROBUST ? depth2pts_outside_robust(o, d, zs) : depth2pts_outside(o, d, zs);
 #else
         vec4 pos = vec4(o + zs * d, 0.0);
 #endif

@@ -8,6 +8,7 @@
 #include "lib/sphere.glsl"
 
 layout(local_size_x = 64) in;
+layout(constant_id = 10) const bool ROBUST = false;
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) writeonly buffer Pts_ { vec4 v[]; } pts;
 layout(push_constant) uniform Push_ { CountPush pc; };
@@ -16,5 +17,6 @@ void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= pc.n) return;
     RayIn r = rays.v[i];
-    pts.v[i] = depth2pts_outside(r.origin_near.xyz, r.dir.xyz, r.dir.w);
+    pts.v[i] = ROBUST ? depth2pts_outside_robust(r.origin_near.xyz, r.dir.xyz, r.dir.w)
+                      : depth2pts_outside(r.origin_near.xyz, r.dir.xyz, r.dir.w);
 }

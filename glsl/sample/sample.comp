@@ -13,6 +13,8 @@
 #include "lib/sample_pdf.glsl"
 
 layout(local_size_x = 64) in;
+// Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
+layout(constant_id = 10) const bool ROBUST = false;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer ZPrev_ { float v[]; } z_prev;
@@ -36,9 +38,10 @@ void main() {
         vec3 o = rays.v[r].origin_near.xyz;
         vec3 d = rays.v[r].dir.xyz;
         float near = rays.v[r].origin_near.w;
-        float f = intersect_sphere(o, d);
+        float f = ROBUST ? intersect_sphere_robust(o, d) : intersect_sphere(o, d);
         far.v[r] = f;
-        precise float step = (f - near) / float(pc.n_new - 1u);
+        // Robust: an empty foreground when far < near (camera on the sphere looking out).
+        precise float step = (ROBUST ? max(f - near, 0.0) : f - near) / float(pc.n_new - 1u);
         for (uint i = 0u; i < pc.n_new; i++) {
             precise float t = float(i) * step;
             precise float z = near + t;
@@ -51,13 +54,20 @@ void main() {
     // Importance sampling from the previous level: M = n_prev − 2 weights, M + 1 bins.
     uint in_base = r * pc.n_prev;
     uint m = pc.n_prev - 2u;
+    // The background weights are stored in the official flipped order (index 0 = 1/r = 1). The
+    // official code pairs them with ascending bins anyway (mirrored pdf); robust mode un-flips.
+#ifdef VOLUME_BG
+    bool unflip = ROBUST;
+#else
+    bool unflip = false;
+#endif
     float total = 0.0;
-    for (uint k = 0u; k < m; k++) total += w_prev.v[in_base + k + 1u] + TINY_NUMBER;
+    for (uint k = 0u; k < m; k++) total += w_prev.v[in_base + (unflip ? m - k : k + 1u)] + TINY_NUMBER;
     cdf_buf[0] = 0.0;
     float acc = 0.0;
     for (uint k = 0u; k < m; k++) {
-        acc += (w_prev.v[in_base + k + 1u] + TINY_NUMBER) / total;
-        cdf_buf[k + 1u] = acc;
+        acc += (w_prev.v[in_base + (unflip ? m - k : k + 1u)] + TINY_NUMBER) / total;
+        cdf_buf[k + 1u] = ROBUST ? min(acc, 1.0) : acc;
     }
     uint above = 0u;
     for (uint j = 0u; j < pc.n_new; j++) {

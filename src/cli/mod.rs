@@ -63,15 +63,25 @@ pub struct RenderTuning {
     /// Vec4 output blocks per fused-MLP tile, i.e. 4·N output neurons (1..=8; 0 = default 4).
     #[arg(long, default_value_t = 0)]
     pub mlp_acc: u32,
+    /// Numeric mode: `official` reproduces the official code's arithmetic and quirks, `robust`
+    /// fixes what is broken (README "Numeric modes"). Default: the model's metadata
+    /// `numeric_mode`, else `official`.
+    #[arg(long, value_enum)]
+    pub numeric: Option<nerfpp::model::NumericMode>,
 }
 
 impl RenderTuning {
-    pub fn options(&self, debug: bool) -> nerfpp::nerf::RenderOptions {
+    pub fn options(
+        &self,
+        debug: bool,
+        model: &nerfpp::model::Model,
+    ) -> nerfpp::nerf::RenderOptions {
         nerfpp::nerf::RenderOptions {
             tile_rays: self.tile_rays,
             debug,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
+            numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),
         }
     }
 }

@@ -25,7 +25,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     let rays = cam.rays(args.min_depth);
     nerfpp::nerf::check_rays(&rays).with_context(|| format!("camera {}", args.pose.display()))?;
     let ctx = args.device.context()?;
-    let opts = args.tuning.options(false);
+    let opts = args.tuning.options(false, &model);
     let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
     let t = std::time::Instant::now();
     let out = r.render(&rays, &opts)?;

@@ -9,11 +9,11 @@ pub fn run(args: RenderRaysArgs) -> anyhow::Result<()> {
     let model = Model::load(&args.model)?;
     let rays = nerfpp::rays_json::load(&args.rays)?;
     nerfpp::nerf::check_rays(&rays).with_context(|| format!("{}", args.rays.display()))?;
+    let opts = args.tuning.options(args.debug, &model);
     let mut out = if args.cpu_reference {
-        nerfpp::reference::render::render(&model, &rays)?
+        nerfpp::reference::render::render_mode(&model, &rays, opts.numeric)?
     } else {
         let ctx = args.device.context()?;
-        let opts = args.tuning.options(args.debug);
         let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
         r.render(&rays, &opts)?
     };

@@ -11,6 +11,21 @@ pub enum NumericMode {
     /// transmittance cumprod, HUGE_NUMBER last background interval, mirrored background pdf).
     #[default]
     Official,
+    /// Principled where the official arithmetic breaks: log-space transmittance without the
+    /// additive fudge (weights sum to ≤ 1), α = 1 − exp(−σδ) without cancellation, no Inf·0, empty
+    /// intervals where far < near, the last background interval as its limit, a stable
+    /// inverted-sphere mapping (camera at the centre included), and the background importance
+    /// samples drawn from the correctly ordered pdf.
+    Robust,
+}
+
+impl NumericMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            NumericMode::Official => "official",
+            NumericMode::Robust => "robust",
+        }
+    }
 }
 
 /// The official NeRF++ network configuration (`ddp_train_nerf.py` arguments).

@@ -219,6 +219,15 @@ impl Model {
         }
     }
 
+    /// The numeric mode the model was trained with: metadata `numeric_mode` (`official` or
+    /// `robust`); models without it (such as checkpoints of the official code) are `official`.
+    pub fn numeric_mode(&self) -> crate::model::NumericMode {
+        match self.metadata.get("numeric_mode").map(String::as_str) {
+            Some("robust") => crate::model::NumericMode::Robust,
+            _ => crate::model::NumericMode::Official,
+        }
+    }
+
     /// Total number of parameters.
     pub fn n_params(&self) -> usize {
         self.named_tensors().iter().map(|(_, _, d)| d.len()).sum()

@@ -6,7 +6,7 @@
 use crate::abi::render::{CompositePush, MlpPush, RayIn, RayOut, SamplePush};
 use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
-use crate::model::{Model, ModelConfig, Volume};
+use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::params::{net_index, pack, Unsupported};
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
@@ -36,6 +36,8 @@ pub struct RenderOptions {
     /// Vec4 output blocks per fused-MLP tile (specialisation constant `ACC_V`, 1..=8; 0 = default).
     /// More blocks reuse each activation read more often but need more registers.
     pub mlp_acc: u32,
+    /// Official arithmetic or robust numerics (specialisation constant `ROBUST` of every stage).
+    pub numeric: NumericMode,
 }
 
 impl Default for RenderOptions {
@@ -45,9 +47,13 @@ impl Default for RenderOptions {
             debug: false,
             mlp_spt: 0,
             mlp_acc: 0,
+            numeric: NumericMode::Official,
         }
     }
 }
+
+/// Specialisation-constant id of the numeric mode in every forward kernel.
+pub const ROBUST_ID: u32 = 10;
 
 /// Largest number of samples one invocation of the fused MLP may carry.
 pub const MAX_SAMPLES_PER_THREAD: u32 = 8;
@@ -139,6 +145,7 @@ pub struct Renderer {
     nets: Buffer,
     mlp_spt: u32,
     mlp_acc: u32,
+    numeric: NumericMode,
     ws: Option<Workspace>,
 }
 
@@ -147,12 +154,13 @@ impl Renderer {
         let (arena, nets) = pack(model)?;
         let tile = resolve_samples_per_thread(opts.mlp_spt)?;
         let acc = resolve_acc_blocks(opts.mlp_acc)?;
+        let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
         let pipes = Pipelines {
-            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[])?,
-            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[])?,
-            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile), (1, acc)])?,
-            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc)])?,
-            composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[])?,
+            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
+            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[robust])?,
+            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile), (1, acc), robust])?,
+            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc), robust])?,
+            composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[robust])?,
         };
         Ok(Self {
             ctx: ctx.clone(),
@@ -162,6 +170,7 @@ impl Renderer {
             nets: Buffer::from_slice(ctx, "nets", &nets)?,
             mlp_spt: tile,
             mlp_acc: acc,
+            numeric: opts.numeric,
             ws: None,
         })
     }
@@ -226,13 +235,43 @@ impl Renderer {
         Ok(())
     }
 
-    /// Renders `rays` through every cascade level.
+    /// The numeric mode the pipelines were built for.
+    pub fn numeric(&self) -> NumericMode {
+        self.numeric
+    }
+
+    /// Renders `rays` through every cascade level (numeric mode as given to [`Renderer::new`]).
+    /// Like [`Renderer::render`] without [`check_rays`]: rays outside the official domain are
+    /// rendered with whatever the numeric mode gives (for the extreme-case tests).
+    pub fn render_unchecked(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+    ) -> Result<RenderOutput, RenderError> {
+        self.render_impl(rays, opts)
+    }
+
     pub fn render(
         &mut self,
         rays: &Rays,
         opts: &RenderOptions,
     ) -> Result<RenderOutput, RenderError> {
+        if opts.numeric != self.numeric {
+            return Err(RenderError::Option(format!(
+                "renderer built for {} numerics, asked for {}",
+                self.numeric.name(),
+                opts.numeric.name()
+            )));
+        }
         check_rays(rays)?;
+        self.render_impl(rays, opts)
+    }
+
+    fn render_impl(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+    ) -> Result<RenderOutput, RenderError> {
         let levels = self.config.cascade_samples.len();
         let mut out = RenderOutput {
             levels: (0..levels)
@@ -409,8 +448,13 @@ impl Renderer {
 pub fn bg_points(
     ctx: &Context,
     items: &[([f32; 3], [f32; 3], f32)],
+    numeric: NumericMode,
 ) -> Result<Vec<[f32; 4]>, RenderError> {
-    let pipe = Pipeline::new(ctx, k::BG_POINTS, &[])?;
+    let pipe = Pipeline::new(
+        ctx,
+        k::BG_POINTS,
+        &[(ROBUST_ID, u32::from(numeric == NumericMode::Robust))],
+    )?;
     let input: Vec<RayIn> = items
         .iter()
         .map(|(o, d, z)| RayIn {

@@ -81,3 +81,76 @@ pub fn bg(z: &[f64], sigma: &[f64], rgb: &[[f64; 3]]) -> BgComposite {
         depth,
     }
 }
+
+/// Optical depth `σ·δ` that is never NaN: 0 for empty or negative intervals (σ = ∞ included).
+pub fn optical_depth(sigma: f64, dist: f64) -> f64 {
+    if dist > 0.0 && sigma > 0.0 {
+        sigma * dist
+    } else {
+        0.0
+    }
+}
+
+/// Robust foreground compositing: `τ_i = σ_i·|d|·max(δz_i, 0)`, `α_i = 1 − exp(−τ_i)`,
+/// `T_i = exp(−Σ_{j<i} τ_j)`, `w_i = α_i·T_i`, `bg_lambda = exp(−Σ τ)`: weights in [0, 1],
+/// `Σ w + bg_lambda = 1`.
+pub fn fg_robust(z: &[f64], far: f64, d_norm: f64, sigma: &[f64], rgb: &[[f64; 3]]) -> FgComposite {
+    let n = z.len();
+    let (mut weights, mut tau_sum, mut out_rgb, mut depth) =
+        (Vec::with_capacity(n), 0.0f64, [0.0; 3], 0.0);
+    for i in 0..n {
+        let next = if i + 1 < n { z[i + 1] } else { far };
+        let tau = optical_depth(sigma[i], d_norm * (next - z[i]));
+        let w = -(-tau).exp_m1() * (-tau_sum).exp();
+        weights.push(w);
+        for c in 0..3 {
+            out_rgb[c] += w * rgb[i][c];
+        }
+        depth += w * z[i];
+        tau_sum += tau;
+    }
+    FgComposite {
+        weights,
+        rgb: out_rgb,
+        depth,
+        bg_lambda: (-tau_sum).exp(),
+    }
+}
+
+/// Robust background compositing: as [`bg`] near → far in 1/r units, with exact exclusive
+/// transmittance and the last (infinite) interval as its limit: α = 1 where σ > 0.
+pub fn bg_robust(z: &[f64], sigma: &[f64], rgb: &[[f64; 3]]) -> BgComposite {
+    let n = z.len();
+    let (mut weights_flipped, mut tau_sum, mut out_rgb, mut depth) =
+        (Vec::with_capacity(n), 0.0f64, [0.0; 3], 0.0);
+    for j in 0..n {
+        let i = n - 1 - j;
+        let last = j + 1 == n;
+        let tau = if last {
+            0.0
+        } else {
+            optical_depth(sigma[i], z[i] - z[i - 1])
+        };
+        let alpha = if last {
+            if sigma[i] > 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        } else {
+            -(-tau).exp_m1()
+        };
+        let w = alpha * (-tau_sum).exp();
+        weights_flipped.push(w);
+        for c in 0..3 {
+            out_rgb[c] += w * rgb[i][c];
+        }
+        depth += w * z[i];
+        tau_sum += tau;
+    }
+    BgComposite {
+        weights_flipped,
+        rgb: out_rgb,
+        depth,
+    }
+}

@@ -2,7 +2,7 @@
 //! level) on the CPU twin's stages, in f64.
 
 use super::{composite, encode, mlp, sample, sphere, to64};
-use crate::model::{MlpNet, Model, ModelConfig, Volume};
+use crate::model::{MlpNet, Model, ModelConfig, NumericMode, Volume};
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
 
@@ -26,8 +26,18 @@ fn eval(
     mlp::forward(net, cfg, &pe, &de)
 }
 
-/// Renders every ray at every level, keeping per-sample debug arrays.
+/// Renders every ray at every level with the official arithmetic, keeping per-sample arrays.
 pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
+    render_mode(model, rays, NumericMode::Official)
+}
+
+/// Renders every ray at every level in `mode`, keeping per-sample debug arrays.
+pub fn render_mode(
+    model: &Model,
+    rays: &Rays,
+    mode: NumericMode,
+) -> Result<RenderOutput, TwinError> {
+    let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
     let n_levels = model.levels.len();
     let mut levels: Vec<LevelOutput> = (0..n_levels)
@@ -41,12 +51,17 @@ pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
         let o = to64(rays.origin[r]);
         let d = to64(rays.dir[r]);
         let near = rays.min_depth[r] as f64;
-        let far = sphere::intersect_sphere(o, d).ok_or(TwinError::OutsideSphere { index: r })?;
+        let far = if robust {
+            sphere::intersect_sphere_robust(o, d)
+        } else {
+            sphere::intersect_sphere(o, d)
+        }
+        .ok_or(TwinError::OutsideSphere { index: r })?;
         let d_norm = super::norm(d);
         let viewdir = [d[0] / d_norm, d[1] / d_norm, d[2] / d_norm];
 
         let n0 = cfg.cascade_samples[0];
-        let mut fg_z = sample::fg_uniform(near, far, n0);
+        let mut fg_z = sample::fg_uniform(near, if robust { far.max(near) } else { far }, n0);
         let mut bg_z: Vec<f64> = sample::torch_linspace_f32(0.0, 1.0, n0)
             .into_iter()
             .map(f64::from)
@@ -60,8 +75,12 @@ pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
                     .collect();
                 let fw = &prev.fg_weights[r];
                 let fs = sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &u);
-                // Official quirk: the flipped bg weights are paired with ascending bins.
-                let bw = &prev.bg_weights[r];
+                // Official quirk: the flipped bg weights are paired with ascending bins; robust
+                // mode un-flips them first.
+                let mut bw = prev.bg_weights[r].clone();
+                if robust {
+                    bw.reverse();
+                }
                 let bs = sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &u);
                 fg_z = sample::sorted_union(&fg_z, &fs);
                 bg_z = sample::sorted_union(&bg_z, &bs);
@@ -75,13 +94,26 @@ pub fn render(model: &Model, rays: &Rays) -> Result<RenderOutput, TwinError> {
             }
             let (mut bg_sigma, mut bg_rgb) = (Vec::new(), Vec::new());
             for &z in &bg_z {
-                let (p4, _) = sphere::depth2pts_outside(o, d, z);
+                let p4 = if robust {
+                    sphere::depth2pts_outside_robust(o, d, z)
+                } else {
+                    sphere::depth2pts_outside(o, d, z).0
+                };
                 let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir);
                 bg_rgb.push(rgb);
                 bg_sigma.push(s);
             }
-            let f = composite::fg(&fg_z, far, d_norm, &fg_sigma, &fg_rgb);
-            let b = composite::bg(&bg_z, &bg_sigma, &bg_rgb);
+            let (f, b) = if robust {
+                (
+                    composite::fg_robust(&fg_z, far, d_norm, &fg_sigma, &fg_rgb),
+                    composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb),
+                )
+            } else {
+                (
+                    composite::fg(&fg_z, far, d_norm, &fg_sigma, &fg_rgb),
+                    composite::bg(&bg_z, &bg_sigma, &bg_rgb),
+                )
+            };
             let out = &mut levels[m];
             let bg_rgb_l = [
                 b.rgb[0] * f.bg_lambda,

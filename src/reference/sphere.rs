@@ -42,3 +42,44 @@ pub fn depth2pts_outside(o: V3, d: V3, depth: f64) -> ([f64; 4], f64) {
     let depth_real = 1.0 / (depth + TINY_NUMBER) * theta.cos() * ray_d_cos + d1;
     ([p[0] / n, p[1] / n, p[2] / n, depth], depth_real)
 }
+
+/// Robust far bound: the positive root of `|o + t·d| = 1` computed without cancellation
+/// (`a t² + 2bt + c = 0`, `c = |o|² − 1 < 0` inside the sphere). `None` for origins on or
+/// outside the sphere.
+pub fn intersect_sphere_robust(o: V3, d: V3) -> Option<f64> {
+    let (a, b, c) = (dot(d, d), dot(d, o), dot(o, o) - 1.0);
+    if !(c < 0.0) || !(a > 0.0) {
+        return None;
+    }
+    let sq = (b * b - a * c).max(0.0).sqrt();
+    Some(if b <= 0.0 {
+        (sq - b) / a
+    } else {
+        -c / (b + sq)
+    })
+}
+
+/// Robust inverted-sphere point: rotation axis `(o × d)/|o × d|` (the direction of the official
+/// `o × p_sphere` for t > 0, without its cancellation), chord distance `|o × d|/|d|`; where
+/// `o × d = 0` the rotation angle is 0 and the point is `p_sphere`, the limit of the official 0/0.
+pub fn depth2pts_outside_robust(o: V3, d: V3, depth: f64) -> [f64; 4] {
+    let t = intersect_sphere_robust(o, d).unwrap_or(0.0);
+    let ps = add(o, scale(d, t));
+    let ps = scale(ps, 1.0 / norm(ps));
+    let oxd = cross(o, d);
+    let l = norm(oxd);
+    let m = (l / norm(d)).clamp(0.0, 1.0);
+    let a = m.asin() - (m * depth.clamp(0.0, 1.0)).asin();
+    let mut p = ps;
+    if l > 0.0 && a != 0.0 {
+        let k = scale(oxd, 1.0 / l);
+        let (s, c) = a.sin_cos();
+        let kxp = cross(k, ps);
+        let kdp = dot(k, ps);
+        for i in 0..3 {
+            p[i] = ps[i] * c + kxp[i] * s + k[i] * kdp * (1.0 - c);
+        }
+    }
+    let n = norm(p);
+    [p[0] / n, p[1] / n, p[2] / n, depth]
+}

@@ -1,0 +1,330 @@
+//! Stiff and extreme cases (`extreme.json`, produced by the official code): `official` mode equals
+//! the official outputs wherever those are finite; `robust` mode is finite everywhere, keeps
+//! weights in [0, 1] summing to ≤ 1 + 1e-6, and agrees with the f64 twin.
+
+mod common;
+use common::*;
+use nerfpp::model::{Model, NumericMode};
+use nerfpp::nerf::{RenderOptions, Renderer};
+use nerfpp::output::LevelOutput;
+use nerfpp::reference::rays::Rays;
+
+/// The per-case weight modification described in `extreme.json`.
+fn model_for(case: &str) -> Model {
+    let mut m = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("tiny loads");
+    let edit = |m: &mut Model, f: &dyn Fn(&mut f32, bool)| {
+        for level in &mut m.levels {
+            for net in [&mut level.fg, &mut level.bg] {
+                net.sigma.weight.iter_mut().for_each(|w| f(w, false));
+                net.sigma.bias.iter_mut().for_each(|b| f(b, true));
+            }
+        }
+    };
+    match case {
+        "sigma_x1e4" | "tangent_o_0.99_sigma_x1e4" => edit(&mut m, &|v, _| *v *= 1e4),
+        "zero_density" => edit(&mut m, &|v, _| *v = 0.0),
+        "sigma_inf" => edit(&mut m, &|v, is_bias| {
+            *v = if is_bias { f32::INFINITY } else { 0.0 }
+        }),
+        _ => {}
+    }
+    m
+}
+
+fn rays_of(case: &serde_json::Value) -> Rays {
+    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let o = vec3(&case["ray_o"]);
+    Rays {
+        origin: o.iter().map(f).collect(),
+        dir: vec3(&case["ray_d"]).iter().map(f).collect(),
+        min_depth: vec![1e-4; o.len()],
+    }
+}
+
+fn render(
+    ctx: &nerfpp::gpu::Context,
+    model: &Model,
+    rays: &Rays,
+    numeric: NumericMode,
+) -> Vec<LevelOutput> {
+    let opts = RenderOptions {
+        debug: true,
+        numeric,
+        ..Default::default()
+    };
+    let mut r = Renderer::new(ctx, model, &opts).expect("renderer");
+    r.render_unchecked(rays, &opts).expect("renders").levels
+}
+
+/// Wherever the official b is finite: |a − b| ≤ tol (absolute), or with `rel`,
+/// |a − b| ≤ max(tol·|b|, 1e-6) — relative with an absolute floor, since a depth that is a sum of
+/// tiny weights (a tangent ray's short foreground) is not meaningful to 1e-4 relative.
+/// Returns the worst error.
+fn finite_match(what: &str, a: &[f64], b: &[f64], tol: f64, rel: bool) -> f64 {
+    let mut worst = 0.0f64;
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        if !y.is_finite() {
+            continue;
+        }
+        let e = if rel {
+            (x - y).abs() / (y.abs() * tol).max(1e-6) * tol
+        } else {
+            (x - y).abs()
+        };
+        assert!(e <= tol, "{what}[{i}]: {x} vs official {y} (err {e:.2e})");
+        worst = worst.max(e);
+    }
+    worst
+}
+
+/// Cases whose camera sits within 1e-6 of the sphere: there the official float32 inverted-sphere
+/// points are rounding residue (`o × p_sphere` cancels; the oracle's sphere_vectors cases 187/188
+/// show the official f32 result up to 6e-3 off its own f64 result), so background outputs are
+/// compared for finiteness only and their deviation is printed; everything the background mapping
+/// does not touch (fg outputs and weights, bg_lambda) must match.
+const NOISY_BG: &[&str] = &["tangent_o_0.999999", "far_less_than_near"];
+
+#[test]
+fn official_mode_equals_official_outputs_where_finite() {
+    let Some(ctx) = gpu() else { return };
+    let ex = load_json("extreme.json");
+    for case in ex["cases"].as_array().expect("cases") {
+        let name = case["name"].as_str().expect("name");
+        let rays = rays_of(case);
+        if case.get("exception").is_some() || name == "camera_on_or_outside_sphere" {
+            // The official code raises (or silently samples behind the camera): nerfpp rejects
+            // these batches up front, naming the ray.
+            let e = nerfpp::nerf::check_rays(&rays).expect_err("rejected");
+            assert!(e.to_string().contains("ray 0"), "{name}: {e}");
+            continue;
+        }
+        nerfpp::nerf::check_rays(&rays).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if case["levels"][0].get("rgb").is_none() {
+            continue; // `baseline` stores no arrays: it is oracle_tiny.json, checked by forward_oracle
+        }
+        let got = render(&ctx, &model_for(name), &rays, NumericMode::Official);
+        let mut report = Vec::new();
+        for (m, (g, w)) in got
+            .iter()
+            .zip(case["levels"].as_array().expect("levels"))
+            .enumerate()
+        {
+            let tag = |k: &str| format!("{name} L{m} {k}");
+            let mut worst = finite_match(
+                &tag("fg_rgb"),
+                &flat3(&g.fg_rgb),
+                &flat3(&vec3(&w["fg_rgb"])),
+                1e-4,
+                false,
+            );
+            worst = worst.max(finite_match(
+                &tag("bg_lambda"),
+                &g.bg_lambda,
+                &vec1(&w["bg_lambda"]),
+                1e-4,
+                false,
+            ));
+            finite_match(
+                &tag("fg_depth"),
+                &g.fg_depth,
+                &vec1(&w["fg_depth"]),
+                1e-4,
+                true,
+            );
+            finite_match(
+                &tag("fg_weights"),
+                &flat2(&g.fg_weights),
+                &flat2(&vec2(&w["fg_weights"])),
+                1e-4,
+                false,
+            );
+            if NOISY_BG.contains(&name) {
+                for (k, gv, wv) in [
+                    ("rgb", flat3(&g.rgb), flat3(&vec3(&w["rgb"]))),
+                    ("bg_rgb", flat3(&g.bg_rgb), flat3(&vec3(&w["bg_rgb"]))),
+                ] {
+                    assert!(
+                        gv.iter()
+                            .zip(&wv)
+                            .all(|(x, y)| !y.is_finite() || x.is_finite()),
+                        "{}: non-finite where official is finite",
+                        tag(k)
+                    );
+                    report.push(format!(
+                        "L{m} {k} (bg rounding noise) {:.1e}",
+                        max_abs(&gv, &wv)
+                    ));
+                }
+                continue;
+            }
+            worst = worst.max(finite_match(
+                &tag("rgb"),
+                &flat3(&g.rgb),
+                &flat3(&vec3(&w["rgb"])),
+                1e-4,
+                false,
+            ));
+            worst = worst.max(finite_match(
+                &tag("bg_rgb"),
+                &flat3(&g.bg_rgb),
+                &flat3(&vec3(&w["bg_rgb"])),
+                1e-4,
+                false,
+            ));
+            finite_match(
+                &tag("bg_depth"),
+                &g.bg_depth,
+                &vec1(&w["bg_depth"]),
+                1e-4,
+                true,
+            );
+            finite_match(
+                &tag("bg_weights"),
+                &flat2(&g.bg_weights),
+                &flat2(&vec2(&w["bg_weights"])),
+                1e-4,
+                false,
+            );
+            report.push(format!("L{m} colour {worst:.1e}"));
+        }
+        eprintln!("official {name}: {}", report.join(", "));
+    }
+    assert_no_validation_errors(&ctx);
+}
+
+fn assert_sane(what: &str, l: &LevelOutput) {
+    let all = flat3(&l.rgb)
+        .into_iter()
+        .chain(flat3(&l.fg_rgb))
+        .chain(flat3(&l.bg_rgb))
+        .chain(l.fg_depth.clone())
+        .chain(l.bg_depth.clone())
+        .chain(l.bg_lambda.clone());
+    for v in all {
+        assert!(v.is_finite(), "{what}: non-finite output {v}");
+    }
+    for (r, (fw, bw)) in l.fg_weights.iter().zip(&l.bg_weights).enumerate() {
+        for w in fw.iter().chain(bw) {
+            assert!(
+                w.is_finite() && (0.0..=1.0).contains(w),
+                "{what} ray {r}: weight {w}"
+            );
+        }
+        let (fs, bs): (f64, f64) = (fw.iter().sum(), bw.iter().sum());
+        assert!(
+            fs <= 1.0 + 1e-6 && bs <= 1.0 + 1e-6,
+            "{what} ray {r}: weight sums {fs}, {bs}"
+        );
+        assert!(
+            (fs + l.bg_lambda[r] - 1.0).abs() <= 1e-5,
+            "{what} ray {r}: Σw_fg + bg_lambda = {}",
+            fs + l.bg_lambda[r]
+        );
+        assert!(
+            (0.0..=1.0 + 1e-6).contains(&l.bg_lambda[r]),
+            "{what} ray {r}: bg_lambda {}",
+            l.bg_lambda[r]
+        );
+    }
+}
+
+#[test]
+fn robust_mode_is_finite_bounded_and_matches_the_twin() {
+    let Some(ctx) = gpu() else { return };
+    let ex = load_json("extreme.json");
+    for case in ex["cases"].as_array().expect("cases") {
+        let name = case["name"].as_str().expect("name");
+        let rays = rays_of(case);
+        if nerfpp::nerf::check_rays(&rays).is_err() {
+            continue;
+        }
+        let model = model_for(name);
+        let got = render(&ctx, &model, &rays, NumericMode::Robust);
+        let twin = nerfpp::reference::render::render_mode(&model, &rays, NumericMode::Robust)
+            .expect("twin");
+        for (m, (g, t)) in got.iter().zip(&twin.levels).enumerate() {
+            assert_sane(&format!("robust {name} L{m}"), g);
+            assert_sane(&format!("twin {name} L{m}"), t);
+            let e = max_abs(&flat3(&g.rgb), &flat3(&t.rgb));
+            let el = max_abs(&g.bg_lambda, &t.bg_lambda);
+            eprintln!("robust {name} L{m}: gpu vs f64 twin rgb {e:.1e}, bg_lambda {el:.1e}");
+            assert!(
+                e <= 1e-4 && el <= 1e-4,
+                "robust {name} L{m}: gpu vs twin rgb {e:.2e} bg_lambda {el:.2e}"
+            );
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}
+
+/// Random rays and cameras, including the edge classes (camera at the centre, rays through it,
+/// tangent rays, |o| → 1 looking out, 1/r = 0): no NaN or Inf in robust mode; official mode too
+/// on generic rays.
+#[test]
+fn property_no_nan_or_inf_over_random_and_edge_rays() {
+    let Some(ctx) = gpu() else { return };
+    let mut rng = nerfpp::model::SplitMix64(2024);
+    let mut u = || rng.next_f64() * 2.0 - 1.0;
+    let mut generic = Rays::default();
+    let mut edge = Rays::default();
+    let unit = |v: [f64; 3]| {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        [v[0] / n, v[1] / n, v[2] / n]
+    };
+    for i in 0..256 {
+        let dir = unit([u(), u(), u()]);
+        let r = 0.95 * u().abs().cbrt();
+        let o = unit([u(), u(), u()]);
+        let s = 0.5 + 1.5 * u().abs();
+        generic
+            .origin
+            .push([(o[0] * r) as f32, (o[1] * r) as f32, (o[2] * r) as f32]);
+        generic.dir.push([
+            (dir[0] * s) as f32,
+            (dir[1] * s) as f32,
+            (dir[2] * s) as f32,
+        ]);
+        generic.min_depth.push(1e-4);
+        // Edge classes, cycling.
+        let (eo, ed): ([f64; 3], [f64; 3]) = match i % 6 {
+            0 => ([0.0; 3], dir),                     // camera at the centre
+            1 => (o.map(|x| x * 0.5), o),             // through the centre, outward
+            2 => (o.map(|x| x * 0.5), o.map(|x| -x)), // through the centre, inward
+            3 => (o.map(|x| x * 0.999999), o),        // |o| → 1 looking out (far < near)
+            4 => {
+                let t = unit([
+                    dir[1] * o[2] - dir[2] * o[1],
+                    dir[2] * o[0] - dir[0] * o[2],
+                    dir[0] * o[1] - dir[1] * o[0],
+                ]);
+                (o.map(|x| x * 0.99), t)
+            } // tangent
+            _ => (o.map(|x| x * 0.9999), dir),        // near the sphere
+        };
+        edge.origin.push([eo[0] as f32, eo[1] as f32, eo[2] as f32]);
+        edge.dir.push([ed[0] as f32, ed[1] as f32, ed[2] as f32]);
+        edge.min_depth.push(1e-4);
+    }
+    for name in ["baseline", "sigma_x1e4", "zero_density", "sigma_inf"] {
+        let model = model_for(name);
+        for (set, rays) in [("generic", &generic), ("edge", &edge)] {
+            let got = render(&ctx, &model, rays, NumericMode::Robust);
+            for (m, l) in got.iter().enumerate() {
+                assert_sane(&format!("robust {name} {set} L{m}"), l);
+            }
+        }
+        if name == "baseline" || name == "sigma_x1e4" {
+            let got = render(&ctx, &model, &generic, NumericMode::Official);
+            for (m, l) in got.iter().enumerate() {
+                assert!(
+                    flat3(&l.rgb)
+                        .iter()
+                        .chain(&l.bg_lambda)
+                        .all(|v| v.is_finite()),
+                    "official {name} generic L{m}: non-finite"
+                );
+            }
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}
