@@ -12,6 +12,10 @@ fn main() -> std::process::ExitCode {
         cli::Command::RenderRays(a) => cli::render_rays::run(a),
         cli::Command::Render(a) => cli::render::run(a),
         cli::Command::Bench(a) => cli::bench::run(a),
+        cli::Command::Import(a) => cli::scene::import(a),
+        cli::Command::Inspect(a) => cli::scene::inspect(a),
+        cli::Command::Path(a) => cli::scene::path(a),
+        cli::Command::Synth(a) => cli::scene::synth(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod info;
 pub mod render;
 pub mod render_rays;
+pub mod scene;
 
 #[derive(Parser, Debug)]
 #[command(name = "nerfpp", version, about = "NeRF++ on Vulkan: render, evaluate and benchmark NeRF++ models on any Vulkan device (lavapipe included)", long_about = None)]
@@ -26,6 +27,93 @@ pub enum Command {
     Render(RenderArgs),
     /// Measure forward render throughput (rays/s) for a model or a preset with random weights.
     Bench(BenchArgs),
+    /// Read a posed capture (NeRF++, cam_dict, Blender/instant-ngp, LLFF, COLMAP) and write a
+    /// normalised NeRF++ layout plus scene.json.
+    Import(ImportArgs),
+    /// Summarise a dataset (counts, resolutions, camera radii, warnings) and plot its cameras.
+    Inspect(InspectArgs),
+    /// Write a NeRF++ camera_path: orbit/spiral around the cameras' axis, or interpolate key views.
+    Path(PathArgs),
+    /// Generate the built-in scene: exact ray-traced 360° unbounded scene with depth and masks.
+    Synth(SynthArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ImportArgs {
+    /// Capture folder (or its transforms*.json / cam_dict_norm.json / poses_bounds.npy).
+    pub src: PathBuf,
+    #[arg(long, value_enum, default_value = "auto")]
+    pub format: nerfpp::scene::formats::Format,
+    /// Output folder for the NeRF++ layout.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Integer image downscale (intrinsics scaled alike; area resampling).
+    #[arg(long, default_value_t = 1)]
+    pub downscale: usize,
+    /// Normalise as the official normalize_cam_dict: mean camera centre → origin, farthest camera
+    /// at target_radius / 1.1.
+    #[arg(long)]
+    pub normalize: bool,
+    #[arg(long, default_value_t = 1.0)]
+    pub target_radius: f64,
+    /// Background colour RGBA images are composited on: r,g,b in [0, 1].
+    #[arg(long, default_value = "1,1,1")]
+    pub background: String,
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    /// Dataset folder (any format `import` reads).
+    pub dir: PathBuf,
+    /// Camera plot PNG (default: DIR/cameras.png).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PathKind {
+    Orbit,
+    Spiral,
+    Interpolate,
+}
+
+#[derive(Args, Debug)]
+pub struct PathArgs {
+    #[arg(value_enum)]
+    pub kind: PathKind,
+    /// Dataset whose train cameras define the axis, radius, intrinsics (and the key views).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output folder: OUT/camera_path/{pose,intrinsics}/.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 60)]
+    pub frames: usize,
+    /// Orbit radius relative to the cameras' mean radius around the axis.
+    #[arg(long, default_value_t = 1.0)]
+    pub radius_scale: f64,
+    /// Key views for `interpolate` (train view names, in order).
+    #[arg(long, value_delimiter = ',')]
+    pub keys: Vec<String>,
+}
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Output folder for the NeRF++ layout (train, test, camera_path) with depth/ and mask/.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 64)]
+    pub width: usize,
+    #[arg(long, default_value_t = 48)]
+    pub height: usize,
+    #[arg(long, default_value_t = 32)]
+    pub train: usize,
+    #[arg(long, default_value_t = 8)]
+    pub test: usize,
+    #[arg(long, default_value_t = 24)]
+    pub path: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// Which Vulkan device to use and whether to validate.

@@ -1,3 +1,9 @@
-//! Scene files: the NeRF++ layout's 4x4 row-major text matrices ([`matrix_txt`]).
+//! Scenes: posed captures read from every common format into one [`dataset::Dataset`],
+//! normalised the NeRF++ way, written as the NeRF++ layout; 4x4 text matrices; geometry helpers.
 
+pub mod dataset;
+pub mod formats;
+pub mod geometry;
 pub mod matrix_txt;
+pub mod path;
+pub mod synth;

@@ -1,0 +1,147 @@
+//! The one in-memory dataset every reader returns: per split, per view the image (path), optional
+//! mask, size, 4x4 intrinsics and camera-to-world in OpenCV axes (x right, y down, z forward),
+//! plus the similarity transform applied by normalisation.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::geometry::{centre, Mat4};
+
+/// Why a capture could not be read. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Matrix(#[from] super::matrix_txt::MatrixError),
+    #[error("camera `{view}` of split `{split}` is at distance {radius:.4} from the origin, outside the unit sphere: NeRF++ needs every camera inside it; import with --normalize (or a smaller --target-radius)")]
+    OutsideSphere { split: String, view: String, radius: f64 },
+}
+
+pub fn invalid(path: &Path, reason: impl Into<String>) -> DatasetError {
+    DatasetError::Invalid { path: path.into(), reason: reason.into() }
+}
+
+/// One posed view.
+#[derive(Clone, Debug, PartialEq)]
+pub struct View {
+    pub name: String,
+    /// Image file, if the split has images (camera paths have none).
+    pub image: Option<PathBuf>,
+    pub mask: Option<PathBuf>,
+    pub width: usize,
+    pub height: usize,
+    pub intrinsics: Mat4,
+    pub c2w: Mat4,
+    /// Per-view near bound, where the format provides one.
+    pub near: Option<f64>,
+    pub far: Option<f64>,
+    /// Lens distortion of the source image (removed when the image is written).
+    pub distortion: Option<super::formats::Distortion>,
+}
+
+/// `x_new = scale · (x_old + translate)`: what normalisation applied to camera centres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Similarity {
+    pub translate: [f64; 3],
+    pub scale: f64,
+}
+
+impl Default for Similarity {
+    fn default() -> Self {
+        Self { translate: [0.0; 3], scale: 1.0 }
+    }
+}
+
+impl Similarity {
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|i| self.scale * (p[i] + self.translate[i]))
+    }
+    /// Maps a normalised point back to the capture's coordinates.
+    pub fn invert(&self, p: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|i| p[i] / self.scale - self.translate[i])
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Dataset {
+    /// Split name (`train`, `test`, `validation`, `camera_path`) → views.
+    pub splits: BTreeMap<String, Vec<View>>,
+    pub transform: Similarity,
+    /// Where the data came from (format, source path), for `scene.json`.
+    pub provenance: BTreeMap<String, String>,
+    pub warnings: Vec<String>,
+}
+
+impl Dataset {
+    pub fn views(&self) -> impl Iterator<Item = (&str, &View)> {
+        self.splits.iter().flat_map(|(s, v)| v.iter().map(move |view| (s.as_str(), view)))
+    }
+
+    /// NeRF++ normalisation (official `normalize_cam_dict`): translate the mean camera centre of
+    /// all views to the origin, then scale so that the farthest camera lies at
+    /// `target_radius / 1.1` (`radius = 1.1·max distance → target_radius`).
+    pub fn normalize(&mut self, target_radius: f64) {
+        let centres: Vec<[f64; 3]> = self.views().map(|(_, v)| centre(&v.c2w)).collect();
+        if centres.is_empty() {
+            return;
+        }
+        let n = centres.len() as f64;
+        let mean = [0, 1, 2].map(|i| centres.iter().map(|c| c[i]).sum::<f64>() / n);
+        let diag = centres.iter().map(|c| (0..3).map(|i| (c[i] - mean[i]).powi(2)).sum::<f64>().sqrt()).fold(0.0, f64::max);
+        let radius = diag * 1.1;
+        let scale = if radius > 0.0 { target_radius / radius } else { 1.0 };
+        let step = Similarity { translate: mean.map(|m| -m), scale };
+        for views in self.splits.values_mut() {
+            for v in views {
+                for (i, row) in v.c2w.iter_mut().take(3).enumerate() {
+                    row[3] = scale * (row[3] - mean[i]);
+                }
+                v.near = v.near.map(|x| x * scale);
+                v.far = v.far.map(|x| x * scale);
+            }
+        }
+        // Compose with an earlier normalisation: x'' = s2·(s1·(x + t1) + t2) = s1s2·(x + t1 + t2/s1).
+        let prev = self.transform;
+        self.transform = Similarity { translate: [0, 1, 2].map(|i| prev.translate[i] + step.translate[i] / prev.scale), scale: prev.scale * step.scale };
+    }
+
+    /// Every camera must lie strictly inside the unit sphere.
+    pub fn check_inside_sphere(&self) -> Result<(), DatasetError> {
+        for (split, v) in self.views() {
+            let c = centre(&v.c2w);
+            let radius = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+            if !(radius < 1.0) {
+                return Err(DatasetError::OutsideSphere { split: split.into(), view: v.name.clone(), radius });
+            }
+        }
+        Ok(())
+    }
+
+    /// Structural checks shared by all readers: non-empty splits, one resolution per split,
+    /// finite matrices, rotations that are rotations.
+    pub fn validate(&self, source: &Path) -> Result<(), DatasetError> {
+        if self.splits.values().all(|v| v.is_empty()) {
+            return Err(invalid(source, "no views found"));
+        }
+        for (split, views) in &self.splits {
+            if views.is_empty() {
+                return Err(invalid(source, format!("split `{split}` is empty")));
+            }
+            let (w, h) = (views[0].width, views[0].height);
+            for v in views {
+                if (v.width, v.height) != (w, h) {
+                    return Err(invalid(source, format!("split `{split}` mixes resolutions: `{}` is {}x{}, `{}` is {w}x{h}", v.name, v.width, v.height, views[0].name)));
+                }
+                let at = v.image.clone().unwrap_or_else(|| source.join(&v.name));
+                super::matrix_txt::check_pose(&v.c2w, &at)?;
+                super::matrix_txt::check_intrinsics(&v.intrinsics, &at)?;
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,219 @@
+//! The NeRF++ layout: `DIR/{train,test,validation,camera_path}/{rgb,pose,intrinsics,mask}/NAME.*`,
+//! 4x4 row-major text files, optional `min_depth/` and `max_depth.txt`; image-less splits
+//! (camera_path) allowed. Sizes of image-less splits come from `scene.json` when present, else
+//! from the principal point (`W = 2·cx`, `H = 2·cy`). Also the writer `nerfpp import` uses.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use super::{find_image, image_size, list_images, read_text};
+use crate::scene::dataset::{invalid, Dataset, DatasetError, Similarity, View};
+use crate::scene::matrix_txt;
+
+pub const SPLITS: [&str; 4] = ["train", "test", "validation", "camera_path"];
+
+fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, DatasetError> {
+    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io { path: dir.into(), source })?;
+    let mut v: Vec<(String, PathBuf)> = rd
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().map(|e| e == ext).unwrap_or(false))
+        .map(|p| (p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(), p))
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+pub fn read(dir: &Path) -> Result<Dataset, DatasetError> {
+    let scene_json: Option<serde_json::Value> = {
+        let p = dir.join("scene.json");
+        if p.is_file() { serde_json::from_str(&read_text(&p)?).map_err(|e| invalid(&p, format!("not JSON: {e}"))).map(Some)? } else { None }
+    };
+    let mut ds = Dataset::default();
+    if let Some(t) = scene_json.as_ref().and_then(|s| s.get("transform")) {
+        ds.transform = serde_json::from_value::<Similarity>(t.clone()).map_err(|e| invalid(&dir.join("scene.json"), format!("`transform`: {e}")))?;
+    }
+    for split in SPLITS {
+        let sdir = dir.join(split);
+        if !sdir.join("pose").is_dir() {
+            continue;
+        }
+        let poses = stems(&sdir.join("pose"), "txt")?;
+        let intr = stems(&sdir.join("intrinsics"), "txt")?;
+        if poses.len() != intr.len() {
+            return Err(invalid(&sdir, format!("{} pose files but {} intrinsics files", poses.len(), intr.len())));
+        }
+        let images = if sdir.join("rgb").is_dir() { list_images(&sdir.join("rgb"))? } else { Vec::new() };
+        if !images.is_empty() && images.len() != poses.len() {
+            return Err(invalid(&sdir.join("rgb"), format!("{} images for {} poses", images.len(), poses.len())));
+        }
+        let masks = if sdir.join("mask").is_dir() { list_images(&sdir.join("mask"))? } else { Vec::new() };
+        let max_depth = {
+            let p = sdir.join("max_depth.txt");
+            if p.is_file() { Some(read_text(&p)?.trim().parse::<f64>().map_err(|e| invalid(&p, format!("not a number: {e}")))?) } else { None }
+        };
+        let size_hint = scene_json.as_ref().and_then(|s| s["splits"][split]["size"].as_array().cloned());
+        let mut views = Vec::new();
+        for ((name, pose_path), (iname, intr_path)) in poses.iter().zip(&intr) {
+            if name != iname {
+                return Err(invalid(&sdir, format!("pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match")));
+            }
+            let c2w = matrix_txt::load(pose_path)?;
+            matrix_txt::check_pose(&c2w, pose_path)?;
+            let k = matrix_txt::load(intr_path)?;
+            matrix_txt::check_intrinsics(&k, intr_path)?;
+            let image = if images.is_empty() { None } else { Some(find_image(&sdir.join("rgb").join(name)).ok_or_else(|| invalid(&sdir.join("rgb"), format!("no image named `{name}` for pose `{name}.txt`")))?) };
+            let (width, height) = match (&image, &size_hint) {
+                (Some(p), _) => image_size(p)?,
+                (None, Some(s)) if s.len() == 2 => (s[0].as_u64().unwrap_or(0) as usize, s[1].as_u64().unwrap_or(0) as usize),
+                _ => ((2.0 * k[0][2]).round() as usize, (2.0 * k[1][2]).round() as usize),
+            };
+            let near = {
+                let p = sdir.join("min_depth").join(format!("{name}.txt"));
+                if p.is_file() { Some(read_text(&p)?.trim().parse::<f64>().map_err(|e| invalid(&p, format!("not a number: {e}")))?) } else { None }
+            };
+            views.push(View { name: name.clone(), image, mask: if masks.is_empty() { None } else { find_image(&sdir.join("mask").join(name)) }, width, height, intrinsics: k, c2w, near, far: max_depth, distortion: None });
+        }
+        ds.splits.insert(split.to_string(), views);
+    }
+    if ds.splits.is_empty() {
+        return Err(invalid(dir, "no NeRF++ split found (expected train/pose/, test/pose/, ...)"));
+    }
+    Ok(ds)
+}
+
+fn mat_text(m: &[[f64; 4]; 4]) -> String {
+    m.iter().map(|r| r.iter().map(|v| format!("{v:.17e}")).collect::<Vec<_>>().join(" ")).collect::<Vec<_>>().join("\n") + "\n"
+}
+
+/// Loads an RGB(A) image as linear [0, 1] floats, compositing alpha over `background`.
+pub fn load_rgb(path: &Path, background: [f32; 3]) -> Result<(usize, usize, Vec<[f32; 3]>), DatasetError> {
+    let img = image::open(path).map_err(|e| invalid(path, format!("unreadable image: {e}")))?.to_rgba32f();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let px = img.pixels().map(|p| {
+        let a = p[3];
+        [0, 1, 2].map(|c| p[c] * a + background[c] * (1.0 - a))
+    });
+    Ok((w, h, px.collect()))
+}
+
+/// Removes lens distortion: output pixel (u, v) samples the source at the distorted position of
+/// its ideal ray (bilinear), same intrinsics.
+pub fn undistort(w: usize, h: usize, px: &[[f32; 3]], k: &[[f64; 4]; 4], d: &super::Distortion) -> Vec<[f32; 3]> {
+    let (fx, fy, cx, cy) = (k[0][0], k[1][1], k[0][2], k[1][2]);
+    let sample = |x: f64, y: f64| -> [f32; 3] {
+        let (x, y) = ((x - 0.5).clamp(0.0, (w - 1) as f64), (y - 0.5).clamp(0.0, (h - 1) as f64));
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+        let (tx, ty) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let g = |xx: usize, yy: usize| px[yy * w + xx];
+        [0, 1, 2].map(|c| (g(x0, y0)[c] * (1.0 - tx) + g(x1, y0)[c] * tx) * (1.0 - ty) + (g(x0, y1)[c] * (1.0 - tx) + g(x1, y1)[c] * tx) * ty)
+    };
+    let mut out = Vec::with_capacity(w * h);
+    for v in 0..h {
+        for u in 0..w {
+            let (xn, yn) = ((u as f64 + 0.5 - cx) / fx, (v as f64 + 0.5 - cy) / fy);
+            let (xd, yd) = d.apply(xn, yn);
+            out.push(sample(xd * fx + cx, yd * fy + cy));
+        }
+    }
+    out
+}
+
+/// Area downscale by an integer factor.
+pub fn downscale(w: usize, h: usize, px: &[[f32; 3]], f: usize) -> (usize, usize, Vec<[f32; 3]>) {
+    if f <= 1 {
+        return (w, h, px.to_vec());
+    }
+    let (nw, nh) = (w / f, h / f);
+    let mut out = vec![[0f32; 3]; nw * nh];
+    for y in 0..nh {
+        for x in 0..nw {
+            let mut acc = [0f32; 3];
+            for dy in 0..f {
+                for dx in 0..f {
+                    let p = px[(y * f + dy) * w + x * f + dx];
+                    for c in 0..3 {
+                        acc[c] += p[c];
+                    }
+                }
+            }
+            out[y * nw + x] = acc.map(|a| a / (f * f) as f32);
+        }
+    }
+    (nw, nh, out)
+}
+
+fn write_png(path: &Path, w: usize, h: usize, px: &[[f32; 3]]) -> Result<(), DatasetError> {
+    let rgb: Vec<[f64; 3]> = px.iter().map(|p| p.map(f64::from)).collect();
+    crate::image_io::write_png(path, w, h, &rgb).map_err(|source| DatasetError::Io { path: path.into(), source })
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), DatasetError> {
+    crate::io::write_atomic(path, text.as_bytes()).map_err(|source| DatasetError::Io { path: path.into(), source })
+}
+
+/// Writes `ds` as a NeRF++ layout under `out` (images as PNG: alpha composited on `background`,
+/// lens distortion removed, downscaled so the image matches the view's size) and `scene.json`.
+pub fn write(ds: &Dataset, out: &Path, background: [f32; 3], progress: &dyn Fn(usize, usize)) -> Result<(), DatasetError> {
+    let total: usize = ds.splits.values().map(Vec::len).sum();
+    let mut done = 0;
+    let mut split_info = BTreeMap::new();
+    for (split, views) in &ds.splits {
+        let sdir = out.join(split);
+        for sub in ["pose", "intrinsics"] {
+            std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io { path: sdir.join(sub), source })?;
+        }
+        for v in views {
+            write_text(&sdir.join("pose").join(format!("{}.txt", v.name)), &mat_text(&v.c2w))?;
+            write_text(&sdir.join("intrinsics").join(format!("{}.txt", v.name)), &mat_text(&v.intrinsics))?;
+            if let Some(near) = v.near {
+                std::fs::create_dir_all(sdir.join("min_depth")).map_err(|source| DatasetError::Io { path: sdir.join("min_depth"), source })?;
+                write_text(&sdir.join("min_depth").join(format!("{}.txt", v.name)), &format!("{near:.17e}\n"))?;
+            }
+            for (sub, src) in [("rgb", &v.image), ("mask", &v.mask)] {
+                let Some(src) = src else { continue };
+                std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io { path: sdir.join(sub), source })?;
+                let dest = sdir.join(sub).join(format!("{}.png", v.name));
+                if std::fs::canonicalize(src).ok().is_some_and(|s| std::fs::canonicalize(&dest).ok() == Some(s)) {
+                    continue; // already in place (the built-in scene writes its own images)
+                }
+                let (w, h, mut px) = load_rgb(src, if sub == "mask" { [0.0; 3] } else { background })?;
+                if let Some(d) = v.distortion.filter(|d| !d.is_zero()) {
+                    // The view's intrinsics are for its (possibly downscaled) size; undistort at source size.
+                    let s = w as f64 / v.width as f64;
+                    let mut k = v.intrinsics;
+                    for r in k.iter_mut().take(2) {
+                        for c in r.iter_mut().take(3) {
+                            *c *= s;
+                        }
+                    }
+                    px = undistort(w, h, &px, &k, &d);
+                }
+                let factor = w / v.width.max(1);
+                let (nw, nh, px) = downscale(w, h, &px, factor.max(1));
+                if (nw, nh) != (v.width, v.height) {
+                    return Err(invalid(src, format!("image is {w}x{h}; cannot produce the view's {}x{} by an integer downscale", v.width, v.height)));
+                }
+                write_png(&sdir.join(sub).join(format!("{}.png", v.name)), nw, nh, &px)?;
+            }
+            done += 1;
+            progress(done, total);
+        }
+        if let Some(far) = views.iter().filter_map(|v| v.far).reduce(f64::max) {
+            write_text(&sdir.join("max_depth.txt"), &format!("{far:.17e}\n"))?;
+        }
+        split_info.insert(split.clone(), json!({"views": views.len(), "size": [views[0].width, views[0].height], "images": views[0].image.is_some()}));
+    }
+    let scene = json!({
+        "nerfpp_layout": 1,
+        "provenance": ds.provenance,
+        "transform": ds.transform,
+        "transform_doc": "normalised = scale * (original + translate)",
+        "splits": split_info,
+        "warnings": ds.warnings,
+    });
+    write_text(&out.join("scene.json"), &serde_json::to_string_pretty(&scene).expect("scene.json serialises"))
+}
