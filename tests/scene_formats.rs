@@ -1,0 +1,343 @@
+//! Capture readers on fixtures made here from the built-in scene's cameras and images: every
+//! format imports to the same cameras (projection of known 3-D points lands on the expected
+//! pixels), a NeRF++ round trip keeps cameras to 1e-6, normalisation follows the official rule,
+//! and malformed input gives an error naming the file, never a panic.
+
+use std::path::{Path, PathBuf};
+
+use nerfpp::scene::dataset::{Dataset, View};
+use nerfpp::scene::formats::{self, Format, ReadOptions};
+use nerfpp::scene::geometry::{project, rigid_inverse, rot_to_quat, Mat4};
+use nerfpp::scene::synth::{self, SynthOptions};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nerfpp-scene-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+/// The built-in scene, small, rendered into `dir` (NeRF++ layout); returns its dataset.
+fn scene(dir: &Path) -> Dataset {
+    let opts = SynthOptions { width: 16, height: 12, n_train: 14, n_test: 2, n_path: 4, seed: 7 };
+    synth::write(&opts, dir, &|_, _| {}).expect("synth")
+}
+
+fn ring(ds: &Dataset) -> Vec<View> {
+    let mut v: Vec<View> = ds.splits["train"].iter().chain(&ds.splits["test"]).cloned().collect();
+    v.sort_by(|a, b| a.name.cmp(&b.name));
+    v
+}
+
+fn flat(m: &Mat4) -> Vec<f64> {
+    m.iter().flatten().copied().collect()
+}
+
+/// Points of the scene's geometry: object, pedestal, pillars, a far ball.
+const POINTS: [[f64; 3]; 5] = [[0.0, 0.0, 0.0], [0.0, 0.28, 0.0], [0.1, -0.1, 0.05], [2.9, 0.3, 0.6], [20.0, -4.0, 22.0]];
+
+fn assert_same_cameras(what: &str, got: &Dataset, want: &[View], tol: f64) {
+    let views: Vec<&View> = got.views().map(|(_, v)| v).collect();
+    assert_eq!(views.len(), want.len(), "{what}: view count");
+    for w in want {
+        let g = views.iter().find(|v| v.name == w.name).unwrap_or_else(|| panic!("{what}: view {} missing", w.name));
+        assert_eq!((g.width, g.height), (w.width, w.height), "{what} {}: size", w.name);
+        for (a, b) in flat(&g.c2w).iter().zip(flat(&w.c2w)) {
+            assert!((a - b).abs() <= tol, "{what} {}: c2w {:?} vs {:?}", w.name, g.c2w, w.c2w);
+        }
+        for (a, b) in flat(&g.intrinsics).iter().zip(flat(&w.intrinsics)) {
+            assert!((a - b).abs() <= tol * 100.0, "{what} {}: K {:?} vs {:?}", w.name, g.intrinsics, w.intrinsics);
+        }
+        for p in POINTS {
+            let (pg, zg) = project(&g.intrinsics, &g.c2w, p);
+            let (pw, zw) = project(&w.intrinsics, &w.c2w, p);
+            assert!(zg * zw > 0.0, "{what} {}: point {p:?} changes side of the camera", w.name);
+            assert!((pg[0] - pw[0]).abs() < 1e-4 && (pg[1] - pw[1]).abs() < 1e-4, "{what} {}: {p:?} projects to {pg:?}, expected {pw:?}", w.name);
+        }
+        assert!(g.image.is_some(), "{what} {}: image found", w.name);
+    }
+}
+
+fn json_mat(m: &Mat4) -> serde_json::Value {
+    serde_json::json!(m.iter().map(|r| r.to_vec()).collect::<Vec<_>>())
+}
+
+fn copy_images(views: &[View], dir: &Path, suffix: &str) {
+    std::fs::create_dir_all(dir).expect("dir");
+    for v in views {
+        std::fs::copy(v.image.as_ref().expect("image"), dir.join(format!("{}{suffix}", v.name))).expect("copy");
+    }
+}
+
+#[test]
+fn projection_of_known_points_matches_in_every_format() {
+    let root = tmp("formats");
+    let ds = scene(&root.join("synth"));
+    let want = ring(&ds);
+    let opts = ReadOptions::default();
+
+    // NeRF++ layout (what synth wrote).
+    let got = formats::read(&root.join("synth"), Format::Auto, &opts).expect("nerfpp reads");
+    let want_all: Vec<View> = ds.views().map(|(_, v)| v.clone()).filter(|v| v.image.is_some()).collect();
+    let got_img = Dataset { splits: got.splits.iter().filter(|(s, _)| *s != "camera_path").map(|(s, v)| (s.clone(), v.clone())).collect(), ..Default::default() };
+    assert_same_cameras("nerfpp", &got_img, &want_all, 1e-9);
+    assert_eq!(got.splits["camera_path"].len(), 4, "image-less camera_path split");
+
+    // cam_dict_norm.json
+    let d = root.join("camdict");
+    copy_images(&want, &d.join("image"), ".png");
+    let mut cd = serde_json::Map::new();
+    for v in &want {
+        cd.insert(format!("{}.png", v.name), serde_json::json!({"K": flat(&v.intrinsics), "W2C": flat(&rigid_inverse(&v.c2w)), "img_size": [v.width, v.height]}));
+    }
+    std::fs::write(d.join("cam_dict_norm.json"), serde_json::Value::Object(cd).to_string()).expect("write");
+    assert_same_cameras("camdict", &formats::read(&d, Format::Auto, &opts).expect("camdict reads"), &want, 1e-9);
+
+    // Blender (camera_angle_x, extensionless file_path) and instant-ngp (fl_x...) transforms.
+    let d = root.join("blender");
+    copy_images(&want, &d.join("train"), ".png");
+    let gl = |m: &Mat4| { let mut g = *m; for r in g.iter_mut().take(3) { r[1] = -r[1]; r[2] = -r[2]; } g };
+    let (w, fx) = (want[0].width as f64, want[0].intrinsics[0][0]);
+    let frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("./train/{}", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
+    std::fs::write(d.join("transforms_train.json"), serde_json::json!({"camera_angle_x": 2.0 * (0.5 * w / fx).atan(), "frames": frames}).to_string()).expect("write");
+    assert_same_cameras("blender", &formats::read(&d, Format::Auto, &opts).expect("blender reads"), &want, 1e-9);
+    let d2 = root.join("ngp");
+    copy_images(&want, &d2.join("images"), ".png");
+    let mut frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("images/{}.png", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
+    frames.push(serde_json::json!({"file_path": "images/missing.png", "transform_matrix": json_mat(&gl(&want[0].c2w))}));
+    let k = &want[0].intrinsics;
+    std::fs::write(d2.join("transforms.json"), serde_json::json!({"fl_x": k[0][0], "fl_y": k[1][1], "cx": k[0][2], "cy": k[1][2], "w": want[0].width, "h": want[0].height, "frames": frames}).to_string()).expect("write");
+    let ngp = formats::read(&d2, Format::Auto, &opts).expect("ngp reads");
+    assert!(ngp.warnings.iter().any(|w| w.contains("missing.png")), "missing frame warned: {:?}", ngp.warnings);
+    assert_same_cameras("instant-ngp", &ngp, &want, 1e-9);
+
+    // LLFF poses_bounds.npy (f64, N x 17; LLFF columns [down, right, back]).
+    let d = root.join("llff");
+    copy_images(&want, &d.join("images"), ".png");
+    let mut rows = Vec::new();
+    for v in &want {
+        let c = &v.c2w;
+        let (h, w, f) = (v.height as f64, v.width as f64, v.intrinsics[0][0]);
+        for r in 0..3 {
+            rows.extend_from_slice(&[c[r][1], c[r][0], -c[r][2], c[r][3], [h, w, f][r]]);
+        }
+        rows.extend_from_slice(&[0.1, 5.0]);
+    }
+    write_npy(&d.join("poses_bounds.npy"), want.len(), &rows);
+    assert_same_cameras("llff", &formats::read(&d, Format::Auto, &opts).expect("llff reads"), &want, 1e-9);
+
+    // COLMAP text and binary.
+    for binary in [false, true] {
+        let d = root.join(if binary { "colmap_bin" } else { "colmap_txt" });
+        copy_images(&want, &d.join("images"), ".png");
+        let sparse = d.join("sparse/0");
+        std::fs::create_dir_all(&sparse).expect("dir");
+        let k = &want[0].intrinsics;
+        let poses: Vec<([f64; 4], [f64; 3], String)> = want.iter().map(|v| { let w2c = rigid_inverse(&v.c2w); (rot_to_quat(&w2c), [w2c[0][3], w2c[1][3], w2c[2][3]], format!("{}.png", v.name)) }).collect();
+        if binary {
+            let mut cb = 1u64.to_le_bytes().to_vec();
+            cb.extend(1i32.to_le_bytes());
+            cb.extend(1i32.to_le_bytes()); // PINHOLE
+            cb.extend((want[0].width as u64).to_le_bytes());
+            cb.extend((want[0].height as u64).to_le_bytes());
+            for p in [k[0][0], k[1][1], k[0][2], k[1][2]] {
+                cb.extend(p.to_le_bytes());
+            }
+            std::fs::write(sparse.join("cameras.bin"), cb).expect("write");
+            let mut ib = (poses.len() as u64).to_le_bytes().to_vec();
+            for (i, (q, t, name)) in poses.iter().enumerate() {
+                ib.extend((i as i32 + 1).to_le_bytes());
+                q.iter().chain(t).for_each(|x| ib.extend(x.to_le_bytes()));
+                ib.extend(1i32.to_le_bytes());
+                ib.extend(name.as_bytes());
+                ib.push(0);
+                ib.extend(1u64.to_le_bytes());
+                ib.extend(1.5f64.to_le_bytes());
+                ib.extend(2.5f64.to_le_bytes());
+                ib.extend((-1i64).to_le_bytes());
+            }
+            std::fs::write(sparse.join("images.bin"), ib).expect("write");
+        } else {
+            std::fs::write(sparse.join("cameras.txt"), format!("# camera list\n1 PINHOLE {} {} {} {} {} {}\n", want[0].width, want[0].height, k[0][0], k[1][1], k[0][2], k[1][2])).expect("write");
+            let mut t = String::from("# image list\n");
+            for (i, (q, tv, name)) in poses.iter().enumerate() {
+                t += &format!("{} {} {} {} {} {} {} {} 1 {name}\n1.5 2.5 -1\n", i + 1, q[0], q[1], q[2], q[3], tv[0], tv[1], tv[2]);
+            }
+            std::fs::write(sparse.join("images.txt"), t).expect("write");
+        }
+        assert_same_cameras(if binary { "colmap bin" } else { "colmap txt" }, &formats::read(&d, Format::Auto, &opts).expect("colmap reads"), &want, 1e-9);
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+fn write_npy(path: &Path, n: usize, data: &[f64]) {
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({n}, 17), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend((header.len() as u16).to_le_bytes());
+    bytes.extend(header.as_bytes());
+    data.iter().for_each(|x| bytes.extend(x.to_le_bytes()));
+    std::fs::write(path, bytes).expect("write npy");
+}
+
+#[test]
+fn round_trip_and_normalisation() {
+    let root = tmp("roundtrip");
+    let ds = scene(&root.join("synth"));
+    let mut read = formats::read(&root.join("synth"), Format::Auto, &ReadOptions::default()).expect("reads");
+    // Move the scene away and scale it, then normalise: the official rule brings it back.
+    for views in read.splits.values_mut() {
+        for v in views {
+            for r in 0..3 {
+                v.c2w[r][3] = 7.0 * v.c2w[r][3] + [3.0, -2.0, 10.0][r];
+            }
+        }
+    }
+    read.normalize(1.0);
+    let centres: Vec<[f64; 3]> = read.views().map(|(_, v)| [v.c2w[0][3], v.c2w[1][3], v.c2w[2][3]]).collect();
+    let mean = [0, 1, 2].map(|i| centres.iter().map(|c| c[i]).sum::<f64>() / centres.len() as f64);
+    assert!(mean.iter().all(|m| m.abs() < 1e-9), "mean camera centre at the origin: {mean:?}");
+    let rmax = centres.iter().map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).fold(0.0, f64::max);
+    assert!((rmax - 1.0 / 1.1).abs() < 1e-9, "farthest camera at 1/1.1: {rmax}");
+    read.check_inside_sphere().expect("inside after normalisation");
+    // The transform maps the moved capture's centres onto the normalised ones.
+    let t = read.transform;
+    let orig = ds.splits["train"][0].c2w;
+    let moved = [0, 1, 2].map(|r| 7.0 * orig[r][3] + [3.0, -2.0, 10.0][r]);
+    let n = read.splits["train"].iter().find(|v| v.name == ds.splits["train"][0].name).expect("view").c2w;
+    let mapped = t.apply(moved);
+    assert!((0..3).all(|i| (mapped[i] - n[i][3]).abs() < 1e-9), "transform {t:?}");
+    // Write → read: identical cameras to 1e-6.
+    let out = root.join("out");
+    formats::nerfpp::write(&read, &out, [1.0; 3], &|_, _| {}).expect("writes");
+    let back = formats::read(&out, Format::Nerfpp, &ReadOptions::default()).expect("reads back");
+    for (split, views) in &read.splits {
+        for v in views {
+            let b = back.splits[split].iter().find(|x| x.name == v.name).expect("view back");
+            for (x, y) in flat(&v.c2w).iter().zip(flat(&b.c2w)) {
+                assert!((x - y).abs() < 1e-6, "{split}/{}: c2w round trip", v.name);
+            }
+        }
+    }
+    assert!((back.transform.scale - read.transform.scale).abs() < 1e-12, "scene.json keeps the transform");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn built_in_scene_is_deterministic_and_has_ground_truth() {
+    let a = tmp("det_a");
+    let b = tmp("det_b");
+    scene(&a);
+    scene(&b);
+    for f in ["train/rgb/0001.png", "train/depth/0001.pfm", "train/mask/0001.png", "test/pose/0000.txt", "camera_path/pose/0003.txt"] {
+        let (x, y) = (std::fs::read(a.join(f)).unwrap_or_else(|_| panic!("{f} written")), std::fs::read(b.join(f)).expect("written"));
+        assert_eq!(x, y, "{f} identical for the same seed and resolution");
+    }
+    // The background really spans the inverted sphere: some pixel sees the sky (depth ~1000),
+    // some the pillars at distance ~3, some the object inside the unit sphere.
+    let ds = synth::cameras(&SynthOptions { width: 32, height: 24, ..Default::default() });
+    let (mut near, mut mid, mut sky) = (0, 0, 0);
+    for v in ds.splits["train"].iter().take(8) {
+        let (_, depth, mask) = synth::render_view(v);
+        for (d, m) in depth.iter().zip(&mask) {
+            if *m { near += 1 } else if *d < 10.0 { mid += 1 } else if *d > 500.0 { sky += 1 }
+        }
+    }
+    assert!(near > 0 && mid > 0 && sky > 0, "fg {near}, pillars {mid}, sky {sky}");
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+fn expect_err(src: &Path, format: Format, needles: &[&str]) {
+    let r = std::panic::catch_unwind(|| formats::read(src, format, &ReadOptions::default()));
+    let e = r.expect("no panic").expect_err("rejected");
+    let text = e.to_string();
+    for n in needles {
+        assert!(text.contains(n), "error `{text}` lacks `{n}`");
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let root = tmp("bad");
+    let good = root.join("good");
+    scene(&good);
+    let fresh = |name: &str| -> PathBuf {
+        let d = root.join(name);
+        copy_dir(&good, &d);
+        d
+    };
+    // Wrong matrix size, non-numeric, NaN, not a rotation.
+    let d = fresh("size");
+    std::fs::write(d.join("train/pose/0001.txt"), "1 0 0 0\n0 1 0 0\n0 0 1 0\n").expect("w");
+    expect_err(&d, Format::Nerfpp, &["0001.txt", "16 numbers"]);
+    let d = fresh("nonnum");
+    std::fs::write(d.join("train/intrinsics/0001.txt"), "8 0 8 0\n0 eight 6 0\n0 0 1 0\n0 0 0 1\n").expect("w");
+    expect_err(&d, Format::Nerfpp, &["intrinsics/0001.txt:2", "`eight`"]);
+    let d = fresh("nan");
+    std::fs::write(d.join("train/pose/0001.txt"), "1 0 0 NaN\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").expect("w");
+    expect_err(&d, Format::Nerfpp, &["0001.txt", "not finite"]);
+    let d = fresh("rot");
+    std::fs::write(d.join("train/pose/0001.txt"), "1 0 0 0\n0 2 0 0\n0 0 1 0\n0 0 0 1\n").expect("w");
+    expect_err(&d, Format::Nerfpp, &["0001.txt", "not a rotation"]);
+    // Count mismatch, missing image, mixed resolution, empty split.
+    let d = fresh("count");
+    std::fs::remove_file(d.join("train/intrinsics/0001.txt")).expect("rm");
+    expect_err(&d, Format::Nerfpp, &["pose files", "intrinsics files"]);
+    let d = fresh("missing");
+    std::fs::rename(d.join("train/rgb/0001.png"), d.join("train/rgb/zzzz.png")).expect("mv");
+    expect_err(&d, Format::Nerfpp, &["no image named `0001`"]);
+    let d = fresh("mixed");
+    nerfpp::image_io::write_png(&d.join("train/rgb/0001.png"), 8, 6, &vec![[0.5; 3]; 48]).expect("png");
+    expect_err(&d, Format::Nerfpp, &["mixes resolutions", "0001"]);
+    let d = fresh("empty");
+    for sub in ["pose", "intrinsics", "rgb", "mask", "depth"] {
+        let _ = std::fs::remove_dir_all(d.join("test").join(sub));
+        std::fs::create_dir_all(d.join("test").join(sub)).expect("dir");
+    }
+    expect_err(&d, Format::Nerfpp, &["split `test` is empty"]);
+    let d = fresh("unreadable");
+    std::fs::write(d.join("train/rgb/0001.png"), b"not a png").expect("w");
+    expect_err(&d, Format::Nerfpp, &["0001.png", "unreadable image"]);
+    // Other formats: malformed JSON, wrong npy shape, unsupported COLMAP model, unknown layout.
+    let d = root.join("badjson");
+    std::fs::create_dir_all(&d).expect("dir");
+    std::fs::write(d.join("transforms.json"), "{\"frames\": [{\"file_path\": \"x\"}]").expect("w");
+    expect_err(&d, Format::Blender, &["transforms.json", "not JSON"]);
+    std::fs::write(d.join("transforms.json"), "{\"frames\": 3}").expect("w");
+    expect_err(&d, Format::Blender, &["transforms.json", "frames"]);
+    let d = root.join("badnpy");
+    std::fs::create_dir_all(d.join("images")).expect("dir");
+    write_npy(&d.join("poses_bounds.npy"), 1, &[0.0; 17]);
+    let mut b = std::fs::read(d.join("poses_bounds.npy")).expect("r");
+    let pos = b.windows(9).position(|w| w == b"(1, 17), ").expect("shape in header");
+    b[pos..pos + 9].copy_from_slice(b"(17, 1), ");
+    std::fs::write(d.join("poses_bounds.npy"), b).expect("w");
+    expect_err(&d, Format::Llff, &["poses_bounds.npy", "N x 17"]);
+    let d = root.join("badcolmap");
+    std::fs::create_dir_all(&d).expect("dir");
+    std::fs::write(d.join("cameras.txt"), "1 OPENCV_FISHEYE 16 12 8 8 8 6 0 0 0 0\n").expect("w");
+    std::fs::write(d.join("images.txt"), "").expect("w");
+    expect_err(&d, Format::Colmap, &["cameras.txt", "OPENCV_FISHEYE", "not supported"]);
+    std::fs::write(d.join("cameras.txt"), "1 PINHOLE 16 12 8 8\n").expect("w");
+    expect_err(&d, Format::Colmap, &["cameras.txt", "takes 4 parameters"]);
+    expect_err(&root.join("nothing-here"), Format::Auto, &["cannot tell the capture format"]);
+    // Cameras outside the unit sphere, named.
+    let mut ds = formats::read(&good, Format::Auto, &ReadOptions::default()).expect("reads");
+    ds.splits.get_mut("train").expect("train")[0].c2w[0][3] = 3.0;
+    let e = ds.check_inside_sphere().expect_err("outside");
+    assert!(e.to_string().contains("`0001`") && e.to_string().contains("--normalize"), "{e}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+fn copy_dir(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).expect("dir");
+    for e in std::fs::read_dir(src).expect("read dir").flatten() {
+        let p = e.path();
+        let t = dst.join(e.file_name());
+        if p.is_dir() { copy_dir(&p, &t) } else { std::fs::copy(&p, &t).expect("copy"); }
+    }
+}
