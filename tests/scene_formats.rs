@@ -341,3 +341,75 @@ fn copy_dir(src: &Path, dst: &Path) {
         if p.is_dir() { copy_dir(&p, &t) } else { std::fs::copy(&p, &t).expect("copy"); }
     }
 }
+
+#[test]
+fn camera_paths_orbit_spiral_and_interpolate() {
+    use nerfpp::scene::path;
+    let ds = synth::cameras(&SynthOptions::default());
+    let train = &ds.splits["train"];
+    let focus = path::focus_point(train);
+    assert!(focus.iter().zip([0.0, 0.05, 0.0]).all(|(a, b)| (a - b).abs() < 1e-6), "all optical axes meet at the look-at point: {focus:?}");
+    for spiral in [false, true] {
+        let p = path::orbit(train, 36, spiral, 1.0);
+        assert_eq!(p.len(), 36);
+        for v in &p {
+            nerfpp::scene::matrix_txt::check_pose(&v.c2w, Path::new("orbit")).expect("a rotation");
+            let c = [v.c2w[0][3], v.c2w[1][3], v.c2w[2][3]];
+            let r = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+            assert!(r < 1.0 && r > 0.5, "orbit radius {r}");
+            let (px, z) = project(&v.intrinsics, &v.c2w, focus);
+            assert!(z > 0.0 && (px[0] - v.width as f64 / 2.0).abs() < 1e-6 && (px[1] - v.height as f64 / 2.0).abs() < 1e-6, "looks at the focus point: {px:?}");
+        }
+        if !spiral {
+            let dist: Vec<f64> = p.iter().map(|v| (0..3).map(|k| (v.c2w[k][3] - focus[k]).powi(2)).sum::<f64>().sqrt()).collect();
+            assert!(dist.iter().all(|r| (r - dist[0]).abs() < 1e-9), "orbit keeps its distance to the focus point: {dist:?}");
+        }
+    }
+    // Interpolation passes through the keys, rotations stay rotations, positions are C¹.
+    let keys: Vec<&View> = train.iter().step_by(8).collect();
+    let p = path::interpolate(&keys, 3 * (keys.len() - 1) + 1);
+    for (i, k) in keys.iter().enumerate() {
+        let v = &p[3 * i];
+        assert!(flat(&v.c2w).iter().zip(flat(&k.c2w)).all(|(a, b)| (a - b).abs() < 1e-9), "frame {} is key {i}", 3 * i);
+    }
+    let dense = path::interpolate(&keys, 400);
+    let pos = |v: &View| [v.c2w[0][3], v.c2w[1][3], v.c2w[2][3]];
+    let mut worst = 0.0f64;
+    for w in dense.windows(3) {
+        let (a, b, c) = (pos(&w[0]), pos(&w[1]), pos(&w[2]));
+        nerfpp::scene::matrix_txt::check_pose(&w[1].c2w, Path::new("interp")).expect("a rotation");
+        worst = worst.max((0..3).map(|k| ((c[k] - b[k]) - (b[k] - a[k])).abs()).fold(0.0, f64::max));
+    }
+    assert!(worst < 1e-3, "velocity continuous (second difference {worst:.2e})");
+}
+
+#[test]
+fn import_cli_downscales_and_writes_scene_json() {
+    let root = tmp("cli");
+    scene(&root.join("synth"));
+    let out = root.join("out");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+        .args(["import", root.join("synth").to_str().expect("utf8"), "--out", out.to_str().expect("utf8"), "--downscale", "2", "--normalize"])
+        .output()
+        .expect("runs");
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let ds = formats::read(&out, Format::Nerfpp, &ReadOptions::default()).expect("reads");
+    let v = &ds.splits["train"][0];
+    assert_eq!((v.width, v.height), (8, 6), "downscaled by 2");
+    assert!((v.intrinsics[0][0] - 0.75 * 16.0 / 2.0).abs() < 1e-9, "focal scaled alike");
+    assert_eq!(image::image_dimensions(v.image.as_ref().expect("image")).expect("png"), (8, 6));
+    let sj: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).expect("scene.json")).expect("json");
+    assert_eq!(sj["provenance"]["format"], "nerfpp");
+    assert!(sj["transform"]["scale"].as_f64().expect("scale") > 0.0);
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp")).args(["inspect", out.to_str().expect("utf8")]).output().expect("runs");
+    assert!(st.status.success() && String::from_utf8_lossy(&st.stdout).contains("train"), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(out.join("cameras.png").is_file(), "camera plot written");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+        .args(["path", "orbit", "--data", out.to_str().expect("utf8"), "--out", root.join("path").to_str().expect("utf8"), "--frames", "10"])
+        .output()
+        .expect("runs");
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let p = formats::read(&root.join("path"), Format::Nerfpp, &ReadOptions::default()).expect("path reads");
+    assert_eq!(p.splits["camera_path"].len(), 10);
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -74,7 +74,7 @@ pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, D
     let format = if format == Format::Auto { detect(src)? } else { format };
     let mut ds = match format {
         Format::Auto => unreachable!("resolved above"),
-        Format::Nerfpp => nerfpp::read(src)?,
+        Format::Nerfpp => nerfpp::read(src, opts)?,
         Format::Camdict => camdict::read(src, opts)?,
         Format::Blender => blender::read(src, opts)?,
         Format::Llff => llff::read(src, opts)?,

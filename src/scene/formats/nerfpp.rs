@@ -26,7 +26,8 @@ fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, DatasetError> 
     Ok(v)
 }
 
-pub fn read(dir: &Path) -> Result<Dataset, DatasetError> {
+pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetError> {
+    let f = opts.downscale.max(1);
     let scene_json: Option<serde_json::Value> = {
         let p = dir.join("scene.json");
         if p.is_file() { serde_json::from_str(&read_text(&p)?).map_err(|e| invalid(&p, format!("not JSON: {e}"))).map(Some)? } else { None }
@@ -74,6 +75,13 @@ pub fn read(dir: &Path) -> Result<Dataset, DatasetError> {
                 let p = sdir.join("min_depth").join(format!("{name}.txt"));
                 if p.is_file() { Some(read_text(&p)?.trim().parse::<f64>().map_err(|e| invalid(&p, format!("not a number: {e}")))?) } else { None }
             };
+            let mut k = k;
+            for r in k.iter_mut().take(2) {
+                for c in r.iter_mut().take(3) {
+                    *c /= f as f64;
+                }
+            }
+            let (width, height) = (width / f, height / f);
             views.push(View { name: name.clone(), image, mask: if masks.is_empty() { None } else { find_image(&sdir.join("mask").join(name)) }, width, height, intrinsics: k, c2w, near, far: max_depth, distortion: None });
         }
         ds.splits.insert(split.to_string(), views);
