@@ -10,6 +10,7 @@ pub mod gpu;
 pub mod image_io;
 pub mod io;
 pub mod kernels;
+pub mod metrics;
 pub mod model;
 pub mod nerf;
 pub mod output;

@@ -1,0 +1,88 @@
+//! Image metrics on [0, 1] RGB: PSNR, and the Gaussian-window SSIM of NeRF papers (11x11 window,
+//! σ = 1.5, K1 = 0.01, K2 = 0.03, data range 1), computed as scikit-image's
+//! `structural_similarity(a, b, gaussian_weights=True, channel_axis=-1, data_range=1)`:
+//! separable Gaussian filtering with `reflect` (edge-repeating) borders, sample-covariance
+//! correction `N/(N−1)` with N = 121, mean over the map cropped by 5 pixels, then over channels.
+//! Masked variants average only over pixels whose mask is set.
+
+/// PSNR in dB over all pixels (or those with `mask[i]`); +∞ for identical images.
+pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
+    let (mut se, mut n) = (0.0, 0usize);
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        if mask.map(|m| m[i]).unwrap_or(true) {
+            se += (0..3).map(|c| (x[c] - y[c]).powi(2)).sum::<f64>();
+            n += 3;
+        }
+    }
+    if n == 0 {
+        return f64::NAN;
+    }
+    -10.0 * (se / n as f64).log10()
+}
+
+fn gaussian_kernel() -> Vec<f64> {
+    let (sigma, r) = (1.5f64, 5i64); // radius = int(truncate·σ + 0.5) with truncate = 3.5
+    let k: Vec<f64> = (-r..=r).map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+    let s: f64 = k.iter().sum();
+    k.into_iter().map(|v| v / s).collect()
+}
+
+/// Separable Gaussian filter with scipy's `reflect` border (d c b a | a b c d | d c b a).
+fn filter(img: &[f64], w: usize, h: usize, k: &[f64]) -> Vec<f64> {
+    let r = (k.len() / 2) as i64;
+    let refl = |i: i64, n: i64| -> usize {
+        let period = 2 * n;
+        let m = i.rem_euclid(period);
+        (if m < n { m } else { period - 1 - m }) as usize
+    };
+    let mut tmp = vec![0.0; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            tmp[y * w + x] = (0..k.len()).map(|j| k[j] * img[y * w + refl(x as i64 + j as i64 - r, w as i64)]).sum();
+        }
+    }
+    let mut out = vec![0.0; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            out[y * w + x] = (0..k.len()).map(|j| k[j] * tmp[refl(y as i64 + j as i64 - r, h as i64) * w + x]).sum();
+        }
+    }
+    out
+}
+
+/// Mean SSIM over channels (masked: over cropped pixels with `mask[i]`).
+pub fn ssim(a: &[[f64; 3]], b: &[[f64; 3]], w: usize, h: usize, mask: Option<&[bool]>) -> f64 {
+    assert_eq!(a.len(), w * h, "image size");
+    assert!(w >= 11 && h >= 11, "SSIM needs images of at least 11x11");
+    let k = gaussian_kernel();
+    let (c1, c2) = ((0.01f64).powi(2), (0.03f64).powi(2));
+    let cov_norm = 121.0 / 120.0;
+    let pad = 5;
+    let mut total = 0.0;
+    for c in 0..3 {
+        let x: Vec<f64> = a.iter().map(|p| p[c]).collect();
+        let y: Vec<f64> = b.iter().map(|p| p[c]).collect();
+        let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
+        let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
+        let xy: Vec<f64> = x.iter().zip(&y).map(|(p, q)| p * q).collect();
+        let (ux, uy) = (filter(&x, w, h, &k), filter(&y, w, h, &k));
+        let (uxx, uyy, uxy) = (filter(&xx, w, h, &k), filter(&yy, w, h, &k), filter(&xy, w, h, &k));
+        let (mut sum, mut n) = (0.0, 0usize);
+        for yy_ in pad..h - pad {
+            for xx_ in pad..w - pad {
+                let i = yy_ * w + xx_;
+                if !mask.map(|m| m[i]).unwrap_or(true) {
+                    continue;
+                }
+                let vx = cov_norm * (uxx[i] - ux[i] * ux[i]);
+                let vy = cov_norm * (uyy[i] - uy[i] * uy[i]);
+                let vxy = cov_norm * (uxy[i] - ux[i] * uy[i]);
+                let s = ((2.0 * ux[i] * uy[i] + c1) * (2.0 * vxy + c2)) / ((ux[i] * ux[i] + uy[i] * uy[i] + c1) * (vx + vy + c2));
+                sum += s;
+                n += 1;
+            }
+        }
+        total += if n > 0 { sum / n as f64 } else { f64::NAN };
+    }
+    total / 3.0
+}
