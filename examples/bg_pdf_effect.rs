@@ -21,7 +21,10 @@ fn psnr(a: &[[f64; 3]], b: &[[f64; 3]]) -> (f64, f64) {
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).map(String::as_str).unwrap_or("tests/fixtures/nerfnet_tiny.safetensors");
+    let path = args
+        .get(1)
+        .map(String::as_str)
+        .unwrap_or("tests/fixtures/nerfnet_tiny.safetensors");
     let base = Model::load(path.as_ref())?;
     let ctx = Context::new(&ContextDesc::from_env())?;
     let rays = nerfpp::bench::timing_camera(48, 48).rays(1e-4);
@@ -31,18 +34,35 @@ fn main() -> anyhow::Result<()> {
         m
     };
     let render = |m: &Model, numeric: NumericMode| -> anyhow::Result<Vec<[f64; 3]>> {
-        let opts = RenderOptions { numeric, ..Default::default() };
+        let opts = RenderOptions {
+            numeric,
+            ..Default::default()
+        };
         let mut r = Renderer::new(&ctx, m, &opts)?;
-        Ok(r.render(&rays, &opts)?.levels.pop().expect("fine level").bg_rgb)
+        Ok(r.render(&rays, &opts)?
+            .levels
+            .pop()
+            .expect("fine level")
+            .bg_rgb)
     };
-    let (n0, n1) = (base.config.cascade_samples[0], base.config.cascade_samples[1]);
+    let (n0, n1) = (
+        base.config.cascade_samples[0],
+        base.config.cascade_samples[1],
+    );
     let reference = render(&with_samples(256, 256), NumericMode::Robust)?;
-    println!("model {path}, {} rays, reference: robust 256+256 samples (fine-level bg_rgb)", rays.len());
+    println!(
+        "model {path}, {} rays, reference: robust 256+256 samples (fine-level bg_rgb)",
+        rays.len()
+    );
     for (n0, n1) in [(n0, n1), (n0, 2 * n1)] {
         let m = with_samples(n0, n1);
         for mode in [NumericMode::Official, NumericMode::Robust] {
             let (p, mx) = psnr(&render(&m, mode)?, &reference);
-            let pdf = if mode == NumericMode::Official { "mirrored pdf (official)" } else { "correct pdf (robust)  " };
+            let pdf = if mode == NumericMode::Official {
+                "mirrored pdf (official)"
+            } else {
+                "correct pdf (robust)  "
+            };
             println!("{n0:>3}+{n1:<3} {pdf}: bg_rgb PSNR to reference {p:6.2} dB, max |Δ| {mx:.4}");
         }
     }

@@ -31,3 +31,31 @@ pub fn write_png(
     .map_err(std::io::Error::other)?;
     crate::io::write_atomic(path, &encoded)
 }
+
+/// Writes one float channel (`name`, e.g. "Z") as OpenEXR at `path`, atomically.
+pub fn write_exr_channel(
+    path: &Path,
+    width: usize,
+    height: usize,
+    name: &str,
+    data: &[f32],
+) -> std::io::Result<()> {
+    use exr::prelude::*;
+    assert_eq!(data.len(), width * height, "pixel count");
+    let tmp = path.with_file_name(format!(
+        ".{}.{}.tmp",
+        path.file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    let channels = SpecificChannels::build()
+        .with_channel(name)
+        .with_pixel_fn(|p: Vec2<usize>| (data[p.1 * width + p.0],));
+    let image = Image::from_channels((width, height), channels);
+    image
+        .write()
+        .to_file(&tmp)
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+    std::fs::rename(&tmp, path)
+}

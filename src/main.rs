@@ -11,6 +11,7 @@ fn main() -> std::process::ExitCode {
         cli::Command::Info(a) => cli::info::run(a),
         cli::Command::RenderRays(a) => cli::render_rays::run(a),
         cli::Command::Render(a) => cli::render::run(a),
+        cli::Command::Eval(a) => cli::eval::run(a),
         cli::Command::Bench(a) => cli::bench::run(a),
         cli::Command::Import(a) => cli::scene::import(a),
         cli::Command::Inspect(a) => cli::scene::inspect(a),

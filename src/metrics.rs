@@ -22,7 +22,9 @@ pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
 
 fn gaussian_kernel() -> Vec<f64> {
     let (sigma, r) = (1.5f64, 5i64); // radius = int(truncate·σ + 0.5) with truncate = 3.5
-    let k: Vec<f64> = (-r..=r).map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+    let k: Vec<f64> = (-r..=r)
+        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let s: f64 = k.iter().sum();
     k.into_iter().map(|v| v / s).collect()
 }
@@ -38,13 +40,17 @@ fn filter(img: &[f64], w: usize, h: usize, k: &[f64]) -> Vec<f64> {
     let mut tmp = vec![0.0; w * h];
     for y in 0..h {
         for x in 0..w {
-            tmp[y * w + x] = (0..k.len()).map(|j| k[j] * img[y * w + refl(x as i64 + j as i64 - r, w as i64)]).sum();
+            tmp[y * w + x] = (0..k.len())
+                .map(|j| k[j] * img[y * w + refl(x as i64 + j as i64 - r, w as i64)])
+                .sum();
         }
     }
     let mut out = vec![0.0; w * h];
     for y in 0..h {
         for x in 0..w {
-            out[y * w + x] = (0..k.len()).map(|j| k[j] * tmp[refl(y as i64 + j as i64 - r, h as i64) * w + x]).sum();
+            out[y * w + x] = (0..k.len())
+                .map(|j| k[j] * tmp[refl(y as i64 + j as i64 - r, h as i64) * w + x])
+                .sum();
         }
     }
     out
@@ -66,7 +72,11 @@ pub fn ssim(a: &[[f64; 3]], b: &[[f64; 3]], w: usize, h: usize, mask: Option<&[b
         let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
         let xy: Vec<f64> = x.iter().zip(&y).map(|(p, q)| p * q).collect();
         let (ux, uy) = (filter(&x, w, h, &k), filter(&y, w, h, &k));
-        let (uxx, uyy, uxy) = (filter(&xx, w, h, &k), filter(&yy, w, h, &k), filter(&xy, w, h, &k));
+        let (uxx, uyy, uxy) = (
+            filter(&xx, w, h, &k),
+            filter(&yy, w, h, &k),
+            filter(&xy, w, h, &k),
+        );
         let (mut sum, mut n) = (0.0, 0usize);
         for yy_ in pad..h - pad {
             for xx_ in pad..w - pad {
@@ -77,7 +87,8 @@ pub fn ssim(a: &[[f64; 3]], b: &[[f64; 3]], w: usize, h: usize, mask: Option<&[b
                 let vx = cov_norm * (uxx[i] - ux[i] * ux[i]);
                 let vy = cov_norm * (uyy[i] - uy[i] * uy[i]);
                 let vxy = cov_norm * (uxy[i] - ux[i] * uy[i]);
-                let s = ((2.0 * ux[i] * uy[i] + c1) * (2.0 * vxy + c2)) / ((ux[i] * ux[i] + uy[i] * uy[i] + c1) * (vx + vy + c2));
+                let s = ((2.0 * ux[i] * uy[i] + c1) * (2.0 * vxy + c2))
+                    / ((ux[i] * ux[i] + uy[i] * uy[i] + c1) * (vx + vy + c2));
                 sum += s;
                 n += 1;
             }

@@ -20,6 +20,8 @@ pub struct LevelOutput {
     /// In 1/r units, multiplied by `bg_lambda`.
     pub bg_depth: Vec<f64>,
     pub bg_lambda: Vec<f64>,
+    /// Σ fg weights: the foreground opacity.
+    pub fg_weights_sum: Vec<f64>,
     /// The foreground far bound (official `fg_far_depth`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub fg_z_max: Vec<f64>,

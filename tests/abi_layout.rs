@@ -62,7 +62,7 @@ fn abi_structs_match_spirv() {
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
     layout!(SamplePush, [n_rays, level, n_prev, n_new]);
     layout!(MlpPush, [n_samples, samples_per_ray, net, pad0]);
-    layout!(CompositePush, [n_rays, n_samples, write_weights, pad0]);
+    layout!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
     layout!(CountPush, [n, pad0, pad1, pad2]);
 }
 

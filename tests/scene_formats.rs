@@ -19,12 +19,23 @@ fn tmp(name: &str) -> PathBuf {
 
 /// The built-in scene, small, rendered into `dir` (NeRF++ layout); returns its dataset.
 fn scene(dir: &Path) -> Dataset {
-    let opts = SynthOptions { width: 16, height: 12, n_train: 14, n_test: 2, n_path: 4, seed: 7 };
+    let opts = SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 14,
+        n_test: 2,
+        n_path: 4,
+        seed: 7,
+    };
     synth::write(&opts, dir, &|_, _| {}).expect("synth")
 }
 
 fn ring(ds: &Dataset) -> Vec<View> {
-    let mut v: Vec<View> = ds.splits["train"].iter().chain(&ds.splits["test"]).cloned().collect();
+    let mut v: Vec<View> = ds.splits["train"]
+        .iter()
+        .chain(&ds.splits["test"])
+        .cloned()
+        .collect();
     v.sort_by(|a, b| a.name.cmp(&b.name));
     v
 }
@@ -34,25 +45,59 @@ fn flat(m: &Mat4) -> Vec<f64> {
 }
 
 /// Points of the scene's geometry: object, pedestal, pillars, a far ball.
-const POINTS: [[f64; 3]; 5] = [[0.0, 0.0, 0.0], [0.0, 0.28, 0.0], [0.1, -0.1, 0.05], [2.9, 0.3, 0.6], [20.0, -4.0, 22.0]];
+const POINTS: [[f64; 3]; 5] = [
+    [0.0, 0.0, 0.0],
+    [0.0, 0.28, 0.0],
+    [0.1, -0.1, 0.05],
+    [2.9, 0.3, 0.6],
+    [20.0, -4.0, 22.0],
+];
 
 fn assert_same_cameras(what: &str, got: &Dataset, want: &[View], tol: f64) {
     let views: Vec<&View> = got.views().map(|(_, v)| v).collect();
     assert_eq!(views.len(), want.len(), "{what}: view count");
     for w in want {
-        let g = views.iter().find(|v| v.name == w.name).unwrap_or_else(|| panic!("{what}: view {} missing", w.name));
-        assert_eq!((g.width, g.height), (w.width, w.height), "{what} {}: size", w.name);
+        let g = views
+            .iter()
+            .find(|v| v.name == w.name)
+            .unwrap_or_else(|| panic!("{what}: view {} missing", w.name));
+        assert_eq!(
+            (g.width, g.height),
+            (w.width, w.height),
+            "{what} {}: size",
+            w.name
+        );
         for (a, b) in flat(&g.c2w).iter().zip(flat(&w.c2w)) {
-            assert!((a - b).abs() <= tol, "{what} {}: c2w {:?} vs {:?}", w.name, g.c2w, w.c2w);
+            assert!(
+                (a - b).abs() <= tol,
+                "{what} {}: c2w {:?} vs {:?}",
+                w.name,
+                g.c2w,
+                w.c2w
+            );
         }
         for (a, b) in flat(&g.intrinsics).iter().zip(flat(&w.intrinsics)) {
-            assert!((a - b).abs() <= tol * 100.0, "{what} {}: K {:?} vs {:?}", w.name, g.intrinsics, w.intrinsics);
+            assert!(
+                (a - b).abs() <= tol * 100.0,
+                "{what} {}: K {:?} vs {:?}",
+                w.name,
+                g.intrinsics,
+                w.intrinsics
+            );
         }
         for p in POINTS {
             let (pg, zg) = project(&g.intrinsics, &g.c2w, p);
             let (pw, zw) = project(&w.intrinsics, &w.c2w, p);
-            assert!(zg * zw > 0.0, "{what} {}: point {p:?} changes side of the camera", w.name);
-            assert!((pg[0] - pw[0]).abs() < 1e-4 && (pg[1] - pw[1]).abs() < 1e-4, "{what} {}: {p:?} projects to {pg:?}, expected {pw:?}", w.name);
+            assert!(
+                zg * zw > 0.0,
+                "{what} {}: point {p:?} changes side of the camera",
+                w.name
+            );
+            assert!(
+                (pg[0] - pw[0]).abs() < 1e-4 && (pg[1] - pw[1]).abs() < 1e-4,
+                "{what} {}: {p:?} projects to {pg:?}, expected {pw:?}",
+                w.name
+            );
         }
         assert!(g.image.is_some(), "{what} {}: image found", w.name);
     }
@@ -65,7 +110,11 @@ fn json_mat(m: &Mat4) -> serde_json::Value {
 fn copy_images(views: &[View], dir: &Path, suffix: &str) {
     std::fs::create_dir_all(dir).expect("dir");
     for v in views {
-        std::fs::copy(v.image.as_ref().expect("image"), dir.join(format!("{}{suffix}", v.name))).expect("copy");
+        std::fs::copy(
+            v.image.as_ref().expect("image"),
+            dir.join(format!("{}{suffix}", v.name)),
+        )
+        .expect("copy");
     }
 }
 
@@ -78,10 +127,26 @@ fn projection_of_known_points_matches_in_every_format() {
 
     // NeRF++ layout (what synth wrote).
     let got = formats::read(&root.join("synth"), Format::Auto, &opts).expect("nerfpp reads");
-    let want_all: Vec<View> = ds.views().map(|(_, v)| v.clone()).filter(|v| v.image.is_some()).collect();
-    let got_img = Dataset { splits: got.splits.iter().filter(|(s, _)| *s != "camera_path").map(|(s, v)| (s.clone(), v.clone())).collect(), ..Default::default() };
+    let want_all: Vec<View> = ds
+        .views()
+        .map(|(_, v)| v.clone())
+        .filter(|v| v.image.is_some())
+        .collect();
+    let got_img = Dataset {
+        splits: got
+            .splits
+            .iter()
+            .filter(|(s, _)| *s != "camera_path")
+            .map(|(s, v)| (s.clone(), v.clone()))
+            .collect(),
+        ..Default::default()
+    };
     assert_same_cameras("nerfpp", &got_img, &want_all, 1e-9);
-    assert_eq!(got.splits["camera_path"].len(), 4, "image-less camera_path split");
+    assert_eq!(
+        got.splits["camera_path"].len(),
+        4,
+        "image-less camera_path split"
+    );
 
     // cam_dict_norm.json
     let d = root.join("camdict");
@@ -90,17 +155,43 @@ fn projection_of_known_points_matches_in_every_format() {
     for v in &want {
         cd.insert(format!("{}.png", v.name), serde_json::json!({"K": flat(&v.intrinsics), "W2C": flat(&rigid_inverse(&v.c2w)), "img_size": [v.width, v.height]}));
     }
-    std::fs::write(d.join("cam_dict_norm.json"), serde_json::Value::Object(cd).to_string()).expect("write");
-    assert_same_cameras("camdict", &formats::read(&d, Format::Auto, &opts).expect("camdict reads"), &want, 1e-9);
+    std::fs::write(
+        d.join("cam_dict_norm.json"),
+        serde_json::Value::Object(cd).to_string(),
+    )
+    .expect("write");
+    assert_same_cameras(
+        "camdict",
+        &formats::read(&d, Format::Auto, &opts).expect("camdict reads"),
+        &want,
+        1e-9,
+    );
 
     // Blender (camera_angle_x, extensionless file_path) and instant-ngp (fl_x...) transforms.
     let d = root.join("blender");
     copy_images(&want, &d.join("train"), ".png");
-    let gl = |m: &Mat4| { let mut g = *m; for r in g.iter_mut().take(3) { r[1] = -r[1]; r[2] = -r[2]; } g };
+    let gl = |m: &Mat4| {
+        let mut g = *m;
+        for r in g.iter_mut().take(3) {
+            r[1] = -r[1];
+            r[2] = -r[2];
+        }
+        g
+    };
     let (w, fx) = (want[0].width as f64, want[0].intrinsics[0][0]);
     let frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("./train/{}", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
-    std::fs::write(d.join("transforms_train.json"), serde_json::json!({"camera_angle_x": 2.0 * (0.5 * w / fx).atan(), "frames": frames}).to_string()).expect("write");
-    assert_same_cameras("blender", &formats::read(&d, Format::Auto, &opts).expect("blender reads"), &want, 1e-9);
+    std::fs::write(
+        d.join("transforms_train.json"),
+        serde_json::json!({"camera_angle_x": 2.0 * (0.5 * w / fx).atan(), "frames": frames})
+            .to_string(),
+    )
+    .expect("write");
+    assert_same_cameras(
+        "blender",
+        &formats::read(&d, Format::Auto, &opts).expect("blender reads"),
+        &want,
+        1e-9,
+    );
     let d2 = root.join("ngp");
     copy_images(&want, &d2.join("images"), ".png");
     let mut frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("images/{}.png", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
@@ -108,7 +199,11 @@ fn projection_of_known_points_matches_in_every_format() {
     let k = &want[0].intrinsics;
     std::fs::write(d2.join("transforms.json"), serde_json::json!({"fl_x": k[0][0], "fl_y": k[1][1], "cx": k[0][2], "cy": k[1][2], "w": want[0].width, "h": want[0].height, "frames": frames}).to_string()).expect("write");
     let ngp = formats::read(&d2, Format::Auto, &opts).expect("ngp reads");
-    assert!(ngp.warnings.iter().any(|w| w.contains("missing.png")), "missing frame warned: {:?}", ngp.warnings);
+    assert!(
+        ngp.warnings.iter().any(|w| w.contains("missing.png")),
+        "missing frame warned: {:?}",
+        ngp.warnings
+    );
     assert_same_cameras("instant-ngp", &ngp, &want, 1e-9);
 
     // LLFF poses_bounds.npy (f64, N x 17; LLFF columns [down, right, back]).
@@ -124,7 +219,12 @@ fn projection_of_known_points_matches_in_every_format() {
         rows.extend_from_slice(&[0.1, 5.0]);
     }
     write_npy(&d.join("poses_bounds.npy"), want.len(), &rows);
-    assert_same_cameras("llff", &formats::read(&d, Format::Auto, &opts).expect("llff reads"), &want, 1e-9);
+    assert_same_cameras(
+        "llff",
+        &formats::read(&d, Format::Auto, &opts).expect("llff reads"),
+        &want,
+        1e-9,
+    );
 
     // COLMAP text and binary.
     for binary in [false, true] {
@@ -133,7 +233,17 @@ fn projection_of_known_points_matches_in_every_format() {
         let sparse = d.join("sparse/0");
         std::fs::create_dir_all(&sparse).expect("dir");
         let k = &want[0].intrinsics;
-        let poses: Vec<([f64; 4], [f64; 3], String)> = want.iter().map(|v| { let w2c = rigid_inverse(&v.c2w); (rot_to_quat(&w2c), [w2c[0][3], w2c[1][3], w2c[2][3]], format!("{}.png", v.name)) }).collect();
+        let poses: Vec<([f64; 4], [f64; 3], String)> = want
+            .iter()
+            .map(|v| {
+                let w2c = rigid_inverse(&v.c2w);
+                (
+                    rot_to_quat(&w2c),
+                    [w2c[0][3], w2c[1][3], w2c[2][3]],
+                    format!("{}.png", v.name),
+                )
+            })
+            .collect();
         if binary {
             let mut cb = 1u64.to_le_bytes().to_vec();
             cb.extend(1i32.to_le_bytes());
@@ -158,14 +268,36 @@ fn projection_of_known_points_matches_in_every_format() {
             }
             std::fs::write(sparse.join("images.bin"), ib).expect("write");
         } else {
-            std::fs::write(sparse.join("cameras.txt"), format!("# camera list\n1 PINHOLE {} {} {} {} {} {}\n", want[0].width, want[0].height, k[0][0], k[1][1], k[0][2], k[1][2])).expect("write");
+            std::fs::write(
+                sparse.join("cameras.txt"),
+                format!(
+                    "# camera list\n1 PINHOLE {} {} {} {} {} {}\n",
+                    want[0].width, want[0].height, k[0][0], k[1][1], k[0][2], k[1][2]
+                ),
+            )
+            .expect("write");
             let mut t = String::from("# image list\n");
             for (i, (q, tv, name)) in poses.iter().enumerate() {
-                t += &format!("{} {} {} {} {} {} {} {} 1 {name}\n1.5 2.5 -1\n", i + 1, q[0], q[1], q[2], q[3], tv[0], tv[1], tv[2]);
+                t += &format!(
+                    "{} {} {} {} {} {} {} {} 1 {name}\n1.5 2.5 -1\n",
+                    i + 1,
+                    q[0],
+                    q[1],
+                    q[2],
+                    q[3],
+                    tv[0],
+                    tv[1],
+                    tv[2]
+                );
             }
             std::fs::write(sparse.join("images.txt"), t).expect("write");
         }
-        assert_same_cameras(if binary { "colmap bin" } else { "colmap txt" }, &formats::read(&d, Format::Auto, &opts).expect("colmap reads"), &want, 1e-9);
+        assert_same_cameras(
+            if binary { "colmap bin" } else { "colmap txt" },
+            &formats::read(&d, Format::Auto, &opts).expect("colmap reads"),
+            &want,
+            1e-9,
+        );
     }
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -187,7 +319,8 @@ fn write_npy(path: &Path, n: usize, data: &[f64]) {
 fn round_trip_and_normalisation() {
     let root = tmp("roundtrip");
     let ds = scene(&root.join("synth"));
-    let mut read = formats::read(&root.join("synth"), Format::Auto, &ReadOptions::default()).expect("reads");
+    let mut read =
+        formats::read(&root.join("synth"), Format::Auto, &ReadOptions::default()).expect("reads");
     // Move the scene away and scale it, then normalise: the official rule brings it back.
     for views in read.splits.values_mut() {
         for v in views {
@@ -197,32 +330,58 @@ fn round_trip_and_normalisation() {
         }
     }
     read.normalize(1.0);
-    let centres: Vec<[f64; 3]> = read.views().map(|(_, v)| [v.c2w[0][3], v.c2w[1][3], v.c2w[2][3]]).collect();
+    let centres: Vec<[f64; 3]> = read
+        .views()
+        .map(|(_, v)| [v.c2w[0][3], v.c2w[1][3], v.c2w[2][3]])
+        .collect();
     let mean = [0, 1, 2].map(|i| centres.iter().map(|c| c[i]).sum::<f64>() / centres.len() as f64);
-    assert!(mean.iter().all(|m| m.abs() < 1e-9), "mean camera centre at the origin: {mean:?}");
-    let rmax = centres.iter().map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).fold(0.0, f64::max);
-    assert!((rmax - 1.0 / 1.1).abs() < 1e-9, "farthest camera at 1/1.1: {rmax}");
-    read.check_inside_sphere().expect("inside after normalisation");
+    assert!(
+        mean.iter().all(|m| m.abs() < 1e-9),
+        "mean camera centre at the origin: {mean:?}"
+    );
+    let rmax = centres
+        .iter()
+        .map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt())
+        .fold(0.0, f64::max);
+    assert!(
+        (rmax - 1.0 / 1.1).abs() < 1e-9,
+        "farthest camera at 1/1.1: {rmax}"
+    );
+    read.check_inside_sphere()
+        .expect("inside after normalisation");
     // The transform maps the moved capture's centres onto the normalised ones.
     let t = read.transform;
     let orig = ds.splits["train"][0].c2w;
     let moved = [0, 1, 2].map(|r| 7.0 * orig[r][3] + [3.0, -2.0, 10.0][r]);
-    let n = read.splits["train"].iter().find(|v| v.name == ds.splits["train"][0].name).expect("view").c2w;
+    let n = read.splits["train"]
+        .iter()
+        .find(|v| v.name == ds.splits["train"][0].name)
+        .expect("view")
+        .c2w;
     let mapped = t.apply(moved);
-    assert!((0..3).all(|i| (mapped[i] - n[i][3]).abs() < 1e-9), "transform {t:?}");
+    assert!(
+        (0..3).all(|i| (mapped[i] - n[i][3]).abs() < 1e-9),
+        "transform {t:?}"
+    );
     // Write → read: identical cameras to 1e-6.
     let out = root.join("out");
     formats::nerfpp::write(&read, &out, [1.0; 3], &|_, _| {}).expect("writes");
     let back = formats::read(&out, Format::Nerfpp, &ReadOptions::default()).expect("reads back");
     for (split, views) in &read.splits {
         for v in views {
-            let b = back.splits[split].iter().find(|x| x.name == v.name).expect("view back");
+            let b = back.splits[split]
+                .iter()
+                .find(|x| x.name == v.name)
+                .expect("view back");
             for (x, y) in flat(&v.c2w).iter().zip(flat(&b.c2w)) {
                 assert!((x - y).abs() < 1e-6, "{split}/{}: c2w round trip", v.name);
             }
         }
     }
-    assert!((back.transform.scale - read.transform.scale).abs() < 1e-12, "scene.json keeps the transform");
+    assert!(
+        (back.transform.scale - read.transform.scale).abs() < 1e-12,
+        "scene.json keeps the transform"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -232,21 +391,43 @@ fn built_in_scene_is_deterministic_and_has_ground_truth() {
     let b = tmp("det_b");
     scene(&a);
     scene(&b);
-    for f in ["train/rgb/0001.png", "train/depth/0001.pfm", "train/mask/0001.png", "test/pose/0000.txt", "camera_path/pose/0003.txt"] {
-        let (x, y) = (std::fs::read(a.join(f)).unwrap_or_else(|_| panic!("{f} written")), std::fs::read(b.join(f)).expect("written"));
+    for f in [
+        "train/rgb/0001.png",
+        "train/depth/0001.pfm",
+        "train/mask/0001.png",
+        "test/pose/0000.txt",
+        "camera_path/pose/0003.txt",
+    ] {
+        let (x, y) = (
+            std::fs::read(a.join(f)).unwrap_or_else(|_| panic!("{f} written")),
+            std::fs::read(b.join(f)).expect("written"),
+        );
         assert_eq!(x, y, "{f} identical for the same seed and resolution");
     }
     // The background really spans the inverted sphere: some pixel sees the sky (depth ~1000),
     // some the pillars at distance ~3, some the object inside the unit sphere.
-    let ds = synth::cameras(&SynthOptions { width: 32, height: 24, ..Default::default() });
+    let ds = synth::cameras(&SynthOptions {
+        width: 32,
+        height: 24,
+        ..Default::default()
+    });
     let (mut near, mut mid, mut sky) = (0, 0, 0);
     for v in ds.splits["train"].iter().take(8) {
         let (_, depth, mask) = synth::render_view(v);
         for (d, m) in depth.iter().zip(&mask) {
-            if *m { near += 1 } else if *d < 10.0 { mid += 1 } else if *d > 500.0 { sky += 1 }
+            if *m {
+                near += 1
+            } else if *d < 10.0 {
+                mid += 1
+            } else if *d > 500.0 {
+                sky += 1
+            }
         }
     }
-    assert!(near > 0 && mid > 0 && sky > 0, "fg {near}, pillars {mid}, sky {sky}");
+    assert!(
+        near > 0 && mid > 0 && sky > 0,
+        "fg {near}, pillars {mid}, sky {sky}"
+    );
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }
@@ -275,13 +456,25 @@ fn bad_input_is_a_clear_error() {
     std::fs::write(d.join("train/pose/0001.txt"), "1 0 0 0\n0 1 0 0\n0 0 1 0\n").expect("w");
     expect_err(&d, Format::Nerfpp, &["0001.txt", "16 numbers"]);
     let d = fresh("nonnum");
-    std::fs::write(d.join("train/intrinsics/0001.txt"), "8 0 8 0\n0 eight 6 0\n0 0 1 0\n0 0 0 1\n").expect("w");
+    std::fs::write(
+        d.join("train/intrinsics/0001.txt"),
+        "8 0 8 0\n0 eight 6 0\n0 0 1 0\n0 0 0 1\n",
+    )
+    .expect("w");
     expect_err(&d, Format::Nerfpp, &["intrinsics/0001.txt:2", "`eight`"]);
     let d = fresh("nan");
-    std::fs::write(d.join("train/pose/0001.txt"), "1 0 0 NaN\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").expect("w");
+    std::fs::write(
+        d.join("train/pose/0001.txt"),
+        "1 0 0 NaN\n0 1 0 0\n0 0 1 0\n0 0 0 1\n",
+    )
+    .expect("w");
     expect_err(&d, Format::Nerfpp, &["0001.txt", "not finite"]);
     let d = fresh("rot");
-    std::fs::write(d.join("train/pose/0001.txt"), "1 0 0 0\n0 2 0 0\n0 0 1 0\n0 0 0 1\n").expect("w");
+    std::fs::write(
+        d.join("train/pose/0001.txt"),
+        "1 0 0 0\n0 2 0 0\n0 0 1 0\n0 0 0 1\n",
+    )
+    .expect("w");
     expect_err(&d, Format::Nerfpp, &["0001.txt", "not a rotation"]);
     // Count mismatch, missing image, mixed resolution, empty split.
     let d = fresh("count");
@@ -291,7 +484,8 @@ fn bad_input_is_a_clear_error() {
     std::fs::rename(d.join("train/rgb/0001.png"), d.join("train/rgb/zzzz.png")).expect("mv");
     expect_err(&d, Format::Nerfpp, &["no image named `0001`"]);
     let d = fresh("mixed");
-    nerfpp::image_io::write_png(&d.join("train/rgb/0001.png"), 8, 6, &vec![[0.5; 3]; 48]).expect("png");
+    nerfpp::image_io::write_png(&d.join("train/rgb/0001.png"), 8, 6, &vec![[0.5; 3]; 48])
+        .expect("png");
     expect_err(&d, Format::Nerfpp, &["mixes resolutions", "0001"]);
     let d = fresh("empty");
     for sub in ["pose", "intrinsics", "rgb", "mask", "depth"] {
@@ -305,7 +499,11 @@ fn bad_input_is_a_clear_error() {
     // Other formats: malformed JSON, wrong npy shape, unsupported COLMAP model, unknown layout.
     let d = root.join("badjson");
     std::fs::create_dir_all(&d).expect("dir");
-    std::fs::write(d.join("transforms.json"), "{\"frames\": [{\"file_path\": \"x\"}]").expect("w");
+    std::fs::write(
+        d.join("transforms.json"),
+        "{\"frames\": [{\"file_path\": \"x\"}]",
+    )
+    .expect("w");
     expect_err(&d, Format::Blender, &["transforms.json", "not JSON"]);
     std::fs::write(d.join("transforms.json"), "{\"frames\": 3}").expect("w");
     expect_err(&d, Format::Blender, &["transforms.json", "frames"]);
@@ -313,23 +511,41 @@ fn bad_input_is_a_clear_error() {
     std::fs::create_dir_all(d.join("images")).expect("dir");
     write_npy(&d.join("poses_bounds.npy"), 1, &[0.0; 17]);
     let mut b = std::fs::read(d.join("poses_bounds.npy")).expect("r");
-    let pos = b.windows(9).position(|w| w == b"(1, 17), ").expect("shape in header");
+    let pos = b
+        .windows(9)
+        .position(|w| w == b"(1, 17), ")
+        .expect("shape in header");
     b[pos..pos + 9].copy_from_slice(b"(17, 1), ");
     std::fs::write(d.join("poses_bounds.npy"), b).expect("w");
     expect_err(&d, Format::Llff, &["poses_bounds.npy", "N x 17"]);
     let d = root.join("badcolmap");
     std::fs::create_dir_all(&d).expect("dir");
-    std::fs::write(d.join("cameras.txt"), "1 OPENCV_FISHEYE 16 12 8 8 8 6 0 0 0 0\n").expect("w");
+    std::fs::write(
+        d.join("cameras.txt"),
+        "1 OPENCV_FISHEYE 16 12 8 8 8 6 0 0 0 0\n",
+    )
+    .expect("w");
     std::fs::write(d.join("images.txt"), "").expect("w");
-    expect_err(&d, Format::Colmap, &["cameras.txt", "OPENCV_FISHEYE", "not supported"]);
+    expect_err(
+        &d,
+        Format::Colmap,
+        &["cameras.txt", "OPENCV_FISHEYE", "not supported"],
+    );
     std::fs::write(d.join("cameras.txt"), "1 PINHOLE 16 12 8 8\n").expect("w");
     expect_err(&d, Format::Colmap, &["cameras.txt", "takes 4 parameters"]);
-    expect_err(&root.join("nothing-here"), Format::Auto, &["cannot tell the capture format"]);
+    expect_err(
+        &root.join("nothing-here"),
+        Format::Auto,
+        &["cannot tell the capture format"],
+    );
     // Cameras outside the unit sphere, named.
     let mut ds = formats::read(&good, Format::Auto, &ReadOptions::default()).expect("reads");
     ds.splits.get_mut("train").expect("train")[0].c2w[0][3] = 3.0;
     let e = ds.check_inside_sphere().expect_err("outside");
-    assert!(e.to_string().contains("`0001`") && e.to_string().contains("--normalize"), "{e}");
+    assert!(
+        e.to_string().contains("`0001`") && e.to_string().contains("--normalize"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -338,7 +554,11 @@ fn copy_dir(src: &Path, dst: &Path) {
     for e in std::fs::read_dir(src).expect("read dir").flatten() {
         let p = e.path();
         let t = dst.join(e.file_name());
-        if p.is_dir() { copy_dir(&p, &t) } else { std::fs::copy(&p, &t).expect("copy"); }
+        if p.is_dir() {
+            copy_dir(&p, &t)
+        } else {
+            std::fs::copy(&p, &t).expect("copy");
+        }
     }
 }
 
@@ -348,7 +568,13 @@ fn camera_paths_orbit_spiral_and_interpolate() {
     let ds = synth::cameras(&SynthOptions::default());
     let train = &ds.splits["train"];
     let focus = path::focus_point(train);
-    assert!(focus.iter().zip([0.0, 0.05, 0.0]).all(|(a, b)| (a - b).abs() < 1e-6), "all optical axes meet at the look-at point: {focus:?}");
+    assert!(
+        focus
+            .iter()
+            .zip([0.0, 0.05, 0.0])
+            .all(|(a, b)| (a - b).abs() < 1e-6),
+        "all optical axes meet at the look-at point: {focus:?}"
+    );
     for spiral in [false, true] {
         let p = path::orbit(train, 36, spiral, 1.0);
         assert_eq!(p.len(), 36);
@@ -358,11 +584,27 @@ fn camera_paths_orbit_spiral_and_interpolate() {
             let r = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
             assert!(r < 1.0 && r > 0.5, "orbit radius {r}");
             let (px, z) = project(&v.intrinsics, &v.c2w, focus);
-            assert!(z > 0.0 && (px[0] - v.width as f64 / 2.0).abs() < 1e-6 && (px[1] - v.height as f64 / 2.0).abs() < 1e-6, "looks at the focus point: {px:?}");
+            assert!(
+                z > 0.0
+                    && (px[0] - v.width as f64 / 2.0).abs() < 1e-6
+                    && (px[1] - v.height as f64 / 2.0).abs() < 1e-6,
+                "looks at the focus point: {px:?}"
+            );
         }
         if !spiral {
-            let dist: Vec<f64> = p.iter().map(|v| (0..3).map(|k| (v.c2w[k][3] - focus[k]).powi(2)).sum::<f64>().sqrt()).collect();
-            assert!(dist.iter().all(|r| (r - dist[0]).abs() < 1e-9), "orbit keeps its distance to the focus point: {dist:?}");
+            let dist: Vec<f64> = p
+                .iter()
+                .map(|v| {
+                    (0..3)
+                        .map(|k| (v.c2w[k][3] - focus[k]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .collect();
+            assert!(
+                dist.iter().all(|r| (r - dist[0]).abs() < 1e-9),
+                "orbit keeps its distance to the focus point: {dist:?}"
+            );
         }
     }
     // Interpolation passes through the keys, rotations stay rotations, positions are C¹.
@@ -370,7 +612,14 @@ fn camera_paths_orbit_spiral_and_interpolate() {
     let p = path::interpolate(&keys, 3 * (keys.len() - 1) + 1);
     for (i, k) in keys.iter().enumerate() {
         let v = &p[3 * i];
-        assert!(flat(&v.c2w).iter().zip(flat(&k.c2w)).all(|(a, b)| (a - b).abs() < 1e-9), "frame {} is key {i}", 3 * i);
+        assert!(
+            flat(&v.c2w)
+                .iter()
+                .zip(flat(&k.c2w))
+                .all(|(a, b)| (a - b).abs() < 1e-9),
+            "frame {} is key {i}",
+            3 * i
+        );
     }
     let dense = path::interpolate(&keys, 400);
     let pos = |v: &View| [v.c2w[0][3], v.c2w[1][3], v.c2w[2][3]];
@@ -378,9 +627,16 @@ fn camera_paths_orbit_spiral_and_interpolate() {
     for w in dense.windows(3) {
         let (a, b, c) = (pos(&w[0]), pos(&w[1]), pos(&w[2]));
         nerfpp::scene::matrix_txt::check_pose(&w[1].c2w, Path::new("interp")).expect("a rotation");
-        worst = worst.max((0..3).map(|k| ((c[k] - b[k]) - (b[k] - a[k])).abs()).fold(0.0, f64::max));
+        worst = worst.max(
+            (0..3)
+                .map(|k| ((c[k] - b[k]) - (b[k] - a[k])).abs())
+                .fold(0.0, f64::max),
+        );
     }
-    assert!(worst < 1e-3, "velocity continuous (second difference {worst:.2e})");
+    assert!(
+        worst < 1e-3,
+        "velocity continuous (second difference {worst:.2e})"
+    );
 }
 
 #[test]
@@ -389,27 +645,68 @@ fn import_cli_downscales_and_writes_scene_json() {
     scene(&root.join("synth"));
     let out = root.join("out");
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
-        .args(["import", root.join("synth").to_str().expect("utf8"), "--out", out.to_str().expect("utf8"), "--downscale", "2", "--normalize"])
+        .args([
+            "import",
+            root.join("synth").to_str().expect("utf8"),
+            "--out",
+            out.to_str().expect("utf8"),
+            "--downscale",
+            "2",
+            "--normalize",
+        ])
         .output()
         .expect("runs");
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     let ds = formats::read(&out, Format::Nerfpp, &ReadOptions::default()).expect("reads");
     let v = &ds.splits["train"][0];
     assert_eq!((v.width, v.height), (8, 6), "downscaled by 2");
-    assert!((v.intrinsics[0][0] - 0.75 * 16.0 / 2.0).abs() < 1e-9, "focal scaled alike");
-    assert_eq!(image::image_dimensions(v.image.as_ref().expect("image")).expect("png"), (8, 6));
-    let sj: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).expect("scene.json")).expect("json");
+    assert!(
+        (v.intrinsics[0][0] - 0.75 * 16.0 / 2.0).abs() < 1e-9,
+        "focal scaled alike"
+    );
+    assert_eq!(
+        image::image_dimensions(v.image.as_ref().expect("image")).expect("png"),
+        (8, 6)
+    );
+    let sj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).expect("scene.json"))
+            .expect("json");
     assert_eq!(sj["provenance"]["format"], "nerfpp");
     assert!(sj["transform"]["scale"].as_f64().expect("scale") > 0.0);
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp")).args(["inspect", out.to_str().expect("utf8")]).output().expect("runs");
-    assert!(st.status.success() && String::from_utf8_lossy(&st.stdout).contains("train"), "{}", String::from_utf8_lossy(&st.stderr));
-    assert!(out.join("cameras.png").is_file(), "camera plot written");
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
-        .args(["path", "orbit", "--data", out.to_str().expect("utf8"), "--out", root.join("path").to_str().expect("utf8"), "--frames", "10"])
+        .args(["inspect", out.to_str().expect("utf8")])
         .output()
         .expect("runs");
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    let p = formats::read(&root.join("path"), Format::Nerfpp, &ReadOptions::default()).expect("path reads");
+    assert!(
+        st.status.success() && String::from_utf8_lossy(&st.stdout).contains("train"),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    assert!(out.join("cameras.png").is_file(), "camera plot written");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+        .args([
+            "path",
+            "orbit",
+            "--data",
+            out.to_str().expect("utf8"),
+            "--out",
+            root.join("path").to_str().expect("utf8"),
+            "--frames",
+            "10",
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let p = formats::read(&root.join("path"), Format::Nerfpp, &ReadOptions::default())
+        .expect("path reads");
     assert_eq!(p.splits["camera_path"].len(), 10);
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -42,7 +42,7 @@ struct RayOut {
     vec4 rgb_lambda;     // rgb = fg_rgb + bg_rgb, w = bg_lambda
     vec4 fg_rgb_depth;   // fg_rgb, w = fg_depth
     vec4 bg_rgb_depth;   // bg_rgb (times bg_lambda), w = bg_depth (times bg_lambda)
-    vec4 far_pad;        // x = fg far bound
+    vec4 far_pad;        // x = fg far bound, y = Σ fg weights (fg opacity)
 };
 
 struct SamplePush {
@@ -63,7 +63,7 @@ struct CompositePush {
     uint n_rays;
     uint n_samples;      // per ray, fg and bg alike
     uint write_weights;  // 1: write fg_w / bg_w (needed for the next level or debug output)
-    uint pad0;
+    uint skip_bg;        // 1: no background volume (nobody asked for it): bg_rgb = 0
 };
 
 struct CountPush {

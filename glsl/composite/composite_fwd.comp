@@ -39,6 +39,7 @@ void main() {
     // Foreground.
     float t_excl = 1.0;
     float tau_sum = 0.0;
+    float fg_wsum = 0.0;
     vec3 fg_rgb = vec3(0.0);
     float fg_depth = 0.0;
     for (uint i = 0u; i < n; i++) {
@@ -58,17 +59,18 @@ void main() {
             t_excl *= 1.0 - alpha + TINY_NUMBER;
         }
         if (pc.write_weights != 0u) fg_w.v[base + i] = w;
+        fg_wsum += w;
         fg_rgb += w * rs.xyz;
         fg_depth += w * zi;
     }
     float bg_lambda = ROBUST ? exp(-tau_sum) : t_excl;
 
-    // Background, near → far (descending 1/r).
+    // Background, near → far (descending 1/r); skipped when no output needs it.
     t_excl = 1.0;
     tau_sum = 0.0;
     vec3 bg_rgb = vec3(0.0);
     float bg_depth = 0.0;
-    for (uint j = 0u; j < n; j++) {
+    for (uint j = 0u; j < n && pc.skip_bg == 0u; j++) {
         uint i = n - 1u - j;
         float zi = bg_z.v[base + i];
         vec4 rs = bg_raw.v[base + i];
@@ -96,6 +98,6 @@ void main() {
     o.rgb_lambda = vec4(fg_rgb + bg_rgb, bg_lambda);
     o.fg_rgb_depth = vec4(fg_rgb, fg_depth);
     o.bg_rgb_depth = vec4(bg_rgb, bg_depth);
-    o.far_pad = vec4(f, 0.0, 0.0, 0.0);
+    o.far_pad = vec4(f, fg_wsum, 0.0, 0.0);
     result.v[r] = o;
 }

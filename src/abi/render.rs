@@ -72,7 +72,7 @@ pub struct CompositePush {
     pub n_rays: u32,
     pub n_samples: u32,
     pub write_weights: u32,
-    pub pad0: u32,
+    pub skip_bg: u32,
 }
 
 #[repr(C)]

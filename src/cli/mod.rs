@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 pub mod bench;
+pub mod eval;
 pub mod info;
 pub mod render;
 pub mod render_rays;
@@ -23,8 +24,12 @@ pub enum Command {
     Info(InfoArgs),
     /// Render rays given as JSON through every cascade level; output uses the oracle's key names.
     RenderRays(RenderRaysArgs),
-    /// Render one view (NeRF++ 4x4 intrinsics and camera-to-world text files) to a PNG.
+    /// Render one view (--intrinsics/--pose) to a PNG, or every camera of a path (--path) to a
+    /// folder of frames, headless.
     Render(RenderArgs),
+    /// Render each view of a split and compare with its image: PSNR, SSIM (masked where masks
+    /// exist), seconds per image; a table and eval.json.
+    Eval(EvalArgs),
     /// Measure forward render throughput (rays/s) for a model or a preset with random weights.
     Bench(BenchArgs),
     /// Read a posed capture (NeRF++, cam_dict, Blender/instant-ngp, LLFF, COLMAP) and write a
@@ -170,6 +175,7 @@ impl RenderTuning {
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),
+            background: true,
         }
     }
 }
@@ -208,22 +214,75 @@ pub struct RenderArgs {
     /// Model file (safetensors, official parameter names).
     #[arg(long)]
     pub model: PathBuf,
-    /// Intrinsics: 4x4 row-major text (NeRF++ `intrinsics/*.txt`).
+    /// Single view: intrinsics, 4x4 row-major text (NeRF++ `intrinsics/*.txt`).
+    #[arg(long, conflicts_with = "path", requires = "pose")]
+    pub intrinsics: Option<PathBuf>,
+    /// Single view: camera-to-world pose, 4x4 row-major text, OpenCV axes (NeRF++ `pose/*.txt`).
+    #[arg(long, conflicts_with = "path", requires = "intrinsics")]
+    pub pose: Option<PathBuf>,
+    /// Camera path: a NeRF++ dataset folder (its `--split`) or a path JSON
+    /// {"width": W, "height": H, "frames": [{"intrinsics": [16], "c2w": [16]}, ...]}.
     #[arg(long)]
-    pub intrinsics: PathBuf,
-    /// Camera-to-world pose: 4x4 row-major text, OpenCV axes (NeRF++ `pose/*.txt`).
+    pub path: Option<PathBuf>,
+    /// Split of a dataset folder to render.
+    #[arg(long, default_value = "camera_path")]
+    pub split: String,
+    /// Image size (single view: required; path: overrides the cameras' size, intrinsics rescaled).
     #[arg(long)]
-    pub pose: PathBuf,
+    pub width: Option<usize>,
     #[arg(long)]
-    pub width: usize,
+    pub height: Option<usize>,
+    /// Path: scale every camera's resolution by this factor (intrinsics rescaled).
     #[arg(long)]
-    pub height: usize,
+    pub scale: Option<f64>,
+    /// Outputs (path mode), one file per output and frame: rgb → NAME.png, fg → NAME_fg.png,
+    /// bg → NAME_bg.png (8-bit); depth → NAME_depth.exr (expected fg z-depth), bg_lambda →
+    /// NAME_bg_lambda.exr, weights_sum → NAME_weights_sum.exr (fg opacity), float OpenEXR.
+    /// Only what is asked for is computed: without rgb, bg and bg_lambda no background pass runs.
+    #[arg(long, value_delimiter = ',', default_value = "rgb")]
+    pub outputs: Vec<String>,
+    /// Re-render frames whose outputs already exist (default: skip them, so a killed run resumes).
+    #[arg(long)]
+    pub force: bool,
+    /// Render every N-th frame starting at K (`K/N`), for array jobs with no coordinator.
+    #[arg(long)]
+    pub shard: Option<String>,
     /// Near bound of the foreground samples.
     #[arg(long, default_value_t = 1e-4)]
     pub min_depth: f32,
-    /// Output PNG (the fine level's rgb).
+    /// Output: a PNG (single view) or a folder (path).
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub tuning: RenderTuning,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Model file (safetensors, official parameter names).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Dataset folder (any format `import` reads).
+    #[arg(long)]
+    pub data: PathBuf,
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Evaluate at most this many views (in name order).
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Results JSON (default: eval.json in the current folder).
+    #[arg(long, default_value = "eval.json")]
+    pub json: PathBuf,
+    /// Also write side-by-side (ground truth | render | 4x error) PNGs here.
+    #[arg(long)]
+    pub images: Option<PathBuf>,
+    /// Background colour RGBA ground-truth images are composited on: r,g,b in [0, 1].
+    #[arg(long, default_value = "1,1,1")]
+    pub background: String,
+    #[arg(long, default_value_t = 1e-4)]
+    pub min_depth: f32,
     #[command(flatten)]
     pub tuning: RenderTuning,
     #[command(flatten)]

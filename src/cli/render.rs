@@ -1,45 +1,326 @@
-//! `nerfpp render`: one view from NeRF++ intrinsics/pose text files to a PNG.
+//! `nerfpp render`: one view to a PNG, or a whole camera path to a folder of frames — tiled,
+//! outputs chosen by `--outputs`, frames written atomically, finished frames skipped on a re-run,
+//! `--shard K/N` for array jobs; a summary on stdout and in `render.json`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::Context as _;
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use super::RenderArgs;
 use nerfpp::model::Model;
-use nerfpp::reference::rays::Camera;
+use nerfpp::scene::dataset::View;
+use nerfpp::scene::formats::{self, ReadOptions};
+use nerfpp::scene::geometry::pinhole;
 use nerfpp::scene::matrix_txt;
 
-pub fn run(args: RenderArgs) -> anyhow::Result<()> {
-    if args.width == 0 || args.height == 0 {
-        anyhow::bail!("--width and --height must be positive");
+pub const OUTPUTS: [&str; 6] = ["rgb", "depth", "fg", "bg", "bg_lambda", "weights_sum"];
+
+/// The files one frame's outputs go to.
+pub fn frame_files(dir: &Path, name: &str, outputs: &[String]) -> Vec<(String, PathBuf)> {
+    outputs
+        .iter()
+        .map(|o| {
+            let file = match o.as_str() {
+                "rgb" => format!("{name}.png"),
+                "fg" | "bg" => format!("{name}_{o}.png"),
+                _ => format!("{name}_{o}.exr"),
+            };
+            (o.clone(), dir.join(file))
+        })
+        .collect()
+}
+
+fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
+    let (k, n) = s
+        .split_once('/')
+        .with_context(|| format!("--shard `{s}`: expected K/N"))?;
+    let (k, n): (usize, usize) = (
+        k.trim()
+            .parse()
+            .with_context(|| format!("--shard `{s}`: K"))?,
+        n.trim()
+            .parse()
+            .with_context(|| format!("--shard `{s}`: N"))?,
+    );
+    anyhow::ensure!(n >= 1 && k < n, "--shard `{s}`: need 0 ≤ K < N");
+    Ok((k, n))
+}
+
+fn load_path(path: &Path, split: &str) -> anyhow::Result<Vec<View>> {
+    if path.is_dir() {
+        let ds = formats::read(path, formats::Format::Auto, &ReadOptions::default())?;
+        return ds.splits.get(split).cloned().with_context(|| {
+            format!(
+                "{}: no split `{split}` (has: {})",
+                path.display(),
+                ds.splits.keys().cloned().collect::<Vec<_>>().join(", ")
+            )
+        });
     }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let (w, h) = (
+        v["width"]
+            .as_u64()
+            .with_context(|| format!("{}: `width` missing", path.display()))? as usize,
+        v["height"]
+            .as_u64()
+            .with_context(|| format!("{}: `height` missing", path.display()))? as usize,
+    );
+    let frames = v["frames"]
+        .as_array()
+        .with_context(|| format!("{}: `frames` missing", path.display()))?;
+    let mat = |f: &serde_json::Value, key: &str, i: usize| -> anyhow::Result<[[f64; 4]; 4]> {
+        let a: Vec<f64> = f[key]
+            .as_array()
+            .with_context(|| format!("{}: frames[{i}].{key} missing", path.display()))?
+            .iter()
+            .map(|x| x.as_f64().filter(|v| v.is_finite()))
+            .collect::<Option<_>>()
+            .with_context(|| {
+                format!("{}: frames[{i}].{key}: not finite numbers", path.display())
+            })?;
+        anyhow::ensure!(
+            a.len() == 16,
+            "{}: frames[{i}].{key}: 16 numbers expected, found {}",
+            path.display(),
+            a.len()
+        );
+        Ok([0, 1, 2, 3].map(|r| [a[4 * r], a[4 * r + 1], a[4 * r + 2], a[4 * r + 3]]))
+    };
+    frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let c2w = mat(f, "c2w", i)?;
+            matrix_txt::check_pose(&c2w, path)?;
+            let k = if f.get("intrinsics").is_some() {
+                mat(f, "intrinsics", i)?
+            } else {
+                pinhole(w as f64, w as f64, w as f64 / 2.0, h as f64 / 2.0)
+            };
+            Ok(View {
+                name: format!("{i:05}"),
+                image: None,
+                mask: None,
+                width: w,
+                height: h,
+                intrinsics: k,
+                c2w,
+                near: None,
+                far: None,
+                distortion: None,
+            })
+        })
+        .collect()
+}
+
+pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     let model = Model::load(&args.model)?;
-    let k = matrix_txt::load(&args.intrinsics)?;
-    matrix_txt::check_intrinsics(&k, &args.intrinsics)?;
-    let c2w = matrix_txt::load(&args.pose)?;
-    matrix_txt::check_pose(&c2w, &args.pose)?;
-    let cam = Camera {
-        width: args.width,
-        height: args.height,
+    match (&args.path, &args.intrinsics, &args.pose) {
+        (Some(_), _, _) => render_path(args, model),
+        (None, Some(k), Some(p)) => render_view(&args, &model, k, p),
+        _ => anyhow::bail!("give --intrinsics and --pose (one view) or --path (a camera path)"),
+    }
+}
+
+fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow::Result<()> {
+    let (w, h) = (
+        args.width
+            .context("--width is required for a single view")?,
+        args.height
+            .context("--height is required for a single view")?,
+    );
+    anyhow::ensure!(w > 0 && h > 0, "--width and --height must be positive");
+    let k = matrix_txt::load(kp)?;
+    matrix_txt::check_intrinsics(&k, kp)?;
+    let c2w = matrix_txt::load(pp)?;
+    matrix_txt::check_pose(&c2w, pp)?;
+    let cam = nerfpp::reference::rays::Camera {
+        width: w,
+        height: h,
         intrinsics: k,
         c2w,
     };
     let rays = cam.rays(args.min_depth);
-    nerfpp::nerf::check_rays(&rays).with_context(|| format!("camera {}", args.pose.display()))?;
+    nerfpp::nerf::check_rays(&rays).with_context(|| format!("camera {}", pp.display()))?;
     let ctx = args.device.context()?;
-    let opts = args.tuning.options(false, &model);
-    let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
-    let t = std::time::Instant::now();
+    let opts = args.tuning.options(false, model);
+    let mut r = nerfpp::nerf::Renderer::new(&ctx, model, &opts)?;
+    let t = Instant::now();
     let out = r.render(&rays, &opts)?;
     let secs = t.elapsed().as_secs_f64();
     let fine = out.levels.last().expect("at least one level");
-    nerfpp::image_io::write_png(&args.out, args.width, args.height, &fine.rgb)
+    nerfpp::image_io::write_png(&args.out, w, h, &fine.rgb)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     println!(
-        "{}x{} in {secs:.2} s ({:.0} rays/s) on {} -> {}",
-        args.width,
-        args.height,
+        "{w}x{h} in {secs:.2} s ({:.0} rays/s) on {} -> {}",
         rays.len() as f64 / secs,
         ctx.info().name,
         args.out.display()
     );
+    Ok(())
+}
+
+fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
+    let src = args.path.clone().expect("path mode");
+    for o in &args.outputs {
+        anyhow::ensure!(
+            OUTPUTS.contains(&o.as_str()),
+            "--outputs: unknown output `{o}` (choose from {})",
+            OUTPUTS.join(", ")
+        );
+    }
+    let mut views = load_path(&src, &args.split)?;
+    anyhow::ensure!(
+        !views.is_empty(),
+        "{}: the path has no cameras",
+        src.display()
+    );
+    for v in &mut views {
+        let (mut w, mut h) = (v.width, v.height);
+        if let Some(s) = args.scale {
+            anyhow::ensure!(s > 0.0, "--scale must be positive");
+            (w, h) = (
+                ((w as f64) * s).round().max(1.0) as usize,
+                ((h as f64) * s).round().max(1.0) as usize,
+            );
+        }
+        (w, h) = (args.width.unwrap_or(w), args.height.unwrap_or(h));
+        *v = v.resized(w, h);
+    }
+    let (k, n) = args
+        .shard
+        .as_deref()
+        .map(parse_shard)
+        .transpose()?
+        .unwrap_or((0, 1));
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mine: Vec<&View> = views
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % n == k)
+        .map(|(_, v)| v)
+        .collect();
+    let todo: Vec<&View> = mine
+        .iter()
+        .copied()
+        .filter(|v| {
+            args.force
+                || !frame_files(&args.out, &v.name, &args.outputs)
+                    .iter()
+                    .all(|(_, p)| p.is_file())
+        })
+        .collect();
+    let skipped = mine.len() - todo.len();
+    let ctx = args.device.context()?;
+    let mut opts = args.tuning.options(false, &model);
+    opts.background = args
+        .outputs
+        .iter()
+        .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
+    let mut renderer = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
+    ctx.reset_peak();
+    let mp = MultiProgress::new();
+    let all = mp.add(ProgressBar::new(todo.len() as u64));
+    all.set_style(
+        ProgressStyle::with_template(
+            "path  [{bar:40}] {pos}/{len} frames {elapsed_precise} ETA {eta}",
+        )
+        .expect("template")
+        .progress_chars("=> "),
+    );
+    let frame = mp.add(ProgressBar::new(1));
+    frame.set_style(
+        ProgressStyle::with_template("frame [{bar:40}] {pos}/{len} rays {per_sec}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let mut rays_total = 0usize;
+    for v in &todo {
+        let rays = v.camera().rays(args.min_depth);
+        nerfpp::nerf::check_rays(&rays)
+            .with_context(|| format!("{}: camera `{}`", src.display(), v.name))?;
+        frame.reset();
+        frame.set_length(rays.len() as u64);
+        let out =
+            renderer.render_with_progress(&rays, &opts, &|d, _| frame.set_position(d as u64))?;
+        rays_total += rays.len();
+        let l = out.levels.last().expect("at least one level");
+        for (o, file) in frame_files(&args.out, &v.name, &args.outputs) {
+            let (w, h) = (v.width, v.height);
+            let res = match o.as_str() {
+                "rgb" => nerfpp::image_io::write_png(&file, w, h, &l.rgb),
+                "fg" => nerfpp::image_io::write_png(&file, w, h, &l.fg_rgb),
+                "bg" => nerfpp::image_io::write_png(&file, w, h, &l.bg_rgb),
+                "depth" => nerfpp::image_io::write_exr_channel(
+                    &file,
+                    w,
+                    h,
+                    "Z",
+                    &l.fg_depth.iter().map(|x| *x as f32).collect::<Vec<_>>(),
+                ),
+                "bg_lambda" => nerfpp::image_io::write_exr_channel(
+                    &file,
+                    w,
+                    h,
+                    "Y",
+                    &l.bg_lambda.iter().map(|x| *x as f32).collect::<Vec<_>>(),
+                ),
+                _ => nerfpp::image_io::write_exr_channel(
+                    &file,
+                    w,
+                    h,
+                    "Y",
+                    &l.fg_weights_sum
+                        .iter()
+                        .map(|x| *x as f32)
+                        .collect::<Vec<_>>(),
+                ),
+            };
+            res.with_context(|| format!("cannot write {}", file.display()))?;
+        }
+        all.inc(1);
+    }
+    mp.clear().ok();
+    let secs = t0.elapsed().as_secs_f64();
+    let spf = if todo.is_empty() {
+        0.0
+    } else {
+        secs / todo.len() as f64
+    };
+    let rps = if secs > 0.0 {
+        rays_total as f64 / secs
+    } else {
+        0.0
+    };
+    let info = ctx.info();
+    println!("rendered {} frames ({} skipped as complete, shard {k}/{n}) in {secs:.1} s: {spf:.2} s/frame, {rps:.0} rays/s on {} ({})", todo.len(), skipped, info.name, info.driver);
+    println!(
+        "outputs {} -> {}; peak device memory {:.1} MiB",
+        args.outputs.join(","),
+        args.out.display(),
+        ctx.peak_bytes() as f64 / (1 << 20) as f64
+    );
+    let summary = serde_json::json!({
+        "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
+        "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
+        "background_pass": opts.background, "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
+    });
+    let name = if n > 1 {
+        format!("render.{k}of{n}.json")
+    } else {
+        "render.json".into()
+    };
+    nerfpp::io::write_atomic(
+        &args.out.join(name),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
     Ok(())
 }

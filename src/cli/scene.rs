@@ -10,20 +10,34 @@ use nerfpp::scene::geometry::centre;
 
 fn bar(total: usize, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(total as u64);
-    pb.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed_precise} ETA {eta}").expect("valid template").progress_chars("=> "));
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed_precise} ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
     pb.set_message(what.to_string());
     pb
 }
 
 fn parse_rgb(s: &str) -> anyhow::Result<[f32; 3]> {
-    let v: Vec<f32> = s.split(',').map(|t| t.trim().parse::<f32>()).collect::<Result<_, _>>().with_context(|| format!("--background `{s}`: expected r,g,b in [0, 1]"))?;
-    anyhow::ensure!(v.len() == 3 && v.iter().all(|x| (0.0..=1.0).contains(x)), "--background `{s}`: expected r,g,b in [0, 1]");
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--background `{s}`: expected r,g,b in [0, 1]"))?;
+    anyhow::ensure!(
+        v.len() == 3 && v.iter().all(|x| (0.0..=1.0).contains(x)),
+        "--background `{s}`: expected r,g,b in [0, 1]"
+    );
     Ok([v[0], v[1], v[2]])
 }
 
 pub fn import(a: ImportArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.downscale >= 1, "--downscale must be ≥ 1");
-    let opts = ReadOptions { downscale: a.downscale, background: parse_rgb(&a.background)? };
+    let opts = ReadOptions {
+        downscale: a.downscale,
+        background: parse_rgb(&a.background)?,
+    };
     let mut ds = formats::read(&a.src, a.format, &opts)?;
     if a.normalize {
         ds.normalize(a.target_radius);
@@ -31,12 +45,23 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
     ds.check_inside_sphere()?;
     let total: usize = ds.splits.values().map(Vec::len).sum();
     let pb = bar(total, "import");
-    formats::nerfpp::write(&ds, &a.out, opts.background, &|d, _| pb.set_position(d as u64))?;
+    formats::nerfpp::write(&ds, &a.out, opts.background, &|d, _| {
+        pb.set_position(d as u64)
+    })?;
     pb.finish_and_clear();
     for w in &ds.warnings {
         eprintln!("warning: {w}");
     }
-    println!("imported {} views ({}) -> {}", total, ds.splits.iter().map(|(s, v)| format!("{s} {}", v.len())).collect::<Vec<_>>().join(", "), a.out.display());
+    println!(
+        "imported {} views ({}) -> {}",
+        total,
+        ds.splits
+            .iter()
+            .map(|(s, v)| format!("{s} {}", v.len()))
+            .collect::<Vec<_>>()
+            .join(", "),
+        a.out.display()
+    );
     Ok(())
 }
 
@@ -44,8 +69,15 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
 pub fn summary(ds: &Dataset) -> String {
     let mut out = String::new();
     for (split, views) in &ds.splits {
-        let radii: Vec<f64> = views.iter().map(|v| centre(&v.c2w)).map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).collect();
-        let (rmin, rmax) = (radii.iter().copied().fold(f64::INFINITY, f64::min), radii.iter().copied().fold(0.0, f64::max));
+        let radii: Vec<f64> = views
+            .iter()
+            .map(|v| centre(&v.c2w))
+            .map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt())
+            .collect();
+        let (rmin, rmax) = (
+            radii.iter().copied().fold(f64::INFINITY, f64::min),
+            radii.iter().copied().fold(0.0, f64::max),
+        );
         let with_img = views.iter().filter(|v| v.image.is_some()).count();
         let masks = views.iter().filter(|v| v.mask.is_some()).count();
         out += &format!(
@@ -65,7 +97,10 @@ fn plot(ds: &Dataset, path: &std::path::Path) -> anyhow::Result<()> {
     let (w, h) = (2 * s + 3 * pad, s + 2 * pad);
     let mut img = vec![[1.0f64; 3]; w * h];
     let mut dot = |x: f64, y: f64, ox: usize, c: [f64; 3], r: i64| {
-        let (px, py) = (ox as f64 + (x * 0.45 + 0.5) * s as f64, pad as f64 + (y * 0.45 + 0.5) * s as f64);
+        let (px, py) = (
+            ox as f64 + (x * 0.45 + 0.5) * s as f64,
+            pad as f64 + (y * 0.45 + 0.5) * s as f64,
+        );
         for dy in -r..=r {
             for dx in -r..=r {
                 let (xx, yy) = (px as i64 + dx, py as i64 + dy);
@@ -89,38 +124,80 @@ fn plot(ds: &Dataset, path: &std::path::Path) -> anyhow::Result<()> {
             };
             for k in 0..12 {
                 let t = k as f64 * 0.01;
-                dot(c[a] + t * v.c2w[a][2], c[b] + t * v.c2w[b][2], ox, [0.3, 0.3, 0.3], 0);
+                dot(
+                    c[a] + t * v.c2w[a][2],
+                    c[b] + t * v.c2w[b][2],
+                    ox,
+                    [0.3, 0.3, 0.3],
+                    0,
+                );
             }
             dot(c[a], c[b], ox, col, 2);
         }
     }
-    nerfpp::image_io::write_png(path, w, h, &img).with_context(|| format!("cannot write {}", path.display()))
+    nerfpp::image_io::write_png(path, w, h, &img)
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 pub fn inspect(a: InspectArgs) -> anyhow::Result<()> {
     let ds = formats::read(&a.dir, formats::Format::Auto, &ReadOptions::default())?;
     print!("{}", summary(&ds));
-    let outside: Vec<String> = ds.views().filter(|(_, v)| { let c = centre(&v.c2w); c[0] * c[0] + c[1] * c[1] + c[2] * c[2] >= 1.0 }).map(|(s, v)| format!("{s}/{}", v.name)).collect();
+    let outside: Vec<String> = ds
+        .views()
+        .filter(|(_, v)| {
+            let c = centre(&v.c2w);
+            c[0] * c[0] + c[1] * c[1] + c[2] * c[2] >= 1.0
+        })
+        .map(|(s, v)| format!("{s}/{}", v.name))
+        .collect();
     if !outside.is_empty() {
-        println!("warning: {} cameras outside the unit sphere (first: {}); import with --normalize", outside.len(), outside[0]);
+        println!(
+            "warning: {} cameras outside the unit sphere (first: {}); import with --normalize",
+            outside.len(),
+            outside[0]
+        );
     }
     for w in &ds.warnings {
         println!("warning: {w}");
     }
     let png = a.plot.unwrap_or_else(|| a.dir.join("cameras.png"));
     plot(&ds, &png)?;
-    println!("camera plot (top: x-z, side: x-y; blue train, red test, green path) -> {}", png.display());
+    println!(
+        "camera plot (top: x-z, side: x-y; blue train, red test, green path) -> {}",
+        png.display()
+    );
     Ok(())
 }
 
 pub fn path(a: PathArgs) -> anyhow::Result<()> {
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
-    let reference = ds.splits.get("train").or_else(|| ds.splits.values().next()).context("the dataset has no views")?;
+    let reference = ds
+        .splits
+        .get("train")
+        .or_else(|| ds.splits.values().next())
+        .context("the dataset has no views")?;
     let views = match a.kind {
-        PathKind::Orbit | PathKind::Spiral => nerfpp::scene::path::orbit(reference, a.frames, a.kind == PathKind::Spiral, a.radius_scale),
+        PathKind::Orbit | PathKind::Spiral => nerfpp::scene::path::orbit(
+            reference,
+            a.frames,
+            a.kind == PathKind::Spiral,
+            a.radius_scale,
+        ),
         PathKind::Interpolate => {
-            anyhow::ensure!(!a.keys.is_empty(), "`path interpolate` needs --keys NAME,NAME,... (views of the train split)");
-            let keys: Vec<_> = a.keys.iter().map(|k| reference.iter().find(|v| &v.name == k).with_context(|| format!("no train view named `{k}`"))).collect::<Result<_, _>>()?;
+            anyhow::ensure!(
+                !a.keys.is_empty(),
+                "`path interpolate` needs --keys NAME,NAME,... (views of the train split)"
+            );
+            let keys: Vec<_> = a
+                .keys
+                .iter()
+                .map(|k| {
+                    reference
+                        .iter()
+                        .find(|v| &v.name == k)
+                        .with_context(|| format!("no train view named `{k}`"))
+                })
+                .collect::<Result<_, _>>()?;
             nerfpp::scene::path::interpolate(&keys, a.frames)
         }
     };
@@ -128,13 +205,27 @@ pub fn path(a: PathArgs) -> anyhow::Result<()> {
     out.splits.insert("camera_path".into(), views);
     out.check_inside_sphere()?;
     formats::nerfpp::write(&out, &a.out, [1.0; 3], &|_, _| {})?;
-    println!("{} camera_path frames -> {}", a.frames, a.out.join("camera_path").display());
+    println!(
+        "{} camera_path frames -> {}",
+        a.frames,
+        a.out.join("camera_path").display()
+    );
     Ok(())
 }
 
 pub fn synth(a: SynthArgs) -> anyhow::Result<()> {
-    let opts = nerfpp::scene::synth::SynthOptions { width: a.width, height: a.height, n_train: a.train, n_test: a.test, n_path: a.path, seed: a.seed };
-    anyhow::ensure!(a.width > 0 && a.height > 0 && a.train > 0, "--width, --height and --train must be positive");
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: a.width,
+        height: a.height,
+        n_train: a.train,
+        n_test: a.test,
+        n_path: a.path,
+        seed: a.seed,
+    };
+    anyhow::ensure!(
+        a.width > 0 && a.height > 0 && a.train > 0,
+        "--width, --height and --train must be positive"
+    );
     let pb = bar(a.train + a.test, "synth");
     let ds = nerfpp::scene::synth::write(&opts, &a.out, &|d, _| pb.set_position(d as u64))?;
     pb.finish_and_clear();

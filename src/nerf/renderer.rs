@@ -38,6 +38,9 @@ pub struct RenderOptions {
     pub mlp_acc: u32,
     /// Official arithmetic or robust numerics (specialisation constant `ROBUST` of every stage).
     pub numeric: NumericMode,
+    /// Evaluate the background volume. `false` leaves out its sampling and MLP passes entirely
+    /// (for foreground-only outputs): then `bg_rgb = 0` and `rgb = fg_rgb`.
+    pub background: bool,
 }
 
 impl Default for RenderOptions {
@@ -48,6 +51,7 @@ impl Default for RenderOptions {
             mlp_spt: 0,
             mlp_acc: 0,
             numeric: NumericMode::Official,
+            background: true,
         }
     }
 }
@@ -248,7 +252,7 @@ impl Renderer {
         rays: &Rays,
         opts: &RenderOptions,
     ) -> Result<RenderOutput, RenderError> {
-        self.render_impl(rays, opts)
+        self.render_impl(rays, opts, &|_, _| {})
     }
 
     pub fn render(
@@ -264,13 +268,25 @@ impl Renderer {
             )));
         }
         check_rays(rays)?;
-        self.render_impl(rays, opts)
+        self.render_impl(rays, opts, &|_, _| {})
+    }
+
+    /// [`Renderer::render`] calling `progress(rays_done, rays_total)` after every tile.
+    pub fn render_with_progress(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<RenderOutput, RenderError> {
+        check_rays(rays)?;
+        self.render_impl(rays, opts, progress)
     }
 
     fn render_impl(
         &mut self,
         rays: &Rays,
         opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize),
     ) -> Result<RenderOutput, RenderError> {
         let levels = self.config.cascade_samples.len();
         let mut out = RenderOutput {
@@ -289,6 +305,7 @@ impl Renderer {
             let end = (start + tile).min(rays.len());
             self.render_tile(&rays.slice(start, end), opts, &mut out)?;
             start = end;
+            progress(start, rays.len());
         }
         Ok(out)
     }
@@ -349,25 +366,32 @@ impl Renderer {
                 &push,
                 groups,
             )?;
-            rec.dispatch(
-                &p.sample_bg,
-                &[
-                    ("z_prev", bz_prev),
-                    ("w_prev", bw_prev),
-                    ("z_out", &ws.bg_z[m]),
-                ],
-                &push,
-                groups,
-            )?;
+            if opts.background {
+                rec.dispatch(
+                    &p.sample_bg,
+                    &[
+                        ("z_prev", bz_prev),
+                        ("w_prev", bw_prev),
+                        ("z_out", &ws.bg_z[m]),
+                    ],
+                    &push,
+                    groups,
+                )?;
+            }
             // samples → encoding → MLP
             let total = (n * n_s) as u32;
             let wgs = total.div_ceil(64 * self.mlp_spt);
             let gx = wgs.min(65535);
             let mlp_groups = [gx, wgs.div_ceil(gx), 1];
-            for (pipe, z, raw, volume) in [
+            let volumes = [
                 (&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg),
                 (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg),
-            ] {
+            ];
+            for (pipe, z, raw, volume) in
+                volumes
+                    .into_iter()
+                    .take(if opts.background { 2 } else { 1 })
+            {
                 let push = MlpPush {
                     n_samples: total,
                     samples_per_ray: n_s as u32,
@@ -392,7 +416,7 @@ impl Renderer {
                 n_rays: n as u32,
                 n_samples: n_s as u32,
                 write_weights: u32::from(opts.debug || m + 1 < levels),
-                pad0: 0,
+                skip_bg: u32::from(!opts.background),
             };
             rec.dispatch(
                 &p.composite,
@@ -423,6 +447,7 @@ impl Renderer {
                 lo.fg_depth.push(r.fg_rgb_depth[3] as f64);
                 lo.bg_rgb.push(v(&r.bg_rgb_depth));
                 lo.bg_depth.push(r.bg_rgb_depth[3] as f64);
+                lo.fg_weights_sum.push(r.far_pad[1] as f64);
             }
             if opts.debug {
                 let n_s = cfg.samples_at(m);

@@ -13,17 +13,27 @@ use super::geometry::{centre, Mat4};
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },
     #[error(transparent)]
     Matrix(#[from] super::matrix_txt::MatrixError),
     #[error("camera `{view}` of split `{split}` is at distance {radius:.4} from the origin, outside the unit sphere: NeRF++ needs every camera inside it; import with --normalize (or a smaller --target-radius)")]
-    OutsideSphere { split: String, view: String, radius: f64 },
+    OutsideSphere {
+        split: String,
+        view: String,
+        radius: f64,
+    },
 }
 
 pub fn invalid(path: &Path, reason: impl Into<String>) -> DatasetError {
-    DatasetError::Invalid { path: path.into(), reason: reason.into() }
+    DatasetError::Invalid {
+        path: path.into(),
+        reason: reason.into(),
+    }
 }
 
 /// One posed view.
@@ -53,7 +63,10 @@ pub struct Similarity {
 
 impl Default for Similarity {
     fn default() -> Self {
-        Self { translate: [0.0; 3], scale: 1.0 }
+        Self {
+            translate: [0.0; 3],
+            scale: 1.0,
+        }
     }
 }
 
@@ -79,7 +92,9 @@ pub struct Dataset {
 
 impl Dataset {
     pub fn views(&self) -> impl Iterator<Item = (&str, &View)> {
-        self.splits.iter().flat_map(|(s, v)| v.iter().map(move |view| (s.as_str(), view)))
+        self.splits
+            .iter()
+            .flat_map(|(s, v)| v.iter().map(move |view| (s.as_str(), view)))
     }
 
     /// NeRF++ normalisation (official `normalize_cam_dict`): translate the mean camera centre of
@@ -92,10 +107,20 @@ impl Dataset {
         }
         let n = centres.len() as f64;
         let mean = [0, 1, 2].map(|i| centres.iter().map(|c| c[i]).sum::<f64>() / n);
-        let diag = centres.iter().map(|c| (0..3).map(|i| (c[i] - mean[i]).powi(2)).sum::<f64>().sqrt()).fold(0.0, f64::max);
+        let diag = centres
+            .iter()
+            .map(|c| (0..3).map(|i| (c[i] - mean[i]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
         let radius = diag * 1.1;
-        let scale = if radius > 0.0 { target_radius / radius } else { 1.0 };
-        let step = Similarity { translate: mean.map(|m| -m), scale };
+        let scale = if radius > 0.0 {
+            target_radius / radius
+        } else {
+            1.0
+        };
+        let step = Similarity {
+            translate: mean.map(|m| -m),
+            scale,
+        };
         for views in self.splits.values_mut() {
             for v in views {
                 for (i, row) in v.c2w.iter_mut().take(3).enumerate() {
@@ -107,7 +132,10 @@ impl Dataset {
         }
         // Compose with an earlier normalisation: x'' = s2·(s1·(x + t1) + t2) = s1s2·(x + t1 + t2/s1).
         let prev = self.transform;
-        self.transform = Similarity { translate: [0, 1, 2].map(|i| prev.translate[i] + step.translate[i] / prev.scale), scale: prev.scale * step.scale };
+        self.transform = Similarity {
+            translate: [0, 1, 2].map(|i| prev.translate[i] + step.translate[i] / prev.scale),
+            scale: prev.scale * step.scale,
+        };
     }
 
     /// Every camera must lie strictly inside the unit sphere.
@@ -116,7 +144,11 @@ impl Dataset {
             let c = centre(&v.c2w);
             let radius = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
             if !(radius < 1.0) {
-                return Err(DatasetError::OutsideSphere { split: split.into(), view: v.name.clone(), radius });
+                return Err(DatasetError::OutsideSphere {
+                    split: split.into(),
+                    view: v.name.clone(),
+                    radius,
+                });
             }
         }
         Ok(())
@@ -135,7 +167,13 @@ impl Dataset {
             let (w, h) = (views[0].width, views[0].height);
             for v in views {
                 if (v.width, v.height) != (w, h) {
-                    return Err(invalid(source, format!("split `{split}` mixes resolutions: `{}` is {}x{}, `{}` is {w}x{h}", v.name, v.width, v.height, views[0].name)));
+                    return Err(invalid(
+                        source,
+                        format!(
+                            "split `{split}` mixes resolutions: `{}` is {}x{}, `{}` is {w}x{h}",
+                            v.name, v.width, v.height, views[0].name
+                        ),
+                    ));
                 }
                 let at = v.image.clone().unwrap_or_else(|| source.join(&v.name));
                 super::matrix_txt::check_pose(&v.c2w, &at)?;
@@ -143,5 +181,38 @@ impl Dataset {
             }
         }
         Ok(())
+    }
+}
+
+impl View {
+    /// The pinhole camera of this view (for ray generation).
+    pub fn camera(&self) -> crate::reference::rays::Camera {
+        crate::reference::rays::Camera {
+            width: self.width,
+            height: self.height,
+            intrinsics: self.intrinsics,
+            c2w: self.c2w,
+        }
+    }
+
+    /// This view at another resolution, intrinsics rescaled (fx, cx by the width ratio; fy, cy
+    /// by the height ratio).
+    pub fn resized(&self, width: usize, height: usize) -> View {
+        let (sx, sy) = (
+            width as f64 / self.width as f64,
+            height as f64 / self.height as f64,
+        );
+        let mut k = self.intrinsics;
+        k[0][0] *= sx;
+        k[0][1] *= sx;
+        k[0][2] *= sx;
+        k[1][1] *= sy;
+        k[1][2] *= sy;
+        View {
+            width,
+            height,
+            intrinsics: k,
+            ..self.clone()
+        }
     }
 }

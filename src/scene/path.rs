@@ -35,7 +35,11 @@ pub fn focus_point(views: &[View]) -> V3 {
         }
     }
     // Cramer's rule; fall back to the mean centre when the axes are (nearly) parallel.
-    let det3 = |m: &[[f64; 3]; 3]| m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    let det3 = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
     let det = det3(&a);
     if det.abs() < 1e-9 {
         let n = views.len() as f64;
@@ -57,19 +61,52 @@ pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<V
     let focus = focus_point(views);
     let rel: Vec<V3> = views.iter().map(|v| sub(centre(&v.c2w), focus)).collect();
     let height = rel.iter().map(|r| dot(*r, up)).sum::<f64>() / rel.len() as f64;
-    let radius = radius_scale * rel.iter().map(|r| { let h = dot(*r, up); (dot(*r, *r) - h * h).max(0.0).sqrt() }).sum::<f64>() / rel.len() as f64;
+    let radius = radius_scale
+        * rel
+            .iter()
+            .map(|r| {
+                let h = dot(*r, up);
+                (dot(*r, *r) - h * h).max(0.0).sqrt()
+            })
+            .sum::<f64>()
+        / rel.len() as f64;
     let seed = [1.0, 0.0, 0.0];
-    let e1 = norm(if dot(seed, up).abs() > 0.9 { sub([0.0, 0.0, 1.0], [up[0] * up[2], up[1] * up[2], up[2] * up[2]]) } else { sub(seed, [up[0] * up[0], up[1] * up[0], up[2] * up[0]]) });
-    let e2 = [up[1] * e1[2] - up[2] * e1[1], up[2] * e1[0] - up[0] * e1[2], up[0] * e1[1] - up[1] * e1[0]];
+    let e1 = norm(if dot(seed, up).abs() > 0.9 {
+        sub(
+            [0.0, 0.0, 1.0],
+            [up[0] * up[2], up[1] * up[2], up[2] * up[2]],
+        )
+    } else {
+        sub(seed, [up[0] * up[0], up[1] * up[0], up[2] * up[0]])
+    });
+    let e2 = [
+        up[1] * e1[2] - up[2] * e1[1],
+        up[2] * e1[0] - up[0] * e1[2],
+        up[0] * e1[1] - up[1] * e1[0],
+    ];
     (0..n)
         .map(|i| {
             let t = i as f64 / n as f64;
             let a = std::f64::consts::TAU * t;
-            let (r, h) = if spiral { (radius * (1.0 + 0.15 * (2.0 * a).sin()), height + 0.5 * radius * (a).sin() * 0.3) } else { (radius, height) };
-            let pos = [0, 1, 2].map(|k| focus[k] + r * (a.cos() * e1[k] + a.sin() * e2[k]) + h * up[k]);
+            let (r, h) = if spiral {
+                (
+                    radius * (1.0 + 0.15 * (2.0 * a).sin()),
+                    height + 0.5 * radius * (a).sin() * 0.3,
+                )
+            } else {
+                (radius, height)
+            };
+            let pos =
+                [0, 1, 2].map(|k| focus[k] + r * (a.cos() * e1[k] + a.sin() * e2[k]) + h * up[k]);
             let mut c2w = look_at_up(pos, focus, up);
             c2w[3] = IDENTITY[3];
-            View { name: format!("{i:05}"), image: None, mask: None, c2w, ..views[0].clone() }
+            View {
+                name: format!("{i:05}"),
+                image: None,
+                mask: None,
+                c2w,
+                ..views[0].clone()
+            }
         })
         .collect()
 }
@@ -80,8 +117,16 @@ fn look_at_up(pos: V3, target: V3, up: V3) -> [[f64; 4]; 4] {
         return look_at(pos, target);
     }
     let z = norm(sub(target, pos));
-    let x = norm([z[1] * up[2] - z[2] * up[1], z[2] * up[0] - z[0] * up[2], z[0] * up[1] - z[1] * up[0]]);
-    let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
+    let x = norm([
+        z[1] * up[2] - z[2] * up[1],
+        z[2] * up[0] - z[0] * up[2],
+        z[0] * up[1] - z[1] * up[0],
+    ]);
+    let y = [
+        z[1] * x[2] - z[2] * x[1],
+        z[2] * x[0] - z[0] * x[2],
+        z[0] * x[1] - z[1] * x[0],
+    ];
     let mut m = IDENTITY;
     for i in 0..3 {
         m[i][0] = x[i];
@@ -112,7 +157,14 @@ fn slerp(a: [f64; 4], mut b: [f64; 4], t: f64) -> [f64; 4] {
 /// spline (C¹, passing through every key).
 pub fn interpolate(keys: &[&View], n: usize) -> Vec<View> {
     if keys.len() == 1 || n <= 1 {
-        return (0..n).map(|i| View { name: format!("{i:05}"), image: None, mask: None, ..keys[0].clone() }).collect();
+        return (0..n)
+            .map(|i| View {
+                name: format!("{i:05}"),
+                image: None,
+                mask: None,
+                ..keys[0].clone()
+            })
+            .collect();
     }
     let segs = keys.len() - 1;
     let p = |i: isize| centre(&keys[i.clamp(0, segs as isize) as usize].c2w);
@@ -121,16 +173,36 @@ pub fn interpolate(keys: &[&View], n: usize) -> Vec<View> {
             let s = f as f64 / (n - 1) as f64 * segs as f64;
             let i = (s.floor() as usize).min(segs - 1);
             let t = s - i as f64;
-            let (p0, p1, p2, p3) = (p(i as isize - 1), p(i as isize), p(i as isize + 1), p(i as isize + 2));
-            let pos = [0, 1, 2].map(|k| 0.5 * (2.0 * p1[k] + (-p0[k] + p2[k]) * t + (2.0 * p0[k] - 5.0 * p1[k] + 4.0 * p2[k] - p3[k]) * t * t + (-p0[k] + 3.0 * p1[k] - 3.0 * p2[k] + p3[k]) * t * t * t));
-            let q = slerp(super::geometry::rot_to_quat(&keys[i].c2w), super::geometry::rot_to_quat(&keys[i + 1].c2w), t);
+            let (p0, p1, p2, p3) = (
+                p(i as isize - 1),
+                p(i as isize),
+                p(i as isize + 1),
+                p(i as isize + 2),
+            );
+            let pos = [0, 1, 2].map(|k| {
+                0.5 * (2.0 * p1[k]
+                    + (-p0[k] + p2[k]) * t
+                    + (2.0 * p0[k] - 5.0 * p1[k] + 4.0 * p2[k] - p3[k]) * t * t
+                    + (-p0[k] + 3.0 * p1[k] - 3.0 * p2[k] + p3[k]) * t * t * t)
+            });
+            let q = slerp(
+                super::geometry::rot_to_quat(&keys[i].c2w),
+                super::geometry::rot_to_quat(&keys[i + 1].c2w),
+                t,
+            );
             let r = super::geometry::quat_to_rot(q);
             let mut c2w = IDENTITY;
             for row in 0..3 {
                 c2w[row][..3].copy_from_slice(&r[row]);
                 c2w[row][3] = pos[row];
             }
-            View { name: format!("{f:05}"), image: None, mask: None, c2w, ..keys[i].clone() }
+            View {
+                name: format!("{f:05}"),
+                image: None,
+                mask: None,
+                c2w,
+                ..keys[i].clone()
+            }
         })
         .collect()
 }

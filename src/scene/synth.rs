@@ -27,7 +27,14 @@ pub struct SynthOptions {
 
 impl Default for SynthOptions {
     fn default() -> Self {
-        Self { width: 64, height: 48, n_train: 32, n_test: 8, n_path: 24, seed: 0 }
+        Self {
+            width: 64,
+            height: 48,
+            n_train: 32,
+            n_test: 8,
+            n_path: 24,
+            seed: 0,
+        }
     }
 }
 
@@ -39,14 +46,33 @@ struct Ball {
 
 /// The scene's geometry (world units; the unit sphere is NeRF++'s foreground).
 fn balls() -> Vec<Ball> {
-    let mut v = vec![Ball { centre: [0.0, 0.0, 0.0], radius: 0.18, kind: 0 }, Ball { centre: [0.0, 0.28, 0.0], radius: 0.1, kind: 1 }];
+    let mut v = vec![
+        Ball {
+            centre: [0.0, 0.0, 0.0],
+            radius: 0.18,
+            kind: 0,
+        },
+        Ball {
+            centre: [0.0, 0.28, 0.0],
+            radius: 0.1,
+            kind: 1,
+        },
+    ];
     for i in 0..8 {
         let a = i as f64 * PI / 4.0 + 0.2;
-        v.push(Ball { centre: [3.0 * a.cos(), 0.0, 3.0 * a.sin()], radius: 0.6, kind: 2 });
+        v.push(Ball {
+            centre: [3.0 * a.cos(), 0.0, 3.0 * a.sin()],
+            radius: 0.6,
+            kind: 2,
+        });
     }
     for i in 0..4 {
         let a = i as f64 * PI / 2.0 + 0.7;
-        v.push(Ball { centre: [30.0 * a.cos(), -4.0, 30.0 * a.sin()], radius: 6.0, kind: 3 });
+        v.push(Ball {
+            centre: [30.0 * a.cos(), -4.0, 30.0 * a.sin()],
+            radius: 6.0,
+            kind: 3,
+        });
     }
     v
 }
@@ -55,11 +81,21 @@ const SKY_RADIUS: f64 = 1000.0;
 
 fn texture(kind: u8, n: [f64; 3], p: [f64; 3]) -> [f64; 3] {
     let (theta, phi) = (n[1].clamp(-1.0, 1.0).acos(), n[2].atan2(n[0]));
-    let check = |a: f64, b: f64, f: f64| if ((a * f).floor() + (b * f).floor()) as i64 % 2 == 0 { 1.0 } else { 0.0 };
+    let check = |a: f64, b: f64, f: f64| {
+        if ((a * f).floor() + (b * f).floor()) as i64 % 2 == 0 {
+            1.0
+        } else {
+            0.0
+        }
+    };
     match kind {
         0 => {
             let c = check(theta, phi, 8.0 / PI);
-            [0.85 * c + 0.1, 0.3 + 0.4 * (1.0 - c), 0.2 + 0.6 * (0.5 + 0.5 * (3.0 * phi).sin())]
+            [
+                0.85 * c + 0.1,
+                0.3 + 0.4 * (1.0 - c),
+                0.2 + 0.6 * (0.5 + 0.5 * (3.0 * phi).sin()),
+            ]
         }
         1 => [0.2, 0.6 + 0.3 * (6.0 * theta).cos().abs(), 0.3],
         2 => {
@@ -71,7 +107,11 @@ fn texture(kind: u8, n: [f64; 3], p: [f64; 3]) -> [f64; 3] {
             // Sky: gradient in elevation, soft bands in azimuth (OpenCV world: y down is "down").
             let up = (-n[1]).clamp(-1.0, 1.0);
             let band = 0.5 + 0.5 * (8.0 * phi).sin();
-            [0.35 + 0.3 * up + 0.1 * band, 0.5 + 0.3 * up, 0.75 + 0.2 * up - 0.1 * band]
+            [
+                0.35 + 0.3 * up + 0.1 * band,
+                0.5 + 0.3 * up,
+                0.75 + 0.2 * up - 0.1 * band,
+            ]
         }
     }
 }
@@ -89,7 +129,13 @@ pub fn trace(o: [f64; 3], d: [f64; 3]) -> ([f64; 3], f64, bool) {
         let sq = disc.sqrt();
         let t0 = (-b - sq) / a;
         let t1 = (-b + sq) / a;
-        if t0 > 1e-9 { Some(t0) } else if inside_ok && t1 > 1e-9 { Some(t1) } else { None }
+        if t0 > 1e-9 {
+            Some(t0)
+        } else if inside_ok && t1 > 1e-9 {
+            Some(t1)
+        } else {
+            None
+        }
     };
     let mut best: Option<(f64, usize)> = None;
     let bs = balls();
@@ -102,12 +148,25 @@ pub fn trace(o: [f64; 3], d: [f64; 3]) -> ([f64; 3], f64, bool) {
     }
     let (t, kind, centre) = match best {
         Some((t, i)) => (t, bs[i].kind, bs[i].centre),
-        None => (hit([0.0; 3], SKY_RADIUS, true).expect("every ray from inside leaves the sky sphere"), 4, [0.0; 3]),
+        None => (
+            hit([0.0; 3], SKY_RADIUS, true).expect("every ray from inside leaves the sky sphere"),
+            4,
+            [0.0; 3],
+        ),
     };
     let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-    let nl = ((p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2) + (p[2] - centre[2]).powi(2)).sqrt();
-    let n = [(p[0] - centre[0]) / nl, (p[1] - centre[1]) / nl, (p[2] - centre[2]) / nl];
-    let shade = if kind == 4 { 1.0 } else { 0.55 + 0.45 * (-n[1] * 0.6 + n[0] * 0.3 - n[2] * 0.2).max(0.0) };
+    let nl = ((p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2) + (p[2] - centre[2]).powi(2))
+        .sqrt();
+    let n = [
+        (p[0] - centre[0]) / nl,
+        (p[1] - centre[1]) / nl,
+        (p[2] - centre[2]) / nl,
+    ];
+    let shade = if kind == 4 {
+        1.0
+    } else {
+        0.55 + 0.45 * (-n[1] * 0.6 + n[0] * 0.3 - n[2] * 0.2).max(0.0)
+    };
     let col = texture(kind, n, p).map(|c| (c * shade).clamp(0.0, 1.0));
     (col, t, dot(p, p) < 1.0)
 }
@@ -118,7 +177,13 @@ pub fn look_at(pos: [f64; 3], target: [f64; 3]) -> Mat4 {
         let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         [v[0] / l, v[1] / l, v[2] / l]
     };
-    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
     let z = norm([target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]]);
     let x = norm(cross([0.0, -1.0, 0.0], z));
     let x = [-x[0], -x[1], -x[2]];
@@ -159,7 +224,11 @@ pub fn cameras(opts: &SynthOptions) -> Dataset {
         let r = 0.8 + 0.05 * (rng.next_f64() - 0.5);
         let v = view(format!("{i:04}"), [r * a.cos(), h, r * a.sin()]);
         // Every (n_ring / n_test)-th ring view is a test view.
-        if opts.n_test > 0 && i % (n_ring / opts.n_test).max(1) == 0 && test.len() < opts.n_test { test.push(v) } else { train.push(v) }
+        if opts.n_test > 0 && i % (n_ring / opts.n_test).max(1) == 0 && test.len() < opts.n_test {
+            test.push(v)
+        } else {
+            train.push(v)
+        }
     }
     let path = (0..opts.n_path).map(|i| {
         let a = 2.0 * PI * i as f64 / opts.n_path as f64 + 0.1;
@@ -170,13 +239,24 @@ pub fn cameras(opts: &SynthOptions) -> Dataset {
     ds.splits.insert("test".into(), test);
     ds.splits.insert("camera_path".into(), path.collect());
     ds.provenance.insert("format".into(), "synth".into());
-    ds.provenance.insert("synth".into(), format!("nerfpp built-in scene, seed {}, {}x{}", opts.seed, opts.width, opts.height));
+    ds.provenance.insert(
+        "synth".into(),
+        format!(
+            "nerfpp built-in scene, seed {}, {}x{}",
+            opts.seed, opts.width, opts.height
+        ),
+    );
     ds
 }
 
 /// Renders one view exactly: (rgb, z-depth, foreground mask), row-major.
 pub fn render_view(v: &View) -> (Vec<[f64; 3]>, Vec<f32>, Vec<bool>) {
-    let cam = crate::reference::rays::Camera { width: v.width, height: v.height, intrinsics: v.intrinsics, c2w: v.c2w };
+    let cam = crate::reference::rays::Camera {
+        width: v.width,
+        height: v.height,
+        intrinsics: v.intrinsics,
+        c2w: v.c2w,
+    };
     let rays = cam.rays(0.0);
     let fwd = [v.c2w[0][2], v.c2w[1][2], v.c2w[2][2]];
     let (mut rgb, mut depth, mut mask) = (Vec::new(), Vec::new(), Vec::new());
@@ -208,13 +288,25 @@ pub fn write_pfm(path: &Path, w: usize, h: usize, data: &[f32]) -> std::io::Resu
 }
 
 /// Generates the scene under `out` as a NeRF++ layout with ground truth.
-pub fn write(opts: &SynthOptions, out: &Path, progress: &dyn Fn(usize, usize)) -> Result<Dataset, DatasetError> {
+pub fn write(
+    opts: &SynthOptions,
+    out: &Path,
+    progress: &dyn Fn(usize, usize),
+) -> Result<Dataset, DatasetError> {
     let mut ds = cameras(opts);
     let io = |path: &Path| {
         let path = path.to_path_buf();
-        move |source| DatasetError::Io { path: path.clone(), source }
+        move |source| DatasetError::Io {
+            path: path.clone(),
+            source,
+        }
     };
-    let total: usize = ds.splits.iter().filter(|(s, _)| *s != "camera_path").map(|(_, v)| v.len()).sum();
+    let total: usize = ds
+        .splits
+        .iter()
+        .filter(|(s, _)| *s != "camera_path")
+        .map(|(_, v)| v.len())
+        .sum();
     let mut done = 0;
     for (split, views) in ds.splits.iter_mut() {
         if split == "camera_path" {
@@ -229,7 +321,10 @@ pub fn write(opts: &SynthOptions, out: &Path, progress: &dyn Fn(usize, usize)) -
             let img = dir.join("rgb").join(format!("{}.png", v.name));
             crate::image_io::write_png(&img, v.width, v.height, &rgb).map_err(io(&img))?;
             let mpath = dir.join("mask").join(format!("{}.png", v.name));
-            let m: Vec<[f64; 3]> = mask.iter().map(|&b| if b { [1.0; 3] } else { [0.0; 3] }).collect();
+            let m: Vec<[f64; 3]> = mask
+                .iter()
+                .map(|&b| if b { [1.0; 3] } else { [0.0; 3] })
+                .collect();
             crate::image_io::write_png(&mpath, v.width, v.height, &m).map_err(io(&mpath))?;
             let dpath = dir.join("depth").join(format!("{}.pfm", v.name));
             write_pfm(&dpath, v.width, v.height, &depth).map_err(io(&dpath))?;

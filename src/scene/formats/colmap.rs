@@ -22,17 +22,56 @@ struct Cam {
 }
 
 const MODELS: [(&str, usize); 11] = [
-    ("SIMPLE_PINHOLE", 3), ("PINHOLE", 4), ("SIMPLE_RADIAL", 4), ("RADIAL", 5), ("OPENCV", 8), ("OPENCV_FISHEYE", 8),
-    ("FULL_OPENCV", 12), ("FOV", 5), ("SIMPLE_RADIAL_FISHEYE", 4), ("RADIAL_FISHEYE", 5), ("THIN_PRISM_FISHEYE", 12),
+    ("SIMPLE_PINHOLE", 3),
+    ("PINHOLE", 4),
+    ("SIMPLE_RADIAL", 4),
+    ("RADIAL", 5),
+    ("OPENCV", 8),
+    ("OPENCV_FISHEYE", 8),
+    ("FULL_OPENCV", 12),
+    ("FOV", 5),
+    ("SIMPLE_RADIAL_FISHEYE", 4),
+    ("RADIAL_FISHEYE", 5),
+    ("THIN_PRISM_FISHEYE", 12),
 ];
 
-fn make_cam(path: &Path, id: i64, model: &str, width: usize, height: usize, p: &[f64]) -> Result<Cam, DatasetError> {
-    let z = Distortion { k1: 0.0, k2: 0.0, p1: 0.0, p2: 0.0 };
-    let need = MODELS.iter().find(|(m, _)| *m == model).map(|(_, n)| *n).ok_or_else(|| invalid(path, format!("camera {id}: unknown model `{model}`")))?;
+fn make_cam(
+    path: &Path,
+    id: i64,
+    model: &str,
+    width: usize,
+    height: usize,
+    p: &[f64],
+) -> Result<Cam, DatasetError> {
+    let z = Distortion {
+        k1: 0.0,
+        k2: 0.0,
+        p1: 0.0,
+        p2: 0.0,
+    };
+    let need = MODELS
+        .iter()
+        .find(|(m, _)| *m == model)
+        .map(|(_, n)| *n)
+        .ok_or_else(|| invalid(path, format!("camera {id}: unknown model `{model}`")))?;
     if p.len() != need {
-        return Err(invalid(path, format!("camera {id}: model {model} takes {need} parameters, found {}", p.len())));
+        return Err(invalid(
+            path,
+            format!(
+                "camera {id}: model {model} takes {need} parameters, found {}",
+                p.len()
+            ),
+        ));
     }
-    let cam = |fx, fy, cx, cy, distortion| Cam { width, height, fx, fy, cx, cy, distortion };
+    let cam = |fx, fy, cx, cy, distortion| Cam {
+        width,
+        height,
+        fx,
+        fy,
+        cx,
+        cy,
+        distortion,
+    };
     Ok(match model {
         "SIMPLE_PINHOLE" => cam(p[0], p[0], p[1], p[2], z),
         "PINHOLE" => cam(p[0], p[1], p[2], p[3], z),
@@ -63,15 +102,27 @@ fn parse_text(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetError>
         if w.len() < 4 {
             return Err(bad("expected `CAMERA_ID MODEL WIDTH HEIGHT PARAMS...`"));
         }
-        let id: i64 = w[0].parse().map_err(|_| bad("camera id is not an integer"))?;
-        let (width, height): (usize, usize) = (w[2].parse().map_err(|_| bad("width is not an integer"))?, w[3].parse().map_err(|_| bad("height is not an integer"))?);
-        let params: Vec<f64> = w[4..].iter().map(|x| x.parse::<f64>().ok().filter(|v| v.is_finite())).collect::<Option<_>>().ok_or_else(|| bad("a parameter is not a finite number"))?;
+        let id: i64 = w[0]
+            .parse()
+            .map_err(|_| bad("camera id is not an integer"))?;
+        let (width, height): (usize, usize) = (
+            w[2].parse().map_err(|_| bad("width is not an integer"))?,
+            w[3].parse().map_err(|_| bad("height is not an integer"))?,
+        );
+        let params: Vec<f64> = w[4..]
+            .iter()
+            .map(|x| x.parse::<f64>().ok().filter(|v| v.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(|| bad("a parameter is not a finite number"))?;
         cams.insert(id, make_cam(&cp, id, w[1], width, height, &params)?);
     }
     let ip = dir.join("images.txt");
     let mut imgs = Vec::new();
     let text = read_text(&ip)?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim_start().starts_with('#'));
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim_start().starts_with('#'));
     while let Some((ln, line)) = lines.next() {
         if line.trim().is_empty() {
             continue;
@@ -79,11 +130,24 @@ fn parse_text(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetError>
         let w: Vec<&str> = line.split_whitespace().collect();
         let bad = |what: &str| invalid(&ip, format!("line {}: {what}", ln + 1));
         if w.len() < 10 {
-            return Err(bad("expected `IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME`"));
+            return Err(bad(
+                "expected `IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME`",
+            ));
         }
-        let nums: Vec<f64> = w[1..8].iter().map(|x| x.parse::<f64>().ok().filter(|v| v.is_finite())).collect::<Option<_>>().ok_or_else(|| bad("a pose value is not a finite number"))?;
-        let camera: i64 = w[8].parse().map_err(|_| bad("camera id is not an integer"))?;
-        imgs.push(Img { name: w[9..].join(" "), q: [nums[0], nums[1], nums[2], nums[3]], t: [nums[4], nums[5], nums[6]], camera });
+        let nums: Vec<f64> = w[1..8]
+            .iter()
+            .map(|x| x.parse::<f64>().ok().filter(|v| v.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(|| bad("a pose value is not a finite number"))?;
+        let camera: i64 = w[8]
+            .parse()
+            .map_err(|_| bad("camera id is not an integer"))?;
+        imgs.push(Img {
+            name: w[9..].join(" "),
+            q: [nums[0], nums[1], nums[2], nums[3]],
+            t: [nums[4], nums[5], nums[6]],
+            camera,
+        });
         lines.next(); // the POINTS2D line
     }
     Ok((cams, imgs))
@@ -97,20 +161,30 @@ struct Reader<'a> {
 
 impl Reader<'_> {
     fn take(&mut self, n: usize) -> Result<&[u8], DatasetError> {
-        let s = self.b.get(self.at..self.at + n).ok_or_else(|| invalid(self.path, format!("truncated at byte {}", self.at)))?;
+        let s = self
+            .b
+            .get(self.at..self.at + n)
+            .ok_or_else(|| invalid(self.path, format!("truncated at byte {}", self.at)))?;
         self.at += n;
         Ok(s)
     }
     fn u64(&mut self) -> Result<u64, DatasetError> {
-        Ok(u64::from_le_bytes(self.take(8)?.try_into().expect("8 bytes")))
+        Ok(u64::from_le_bytes(
+            self.take(8)?.try_into().expect("8 bytes"),
+        ))
     }
     fn i32(&mut self) -> Result<i32, DatasetError> {
-        Ok(i32::from_le_bytes(self.take(4)?.try_into().expect("4 bytes")))
+        Ok(i32::from_le_bytes(
+            self.take(4)?.try_into().expect("4 bytes"),
+        ))
     }
     fn f64(&mut self) -> Result<f64, DatasetError> {
         let v = f64::from_le_bytes(self.take(8)?.try_into().expect("8 bytes"));
         if !v.is_finite() {
-            return Err(invalid(self.path, format!("non-finite value at byte {}", self.at - 8)));
+            return Err(invalid(
+                self.path,
+                format!("non-finite value at byte {}", self.at - 8),
+            ));
         }
         Ok(v)
     }
@@ -118,20 +192,36 @@ impl Reader<'_> {
 
 fn parse_binary(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetError> {
     let cp = dir.join("cameras.bin");
-    let bytes = std::fs::read(&cp).map_err(|source| DatasetError::Io { path: cp.clone(), source })?;
-    let mut r = Reader { b: &bytes, at: 0, path: &cp };
+    let bytes = std::fs::read(&cp).map_err(|source| DatasetError::Io {
+        path: cp.clone(),
+        source,
+    })?;
+    let mut r = Reader {
+        b: &bytes,
+        at: 0,
+        path: &cp,
+    };
     let mut cams = HashMap::new();
     for _ in 0..r.u64()? {
         let id = r.i32()? as i64;
         let model_id = r.i32()?;
-        let (model, n) = *MODELS.get(model_id as usize).ok_or_else(|| invalid(&cp, format!("camera {id}: unknown model id {model_id}")))?;
+        let (model, n) = *MODELS
+            .get(model_id as usize)
+            .ok_or_else(|| invalid(&cp, format!("camera {id}: unknown model id {model_id}")))?;
         let (width, height) = (r.u64()? as usize, r.u64()? as usize);
         let params: Vec<f64> = (0..n).map(|_| r.f64()).collect::<Result<_, _>>()?;
         cams.insert(id, make_cam(&cp, id, model, width, height, &params)?);
     }
     let ip = dir.join("images.bin");
-    let bytes = std::fs::read(&ip).map_err(|source| DatasetError::Io { path: ip.clone(), source })?;
-    let mut r = Reader { b: &bytes, at: 0, path: &ip };
+    let bytes = std::fs::read(&ip).map_err(|source| DatasetError::Io {
+        path: ip.clone(),
+        source,
+    })?;
+    let mut r = Reader {
+        b: &bytes,
+        at: 0,
+        path: &ip,
+    };
     let mut imgs = Vec::new();
     for _ in 0..r.u64()? {
         let _id = r.i32()?;
@@ -147,8 +237,16 @@ fn parse_binary(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetErro
             name.push(c);
         }
         let n2d = r.u64()? as usize;
-        r.take(n2d.checked_mul(24).ok_or_else(|| invalid(&ip, "corrupt point count"))?)?;
-        imgs.push(Img { name: String::from_utf8_lossy(&name).into_owned(), q, t, camera });
+        r.take(
+            n2d.checked_mul(24)
+                .ok_or_else(|| invalid(&ip, "corrupt point count"))?,
+        )?;
+        imgs.push(Img {
+            name: String::from_utf8_lossy(&name).into_owned(),
+            q,
+            t,
+            camera,
+        });
     }
     Ok((cams, imgs))
 }
@@ -157,14 +255,38 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
     let model_dir: PathBuf = [src.to_path_buf(), src.join("sparse/0"), src.join("sparse")]
         .into_iter()
         .find(|d| d.join("cameras.txt").is_file() || d.join("cameras.bin").is_file())
-        .ok_or_else(|| invalid(src, "no COLMAP cameras.txt / cameras.bin found (looked in ., sparse/0, sparse)"))?;
-    let (cams, mut imgs) = if model_dir.join("cameras.txt").is_file() { parse_text(&model_dir)? } else { parse_binary(&model_dir)? };
+        .ok_or_else(|| {
+            invalid(
+                src,
+                "no COLMAP cameras.txt / cameras.bin found (looked in ., sparse/0, sparse)",
+            )
+        })?;
+    let (cams, mut imgs) = if model_dir.join("cameras.txt").is_file() {
+        parse_text(&model_dir)?
+    } else {
+        parse_binary(&model_dir)?
+    };
     imgs.sort_by(|a, b| a.name.cmp(&b.name));
-    let image_dir = [src.join("images"), model_dir.join("images"), src.to_path_buf()].into_iter().find(|d| d.is_dir()).unwrap_or_else(|| src.join("images"));
+    let image_dir = [
+        src.join("images"),
+        model_dir.join("images"),
+        src.to_path_buf(),
+    ]
+    .into_iter()
+    .find(|d| d.is_dir())
+    .unwrap_or_else(|| src.join("images"));
     let f = opts.downscale.max(1);
     let mut views = Vec::new();
     for img in imgs {
-        let cam = cams.get(&img.camera).ok_or_else(|| invalid(&model_dir, format!("image `{}` uses camera {}, which is not defined", img.name, img.camera)))?;
+        let cam = cams.get(&img.camera).ok_or_else(|| {
+            invalid(
+                &model_dir,
+                format!(
+                    "image `{}` uses camera {}, which is not defined",
+                    img.name, img.camera
+                ),
+            )
+        })?;
         let r = quat_to_rot(img.q);
         let mut w2c = IDENTITY;
         for i in 0..3 {
@@ -174,7 +296,10 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
         let image = find_image(&image_dir.join(&img.name));
         let s = f as f64;
         views.push(View {
-            name: Path::new(&img.name).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| img.name.clone()),
+            name: Path::new(&img.name)
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| img.name.clone()),
             image,
             mask: None,
             width: cam.width / f,
@@ -186,5 +311,8 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
             distortion: (!cam.distortion.is_zero()).then_some(cam.distortion),
         });
     }
-    Ok(Dataset { splits: super::split_every_8th(views), ..Default::default() })
+    Ok(Dataset {
+        splits: super::split_every_8th(views),
+        ..Default::default()
+    })
 }

@@ -11,34 +11,74 @@ use crate::scene::dataset::{invalid, Dataset, DatasetError, View};
 use crate::scene::geometry::pinhole;
 
 fn read_npy(path: &Path) -> Result<(Vec<u64>, Vec<f64>), DatasetError> {
-    let bytes = std::fs::read(path).map_err(|source| DatasetError::Io { path: path.into(), source })?;
-    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let npy = npyz::NpyFile::new(&bytes[..])
+        .map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
     let shape = npy.shape().to_vec();
     let dtype = npy.dtype();
     let data: Vec<f64> = match &dtype {
-        npyz::DType::Plain(t) if t.to_string().ends_with("f8") => npy.into_vec::<f64>().map_err(|e| invalid(path, e.to_string()))?,
-        npyz::DType::Plain(t) if t.to_string().ends_with("f4") => npy.into_vec::<f32>().map_err(|e| invalid(path, e.to_string()))?.into_iter().map(f64::from).collect(),
-        other => return Err(invalid(path, format!("dtype {other:?}: expected float32 or float64"))),
+        npyz::DType::Plain(t) if t.to_string().ends_with("f8") => npy
+            .into_vec::<f64>()
+            .map_err(|e| invalid(path, e.to_string()))?,
+        npyz::DType::Plain(t) if t.to_string().ends_with("f4") => npy
+            .into_vec::<f32>()
+            .map_err(|e| invalid(path, e.to_string()))?
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        other => {
+            return Err(invalid(
+                path,
+                format!("dtype {other:?}: expected float32 or float64"),
+            ))
+        }
     };
     Ok((shape, data))
 }
 
 pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
-    let (dir, npy) = if src.is_file() { (src.parent().unwrap_or(Path::new(".")).to_path_buf(), src.to_path_buf()) } else { (src.to_path_buf(), src.join("poses_bounds.npy")) };
+    let (dir, npy) = if src.is_file() {
+        (
+            src.parent().unwrap_or(Path::new(".")).to_path_buf(),
+            src.to_path_buf(),
+        )
+    } else {
+        (src.to_path_buf(), src.join("poses_bounds.npy"))
+    };
     let (shape, data) = read_npy(&npy)?;
     if shape.len() != 2 || shape[1] != 17 {
-        return Err(invalid(&npy, format!("shape {shape:?}: expected N x 17 (3x5 pose + near, far per row)")));
+        return Err(invalid(
+            &npy,
+            format!("shape {shape:?}: expected N x 17 (3x5 pose + near, far per row)"),
+        ));
     }
     if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        return Err(invalid(&npy, format!("row {}, column {}: not finite", i / 17, i % 17)));
+        return Err(invalid(
+            &npy,
+            format!("row {}, column {}: not finite", i / 17, i % 17),
+        ));
     }
     let f = opts.downscale.max(1);
     let scaled = dir.join(format!("images_{f}"));
-    let (img_dir, pre_scaled) = if f > 1 && scaled.is_dir() { (scaled, true) } else { (dir.join("images"), false) };
+    let (img_dir, pre_scaled) = if f > 1 && scaled.is_dir() {
+        (scaled, true)
+    } else {
+        (dir.join("images"), false)
+    };
     let images = list_images(&img_dir)?;
     let n = shape[0] as usize;
     if images.len() != n {
-        return Err(invalid(&npy, format!("{n} poses but {} images in {}", images.len(), img_dir.display())));
+        return Err(invalid(
+            &npy,
+            format!(
+                "{n} poses but {} images in {}",
+                images.len(),
+                img_dir.display()
+            ),
+        ));
     }
     let mut views = Vec::with_capacity(n);
     for (i, image) in images.into_iter().enumerate() {
@@ -49,7 +89,13 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
         // hwf describe the full-resolution images; scale to the files at hand.
         let s = iw as f64 / w;
         if (ih as f64 / h - s).abs() > 1e-3 * s.max(1.0) {
-            return Err(invalid(&npy, format!("row {i}: hwf {h}x{w} does not match the aspect of {} ({iw}x{ih})", image.display())));
+            return Err(invalid(
+                &npy,
+                format!(
+                    "row {i}: hwf {h}x{w} does not match the aspect of {} ({iw}x{ih})",
+                    image.display()
+                ),
+            ));
         }
         let mut c2w = crate::scene::geometry::IDENTITY;
         for row in 0..3 {
@@ -61,8 +107,14 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
         let extra = if pre_scaled { 1 } else { f };
         let (vw, vh) = (iw / extra, ih / extra);
         let fs = focal * s / extra as f64;
-        let name = image.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-        let mask = ["masks", "mask"].iter().find_map(|md| find_image(&dir.join(md).join(&name)).or_else(|| find_image(&dir.join(md).join(format!("{name}_mask")))));
+        let name = image
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let mask = ["masks", "mask"].iter().find_map(|md| {
+            find_image(&dir.join(md).join(&name))
+                .or_else(|| find_image(&dir.join(md).join(format!("{name}_mask"))))
+        });
         views.push(View {
             name,
             image: Some(image),
@@ -78,7 +130,13 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
             distortion: None,
         });
     }
-    let mut ds = Dataset { splits: super::split_every_8th(views), ..Default::default() };
-    ds.provenance.insert("split_rule".into(), "test = sorted index % 8 == 0 (the official LLFF hold-out)".into());
+    let mut ds = Dataset {
+        splits: super::split_every_8th(views),
+        ..Default::default()
+    };
+    ds.provenance.insert(
+        "split_rule".into(),
+        "test = sorted index % 8 == 0 (the official LLFF hold-out)".into(),
+    );
     Ok(ds)
 }

@@ -35,7 +35,10 @@ pub struct ReadOptions {
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        Self { downscale: 1, background: [1.0, 1.0, 1.0] }
+        Self {
+            downscale: 1,
+            background: [1.0, 1.0, 1.0],
+        }
     }
 }
 
@@ -43,7 +46,10 @@ impl Default for ReadOptions {
 pub fn detect(src: &Path) -> Result<Format, DatasetError> {
     let has = |p: &str| src.join(p).exists();
     if src.is_file() {
-        let name = src.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let name = src
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
         if name.starts_with("transforms") {
             return Ok(Format::Blender);
         }
@@ -62,7 +68,11 @@ pub fn detect(src: &Path) -> Result<Format, DatasetError> {
         Ok(Format::Llff)
     } else if has("cam_dict_norm.json") {
         Ok(Format::Camdict)
-    } else if has("cameras.txt") || has("cameras.bin") || has("sparse/0/cameras.txt") || has("sparse/0/cameras.bin") {
+    } else if has("cameras.txt")
+        || has("cameras.bin")
+        || has("sparse/0/cameras.txt")
+        || has("sparse/0/cameras.bin")
+    {
         Ok(Format::Colmap)
     } else {
         Err(invalid(src, "cannot tell the capture format (no train/pose/, transforms*.json, poses_bounds.npy, cam_dict_norm.json or COLMAP cameras.{txt,bin}); pass --format"))
@@ -71,7 +81,11 @@ pub fn detect(src: &Path) -> Result<Format, DatasetError> {
 
 /// Reads `src` in `format` (detected when `Auto`).
 pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
-    let format = if format == Format::Auto { detect(src)? } else { format };
+    let format = if format == Format::Auto {
+        detect(src)?
+    } else {
+        format
+    };
     let mut ds = match format {
         Format::Auto => unreachable!("resolved above"),
         Format::Nerfpp => nerfpp::read(src, opts)?,
@@ -80,18 +94,25 @@ pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, D
         Format::Llff => llff::read(src, opts)?,
         Format::Colmap => colmap::read(src, opts)?,
     };
-    ds.provenance.insert("format".into(), format!("{format:?}").to_lowercase());
-    ds.provenance.insert("source".into(), src.display().to_string());
+    ds.provenance
+        .insert("format".into(), format!("{format:?}").to_lowercase());
+    ds.provenance
+        .insert("source".into(), src.display().to_string());
     ds.validate(src)?;
     Ok(ds)
 }
 
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    std::fs::read_to_string(path).map_err(|source| DatasetError::Io { path: path.into(), source })
+    std::fs::read_to_string(path).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 pub(crate) fn json_num(v: &serde_json::Value, path: &Path, key: &str) -> Result<f64, DatasetError> {
-    let x = v.as_f64().ok_or_else(|| invalid(path, format!("`{key}` is not a number")))?;
+    let x = v
+        .as_f64()
+        .ok_or_else(|| invalid(path, format!("`{key}` is not a number")))?;
     if !x.is_finite() {
         return Err(invalid(path, format!("`{key}` is not finite")));
     }
@@ -99,14 +120,27 @@ pub(crate) fn json_num(v: &serde_json::Value, path: &Path, key: &str) -> Result<
 }
 
 /// A 4x4 row-major matrix from JSON: 16 numbers flat, or 4 rows of 4.
-pub(crate) fn json_mat4(v: &serde_json::Value, path: &Path, key: &str) -> Result<[[f64; 4]; 4], DatasetError> {
+pub(crate) fn json_mat4(
+    v: &serde_json::Value,
+    path: &Path,
+    key: &str,
+) -> Result<[[f64; 4]; 4], DatasetError> {
     let flat: Vec<&serde_json::Value> = match v.as_array() {
-        Some(rows) if rows.len() == 4 && rows.iter().all(|r| r.is_array()) => rows.iter().flat_map(|r| r.as_array().into_iter().flatten()).collect(),
+        Some(rows) if rows.len() == 4 && rows.iter().all(|r| r.is_array()) => rows
+            .iter()
+            .flat_map(|r| r.as_array().into_iter().flatten())
+            .collect(),
         Some(a) => a.iter().collect(),
         None => return Err(invalid(path, format!("`{key}` must be a 4x4 matrix"))),
     };
     if flat.len() != 16 {
-        return Err(invalid(path, format!("`{key}` must hold 16 numbers (a 4x4 matrix), found {}", flat.len())));
+        return Err(invalid(
+            path,
+            format!(
+                "`{key}` must hold 16 numbers (a 4x4 matrix), found {}",
+                flat.len()
+            ),
+        ));
     }
     let mut m = [[0.0; 4]; 4];
     for (i, x) in flat.iter().enumerate() {
@@ -117,7 +151,8 @@ pub(crate) fn json_mat4(v: &serde_json::Value, path: &Path, key: &str) -> Result
 
 /// Width and height of an image file, read from its header.
 pub(crate) fn image_size(path: &Path) -> Result<(usize, usize), DatasetError> {
-    let (w, h) = image::image_dimensions(path).map_err(|e| invalid(path, format!("unreadable image: {e}")))?;
+    let (w, h) = image::image_dimensions(path)
+        .map_err(|e| invalid(path, format!("unreadable image: {e}")))?;
     Ok((w as usize, h as usize))
 }
 
@@ -126,27 +161,48 @@ pub(crate) fn find_image(base: &Path) -> Option<PathBuf> {
     if base.is_file() {
         return Some(base.to_path_buf());
     }
-    ["png", "jpg", "jpeg", "PNG", "JPG", "JPEG"].iter().map(|e| PathBuf::from(format!("{}.{e}", base.display()))).find(|p| p.is_file())
+    ["png", "jpg", "jpeg", "PNG", "JPG", "JPEG"]
+        .iter()
+        .map(|e| PathBuf::from(format!("{}.{e}", base.display())))
+        .find(|p| p.is_file())
 }
 
 /// Image files of a folder, sorted by name.
 pub(crate) fn list_images(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io { path: dir.into(), source })?;
+    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io {
+        path: dir.into(),
+        source,
+    })?;
     let mut v: Vec<PathBuf> = rd
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.extension().map(|e| matches!(e.to_string_lossy().to_lowercase().as_str(), "png" | "jpg" | "jpeg")).unwrap_or(false))
+        .filter(|p| {
+            p.extension()
+                .map(|e| {
+                    matches!(
+                        e.to_string_lossy().to_lowercase().as_str(),
+                        "png" | "jpg" | "jpeg"
+                    )
+                })
+                .unwrap_or(false)
+        })
         .collect();
     v.sort();
     Ok(v)
 }
 
 /// The official LLFF hold-out: every 8th view (sorted index % 8 == 0) is a test view.
-pub(crate) fn split_every_8th(views: Vec<super::dataset::View>) -> std::collections::BTreeMap<String, Vec<super::dataset::View>> {
+pub(crate) fn split_every_8th(
+    views: Vec<super::dataset::View>,
+) -> std::collections::BTreeMap<String, Vec<super::dataset::View>> {
     let mut splits = std::collections::BTreeMap::new();
     let (mut train, mut test) = (Vec::new(), Vec::new());
     for (i, v) in views.into_iter().enumerate() {
-        if i % 8 == 0 { test.push(v) } else { train.push(v) }
+        if i % 8 == 0 {
+            test.push(v)
+        } else {
+            train.push(v)
+        }
     }
     splits.insert("train".to_string(), train);
     if !test.is_empty() {
@@ -172,6 +228,9 @@ impl Distortion {
     pub fn apply(&self, x: f64, y: f64) -> (f64, f64) {
         let r2 = x * x + y * y;
         let radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
-        (x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x), y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y)
+        (
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        )
     }
 }

@@ -15,12 +15,22 @@ use crate::scene::matrix_txt;
 pub const SPLITS: [&str; 4] = ["train", "test", "validation", "camera_path"];
 
 fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, DatasetError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io { path: dir.into(), source })?;
+    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io {
+        path: dir.into(),
+        source,
+    })?;
     let mut v: Vec<(String, PathBuf)> = rd
         .flatten()
         .map(|e| e.path())
         .filter(|p| p.extension().map(|e| e == ext).unwrap_or(false))
-        .map(|p| (p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(), p))
+        .map(|p| {
+            (
+                p.file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_default(),
+                p,
+            )
+        })
         .collect();
     v.sort();
     Ok(v)
@@ -30,11 +40,18 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
     let f = opts.downscale.max(1);
     let scene_json: Option<serde_json::Value> = {
         let p = dir.join("scene.json");
-        if p.is_file() { serde_json::from_str(&read_text(&p)?).map_err(|e| invalid(&p, format!("not JSON: {e}"))).map(Some)? } else { None }
+        if p.is_file() {
+            serde_json::from_str(&read_text(&p)?)
+                .map_err(|e| invalid(&p, format!("not JSON: {e}")))
+                .map(Some)?
+        } else {
+            None
+        }
     };
     let mut ds = Dataset::default();
     if let Some(t) = scene_json.as_ref().and_then(|s| s.get("transform")) {
-        ds.transform = serde_json::from_value::<Similarity>(t.clone()).map_err(|e| invalid(&dir.join("scene.json"), format!("`transform`: {e}")))?;
+        ds.transform = serde_json::from_value::<Similarity>(t.clone())
+            .map_err(|e| invalid(&dir.join("scene.json"), format!("`transform`: {e}")))?;
     }
     for split in SPLITS {
         let sdir = dir.join(split);
@@ -44,36 +61,94 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
         let poses = stems(&sdir.join("pose"), "txt")?;
         let intr = stems(&sdir.join("intrinsics"), "txt")?;
         if poses.len() != intr.len() {
-            return Err(invalid(&sdir, format!("{} pose files but {} intrinsics files", poses.len(), intr.len())));
+            return Err(invalid(
+                &sdir,
+                format!(
+                    "{} pose files but {} intrinsics files",
+                    poses.len(),
+                    intr.len()
+                ),
+            ));
         }
-        let images = if sdir.join("rgb").is_dir() { list_images(&sdir.join("rgb"))? } else { Vec::new() };
+        let images = if sdir.join("rgb").is_dir() {
+            list_images(&sdir.join("rgb"))?
+        } else {
+            Vec::new()
+        };
         if !images.is_empty() && images.len() != poses.len() {
-            return Err(invalid(&sdir.join("rgb"), format!("{} images for {} poses", images.len(), poses.len())));
+            return Err(invalid(
+                &sdir.join("rgb"),
+                format!("{} images for {} poses", images.len(), poses.len()),
+            ));
         }
-        let masks = if sdir.join("mask").is_dir() { list_images(&sdir.join("mask"))? } else { Vec::new() };
+        let masks = if sdir.join("mask").is_dir() {
+            list_images(&sdir.join("mask"))?
+        } else {
+            Vec::new()
+        };
         let max_depth = {
             let p = sdir.join("max_depth.txt");
-            if p.is_file() { Some(read_text(&p)?.trim().parse::<f64>().map_err(|e| invalid(&p, format!("not a number: {e}")))?) } else { None }
+            if p.is_file() {
+                Some(
+                    read_text(&p)?
+                        .trim()
+                        .parse::<f64>()
+                        .map_err(|e| invalid(&p, format!("not a number: {e}")))?,
+                )
+            } else {
+                None
+            }
         };
-        let size_hint = scene_json.as_ref().and_then(|s| s["splits"][split]["size"].as_array().cloned());
+        let size_hint = scene_json
+            .as_ref()
+            .and_then(|s| s["splits"][split]["size"].as_array().cloned());
         let mut views = Vec::new();
         for ((name, pose_path), (iname, intr_path)) in poses.iter().zip(&intr) {
             if name != iname {
-                return Err(invalid(&sdir, format!("pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match")));
+                return Err(invalid(
+                    &sdir,
+                    format!(
+                        "pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match"
+                    ),
+                ));
             }
             let c2w = matrix_txt::load(pose_path)?;
             matrix_txt::check_pose(&c2w, pose_path)?;
             let k = matrix_txt::load(intr_path)?;
             matrix_txt::check_intrinsics(&k, intr_path)?;
-            let image = if images.is_empty() { None } else { Some(find_image(&sdir.join("rgb").join(name)).ok_or_else(|| invalid(&sdir.join("rgb"), format!("no image named `{name}` for pose `{name}.txt`")))?) };
+            let image = if images.is_empty() {
+                None
+            } else {
+                Some(find_image(&sdir.join("rgb").join(name)).ok_or_else(|| {
+                    invalid(
+                        &sdir.join("rgb"),
+                        format!("no image named `{name}` for pose `{name}.txt`"),
+                    )
+                })?)
+            };
             let (width, height) = match (&image, &size_hint) {
                 (Some(p), _) => image_size(p)?,
-                (None, Some(s)) if s.len() == 2 => (s[0].as_u64().unwrap_or(0) as usize, s[1].as_u64().unwrap_or(0) as usize),
-                _ => ((2.0 * k[0][2]).round() as usize, (2.0 * k[1][2]).round() as usize),
+                (None, Some(s)) if s.len() == 2 => (
+                    s[0].as_u64().unwrap_or(0) as usize,
+                    s[1].as_u64().unwrap_or(0) as usize,
+                ),
+                _ => (
+                    (2.0 * k[0][2]).round() as usize,
+                    (2.0 * k[1][2]).round() as usize,
+                ),
             };
             let near = {
                 let p = sdir.join("min_depth").join(format!("{name}.txt"));
-                if p.is_file() { Some(read_text(&p)?.trim().parse::<f64>().map_err(|e| invalid(&p, format!("not a number: {e}")))?) } else { None }
+                if p.is_file() {
+                    Some(
+                        read_text(&p)?
+                            .trim()
+                            .parse::<f64>()
+                            .map_err(|e| invalid(&p, format!("not a number: {e}")))?,
+                    )
+                } else {
+                    None
+                }
             };
             let mut k = k;
             for r in k.iter_mut().take(2) {
@@ -82,23 +157,55 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
                 }
             }
             let (width, height) = (width / f, height / f);
-            views.push(View { name: name.clone(), image, mask: if masks.is_empty() { None } else { find_image(&sdir.join("mask").join(name)) }, width, height, intrinsics: k, c2w, near, far: max_depth, distortion: None });
+            views.push(View {
+                name: name.clone(),
+                image,
+                mask: if masks.is_empty() {
+                    None
+                } else {
+                    find_image(&sdir.join("mask").join(name))
+                },
+                width,
+                height,
+                intrinsics: k,
+                c2w,
+                near,
+                far: max_depth,
+                distortion: None,
+            });
         }
         ds.splits.insert(split.to_string(), views);
     }
     if ds.splits.is_empty() {
-        return Err(invalid(dir, "no NeRF++ split found (expected train/pose/, test/pose/, ...)"));
+        return Err(invalid(
+            dir,
+            "no NeRF++ split found (expected train/pose/, test/pose/, ...)",
+        ));
     }
     Ok(ds)
 }
 
 fn mat_text(m: &[[f64; 4]; 4]) -> String {
-    m.iter().map(|r| r.iter().map(|v| format!("{v:.17e}")).collect::<Vec<_>>().join(" ")).collect::<Vec<_>>().join("\n") + "\n"
+    m.iter()
+        .map(|r| {
+            r.iter()
+                .map(|v| format!("{v:.17e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+        + "\n"
 }
 
 /// Loads an RGB(A) image as linear [0, 1] floats, compositing alpha over `background`.
-pub fn load_rgb(path: &Path, background: [f32; 3]) -> Result<(usize, usize, Vec<[f32; 3]>), DatasetError> {
-    let img = image::open(path).map_err(|e| invalid(path, format!("unreadable image: {e}")))?.to_rgba32f();
+pub fn load_rgb(
+    path: &Path,
+    background: [f32; 3],
+) -> Result<(usize, usize, Vec<[f32; 3]>), DatasetError> {
+    let img = image::open(path)
+        .map_err(|e| invalid(path, format!("unreadable image: {e}")))?
+        .to_rgba32f();
     let (w, h) = (img.width() as usize, img.height() as usize);
     let px = img.pixels().map(|p| {
         let a = p[3];
@@ -109,15 +216,27 @@ pub fn load_rgb(path: &Path, background: [f32; 3]) -> Result<(usize, usize, Vec<
 
 /// Removes lens distortion: output pixel (u, v) samples the source at the distorted position of
 /// its ideal ray (bilinear), same intrinsics.
-pub fn undistort(w: usize, h: usize, px: &[[f32; 3]], k: &[[f64; 4]; 4], d: &super::Distortion) -> Vec<[f32; 3]> {
+pub fn undistort(
+    w: usize,
+    h: usize,
+    px: &[[f32; 3]],
+    k: &[[f64; 4]; 4],
+    d: &super::Distortion,
+) -> Vec<[f32; 3]> {
     let (fx, fy, cx, cy) = (k[0][0], k[1][1], k[0][2], k[1][2]);
     let sample = |x: f64, y: f64| -> [f32; 3] {
-        let (x, y) = ((x - 0.5).clamp(0.0, (w - 1) as f64), (y - 0.5).clamp(0.0, (h - 1) as f64));
+        let (x, y) = (
+            (x - 0.5).clamp(0.0, (w - 1) as f64),
+            (y - 0.5).clamp(0.0, (h - 1) as f64),
+        );
         let (x0, y0) = (x.floor() as usize, y.floor() as usize);
         let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
         let (tx, ty) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
         let g = |xx: usize, yy: usize| px[yy * w + xx];
-        [0, 1, 2].map(|c| (g(x0, y0)[c] * (1.0 - tx) + g(x1, y0)[c] * tx) * (1.0 - ty) + (g(x0, y1)[c] * (1.0 - tx) + g(x1, y1)[c] * tx) * ty)
+        [0, 1, 2].map(|c| {
+            (g(x0, y0)[c] * (1.0 - tx) + g(x1, y0)[c] * tx) * (1.0 - ty)
+                + (g(x0, y1)[c] * (1.0 - tx) + g(x1, y1)[c] * tx) * ty
+        })
     };
     let mut out = Vec::with_capacity(w * h);
     for v in 0..h {
@@ -156,39 +275,74 @@ pub fn downscale(w: usize, h: usize, px: &[[f32; 3]], f: usize) -> (usize, usize
 
 fn write_png(path: &Path, w: usize, h: usize, px: &[[f32; 3]]) -> Result<(), DatasetError> {
     let rgb: Vec<[f64; 3]> = px.iter().map(|p| p.map(f64::from)).collect();
-    crate::image_io::write_png(path, w, h, &rgb).map_err(|source| DatasetError::Io { path: path.into(), source })
+    crate::image_io::write_png(path, w, h, &rgb).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), DatasetError> {
-    crate::io::write_atomic(path, text.as_bytes()).map_err(|source| DatasetError::Io { path: path.into(), source })
+    crate::io::write_atomic(path, text.as_bytes()).map_err(|source| DatasetError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 /// Writes `ds` as a NeRF++ layout under `out` (images as PNG: alpha composited on `background`,
 /// lens distortion removed, downscaled so the image matches the view's size) and `scene.json`.
-pub fn write(ds: &Dataset, out: &Path, background: [f32; 3], progress: &dyn Fn(usize, usize)) -> Result<(), DatasetError> {
+pub fn write(
+    ds: &Dataset,
+    out: &Path,
+    background: [f32; 3],
+    progress: &dyn Fn(usize, usize),
+) -> Result<(), DatasetError> {
     let total: usize = ds.splits.values().map(Vec::len).sum();
     let mut done = 0;
     let mut split_info = BTreeMap::new();
     for (split, views) in &ds.splits {
         let sdir = out.join(split);
         for sub in ["pose", "intrinsics"] {
-            std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io { path: sdir.join(sub), source })?;
+            std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io {
+                path: sdir.join(sub),
+                source,
+            })?;
         }
         for v in views {
-            write_text(&sdir.join("pose").join(format!("{}.txt", v.name)), &mat_text(&v.c2w))?;
-            write_text(&sdir.join("intrinsics").join(format!("{}.txt", v.name)), &mat_text(&v.intrinsics))?;
+            write_text(
+                &sdir.join("pose").join(format!("{}.txt", v.name)),
+                &mat_text(&v.c2w),
+            )?;
+            write_text(
+                &sdir.join("intrinsics").join(format!("{}.txt", v.name)),
+                &mat_text(&v.intrinsics),
+            )?;
             if let Some(near) = v.near {
-                std::fs::create_dir_all(sdir.join("min_depth")).map_err(|source| DatasetError::Io { path: sdir.join("min_depth"), source })?;
-                write_text(&sdir.join("min_depth").join(format!("{}.txt", v.name)), &format!("{near:.17e}\n"))?;
+                std::fs::create_dir_all(sdir.join("min_depth")).map_err(|source| {
+                    DatasetError::Io {
+                        path: sdir.join("min_depth"),
+                        source,
+                    }
+                })?;
+                write_text(
+                    &sdir.join("min_depth").join(format!("{}.txt", v.name)),
+                    &format!("{near:.17e}\n"),
+                )?;
             }
             for (sub, src) in [("rgb", &v.image), ("mask", &v.mask)] {
                 let Some(src) = src else { continue };
-                std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io { path: sdir.join(sub), source })?;
+                std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io {
+                    path: sdir.join(sub),
+                    source,
+                })?;
                 let dest = sdir.join(sub).join(format!("{}.png", v.name));
-                if std::fs::canonicalize(src).ok().is_some_and(|s| std::fs::canonicalize(&dest).ok() == Some(s)) {
+                if std::fs::canonicalize(src)
+                    .ok()
+                    .is_some_and(|s| std::fs::canonicalize(&dest).ok() == Some(s))
+                {
                     continue; // already in place (the built-in scene writes its own images)
                 }
-                let (w, h, mut px) = load_rgb(src, if sub == "mask" { [0.0; 3] } else { background })?;
+                let (w, h, mut px) =
+                    load_rgb(src, if sub == "mask" { [0.0; 3] } else { background })?;
                 if let Some(d) = v.distortion.filter(|d| !d.is_zero()) {
                     // The view's intrinsics are for its (possibly downscaled) size; undistort at source size.
                     let s = w as f64 / v.width as f64;
@@ -223,5 +377,8 @@ pub fn write(ds: &Dataset, out: &Path, background: [f32; 3], progress: &dyn Fn(u
         "splits": split_info,
         "warnings": ds.warnings,
     });
-    write_text(&out.join("scene.json"), &serde_json::to_string_pretty(&scene).expect("scene.json serialises"))
+    write_text(
+        &out.join("scene.json"),
+        &serde_json::to_string_pretty(&scene).expect("scene.json serialises"),
+    )
 }

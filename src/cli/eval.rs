@@ -1,0 +1,147 @@
+//! `nerfpp eval`: render each view of a split, compare with its image (PSNR, SSIM, masked
+//! variants), seconds per image; a table on stdout and `eval.json`.
+
+use std::time::Instant;
+
+use anyhow::Context as _;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::EvalArgs;
+use nerfpp::model::Model;
+use nerfpp::scene::formats::{self, ReadOptions};
+
+pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    let model = Model::load(&a.model)?;
+    let bgc: Vec<f32> = a
+        .background
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--background `{}`", a.background))?;
+    anyhow::ensure!(bgc.len() == 3, "--background: expected r,g,b");
+    let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
+    let mut views = ds.splits.get(&a.split).cloned().with_context(|| {
+        format!(
+            "{}: no split `{}` (has: {})",
+            a.data.display(),
+            a.split,
+            ds.splits.keys().cloned().collect::<Vec<_>>().join(", ")
+        )
+    })?;
+    views.retain(|v| v.image.is_some());
+    anyhow::ensure!(
+        !views.is_empty(),
+        "{}: split `{}` has no images to compare with",
+        a.data.display(),
+        a.split
+    );
+    if let Some(l) = a.limit {
+        views.truncate(l);
+    }
+    let ctx = a.device.context()?;
+    let opts = a.tuning.options(false, &model);
+    let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
+    if let Some(dir) = &a.images {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let pb = ProgressBar::new(views.len() as u64);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "eval [{bar:40}] {pos}/{len} views {elapsed_precise} ETA {eta}",
+        )
+        .expect("template")
+        .progress_chars("=> "),
+    );
+    let mut rows = Vec::new();
+    println!(
+        "{:<16} {:>8} {:>8} {:>10} {:>10} {:>8}",
+        "view", "PSNR", "SSIM", "PSNR(mask)", "SSIM(mask)", "s"
+    );
+    for v in &views {
+        let img = v.image.as_ref().expect("retained above");
+        let (w, h, gt) = formats::nerfpp::load_rgb(img, [bgc[0], bgc[1], bgc[2]])?;
+        anyhow::ensure!(
+            (w, h) == (v.width, v.height),
+            "{}: image is {w}x{h}, camera says {}x{}",
+            img.display(),
+            v.width,
+            v.height
+        );
+        let gt: Vec<[f64; 3]> = gt.iter().map(|p| p.map(f64::from)).collect();
+        let mask: Option<Vec<bool>> = match &v.mask {
+            Some(m) => Some(
+                formats::nerfpp::load_rgb(m, [0.0; 3])?
+                    .2
+                    .iter()
+                    .map(|p| p[0] > 0.5)
+                    .collect(),
+            ),
+            None => None,
+        };
+        let t = Instant::now();
+        let out = r
+            .render(&v.camera().rays(a.min_depth), &opts)
+            .with_context(|| format!("view `{}`", v.name))?;
+        let secs = t.elapsed().as_secs_f64();
+        let pred = &out.levels.last().expect("a level").rgb;
+        let psnr = nerfpp::metrics::psnr(pred, &gt, None);
+        let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None);
+        let (pm, sm) = match &mask {
+            Some(m) => (
+                Some(nerfpp::metrics::psnr(pred, &gt, Some(m))),
+                Some(nerfpp::metrics::ssim(pred, &gt, w, h, Some(m))),
+            ),
+            None => (None, None),
+        };
+        pb.suspend(|| {
+            let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+            println!(
+                "{:<16} {psnr:>8.3} {ssim:>8.4} {:>10} {:>10} {secs:>8.2}",
+                v.name,
+                f(pm),
+                f(sm)
+            );
+        });
+        if let Some(dir) = &a.images {
+            let mut side = vec![[0.0; 3]; 3 * w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    side[y * 3 * w + x] = gt[i];
+                    side[y * 3 * w + w + x] = pred[i];
+                    side[y * 3 * w + 2 * w + x] =
+                        [0, 1, 2].map(|c| (4.0 * (pred[i][c] - gt[i][c]).abs()).min(1.0));
+                }
+            }
+            let p = dir.join(format!("{}.png", v.name));
+            nerfpp::image_io::write_png(&p, 3 * w, h, &side)
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        rows.push(serde_json::json!({"view": v.name, "psnr": psnr, "ssim": ssim, "psnr_masked": pm, "ssim_masked": sm, "seconds": secs}));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let mean = |k: &str| -> Option<f64> {
+        let v: Vec<f64> = rows.iter().filter_map(|r| r[k].as_f64()).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+    println!(
+        "{:<16} {:>8} {:>8} {:>10} {:>10} {:>8}",
+        "mean",
+        f(mean("psnr")),
+        f(mean("ssim")),
+        f(mean("psnr_masked")),
+        f(mean("ssim_masked")),
+        f(mean("seconds"))
+    );
+    let j = serde_json::json!({
+        "model": a.model.display().to_string(), "data": a.data.display().to_string(), "split": a.split, "device": ctx.info().name,
+        "numeric": opts.numeric.name(), "views": rows,
+        "mean": {"psnr": mean("psnr"), "ssim": mean("ssim"), "psnr_masked": mean("psnr_masked"), "ssim_masked": mean("ssim_masked"), "seconds": mean("seconds")},
+    });
+    nerfpp::io::write_atomic(&a.json, serde_json::to_string_pretty(&j)?.as_bytes())
+        .with_context(|| format!("cannot write {}", a.json.display()))?;
+    println!("-> {}", a.json.display());
+    Ok(())
+}

@@ -1,0 +1,247 @@
+//! `nerfpp render --path` and `nerfpp eval` end to end on the built-in scene: output selection,
+//! tile-size invariance, skip/resume, sharding, bounded device memory, eval.json.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nerfpp-path-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn scene(dir: &Path) {
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 6,
+        n_test: 2,
+        n_path: 6,
+        seed: 1,
+    };
+    nerfpp::scene::synth::write(&opts, dir, &|_, _| {}).expect("synth");
+}
+
+fn render(data: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let model = fixture("nerfnet_tiny.safetensors");
+    let mut args = vec![
+        "render",
+        "--model",
+        model.to_str().expect("utf8"),
+        "--path",
+        data.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
+    args.extend_from_slice(extra);
+    let st = Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+        .args(&args)
+        .env("NERFPP_VALIDATION", "1")
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "render {extra:?}: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let shard = extra
+        .iter()
+        .position(|a| *a == "--shard")
+        .map(|i| extra[i + 1].replace('/', "of"));
+    let name = shard
+        .map(|s| format!("render.{s}.json"))
+        .unwrap_or_else(|| "render.json".into());
+    serde_json::from_str(&std::fs::read_to_string(out.join(name)).expect("render.json"))
+        .expect("json")
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("dir")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| !n.starts_with("render"))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn outputs_tiles_resume_shards_and_memory() {
+    if gpu().is_none() {
+        return;
+    }
+    let root = tmp("all");
+    let data = root.join("scene");
+    scene(&data);
+
+    // Output selection: exactly the requested files; fg-only runs no background pass.
+    let full = root.join("full");
+    let j = render(
+        &data,
+        &full,
+        &["--outputs", "rgb,fg,depth,weights_sum,bg,bg_lambda"],
+    );
+    assert_eq!(j["background_pass"], true);
+    assert_eq!(files(&full).len(), 6 * 6, "six outputs for six frames");
+    let fg = root.join("fg");
+    let j = render(&data, &fg, &["--outputs", "fg,depth"]);
+    assert_eq!(
+        j["background_pass"], false,
+        "no background pass when only foreground outputs are asked for"
+    );
+    assert_eq!(
+        files(&fg),
+        (0..6)
+            .flat_map(|i| [format!("{i:04}_depth.exr"), format!("{i:04}_fg.png")])
+            .collect::<Vec<_>>()
+    );
+    for i in 0..6 {
+        let f = format!("{i:04}_fg.png");
+        assert_eq!(
+            std::fs::read(fg.join(&f)).expect("fg"),
+            std::fs::read(full.join(&f)).expect("fg"),
+            "{f}: the fg output does not depend on the background pass"
+        );
+    }
+
+    // Tiling: 7-ray tiles give the same frames as whole-frame tiles.
+    let tiled = root.join("tiled");
+    render(
+        &data,
+        &tiled,
+        &["--outputs", "rgb,depth", "--tile-rays", "7"],
+    );
+    for i in 0..6 {
+        for f in [format!("{i:04}.png"), format!("{i:04}_depth.exr")] {
+            assert_eq!(
+                std::fs::read(tiled.join(&f)).expect("tiled"),
+                std::fs::read(full.join(&f)).expect("full"),
+                "{f}: tile size changes nothing"
+            );
+        }
+    }
+
+    // Resume: complete frames are skipped; a deleted frame is re-rendered; --force redoes all.
+    let j = render(
+        &data,
+        &tiled,
+        &["--outputs", "rgb,depth", "--tile-rays", "7"],
+    );
+    assert_eq!(
+        (j["frames_rendered"].as_u64(), j["frames_skipped"].as_u64()),
+        (Some(0), Some(6))
+    );
+    std::fs::remove_file(tiled.join("0003_depth.exr")).expect("rm");
+    let j = render(&data, &tiled, &["--outputs", "rgb,depth"]);
+    assert_eq!(
+        j["frames_rendered"].as_u64(),
+        Some(1),
+        "only the incomplete frame"
+    );
+    let j = render(&data, &tiled, &["--outputs", "rgb,depth", "--force"]);
+    assert_eq!(j["frames_rendered"].as_u64(), Some(6));
+
+    // Shards: disjoint, and together the whole path.
+    let sh = root.join("sharded");
+    let mut count = 0;
+    for k in 0..4 {
+        let spec = format!("{k}/4");
+        let before = if sh.exists() { files(&sh).len() } else { 0 };
+        let j = render(&data, &sh, &["--outputs", "rgb", "--shard", &spec]);
+        count += j["frames_rendered"].as_u64().expect("count");
+        assert_eq!(
+            files(&sh).len() - before,
+            j["frames_rendered"].as_u64().expect("count") as usize,
+            "shard {spec} writes only its frames"
+        );
+    }
+    assert_eq!(count, 6);
+    assert_eq!(
+        files(&sh),
+        (0..6).map(|i| format!("{i:04}.png")).collect::<Vec<_>>(),
+        "union of the shards is the path"
+    );
+    for i in 0..6 {
+        let f = format!("{i:04}.png");
+        assert_eq!(
+            std::fs::read(sh.join(&f)).expect("shard"),
+            std::fs::read(full.join(&f)).expect("full"),
+            "{f}"
+        );
+    }
+
+    // Device memory is bounded by the tile, not the image: two sizes, same peak.
+    let small = render(
+        &data,
+        &root.join("m1"),
+        &["--outputs", "rgb", "--tile-rays", "64", "--scale", "1"],
+    );
+    let large = render(
+        &data,
+        &root.join("m2"),
+        &["--outputs", "rgb", "--tile-rays", "64", "--scale", "3"],
+    );
+    assert_eq!(
+        small["peak_device_bytes"], large["peak_device_bytes"],
+        "peak device memory at 16x12 and 48x36 with 64-ray tiles"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn eval_writes_per_view_and_mean_metrics() {
+    if gpu().is_none() {
+        return;
+    }
+    let root = tmp("eval");
+    let data = root.join("scene");
+    scene(&data);
+    let json = root.join("eval.json");
+    let model = fixture("nerfnet_tiny.safetensors");
+    let st = Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+        .args([
+            "eval",
+            "--model",
+            model.to_str().expect("utf8"),
+            "--data",
+            data.to_str().expect("utf8"),
+            "--json",
+            json.to_str().expect("utf8"),
+            "--images",
+            root.join("img").to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("eval.json")).expect("json");
+    let views = j["views"].as_array().expect("views");
+    assert_eq!(views.len(), 2, "both test views");
+    let mean_psnr = views
+        .iter()
+        .map(|v| v["psnr"].as_f64().expect("psnr"))
+        .sum::<f64>()
+        / 2.0;
+    assert!((j["mean"]["psnr"].as_f64().expect("mean") - mean_psnr).abs() < 1e-12);
+    for v in views {
+        let (p, s) = (
+            v["psnr"].as_f64().expect("psnr"),
+            v["ssim"].as_f64().expect("ssim"),
+        );
+        assert!(p.is_finite() && (-1.0..=1.0).contains(&s), "{v}");
+        assert!(
+            v["psnr_masked"].as_f64().is_some(),
+            "the built-in scene has masks: masked metrics reported"
+        );
+    }
+    assert!(root.join("img/0000.png").is_file(), "side-by-side image");
+    let _ = std::fs::remove_dir_all(&root);
+}
