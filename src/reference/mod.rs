@@ -6,6 +6,7 @@
 //! [`sample`] (depths, importance sampling) → [`encode`] → [`mlp`] → [`composite`]; [`render`]
 //! strings them into the official two-level render.
 
+pub mod backward;
 pub mod composite;
 pub mod encode;
 pub mod mlp;
