@@ -16,9 +16,7 @@ fn bin() -> Command {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("nerfpp-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+    tmp_dir("cli", name)
 }
 
 fn run_err(args: &[&str]) -> String {

@@ -36,6 +36,21 @@ fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, DatasetError> 
     Ok(v)
 }
 
+/// A text file holding one finite number, if it exists.
+fn read_optional_number(p: &Path) -> Result<Option<f64>, DatasetError> {
+    if !p.is_file() {
+        return Ok(None);
+    }
+    let v: f64 = read_text(p)?
+        .trim()
+        .parse()
+        .map_err(|e| invalid(p, format!("not a number: {e}")))?;
+    if !v.is_finite() {
+        return Err(invalid(p, "not finite"));
+    }
+    Ok(Some(v))
+}
+
 pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetError> {
     let f = opts.downscale.max(1);
     let scene_json: Option<serde_json::Value> = {
@@ -86,19 +101,7 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
         } else {
             Vec::new()
         };
-        let max_depth = {
-            let p = sdir.join("max_depth.txt");
-            if p.is_file() {
-                Some(
-                    read_text(&p)?
-                        .trim()
-                        .parse::<f64>()
-                        .map_err(|e| invalid(&p, format!("not a number: {e}")))?,
-                )
-            } else {
-                None
-            }
-        };
+        let max_depth = read_optional_number(&sdir.join("max_depth.txt"))?;
         let size_hint = scene_json
             .as_ref()
             .and_then(|s| s["splits"][split]["size"].as_array().cloned());
@@ -137,19 +140,7 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
                     (2.0 * k[1][2]).round() as usize,
                 ),
             };
-            let near = {
-                let p = sdir.join("min_depth").join(format!("{name}.txt"));
-                if p.is_file() {
-                    Some(
-                        read_text(&p)?
-                            .trim()
-                            .parse::<f64>()
-                            .map_err(|e| invalid(&p, format!("not a number: {e}")))?,
-                    )
-                } else {
-                    None
-                }
-            };
+            let near = read_optional_number(&sdir.join("min_depth").join(format!("{name}.txt")))?;
             let mut k = k;
             for r in k.iter_mut().take(2) {
                 for c in r.iter_mut().take(3) {
