@@ -64,6 +64,20 @@ fn abi_structs_match_spirv() {
     layout!(MlpPush, [n_samples, samples_per_ray, net, pad0]);
     layout!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
     layout!(CountPush, [n, pad0, pad1, pad2]);
+    layout!(
+        TrainPush,
+        [
+            n_rays,
+            n_samples,
+            net,
+            layer,
+            samples_per_ray,
+            rec_stride,
+            grec_stride,
+            loss_scale
+        ]
+    );
+    layout!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
 }
 
 #[test]

@@ -73,4 +73,27 @@ struct CountPush {
     uint pad2;
 };
 
+// Training: per-ray loss gradient, the backward MLP, weight-gradient reduction, Adam.
+struct TrainPush {
+    uint n_rays;          // rays in this batch
+    uint n_samples;       // per ray (composite) or in total (mlp_bwd, wgrad)
+    uint net;             // index into nets[] (mlp_bwd, wgrad)
+    uint layer;           // layer index within the net (wgrad)
+    uint samples_per_ray; // (mlp_bwd)
+    uint rec_stride;      // floats per activation record
+    uint grec_stride;     // floats per gradient record
+    float loss_scale;     // 2 / (3 · rays in the whole batch): d mean((rgb − gt)²) / d rgb
+};
+
+struct AdamPush {
+    uint n;               // vec4s in the arena
+    float lr;
+    float beta1;
+    float beta2;
+    float eps;
+    float bias_c1;        // 1 − β1^t
+    float bias_c2;        // 1 − β2^t
+    uint pad0;
+};
+
 #endif

@@ -27,6 +27,10 @@ layout(std430, binding = 2) readonly buffer Params_ { vec4 v[]; } params;
 layout(std430, binding = 3) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 4) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(push_constant) uniform Push_ { MlpPush pc; };
+#ifdef TRAIN
+// Per-sample activation records for the backward pass (glsl/lib/train_record.glsl).
+layout(std430, binding = 5) writeonly buffer Acts_ { float v[]; } acts;
+#endif
 
 // Per-sample rows: encoded position, encoded view direction, two ping-pong hidden buffers.
 #define POS_ROW 0u
@@ -37,6 +41,16 @@ layout(push_constant) uniform Push_ { MlpPush pc; };
 float act[SPT * ROWS];
 
 #include "lib/tile_ops_portable.glsl"
+#ifdef TRAIN
+#include "lib/train_record.glsl"
+// Copies rows [row, row + n) of every sample of this invocation into its record at `off`.
+void store_rows(uint first, uint row, uint n, uint off, uint stride) {
+    for (uint s = 0u; s < SPT; s++) {
+        uint sid = min(first + s * WG, pc.n_samples - 1u);
+        for (uint k = 0u; k < n; k++) acts.v[sid * stride + off + k] = act[s * ROWS + row + k];
+    }
+}
+#endif
 
 // One dense layer over the concatenation of two input segments, output into `out_row`.
 void dense(LayerDesc L, uint in0_row, uint n0, uint in1_row, uint n1, uint out_row, bool relu) {
@@ -76,14 +90,25 @@ void main() {
             act[s * ROWS + DIR_ROW + e] = embed_entry(vdir[e % 3u], e / 3u);
     }
 
+#ifdef TRAIN
+    uint stride = rec_size(net);
+    store_rows(first, POS_ROW, net.pos_embed_dim, rec_pos(net), stride);
+    store_rows(first, DIR_ROW, net.dir_embed_dim, rec_dir(net), stride);
+#endif
     // Base layers, ping-ponging between H0 and H1.
     uint cur = H0_ROW, nxt = H1_ROW;
     dense(net.layers[0], POS_ROW, net.pos_embed_dim, 0u, 0u, cur, true);
+#ifdef TRAIN
+    store_rows(first, cur, net.width, rec_h(net, 0u), stride);
+#endif
     for (uint l = 1u; l < net.n_base; l++) {
         bool skip = ((net.skip_mask >> l) & 1u) != 0u;
         if (skip) dense(net.layers[l], POS_ROW, net.pos_embed_dim, cur, net.width, nxt, true);
         else dense(net.layers[l], cur, net.width, 0u, 0u, nxt, true);
         uint t = cur; cur = nxt; nxt = t;
+#ifdef TRAIN
+        store_rows(first, cur, net.width, rec_h(net, l), stride);
+#endif
     }
     // σ = |sigma_layer(h)|, remap (256, linear), view branch, rgb head.
     vec4 sig[TILE_ACC];
@@ -91,13 +116,28 @@ void main() {
     tile_load_bias(sig, Ls, 0u);
     tile_mac(sig, Ls, 0u, 0u, cur, net.width);
     dense(net.layers[net.n_base + 1u], cur, net.width, 0u, 0u, nxt, false);
+#ifdef TRAIN
+    store_rows(first, nxt, 256u, rec_r(net), stride);
+#endif
     dense(net.layers[net.n_base + 2u], nxt, 256u, DIR_ROW, net.dir_embed_dim, cur, true);
+#ifdef TRAIN
+    store_rows(first, cur, net.width / 2u, rec_z0(net), stride);
+#endif
     vec4 lg[TILE_ACC];
     LayerDesc Lr = net.layers[net.n_base + 3u];
     tile_load_bias(lg, Lr, 0u);
     tile_mac(lg, Lr, 0u, 0u, cur, net.width / 2u);
     for (uint s = 0u; s < SPT; s++) {
         uint sid = first + s * WG;
-        if (sid < pc.n_samples) raw.v[sid] = vec4(1.0 / (1.0 + exp(-lg[s * ACC_V].xyz)), abs(sig[s * ACC_V].x));
+        vec3 rgb = 1.0 / (1.0 + exp(-lg[s * ACC_V].xyz));
+        if (sid < pc.n_samples) {
+            raw.v[sid] = vec4(rgb, abs(sig[s * ACC_V].x));
+#ifdef TRAIN
+            acts.v[sid * stride + rec_sigma(net)] = sig[s * ACC_V].x;
+            acts.v[sid * stride + rec_rgb(net)] = rgb.x;
+            acts.v[sid * stride + rec_rgb(net) + 1u] = rgb.y;
+            acts.v[sid * stride + rec_rgb(net) + 2u] = rgb.z;
+#endif
+        }
     }
 }

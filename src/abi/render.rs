@@ -83,3 +83,29 @@ pub struct CountPush {
     pub pad1: u32,
     pub pad2: u32,
 }
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct TrainPush {
+    pub n_rays: u32,
+    pub n_samples: u32,
+    pub net: u32,
+    pub layer: u32,
+    pub samples_per_ray: u32,
+    pub rec_stride: u32,
+    pub grec_stride: u32,
+    pub loss_scale: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct AdamPush {
+    pub n: u32,
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub bias_c1: f32,
+    pub bias_c2: f32,
+    pub pad0: u32,
+}

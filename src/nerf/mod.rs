@@ -3,5 +3,7 @@
 
 pub mod params;
 pub mod renderer;
+pub mod train_layout;
+pub mod trainer;
 
 pub use renderer::{check_rays, RenderError, RenderOptions, Renderer};

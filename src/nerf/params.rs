@@ -105,3 +105,30 @@ pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported>
     }
     Ok((arena, nets))
 }
+
+/// The inverse of [`pack`]: the tensors of `template`'s architecture read back from an arena
+/// (parameters, or gradients in the same layout).
+pub fn unpack(template: &Model, arena: &[[f32; 4]], nets: &[NetDesc]) -> Model {
+    let mut out = template.clone();
+    for (m, level) in out.levels.iter_mut().enumerate() {
+        for volume in Volume::ALL {
+            let desc = &nets[net_index(m, volume)];
+            let net = match volume {
+                Volume::Fg => &mut level.fg,
+                Volume::Bg => &mut level.bg,
+            };
+            let mut layers: Vec<&mut crate::model::Linear> = net.base.iter_mut().collect();
+            layers.extend([&mut net.sigma, &mut net.remap, &mut net.rgb0, &mut net.rgb2]);
+            for (layer, d) in layers.into_iter().zip(desc.layers.iter()) {
+                for o in 0..layer.n_out {
+                    for i in 0..layer.n_in {
+                        layer.weight[o * layer.n_in + i] =
+                            arena[d.w_off as usize + (o / 4) * layer.n_in + i][o % 4];
+                    }
+                    layer.bias[o] = arena[d.b_off as usize + o / 4][o % 4];
+                }
+            }
+        }
+    }
+    out
+}

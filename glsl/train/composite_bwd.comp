@@ -1,0 +1,99 @@
+// composite_bwd: gradient of the per-level loss mean((rgb − gt)²) through both volumes'
+// compositing (official arithmetic: TINY_NUMBER inside the cumprod, HUGE_NUMBER last bg interval),
+// to per-sample (∂L/∂rgb, ∂L/∂σ). Twin: src/reference/backward.rs (level_grads).
+//   f_i = 1 − α_i + TINY, T'_i = Π_{j<i} f_j, w_i = α_i T'_i, λ = Π f_i, rgb = Σ w c + λ·B
+//   ∂L/∂α_i = (g·c_i) T'_i − (Σ_{k>i} (g·c_k) w_k + (g·B) λ) / f_i,  ∂α/∂σ = δ e^{−σδ}
+// In:  rays, far, fg_z, bg_z [n_rays][N], fg_raw, bg_raw [n_rays·N], result [n_rays], target.
+// Out: d_fg, d_bg [n_rays·N] vec4(∂rgb, ∂σ); sq_err [n_rays] (Σ over channels).
+#version 460
+#extension GL_GOOGLE_include_directive : require
+#include "abi/render.glsl"
+#include "lib/sphere.glsl"
+
+layout(local_size_x = 64) in;
+
+layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
+layout(std430, binding = 1) readonly buffer Far_ { float v[]; } far;
+layout(std430, binding = 2) readonly buffer FgZ_ { float v[]; } fg_z;
+layout(std430, binding = 3) readonly buffer BgZ_ { float v[]; } bg_z;
+layout(std430, binding = 4) readonly buffer FgRaw_ { vec4 v[]; } fg_raw;
+layout(std430, binding = 5) readonly buffer BgRaw_ { vec4 v[]; } bg_raw;
+layout(std430, binding = 6) readonly buffer Result_ { RayOut v[]; } result;
+layout(std430, binding = 7) readonly buffer Target_ { vec4 v[]; } target;
+layout(std430, binding = 8) writeonly buffer DFg_ { vec4 v[]; } d_fg;
+layout(std430, binding = 9) writeonly buffer DBg_ { vec4 v[]; } d_bg;
+layout(std430, binding = 10) writeonly buffer SqErr_ { float v[]; } sq_err;
+layout(push_constant) uniform Push_ { TrainPush pc; };
+
+float alpha_buf[MAX_SAMPLES];
+float t_buf[MAX_SAMPLES];
+float dist_buf[MAX_SAMPLES];
+
+void main() {
+    uint r = gl_GlobalInvocationID.x;
+    if (r >= pc.n_rays) return;
+    uint n = pc.n_samples;
+    uint base = r * n;
+    vec3 rgb = result.v[r].rgb_lambda.xyz;
+    vec3 err = rgb - target.v[r].xyz;
+    sq_err.v[r] = dot(err, err);
+    vec3 g = pc.loss_scale * err;
+
+    // Background sum B (before λ), near → far, and its weights.
+    float t_excl = 1.0;
+    vec3 bsum = vec3(0.0);
+    for (uint j = 0u; j < n; j++) {
+        uint i = n - 1u - j;
+        float dist = j + 1u < n ? bg_z.v[base + i] - bg_z.v[base + i - 1u] : HUGE_NUMBER;
+        float a = 1.0 - exp(-bg_raw.v[base + i].w * dist);
+        alpha_buf[j] = a;
+        t_buf[j] = t_excl;
+        dist_buf[j] = dist;
+        bsum += a * t_excl * bg_raw.v[base + i].xyz;
+        t_excl *= 1.0 - a + TINY_NUMBER;
+    }
+    // Foreground forward quantities.
+    float d_norm = length(rays.v[r].dir.xyz);
+    float f = far.v[r];
+    float fa[MAX_SAMPLES];
+    float ft[MAX_SAMPLES];
+    float fd[MAX_SAMPLES];
+    t_excl = 1.0;
+    for (uint i = 0u; i < n; i++) {
+        float zi = fg_z.v[base + i];
+        float next = i + 1u < n ? fg_z.v[base + i + 1u] : f;
+        float dist = d_norm * (next - zi);
+        float a = 1.0 - exp(-fg_raw.v[base + i].w * dist);
+        fa[i] = a;
+        ft[i] = t_excl;
+        fd[i] = dist;
+        t_excl *= 1.0 - a + TINY_NUMBER;
+    }
+    float lambda = t_excl;
+    float d_lambda = dot(g, bsum);
+    float suffix = 0.0;
+    for (uint k = 0u; k < n; k++) {
+        uint i = n - 1u - k;
+        vec4 rs = fg_raw.v[base + i];
+        float w = fa[i] * ft[i];
+        float gc = dot(g, rs.xyz);
+        float d_alpha = gc * ft[i] - (suffix + d_lambda * lambda) / (1.0 - fa[i] + TINY_NUMBER);
+        suffix += gc * w;
+        float d_sigma = d_alpha * fd[i] * exp(-rs.w * fd[i]);
+        d_fg.v[base + i] = vec4(g * w, d_sigma);
+    }
+    vec3 gb = g * lambda;
+    suffix = 0.0;
+    for (uint k = 0u; k < n; k++) {
+        uint j = n - 1u - k;
+        uint i = n - 1u - j;
+        vec4 rs = bg_raw.v[base + i];
+        float w = alpha_buf[j] * t_buf[j];
+        float gc = dot(gb, rs.xyz);
+        float d_alpha = gc * t_buf[j] - suffix / (1.0 - alpha_buf[j] + TINY_NUMBER);
+        suffix += gc * w;
+        float e = exp(-rs.w * dist_buf[j]);
+        float d_sigma = e > 0.0 ? d_alpha * dist_buf[j] * e : 0.0;   // last interval: 1e10·0
+        d_bg.v[base + i] = vec4(gb * w, d_sigma);
+    }
+}

@@ -1,0 +1,417 @@
+//! GPU gradients and optimisation. One iteration, per level m: the forward dispatches of the
+//! renderer with `mlp_fwd_train_*` (which also store every activation), then the backward list
+//! reversed: `composite_bwd` → `mlp_bwd` (fg, bg) → `wgrad` per layer (deterministic reduction
+//! over samples) into the gradient arena; finally `adam` over the whole arena (one Adam per level
+//! in the official loop — same hyper-parameters and step, disjoint parameters, so one pass).
+
+use crate::abi::render::{
+    AdamPush, CompositePush, MlpPush, NetDesc, RayIn, RayOut, SamplePush, TrainPush,
+};
+use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::kernels::k;
+use crate::model::{Model, ModelConfig, Volume};
+use crate::nerf::params::{net_index, pack, unpack};
+use crate::nerf::train_layout::{grec_size, rec_size};
+use crate::nerf::{check_rays, RenderError};
+use crate::reference::rays::Rays;
+
+struct Pipes {
+    sample_fg: Pipeline,
+    sample_bg: Pipeline,
+    mlp_fg: Pipeline,
+    mlp_bg: Pipeline,
+    composite: Pipeline,
+    composite_bwd: Pipeline,
+    mlp_bwd: Pipeline,
+    wgrad: Pipeline,
+    adam: Pipeline,
+}
+
+/// Adam hyper-parameters (torch defaults; the official lr is 5e-4).
+#[derive(Clone, Copy, Debug)]
+pub struct AdamConfig {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self {
+            lr: 5e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+}
+
+pub struct Trainer {
+    ctx: Context,
+    template: Model,
+    config: ModelConfig,
+    pipes: Pipes,
+    nets_host: Vec<NetDesc>,
+    params: Buffer,
+    grads: Buffer,
+    adam_m: Buffer,
+    adam_v: Buffer,
+    nets: Buffer,
+    arena_len: usize,
+    step: u32,
+}
+
+impl Trainer {
+    /// Official arithmetic, deterministic samples (`sample_pdf(det=True)`, no perturbation).
+    pub fn new(ctx: &Context, model: &Model) -> Result<Self, RenderError> {
+        let (arena, nets) = pack(model)?;
+        let off = [(crate::nerf::renderer::ROBUST_ID, 0u32)];
+        let mlp_spec = [(0, 1), (1, 1), (crate::nerf::renderer::ROBUST_ID, 0)];
+        let pipes = Pipes {
+            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
+            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
+            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
+            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
+            composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
+            composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &[])?,
+            mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[])?,
+            wgrad: Pipeline::new(ctx, k::WGRAD, &[])?,
+            adam: Pipeline::new(ctx, k::ADAM, &[])?,
+        };
+        let zeros = vec![[0f32; 4]; arena.len()];
+        Ok(Self {
+            ctx: ctx.clone(),
+            template: model.clone(),
+            config: model.config.clone(),
+            pipes,
+            params: Buffer::from_slice(ctx, "train.params", &arena)?,
+            grads: Buffer::from_slice(ctx, "train.grads", &zeros)?,
+            adam_m: Buffer::from_slice(ctx, "train.adam_m", &zeros)?,
+            adam_v: Buffer::from_slice(ctx, "train.adam_v", &zeros)?,
+            nets: Buffer::from_slice(ctx, "train.nets", &nets)?,
+            nets_host: nets,
+            arena_len: arena.len(),
+            step: 0,
+        })
+    }
+
+    /// Fills the gradient arena for one batch (rays and their target colours); returns the
+    /// loss of every level (`mean((rgb − gt)²)`).
+    pub fn gradients(&mut self, rays: &Rays, target: &[[f32; 3]]) -> Result<Vec<f64>, RenderError> {
+        check_rays(rays)?;
+        assert_eq!(rays.len(), target.len(), "one target colour per ray");
+        let ctx = &self.ctx;
+        let cfg = &self.config;
+        let n = rays.len();
+        let levels = cfg.cascade_samples.len();
+        let f = 4u64;
+        let ray_in: Vec<RayIn> = (0..n)
+            .map(|i| RayIn {
+                origin_near: [
+                    rays.origin[i][0],
+                    rays.origin[i][1],
+                    rays.origin[i][2],
+                    rays.min_depth[i],
+                ],
+                dir: [rays.dir[i][0], rays.dir[i][1], rays.dir[i][2], 0.0],
+            })
+            .collect();
+        let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+        let rays_b = Buffer::from_slice(ctx, "train.rays", &ray_in)?;
+        let target_b = Buffer::from_slice(ctx, "train.target", &tgt)?;
+        let far = Buffer::new(ctx, "train.far", n as u64 * f, Memory::Device)?;
+        let dummy = Buffer::new(ctx, "train.dummy", 16, Memory::Device)?;
+        let per_level = |name: &str, per_sample: u64| -> Result<Vec<Buffer>, GpuError> {
+            (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("train.{name}[{m}]"),
+                        (n * cfg.samples_at(m)) as u64 * per_sample,
+                        Memory::Device,
+                    )
+                })
+                .collect()
+        };
+        let (fg_z, bg_z, fg_w, bg_w) = (
+            per_level("fg_z", f)?,
+            per_level("bg_z", f)?,
+            per_level("fg_w", f)?,
+            per_level("bg_w", f)?,
+        );
+        let (fg_raw, bg_raw, d_fg, d_bg) = (
+            per_level("fg_raw", 16)?,
+            per_level("bg_raw", 16)?,
+            per_level("d_fg", 16)?,
+            per_level("d_bg", 16)?,
+        );
+        let (nd_fg, nd_bg) = (
+            &self.nets_host[net_index(0, Volume::Fg)],
+            &self.nets_host[net_index(0, Volume::Bg)],
+        );
+        let (rec_fg, rec_bg, grec_fg, grec_bg) = (
+            rec_size(nd_fg),
+            rec_size(nd_bg),
+            grec_size(nd_fg),
+            grec_size(nd_bg),
+        );
+        let (acts_fg, acts_bg) = (
+            per_level("acts_fg", rec_fg as u64 * f)?,
+            per_level("acts_bg", rec_bg as u64 * f)?,
+        );
+        let (gr_fg, gr_bg) = (
+            per_level("grec_fg", grec_fg as u64 * f)?,
+            per_level("grec_bg", grec_bg as u64 * f)?,
+        );
+        let out: Vec<Buffer> = (0..levels)
+            .map(|m| {
+                Buffer::new(
+                    ctx,
+                    &format!("train.out[{m}]"),
+                    (n * std::mem::size_of::<RayOut>()) as u64,
+                    Memory::Device,
+                )
+            })
+            .collect::<Result<_, _>>()?;
+        let sq_err: Vec<Buffer> = (0..levels)
+            .map(|m| {
+                Buffer::new(
+                    ctx,
+                    &format!("train.sq_err[{m}]"),
+                    n as u64 * f,
+                    Memory::Device,
+                )
+            })
+            .collect::<Result<_, _>>()?;
+        let p = &self.pipes;
+        let mut rec = Recorder::new(ctx)?;
+        let groups = |count: usize| -> [u32; 3] {
+            let wgs = (count as u32).div_ceil(64);
+            let gx = wgs.min(65535);
+            [gx, wgs.div_ceil(gx), 1]
+        };
+        for m in 0..levels {
+            let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
+            let n_s = cfg.samples_at(m);
+            let total = n * n_s;
+            // Forward, storing activations.
+            let sp = SamplePush {
+                n_rays: n as u32,
+                level: m as u32,
+                n_prev: n_prev as u32,
+                n_new: cfg.cascade_samples[m] as u32,
+            };
+            let (fzp, fwp, bzp, bwp) = if m == 0 {
+                (&dummy, &dummy, &dummy, &dummy)
+            } else {
+                (&fg_z[m - 1], &fg_w[m - 1], &bg_z[m - 1], &bg_w[m - 1])
+            };
+            rec.dispatch(
+                &p.sample_fg,
+                &[
+                    ("rays", &rays_b),
+                    ("z_prev", fzp),
+                    ("w_prev", fwp),
+                    ("z_out", &fg_z[m]),
+                    ("far", &far),
+                ],
+                &sp,
+                groups(n),
+            )?;
+            rec.dispatch(
+                &p.sample_bg,
+                &[("z_prev", bzp), ("w_prev", bwp), ("z_out", &bg_z[m])],
+                &sp,
+                groups(n),
+            )?;
+            for (pipe, z, raw, acts, vol) in [
+                (&p.mlp_fg, &fg_z[m], &fg_raw[m], &acts_fg[m], Volume::Fg),
+                (&p.mlp_bg, &bg_z[m], &bg_raw[m], &acts_bg[m], Volume::Bg),
+            ] {
+                let push = MlpPush {
+                    n_samples: total as u32,
+                    samples_per_ray: n_s as u32,
+                    net: net_index(m, vol) as u32,
+                    pad0: 0,
+                };
+                rec.dispatch(
+                    pipe,
+                    &[
+                        ("rays", &rays_b),
+                        ("z", z),
+                        ("params", &self.params),
+                        ("nets", &self.nets),
+                        ("raw", raw),
+                        ("acts", acts),
+                    ],
+                    &push,
+                    groups(total),
+                )?;
+            }
+            let cp = CompositePush {
+                n_rays: n as u32,
+                n_samples: n_s as u32,
+                write_weights: 1,
+                skip_bg: 0,
+            };
+            rec.dispatch(
+                &p.composite,
+                &[
+                    ("rays", &rays_b),
+                    ("far", &far),
+                    ("fg_z", &fg_z[m]),
+                    ("bg_z", &bg_z[m]),
+                    ("fg_raw", &fg_raw[m]),
+                    ("bg_raw", &bg_raw[m]),
+                    ("result", &out[m]),
+                    ("fg_w", &fg_w[m]),
+                    ("bg_w", &bg_w[m]),
+                ],
+                &cp,
+                groups(n),
+            )?;
+            // Backward: the same list reversed.
+            let tp = TrainPush {
+                n_rays: n as u32,
+                n_samples: n_s as u32,
+                loss_scale: 2.0 / (3.0 * n as f32),
+                ..Default::default()
+            };
+            rec.dispatch(
+                &p.composite_bwd,
+                &[
+                    ("rays", &rays_b),
+                    ("far", &far),
+                    ("fg_z", &fg_z[m]),
+                    ("bg_z", &bg_z[m]),
+                    ("fg_raw", &fg_raw[m]),
+                    ("bg_raw", &bg_raw[m]),
+                    ("result", &out[m]),
+                    ("target", &target_b),
+                    ("d_fg", &d_fg[m]),
+                    ("d_bg", &d_bg[m]),
+                    ("sq_err", &sq_err[m]),
+                ],
+                &tp,
+                groups(n),
+            )?;
+            for (acts, d_raw, gr, vol, rs, gs) in [
+                (
+                    &acts_fg[m],
+                    &d_fg[m],
+                    &gr_fg[m],
+                    Volume::Fg,
+                    rec_fg,
+                    grec_fg,
+                ),
+                (
+                    &acts_bg[m],
+                    &d_bg[m],
+                    &gr_bg[m],
+                    Volume::Bg,
+                    rec_bg,
+                    grec_bg,
+                ),
+            ] {
+                let net = net_index(m, vol) as u32;
+                let tp = TrainPush {
+                    n_samples: total as u32,
+                    net,
+                    samples_per_ray: n_s as u32,
+                    rec_stride: rs,
+                    grec_stride: gs,
+                    ..Default::default()
+                };
+                rec.dispatch(
+                    &p.mlp_bwd,
+                    &[
+                        ("params", &self.params),
+                        ("nets", &self.nets),
+                        ("acts", acts),
+                        ("d_raw", d_raw),
+                        ("grec", gr),
+                    ],
+                    &tp,
+                    groups(total),
+                )?;
+                let desc = &self.nets_host[net as usize];
+                for li in 0..(desc.n_base as usize + 4) {
+                    let l = &desc.layers[li];
+                    let count = l.n_out.div_ceil(4) as usize * (l.n_in as usize + 1);
+                    let tp = TrainPush {
+                        layer: li as u32,
+                        ..tp
+                    };
+                    rec.dispatch(
+                        &p.wgrad,
+                        &[
+                            ("nets", &self.nets),
+                            ("acts", acts),
+                            ("grec", gr),
+                            ("grads", &self.grads),
+                        ],
+                        &tp,
+                        groups(count),
+                    )?;
+                }
+            }
+        }
+        rec.finish()?;
+        let mut losses = Vec::new();
+        for e in &sq_err {
+            let v: Vec<f32> = e.download(n)?;
+            losses.push(v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64);
+        }
+        Ok(losses)
+    }
+
+    /// The gradients of the last [`Trainer::gradients`] call, as a model-shaped set of tensors.
+    pub fn gradient_tensors(&self) -> Result<Model, GpuError> {
+        Ok(unpack(
+            &self.template,
+            &self.grads.download::<[f32; 4]>(self.arena_len)?,
+            &self.nets_host,
+        ))
+    }
+
+    /// The current parameters.
+    pub fn model(&self) -> Result<Model, GpuError> {
+        Ok(unpack(
+            &self.template,
+            &self.params.download::<[f32; 4]>(self.arena_len)?,
+            &self.nets_host,
+        ))
+    }
+
+    /// One Adam step from the gradient arena (every level at once).
+    pub fn adam_step(&mut self, adam: &AdamConfig) -> Result<(), GpuError> {
+        self.step += 1;
+        let t = self.step as i32;
+        let push = AdamPush {
+            n: self.arena_len as u32,
+            lr: adam.lr as f32,
+            beta1: adam.beta1 as f32,
+            beta2: adam.beta2 as f32,
+            eps: adam.eps as f32,
+            bias_c1: (1.0 - adam.beta1.powi(t)) as f32,
+            bias_c2: (1.0 - adam.beta2.powi(t)) as f32,
+            pad0: 0,
+        };
+        let wgs = (self.arena_len as u32).div_ceil(64);
+        let gx = wgs.min(65535);
+        let mut rec = Recorder::new(&self.ctx)?;
+        rec.dispatch(
+            &self.pipes.adam,
+            &[
+                ("params", &self.params),
+                ("grads", &self.grads),
+                ("adam_m", &self.adam_m),
+                ("adam_v", &self.adam_v),
+            ],
+            &push,
+            [gx, wgs.div_ceil(gx), 1],
+        )?;
+        rec.finish()
+    }
+}

@@ -1,0 +1,128 @@
+//! GPU gradients (fused forward with stored activations → composite_bwd → mlp_bwd → wgrad) and
+//! the GPU Adam step against one official training iteration (`grad_tiny.json`) and the f64 twin.
+
+mod common;
+use common::*;
+use nerfpp::model::Model;
+use nerfpp::nerf::trainer::{AdamConfig, Trainer};
+
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    let num: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    num / b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-30)
+}
+
+fn as_vec(v: &serde_json::Value) -> Vec<f64> {
+    if v.as_array()
+        .expect("array")
+        .first()
+        .map(|x| x.is_array())
+        .unwrap_or(false)
+    {
+        flat2(&vec2(v))
+    } else {
+        vec1(v)
+    }
+}
+
+#[test]
+fn gpu_gradients_and_adam_match_the_official_iteration() {
+    let Some(ctx) = gpu() else { return };
+    let g = load_json("grad_tiny.json");
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let o = vec3(&g["rays"]["ray_o"]);
+    let rays = nerfpp::reference::rays::Rays {
+        origin: o.iter().map(f).collect(),
+        dir: vec3(&g["rays"]["ray_d"]).iter().map(f).collect(),
+        min_depth: vec![1e-4; o.len()],
+    };
+    let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
+    let mut t = Trainer::new(&ctx, &model).expect("trainer");
+    let losses = t.gradients(&rays, &target).expect("gradients");
+    let grads = t.gradient_tensors().expect("download");
+    let twin = nerfpp::reference::backward::level_grads(&model, &rays, &vec3(&g["rgb_target"]));
+    let named: Vec<(String, Vec<f64>)> = grads
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+        .collect();
+    for m in 0..2 {
+        let want = &g["levels"][m];
+        let loss = num(&want["loss"]);
+        assert!(
+            (losses[m] - loss).abs() / loss < 1e-5,
+            "L{m} loss {} vs official {loss}",
+            losses[m]
+        );
+        let twin_named = nerfpp::reference::backward::named_level_grads(
+            &model.config,
+            &model.levels[m],
+            &twin[m],
+        );
+        let mut worst = (0.0f64, String::new());
+        for (name, _, tw) in &twin_named {
+            let key = format!("net_{m}.{name}");
+            let gv = &named.iter().find(|(n, _)| *n == key).expect("tensor").1;
+            let norm = gv.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let want_norm = num(&want["grad_l2_norm"][&key]);
+            let e = (norm - want_norm).abs() / want_norm.max(1e-30);
+            let et = rel(gv, tw);
+            if e.max(et) > worst.0 {
+                worst = (e.max(et), key.clone());
+            }
+            assert!(
+                e <= 1e-3,
+                "{key}: GPU |grad| {norm:.6e} vs official {want_norm:.6e} (rel {e:.2e})"
+            );
+            assert!(et <= 1e-3, "{key}: GPU gradient vs f64 twin rel {et:.2e}");
+            if let Some(full) = want["grad_full"].get(&key) {
+                let e = rel(gv, &as_vec(full));
+                assert!(e <= 1e-3, "{key}: full gradient rel {e:.2e}");
+            }
+        }
+        eprintln!(
+            "GPU L{m}: loss {:.7} (official {loss:.7}); worst per-tensor error {:.2e} ({})",
+            losses[m], worst.0, worst.1
+        );
+    }
+    // One Adam step on the GPU equals the official parameters after the step.
+    t.adam_step(&AdamConfig::default()).expect("adam");
+    let after = t.model().expect("params");
+    let after_named: Vec<(String, Vec<f64>)> = after
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+        .collect();
+    let before_named: Vec<(String, Vec<f64>)> = model
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+        .collect();
+    for m in 0..2 {
+        let want = &g["levels"][m]["param_after_adam_step"];
+        for (key, w) in want.as_object().expect("object") {
+            let ours = &after_named
+                .iter()
+                .find(|(n, _)| n == key)
+                .expect("tensor")
+                .1;
+            let before = &before_named
+                .iter()
+                .find(|(n, _)| n == key)
+                .expect("tensor")
+                .1;
+            let w = as_vec(w);
+            let step_ours: Vec<f64> = ours.iter().zip(before).map(|(a, b)| a - b).collect();
+            let step_off: Vec<f64> = w.iter().zip(before).map(|(a, b)| a - b).collect();
+            let e = rel(&step_ours, &step_off);
+            assert!(e <= 1e-3, "{key}: GPU Adam update rel {e:.2e}");
+        }
+    }
+    drop(t);
+    assert_no_validation_errors(&ctx);
+}
