@@ -43,7 +43,7 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
     };
     let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
     let mut t = Trainer::new(&ctx, &model).expect("trainer");
-    let losses = t.gradients(&rays, &target).expect("gradients");
+    let losses = t.gradients(&rays, &target, None).expect("gradients");
     let grads = t.gradient_tensors().expect("download");
     let twin = nerfpp::reference::backward::level_grads(&model, &rays, &vec3(&g["rgb_target"]));
     let named: Vec<(String, Vec<f64>)> = grads

@@ -50,6 +50,8 @@ struct SamplePush {
     uint level;          // 0: uniform samples; >0: importance samples from the previous level
     uint n_prev;         // samples per ray of the previous level (0 at level 0)
     uint n_new;          // samples added at this level
+    uint perturb;        // 1: training sampling (perturbed level 0, random u in sample_pdf)
+    uint seed;           // random stream of this iteration (hashed with ray and sample index)
 };
 
 struct MlpPush {

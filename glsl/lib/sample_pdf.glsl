@@ -16,4 +16,17 @@ float torch_linspace01(uint i, uint n) {
     return fma(-step, float(n - 1u - i), 1.0);
 }
 
+// Counter-based uniform random numbers in [0, 1): PCG hash of (seed, ray, index), so every
+// sample's number is reproducible and independent of the dispatch shape. Twin:
+// src/nerf/rng.rs (uniform).
+uint pcg_hash(uint v) {
+    uint state = v * 747796405u + 2891336453u;
+    uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+float uniform01(uint seed, uint ray, uint index) {
+    uint h = pcg_hash(seed ^ pcg_hash(ray ^ pcg_hash(index + 0x9e3779b9u)));
+    return float(h >> 8u) * (1.0 / 16777216.0);
+}
+
 #endif

@@ -26,6 +26,19 @@ layout(push_constant) uniform Push_ { SamplePush pc; };
 float cdf_buf[MAX_SAMPLES];
 float new_z[MAX_SAMPLES];
 
+// The official perturb_samples: each sample uniformly inside [mid_{i−1}, mid_i] (the first and
+// last intervals end at the first and last sample).
+void perturb_samples(uint r) {
+    uint n = pc.n_new;
+    float prev_mid = new_z[0];
+    for (uint i = 0u; i < n; i++) {
+        float upper = i + 1u < n ? 0.5 * (new_z[i] + new_z[i + 1u]) : new_z[i];
+        float lower = prev_mid;
+        prev_mid = upper;
+        new_z[i] = lower + (upper - lower) * uniform01(pc.seed, r, i);
+    }
+}
+
 void main() {
     uint r = gl_GlobalInvocationID.x;
     if (r >= pc.n_rays) return;
@@ -33,7 +46,9 @@ void main() {
     uint out_base = r * n_out;
     if (pc.level == 0u) {
 #ifdef VOLUME_BG
-        for (uint i = 0u; i < pc.n_new; i++) z_out.v[out_base + i] = torch_linspace01(i, pc.n_new);
+        for (uint i = 0u; i < pc.n_new; i++) new_z[i] = torch_linspace01(i, pc.n_new);
+        if (pc.perturb != 0u) perturb_samples(r);
+        for (uint i = 0u; i < pc.n_new; i++) z_out.v[out_base + i] = new_z[i];
 #else
         vec3 o = rays.v[r].origin_near.xyz;
         vec3 d = rays.v[r].dir.xyz;
@@ -45,8 +60,10 @@ void main() {
         for (uint i = 0u; i < pc.n_new; i++) {
             precise float t = float(i) * step;
             precise float z = near + t;
-            z_out.v[out_base + i] = z;
+            new_z[i] = z;
         }
+        if (pc.perturb != 0u) perturb_samples(r);
+        for (uint i = 0u; i < pc.n_new; i++) z_out.v[out_base + i] = new_z[i];
 #endif
         return;
     }
@@ -69,9 +86,21 @@ void main() {
         acc += (w_prev.v[in_base + (unflip ? m - k : k + 1u)] + TINY_NUMBER) / total;
         cdf_buf[k + 1u] = ROBUST ? min(acc, 1.0) : acc;
     }
+    // Deterministic u = linspace(0, 1, n); training draws u ~ U[0, 1) and sorts it (sample_pdf is
+    // elementwise in u, and the result is sorted below anyway).
+    float u_buf[MAX_SAMPLES];
+    for (uint j = 0u; j < pc.n_new; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, r, 4096u + j) : torch_linspace01(j, pc.n_new);
+    if (pc.perturb != 0u) {
+        for (uint j = 1u; j < pc.n_new; j++) {
+            float v = u_buf[j];
+            uint i = j;
+            while (i > 0u && u_buf[i - 1u] > v) { u_buf[i] = u_buf[i - 1u]; i--; }
+            u_buf[i] = v;
+        }
+    }
     uint above = 0u;
     for (uint j = 0u; j < pc.n_new; j++) {
-        float u = torch_linspace01(j, pc.n_new);
+        float u = u_buf[j];
         // above = #{k < M : u ≥ cdf[k]}; u ascends and cdf is non-decreasing.
         while (above < m && u >= cdf_buf[above]) above++;
         uint below = above == 0u ? 0u : above - 1u;

@@ -55,6 +55,8 @@ pub struct SamplePush {
     pub level: u32,
     pub n_prev: u32,
     pub n_new: u32,
+    pub perturb: u32,
+    pub seed: u32,
 }
 
 #[repr(C)]

@@ -341,6 +341,8 @@ impl Renderer {
                 level: m as u32,
                 n_prev: n_prev as u32,
                 n_new: cfg.cascade_samples[m] as u32,
+                perturb: 0,
+                seed: 0,
             };
             let groups = [(n as u32).div_ceil(64), 1, 1];
             let (fz_prev, fw_prev, bz_prev, bw_prev) = if m == 0 {

@@ -97,8 +97,10 @@ impl Trainer {
     }
 
     /// Fills the gradient arena for one batch (rays and their target colours); returns the
-    /// loss of every level (`mean((rgb − gt)²)`).
-    pub fn gradients(&mut self, rays: &Rays, target: &[[f32; 3]]) -> Result<Vec<f64>, RenderError> {
+    /// loss of every level (`mean((rgb − gt)²)`). `seed`: `None` = deterministic sampling (as the
+    /// oracle's gradient check); `Some(s)` = the official training sampling (perturbed level-0
+    /// depths, random `u` in `sample_pdf`) from the random stream `s`.
+    pub fn gradients(&mut self, rays: &Rays, target: &[[f32; 3]], seed: Option<u32>) -> Result<Vec<f64>, RenderError> {
         check_rays(rays)?;
         assert_eq!(rays.len(), target.len(), "one target colour per ray");
         let ctx = &self.ctx;
@@ -201,6 +203,8 @@ impl Trainer {
                 level: m as u32,
                 n_prev: n_prev as u32,
                 n_new: cfg.cascade_samples[m] as u32,
+                perturb: u32::from(seed.is_some()),
+                seed: seed.unwrap_or(0),
             };
             let (fzp, fwp, bzp, bwp) = if m == 0 {
                 (&dummy, &dummy, &dummy, &dummy)
