@@ -17,3 +17,4 @@ pub mod output;
 pub mod rays_json;
 pub mod reference;
 pub mod scene;
+pub mod train;

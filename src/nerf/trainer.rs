@@ -47,6 +47,110 @@ impl Default for AdamConfig {
     }
 }
 
+/// Per-batch device buffers, allocated once per batch size.
+struct TrainWorkspace {
+    n: usize,
+    rays_b: Buffer,
+    target_b: Buffer,
+    far: Buffer,
+    dummy: Buffer,
+    fg_z: Vec<Buffer>,
+    bg_z: Vec<Buffer>,
+    fg_w: Vec<Buffer>,
+    bg_w: Vec<Buffer>,
+    fg_raw: Vec<Buffer>,
+    bg_raw: Vec<Buffer>,
+    d_fg: Vec<Buffer>,
+    d_bg: Vec<Buffer>,
+    acts_fg: Vec<Buffer>,
+    acts_bg: Vec<Buffer>,
+    gr_fg: Vec<Buffer>,
+    gr_bg: Vec<Buffer>,
+    out: Vec<Buffer>,
+    sq_err: Vec<Buffer>,
+    rec_fg: u32,
+    rec_bg: u32,
+    grec_fg: u32,
+    grec_bg: u32,
+}
+
+impl TrainWorkspace {
+    fn new(ctx: &Context, cfg: &ModelConfig, nets: &[NetDesc], n: usize) -> Result<Self, GpuError> {
+        let levels = cfg.cascade_samples.len();
+        let f = 4u64;
+        let per_level = |name: &str, per_sample: u64| -> Result<Vec<Buffer>, GpuError> {
+            (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("train.{name}[{m}]"),
+                        (n * cfg.samples_at(m)) as u64 * per_sample,
+                        Memory::Device,
+                    )
+                })
+                .collect()
+        };
+        let (nd_fg, nd_bg) = (
+            &nets[net_index(0, Volume::Fg)],
+            &nets[net_index(0, Volume::Bg)],
+        );
+        let (rec_fg, rec_bg, grec_fg, grec_bg) = (
+            rec_size(nd_fg),
+            rec_size(nd_bg),
+            grec_size(nd_fg),
+            grec_size(nd_bg),
+        );
+        Ok(Self {
+            n,
+            rays_b: Buffer::new(
+                ctx,
+                "train.rays",
+                (n * std::mem::size_of::<RayIn>()) as u64,
+                Memory::Device,
+            )?,
+            target_b: Buffer::new(ctx, "train.target", n as u64 * 16, Memory::Device)?,
+            far: Buffer::new(ctx, "train.far", n as u64 * f, Memory::Device)?,
+            dummy: Buffer::new(ctx, "train.dummy", 16, Memory::Device)?,
+            fg_z: per_level("fg_z", f)?,
+            bg_z: per_level("bg_z", f)?,
+            fg_w: per_level("fg_w", f)?,
+            bg_w: per_level("bg_w", f)?,
+            fg_raw: per_level("fg_raw", 16)?,
+            bg_raw: per_level("bg_raw", 16)?,
+            d_fg: per_level("d_fg", 16)?,
+            d_bg: per_level("d_bg", 16)?,
+            acts_fg: per_level("acts_fg", rec_fg as u64 * f)?,
+            acts_bg: per_level("acts_bg", rec_bg as u64 * f)?,
+            gr_fg: per_level("grec_fg", grec_fg as u64 * f)?,
+            gr_bg: per_level("grec_bg", grec_bg as u64 * f)?,
+            out: (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("train.out[{m}]"),
+                        (n * std::mem::size_of::<RayOut>()) as u64,
+                        Memory::Device,
+                    )
+                })
+                .collect::<Result<_, _>>()?,
+            sq_err: (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("train.sq_err[{m}]"),
+                        n as u64 * f,
+                        Memory::Device,
+                    )
+                })
+                .collect::<Result<_, _>>()?,
+            rec_fg,
+            rec_bg,
+            grec_fg,
+            grec_bg,
+        })
+    }
+}
+
 pub struct Trainer {
     ctx: Context,
     template: Model,
@@ -60,6 +164,7 @@ pub struct Trainer {
     nets: Buffer,
     arena_len: usize,
     step: u32,
+    ws: Option<TrainWorkspace>,
 }
 
 impl Trainer {
@@ -93,6 +198,7 @@ impl Trainer {
             nets_host: nets,
             arena_len: arena.len(),
             step: 0,
+            ws: None,
         })
     }
 
@@ -100,14 +206,18 @@ impl Trainer {
     /// loss of every level (`mean((rgb − gt)²)`). `seed`: `None` = deterministic sampling (as the
     /// oracle's gradient check); `Some(s)` = the official training sampling (perturbed level-0
     /// depths, random `u` in `sample_pdf`) from the random stream `s`.
-    pub fn gradients(&mut self, rays: &Rays, target: &[[f32; 3]], seed: Option<u32>) -> Result<Vec<f64>, RenderError> {
+    pub fn gradients(
+        &mut self,
+        rays: &Rays,
+        target: &[[f32; 3]],
+        seed: Option<u32>,
+    ) -> Result<Vec<f64>, RenderError> {
         check_rays(rays)?;
         assert_eq!(rays.len(), target.len(), "one target colour per ray");
         let ctx = &self.ctx;
         let cfg = &self.config;
         let n = rays.len();
         let levels = cfg.cascade_samples.len();
-        let f = 4u64;
         let ray_in: Vec<RayIn> = (0..n)
             .map(|i| RayIn {
                 origin_near: [
@@ -120,72 +230,40 @@ impl Trainer {
             })
             .collect();
         let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
-        let rays_b = Buffer::from_slice(ctx, "train.rays", &ray_in)?;
-        let target_b = Buffer::from_slice(ctx, "train.target", &tgt)?;
-        let far = Buffer::new(ctx, "train.far", n as u64 * f, Memory::Device)?;
-        let dummy = Buffer::new(ctx, "train.dummy", 16, Memory::Device)?;
-        let per_level = |name: &str, per_sample: u64| -> Result<Vec<Buffer>, GpuError> {
-            (0..levels)
-                .map(|m| {
-                    Buffer::new(
-                        ctx,
-                        &format!("train.{name}[{m}]"),
-                        (n * cfg.samples_at(m)) as u64 * per_sample,
-                        Memory::Device,
-                    )
-                })
-                .collect()
-        };
-        let (fg_z, bg_z, fg_w, bg_w) = (
-            per_level("fg_z", f)?,
-            per_level("bg_z", f)?,
-            per_level("fg_w", f)?,
-            per_level("bg_w", f)?,
-        );
-        let (fg_raw, bg_raw, d_fg, d_bg) = (
-            per_level("fg_raw", 16)?,
-            per_level("bg_raw", 16)?,
-            per_level("d_fg", 16)?,
-            per_level("d_bg", 16)?,
-        );
-        let (nd_fg, nd_bg) = (
-            &self.nets_host[net_index(0, Volume::Fg)],
-            &self.nets_host[net_index(0, Volume::Bg)],
-        );
-        let (rec_fg, rec_bg, grec_fg, grec_bg) = (
-            rec_size(nd_fg),
-            rec_size(nd_bg),
-            grec_size(nd_fg),
-            grec_size(nd_bg),
-        );
-        let (acts_fg, acts_bg) = (
-            per_level("acts_fg", rec_fg as u64 * f)?,
-            per_level("acts_bg", rec_bg as u64 * f)?,
-        );
-        let (gr_fg, gr_bg) = (
-            per_level("grec_fg", grec_fg as u64 * f)?,
-            per_level("grec_bg", grec_bg as u64 * f)?,
-        );
-        let out: Vec<Buffer> = (0..levels)
-            .map(|m| {
-                Buffer::new(
-                    ctx,
-                    &format!("train.out[{m}]"),
-                    (n * std::mem::size_of::<RayOut>()) as u64,
-                    Memory::Device,
-                )
-            })
-            .collect::<Result<_, _>>()?;
-        let sq_err: Vec<Buffer> = (0..levels)
-            .map(|m| {
-                Buffer::new(
-                    ctx,
-                    &format!("train.sq_err[{m}]"),
-                    n as u64 * f,
-                    Memory::Device,
-                )
-            })
-            .collect::<Result<_, _>>()?;
+        if self.ws.as_ref().map(|w| w.n != n).unwrap_or(true) {
+            self.ws = None;
+            self.ws = Some(TrainWorkspace::new(ctx, cfg, &self.nets_host, n)?);
+        }
+        let ws = self.ws.as_mut().expect("allocated above");
+        ws.rays_b.upload(&ray_in)?;
+        ws.target_b.upload(&tgt)?;
+        let ws = self.ws.as_ref().expect("allocated above");
+        let TrainWorkspace {
+            rays_b,
+            target_b,
+            far,
+            dummy,
+            fg_z,
+            bg_z,
+            fg_w,
+            bg_w,
+            fg_raw,
+            bg_raw,
+            d_fg,
+            d_bg,
+            acts_fg,
+            acts_bg,
+            gr_fg,
+            gr_bg,
+            out,
+            sq_err,
+            rec_fg,
+            rec_bg,
+            grec_fg,
+            grec_bg,
+            ..
+        } = ws;
+        let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
         let groups = |count: usize| -> [u32; 3] {
@@ -207,7 +285,7 @@ impl Trainer {
                 seed: seed.unwrap_or(0),
             };
             let (fzp, fwp, bzp, bwp) = if m == 0 {
-                (&dummy, &dummy, &dummy, &dummy)
+                (dummy, dummy, dummy, dummy)
             } else {
                 (&fg_z[m - 1], &fg_w[m - 1], &bg_z[m - 1], &bg_w[m - 1])
             };
@@ -363,7 +441,7 @@ impl Trainer {
         }
         rec.finish()?;
         let mut losses = Vec::new();
-        for e in &sq_err {
+        for e in sq_err {
             let v: Vec<f32> = e.download(n)?;
             losses.push(v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64);
         }
@@ -386,6 +464,41 @@ impl Trainer {
             &self.params.download::<[f32; 4]>(self.arena_len)?,
             &self.nets_host,
         ))
+    }
+
+    /// Adam state for checkpoints: (m, v, step), arena layout.
+    pub fn optimizer_state(&self) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32), GpuError> {
+        Ok((
+            self.adam_m.download(self.arena_len)?,
+            self.adam_v.download(self.arena_len)?,
+            self.step,
+        ))
+    }
+
+    /// Restores Adam state saved by [`Trainer::optimizer_state`].
+    pub fn set_optimizer_state(
+        &mut self,
+        m: &[[f32; 4]],
+        v: &[[f32; 4]],
+        step: u32,
+    ) -> Result<(), RenderError> {
+        if m.len() != self.arena_len || v.len() != self.arena_len {
+            return Err(RenderError::Option(format!(
+                "optimizer state has {} / {} entries, the model needs {}",
+                m.len(),
+                v.len(),
+                self.arena_len
+            )));
+        }
+        self.adam_m.upload(m)?;
+        self.adam_v.upload(v)?;
+        self.step = step;
+        Ok(())
+    }
+
+    /// Adam steps taken so far.
+    pub fn step(&self) -> u32 {
+        self.step
     }
 
     /// One Adam step from the gradient arena (every level at once).

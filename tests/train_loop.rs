@@ -1,0 +1,134 @@
+//! The training loop: a resumed run reproduces an uninterrupted one; training lowers the loss on
+//! the built-in scene; checkpoints load as models.
+
+mod common;
+use common::*;
+use nerfpp::model::ModelConfig;
+use nerfpp::train::{load_images, run, LoopOptions, TrainConfig};
+
+fn setup(
+    name: &str,
+) -> (
+    std::path::PathBuf,
+    Vec<nerfpp::train::TrainImage>,
+    TrainConfig,
+) {
+    let root = tmp_dir("train", name);
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 6,
+        n_test: 2,
+        n_path: 2,
+        seed: 3,
+    };
+    let ds = nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+    let images = load_images(&ds.splits["train"], [1.0; 3]).expect("images");
+    let mut cfg = TrainConfig::preset("tiny").expect("preset");
+    cfg.model = ModelConfig {
+        netdepth: 2,
+        netwidth: 16,
+        max_freq_log2: 4,
+        max_freq_log2_viewdirs: 2,
+        cascade_samples: vec![8, 8],
+        skips: vec![4],
+    };
+    cfg.n_rand = 64;
+    cfg.checkpoint_every = 3;
+    cfg.eval_every = 0;
+    (root, images, cfg)
+}
+
+#[test]
+fn resume_reproduces_an_uninterrupted_run() {
+    let Some(ctx) = gpu() else { return };
+    let (root, images, mut cfg) = setup("resume");
+    cfg.iters = 6;
+    let straight = run(
+        &ctx,
+        &cfg,
+        &images,
+        None,
+        &root.join("a"),
+        &LoopOptions::default(),
+        &mut |_| {},
+    )
+    .expect("run");
+    // The same run stopped after 3 steps (as a kill after the step-3 checkpoint leaves it), then resumed.
+    let mut half = cfg.clone();
+    half.iters = 3;
+    run(
+        &ctx,
+        &half,
+        &images,
+        None,
+        &root.join("b"),
+        &LoopOptions::default(),
+        &mut |_| {},
+    )
+    .expect("first half");
+    let resumed = run(
+        &ctx,
+        &cfg,
+        &images,
+        None,
+        &root.join("b"),
+        &LoopOptions {
+            resume: true,
+            ..Default::default()
+        },
+        &mut |_| {},
+    )
+    .expect("resumed");
+    let (a, b) = (straight.named_tensors(), resumed.named_tensors());
+    let mut worst = 0.0f32;
+    for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        worst = da
+            .iter()
+            .zip(db.iter())
+            .map(|(x, y)| (x - y).abs())
+            .fold(worst, f32::max);
+    }
+    assert!(
+        worst <= 1e-6,
+        "resumed parameters differ from the uninterrupted run by {worst:e}"
+    );
+    // The checkpoint is a model the renderer reads, marked as trained by nerfpp.
+    let m =
+        nerfpp::model::Model::load(&root.join("b/model.safetensors")).expect("checkpoint loads");
+    assert_eq!(m.metadata.get("step").map(String::as_str), Some("6"));
+    assert_eq!(m.numeric_mode(), nerfpp::model::NumericMode::Official);
+    let lines = std::fs::read_to_string(root.join("b/metrics.jsonl"))
+        .expect("metrics")
+        .lines()
+        .count();
+    assert_eq!(lines, 6, "one metrics line per step across both halves");
+    assert_no_validation_errors(&ctx);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn training_lowers_the_loss_on_the_built_in_scene() {
+    let Some(ctx) = gpu() else { return };
+    let (root, images, mut cfg) = setup("loss");
+    cfg.iters = 60;
+    cfg.lr = 5e-3;
+    let mut losses = Vec::new();
+    run(
+        &ctx,
+        &cfg,
+        &images,
+        None,
+        &root.join("run"),
+        &LoopOptions::default(),
+        &mut |r| losses.push(r.loss[1]),
+    )
+    .expect("run");
+    let first: f64 = losses[..10].iter().sum::<f64>() / 10.0;
+    let last: f64 = losses[losses.len() - 10..].iter().sum::<f64>() / 10.0;
+    eprintln!("fine-level loss: first 10 steps {first:.4}, last 10 steps {last:.4}");
+    assert!(last < 0.7 * first, "loss {first:.4} -> {last:.4}");
+    assert!(losses.iter().all(|l| l.is_finite()));
+    let _ = std::fs::remove_dir_all(&root);
+}
