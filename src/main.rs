@@ -17,6 +17,7 @@ fn main() -> std::process::ExitCode {
         cli::Command::Inspect(a) => cli::scene::inspect(a),
         cli::Command::Path(a) => cli::scene::path(a),
         cli::Command::Synth(a) => cli::scene::synth(a),
+        cli::Command::Train(a) => cli::train::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -10,6 +10,7 @@ pub mod info;
 pub mod render;
 pub mod render_rays;
 pub mod scene;
+pub mod train;
 
 #[derive(Parser, Debug)]
 #[command(name = "nerfpp", version, about = "NeRF++ on Vulkan: render, evaluate and benchmark NeRF++ models on any Vulkan device (lavapipe included)", long_about = None)]
@@ -41,6 +42,47 @@ pub enum Command {
     Path(PathArgs),
     /// Generate the built-in scene: exact ray-traced 360° unbounded scene with depth and masks.
     Synth(SynthArgs),
+    /// Train a NeRF++ model on a NeRF++-layout dataset (the official two-level loop, on the GPU).
+    Train(TrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Dataset in the NeRF++ layout (`nerfpp import` writes one); cameras inside the unit sphere.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Run folder: model.safetensors, optim.safetensors, train.json, metrics.jsonl.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// tiny (4x64, γ6/γ2, 16+32), small (6x128, γ8/γ4, 32+64) or paper (8x256, γ10/γ4, 64+128).
+    #[arg(long, default_value = "tiny")]
+    pub preset: String,
+    /// JSON object overriding config fields (see train.json of a run for the names).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Total iterations (stop there; a resumed run continues to it).
+    #[arg(long)]
+    pub iters: Option<u64>,
+    /// Wall-clock budget in minutes (checkpoints, then stops).
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Rays per iteration (official N_rand, default 1024).
+    #[arg(long)]
+    pub rays: Option<usize>,
+    #[arg(long)]
+    pub lr: Option<f64>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Held-out test-view PSNR every K steps (0: never).
+    #[arg(long)]
+    pub eval_every: Option<u64>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
 }
 
 #[derive(Args, Debug)]

@@ -172,7 +172,8 @@ impl Trainer {
     pub fn new(ctx: &Context, model: &Model) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
         let off = [(crate::nerf::renderer::ROBUST_ID, 0u32)];
-        let mlp_spec = [(0, 1), (1, 1), (crate::nerf::renderer::ROBUST_ID, 0)];
+        // The renderer's fastest tile shape (8 samples per invocation, 16 outputs per tile).
+        let mlp_spec = [(0, 8), (1, 4), (crate::nerf::renderer::ROBUST_ID, 0)];
         let pipes = Pipes {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
             sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
@@ -266,6 +267,11 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
+        let groups_mlp = |count: usize| -> [u32; 3] {
+            let wgs = (count as u32).div_ceil(64 * 8);
+            let gx = wgs.min(65535);
+            [gx, wgs.div_ceil(gx), 1]
+        };
         let groups = |count: usize| -> [u32; 3] {
             let wgs = (count as u32).div_ceil(64);
             let gx = wgs.min(65535);
@@ -328,7 +334,7 @@ impl Trainer {
                         ("acts", acts),
                     ],
                     &push,
-                    groups(total),
+                    groups_mlp(total),
                 )?;
             }
             let cp = CompositePush {
@@ -420,7 +426,7 @@ impl Trainer {
                 let desc = &self.nets_host[net as usize];
                 for li in 0..(desc.n_base as usize + 4) {
                     let l = &desc.layers[li];
-                    let count = l.n_out.div_ceil(4) as usize * (l.n_in as usize + 1);
+                    let count = l.n_out.div_ceil(4) as usize * (l.n_in as usize + 1).div_ceil(4);
                     let tp = TrainPush {
                         layer: li as u32,
                         ..tp

@@ -1,0 +1,121 @@
+//! `nerfpp train`: the official two-level training loop on the GPU, with a progress bar, a
+//! metrics log, periodic held-out PSNR and atomic checkpoints; `--resume` continues a run.
+
+use anyhow::Context as _;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::TrainArgs;
+use nerfpp::scene::formats::{self, ReadOptions};
+use nerfpp::train::{load_images, LoopOptions, TrainConfig};
+
+pub fn run(a: TrainArgs) -> anyhow::Result<()> {
+    let mut cfg = TrainConfig::preset(&a.preset)
+        .with_context(|| format!("unknown preset `{}` (tiny, small, paper)", a.preset))?;
+    if let Some(p) = &a.config {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+        // Fields given in the file override the preset's.
+        let mut base = serde_json::to_value(&cfg)?;
+        let over: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+        let obj = over
+            .as_object()
+            .with_context(|| format!("{}: expected an object of config fields", p.display()))?;
+        for (k, v) in obj {
+            anyhow::ensure!(
+                base.get(k).is_some(),
+                "{}: unknown field `{k}`",
+                p.display()
+            );
+            base[k] = v.clone();
+        }
+        cfg = serde_json::from_value(base)
+            .with_context(|| format!("{}: invalid config", p.display()))?;
+    }
+    if let Some(v) = a.iters {
+        cfg.iters = v;
+    }
+    if let Some(v) = a.rays {
+        cfg.n_rand = v;
+    }
+    if let Some(v) = a.lr {
+        cfg.lr = v;
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = a.checkpoint_every {
+        cfg.checkpoint_every = v;
+    }
+    if let Some(v) = a.eval_every {
+        cfg.eval_every = v;
+    }
+    let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
+    ds.check_inside_sphere()?;
+    let train = ds
+        .splits
+        .get("train")
+        .with_context(|| format!("{}: no `train` split", a.data.display()))?;
+    let images = load_images(train, [1.0; 3])?;
+    anyhow::ensure!(
+        !images.is_empty(),
+        "{}: the train split has no images",
+        a.data.display()
+    );
+    let test = match ds.splits.get("test") {
+        Some(t) if !t.is_empty() => load_images(&t[..1], [1.0; 3])?.pop(),
+        _ => None,
+    };
+    let ctx = a.device.context()?;
+    let pb = ProgressBar::new(cfg.iters);
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise} ETA {eta}]")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let t0 = std::time::Instant::now();
+    let mut last_test = None;
+    let mut last_step = 0u64;
+    let model = nerfpp::train::run(
+        &ctx,
+        &cfg,
+        &images,
+        test.as_ref(),
+        &a.out,
+        &LoopOptions {
+            minutes: a.minutes,
+            resume: a.resume,
+        },
+        &mut |r| {
+            last_step = r.step;
+            if r.test_psnr.is_some() {
+                last_test = r.test_psnr;
+            }
+            pb.set_position(r.step);
+            let levels: Vec<String> = r
+                .loss
+                .iter()
+                .zip(&r.psnr)
+                .map(|(l, p)| format!("{l:.4}/{p:.2}dB"))
+                .collect();
+            pb.set_message(format!(
+                "loss/PSNR {}  {:.0} rays/s{}",
+                levels.join(" "),
+                r.rays_per_s,
+                last_test
+                    .map(|t| format!("  test {t:.2} dB"))
+                    .unwrap_or_default()
+            ));
+        },
+    )?;
+    pb.finish_and_clear();
+    drop(model);
+    println!(
+        "trained to step {last_step} in {:.1} s on {} -> {} (metrics: {})",
+        t0.elapsed().as_secs_f64(),
+        ctx.info().name,
+        a.out.join("model.safetensors").display(),
+        a.out.join("metrics.jsonl").display()
+    );
+    Ok(())
+}
