@@ -132,3 +132,82 @@ fn training_lowers_the_loss_on_the_built_in_scene() {
     assert!(losses.iter().all(|l| l.is_finite()));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn train_cli_runs_resumes_and_rejects_bad_input() {
+    if gpu().is_none() {
+        return;
+    }
+    let root = tmp_dir("train", "cli");
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 4,
+        n_test: 1,
+        n_path: 1,
+        seed: 5,
+    };
+    nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+    std::fs::write(root.join("cfg.json"), r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 2}"#).expect("cfg");
+    let run = |extra: &[&str]| {
+        let mut args: Vec<String> = vec![
+            "train".to_string(),
+            "--data".to_string(),
+            root.join("scene").to_str().expect("utf8").to_string(),
+            "--out".to_string(),
+            root.join("run").to_str().expect("utf8").to_string(),
+            "--config".to_string(),
+            root.join("cfg.json").to_str().expect("utf8").to_string(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+            .args(&args)
+            .output()
+            .expect("runs")
+    };
+    let st = run(&["--iters", "2"]);
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let st = run(&["--iters", "3", "--resume"]);
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&st.stdout).contains("step 3"),
+        "{}",
+        String::from_utf8_lossy(&st.stdout)
+    );
+    let metrics = std::fs::read_to_string(root.join("run/metrics.jsonl")).expect("metrics");
+    assert_eq!(metrics.lines().count(), 3);
+    assert!(
+        metrics.lines().nth(1).expect("line").contains("test_psnr"),
+        "held-out PSNR every 2 steps"
+    );
+    std::fs::write(root.join("bad.json"), r#"{"n_rays": 3}"#).expect("cfg");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+        .args([
+            "train",
+            "--data",
+            root.join("scene").to_str().expect("utf8"),
+            "--out",
+            root.join("run2").to_str().expect("utf8"),
+            "--config",
+            root.join("bad.json").to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        !st.status.success()
+            && err.contains("bad.json")
+            && err.contains("unknown field `n_rays`")
+            && !err.contains("panicked"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
