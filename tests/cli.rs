@@ -253,3 +253,67 @@ fn help_explains_every_command() {
         .expect("runs");
     assert!(String::from_utf8_lossy(&out.stdout).contains("min_depth"));
 }
+
+#[test]
+fn bench_knob_table_reports_error_next_to_time() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = tmp("bench");
+    let json = dir.join("bench.json");
+    let st = bin()
+        .args([
+            "bench",
+            "--preset",
+            "tiny",
+            "--rays",
+            "64",
+            "--repeats",
+            "1",
+            "--knobs",
+            "--knob-width",
+            "12",
+            "--knob-height",
+            "12",
+            "--json",
+            json.to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let out = String::from_utf8_lossy(&st.stdout);
+    assert!(
+        out.contains("seeded random weights") && out.contains("PSNR to ref"),
+        "{out}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
+    let rows = j["knobs"].as_array().expect("knobs");
+    assert_eq!(rows.len(), 9);
+    let model_row = rows
+        .iter()
+        .find(|r| r["knob"].as_str().expect("name").ends_with("(model)"))
+        .expect("model row");
+    for r in rows {
+        assert!(
+            r["seconds"].as_f64().expect("s") > 0.0
+                && r["max_abs_error"].as_f64().expect("err").is_finite(),
+            "{r}"
+        );
+        let name = r["knob"].as_str().expect("name");
+        if name.starts_with("tile")
+            || name.starts_with("MLP tile")
+            || name.starts_with("numeric official")
+        {
+            assert_eq!(
+                r["max_abs_error"], model_row["max_abs_error"],
+                "{name}: must not change the result"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

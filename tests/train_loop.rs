@@ -218,12 +218,29 @@ fn kill_minus_9_leaves_a_readable_checkpoint() {
         return;
     }
     let root = tmp_dir("train", "kill");
-    let opts = nerfpp::scene::synth::SynthOptions { width: 16, height: 12, n_train: 4, n_test: 1, n_path: 1, seed: 6 };
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 4,
+        n_test: 1,
+        n_path: 1,
+        seed: 6,
+    };
     nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
     std::fs::write(root.join("cfg.json"), r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0, "checkpoint_every": 1}"#).expect("cfg");
     let run = root.join("run");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
-        .args(["train", "--data", root.join("scene").to_str().expect("utf8"), "--out", run.to_str().expect("utf8"), "--config", root.join("cfg.json").to_str().expect("utf8"), "--iters", "100000"])
+        .args([
+            "train",
+            "--data",
+            root.join("scene").to_str().expect("utf8"),
+            "--out",
+            run.to_str().expect("utf8"),
+            "--config",
+            root.join("cfg.json").to_str().expect("utf8"),
+            "--iters",
+            "100000",
+        ])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -236,15 +253,39 @@ fn kill_minus_9_leaves_a_readable_checkpoint() {
     std::thread::sleep(std::time::Duration::from_millis(700));
     child.kill().expect("SIGKILL");
     let _ = child.wait();
-    let m = nerfpp::model::Model::load(&run.join("model.safetensors")).expect("the last checkpoint is a readable model");
-    let (mm, vv, step) = nerfpp::train::load_optimizer(&run.join("optim.safetensors")).expect("and a readable optimizer state");
+    let m = nerfpp::model::Model::load(&run.join("model.safetensors"))
+        .expect("the last checkpoint is a readable model");
+    let (mm, vv, step) = nerfpp::train::load_optimizer(&run.join("optim.safetensors"))
+        .expect("and a readable optimizer state");
     assert!(step >= 1 && mm.len() == vv.len() && !mm.is_empty());
-    assert!(m.metadata.get("step").and_then(|s| s.parse::<u32>().ok()).expect("step") <= step, "the model is never newer than its optimizer state");
+    assert!(
+        m.metadata
+            .get("step")
+            .and_then(|s| s.parse::<u32>().ok())
+            .expect("step")
+            <= step,
+        "the model is never newer than its optimizer state"
+    );
     // And the run resumes from it.
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
-        .args(["train", "--data", root.join("scene").to_str().expect("utf8"), "--out", run.to_str().expect("utf8"), "--config", root.join("cfg.json").to_str().expect("utf8"), "--iters", &(step + 1).to_string(), "--resume"])
+        .args([
+            "train",
+            "--data",
+            root.join("scene").to_str().expect("utf8"),
+            "--out",
+            run.to_str().expect("utf8"),
+            "--config",
+            root.join("cfg.json").to_str().expect("utf8"),
+            "--iters",
+            &(step + 1).to_string(),
+            "--resume",
+        ])
         .output()
         .expect("runs");
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -60,8 +60,14 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         "peak device memory {:.1} MiB",
         ctx.peak_bytes() as f64 / (1 << 20) as f64
     );
+    let knobs = if args.knobs {
+        knob_table(&ctx, &model, &args)?
+    } else {
+        Vec::new()
+    };
     if let Some(path) = &args.json {
         let v = serde_json::json!({
+            "knobs": knobs,
             "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
             "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
             "peak_device_bytes": ctx.peak_bytes(),
@@ -70,4 +76,130 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+/// One row of the knob table.
+#[derive(serde::Serialize)]
+struct KnobRow {
+    knob: String,
+    seconds: f64,
+    rays_per_s: f64,
+    psnr_to_reference: f64,
+    max_abs_error: f64,
+}
+
+fn knob_table(
+    ctx: &nerfpp::gpu::Context,
+    model: &Model,
+    args: &BenchArgs,
+) -> anyhow::Result<Vec<KnobRow>> {
+    use nerfpp::model::NumericMode;
+    use nerfpp::nerf::{RenderOptions, Renderer};
+    let rays = nerfpp::bench::timing_camera(args.knob_width, args.knob_height).rays(1e-4);
+    let base_opts = args.tuning.options(false, model);
+    let with_samples = |f: f64| {
+        let mut m = model.clone();
+        m.config.cascade_samples = model
+            .config
+            .cascade_samples
+            .iter()
+            .map(|&n| ((n as f64 * f).round() as usize).max(3))
+            .collect();
+        m
+    };
+    let render = |m: &Model, o: &RenderOptions| -> anyhow::Result<(Vec<[f64; 3]>, f64)> {
+        let mut r = Renderer::new(ctx, m, o)?;
+        let t = std::time::Instant::now();
+        let mut out = r.render(&rays, o)?;
+        Ok((
+            out.levels.pop().expect("a level").rgb,
+            t.elapsed().as_secs_f64(),
+        ))
+    };
+    let (reference, _) = render(&with_samples(4.0), &base_opts)?;
+    let mut rows = Vec::new();
+    let mut add = |name: String, m: &Model, o: &RenderOptions| -> anyhow::Result<()> {
+        let (rgb, secs) = render(m, o)?;
+        let max = rgb
+            .iter()
+            .zip(&reference)
+            .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
+            .fold(0.0, f64::max);
+        rows.push(KnobRow {
+            knob: name,
+            seconds: secs,
+            rays_per_s: rays.len() as f64 / secs,
+            psnr_to_reference: nerfpp::metrics::psnr(&rgb, &reference, None),
+            max_abs_error: max,
+        });
+        Ok(())
+    };
+    let s = &model.config.cascade_samples;
+    for f in [0.5, 1.0, 2.0] {
+        let m = with_samples(f);
+        add(
+            format!(
+                "samples {:?}{}",
+                m.config.cascade_samples,
+                if f == 1.0 { " (model)" } else { "" }
+            ),
+            &m,
+            &base_opts,
+        )?;
+    }
+    for tile in [256usize, 1024] {
+        add(
+            format!("tile {tile} rays"),
+            model,
+            &RenderOptions {
+                tile_rays: tile,
+                ..base_opts.clone()
+            },
+        )?;
+    }
+    for (spt, acc) in [(1u32, 1u32), (4, 4)] {
+        add(
+            format!("MLP tile {spt} samples x {} outputs", 4 * acc),
+            model,
+            &RenderOptions {
+                mlp_spt: spt,
+                mlp_acc: acc,
+                ..base_opts.clone()
+            },
+        )?;
+    }
+    for mode in [NumericMode::Official, NumericMode::Robust] {
+        let pdf = if mode == NumericMode::Official {
+            "mirrored bg pdf"
+        } else {
+            "correct bg pdf"
+        };
+        add(
+            format!("numeric {} ({pdf})", mode.name()),
+            model,
+            &RenderOptions {
+                numeric: mode,
+                ..base_opts.clone()
+            },
+        )?;
+    }
+    println!();
+    println!(
+        "knob table: {}x{} frame, reference = {} numerics with {:?} samples (4x), fp32",
+        args.knob_width,
+        args.knob_height,
+        base_opts.numeric.name(),
+        s.iter().map(|n| n * 4).collect::<Vec<_>>()
+    );
+    println!(
+        "{:<44} {:>9} {:>10} {:>12} {:>10}",
+        "knob", "seconds", "rays/s", "PSNR to ref", "max |Δ|"
+    );
+    for r in &rows {
+        println!(
+            "{:<44} {:>9.3} {:>10.0} {:>12.2} {:>10.5}",
+            r.knob, r.seconds, r.rays_per_s, r.psnr_to_reference, r.max_abs_error
+        );
+    }
+    Ok(rows)
 }

@@ -353,6 +353,15 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Also time every speed knob (samples per level, tile size, MLP tile shape, numeric mode)
+    /// on one frame, with its error against the dense fp32 reference (4x the samples per level).
+    #[arg(long)]
+    pub knobs: bool,
+    /// Frame size of the knob table (small: the reference is 4x the samples).
+    #[arg(long, default_value_t = 48)]
+    pub knob_width: usize,
+    #[arg(long, default_value_t = 36)]
+    pub knob_height: usize,
     #[command(flatten)]
     pub tuning: RenderTuning,
     #[command(flatten)]
