@@ -426,7 +426,7 @@ impl Trainer {
                 let desc = &self.nets_host[net as usize];
                 for li in 0..(desc.n_base as usize + 4) {
                     let l = &desc.layers[li];
-                    let count = l.n_out.div_ceil(4) as usize * (l.n_in as usize + 1).div_ceil(4);
+                    let count = l.n_out.div_ceil(16) as usize * (l.n_in as usize + 1).div_ceil(4);
                     let tp = TrainPush {
                         layer: li as u32,
                         ..tp
