@@ -13,4 +13,4 @@ pub use buffer::{Buffer, Memory};
 pub use context::{list_devices, Context, ContextDesc, CoopMatShape, DeviceInfo};
 pub use error::{GpuError, Result};
 pub use pipeline::Pipeline;
-pub use submit::Recorder;
+pub use submit::{grid, Recorder};

@@ -11,6 +11,15 @@ use super::context::Context;
 use super::error::{GpuError, Result, VkResultExt};
 use super::pipeline::Pipeline;
 
+/// Workgroup grid for `items` work items of `per_group` each: x ≤ 65 535 (the guaranteed
+/// `maxComputeWorkGroupCount`, lavapipe's too), the rest in y. Kernels index
+/// `gl_WorkGroupID.y · gl_NumWorkGroups.x + gl_WorkGroupID.x`.
+pub fn grid(items: usize, per_group: u32) -> [u32; 3] {
+    let wgs = (items as u32).div_ceil(per_group).max(1);
+    let gx = wgs.min(65_535);
+    [gx, wgs.div_ceil(gx), 1]
+}
+
 pub struct Recorder<'a> {
     ctx: Context,
     cmd: vk::CommandBuffer,

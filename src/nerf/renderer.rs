@@ -4,7 +4,7 @@
 //! same stages, joined in `composite_fwd` via `bg_lambda`.
 
 use crate::abi::render::{CompositePush, MlpPush, RayIn, RayOut, SamplePush};
-use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::params::{net_index, pack, Unsupported};
@@ -382,9 +382,7 @@ impl Renderer {
             }
             // samples → encoding → MLP
             let total = (n * n_s) as u32;
-            let wgs = total.div_ceil(64 * self.mlp_spt);
-            let gx = wgs.min(65535);
-            let mlp_groups = [gx, wgs.div_ceil(gx), 1];
+            let mlp_groups = grid(total as usize, 64 * self.mlp_spt);
             let volumes = [
                 (&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg),
                 (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg),

@@ -7,13 +7,17 @@
 use crate::abi::render::{
     AdamPush, CompositePush, MlpPush, NetDesc, RayIn, RayOut, SamplePush, TrainPush,
 };
-use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, Volume};
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
 use crate::nerf::{check_rays, RenderError};
 use crate::reference::rays::Rays;
+
+/// Samples per invocation of the training forward (specialisation constant `SPT`; the grid of
+/// `mlp_fwd_train_*` is derived from it).
+const TRAIN_MLP_SPT: u32 = 8;
 
 struct Pipes {
     sample_fg: Pipeline,
@@ -173,7 +177,11 @@ impl Trainer {
         let (arena, nets) = pack(model)?;
         let off = [(crate::nerf::renderer::ROBUST_ID, 0u32)];
         // The renderer's fastest tile shape (8 samples per invocation, 16 outputs per tile).
-        let mlp_spec = [(0, 8), (1, 4), (crate::nerf::renderer::ROBUST_ID, 0)];
+        let mlp_spec = [
+            (0, TRAIN_MLP_SPT),
+            (1, 4),
+            (crate::nerf::renderer::ROBUST_ID, 0),
+        ];
         let pipes = Pipes {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
             sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
@@ -267,16 +275,8 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
-        let groups_mlp = |count: usize| -> [u32; 3] {
-            let wgs = (count as u32).div_ceil(64 * 8);
-            let gx = wgs.min(65535);
-            [gx, wgs.div_ceil(gx), 1]
-        };
-        let groups = |count: usize| -> [u32; 3] {
-            let wgs = (count as u32).div_ceil(64);
-            let gx = wgs.min(65535);
-            [gx, wgs.div_ceil(gx), 1]
-        };
+        let groups_mlp = |count: usize| grid(count, 64 * TRAIN_MLP_SPT);
+        let groups = |count: usize| grid(count, 64);
         for m in 0..levels {
             let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
             let n_s = cfg.samples_at(m);
@@ -521,8 +521,6 @@ impl Trainer {
             bias_c2: (1.0 - adam.beta2.powi(t)) as f32,
             pad0: 0,
         };
-        let wgs = (self.arena_len as u32).div_ceil(64);
-        let gx = wgs.min(65535);
         let mut rec = Recorder::new(&self.ctx)?;
         rec.dispatch(
             &self.pipes.adam,
@@ -533,7 +531,7 @@ impl Trainer {
                 ("adam_v", &self.adam_v),
             ],
             &push,
-            [gx, wgs.div_ceil(gx), 1],
+            grid(self.arena_len, 64),
         )?;
         rec.finish()
     }
