@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod model;
 pub mod nerf;
 pub mod output;
+pub mod plot;
 pub mod rays_json;
 pub mod reference;
 pub mod scene;

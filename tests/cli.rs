@@ -254,6 +254,12 @@ fn help_explains_every_command() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("min_depth"));
 }
 
+fn j_stages(json: &std::path::Path) -> Vec<serde_json::Value> {
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).expect("bench.json")).expect("json");
+    j["stages"].as_array().expect("stages").clone()
+}
+
 #[test]
 fn bench_knob_table_reports_error_next_to_time() {
     if gpu().is_none() {
@@ -277,6 +283,8 @@ fn bench_knob_table_reports_error_next_to_time() {
             "12",
             "--json",
             json.to_str().expect("utf8"),
+            "--plot",
+            dir.join("knobs.png").to_str().expect("utf8"),
         ])
         .output()
         .expect("runs");
@@ -290,6 +298,31 @@ fn bench_knob_table_reports_error_next_to_time() {
         out.contains("seeded random weights") && out.contains("PSNR to ref"),
         "{out}"
     );
+    // The error-vs-time plot is a real PNG of the documented size.
+    let plot = image::open(dir.join("knobs.png")).expect("plot PNG");
+    assert_eq!((plot.width(), plot.height()), (1100, 700));
+    // Per-stage GPU times from timestamp queries: every dispatch of both levels is listed, and
+    // the stages account for the render's wall time (within the host share).
+    assert!(out.contains("GPU time per stage"), "{out}");
+    let stages = j_stages(&json);
+    for want in [
+        "L0 sample_fg",
+        "L0 mlp_fwd_fg",
+        "L0 mlp_fwd_bg",
+        "L1 mlp_fwd_fg",
+        "L1 composite_fwd",
+    ] {
+        let s = stages
+            .iter()
+            .find(|s| s["stage"] == want)
+            .unwrap_or_else(|| panic!("stage {want} missing: {stages:?}"));
+        assert!(s["seconds"].as_f64().expect("s") > 0.0, "{want}");
+    }
+    let share: f64 = stages
+        .iter()
+        .map(|s| s["share"].as_f64().expect("share"))
+        .sum();
+    assert!((share - 1.0).abs() < 0.05, "stage shares sum to {share}");
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");

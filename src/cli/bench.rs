@@ -60,14 +60,40 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         "peak device memory {:.1} MiB",
         ctx.peak_bytes() as f64 / (1 << 20) as f64
     );
+    let stages = stage_table(&ctx, &mut renderer, &rays, &opts)?;
     let knobs = if args.knobs {
-        knob_table(&ctx, &model, &args)?
+        let rows = knob_table(&ctx, &model, &args)?;
+        let points: Vec<nerfpp::plot::Point> = rows
+            .iter()
+            .map(|r| nerfpp::plot::Point {
+                label: r.knob.clone(),
+                seconds: r.seconds,
+                value: r.psnr_to_reference,
+            })
+            .collect();
+        let title = format!(
+            "{}: error vs time per knob, {}x{} frame",
+            info.name, args.knob_width, args.knob_height
+        );
+        let text =
+            nerfpp::plot::scatter_png(&args.plot, &title, "PSNR to fp32 reference (dB)", &points)?;
+        println!(
+            "plot        {}{}",
+            args.plot.display(),
+            if text {
+                ""
+            } else {
+                " (no TrueType font found: drawn without text; set NERFPP_FONT)"
+            }
+        );
+        rows
     } else {
         Vec::new()
     };
     if let Some(path) = &args.json {
         let v = serde_json::json!({
             "knobs": knobs,
+            "stages": stages,
             "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
             "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
             "peak_device_bytes": ctx.peak_bytes(),
@@ -76,6 +102,73 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+/// One row of the per-stage table: GPU time per render of the timed rays.
+#[derive(serde::Serialize)]
+struct StageRow {
+    stage: String,
+    seconds: f64,
+    share: f64,
+    commands: u64,
+}
+
+/// Renders the timed rays once more with timestamp queries on and prints GPU time per stage
+/// (ray setup and sampling, MLP per volume and level, compositing, transfers), plus the host
+/// time around them. Devices without timestamps get a note instead.
+fn stage_table(
+    ctx: &nerfpp::gpu::Context,
+    renderer: &mut nerfpp::nerf::Renderer,
+    rays: &nerfpp::reference::rays::Rays,
+    opts: &nerfpp::nerf::RenderOptions,
+) -> anyhow::Result<Vec<StageRow>> {
+    if let Err(e) = ctx.set_profiling(true) {
+        println!("stages      not timed: {e}");
+        return Ok(Vec::new());
+    }
+    let t = std::time::Instant::now();
+    let r = renderer.render(rays, opts);
+    let wall = t.elapsed().as_secs_f64();
+    let profile = ctx.profile()?.unwrap_or_default();
+    ctx.set_profiling(false)?;
+    r?;
+    let gpu = profile.total_seconds();
+    println!();
+    println!(
+        "GPU time per stage (timestamp queries, one render of the timed rays, {:.3} s wall):",
+        wall
+    );
+    println!(
+        "{:<28} {:>10} {:>7} {:>9}",
+        "stage", "seconds", "share", "commands"
+    );
+    let mut rows: Vec<StageRow> = profile
+        .stages
+        .iter()
+        .map(|(k, v)| StageRow {
+            stage: k.clone(),
+            seconds: v.seconds,
+            share: v.seconds / wall,
+            commands: v.commands,
+        })
+        .collect();
+    rows.push(StageRow {
+        stage: "host (outside GPU commands)".into(),
+        seconds: (wall - gpu).max(0.0),
+        share: (wall - gpu).max(0.0) / wall,
+        commands: 0,
+    });
+    for r in &rows {
+        println!(
+            "{:<28} {:>10.4} {:>6.1}% {:>9}",
+            r.stage,
+            r.seconds,
+            100.0 * r.share,
+            r.commands
+        );
+    }
+    println!();
+    Ok(rows)
 }
 
 /// One row of the knob table.

@@ -357,6 +357,9 @@ pub struct BenchArgs {
     /// on one frame, with its error against the dense fp32 reference (4x the samples per level).
     #[arg(long)]
     pub knobs: bool,
+    /// Where the knob table's error-vs-time plot goes (PNG; with --knobs).
+    #[arg(long, default_value = "bench_knobs.png")]
+    pub plot: PathBuf,
     /// Frame size of the knob table (small: the reference is 4x the samples).
     #[arg(long, default_value_t = 48)]
     pub knob_width: usize,

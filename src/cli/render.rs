@@ -10,6 +10,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use super::RenderArgs;
 use nerfpp::model::Model;
+use nerfpp::output::LevelOutput;
 use nerfpp::scene::dataset::View;
 use nerfpp::scene::formats::{self, ReadOptions};
 use nerfpp::scene::geometry::pinhole;
@@ -243,51 +244,42 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     );
     let t0 = Instant::now();
     let mut rays_total = 0usize;
-    for v in &todo {
-        let rays = v.camera().rays(args.min_depth);
-        nerfpp::nerf::check_rays(&rays)
-            .with_context(|| format!("{}: camera `{}`", src.display(), v.name))?;
-        frame.reset();
-        frame.set_length(rays.len() as u64);
-        let out =
-            renderer.render_with_progress(&rays, &opts, &|d, _| frame.set_position(d as u64))?;
-        rays_total += rays.len();
-        let l = out.levels.last().expect("at least one level");
-        for (o, file) in frame_files(&args.out, &v.name, &args.outputs) {
-            let (w, h) = (v.width, v.height);
-            let res = match o.as_str() {
-                "rgb" => nerfpp::image_io::write_png(&file, w, h, &l.rgb),
-                "fg" => nerfpp::image_io::write_png(&file, w, h, &l.fg_rgb),
-                "bg" => nerfpp::image_io::write_png(&file, w, h, &l.bg_rgb),
-                "depth" => nerfpp::image_io::write_exr_channel(
-                    &file,
-                    w,
-                    h,
-                    "Z",
-                    &l.fg_depth.iter().map(|x| *x as f32).collect::<Vec<_>>(),
-                ),
-                "bg_lambda" => nerfpp::image_io::write_exr_channel(
-                    &file,
-                    w,
-                    h,
-                    "Y",
-                    &l.bg_lambda.iter().map(|x| *x as f32).collect::<Vec<_>>(),
-                ),
-                _ => nerfpp::image_io::write_exr_channel(
-                    &file,
-                    w,
-                    h,
-                    "Y",
-                    &l.fg_weights_sum
-                        .iter()
-                        .map(|x| *x as f32)
-                        .collect::<Vec<_>>(),
-                ),
-            };
-            res.with_context(|| format!("cannot write {}", file.display()))?;
-        }
-        all.inc(1);
-    }
+    // Frames are encoded and written on a second thread while the next one renders.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<(String, usize, usize, LevelOutput)>(1);
+    let out_dir = args.out.clone();
+    let outputs = args.outputs.clone();
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let all_w = all.clone();
+        let writer = scope.spawn(move || -> anyhow::Result<()> {
+            for (name, w, h, l) in rx {
+                write_frame(&out_dir, &outputs, &name, w, h, &l)?;
+                all_w.inc(1);
+            }
+            Ok(())
+        });
+        let rendered = (|| -> anyhow::Result<()> {
+            for v in &todo {
+                let rays = v.camera().rays(args.min_depth);
+                nerfpp::nerf::check_rays(&rays)
+                    .with_context(|| format!("{}: camera `{}`", src.display(), v.name))?;
+                frame.reset();
+                frame.set_length(rays.len() as u64);
+                let mut out = renderer
+                    .render_with_progress(&rays, &opts, &|d, _| frame.set_position(d as u64))?;
+                rays_total += rays.len();
+                let l = out.levels.pop().expect("at least one level");
+                if tx.send((v.name.clone(), v.width, v.height, l)).is_err() {
+                    break; // the writer failed; its error is reported below
+                }
+            }
+            Ok(())
+        })();
+        drop(tx);
+        let written = writer
+            .join()
+            .map_err(|_| anyhow::anyhow!("the frame writer thread panicked"))?;
+        rendered.and(written)
+    })?;
     mp.clear().ok();
     let secs = t0.elapsed().as_secs_f64();
     let spf = if todo.is_empty() {
@@ -322,5 +314,31 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         &args.out.join(name),
         serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
+    Ok(())
+}
+
+/// Writes the requested outputs of one frame (each file atomically).
+fn write_frame(
+    dir: &Path,
+    outputs: &[String],
+    name: &str,
+    w: usize,
+    h: usize,
+    l: &LevelOutput,
+) -> anyhow::Result<()> {
+    let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<_>>();
+    for (o, file) in frame_files(dir, name, outputs) {
+        let res = match o.as_str() {
+            "rgb" => nerfpp::image_io::write_png(&file, w, h, &l.rgb),
+            "fg" => nerfpp::image_io::write_png(&file, w, h, &l.fg_rgb),
+            "bg" => nerfpp::image_io::write_png(&file, w, h, &l.bg_rgb),
+            "depth" => nerfpp::image_io::write_exr_channel(&file, w, h, "Z", &f32s(&l.fg_depth)),
+            "bg_lambda" => {
+                nerfpp::image_io::write_exr_channel(&file, w, h, "Y", &f32s(&l.bg_lambda))
+            }
+            _ => nerfpp::image_io::write_exr_channel(&file, w, h, "Y", &f32s(&l.fg_weights_sum)),
+        };
+        res.with_context(|| format!("cannot write {}", file.display()))?;
+    }
     Ok(())
 }

@@ -150,7 +150,7 @@ impl Buffer {
         )?;
         staging.upload(data)?;
         let mut rec = super::submit::Recorder::new(&self.ctx)?;
-        rec.copy(&staging, self, bytes.len() as u64);
+        rec.copy(&staging, self, bytes.len() as u64, "upload");
         rec.finish()?;
         Ok(())
     }
@@ -175,7 +175,7 @@ impl Buffer {
             Memory::Readback,
         )?;
         let mut rec = super::submit::Recorder::new(&self.ctx)?;
-        rec.copy(self, &staging, len as u64);
+        rec.copy(self, &staging, len as u64, "download");
         rec.finish()?;
         staging.download(n)
     }

@@ -94,6 +94,12 @@ pub(crate) struct Inner {
     pub info: DeviceInfo,
     pub bytes_live: AtomicU64,
     pub bytes_peak: AtomicU64,
+    /// Valid bits of timestamps on the compute queue (0: no timestamp queries).
+    pub timestamp_valid_bits: u32,
+    /// Stage times being collected (None: profiling off).
+    pub profile: Mutex<Option<super::profile::Profile>>,
+    /// Submitted command buffers not yet retired.
+    pub in_flight: Mutex<Vec<super::profile::InFlight>>,
 }
 
 /// Shared handle to the device; cheap to clone. Dropping the last clone waits for the GPU,
@@ -401,6 +407,7 @@ impl Context {
             .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
             .ok_or_else(|| GpuError::MissingFeature("a compute queue".into()))?
             as u32;
+        let timestamp_valid_bits = families[queue_family as usize].timestamp_valid_bits;
         let priorities = [1.0f32];
         let queue_info = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(queue_family)
@@ -497,6 +504,9 @@ impl Context {
                 info,
                 bytes_live: AtomicU64::new(0),
                 bytes_peak: AtomicU64::new(0),
+                timestamp_valid_bits,
+                profile: Mutex::new(None),
+                in_flight: Mutex::new(Vec::new()),
             }),
         })
     }
@@ -595,6 +605,14 @@ impl Drop for Inner {
                     drop(alloc);
                 }
             }
+            if let Ok(list) = self.in_flight.lock() {
+                for f in list.iter() {
+                    if let Some(ts) = &f.timestamps {
+                        self.device.destroy_query_pool(ts.pool, None);
+                    }
+                }
+            }
+            // Destroying the pool frees the command buffers still in flight.
             if let Ok(pool) = self.command_pool.lock() {
                 self.device.destroy_command_pool(*pool, None);
             }

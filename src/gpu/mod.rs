@@ -7,10 +7,12 @@ pub mod context;
 pub mod debug;
 pub mod error;
 pub mod pipeline;
+pub mod profile;
 pub mod submit;
 
 pub use buffer::{Buffer, Memory};
 pub use context::{list_devices, Context, ContextDesc, CoopMatShape, DeviceInfo};
 pub use error::{GpuError, Result};
 pub use pipeline::Pipeline;
+pub use profile::{Profile, StageTime};
 pub use submit::{grid, Recorder};

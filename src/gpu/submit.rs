@@ -1,6 +1,8 @@
 //! Recording and submission: a [`Recorder`] records dispatches (descriptors bound by name,
 //! checked against the reflected table), copies and barriers into one command buffer, submits it
-//! with a timeline-semaphore signal, and marks every buffer it used with that value.
+//! with a timeline-semaphore signal, and marks every buffer it used with that value. Submitting
+//! does not block: the command buffer is retired (freed, its timestamps read) once the GPU is
+//! past it (see [`super::profile`]).
 
 use std::sync::atomic::Ordering;
 
@@ -10,6 +12,7 @@ use super::buffer::Buffer;
 use super::context::Context;
 use super::error::{GpuError, Result, VkResultExt};
 use super::pipeline::Pipeline;
+use super::profile::{InFlight, Timestamps, TIMESTAMP_CAPACITY};
 
 /// Workgroup grid for `items` work items of `per_group` each: x ≤ 65 535 (the guaranteed
 /// `maxComputeWorkGroupCount`, lavapipe's too), the rest in y. Kernels index
@@ -25,11 +28,14 @@ pub struct Recorder<'a> {
     cmd: vk::CommandBuffer,
     used: Vec<&'a Buffer>,
     submitted: bool,
-    free_value: u64,
+    timestamps: Option<Timestamps>,
+    /// Prefix of the stage labels of the commands recorded next (e.g. the cascade level).
+    stage: String,
 }
 
 impl<'a> Recorder<'a> {
     pub fn new(ctx: &Context) -> Result<Self> {
+        ctx.retire(false)?;
         let dev = ctx.device();
         let pool = ctx
             .inner
@@ -52,13 +58,62 @@ impl<'a> Recorder<'a> {
             )
         }
         .vk("vkBeginCommandBuffer")?;
-        Ok(Self {
+        let mut rec = Self {
             ctx: ctx.clone(),
             cmd,
             used: Vec::new(),
             submitted: false,
-            free_value: 0,
-        })
+            timestamps: None,
+            stage: String::new(),
+        };
+        if ctx.profiling() {
+            let info = vk::QueryPoolCreateInfo::default()
+                .query_type(vk::QueryType::TIMESTAMP)
+                .query_count(TIMESTAMP_CAPACITY);
+            // SAFETY: valid device; hostQueryReset is enabled at device creation.
+            let pool = unsafe { dev.create_query_pool(&info, None) }.vk("vkCreateQueryPool")?;
+            unsafe {
+                dev.reset_query_pool(pool, 0, TIMESTAMP_CAPACITY);
+                dev.cmd_write_timestamp(rec.cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, 0);
+            }
+            rec.timestamps = Some(Timestamps {
+                pool,
+                labels: Vec::new(),
+                capacity: TIMESTAMP_CAPACITY,
+            });
+        }
+        Ok(rec)
+    }
+
+    /// Prefix for the stage labels of the commands recorded from now on (profiling only).
+    pub fn stage(&mut self, prefix: &str) {
+        self.stage = prefix.to_string();
+    }
+
+    /// Writes the timestamp that ends the command just recorded, filed under `label`.
+    fn timestamp(&mut self, label: &str) {
+        let Some(ts) = self.timestamps.as_mut() else {
+            return;
+        };
+        let slot = ts.labels.len() as u32 + 1;
+        if slot >= ts.capacity {
+            return; // later commands of an unusually long buffer go untimed
+        }
+        // SAFETY: recording; the slot was reset and is written once.
+        unsafe {
+            self.ctx.device().cmd_write_timestamp(
+                self.cmd,
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                ts.pool,
+                slot,
+            )
+        };
+        let label = if self.stage.is_empty() {
+            label.to_string()
+        } else {
+            format!("{} {label}", self.stage)
+        };
+        ts.labels.push(label);
     }
 
     /// Records one dispatch of `pipeline` with `buffers` bound by their GLSL instance names and
@@ -149,12 +204,13 @@ impl<'a> Recorder<'a> {
             dev.cmd_dispatch(self.cmd, groups[0], groups[1], groups[2]);
         }
         self.barrier();
+        self.timestamp(k.name);
         self.used.extend(buffers.iter().map(|(_, b)| *b));
         Ok(())
     }
 
-    /// Copies `bytes` from the start of `src` to the start of `dst`.
-    pub fn copy(&mut self, src: &'a Buffer, dst: &'a Buffer, bytes: u64) {
+    /// Copies `bytes` from the start of `src` to the start of `dst`, timed as `label`.
+    pub fn copy(&mut self, src: &'a Buffer, dst: &'a Buffer, bytes: u64, label: &str) {
         let region = [vk::BufferCopy {
             src_offset: 0,
             dst_offset: 0,
@@ -167,6 +223,7 @@ impl<'a> Recorder<'a> {
                 .cmd_copy_buffer(self.cmd, src.raw, dst.raw, &region)
         };
         self.barrier();
+        self.timestamp(label);
         self.used.push(src);
         self.used.push(dst);
     }
@@ -223,30 +280,34 @@ impl<'a> Recorder<'a> {
             b.last_use.fetch_max(value, Ordering::SeqCst);
         }
         self.submitted = true;
-        // The command buffer is freed once the GPU passes `value` (Drop waits for it).
-        self.free_value = value;
+        // Freed (and its timestamps read) once the GPU passes `value`.
+        self.ctx.push_in_flight(InFlight {
+            value,
+            cmd: self.cmd,
+            timestamps: self.timestamps.take(),
+        });
         Ok(value)
     }
 
     /// Submits and waits for completion.
     pub fn finish(mut self) -> Result<()> {
         let v = self.submit_inner()?;
-        self.ctx.wait(v)
+        self.ctx.wait(v)?;
+        self.ctx.retire(false)
     }
 }
 
 impl Drop for Recorder<'_> {
     fn drop(&mut self) {
-        let dev = self.ctx.device();
         if self.submitted {
-            if let Err(e) = self.ctx.wait(self.free_value) {
-                log::error!(
-                    "waiting for a submission before freeing its command buffer failed: {e}"
-                );
-            }
-        } else {
-            // SAFETY: never submitted; ending it only makes it freeable.
-            let _ = unsafe { dev.end_command_buffer(self.cmd) };
+            return; // retired by the context
+        }
+        let dev = self.ctx.device();
+        // SAFETY: never submitted; ending it only makes it freeable.
+        let _ = unsafe { dev.end_command_buffer(self.cmd) };
+        if let Some(ts) = self.timestamps.take() {
+            // SAFETY: never submitted, so no GPU use.
+            unsafe { dev.destroy_query_pool(ts.pool, None) };
         }
         let pool = self
             .ctx
@@ -254,7 +315,7 @@ impl Drop for Recorder<'_> {
             .command_pool
             .lock()
             .expect("command pool mutex poisoned");
-        // SAFETY: the GPU no longer uses the command buffer; the pool is guarded by its mutex.
+        // SAFETY: never submitted; the pool is guarded by its mutex.
         unsafe { dev.free_command_buffers(*pool, &[self.cmd]) };
     }
 }

@@ -125,10 +125,16 @@ struct Pipelines {
     composite: Pipeline,
 }
 
-/// Per-tile device buffers, allocated once for the largest tile.
+/// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
+/// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
 struct Workspace {
     tile: usize,
     rays: Buffer,
+    /// Host-visible staging for `rays` and `out` where the device buffers are not mapped.
+    rays_up: Option<Buffer>,
+    out_down: Vec<Option<Buffer>>,
+    /// The tile in flight in this workspace: first ray, ray count, timeline value.
+    pending: Option<(usize, usize, u64)>,
     far: Buffer,
     dummy: Buffer,
     fg_raw: Buffer,
@@ -150,7 +156,7 @@ pub struct Renderer {
     mlp_spt: u32,
     mlp_acc: u32,
     numeric: NumericMode,
-    ws: Option<Workspace>,
+    ws: Vec<Workspace>,
 }
 
 impl Renderer {
@@ -175,7 +181,7 @@ impl Renderer {
             mlp_spt: tile,
             mlp_acc: acc,
             numeric: opts.numeric,
-            ws: None,
+            ws: Vec::new(),
         })
     }
 
@@ -189,54 +195,71 @@ impl Renderer {
     }
 
     fn workspace(&mut self, tile: usize) -> Result<(), GpuError> {
-        if self.ws.as_ref().map(|w| w.tile >= tile).unwrap_or(false) {
+        if self.ws.len() == 2 && self.ws[0].tile >= tile {
             return Ok(());
         }
-        self.ws = None;
+        self.ws.clear();
+        for slot in 0..2 {
+            let ws = self.new_workspace(tile, slot)?;
+            self.ws.push(ws);
+        }
+        Ok(())
+    }
+
+    fn new_workspace(&self, tile: usize, slot: usize) -> Result<Workspace, GpuError> {
         let ctx = &self.ctx;
         let levels = self.config.cascade_samples.len();
         let n_max = self.config.samples_at(levels - 1);
         let f = 4u64;
+        let buf = |name: &str, bytes: u64, memory: Memory| {
+            Buffer::new(ctx, &format!("{name}#{slot}"), bytes, memory)
+        };
         let per_level = |name: &str| -> Result<Vec<Buffer>, GpuError> {
             (0..levels)
                 .map(|m| {
-                    Buffer::new(
-                        ctx,
-                        &format!("{name}[{m}]"),
-                        (tile * self.config.samples_at(m)) as u64 * f,
-                        Memory::Device,
-                    )
+                    let bytes = (tile * self.config.samples_at(m)) as u64 * f;
+                    buf(&format!("{name}[{m}]"), bytes, Memory::Device)
                 })
                 .collect()
         };
-        self.ws = Some(Workspace {
+        let ray_bytes = (tile * std::mem::size_of::<RayIn>()) as u64;
+        let out_bytes = (tile * std::mem::size_of::<RayOut>()) as u64;
+        let rays = buf("rays", ray_bytes, Memory::Device)?;
+        let rays_up = if rays.is_mapped() {
+            None
+        } else {
+            Some(buf("rays.upload", ray_bytes, Memory::Upload)?)
+        };
+        let out: Vec<Buffer> = (0..levels)
+            .map(|m| buf(&format!("out[{m}]"), out_bytes, Memory::Device))
+            .collect::<Result<_, _>>()?;
+        let out_down = out
+            .iter()
+            .enumerate()
+            .map(|(m, o)| {
+                if o.is_mapped() {
+                    Ok(None)
+                } else {
+                    buf(&format!("out[{m}].readback"), out_bytes, Memory::Readback).map(Some)
+                }
+            })
+            .collect::<Result<_, GpuError>>()?;
+        Ok(Workspace {
             tile,
-            rays: Buffer::new(
-                ctx,
-                "rays",
-                (tile * std::mem::size_of::<RayIn>()) as u64,
-                Memory::Device,
-            )?,
-            far: Buffer::new(ctx, "far", tile as u64 * f, Memory::Device)?,
-            dummy: Buffer::new(ctx, "dummy", 16, Memory::Device)?,
-            fg_raw: Buffer::new(ctx, "fg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
-            bg_raw: Buffer::new(ctx, "bg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            rays,
+            rays_up,
+            out_down,
+            pending: None,
+            far: buf("far", tile as u64 * f, Memory::Device)?,
+            dummy: buf("dummy", 16, Memory::Device)?,
+            fg_raw: buf("fg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            bg_raw: buf("bg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
             fg_z: per_level("fg_z")?,
             bg_z: per_level("bg_z")?,
             fg_w: per_level("fg_w")?,
             bg_w: per_level("bg_w")?,
-            out: (0..levels)
-                .map(|m| {
-                    Buffer::new(
-                        ctx,
-                        &format!("out[{m}]"),
-                        (tile * std::mem::size_of::<RayOut>()) as u64,
-                        Memory::Device,
-                    )
-                })
-                .collect::<Result<_, _>>()?,
-        });
-        Ok(())
+            out,
+        })
     }
 
     /// The numeric mode the pipelines were built for.
@@ -300,21 +323,45 @@ impl Renderer {
         };
         let tile = opts.tile_rays.max(1).min(rays.len().max(1));
         self.workspace(tile)?;
-        let mut start = 0;
-        while start < rays.len() {
-            let end = (start + tile).min(rays.len());
-            self.render_tile(&rays.slice(start, end), opts, &mut out)?;
-            start = end;
-            progress(start, rays.len());
+        // Two workspaces in turn: before tile t is submitted into slot t % 2, tile t − 2 is
+        // collected from it; tile t − 1 keeps the GPU busy meanwhile.
+        let result = (|| {
+            let mut start = 0;
+            let mut t = 0;
+            while start < rays.len() {
+                let end = (start + tile).min(rays.len());
+                let slot = t % 2;
+                if let Some(done) = self.collect(slot, opts, &mut out)? {
+                    progress(done, rays.len());
+                }
+                self.submit_tile(slot, &rays.slice(start, end), start, opts)?;
+                start = end;
+                t += 1;
+            }
+            for slot in [t % 2, (t + 1) % 2] {
+                if let Some(done) = self.collect(slot, opts, &mut out)? {
+                    progress(done, rays.len());
+                }
+            }
+            Ok(())
+        })();
+        if result.is_err() {
+            // Leave no tile pending for the next render.
+            let _ = self.ctx.wait_idle();
+            for ws in &mut self.ws {
+                ws.pending = None;
+            }
         }
-        Ok(out)
+        result.map(|()| out)
     }
 
-    fn render_tile(
+    /// Uploads one tile into workspace `slot` and submits its dispatches without waiting.
+    fn submit_tile(
         &mut self,
+        slot: usize,
         rays: &Rays,
+        first: usize,
         opts: &RenderOptions,
-        out: &mut RenderOutput,
     ) -> Result<(), RenderError> {
         let n = rays.len();
         let cfg = self.config.clone();
@@ -328,12 +375,28 @@ impl Renderer {
                 }
             })
             .collect();
-        let ws = self.ws.as_mut().expect("workspace allocated by render()");
-        ws.rays.upload(&ray_in)?;
-        let ws = self.ws.as_ref().expect("workspace allocated by render()");
+        let ws = &mut self.ws[slot];
+        debug_assert!(
+            ws.pending.is_none(),
+            "workspace reused before it was collected"
+        );
+        match ws.rays_up.as_mut() {
+            Some(up) => up.upload(&ray_in)?,
+            None => ws.rays.upload(&ray_in)?,
+        }
+        let ws = &self.ws[slot];
         let p = &self.pipes;
         let mut rec = Recorder::new(&self.ctx)?;
+        if let Some(up) = &ws.rays_up {
+            rec.copy(
+                up,
+                &ws.rays,
+                (n * std::mem::size_of::<RayIn>()) as u64,
+                "upload",
+            );
+        }
         for m in 0..levels {
+            rec.stage(&format!("L{m}"));
             let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
             let n_s = cfg.samples_at(m);
             let push = SamplePush {
@@ -435,9 +498,37 @@ impl Renderer {
                 groups,
             )?;
         }
-        rec.finish()?;
-        for m in 0..levels {
-            let res: Vec<RayOut> = ws.out[m].download(n)?;
+        rec.stage("");
+        for (m, down) in ws.out_down.iter().enumerate() {
+            if let Some(down) = down {
+                let bytes = (n * std::mem::size_of::<RayOut>()) as u64;
+                rec.copy(&ws.out[m], down, bytes, "download");
+            }
+        }
+        let value = rec.submit()?;
+        self.ws[slot].pending = Some((first, n, value));
+        Ok(())
+    }
+
+    /// Waits for the tile pending in workspace `slot` (if any) and appends its results to
+    /// `out`; returns the number of rays complete after it.
+    fn collect(
+        &mut self,
+        slot: usize,
+        opts: &RenderOptions,
+        out: &mut RenderOutput,
+    ) -> Result<Option<usize>, RenderError> {
+        let Some((first, n, value)) = self.ws[slot].pending.take() else {
+            return Ok(None);
+        };
+        self.ctx.wait(value)?;
+        let cfg = &self.config;
+        let ws = &self.ws[slot];
+        for m in 0..cfg.cascade_samples.len() {
+            let res: Vec<RayOut> = match &ws.out_down[m] {
+                Some(down) => down.download(n)?,
+                None => ws.out[m].download(n)?,
+            };
             let lo = &mut out.levels[m];
             for r in &res {
                 let v = |a: &[f32; 4]| [a[0] as f64, a[1] as f64, a[2] as f64];
@@ -464,7 +555,7 @@ impl Renderer {
                 lo.bg_weights.extend(rows(&ws.bg_w[m])?);
             }
         }
-        Ok(())
+        Ok(Some(first + n))
     }
 }
 

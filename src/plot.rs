@@ -1,0 +1,160 @@
+//! Error-against-time scatter plots (plotters, PNG), e.g. `nerfpp bench --knobs`' knob table.
+//!
+//! Text needs a TrueType font: the first of [`FONT_PATHS`] (or `$NERFPP_FONT`) that exists is
+//! registered with plotters; without one the plot is drawn without text and the caller is
+//! told so.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+
+/// Fonts tried in order (DejaVu is Debian's `fonts-dejavu-core`, installed by `.ci/install-deps`).
+pub const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("cannot draw {path}: {reason}")]
+    Draw { path: String, reason: String },
+}
+
+/// One point: a label, run time (x) and error measure (y).
+#[derive(Clone, Debug)]
+pub struct Point {
+    pub label: String,
+    pub seconds: f64,
+    pub value: f64,
+}
+
+fn font() -> bool {
+    static FONT: OnceLock<bool> = OnceLock::new();
+    *FONT.get_or_init(|| {
+        let env = std::env::var("NERFPP_FONT").ok();
+        let candidates = env
+            .iter()
+            .map(String::as_str)
+            .chain(FONT_PATHS.iter().copied());
+        for p in candidates {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+/// Draws `points` as a labelled scatter plot (x: seconds, log scale; y: `y_label`) into the
+/// PNG `path`, written atomically. Returns whether text could be drawn (a font was found).
+/// Non-finite values are drawn at the top edge and labelled as such.
+pub fn scatter_png(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    points: &[Point],
+) -> Result<bool, PlotError> {
+    let err = |reason: String| PlotError::Draw {
+        path: path.display().to_string(),
+        reason,
+    };
+    let has_font = font();
+    let finite: Vec<f64> = points
+        .iter()
+        .map(|p| p.value)
+        .filter(|v| v.is_finite())
+        .collect();
+    let (mut lo, mut hi) = finite
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.15).max(0.5);
+    let (y0, y1) = (lo - pad, hi + pad);
+    let xs: Vec<f64> = points.iter().map(|p| p.seconds.max(1e-6)).collect();
+    let (x0, x1) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let (x0, x1) = if x0.is_finite() {
+        (x0 / 1.5, x1 * 1.5)
+    } else {
+        (1e-3, 1.0)
+    };
+    let (w, h) = (1100u32, 700u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        // Points are numbered; the legend on the right names them (labels of nearby points
+        // would overlap on the chart).
+        let (plot_area, legend) = root.split_horizontally(w - 330);
+        if has_font {
+            for (i, p) in points.iter().enumerate() {
+                let line = format!("{:>2}  {}", i + 1, p.label);
+                legend
+                    .draw(&Text::new(
+                        line,
+                        (5, 60 + 20 * i as i32),
+                        ("sans-serif", 14).into_font(),
+                    ))
+                    .map_err(|e| err(e.to_string()))?;
+            }
+        }
+        let mut builder = ChartBuilder::on(&plot_area);
+        builder.margin(20);
+        if has_font {
+            builder
+                .caption(title, ("sans-serif", 22))
+                .x_label_area_size(45)
+                .y_label_area_size(60);
+        }
+        let mut chart = builder
+            .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+            .map_err(|e| err(e.to_string()))?;
+        let mut mesh = chart.configure_mesh();
+        if has_font {
+            mesh.x_desc("seconds (log scale)")
+                .y_desc(y_label)
+                .x_label_formatter(&|v| format!("{v:.3}"));
+        } else {
+            mesh.disable_x_mesh().disable_y_mesh();
+        }
+        mesh.draw().map_err(|e| err(e.to_string()))?;
+        for (i, (p, &x)) in points.iter().zip(&xs).enumerate() {
+            let (y, label) = if p.value.is_finite() {
+                (p.value, format!("{}", i + 1))
+            } else {
+                (y1 - pad * 0.3, format!("{} ({})", i + 1, p.value))
+            };
+            let marker = EmptyElement::at((x, y)) + Circle::new((0, 0), 5, BLUE.filled());
+            if has_font {
+                let text = Text::new(label, (7, -16), ("sans-serif", 14).into_font());
+                chart
+                    .draw_series(std::iter::once(marker + text))
+                    .map_err(|e| err(e.to_string()))?;
+            } else {
+                chart
+                    .draw_series(std::iter::once(marker))
+                    .map_err(|e| err(e.to_string()))?;
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| err(e.to_string()))?;
+    crate::io::write_atomic(path, &png).map_err(|e| err(e.to_string()))?;
+    Ok(has_font)
+}
