@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::{Model, ModelConfig, SplitMix64};
+use crate::model::{Model, ModelConfig, NumericMode, SplitMix64};
 use crate::nerf::trainer::{AdamConfig, Trainer};
 use crate::nerf::RenderError;
 use crate::reference::rays::Rays;
@@ -30,6 +30,14 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
     pub eval_every: u64,
     pub min_depth: f32,
+    /// Numeric mode of sampling, forward and backward (robust for models trained by nerfpp;
+    /// `official` for comparisons with the official code). Written to the model's metadata.
+    #[serde(default = "robust")]
+    pub numeric: NumericMode,
+}
+
+fn robust() -> NumericMode {
+    NumericMode::Robust
 }
 
 impl TrainConfig {
@@ -63,6 +71,7 @@ impl TrainConfig {
             checkpoint_every: 100,
             eval_every: 100,
             min_depth: 1e-4,
+            numeric: NumericMode::Robust,
         })
     }
 
@@ -164,7 +173,7 @@ pub fn save_checkpoint(
     let mut model = trainer.model()?;
     model
         .metadata
-        .insert("numeric_mode".into(), "official".into());
+        .insert("numeric_mode".into(), cfg.numeric.name().into());
     model.metadata.insert("step".into(), step.to_string());
     model.metadata.insert("preset".into(), cfg.preset.clone());
     model
@@ -197,7 +206,8 @@ pub fn load_optimizer(path: &Path) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32)
 /// Starting model of a run: PyTorch-default random init from the seed.
 pub fn init_model(cfg: &TrainConfig) -> Model {
     let mut m = Model::random(cfg.model.clone(), cfg.seed);
-    m.metadata.insert("numeric_mode".into(), "official".into());
+    m.metadata
+        .insert("numeric_mode".into(), cfg.numeric.name().into());
     m
 }
 
@@ -230,7 +240,11 @@ pub fn test_psnr(
     img: &TrainImage,
     min_depth: f32,
 ) -> Result<f64, RenderError> {
-    let opts = crate::nerf::RenderOptions::default();
+    // The numeric mode the model is trained in (its metadata).
+    let opts = crate::nerf::RenderOptions {
+        numeric: model.numeric_mode(),
+        ..Default::default()
+    };
     let mut r = crate::nerf::Renderer::new(ctx, model, &opts)?;
     let out = r.render(&img.view.camera().rays(min_depth), &opts)?;
     let pred = &out.levels.last().expect("a level").rgb;
@@ -270,7 +284,7 @@ pub fn run(
             .map_err(|e| io(&paths.config, e))?;
         (init_model(cfg), None)
     };
-    let mut trainer = Trainer::new(ctx, &model)?;
+    let mut trainer = Trainer::with_numeric(ctx, &model, cfg.numeric)?;
     if let Some((m, v, step)) = &state {
         trainer.set_optimizer_state(m, v, *step)?;
     }

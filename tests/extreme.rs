@@ -328,3 +328,150 @@ fn property_no_nan_or_inf_over_random_and_edge_rays() {
     }
     assert_no_validation_errors(&ctx);
 }
+
+/// Every gradient tensor of a trainer (GPU) as f64, by official name.
+fn gpu_grads(
+    ctx: &nerfpp::gpu::Context,
+    model: &Model,
+    rays: &Rays,
+    numeric: NumericMode,
+) -> Vec<(String, Vec<f64>)> {
+    let mut t = nerfpp::nerf::trainer::Trainer::with_numeric(ctx, model, numeric).expect("trainer");
+    let target = vec![[0.5f32, 0.25, 0.75]; rays.len()];
+    let losses = t.gradients(rays, &target, None).expect("gradients");
+    assert!(losses.iter().all(|l| l.is_finite()), "losses {losses:?}");
+    t.gradient_tensors()
+        .expect("download")
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+        .collect()
+}
+
+fn twin_grads(model: &Model, rays: &Rays, numeric: NumericMode) -> Vec<(String, Vec<f64>)> {
+    let target = vec![[0.5, 0.25, 0.75]; rays.len()];
+    let g = nerfpp::reference::backward::level_grads_mode(model, rays, &target, numeric);
+    let mut out = Vec::new();
+    for (m, lg) in g.iter().enumerate() {
+        for (name, _, v) in
+            nerfpp::reference::backward::named_level_grads(&model.config, &model.levels[m], lg)
+        {
+            out.push((format!("net_{m}.{name}"), v.to_vec()));
+        }
+    }
+    out
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let num = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    num / b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-30)
+}
+
+/// Robust mode's backward on every extreme case and stiff density: all GPU and twin gradients
+/// finite, and the GPU equal to the f64 twin (relative 1e-3 per tensor, the training issue's
+/// tolerance) wherever the twin's gradient is not zero. Cameras at |o| = 0.999999 are the
+/// ill-conditioned class of the forward tests (1 − |o|² ≈ 2e-6 carries a few per cent of f32
+/// rounding, so fp32 sample positions differ from f64 by ~2e-5): there only finiteness is
+/// asserted and the error is printed.
+#[test]
+fn robust_gradients_are_finite_and_match_the_twin_on_extreme_cases() {
+    let Some(ctx) = gpu() else { return };
+    let ex = load_json("extreme.json");
+    for case in ex["cases"].as_array().expect("cases") {
+        let name = case["name"].as_str().expect("name");
+        let rays = rays_of(case);
+        if nerfpp::nerf::check_rays(&rays).is_err() {
+            continue;
+        }
+        let model = model_for(name);
+        let gpu = gpu_grads(&ctx, &model, &rays, NumericMode::Robust);
+        let twin = twin_grads(&model, &rays, NumericMode::Robust);
+        let mut worst = (0.0f64, String::new());
+        for (key, tv) in &twin {
+            assert!(
+                tv.iter().all(|x| x.is_finite()),
+                "twin {name} {key}: non-finite"
+            );
+            let gv = &gpu.iter().find(|(n, _)| n == key).expect("tensor").1;
+            assert!(
+                gv.iter().all(|x| x.is_finite()),
+                "GPU {name} {key}: non-finite gradient"
+            );
+            if tv.iter().all(|x| *x == 0.0) {
+                assert!(
+                    gv.iter().all(|x| *x == 0.0),
+                    "{name} {key}: twin zero, GPU not"
+                );
+                continue;
+            }
+            let e = rel_err(gv, tv);
+            if e > worst.0 {
+                worst = (e, key.clone());
+            }
+            if !name.contains("0.999999") {
+                assert!(
+                    e <= 1e-3,
+                    "robust {name} {key}: GPU vs twin gradient rel {e:.2e}"
+                );
+            }
+        }
+        eprintln!(
+            "robust backward {name}: worst GPU vs twin {:.1e} ({})",
+            worst.0, worst.1
+        );
+    }
+    assert_no_validation_errors(&ctx);
+}
+
+/// Random and edge-class rays (as in the forward property test) through the GPU backward in
+/// robust mode, for every density variant: no NaN or Inf in any gradient.
+#[test]
+fn property_robust_gradients_are_finite_over_random_and_edge_rays() {
+    let Some(ctx) = gpu() else { return };
+    let mut rng = nerfpp::model::SplitMix64(77);
+    let mut u = || rng.next_f64() * 2.0 - 1.0;
+    let unit = |v: [f64; 3]| {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        [v[0] / n, v[1] / n, v[2] / n]
+    };
+    let mut rays = Rays::default();
+    for i in 0..192 {
+        let dir = unit([u(), u(), u()]);
+        let o = unit([u(), u(), u()]);
+        let r = 0.95 * u().abs().cbrt();
+        let (eo, ed): ([f64; 3], [f64; 3]) = match i % 7 {
+            0 => ([0.0; 3], dir),
+            1 => (o.map(|x| x * 0.5), o),
+            2 => (o.map(|x| x * 0.5), o.map(|x| -x)),
+            3 => (o.map(|x| x * 0.999999), o),
+            4 => {
+                let t = unit([
+                    dir[1] * o[2] - dir[2] * o[1],
+                    dir[2] * o[0] - dir[0] * o[2],
+                    dir[0] * o[1] - dir[1] * o[0],
+                ]);
+                (o.map(|x| x * 0.99), t)
+            }
+            5 => (o.map(|x| x * 0.9999), dir),
+            _ => (o.map(|x| x * r), dir.map(|x| x * (0.5 + 1.5 * u().abs()))),
+        };
+        rays.origin.push([eo[0] as f32, eo[1] as f32, eo[2] as f32]);
+        rays.dir.push([ed[0] as f32, ed[1] as f32, ed[2] as f32]);
+        rays.min_depth.push(1e-4);
+    }
+    for name in ["baseline", "sigma_x1e4", "zero_density", "sigma_inf"] {
+        let model = model_for(name);
+        for (key, g) in gpu_grads(&ctx, &model, &rays, NumericMode::Robust) {
+            assert!(
+                g.iter().all(|x| x.is_finite()),
+                "robust {name} {key}: non-finite gradient"
+            );
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}

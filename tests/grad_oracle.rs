@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use nerfpp::model::Model;
+use nerfpp::model::{Model, NumericMode};
 use nerfpp::reference::backward::{adam_step, level_grads, named_level_grads, AdamState};
 
 fn rel(a: &[f64], b: &[f64]) -> f64 {
@@ -95,6 +95,18 @@ fn gradients_and_adam_step_match_the_official_iteration() {
 
 #[test]
 fn gradients_match_finite_differences_of_the_twin() {
+    fd_check(NumericMode::Official);
+}
+
+#[test]
+fn robust_gradients_match_finite_differences_of_the_twin() {
+    fd_check(NumericMode::Robust);
+}
+
+fn fd_check(mode: NumericMode) {
+    let level_grads = |m: &Model, r: &nerfpp::reference::rays::Rays, t: &[[f64; 3]]| {
+        nerfpp::reference::backward::level_grads_mode(m, r, t, mode)
+    };
     let g = load_json("grad_tiny.json");
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
     let o = vec3(&g["rays"]["ray_o"]);
@@ -153,7 +165,7 @@ fn gradients_match_finite_differences_of_the_twin() {
             let scale = an.abs().max(fd.abs()).max(1e-7);
             assert!(
                 (an - fd).abs() / scale < 2e-2,
-                "{vol} layer {layer}[{idx}]: analytic {an:.6e} vs finite difference {fd:.6e}"
+                "{mode:?} {vol} layer {layer}[{idx}]: analytic {an:.6e} vs finite difference {fd:.6e}"
             );
         }
     }

@@ -94,11 +94,13 @@ fn resume_reproduces_an_uninterrupted_run() {
         worst <= 1e-6,
         "resumed parameters differ from the uninterrupted run by {worst:e}"
     );
-    // The checkpoint is a model the renderer reads, marked as trained by nerfpp.
+    // The checkpoint is a model the renderer reads, marked with the run's numeric mode (robust
+    // by default for models trained by nerfpp).
     let m =
         nerfpp::model::Model::load(&root.join("b/model.safetensors")).expect("checkpoint loads");
     assert_eq!(m.metadata.get("step").map(String::as_str), Some("6"));
-    assert_eq!(m.numeric_mode(), nerfpp::model::NumericMode::Official);
+    assert_eq!(m.numeric_mode(), cfg.numeric);
+    assert_eq!(cfg.numeric, nerfpp::model::NumericMode::Robust);
     let lines = std::fs::read_to_string(root.join("b/metrics.jsonl"))
         .expect("metrics")
         .lines()

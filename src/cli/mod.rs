@@ -72,10 +72,17 @@ pub struct TrainArgs {
     /// Rays per iteration (official N_rand, default 1024).
     #[arg(long)]
     pub rays: Option<usize>,
+    /// Adam learning rate (official 5e-4).
     #[arg(long)]
     pub lr: Option<f64>,
+    /// Seed of the ray batches, stratified jitter and importance samples (a run is reproducible).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Numeric mode of sampling, forward and backward (default robust; `official` reproduces
+    /// the official arithmetic and its mirrored background pdf). Stored in the model file.
+    #[arg(long, value_enum)]
+    pub numeric: Option<nerfpp::model::NumericMode>,
+    /// Checkpoint (model + optimizer state, atomically) every K steps.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
     /// Held-out test-view PSNR every K steps (0: never).

@@ -44,6 +44,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.seed {
         cfg.seed = v;
     }
+    if let Some(v) = a.numeric {
+        cfg.numeric = v;
+    }
     if let Some(v) = a.checkpoint_every {
         cfg.checkpoint_every = v;
     }

@@ -9,7 +9,7 @@ use crate::abi::render::{
 };
 use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
-use crate::model::{Model, ModelConfig, Volume};
+use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
 use crate::nerf::{check_rays, RenderError};
@@ -172,15 +172,27 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    /// Official arithmetic, deterministic samples (`sample_pdf(det=True)`, no perturbation).
+    /// Official arithmetic (the oracle gradient check's mode).
     pub fn new(ctx: &Context, model: &Model) -> Result<Self, RenderError> {
+        Self::with_numeric(ctx, model, NumericMode::Official)
+    }
+
+    /// A trainer whose sampling, forward and compositing backward all use `numeric`'s
+    /// arithmetic (robust: correct bg pdf, robust inverted-sphere mapping, optical-depth
+    /// compositing and its division-free backward).
+    pub fn with_numeric(
+        ctx: &Context,
+        model: &Model,
+        numeric: NumericMode,
+    ) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
-        let off = [(crate::nerf::renderer::ROBUST_ID, 0u32)];
+        let robust = u32::from(numeric == NumericMode::Robust);
+        let off = [(crate::nerf::renderer::ROBUST_ID, robust)];
         // The renderer's fastest tile shape (8 samples per invocation, 16 outputs per tile).
         let mlp_spec = [
             (0, TRAIN_MLP_SPT),
             (1, 4),
-            (crate::nerf::renderer::ROBUST_ID, 0),
+            (crate::nerf::renderer::ROBUST_ID, robust),
         ];
         let pipes = Pipes {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
@@ -188,7 +200,7 @@ impl Trainer {
             mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
             mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
             composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
-            composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &[])?,
+            composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
             mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[])?,
             wgrad: Pipeline::new(ctx, k::WGRAD, &[])?,
             adam: Pipeline::new(ctx, k::ADAM, &[])?,

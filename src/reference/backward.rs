@@ -9,7 +9,7 @@
 //! `∂L/∂α_i = (g·c_i)·T'_i − (Σ_{k>i} (g·c_k)·w_k + (g·B)·λ) / f_i`, `∂α_i/∂σ_i = δ_i·e^{−σ_i δ_i}`.
 
 use super::{composite, encode, sphere, to64, HUGE_NUMBER, TINY_NUMBER};
-use crate::model::{Linear, MlpNet, Model, ModelConfig, NerfNet, Volume};
+use crate::model::{Linear, MlpNet, Model, ModelConfig, NerfNet, NumericMode, Volume};
 use crate::reference::rays::Rays;
 
 /// Gradients of one `nn.Linear`.
@@ -200,8 +200,216 @@ fn backward(
 /// One official training iteration's gradients (deterministic samples, official arithmetic):
 /// per level, the loss and the gradients of that level's fg and bg networks.
 pub fn level_grads(model: &Model, rays: &Rays, target: &[[f64; 3]]) -> Vec<LevelGrad> {
+    level_grads_mode(model, rays, target, NumericMode::Official)
+}
+
+/// Per-sample upstream gradients of one volume's compositing: `(w_i, ∂L/∂σ_i)`, so that the
+/// colour head receives `g·w_i` and the density head `∂L/∂σ_i`. `g` is the (λ-scaled for bg)
+/// gradient of the loss with respect to the composited colour; `b` (fg only) is the
+/// background sum that λ multiplies.
+pub struct CompositeGrad {
+    pub w: Vec<f64>,
+    pub d_sigma: Vec<f64>,
+}
+
+fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Foreground compositing backward, official arithmetic (see the module docs).
+pub fn fg_backward_official(
+    z: &[f64],
+    far: f64,
+    d_norm: f64,
+    sigma: &[f64],
+    rgb: &[[f64; 3]],
+    g: [f64; 3],
+    b: [f64; 3],
+) -> CompositeGrad {
+    let n = z.len();
+    let d_lambda = dot3(g, b);
+    let mut t_excl = 1.0;
+    let (mut alphas, mut texcl, mut dists) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..n {
+        let next = if i + 1 < n { z[i + 1] } else { far };
+        let dist = d_norm * (next - z[i]);
+        let a = 1.0 - (-sigma[i] * dist).exp();
+        alphas.push(a);
+        texcl.push(t_excl);
+        dists.push(dist);
+        t_excl *= 1.0 - a + TINY_NUMBER;
+    }
+    let lambda = t_excl;
+    let mut out = CompositeGrad {
+        w: vec![0.0; n],
+        d_sigma: vec![0.0; n],
+    };
+    let mut suffix = 0.0;
+    for i in (0..n).rev() {
+        let w = alphas[i] * texcl[i];
+        let gc = dot3(g, rgb[i]);
+        let d_alpha =
+            gc * texcl[i] - (suffix + d_lambda * lambda) / (1.0 - alphas[i] + TINY_NUMBER);
+        suffix += gc * w;
+        out.w[i] = w;
+        out.d_sigma[i] = d_alpha * dists[i] * (-sigma[i] * dists[i]).exp();
+    }
+    out
+}
+
+/// Background compositing backward, official arithmetic (flipped order, HUGE_NUMBER last
+/// interval; its `1e10·0` gradient is taken as 0). Indexed like `z` (ascending 1/r).
+pub fn bg_backward_official(
+    z: &[f64],
+    sigma: &[f64],
+    rgb: &[[f64; 3]],
+    gb: [f64; 3],
+) -> CompositeGrad {
+    let n = z.len();
+    let (mut alphas, mut texcl, mut dists) = (Vec::new(), Vec::new(), Vec::new());
+    let mut t_excl = 1.0;
+    for j in 0..n {
+        let i = n - 1 - j;
+        let dist = if j + 1 < n {
+            z[i] - z[i - 1]
+        } else {
+            HUGE_NUMBER
+        };
+        let a = 1.0 - (-sigma[i] * dist).exp();
+        alphas.push(a);
+        texcl.push(t_excl);
+        dists.push(dist);
+        t_excl *= 1.0 - a + TINY_NUMBER;
+    }
+    let mut out = CompositeGrad {
+        w: vec![0.0; n],
+        d_sigma: vec![0.0; n],
+    };
+    let mut suffix = 0.0;
+    for j in (0..n).rev() {
+        let i = n - 1 - j;
+        let w = alphas[j] * texcl[j];
+        let gc = dot3(gb, rgb[i]);
+        let d_alpha = gc * texcl[j] - suffix / (1.0 - alphas[j] + TINY_NUMBER);
+        suffix += gc * w;
+        let d_sigma = d_alpha * dists[j] * (-sigma[i] * dists[j]).exp();
+        out.w[i] = w;
+        out.d_sigma[i] = if d_sigma.is_finite() { d_sigma } else { 0.0 };
+    }
+    out
+}
+
+/// Foreground compositing backward, robust arithmetic. With optical depths `τ_i`,
+/// `T_i = exp(−Σ_{j<i} τ_j)`, `w_i = T_i − T_{i+1}`, `λ = T_N`:
+/// `∂L/∂τ_i = (g·c_i)·T_{i+1} − Σ_{k>i} (g·c_k)·w_k − (g·B)·λ` — no division, finite for
+/// every τ ∈ [0, ∞] — and `∂τ_i/∂σ_i = δ_i` where the interval is non-empty (0 elsewhere).
+pub fn fg_backward_robust(
+    z: &[f64],
+    far: f64,
+    d_norm: f64,
+    sigma: &[f64],
+    rgb: &[[f64; 3]],
+    g: [f64; 3],
+    b: [f64; 3],
+) -> CompositeGrad {
+    let n = z.len();
+    let dist: Vec<f64> = (0..n)
+        .map(|i| d_norm * (if i + 1 < n { z[i + 1] } else { far } - z[i]))
+        .collect();
+    let tau: Vec<f64> = (0..n)
+        .map(|i| composite::optical_depth(sigma[i], dist[i]))
+        .collect();
+    robust_backward(&tau, &dist, None, rgb, g, dot3(g, b))
+}
+
+/// Background compositing backward, robust arithmetic, near → far; the last (infinite)
+/// interval's α is a step in σ, so it passes no density gradient. Indexed like `z`.
+pub fn bg_backward_robust(
+    z: &[f64],
+    sigma: &[f64],
+    rgb: &[[f64; 3]],
+    gb: [f64; 3],
+) -> CompositeGrad {
+    let n = z.len();
+    // Near → far order j (i = n − 1 − j), as the forward pass composites.
+    let dist: Vec<f64> = (0..n)
+        .map(|j| {
+            let i = n - 1 - j;
+            if j + 1 < n {
+                z[i] - z[i - 1]
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let tau: Vec<f64> = (0..n)
+        .map(|j| composite::optical_depth(sigma[n - 1 - j], dist[j]))
+        .collect();
+    let last_alpha = if sigma[0] > 0.0 { 1.0 } else { 0.0 };
+    let c: Vec<[f64; 3]> = (0..n).map(|j| rgb[n - 1 - j]).collect();
+    let r = robust_backward(&tau, &dist, Some(last_alpha), &c, gb, 0.0);
+    CompositeGrad {
+        w: r.w.into_iter().rev().collect(),
+        d_sigma: r.d_sigma.into_iter().rev().collect(),
+    }
+}
+
+/// The shared robust rule over intervals in compositing order; `last_alpha` replaces the
+/// last interval's α (bg), `d_lambda` is `g·B` (fg).
+fn robust_backward(
+    tau: &[f64],
+    dist: &[f64],
+    last_alpha: Option<f64>,
+    c: &[[f64; 3]],
+    g: [f64; 3],
+    d_lambda: f64,
+) -> CompositeGrad {
+    let n = tau.len();
+    let mut t = vec![1.0f64; n + 1];
+    let mut s = 0.0f64;
+    for i in 0..n {
+        t[i] = (-s).exp();
+        s += tau[i];
+    }
+    t[n] = (-s).exp();
+    let mut out = CompositeGrad {
+        w: vec![0.0; n],
+        d_sigma: vec![0.0; n],
+    };
+    let mut suffix = d_lambda * t[n];
+    for i in (0..n).rev() {
+        let is_last = i + 1 == n;
+        let alpha = match last_alpha {
+            Some(a) if is_last => a,
+            _ => -(-tau[i]).exp_m1(),
+        };
+        let w = alpha * t[i];
+        let gc = dot3(g, c[i]);
+        let d_tau = gc * t[i + 1] - suffix;
+        suffix += gc * w;
+        out.w[i] = w;
+        let differentiable = !(last_alpha.is_some() && is_last) && dist[i] > 0.0;
+        out.d_sigma[i] = if differentiable && tau[i].is_finite() {
+            d_tau * dist[i]
+        } else {
+            0.0
+        };
+    }
+    out
+}
+
+/// One training iteration's gradients with deterministic samples in `mode`: official
+/// arithmetic and sampling, or robust (correct bg pdf, robust inverted-sphere mapping and
+/// compositing, and the robust compositing backward).
+pub fn level_grads_mode(
+    model: &Model,
+    rays: &Rays,
+    target: &[[f64; 3]],
+    mode: NumericMode,
+) -> Vec<LevelGrad> {
+    let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
-    let fwd = super::render::render(model, rays).expect("rays inside the sphere");
+    let fwd = super::render::render_mode(model, rays, mode).expect("rays inside the sphere");
     let n = rays.len() as f64;
     let mut out = Vec::new();
     for (m, level) in model.levels.iter().enumerate() {
@@ -220,108 +428,72 @@ pub fn level_grads(model: &Model, rays: &Rays, target: &[[f64; 3]]) -> Vec<Level
             let fg: Vec<_> = fz
                 .iter()
                 .map(|&z| {
-                    forward_cached(
-                        &level.fg,
-                        cfg,
-                        &encode::embed(
-                            &[o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]],
-                            cfg.max_freq_log2,
-                        ),
-                        &de,
-                    )
+                    let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+                    forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), &de)
                 })
                 .collect();
             let bg: Vec<_> = bz
                 .iter()
                 .map(|&z| {
-                    forward_cached(
-                        &level.bg,
-                        cfg,
-                        &encode::embed(&sphere::depth2pts_outside(o, d, z).0, cfg.max_freq_log2),
-                        &de,
-                    )
+                    let p4 = if robust {
+                        sphere::depth2pts_outside_robust(o, d, z)
+                    } else {
+                        sphere::depth2pts_outside(o, d, z).0
+                    };
+                    forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), &de)
                 })
                 .collect();
-            let (fs, fc): (Vec<f64>, Vec<[f64; 3]>) = (
-                fg.iter().map(|x| x.1).collect(),
-                fg.iter().map(|x| x.0).collect(),
-            );
-            let (bs, bc): (Vec<f64>, Vec<[f64; 3]>) = (
-                bg.iter().map(|x| x.1).collect(),
-                bg.iter().map(|x| x.0).collect(),
-            );
-            let f = composite::fg(fz, far, d_norm, &fs, &fc);
-            let b = composite::bg(bz, &bs, &bc);
+            let fs: Vec<f64> = fg.iter().map(|x| x.1).collect();
+            let fc: Vec<[f64; 3]> = fg.iter().map(|x| x.0).collect();
+            let bs: Vec<f64> = bg.iter().map(|x| x.1).collect();
+            let bc: Vec<[f64; 3]> = bg.iter().map(|x| x.0).collect();
+            let (f, b) = if robust {
+                (
+                    composite::fg_robust(fz, far, d_norm, &fs, &fc),
+                    composite::bg_robust(bz, &bs, &bc),
+                )
+            } else {
+                (
+                    composite::fg(fz, far, d_norm, &fs, &fc),
+                    composite::bg(bz, &bs, &bc),
+                )
+            };
             let rgb = [0, 1, 2].map(|c| f.rgb[c] + f.bg_lambda * b.rgb[c]);
             let gvec = [0, 1, 2].map(|c| 2.0 * (rgb[c] - target[r][c]) / (3.0 * n));
             g.loss += (0..3).map(|c| (rgb[c] - target[r][c]).powi(2)).sum::<f64>() / (3.0 * n);
-            let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-            // Foreground compositing backward.
-            let nf = fz.len();
-            let d_lambda = dot(gvec, b.rgb);
-            let mut t_excl = 1.0;
-            let (mut alphas, mut texcl, mut dists) = (Vec::new(), Vec::new(), Vec::new());
-            for i in 0..nf {
-                let next = if i + 1 < nf { fz[i + 1] } else { far };
-                let dist = d_norm * (next - fz[i]);
-                let a = 1.0 - (-fs[i] * dist).exp();
-                alphas.push(a);
-                texcl.push(t_excl);
-                dists.push(dist);
-                t_excl *= 1.0 - a + TINY_NUMBER;
-            }
-            let lambda = t_excl;
-            let mut suffix = 0.0;
-            for i in (0..nf).rev() {
-                let w = alphas[i] * texcl[i];
-                let gc = dot(gvec, fc[i]);
-                let d_alpha =
-                    gc * texcl[i] - (suffix + d_lambda * lambda) / (1.0 - alphas[i] + TINY_NUMBER);
-                suffix += gc * w;
-                let d_sigma = d_alpha * dists[i] * (-fs[i] * dists[i]).exp();
+            let gb = [0, 1, 2].map(|c| gvec[c] * f.bg_lambda);
+            let (fgr, bgr) = if robust {
+                (
+                    fg_backward_robust(fz, far, d_norm, &fs, &fc, gvec, b.rgb),
+                    bg_backward_robust(bz, &bs, &bc, gb),
+                )
+            } else {
+                (
+                    fg_backward_official(fz, far, d_norm, &fs, &fc, gvec, b.rgb),
+                    bg_backward_official(bz, &bs, &bc, gb),
+                )
+            };
+            for i in 0..fz.len() {
+                let w = fgr.w[i];
                 backward(
                     &level.fg,
                     cfg,
                     Volume::Fg,
                     &fg[i].2,
-                    [0, 1, 2].map(|c| gvec[c] * w),
-                    d_sigma,
+                    gvec.map(|x| x * w),
+                    fgr.d_sigma[i],
                     &mut g.fg,
                 );
             }
-            // Background compositing backward (flipped order j = near → far).
-            let gb = [0, 1, 2].map(|c| gvec[c] * lambda);
-            let nbk = bz.len();
-            let (mut alphas, mut texcl, mut dists) = (Vec::new(), Vec::new(), Vec::new());
-            let mut t_excl = 1.0;
-            for j in 0..nbk {
-                let i = nbk - 1 - j;
-                let dist = if j + 1 < nbk {
-                    bz[i] - bz[i - 1]
-                } else {
-                    HUGE_NUMBER
-                };
-                let a = 1.0 - (-bs[i] * dist).exp();
-                alphas.push(a);
-                texcl.push(t_excl);
-                dists.push(dist);
-                t_excl *= 1.0 - a + TINY_NUMBER;
-            }
-            let mut suffix = 0.0;
-            for j in (0..nbk).rev() {
-                let i = nbk - 1 - j;
-                let w = alphas[j] * texcl[j];
-                let gc = dot(gb, bc[i]);
-                let d_alpha = gc * texcl[j] - suffix / (1.0 - alphas[j] + TINY_NUMBER);
-                suffix += gc * w;
-                let d_sigma = d_alpha * dists[j] * (-bs[i] * dists[j]).exp();
+            for i in 0..bz.len() {
+                let w = bgr.w[i];
                 backward(
                     &level.bg,
                     cfg,
                     Volume::Bg,
                     &bg[i].2,
-                    [0, 1, 2].map(|c| gb[c] * w),
-                    if d_sigma.is_finite() { d_sigma } else { 0.0 },
+                    gb.map(|x| x * w),
+                    bgr.d_sigma[i],
                     &mut g.bg,
                 );
             }
