@@ -72,8 +72,31 @@ struct Reflection {
     structs: Vec<(String, u32, Vec<(String, u32)>)>,
 }
 
+/// The module-level part of a SPIR-V module that reflection reads (header, names, decorations,
+/// types, globals — everything before the first OpFunction), without the instructions that
+/// rspirv 0.12's grammar does not know (OpTypeCooperativeMatrixKHR). The module itself is
+/// validated whole by `spirv_val`.
+fn reflection_words(words: &[u32]) -> Vec<u32> {
+    const OP_FUNCTION: u32 = 54;
+    const OP_TYPE_COOPERATIVE_MATRIX_KHR: u32 = 4456;
+    let mut out = words[..5.min(words.len())].to_vec();
+    let mut i = 5;
+    while i < words.len() {
+        let (len, op) = ((words[i] >> 16) as usize, words[i] & 0xffff);
+        if len == 0 || op == OP_FUNCTION {
+            break;
+        }
+        if op != OP_TYPE_COOPERATIVE_MATRIX_KHR {
+            out.extend_from_slice(&words[i..(i + len).min(words.len())]);
+        }
+        i += len;
+    }
+    out
+}
+
 fn reflect(words: &[u32]) -> Result<Reflection, String> {
-    let module: Module = rspirv::dr::load_words(words).map_err(|e| e.to_string())?;
+    let words = reflection_words(words);
+    let module: Module = rspirv::dr::load_words(&words).map_err(|e| e.to_string())?;
     let mut names: HashMap<u32, String> = HashMap::new();
     let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
     for i in &module.debug_names {
@@ -295,6 +318,64 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
     Ok(r)
 }
 
+// The SPIR-V validator (`spirv-val`) of the SPIRV-Tools that shaderc's source build links into
+// this build script (libshaderc_combined): every kernel is validated for Vulkan 1.3.
+#[repr(C)]
+struct SpvPosition {
+    line: usize,
+    column: usize,
+    index: usize,
+}
+#[repr(C)]
+struct SpvDiagnostic {
+    position: SpvPosition,
+    error: *const std::os::raw::c_char,
+    is_text_source: bool,
+}
+/// `SPV_ENV_VULKAN_1_3` of `spv_target_env` (libspirv.h).
+const SPV_ENV_VULKAN_1_3: i32 = 25;
+extern "C" {
+    fn spvContextCreate(env: i32) -> *mut std::ffi::c_void;
+    fn spvContextDestroy(ctx: *mut std::ffi::c_void);
+    fn spvValidateBinary(
+        ctx: *const std::ffi::c_void,
+        words: *const u32,
+        num_words: usize,
+        diagnostic: *mut *mut SpvDiagnostic,
+    ) -> i32;
+    fn spvDiagnosticDestroy(diagnostic: *mut SpvDiagnostic);
+}
+
+/// Runs the SPIR-V validator over one module; `Err` carries its message.
+fn spirv_val(words: &[u32]) -> Result<(), String> {
+    // SAFETY: plain C API; the context and diagnostic are created and destroyed here, `words`
+    // outlives the call.
+    unsafe {
+        let ctx = spvContextCreate(SPV_ENV_VULKAN_1_3);
+        if ctx.is_null() {
+            return Err("spvContextCreate failed".into());
+        }
+        let mut diag: *mut SpvDiagnostic = std::ptr::null_mut();
+        let r = spvValidateBinary(ctx, words.as_ptr(), words.len(), &mut diag);
+        let msg = if diag.is_null() || (*diag).error.is_null() {
+            format!("spvValidateBinary returned {r}")
+        } else {
+            std::ffi::CStr::from_ptr((*diag).error)
+                .to_string_lossy()
+                .into_owned()
+        };
+        if !diag.is_null() {
+            spvDiagnosticDestroy(diag);
+        }
+        spvContextDestroy(ctx);
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(msg)
+        }
+    }
+}
+
 fn main() {
     let root =
         PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
@@ -385,6 +466,10 @@ fn main() {
                     ));
                 }
                 let words = artifact.as_binary();
+                if let Err(e) = spirv_val(words) {
+                    errors.push(format!("kernel `{}`: spirv-val: {e}", p.name));
+                    continue;
+                }
                 let spv = out.join(format!("{}.spv", p.name));
                 std::fs::write(&spv, artifact.as_binary_u8()).expect("write SPIR-V to OUT_DIR");
                 let refl = match reflect(words) {

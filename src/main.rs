@@ -8,6 +8,7 @@ fn main() -> std::process::ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let args = cli::Cli::parse();
     let result = match args.command {
+        cli::Command::Demo(a) => cli::demo::run(a),
         cli::Command::Info(a) => cli::info::run(a),
         cli::Command::RenderRays(a) => cli::render_rays::run(a),
         cli::Command::Render(a) => cli::render::run(a),

@@ -112,3 +112,46 @@ fn sphere_mapping_matches_official_f64_where_finite() {
     }
     assert!(checked > 1400, "checked {checked} finite points");
 }
+
+/// The fp16-storage twin (the cooperative-matrix path's arithmetic: fp16 weights, encodings and
+/// hidden activations, wide accumulation) against the f64 twin on the oracle rays: the fp16
+/// error budget of the coopmat path (VK_KHR_cooperative_matrix issue: rgb max |Δ| ≤ 2e-3, mean
+/// symmetric relative error ≤ 1e-2) holds for the design itself, before any GPU runs it.
+#[test]
+fn fp16_storage_twin_stays_within_the_fp16_budget() {
+    use nerfpp::model::NumericMode;
+    use nerfpp::reference::mlp::Storage;
+    for cfg in ["tiny", "paper"] {
+        let oracle = load_json(&format!("oracle_{cfg}.json"));
+        let model =
+            Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model loads");
+        // The paper config on 16 of the 64 rays: the f64 twin of 8x256 nets is slow in debug builds.
+        let rays = oracle_rays(&oracle);
+        let rays = if cfg == "paper" {
+            rays.slice(0, 16)
+        } else {
+            rays
+        };
+        let render = |st| {
+            nerfpp::reference::render::render_storage(&model, &rays, NumericMode::Official, st)
+                .expect("renders")
+        };
+        let (wide, half) = (render(Storage::F64), render(Storage::F16));
+        for m in 0..2 {
+            let (a, b) = (flat3(&half.levels[m].rgb), flat3(&wide.levels[m].rgb));
+            let max = max_abs(&a, &b);
+            let msre = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| 2.0 * (x - y).abs() / (x.abs() + y.abs()).max(1e-12))
+                .sum::<f64>()
+                / a.len() as f64;
+            eprintln!("fp16 storage {cfg} L{m}: rgb max |Δ| {max:.2e}, mean sym. rel. {msre:.2e}");
+            assert!(
+                max <= 2e-3 && msre <= 1e-2,
+                "{cfg} L{m}: {max:.2e} / {msre:.2e}"
+            );
+            assert!(max > 0.0, "fp16 storage must round something");
+        }
+    }
+}

@@ -40,17 +40,23 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         t.mlp_evals_per_ray
     );
     let (spt, acc) = renderer.mlp_shape();
-    println!(
-        "MLP path    portable fp32, {spt} samples per invocation, {} outputs per tile",
-        4 * acc
-    );
+    println!("MLP path    {}", renderer.mlp_path());
     println!(
         "timed       {} rays, median of {} after a warm-up: {:.3} s",
         t.rays, args.repeats, t.seconds
     );
     println!(
-        "throughput  {:.0} rays/s, {:.1} GFLOP/s in the MLPs",
-        t.rays_per_s, t.mlp_gflops
+        "throughput  {:.0} rays/s, {:.1} GFLOP/s in the MLPs{}",
+        t.rays_per_s,
+        t.mlp_gflops,
+        match args.peak_tflops {
+            Some(p) => format!(
+                " = {:.3} TFLOP/s, {:.1}% of the given {p} TFLOP/s fp16 peak",
+                t.mlp_gflops / 1e3,
+                100.0 * t.mlp_gflops / 1e3 / p
+            ),
+            None => String::new(),
+        }
     );
     println!(
         "frame       {}x{}: {:.1} s (extrapolated from the timed rays)",
@@ -95,8 +101,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "knobs": knobs,
             "stages": stages,
             "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
-            "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
-            "peak_device_bytes": ctx.peak_bytes(),
+            "mlp_path": renderer.mlp_path(), "mlp_coopmat_shape": renderer.coopmat_shape(), "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
+            "peak_device_bytes": ctx.peak_bytes(), "peak_tflops_given": args.peak_tflops,
         });
         nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -260,6 +266,24 @@ fn knob_table(
                 ..base_opts.clone()
             },
         )?;
+    }
+    if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_some() {
+        for (name, mlp) in [
+            ("MLP portable fp32", nerfpp::nerf::MlpChoice::Portable),
+            (
+                "MLP cooperative matrix fp16",
+                nerfpp::nerf::MlpChoice::Coopmat,
+            ),
+        ] {
+            add(
+                name.into(),
+                model,
+                &RenderOptions {
+                    mlp,
+                    ..base_opts.clone()
+                },
+            )?;
+        }
     }
     for mode in [NumericMode::Official, NumericMode::Robust] {
         let pdf = if mode == NumericMode::Official {

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 pub mod bench;
+pub mod demo;
 pub mod eval;
 pub mod info;
 pub mod render;
@@ -21,6 +22,9 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// The main job: render the built-in scene's camera path with the bundled nerfpp-trained
+    /// model, evaluate against the exact ground truth, print PSNR/SSIM/time and where images are.
+    Demo(DemoArgs),
     /// List Vulkan devices: driver, subgroup size, shared memory, fp16, cooperative-matrix shapes.
     Info(InfoArgs),
     /// Render rays given as JSON through every cascade level; output uses the oracle's key names.
@@ -210,6 +214,11 @@ pub struct RenderTuning {
     /// `numeric_mode`, else `official`.
     #[arg(long, value_enum)]
     pub numeric: Option<nerfpp::model::NumericMode>,
+    /// Fused-MLP path: `auto` takes the cooperative-matrix fp16 kernel where the device lists
+    /// a usable VK_KHR_cooperative_matrix shape (see `nerfpp info`), else the portable fp32
+    /// kernel; `portable` / `coopmat` force one (coopmat fails clearly where unavailable).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub mlp: nerfpp::nerf::MlpChoice,
 }
 
 impl RenderTuning {
@@ -225,6 +234,7 @@ impl RenderTuning {
             mlp_acc: self.mlp_acc,
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),
             background: true,
+            mlp: self.mlp,
         }
     }
 }
@@ -309,6 +319,24 @@ pub struct RenderArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Output folder: frames/, ground_truth/ and demo.json.
+    #[arg(long, default_value = "nerfpp-demo")]
+    pub out: PathBuf,
+    /// Render only the first N frames of the path (24).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// A model to use instead of the bundled one (trained on the built-in scene at 64x48).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Numeric mode (default: the model's metadata).
+    #[arg(long, value_enum)]
+    pub numeric: Option<nerfpp::model::NumericMode>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+#[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Model file (safetensors, official parameter names).
     #[arg(long)]
@@ -364,6 +392,10 @@ pub struct BenchArgs {
     /// on one frame, with its error against the dense fp32 reference (4x the samples per level).
     #[arg(long)]
     pub knobs: bool,
+    /// The device's dense fp16 peak in TFLOP/s (e.g. 989 for an H100 SXM), to report the MLPs'
+    /// achieved arithmetic as a fraction of it; Vulkan does not expose the peak.
+    #[arg(long)]
+    pub peak_tflops: Option<f64>,
     /// Where the knob table's error-vs-time plot goes (PNG; with --knobs).
     #[arg(long, default_value = "bench_knobs.png")]
     pub plot: PathBuf,

@@ -53,7 +53,7 @@ pub struct CoopMatShape {
 }
 
 /// What `nerfpp info` prints about a device, and what kernels specialise on.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct DeviceInfo {
     pub index: usize,
     pub name: String,

@@ -72,6 +72,7 @@ impl<'a> Recorder<'a> {
                 .query_count(TIMESTAMP_CAPACITY);
             // SAFETY: valid device; hostQueryReset is enabled at device creation.
             let pool = unsafe { dev.create_query_pool(&info, None) }.vk("vkCreateQueryPool")?;
+            // SAFETY: the pool is new and unused; the command buffer is recording.
             unsafe {
                 dev.reset_query_pool(pool, 0, TIMESTAMP_CAPACITY);
                 dev.cmd_write_timestamp(rec.cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, 0);

@@ -1,9 +1,10 @@
 //! The GPU NeRF++ pipeline: the parameter arena ([`params`]) and the forward renderer
 //! ([`renderer`]): rays → samples → encoding → fused MLP → compositing.
 
+pub mod coopmat;
 pub mod params;
 pub mod renderer;
 pub mod train_layout;
 pub mod trainer;
 
-pub use renderer::{check_rays, RenderError, RenderOptions, Renderer};
+pub use renderer::{check_rays, MlpChoice, RenderError, RenderOptions, Renderer};

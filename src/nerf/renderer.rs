@@ -41,6 +41,32 @@ pub struct RenderOptions {
     /// Evaluate the background volume. `false` leaves out its sampling and MLP passes entirely
     /// (for foreground-only outputs): then `bg_rgb = 0` and `rgb = fg_rgb`.
     pub background: bool,
+    /// Fused-MLP implementation: portable fp32, cooperative-matrix fp16, or the latter where
+    /// the device offers a usable shape (auto).
+    pub mlp: MlpChoice,
+}
+
+/// Which fused-MLP implementation runs (`--mlp`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MlpChoice {
+    /// Cooperative matrices where the device lists an fp16×fp16→fp32 subgroup shape the
+    /// kernel can use, else portable.
+    #[default]
+    Auto,
+    /// Plain fp32 FMA loops (runs everywhere, lavapipe included).
+    Portable,
+    /// VK_KHR_cooperative_matrix, fp16 weights and activations, fp32 accumulators; an error
+    /// where the device has no usable shape.
+    Coopmat,
+}
+
+/// The cooperative-matrix MLP's resources.
+struct CoopMlp {
+    shape: super::coopmat::Shape,
+    w16: Buffer,
+    bias: Buffer,
+    nets: Buffer,
 }
 
 impl Default for RenderOptions {
@@ -52,6 +78,7 @@ impl Default for RenderOptions {
             mlp_acc: 0,
             numeric: NumericMode::Official,
             background: true,
+            mlp: MlpChoice::Auto,
         }
     }
 }
@@ -156,6 +183,7 @@ pub struct Renderer {
     mlp_spt: u32,
     mlp_acc: u32,
     numeric: NumericMode,
+    coop: Option<CoopMlp>,
     ws: Vec<Workspace>,
 }
 
@@ -165,11 +193,25 @@ impl Renderer {
         let tile = resolve_samples_per_thread(opts.mlp_spt)?;
         let acc = resolve_acc_blocks(opts.mlp_acc)?;
         let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
+        let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
+        let (mlp_fg, mlp_bg) = match &coop {
+            Some(c) => {
+                let spec = [(2, c.shape.m), (3, c.shape.n), (4, c.shape.k), robust];
+                (
+                    Pipeline::new(ctx, k::MLP_FWD_COOPMAT_FG, &spec)?,
+                    Pipeline::new(ctx, k::MLP_FWD_COOPMAT_BG, &spec)?,
+                )
+            }
+            None => (
+                Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile), (1, acc), robust])?,
+                Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc), robust])?,
+            ),
+        };
         let pipes = Pipelines {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
             sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[robust])?,
-            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile), (1, acc), robust])?,
-            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc), robust])?,
+            mlp_fg,
+            mlp_bg,
             composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[robust])?,
         };
         Ok(Self {
@@ -181,8 +223,80 @@ impl Renderer {
             mlp_spt: tile,
             mlp_acc: acc,
             numeric: opts.numeric,
+            coop,
             ws: Vec::new(),
         })
+    }
+
+    /// Resolves `choice` on this device and model: the coopmat resources, or None (portable).
+    fn coop_mlp(
+        ctx: &Context,
+        model: &Model,
+        choice: MlpChoice,
+    ) -> Result<Option<CoopMlp>, RenderError> {
+        use super::coopmat;
+        if choice == MlpChoice::Portable {
+            return Ok(None);
+        }
+        let info = ctx.info();
+        let Some(shape) = coopmat::choose_shape(info) else {
+            if choice == MlpChoice::Coopmat {
+                return Err(RenderError::Option(format!(
+                    "--mlp coopmat: device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape{}",
+                    info.name,
+                    if info.cooperative_matrix.is_empty() {
+                        " (VK_KHR_cooperative_matrix absent)"
+                    } else {
+                        ""
+                    }
+                )));
+            }
+            return Ok(None);
+        };
+        if !(info.shader_float16 && info.storage_16bit) {
+            if choice == MlpChoice::Coopmat {
+                return Err(RenderError::Option(format!(
+                    "--mlp coopmat: device `{}` lacks shaderFloat16 or 16-bit storage",
+                    info.name
+                )));
+            }
+            return Ok(None);
+        }
+        let (w16, bias, nets) = match coopmat::pack(model, shape) {
+            Ok(p) => p,
+            Err(e) if choice == MlpChoice::Auto => {
+                log::warn!("cooperative-matrix MLP not used: {e}; portable path instead");
+                return Ok(None);
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let bits: Vec<u16> = w16.iter().map(|h| h.to_bits()).collect();
+        Ok(Some(CoopMlp {
+            shape,
+            w16: Buffer::from_slice(ctx, "params_f16", &bits)?,
+            bias: Buffer::from_slice(ctx, "bias_rep", &bias)?,
+            nets: Buffer::from_slice(ctx, "nets_coopmat", &nets)?,
+        }))
+    }
+
+    /// The fused-MLP path in use, in words (for `info`/`bench`).
+    pub fn mlp_path(&self) -> String {
+        match &self.coop {
+            Some(c) => format!(
+                "cooperative matrix fp16 ({} tiles, fp32 accumulators)",
+                c.shape
+            ),
+            None => format!(
+                "portable fp32, {} samples per invocation, {} outputs per tile",
+                self.mlp_spt,
+                4 * self.mlp_acc
+            ),
+        }
+    }
+
+    /// The cooperative-matrix tile shape in use, if any.
+    pub fn coopmat_shape(&self) -> Option<super::coopmat::Shape> {
+        self.coop.as_ref().map(|c| c.shape)
     }
 
     pub fn context(&self) -> &Context {
@@ -445,7 +559,10 @@ impl Renderer {
             }
             // samples → encoding → MLP
             let total = (n * n_s) as u32;
-            let mlp_groups = grid(total as usize, 64 * self.mlp_spt);
+            let mlp_groups = match &self.coop {
+                Some(_) => grid(total as usize, super::coopmat::TILE_M),
+                None => grid(total as usize, 64 * self.mlp_spt),
+            };
             let volumes = [
                 (&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg),
                 (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg),
@@ -461,18 +578,33 @@ impl Renderer {
                     net: net_index(m, volume) as u32,
                     pad0: 0,
                 };
-                rec.dispatch(
-                    pipe,
-                    &[
-                        ("rays", &ws.rays),
-                        ("z", z),
-                        ("params", &self.params),
-                        ("nets", &self.nets),
-                        ("raw", raw),
-                    ],
-                    &push,
-                    mlp_groups,
-                )?;
+                match &self.coop {
+                    Some(c) => rec.dispatch(
+                        pipe,
+                        &[
+                            ("rays", &ws.rays),
+                            ("z", z),
+                            ("w16", &c.w16),
+                            ("bias", &c.bias),
+                            ("nets", &c.nets),
+                            ("raw", raw),
+                        ],
+                        &push,
+                        mlp_groups,
+                    )?,
+                    None => rec.dispatch(
+                        pipe,
+                        &[
+                            ("rays", &ws.rays),
+                            ("z", z),
+                            ("params", &self.params),
+                            ("nets", &self.nets),
+                            ("raw", raw),
+                        ],
+                        &push,
+                        mlp_groups,
+                    )?,
+                }
             }
             // MLP → compositing
             let push = CompositePush {

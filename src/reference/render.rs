@@ -19,11 +19,12 @@ fn eval(
     volume: Volume,
     pos: &[f64],
     dir: [f64; 3],
+    st: mlp::Storage,
 ) -> ([f64; 3], f64) {
     let pe = encode::embed(pos, cfg.max_freq_log2);
     let de = encode::embed(&dir, cfg.max_freq_log2_viewdirs);
     debug_assert_eq!(pe.len(), cfg.pos_embed_dim(volume));
-    mlp::forward(net, cfg, &pe, &de)
+    mlp::forward_storage(net, cfg, &pe, &de, st)
 }
 
 /// Renders every ray at every level with the official arithmetic, keeping per-sample arrays.
@@ -36,6 +37,16 @@ pub fn render_mode(
     model: &Model,
     rays: &Rays,
     mode: NumericMode,
+) -> Result<RenderOutput, TwinError> {
+    render_storage(model, rays, mode, mlp::Storage::F64)
+}
+
+/// [`render_mode`] with the MLPs' storage precision `st` (`F16`: the cooperative-matrix twin).
+pub fn render_storage(
+    model: &Model,
+    rays: &Rays,
+    mode: NumericMode,
+    st: mlp::Storage,
 ) -> Result<RenderOutput, TwinError> {
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
@@ -88,7 +99,7 @@ pub fn render_mode(
             let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
             for &z in &fg_z {
                 let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-                let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir);
+                let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir, st);
                 fg_rgb.push(rgb);
                 fg_sigma.push(s);
             }
@@ -99,7 +110,7 @@ pub fn render_mode(
                 } else {
                     sphere::depth2pts_outside(o, d, z).0
                 };
-                let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir);
+                let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir, st);
                 bg_rgb.push(rgb);
                 bg_sigma.push(s);
             }

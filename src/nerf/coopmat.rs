@@ -1,0 +1,170 @@
+//! The cooperative-matrix MLP path (glsl/mlp/mlp_fwd_coopmat.comp): which tile shape a device
+//! offers, and the fp16 parameter arena the kernel reads. Twin of its arithmetic:
+//! [`crate::reference::mlp::Storage::F16`].
+//!
+//! Arena layout (per net, per layer, in the order of [`crate::model::MlpNet::layers`]): weights
+//! fp16 `[n_out_pad][pitch]` row-major, where the pitch is the layer's input segments each padded
+//! to the shape's K (`[pos | h]` for a skip layer, `[remap | dir]` for the view branch), padding
+//! zero; biases fp32 replicated over the shape's M rows, `[M][n_out_pad]`, `n_out_pad` a multiple
+//! of N. The net descriptors reuse [`NetDesc`] with `w_off` in fp16 elements, `b_off` in fp32
+//! elements, `n_in = pitch`, `n_out = n_out_pad`.
+
+use crate::abi::render::{LayerDesc, NetDesc, MAX_WIDTH};
+use crate::gpu::{CoopMatShape, DeviceInfo};
+use crate::model::{Model, Volume, REMAP_WIDTH};
+use crate::nerf::params::{net_index, Unsupported};
+
+/// Samples per workgroup of the coopmat kernel (`TILE_M`).
+pub const TILE_M: u32 = 32;
+/// Padded widths the kernel's shared memory holds (`POS_PITCH − 8`, `DIR_PITCH − 8`).
+pub const MAX_POS_PAD: usize = 96;
+pub const MAX_DIR_PAD: usize = 32;
+
+/// Shared memory the kernel declares: fp16 rows of pos (96 + 8), dir (32 + 8) and two hidden
+/// buffers (256 + 8) for TILE_M samples, plus the fp32 head logits (TILE_M × 16).
+pub const SHARED_BYTES: u32 = TILE_M * (104 + 40 + 264 + 264) * 2 + TILE_M * 16 * 4;
+
+/// One fp16×fp16→fp32 subgroup shape (M×N×K).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Shape {
+    pub m: u32,
+    pub n: u32,
+    pub k: u32,
+}
+
+impl std::fmt::Display for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}x{}", self.m, self.n, self.k)
+    }
+}
+
+fn usable(s: &CoopMatShape) -> bool {
+    s.a == "f16"
+        && s.b == "f16"
+        && s.c == "f32"
+        && s.result == "f32"
+        && s.scope.to_ascii_uppercase().contains("SUBGROUP")
+        && s.m > 0
+        && TILE_M % s.m == 0
+        && s.n <= 16
+        && 16 % s.n == 0
+        && s.k > 0
+        && 16 % s.k == 0
+}
+
+/// The shape the kernel uses on `info`'s device: the largest usable one (16x16x16 preferred);
+/// None where there is none or the device's shared memory is smaller than [`SHARED_BYTES`].
+pub fn choose_shape(info: &DeviceInfo) -> Option<Shape> {
+    if info.max_shared_memory < SHARED_BYTES {
+        return None;
+    }
+    info.cooperative_matrix
+        .iter()
+        .filter(|s| usable(s))
+        .max_by_key(|s| (s.m * s.n * s.k, s.k))
+        .map(|s| Shape {
+            m: s.m,
+            n: s.n,
+            k: s.k,
+        })
+}
+
+fn pad(n: usize, to: u32) -> usize {
+    n.div_ceil(to as usize) * to as usize
+}
+
+/// The fp16 weights, the replicated fp32 biases and the net descriptors.
+pub type Packed = (Vec<half::f16>, Vec<f32>, Vec<NetDesc>);
+
+/// The fp16 arena, the replicated fp32 biases and the net descriptors for `shape`.
+pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
+    let cfg = &model.config;
+    let need = |what: &'static str, ok: bool, max: usize, found: usize| {
+        if ok {
+            Ok(())
+        } else {
+            Err(Unsupported { what, max, found })
+        }
+    };
+    let w = cfg.netwidth;
+    for (what, v) in [
+        ("hidden width", w),
+        ("view-branch width", w / 2),
+        ("remap width", REMAP_WIDTH),
+    ] {
+        let ok = v % shape.n as usize == 0 && v % shape.k as usize == 0 && v <= MAX_WIDTH;
+        need(what, ok, MAX_WIDTH, v)?;
+    }
+    let p_pad = pad(cfg.pos_embed_dim(Volume::Bg), shape.k);
+    let d_pad = pad(cfg.dir_embed_dim(), shape.k);
+    need(
+        "padded position encoding",
+        p_pad <= MAX_POS_PAD,
+        MAX_POS_PAD,
+        p_pad,
+    )?;
+    need(
+        "padded direction encoding",
+        d_pad <= MAX_DIR_PAD,
+        MAX_DIR_PAD,
+        d_pad,
+    )?;
+    let mut w16: Vec<half::f16> = Vec::new();
+    let mut bias: Vec<f32> = Vec::new();
+    let (_, base_nets) = crate::nerf::params::pack(model)?;
+    let mut nets = base_nets;
+    for (m, level) in model.levels.iter().enumerate() {
+        for volume in Volume::ALL {
+            let net = level.net(volume);
+            let pe = cfg.pos_embed_dim(volume);
+            let pp = pad(pe, shape.k);
+            let dd = cfg.dir_embed_dim();
+            let desc = &mut nets[net_index(m, volume)];
+            let n_base = cfg.netdepth;
+            for (li, (slot, layer)) in desc.layers.iter_mut().zip(net.layers()).enumerate() {
+                // Input segments (real width, padded width) in column order.
+                let segs: Vec<(usize, usize)> = if li == 0 {
+                    vec![(pe, pp)]
+                } else if li < n_base && cfg.skip_before(li) {
+                    vec![(pe, pp), (w, w)]
+                } else if li == n_base + 2 {
+                    vec![(REMAP_WIDTH, REMAP_WIDTH), (dd, pad(dd, shape.k))]
+                } else {
+                    vec![(layer.n_in, layer.n_in)]
+                };
+                debug_assert_eq!(segs.iter().map(|s| s.0).sum::<usize>(), layer.n_in);
+                let pitch: usize = segs.iter().map(|s| s.1).sum();
+                let n_out_pad = pad(layer.n_out, shape.n);
+                let w_off = w16.len() as u32;
+                for o in 0..n_out_pad {
+                    let (mut col, mut src) = (0usize, 0usize);
+                    let mut row = vec![half::f16::ZERO; pitch];
+                    for &(real, padded) in &segs {
+                        if o < layer.n_out {
+                            for i in 0..real {
+                                row[col + i] =
+                                    half::f16::from_f32(layer.weight[o * layer.n_in + src + i]);
+                            }
+                        }
+                        col += padded;
+                        src += real;
+                    }
+                    w16.extend(row);
+                }
+                let b_off = bias.len() as u32;
+                for _ in 0..shape.m {
+                    for o in 0..n_out_pad {
+                        bias.push(if o < layer.n_out { layer.bias[o] } else { 0.0 });
+                    }
+                }
+                *slot = LayerDesc {
+                    w_off,
+                    b_off,
+                    n_in: pitch as u32,
+                    n_out: n_out_pad as u32,
+                };
+            }
+        }
+    }
+    Ok((w16, bias, nets))
+}

@@ -1,0 +1,224 @@
+//! The cooperative-matrix MLP path: shape choice from the device's list, the fp16 arena the
+//! kernel reads, run-time selection (lavapipe has no VK_KHR_cooperative_matrix: auto falls back
+//! to portable, a forced coopmat is a clear error), and — on a device that has it — agreement
+//! with the portable path and the fp16-storage twin on the oracle rays. The coopmat kernels'
+//! SPIR-V is validated by spirv-val in build.rs like every kernel.
+
+mod common;
+use common::*;
+use nerfpp::gpu::{CoopMatShape, DeviceInfo};
+use nerfpp::model::{Model, NumericMode};
+use nerfpp::nerf::coopmat::{choose_shape, pack, Shape, SHARED_BYTES};
+use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
+
+fn shape(m: u32, n: u32, k: u32, a: &str, c: &str) -> CoopMatShape {
+    CoopMatShape {
+        m,
+        n,
+        k,
+        a: a.into(),
+        b: a.into(),
+        c: c.into(),
+        result: c.into(),
+        scope: "SUBGROUP".into(),
+    }
+}
+
+#[test]
+fn shape_choice_follows_the_device_list() {
+    let dev = |shapes: Vec<CoopMatShape>| DeviceInfo {
+        max_shared_memory: 49152,
+        cooperative_matrix: shapes,
+        ..Default::default()
+    };
+    // An NVIDIA-like list: int8 and fp16-accumulator shapes are not usable, 16x16x16 f32 is.
+    let nv = dev(vec![
+        shape(16, 16, 32, "i8", "i32"),
+        shape(16, 16, 16, "f16", "f16"),
+        shape(16, 8, 16, "f16", "f32"),
+        shape(16, 16, 16, "f16", "f32"),
+    ]);
+    assert_eq!(
+        choose_shape(&nv),
+        Some(Shape {
+            m: 16,
+            n: 16,
+            k: 16
+        })
+    );
+    // Newer lavapipe lists 8x8 tiles only.
+    let lvp = dev(vec![shape(8, 8, 8, "f16", "f32")]);
+    assert_eq!(choose_shape(&lvp), Some(Shape { m: 8, n: 8, k: 8 }));
+    // No list, or too little shared memory: none.
+    assert_eq!(choose_shape(&dev(vec![])), None);
+    let small = DeviceInfo {
+        max_shared_memory: SHARED_BYTES - 1,
+        ..nv.clone()
+    };
+    assert_eq!(choose_shape(&small), None);
+}
+
+/// The arena holds every weight (fp16-rounded) where the kernel's segment layout says, zero
+/// elsewhere, and each bias replicated over M rows.
+#[test]
+fn fp16_arena_layout_holds_every_weight() {
+    for cfg in ["tiny", "paper"] {
+        let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
+        for sh in [
+            Shape {
+                m: 16,
+                n: 16,
+                k: 16,
+            },
+            Shape { m: 8, n: 8, k: 8 },
+        ] {
+            let (w16, bias, nets) = pack(&model, sh).expect("packs");
+            let c = &model.config;
+            let mut nonzero = 0usize;
+            for (m, level) in model.levels.iter().enumerate() {
+                for (v, net) in [(0, &level.fg), (1, &level.bg)] {
+                    let d = &nets[m * 2 + v];
+                    for (li, layer) in net.layers().into_iter().enumerate() {
+                        let l = &d.layers[li];
+                        assert_eq!(l.n_out % sh.n, 0);
+                        assert!(l.n_out as usize >= layer.n_out);
+                        // Column of input i in the padded pitch.
+                        let pe = layer.n_in.min(if v == 0 {
+                            c.pos_embed_dim(nerfpp::model::Volume::Fg)
+                        } else {
+                            c.pos_embed_dim(nerfpp::model::Volume::Bg)
+                        });
+                        let pp = pe.div_ceil(sh.k as usize) * sh.k as usize;
+                        let col = |i: usize| -> usize {
+                            if li == 0 || (li < c.netdepth && c.skip_before(li)) {
+                                if i < pe {
+                                    i
+                                } else {
+                                    pp + (i - pe)
+                                }
+                            } else {
+                                i
+                            }
+                        };
+                        let mut seen = vec![false; l.n_in as usize];
+                        for o in 0..layer.n_out {
+                            for i in 0..layer.n_in {
+                                let got = w16[(l.w_off + o as u32 * l.n_in) as usize + col(i)];
+                                let want = half::f16::from_f32(layer.weight[o * layer.n_in + i]);
+                                assert_eq!(got, want, "{cfg} net {m}/{v} layer {li} W[{o}][{i}]");
+                                seen[col(i)] = true;
+                            }
+                            for r in 0..sh.m {
+                                let b = bias[(l.b_off + r * l.n_out) as usize + o];
+                                assert_eq!(b, layer.bias[o], "{cfg} bias row {r}");
+                            }
+                        }
+                        // Padding columns and rows are zero.
+                        for o in 0..l.n_out as usize {
+                            for (cix, s) in seen.iter().enumerate() {
+                                let x = w16[l.w_off as usize + o * l.n_in as usize + cix];
+                                if !*s || o >= layer.n_out {
+                                    assert_eq!(x.to_f32(), 0.0, "{cfg} padding at [{o}][{cix}]");
+                                } else if x.to_f32() != 0.0 {
+                                    nonzero += 1;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(
+                nonzero > model.n_params() / 2,
+                "{cfg}: the weights are there"
+            );
+        }
+    }
+}
+
+#[test]
+fn selection_falls_back_to_portable_and_forcing_coopmat_is_a_clear_error() {
+    let Some(ctx) = gpu() else { return };
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let has = choose_shape(ctx.info()).is_some();
+    let auto = Renderer::new(&ctx, &model, &RenderOptions::default()).expect("auto");
+    assert_eq!(auto.coopmat_shape().is_some(), has, "{}", auto.mlp_path());
+    if !has {
+        assert!(
+            auto.mlp_path().starts_with("portable"),
+            "{}",
+            auto.mlp_path()
+        );
+        let err = Renderer::new(
+            &ctx,
+            &model,
+            &RenderOptions {
+                mlp: MlpChoice::Coopmat,
+                ..Default::default()
+            },
+        )
+        .err()
+        .expect("coopmat must fail without the extension")
+        .to_string();
+        assert!(
+            err.contains("--mlp coopmat") && err.contains(&ctx.info().name),
+            "{err}"
+        );
+    }
+    assert_no_validation_errors(&ctx);
+}
+
+/// On a device with a usable shape (not lavapipe; run through the `device` tool, see
+/// `.ci/gpu-check`): coopmat forward vs portable and vs the fp16-storage twin on the oracle
+/// rays, the fp16 budget of the issue (mean symmetric relative error ≤ 1e-2, rgb max ≤ 2e-3).
+#[test]
+fn coopmat_forward_matches_portable_within_the_fp16_budget() {
+    let Some(ctx) = gpu() else { return };
+    if choose_shape(ctx.info()).is_none() {
+        eprintln!(
+            "{}: no cooperative-matrix shape; coopmat agreement not run here",
+            ctx.info().name
+        );
+        return;
+    }
+    for cfg in ["tiny", "paper"] {
+        let oracle = load_json(&format!("oracle_{cfg}.json"));
+        let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
+        let rays = oracle_rays(&oracle);
+        let run = |mlp| {
+            let o = RenderOptions {
+                mlp,
+                ..Default::default()
+            };
+            Renderer::new(&ctx, &model, &o)
+                .expect("renderer")
+                .render(&rays, &o)
+                .expect("renders")
+        };
+        let (p, c) = (run(MlpChoice::Portable), run(MlpChoice::Coopmat));
+        let twin16 = nerfpp::reference::render::render_storage(
+            &model,
+            &rays,
+            NumericMode::Official,
+            nerfpp::reference::mlp::Storage::F16,
+        )
+        .expect("twin");
+        for m in 0..2 {
+            let (a, b) = (flat3(&c.levels[m].rgb), flat3(&p.levels[m].rgb));
+            let max = max_abs(&a, &b);
+            let msre = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| 2.0 * (x - y).abs() / (x.abs() + y.abs()).max(1e-12))
+                .sum::<f64>()
+                / a.len() as f64;
+            let t16 = max_abs(&a, &flat3(&twin16.levels[m].rgb));
+            eprintln!("coopmat {cfg} L{m}: vs portable max {max:.2e} msre {msre:.2e}; vs fp16 twin {t16:.2e}");
+            assert!(
+                max <= 2e-3 && msre <= 1e-2,
+                "{cfg} L{m}: {max:.2e} / {msre:.2e}"
+            );
+            assert!(a.iter().all(|x| x.is_finite()));
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}
