@@ -326,7 +326,7 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    assert_eq!(rows.len(), 9);
+    assert_eq!(rows.len(), 11);
     let model_row = rows
         .iter()
         .find(|r| r["knob"].as_str().expect("name").ends_with("(model)"))
@@ -341,6 +341,7 @@ fn bench_knob_table_reports_error_next_to_time() {
         if name.starts_with("tile")
             || name.starts_with("MLP tile")
             || name.starts_with("numeric official")
+            || name.starts_with("bg pdf mirrored")
         {
             assert_eq!(
                 r["max_abs_error"], model_row["max_abs_error"],
@@ -348,5 +349,71 @@ fn bench_knob_table_reports_error_next_to_time() {
             );
         }
     }
+    let pdf = |p: &str| {
+        rows.iter()
+            .find(|r| r["knob"].as_str().expect("name").starts_with(p))
+            .expect("bg pdf row")["max_abs_error"]
+            .as_f64()
+            .expect("err")
+    };
+    assert_ne!(
+        pdf("bg pdf mirrored"),
+        pdf("bg pdf correct"),
+        "the pdf knob must act"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The README's main job: `nerfpp demo` renders the built-in scene's path with the bundled
+/// model and evaluates it against the exact ground truth. The bundled model must have learnt
+/// the scene: its mean PSNR beats the best constant image (each frame's mean colour) by 3 dB.
+#[test]
+fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = tmp("demo");
+    let st = bin()
+        .args([
+            "demo",
+            "--frames",
+            "3",
+            "--out",
+            dir.to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let out = String::from_utf8_lossy(&st.stdout);
+    assert!(out.contains("mean PSNR") && out.contains("frames"), "{out}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("demo.json")).expect("demo.json"))
+            .expect("json");
+    let frames = j["frames"].as_array().expect("frames");
+    assert_eq!(frames.len(), 3);
+    let mut constant = 0.0;
+    for f in frames {
+        let name = f["name"].as_str().expect("name");
+        let img = image::open(dir.join("frames").join(format!("{name}.png"))).expect("frame");
+        let gt = image::open(dir.join("ground_truth").join(format!("{name}.png")))
+            .expect("truth")
+            .to_rgb8();
+        assert_eq!((img.width(), img.height()), (gt.width(), gt.height()));
+        let px: Vec<[f64; 3]> = gt.pixels().map(|p| p.0.map(|c| c as f64 / 255.0)).collect();
+        let mean = [0, 1, 2].map(|c| px.iter().map(|p| p[c]).sum::<f64>() / px.len() as f64);
+        constant += nerfpp::metrics::psnr(&vec![mean; px.len()], &px, None) / 3.0;
+    }
+    let psnr = j["mean_psnr"].as_f64().expect("psnr");
+    let ssim = j["mean_ssim"].as_f64().expect("ssim");
+    eprintln!("demo: mean PSNR {psnr:.2} dB (constant image {constant:.2} dB), SSIM {ssim:.3}");
+    assert!(
+        psnr > constant + 3.0,
+        "demo PSNR {psnr:.2} vs constant image {constant:.2}"
+    );
+    assert!(ssim.is_finite() && ssim > 0.0);
     let _ = std::fs::remove_dir_all(&dir);
 }

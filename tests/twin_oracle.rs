@@ -155,3 +155,33 @@ fn fp16_storage_twin_stays_within_the_fp16_budget() {
         }
     }
 }
+
+/// fp16 range limits: with every weight scaled by 100 the hidden activations pass 65504 within
+/// two layers; the fp16-storage twin (the coopmat path's arithmetic: clamp to ±65504 before each
+/// fp16 store, fp32/f64 accumulation) keeps every output finite, in both numeric modes.
+#[test]
+fn fp16_storage_clamps_at_the_range_limit() {
+    use nerfpp::model::NumericMode;
+    use nerfpp::reference::mlp::Storage;
+    let mut model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
+    for level in &mut model.levels {
+        for net in [&mut level.fg, &mut level.bg] {
+            for l in net.base.iter_mut() {
+                l.weight.iter_mut().for_each(|w| *w *= 100.0);
+            }
+        }
+    }
+    let oracle = load_json("oracle_tiny.json");
+    let rays = oracle_rays(&oracle).slice(0, 8);
+    assert_eq!(Storage::F16.store(1e6), 65504.0);
+    assert_eq!(Storage::F16.store(-1e30), -65504.0);
+    for mode in [NumericMode::Official, NumericMode::Robust] {
+        let out = nerfpp::reference::render::render_storage(&model, &rays, mode, Storage::F16)
+            .expect("renders");
+        for l in &out.levels {
+            for v in flat3(&l.rgb).iter().chain(&l.bg_lambda).chain(&l.fg_depth) {
+                assert!(v.is_finite(), "{mode:?}: non-finite output {v}");
+            }
+        }
+    }
+}

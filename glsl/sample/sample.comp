@@ -15,6 +15,9 @@
 layout(local_size_x = 64) in;
 // Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
 layout(constant_id = 10) const bool ROBUST = false;
+// Background importance pdf: -1 as the numeric mode says (official: mirrored, robust: correct),
+// 0 mirrored (the official quirk), 1 correctly ordered — to measure the quirk on its own.
+layout(constant_id = 11) const int BG_PDF = -1;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer ZPrev_ { float v[]; } z_prev;
@@ -74,7 +77,7 @@ void main() {
     // The background weights are stored in the official flipped order (index 0 = 1/r = 1). The
     // official code pairs them with ascending bins anyway (mirrored pdf); robust mode un-flips.
 #ifdef VOLUME_BG
-    bool unflip = ROBUST;
+    bool unflip = BG_PDF < 0 ? ROBUST : BG_PDF == 1;
 #else
     bool unflip = false;
 #endif

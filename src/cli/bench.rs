@@ -267,6 +267,23 @@ fn knob_table(
             },
         )?;
     }
+    // The background-pdf quirk on its own: same model, numeric mode and sample budget.
+    for (name, pdf) in [
+        (
+            "bg pdf mirrored (official quirk)",
+            nerfpp::nerf::BgPdf::Mirrored,
+        ),
+        ("bg pdf correct", nerfpp::nerf::BgPdf::Correct),
+    ] {
+        add(
+            format!("{name}, {} numerics", base_opts.numeric.name()),
+            model,
+            &RenderOptions {
+                bg_pdf: Some(pdf),
+                ..base_opts.clone()
+            },
+        )?;
+    }
     if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_some() {
         for (name, mlp) in [
             ("MLP portable fp32", nerfpp::nerf::MlpChoice::Portable),

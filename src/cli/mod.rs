@@ -235,6 +235,7 @@ impl RenderTuning {
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),
             background: true,
             mlp: self.mlp,
+            bg_pdf: None,
         }
     }
 }

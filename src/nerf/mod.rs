@@ -7,4 +7,4 @@ pub mod renderer;
 pub mod train_layout;
 pub mod trainer;
 
-pub use renderer::{check_rays, MlpChoice, RenderError, RenderOptions, Renderer};
+pub use renderer::{check_rays, BgPdf, MlpChoice, RenderError, RenderOptions, Renderer};

@@ -44,6 +44,18 @@ pub struct RenderOptions {
     /// Fused-MLP implementation: portable fp32, cooperative-matrix fp16, or the latter where
     /// the device offers a usable shape (auto).
     pub mlp: MlpChoice,
+    /// Background importance pdf of the fine level; `None`: as the numeric mode says
+    /// (official: mirrored, robust: correct). Set it to measure the quirk on its own.
+    pub bg_pdf: Option<BgPdf>,
+}
+
+/// Order of the background weights the fine level's importance samples are drawn from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum BgPdf {
+    /// The official quirk: flipped weights paired with ascending bins.
+    Mirrored,
+    /// Weights and bins in the same order.
+    Correct,
 }
 
 /// Which fused-MLP implementation runs (`--mlp`).
@@ -79,12 +91,16 @@ impl Default for RenderOptions {
             numeric: NumericMode::Official,
             background: true,
             mlp: MlpChoice::Auto,
+            bg_pdf: None,
         }
     }
 }
 
 /// Specialisation-constant id of the numeric mode in every forward kernel.
 pub const ROBUST_ID: u32 = 10;
+
+/// Specialisation-constant id of the background pdf order in `sample_bg`.
+pub const BG_PDF_ID: u32 = 11;
 
 /// Largest number of samples one invocation of the fused MLP may carry.
 pub const MAX_SAMPLES_PER_THREAD: u32 = 8;
@@ -209,7 +225,21 @@ impl Renderer {
         };
         let pipes = Pipelines {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
-            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[robust])?,
+            sample_bg: Pipeline::new(
+                ctx,
+                k::SAMPLE_BG,
+                &[
+                    robust,
+                    (
+                        BG_PDF_ID,
+                        match opts.bg_pdf {
+                            None => u32::MAX, // -1: as the numeric mode says
+                            Some(BgPdf::Mirrored) => 0,
+                            Some(BgPdf::Correct) => 1,
+                        },
+                    ),
+                ],
+            )?,
             mlp_fg,
             mlp_bg,
             composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[robust])?,
