@@ -349,18 +349,6 @@ fn bench_knob_table_reports_error_next_to_time() {
             );
         }
     }
-    let pdf = |p: &str| {
-        rows.iter()
-            .find(|r| r["knob"].as_str().expect("name").starts_with(p))
-            .expect("bg pdf row")["max_abs_error"]
-            .as_f64()
-            .expect("err")
-    };
-    assert_ne!(
-        pdf("bg pdf mirrored"),
-        pdf("bg pdf correct"),
-        "the pdf knob must act"
-    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -204,3 +204,71 @@ fn gpu_sphere_mapping_matches_official_where_finite() {
     assert!(well > 1300, "{well} well-conditioned points checked");
     assert_no_validation_errors(&ctx);
 }
+
+/// The background-pdf knob: `Mirrored` is the official path (equal to the default official
+/// render); `Correct` changes only the fine level's background samples, which then equal the
+/// twin's `sample_pdf` over the level-0 background weights in ascending-bin order.
+#[test]
+fn bg_pdf_knob_draws_from_the_correctly_ordered_weights() {
+    use nerfpp::nerf::BgPdf;
+    use nerfpp::reference::sample;
+    let Some(ctx) = gpu() else { return };
+    let oracle = load_json("oracle_tiny.json");
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
+    let rays = oracle_rays(&oracle);
+    let render = |bg_pdf| {
+        let o = RenderOptions {
+            debug: true,
+            bg_pdf,
+            ..Default::default()
+        };
+        Renderer::new(&ctx, &model, &o)
+            .expect("renderer")
+            .render(&rays, &o)
+            .expect("renders")
+    };
+    let (def, mir, cor) = (
+        render(None),
+        render(Some(BgPdf::Mirrored)),
+        render(Some(BgPdf::Correct)),
+    );
+    assert_eq!(def.levels[1].bg_z_vals, mir.levels[1].bg_z_vals);
+    assert_eq!(def.levels[1].rgb, mir.levels[1].rgb);
+    assert_eq!(def.levels[0].bg_weights, cor.levels[0].bg_weights);
+    assert_eq!(def.levels[1].fg_z_vals, cor.levels[1].fg_z_vals);
+    let n1 = model.config.cascade_samples[1];
+    let u: Vec<f64> = sample::torch_linspace_f32(0.0, 1.0, n1)
+        .into_iter()
+        .map(f64::from)
+        .collect();
+    let mut worst = 0.0f64;
+    let mut moved = 0usize;
+    for r in 0..rays.len() {
+        let z0 = &cor.levels[0].bg_z_vals[r];
+        let mut w: Vec<f64> = cor.levels[0].bg_weights[r].clone();
+        w.reverse(); // the official bg_weights are near → far; bins ascend in 1/r
+        let want = sample::sorted_union(
+            z0,
+            &sample::sample_pdf(&sample::midpoints(z0), &w[1..w.len() - 1], &u),
+        );
+        let got = &cor.levels[1].bg_z_vals[r];
+        worst = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(worst, f64::max);
+        if got != &mir.levels[1].bg_z_vals[r] {
+            moved += 1;
+        }
+    }
+    eprintln!(
+        "correct bg pdf: max |Δz| vs twin sample_pdf {worst:.2e}; {moved}/{} rays' samples moved",
+        rays.len()
+    );
+    assert!(worst <= 1e-5, "correct-pdf samples vs twin: {worst:.2e}");
+    assert!(
+        moved > rays.len() / 2,
+        "the correct pdf must move the samples of most rays"
+    );
+    assert_no_validation_errors(&ctx);
+}
