@@ -205,12 +205,7 @@ fn coopmat_forward_matches_portable_within_the_fp16_budget() {
         for m in 0..2 {
             let (a, b) = (flat3(&c.levels[m].rgb), flat3(&p.levels[m].rgb));
             let max = max_abs(&a, &b);
-            let msre = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| 2.0 * (x - y).abs() / (x.abs() + y.abs()).max(1e-12))
-                .sum::<f64>()
-                / a.len() as f64;
+            let msre = mean_sym_rel(&a, &b);
             let t16 = max_abs(&a, &flat3(&twin16.levels[m].rgb));
             eprintln!("coopmat {cfg} L{m}: vs portable max {max:.2e} msre {msre:.2e}; vs fp16 twin {t16:.2e}");
             assert!(

@@ -257,40 +257,33 @@ fn robust_mode_is_finite_bounded_and_matches_the_twin() {
     assert_no_validation_errors(&ctx);
 }
 
-/// Random rays and cameras, including the edge classes (camera at the centre, rays through it,
-/// tangent rays, |o| → 1 looking out, 1/r = 0): no NaN or Inf in robust mode; official mode too
-/// on generic rays.
-#[test]
-fn property_no_nan_or_inf_over_random_and_edge_rays() {
-    let Some(ctx) = gpu() else { return };
-    let mut rng = nerfpp::model::SplitMix64(2024);
+/// `n` random rays from cameras inside the sphere (`generic`), and `n` rays cycling through the
+/// edge classes (`edge`): camera at the centre, through the centre outward and inward, |o| → 1
+/// looking out (far < near), tangent to the sphere, near the sphere.
+fn random_and_edge_rays(seed: u64, n: usize) -> (Rays, Rays) {
+    let mut rng = nerfpp::model::SplitMix64(seed);
     let mut u = || rng.next_f64() * 2.0 - 1.0;
-    let mut generic = Rays::default();
-    let mut edge = Rays::default();
+    let (mut generic, mut edge) = (Rays::default(), Rays::default());
     let unit = |v: [f64; 3]| {
         let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         [v[0] / n, v[1] / n, v[2] / n]
     };
-    for i in 0..256 {
+    let push = |rays: &mut Rays, o: [f64; 3], d: [f64; 3]| {
+        rays.origin.push(o.map(|x| x as f32));
+        rays.dir.push(d.map(|x| x as f32));
+        rays.min_depth.push(1e-4);
+    };
+    for i in 0..n {
         let dir = unit([u(), u(), u()]);
         let r = 0.95 * u().abs().cbrt();
         let o = unit([u(), u(), u()]);
         let s = 0.5 + 1.5 * u().abs();
-        generic
-            .origin
-            .push([(o[0] * r) as f32, (o[1] * r) as f32, (o[2] * r) as f32]);
-        generic.dir.push([
-            (dir[0] * s) as f32,
-            (dir[1] * s) as f32,
-            (dir[2] * s) as f32,
-        ]);
-        generic.min_depth.push(1e-4);
-        // Edge classes, cycling.
+        push(&mut generic, o.map(|x| x * r), dir.map(|x| x * s));
         let (eo, ed): ([f64; 3], [f64; 3]) = match i % 6 {
-            0 => ([0.0; 3], dir),                     // camera at the centre
-            1 => (o.map(|x| x * 0.5), o),             // through the centre, outward
-            2 => (o.map(|x| x * 0.5), o.map(|x| -x)), // through the centre, inward
-            3 => (o.map(|x| x * 0.999999), o),        // |o| → 1 looking out (far < near)
+            0 => ([0.0; 3], dir),
+            1 => (o.map(|x| x * 0.5), o),
+            2 => (o.map(|x| x * 0.5), o.map(|x| -x)),
+            3 => (o.map(|x| x * 0.999999), o),
             4 => {
                 let t = unit([
                     dir[1] * o[2] - dir[2] * o[1],
@@ -298,13 +291,21 @@ fn property_no_nan_or_inf_over_random_and_edge_rays() {
                     dir[0] * o[1] - dir[1] * o[0],
                 ]);
                 (o.map(|x| x * 0.99), t)
-            } // tangent
-            _ => (o.map(|x| x * 0.9999), dir),        // near the sphere
+            }
+            _ => (o.map(|x| x * 0.9999), dir),
         };
-        edge.origin.push([eo[0] as f32, eo[1] as f32, eo[2] as f32]);
-        edge.dir.push([ed[0] as f32, ed[1] as f32, ed[2] as f32]);
-        edge.min_depth.push(1e-4);
+        push(&mut edge, eo, ed);
     }
+    (generic, edge)
+}
+
+/// Random rays and cameras, including the edge classes (camera at the centre, rays through it,
+/// tangent rays, |o| → 1 looking out, 1/r = 0): no NaN or Inf in robust mode; official mode too
+/// on generic rays.
+#[test]
+fn property_no_nan_or_inf_over_random_and_edge_rays() {
+    let Some(ctx) = gpu() else { return };
+    let (generic, edge) = random_and_edge_rays(2024, 256);
     for name in ["baseline", "sigma_x1e4", "zero_density", "sigma_inf"] {
         let model = model_for(name);
         for (set, rays) in [("generic", &generic), ("edge", &edge)] {
@@ -362,16 +363,6 @@ fn twin_grads(model: &Model, rays: &Rays, numeric: NumericMode) -> Vec<(String, 
     out
 }
 
-fn rel_err(a: &[f64], b: &[f64]) -> f64 {
-    let num = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    num / b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-30)
-}
-
 /// Robust mode's backward on every extreme case and stiff density: all GPU and twin gradients
 /// finite, and the GPU equal to the f64 twin (relative 1e-3 per tensor, the training issue's
 /// tolerance) wherever the twin's gradient is not zero. Cameras at |o| = 0.999999 are the
@@ -409,7 +400,7 @@ fn robust_gradients_are_finite_and_match_the_twin_on_extreme_cases() {
                 );
                 continue;
             }
-            let e = rel_err(gv, tv);
+            let e = rel_l2(gv, tv);
             if e > worst.0 {
                 worst = (e, key.clone());
             }
@@ -433,37 +424,12 @@ fn robust_gradients_are_finite_and_match_the_twin_on_extreme_cases() {
 #[test]
 fn property_robust_gradients_are_finite_over_random_and_edge_rays() {
     let Some(ctx) = gpu() else { return };
-    let mut rng = nerfpp::model::SplitMix64(77);
-    let mut u = || rng.next_f64() * 2.0 - 1.0;
-    let unit = |v: [f64; 3]| {
-        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        [v[0] / n, v[1] / n, v[2] / n]
-    };
-    let mut rays = Rays::default();
-    for i in 0..192 {
-        let dir = unit([u(), u(), u()]);
-        let o = unit([u(), u(), u()]);
-        let r = 0.95 * u().abs().cbrt();
-        let (eo, ed): ([f64; 3], [f64; 3]) = match i % 7 {
-            0 => ([0.0; 3], dir),
-            1 => (o.map(|x| x * 0.5), o),
-            2 => (o.map(|x| x * 0.5), o.map(|x| -x)),
-            3 => (o.map(|x| x * 0.999999), o),
-            4 => {
-                let t = unit([
-                    dir[1] * o[2] - dir[2] * o[1],
-                    dir[2] * o[0] - dir[0] * o[2],
-                    dir[0] * o[1] - dir[1] * o[0],
-                ]);
-                (o.map(|x| x * 0.99), t)
-            }
-            5 => (o.map(|x| x * 0.9999), dir),
-            _ => (o.map(|x| x * r), dir.map(|x| x * (0.5 + 1.5 * u().abs()))),
-        };
-        rays.origin.push([eo[0] as f32, eo[1] as f32, eo[2] as f32]);
-        rays.dir.push([ed[0] as f32, ed[1] as f32, ed[2] as f32]);
-        rays.min_depth.push(1e-4);
-    }
+    // Half generic, half edge-class rays, in one batch.
+    let (generic, edge) = random_and_edge_rays(77, 96);
+    let mut rays = generic;
+    rays.origin.extend(edge.origin);
+    rays.dir.extend(edge.dir);
+    rays.min_depth.extend(edge.min_depth);
     for name in ["baseline", "sigma_x1e4", "zero_density", "sigma_inf"] {
         let model = model_for(name);
         for (key, g) in gpu_grads(&ctx, &model, &rays, NumericMode::Robust) {

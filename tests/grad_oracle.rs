@@ -6,17 +6,6 @@ use common::*;
 use nerfpp::model::{Model, NumericMode};
 use nerfpp::reference::backward::{adam_step, level_grads, named_level_grads, AdamState};
 
-fn rel(a: &[f64], b: &[f64]) -> f64 {
-    let num: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
-    num / den.max(1e-30)
-}
-
 #[test]
 fn gradients_and_adam_step_match_the_official_iteration() {
     let g = load_json("grad_tiny.json");
@@ -58,7 +47,7 @@ fn gradients_and_adam_step_match_the_official_iteration() {
                     true => vec2(full),
                     false => vec![vec1(full)],
                 });
-                let e = rel(grad, &w);
+                let e = rel_l2(grad, &w);
                 assert!(e <= 1e-3, "{key}: full gradient rel {e:.2e}");
                 // One Adam step from these gradients equals the official parameters after the step.
                 let mut p = params.to_vec();
@@ -85,7 +74,7 @@ fn gradients_and_adam_step_match_the_official_iteration() {
                     p.iter().zip(&before).map(|(a, b)| *a as f64 - b).collect();
                 let step_official: Vec<f64> =
                     after.iter().zip(&before).map(|(a, b)| a - b).collect();
-                let e = rel(&step_ours, &step_official);
+                let e = rel_l2(&step_ours, &step_official);
                 assert!(e <= 1e-3, "{key}: Adam update rel {e:.2e}");
             }
         }

@@ -6,16 +6,6 @@ use common::*;
 use nerfpp::model::Model;
 use nerfpp::nerf::trainer::{AdamConfig, Trainer};
 
-fn rel(a: &[f64], b: &[f64]) -> f64 {
-    let num: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    num / b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-30)
-}
-
 fn as_vec(v: &serde_json::Value) -> Vec<f64> {
     if v.as_array()
         .expect("array")
@@ -71,7 +61,7 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
             let norm = gv.iter().map(|x| x * x).sum::<f64>().sqrt();
             let want_norm = num(&want["grad_l2_norm"][&key]);
             let e = (norm - want_norm).abs() / want_norm.max(1e-30);
-            let et = rel(gv, tw);
+            let et = rel_l2(gv, tw);
             if e.max(et) > worst.0 {
                 worst = (e.max(et), key.clone());
             }
@@ -81,7 +71,7 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
             );
             assert!(et <= 1e-3, "{key}: GPU gradient vs f64 twin rel {et:.2e}");
             if let Some(full) = want["grad_full"].get(&key) {
-                let e = rel(gv, &as_vec(full));
+                let e = rel_l2(gv, &as_vec(full));
                 assert!(e <= 1e-3, "{key}: full gradient rel {e:.2e}");
             }
         }
@@ -119,7 +109,7 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
             let w = as_vec(w);
             let step_ours: Vec<f64> = ours.iter().zip(before).map(|(a, b)| a - b).collect();
             let step_off: Vec<f64> = w.iter().zip(before).map(|(a, b)| a - b).collect();
-            let e = rel(&step_ours, &step_off);
+            let e = rel_l2(&step_ours, &step_off);
             assert!(e <= 1e-3, "{key}: GPU Adam update rel {e:.2e}");
         }
     }

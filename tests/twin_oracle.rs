@@ -140,12 +140,7 @@ fn fp16_storage_twin_stays_within_the_fp16_budget() {
         for m in 0..2 {
             let (a, b) = (flat3(&half.levels[m].rgb), flat3(&wide.levels[m].rgb));
             let max = max_abs(&a, &b);
-            let msre = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| 2.0 * (x - y).abs() / (x.abs() + y.abs()).max(1e-12))
-                .sum::<f64>()
-                / a.len() as f64;
+            let msre = mean_sym_rel(&a, &b);
             eprintln!("fp16 storage {cfg} L{m}: rgb max |Δ| {max:.2e}, mean sym. rel. {msre:.2e}");
             assert!(
                 max <= 2e-3 && msre <= 1e-2,

@@ -202,3 +202,23 @@ pub fn assert_no_validation_errors(ctx: &nerfpp::gpu::Context) {
     let c = ctx.canary();
     assert_eq!(c.errors(), 0, "validation errors: {:#?}", c.messages());
 }
+
+/// Relative L2 error ‖a − b‖ / ‖b‖ (per tensor).
+pub fn rel_l2(a: &[f64], b: &[f64]) -> f64 {
+    let num = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    num / b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-30)
+}
+
+/// Mean symmetric relative error 2|a − b| / (|a| + |b|) (the fp16 budget's measure).
+pub fn mean_sym_rel(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| 2.0 * (x - y).abs() / (x.abs() + y.abs()).max(1e-12))
+        .sum::<f64>()
+        / a.len() as f64
+}
