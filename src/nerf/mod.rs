@@ -2,6 +2,7 @@
 //! ([`renderer`]): rays → samples → encoding → fused MLP → compositing.
 
 pub mod coopmat;
+pub mod forward;
 pub mod params;
 pub mod renderer;
 pub mod train_layout;

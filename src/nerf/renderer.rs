@@ -3,11 +3,12 @@
 //! the fine level samples from the coarse level's weights. fg and bg are two instances of the
 //! same stages, joined in `composite_fwd` via `bg_lambda`.
 
-use crate::abi::render::{CompositePush, MlpPush, RayIn, RayOut, SamplePush};
-use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::abi::render::{RayIn, RayOut};
+use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
-use crate::model::{Model, ModelConfig, NumericMode, Volume};
-use crate::nerf::params::{net_index, pack, Unsupported};
+use crate::model::{Model, ModelConfig, NumericMode};
+use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::params::{pack, Unsupported};
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
 
@@ -160,14 +161,6 @@ pub fn check_rays(rays: &Rays) -> Result<(), RenderError> {
     Ok(())
 }
 
-struct Pipelines {
-    sample_fg: Pipeline,
-    sample_bg: Pipeline,
-    mlp_fg: Pipeline,
-    mlp_bg: Pipeline,
-    composite: Pipeline,
-}
-
 /// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
 /// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
 struct Workspace {
@@ -193,7 +186,7 @@ struct Workspace {
 pub struct Renderer {
     ctx: Context,
     config: ModelConfig,
-    pipes: Pipelines,
+    pipes: ForwardPipes,
     params: Buffer,
     nets: Buffer,
     mlp_spt: u32,
@@ -223,7 +216,7 @@ impl Renderer {
                 Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc), robust])?,
             ),
         };
-        let pipes = Pipelines {
+        let pipes = ForwardPipes {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
             sample_bg: Pipeline::new(
                 ctx,
@@ -539,126 +532,50 @@ impl Renderer {
                 "upload",
             );
         }
+        let mlp = match &self.coop {
+            Some(c) => MlpParams::Coopmat {
+                w16: &c.w16,
+                bias: &c.bias,
+                nets: &c.nets,
+            },
+            None => MlpParams::Portable {
+                params: &self.params,
+                nets: &self.nets,
+                samples_per_group: 64 * self.mlp_spt,
+            },
+        };
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
-            let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
-            let n_s = cfg.samples_at(m);
-            let push = SamplePush {
-                n_rays: n as u32,
-                level: m as u32,
-                n_prev: n_prev as u32,
-                n_new: cfg.cascade_samples[m] as u32,
-                perturb: 0,
-                seed: 0,
-            };
-            let groups = [(n as u32).div_ceil(64), 1, 1];
-            let (fz_prev, fw_prev, bz_prev, bw_prev) = if m == 0 {
-                (&ws.dummy, &ws.dummy, &ws.dummy, &ws.dummy)
+            let prev = if m == 0 {
+                [&ws.dummy; 4]
             } else {
-                (
+                [
                     &ws.fg_z[m - 1],
                     &ws.fg_w[m - 1],
                     &ws.bg_z[m - 1],
                     &ws.bg_w[m - 1],
-                )
+                ]
             };
-            // rays → samples
-            rec.dispatch(
-                &p.sample_fg,
-                &[
-                    ("rays", &ws.rays),
-                    ("z_prev", fz_prev),
-                    ("w_prev", fw_prev),
-                    ("z_out", &ws.fg_z[m]),
-                    ("far", &ws.far),
-                ],
-                &push,
-                groups,
-            )?;
-            if opts.background {
-                rec.dispatch(
-                    &p.sample_bg,
-                    &[
-                        ("z_prev", bz_prev),
-                        ("w_prev", bw_prev),
-                        ("z_out", &ws.bg_z[m]),
-                    ],
-                    &push,
-                    groups,
-                )?;
-            }
-            // samples → encoding → MLP
-            let total = (n * n_s) as u32;
-            let mlp_groups = match &self.coop {
-                Some(_) => grid(total as usize, super::coopmat::TILE_M),
-                None => grid(total as usize, 64 * self.mlp_spt),
+            let io = LevelIo {
+                n_rays: n,
+                rays: &ws.rays,
+                far: &ws.far,
+                prev,
+                fg_z: &ws.fg_z[m],
+                bg_z: &ws.bg_z[m],
+                fg_w: &ws.fg_w[m],
+                bg_w: &ws.bg_w[m],
+                fg_raw: &ws.fg_raw,
+                bg_raw: &ws.bg_raw,
+                out: &ws.out[m],
+                acts: None,
             };
-            let volumes = [
-                (&p.mlp_fg, &ws.fg_z[m], &ws.fg_raw, Volume::Fg),
-                (&p.mlp_bg, &ws.bg_z[m], &ws.bg_raw, Volume::Bg),
-            ];
-            for (pipe, z, raw, volume) in
-                volumes
-                    .into_iter()
-                    .take(if opts.background { 2 } else { 1 })
-            {
-                let push = MlpPush {
-                    n_samples: total,
-                    samples_per_ray: n_s as u32,
-                    net: net_index(m, volume) as u32,
-                    pad0: 0,
-                };
-                match &self.coop {
-                    Some(c) => rec.dispatch(
-                        pipe,
-                        &[
-                            ("rays", &ws.rays),
-                            ("z", z),
-                            ("w16", &c.w16),
-                            ("bias", &c.bias),
-                            ("nets", &c.nets),
-                            ("raw", raw),
-                        ],
-                        &push,
-                        mlp_groups,
-                    )?,
-                    None => rec.dispatch(
-                        pipe,
-                        &[
-                            ("rays", &ws.rays),
-                            ("z", z),
-                            ("params", &self.params),
-                            ("nets", &self.nets),
-                            ("raw", raw),
-                        ],
-                        &push,
-                        mlp_groups,
-                    )?,
-                }
-            }
-            // MLP → compositing
-            let push = CompositePush {
-                n_rays: n as u32,
-                n_samples: n_s as u32,
-                write_weights: u32::from(opts.debug || m + 1 < levels),
-                skip_bg: u32::from(!opts.background),
+            let level = LevelOptions {
+                perturb_seed: None,
+                background: opts.background,
+                write_weights: opts.debug || m + 1 < levels,
             };
-            rec.dispatch(
-                &p.composite,
-                &[
-                    ("rays", &ws.rays),
-                    ("far", &ws.far),
-                    ("fg_z", &ws.fg_z[m]),
-                    ("bg_z", &ws.bg_z[m]),
-                    ("fg_raw", &ws.fg_raw),
-                    ("bg_raw", &ws.bg_raw),
-                    ("result", &ws.out[m]),
-                    ("fg_w", &ws.fg_w[m]),
-                    ("bg_w", &ws.bg_w[m]),
-                ],
-                &push,
-                groups,
-            )?;
+            record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
         }
         rec.stage("");
         for (m, down) in ws.out_down.iter().enumerate() {

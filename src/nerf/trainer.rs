@@ -4,12 +4,11 @@
 //! over samples) into the gradient arena; finally `adam` over the whole arena (one Adam per level
 //! in the official loop — same hyper-parameters and step, disjoint parameters, so one pass).
 
-use crate::abi::render::{
-    AdamPush, CompositePush, MlpPush, NetDesc, RayIn, RayOut, SamplePush, TrainPush,
-};
+use crate::abi::render::{AdamPush, NetDesc, RayIn, RayOut, TrainPush};
 use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode, Volume};
+use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
 use crate::nerf::{check_rays, RenderError};
@@ -20,11 +19,7 @@ use crate::reference::rays::Rays;
 const TRAIN_MLP_SPT: u32 = 8;
 
 struct Pipes {
-    sample_fg: Pipeline,
-    sample_bg: Pipeline,
-    mlp_fg: Pipeline,
-    mlp_bg: Pipeline,
-    composite: Pipeline,
+    forward: ForwardPipes,
     composite_bwd: Pipeline,
     mlp_bwd: Pipeline,
     wgrad: Pipeline,
@@ -195,11 +190,13 @@ impl Trainer {
             (crate::nerf::renderer::ROBUST_ID, robust),
         ];
         let pipes = Pipes {
-            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
-            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
-            mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
-            mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
-            composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
+            forward: ForwardPipes {
+                sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
+                sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
+                mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
+                mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
+                composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
+            },
             composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
             mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[])?,
             wgrad: Pipeline::new(ctx, k::WGRAD, &[])?,
@@ -287,90 +284,41 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
-        let groups_mlp = |count: usize| grid(count, 64 * TRAIN_MLP_SPT);
         let groups = |count: usize| grid(count, 64);
         for m in 0..levels {
-            let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
             let n_s = cfg.samples_at(m);
             let total = n * n_s;
-            // Forward, storing activations.
-            let sp = SamplePush {
-                n_rays: n as u32,
-                level: m as u32,
-                n_prev: n_prev as u32,
-                n_new: cfg.cascade_samples[m] as u32,
-                perturb: u32::from(seed.is_some()),
-                seed: seed.unwrap_or(0),
-            };
-            let (fzp, fwp, bzp, bwp) = if m == 0 {
-                (dummy, dummy, dummy, dummy)
+            // Forward, storing activations (the renderer's level, with records and jitter).
+            let prev = if m == 0 {
+                [dummy; 4]
             } else {
-                (&fg_z[m - 1], &fg_w[m - 1], &bg_z[m - 1], &bg_w[m - 1])
+                [&fg_z[m - 1], &fg_w[m - 1], &bg_z[m - 1], &bg_w[m - 1]]
             };
-            rec.dispatch(
-                &p.sample_fg,
-                &[
-                    ("rays", &rays_b),
-                    ("z_prev", fzp),
-                    ("w_prev", fwp),
-                    ("z_out", &fg_z[m]),
-                    ("far", &far),
-                ],
-                &sp,
-                groups(n),
-            )?;
-            rec.dispatch(
-                &p.sample_bg,
-                &[("z_prev", bzp), ("w_prev", bwp), ("z_out", &bg_z[m])],
-                &sp,
-                groups(n),
-            )?;
-            for (pipe, z, raw, acts, vol) in [
-                (&p.mlp_fg, &fg_z[m], &fg_raw[m], &acts_fg[m], Volume::Fg),
-                (&p.mlp_bg, &bg_z[m], &bg_raw[m], &acts_bg[m], Volume::Bg),
-            ] {
-                let push = MlpPush {
-                    n_samples: total as u32,
-                    samples_per_ray: n_s as u32,
-                    net: net_index(m, vol) as u32,
-                    pad0: 0,
-                };
-                rec.dispatch(
-                    pipe,
-                    &[
-                        ("rays", &rays_b),
-                        ("z", z),
-                        ("params", &self.params),
-                        ("nets", &self.nets),
-                        ("raw", raw),
-                        ("acts", acts),
-                    ],
-                    &push,
-                    groups_mlp(total),
-                )?;
-            }
-            let cp = CompositePush {
-                n_rays: n as u32,
-                n_samples: n_s as u32,
-                write_weights: 1,
-                skip_bg: 0,
+            let io = LevelIo {
+                n_rays: n,
+                rays: rays_b,
+                far,
+                prev,
+                fg_z: &fg_z[m],
+                bg_z: &bg_z[m],
+                fg_w: &fg_w[m],
+                bg_w: &bg_w[m],
+                fg_raw: &fg_raw[m],
+                bg_raw: &bg_raw[m],
+                out: &out[m],
+                acts: Some([&acts_fg[m], &acts_bg[m]]),
             };
-            rec.dispatch(
-                &p.composite,
-                &[
-                    ("rays", &rays_b),
-                    ("far", &far),
-                    ("fg_z", &fg_z[m]),
-                    ("bg_z", &bg_z[m]),
-                    ("fg_raw", &fg_raw[m]),
-                    ("bg_raw", &bg_raw[m]),
-                    ("result", &out[m]),
-                    ("fg_w", &fg_w[m]),
-                    ("bg_w", &bg_w[m]),
-                ],
-                &cp,
-                groups(n),
-            )?;
+            let mlp = MlpParams::Portable {
+                params: &self.params,
+                nets: &self.nets,
+                samples_per_group: 64 * TRAIN_MLP_SPT,
+            };
+            let level = LevelOptions {
+                perturb_seed: seed,
+                background: true,
+                write_weights: true,
+            };
+            record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.
             let tp = TrainPush {
                 n_rays: n as u32,

@@ -1,0 +1,168 @@
+//! One cascade level of the forward pass, recorded once for the renderer and the trainer:
+//! rays → samples (`sample_fg`, `sample_bg`) → encoding + fused MLP (`mlp_fwd_*`, fg and bg as two
+//! instances of the same stage) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
+//! stores activation records (the `TRAIN` kernels) and perturbs the samples.
+
+use crate::abi::render::{CompositePush, MlpPush, SamplePush};
+use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
+use crate::model::{ModelConfig, Volume};
+use crate::nerf::params::net_index;
+
+/// The pipelines of one level's forward pass.
+pub struct ForwardPipes {
+    pub sample_fg: Pipeline,
+    pub sample_bg: Pipeline,
+    pub mlp_fg: Pipeline,
+    pub mlp_bg: Pipeline,
+    pub composite: Pipeline,
+}
+
+/// How the fused MLP reads its parameters, and how many samples one workgroup takes.
+pub enum MlpParams<'a> {
+    /// The fp32 arena of [`crate::nerf::params`].
+    Portable {
+        params: &'a Buffer,
+        nets: &'a Buffer,
+        samples_per_group: u32,
+    },
+    /// The fp16 arena of [`crate::nerf::coopmat`].
+    Coopmat {
+        w16: &'a Buffer,
+        bias: &'a Buffer,
+        nets: &'a Buffer,
+    },
+}
+
+/// The buffers one level reads and writes.
+pub struct LevelIo<'a> {
+    pub n_rays: usize,
+    pub rays: &'a Buffer,
+    pub far: &'a Buffer,
+    /// Depths and weights of the previous level (fg z, fg w, bg z, bg w); level 0: anything.
+    pub prev: [&'a Buffer; 4],
+    pub fg_z: &'a Buffer,
+    pub bg_z: &'a Buffer,
+    pub fg_w: &'a Buffer,
+    pub bg_w: &'a Buffer,
+    pub fg_raw: &'a Buffer,
+    pub bg_raw: &'a Buffer,
+    pub out: &'a Buffer,
+    /// Activation records of the fg and bg MLP (the `TRAIN` kernels only).
+    pub acts: Option<[&'a Buffer; 2]>,
+}
+
+/// What varies between the renderer's and the trainer's use of a level.
+#[derive(Clone, Copy, Debug)]
+pub struct LevelOptions {
+    /// Training sampling (perturbed level 0, random `u` in `sample_pdf`) with this seed.
+    pub perturb_seed: Option<u32>,
+    /// Evaluate the background volume (its sampling and MLP; else bg_rgb = 0).
+    pub background: bool,
+    /// Write per-sample weights (needed by the next level, the backward pass or debug output).
+    pub write_weights: bool,
+}
+
+/// Records level `m` for the `io.n_rays` rays.
+pub fn record_level<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a ForwardPipes,
+    cfg: &ModelConfig,
+    m: usize,
+    io: &LevelIo<'a>,
+    mlp: &MlpParams<'a>,
+    opts: LevelOptions,
+) -> Result<(), GpuError> {
+    let n = io.n_rays;
+    let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
+    let n_s = cfg.samples_at(m);
+    let sp = SamplePush {
+        n_rays: n as u32,
+        level: m as u32,
+        n_prev: n_prev as u32,
+        n_new: cfg.cascade_samples[m] as u32,
+        perturb: u32::from(opts.perturb_seed.is_some()),
+        seed: opts.perturb_seed.unwrap_or(0),
+    };
+    let groups = grid(n, 64);
+    let [fz_prev, fw_prev, bz_prev, bw_prev] = io.prev;
+    // rays → samples
+    rec.dispatch(
+        &pipes.sample_fg,
+        &[
+            ("rays", io.rays),
+            ("z_prev", fz_prev),
+            ("w_prev", fw_prev),
+            ("z_out", io.fg_z),
+            ("far", io.far),
+        ],
+        &sp,
+        groups,
+    )?;
+    if opts.background {
+        rec.dispatch(
+            &pipes.sample_bg,
+            &[("z_prev", bz_prev), ("w_prev", bw_prev), ("z_out", io.bg_z)],
+            &sp,
+            groups,
+        )?;
+    }
+    // samples → encoding → MLP
+    let total = n * n_s;
+    let volumes = [
+        (&pipes.mlp_fg, io.fg_z, io.fg_raw, Volume::Fg, 0),
+        (&pipes.mlp_bg, io.bg_z, io.bg_raw, Volume::Bg, 1),
+    ];
+    for (pipe, z, raw, volume, v) in volumes
+        .into_iter()
+        .take(if opts.background { 2 } else { 1 })
+    {
+        let push = MlpPush {
+            n_samples: total as u32,
+            samples_per_ray: n_s as u32,
+            net: net_index(m, volume) as u32,
+            pad0: 0,
+        };
+        let mut bind: Vec<(&str, &'a Buffer)> = vec![("rays", io.rays), ("z", z), ("raw", raw)];
+        if let Some(acts) = io.acts {
+            bind.push(("acts", acts[v]));
+        }
+        let per_group = match mlp {
+            MlpParams::Portable {
+                params,
+                nets,
+                samples_per_group,
+            } => {
+                bind.extend([("params", *params), ("nets", *nets)]);
+                *samples_per_group
+            }
+            MlpParams::Coopmat { w16, bias, nets } => {
+                bind.extend([("w16", *w16), ("bias", *bias), ("nets", *nets)]);
+                super::coopmat::TILE_M
+            }
+        };
+        rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
+    }
+    // MLP → compositing
+    let push = CompositePush {
+        n_rays: n as u32,
+        n_samples: n_s as u32,
+        write_weights: u32::from(opts.write_weights),
+        skip_bg: u32::from(!opts.background),
+    };
+    rec.dispatch(
+        &pipes.composite,
+        &[
+            ("rays", io.rays),
+            ("far", io.far),
+            ("fg_z", io.fg_z),
+            ("bg_z", io.bg_z),
+            ("fg_raw", io.fg_raw),
+            ("bg_raw", io.bg_raw),
+            ("result", io.out),
+            ("fg_w", io.fg_w),
+            ("bg_w", io.bg_w),
+        ],
+        &push,
+        groups,
+    )
+}
