@@ -14,9 +14,12 @@ pub fn tmp_dir(prefix: &str, name: &str) -> PathBuf {
     d
 }
 
+/// A file of `tests/fixtures/`. `NERFPP_FIXTURES` overrides the folder (test executables run on
+/// another machine, e.g. by `.ci/gpu-check`, where the build's source path does not exist).
 pub fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
+    std::env::var_os("NERFPP_FIXTURES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures"))
         .join(name)
 }
 
