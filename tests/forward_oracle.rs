@@ -272,3 +272,45 @@ fn bg_pdf_knob_draws_from_the_correctly_ordered_weights() {
     );
     assert_no_validation_errors(&ctx);
 }
+
+/// Frames streamed through one tile pipeline (tiles crossing frame boundaries, an empty frame)
+/// give each frame exactly what a render of that frame alone gives, in order.
+#[test]
+fn streamed_frames_equal_single_renders() {
+    let Some(ctx) = gpu() else { return };
+    let oracle = load_json("oracle_tiny.json");
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
+    let rays = oracle_rays(&oracle);
+    let parts = [(0, 37), (37, 37), (37, 42), (42, 64)];
+    let opts = RenderOptions {
+        tile_rays: 16,
+        ..Default::default()
+    };
+    let mut r = Renderer::new(&ctx, &model, &opts).expect("renderer");
+    let mut got = Vec::new();
+    r.render_frames(
+        parts.iter().map(|&(a, b)| Ok(rays.slice(a, b))),
+        &opts,
+        &|_, _, _| {},
+        &mut |f, out| {
+            got.push((f, out));
+            Ok(())
+        },
+    )
+    .expect("streams");
+    assert_eq!(
+        got.iter().map(|g| g.0).collect::<Vec<_>>(),
+        vec![0, 1, 2, 3]
+    );
+    for ((a, b), (_, out)) in parts.iter().zip(&got) {
+        let single = r.render(&rays.slice(*a, *b), &opts).expect("renders");
+        for m in 0..2 {
+            assert_eq!(
+                out.levels[m].rgb, single.levels[m].rgb,
+                "frame {a}..{b} L{m}"
+            );
+            assert_eq!(out.levels[m].bg_lambda, single.levels[m].bg_lambda);
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}

@@ -257,23 +257,37 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             }
             Ok(())
         });
-        let rendered = (|| -> anyhow::Result<()> {
-            for v in &todo {
-                let rays = v.camera().rays(args.min_depth);
-                nerfpp::nerf::check_rays(&rays)
-                    .with_context(|| format!("{}: camera `{}`", src.display(), v.name))?;
-                frame.reset();
-                frame.set_length(rays.len() as u64);
-                let mut out = renderer
-                    .render_with_progress(&rays, &opts, &|d, _| frame.set_position(d as u64))?;
-                rays_total += rays.len();
-                let l = out.levels.pop().expect("at least one level");
-                if tx.send((v.name.clone(), v.width, v.height, l)).is_err() {
-                    break; // the writer failed; its error is reported below
-                }
-            }
-            Ok(())
-        })();
+        // One tile pipeline across all frames: the next frame's first tiles are uploaded while
+        // the GPU finishes this one; each finished frame goes to the writer thread.
+        let frames = todo.iter().map(|v| {
+            let rays = v.camera().rays(args.min_depth);
+            nerfpp::nerf::check_rays(&rays).map_err(|e| {
+                nerfpp::nerf::RenderError::Option(format!(
+                    "{}: camera `{}`: {e}",
+                    src.display(),
+                    v.name
+                ))
+            })?;
+            rays_total += rays.len();
+            Ok(rays)
+        });
+        let rendered = renderer
+            .render_frames(
+                frames,
+                &opts,
+                &|_, done, total| {
+                    frame.set_length(total as u64);
+                    frame.set_position(done as u64);
+                },
+                &mut |f, mut out| {
+                    let v = &todo[f];
+                    let l = out.levels.pop().expect("at least one level");
+                    // A send fails only when the writer stopped; its error is reported below.
+                    let _ = tx.send((v.name.clone(), v.width, v.height, l));
+                    Ok(())
+                },
+            )
+            .map_err(anyhow::Error::from);
         drop(tx);
         let written = writer
             .join()

@@ -169,8 +169,8 @@ struct Workspace {
     /// Host-visible staging for `rays` and `out` where the device buffers are not mapped.
     rays_up: Option<Buffer>,
     out_down: Vec<Option<Buffer>>,
-    /// The tile in flight in this workspace: first ray, ray count, timeline value.
-    pending: Option<(usize, usize, u64)>,
+    /// The tile in flight in this workspace: frame, first ray, ray count, timeline value.
+    pending: Option<(usize, usize, usize, u64)>,
     far: Buffer,
     dummy: Buffer,
     fg_raw: Buffer,
@@ -448,37 +448,102 @@ impl Renderer {
         opts: &RenderOptions,
         progress: &dyn Fn(usize, usize),
     ) -> Result<RenderOutput, RenderError> {
-        let levels = self.config.cascade_samples.len();
-        let mut out = RenderOutput {
-            levels: (0..levels)
-                .map(|m| LevelOutput {
-                    n_rays: rays.len(),
-                    n_samples: self.config.samples_at(m),
+        let tile = opts.tile_rays.max(1).min(rays.len().max(1));
+        let mut result = None;
+        self.render_stream(
+            std::iter::once(Ok(rays.clone())),
+            tile,
+            opts,
+            &|_, done, total| progress(done, total),
+            &mut |_, out| {
+                result = Some(out);
+                Ok(())
+            },
+        )?;
+        Ok(result.expect("one frame rendered"))
+    }
+
+    /// Renders a sequence of frames with one tile pipeline across them: the host fills tile
+    /// k + 1 and reads tile k − 1 while the GPU runs tile k, frame boundaries included, so the
+    /// GPU is not left idle between frames. `sink(frame, output)` receives each frame, in order,
+    /// as soon as its last tile is read back; `progress(frame, rays_done, rays_total)` follows
+    /// every tile. Rays are not checked here (see [`check_rays`]); a frame that fails to come
+    /// (`Err` from `frames`) stops the stream with that error.
+    pub fn render_frames(
+        &mut self,
+        frames: impl Iterator<Item = Result<Rays, RenderError>>,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize, usize),
+        sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>,
+    ) -> Result<(), RenderError> {
+        self.render_stream(frames, opts.tile_rays.max(1), opts, progress, sink)
+    }
+
+    fn render_stream(
+        &mut self,
+        frames: impl Iterator<Item = Result<Rays, RenderError>>,
+        tile: usize,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize, usize),
+        sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>,
+    ) -> Result<(), RenderError> {
+        if opts.numeric != self.numeric {
+            return Err(RenderError::Option(format!(
+                "renderer built for {} numerics, asked for {}",
+                self.numeric.name(),
+                opts.numeric.name()
+            )));
+        }
+        self.workspace(tile)?;
+        let samples: Vec<usize> = (0..self.config.cascade_samples.len())
+            .map(|m| self.config.samples_at(m))
+            .collect();
+        let empty = |n: usize| RenderOutput {
+            levels: samples
+                .iter()
+                .map(|&n_samples| LevelOutput {
+                    n_rays: n,
+                    n_samples,
                     ..Default::default()
                 })
                 .collect(),
         };
-        let tile = opts.tile_rays.max(1).min(rays.len().max(1));
-        self.workspace(tile)?;
+        // Frames whose tiles are in flight or being read back, oldest first.
+        let mut open: std::collections::VecDeque<(usize, RenderOutput)> = Default::default();
+        let finish_ready =
+            |open: &mut std::collections::VecDeque<(usize, RenderOutput)>,
+             sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>|
+             -> Result<(), RenderError> {
+                while let Some((_, out)) = open.front() {
+                    if out.levels[0].rgb.len() < out.levels[0].n_rays {
+                        break;
+                    }
+                    let (f, out) = open.pop_front().expect("front exists");
+                    sink(f, out)?;
+                }
+                Ok(())
+            };
         // Two workspaces in turn: before tile t is submitted into slot t % 2, tile t − 2 is
         // collected from it; tile t − 1 keeps the GPU busy meanwhile.
-        let result = (|| {
-            let mut start = 0;
-            let mut t = 0;
-            while start < rays.len() {
-                let end = (start + tile).min(rays.len());
-                let slot = t % 2;
-                if let Some(done) = self.collect(slot, opts, &mut out)? {
-                    progress(done, rays.len());
+        let mut t = 0usize;
+        let result = (|| -> Result<(), RenderError> {
+            for (f, rays) in frames.enumerate() {
+                let rays = rays?;
+                open.push_back((f, empty(rays.len())));
+                let mut start = 0;
+                while start < rays.len() {
+                    let end = (start + tile).min(rays.len());
+                    let slot = t % 2;
+                    self.collect_into(slot, opts, &mut open, progress)?;
+                    finish_ready(&mut open, sink)?;
+                    self.submit_tile(slot, &rays.slice(start, end), (f, start), opts)?;
+                    start = end;
+                    t += 1;
                 }
-                self.submit_tile(slot, &rays.slice(start, end), start, opts)?;
-                start = end;
-                t += 1;
             }
             for slot in [t % 2, (t + 1) % 2] {
-                if let Some(done) = self.collect(slot, opts, &mut out)? {
-                    progress(done, rays.len());
-                }
+                self.collect_into(slot, opts, &mut open, progress)?;
+                finish_ready(&mut open, sink)?;
             }
             Ok(())
         })();
@@ -489,7 +554,29 @@ impl Renderer {
                 ws.pending = None;
             }
         }
-        result.map(|()| out)
+        result
+    }
+
+    /// Collects the tile pending in `slot` into its frame's output (the oldest open frame
+    /// whose rays it continues).
+    fn collect_into(
+        &mut self,
+        slot: usize,
+        opts: &RenderOptions,
+        open: &mut std::collections::VecDeque<(usize, RenderOutput)>,
+        progress: &dyn Fn(usize, usize, usize),
+    ) -> Result<(), RenderError> {
+        let Some((frame, _, _, _)) = self.ws[slot].pending else {
+            return Ok(());
+        };
+        let (_, out) = open
+            .iter_mut()
+            .find(|(f, _)| *f == frame)
+            .expect("the tile's frame is open");
+        if let Some(done) = self.collect(slot, opts, out)? {
+            progress(frame, done, out.levels[0].n_rays);
+        }
+        Ok(())
     }
 
     /// Uploads one tile into workspace `slot` and submits its dispatches without waiting.
@@ -497,7 +584,7 @@ impl Renderer {
         &mut self,
         slot: usize,
         rays: &Rays,
-        first: usize,
+        (frame, first): (usize, usize),
         opts: &RenderOptions,
     ) -> Result<(), RenderError> {
         let n = rays.len();
@@ -585,7 +672,7 @@ impl Renderer {
             }
         }
         let value = rec.submit()?;
-        self.ws[slot].pending = Some((first, n, value));
+        self.ws[slot].pending = Some((frame, first, n, value));
         Ok(())
     }
 
@@ -597,7 +684,7 @@ impl Renderer {
         opts: &RenderOptions,
         out: &mut RenderOutput,
     ) -> Result<Option<usize>, RenderError> {
-        let Some((first, n, value)) = self.ws[slot].pending.take() else {
+        let Some((_, first, n, value)) = self.ws[slot].pending.take() else {
             return Ok(None);
         };
         self.ctx.wait(value)?;
