@@ -208,12 +208,20 @@ fn knob_table(
     };
     let render = |m: &Model, o: &RenderOptions| -> anyhow::Result<(Vec<[f64; 3]>, f64)> {
         let mut r = Renderer::new(ctx, m, o)?;
-        let t = std::time::Instant::now();
-        let mut out = r.render(&rays, o)?;
-        Ok((
-            out.levels.pop().expect("a level").rgb,
-            t.elapsed().as_secs_f64(),
-        ))
+        // A warm-up render of a few rays first: llvmpipe compiles a pipeline at its first
+        // dispatch, which is not what the knob costs.
+        r.render(&rays.slice(0, rays.len().min(8)), o)?;
+        // The median of three renders (this platform's run-to-run spread is large).
+        let mut times = Vec::new();
+        let mut out = None;
+        for _ in 0..3 {
+            let t = std::time::Instant::now();
+            out = Some(r.render(&rays, o)?);
+            times.push(t.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        let mut out = out.expect("rendered");
+        Ok((out.levels.pop().expect("a level").rgb, times[1]))
     };
     let (reference, _) = render(&with_samples(4.0), &base_opts)?;
     let mut rows = Vec::new();
