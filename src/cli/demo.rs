@@ -4,7 +4,8 @@
 //!
 //! The bundled model is `assets/demo_model.safetensors`; regenerate it with
 //! `nerfpp synth --out /tmp/demo_scene && nerfpp train --data /tmp/demo_scene --out /tmp/demo_train
-//! --preset tiny --minutes 35 && cp /tmp/demo_train/model.safetensors assets/demo_model.safetensors`
+//! --preset tiny --rays 256 --lr 1e-3 --minutes 40 && cp /tmp/demo_train/model.safetensors
+//! assets/demo_model.safetensors`
 //! (see the README).
 
 use std::time::Instant;
