@@ -38,7 +38,6 @@ impl Profile {
 pub(crate) struct Timestamps {
     pub pool: vk::QueryPool,
     pub labels: Vec<String>,
-    pub capacity: u32,
 }
 
 /// A submitted command buffer waiting for the timeline to pass `value`.

@@ -80,7 +80,6 @@ impl<'a> Recorder<'a> {
             rec.timestamps = Some(Timestamps {
                 pool,
                 labels: Vec::new(),
-                capacity: TIMESTAMP_CAPACITY,
             });
         }
         Ok(rec)
@@ -97,7 +96,7 @@ impl<'a> Recorder<'a> {
             return;
         };
         let slot = ts.labels.len() as u32 + 1;
-        if slot >= ts.capacity {
+        if slot >= TIMESTAMP_CAPACITY {
             return; // later commands of an unusually long buffer go untimed
         }
         // SAFETY: recording; the slot was reset and is written once.

@@ -111,8 +111,7 @@ pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
     )?;
     let mut w16: Vec<half::f16> = Vec::new();
     let mut bias: Vec<f32> = Vec::new();
-    let (_, base_nets) = crate::nerf::params::pack(model)?;
-    let mut nets = base_nets;
+    let mut nets = crate::nerf::params::descriptors(model)?;
     for (m, level) in model.levels.iter().enumerate() {
         for volume in Volume::ALL {
             let net = level.net(volume);

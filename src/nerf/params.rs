@@ -22,8 +22,10 @@ pub fn net_index(level: usize, volume: Volume) -> usize {
     level * 2 + if volume == Volume::Fg { 0 } else { 1 }
 }
 
-/// Packs `model` into the arena and its net descriptors.
-pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported> {
+/// The net descriptors of `model` without layer offsets (shape, encodings, skips), after
+/// checking that the fused kernels can hold it; indexed by [`net_index`]. Both arenas (this
+/// module's fp32 one and [`crate::nerf::coopmat`]'s fp16 one) fill in the layers.
+pub fn descriptors(model: &Model) -> Result<Vec<NetDesc>, Unsupported> {
     let cfg = &model.config;
     let check = |what, max: usize, found: usize| {
         if found > max {
@@ -50,12 +52,10 @@ pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported>
         cfg.samples_at(cfg.cascade_samples.len() - 1),
     )?;
     check("remap width", MAX_WIDTH, REMAP_WIDTH)?;
-    let mut arena: Vec<[f32; 4]> = Vec::with_capacity(model.n_params() / 4 + 64);
     let mut nets = vec![NetDesc::default(); model.levels.len() * 2];
-    for (m, level) in model.levels.iter().enumerate() {
+    for m in 0..model.levels.len() {
         for volume in Volume::ALL {
-            let net = level.net(volume);
-            let mut desc = NetDesc {
+            nets[net_index(m, volume)] = NetDesc {
                 n_base: cfg.netdepth as u32,
                 width: cfg.netwidth as u32,
                 pos_freqs: cfg.max_freq_log2 as u32,
@@ -68,6 +68,19 @@ pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported>
                 dir_embed_dim: cfg.dir_embed_dim() as u32,
                 ..Default::default()
             };
+        }
+    }
+    Ok(nets)
+}
+
+/// Packs `model` into the arena and its net descriptors.
+pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported> {
+    let mut nets = descriptors(model)?;
+    let mut arena: Vec<[f32; 4]> = Vec::with_capacity(model.n_params() / 4 + 64);
+    for (m, level) in model.levels.iter().enumerate() {
+        for volume in Volume::ALL {
+            let net = level.net(volume);
+            let desc = &mut nets[net_index(m, volume)];
             for (slot, layer) in desc.layers.iter_mut().zip(net.layers()) {
                 let blocks = layer.n_out.div_ceil(4);
                 let w_off = arena.len() as u32;
@@ -100,7 +113,6 @@ pub fn pack(model: &Model) -> Result<(Vec<[f32; 4]>, Vec<NetDesc>), Unsupported>
                     n_out: layer.n_out as u32,
                 };
             }
-            nets[net_index(m, volume)] = desc;
         }
     }
     Ok((arena, nets))

@@ -420,13 +420,6 @@ impl Renderer {
         rays: &Rays,
         opts: &RenderOptions,
     ) -> Result<RenderOutput, RenderError> {
-        if opts.numeric != self.numeric {
-            return Err(RenderError::Option(format!(
-                "renderer built for {} numerics, asked for {}",
-                self.numeric.name(),
-                opts.numeric.name()
-            )));
-        }
         check_rays(rays)?;
         self.render_impl(rays, opts, &|_, _| {})
     }
