@@ -45,17 +45,7 @@ impl TrainConfig {
     pub fn preset(name: &str) -> Option<Self> {
         let (model, iters) = match name {
             "paper" => (ModelConfig::paper(), 500_000),
-            "small" => (
-                ModelConfig {
-                    netdepth: 6,
-                    netwidth: 128,
-                    max_freq_log2: 8,
-                    max_freq_log2_viewdirs: 4,
-                    cascade_samples: vec![32, 64],
-                    skips: vec![4],
-                },
-                50_000,
-            ),
+            "small" => (ModelConfig::small(), 50_000),
             "tiny" => (ModelConfig::tiny(), 5_000),
             _ => return None,
         };

@@ -32,13 +32,7 @@ fn model_for(case: &str) -> Model {
 }
 
 fn rays_of(case: &serde_json::Value) -> Rays {
-    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let o = vec3(&case["ray_o"]);
-    Rays {
-        origin: o.iter().map(f).collect(),
-        dir: vec3(&case["ray_d"]).iter().map(f).collect(),
-        min_depth: vec![1e-4; o.len()],
-    }
+    json_rays(case, 1e-4)
 }
 
 fn render(

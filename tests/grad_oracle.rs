@@ -10,14 +10,7 @@ use nerfpp::reference::backward::{adam_step, level_grads, named_level_grads, Ada
 fn gradients_and_adam_step_match_the_official_iteration() {
     let g = load_json("grad_tiny.json");
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
-    let o = vec3(&g["rays"]["ray_o"]);
-    let d = vec3(&g["rays"]["ray_d"]);
-    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let rays = nerfpp::reference::rays::Rays {
-        origin: o.iter().map(f).collect(),
-        dir: d.iter().map(f).collect(),
-        min_depth: vec![1e-4; o.len()],
-    };
+    let rays = json_rays(&g["rays"], 1e-4);
     let target = vec3(&g["rgb_target"]);
     let grads = level_grads(&model, &rays, &target);
     for (m, lg) in grads.iter().enumerate() {
@@ -98,14 +91,7 @@ fn fd_check(mode: NumericMode) {
     };
     let g = load_json("grad_tiny.json");
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
-    let o = vec3(&g["rays"]["ray_o"]);
-    let d = vec3(&g["rays"]["ray_d"]);
-    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let rays = nerfpp::reference::rays::Rays {
-        origin: o[..6].iter().map(f).collect(),
-        dir: d[..6].iter().map(f).collect(),
-        min_depth: vec![1e-4; 6],
-    };
+    let rays = json_rays(&g["rays"], 1e-4).slice(0, 6);
     let target = vec3(&g["rgb_target"])[..6].to_vec();
     let grads = level_grads(&model, &rays, &target);
     // Central differences on a few parameters of every layer kind, level 0 (f32 weights,

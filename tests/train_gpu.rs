@@ -25,12 +25,7 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
     let g = load_json("grad_tiny.json");
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
     let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let o = vec3(&g["rays"]["ray_o"]);
-    let rays = nerfpp::reference::rays::Rays {
-        origin: o.iter().map(f).collect(),
-        dir: vec3(&g["rays"]["ray_d"]).iter().map(f).collect(),
-        min_depth: vec![1e-4; o.len()],
-    };
+    let rays = json_rays(&g["rays"], 1e-4);
     let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
     let mut t = Trainer::new(&ctx, &model).expect("trainer");
     let losses = t.gradients(&rays, &target, None).expect("gradients");

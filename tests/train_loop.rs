@@ -39,6 +39,19 @@ fn setup(
     (root, images, cfg)
 }
 
+/// A 4-view 16x12 built-in scene (1 test view) in `root/scene` for the CLI runs.
+fn small_scene(root: &std::path::Path, seed: u64) {
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 4,
+        n_test: 1,
+        n_path: 1,
+        seed,
+    };
+    nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+}
+
 #[test]
 fn resume_reproduces_an_uninterrupted_run() {
     let Some(ctx) = gpu() else { return };
@@ -141,15 +154,7 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
         return;
     }
     let root = tmp_dir("train", "cli");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 16,
-        height: 12,
-        n_train: 4,
-        n_test: 1,
-        n_path: 1,
-        seed: 5,
-    };
-    nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+    small_scene(&root, 5);
     std::fs::write(root.join("cfg.json"), r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 2}"#).expect("cfg");
     let run = |extra: &[&str]| {
         let mut args: Vec<String> = vec![
@@ -220,15 +225,7 @@ fn kill_minus_9_leaves_a_readable_checkpoint() {
         return;
     }
     let root = tmp_dir("train", "kill");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 16,
-        height: 12,
-        n_train: 4,
-        n_test: 1,
-        n_path: 1,
-        seed: 6,
-    };
-    nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+    small_scene(&root, 6);
     std::fs::write(root.join("cfg.json"), r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0, "checkpoint_every": 1}"#).expect("cfg");
     let run = root.join("run");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))

@@ -73,6 +73,18 @@ impl ModelConfig {
         }
     }
 
+    /// Between the two (6x128, γ8/γ4, 32+64 samples): the `small` training preset.
+    pub fn small() -> Self {
+        Self {
+            netdepth: 6,
+            netwidth: 128,
+            max_freq_log2: 8,
+            max_freq_log2_viewdirs: 4,
+            cascade_samples: vec![32, 64],
+            skips: vec![4],
+        }
+    }
+
     /// Encoded position width: `dim·(1 + 2L)`, `dim` = 3 (foreground) or 4 (background).
     pub fn pos_embed_dim(&self, volume: Volume) -> usize {
         volume.input_dim() * (1 + 2 * self.max_freq_log2)

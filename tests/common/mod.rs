@@ -53,14 +53,17 @@ pub fn vec3(v: &Value) -> Vec<[f64; 3]> {
 
 /// The oracle rays of `oracle_{cfg}.json`.
 pub fn oracle_rays(oracle: &Value) -> nerfpp::reference::rays::Rays {
-    let o = vec3(&oracle["rays"]["ray_o"]);
-    let d = vec3(&oracle["rays"]["ray_d"]);
-    let md = num(&oracle["min_depth"]) as f32;
+    json_rays(&oracle["rays"], num(&oracle["min_depth"]) as f32)
+}
+
+/// The rays of a fixture object with `ray_o` and `ray_d` (lists of 3-vectors), as f32.
+pub fn json_rays(v: &Value, min_depth: f32) -> nerfpp::reference::rays::Rays {
     let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let o = vec3(&v["ray_o"]);
     nerfpp::reference::rays::Rays {
         origin: o.iter().map(f).collect(),
-        dir: d.iter().map(f).collect(),
-        min_depth: vec![md; o.len()],
+        dir: vec3(&v["ray_d"]).iter().map(f).collect(),
+        min_depth: vec![min_depth; o.len()],
     }
 }
 
