@@ -444,7 +444,7 @@ impl Renderer {
         let tile = opts.tile_rays.max(1).min(rays.len().max(1));
         let mut result = None;
         self.render_stream(
-            std::iter::once(Ok(rays.clone())),
+            std::iter::once(Ok(rays)),
             tile,
             opts,
             &|_, done, total| progress(done, total),
@@ -472,9 +472,9 @@ impl Renderer {
         self.render_stream(frames, opts.tile_rays.max(1), opts, progress, sink)
     }
 
-    fn render_stream(
+    fn render_stream<R: std::borrow::Borrow<Rays>>(
         &mut self,
-        frames: impl Iterator<Item = Result<Rays, RenderError>>,
+        frames: impl Iterator<Item = Result<R, RenderError>>,
         tile: usize,
         opts: &RenderOptions,
         progress: &dyn Fn(usize, usize, usize),
@@ -522,6 +522,7 @@ impl Renderer {
         let result = (|| -> Result<(), RenderError> {
             for (f, rays) in frames.enumerate() {
                 let rays = rays?;
+                let rays: &Rays = rays.borrow();
                 open.push_back((f, empty(rays.len())));
                 let mut start = 0;
                 while start < rays.len() {
