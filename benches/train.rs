@@ -35,5 +35,21 @@ fn main() {
             "train/{preset}: {n} rays per iteration, {s:.3} s per iteration, {:.0} training rays/s",
             n as f64 / s
         );
+        // Where one iteration's GPU time goes (timestamp queries).
+        ctx.set_profiling(true).expect("profiling");
+        t.gradients(&rays, &target, Some(reps + 1))
+            .expect("gradients");
+        t.adam_step(&AdamConfig::default()).expect("adam");
+        let profile = ctx.profile().expect("profile").expect("profiling on");
+        ctx.set_profiling(false).expect("profiling");
+        let total = profile.total_seconds();
+        for (stage, time) in &profile.stages {
+            println!(
+                "  {stage:24} {:8.4} s {:5.1} %  x{}",
+                time.seconds,
+                100.0 * time.seconds / total,
+                time.commands
+            );
+        }
     }
 }

@@ -74,7 +74,11 @@ fn abi_structs_match_spirv() {
             samples_per_ray,
             rec_stride,
             grec_stride,
-            loss_scale
+            loss_scale,
+            chunk_samples,
+            chunk_first,
+            chunk_count,
+            accumulate
         ]
     );
     layout!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);

@@ -85,6 +85,10 @@ struct TrainPush {
     uint rec_stride;      // floats per activation record
     uint grec_stride;     // floats per gradient record
     float loss_scale;     // 2 / (3 · rays in the whole batch): d mean((rgb − gt)²) / d rgb
+    uint chunk_samples;   // wgrad: samples per chunk (split-K over samples)
+    uint chunk_first;     // wgrad: first chunk of this pass
+    uint chunk_count;     // wgrad: chunks in this pass (≤ the partial buffer's capacity)
+    uint accumulate;      // wgrad_reduce: 1 = add to the gradient arena, 0 = overwrite it
 };
 
 struct AdamPush {

@@ -46,4 +46,41 @@ void tile_store(vec4 acc[TILE_ACC], LayerDesc L, uint ob, uint out_row, bool rel
         }
 }
 
+// Backward (transposed) tiles: the tile's outputs are 4·ACC_V consecutive *inputs* of layer L,
+// reduced over its outputs: acc[s][k][c] += Σ_o W[o][i]·act[s][dy_row + o] with
+// i = 4·(ib·ACC_V + k) + c. The arena's four-output blocks make that one uniform vec4 load and
+// one dot product per (block, input): W4[ob][i]·dy4[s][ob]. `dy` must be zero-padded to whole
+// blocks. Inputs past n_in read the last one and are not stored.
+void tile_mac_t(inout vec4 acc[TILE_ACC], LayerDesc L, uint ib, uint dy_row, uint n_in) {
+    uint blocks = (L.n_out + 3u) / 4u;
+    uint col[4 * ACC_V];
+    for (uint k = 0u; k < 4u * ACC_V; k++) col[k] = L.w_off + min(4u * ib * ACC_V + k, n_in - 1u);
+    for (uint ob = 0u; ob < blocks; ob++) {
+        vec4 dy[SPT];
+        for (uint s = 0u; s < SPT; s++) {
+            uint r = s * ROWS + dy_row + 4u * ob;
+            dy[s] = vec4(act[r], act[r + 1u], act[r + 2u], act[r + 3u]);
+        }
+        for (uint k = 0u; k < ACC_V; k++)
+            for (uint c = 0u; c < 4u; c++) {
+                vec4 w = params.v[col[4u * k + c] + ob * L.n_in];
+                for (uint s = 0u; s < SPT; s++) acc[s * ACC_V + k][c] += dot(w, dy[s]);
+            }
+    }
+}
+
+void tile_zero(out vec4 acc[TILE_ACC]) {
+    for (uint k = 0u; k < TILE_ACC; k++) acc[k] = vec4(0.0);
+}
+
+// act[s][out_row + o] = acc for the tile's outputs o < n.
+void tile_store_n(vec4 acc[TILE_ACC], uint ob, uint out_row, uint n) {
+    for (uint s = 0u; s < SPT; s++)
+        for (uint k = 0u; k < ACC_V; k++) {
+            uint o0 = 4u * (ob * ACC_V + k);
+            for (uint j = 0u; j < 4u; j++)
+                if (o0 + j < n) act[s * ROWS + out_row + o0 + j] = acc[s * ACC_V + k][j];
+        }
+}
+
 #endif

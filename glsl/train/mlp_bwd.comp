@@ -1,13 +1,18 @@
-// mlp_bwd_fg / mlp_bwd_bg: backward of the NeRF MLP for one sample per invocation, from the
-// activation record written by mlp_fwd_train_* and the per-sample (∂rgb, ∂σ) of composite_bwd,
-// to the pre-activation gradients of every layer (the gradient record) — the input of wgrad.
-// Weights are read through the arena's four-output blocks: (Wᵀ dy)_i = Σ_ob W4[ob][i]·dy4[ob].
+// mlp_bwd: backward of the NeRF MLP, from the activation record written by mlp_fwd_train_*
+// and the per-sample (∂rgb, ∂σ) of composite_bwd, to the pre-activation gradients of every
+// layer (the gradient record) — the input of wgrad. Like the forward kernel, each invocation
+// carries SPT samples through the whole network with its rows in a private array, and the
+// products Wᵀ·dy go through the tile interface (tile_mac_t: one uniform weight vec4 and one dot
+// per block of four outputs, feeding SPT samples).
 // Twin: src/reference/backward.rs (backward).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #include "abi/render.glsl"
 
-layout(local_size_x = 64) in;
+#define WG 64
+layout(local_size_x = WG) in;
+layout(constant_id = 0) const uint SPT = 4;     // samples per invocation
+layout(constant_id = 1) const uint ACC_V = 4;   // vec4 blocks of inputs per tile
 
 layout(std430, binding = 0) readonly buffer Params_ { vec4 v[]; } params;
 layout(std430, binding = 1) readonly buffer Nets_ { NetDesc v[]; } nets;
@@ -16,75 +21,90 @@ layout(std430, binding = 3) readonly buffer DRaw_ { vec4 v[]; } d_raw;
 layout(std430, binding = 4) writeonly buffer Grads_ { float v[]; } grec;
 layout(push_constant) uniform Push_ { TrainPush pc; };
 
+// Per-sample rows: dy (the gradient entering a layer's outputs, zero-padded to whole blocks)
+// and dx (its inputs' gradient; the widest input is a skip layer's or rgb0's).
+#define DY_ROW 0u
+#define DY_SIZE uint(MAX_WIDTH + 4)
+#define DX_ROW DY_SIZE
+#define DX_SIZE uint(MAX_WIDTH + MAX_POS_EMBED + 16)
+#define ROWS (DY_SIZE + DX_SIZE)
+float act[SPT * ROWS];
+
+#include "lib/tile_ops_portable.glsl"
 #include "lib/train_record.glsl"
 
-float dy[MAX_WIDTH + 4];
-float dx[MAX_WIDTH + MAX_POS_EMBED + 4];
+uint sample_id(uint first, uint s) { return min(first + s * WG, pc.n_samples - 1u); }
+bool sample_valid(uint first, uint s) { return first + s * WG < pc.n_samples; }
 
-// dx[0 .. n_in) = Wᵀ dy for layer L (dy holds n_out entries, zero-padded to whole blocks).
-void back_linear(LayerDesc L, uint n_in) {
-    uint blocks = (L.n_out + 3u) / 4u;
-    for (uint i = 0u; i < n_in; i++) {
-        float acc = 0.0;
-        for (uint ob = 0u; ob < blocks; ob++)
-            acc += dot(params.v[L.w_off + ob * L.n_in + i], vec4(dy[4u * ob], dy[4u * ob + 1u], dy[4u * ob + 2u], dy[4u * ob + 3u]));
-        dx[i] = acc;
+// act[dx_row + i] = (Wᵀ dy)_i for the first n inputs of layer L.
+void back_dense(LayerDesc L, uint n) {
+    uint tiles = (n + 4u * ACC_V - 1u) / (4u * ACC_V);
+    for (uint ib = 0u; ib < tiles; ib++) {
+        vec4 acc[TILE_ACC];
+        tile_zero(acc);
+        tile_mac_t(acc, L, ib, DY_ROW, n);
+        tile_store_n(acc, ib, DX_ROW, n);
     }
 }
 
-void clear_dy() {
-    for (uint k = 0u; k < MAX_WIDTH + 4u; k++) dy[k] = 0.0;
+// dy = (record > 0 ? act[src + k] : 0) for k < n (ReLU backward; relu = false: identity), zero
+// padding to the next block, and the result written to the gradient record at `grec_off`.
+void set_dy(uint first, uint src, uint n, bool relu, uint rec_off, uint grec_off, NetDesc net) {
+    uint stride = rec_size(net), gstride = grec_size(net);
+    for (uint s = 0u; s < SPT; s++) {
+        uint sid = sample_id(first, s);
+        bool valid = sample_valid(first, s);
+        for (uint k = 0u; k < n; k++) {
+            float g = act[s * ROWS + src + k];
+            if (relu && !(acts.v[sid * stride + rec_off + k] > 0.0)) g = 0.0;
+            act[s * ROWS + DY_ROW + k] = g;
+            if (valid) grec.v[sid * gstride + grec_off + k] = g;
+        }
+        for (uint k = n; k < 4u * ((n + 3u) / 4u); k++) act[s * ROWS + DY_ROW + k] = 0.0;
+    }
 }
 
 void main() {
-    uint s = gl_GlobalInvocationID.x;
-    if (s >= pc.n_samples) return;
+    uint wg = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
+    uint first = wg * WG * SPT + gl_LocalInvocationID.x;
+    // No early return: uniform weight loads need every lane active; lanes past the end redo
+    // the last sample and write nothing.
     NetDesc net = nets.v[pc.net];
-    uint a = s * pc.rec_stride;
-    uint gb = s * pc.grec_stride;
-    vec4 d = d_raw.v[s];
     uint nb = net.n_base, w = net.width;
+    uint stride = rec_size(net), gstride = grec_size(net);
 
-    // rgb = sigmoid(logits)
-    clear_dy();
-    for (uint k = 0u; k < 3u; k++) {
-        float c = acts.v[a + rec_rgb(net) + k];
-        dy[k] = d[k] * c * (1.0 - c);
-        grec.v[gb + grec_logits(net) + k] = dy[k];
-    }
-    back_linear(net.layers[nb + 3u], w / 2u);                  // rgb2 → z0 (post-ReLU)
-    clear_dy();
-    for (uint k = 0u; k < w / 2u; k++) {
-        dy[k] = acts.v[a + rec_z0(net) + k] > 0.0 ? dx[k] : 0.0;
-        grec.v[gb + grec_z0(net) + k] = dy[k];
-    }
-    back_linear(net.layers[nb + 2u], 256u);                    // rgb0 → r (the view part needs none)
-    clear_dy();
-    for (uint k = 0u; k < 256u; k++) {
-        dy[k] = dx[k];
-        grec.v[gb + grec_r(net) + k] = dy[k];
-    }
-    back_linear(net.layers[nb + 1u], w);                       // remap → h
-    float h_grad[MAX_WIDTH];
-    for (uint k = 0u; k < w; k++) h_grad[k] = dx[k];
-    float sp = acts.v[a + rec_sigma(net)];
-    float ds = d.w * (sp > 0.0 ? 1.0 : (sp < 0.0 ? -1.0 : 0.0));   // d|s|/ds, 0 at 0 as torch
-    grec.v[gb + grec_sigma(net)] = ds;
-    LayerDesc Ls = net.layers[nb];
-    for (uint k = 0u; k < w; k++) h_grad[k] += params.v[Ls.w_off + k].x * ds;
-
-    // Base layers, last to first.
-    for (uint li = nb; li-- > 0u;) {
-        clear_dy();
-        for (uint k = 0u; k < w; k++) {
-            dy[k] = acts.v[a + rec_h(net, li) + k] > 0.0 ? h_grad[k] : 0.0;
-            grec.v[gb + grec_pre(net, li) + k] = dy[k];
+    // rgb = sigmoid(logits): dlogits = drgb · c (1 − c), staged in dx so set_dy can copy it.
+    for (uint s = 0u; s < SPT; s++) {
+        uint sid = sample_id(first, s);
+        vec4 d = d_raw.v[sid];
+        for (uint k = 0u; k < 3u; k++) {
+            float c = acts.v[sid * stride + rec_rgb(net) + k];
+            act[s * ROWS + DX_ROW + k] = d[k] * c * (1.0 - c);
         }
+    }
+    set_dy(first, DX_ROW, 3u, false, 0u, grec_logits(net), net);
+    back_dense(net.layers[nb + 3u], w / 2u);                     // rgb2 → z0 (post-ReLU)
+    set_dy(first, DX_ROW, w / 2u, true, rec_z0(net), grec_z0(net), net);
+    back_dense(net.layers[nb + 2u], 256u);                       // rgb0 → r (the view part needs none)
+    set_dy(first, DX_ROW, 256u, false, 0u, grec_r(net), net);
+    back_dense(net.layers[nb + 1u], w);                          // remap → h
+    // σ = |s|: ds = dσ · sign(s) (0 at 0, as torch), and h's gradient gets W_σᵀ ds.
+    LayerDesc Ls = net.layers[nb];
+    for (uint s = 0u; s < SPT; s++) {
+        uint sid = sample_id(first, s);
+        float sp = acts.v[sid * stride + rec_sigma(net)];
+        float ds = d_raw.v[sid].w * (sp > 0.0 ? 1.0 : (sp < 0.0 ? -1.0 : 0.0));
+        if (sample_valid(first, s)) grec.v[sid * gstride + grec_sigma(net)] = ds;
+        for (uint k = 0u; k < w; k++) act[s * ROWS + DX_ROW + k] += params.v[Ls.w_off + k].x * ds;
+    }
+    // Base layers, last to first; hg = the row holding h_li's gradient.
+    uint hg = DX_ROW;
+    for (uint li = nb; li-- > 0u;) {
+        set_dy(first, hg, w, true, rec_h(net, li), grec_pre(net, li), net);
         if (li == 0u) break;
         LayerDesc L = net.layers[li];
-        back_linear(L, L.n_in);
+        back_dense(L, L.n_in);
         bool skip = ((net.skip_mask >> li) & 1u) != 0u;
-        uint off = skip ? net.pos_embed_dim : 0u;                 // the encoded position needs no gradient
-        for (uint k = 0u; k < w; k++) h_grad[k] = dx[off + k];
+        hg = DX_ROW + (skip ? net.pos_embed_dim : 0u);          // the encoded position needs no gradient
     }
 }

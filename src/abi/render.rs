@@ -97,6 +97,10 @@ pub struct TrainPush {
     pub rec_stride: u32,
     pub grec_stride: u32,
     pub loss_scale: f32,
+    pub chunk_samples: u32,
+    pub chunk_first: u32,
+    pub chunk_count: u32,
+    pub accumulate: u32,
 }
 
 #[repr(C)]

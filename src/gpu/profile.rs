@@ -48,7 +48,7 @@ pub(crate) struct InFlight {
 }
 
 /// Timestamp slots per command buffer (a render tile records a few dozen commands).
-pub(crate) const TIMESTAMP_CAPACITY: u32 = 256;
+pub(crate) const TIMESTAMP_CAPACITY: u32 = 1024;
 
 impl Context {
     /// Switches per-stage timestamp profiling on (clearing what was collected) or off.

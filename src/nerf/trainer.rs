@@ -1,7 +1,7 @@
 //! GPU gradients and optimisation. One iteration, per level m: the forward dispatches of the
 //! renderer with `mlp_fwd_train_*` (which also store every activation), then the backward list
-//! reversed: `composite_bwd` → `mlp_bwd` (fg, bg) → `wgrad` per layer (deterministic reduction
-//! over samples) into the gradient arena; finally `adam` over the whole arena (one Adam per level
+//! reversed: `composite_bwd` → `mlp_bwd` (fg, bg) → `wgrad` + `wgrad_reduce` per layer (split
+//! over chunks of samples, then added up in chunk order: deterministic) into the gradient arena; finally `adam` over the whole arena (one Adam per level
 //! in the official loop — same hyper-parameters and step, disjoint parameters, so one pass).
 
 use crate::abi::render::{AdamPush, NetDesc, RayIn, RayOut, TrainPush};
@@ -17,12 +17,35 @@ use crate::reference::rays::Rays;
 /// Samples per invocation of the training forward (specialisation constant `SPT`; the grid of
 /// `mlp_fwd_train_*` is derived from it).
 const TRAIN_MLP_SPT: u32 = 8;
+/// Samples per invocation of the fused backward MLP (its tiles: 16 inputs x this many samples).
+const BWD_MLP_SPT: u32 = 4;
+/// Vec4 blocks of inputs per backward tile (16 inputs).
+const BWD_MLP_ACC: u32 = 4;
+/// Outputs per wgrad workgroup (its specialisation constant `OUTS`): the FMAs each per-lane
+/// activation load feeds.
+const WGRAD_OUTPUTS: u32 = 16;
+/// Input columns per wgrad lane (specialisation constant `CPL`); a workgroup takes
+/// local size x CPL columns.
+const WGRAD_COLUMNS_PER_LANE: u32 = 4;
+/// Chunks of samples per wgrad pass: the capacity of the partial-sum buffer (split-K).
+const WGRAD_MAX_CHUNKS: u32 = 64;
+/// Bytes of activation + gradient records per wgrad chunk: small enough that a chunk stays in
+/// a CPU core's L2 while every tile of the layer reads it (measured on llvmpipe: reading each
+/// sample's records once per tile straight from memory made wgrad 2x slower).
+const WGRAD_CHUNK_BYTES: usize = 512 << 10;
+
+/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample.
+fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
+    let per_sample = 4 * (rec as usize + grec as usize);
+    (WGRAD_CHUNK_BYTES / per_sample).clamp(16, 1024) as u32
+}
 
 struct Pipes {
     forward: ForwardPipes,
     composite_bwd: Pipeline,
     mlp_bwd: Pipeline,
     wgrad: Pipeline,
+    wgrad_reduce: Pipeline,
     adam: Pipeline,
 }
 
@@ -158,6 +181,8 @@ pub struct Trainer {
     nets_host: Vec<NetDesc>,
     params: Buffer,
     grads: Buffer,
+    /// wgrad's per-chunk partial sums of one layer (WGRAD_MAX_CHUNKS of the largest layer).
+    wpart: Buffer,
     adam_m: Buffer,
     adam_v: Buffer,
     nets: Buffer,
@@ -198,11 +223,28 @@ impl Trainer {
                 composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
             },
             composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
-            mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[])?,
-            wgrad: Pipeline::new(ctx, k::WGRAD, &[])?,
+            mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[(0, BWD_MLP_SPT), (1, BWD_MLP_ACC)])?,
+            wgrad: Pipeline::new(
+                ctx,
+                k::WGRAD,
+                &[(1, WGRAD_OUTPUTS), (2, WGRAD_COLUMNS_PER_LANE)],
+            )?,
+            wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
             adam: Pipeline::new(ctx, k::ADAM, &[])?,
         };
         let zeros = vec![[0f32; 4]; arena.len()];
+        let largest = nets
+            .iter()
+            .flat_map(|n| n.layers[..n.n_base as usize + 4].iter())
+            .map(|l| l.n_out as u64 * (l.n_in as u64 + 1))
+            .max()
+            .unwrap_or(1);
+        let wpart = Buffer::new(
+            ctx,
+            "train.wgrad_partials",
+            4 * largest * WGRAD_MAX_CHUNKS as u64,
+            Memory::Device,
+        )?;
         Ok(Self {
             ctx: ctx.clone(),
             template: model.clone(),
@@ -210,6 +252,7 @@ impl Trainer {
             pipes,
             params: Buffer::from_slice(ctx, "train.params", &arena)?,
             grads: Buffer::from_slice(ctx, "train.grads", &zeros)?,
+            wpart,
             adam_m: Buffer::from_slice(ctx, "train.adam_m", &zeros)?,
             adam_v: Buffer::from_slice(ctx, "train.adam_v", &zeros)?,
             nets: Buffer::from_slice(ctx, "train.nets", &nets)?,
@@ -381,27 +424,52 @@ impl Trainer {
                         ("grec", gr),
                     ],
                     &tp,
-                    groups(total),
+                    grid(total, 64 * BWD_MLP_SPT),
                 )?;
+                // Weight gradients, split over chunks of samples: wgrad writes one partial
+                // sum per chunk, wgrad_reduce adds them up in order (deterministic).
                 let desc = &self.nets_host[net as usize];
+                let chunk = wgrad_chunk_samples(rs, gs);
+                let chunks = (total as u32).div_ceil(chunk);
                 for li in 0..(desc.n_base as usize + 4) {
                     let l = &desc.layers[li];
-                    let count = l.n_out.div_ceil(16) as usize * (l.n_in as usize + 1).div_ceil(4);
-                    let tp = TrainPush {
-                        layer: li as u32,
-                        ..tp
-                    };
-                    rec.dispatch(
-                        &p.wgrad,
-                        &[
-                            ("nets", &self.nets),
-                            ("acts", acts),
-                            ("grec", gr),
-                            ("grads", &self.grads),
-                        ],
-                        &tp,
-                        groups(count),
-                    )?;
+                    let elements = l.n_out.div_ceil(4) as usize * 4 * (l.n_in as usize + 1);
+                    for first in (0..chunks).step_by(WGRAD_MAX_CHUNKS as usize) {
+                        let tp = TrainPush {
+                            layer: li as u32,
+                            chunk_samples: chunk,
+                            chunk_first: first,
+                            chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
+                            accumulate: u32::from(first > 0),
+                            ..tp
+                        };
+                        let tiles = [
+                            (l.n_in + 1).div_ceil(k::WGRAD.local_size[0] * WGRAD_COLUMNS_PER_LANE),
+                            l.n_out.div_ceil(WGRAD_OUTPUTS),
+                            tp.chunk_count,
+                        ];
+                        rec.dispatch(
+                            &p.wgrad,
+                            &[
+                                ("nets", &self.nets),
+                                ("acts", acts),
+                                ("grec", gr),
+                                ("part", &self.wpart),
+                            ],
+                            &tp,
+                            tiles,
+                        )?;
+                        rec.dispatch(
+                            &p.wgrad_reduce,
+                            &[
+                                ("nets", &self.nets),
+                                ("part", &self.wpart),
+                                ("grads", &self.grads),
+                            ],
+                            &tp,
+                            groups(elements),
+                        )?;
+                    }
                 }
             }
         }
