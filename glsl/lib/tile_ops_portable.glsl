@@ -20,7 +20,9 @@ void tile_load_bias(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob) {
     }
 }
 
-// acc[s][k] += W[block ob·ACC_V + k][col0 + i] · act[s][in_row + i], i < n
+// acc[s][k] += W[block ob·ACC_V + k][col0 + i] · act[s][in_row + i], i < n.
+// (Summing KB products in registers before each accumulator update, to save llvmpipe's
+// per-store blend, measured no faster at KB = 2 and 2x slower at KB = 4, tiny preset.)
 void tile_mac(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob, uint col0, uint in_row, uint n) {
     uint blocks = (L.n_out + 3u) / 4u;
     uint w[ACC_V];

@@ -4,7 +4,7 @@
 // `part` (chunk-major, each chunk a [n_out][n_in + 1] matrix); wgrad_reduce then adds the
 // chunks up in order, so the result is deterministic.
 // Work split for SIMD-per-lane devices (llvmpipe runs a subgroup as one vector): a tile is
-// 8·CPL input columns (CPL per lane; column n_in is the bias) times OUTS consecutive outputs.
+// LANES·CPL input columns (CPL per lane; column n_in is the bias) times OUTS consecutive outputs.
 // The outputs come from the workgroup id, so each sample's OUTS pre-activation gradients are
 // uniform (scalar loads, broadcast, each feeding CPL FMAs per lane) and the CPL activations per
 // lane and sample are the only per-lane loads, each feeding OUTS FMAs. Consecutive workgroups share a
@@ -15,7 +15,9 @@
 #extension GL_KHR_shader_subgroup_ballot : require
 #include "abi/render.glsl"
 
-layout(local_size_x = 8) in;                    // one llvmpipe vector
+// A workgroup is one subgroup: LANES = 8 (llvmpipe's vector), 32 (NVIDIA), 64 (AMD wave64);
+// the host picks the permutation that matches the device's subgroup size.
+layout(local_size_x = LANES) in;
 layout(constant_id = 1) const uint OUTS = 16;   // outputs per workgroup
 layout(constant_id = 2) const uint CPL = 4;     // input columns per lane, 8 apart
 
@@ -34,12 +36,12 @@ void main() {
     uint o0 = gl_WorkGroupID.y * OUTS;                       // uniform
     uint s0 = (pc.chunk_first + gl_WorkGroupID.z) * pc.chunk_samples;
     uint s1 = min(s0 + pc.chunk_samples, pc.n_samples);
-    // Lane l takes columns base + 8c + l (c < CPL); column n_in is the bias. Every lane runs
+    // Lane l takes columns base + LANES·c + l (c < CPL); column n_in is the bias. Every lane runs
     // the loop (uniform loads need it); columns past the bias read column 0 and write nothing.
     uint xo[CPL];
     float keep[CPL], one[CPL];
     for (uint c = 0u; c < CPL; c++) {
-        uint i = gl_WorkGroupID.x * 8u * CPL + 8u * c + gl_LocalInvocationID.x;
+        uint i = gl_WorkGroupID.x * LANES * CPL + LANES * c + gl_LocalInvocationID.x;
         xo[c] = rec_input(net, pc.layer, i < L.n_in ? i : 0u);
         keep[c] = i < L.n_in ? 1.0 : 0.0;
         one[c] = i == L.n_in ? 1.0 : 0.0;
@@ -60,7 +62,7 @@ void main() {
     }
     uint base = gl_WorkGroupID.z * L.n_out * cols;
     for (uint c = 0u; c < CPL; c++) {
-        uint i = gl_WorkGroupID.x * 8u * CPL + 8u * c + gl_LocalInvocationID.x;
+        uint i = gl_WorkGroupID.x * LANES * CPL + LANES * c + gl_LocalInvocationID.x;
         if (i >= cols) continue;
         for (uint r = 0u; r < OUTS; r++) {
             uint o = o0 + r;

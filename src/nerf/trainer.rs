@@ -34,6 +34,16 @@ const WGRAD_MAX_CHUNKS: u32 = 64;
 /// sample's records once per tile straight from memory made wgrad 2x slower).
 const WGRAD_CHUNK_BYTES: usize = 512 << 10;
 
+/// The wgrad permutation whose workgroup is one subgroup of the device (8 on llvmpipe, 32 on
+/// NVIDIA, 64 on AMD wave64): its per-sample uniform loads then serve exactly one vector/warp.
+fn wgrad_kernel(subgroup_size: u32) -> &'static crate::kernels::Kernel {
+    match subgroup_size {
+        0..=8 => k::WGRAD,
+        9..=32 => k::WGRAD_32,
+        _ => k::WGRAD_64,
+    }
+}
+
 /// Samples per wgrad chunk for records of `rec` + `grec` floats per sample.
 fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
     let per_sample = 4 * (rec as usize + grec as usize);
@@ -226,7 +236,7 @@ impl Trainer {
             mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[(0, BWD_MLP_SPT), (1, BWD_MLP_ACC)])?,
             wgrad: Pipeline::new(
                 ctx,
-                k::WGRAD,
+                wgrad_kernel(ctx.info().subgroup_size),
                 &[(1, WGRAD_OUTPUTS), (2, WGRAD_COLUMNS_PER_LANE)],
             )?,
             wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
@@ -444,7 +454,8 @@ impl Trainer {
                             ..tp
                         };
                         let tiles = [
-                            (l.n_in + 1).div_ceil(k::WGRAD.local_size[0] * WGRAD_COLUMNS_PER_LANE),
+                            (l.n_in + 1)
+                                .div_ceil(p.wgrad.kernel.local_size[0] * WGRAD_COLUMNS_PER_LANE),
                             l.n_out.div_ceil(WGRAD_OUTPUTS),
                             tp.chunk_count,
                         ];
