@@ -1,8 +1,9 @@
 //! GPU gradients and optimisation. One iteration, per level m: the forward dispatches of the
 //! renderer with `mlp_fwd_train_*` (which also store every activation), then the backward list
 //! reversed: `composite_bwd` → `mlp_bwd` (fg, bg) → `wgrad` + `wgrad_reduce` per layer (split
-//! over chunks of samples, then added up in chunk order: deterministic) into the gradient arena; finally `adam` over the whole arena (one Adam per level
-//! in the official loop — same hyper-parameters and step, disjoint parameters, so one pass).
+//! over chunks of samples, then added up in chunk order: deterministic) into the gradient
+//! arena; finally `adam` over the whole arena (one Adam per level in the official loop — same
+//! hyper-parameters and step, disjoint parameters, so one pass).
 
 use crate::abi::render::{AdamPush, NetDesc, RayIn, RayOut, TrainPush};
 use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
