@@ -73,7 +73,9 @@ pub struct TrainArgs {
     /// Continue from the run folder's last checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Rays per iteration (official N_rand, default 1024).
+    /// Rays per iteration (official N_rand, default 1024). On a CPU device (lavapipe) fewer rays
+    /// and more steps learn faster per second: `--rays 256 --lr 3e-3` was the best of the
+    /// 15-minute runs in the README.
     #[arg(long)]
     pub rays: Option<usize>,
     /// Adam learning rate (official 5e-4).
