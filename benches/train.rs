@@ -37,19 +37,13 @@ fn main() {
         );
         // Where one iteration's GPU time goes (timestamp queries).
         ctx.set_profiling(true).expect("profiling");
+        let t1 = std::time::Instant::now();
         t.gradients(&rays, &target, Some(reps + 1))
             .expect("gradients");
         t.adam_step(&AdamConfig::default()).expect("adam");
+        let wall = t1.elapsed().as_secs_f64();
         let profile = ctx.profile().expect("profile").expect("profiling on");
         ctx.set_profiling(false).expect("profiling");
-        let total = profile.total_seconds();
-        for (stage, time) in &profile.stages {
-            println!(
-                "  {stage:24} {:8.4} s {:5.1} %  x{}",
-                time.seconds,
-                100.0 * time.seconds / total,
-                time.commands
-            );
-        }
+        nerfpp::bench::print_stage_rows(&nerfpp::bench::stage_rows(&profile, wall));
     }
 }

@@ -1,4 +1,5 @@
-//! Forward-throughput measurement shared by `nerfpp bench` and `benches/forward.rs`.
+//! Throughput measurement shared by `nerfpp bench` and `benches/`: the timing camera, the
+//! forward timing, and the per-stage GPU time table.
 
 use std::time::Instant;
 
@@ -87,4 +88,53 @@ pub fn forward(
         mlp_evals_per_ray: evals,
         mlp_gflops: 2.0 * macs_per_ray(model) as f64 * rays.len() as f64 / seconds / 1e9,
     })
+}
+
+/// One row of the per-stage table: GPU time of one stage over one timed piece of work.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct StageRow {
+    pub stage: String,
+    pub seconds: f64,
+    /// Fraction of the wall time.
+    pub share: f64,
+    pub commands: u64,
+}
+
+/// The profile's stages as rows, plus a `host` row for the wall time outside GPU commands.
+pub fn stage_rows(profile: &crate::gpu::Profile, wall: f64) -> Vec<StageRow> {
+    let host = (wall - profile.total_seconds()).max(0.0);
+    let mut rows: Vec<StageRow> = profile
+        .stages
+        .iter()
+        .map(|(k, v)| StageRow {
+            stage: k.clone(),
+            seconds: v.seconds,
+            share: v.seconds / wall,
+            commands: v.commands,
+        })
+        .collect();
+    rows.push(StageRow {
+        stage: "host (outside GPU commands)".into(),
+        seconds: host,
+        share: host / wall,
+        commands: 0,
+    });
+    rows
+}
+
+/// Prints the stage table (header and one line per row).
+pub fn print_stage_rows(rows: &[StageRow]) {
+    println!(
+        "{:<28} {:>10} {:>7} {:>9}",
+        "stage", "seconds", "share", "commands"
+    );
+    for r in rows {
+        println!(
+            "{:<28} {:>10.4} {:>6.1}% {:>9}",
+            r.stage,
+            r.seconds,
+            100.0 * r.share,
+            r.commands
+        );
+    }
 }

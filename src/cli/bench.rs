@@ -110,15 +110,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// One row of the per-stage table: GPU time per render of the timed rays.
-#[derive(serde::Serialize)]
-struct StageRow {
-    stage: String,
-    seconds: f64,
-    share: f64,
-    commands: u64,
-}
-
 /// Renders the timed rays once more with timestamp queries on and prints GPU time per stage
 /// (ray setup and sampling, MLP per volume and level, compositing, transfers), plus the host
 /// time around them. Devices without timestamps get a note instead.
@@ -127,7 +118,7 @@ fn stage_table(
     renderer: &mut nerfpp::nerf::Renderer,
     rays: &nerfpp::reference::rays::Rays,
     opts: &nerfpp::nerf::RenderOptions,
-) -> anyhow::Result<Vec<StageRow>> {
+) -> anyhow::Result<Vec<nerfpp::bench::StageRow>> {
     if let Err(e) = ctx.set_profiling(true) {
         println!("stages      not timed: {e}");
         return Ok(Vec::new());
@@ -138,41 +129,13 @@ fn stage_table(
     let profile = ctx.profile()?.unwrap_or_default();
     ctx.set_profiling(false)?;
     r?;
-    let gpu = profile.total_seconds();
     println!();
     println!(
         "GPU time per stage (timestamp queries, one render of the timed rays, {:.3} s wall):",
         wall
     );
-    println!(
-        "{:<28} {:>10} {:>7} {:>9}",
-        "stage", "seconds", "share", "commands"
-    );
-    let mut rows: Vec<StageRow> = profile
-        .stages
-        .iter()
-        .map(|(k, v)| StageRow {
-            stage: k.clone(),
-            seconds: v.seconds,
-            share: v.seconds / wall,
-            commands: v.commands,
-        })
-        .collect();
-    rows.push(StageRow {
-        stage: "host (outside GPU commands)".into(),
-        seconds: (wall - gpu).max(0.0),
-        share: (wall - gpu).max(0.0) / wall,
-        commands: 0,
-    });
-    for r in &rows {
-        println!(
-            "{:<28} {:>10.4} {:>6.1}% {:>9}",
-            r.stage,
-            r.seconds,
-            100.0 * r.share,
-            r.commands
-        );
-    }
+    let rows = nerfpp::bench::stage_rows(&profile, wall);
+    nerfpp::bench::print_stage_rows(&rows);
     println!();
     Ok(rows)
 }
