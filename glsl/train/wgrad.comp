@@ -38,10 +38,11 @@ void main() {
     uint s1 = min(s0 + pc.chunk_samples, pc.n_samples);
     // Lane l takes columns base + LANES·c + l (c < CPL); column n_in is the bias. Every lane runs
     // the loop (uniform loads need it); columns past the bias read column 0 and write nothing.
-    uint xo[CPL];
+    uint col[CPL], xo[CPL];
     float keep[CPL], one[CPL];
     for (uint c = 0u; c < CPL; c++) {
         uint i = gl_WorkGroupID.x * LANES * CPL + LANES * c + gl_LocalInvocationID.x;
+        col[c] = i;
         xo[c] = rec_input(net, pc.layer, i < L.n_in ? i : 0u);
         keep[c] = i < L.n_in ? 1.0 : 0.0;
         one[c] = i == L.n_in ? 1.0 : 0.0;
@@ -62,7 +63,7 @@ void main() {
     }
     uint base = gl_WorkGroupID.z * L.n_out * cols;
     for (uint c = 0u; c < CPL; c++) {
-        uint i = gl_WorkGroupID.x * LANES * CPL + LANES * c + gl_LocalInvocationID.x;
+        uint i = col[c];
         if (i >= cols) continue;
         for (uint r = 0u; r < OUTS; r++) {
             uint o = o0 + r;
