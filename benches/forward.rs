@@ -34,5 +34,22 @@ fn main() {
             "forward/{name}: {} rays in {:.3} s: {:.0} rays/s, {:.1} MLP GFLOP/s, 1280x720 ≈ {:.0} s",
             t.rays, t.seconds, t.rays_per_s, t.mlp_gflops, 1280.0 * 720.0 / t.rays_per_s
         );
+        // What render, eval and camera paths run: the coarse level for its weights only.
+        let last = RenderOptions {
+            all_levels: false,
+            ..opts.clone()
+        };
+        let t = nerfpp::bench::forward(&mut r, &model, &rays, &last, 3).expect("render");
+        println!(
+            "forward/{name}/last-level: {:.0} rays/s, {:.1} MLP GFLOP/s, 1280x720 ≈ {:.0} s",
+            t.rays_per_s,
+            t.mlp_gflops,
+            1280.0 * 720.0 / t.rays_per_s
+        );
     }
+    let c = nerfpp::bench::alu_ceiling(&ctx).expect("alu_peak");
+    println!(
+        "ceiling: {:.1} GFLOP/s fp32 multiply-add in registers (alu_peak, unroll {})",
+        c.gflops, c.unroll
+    );
 }

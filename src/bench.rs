@@ -3,6 +3,8 @@
 
 use std::time::Instant;
 
+use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::kernels::k;
 use crate::model::{Model, Volume};
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::reference::rays::{Camera, Rays};
@@ -53,9 +55,28 @@ pub struct Throughput {
 
 /// Multiply-accumulates of the MLPs for one ray through every level, both volumes.
 pub fn macs_per_ray(model: &Model) -> usize {
+    macs_per_ray_with(model, &RenderOptions::default())
+}
+
+/// [`macs_per_ray`] of a render with `opts`: without the background volume if it is left out,
+/// and without the colour branches of the levels before the last unless all are returned.
+pub fn macs_per_ray_with(model: &Model, opts: &RenderOptions) -> usize {
     let c = &model.config;
-    (0..c.cascade_samples.len())
-        .map(|m| c.samples_at(m) * (c.macs_per_eval(Volume::Fg) + c.macs_per_eval(Volume::Bg)))
+    let levels = c.cascade_samples.len();
+    let volumes: &[Volume] = if opts.background {
+        &Volume::ALL
+    } else {
+        &[Volume::Fg]
+    };
+    (0..levels)
+        .map(|m| {
+            let colour = opts.all_levels || m + 1 == levels;
+            let per_eval: usize = volumes
+                .iter()
+                .map(|&v| c.macs_sigma(v) + if colour { c.macs_colour() } else { 0 })
+                .sum();
+            c.samples_at(m) * per_eval
+        })
         .sum()
 }
 
@@ -77,7 +98,7 @@ pub fn forward(
     times.sort_by(f64::total_cmp);
     let seconds = times[times.len() / 2];
     let c = &model.config;
-    let evals = 2
+    let evals = if opts.background { 2 } else { 1 }
         * (0..c.cascade_samples.len())
             .map(|m| c.samples_at(m))
             .sum::<usize>();
@@ -86,7 +107,7 @@ pub fn forward(
         seconds,
         rays_per_s: rays.len() as f64 / seconds,
         mlp_evals_per_ray: evals,
-        mlp_gflops: 2.0 * macs_per_ray(model) as f64 * rays.len() as f64 / seconds / 1e9,
+        mlp_gflops: 2.0 * macs_per_ray_with(model, opts) as f64 * rays.len() as f64 / seconds / 1e9,
     })
 }
 
@@ -137,4 +158,120 @@ pub fn print_stage_rows(rows: &[StageRow]) {
             r.commands
         );
     }
+}
+
+/// The device's multiply-add ceiling as its shader compiler delivers it (`alu_peak`: independent
+/// register chains, no memory traffic), the yardstick the MLPs' GFLOP/s is read against.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AluCeiling {
+    /// Best over the unroll depths tried.
+    pub gflops: f64,
+    /// Steps per loop round (specialisation constant `UNROLL`) that gave it.
+    pub unroll: u32,
+}
+
+/// Invocations of one `alu_peak` dispatch (512 workgroups: every llvmpipe thread gets many).
+pub const ALU_PEAK_INVOCATIONS: usize = 64 * 512;
+/// Independent vec4 chains per invocation (`CHAINS` in glsl/bench/alu_peak.comp).
+pub const ALU_PEAK_CHAINS: usize = 8;
+/// The chains' map a ← a·mul + add (its fixed point is 1, so values stay tame).
+pub const ALU_PEAK_MUL: f32 = 0.999;
+pub const ALU_PEAK_ADD: f32 = 1e-3;
+
+/// The `alu_peak` kernel at one unroll depth, with its output buffer.
+pub struct AluPeak {
+    pipe: Pipeline,
+    sink: Buffer,
+    unroll: u32,
+}
+
+impl AluPeak {
+    pub fn new(ctx: &Context, unroll: u32) -> Result<Self, GpuError> {
+        Ok(Self {
+            pipe: Pipeline::new(ctx, k::ALU_PEAK, &[(0, unroll)])?,
+            sink: Buffer::new(
+                ctx,
+                "bench.alu_sink",
+                (ALU_PEAK_INVOCATIONS * 16) as u64,
+                Memory::Device,
+            )?,
+            unroll,
+        })
+    }
+
+    /// One dispatch of `iters` rounds; returns its wall seconds.
+    pub fn run(&self, ctx: &Context, iters: u32) -> Result<f64, GpuError> {
+        use crate::abi::render::PeakPush;
+        let push = PeakPush {
+            iters,
+            mul: ALU_PEAK_MUL,
+            add: ALU_PEAK_ADD,
+            pad0: 0,
+        };
+        let t = Instant::now();
+        let mut rec = Recorder::new(ctx)?;
+        rec.dispatch(
+            &self.pipe,
+            &[("sink", &self.sink)],
+            &push,
+            grid(ALU_PEAK_INVOCATIONS, 64),
+        )?;
+        rec.finish()?;
+        Ok(t.elapsed().as_secs_f64())
+    }
+
+    /// Every invocation's sum of its chains after the last [`AluPeak::run`].
+    pub fn output(&self) -> Result<Vec<[f32; 4]>, GpuError> {
+        self.sink.download(ALU_PEAK_INVOCATIONS)
+    }
+
+    /// Multiply-add steps of every chain in a run of `iters` rounds.
+    pub fn steps(&self, iters: u32) -> u64 {
+        iters as u64 * self.unroll as u64
+    }
+}
+
+/// CPU twin of `alu_peak`: one invocation's output after `steps` steps of every chain (each
+/// component alike), in f64.
+pub fn alu_peak_twin(invocation: usize, steps: u64) -> f64 {
+    let (m, b) = (ALU_PEAK_MUL as f64, ALU_PEAK_ADD as f64);
+    let fixed = b / (1.0 - m);
+    (0..ALU_PEAK_CHAINS)
+        .map(|c| {
+            let a0 = ((invocation + c) as f32 * 1e-6) as f64;
+            // n steps of a ← a·m + b in closed form.
+            fixed + (a0 - fixed) * m.powf(steps as f64)
+        })
+        .sum()
+}
+
+/// FLOP of one `alu_peak` dispatch (a multiply-add is 2).
+pub fn alu_peak_flop(unroll: u32, iters: u32) -> f64 {
+    ALU_PEAK_INVOCATIONS as f64 * iters as f64 * unroll as f64 * ALU_PEAK_CHAINS as f64 * 8.0
+}
+
+/// Measures [`AluCeiling`]: for unroll depths 1 to 16, doubles the rounds until one dispatch
+/// takes ≥ 0.2 s of wall clock (the first, short ones also absorb llvmpipe's compile at first
+/// dispatch), and keeps the fastest rate.
+pub fn alu_ceiling(ctx: &Context) -> Result<AluCeiling, GpuError> {
+    let mut best = AluCeiling {
+        gflops: 0.0,
+        unroll: 0,
+    };
+    for unroll in [1u32, 2, 4, 6, 8, 16] {
+        let peak = AluPeak::new(ctx, unroll)?;
+        let mut iters = 16u32;
+        loop {
+            let s = peak.run(ctx, iters)?;
+            if s >= 0.2 || iters >= 1 << 24 {
+                let gflops = alu_peak_flop(unroll, iters) / s / 1e9;
+                if gflops > best.gflops {
+                    best = AluCeiling { gflops, unroll };
+                }
+                break;
+            }
+            iters *= 2;
+        }
+    }
+    Ok(best)
 }

@@ -233,6 +233,7 @@ pub fn test_psnr(
     // The numeric mode the model is trained in (its metadata).
     let opts = crate::nerf::RenderOptions {
         numeric: model.numeric_mode(),
+        all_levels: false, // PSNR of the last level only
         ..Default::default()
     };
     let mut r = crate::nerf::Renderer::new(ctx, model, &opts)?;

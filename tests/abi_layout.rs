@@ -61,7 +61,7 @@ fn abi_structs_match_spirv() {
     );
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
     layout!(SamplePush, [n_rays, level, n_prev, n_new, perturb, seed]);
-    layout!(MlpPush, [n_samples, samples_per_ray, net, pad0]);
+    layout!(MlpPush, [n_samples, samples_per_ray, net, colour]);
     layout!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
     layout!(CountPush, [n, pad0, pad1, pad2]);
     layout!(
@@ -82,6 +82,7 @@ fn abi_structs_match_spirv() {
         ]
     );
     layout!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
+    layout!(PeakPush, [iters, mul, add, pad0]);
 }
 
 #[test]

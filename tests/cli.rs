@@ -326,7 +326,22 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    assert_eq!(rows.len(), 11);
+    assert_eq!(rows.len(), 12);
+    // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
+    assert!(
+        j["alu_ceiling"]["gflops"].as_f64().expect("ceiling") > 0.0,
+        "{j}"
+    );
+    assert!(
+        j["throughput_last_level"]["rays_per_s"]
+            .as_f64()
+            .expect("rays/s")
+            > 0.0
+    );
+    assert!(
+        out.contains("ceiling") && out.contains("last level"),
+        "{out}"
+    );
     let model_row = rows
         .iter()
         .find(|r| r["knob"].as_str().expect("name").ends_with("(model)"))
@@ -342,6 +357,7 @@ fn bench_knob_table_reports_error_next_to_time() {
             || name.starts_with("MLP tile")
             || name.starts_with("numeric official")
             || name.starts_with("bg pdf mirrored")
+            || name.starts_with("last level only")
         {
             assert_eq!(
                 r["max_abs_error"], model_row["max_abs_error"],

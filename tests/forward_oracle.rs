@@ -314,3 +314,51 @@ fn streamed_frames_equal_single_renders() {
     }
     assert_no_validation_errors(&ctx);
 }
+
+/// `all_levels: false` (what render, eval and camera paths use) leaves out the coarse level's
+/// colour branch: it must return exactly the last level of a full render, in both numeric modes
+/// and with the background left out too, and nothing else.
+#[test]
+fn last_level_only_equals_the_full_renders_last_level() {
+    let Some(ctx) = gpu() else { return };
+    let oracle = load_json("oracle_tiny.json");
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
+    let rays = oracle_rays(&oracle);
+    for numeric in [
+        nerfpp::model::NumericMode::Official,
+        nerfpp::model::NumericMode::Robust,
+    ] {
+        for background in [true, false] {
+            let full = RenderOptions {
+                numeric,
+                background,
+                debug: true,
+                ..Default::default()
+            };
+            let mut r = Renderer::new(&ctx, &model, &full).expect("renderer");
+            let all = r.render(&rays, &full).expect("renders");
+            let last = r
+                .render(
+                    &rays,
+                    &RenderOptions {
+                        all_levels: false,
+                        ..full.clone()
+                    },
+                )
+                .expect("renders");
+            assert_eq!(all.levels.len(), 2);
+            assert_eq!(last.levels.len(), 1, "only the last level is returned");
+            assert_eq!(
+                &last.levels[0],
+                all.levels.last().unwrap(),
+                "{numeric:?}, background {background}: last level differs"
+            );
+            // The coarse level's colour is real in the full render (so the test can fail).
+            assert!(all.levels[0]
+                .rgb
+                .iter()
+                .any(|p| p.iter().any(|&c| c > 1e-3)));
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}

@@ -58,7 +58,7 @@ struct MlpPush {
     uint n_samples;      // total samples in the batch (rays x samples per ray)
     uint samples_per_ray;
     uint net;            // index into nets[]
-    uint pad0;
+    uint colour;         // 1: the whole network; 0: σ only (remap, view branch, rgb left out; rgb = 0)
 };
 
 struct CompositePush {
@@ -99,6 +99,13 @@ struct AdamPush {
     float eps;
     float bias_c1;        // 1 − β1^t
     float bias_c2;        // 1 − β2^t
+    uint pad0;
+};
+
+struct PeakPush {
+    uint iters;           // rounds of UNROLL·CHAINS vec4 multiply-adds (alu_peak)
+    float mul;            // the chains compute a ← a·mul + add
+    float add;
     uint pad0;
 };
 

@@ -110,11 +110,17 @@ void main() {
         store_rows(first, cur, net.width, rec_h(net, l), stride);
 #endif
     }
-    // σ = |sigma_layer(h)|, remap (256, linear), view branch, rgb head.
+    // σ = |sigma_layer(h)|, remap (256, linear), view branch, rgb head; the colour branch only
+    // where asked for (a level read only for its weights needs σ alone).
     vec4 sig[TILE_ACC];
     LayerDesc Ls = net.layers[net.n_base];
     tile_load_bias(sig, Ls, 0u);
     tile_mac(sig, Ls, 0u, 0u, cur, net.width);
+    // (The trainer always asks for colour: its records need every layer.)
+    vec4 lg[TILE_ACC];
+    tile_zero(lg);
+    bool colour = pc.colour != 0u;
+    if (colour) {
     dense(net.layers[net.n_base + 1u], cur, net.width, 0u, 0u, nxt, false);
 #ifdef TRAIN
     store_rows(first, nxt, 256u, rec_r(net), stride);
@@ -123,13 +129,13 @@ void main() {
 #ifdef TRAIN
     store_rows(first, cur, net.width / 2u, rec_z0(net), stride);
 #endif
-    vec4 lg[TILE_ACC];
     LayerDesc Lr = net.layers[net.n_base + 3u];
     tile_load_bias(lg, Lr, 0u);
     tile_mac(lg, Lr, 0u, 0u, cur, net.width / 2u);
+    }
     for (uint s = 0u; s < SPT; s++) {
         uint sid = first + s * WG;
-        vec3 rgb = 1.0 / (1.0 + exp(-lg[s * ACC_V].xyz));
+        vec3 rgb = colour ? 1.0 / (1.0 + exp(-lg[s * ACC_V].xyz)) : vec3(0.0);
         if (sid < pc.n_samples) {
             raw.v[sid] = vec4(rgb, abs(sig[s * ACC_V].x));
 #ifdef TRAIN

@@ -175,14 +175,18 @@ void main() {
     for (uint s = gl_LocalInvocationID.x, k = 0u; s < TILE_M; s += nthreads, k++)
         sigma_raw[k] = s_head[s * 16u];
     barrier();
-    dense(net.layers[net.n_base + 1u], net, false, cur, net.width, false, nxt, false);
-    dense(net.layers[net.n_base + 2u], net, false, nxt, uint(MAX_WIDTH), true, cur, true);
-    head(net.layers[net.n_base + 3u], cur, net.width / 2u);
+    bool colour = pc.colour != 0u;   // uniform: σ alone for a level read only for its weights
+    if (colour) {
+        dense(net.layers[net.n_base + 1u], net, false, cur, net.width, false, nxt, false);
+        dense(net.layers[net.n_base + 2u], net, false, nxt, uint(MAX_WIDTH), true, cur, true);
+        head(net.layers[net.n_base + 3u], cur, net.width / 2u);
+    }
     for (uint s = gl_LocalInvocationID.x, k = 0u; s < TILE_M; s += nthreads, k++) {
         uint sid = first + s;
         if (sid < pc.n_samples) {
             vec3 lg = vec3(s_head[s * 16u], s_head[s * 16u + 1u], s_head[s * 16u + 2u]);
-            raw.v[sid] = vec4(1.0 / (1.0 + exp(-lg)), abs(sigma_raw[k]));
+            vec3 rgb = colour ? 1.0 / (1.0 + exp(-lg)) : vec3(0.0);
+            raw.v[sid] = vec4(rgb, abs(sigma_raw[k]));
         }
     }
 }

@@ -65,7 +65,7 @@ pub struct MlpPush {
     pub n_samples: u32,
     pub samples_per_ray: u32,
     pub net: u32,
-    pub pad0: u32,
+    pub colour: u32,
 }
 
 #[repr(C)]
@@ -113,5 +113,14 @@ pub struct AdamPush {
     pub eps: f32,
     pub bias_c1: f32,
     pub bias_c2: f32,
+    pub pad0: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct PeakPush {
+    pub iters: u32,
+    pub mul: f32,
+    pub add: f32,
     pub pad0: u32,
 }

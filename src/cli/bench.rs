@@ -27,6 +27,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mut rays = nerfpp::bench::timing_camera(side, side).rays(1e-4);
     rays = rays.slice(0, args.rays.min(rays.len()));
     let t = nerfpp::bench::forward(&mut renderer, &model, &rays, &opts, args.repeats)?;
+    // What `render`, `eval` and camera paths run: the same last level, earlier levels σ only.
+    let last_opts = nerfpp::nerf::RenderOptions {
+        all_levels: false,
+        ..opts.clone()
+    };
+    let t_last = nerfpp::bench::forward(&mut renderer, &model, &rays, &last_opts, args.repeats)?;
     let frame_rays = args.width * args.height;
     let frame_s = frame_rays as f64 / t.rays_per_s;
     let info = ctx.info();
@@ -57,6 +63,20 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             ),
             None => String::new(),
         }
+    );
+    println!(
+        "last level  {:.0} rays/s ({:.2}x), {:.1} GFLOP/s: only the last level returned, as render, eval \
+         and camera paths do (earlier levels σ only; same last-level result)",
+        t_last.rays_per_s,
+        t_last.rays_per_s / t.rays_per_s,
+        t_last.mlp_gflops
+    );
+    let ceiling = nerfpp::bench::alu_ceiling(&ctx)?;
+    println!(
+        "ceiling     {:.1} GFLOP/s fp32 multiply-add in registers (alu_peak, unroll {}): the MLPs reach {:.0}% of it",
+        ceiling.gflops,
+        ceiling.unroll,
+        100.0 * t.mlp_gflops / ceiling.gflops
     );
     println!(
         "frame       {}x{}: {:.1} s (extrapolated from the timed rays)",
@@ -101,7 +121,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "knobs": knobs,
             "stages": stages,
             "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
-            "mlp_path": renderer.mlp_path(), "mlp_coopmat_shape": renderer.coopmat_shape(), "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
+            "mlp_path": renderer.mlp_path(), "mlp_coopmat_shape": renderer.coopmat_shape(), "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "throughput_last_level": t_last, "alu_ceiling": ceiling, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
             "peak_device_bytes": ctx.peak_bytes(), "peak_tflops_given": args.peak_tflops,
         });
         nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes())
@@ -217,6 +237,15 @@ fn knob_table(
             &base_opts,
         )?;
     }
+    // What `render`, `eval` and camera paths do: earlier levels only for their weights.
+    add(
+        "last level only (coarse colour left out)".into(),
+        model,
+        &RenderOptions {
+            all_levels: false,
+            ..base_opts.clone()
+        },
+    )?;
     for tile in [256usize, 1024] {
         add(
             format!("tile {tile} rays"),

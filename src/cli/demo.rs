@@ -52,6 +52,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let ctx = a.device.context()?;
     let opts = nerfpp::nerf::RenderOptions {
         numeric,
+        all_levels: false,
         ..Default::default()
     };
     let mut renderer = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;

@@ -39,7 +39,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         views.truncate(l);
     }
     let ctx = a.device.context()?;
-    let opts = a.tuning.options(false, &model);
+    let mut opts = a.tuning.options(false, &model);
+    opts.all_levels = false; // scores are the last level's
     let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
     if let Some(dir) = &a.images {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

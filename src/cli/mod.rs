@@ -232,6 +232,7 @@ impl RenderTuning {
         nerfpp::nerf::RenderOptions {
             tile_rays: self.tile_rays,
             debug,
+            all_levels: true,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),

@@ -150,7 +150,8 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let rays = cam.rays(args.min_depth);
     nerfpp::nerf::check_rays(&rays).with_context(|| format!("camera {}", pp.display()))?;
     let ctx = args.device.context()?;
-    let opts = args.tuning.options(false, model);
+    let mut opts = args.tuning.options(false, model);
+    opts.all_levels = false; // the image is the last level's
     let mut r = nerfpp::nerf::Renderer::new(&ctx, model, &opts)?;
     let t = Instant::now();
     let out = r.render(&rays, &opts)?;
@@ -221,6 +222,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     let skipped = mine.len() - todo.len();
     let ctx = args.device.context()?;
     let mut opts = args.tuning.options(false, &model);
+    opts.all_levels = false; // every output is the last level's
     opts.background = args
         .outputs
         .iter()

@@ -118,16 +118,23 @@ impl ModelConfig {
 
     /// Total fp32 multiply-accumulates of one MLP evaluation (used by throughput reports).
     pub fn macs_per_eval(&self, volume: Volume) -> usize {
+        self.macs_sigma(volume) + self.macs_colour()
+    }
+
+    /// Multiply-accumulates of the base layers and the σ head: all a level read only for its
+    /// weights evaluates.
+    pub fn macs_sigma(&self, volume: Volume) -> usize {
         let w = self.netwidth;
-        let mut macs = 0;
-        for l in 0..self.netdepth {
-            macs += self.base_in_dim(volume, l) * w;
-        }
-        macs += w; // sigma
-        macs += w * REMAP_WIDTH;
-        macs += (REMAP_WIDTH + self.dir_embed_dim()) * (w / 2);
-        macs += (w / 2) * 3;
-        macs
+        (0..self.netdepth)
+            .map(|l| self.base_in_dim(volume, l) * w)
+            .sum::<usize>()
+            + w
+    }
+
+    /// Multiply-accumulates of the colour branch: remap, view branch, rgb head.
+    pub fn macs_colour(&self) -> usize {
+        let w = self.netwidth;
+        w * REMAP_WIDTH + (REMAP_WIDTH + self.dir_embed_dim()) * (w / 2) + (w / 2) * 3
     }
 }
 

@@ -60,6 +60,9 @@ pub struct LevelOptions {
     pub background: bool,
     /// Write per-sample weights (needed by the next level, the backward pass or debug output).
     pub write_weights: bool,
+    /// Evaluate the colour branch of the MLPs (remap, view branch, rgb head). `false` for a level
+    /// read only for its weights: σ alone, and the level's composited colours are 0.
+    pub colour: bool,
 }
 
 /// Records level `m` for the `io.n_rays` rays.
@@ -120,7 +123,7 @@ pub fn record_level<'a>(
             n_samples: total as u32,
             samples_per_ray: n_s as u32,
             net: net_index(m, volume) as u32,
-            pad0: 0,
+            colour: u32::from(opts.colour),
         };
         let mut bind: Vec<(&str, &'a Buffer)> = vec![("rays", io.rays), ("z", z), ("raw", raw)];
         if let Some(acts) = io.acts {

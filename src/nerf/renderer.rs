@@ -31,6 +31,11 @@ pub struct RenderOptions {
     pub tile_rays: usize,
     /// Return per-sample depths and weights (`fg_z_vals`, `bg_z_vals`, `fg_weights`, `bg_weights`).
     pub debug: bool,
+    /// Return every cascade level. `false`: only the last level is returned (`levels` has one
+    /// entry), and the levels before it are evaluated only as far as it needs — σ, then the
+    /// weights its importance samples come from — leaving out their colour branches (remap, view
+    /// branch, rgb head). The last level's results are the same either way.
+    pub all_levels: bool,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
     /// 0 = default). More samples reuse each weight load more often but need more private memory.
     pub mlp_spt: u32,
@@ -87,6 +92,7 @@ impl Default for RenderOptions {
         Self {
             tile_rays: 4096,
             debug: false,
+            all_levels: true,
             mlp_spt: 0,
             mlp_acc: 0,
             numeric: NumericMode::Official,
@@ -399,6 +405,15 @@ impl Renderer {
         })
     }
 
+    /// Index of the first cascade level a render with `opts` returns.
+    fn first_returned(&self, opts: &RenderOptions) -> usize {
+        if opts.all_levels {
+            0
+        } else {
+            self.config.cascade_samples.len() - 1
+        }
+    }
+
     /// The numeric mode the pipelines were built for.
     pub fn numeric(&self) -> NumericMode {
         self.numeric
@@ -491,8 +506,9 @@ impl Renderer {
         let samples: Vec<usize> = (0..self.config.cascade_samples.len())
             .map(|m| self.config.samples_at(m))
             .collect();
+        let first = self.first_returned(opts);
         let empty = |n: usize| RenderOutput {
-            levels: samples
+            levels: samples[first..]
                 .iter()
                 .map(|&n_samples| LevelOutput {
                     n_rays: n,
@@ -655,11 +671,13 @@ impl Renderer {
                 perturb_seed: None,
                 background: opts.background,
                 write_weights: opts.debug || m + 1 < levels,
+                colour: opts.all_levels || m + 1 == levels,
             };
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
         }
         rec.stage("");
-        for (m, down) in ws.out_down.iter().enumerate() {
+        let first_out = self.first_returned(opts);
+        for (m, down) in ws.out_down.iter().enumerate().skip(first_out) {
             if let Some(down) = down {
                 let bytes = (n * std::mem::size_of::<RayOut>()) as u64;
                 rec.copy(&ws.out[m], down, bytes, "download");
@@ -682,14 +700,15 @@ impl Renderer {
             return Ok(None);
         };
         self.ctx.wait(value)?;
+        let first_out = self.first_returned(opts);
         let cfg = &self.config;
         let ws = &self.ws[slot];
-        for m in 0..cfg.cascade_samples.len() {
+        for m in first_out..cfg.cascade_samples.len() {
             let res: Vec<RayOut> = match &ws.out_down[m] {
                 Some(down) => down.download(n)?,
                 None => ws.out[m].download(n)?,
             };
-            let lo = &mut out.levels[m];
+            let lo = &mut out.levels[m - first_out];
             for r in &res {
                 let v = |a: &[f32; 4]| [a[0] as f64, a[1] as f64, a[2] as f64];
                 lo.rgb.push(v(&r.rgb_lambda));

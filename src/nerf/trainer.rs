@@ -371,6 +371,7 @@ impl Trainer {
                 perturb_seed: seed,
                 background: true,
                 write_weights: true,
+                colour: true, // every level has its own loss, and the records need every layer
             };
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.
