@@ -7,12 +7,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_nerfpp"));
-    c.env(
-        "NERFPP_VALIDATION",
-        std::env::var("NERFPP_VALIDATION").unwrap_or_else(|_| "1".into()),
-    );
-    c
+    nerfpp_cmd()
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -262,9 +257,14 @@ fn j_stages(json: &std::path::Path) -> Vec<serde_json::Value> {
 
 #[test]
 fn bench_knob_table_reports_error_next_to_time() {
-    if gpu().is_none() {
-        return;
-    }
+    let Some(ctx) = gpu() else { return };
+    // Devices with a cooperative-matrix shape get two more rows (portable vs coopmat).
+    let coop_rows = if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_some() {
+        2
+    } else {
+        0
+    };
+    drop(ctx);
     let dir = tmp("bench");
     let json = dir.join("bench.json");
     let st = bin()
@@ -326,7 +326,7 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    assert_eq!(rows.len(), 12);
+    assert_eq!(rows.len(), 12 + coop_rows);
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(
         j["alu_ceiling"]["gflops"].as_f64().expect("ceiling") > 0.0,

@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use nerfpp::gpu::{CoopMatShape, DeviceInfo};
 use nerfpp::model::{Model, NumericMode};
-use nerfpp::nerf::coopmat::{choose_shape, pack, Shape, SHARED_BYTES};
+use nerfpp::nerf::coopmat::{auto_shape, choose_shape, pack, shared_bytes, tile_samples, Shape};
 use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
 
 fn shape(m: u32, n: u32, k: u32, a: &str, c: &str) -> CoopMatShape {
@@ -49,10 +49,36 @@ fn shape_choice_follows_the_device_list() {
     // Newer lavapipe lists 8x8 tiles only.
     let lvp = dev(vec![shape(8, 8, 8, "f16", "f32")]);
     assert_eq!(choose_shape(&lvp), Some(Shape { m: 8, n: 8, k: 8 }));
-    // No list, or too little shared memory: none.
+    assert_eq!(tile_samples(&lvp, Shape { m: 8, n: 8, k: 8 }), Some(32));
+    // lavapipe's 32 KiB of shared memory: 16 samples per workgroup.
+    let lvp32k = DeviceInfo {
+        max_shared_memory: 32768,
+        ..lvp.clone()
+    };
+    assert_eq!(choose_shape(&lvp32k), Some(Shape { m: 8, n: 8, k: 8 }));
+    assert_eq!(tile_samples(&lvp32k, Shape { m: 8, n: 8, k: 8 }), Some(16));
+    assert!(shared_bytes(16) <= 32768 && shared_bytes(32) > 32768);
+    // `--mlp auto`: a GPU with fp16 takes the shape; a CPU device (emulated matrices) does not.
+    let fp16 = |kind: &str, base: &DeviceInfo| DeviceInfo {
+        kind: kind.into(),
+        shader_float16: true,
+        storage_16bit: true,
+        ..base.clone()
+    };
+    assert_eq!(
+        auto_shape(&fp16("discrete GPU", &nv)),
+        Ok(Shape {
+            m: 16,
+            n: 16,
+            k: 16
+        })
+    );
+    assert!(auto_shape(&fp16("CPU", &lvp32k)).is_err());
+    assert!(auto_shape(&nv).is_err(), "no fp16 arithmetic");
+    // No list, or too little shared memory even for 16 samples: none.
     assert_eq!(choose_shape(&dev(vec![])), None);
     let small = DeviceInfo {
-        max_shared_memory: SHARED_BYTES - 1,
+        max_shared_memory: shared_bytes(16) - 1,
         ..nv.clone()
     };
     assert_eq!(choose_shape(&small), None);
@@ -139,10 +165,22 @@ fn fp16_arena_layout_holds_every_weight() {
 fn selection_falls_back_to_portable_and_forcing_coopmat_is_a_clear_error() {
     let Some(ctx) = gpu() else { return };
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
-    let has = choose_shape(ctx.info()).is_some();
+    let auto_coop = auto_shape(ctx.info()).is_ok();
     let auto = Renderer::new(&ctx, &model, &RenderOptions::default()).expect("auto");
-    assert_eq!(auto.coopmat_shape().is_some(), has, "{}", auto.mlp_path());
-    if !has {
+    assert_eq!(
+        auto.coopmat_shape().is_some(),
+        auto_coop,
+        "{}",
+        auto.mlp_path()
+    );
+    if !auto_coop {
+        assert!(
+            auto.mlp_path().starts_with("portable"),
+            "{}",
+            auto.mlp_path()
+        );
+    }
+    if choose_shape(ctx.info()).is_none() {
         assert!(
             auto.mlp_path().starts_with("portable"),
             "{}",

@@ -4,7 +4,6 @@
 mod common;
 use common::*;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn tmp(name: &str) -> PathBuf {
     tmp_dir("path", name)
@@ -34,7 +33,7 @@ fn render(data: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
         out.to_str().expect("utf8"),
     ];
     args.extend_from_slice(extra);
-    let st = Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args(&args)
         .env("NERFPP_VALIDATION", "1")
         .output()
@@ -199,7 +198,7 @@ fn eval_writes_per_view_and_mean_metrics() {
     scene(&data);
     let json = root.join("eval.json");
     let model = fixture("nerfnet_tiny.safetensors");
-    let st = Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args([
             "eval",
             "--model",

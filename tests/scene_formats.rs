@@ -3,6 +3,8 @@
 //! pixels), a NeRF++ round trip keeps cameras to 1e-6, normalisation follows the official rule,
 //! and malformed input gives an error naming the file, never a panic.
 
+mod common;
+use common::nerfpp_cmd;
 use std::path::{Path, PathBuf};
 
 use nerfpp::scene::dataset::{Dataset, View};
@@ -644,7 +646,7 @@ fn import_cli_downscales_and_writes_scene_json() {
     let root = tmp("cli");
     scene(&root.join("synth"));
     let out = root.join("out");
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args([
             "import",
             root.join("synth").to_str().expect("utf8"),
@@ -677,7 +679,7 @@ fn import_cli_downscales_and_writes_scene_json() {
             .expect("json");
     assert_eq!(sj["provenance"]["format"], "nerfpp");
     assert!(sj["transform"]["scale"].as_f64().expect("scale") > 0.0);
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args(["inspect", out.to_str().expect("utf8")])
         .output()
         .expect("runs");
@@ -687,7 +689,7 @@ fn import_cli_downscales_and_writes_scene_json() {
         String::from_utf8_lossy(&st.stderr)
     );
     assert!(out.join("cameras.png").is_file(), "camera plot written");
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args([
             "path",
             "orbit",

@@ -167,10 +167,7 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
             root.join("cfg.json").to_str().expect("utf8").to_string(),
         ];
         args.extend(extra.iter().map(|s| s.to_string()));
-        std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
-            .args(&args)
-            .output()
-            .expect("runs")
+        nerfpp_cmd().args(&args).output().expect("runs")
     };
     let st = run(&["--iters", "2"]);
     assert!(
@@ -196,7 +193,7 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
         "held-out PSNR every 2 steps"
     );
     std::fs::write(root.join("bad.json"), r#"{"n_rays": 3}"#).expect("cfg");
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args([
             "train",
             "--data",
@@ -228,7 +225,7 @@ fn kill_minus_9_leaves_a_readable_checkpoint() {
     small_scene(&root, 6);
     std::fs::write(root.join("cfg.json"), r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0, "checkpoint_every": 1}"#).expect("cfg");
     let run = root.join("run");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let mut child = nerfpp_cmd()
         .args([
             "train",
             "--data",
@@ -266,7 +263,7 @@ fn kill_minus_9_leaves_a_readable_checkpoint() {
         "the model is never newer than its optimizer state"
     );
     // And the run resumes from it.
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_nerfpp"))
+    let st = nerfpp_cmd()
         .args([
             "train",
             "--data",

@@ -32,7 +32,9 @@ layout(constant_id = 10) const bool ROBUST = false;
 // 128 invocations: 4 subgroups on NVIDIA (32), 2 on AMD (64); tiles are dealt to
 // gl_NumSubgroups subgroups, so any subgroup size that divides 128 works.
 layout(local_size_x = 128) in;
-const uint TILE_M = 32u;                  // samples per workgroup (a multiple of CM_M)
+// Samples per workgroup (a multiple of CM_M): 32, or 16 where shared memory is 32 KiB
+// (src/nerf/coopmat.rs, tile_samples).
+layout(constant_id = 5) const uint TILE_M = 32;
 const float F16_MAX = 65504.0;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;

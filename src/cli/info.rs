@@ -55,13 +55,11 @@ pub fn run(args: InfoArgs) -> anyhow::Result<()> {
                     s.m, s.n, s.k, s.a, s.b, s.c, s.result, s.scope
                 );
             }
-            match nerfpp::nerf::coopmat::choose_shape(d) {
-                Some(shape) => println!(
-                    "  MLP path (--mlp auto) cooperative matrix fp16, {shape} tiles"
-                ),
-                None => println!(
-                    "  MLP path (--mlp auto) portable fp32 (no fp16xfp16->fp32 subgroup shape the kernel can use)"
-                ),
+            match nerfpp::nerf::coopmat::auto_shape(d) {
+                Ok(shape) => {
+                    println!("  MLP path (--mlp auto) cooperative matrix fp16, {shape} tiles")
+                }
+                Err(why) => println!("  MLP path (--mlp auto) portable fp32 ({why})"),
             }
         }
     }

@@ -14,15 +14,18 @@ use crate::gpu::{CoopMatShape, DeviceInfo};
 use crate::model::{Model, Volume, REMAP_WIDTH};
 use crate::nerf::params::{net_index, Unsupported};
 
-/// Samples per workgroup of the coopmat kernel (`TILE_M`).
-pub const TILE_M: u32 = 32;
+/// Samples per workgroup the coopmat kernel can take (`TILE_M`, specialisation constant 5),
+/// preferred first: 32, or 16 where shared memory is smaller (lavapipe's 32 KiB).
+pub const TILE_M_CHOICES: [u32; 2] = [32, 16];
 /// Padded widths the kernel's shared memory holds (`POS_PITCH − 8`, `DIR_PITCH − 8`).
 pub const MAX_POS_PAD: usize = 96;
 pub const MAX_DIR_PAD: usize = 32;
 
-/// Shared memory the kernel declares: fp16 rows of pos (96 + 8), dir (32 + 8) and two hidden
-/// buffers (256 + 8) for TILE_M samples, plus the fp32 head logits (TILE_M × 16).
-pub const SHARED_BYTES: u32 = TILE_M * (104 + 40 + 264 + 264) * 2 + TILE_M * 16 * 4;
+/// Shared memory the kernel declares for `tile_m` samples: fp16 rows of pos (96 + 8), dir
+/// (32 + 8) and two hidden buffers (256 + 8), plus the fp32 head logits (tile_m × 16).
+pub const fn shared_bytes(tile_m: u32) -> u32 {
+    tile_m * (104 + 40 + 264 + 264) * 2 + tile_m * 16 * 4
+}
 
 /// One fp16×fp16→fp32 subgroup shape (M×N×K).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -45,28 +48,55 @@ fn usable(s: &CoopMatShape) -> bool {
         && s.result == "f32"
         && s.scope.to_ascii_uppercase().contains("SUBGROUP")
         && s.m > 0
-        && TILE_M % s.m == 0
         && s.n <= 16
         && 16 % s.n == 0
         && s.k > 0
         && 16 % s.k == 0
 }
 
-/// The shape the kernel uses on `info`'s device: the largest usable one (16x16x16 preferred);
-/// None where there is none or the device's shared memory is smaller than [`SHARED_BYTES`].
+/// Samples per workgroup for `shape` on `info`'s device: the largest of [`TILE_M_CHOICES`] that
+/// is a multiple of the shape's M and whose [`shared_bytes`] the device has.
+pub fn tile_samples(info: &DeviceInfo, shape: Shape) -> Option<u32> {
+    TILE_M_CHOICES
+        .into_iter()
+        .find(|&t| t % shape.m == 0 && shared_bytes(t) <= info.max_shared_memory)
+}
+
+/// The shape the kernel uses on `info`'s device: the largest usable one (16x16x16 preferred)
+/// that some [`tile_samples`] fits; None where there is none.
 pub fn choose_shape(info: &DeviceInfo) -> Option<Shape> {
-    if info.max_shared_memory < SHARED_BYTES {
-        return None;
-    }
     info.cooperative_matrix
         .iter()
         .filter(|s| usable(s))
+        .filter(|s| {
+            let sh = Shape {
+                m: s.m,
+                n: s.n,
+                k: s.k,
+            };
+            tile_samples(info, sh).is_some()
+        })
         .max_by_key(|s| (s.m * s.n * s.k, s.k))
         .map(|s| Shape {
             m: s.m,
             n: s.n,
             k: s.k,
         })
+}
+
+/// What `--mlp auto` takes on `info`'s device: the coopmat shape, or why the portable kernel.
+/// CPU devices are left on the portable kernel even where they list shapes: lavapipe (Mesa
+/// 26.2) emulates the 8x8x8 matrices and ran the tiny preset at 520 rays/s against the
+/// portable kernel's 2,793 on the same 2 cores. `--mlp coopmat` still forces them.
+pub fn auto_shape(info: &DeviceInfo) -> Result<Shape, &'static str> {
+    let shape = choose_shape(info).ok_or("no fp16×fp16→fp32 subgroup shape the kernel can use")?;
+    if !(info.shader_float16 && info.storage_16bit) {
+        return Err("no shaderFloat16 or 16-bit storage");
+    }
+    if info.kind == "CPU" {
+        return Err("a CPU device emulates the matrices: slower than the portable kernel");
+    }
+    Ok(shape)
 }
 
 fn pad(n: usize, to: u32) -> usize {

@@ -25,11 +25,12 @@ pub enum MlpParams<'a> {
         nets: &'a Buffer,
         samples_per_group: u32,
     },
-    /// The fp16 arena of [`crate::nerf::coopmat`].
+    /// The fp16 arena of [`crate::nerf::coopmat`], `tile_m` samples per workgroup.
     Coopmat {
         w16: &'a Buffer,
         bias: &'a Buffer,
         nets: &'a Buffer,
+        tile_m: u32,
     },
 }
 
@@ -138,9 +139,14 @@ pub fn record_level<'a>(
                 bind.extend([("params", *params), ("nets", *nets)]);
                 *samples_per_group
             }
-            MlpParams::Coopmat { w16, bias, nets } => {
+            MlpParams::Coopmat {
+                w16,
+                bias,
+                nets,
+                tile_m,
+            } => {
                 bind.extend([("w16", *w16), ("bias", *bias), ("nets", *nets)]);
-                super::coopmat::TILE_M
+                *tile_m
             }
         };
         rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;

@@ -82,6 +82,8 @@ pub enum MlpChoice {
 /// The cooperative-matrix MLP's resources.
 struct CoopMlp {
     shape: super::coopmat::Shape,
+    /// Samples per workgroup (`TILE_M`).
+    tile_m: u32,
     w16: Buffer,
     bias: Buffer,
     nets: Buffer,
@@ -211,7 +213,13 @@ impl Renderer {
         let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
         let (mlp_fg, mlp_bg) = match &coop {
             Some(c) => {
-                let spec = [(2, c.shape.m), (3, c.shape.n), (4, c.shape.k), robust];
+                let spec = [
+                    (2, c.shape.m),
+                    (3, c.shape.n),
+                    (4, c.shape.k),
+                    (5, c.tile_m),
+                    robust,
+                ];
                 (
                     Pipeline::new(ctx, k::MLP_FWD_COOPMAT_FG, &spec)?,
                     Pipeline::new(ctx, k::MLP_FWD_COOPMAT_BG, &spec)?,
@@ -268,6 +276,12 @@ impl Renderer {
             return Ok(None);
         }
         let info = ctx.info();
+        if choice == MlpChoice::Auto {
+            if let Err(why) = coopmat::auto_shape(info) {
+                log::info!("--mlp auto: portable kernel ({why})");
+                return Ok(None);
+            }
+        }
         let Some(shape) = coopmat::choose_shape(info) else {
             if choice == MlpChoice::Coopmat {
                 return Err(RenderError::Option(format!(
@@ -302,6 +316,7 @@ impl Renderer {
         let bits: Vec<u16> = w16.iter().map(|h| h.to_bits()).collect();
         Ok(Some(CoopMlp {
             shape,
+            tile_m: coopmat::tile_samples(info, shape).expect("choose_shape checked a tile fits"),
             w16: Buffer::from_slice(ctx, "params_f16", &bits)?,
             bias: Buffer::from_slice(ctx, "bias_rep", &bias)?,
             nets: Buffer::from_slice(ctx, "nets_coopmat", &nets)?,
@@ -312,8 +327,8 @@ impl Renderer {
     pub fn mlp_path(&self) -> String {
         match &self.coop {
             Some(c) => format!(
-                "cooperative matrix fp16 ({} tiles, fp32 accumulators)",
-                c.shape
+                "cooperative matrix fp16 ({} tiles, fp32 accumulators, {} samples per workgroup)",
+                c.shape, c.tile_m
             ),
             None => format!(
                 "portable fp32, {} samples per invocation, {} outputs per tile",
@@ -634,6 +649,7 @@ impl Renderer {
                 w16: &c.w16,
                 bias: &c.bias,
                 nets: &c.nets,
+                tile_m: c.tile_m,
             },
             None => MlpParams::Portable {
                 params: &self.params,

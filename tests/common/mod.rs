@@ -228,3 +228,23 @@ pub fn mean_sym_rel(a: &[f64], b: &[f64]) -> f64 {
         .sum::<f64>()
         / a.len() as f64
 }
+
+/// The `nerfpp` binary as a command, with the validation layer on unless NERFPP_VALIDATION says
+/// otherwise. With NERFPP_TEST_WRAPPER set (e.g. `.ci/mesa-next`), the binary runs through it,
+/// so CLI tests follow the in-process ones onto another driver.
+pub fn nerfpp_cmd() -> std::process::Command {
+    let bin = env!("CARGO_BIN_EXE_nerfpp");
+    let mut c = match std::env::var("NERFPP_TEST_WRAPPER") {
+        Ok(w) if !w.is_empty() => {
+            let mut c = std::process::Command::new(w);
+            c.arg(bin);
+            c
+        }
+        _ => std::process::Command::new(bin),
+    };
+    c.env(
+        "NERFPP_VALIDATION",
+        std::env::var("NERFPP_VALIDATION").unwrap_or_else(|_| "1".into()),
+    );
+    c
+}
