@@ -221,6 +221,8 @@ pub struct LoopOptions {
     pub minutes: Option<f64>,
     /// Continue from `model.safetensors` + `optim.safetensors` in the run folder.
     pub resume: bool,
+    /// MLP path of the weight gradients (`--mlp`; see [`Trainer::with_options`]).
+    pub mlp: crate::nerf::MlpChoice,
 }
 
 /// PSNR of a rendering of `view` against its image, with the current parameters.
@@ -275,7 +277,7 @@ pub fn run(
             .map_err(|e| io(&paths.config, e))?;
         (init_model(cfg), None)
     };
-    let mut trainer = Trainer::with_numeric(ctx, &model, cfg.numeric)?;
+    let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
     if let Some((m, v, step)) = &state {
         trainer.set_optimizer_state(m, v, *step)?;
     }

@@ -4,7 +4,9 @@
 mod common;
 use common::*;
 use nerfpp::model::Model;
+use nerfpp::model::NumericMode;
 use nerfpp::nerf::trainer::{AdamConfig, Trainer};
+use nerfpp::nerf::MlpChoice;
 
 fn as_vec(v: &serde_json::Value) -> Vec<f64> {
     if v.as_array()
@@ -27,7 +29,9 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
     let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
     let rays = json_rays(&g["rays"], 1e-4);
     let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
-    let mut t = Trainer::new(&ctx, &model).expect("trainer");
+    // The fp32 kernels: the oracle's 1e-3 budget is not the fp16 path's.
+    let mut t = Trainer::with_options(&ctx, &model, NumericMode::Official, MlpChoice::Portable)
+        .expect("trainer");
     let losses = t.gradients(&rays, &target, None).expect("gradients");
     let grads = t.gradient_tensors().expect("download");
     let twin = nerfpp::reference::backward::level_grads(&model, &rays, &vec3(&g["rgb_target"]));
@@ -109,5 +113,71 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
         }
     }
     drop(t);
+    assert_no_validation_errors(&ctx);
+}
+
+/// The cooperative-matrix weight gradients (wgrad_coopmat, fp16 operands, fp32 sums) against
+/// the portable kernel on the oracle's training batch, both levels, every tensor: relative L2
+/// error ≤ 1e-2 (the fp16 budget), finite everywhere. Runs where the device lists a usable
+/// shape (Mesa 26 lavapipe through `.ci/mesa-next`, NVIDIA through `.ci/gpu-check`).
+#[test]
+fn coopmat_weight_gradients_match_portable_within_the_fp16_budget() {
+    let Some(ctx) = gpu() else { return };
+    if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_none() {
+        eprintln!(
+            "{}: no cooperative-matrix shape; coopmat wgrad not run here",
+            ctx.info().name
+        );
+        return;
+    }
+    let g = load_json("grad_tiny.json");
+    let rays = json_rays(&g["rays"], 1e-4);
+    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
+    for cfg in ["tiny", "paper"] {
+        let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
+        let grads = |mlp| {
+            let mut t =
+                Trainer::with_options(&ctx, &model, NumericMode::Official, mlp).expect("trainer");
+            let rays = if cfg == "paper" {
+                rays.slice(0, 16)
+            } else {
+                rays.clone()
+            };
+            let target = &target[..rays.len()];
+            let losses = t.gradients(&rays, target, None).expect("gradients");
+            let named: Vec<(String, Vec<f64>)> = t
+                .gradient_tensors()
+                .expect("download")
+                .named_tensors()
+                .into_iter()
+                .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+                .collect();
+            (losses, named)
+        };
+        let (lp, p) = grads(MlpChoice::Portable);
+        let (lc, c) = grads(MlpChoice::Coopmat);
+        assert_eq!(
+            lp, lc,
+            "{cfg}: the forward pass and the loss are the same kernels"
+        );
+        let mut worst = (0.0f64, String::new());
+        for ((name, a), (name_c, b)) in p.iter().zip(&c) {
+            assert_eq!(name, name_c);
+            assert!(b.iter().all(|x| x.is_finite()), "{cfg} {name}: non-finite");
+            let e = rel_l2(b, a);
+            if e > worst.0 {
+                worst = (e, name.clone());
+            }
+            assert!(
+                e <= 1e-2,
+                "{cfg} {name}: coopmat vs portable rel L2 {e:.2e}"
+            );
+        }
+        eprintln!(
+            "coopmat wgrad {cfg}: worst per-tensor rel L2 {:.2e} ({})",
+            worst.0, worst.1
+        );
+    }
     assert_no_validation_errors(&ctx);
 }

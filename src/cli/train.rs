@@ -88,6 +88,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         &LoopOptions {
             minutes: a.minutes,
             resume: a.resume,
+            mlp: a.mlp,
         },
         &mut |r| {
             last_step = r.step;

@@ -12,7 +12,7 @@ use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
-use crate::nerf::{check_rays, RenderError};
+use crate::nerf::{check_rays, MlpChoice, RenderError};
 use crate::reference::rays::Rays;
 
 /// Samples per invocation of the training forward (specialisation constant `SPT`; the grid of
@@ -56,9 +56,14 @@ struct Pipes {
     composite_bwd: Pipeline,
     mlp_bwd: Pipeline,
     wgrad: Pipeline,
+    /// wgrad on cooperative matrices (`--mlp`), where chosen: same partial sums, fp16 operands.
+    wgrad_coopmat: Option<Pipeline>,
     wgrad_reduce: Pipeline,
     adam: Pipeline,
 }
+
+/// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`).
+const WGRAD_COOPMAT_TILE: [u32; 2] = [32, 32];
 
 /// Adam hyper-parameters (torch defaults; the official lr is 5e-4).
 #[derive(Clone, Copy, Debug)]
@@ -216,7 +221,38 @@ impl Trainer {
         model: &Model,
         numeric: NumericMode,
     ) -> Result<Self, RenderError> {
+        Self::with_options(ctx, model, numeric, MlpChoice::Auto)
+    }
+
+    /// [`Trainer::with_numeric`] with the MLP path chosen as the renderer's `--mlp`: `auto`
+    /// takes the cooperative-matrix weight-gradient kernel on a GPU that lists a usable shape,
+    /// `coopmat` forces it (an error where the device has no shape), `portable` never.
+    pub fn with_options(
+        ctx: &Context,
+        model: &Model,
+        numeric: NumericMode,
+        mlp: MlpChoice,
+    ) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
+        let info = ctx.info();
+        let coop_shape = match mlp {
+            MlpChoice::Portable => None,
+            MlpChoice::Auto => crate::nerf::coopmat::auto_shape(info).ok(),
+            MlpChoice::Coopmat => Some(crate::nerf::coopmat::choose_shape(info).ok_or_else(|| {
+                RenderError::Option(format!(
+                    "--mlp coopmat: device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape",
+                    info.name
+                ))
+            })?),
+        };
+        let wgrad_coopmat = match coop_shape {
+            Some(s) => Some(Pipeline::new(
+                ctx,
+                k::WGRAD_COOPMAT,
+                &[(2, s.m), (3, s.n), (4, s.k)],
+            )?),
+            None => None,
+        };
         let robust = u32::from(numeric == NumericMode::Robust);
         let off = [(crate::nerf::renderer::ROBUST_ID, robust)];
         // The renderer's fastest tile shape (8 samples per invocation, 16 outputs per tile).
@@ -240,6 +276,7 @@ impl Trainer {
                 wgrad_kernel(ctx.info().subgroup_size),
                 &[(1, WGRAD_OUTPUTS), (2, WGRAD_COLUMNS_PER_LANE)],
             )?,
+            wgrad_coopmat,
             wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
             adam: Pipeline::new(ctx, k::ADAM, &[])?,
         };
@@ -455,14 +492,28 @@ impl Trainer {
                             accumulate: u32::from(first > 0),
                             ..tp
                         };
-                        let tiles = [
-                            (l.n_in + 1)
-                                .div_ceil(p.wgrad.kernel.local_size[0] * WGRAD_COLUMNS_PER_LANE),
-                            l.n_out.div_ceil(WGRAD_OUTPUTS),
-                            tp.chunk_count,
-                        ];
+                        let (wgrad, tiles) = match &p.wgrad_coopmat {
+                            Some(pipe) => (
+                                pipe,
+                                [
+                                    (l.n_in + 1).div_ceil(WGRAD_COOPMAT_TILE[1]),
+                                    l.n_out.div_ceil(WGRAD_COOPMAT_TILE[0]),
+                                    tp.chunk_count,
+                                ],
+                            ),
+                            None => (
+                                &p.wgrad,
+                                [
+                                    (l.n_in + 1).div_ceil(
+                                        p.wgrad.kernel.local_size[0] * WGRAD_COLUMNS_PER_LANE,
+                                    ),
+                                    l.n_out.div_ceil(WGRAD_OUTPUTS),
+                                    tp.chunk_count,
+                                ],
+                            ),
+                        };
                         rec.dispatch(
-                            &p.wgrad,
+                            wgrad,
                             &[
                                 ("nets", &self.nets),
                                 ("acts", acts),
@@ -493,6 +544,15 @@ impl Trainer {
             losses.push(v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64);
         }
         Ok(losses)
+    }
+
+    /// The weight-gradient kernel in use, in words (for benches and logs).
+    pub fn wgrad_path(&self) -> &'static str {
+        if self.pipes.wgrad_coopmat.is_some() {
+            "cooperative matrix fp16 (fp32 sums)"
+        } else {
+            "portable fp32"
+        }
     }
 
     /// The gradients of the last [`Trainer::gradients`] call, as a model-shaped set of tensors.
