@@ -32,9 +32,9 @@ fn main() {
         }
         let s = t0.elapsed().as_secs_f64() / reps as f64;
         println!(
-            "train/{preset}: {n} rays per iteration, {s:.3} s per iteration, {:.0} training rays/s (weight gradients: {})",
+            "train/{preset}: {n} rays per iteration, {s:.3} s per iteration, {:.0} training rays/s (backward: {})",
             n as f64 / s,
-            t.wgrad_path()
+            t.backward_path()
         );
         // Where one iteration's GPU time goes (timestamp queries).
         ctx.set_profiling(true).expect("profiling");

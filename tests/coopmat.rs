@@ -255,3 +255,40 @@ fn coopmat_forward_matches_portable_within_the_fp16_budget() {
     }
     assert_no_validation_errors(&ctx);
 }
+
+/// The trainer refreshes the fp16 arena from the fp32 one through `source_map`: every element
+/// must copy exactly the float `pack` put there, and padding must map to nothing.
+#[test]
+fn fp16_source_map_reproduces_the_packed_arena() {
+    for cfg in ["tiny", "paper"] {
+        let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
+        let (arena, _) = nerfpp::nerf::params::pack(&model).expect("fp32 arena");
+        let flat: Vec<f32> = arena.iter().flatten().copied().collect();
+        for sh in [
+            Shape {
+                m: 16,
+                n: 16,
+                k: 16,
+            },
+            Shape { m: 8, n: 8, k: 8 },
+        ] {
+            let (w16, _, _) = pack(&model, sh).expect("fp16 arena");
+            let map = nerfpp::nerf::coopmat::source_map(&model, sh).expect("map");
+            assert_eq!(map.len(), w16.len());
+            let mut copied = 0;
+            for (e, (&src, w)) in map.iter().zip(&w16).enumerate() {
+                if src == u32::MAX {
+                    assert_eq!(w.to_f32(), 0.0, "{cfg} {sh}: padding element {e}");
+                } else {
+                    let want = half::f16::from_f32(flat[src as usize]);
+                    assert_eq!(w.to_bits(), want.to_bits(), "{cfg} {sh}: element {e}");
+                    copied += 1;
+                }
+            }
+            assert!(
+                copied > model.n_params() / 2,
+                "{cfg} {sh}: the weights are mapped"
+            );
+        }
+    }
+}

@@ -116,12 +116,13 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
     assert_no_validation_errors(&ctx);
 }
 
-/// The cooperative-matrix weight gradients (wgrad_coopmat, fp16 operands, fp32 sums) against
-/// the portable kernel on the oracle's training batch, both levels, every tensor: relative L2
-/// error ≤ 1e-2 (the fp16 budget), finite everywhere. Runs where the device lists a usable
+/// The cooperative-matrix backward (mlp_bwd_coopmat + wgrad_coopmat: fp16 operands, fp32 sums)
+/// against the portable kernels on the oracle's training batch, both levels, every tensor:
+/// relative L2 error ≤ 1e-2 (the fp16 budget), finite everywhere; then one Adam step and a
+/// second pass, so the fp16 weights are seen to follow the updated parameters (pack_f16). Runs where the device lists a usable
 /// shape (Mesa 26 lavapipe through `.ci/mesa-next`, NVIDIA through `.ci/gpu-check`).
 #[test]
-fn coopmat_weight_gradients_match_portable_within_the_fp16_budget() {
+fn coopmat_backward_matches_portable_within_the_fp16_budget() {
     let Some(ctx) = gpu() else { return };
     if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_none() {
         eprintln!(
@@ -145,7 +146,7 @@ fn coopmat_weight_gradients_match_portable_within_the_fp16_budget() {
                 rays.clone()
             };
             let target = &target[..rays.len()];
-            let losses = t.gradients(&rays, target, None).expect("gradients");
+            t.gradients(&rays, target, None).expect("gradients");
             let named: Vec<(String, Vec<f64>)> = t
                 .gradient_tensors()
                 .expect("download")
@@ -153,14 +154,30 @@ fn coopmat_weight_gradients_match_portable_within_the_fp16_budget() {
                 .into_iter()
                 .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
                 .collect();
+            t.adam_step(&AdamConfig::default()).expect("adam");
+            let losses = t.gradients(&rays, target, None).expect("gradients");
+            if let Some(w16) = t.coopmat_weights().expect("download") {
+                // pack_f16 refreshed the fp16 arena from the stepped parameters, exactly.
+                let shape = nerfpp::nerf::coopmat::choose_shape(ctx.info()).expect("shape");
+                let stepped = t.model().expect("params");
+                let (want, _, _) = nerfpp::nerf::coopmat::pack(&stepped, shape).expect("pack");
+                let want: Vec<u16> = want.iter().map(|h| h.to_bits()).collect();
+                assert!(
+                    w16 == want,
+                    "{cfg}: the fp16 weights do not follow the Adam step"
+                );
+            }
             (losses, named)
         };
         let (lp, p) = grads(MlpChoice::Portable);
         let (lc, c) = grads(MlpChoice::Coopmat);
-        assert_eq!(
-            lp, lc,
-            "{cfg}: the forward pass and the loss are the same kernels"
-        );
+        // The forward kernels are the same; after one Adam step (≈ lr·sign(g) per parameter)
+        // the parameters differ only where fp16 rounding flipped a tiny gradient's sign.
+        for (a, b) in lp.iter().zip(&lc) {
+            let e = (a - b).abs() / a;
+            eprintln!("{cfg}: loss after one step {a:.7} portable, {b:.7} coopmat (rel {e:.1e})");
+            assert!(e <= 1e-3, "{cfg}: losses after one Adam step {a} vs {b}");
+        }
         let mut worst = (0.0f64, String::new());
         for ((name, a), (name_c, b)) in p.iter().zip(&c) {
             assert_eq!(name, name_c);
@@ -175,7 +192,7 @@ fn coopmat_weight_gradients_match_portable_within_the_fp16_budget() {
             );
         }
         eprintln!(
-            "coopmat wgrad {cfg}: worst per-tensor rel L2 {:.2e} ({})",
+            "coopmat backward {cfg}: worst per-tensor rel L2 {:.2e} ({})",
             worst.0, worst.1
         );
     }

@@ -103,11 +103,33 @@ fn pad(n: usize, to: u32) -> usize {
     n.div_ceil(to as usize) * to as usize
 }
 
-/// The fp16 weights, the replicated fp32 biases and the net descriptors.
-pub type Packed = (Vec<half::f16>, Vec<f32>, Vec<NetDesc>);
+/// The fp16 weights (or what stands for each), the replicated fp32 biases and the net
+/// descriptors.
+pub type PackedAs<T> = (Vec<T>, Vec<f32>, Vec<NetDesc>);
+pub type Packed = PackedAs<half::f16>;
 
 /// The fp16 arena, the replicated fp32 biases and the net descriptors for `shape`.
 pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
+    arena_with(model, shape, half::f16::ZERO, |w, _| half::f16::from_f32(w))
+}
+
+/// For every element of [`pack`]'s fp16 arena, the index of the float it copies in the fp32
+/// arena of [`crate::nerf::params::pack`] (`u32::MAX`: padding, always zero). The trainer
+/// refreshes the fp16 weights from the fp32 ones after every Adam step through this map
+/// (`pack_f16`).
+pub fn source_map(model: &Model, shape: Shape) -> Result<Vec<u32>, Unsupported> {
+    Ok(arena_with(model, shape, u32::MAX, |_, src| src)?.0)
+}
+
+/// [`pack`]'s layout with each element made by `elem(weight, fp32 arena float index)`,
+/// padding `zero`.
+fn arena_with<T: Clone>(
+    model: &Model,
+    shape: Shape,
+    zero: T,
+    elem: impl Fn(f32, u32) -> T,
+) -> Result<PackedAs<T>, Unsupported> {
+    let fp32_nets = crate::nerf::params::pack(model)?.1;
     let cfg = &model.config;
     let need = |what: &'static str, ok: bool, max: usize, found: usize| {
         if ok {
@@ -139,7 +161,7 @@ pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
         MAX_DIR_PAD,
         d_pad,
     )?;
-    let mut w16: Vec<half::f16> = Vec::new();
+    let mut w16: Vec<T> = Vec::new();
     let mut bias: Vec<f32> = Vec::new();
     let mut nets = crate::nerf::params::descriptors(model)?;
     for (m, level) in model.levels.iter().enumerate() {
@@ -149,6 +171,7 @@ pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
             let pp = pad(pe, shape.k);
             let dd = cfg.dir_embed_dim();
             let desc = &mut nets[net_index(m, volume)];
+            let src_desc = &fp32_nets[net_index(m, volume)];
             let n_base = cfg.netdepth;
             for (li, (slot, layer)) in desc.layers.iter_mut().zip(net.layers()).enumerate() {
                 // Input segments (real width, padded width) in column order.
@@ -165,14 +188,17 @@ pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
                 let pitch: usize = segs.iter().map(|s| s.1).sum();
                 let n_out_pad = pad(layer.n_out, shape.n);
                 let w_off = w16.len() as u32;
+                let sl = src_desc.layers[li];
                 for o in 0..n_out_pad {
                     let (mut col, mut src) = (0usize, 0usize);
-                    let mut row = vec![half::f16::ZERO; pitch];
+                    let mut row = vec![zero.clone(); pitch];
                     for &(real, padded) in &segs {
                         if o < layer.n_out {
                             for i in 0..real {
-                                row[col + i] =
-                                    half::f16::from_f32(layer.weight[o * layer.n_in + src + i]);
+                                let c = src + i;
+                                let at = 4 * (sl.w_off + (o as u32 / 4) * sl.n_in + c as u32)
+                                    + o as u32 % 4;
+                                row[col + i] = elem(layer.weight[o * layer.n_in + c], at);
                             }
                         }
                         col += padded;

@@ -62,6 +62,22 @@ struct Pipes {
     adam: Pipeline,
 }
 
+/// The cooperative-matrix backward MLP: its kernels and the fp16 weight arena it reads,
+/// refreshed from the fp32 parameters by `pack_f16` at the start of every gradient pass.
+struct CoopBackward {
+    pack: Pipeline,
+    mlp_bwd: Pipeline,
+    w16: Buffer,
+    /// fp32 arena float index of every fp16 element (`coopmat::source_map`).
+    src: Buffer,
+    /// Net descriptors with fp16-arena layer offsets.
+    nets: Buffer,
+    n16: u32,
+}
+
+/// Samples per mlp_bwd_coopmat workgroup (its `TILE_M`).
+const BWD_COOPMAT_TILE: u32 = 16;
+
 /// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`).
 const WGRAD_COOPMAT_TILE: [u32; 2] = [32, 32];
 
@@ -194,6 +210,7 @@ pub struct Trainer {
     template: Model,
     config: ModelConfig,
     pipes: Pipes,
+    coop_bwd: Option<CoopBackward>,
     nets_host: Vec<NetDesc>,
     params: Buffer,
     grads: Buffer,
@@ -244,6 +261,31 @@ impl Trainer {
                     info.name
                 ))
             })?),
+        };
+        if coop_shape.is_some() && !(info.shader_float16 && info.storage_16bit) {
+            return Err(RenderError::Option(format!(
+                "--mlp coopmat: device `{}` lacks shaderFloat16 or 16-bit storage",
+                info.name
+            )));
+        }
+        // The backward MLP's K blocks run over a layer's padded outputs: N must be a multiple
+        // of K (16x16x16, 8x8x8 are); other shapes keep the portable backward MLP.
+        let coop_bwd = match coop_shape {
+            Some(s) if s.n % s.k == 0 => {
+                let (w16, _, nets16) = crate::nerf::coopmat::pack(model, s)?;
+                let src = crate::nerf::coopmat::source_map(model, s)?;
+                let bits: Vec<u16> = w16.iter().map(|h| h.to_bits()).collect();
+                let spec = [(2, s.m), (3, s.n), (4, s.k)];
+                Some(CoopBackward {
+                    pack: Pipeline::new(ctx, k::PACK_F16, &[])?,
+                    mlp_bwd: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
+                    w16: Buffer::from_slice(ctx, "train.params_f16", &bits)?,
+                    src: Buffer::from_slice(ctx, "train.f16_source", &src)?,
+                    nets: Buffer::from_slice(ctx, "train.nets_f16", &nets16)?,
+                    n16: bits.len() as u32,
+                })
+            }
+            _ => None,
         };
         let wgrad_coopmat = match coop_shape {
             Some(s) => Some(Pipeline::new(
@@ -298,6 +340,7 @@ impl Trainer {
             template: model.clone(),
             config: model.config.clone(),
             pipes,
+            coop_bwd,
             params: Buffer::from_slice(ctx, "train.params", &arena)?,
             grads: Buffer::from_slice(ctx, "train.grads", &zeros)?,
             wpart,
@@ -376,6 +419,18 @@ impl Trainer {
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
         let groups = |count: usize| grid(count, 64);
+        if let Some(c) = &self.coop_bwd {
+            // The backward MLP's fp16 weights from the current parameters.
+            rec.dispatch(
+                &c.pack,
+                &[("params", &self.params), ("src", &c.src), ("w16", &c.w16)],
+                &crate::abi::render::CountPush {
+                    n: c.n16,
+                    ..Default::default()
+                },
+                groups(c.n16 as usize),
+            )?;
+        }
         for m in 0..levels {
             let n_s = cfg.samples_at(m);
             let total = n * n_s;
@@ -463,18 +518,32 @@ impl Trainer {
                     grec_stride: gs,
                     ..Default::default()
                 };
-                rec.dispatch(
-                    &p.mlp_bwd,
-                    &[
-                        ("params", &self.params),
-                        ("nets", &self.nets),
-                        ("acts", acts),
-                        ("d_raw", d_raw),
-                        ("grec", gr),
-                    ],
-                    &tp,
-                    grid(total, 64 * BWD_MLP_SPT),
-                )?;
+                match &self.coop_bwd {
+                    Some(c) => rec.dispatch(
+                        &c.mlp_bwd,
+                        &[
+                            ("w16", &c.w16),
+                            ("nets", &c.nets),
+                            ("acts", acts),
+                            ("d_raw", d_raw),
+                            ("grec", gr),
+                        ],
+                        &tp,
+                        grid(total, BWD_COOPMAT_TILE),
+                    )?,
+                    None => rec.dispatch(
+                        &p.mlp_bwd,
+                        &[
+                            ("params", &self.params),
+                            ("nets", &self.nets),
+                            ("acts", acts),
+                            ("d_raw", d_raw),
+                            ("grec", gr),
+                        ],
+                        &tp,
+                        grid(total, 64 * BWD_MLP_SPT),
+                    )?,
+                }
                 // Weight gradients, split over chunks of samples: wgrad writes one partial
                 // sum per chunk, wgrad_reduce adds them up in order (deterministic).
                 let desc = &self.nets_host[net as usize];
@@ -546,12 +615,23 @@ impl Trainer {
         Ok(losses)
     }
 
-    /// The weight-gradient kernel in use, in words (for benches and logs).
-    pub fn wgrad_path(&self) -> &'static str {
-        if self.pipes.wgrad_coopmat.is_some() {
-            "cooperative matrix fp16 (fp32 sums)"
-        } else {
-            "portable fp32"
+    /// The cooperative-matrix backward's fp16 weight arena as of the last gradient pass (raw
+    /// fp16 bits, [`crate::nerf::coopmat::pack`]'s layout); None on the portable path.
+    pub fn coopmat_weights(&self) -> Result<Option<Vec<u16>>, GpuError> {
+        match &self.coop_bwd {
+            Some(c) => Ok(Some(c.w16.download(c.n16 as usize)?)),
+            None => Ok(None),
+        }
+    }
+
+    /// The backward kernels in use, in words (for benches and logs).
+    pub fn backward_path(&self) -> &'static str {
+        match (self.coop_bwd.is_some(), self.pipes.wgrad_coopmat.is_some()) {
+            (true, true) => {
+                "cooperative matrix fp16 (fp32 sums): backward MLP and weight gradients"
+            }
+            (false, true) => "cooperative matrix fp16 (fp32 sums): weight gradients",
+            _ => "portable fp32",
         }
     }
 
