@@ -94,9 +94,10 @@ pub struct TrainArgs {
     /// Held-out test-view PSNR every K steps (0: never).
     #[arg(long)]
     pub eval_every: Option<u64>,
-    /// Weight-gradient path: `auto` takes the cooperative-matrix fp16 kernel (fp32 sums) on a
-    /// GPU that lists a usable VK_KHR_cooperative_matrix shape, else the portable fp32 kernel;
-    /// `portable` / `coopmat` force one. The forward and the rest of the backward are fp32.
+    /// Backward path: `auto` takes the cooperative-matrix fp16 kernels (backward MLP and weight
+    /// gradients; fp32 sums, fp16 range kept by power-of-two scaling) on a GPU that lists a
+    /// usable VK_KHR_cooperative_matrix shape, else the portable fp32 kernels; `portable` /
+    /// `coopmat` force one. The forward pass that records the activations stays fp32.
     #[arg(long, value_enum, default_value = "auto")]
     pub mlp: nerfpp::nerf::MlpChoice,
     #[command(flatten)]
