@@ -84,20 +84,23 @@ fn shape_choice_follows_the_device_list() {
     assert_eq!(choose_shape(&small), None);
 }
 
+/// The shapes the arena tests pack for: NVIDIA/AMD's and lavapipe's.
+const ARENA_SHAPES: [Shape; 2] = [
+    Shape {
+        m: 16,
+        n: 16,
+        k: 16,
+    },
+    Shape { m: 8, n: 8, k: 8 },
+];
+
 /// The arena holds every weight (fp16-rounded) where the kernel's segment layout says, zero
 /// elsewhere, and each bias replicated over M rows.
 #[test]
 fn fp16_arena_layout_holds_every_weight() {
     for cfg in ["tiny", "paper"] {
         let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
-        for sh in [
-            Shape {
-                m: 16,
-                n: 16,
-                k: 16,
-            },
-            Shape { m: 8, n: 8, k: 8 },
-        ] {
+        for sh in ARENA_SHAPES {
             let (w16, bias, nets) = pack(&model, sh).expect("packs");
             let c = &model.config;
             let mut nonzero = 0usize;
@@ -264,14 +267,7 @@ fn fp16_source_map_reproduces_the_packed_arena() {
         let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
         let (arena, _) = nerfpp::nerf::params::pack(&model).expect("fp32 arena");
         let flat: Vec<f32> = arena.iter().flatten().copied().collect();
-        for sh in [
-            Shape {
-                m: 16,
-                n: 16,
-                k: 16,
-            },
-            Shape { m: 8, n: 8, k: 8 },
-        ] {
+        for sh in ARENA_SHAPES {
             let (w16, _, _) = pack(&model, sh).expect("fp16 arena");
             let map = nerfpp::nerf::coopmat::source_map(&model, sh).expect("map");
             assert_eq!(map.len(), w16.len());

@@ -398,8 +398,9 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Also time every speed knob (samples per level, tile size, MLP tile shape, numeric mode)
-    /// on one frame, with its error against the dense fp32 reference (4x the samples per level).
+    /// Also time every speed knob (samples per level, last level only, tile size, MLP tile shape,
+    /// numeric mode) on one frame, with its error against the dense fp32 reference (4x the
+    /// samples per level).
     #[arg(long)]
     pub knobs: bool,
     /// The device's dense fp16 peak in TFLOP/s (e.g. 989 for an H100 SXM), to report the MLPs'
