@@ -225,9 +225,10 @@ fn coopmat_forward_matches_portable_within_the_fp16_budget() {
         let oracle = load_json(&format!("oracle_{cfg}.json"));
         let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
         let rays = oracle_rays(&oracle);
-        let run = |mlp| {
+        let run = |mlp, all_levels| {
             let o = RenderOptions {
                 mlp,
+                all_levels,
                 ..Default::default()
             };
             Renderer::new(&ctx, &model, &o)
@@ -235,7 +236,18 @@ fn coopmat_forward_matches_portable_within_the_fp16_budget() {
                 .render(&rays, &o)
                 .expect("renders")
         };
-        let (p, c) = (run(MlpChoice::Portable), run(MlpChoice::Coopmat));
+        let (p, c) = (
+            run(MlpChoice::Portable, true),
+            run(MlpChoice::Coopmat, true),
+        );
+        // The coarse level σ-only (what render and eval run): the same last level, exactly.
+        let last = run(MlpChoice::Coopmat, false);
+        assert_eq!(last.levels.len(), 1);
+        assert_eq!(
+            &last.levels[0],
+            c.levels.last().unwrap(),
+            "{cfg}: coopmat last level"
+        );
         let twin16 = nerfpp::reference::render::render_storage(
             &model,
             &rays,
