@@ -61,7 +61,19 @@ fn abi_structs_match_spirv() {
     );
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
     layout!(SamplePush, [n_rays, level, n_prev, n_new, perturb, seed]);
-    layout!(MlpPush, [n_samples, samples_per_ray, net, colour]);
+    layout!(
+        MlpPush,
+        [
+            n_samples,
+            samples_per_ray,
+            net,
+            colour,
+            spent_below,
+            pad0,
+            pad1,
+            pad2
+        ]
+    );
     layout!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
     layout!(CountPush, [n, pad0, pad1, pad2]);
     layout!(
@@ -94,8 +106,12 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
             24,
         ),
         ("sample_bg", &["z_prev", "w_prev", "z_out"], 24),
-        ("mlp_fwd_fg", &["rays", "z", "params", "nets", "raw"], 16),
-        ("mlp_fwd_bg", &["rays", "z", "params", "nets", "raw"], 16),
+        ("mlp_fwd_fg", &["rays", "z", "params", "nets", "raw"], 32),
+        (
+            "mlp_fwd_bg",
+            &["rays", "z", "params", "nets", "raw", "spent"],
+            32,
+        ),
         (
             "composite_fwd",
             &[

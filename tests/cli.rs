@@ -326,7 +326,7 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    assert_eq!(rows.len(), 12 + coop_rows);
+    assert_eq!(rows.len(), 14 + coop_rows);
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(
         j["alu_ceiling"]["gflops"].as_f64().expect("ceiling") > 0.0,

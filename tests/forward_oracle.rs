@@ -362,3 +362,71 @@ fn last_level_only_equals_the_full_renders_last_level() {
     }
     assert_no_validation_errors(&ctx);
 }
+
+/// `skip_spent: ε` leaves out the last level's background behind a spent foreground. On the
+/// bundled model's view of the built-in scene (the object fills part of the frame): every output
+/// moves by less than ε, the foreground outputs not at all, and some rays really were skipped
+/// (their background is exactly 0, which no exact render gives them).
+#[test]
+fn skipping_spent_rays_changes_outputs_by_less_than_the_threshold() {
+    let Some(ctx) = gpu() else { return };
+    let model = Model::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/assets/demo_model.safetensors"
+    )))
+    .expect("demo model");
+    let scene = nerfpp::scene::synth::cameras(&nerfpp::scene::synth::SynthOptions::default());
+    let view = &scene.splits["camera_path"][0];
+    let rays = view.camera().rays(1e-4);
+    let exact = RenderOptions {
+        numeric: model.numeric_mode(),
+        all_levels: false,
+        ..Default::default()
+    };
+    let mut r = Renderer::new(&ctx, &model, &exact).expect("renderer");
+    let a = r.render(&rays, &exact).expect("renders").levels.remove(0);
+    // (The tiny demo model is nowhere quite opaque: no ray has bg_lambda < 1e-3, about 5 % have
+    // < 1e-2 and 18 % < 0.1.)
+    for eps in [1e-2f32, 0.1] {
+        let o = RenderOptions {
+            skip_spent: eps,
+            ..exact.clone()
+        };
+        let b = r.render(&rays, &o).expect("renders").levels.remove(0);
+        let e = eps as f64;
+        assert_eq!(a.fg_rgb, b.fg_rgb, "foreground untouched");
+        assert_eq!(a.fg_depth, b.fg_depth);
+        assert_eq!(a.bg_lambda, b.bg_lambda);
+        for (what, x, y) in [
+            ("rgb", flat3(&a.rgb), flat3(&b.rgb)),
+            ("bg_rgb", flat3(&a.bg_rgb), flat3(&b.bg_rgb)),
+            ("bg_depth", a.bg_depth.clone(), b.bg_depth.clone()),
+        ] {
+            let d = max_abs(&x, &y);
+            assert!(d < e, "skip_spent {eps}: {what} moved by {d:.2e}");
+        }
+        let skipped = (0..a.n_rays)
+            .filter(|&i| b.bg_rgb[i] == [0.0; 3] && a.bg_rgb[i] != [0.0; 3])
+            .count();
+        eprintln!(
+            "skip_spent {eps}: {skipped} of {} rays skipped; rgb max |Δ| {:.2e}",
+            a.n_rays,
+            max_abs(&flat3(&a.rgb), &flat3(&b.rgb))
+        );
+        if eps >= 0.1 {
+            assert!(skipped > 0, "skip_spent {eps}: no ray was left out");
+        }
+    }
+    // Out-of-range thresholds are a clear error.
+    let bad = RenderOptions {
+        skip_spent: 1.5,
+        ..exact.clone()
+    };
+    let err = Renderer::new(&ctx, &model, &bad)
+        .err()
+        .expect("rejected")
+        .to_string();
+    assert!(err.contains("--skip-spent"), "{err}");
+    drop(r);
+    assert_no_validation_errors(&ctx);
+}

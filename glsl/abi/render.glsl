@@ -59,6 +59,11 @@ struct MlpPush {
     uint samples_per_ray;
     uint net;            // index into nets[]
     uint colour;         // 1: the whole network; 0: σ only (remap, view branch, rgb left out; rgb = 0)
+    float spent_below;   // mlp_fwd_bg: skip rays whose fg transmittance (spent[ray].rgb_lambda.w)
+                         // is below this (raw = 0); 0 = never
+    uint pad0;
+    uint pad1;
+    uint pad2;
 };
 
 struct CompositePush {

@@ -8,6 +8,7 @@
 // Out: raw [n_samples] vec4(rgb, sigma).
 #version 460
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_vote : require
 #include "abi/render.glsl"
 #include "lib/sphere.glsl"
 #include "lib/encode.glsl"
@@ -30,6 +31,11 @@ layout(push_constant) uniform Push_ { MlpPush pc; };
 #ifdef TRAIN
 // Per-sample activation records for the backward pass (glsl/lib/train_record.glsl).
 layout(std430, binding = 5) writeonly buffer Acts_ { float v[]; } acts;
+#endif
+#if defined(VOLUME_BG) && !defined(TRAIN)
+// The level's foreground-only composite (bg_lambda = fg transmittance per ray), read where
+// pc.spent_below > 0 to leave out rays whose transmittance is spent.
+layout(std430, binding = 6) readonly buffer Spent_ { RayOut v[]; } spent;
 #endif
 
 // Per-sample rows: encoded position, encoded view direction, two ping-pong hidden buffers.
@@ -70,6 +76,22 @@ void main() {
     // No early return: every lane stays active so that uniform weight loads stay scalar
     // broadcasts (llvmpipe needs invocation 0 active); lanes past the end redo the last sample.
     NetDesc net = nets.v[pc.net];
+#if defined(VOLUME_BG) && !defined(TRAIN)
+    // Background behind a spent foreground adds < spent_below to any output (it is scaled by
+    // bg_lambda): a subgroup whose samples all belong to such rays writes raw = 0 and stops.
+    if (pc.spent_below > 0.0) {
+        bool live = false;
+        for (uint s = 0u; s < SPT; s++) {
+            uint sid = min(first + s * WG, pc.n_samples - 1u);
+            live = live || spent.v[sid / pc.samples_per_ray].rgb_lambda.w >= pc.spent_below;
+        }
+        if (!subgroupAny(live)) {
+            for (uint s = 0u; s < SPT; s++)
+                if (first + s * WG < pc.n_samples) raw.v[first + s * WG] = vec4(0.0);
+            return;
+        }
+    }
+#endif
 
     // Points, view directions and their encodings.
     for (uint s = 0u; s < SPT; s++) {

@@ -66,6 +66,10 @@ pub struct MlpPush {
     pub samples_per_ray: u32,
     pub net: u32,
     pub colour: u32,
+    pub spent_below: f32,
+    pub pad0: u32,
+    pub pad1: u32,
+    pub pad2: u32,
 }
 
 #[repr(C)]

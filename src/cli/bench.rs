@@ -246,6 +246,19 @@ fn knob_table(
             ..base_opts.clone()
         },
     )?;
+    // Leaving out the background behind a spent foreground (approximate, bounded by ε).
+    for eps in [1e-2f32, 1e-1] {
+        add(
+            format!("skip bg behind spent fg (eps {eps})"),
+            model,
+            &RenderOptions {
+                all_levels: false,
+                skip_spent: eps,
+                mlp: nerfpp::nerf::MlpChoice::Portable,
+                ..base_opts.clone()
+            },
+        )?;
+    }
     for tile in [256usize, 1024] {
         add(
             format!("tile {tile} rays"),

@@ -227,6 +227,11 @@ pub struct RenderTuning {
     /// kernel; `portable` / `coopmat` force one (coopmat fails clearly where unavailable).
     #[arg(long, value_enum, default_value = "auto")]
     pub mlp: nerfpp::nerf::MlpChoice,
+    /// Leave out the background behind a spent foreground: rays whose foreground transmittance
+    /// is below EPS get no background MLP work at the last level, which changes every output by
+    /// less than EPS (`bench --knobs` measures the saving and the error). 0: exact.
+    #[arg(long, value_name = "EPS", default_value_t = 0.0)]
+    pub skip_spent: f32,
 }
 
 impl RenderTuning {
@@ -239,6 +244,7 @@ impl RenderTuning {
             tile_rays: self.tile_rays,
             debug,
             all_levels: true,
+            skip_spent: self.skip_spent,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),

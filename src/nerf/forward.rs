@@ -64,6 +64,10 @@ pub struct LevelOptions {
     /// Evaluate the colour branch of the MLPs (remap, view branch, rgb head). `false` for a level
     /// read only for its weights: σ alone, and the level's composited colours are 0.
     pub colour: bool,
+    /// Leave out the background of rays whose foreground transmittance is below this (0: never):
+    /// a foreground-only composite runs first, and the background MLP skips every subgroup of
+    /// samples whose rays are all spent. Changes any output by less than this.
+    pub spent_below: f32,
 }
 
 /// Records level `m` for the `io.n_rays` rays.
@@ -116,6 +120,30 @@ pub fn record_level<'a>(
         (&pipes.mlp_fg, io.fg_z, io.fg_raw, Volume::Fg, 0),
         (&pipes.mlp_bg, io.bg_z, io.bg_raw, Volume::Bg, 1),
     ];
+    let composite = |rec: &mut Recorder<'a>, skip_bg: bool| {
+        let push = CompositePush {
+            n_rays: n as u32,
+            n_samples: n_s as u32,
+            write_weights: u32::from(opts.write_weights),
+            skip_bg: u32::from(skip_bg),
+        };
+        rec.dispatch(
+            &pipes.composite,
+            &[
+                ("rays", io.rays),
+                ("far", io.far),
+                ("fg_z", io.fg_z),
+                ("bg_z", io.bg_z),
+                ("fg_raw", io.fg_raw),
+                ("bg_raw", io.bg_raw),
+                ("result", io.out),
+                ("fg_w", io.fg_w),
+                ("bg_w", io.bg_w),
+            ],
+            &push,
+            groups,
+        )
+    };
     for (pipe, z, raw, volume, v) in volumes
         .into_iter()
         .take(if opts.background { 2 } else { 1 })
@@ -125,8 +153,21 @@ pub fn record_level<'a>(
             samples_per_ray: n_s as u32,
             net: net_index(m, volume) as u32,
             colour: u32::from(opts.colour),
+            spent_below: if volume == Volume::Bg {
+                opts.spent_below
+            } else {
+                0.0
+            },
+            ..Default::default()
         };
         let mut bind: Vec<(&str, &'a Buffer)> = vec![("rays", io.rays), ("z", z), ("raw", raw)];
+        if pipe.kernel.bindings.iter().any(|b| b.name == "spent") {
+            if push.spent_below > 0.0 {
+                // The foreground's transmittance per ray, before the background runs.
+                composite(rec, true)?;
+            }
+            bind.push(("spent", io.out));
+        }
         if let Some(acts) = io.acts {
             bind.push(("acts", acts[v]));
         }
@@ -152,26 +193,5 @@ pub fn record_level<'a>(
         rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
     }
     // MLP → compositing
-    let push = CompositePush {
-        n_rays: n as u32,
-        n_samples: n_s as u32,
-        write_weights: u32::from(opts.write_weights),
-        skip_bg: u32::from(!opts.background),
-    };
-    rec.dispatch(
-        &pipes.composite,
-        &[
-            ("rays", io.rays),
-            ("far", io.far),
-            ("fg_z", io.fg_z),
-            ("bg_z", io.bg_z),
-            ("fg_raw", io.fg_raw),
-            ("bg_raw", io.bg_raw),
-            ("result", io.out),
-            ("fg_w", io.fg_w),
-            ("bg_w", io.bg_w),
-        ],
-        &push,
-        groups,
-    )
+    composite(rec, !opts.background)
 }

@@ -36,6 +36,11 @@ pub struct RenderOptions {
     /// weights its importance samples come from — leaving out their colour branches (remap, view
     /// branch, rgb head). The last level's results are the same either way.
     pub all_levels: bool,
+    /// Leave out the last level's background behind a spent foreground: rays whose foreground
+    /// transmittance (`bg_lambda`) is below this get no background MLP work (their subgroups of
+    /// samples are skipped whole), which changes every output by less than this value. 0 (the
+    /// default): exact. Portable MLP only.
+    pub skip_spent: f32,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
     /// 0 = default). More samples reuse each weight load more often but need more private memory.
     pub mlp_spt: u32,
@@ -95,6 +100,7 @@ impl Default for RenderOptions {
             tile_rays: 4096,
             debug: false,
             all_levels: true,
+            skip_spent: 0.0,
             mlp_spt: 0,
             mlp_acc: 0,
             numeric: NumericMode::Official,
@@ -210,7 +216,23 @@ impl Renderer {
         let tile = resolve_samples_per_thread(opts.mlp_spt)?;
         let acc = resolve_acc_blocks(opts.mlp_acc)?;
         let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
-        let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
+        // The spent-ray skip lives in the portable kernel: auto takes that one then.
+        let choice = match opts.mlp {
+            MlpChoice::Auto if opts.skip_spent > 0.0 => MlpChoice::Portable,
+            c => c,
+        };
+        let coop = Self::coop_mlp(ctx, model, choice)?;
+        if !(0.0..1.0).contains(&opts.skip_spent) {
+            return Err(RenderError::Option(format!(
+                "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
+                opts.skip_spent
+            )));
+        }
+        if opts.skip_spent > 0.0 && coop.is_some() {
+            return Err(RenderError::Option(
+                "--skip-spent runs on the portable MLP only; add --mlp portable".into(),
+            ));
+        }
         let (mlp_fg, mlp_bg) = match &coop {
             Some(c) => {
                 let spec = [
@@ -688,6 +710,12 @@ impl Renderer {
                 background: opts.background,
                 write_weights: opts.debug || m + 1 < levels,
                 colour: opts.all_levels || m + 1 == levels,
+                // Earlier levels' background weights place the last level's samples: exact.
+                spent_below: if m + 1 == levels {
+                    opts.skip_spent
+                } else {
+                    0.0
+                },
             };
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
         }

@@ -464,6 +464,7 @@ impl Trainer {
                 background: true,
                 write_weights: true,
                 colour: true, // every level has its own loss, and the records need every layer
+                spent_below: 0.0,
             };
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.
