@@ -280,9 +280,14 @@ fn fp16_source_map_reproduces_the_packed_arena() {
         let (arena, _) = nerfpp::nerf::params::pack(&model).expect("fp32 arena");
         let flat: Vec<f32> = arena.iter().flatten().copied().collect();
         for sh in ARENA_SHAPES {
-            let (w16, _, _) = pack(&model, sh).expect("fp16 arena");
-            let map = nerfpp::nerf::coopmat::source_map(&model, sh).expect("map");
+            let (w16, bias, nets) = pack(&model, sh).expect("fp16 arena");
+            let (map, map_bias, map_nets) =
+                nerfpp::nerf::coopmat::source_map(&model, sh).expect("map");
             assert_eq!(map.len(), w16.len());
+            assert!(
+                map_bias == bias && map_nets == nets,
+                "{cfg} {sh}: same layout"
+            );
             let mut copied = 0;
             for (e, (&src, w)) in map.iter().zip(&w16).enumerate() {
                 if src == u32::MAX {

@@ -21,6 +21,7 @@
 #extension GL_EXT_shader_16bit_storage : require
 #extension GL_KHR_shader_subgroup_basic : require
 #include "abi/render.glsl"
+#include "lib/fp16.glsl"
 #include "lib/sphere.glsl"
 #include "lib/encode.glsl"
 
@@ -35,7 +36,6 @@ layout(local_size_x = 128) in;
 // Samples per workgroup (a multiple of CM_M): 32, or 16 where shared memory is 32 KiB
 // (src/nerf/coopmat.rs, tile_samples).
 layout(constant_id = 5) const uint TILE_M = 32;
-const float F16_MAX = 65504.0;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Z_ { float v[]; } z;
@@ -153,7 +153,7 @@ void main() {
 #endif
                 v = embed_entry(pos[c % net.pos_dim], c / net.pos_dim);
             }
-            s_pos[s * POS_PITCH + c] = float16_t(clamp(v, -F16_MAX, F16_MAX));
+            s_pos[s * POS_PITCH + c] = to_f16(v);
         } else {
             uint cd = c - p_pad;
             vec3 vdir = d / length(d);

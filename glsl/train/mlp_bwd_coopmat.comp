@@ -17,13 +17,13 @@
 #extension GL_EXT_shader_16bit_storage : require
 #extension GL_KHR_shader_subgroup_basic : require
 #include "abi/render.glsl"
+#include "lib/fp16.glsl"
 
 layout(constant_id = 2) const uint CM_M = 16;
 layout(constant_id = 3) const uint CM_N = 16;
 layout(constant_id = 4) const uint CM_K = 16;   // the host requires CM_N % CM_K == 0
 layout(local_size_x = 128) in;
 const uint TILE_M = 16u;                  // samples per workgroup (shared memory: < 32 KiB)
-const float F16_MAX = 65504.0;
 
 layout(std430, binding = 0) readonly buffer W16_ { float16_t v[]; } w16;
 layout(std430, binding = 1) readonly buffer Nets_ { NetDesc v[]; } nets;   // fp16-arena offsets
@@ -70,13 +70,13 @@ void set_dy(NetDesc net, uint n, bool relu, uint rec_off, uint grec_off, uint k_
     if (j == 0u) {
         float mx = 0.0;
         for (uint r = 0u; r < tps; r++) mx = max(mx, s_red[s * tps + r]);
-        s_scale[s] = (mx > 0.0 && mx < 3.0e38) ? exp2(13.0 - floor(log2(mx))) : 1.0;
+        s_scale[s] = f16_row_scale(mx);
     }
     barrier();
     float ns = s_scale[s];
     for (uint k = j; k < k_pad; k += tps) {
         float g = k < n ? s_dx[s * DX_PITCH + k] * ns : 0.0;
-        s_dy[s * DY_PITCH + k] = float16_t(clamp(g, -F16_MAX, F16_MAX));
+        s_dy[s * DY_PITCH + k] = to_f16(g);
     }
     barrier();
 }

@@ -6,6 +6,7 @@
 #extension GL_EXT_shader_explicit_arithmetic_types_float16 : require
 #extension GL_EXT_shader_16bit_storage : require
 #include "abi/render.glsl"
+#include "lib/fp16.glsl"
 
 layout(local_size_x = 64) in;
 
@@ -19,5 +20,5 @@ void main() {
     if (e >= pc.n) return;
     uint s = src.v[e];
     float w = s == 0xFFFFFFFFu ? 0.0 : params.v[s / 4u][s % 4u];
-    w16.v[e] = float16_t(clamp(w, -65504.0, 65504.0));
+    w16.v[e] = to_f16(w);
 }

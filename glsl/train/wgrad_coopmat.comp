@@ -7,9 +7,9 @@
 // Each step stages KS samples of A and B in shared memory as fp16, then every subgroup
 // multiplies its CM_M×CM_N sub-tiles. fp16 range: the gradients of a first-layer output can be
 // 1e-7 and less (below fp16's normal range), so each output row o of A is scaled by a power of
-// two 2^e_o that maps the row's largest |gradient| over the chunk to [2^13, 2^14) (a first pass
-// over the chunk finds it), and row o of the sums is divided by it again — exact in binary
-// floating point; both operands are clamped to ±65504, so no Inf can appear. Twin: src/reference/backward.rs (dense_back), through
+// two (f16_row_scale of the row's largest |gradient| over the chunk, found by a first pass), and
+// row o of the sums is divided by it again; both operands are clamped to the fp16 range
+// (lib/fp16.glsl), so no Inf can appear. Twin: src/reference/backward.rs (dense_back), through
 // wgrad (tests/train_gpu.rs compares the two kernels within the fp16 budget).
 #version 460
 #extension GL_GOOGLE_include_directive : require
@@ -19,6 +19,7 @@
 #extension GL_EXT_shader_16bit_storage : require
 #extension GL_KHR_shader_subgroup_basic : require
 #include "abi/render.glsl"
+#include "lib/fp16.glsl"
 
 // Tile shape from vkGetPhysicalDeviceCooperativeMatrixPropertiesKHR, as the forward kernel.
 layout(constant_id = 2) const uint CM_M = 16;
@@ -30,7 +31,6 @@ const uint TM = 32u;    // outputs per workgroup
 const uint TN = 32u;    // input columns per workgroup
 const uint KS = 32u;    // samples per staging step (a multiple of CM_K)
 const uint MAX_SUB = 4u; // sub-tiles one subgroup may hold (16 sub-tiles of 8x8, ≥ 4 subgroups)
-const float F16_MAX = 65504.0;
 
 layout(std430, binding = 0) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 1) readonly buffer Acts_ { float v[]; } acts;
@@ -80,8 +80,7 @@ void main() {
     if (lid < TM) {
         float mx = 0.0;
         for (uint r = 0u; r < a_rows; r++) mx = max(mx, s_rmax[r * TM + lid]);
-        // Non-finite or zero rows keep scale 1 (the clamp below still bounds them).
-        s_rscale[lid] = (mx > 0.0 && mx < 3.0e38) ? exp2(13.0 - floor(log2(mx))) : 1.0;
+        s_rscale[lid] = f16_row_scale(mx);
     }
     barrier();
     float row_scale = s_rscale[a_out] * o_keep;
@@ -94,12 +93,12 @@ void main() {
         for (uint r = b_row0; r < KS; r += b_rows) {
             uint s = sb + r;
             float x = s < s1 ? acts.v[s * pc.rec_stride + xo] * keep + one : 0.0;
-            s_b[r * B_PITCH + b_col] = float16_t(clamp(x, -F16_MAX, F16_MAX));
+            s_b[r * B_PITCH + b_col] = to_f16(x);
         }
         for (uint r = a_row0; r < KS; r += a_rows) {
             uint s = sb + r;
             float g = s < s1 ? grec.v[s * pc.grec_stride + go] * row_scale : 0.0;
-            s_a[a_out * A_PITCH + r] = float16_t(clamp(g, -F16_MAX, F16_MAX));
+            s_a[a_out * A_PITCH + r] = to_f16(g);
         }
         barrier();
         for (uint j = 0u; j < MAX_SUB; j++) {

@@ -13,6 +13,7 @@ use crate::abi::render::{LayerDesc, NetDesc, MAX_WIDTH};
 use crate::gpu::{CoopMatShape, DeviceInfo};
 use crate::model::{Model, Volume, REMAP_WIDTH};
 use crate::nerf::params::{net_index, Unsupported};
+use crate::nerf::MlpChoice;
 
 /// Samples per workgroup the coopmat kernel can take (`TILE_M`, specialisation constant 5),
 /// preferred first: 32, or 16 where shared memory is smaller (lavapipe's 32 KiB).
@@ -68,20 +69,59 @@ pub fn choose_shape(info: &DeviceInfo) -> Option<Shape> {
     info.cooperative_matrix
         .iter()
         .filter(|s| usable(s))
-        .filter(|s| {
-            let sh = Shape {
-                m: s.m,
-                n: s.n,
-                k: s.k,
-            };
-            tile_samples(info, sh).is_some()
-        })
-        .max_by_key(|s| (s.m * s.n * s.k, s.k))
         .map(|s| Shape {
             m: s.m,
             n: s.n,
             k: s.k,
         })
+        .filter(|&s| tile_samples(info, s).is_some())
+        .max_by_key(|s| (s.m * s.n * s.k, s.k))
+}
+
+/// What the cooperative-matrix kernels run with on a device: the subgroup shape and the
+/// forward kernel's samples per workgroup.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Plan {
+    pub shape: Shape,
+    pub tile_m: u32,
+}
+
+/// Resolves `--mlp` on `info`'s device, for the renderer and the trainer alike: `Ok(None)` is
+/// the portable path (asked for, or `auto` where [`auto_shape`] declines), `Ok(Some(plan))` the
+/// cooperative-matrix one, and `Err` a forced `coopmat` the device cannot run, saying why.
+pub fn resolve(info: &DeviceInfo, choice: MlpChoice) -> Result<Option<Plan>, String> {
+    let shape = match choice {
+        MlpChoice::Portable => return Ok(None),
+        MlpChoice::Auto => match auto_shape(info) {
+            Ok(s) => s,
+            Err(why) => {
+                log::info!("--mlp auto: portable kernel ({why})");
+                return Ok(None);
+            }
+        },
+        MlpChoice::Coopmat => {
+            let s = choose_shape(info).ok_or_else(|| {
+                format!(
+                    "--mlp coopmat: device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape{}",
+                    info.name,
+                    if info.cooperative_matrix.is_empty() {
+                        " (VK_KHR_cooperative_matrix absent)"
+                    } else {
+                        ""
+                    }
+                )
+            })?;
+            if !(info.shader_float16 && info.storage_16bit) {
+                return Err(format!(
+                    "--mlp coopmat: device `{}` lacks shaderFloat16 or 16-bit storage",
+                    info.name
+                ));
+            }
+            s
+        }
+    };
+    // choose_shape only returns shapes some tile fits.
+    Ok(tile_samples(info, shape).map(|tile_m| Plan { shape, tile_m }))
 }
 
 /// What `--mlp auto` takes on `info`'s device: the coopmat shape, or why the portable kernel.
@@ -113,12 +153,12 @@ pub fn pack(model: &Model, shape: Shape) -> Result<Packed, Unsupported> {
     arena_with(model, shape, half::f16::ZERO, |w, _| half::f16::from_f32(w))
 }
 
-/// For every element of [`pack`]'s fp16 arena, the index of the float it copies in the fp32
-/// arena of [`crate::nerf::params::pack`] (`u32::MAX`: padding, always zero). The trainer
-/// refreshes the fp16 weights from the fp32 ones after every Adam step through this map
-/// (`pack_f16`).
-pub fn source_map(model: &Model, shape: Shape) -> Result<Vec<u32>, Unsupported> {
-    Ok(arena_with(model, shape, u32::MAX, |_, src| src)?.0)
+/// [`pack`] with, for every element of the fp16 arena, the index of the float it copies in the
+/// fp32 arena of [`crate::nerf::params::pack`] instead of its value (`u32::MAX`: padding, always
+/// zero); biases and descriptors as [`pack`]'s. The trainer refreshes the fp16 weights from the
+/// fp32 ones before every gradient pass through this map (`pack_f16`).
+pub fn source_map(model: &Model, shape: Shape) -> Result<PackedAs<u32>, Unsupported> {
+    arena_with(model, shape, u32::MAX, |_, src| src)
 }
 
 /// [`pack`]'s layout with each element made by `elem(weight, fp32 arena float index)`,

@@ -216,18 +216,18 @@ impl Renderer {
         let tile = resolve_samples_per_thread(opts.mlp_spt)?;
         let acc = resolve_acc_blocks(opts.mlp_acc)?;
         let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
-        // The spent-ray skip lives in the portable kernel: auto takes that one then.
-        let choice = match opts.mlp {
-            MlpChoice::Auto if opts.skip_spent > 0.0 => MlpChoice::Portable,
-            c => c,
-        };
-        let coop = Self::coop_mlp(ctx, model, choice)?;
         if !(0.0..1.0).contains(&opts.skip_spent) {
             return Err(RenderError::Option(format!(
                 "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
                 opts.skip_spent
             )));
         }
+        // The spent-ray skip lives in the portable kernel: auto takes that one then.
+        let choice = match opts.mlp {
+            MlpChoice::Auto if opts.skip_spent > 0.0 => MlpChoice::Portable,
+            c => c,
+        };
+        let coop = Self::coop_mlp(ctx, model, choice)?;
         if opts.skip_spent > 0.0 && coop.is_some() {
             return Err(RenderError::Option(
                 "--skip-spent runs on the portable MLP only; add --mlp portable".into(),
@@ -294,40 +294,10 @@ impl Renderer {
         choice: MlpChoice,
     ) -> Result<Option<CoopMlp>, RenderError> {
         use super::coopmat;
-        if choice == MlpChoice::Portable {
-            return Ok(None);
-        }
-        let info = ctx.info();
-        if choice == MlpChoice::Auto {
-            if let Err(why) = coopmat::auto_shape(info) {
-                log::info!("--mlp auto: portable kernel ({why})");
-                return Ok(None);
-            }
-        }
-        let Some(shape) = coopmat::choose_shape(info) else {
-            if choice == MlpChoice::Coopmat {
-                return Err(RenderError::Option(format!(
-                    "--mlp coopmat: device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape{}",
-                    info.name,
-                    if info.cooperative_matrix.is_empty() {
-                        " (VK_KHR_cooperative_matrix absent)"
-                    } else {
-                        ""
-                    }
-                )));
-            }
+        let Some(plan) = coopmat::resolve(ctx.info(), choice).map_err(RenderError::Option)? else {
             return Ok(None);
         };
-        if !(info.shader_float16 && info.storage_16bit) {
-            if choice == MlpChoice::Coopmat {
-                return Err(RenderError::Option(format!(
-                    "--mlp coopmat: device `{}` lacks shaderFloat16 or 16-bit storage",
-                    info.name
-                )));
-            }
-            return Ok(None);
-        }
-        let (w16, bias, nets) = match coopmat::pack(model, shape) {
+        let (w16, bias, nets) = match coopmat::pack(model, plan.shape) {
             Ok(p) => p,
             Err(e) if choice == MlpChoice::Auto => {
                 log::warn!("cooperative-matrix MLP not used: {e}; portable path instead");
@@ -337,8 +307,8 @@ impl Renderer {
         };
         let bits: Vec<u16> = w16.iter().map(|h| h.to_bits()).collect();
         Ok(Some(CoopMlp {
-            shape,
-            tile_m: coopmat::tile_samples(info, shape).expect("choose_shape checked a tile fits"),
+            shape: plan.shape,
+            tile_m: plan.tile_m,
             w16: Buffer::from_slice(ctx, "params_f16", &bits)?,
             bias: Buffer::from_slice(ctx, "bias_rep", &bias)?,
             nets: Buffer::from_slice(ctx, "nets_coopmat", &nets)?,

@@ -251,38 +251,28 @@ impl Trainer {
         mlp: MlpChoice,
     ) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
-        let info = ctx.info();
-        let coop_shape = match mlp {
-            MlpChoice::Portable => None,
-            MlpChoice::Auto => crate::nerf::coopmat::auto_shape(info).ok(),
-            MlpChoice::Coopmat => Some(crate::nerf::coopmat::choose_shape(info).ok_or_else(|| {
-                RenderError::Option(format!(
-                    "--mlp coopmat: device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape",
-                    info.name
-                ))
-            })?),
-        };
-        if coop_shape.is_some() && !(info.shader_float16 && info.storage_16bit) {
-            return Err(RenderError::Option(format!(
-                "--mlp coopmat: device `{}` lacks shaderFloat16 or 16-bit storage",
-                info.name
-            )));
-        }
+        let coop_shape = crate::nerf::coopmat::resolve(ctx.info(), mlp)
+            .map_err(RenderError::Option)?
+            .map(|p| p.shape);
         // The backward MLP's K blocks run over a layer's padded outputs: N must be a multiple
         // of K (16x16x16, 8x8x8 are); other shapes keep the portable backward MLP.
         let coop_bwd = match coop_shape {
             Some(s) if s.n % s.k == 0 => {
-                let (w16, _, nets16) = crate::nerf::coopmat::pack(model, s)?;
-                let src = crate::nerf::coopmat::source_map(model, s)?;
-                let bits: Vec<u16> = w16.iter().map(|h| h.to_bits()).collect();
+                // The fp16 weights themselves come from pack_f16 before every pass.
+                let (src, _, nets16) = crate::nerf::coopmat::source_map(model, s)?;
                 let spec = [(2, s.m), (3, s.n), (4, s.k)];
                 Some(CoopBackward {
                     pack: Pipeline::new(ctx, k::PACK_F16, &[])?,
                     mlp_bwd: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
-                    w16: Buffer::from_slice(ctx, "train.params_f16", &bits)?,
+                    w16: Buffer::new(
+                        ctx,
+                        "train.params_f16",
+                        2 * src.len() as u64,
+                        Memory::Device,
+                    )?,
                     src: Buffer::from_slice(ctx, "train.f16_source", &src)?,
                     nets: Buffer::from_slice(ctx, "train.nets_f16", &nets16)?,
-                    n16: bits.len() as u32,
+                    n16: src.len() as u32,
                 })
             }
             _ => None,
@@ -519,32 +509,28 @@ impl Trainer {
                     grec_stride: gs,
                     ..Default::default()
                 };
-                match &self.coop_bwd {
-                    Some(c) => rec.dispatch(
-                        &c.mlp_bwd,
-                        &[
-                            ("w16", &c.w16),
-                            ("nets", &c.nets),
-                            ("acts", acts),
-                            ("d_raw", d_raw),
-                            ("grec", gr),
-                        ],
-                        &tp,
-                        grid(total, BWD_COOPMAT_TILE),
-                    )?,
-                    None => rec.dispatch(
+                // The same records in and out on either path; only the weights differ.
+                let (pipe, weights, nets, per_group) = match &self.coop_bwd {
+                    Some(c) => (&c.mlp_bwd, ("w16", &c.w16), &c.nets, BWD_COOPMAT_TILE),
+                    None => (
                         &p.mlp_bwd,
-                        &[
-                            ("params", &self.params),
-                            ("nets", &self.nets),
-                            ("acts", acts),
-                            ("d_raw", d_raw),
-                            ("grec", gr),
-                        ],
-                        &tp,
-                        grid(total, 64 * BWD_MLP_SPT),
-                    )?,
-                }
+                        ("params", &self.params),
+                        &self.nets,
+                        64 * BWD_MLP_SPT,
+                    ),
+                };
+                rec.dispatch(
+                    pipe,
+                    &[
+                        weights,
+                        ("nets", nets),
+                        ("acts", acts),
+                        ("d_raw", d_raw),
+                        ("grec", gr),
+                    ],
+                    &tp,
+                    grid(total, per_group),
+                )?;
                 // Weight gradients, split over chunks of samples: wgrad writes one partial
                 // sum per chunk, wgrad_reduce adds them up in order (deterministic).
                 let desc = &self.nets_host[net as usize];
