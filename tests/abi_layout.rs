@@ -68,7 +68,20 @@ fn abi_structs_match_spirv() {
             samples_per_ray,
             net,
             colour,
+            compacted,
+            direct,
+            pad1,
+            pad2
+        ]
+    );
+    layout!(
+        CullPush,
+        [
+            n_samples,
+            samples_per_ray,
             spent_below,
+            grid_res,
+            grid_word,
             pad0,
             pad1,
             pad2
@@ -106,12 +119,18 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
             24,
         ),
         ("sample_bg", &["z_prev", "w_prev", "z_out"], 24),
-        ("mlp_fwd_fg", &["rays", "z", "params", "nets", "raw"], 32),
         (
-            "mlp_fwd_bg",
-            &["rays", "z", "params", "nets", "raw", "spent"],
+            "mlp_fwd_fg",
+            &["rays", "z", "params", "nets", "raw", "live"],
             32,
         ),
+        (
+            "mlp_fwd_bg",
+            &["rays", "z", "params", "nets", "raw", "live"],
+            32,
+        ),
+        ("cull_fg", &["rays", "z", "raw", "live", "occ"], 32),
+        ("cull_bg", &["rays", "z", "raw", "live", "occ", "spent"], 32),
         (
             "composite_fwd",
             &[
@@ -146,4 +165,6 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
     assert_eq!(ro("mlp_fwd_fg", "params"), Some(true));
     assert_eq!(ro("mlp_fwd_fg", "raw"), Some(false));
     assert_eq!(ro("composite_fwd", "result"), Some(false));
+    assert_eq!(ro("cull_fg", "live"), Some(false));
+    assert_eq!(ro("mlp_fwd_fg", "live"), Some(true));
 }

@@ -100,8 +100,9 @@ fn render_writes_a_png_of_the_requested_size() {
     let (k, p, png) = (dir.join("K.txt"), dir.join("pose.txt"), dir.join("img.png"));
     std::fs::write(&k, "6 0 4 0\n0 6 3 0\n0 0 1 0\n0 0 0 1\n").expect("K");
     std::fs::write(&p, "1 0 0 0.1\n0 1 0 -0.2\n0 0 1 0.05\n0 0 0 1\n").expect("pose");
-    let st = bin()
-        .args([
+    // The view, then the leaving-out knobs on it, and their range checks.
+    let args = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
             "render",
             "--model",
             fixture("nerfnet_tiny.safetensors").to_str().expect("utf8"),
@@ -115,16 +116,46 @@ fn render_writes_a_png_of_the_requested_size() {
             "6",
             "--out",
             png.to_str().expect("utf8"),
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
-    let img = image::open(&png).expect("png decodes").to_rgb8();
-    assert_eq!((img.width(), img.height()), (8, 6));
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    for extra in [
+        &[][..],
+        &[
+            "--empty-below",
+            "0.5",
+            "--empty-grid",
+            "16",
+            "--skip-spent",
+            "0.05",
+        ][..],
+    ] {
+        let st = bin().args(args(extra)).output().expect("runs");
+        assert!(
+            st.status.success(),
+            "{extra:?}: {}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+        let img = image::open(&png).expect("png decodes").to_rgb8();
+        assert_eq!((img.width(), img.height()), (8, 6));
+    }
+    for (extra, needle) in [
+        (
+            &["--empty-below", "1", "--empty-grid", "1000"][..],
+            "--empty-grid 1000",
+        ),
+        (&["--empty-below=-1"][..], "--empty-below -1"),
+        (&["--skip-spent", "2"][..], "--skip-spent 2"),
+    ] {
+        let a = args(extra);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let e = run_err(&a);
+        assert!(e.contains(needle), "{extra:?}: {e}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -326,7 +357,7 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    assert_eq!(rows.len(), 14 + coop_rows);
+    assert_eq!(rows.len(), 17 + coop_rows);
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(
         j["alu_ceiling"]["gflops"].as_f64().expect("ceiling") > 0.0,

@@ -59,8 +59,25 @@ struct MlpPush {
     uint samples_per_ray;
     uint net;            // index into nets[]
     uint colour;         // 1: the whole network; 0: σ only (remap, view branch, rgb left out; rgb = 0)
-    float spent_below;   // mlp_fwd_bg: skip rays whose fg transmittance (spent[ray].rgb_lambda.w)
-                         // is below this (raw = 0); 0 = never
+    uint compacted;      // 1: the samples are the list live[LIVE_IDS ..][0 .. live[0]) written by
+                         // cull_* (the others were left out, their raw zeroed); 0: all of them
+    uint direct;         // 1: rays[sample].origin_near is the raw position (x, y, z[, 1/r]) itself
+                         // (σ probes for the occupancy grids); 0: points from rays and z
+    uint pad1;
+    uint pad2;
+};
+
+// Compacted sample lists (glsl/sample/cull.comp → the MLP kernels): live[0] = count, the
+// sample ids from live[LIVE_IDS] on, in no particular order (every sample is independent).
+#define LIVE_IDS 4u
+
+struct CullPush {
+    uint n_samples;      // total samples in the batch
+    uint samples_per_ray;
+    float spent_below;   // cull_bg: leave out rays whose fg transmittance (spent[ray].rgb_lambda.w)
+                         // is below this; 0 = never
+    uint grid_res;       // occupancy grid cells per axis (see lib/occupancy.glsl); 0 = no grid
+    uint grid_word;      // first word of this net's grid in occ[]
     uint pad0;
     uint pad1;
     uint pad2;

@@ -8,7 +8,6 @@
 // Out: raw [n_samples] vec4(rgb, sigma).
 #version 460
 #extension GL_GOOGLE_include_directive : require
-#extension GL_KHR_shader_subgroup_vote : require
 #include "abi/render.glsl"
 #include "lib/sphere.glsl"
 #include "lib/encode.glsl"
@@ -32,10 +31,9 @@ layout(push_constant) uniform Push_ { MlpPush pc; };
 // Per-sample activation records for the backward pass (glsl/lib/train_record.glsl).
 layout(std430, binding = 5) writeonly buffer Acts_ { float v[]; } acts;
 #endif
-#if defined(VOLUME_BG) && !defined(TRAIN)
-// The level's foreground-only composite (bg_lambda = fg transmittance per ray), read where
-// pc.spent_below > 0 to leave out rays whose transmittance is spent.
-layout(std430, binding = 6) readonly buffer Spent_ { RayOut v[]; } spent;
+#ifndef TRAIN
+// The samples to evaluate where pc.compacted (glsl/sample/cull.comp): count, then ids.
+layout(std430, binding = 6) readonly buffer Live_ { uint v[]; } live;
 #endif
 
 // Per-sample rows: encoded position, encoded view direction, two ping-pong hidden buffers.
@@ -76,26 +74,25 @@ void main() {
     // No early return: every lane stays active so that uniform weight loads stay scalar
     // broadcasts (llvmpipe needs invocation 0 active); lanes past the end redo the last sample.
     NetDesc net = nets.v[pc.net];
-#if defined(VOLUME_BG) && !defined(TRAIN)
-    // Background behind a spent foreground adds < spent_below to any output (it is scaled by
-    // bg_lambda): a subgroup whose samples all belong to such rays writes raw = 0 and stops.
-    if (pc.spent_below > 0.0) {
-        bool live = false;
-        for (uint s = 0u; s < SPT; s++) {
-            uint sid = min(first + s * WG, pc.n_samples - 1u);
-            live = live || spent.v[sid / pc.samples_per_ray].rgb_lambda.w >= pc.spent_below;
-        }
-        if (!subgroupAny(live)) {
-            for (uint s = 0u; s < SPT; s++)
-                if (first + s * WG < pc.n_samples) raw.v[first + s * WG] = vec4(0.0);
-            return;
-        }
+    // Slot j of this invocation's samples is sample_id(j) for j < n; workgroups past the end
+    // of a compacted list have nothing to do.
+    uint n = pc.n_samples;
+#ifndef TRAIN
+    bool compacted = pc.compacted != 0u;
+    if (compacted) {
+        n = live.v[0];
+        if (wg * WG * SPT >= n) return;   // uniform: the whole workgroup
     }
+#define SAMPLE_ID(j) (compacted ? live.v[LIVE_IDS + min(j, n - 1u)] : min(j, n - 1u))
+#else
+#define SAMPLE_ID(j) min(j, n - 1u)
 #endif
 
     // Points, view directions and their encodings.
+    uint sids[SPT];
     for (uint s = 0u; s < SPT; s++) {
-        uint sid = min(first + s * WG, pc.n_samples - 1u);   // lanes past the end redo the last sample
+        uint sid = SAMPLE_ID(first + s * WG);   // lanes past the end redo the last sample
+        sids[s] = sid;
         uint ray = sid / pc.samples_per_ray;
         vec3 o = rays.v[ray].origin_near.xyz;
         vec3 d = rays.v[ray].dir.xyz;
@@ -105,6 +102,7 @@ void main() {
 #else
         vec4 pos = vec4(o + zs * d, 0.0);
 #endif
+        if (pc.direct != 0u) pos = rays.v[ray].origin_near;   // the raw position itself
         vec3 vdir = d / length(d);
         for (uint e = 0u; e < net.pos_embed_dim; e++)
             act[s * ROWS + POS_ROW + e] = embed_entry(pos[e % net.pos_dim], e / net.pos_dim);
@@ -156,9 +154,9 @@ void main() {
     tile_mac(lg, Lr, 0u, 0u, cur, net.width / 2u);
     }
     for (uint s = 0u; s < SPT; s++) {
-        uint sid = first + s * WG;
+        uint sid = sids[s];
         vec3 rgb = colour ? 1.0 / (1.0 + exp(-lg[s * ACC_V].xyz)) : vec3(0.0);
-        if (sid < pc.n_samples) {
+        if (first + s * WG < n) {
             raw.v[sid] = vec4(rgb, abs(sig[s * ACC_V].x));
 #ifdef TRAIN
             acts.v[sid * stride + rec_sigma(net)] = sig[s * ACC_V].x;

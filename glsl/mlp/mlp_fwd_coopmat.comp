@@ -43,6 +43,8 @@ layout(std430, binding = 2) readonly buffer W16_ { float16_t v[]; } w16;
 layout(std430, binding = 3) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 4) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(std430, binding = 5) readonly buffer Bias_ { float v[]; } bias;
+// The samples to evaluate where pc.compacted (glsl/sample/cull.comp): count, then ids.
+layout(std430, binding = 6) readonly buffer Live_ { uint v[]; } live;
 layout(push_constant) uniform Push_ { MlpPush pc; };
 
 // Shared activations (fp16), one row per sample.
@@ -130,6 +132,12 @@ void head(LayerDesc L, uint in_buf, uint n_h) {
 void main() {
     uint wg = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;   // 2-D grid
     uint first = wg * TILE_M;
+    // Slot j of the tile is sample_id(j) for j < n; past the end of a compacted list there is
+    // nothing to do (uniform: the whole workgroup).
+    bool compacted = pc.compacted != 0u;
+    uint n = compacted ? live.v[0] : pc.n_samples;
+    if (first >= n) return;
+#define SAMPLE_ID(j) (compacted ? live.v[LIVE_IDS + min(j, n - 1u)] : min(j, n - 1u))
     NetDesc net = nets.v[pc.net];
     uint nthreads = gl_WorkGroupSize.x;
     uint p_pad = pad_k(net.pos_embed_dim), d_pad = pad_k(net.dir_embed_dim);
@@ -138,7 +146,7 @@ void main() {
     // padding columns are zero. Samples past the end redo the last one.
     for (uint e = gl_LocalInvocationID.x; e < TILE_M * (p_pad + d_pad); e += nthreads) {
         uint s = e / (p_pad + d_pad), c = e % (p_pad + d_pad);
-        uint sid = min(first + s, pc.n_samples - 1u);
+        uint sid = SAMPLE_ID(first + s);
         uint ray = sid / pc.samples_per_ray;
         vec3 o = rays.v[ray].origin_near.xyz;
         vec3 d = rays.v[ray].dir.xyz;
@@ -151,6 +159,7 @@ void main() {
 #else
                 vec4 pos = vec4(o + z.v[sid] * d, 0.0);
 #endif
+                if (pc.direct != 0u) pos = rays.v[ray].origin_near;   // the raw position
                 v = embed_entry(pos[c % net.pos_dim], c / net.pos_dim);
             }
             s_pos[s * POS_PITCH + c] = to_f16(v);
@@ -184,8 +193,8 @@ void main() {
         head(net.layers[net.n_base + 3u], cur, net.width / 2u);
     }
     for (uint s = gl_LocalInvocationID.x, k = 0u; s < TILE_M; s += nthreads, k++) {
-        uint sid = first + s;
-        if (sid < pc.n_samples) {
+        if (first + s < n) {
+            uint sid = SAMPLE_ID(first + s);
             vec3 lg = vec3(s_head[s * 16u], s_head[s * 16u + 1u], s_head[s * 16u + 2u]);
             vec3 rgb = colour ? 1.0 / (1.0 + exp(-lg)) : vec3(0.0);
             raw.v[sid] = vec4(rgb, abs(sigma_raw[k]));

@@ -66,7 +66,23 @@ pub struct MlpPush {
     pub samples_per_ray: u32,
     pub net: u32,
     pub colour: u32,
+    pub compacted: u32,
+    pub direct: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+}
+
+/// First sample id in a compacted list (`LIVE_IDS`); word 0 holds the count.
+pub const LIVE_IDS: usize = 4;
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct CullPush {
+    pub n_samples: u32,
+    pub samples_per_ray: u32,
     pub spent_below: f32,
+    pub grid_res: u32,
+    pub grid_word: u32,
     pub pad0: u32,
     pub pad1: u32,
     pub pad2: u32,

@@ -254,9 +254,34 @@ fn knob_table(
             &RenderOptions {
                 all_levels: false,
                 skip_spent: eps,
-                mlp: nerfpp::nerf::MlpChoice::Portable,
                 ..base_opts.clone()
             },
+        )?;
+    }
+    // Leaving out known-empty space (approximate: σ = 0 in grid cells where the model's σ stays
+    // below the threshold at every lattice point, one cell of margin; fg and bg grids).
+    for sigma in [0.1f32, 0.5, 2.0] {
+        let o = RenderOptions {
+            all_levels: false,
+            empty_below: sigma,
+            ..base_opts.clone()
+        };
+        let mut r = Renderer::new(ctx, model, &o)?;
+        let t = std::time::Instant::now();
+        let grid = r.occupancy(o.empty_grid, sigma)?;
+        let built = t.elapsed().as_secs_f64();
+        let last = model.config.cascade_samples.len() - 1;
+        let (fg, bg) = (
+            100.0 * grid.occupied_fraction(last),
+            100.0 * grid.bg_occupied_fraction(last),
+        );
+        drop(r);
+        add(
+            format!(
+                "last level, empty space σ < {sigma} (occupied: fg {fg:.0} %, bg {bg:.0} %; grids built in {built:.1} s)"
+            ),
+            model,
+            &o,
         )?;
     }
     for tile in [256usize, 1024] {

@@ -232,6 +232,16 @@ pub struct RenderTuning {
     /// less than EPS (`bench --knobs` measures the saving and the error). 0: exact.
     #[arg(long, value_name = "EPS", default_value_t = 0.0)]
     pub skip_spent: f32,
+    /// Leave out samples in known-empty space: occupancy grids are built from the model's own
+    /// nets (foreground: σ at every cell corner and centre; background: over (x', y', z', 1/r)
+    /// alike; one cell of margin), and samples in cells where σ stays below SIGMA get σ = 0 and
+    /// no MLP work. An approximation: `bench --knobs` measures its saving and error. 0: exact.
+    #[arg(long, value_name = "SIGMA", default_value_t = 0.0)]
+    pub empty_below: f32,
+    /// Cells per axis of the foreground occupancy grid over [-1, 1]³ (4..=256); the background
+    /// grid has a quarter of it per axis (at least 4).
+    #[arg(long, value_name = "N", default_value_t = 64)]
+    pub empty_grid: u32,
 }
 
 impl RenderTuning {
@@ -245,6 +255,8 @@ impl RenderTuning {
             debug,
             all_levels: true,
             skip_spent: self.skip_spent,
+            empty_below: self.empty_below,
+            empty_grid: self.empty_grid,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),

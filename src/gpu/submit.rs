@@ -228,6 +228,20 @@ impl<'a> Recorder<'a> {
         self.used.push(dst);
     }
 
+    /// Fills the first `bytes` of `buf` (a multiple of 4) with the word `value`, timed as `label`.
+    pub fn fill(&mut self, buf: &'a Buffer, bytes: u64, value: u32, label: &str) {
+        // SAFETY: recording; the buffer is alive for 'a, a transfer destination, and large
+        // enough (checked by callers).
+        unsafe {
+            self.ctx
+                .device()
+                .cmd_fill_buffer(self.cmd, buf.raw, 0, bytes, value)
+        };
+        self.barrier();
+        self.timestamp(label);
+        self.used.push(buf);
+    }
+
     /// A full compute/transfer → compute/transfer/host memory barrier.
     fn barrier(&mut self) {
         let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;

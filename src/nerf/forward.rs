@@ -1,9 +1,10 @@
 //! One cascade level of the forward pass, recorded once for the renderer and the trainer:
 //! rays → samples (`sample_fg`, `sample_bg`) → encoding + fused MLP (`mlp_fwd_*`, fg and bg as two
-//! instances of the same stage) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
+//! instances of the same stage; where samples are left out, `cull_*` first compacts the ones
+//! the MLP evaluates) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
-use crate::abi::render::{CompositePush, MlpPush, SamplePush};
+use crate::abi::render::{CompositePush, CullPush, MlpPush, SamplePush};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
@@ -15,6 +16,18 @@ pub struct ForwardPipes {
     pub mlp_fg: Pipeline,
     pub mlp_bg: Pipeline,
     pub composite: Pipeline,
+    /// `cull_fg`, `cull_bg` (the renderer's; the trainer evaluates every sample).
+    pub cull: Option<[Pipeline; 2]>,
+}
+
+/// One level's occupancy grid of one volume on the device (see [`crate::nerf::occupancy`]).
+#[derive(Clone, Copy)]
+pub struct GridRef<'a> {
+    pub bits: &'a Buffer,
+    /// Cells per axis.
+    pub res: u32,
+    /// First word of this level's grid in `bits`.
+    pub word: u32,
 }
 
 /// How the fused MLP reads its parameters, and how many samples one workgroup takes.
@@ -50,6 +63,12 @@ pub struct LevelIo<'a> {
     pub out: &'a Buffer,
     /// Activation records of the fg and bg MLP (the `TRAIN` kernels only).
     pub acts: Option<[&'a Buffer; 2]>,
+    /// Compacted sample lists of the fg and bg MLP (`LIVE_IDS` + the level's samples, u32),
+    /// needed where samples are left out.
+    pub live: Option<[&'a Buffer; 2]>,
+    /// Leave out the samples in the clear cells of these grids (fg, bg; known-empty space:
+    /// σ = 0 there, no MLP work).
+    pub grid: Option<[GridRef<'a>; 2]>,
 }
 
 /// What varies between the renderer's and the trainer's use of a level.
@@ -65,8 +84,8 @@ pub struct LevelOptions {
     /// read only for its weights: σ alone, and the level's composited colours are 0.
     pub colour: bool,
     /// Leave out the background of rays whose foreground transmittance is below this (0: never):
-    /// a foreground-only composite runs first, and the background MLP skips every subgroup of
-    /// samples whose rays are all spent. Changes any output by less than this.
+    /// a foreground-only composite runs first, and `cull_bg` drops every sample of a spent ray
+    /// before the background MLP. Changes any output by less than this.
     pub spent_below: f32,
 }
 
@@ -148,25 +167,56 @@ pub fn record_level<'a>(
         .into_iter()
         .take(if opts.background { 2 } else { 1 })
     {
-        let push = MlpPush {
+        // Which samples this volume leaves out, if any.
+        let grid_ref = io.grid.map(|g| g[v]);
+        let spent = volume == Volume::Bg && opts.spent_below > 0.0;
+        let cull = (grid_ref.is_some() || spent).then(|| CullPush {
+            spent_below: if spent { opts.spent_below } else { 0.0 },
+            grid_res: grid_ref.map_or(0, |g| g.res),
+            grid_word: grid_ref.map_or(0, |g| g.word),
+            ..Default::default()
+        });
+        let mut push = MlpPush {
             n_samples: total as u32,
             samples_per_ray: n_s as u32,
             net: net_index(m, volume) as u32,
             colour: u32::from(opts.colour),
-            spent_below: if volume == Volume::Bg {
-                opts.spent_below
-            } else {
-                0.0
-            },
             ..Default::default()
         };
         let mut bind: Vec<(&str, &'a Buffer)> = vec![("rays", io.rays), ("z", z), ("raw", raw)];
-        if pipe.kernel.bindings.iter().any(|b| b.name == "spent") {
-            if push.spent_below > 0.0 {
-                // The foreground's transmittance per ray, before the background runs.
-                composite(rec, true)?;
+        if let Some(cull) = cull {
+            let (Some(pipes_cull), Some(live)) = (pipes.cull.as_ref(), io.live) else {
+                return Err(GpuError::Layout {
+                    kernel: pipe.kernel.name.into(),
+                    reason: "samples left out without cull pipelines or live lists".into(),
+                });
+            };
+            let mut cbind: Vec<(&str, &'a Buffer)> =
+                vec![("rays", io.rays), ("z", z), ("raw", raw), ("live", live[v])];
+            // Unused bindings get any buffer (the kernel does not read them then).
+            cbind.push(("occ", grid_ref.map_or(live[v], |g| g.bits)));
+            if volume == Volume::Bg {
+                if spent {
+                    // The foreground's transmittance per ray, before the background runs.
+                    composite(rec, true)?;
+                }
+                cbind.push(("spent", io.out));
             }
-            bind.push(("spent", io.out));
+            // (cull_bg reads no points: bind what the kernel declares.)
+            let declared =
+                |name: &str| pipes_cull[v].kernel.bindings.iter().any(|b| b.name == name);
+            cbind.retain(|(name, _)| declared(name));
+            rec.fill(live[v], 16, 0, "cull reset");
+            let cpush = CullPush {
+                n_samples: total as u32,
+                samples_per_ray: n_s as u32,
+                ..cull
+            };
+            rec.dispatch(&pipes_cull[v], &cbind, &cpush, grid(total, 64))?;
+            push.compacted = 1;
+            bind.push(("live", live[v]));
+        } else if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
+            bind.push(("live", z)); // not read (compacted = 0)
         }
         if let Some(acts) = io.acts {
             bind.push(("acts", acts[v]));

@@ -3,6 +3,7 @@
 
 pub mod coopmat;
 pub mod forward;
+pub mod occupancy;
 pub mod params;
 pub mod renderer;
 pub mod train_layout;

@@ -1,13 +1,15 @@
 //! The GPU forward renderer. Per tile of rays, each cascade level is one readable list of
-//! dispatches: `sample_fg`, `sample_bg` → `mlp_fwd_fg`, `mlp_fwd_bg` → `composite_fwd`;
+//! dispatches: `sample_fg`, `sample_bg` → (`cull_fg`, `cull_bg`, where samples are left out) →
+//! `mlp_fwd_fg`, `mlp_fwd_bg` → `composite_fwd`;
 //! the fine level samples from the coarse level's weights. fg and bg are two instances of the
 //! same stages, joined in `composite_fwd` via `bg_lambda`.
 
-use crate::abi::render::{RayIn, RayOut};
+use crate::abi::render::{MlpPush, RayIn, RayOut, LIVE_IDS};
 use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
-use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::forward::{record_level, ForwardPipes, GridRef, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::occupancy::{Occupancy, SigmaSource, GRID_RES};
 use crate::nerf::params::{pack, Unsupported};
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
@@ -37,10 +39,17 @@ pub struct RenderOptions {
     /// branch, rgb head). The last level's results are the same either way.
     pub all_levels: bool,
     /// Leave out the last level's background behind a spent foreground: rays whose foreground
-    /// transmittance (`bg_lambda`) is below this get no background MLP work (their subgroups of
-    /// samples are skipped whole), which changes every output by less than this value. 0 (the
-    /// default): exact. Portable MLP only.
+    /// transmittance (`bg_lambda`) is below this get no background MLP work (`cull_bg` drops
+    /// their samples), which changes every output by less than this value. 0 (the default):
+    /// exact.
     pub skip_spent: f32,
+    /// Leave out samples in known-empty space: cells of the occupancy grids
+    /// ([`crate::nerf::occupancy`], foreground and background) where the level's σ stays below
+    /// this get σ = 0 and no MLP work. 0 (the default): exact. The grids are built from the
+    /// model on first use.
+    pub empty_below: f32,
+    /// Cells per axis of the foreground grid (the background's: a quarter, at least 4).
+    pub empty_grid: u32,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
     /// 0 = default). More samples reuse each weight load more often but need more private memory.
     pub mlp_spt: u32,
@@ -101,6 +110,8 @@ impl Default for RenderOptions {
             debug: false,
             all_levels: true,
             skip_spent: 0.0,
+            empty_below: 0.0,
+            empty_grid: 64,
             mlp_spt: 0,
             mlp_acc: 0,
             numeric: NumericMode::Official,
@@ -142,6 +153,46 @@ pub fn resolve_acc_blocks(requested: u32) -> Result<u32, RenderError> {
         n => Err(RenderError::Option(format!(
             "--mlp-acc {n}: vec4 output blocks per tile must be 1..={MAX_ACC_BLOCKS}"
         ))),
+    }
+}
+
+/// Checks the leaving-out options: thresholds in range, a grid resolution the grid accepts.
+fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
+    if !(0.0..1.0).contains(&opts.skip_spent) {
+        return Err(RenderError::Option(format!(
+            "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
+            opts.skip_spent
+        )));
+    }
+    if !(opts.empty_below >= 0.0 && opts.empty_below.is_finite()) {
+        return Err(RenderError::Option(format!(
+            "--empty-below {}: a density threshold ≥ 0 (0 = exact)",
+            opts.empty_below
+        )));
+    }
+    if opts.empty_below > 0.0 && !GRID_RES.contains(&opts.empty_grid) {
+        return Err(RenderError::Option(format!(
+            "--empty-grid {}: cells per axis must be {}..={}",
+            opts.empty_grid,
+            GRID_RES.start(),
+            GRID_RES.end()
+        )));
+    }
+    Ok(())
+}
+
+/// The GPU's σ for [`Occupancy::build`].
+struct GpuSigma<'r>(&'r Renderer);
+
+impl SigmaSource for GpuSigma<'_> {
+    type Error = RenderError;
+    fn sigma(
+        &mut self,
+        level: usize,
+        volume: crate::model::Volume,
+        points: &[[f32; 4]],
+    ) -> Result<Vec<f32>, RenderError> {
+        self.0.sigma(level, volume, points)
     }
 }
 
@@ -195,6 +246,8 @@ struct Workspace {
     fg_w: Vec<Buffer>,
     bg_w: Vec<Buffer>,
     out: Vec<Buffer>,
+    /// Compacted sample lists of the fg and bg MLP (where samples are left out).
+    live: [Buffer; 2],
 }
 
 pub struct Renderer {
@@ -208,6 +261,8 @@ pub struct Renderer {
     numeric: NumericMode,
     coop: Option<CoopMlp>,
     ws: Vec<Workspace>,
+    /// The occupancy grids in use and their device copies (fg, bg).
+    occupancy: Option<(Occupancy, [Buffer; 2])>,
 }
 
 impl Renderer {
@@ -216,23 +271,8 @@ impl Renderer {
         let tile = resolve_samples_per_thread(opts.mlp_spt)?;
         let acc = resolve_acc_blocks(opts.mlp_acc)?;
         let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
-        if !(0.0..1.0).contains(&opts.skip_spent) {
-            return Err(RenderError::Option(format!(
-                "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
-                opts.skip_spent
-            )));
-        }
-        // The spent-ray skip lives in the portable kernel: auto takes that one then.
-        let choice = match opts.mlp {
-            MlpChoice::Auto if opts.skip_spent > 0.0 => MlpChoice::Portable,
-            c => c,
-        };
-        let coop = Self::coop_mlp(ctx, model, choice)?;
-        if opts.skip_spent > 0.0 && coop.is_some() {
-            return Err(RenderError::Option(
-                "--skip-spent runs on the portable MLP only; add --mlp portable".into(),
-            ));
-        }
+        check_empty(opts)?;
+        let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
         let (mlp_fg, mlp_bg) = match &coop {
             Some(c) => {
                 let spec = [
@@ -272,6 +312,10 @@ impl Renderer {
             mlp_fg,
             mlp_bg,
             composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[robust])?,
+            cull: Some([
+                Pipeline::new(ctx, k::CULL_FG, &[robust])?,
+                Pipeline::new(ctx, k::CULL_BG, &[robust])?,
+            ]),
         };
         Ok(Self {
             ctx: ctx.clone(),
@@ -284,7 +328,112 @@ impl Renderer {
             numeric: opts.numeric,
             coop,
             ws: Vec::new(),
+            occupancy: None,
         })
+    }
+
+    /// The occupancy grids of this model at `res` foreground cells per axis and threshold
+    /// `sigma_below`, built on the GPU from the model's own nets (σ at every lattice point, see
+    /// [`crate::nerf::occupancy`]) and kept for later renders.
+    pub fn occupancy(&mut self, res: u32, sigma_below: f32) -> Result<&Occupancy, RenderError> {
+        check_empty(&RenderOptions {
+            empty_below: sigma_below,
+            empty_grid: res,
+            ..Default::default()
+        })?;
+        let fresh = !matches!(&self.occupancy, Some((o, _)) if o.res == res && o.sigma_below == sigma_below);
+        if fresh {
+            let levels = self.config.cascade_samples.len();
+            let grid = Occupancy::build(res, sigma_below, levels, GpuSigma(self))?;
+            self.set_occupancy(grid)?;
+        }
+        Ok(&self.occupancy.as_ref().expect("set above").0)
+    }
+
+    /// Uses `grid` (e.g. one built by the twin, or loaded) for renders with `empty_below > 0`
+    /// whose resolution and threshold match it.
+    pub fn set_occupancy(&mut self, grid: Occupancy) -> Result<(), RenderError> {
+        let levels = self.config.cascade_samples.len();
+        let words = Occupancy::words_per_level(grid.res);
+        let bg_words = Occupancy::bg_words_per_level(grid.bg_res);
+        let fits = |l: &[Vec<u32>], w: usize| l.len() == levels && l.iter().all(|l| l.len() == w);
+        if !fits(&grid.levels, words) || !fits(&grid.bg_levels, bg_words) {
+            return Err(RenderError::Option(format!(
+                "occupancy grids ({} + {} levels, {}³ fg and {}⁴ bg cells) do not fit this model's {levels} levels",
+                grid.levels.len(),
+                grid.bg_levels.len(),
+                grid.res,
+                grid.bg_res
+            )));
+        }
+        let fg = Buffer::from_slice(&self.ctx, "occupancy.fg", &grid.words())?;
+        let bg = Buffer::from_slice(&self.ctx, "occupancy.bg", &grid.bg_words())?;
+        self.occupancy = Some((grid, [fg, bg]));
+        Ok(())
+    }
+
+    /// σ of the `volume` net of `level` at raw positions `points` (foreground: x, y, z;
+    /// background: x', y', z', 1/r), with the fused MLP in use (fp32 or fp16), σ only.
+    pub fn sigma(
+        &self,
+        level: usize,
+        volume: crate::model::Volume,
+        points: &[[f32; 4]],
+    ) -> Result<Vec<f32>, RenderError> {
+        const BATCH: usize = 65_536;
+        let ctx = &self.ctx;
+        let mut sigma = Vec::with_capacity(points.len());
+        let n_max = points.len().min(BATCH).max(1);
+        let mut rays = Buffer::new(
+            ctx,
+            "sigma.rays",
+            (n_max * std::mem::size_of::<RayIn>()) as u64,
+            Memory::Upload,
+        )?;
+        let z = Buffer::from_slice(ctx, "sigma.z", &vec![0f32; n_max])?;
+        let raw = Buffer::new(ctx, "sigma.raw", (n_max * 16) as u64, Memory::Readback)?;
+        for chunk in points.chunks(BATCH) {
+            let ray_in: Vec<RayIn> = chunk
+                .iter()
+                .map(|&p| RayIn {
+                    origin_near: p,
+                    dir: [0.0, 0.0, 1.0, 0.0],
+                })
+                .collect();
+            rays.upload(&ray_in)?;
+            let push = MlpPush {
+                n_samples: chunk.len() as u32,
+                samples_per_ray: 1,
+                net: crate::nerf::params::net_index(level, volume) as u32,
+                colour: 0,
+                direct: 1,
+                ..Default::default()
+            };
+            let mut bind: Vec<(&str, &Buffer)> =
+                vec![("rays", &rays), ("z", &z), ("raw", &raw), ("live", &z)];
+            let per_group = match &self.coop {
+                Some(c) => {
+                    bind.extend([("w16", &c.w16), ("bias", &c.bias), ("nets", &c.nets)]);
+                    c.tile_m
+                }
+                None => {
+                    bind.extend([("params", &self.params), ("nets", &self.nets)]);
+                    64 * self.mlp_spt
+                }
+            };
+            let mut rec = Recorder::new(ctx)?;
+            rec.stage("occupancy");
+            rec.dispatch(
+                &self.pipes.mlp_fg,
+                &bind,
+                &push,
+                crate::gpu::grid(chunk.len(), per_group),
+            )?;
+            rec.finish()?;
+            let out: Vec<[f32; 4]> = raw.download(chunk.len())?;
+            sigma.extend(out.iter().map(|v| v[3]));
+        }
+        Ok(sigma)
     }
 
     /// Resolves `choice` on this device and model: the coopmat resources, or None (portable).
@@ -409,6 +558,18 @@ impl Renderer {
             fg_w: per_level("fg_w")?,
             bg_w: per_level("bg_w")?,
             out,
+            live: [
+                buf(
+                    "live_fg",
+                    ((LIVE_IDS + tile * n_max) * 4) as u64,
+                    Memory::Device,
+                )?,
+                buf(
+                    "live_bg",
+                    ((LIVE_IDS + tile * n_max) * 4) as u64,
+                    Memory::Device,
+                )?,
+            ],
         })
     }
 
@@ -508,6 +669,10 @@ impl Renderer {
                 self.numeric.name(),
                 opts.numeric.name()
             )));
+        }
+        check_empty(opts)?;
+        if opts.empty_below > 0.0 {
+            self.occupancy(opts.empty_grid, opts.empty_below)?;
         }
         self.workspace(tile)?;
         let samples: Vec<usize> = (0..self.config.cascade_samples.len())
@@ -649,6 +814,15 @@ impl Renderer {
                 samples_per_group: 64 * self.mlp_spt,
             },
         };
+        let grid = match (&self.occupancy, opts.empty_below > 0.0) {
+            (Some((g, bits)), true) => Some((bits, g.res, g.bg_res)),
+            (None, true) => {
+                return Err(RenderError::Option(
+                    "empty_below > 0 without an occupancy grid".into(),
+                ))
+            }
+            (_, false) => None,
+        };
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
             let prev = if m == 0 {
@@ -674,6 +848,21 @@ impl Renderer {
                 bg_raw: &ws.bg_raw,
                 out: &ws.out[m],
                 acts: None,
+                live: Some([&ws.live[0], &ws.live[1]]),
+                grid: grid.map(|(bits, res, bg_res)| {
+                    [
+                        GridRef {
+                            bits: &bits[0],
+                            res,
+                            word: (m * Occupancy::words_per_level(res)) as u32,
+                        },
+                        GridRef {
+                            bits: &bits[1],
+                            res: bg_res,
+                            word: (m * Occupancy::bg_words_per_level(bg_res)) as u32,
+                        },
+                    ]
+                }),
             };
             let level = LevelOptions {
                 perturb_seed: None,

@@ -300,6 +300,7 @@ impl Trainer {
                 mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
                 mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
                 composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
+                cull: None,
             },
             composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
             mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[(0, BWD_MLP_SPT), (1, BWD_MLP_ACC)])?,
@@ -443,6 +444,8 @@ impl Trainer {
                 bg_raw: &bg_raw[m],
                 out: &out[m],
                 acts: Some([&acts_fg[m], &acts_bg[m]]),
+                live: None,
+                grid: None,
             };
             let mlp = MlpParams::Portable {
                 params: &self.params,

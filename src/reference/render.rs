@@ -48,6 +48,29 @@ pub fn render_storage(
     mode: NumericMode,
     st: mlp::Storage,
 ) -> Result<RenderOutput, TwinError> {
+    render_culled(model, rays, mode, st, &Cull::default())
+}
+
+/// Samples a render leaves out (the renderer's `empty_below` and `skip_spent`): σ = 0 and
+/// rgb = 0 there, everything else as the exact render.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cull<'a> {
+    /// Samples whose f32 point lies in a clear cell of these grids (every level; fg: o + z·d,
+    /// bg: (x', y', z', 1/r)).
+    pub grid: Option<&'a crate::nerf::occupancy::Occupancy>,
+    /// Background samples of the last level's rays whose foreground transmittance is below this.
+    pub spent_below: f64,
+}
+
+/// [`render_storage`] leaving out what `cull` says. (Near a cell boundary or the threshold,
+/// an fp32 device may decide a sample the other way; compare decisions where that matters.)
+pub fn render_culled(
+    model: &Model,
+    rays: &Rays,
+    mode: NumericMode,
+    st: mlp::Storage,
+    cull: &Cull,
+) -> Result<RenderOutput, TwinError> {
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
     let n_levels = model.levels.len();
@@ -99,10 +122,27 @@ pub fn render_storage(
             let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
             for &z in &fg_z {
                 let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+                if let Some(g) = cull.grid {
+                    // The device's point: f32 multiply, then f32 add (not fused).
+                    let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
+                    let p32 = [0, 1, 2].map(|i| o32[i] + z32 * d32[i]);
+                    if !g.occupied(m, p32) {
+                        fg_rgb.push([0.0; 3]);
+                        fg_sigma.push(0.0);
+                        continue;
+                    }
+                }
                 let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir, st);
                 fg_rgb.push(rgb);
                 fg_sigma.push(s);
             }
+            let f = if robust {
+                composite::fg_robust(&fg_z, far, d_norm, &fg_sigma, &fg_rgb)
+            } else {
+                composite::fg(&fg_z, far, d_norm, &fg_sigma, &fg_rgb)
+            };
+            let spent =
+                m + 1 == n_levels && cull.spent_below > 0.0 && f.bg_lambda < cull.spent_below;
             let (mut bg_sigma, mut bg_rgb) = (Vec::new(), Vec::new());
             for &z in &bg_z {
                 let p4 = if robust {
@@ -110,20 +150,22 @@ pub fn render_storage(
                 } else {
                     sphere::depth2pts_outside(o, d, z).0
                 };
+                let empty = cull
+                    .grid
+                    .is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
+                if spent || empty {
+                    bg_rgb.push([0.0; 3]);
+                    bg_sigma.push(0.0);
+                    continue;
+                }
                 let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir, st);
                 bg_rgb.push(rgb);
                 bg_sigma.push(s);
             }
-            let (f, b) = if robust {
-                (
-                    composite::fg_robust(&fg_z, far, d_norm, &fg_sigma, &fg_rgb),
-                    composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb),
-                )
+            let b = if robust {
+                composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb)
             } else {
-                (
-                    composite::fg(&fg_z, far, d_norm, &fg_sigma, &fg_rgb),
-                    composite::bg(&bg_z, &bg_sigma, &bg_rgb),
-                )
+                composite::bg(&bg_z, &bg_sigma, &bg_rgb)
             };
             let out = &mut levels[m];
             let bg_rgb_l = [

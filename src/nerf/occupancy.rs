@@ -1,0 +1,432 @@
+//! Known-empty space: occupancy grids per cascade level and volume, so that the renderer can
+//! leave out the samples where a net's density is negligible (`cull_*`, glsl/sample/cull.comp).
+//!
+//! Foreground: `res³` cells over the cube [-1, 1]³, which holds the unit sphere and so every
+//! foreground sample. A cell is *occupied* when the level's foreground σ reaches `sigma_below`
+//! at any of its 8 corners or its centre. Cells that do not touch the unit ball are never
+//! sampled and stay clear.
+//!
+//! Background: its net sees (x', y', z', 1/r) with (x', y', z') on the unit sphere, so the grid
+//! is `bg_res⁴` cells: a `bg_res³` cube over (x', y', z') times `bg_res` bins of 1/r ∈ [0, 1]
+//! (`bg_res` = res / 4, at least 4). A cell is occupied when σ reaches `sigma_below` at any of
+//! its direction points — the 8 cube corners and the centre, projected onto the sphere — times
+//! the bin's two edges and middle. Cube cells that do not touch the sphere stay clear.
+//!
+//! Both grids are then dilated by one cell along every axis (the cells next to an occupied one,
+//! diagonals included, become occupied): a margin for what the lattice misses between points.
+//!
+//! What leaving out a sample means is exactly this: σ = 0 and rgb = 0 there (no weight, no
+//! colour), everything else as the exact render. The CPU twin of that approximation is
+//! [`crate::reference::render::render_culled`]; how much it changes a render is measured (error
+//! against time), never assumed — `nerfpp bench --knobs` lists it.
+//!
+//! The grid is built from the model itself ([`Occupancy::build`] with a σ evaluator: the GPU
+//! MLP in [`crate::nerf::Renderer::occupancy`], the f64 twin in [`twin_sigma`]).
+
+use crate::model::{Model, Volume};
+use crate::reference::{encode, mlp};
+
+/// Foreground occupancy grids of every cascade level of one model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Occupancy {
+    /// Cells per axis.
+    pub res: u32,
+    /// The σ a cell must reach somewhere to be occupied.
+    pub sigma_below: f32,
+    /// Per level, foreground: `res³` bits in u32 words, cell (ix, iy, iz) at bit
+    /// (iz·res + iy)·res + ix.
+    pub levels: Vec<Vec<u32>>,
+    /// Background cells per axis (of x', y', z' and of 1/r).
+    pub bg_res: u32,
+    /// Per level, background: `bg_res⁴` bits, cell (ix, iy, iz, iw) at bit
+    /// ((iw·bg_res + iz)·bg_res + iy)·bg_res + ix.
+    pub bg_levels: Vec<Vec<u32>>,
+}
+
+/// The background grid's resolution for a foreground resolution.
+pub fn bg_res_for(res: u32) -> u32 {
+    (res / 4).max(4)
+}
+
+/// The background cell of point (x', y', z', 1/r), with the arithmetic of
+/// glsl/lib/occupancy.glsl.
+pub fn bg_cell(p: [f32; 4], res: u32) -> usize {
+    let r = res as usize;
+    let w = ((p[3] * res as f32).floor() as i64).clamp(0, res as i64 - 1) as usize;
+    w * r * r * r + cell([p[0], p[1], p[2]], res)
+}
+
+/// Smallest and largest grid resolution accepted (`--empty-grid`).
+pub const GRID_RES: std::ops::RangeInclusive<u32> = 4..=256;
+
+/// The cell of point `p`, with the arithmetic of glsl/lib/occupancy.glsl (f32, no fused
+/// multiply-add; points outside the cube clamp to its border cells).
+pub fn cell(p: [f32; 3], res: u32) -> usize {
+    let scale = 0.5 * res as f32;
+    let c = |x: f32| (((x + 1.0) * scale).floor() as i64).clamp(0, res as i64 - 1) as usize;
+    let r = res as usize;
+    (c(p[2]) * r + c(p[1])) * r + c(p[0])
+}
+
+impl Occupancy {
+    /// u32 words of one level's foreground grid.
+    pub fn words_per_level(res: u32) -> usize {
+        (res as usize).pow(3).div_ceil(32)
+    }
+
+    /// u32 words of one level's background grid.
+    pub fn bg_words_per_level(bg_res: u32) -> usize {
+        (bg_res as usize).pow(4).div_ceil(32)
+    }
+
+    /// Whether the background cell holding `p` = (x', y', z', 1/r) is occupied at `level`.
+    pub fn bg_occupied(&self, level: usize, p: [f32; 4]) -> bool {
+        let c = bg_cell(p, self.bg_res);
+        (self.bg_levels[level][c / 32] >> (c % 32)) & 1 != 0
+    }
+
+    /// Fraction of the background cells over the sphere that are occupied at `level`.
+    pub fn bg_occupied_fraction(&self, level: usize) -> f64 {
+        let r = self.bg_res as usize;
+        let (mut inside, mut occ) = (0usize, 0usize);
+        for c in 0..r.pow(4) {
+            if touches_sphere(c % (r * r * r), self.bg_res) {
+                inside += 1;
+                occ += ((self.bg_levels[level][c / 32] >> (c % 32)) & 1) as usize;
+            }
+        }
+        occ as f64 / inside.max(1) as f64
+    }
+
+    /// Whether the cell holding `p` is occupied at `level`.
+    pub fn occupied(&self, level: usize, p: [f32; 3]) -> bool {
+        let c = cell(p, self.res);
+        (self.levels[level][c / 32] >> (c % 32)) & 1 != 0
+    }
+
+    /// Fraction of the cells touching the unit ball that are occupied at `level`.
+    pub fn occupied_fraction(&self, level: usize) -> f64 {
+        let r = self.res as usize;
+        let (mut inside, mut occ) = (0usize, 0usize);
+        for c in 0..r * r * r {
+            if touches_ball(c, self.res) {
+                inside += 1;
+                occ += ((self.levels[level][c / 32] >> (c % 32)) & 1) as usize;
+            }
+        }
+        occ as f64 / inside.max(1) as f64
+    }
+
+    /// All foreground words of every level, level after level (the device buffer's layout).
+    pub fn words(&self) -> Vec<u32> {
+        self.levels.concat()
+    }
+
+    /// All background words of every level, level after level.
+    pub fn bg_words(&self) -> Vec<u32> {
+        self.bg_levels.concat()
+    }
+
+    /// Builds the grids of `levels` cascade levels; `sigma.sigma(level, volume, points)` gives
+    /// the level's σ of that volume at each point (in order; foreground points use xyz).
+    pub fn build<E>(
+        res: u32,
+        sigma_below: f32,
+        levels: usize,
+        mut sigma: E,
+    ) -> Result<Self, E::Error>
+    where
+        E: SigmaSource,
+    {
+        let hit = |v: f32| !(v < sigma_below); // NaN counts as occupied
+        let bg_res = bg_res_for(res);
+        let (fg_pts, fg_cells) = fg_lattice(res);
+        let (bg_pts, bg_cells) = bg_lattice(bg_res);
+        let mut fg = Vec::with_capacity(levels);
+        let mut bg = Vec::with_capacity(levels);
+        for level in 0..levels {
+            let s = sigma.sigma(level, Volume::Fg, &fg_pts)?;
+            let mut occ = vec![false; (res as usize).pow(3)];
+            for (c, pts) in &fg_cells {
+                occ[*c] = pts.iter().any(|&i| hit(s[i as usize]));
+            }
+            fg.push(pack_bits(&dilate(&occ, res as usize, 3)));
+            let s = sigma.sigma(level, Volume::Bg, &bg_pts)?;
+            let mut occ = vec![false; (bg_res as usize).pow(4)];
+            for (c, pts) in &bg_cells {
+                occ[*c] = pts.iter().any(|&i| hit(s[i as usize]));
+            }
+            bg.push(pack_bits(&dilate(&occ, bg_res as usize, 4)));
+        }
+        Ok(Self {
+            res,
+            sigma_below,
+            levels: fg,
+            bg_res,
+            bg_levels: bg,
+        })
+    }
+}
+
+/// Lattice points (8 corners, each once, and the centre of every cell touching the unit ball)
+/// and, per such cell, the indices of its 9 points.
+fn fg_lattice(res: u32) -> (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>) {
+    let r = res as usize;
+    let at = |i: usize| -1.0 + 2.0 * i as f32 / res as f32;
+    let mid = |i: usize| -1.0 + (2.0 * i as f32 + 1.0) / res as f32;
+    let mut index = vec![u32::MAX; (r + 1).pow(3)];
+    let mut points = Vec::new();
+    let mut cells = Vec::new();
+    for c in (0..r * r * r).filter(|&c| touches_ball(c, res)) {
+        let (x, y, z) = (c % r, c / r % r, c / (r * r));
+        let mut ids: Vec<u32> = (0..8)
+            .map(|k| {
+                let (cx, cy, cz) = (x + (k & 1), y + (k >> 1 & 1), z + (k >> 2));
+                let id = (cz * (r + 1) + cy) * (r + 1) + cx;
+                if index[id] == u32::MAX {
+                    index[id] = points.len() as u32;
+                    points.push([at(cx), at(cy), at(cz), 0.0]);
+                }
+                index[id]
+            })
+            .collect();
+        ids.push(points.len() as u32);
+        points.push([mid(x), mid(y), mid(z), 0.0]);
+        cells.push((c, ids));
+    }
+    (points, cells)
+}
+
+/// Background lattice: per cube cell touching the sphere, its direction points (corners and
+/// centre projected onto the sphere), times 1/r at every bin edge and middle; per 4-D cell the
+/// indices of its 27 points.
+fn bg_lattice(res: u32) -> (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>) {
+    let r = res as usize;
+    let at = |i: usize| -1.0 + 2.0 * i as f64 / res as f64;
+    let mid = |i: usize| -1.0 + (2.0 * i as f64 + 1.0) / res as f64;
+    let unit = |v: [f64; 3]| {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        [v[0] / n, v[1] / n, v[2] / n]
+    };
+    // 1/r values: bin edges k/res (k = 0..=res) at 2k, bin middles at 2k + 1.
+    let ws: Vec<f32> = (0..=2 * r)
+        .map(|j| (j as f64 / (2 * r) as f64) as f32)
+        .collect();
+    let mut dir_index = vec![u32::MAX; (r + 1).pow(3)];
+    let mut dirs: Vec<[f64; 3]> = Vec::new();
+    let mut cube = Vec::new();
+    for c in (0..r * r * r).filter(|&c| touches_sphere(c, res)) {
+        let (x, y, z) = (c % r, c / r % r, c / (r * r));
+        let mut ids: Vec<u32> = (0..8)
+            .map(|k| {
+                let (cx, cy, cz) = (x + (k & 1), y + (k >> 1 & 1), z + (k >> 2));
+                let id = (cz * (r + 1) + cy) * (r + 1) + cx;
+                if dir_index[id] == u32::MAX {
+                    dir_index[id] = dirs.len() as u32;
+                    dirs.push(unit([at(cx), at(cy), at(cz)]));
+                }
+                dir_index[id]
+            })
+            .collect();
+        ids.push(dirs.len() as u32);
+        dirs.push(unit([mid(x), mid(y), mid(z)]));
+        cube.push((c, ids));
+    }
+    let nw = ws.len();
+    let points: Vec<[f32; 4]> = dirs
+        .iter()
+        .flat_map(|d| {
+            ws.iter()
+                .map(move |&w| [d[0] as f32, d[1] as f32, d[2] as f32, w])
+        })
+        .collect();
+    let mut cells = Vec::with_capacity(cube.len() * r);
+    for (c, ids) in &cube {
+        for iw in 0..r {
+            let pts = ids
+                .iter()
+                .flat_map(|&d| (2 * iw..=2 * iw + 2).map(move |j| d * nw as u32 + j as u32))
+                .collect();
+            cells.push((iw * r * r * r + c, pts));
+        }
+    }
+    (points, cells)
+}
+
+/// A σ evaluator for [`Occupancy::build`]: the net of `level` and `volume` at raw positions
+/// (foreground: x, y, z; background: x', y', z', 1/r).
+pub trait SigmaSource {
+    type Error;
+    fn sigma(
+        &mut self,
+        level: usize,
+        volume: Volume,
+        points: &[[f32; 4]],
+    ) -> Result<Vec<f32>, Self::Error>;
+}
+
+/// The f64 twin's σ (official arithmetic) — the reference for the GPU evaluator.
+pub fn twin_sigma(model: &Model) -> impl SigmaSource<Error = std::convert::Infallible> + '_ {
+    struct Twin<'m>(&'m Model);
+    impl SigmaSource for Twin<'_> {
+        type Error = std::convert::Infallible;
+        fn sigma(
+            &mut self,
+            level: usize,
+            volume: Volume,
+            points: &[[f32; 4]],
+        ) -> Result<Vec<f32>, Self::Error> {
+            let (model, cfg) = (self.0, &self.0.config);
+            let de = encode::embed(&[0.0, 0.0, 1.0], cfg.max_freq_log2_viewdirs);
+            let (net, dim) = match volume {
+                Volume::Fg => (&model.levels[level].fg, 3),
+                Volume::Bg => (&model.levels[level].bg, 4),
+            };
+            Ok(points
+                .iter()
+                .map(|p| {
+                    let pos: Vec<f64> = p[..dim].iter().map(|&v| v as f64).collect();
+                    let pe = encode::embed(&pos, cfg.max_freq_log2);
+                    debug_assert_eq!(pe.len(), cfg.pos_embed_dim(volume));
+                    mlp::forward(net, cfg, &pe, &de).1 as f32
+                })
+                .collect())
+        }
+    }
+    Twin(model)
+}
+
+/// Whether cell `c` of a `res³` grid over [-1, 1]³ touches the closed unit ball.
+fn touches_ball(c: usize, res: u32) -> bool {
+    let r = res as usize;
+    let h = 2.0 / res as f64;
+    let d = |i: usize| {
+        let (lo, hi) = (-1.0 + h * i as f64, -1.0 + h * (i + 1) as f64);
+        if hi < 0.0 {
+            -hi
+        } else if lo > 0.0 {
+            lo
+        } else {
+            0.0
+        }
+    };
+    let (x, y, z) = (d(c % r), d(c / r % r), d(c / (r * r)));
+    x * x + y * y + z * z <= 1.0
+}
+
+/// Whether cube cell `c` of a `res³` grid over [-1, 1]³ meets the unit sphere (its box holds
+/// points both inside and outside, or on it).
+fn touches_sphere(c: usize, res: u32) -> bool {
+    let r = res as usize;
+    let h = 2.0 / res as f64;
+    let (mut near, mut far) = (0.0, 0.0);
+    for i in [c % r, c / r % r, c / (r * r)] {
+        let (lo, hi) = (-1.0 + h * i as f64, -1.0 + h * (i + 1) as f64);
+        let n = if hi < 0.0 {
+            -hi
+        } else if lo > 0.0 {
+            lo
+        } else {
+            0.0
+        };
+        let f = lo.abs().max(hi.abs());
+        near += n * n;
+        far += f * f;
+    }
+    near <= 1.0 && far >= 1.0
+}
+
+/// Every cell within one step of an occupied one along each of `dims` axes (diagonals
+/// included): a separable max filter, one axis at a time.
+fn dilate(occ: &[bool], r: usize, dims: u32) -> Vec<bool> {
+    let mut cur = occ.to_vec();
+    for axis in 0..dims {
+        let stride = r.pow(axis);
+        let mut next = cur.clone();
+        for (c, n) in next.iter_mut().enumerate() {
+            let i = c / stride % r;
+            *n = cur[c] || (i > 0 && cur[c - stride]) || (i + 1 < r && cur[c + stride]);
+        }
+        cur = next;
+    }
+    cur
+}
+
+fn pack_bits(occ: &[bool]) -> Vec<u32> {
+    let mut words = vec![0u32; occ.len().div_ceil(32)];
+    for (c, _) in occ.iter().enumerate().filter(|(_, &o)| o) {
+        words[c / 32] |= 1 << (c % 32);
+    }
+    words
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_clamp_and_index_like_the_shader() {
+        assert_eq!(cell([-1.0, -1.0, -1.0], 4), 0);
+        assert_eq!(cell([0.99, -1.0, -1.0], 4), 3);
+        assert_eq!(cell([5.0, 5.0, 5.0], 4), 63);
+        assert_eq!(cell([-0.49, 0.01, 0.51], 4), (3 * 4 + 2) * 4 + 1);
+    }
+
+    #[test]
+    fn a_single_dense_point_occupies_its_cells_and_their_neighbours() {
+        // Foreground: σ = 1 only within 0.05 of (0.375, 0.375, 0.375); 8³ grid, cells 0.25
+        // wide. Background: σ = 1 only near direction (1, 0, 0) at 1/r ≈ 0.3.
+        struct Blob;
+        impl SigmaSource for Blob {
+            type Error = ();
+            fn sigma(&mut self, _: usize, v: Volume, pts: &[[f32; 4]]) -> Result<Vec<f32>, ()> {
+                Ok(pts
+                    .iter()
+                    .map(|p| {
+                        let hit = match v {
+                            Volume::Fg => {
+                                p[..3]
+                                    .iter()
+                                    .map(|v| (v - 0.375) * (v - 0.375))
+                                    .sum::<f32>()
+                                    < 0.05 * 0.05
+                            }
+                            Volume::Bg => p[0] > 0.99 && (p[3] - 0.3).abs() < 0.07,
+                        };
+                        f32::from(u8::from(hit))
+                    })
+                    .collect())
+            }
+        }
+        let g = Occupancy::build(8, 0.5, 1, Blob).unwrap();
+        // (0.375, ...) is the centre of cell (5, 5, 5): it and its 26 neighbours.
+        let on: Vec<usize> = (0..512)
+            .filter(|&c| g.levels[0][c / 32] >> (c % 32) & 1 == 1)
+            .collect();
+        assert_eq!(on.len(), 27);
+        assert!(g.occupied(0, [0.375, 0.375, 0.375]));
+        assert!(g.occupied(0, [0.2, 0.2, 0.6]));
+        assert!(!g.occupied(0, [-0.5, 0.375, 0.375]));
+        assert!(g.occupied_fraction(0) > 0.0 && g.occupied_fraction(0) < 0.1);
+        // bg_res 4: direction (1, 0, 0) is a lattice corner shared by the 4 cube cells with
+        // x index 3 and y, z indices 1 or 2; of the 1/r points only 0.25, the edge of bins 0
+        // and 1, is within 0.07 of 0.3. So 8 cells, then one more along every axis.
+        assert_eq!(g.bg_res, 4);
+        assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.3]));
+        assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.05]));
+        assert!(!g.bg_occupied(0, [-1.0, 0.0, 0.0, 0.3]));
+        assert!(!g.bg_occupied(0, [1.0, 0.0, 0.0, 0.9]));
+        let f = g.bg_occupied_fraction(0);
+        assert!(f > 0.0 && f < 0.5, "{f}");
+    }
+
+    #[test]
+    fn dilation_is_one_cell_along_every_axis_diagonals_included() {
+        let mut occ = vec![false; 5 * 5 * 5 * 5];
+        occ[((2 * 5 + 2) * 5 + 2) * 5 + 2] = true;
+        let d = dilate(&occ, 5, 4);
+        assert_eq!(d.iter().filter(|&&o| o).count(), 81);
+        assert!(d[((1 * 5 + 3) * 5 + 1) * 5 + 3]);
+        assert!(!d[((0 * 5 + 2) * 5 + 2) * 5 + 2]);
+    }
+}
