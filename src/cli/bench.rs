@@ -22,7 +22,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     };
     let ctx = args.device.context()?;
     let opts = args.tuning.options(false, &model);
-    let mut renderer = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
+    let mut renderer = super::renderer(&ctx, &model, &opts)?;
     let side = (args.rays as f64).sqrt().ceil() as usize;
     let mut rays = nerfpp::bench::timing_camera(side, side).rays(1e-4);
     rays = rays.slice(0, args.rays.min(rays.len()));

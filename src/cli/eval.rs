@@ -41,7 +41,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let ctx = a.device.context()?;
     let mut opts = a.tuning.options(false, &model);
     opts.all_levels = false; // scores are the last level's
-    let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
+    let mut r = super::renderer(&ctx, &model, &opts)?;
     if let Some(dir) = &a.images {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }

@@ -244,6 +244,34 @@ pub struct RenderTuning {
     pub empty_grid: u32,
 }
 
+/// A renderer for `opts`, with its occupancy grids built up front (and said so on stderr)
+/// where `--empty-below` asks for them, so that the build is not hidden in the first frame.
+pub fn renderer(
+    ctx: &nerfpp::gpu::Context,
+    model: &nerfpp::model::Model,
+    opts: &nerfpp::nerf::RenderOptions,
+) -> anyhow::Result<nerfpp::nerf::Renderer> {
+    let mut r = nerfpp::nerf::Renderer::new(ctx, model, opts)?;
+    if opts.empty_below > 0.0 {
+        let t = std::time::Instant::now();
+        eprintln!(
+            "building occupancy grids ({}³ fg, {}⁴ bg cells, σ < {}) ...",
+            opts.empty_grid,
+            nerfpp::nerf::occupancy::bg_res_for(opts.empty_grid),
+            opts.empty_below
+        );
+        let g = r.occupancy(opts.empty_grid, opts.empty_below)?;
+        let last = g.levels.len() - 1;
+        eprintln!(
+            "occupancy grids built in {:.1} s: last level {:.0} % of the fg cells, {:.0} % of the bg cells occupied",
+            t.elapsed().as_secs_f64(),
+            100.0 * g.occupied_fraction(last),
+            100.0 * g.bg_occupied_fraction(last)
+        );
+    }
+    Ok(r)
+}
+
 impl RenderTuning {
     pub fn options(
         &self,

@@ -152,7 +152,7 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let ctx = args.device.context()?;
     let mut opts = args.tuning.options(false, model);
     opts.all_levels = false; // the image is the last level's
-    let mut r = nerfpp::nerf::Renderer::new(&ctx, model, &opts)?;
+    let mut r = super::renderer(&ctx, model, &opts)?;
     let t = Instant::now();
     let out = r.render(&rays, &opts)?;
     let secs = t.elapsed().as_secs_f64();
@@ -227,7 +227,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         .outputs
         .iter()
         .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
-    let mut renderer = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
+    let mut renderer = super::renderer(&ctx, &model, &opts)?;
     ctx.reset_peak();
     let mp = MultiProgress::new();
     let all = mp.add(ProgressBar::new(todo.len() as u64));
