@@ -14,11 +14,7 @@ use nerfpp::reference::render::{render_culled, Cull};
 use nerfpp::reference::{sphere::depth2pts_outside, to64};
 
 fn demo_model() -> Model {
-    Model::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/assets/demo_model.safetensors"
-    )))
-    .expect("demo model")
+    Model::load(&demo_model_path()).expect("demo model")
 }
 
 /// Every `step`-th ray of the built-in scene's first camera-path view.

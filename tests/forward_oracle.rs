@@ -370,11 +370,7 @@ fn last_level_only_equals_the_full_renders_last_level() {
 #[test]
 fn skipping_spent_rays_changes_outputs_by_less_than_the_threshold() {
     let Some(ctx) = gpu() else { return };
-    let model = Model::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/assets/demo_model.safetensors"
-    )))
-    .expect("demo model");
+    let model = Model::load(&demo_model_path()).expect("demo model");
     let scene = nerfpp::scene::synth::cameras(&nerfpp::scene::synth::SynthOptions::default());
     let view = &scene.splits["camera_path"][0];
     let rays = view.camera().rays(1e-4);

@@ -23,6 +23,14 @@ pub fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// The bundled demo model (`assets/`; `NERFPP_ASSETS` overrides the folder, as above).
+pub fn demo_model_path() -> PathBuf {
+    std::env::var_os("NERFPP_ASSETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets"))
+        .join("demo_model.safetensors")
+}
+
 pub fn load_json(name: &str) -> Value {
     let text = std::fs::read_to_string(fixture(name)).expect("fixture present");
     serde_json::from_str(&text).expect("fixture is JSON")
