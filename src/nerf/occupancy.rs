@@ -10,7 +10,9 @@
 //! is `bg_res⁴` cells: a `bg_res³` cube over (x', y', z') times `bg_res` bins of 1/r ∈ [0, 1]
 //! (`bg_res` = res / 4, at least 4). A cell is occupied when σ reaches `sigma_below` at any of
 //! its direction points — the 8 cube corners and the centre, projected onto the sphere — times
-//! the bin's two edges and middle. Cube cells that do not touch the sphere stay clear.
+//! the bin's two edges and middle. Cube cells that do not touch the sphere stay clear. The
+//! first 1/r bin is always occupied: it holds the farthest sample, whose interval is infinite
+//! (the official `HUGE_NUMBER`), so there any σ > 0 makes the sample opaque.
 //!
 //! Both grids are then dilated by one cell along every axis (the cells next to an occupied one,
 //! diagonals included, become occupied): a margin for what the lattice misses between points.
@@ -153,8 +155,11 @@ impl Occupancy {
             fg.push(pack_bits(&dilate(&occ, res as usize, 3)));
             let s = sigma.sigma(level, Volume::Bg, &bg_pts)?;
             let mut occ = vec![false; (bg_res as usize).pow(4)];
+            let first_bin = (bg_res as usize).pow(3);
             for (c, pts) in &bg_cells {
-                occ[*c] = pts.iter().any(|&i| hit(s[i as usize]));
+                // The first 1/r bin holds the farthest sample, whose interval is infinite
+                // (HUGE_NUMBER): any σ > 0 there is opaque, so that bin is never clear.
+                occ[*c] = *c < first_bin || pts.iter().any(|&i| hit(s[i as usize]));
             }
             bg.push(pack_bits(&dilate(&occ, bg_res as usize, 4)));
         }
@@ -410,14 +415,17 @@ mod tests {
         assert!(g.occupied_fraction(0) > 0.0 && g.occupied_fraction(0) < 0.1);
         // bg_res 4: direction (1, 0, 0) is a lattice corner shared by the 4 cube cells with
         // x index 3 and y, z indices 1 or 2; of the 1/r points only 0.25, the edge of bins 0
-        // and 1, is within 0.07 of 0.3. So 8 cells, then one more along every axis.
+        // and 1, is within 0.07 of 0.3. Bin 0 is occupied anyway (the infinite last interval),
+        // so dilation fills bin 1 everywhere and bin 2 next to the blob (x indices 2 and 3).
         assert_eq!(g.bg_res, 4);
         assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.3]));
-        assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.05]));
-        assert!(!g.bg_occupied(0, [-1.0, 0.0, 0.0, 0.3]));
+        assert!(g.bg_occupied(0, [-1.0, 0.0, 0.0, 0.01]));
+        assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.6]));
+        assert!(!g.bg_occupied(0, [-1.0, 0.0, 0.0, 0.6]));
         assert!(!g.bg_occupied(0, [1.0, 0.0, 0.0, 0.9]));
+        // 56 cube cells meet the sphere: bins 0 and 1 (112) plus bin 2's 16 + 12 of 224.
         let f = g.bg_occupied_fraction(0);
-        assert!(f > 0.0 && f < 0.5, "{f}");
+        assert!((f - 140.0 / 224.0).abs() < 1e-12, "{f}");
     }
 
     #[test]
