@@ -202,7 +202,7 @@ pub fn record_level<'a>(
                 }
                 cbind.push(("spent", io.out));
             }
-            // (cull_bg reads no points: bind what the kernel declares.)
+            // Bind only what the kernel declares (the compiler drops bindings it never reads).
             let declared =
                 |name: &str| pipes_cull[v].kernel.bindings.iter().any(|b| b.name == name);
             cbind.retain(|(name, _)| declared(name));
