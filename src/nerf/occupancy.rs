@@ -140,7 +140,7 @@ impl Occupancy {
     where
         E: SigmaSource,
     {
-        let hit = |v: f32| !(v < sigma_below); // NaN counts as occupied
+        let hit = |v: f32| v >= sigma_below || v.is_nan(); // NaN counts as occupied
         let bg_res = bg_res_for(res);
         let (fg_pts, fg_cells) = fg_lattice(res);
         let (bg_pts, bg_cells) = bg_lattice(bg_res);
@@ -173,9 +173,12 @@ impl Occupancy {
     }
 }
 
+/// Probe points, and per sampled cell (its index) the indices of its points among them.
+type Lattice = (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>);
+
 /// Lattice points (8 corners, each once, and the centre of every cell touching the unit ball)
 /// and, per such cell, the indices of its 9 points.
-fn fg_lattice(res: u32) -> (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>) {
+fn fg_lattice(res: u32) -> Lattice {
     let r = res as usize;
     let at = |i: usize| -1.0 + 2.0 * i as f32 / res as f32;
     let mid = |i: usize| -1.0 + (2.0 * i as f32 + 1.0) / res as f32;
@@ -205,7 +208,7 @@ fn fg_lattice(res: u32) -> (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>) {
 /// Background lattice: per cube cell touching the sphere, its direction points (corners and
 /// centre projected onto the sphere), times 1/r at every bin edge and middle; per 4-D cell the
 /// indices of its 27 points.
-fn bg_lattice(res: u32) -> (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>) {
+fn bg_lattice(res: u32) -> Lattice {
     let r = res as usize;
     let at = |i: usize| -1.0 + 2.0 * i as f64 / res as f64;
     let mid = |i: usize| -1.0 + (2.0 * i as f64 + 1.0) / res as f64;
@@ -430,11 +433,12 @@ mod tests {
 
     #[test]
     fn dilation_is_one_cell_along_every_axis_diagonals_included() {
+        let at = |x: usize, y: usize, z: usize, w: usize| ((w * 5 + z) * 5 + y) * 5 + x;
         let mut occ = vec![false; 5 * 5 * 5 * 5];
-        occ[((2 * 5 + 2) * 5 + 2) * 5 + 2] = true;
+        occ[at(2, 2, 2, 2)] = true;
         let d = dilate(&occ, 5, 4);
         assert_eq!(d.iter().filter(|&&o| o).count(), 81);
-        assert!(d[((1 * 5 + 3) * 5 + 1) * 5 + 3]);
-        assert!(!d[((0 * 5 + 2) * 5 + 2) * 5 + 2]);
+        assert!(d[at(3, 1, 3, 1)]);
+        assert!(!d[at(2, 2, 2, 0)]);
     }
 }
