@@ -47,6 +47,32 @@ pub enum MlpParams<'a> {
     },
 }
 
+impl<'a> MlpParams<'a> {
+    /// Adds the parameter buffers to an MLP dispatch's bindings; returns the samples one
+    /// workgroup takes.
+    pub fn bind(&self, bind: &mut Vec<(&'static str, &'a Buffer)>) -> u32 {
+        match *self {
+            MlpParams::Portable {
+                params,
+                nets,
+                samples_per_group,
+            } => {
+                bind.extend([("params", params), ("nets", nets)]);
+                samples_per_group
+            }
+            MlpParams::Coopmat {
+                w16,
+                bias,
+                nets,
+                tile_m,
+            } => {
+                bind.extend([("w16", w16), ("bias", bias), ("nets", nets)]);
+                tile_m
+            }
+        }
+    }
+}
+
 /// The buffers one level reads and writes.
 pub struct LevelIo<'a> {
     pub n_rays: usize,
@@ -183,7 +209,8 @@ pub fn record_level<'a>(
             colour: u32::from(opts.colour),
             ..Default::default()
         };
-        let mut bind: Vec<(&str, &'a Buffer)> = vec![("rays", io.rays), ("z", z), ("raw", raw)];
+        let mut bind: Vec<(&'static str, &'a Buffer)> =
+            vec![("rays", io.rays), ("z", z), ("raw", raw)];
         if let Some(cull) = cull {
             let (Some(pipes_cull), Some(live)) = (pipes.cull.as_ref(), io.live) else {
                 return Err(GpuError::Layout {
@@ -221,25 +248,7 @@ pub fn record_level<'a>(
         if let Some(acts) = io.acts {
             bind.push(("acts", acts[v]));
         }
-        let per_group = match mlp {
-            MlpParams::Portable {
-                params,
-                nets,
-                samples_per_group,
-            } => {
-                bind.extend([("params", *params), ("nets", *nets)]);
-                *samples_per_group
-            }
-            MlpParams::Coopmat {
-                w16,
-                bias,
-                nets,
-                tile_m,
-            } => {
-                bind.extend([("w16", *w16), ("bias", *bias), ("nets", *nets)]);
-                *tile_m
-            }
-        };
+        let per_group = mlp.bind(&mut bind);
         rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
     }
     // MLP → compositing

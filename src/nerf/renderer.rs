@@ -411,29 +411,36 @@ impl Renderer {
             };
             let mut bind: Vec<(&str, &Buffer)> =
                 vec![("rays", &rays), ("z", &z), ("raw", &raw), ("live", &z)];
-            let per_group = match &self.coop {
-                Some(c) => {
-                    bind.extend([("w16", &c.w16), ("bias", &c.bias), ("nets", &c.nets)]);
-                    c.tile_m
-                }
-                None => {
-                    bind.extend([("params", &self.params), ("nets", &self.nets)]);
-                    64 * self.mlp_spt
-                }
+            let per_group = self.mlp_params().bind(&mut bind);
+            let pipe = match volume {
+                crate::model::Volume::Fg => &self.pipes.mlp_fg,
+                crate::model::Volume::Bg => &self.pipes.mlp_bg,
             };
             let mut rec = Recorder::new(ctx)?;
             rec.stage("occupancy");
-            rec.dispatch(
-                &self.pipes.mlp_fg,
-                &bind,
-                &push,
-                crate::gpu::grid(chunk.len(), per_group),
-            )?;
+            rec.dispatch(pipe, &bind, &push, crate::gpu::grid(chunk.len(), per_group))?;
             rec.finish()?;
             let out: Vec<[f32; 4]> = raw.download(chunk.len())?;
             sigma.extend(out.iter().map(|v| v[3]));
         }
         Ok(sigma)
+    }
+
+    /// How the fused MLP in use reads its parameters.
+    fn mlp_params(&self) -> MlpParams<'_> {
+        match &self.coop {
+            Some(c) => MlpParams::Coopmat {
+                w16: &c.w16,
+                bias: &c.bias,
+                nets: &c.nets,
+                tile_m: c.tile_m,
+            },
+            None => MlpParams::Portable {
+                params: &self.params,
+                nets: &self.nets,
+                samples_per_group: 64 * self.mlp_spt,
+            },
+        }
     }
 
     /// Resolves `choice` on this device and model: the coopmat resources, or None (portable).
@@ -801,19 +808,7 @@ impl Renderer {
                 "upload",
             );
         }
-        let mlp = match &self.coop {
-            Some(c) => MlpParams::Coopmat {
-                w16: &c.w16,
-                bias: &c.bias,
-                nets: &c.nets,
-                tile_m: c.tile_m,
-            },
-            None => MlpParams::Portable {
-                params: &self.params,
-                nets: &self.nets,
-                samples_per_group: 64 * self.mlp_spt,
-            },
-        };
+        let mlp = self.mlp_params();
         let grid = match (&self.occupancy, opts.empty_below > 0.0) {
             (Some((g, bits)), true) => Some((bits, g.res, g.bg_res)),
             (None, true) => {
