@@ -56,6 +56,10 @@ shared float16_t s_dir[TILE_M * DIR_PITCH];
 shared float16_t s_h0[TILE_M * H_PITCH];
 shared float16_t s_h1[TILE_M * H_PITCH];
 shared float s_head[TILE_M * 16u];         // σ and rgb logits (fp32), CM_N ≤ 16 columns used
+// Per sample of the tile, computed once: its id, raw MLP position and unit view direction.
+shared uint s_sid[TILE_M];
+shared vec4 s_point[TILE_M];
+shared vec4 s_vdir[TILE_M];
 
 uint pad_k(uint n) { return (n + CM_K - 1u) / CM_K * CM_K; }
 
@@ -142,31 +146,33 @@ void main() {
     uint nthreads = gl_WorkGroupSize.x;
     uint p_pad = pad_k(net.pos_embed_dim), d_pad = pad_k(net.dir_embed_dim);
 
-    // Encodings of the tile's samples (fp32 → fp16, all within [-1, 1] up to the raw point);
-    // padding columns are zero. Samples past the end redo the last one.
-    for (uint e = gl_LocalInvocationID.x; e < TILE_M * (p_pad + d_pad); e += nthreads) {
-        uint s = e / (p_pad + d_pad), c = e % (p_pad + d_pad);
+    // The tile's samples: id, point, view direction (samples past the end redo the last one).
+    for (uint s = gl_LocalInvocationID.x; s < TILE_M; s += nthreads) {
         uint sid = SAMPLE_ID(first + s);
         uint ray = sid / pc.samples_per_ray;
         vec3 o = rays.v[ray].origin_near.xyz;
         vec3 d = rays.v[ray].dir.xyz;
-        if (c < p_pad) {
-            float v = 0.0;
-            if (c < net.pos_embed_dim) {
 #ifdef VOLUME_BG
-                vec4 pos = ROBUST ? depth2pts_outside_robust(o, d, z.v[sid])
-                                  : depth2pts_outside(o, d, z.v[sid]);
+        vec4 pos = ROBUST ? depth2pts_outside_robust(o, d, z.v[sid]) : depth2pts_outside(o, d, z.v[sid]);
 #else
-                vec4 pos = vec4(o + z.v[sid] * d, 0.0);
+        vec4 pos = vec4(o + z.v[sid] * d, 0.0);
 #endif
-                if (pc.direct != 0u) pos = rays.v[ray].origin_near;   // the raw position
-                v = embed_entry(pos[c % net.pos_dim], c / net.pos_dim);
-            }
+        if (pc.direct != 0u) pos = rays.v[ray].origin_near;   // the raw position
+        s_sid[s] = sid;
+        s_point[s] = pos;
+        s_vdir[s] = vec4(d / length(d), 0.0);
+    }
+    barrier();
+    // Their encodings (fp32 → fp16, all within [-1, 1] up to the raw point); padding columns
+    // are zero.
+    for (uint e = gl_LocalInvocationID.x; e < TILE_M * (p_pad + d_pad); e += nthreads) {
+        uint s = e / (p_pad + d_pad), c = e % (p_pad + d_pad);
+        if (c < p_pad) {
+            float v = c < net.pos_embed_dim ? embed_entry(s_point[s][c % net.pos_dim], c / net.pos_dim) : 0.0;
             s_pos[s * POS_PITCH + c] = to_f16(v);
         } else {
             uint cd = c - p_pad;
-            vec3 vdir = d / length(d);
-            float v = cd < net.dir_embed_dim ? embed_entry(vdir[cd % 3u], cd / 3u) : 0.0;
+            float v = cd < net.dir_embed_dim ? embed_entry(s_vdir[s][cd % 3u], cd / 3u) : 0.0;
             s_dir[s * DIR_PITCH + cd] = float16_t(v);
         }
     }
@@ -194,7 +200,7 @@ void main() {
     }
     for (uint s = gl_LocalInvocationID.x, k = 0u; s < TILE_M; s += nthreads, k++) {
         if (first + s < n) {
-            uint sid = SAMPLE_ID(first + s);
+            uint sid = s_sid[s];
             vec3 lg = vec3(s_head[s * 16u], s_head[s * 16u + 1u], s_head[s * 16u + 2u]);
             vec3 rgb = colour ? 1.0 / (1.0 + exp(-lg)) : vec3(0.0);
             raw.v[sid] = vec4(rgb, abs(sigma_raw[k]));

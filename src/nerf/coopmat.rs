@@ -23,9 +23,10 @@ pub const MAX_POS_PAD: usize = 96;
 pub const MAX_DIR_PAD: usize = 32;
 
 /// Shared memory the kernel declares for `tile_m` samples: fp16 rows of pos (96 + 8), dir
-/// (32 + 8) and two hidden buffers (256 + 8), plus the fp32 head logits (tile_m × 16).
+/// (32 + 8) and two hidden buffers (256 + 8), the fp32 head logits (16), and per sample its id,
+/// point and view direction (1 + 4 + 4 words).
 pub const fn shared_bytes(tile_m: u32) -> u32 {
-    tile_m * (104 + 40 + 264 + 264) * 2 + tile_m * 16 * 4
+    tile_m * (104 + 40 + 264 + 264) * 2 + tile_m * (16 + 9) * 4
 }
 
 /// One fp16×fp16→fp32 subgroup shape (M×N×K).
