@@ -21,29 +21,13 @@ fn demo_model() -> Model {
 fn demo_rays(step: usize) -> Rays {
     let scene = nerfpp::scene::synth::cameras(&nerfpp::scene::synth::SynthOptions::default());
     let all = scene.splits["camera_path"][0].camera().rays(1e-4);
-    let pick = |i: usize| i % step == 0;
+    fn every<T: Copy>(v: &[T], step: usize) -> Vec<T> {
+        v.iter().step_by(step).copied().collect()
+    }
     Rays {
-        origin: all
-            .origin
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| pick(*i))
-            .map(|(_, v)| *v)
-            .collect(),
-        dir: all
-            .dir
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| pick(*i))
-            .map(|(_, v)| *v)
-            .collect(),
-        min_depth: all
-            .min_depth
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| pick(*i))
-            .map(|(_, v)| *v)
-            .collect(),
+        origin: every(&all.origin, step),
+        dir: every(&all.dir, step),
+        min_depth: every(&all.min_depth, step),
     }
 }
 
@@ -168,7 +152,6 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
         res: 4,
         sigma_below: 1.0,
         levels: vec![vec![u32::MAX; Occupancy::words_per_level(4)]; levels],
-        bg_res: 4,
         bg_levels: vec![vec![u32::MAX; Occupancy::bg_words_per_level(4)]; levels],
     };
     let mut paths = vec![MlpChoice::Portable];
@@ -267,7 +250,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
                                 let pg = depth2pts_outside(o, d, zg).0;
                                 let pt = depth2pts_outside(o, d, zt).0;
                                 let f = |p: [f64; 4]| p.map(|v| v as f32);
-                                let res = g.bg_res as f64;
+                                let res = g.bg_res() as f64;
                                 // (1/r itself is exact on the GPU: no margin there.)
                                 let near_edge = (0..3).any(|k| {
                                     let q = (pg[k] + 1.0) * 0.5 * res;

@@ -38,8 +38,6 @@ pub struct Occupancy {
     /// Per level, foreground: `res³` bits in u32 words, cell (ix, iy, iz) at bit
     /// (iz·res + iy)·res + ix.
     pub levels: Vec<Vec<u32>>,
-    /// Background cells per axis (of x', y', z' and of 1/r).
-    pub bg_res: u32,
     /// Per level, background: `bg_res⁴` bits, cell (ix, iy, iz, iw) at bit
     /// ((iw·bg_res + iz)·bg_res + iy)·bg_res + ix.
     pub bg_levels: Vec<Vec<u32>>,
@@ -81,42 +79,34 @@ impl Occupancy {
         (bg_res as usize).pow(4).div_ceil(32)
     }
 
-    /// Whether the background cell holding `p` = (x', y', z', 1/r) is occupied at `level`.
-    pub fn bg_occupied(&self, level: usize, p: [f32; 4]) -> bool {
-        let c = bg_cell(p, self.bg_res);
-        (self.bg_levels[level][c / 32] >> (c % 32)) & 1 != 0
-    }
-
-    /// Fraction of the background cells over the sphere that are occupied at `level`.
-    pub fn bg_occupied_fraction(&self, level: usize) -> f64 {
-        let r = self.bg_res as usize;
-        let (mut inside, mut occ) = (0usize, 0usize);
-        for c in 0..r.pow(4) {
-            if touches_sphere(c % (r * r * r), self.bg_res) {
-                inside += 1;
-                occ += ((self.bg_levels[level][c / 32] >> (c % 32)) & 1) as usize;
-            }
-        }
-        occ as f64 / inside.max(1) as f64
+    /// Background cells per axis (of x', y', z' and of 1/r): [`bg_res_for`] the foreground's.
+    pub fn bg_res(&self) -> u32 {
+        bg_res_for(self.res)
     }
 
     /// Whether the cell holding `p` is occupied at `level`.
     pub fn occupied(&self, level: usize, p: [f32; 3]) -> bool {
-        let c = cell(p, self.res);
-        (self.levels[level][c / 32] >> (c % 32)) & 1 != 0
+        bit(&self.levels[level], cell(p, self.res))
+    }
+
+    /// Whether the background cell holding `p` = (x', y', z', 1/r) is occupied at `level`.
+    pub fn bg_occupied(&self, level: usize, p: [f32; 4]) -> bool {
+        bit(&self.bg_levels[level], bg_cell(p, self.bg_res()))
     }
 
     /// Fraction of the cells touching the unit ball that are occupied at `level`.
     pub fn occupied_fraction(&self, level: usize) -> f64 {
         let r = self.res as usize;
-        let (mut inside, mut occ) = (0usize, 0usize);
-        for c in 0..r * r * r {
-            if touches_ball(c, self.res) {
-                inside += 1;
-                occ += ((self.levels[level][c / 32] >> (c % 32)) & 1) as usize;
-            }
-        }
-        occ as f64 / inside.max(1) as f64
+        occupied_share(&self.levels[level], r.pow(3), |c| touches_ball(c, self.res))
+    }
+
+    /// Fraction of the background cells over the sphere that are occupied at `level`.
+    pub fn bg_occupied_fraction(&self, level: usize) -> f64 {
+        let r = self.bg_res() as usize;
+        let cube = r.pow(3);
+        occupied_share(&self.bg_levels[level], r.pow(4), |c| {
+            touches_sphere(c % cube, self.bg_res())
+        })
     }
 
     /// All foreground words of every level, level after level (the device buffer's layout).
@@ -167,7 +157,6 @@ impl Occupancy {
             res,
             sigma_below,
             levels: fg,
-            bg_res,
             bg_levels: bg,
         })
     }
@@ -176,16 +165,16 @@ impl Occupancy {
 /// Probe points, and per sampled cell (its index) the indices of its points among them.
 type Lattice = (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>);
 
-/// Lattice points (8 corners, each once, and the centre of every cell touching the unit ball)
-/// and, per such cell, the indices of its 9 points.
-fn fg_lattice(res: u32) -> Lattice {
+/// The cube lattice of the cells `keep` selects: their corners (each once) and centres, in
+/// [-1, 1]³, and per cell its index and the indices of its 9 points (8 corners, then centre).
+fn cube_lattice(res: u32, keep: impl Fn(usize) -> bool) -> (Vec<[f64; 3]>, Vec<(usize, Vec<u32>)>) {
     let r = res as usize;
-    let at = |i: usize| -1.0 + 2.0 * i as f32 / res as f32;
-    let mid = |i: usize| -1.0 + (2.0 * i as f32 + 1.0) / res as f32;
+    let at = |i: usize| -1.0 + 2.0 * i as f64 / res as f64;
+    let mid = |i: usize| -1.0 + (2.0 * i as f64 + 1.0) / res as f64;
     let mut index = vec![u32::MAX; (r + 1).pow(3)];
     let mut points = Vec::new();
     let mut cells = Vec::new();
-    for c in (0..r * r * r).filter(|&c| touches_ball(c, res)) {
+    for c in (0..r * r * r).filter(|&c| keep(c)) {
         let (x, y, z) = (c % r, c / r % r, c / (r * r));
         let mut ids: Vec<u32> = (0..8)
             .map(|k| {
@@ -193,15 +182,25 @@ fn fg_lattice(res: u32) -> Lattice {
                 let id = (cz * (r + 1) + cy) * (r + 1) + cx;
                 if index[id] == u32::MAX {
                     index[id] = points.len() as u32;
-                    points.push([at(cx), at(cy), at(cz), 0.0]);
+                    points.push([at(cx), at(cy), at(cz)]);
                 }
                 index[id]
             })
             .collect();
         ids.push(points.len() as u32);
-        points.push([mid(x), mid(y), mid(z), 0.0]);
+        points.push([mid(x), mid(y), mid(z)]);
         cells.push((c, ids));
     }
+    (points, cells)
+}
+
+/// Foreground lattice: the corners and centres of every cell touching the unit ball.
+fn fg_lattice(res: u32) -> Lattice {
+    let (points, cells) = cube_lattice(res, |c| touches_ball(c, res));
+    let points = points
+        .iter()
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 0.0])
+        .collect();
     (points, cells)
 }
 
@@ -210,36 +209,18 @@ fn fg_lattice(res: u32) -> Lattice {
 /// indices of its 27 points.
 fn bg_lattice(res: u32) -> Lattice {
     let r = res as usize;
-    let at = |i: usize| -1.0 + 2.0 * i as f64 / res as f64;
-    let mid = |i: usize| -1.0 + (2.0 * i as f64 + 1.0) / res as f64;
-    let unit = |v: [f64; 3]| {
-        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        [v[0] / n, v[1] / n, v[2] / n]
-    };
+    let (cube_pts, cube) = cube_lattice(res, |c| touches_sphere(c, res));
+    let dirs: Vec<[f64; 3]> = cube_pts
+        .iter()
+        .map(|v| {
+            let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            [v[0] / n, v[1] / n, v[2] / n]
+        })
+        .collect();
     // 1/r values: bin edges k/res (k = 0..=res) at 2k, bin middles at 2k + 1.
     let ws: Vec<f32> = (0..=2 * r)
         .map(|j| (j as f64 / (2 * r) as f64) as f32)
         .collect();
-    let mut dir_index = vec![u32::MAX; (r + 1).pow(3)];
-    let mut dirs: Vec<[f64; 3]> = Vec::new();
-    let mut cube = Vec::new();
-    for c in (0..r * r * r).filter(|&c| touches_sphere(c, res)) {
-        let (x, y, z) = (c % r, c / r % r, c / (r * r));
-        let mut ids: Vec<u32> = (0..8)
-            .map(|k| {
-                let (cx, cy, cz) = (x + (k & 1), y + (k >> 1 & 1), z + (k >> 2));
-                let id = (cz * (r + 1) + cy) * (r + 1) + cx;
-                if dir_index[id] == u32::MAX {
-                    dir_index[id] = dirs.len() as u32;
-                    dirs.push(unit([at(cx), at(cy), at(cz)]));
-                }
-                dir_index[id]
-            })
-            .collect();
-        ids.push(dirs.len() as u32);
-        dirs.push(unit([mid(x), mid(y), mid(z)]));
-        cube.push((c, ids));
-    }
     let nw = ws.len();
     let points: Vec<[f32; 4]> = dirs
         .iter()
@@ -259,6 +240,20 @@ fn bg_lattice(res: u32) -> Lattice {
         }
     }
     (points, cells)
+}
+
+fn bit(words: &[u32], c: usize) -> bool {
+    (words[c / 32] >> (c % 32)) & 1 != 0
+}
+
+/// Occupied share of the `n` cells of which `sampled` says they can hold a sample.
+fn occupied_share(words: &[u32], n: usize, sampled: impl Fn(usize) -> bool) -> f64 {
+    let (mut inside, mut occ) = (0usize, 0usize);
+    for c in (0..n).filter(|&c| sampled(c)) {
+        inside += 1;
+        occ += usize::from(bit(words, c));
+    }
+    occ as f64 / inside.max(1) as f64
 }
 
 /// A σ evaluator for [`Occupancy::build`]: the net of `level` and `volume` at raw positions
@@ -420,7 +415,7 @@ mod tests {
         // x index 3 and y, z indices 1 or 2; of the 1/r points only 0.25, the edge of bins 0
         // and 1, is within 0.07 of 0.3. Bin 0 is occupied anyway (the infinite last interval),
         // so dilation fills bin 1 everywhere and bin 2 next to the blob (x indices 2 and 3).
-        assert_eq!(g.bg_res, 4);
+        assert_eq!(g.bg_res(), 4);
         assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.3]));
         assert!(g.bg_occupied(0, [-1.0, 0.0, 0.0, 0.01]));
         assert!(g.bg_occupied(0, [1.0, 0.0, 0.0, 0.6]));

@@ -355,7 +355,7 @@ impl Renderer {
     pub fn set_occupancy(&mut self, grid: Occupancy) -> Result<(), RenderError> {
         let levels = self.config.cascade_samples.len();
         let words = Occupancy::words_per_level(grid.res);
-        let bg_words = Occupancy::bg_words_per_level(grid.bg_res);
+        let bg_words = Occupancy::bg_words_per_level(grid.bg_res());
         let fits = |l: &[Vec<u32>], w: usize| l.len() == levels && l.iter().all(|l| l.len() == w);
         if !fits(&grid.levels, words) || !fits(&grid.bg_levels, bg_words) {
             return Err(RenderError::Option(format!(
@@ -363,7 +363,7 @@ impl Renderer {
                 grid.levels.len(),
                 grid.bg_levels.len(),
                 grid.res,
-                grid.bg_res
+                grid.bg_res()
             )));
         }
         let fg = Buffer::from_slice(&self.ctx, "occupancy.fg", &grid.words())?;
@@ -810,7 +810,7 @@ impl Renderer {
         }
         let mlp = self.mlp_params();
         let grid = match (&self.occupancy, opts.empty_below > 0.0) {
-            (Some((g, bits)), true) => Some((bits, g.res, g.bg_res)),
+            (Some((g, bits)), true) => Some((bits, g.res, g.bg_res())),
             (None, true) => {
                 return Err(RenderError::Option(
                     "empty_below > 0 without an occupancy grid".into(),
