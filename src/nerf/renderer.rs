@@ -246,8 +246,9 @@ struct Workspace {
     fg_w: Vec<Buffer>,
     bg_w: Vec<Buffer>,
     out: Vec<Buffer>,
-    /// Compacted sample lists of the fg and bg MLP (where samples are left out).
-    live: [Buffer; 2],
+    /// Compacted sample lists of the fg and bg MLP, allocated only for renders that leave
+    /// samples out.
+    live: Option<[Buffer; 2]>,
 }
 
 pub struct Renderer {
@@ -500,19 +501,20 @@ impl Renderer {
         (self.mlp_spt, self.mlp_acc)
     }
 
-    fn workspace(&mut self, tile: usize) -> Result<(), GpuError> {
-        if self.ws.len() == 2 && self.ws[0].tile >= tile {
+    /// Two workspaces for tiles of up to `tile` rays, with sample lists where `live`.
+    fn workspace(&mut self, tile: usize, live: bool) -> Result<(), GpuError> {
+        if self.ws.len() == 2 && self.ws[0].tile >= tile && (!live || self.ws[0].live.is_some()) {
             return Ok(());
         }
         self.ws.clear();
         for slot in 0..2 {
-            let ws = self.new_workspace(tile, slot)?;
+            let ws = self.new_workspace(tile, slot, live)?;
             self.ws.push(ws);
         }
         Ok(())
     }
 
-    fn new_workspace(&self, tile: usize, slot: usize) -> Result<Workspace, GpuError> {
+    fn new_workspace(&self, tile: usize, slot: usize, live: bool) -> Result<Workspace, GpuError> {
         let ctx = &self.ctx;
         let levels = self.config.cascade_samples.len();
         let n_max = self.config.samples_at(levels - 1);
@@ -565,18 +567,15 @@ impl Renderer {
             fg_w: per_level("fg_w")?,
             bg_w: per_level("bg_w")?,
             out,
-            live: [
-                buf(
-                    "live_fg",
-                    ((LIVE_IDS + tile * n_max) * 4) as u64,
-                    Memory::Device,
-                )?,
-                buf(
-                    "live_bg",
-                    ((LIVE_IDS + tile * n_max) * 4) as u64,
-                    Memory::Device,
-                )?,
-            ],
+            live: if live {
+                let bytes = ((LIVE_IDS + tile * n_max) * 4) as u64;
+                Some([
+                    buf("live_fg", bytes, Memory::Device)?,
+                    buf("live_bg", bytes, Memory::Device)?,
+                ])
+            } else {
+                None
+            },
         })
     }
 
@@ -681,7 +680,7 @@ impl Renderer {
         if opts.empty_below > 0.0 {
             self.occupancy(opts.empty_grid, opts.empty_below)?;
         }
-        self.workspace(tile)?;
+        self.workspace(tile, opts.skip_spent > 0.0 || opts.empty_below > 0.0)?;
         let samples: Vec<usize> = (0..self.config.cascade_samples.len())
             .map(|m| self.config.samples_at(m))
             .collect();
@@ -843,7 +842,7 @@ impl Renderer {
                 bg_raw: &ws.bg_raw,
                 out: &ws.out[m],
                 acts: None,
-                live: Some([&ws.live[0], &ws.live[1]]),
+                live: ws.live.as_ref().map(|l| [&l[0], &l[1]]),
                 grid: grid.map(|(bits, res, bg_res)| {
                     [
                         GridRef {
