@@ -280,6 +280,27 @@ fn help_explains_every_command() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("min_depth"));
 }
 
+#[test]
+fn info_names_the_driver_and_its_mlp_tile() {
+    let Some(ctx) = gpu() else { return };
+    let tile = nerfpp::nerf::MlpTile::default_for(&ctx.info().driver);
+    drop(ctx);
+    let out = bin().arg("info").output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let want = format!(
+        "portable MLP tile    {} samples x {} outputs, inputs unrolled by {}",
+        tile.spt,
+        4 * tile.acc,
+        tile.unroll
+    );
+    assert!(text.contains("driver") && text.contains(&want), "{text}");
+}
+
 fn j_stages(json: &std::path::Path) -> Vec<serde_json::Value> {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(json).expect("bench.json")).expect("json");
@@ -357,7 +378,8 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    assert_eq!(rows.len(), 17 + coop_rows);
+    assert_eq!(rows.len(), 18 + coop_rows);
+    assert!(j["mlp_unroll"].as_u64().expect("unroll") >= 1, "{j}");
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(
         j["alu_ceiling"]["gflops"].as_f64().expect("ceiling") > 0.0,

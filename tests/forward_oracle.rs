@@ -24,8 +24,8 @@ fn check(cfg: &str, opts: RenderOptions) {
     for (m, level) in out.levels.iter().enumerate() {
         assert_level_matches(
             &format!(
-                "gpu {cfg} L{m} (tile {} rays, mlp {}x{})",
-                opts.tile_rays, opts.mlp_spt, opts.mlp_acc
+                "gpu {cfg} L{m} (tile {} rays, mlp {}x{} unrolled by {})",
+                opts.tile_rays, opts.mlp_spt, opts.mlp_acc, opts.mlp_unroll
             ),
             level,
             &oracle["levels"][m],
@@ -55,62 +55,62 @@ fn gpu_matches_official_paper() {
 
 #[test]
 fn tiling_does_not_change_results() {
-    // Ray tiles of 7 (a partial last tile), other MLP tile shapes: the same numbers.
-    check(
-        "tiny",
-        RenderOptions {
-            tile_rays: 7,
-            mlp_spt: 1,
-            mlp_acc: 1,
-            ..Default::default()
-        },
-    );
-    check(
-        "tiny",
-        RenderOptions {
-            tile_rays: 64,
-            mlp_spt: 3,
-            mlp_acc: 2,
-            ..Default::default()
-        },
-    );
-    check(
-        "tiny",
-        RenderOptions {
-            tile_rays: 33,
-            mlp_spt: 5,
-            mlp_acc: 8,
-            ..Default::default()
-        },
-    );
+    // Ray tiles of 7 (a partial last tile), 64 and 33; other MLP tile shapes (samples x vec4
+    // output blocks x inputs per unrolled chunk; 0 = the driver's default): the same numbers.
+    // The tiny net's inputs are 39 (fg position), 52 (bg), 64, 256 (remap) + 15 (view) and 32
+    // wide, so at 5 most layers also run the remainder loop. (Mesa 26's default shape, 4 x 8
+    // unrolled by 8, is what the tests above run there.)
+    for (tile_rays, mlp_spt, mlp_acc, mlp_unroll) in
+        [(7, 1, 1, 0), (64, 3, 2, 0), (33, 5, 8, 1), (64, 3, 2, 5)]
+    {
+        check(
+            "tiny",
+            RenderOptions {
+                tile_rays,
+                mlp_spt,
+                mlp_acc,
+                mlp_unroll,
+                ..Default::default()
+            },
+        );
+    }
 }
 
 #[test]
 fn bad_mlp_option_is_a_clear_error() {
     let Some(ctx) = gpu() else { return };
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
-    let err = Renderer::new(
-        &ctx,
-        &model,
-        &RenderOptions {
-            mlp_spt: 9,
-            ..Default::default()
-        },
-    )
-    .err()
-    .expect("rejected");
-    assert!(err.to_string().contains("1..=8"), "{err}");
-    let err = Renderer::new(
-        &ctx,
-        &model,
-        &RenderOptions {
-            mlp_acc: 9,
-            ..Default::default()
-        },
-    )
-    .err()
-    .expect("rejected");
-    assert!(err.to_string().contains("1..=8"), "{err}");
+    let bad = |o: RenderOptions| {
+        Renderer::new(&ctx, &model, &o)
+            .err()
+            .expect("rejected")
+            .to_string()
+    };
+    for (err, want) in [
+        (
+            bad(RenderOptions {
+                mlp_spt: 9,
+                ..Default::default()
+            }),
+            ("--mlp-spt 9", "1..=8"),
+        ),
+        (
+            bad(RenderOptions {
+                mlp_acc: 9,
+                ..Default::default()
+            }),
+            ("--mlp-acc 9", "1..=8"),
+        ),
+        (
+            bad(RenderOptions {
+                mlp_unroll: 17,
+                ..Default::default()
+            }),
+            ("--mlp-unroll 17", "1..=16"),
+        ),
+    ] {
+        assert!(err.contains(want.0) && err.contains(want.1), "{err}");
+    }
     assert_no_validation_errors(&ctx);
 }
 

@@ -10,6 +10,9 @@
 #define LIB_TILE_OPS_PORTABLE_GLSL
 
 const uint TILE_ACC = SPT * ACC_V;
+#ifndef TILE_KU
+#define TILE_KU 1u   // kernels that do not specialise the chunk
+#endif
 
 // acc[s][k] = bias of the four outputs of block ob·ACC_V + k.
 void tile_load_bias(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob) {
@@ -20,21 +23,33 @@ void tile_load_bias(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob) {
     }
 }
 
+// One input's multiply-adds: acc[s][k] += W4[k](i) · act[s][in_row + i], with w[k] the address
+// of the tile's k-th weight block at its first input.
+void tile_step(inout vec4 acc[TILE_ACC], uint w[ACC_V], uint i, uint in_row) {
+    vec4 wv[ACC_V];
+    for (uint k = 0u; k < ACC_V; k++) wv[k] = params.v[w[k] + i];
+    for (uint s = 0u; s < SPT; s++) {
+        vec4 a = vec4(act[s * ROWS + in_row + i]);
+        for (uint k = 0u; k < ACC_V; k++) acc[s * ACC_V + k] = fma(wv[k], a, acc[s * ACC_V + k]);
+    }
+}
+
 // acc[s][k] += W[block ob·ACC_V + k][col0 + i] · act[s][in_row + i], i < n.
-// (Summing KB products in registers before each accumulator update, to save llvmpipe's
-// per-store blend, measured no faster at KB = 2 and 2x slower at KB = 4, tiny preset.)
+// The inputs go in chunks of TILE_KU (specialisation constant KU of the including kernel, default
+// 1), each chunk one unrolled straight-line block: llvmpipe keeps every value carried around a
+// loop in memory and writes it back through the execution mask (load, blend, store) on every
+// iteration, so accumulating a whole chunk in SSA values makes that one masked write per chunk
+// instead of per input. It pays where the accumulators also fit in registers (a small tile,
+// e.g. 4 samples x 8 outputs at KU 8 on Mesa 26); Mesa 25's bounds-checked scalar weight loads
+// favour the large tile at KU 1 (README "Performance").
 void tile_mac(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob, uint col0, uint in_row, uint n) {
     uint blocks = (L.n_out + 3u) / 4u;
     uint w[ACC_V];
     for (uint k = 0u; k < ACC_V; k++) w[k] = L.w_off + min(ob * ACC_V + k, blocks - 1u) * L.n_in + col0;
-    for (uint i = 0u; i < n; i++) {
-        vec4 wv[ACC_V];
-        for (uint k = 0u; k < ACC_V; k++) wv[k] = params.v[w[k] + i];
-        for (uint s = 0u; s < SPT; s++) {
-            vec4 a = vec4(act[s * ROWS + in_row + i]);
-            for (uint k = 0u; k < ACC_V; k++) acc[s * ACC_V + k] = fma(wv[k], a, acc[s * ACC_V + k]);
-        }
-    }
+    uint i = 0u;
+    for (; i + TILE_KU <= n; i += TILE_KU)
+        for (uint u = 0u; u < TILE_KU; u++) tile_step(acc, w, i + u, in_row);
+    for (; i < n; i++) tile_step(acc, w, i, in_row);   // the last n mod KU inputs
 }
 
 // act[s][out_row + o] = relu?(acc) for the outputs o of the tile that exist.

@@ -18,6 +18,9 @@ layout(local_size_x = WG) in;
 // (each activation read feeds 4·ACC_V FMAs).
 layout(constant_id = 0) const uint SPT = 2;
 layout(constant_id = 1) const uint ACC_V = 1;
+// Inputs per unrolled chunk of the multiply-add loop (lib/tile_ops_portable.glsl, tile_mac).
+layout(constant_id = 2) const uint KU = 1;
+#define TILE_KU KU
 // Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
 layout(constant_id = 10) const bool ROBUST = false;
 

@@ -45,7 +45,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         model.config.cascade_samples,
         t.mlp_evals_per_ray
     );
-    let (spt, acc) = renderer.mlp_shape();
+    let tile = renderer.mlp_shape();
     println!("MLP path    {}", renderer.mlp_path());
     println!(
         "timed       {} rays, median of {} after a warm-up: {:.3} s",
@@ -121,7 +121,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "knobs": knobs,
             "stages": stages,
             "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
-            "mlp_path": renderer.mlp_path(), "mlp_coopmat_shape": renderer.coopmat_shape(), "mlp_samples_per_invocation": spt, "mlp_outputs_per_tile": 4 * acc, "throughput": t, "throughput_last_level": t_last, "alu_ceiling": ceiling, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
+            "mlp_path": renderer.mlp_path(), "mlp_coopmat_shape": renderer.coopmat_shape(), "mlp_samples_per_invocation": tile.spt, "mlp_outputs_per_tile": 4 * tile.acc, "mlp_unroll": tile.unroll, "throughput": t, "throughput_last_level": t_last, "alu_ceiling": ceiling, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
             "peak_device_bytes": ctx.peak_bytes(), "peak_tflops_given": args.peak_tflops,
         });
         nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes())
@@ -294,13 +294,19 @@ fn knob_table(
             },
         )?;
     }
-    for (spt, acc) in [(1u32, 1u32), (4, 4)] {
+    // Portable MLP tile shapes (same numbers, other speed): the smallest, and the defaults of
+    // both driver families (MlpTile::default_for).
+    for (spt, acc, unroll) in [(1u32, 1u32, 1u32), (8, 4, 1), (4, 2, 8)] {
         add(
-            format!("MLP tile {spt} samples x {} outputs", 4 * acc),
+            format!(
+                "MLP tile {spt} samples x {} outputs, unrolled by {unroll}",
+                4 * acc
+            ),
             model,
             &RenderOptions {
                 mlp_spt: spt,
                 mlp_acc: acc,
+                mlp_unroll: unroll,
                 ..base_opts.clone()
             },
         )?;

@@ -211,12 +211,18 @@ pub struct RenderTuning {
     /// Rays per GPU batch (device memory is bounded by this, not by the image).
     #[arg(long, default_value_t = 4096)]
     pub tile_rays: usize,
-    /// Samples each fused-MLP invocation carries (1..=8; 0 = default 8).
+    /// Samples each portable fused-MLP invocation carries (1..=8; 0 = the driver's default:
+    /// 8, or 4 on Mesa 26+ llvmpipe). Every tile shape gives the same numbers.
     #[arg(long, default_value_t = 0)]
     pub mlp_spt: u32,
-    /// Vec4 output blocks per fused-MLP tile, i.e. 4·N output neurons (1..=8; 0 = default 4).
+    /// Vec4 output blocks per portable fused-MLP tile, i.e. 4·N output neurons (1..=8; 0 = the
+    /// driver's default: 4, or 2 on Mesa 26+ llvmpipe).
     #[arg(long, default_value_t = 0)]
     pub mlp_acc: u32,
+    /// Inputs per unrolled chunk of the portable fused MLP's multiply-add loop (1..=16; 0 = the
+    /// driver's default: 1, or 8 on Mesa 26+ llvmpipe). Longer chunks compile longer.
+    #[arg(long, default_value_t = 0)]
+    pub mlp_unroll: u32,
     /// Numeric mode: `official` reproduces the official code's arithmetic and quirks, `robust`
     /// fixes what is broken (README "Numeric modes"). Default: the model's metadata
     /// `numeric_mode`, else `official`.
@@ -287,6 +293,7 @@ impl RenderTuning {
             empty_grid: self.empty_grid,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
+            mlp_unroll: self.mlp_unroll,
             numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),
             background: true,
             mlp: self.mlp,

@@ -9,4 +9,4 @@ pub mod renderer;
 pub mod train_layout;
 pub mod trainer;
 
-pub use renderer::{check_rays, BgPdf, MlpChoice, RenderError, RenderOptions, Renderer};
+pub use renderer::{check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions, Renderer};

@@ -56,6 +56,10 @@ pub struct RenderOptions {
     /// Vec4 output blocks per fused-MLP tile (specialisation constant `ACC_V`, 1..=8; 0 = default).
     /// More blocks reuse each activation read more often but need more registers.
     pub mlp_acc: u32,
+    /// Inputs per unrolled chunk of the fused MLP's multiply-add loop (specialisation constant
+    /// `KU`, 1..=16; 0 = default). Chunks keep the accumulators out of llvmpipe's masked
+    /// loop-carried stores; see [`MlpTile`].
+    pub mlp_unroll: u32,
     /// Official arithmetic or robust numerics (specialisation constant `ROBUST` of every stage).
     pub numeric: NumericMode,
     /// Evaluate the background volume. `false` leaves out its sampling and MLP passes entirely
@@ -114,6 +118,7 @@ impl Default for RenderOptions {
             empty_grid: 64,
             mlp_spt: 0,
             mlp_acc: 0,
+            mlp_unroll: 0,
             numeric: NumericMode::Official,
             background: true,
             mlp: MlpChoice::Auto,
@@ -134,26 +139,79 @@ pub const MAX_SAMPLES_PER_THREAD: u32 = 8;
 /// Largest number of vec4 output blocks one fused-MLP tile may hold.
 pub const MAX_ACC_BLOCKS: u32 = 8;
 
-/// Resolves the samples-per-invocation option (0 = the default, 8: fastest measured on lavapipe).
-pub fn resolve_samples_per_thread(requested: u32) -> Result<u32, RenderError> {
-    match requested {
-        0 => Ok(8),
-        n if n <= MAX_SAMPLES_PER_THREAD => Ok(n),
-        n => Err(RenderError::Option(format!(
-            "--mlp-spt {n}: samples per invocation must be 1..={MAX_SAMPLES_PER_THREAD}"
-        ))),
+/// Largest number of inputs per unrolled chunk of the fused MLP's multiply-add loop.
+pub const MAX_UNROLL: u32 = 16;
+
+/// The portable fused MLP's tile: `spt` samples per invocation x `4·acc` output neurons, the
+/// input loop in unrolled chunks of `unroll` (specialisation constants `SPT`, `ACC_V`, `KU` of
+/// glsl/mlp/mlp_fwd.comp). Every shape gives the same numbers; only the speed differs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MlpTile {
+    pub spt: u32,
+    pub acc: u32,
+    pub unroll: u32,
+}
+
+impl MlpTile {
+    /// The fastest shape measured for this driver (README "Performance"). Mesa 26's llvmpipe
+    /// keeps a 4 x 8 register tile in registers when 8 inputs are unrolled (1.3–1.5x on the tiny
+    /// preset); Mesa 25's bounds-checked scalar weight loads favour 8 samples x 16 outputs, not
+    /// unrolled (which is also what other devices get: untuned).
+    pub fn default_for(driver: &str) -> Self {
+        match mesa_major(driver) {
+            Some(major) if major >= 26 && driver.contains("llvmpipe") => Self {
+                spt: 4,
+                acc: 2,
+                unroll: 8,
+            },
+            _ => Self {
+                spt: 8,
+                acc: 4,
+                unroll: 1,
+            },
+        }
+    }
+
+    /// The options' shape, each 0 taken from `default_for(driver)`, with the ranges checked.
+    pub fn resolve(opts: &RenderOptions, driver: &str) -> Result<Self, RenderError> {
+        let d = Self::default_for(driver);
+        let pick = |v: u32, default: u32, max: u32, flag: &str, what: &str| match v {
+            0 => Ok(default),
+            n if n <= max => Ok(n),
+            n => Err(RenderError::Option(format!(
+                "--{flag} {n}: {what} must be 1..={max}"
+            ))),
+        };
+        Ok(Self {
+            spt: pick(
+                opts.mlp_spt,
+                d.spt,
+                MAX_SAMPLES_PER_THREAD,
+                "mlp-spt",
+                "samples per invocation",
+            )?,
+            acc: pick(
+                opts.mlp_acc,
+                d.acc,
+                MAX_ACC_BLOCKS,
+                "mlp-acc",
+                "vec4 output blocks per tile",
+            )?,
+            unroll: pick(
+                opts.mlp_unroll,
+                d.unroll,
+                MAX_UNROLL,
+                "mlp-unroll",
+                "inputs per unrolled chunk",
+            )?,
+        })
     }
 }
 
-/// Resolves the output-blocks option (0 = the default, 4: 16 outputs per tile).
-pub fn resolve_acc_blocks(requested: u32) -> Result<u32, RenderError> {
-    match requested {
-        0 => Ok(4),
-        n if n <= MAX_ACC_BLOCKS => Ok(n),
-        n => Err(RenderError::Option(format!(
-            "--mlp-acc {n}: vec4 output blocks per tile must be 1..={MAX_ACC_BLOCKS}"
-        ))),
-    }
+/// The major version in a driver string such as "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)".
+fn mesa_major(driver: &str) -> Option<u32> {
+    let rest = &driver[driver.find("Mesa ")? + 5..];
+    rest.split('.').next()?.parse().ok()
 }
 
 /// Checks the leaving-out options: thresholds in range, a grid resolution the grid accepts.
@@ -257,8 +315,7 @@ pub struct Renderer {
     pipes: ForwardPipes,
     params: Buffer,
     nets: Buffer,
-    mlp_spt: u32,
-    mlp_acc: u32,
+    mlp: MlpTile,
     numeric: NumericMode,
     coop: Option<CoopMlp>,
     ws: Vec<Workspace>,
@@ -269,8 +326,7 @@ pub struct Renderer {
 impl Renderer {
     pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
-        let tile = resolve_samples_per_thread(opts.mlp_spt)?;
-        let acc = resolve_acc_blocks(opts.mlp_acc)?;
+        let tile = MlpTile::resolve(opts, &ctx.info().driver)?;
         let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
         check_empty(opts)?;
         let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
@@ -288,10 +344,13 @@ impl Renderer {
                     Pipeline::new(ctx, k::MLP_FWD_COOPMAT_BG, &spec)?,
                 )
             }
-            None => (
-                Pipeline::new(ctx, k::MLP_FWD_FG, &[(0, tile), (1, acc), robust])?,
-                Pipeline::new(ctx, k::MLP_FWD_BG, &[(0, tile), (1, acc), robust])?,
-            ),
+            None => {
+                let spec = [(0, tile.spt), (1, tile.acc), (2, tile.unroll), robust];
+                (
+                    Pipeline::new(ctx, k::MLP_FWD_FG, &spec)?,
+                    Pipeline::new(ctx, k::MLP_FWD_BG, &spec)?,
+                )
+            }
         };
         let pipes = ForwardPipes {
             sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
@@ -324,8 +383,7 @@ impl Renderer {
             pipes,
             params: Buffer::from_slice(ctx, "params", &arena)?,
             nets: Buffer::from_slice(ctx, "nets", &nets)?,
-            mlp_spt: tile,
-            mlp_acc: acc,
+            mlp: tile,
             numeric: opts.numeric,
             coop,
             ws: Vec::new(),
@@ -439,7 +497,7 @@ impl Renderer {
             None => MlpParams::Portable {
                 params: &self.params,
                 nets: &self.nets,
-                samples_per_group: 64 * self.mlp_spt,
+                samples_per_group: 64 * self.mlp.spt,
             },
         }
     }
@@ -480,9 +538,10 @@ impl Renderer {
                 c.shape, c.tile_m
             ),
             None => format!(
-                "portable fp32, {} samples per invocation, {} outputs per tile",
-                self.mlp_spt,
-                4 * self.mlp_acc
+                "portable fp32, {} samples per invocation, {} outputs per tile, inputs unrolled by {}",
+                self.mlp.spt,
+                4 * self.mlp.acc,
+                self.mlp.unroll
             ),
         }
     }
@@ -497,8 +556,8 @@ impl Renderer {
     }
 
     /// Samples per invocation and vec4 output blocks per tile of the fused MLP in use.
-    pub fn mlp_shape(&self) -> (u32, u32) {
-        (self.mlp_spt, self.mlp_acc)
+    pub fn mlp_shape(&self) -> MlpTile {
+        self.mlp
     }
 
     /// Two workspaces for tiles of up to `tile` rays, with sample lists where `live`.
@@ -973,4 +1032,46 @@ pub fn bg_points(
     )?;
     rec.finish()?;
     Ok(pts.download(items.len())?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mlp_tile_defaults_follow_the_driver() {
+        let old = "llvmpipe Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)";
+        let new = "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)";
+        assert_eq!(mesa_major(old), Some(25));
+        assert_eq!(mesa_major(new), Some(26));
+        assert_eq!(mesa_major("NVIDIA 580.95.05"), None);
+        let big = MlpTile {
+            spt: 8,
+            acc: 4,
+            unroll: 1,
+        };
+        assert_eq!(MlpTile::default_for(old), big);
+        assert_eq!(MlpTile::default_for("NVIDIA 580.95.05"), big);
+        assert_eq!(
+            MlpTile::default_for(new),
+            MlpTile {
+                spt: 4,
+                acc: 2,
+                unroll: 8
+            }
+        );
+        // Options override the defaults field by field, within range.
+        let opts = RenderOptions {
+            mlp_unroll: 3,
+            ..Default::default()
+        };
+        let t = MlpTile::resolve(&opts, new).expect("in range");
+        assert_eq!((t.spt, t.acc, t.unroll), (4, 2, 3));
+        let opts = RenderOptions {
+            mlp_unroll: MAX_UNROLL + 1,
+            ..Default::default()
+        };
+        let err = MlpTile::resolve(&opts, old).expect_err("out of range");
+        assert!(err.to_string().contains("--mlp-unroll 17"), "{err}");
+    }
 }

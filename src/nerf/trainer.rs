@@ -12,12 +12,9 @@ use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
-use crate::nerf::{check_rays, MlpChoice, RenderError};
+use crate::nerf::{check_rays, MlpChoice, MlpTile, RenderError};
 use crate::reference::rays::Rays;
 
-/// Samples per invocation of the training forward (specialisation constant `SPT`; the grid of
-/// `mlp_fwd_train_*` is derived from it).
-const TRAIN_MLP_SPT: u32 = 8;
 /// Samples per invocation of the fused backward MLP (its tiles: 16 inputs x this many samples).
 const BWD_MLP_SPT: u32 = 4;
 /// Vec4 blocks of inputs per backward tile (16 inputs).
@@ -210,6 +207,8 @@ pub struct Trainer {
     template: Model,
     config: ModelConfig,
     pipes: Pipes,
+    /// Samples per invocation of the training forward's tile (its dispatch grid).
+    fwd_spt: u32,
     coop_bwd: Option<CoopBackward>,
     nets_host: Vec<NetDesc>,
     params: Buffer,
@@ -287,10 +286,13 @@ impl Trainer {
         };
         let robust = u32::from(numeric == NumericMode::Robust);
         let off = [(crate::nerf::renderer::ROBUST_ID, robust)];
-        // The renderer's fastest tile shape (8 samples per invocation, 16 outputs per tile).
+        // The renderer's default tile shape for this driver (the grid of `mlp_fwd_train_*` is
+        // derived from its samples per invocation).
+        let tile = MlpTile::default_for(&ctx.info().driver);
         let mlp_spec = [
-            (0, TRAIN_MLP_SPT),
-            (1, 4),
+            (0, tile.spt),
+            (1, tile.acc),
+            (2, tile.unroll),
             (crate::nerf::renderer::ROBUST_ID, robust),
         ];
         let pipes = Pipes {
@@ -331,6 +333,7 @@ impl Trainer {
             template: model.clone(),
             config: model.config.clone(),
             pipes,
+            fwd_spt: tile.spt,
             coop_bwd,
             params: Buffer::from_slice(ctx, "train.params", &arena)?,
             grads: Buffer::from_slice(ctx, "train.grads", &zeros)?,
@@ -450,7 +453,7 @@ impl Trainer {
             let mlp = MlpParams::Portable {
                 params: &self.params,
                 nets: &self.nets,
-                samples_per_group: 64 * TRAIN_MLP_SPT,
+                samples_per_group: 64 * self.fwd_spt,
             };
             let level = LevelOptions {
                 perturb_seed: seed,
