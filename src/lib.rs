@@ -2,7 +2,7 @@
 //!
 //! Data flow (forward): rays → samples (fg depths in the unit sphere, bg inverse radii outside it)
 //! → positional encoding → fused MLP → compositing (Eq. 4) → image. Every GPU stage has an f64
-//! CPU twin in [`reference`]; [`nerf`] holds the GPU pipeline, [`gpu`] the Vulkan layer.
+//! CPU twin in [`reference`](mod@reference); [`nerf`] holds the GPU pipeline, [`gpu`] the Vulkan layer.
 
 pub mod abi;
 pub mod bench;
