@@ -295,8 +295,13 @@ fn knob_table(
         )?;
     }
     // Portable MLP tile shapes (same numbers, other speed): the smallest, and the defaults of
-    // both driver families (MlpTile::default_for).
+    // both driver families (MlpTile::default_for), less the one the rows above already ran.
+    let base_tile = nerfpp::nerf::MlpTile::resolve(&base_opts, &ctx.info().driver)?;
     for (spt, acc, unroll) in [(1u32, 1u32, 1u32), (8, 4, 1), (4, 2, 8)] {
+        let tile = nerfpp::nerf::MlpTile { spt, acc, unroll };
+        if tile == base_tile {
+            continue;
+        }
         add(
             format!(
                 "MLP tile {spt} samples x {} outputs, unrolled by {unroll}",

@@ -4,7 +4,7 @@
 //! the MLP evaluates) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
-use crate::abi::render::{CompositePush, CullPush, MlpPush, SamplePush};
+use crate::abi::render::{CompositePush, CullPush, MlpPush, SamplePush, LIVE_IDS};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
@@ -233,7 +233,7 @@ pub fn record_level<'a>(
             let declared =
                 |name: &str| pipes_cull[v].kernel.bindings.iter().any(|b| b.name == name);
             cbind.retain(|(name, _)| declared(name));
-            rec.fill(live[v], 16, 0, "cull reset");
+            rec.fill(live[v], (LIVE_IDS * 4) as u64, 0, "cull reset");
             let cpush = CullPush {
                 n_samples: total as u32,
                 samples_per_ray: n_s as u32,

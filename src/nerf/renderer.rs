@@ -154,8 +154,8 @@ pub struct MlpTile {
 
 impl MlpTile {
     /// The fastest shape measured for this driver (README "Performance"). Mesa 26's llvmpipe
-    /// keeps a 4 x 8 register tile in registers when 8 inputs are unrolled (1.3–1.5x on the tiny
-    /// preset); Mesa 25's bounds-checked scalar weight loads favour 8 samples x 16 outputs, not
+    /// keeps a 4 x 8 register tile in registers when 8 inputs are unrolled (1.15–1.8x on the
+    /// tiny preset, interleaved runs); Mesa 25's bounds-checked scalar weight loads favour 8 samples x 16 outputs, not
     /// unrolled (which is also what other devices get: untuned).
     pub fn default_for(driver: &str) -> Self {
         match mesa_major(driver) {
@@ -222,16 +222,28 @@ fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
             opts.skip_spent
         )));
     }
-    if !(opts.empty_below >= 0.0 && opts.empty_below.is_finite()) {
+    check_threshold(opts.empty_below)?;
+    if opts.empty_below > 0.0 {
+        check_grid(opts.empty_grid)?;
+    }
+    Ok(())
+}
+
+/// Checks an empty-space density threshold (σ below it counts as empty; 0 = exact).
+fn check_threshold(sigma_below: f32) -> Result<(), RenderError> {
+    if !(sigma_below >= 0.0 && sigma_below.is_finite()) {
         return Err(RenderError::Option(format!(
-            "--empty-below {}: a density threshold ≥ 0 (0 = exact)",
-            opts.empty_below
+            "--empty-below {sigma_below}: a density threshold ≥ 0 (0 = exact)"
         )));
     }
-    if opts.empty_below > 0.0 && !GRID_RES.contains(&opts.empty_grid) {
+    Ok(())
+}
+
+/// Checks an occupancy-grid resolution (cells per axis of the foreground grid).
+fn check_grid(res: u32) -> Result<(), RenderError> {
+    if !GRID_RES.contains(&res) {
         return Err(RenderError::Option(format!(
-            "--empty-grid {}: cells per axis must be {}..={}",
-            opts.empty_grid,
+            "--empty-grid {res}: cells per axis must be {}..={}",
             GRID_RES.start(),
             GRID_RES.end()
         )));
@@ -395,11 +407,8 @@ impl Renderer {
     /// `sigma_below`, built on the GPU from the model's own nets (σ at every lattice point, see
     /// [`crate::nerf::occupancy`]) and kept for later renders.
     pub fn occupancy(&mut self, res: u32, sigma_below: f32) -> Result<&Occupancy, RenderError> {
-        check_empty(&RenderOptions {
-            empty_below: sigma_below,
-            empty_grid: res,
-            ..Default::default()
-        })?;
+        check_threshold(sigma_below)?;
+        check_grid(res)?;
         let fresh = !matches!(&self.occupancy, Some((o, _)) if o.res == res && o.sigma_below == sigma_below);
         if fresh {
             let levels = self.config.cascade_samples.len();
@@ -555,7 +564,7 @@ impl Renderer {
         &self.ctx
     }
 
-    /// Samples per invocation and vec4 output blocks per tile of the fused MLP in use.
+    /// The portable fused MLP's tile (samples, vec4 output blocks, unrolled inputs).
     pub fn mlp_shape(&self) -> MlpTile {
         self.mlp
     }
@@ -867,15 +876,11 @@ impl Renderer {
             );
         }
         let mlp = self.mlp_params();
-        let grid = match (&self.occupancy, opts.empty_below > 0.0) {
-            (Some((g, bits)), true) => Some((bits, g.res, g.bg_res())),
-            (None, true) => {
-                return Err(RenderError::Option(
-                    "empty_below > 0 without an occupancy grid".into(),
-                ))
-            }
-            (_, false) => None,
-        };
+        // Set above (`occupancy`) wherever empty_below > 0.
+        let grid = (opts.empty_below > 0.0)
+            .then_some(self.occupancy.as_ref())
+            .flatten()
+            .map(|(g, bits)| (bits, g.res, g.bg_res()));
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
             let prev = if m == 0 {
