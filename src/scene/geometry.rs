@@ -11,6 +11,27 @@ pub const IDENTITY: Mat4 = [
     [0.0, 0.0, 0.0, 1.0],
 ];
 
+/// A camera at `pos` looking at `target` with world "up" `up`, OpenCV axes (x right, y down,
+/// z forward): z = (target − pos)/|·|, x = (z × up)/|·|, y = z × x.
+pub fn look_at(pos: [f64; 3], target: [f64; 3], up: [f64; 3]) -> Mat4 {
+    use crate::reference::cross;
+    let unit = |v: [f64; 3]| {
+        let l = crate::reference::norm(v);
+        [v[0] / l, v[1] / l, v[2] / l]
+    };
+    let z = unit([target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]]);
+    let x = unit(cross(z, up));
+    let y = cross(z, x);
+    let mut m = IDENTITY;
+    for i in 0..3 {
+        m[i][0] = x[i];
+        m[i][1] = y[i];
+        m[i][2] = z[i];
+        m[i][3] = pos[i];
+    }
+    m
+}
+
 pub fn mul(a: &Mat4, b: &Mat4) -> Mat4 {
     let mut m = [[0.0; 4]; 4];
     for i in 0..4 {
@@ -131,4 +152,46 @@ pub fn rot_to_quat(m: &[[f64; 4]; 4]) -> [f64; 4] {
     };
     let l = q.iter().map(|v| v * v).sum::<f64>().sqrt();
     q.map(|v| v / l)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rotation is orthonormal and right-handed, the camera sits at `pos`, looks along
+    /// +z at `target`, and its y axis (down in OpenCV) points against `up`, so `target`
+    /// projects to the principal point.
+    #[test]
+    fn look_at_points_z_at_the_target_and_y_against_up() {
+        for (pos, target, up) in [
+            ([0.0, -0.5, 3.0], [0.0, 0.05, 0.0], [0.0, -1.0, 0.0]),
+            ([2.0, 1.0, -1.0], [0.3, -0.2, 0.1], [0.0, 0.0, 1.0]),
+            ([-1.0, 4.0, 0.5], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
+        ] {
+            let m = look_at(pos, target, up);
+            let col = |j: usize| [m[0][j], m[1][j], m[2][j]];
+            let dot = crate::reference::dot;
+            for a in 0..3 {
+                for b in 0..3 {
+                    let want = if a == b { 1.0 } else { 0.0 };
+                    assert!((dot(col(a), col(b)) - want).abs() < 1e-12, "{pos:?}: axes {a} {b}");
+                }
+            }
+            let det = dot(crate::reference::cross(col(0), col(1)), col(2));
+            assert!((det - 1.0).abs() < 1e-12, "right-handed");
+            assert_eq!(col(3), pos);
+            let d: Vec<f64> = (0..3).map(|i| target[i] - pos[i]).collect();
+            let len = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+            for i in 0..3 {
+                assert!((col(2)[i] - d[i] / len).abs() < 1e-12, "z toward the target");
+            }
+            // y against the component of `up` orthogonal to the view direction.
+            assert!(dot(col(1), up) < 0.0, "y (down) against up");
+            assert!(dot(col(0), up).abs() < 1e-12, "x level");
+            let k = pinhole(100.0, 100.0, 32.0, 24.0);
+            let (px, depth) = project(&k, &m, target);
+            assert!((px[0] - 32.0).abs() < 1e-9 && (px[1] - 24.0).abs() < 1e-9, "{px:?}");
+            assert!((depth - len).abs() < 1e-9);
+        }
+    }
 }

@@ -3,8 +3,7 @@
 //! (slerped rotations, Catmull–Rom positions: C¹).
 
 use super::dataset::View;
-use super::geometry::{centre, IDENTITY};
-use super::synth::look_at;
+use super::geometry::{centre, look_at, IDENTITY};
 
 type V3 = [f64; 3];
 
@@ -98,7 +97,7 @@ pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<V
             };
             let pos =
                 [0, 1, 2].map(|k| focus[k] + r * (a.cos() * e1[k] + a.sin() * e2[k]) + h * up[k]);
-            let mut c2w = look_at_up(pos, focus, up);
+            let mut c2w = look_at(pos, focus, up);
             c2w[3] = IDENTITY[3];
             View {
                 name: format!("{i:05}"),
@@ -109,32 +108,6 @@ pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<V
             }
         })
         .collect()
-}
-
-fn look_at_up(pos: V3, target: V3, up: V3) -> [[f64; 4]; 4] {
-    // synth::look_at assumes world up = −y; rotate into that frame only when up differs.
-    if dot(up, [0.0, -1.0, 0.0]) > 0.999_999 {
-        return look_at(pos, target);
-    }
-    let z = norm(sub(target, pos));
-    let x = norm([
-        z[1] * up[2] - z[2] * up[1],
-        z[2] * up[0] - z[0] * up[2],
-        z[0] * up[1] - z[1] * up[0],
-    ]);
-    let y = [
-        z[1] * x[2] - z[2] * x[1],
-        z[2] * x[0] - z[0] * x[2],
-        z[0] * x[1] - z[1] * x[0],
-    ];
-    let mut m = IDENTITY;
-    for i in 0..3 {
-        m[i][0] = x[i];
-        m[i][1] = y[i];
-        m[i][2] = z[i];
-        m[i][3] = pos[i];
-    }
-    m
 }
 
 fn slerp(a: [f64; 4], mut b: [f64; 4], t: f64) -> [f64; 4] {

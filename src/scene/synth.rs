@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use std::path::Path;
 
 use super::dataset::{Dataset, DatasetError, View};
-use super::geometry::{pinhole, Mat4, IDENTITY};
+use super::geometry::{pinhole, Mat4};
 use crate::model::SplitMix64;
 
 /// What to generate.
@@ -173,29 +173,7 @@ pub fn trace(o: [f64; 3], d: [f64; 3]) -> ([f64; 3], f64, bool) {
 
 /// A camera at `pos` looking at `target`, OpenCV axes, world "up" = −y.
 pub fn look_at(pos: [f64; 3], target: [f64; 3]) -> Mat4 {
-    let norm = |v: [f64; 3]| {
-        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        [v[0] / l, v[1] / l, v[2] / l]
-    };
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let z = norm([target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]]);
-    let x = norm(cross([0.0, -1.0, 0.0], z));
-    let x = [-x[0], -x[1], -x[2]];
-    let y = cross(z, x);
-    let mut m = IDENTITY;
-    for i in 0..3 {
-        m[i][0] = x[i];
-        m[i][1] = y[i];
-        m[i][2] = z[i];
-        m[i][3] = pos[i];
-    }
-    m
+    super::geometry::look_at(pos, target, [0.0, -1.0, 0.0])
 }
 
 /// The cameras of the built-in scene (no images): train/test on a ring of radius ≈ 0.8 with a
