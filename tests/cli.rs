@@ -205,6 +205,8 @@ fn bad_input_is_a_clear_error_naming_the_file() {
         o,
     ]);
     assert!(e.contains("/nonexistent/m.safetensors"), "{e}");
+    // The cause once, not once from the message and again from the error chain.
+    assert_eq!(e.matches("os error 2").count(), 1, "cause repeated: {e}");
 
     let (k, p) = (dir.join("K.txt"), dir.join("pose.txt"));
     std::fs::write(&k, "6 0 4 0\n0 6 3 0\n0 0 1 0\n0 0 0 1\n").expect("K");

@@ -473,3 +473,40 @@ pub struct BenchArgs {
     #[command(flatten)]
     pub device: DeviceArgs,
 }
+
+/// An error and its causes on one line, `outer: cause: …`, leaving out a cause whose text the
+/// line already holds: the library's messages quote their source (`{path}: cannot read:
+/// {source}`), so anyhow's `{:#}` would print it twice.
+pub fn report(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn report_names_each_cause_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let lib = nerfpp::rays_json::RaysJsonError::Io {
+            path: "/x/rays.json".into(),
+            source: io,
+        };
+        let e = anyhow::Error::new(lib).context("loading the rays");
+        assert_eq!(
+            super::report(&e),
+            "loading the rays: /x/rays.json: cannot read: no such file"
+        );
+        let plain = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(super::report(&plain), "outer: inner");
+    }
+}

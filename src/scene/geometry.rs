@@ -174,7 +174,10 @@ mod tests {
             for a in 0..3 {
                 for b in 0..3 {
                     let want = if a == b { 1.0 } else { 0.0 };
-                    assert!((dot(col(a), col(b)) - want).abs() < 1e-12, "{pos:?}: axes {a} {b}");
+                    assert!(
+                        (dot(col(a), col(b)) - want).abs() < 1e-12,
+                        "{pos:?}: axes {a} {b}"
+                    );
                 }
             }
             let det = dot(crate::reference::cross(col(0), col(1)), col(2));
@@ -183,14 +186,20 @@ mod tests {
             let d: Vec<f64> = (0..3).map(|i| target[i] - pos[i]).collect();
             let len = d.iter().map(|x| x * x).sum::<f64>().sqrt();
             for i in 0..3 {
-                assert!((col(2)[i] - d[i] / len).abs() < 1e-12, "z toward the target");
+                assert!(
+                    (col(2)[i] - d[i] / len).abs() < 1e-12,
+                    "z toward the target"
+                );
             }
             // y against the component of `up` orthogonal to the view direction.
             assert!(dot(col(1), up) < 0.0, "y (down) against up");
             assert!(dot(col(0), up).abs() < 1e-12, "x level");
             let k = pinhole(100.0, 100.0, 32.0, 24.0);
             let (px, depth) = project(&k, &m, target);
-            assert!((px[0] - 32.0).abs() < 1e-9 && (px[1] - 24.0).abs() < 1e-9, "{px:?}");
+            assert!(
+                (px[0] - 32.0).abs() < 1e-9 && (px[1] - 24.0).abs() < 1e-9,
+                "{px:?}"
+            );
             assert!((depth - len).abs() < 1e-9);
         }
     }
