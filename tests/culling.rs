@@ -31,6 +31,16 @@ fn demo_rays(step: usize) -> Rays {
     }
 }
 
+/// The exact render of `model` in its own numeric mode, with the debug outputs (sample depths
+/// and weights) that the twin comparisons read.
+fn exact_options(model: &Model) -> RenderOptions {
+    RenderOptions {
+        numeric: model.numeric_mode(),
+        debug: true,
+        ..Default::default()
+    }
+}
+
 /// The GPU's σ probes equal the twin's (fg and bg nets), and the GPU's grids equal the twin's:
 /// each threshold is put in the middle of the widest gap between the twin's σ values of one
 /// volume around their median, so that fp32 rounding is unlikely to decide a point differently.
@@ -162,10 +172,8 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
     }
     for mlp in paths {
         let exact = RenderOptions {
-            numeric: model.numeric_mode(),
-            debug: true,
             mlp,
-            ..Default::default()
+            ..exact_options(&model)
         };
         let mut r = Renderer::new(&ctx, &model, &exact).expect("renderer");
         let a = r.render(&rays, &exact).expect("renders");
@@ -191,11 +199,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
     let Some(ctx) = gpu() else { return };
     let model = demo_model();
     let rays = demo_rays(5);
-    let base = RenderOptions {
-        numeric: model.numeric_mode(),
-        debug: true,
-        ..Default::default()
-    };
+    let base = exact_options(&model);
     let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
     let exact = r.render(&rays, &base).expect("renders");
     for (empty_below, skip_spent) in [(2.0f32, 0.0f32), (2.0, 0.05), (0.0, 0.05)] {
