@@ -275,3 +275,163 @@ pub fn alu_ceiling(ctx: &Context) -> Result<AluCeiling, GpuError> {
     }
     Ok(best)
 }
+
+/// Architecture of the `mlp_unrolled` probe (glsl/bench/mlp_unrolled.comp): `n_in` → `width`
+/// → … → `width`, `depth` ReLU layers, `spt` samples per invocation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnrolledShape {
+    pub n_in: u32,
+    pub width: u32,
+    pub depth: u32,
+    pub spt: u32,
+}
+
+/// The probe's limits (`MAX_UNROLLED_*` in its GLSL): widths of its private arrays, samples per
+/// invocation, and weights that fit 32 KiB of shared memory.
+pub const MAX_UNROLLED_WIDTH: u32 = 64;
+pub const MAX_UNROLLED_SPT: u32 = 4;
+pub const MAX_UNROLLED_WEIGHTS: usize = 8192;
+/// Invocations per `mlp_unrolled` workgroup.
+const UNROLLED_WG: usize = 64;
+/// The phase of the probe's inputs, x_i = sin((id + i)·1e-3 + phase).
+const UNROLLED_PHASE: f32 = 0.25;
+
+impl UnrolledShape {
+    /// Floats of the weight arena, [layer][out][in + 1].
+    pub fn weights(&self) -> usize {
+        let (n, w) = (self.n_in as usize, self.width as usize);
+        w * (n + 1) + (self.depth as usize).saturating_sub(1) * w * (w + 1)
+    }
+
+    /// Multiply-adds per sample (biases not counted).
+    pub fn macs(&self) -> u64 {
+        let (n, w) = (self.n_in as u64, self.width as u64);
+        w * n + (self.depth as u64).saturating_sub(1) * w * w
+    }
+
+    fn check(&self) -> Result<(), String> {
+        let in_range = |v: u32, max: u32| (1..=max).contains(&v);
+        if !in_range(self.n_in, MAX_UNROLLED_WIDTH) || !in_range(self.width, MAX_UNROLLED_WIDTH) {
+            return Err(format!("widths must be 1..={MAX_UNROLLED_WIDTH}"));
+        }
+        if !in_range(self.spt, MAX_UNROLLED_SPT) || self.depth == 0 {
+            return Err(format!(
+                "samples per invocation must be 1..={MAX_UNROLLED_SPT} and depth ≥ 1"
+            ));
+        }
+        if self.weights() > MAX_UNROLLED_WEIGHTS {
+            return Err(format!(
+                "{} weights do not fit the probe's shared memory ({MAX_UNROLLED_WEIGHTS})",
+                self.weights()
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Seeded weights of the probe in [−0.1, 0.1), so activations stay O(1).
+pub fn unrolled_probe_weights(shape: &UnrolledShape) -> Vec<f32> {
+    let mut rng = crate::model::SplitMix64(7);
+    (0..shape.weights())
+        .map(|_| ((rng.next_f64() - 0.5) * 0.2) as f32)
+        .collect()
+}
+
+/// CPU twin of `mlp_unrolled` for sample `id`: the four partial sums of the last layer, f64.
+pub fn unrolled_probe_twin(shape: &UnrolledShape, weights: &[f32], id: usize) -> [f64; 4] {
+    let mut x: Vec<f64> = (0..shape.n_in as usize)
+        .map(|i| (((id + i) as f32 * 1e-3 + UNROLLED_PHASE) as f64).sin())
+        .collect();
+    let mut off = 0;
+    for _ in 0..shape.depth {
+        let n = x.len();
+        x = (0..shape.width as usize)
+            .map(|o| {
+                let row = &weights[off + o * (n + 1)..off + (o + 1) * (n + 1)];
+                let pre = row[n] as f64 + (0..n).map(|i| row[i] as f64 * x[i]).sum::<f64>();
+                pre.max(0.0)
+            })
+            .collect();
+        off += shape.width as usize * (n + 1);
+    }
+    let mut r = [0.0; 4];
+    for (o, v) in x.iter().enumerate() {
+        r[o % 4] += v;
+    }
+    r
+}
+
+/// The `mlp_unrolled` probe built for one shape, with its weights and output buffer.
+pub struct UnrolledProbe {
+    pipe: Pipeline,
+    params: Buffer,
+    sink: Buffer,
+    shape: UnrolledShape,
+    samples: usize,
+}
+
+impl UnrolledProbe {
+    /// Builds the pipeline (llvmpipe unrolls and compiles here and at the first dispatch) for
+    /// `samples` samples, rounded up to whole workgroups.
+    pub fn new(ctx: &Context, shape: UnrolledShape, samples: usize) -> Result<Self, GpuError> {
+        shape.check().map_err(|reason| GpuError::Layout {
+            kernel: k::MLP_UNROLLED.name.into(),
+            reason,
+        })?;
+        let per_group = UNROLLED_WG * shape.spt as usize;
+        let samples = samples.max(1).div_ceil(per_group) * per_group;
+        let spec = [
+            (0, shape.n_in),
+            (1, shape.width),
+            (2, shape.depth),
+            (3, shape.spt),
+        ];
+        Ok(Self {
+            pipe: Pipeline::new(ctx, k::MLP_UNROLLED, &spec)?,
+            params: Buffer::from_slice(
+                ctx,
+                "bench.unrolled_weights",
+                &unrolled_probe_weights(&shape),
+            )?,
+            sink: Buffer::new(
+                ctx,
+                "bench.unrolled_sink",
+                (samples * 16) as u64,
+                Memory::Device,
+            )?,
+            shape,
+            samples,
+        })
+    }
+
+    /// Samples one run evaluates.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    /// One dispatch over every sample; returns its wall seconds.
+    pub fn run(&self, ctx: &Context) -> Result<f64, GpuError> {
+        use crate::abi::render::PeakPush;
+        let push = PeakPush {
+            iters: self.shape.weights() as u32,
+            mul: UNROLLED_PHASE,
+            add: 0.0,
+            pad0: 0,
+        };
+        let t = Instant::now();
+        let mut rec = Recorder::new(ctx)?;
+        rec.dispatch(
+            &self.pipe,
+            &[("params", &self.params), ("sink", &self.sink)],
+            &push,
+            grid(self.samples, (UNROLLED_WG as u32) * self.shape.spt),
+        )?;
+        rec.finish()?;
+        Ok(t.elapsed().as_secs_f64())
+    }
+
+    /// Every sample's four partial sums after the last [`UnrolledProbe::run`].
+    pub fn output(&self) -> Result<Vec<[f32; 4]>, GpuError> {
+        self.sink.download(self.samples)
+    }
+}
