@@ -475,13 +475,13 @@ pub struct BenchArgs {
 }
 
 /// An error and its causes on one line, `outer: cause: …`, leaving out a cause whose text the
-/// line already holds: the library's messages quote their source (`{path}: cannot read:
-/// {source}`), so anyhow's `{:#}` would print it twice.
+/// line already ends with: the library's messages end by quoting their source (`{path}: cannot
+/// read: {source}`), so anyhow's `{:#}` would print it twice.
 pub fn report(e: &anyhow::Error) -> String {
     let mut line = String::new();
     for cause in e.chain() {
         let text = cause.to_string();
-        if line.contains(&text) {
+        if line.ends_with(&text) {
             continue;
         }
         if !line.is_empty() {
@@ -508,5 +508,8 @@ mod tests {
         );
         let plain = anyhow::anyhow!("inner").context("outer");
         assert_eq!(super::report(&plain), "outer: inner");
+        // A cause that only occurs inside the line is still named.
+        let inside = anyhow::anyhow!("model").context("reading the model file");
+        assert_eq!(super::report(&inside), "reading the model file: model");
     }
 }
