@@ -32,11 +32,12 @@ pub struct GridRef<'a> {
 
 /// How the fused MLP reads its parameters, and how many samples one workgroup takes.
 pub enum MlpParams<'a> {
-    /// The fp32 arena of [`crate::nerf::params`].
+    /// The fp32 arena of [`crate::nerf::params`]; `spt` samples per invocation (the kernel's
+    /// specialisation constant `SPT`).
     Portable {
         params: &'a Buffer,
         nets: &'a Buffer,
-        samples_per_group: u32,
+        spt: u32,
     },
     /// The fp16 arena of [`crate::nerf::coopmat`], `tile_m` samples per workgroup.
     Coopmat {
@@ -48,17 +49,13 @@ pub enum MlpParams<'a> {
 }
 
 impl<'a> MlpParams<'a> {
-    /// Adds the parameter buffers to an MLP dispatch's bindings; returns the samples one
-    /// workgroup takes.
-    pub fn bind(&self, bind: &mut Vec<(&'static str, &'a Buffer)>) -> u32 {
+    /// Adds the parameter buffers to a dispatch of `pipe` (the MLP kernel) to its bindings;
+    /// returns the samples one of its workgroups takes.
+    pub fn bind(&self, pipe: &Pipeline, bind: &mut Vec<(&'static str, &'a Buffer)>) -> u32 {
         match *self {
-            MlpParams::Portable {
-                params,
-                nets,
-                samples_per_group,
-            } => {
+            MlpParams::Portable { params, nets, spt } => {
                 bind.extend([("params", params), ("nets", nets)]);
-                samples_per_group
+                pipe.kernel.local_size[0] * spt
             }
             MlpParams::Coopmat {
                 w16,
@@ -248,7 +245,7 @@ pub fn record_level<'a>(
         if let Some(acts) = io.acts {
             bind.push(("acts", acts[v]));
         }
-        let per_group = mlp.bind(&mut bind);
+        let per_group = mlp.bind(pipe, &mut bind);
         rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
     }
     // MLP → compositing

@@ -479,11 +479,11 @@ impl Renderer {
             };
             let mut bind: Vec<(&str, &Buffer)> =
                 vec![("rays", &rays), ("z", &z), ("raw", &raw), ("live", &z)];
-            let per_group = self.mlp_params().bind(&mut bind);
             let pipe = match volume {
                 crate::model::Volume::Fg => &self.pipes.mlp_fg,
                 crate::model::Volume::Bg => &self.pipes.mlp_bg,
             };
+            let per_group = self.mlp_params().bind(pipe, &mut bind);
             let mut rec = Recorder::new(ctx)?;
             rec.stage("occupancy");
             rec.dispatch(pipe, &bind, &push, crate::gpu::grid(chunk.len(), per_group))?;
@@ -506,7 +506,7 @@ impl Renderer {
             None => MlpParams::Portable {
                 params: &self.params,
                 nets: &self.nets,
-                samples_per_group: 64 * self.mlp.spt,
+                spt: self.mlp.spt,
             },
         }
     }

@@ -453,7 +453,7 @@ impl Trainer {
             let mlp = MlpParams::Portable {
                 params: &self.params,
                 nets: &self.nets,
-                samples_per_group: 64 * self.fwd_spt,
+                spt: self.fwd_spt,
             };
             let level = LevelOptions {
                 perturb_seed: seed,
