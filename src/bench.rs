@@ -286,11 +286,6 @@ pub struct UnrolledShape {
     pub spt: u32,
 }
 
-/// The probe's limits (`MAX_UNROLLED_*` in its GLSL): widths of its private arrays, samples per
-/// invocation, and weights that fit 32 KiB of shared memory.
-pub const MAX_UNROLLED_WIDTH: u32 = 64;
-pub const MAX_UNROLLED_SPT: u32 = 4;
-pub const MAX_UNROLLED_WEIGHTS: usize = 8192;
 /// Invocations per `mlp_unrolled` workgroup.
 const UNROLLED_WG: usize = 64;
 /// The phase of the probe's inputs, x_i = sin((id + i)·1e-3 + phase).
@@ -310,7 +305,8 @@ impl UnrolledShape {
     }
 
     fn check(&self) -> Result<(), String> {
-        let in_range = |v: u32, max: u32| (1..=max).contains(&v);
+        use crate::abi::render::{MAX_UNROLLED_SPT, MAX_UNROLLED_WEIGHTS, MAX_UNROLLED_WIDTH};
+        let in_range = |v: u32, max: usize| (1..=max).contains(&(v as usize));
         if !in_range(self.n_in, MAX_UNROLLED_WIDTH) || !in_range(self.width, MAX_UNROLLED_WIDTH) {
             return Err(format!("widths must be 1..={MAX_UNROLLED_WIDTH}"));
         }
@@ -411,12 +407,10 @@ impl UnrolledProbe {
 
     /// One dispatch over every sample; returns its wall seconds.
     pub fn run(&self, ctx: &Context) -> Result<f64, GpuError> {
-        use crate::abi::render::PeakPush;
-        let push = PeakPush {
-            iters: self.shape.weights() as u32,
-            mul: UNROLLED_PHASE,
-            add: 0.0,
-            pad0: 0,
+        let push = crate::abi::render::UnrolledPush {
+            n_weights: self.shape.weights() as u32,
+            phase: UNROLLED_PHASE,
+            ..Default::default()
         };
         let t = Instant::now();
         let mut rec = Recorder::new(ctx)?;

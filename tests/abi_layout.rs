@@ -108,6 +108,42 @@ fn abi_structs_match_spirv() {
     );
     layout!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
     layout!(PeakPush, [iters, mul, add, pad0]);
+    layout!(UnrolledPush, [n_weights, phase, pad0, pad1]);
+}
+
+/// The limits both sides hard-code (`#define` in glsl/abi/render.glsl, `const` in src/abi/) are
+/// the same numbers, and the header defines no limit the host does not know.
+#[test]
+fn abi_constants_match_the_glsl_header() {
+    let header = include_str!("../glsl/abi/render.glsl");
+    let defines: Vec<(&str, usize)> = header
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.strip_prefix("#define ")?.split_whitespace();
+            let (name, value) = (w.next()?, w.next()?);
+            Some((name, value.trim_end_matches('u').parse().ok()?))
+        })
+        .collect();
+    let rust = [
+        ("MAX_WIDTH", MAX_WIDTH),
+        ("MAX_POS_EMBED", MAX_POS_EMBED),
+        ("MAX_DIR_EMBED", MAX_DIR_EMBED),
+        ("MAX_LAYERS", MAX_LAYERS),
+        ("MAX_SAMPLES", MAX_SAMPLES),
+        ("LIVE_IDS", LIVE_IDS),
+        ("MAX_UNROLLED_WIDTH", MAX_UNROLLED_WIDTH),
+        ("MAX_UNROLLED_SPT", MAX_UNROLLED_SPT),
+        ("MAX_UNROLLED_WEIGHTS", MAX_UNROLLED_WEIGHTS),
+    ];
+    for (name, value) in &defines {
+        let host = rust.iter().find(|(n, _)| n == name);
+        assert_eq!(
+            host.map(|(_, v)| *v),
+            Some(*value),
+            "#define {name} {value}: host constant"
+        );
+    }
+    assert_eq!(defines.len(), rust.len(), "header defines {defines:?}");
 }
 
 #[test]

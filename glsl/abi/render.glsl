@@ -131,4 +131,17 @@ struct PeakPush {
     uint pad0;
 };
 
+// The mlp_unrolled probe (glsl/bench/mlp_unrolled.comp): the widths of its private arrays, its
+// samples per invocation, and the weights its shared memory holds (32 KiB).
+#define MAX_UNROLLED_WIDTH 64
+#define MAX_UNROLLED_SPT 4
+#define MAX_UNROLLED_WEIGHTS 8192
+
+struct UnrolledPush {
+    uint n_weights;       // floats of the weight arena, copied into shared memory
+    float phase;          // inputs x_i = sin((id + i)·1e-3 + phase)
+    uint pad0;
+    uint pad1;
+};
+
 #endif

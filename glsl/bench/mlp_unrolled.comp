@@ -5,7 +5,7 @@
 // scalar loads with no bounds check and no execution mask. Not a renderer kernel: its price is
 // compile time that grows faster than the network.
 // Network: NIN → W → … → W (DEPTH ReLU layers), weights [layer][out][in + 1] (bias last);
-// invocation inputs x_i = sin((id + i)·1e-3 + pc.mul); out: per sample Σ over outputs o of
+// invocation inputs x_i = sin((id + i)·1e-3 + pc.phase); out: per sample Σ over outputs o of
 // h[o], split by o mod 4 into a vec4. Twin: src/bench.rs `unrolled_probe_twin`.
 #version 460
 #extension GL_GOOGLE_include_directive : require
@@ -18,13 +18,10 @@ layout(constant_id = 0) const uint NIN = 39;    // inputs, ≤ MAX_UNROLLED_WIDT
 layout(constant_id = 1) const uint W = 64;      // hidden width, ≤ MAX_UNROLLED_WIDTH
 layout(constant_id = 2) const uint DEPTH = 2;   // layers
 layout(constant_id = 3) const uint S = 1;       // samples per invocation, ≤ MAX_UNROLLED_SPT
-#define MAX_UNROLLED_WIDTH 64
-#define MAX_UNROLLED_SPT 4
-#define MAX_UNROLLED_WEIGHTS 8192   // 32 KiB of shared memory
 
 layout(std430, binding = 0) readonly buffer Params_ { float v[]; } params;
 layout(std430, binding = 1) writeonly buffer Sink_ { vec4 v[]; } sink;
-layout(push_constant) uniform Push_ { PeakPush pc; };   // pc.iters: weight count; pc.mul: input phase
+layout(push_constant) uniform Push_ { UnrolledPush pc; };
 
 shared float wsh[MAX_UNROLLED_WEIGHTS];
 
@@ -48,12 +45,12 @@ shared float wsh[MAX_UNROLLED_WEIGHTS];
 void main() {
     uint wg = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
     uint id = wg * WG * S + gl_LocalInvocationID.x;
-    for (uint i = gl_LocalInvocationID.x; i < pc.iters; i += WG) wsh[i] = params.v[i];
+    for (uint i = gl_LocalInvocationID.x; i < pc.n_weights; i += WG) wsh[i] = params.v[i];
     barrier();
     float x[MAX_UNROLLED_SPT][MAX_UNROLLED_WIDTH];
     float h[MAX_UNROLLED_SPT][MAX_UNROLLED_WIDTH];
     [[unroll]] for (uint s = 0u; s < S; s++)
-        [[unroll]] for (uint i = 0u; i < NIN; i++) x[s][i] = sin(float(id + s * WG + i) * 1e-3 + pc.mul);
+        [[unroll]] for (uint i = 0u; i < NIN; i++) x[s][i] = sin(float(id + s * WG + i) * 1e-3 + pc.phase);
     // The first layer, then the hidden ones: every trip count a constant of its own, so that
     // NIR unrolls each loop without first having to unroll the layer loop around it.
     LAYER(NIN, 0u);

@@ -144,3 +144,18 @@ pub struct PeakPush {
     pub add: f32,
     pub pad0: u32,
 }
+
+/// Limits of the `mlp_unrolled` probe (`MAX_UNROLLED_*`): widths of its private arrays,
+/// samples per invocation, weights that fit its 32 KiB of shared memory.
+pub const MAX_UNROLLED_WIDTH: usize = 64;
+pub const MAX_UNROLLED_SPT: usize = 4;
+pub const MAX_UNROLLED_WEIGHTS: usize = 8192;
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct UnrolledPush {
+    pub n_weights: u32,
+    pub phase: f32,
+    pub pad0: u32,
+    pub pad1: u32,
+}
