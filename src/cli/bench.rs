@@ -296,12 +296,18 @@ fn knob_table(
     }
     // Portable MLP tile shapes (same numbers, other speed): the smallest, and the defaults of
     // both driver families (MlpTile::default_for), less the one the rows above already ran.
-    let base_tile = nerfpp::nerf::MlpTile::resolve(&base_opts, &ctx.info().driver)?;
-    for (spt, acc, unroll) in [(1u32, 1u32, 1u32), (8, 4, 1), (4, 2, 8)] {
-        let tile = nerfpp::nerf::MlpTile { spt, acc, unroll };
+    use nerfpp::nerf::MlpTile;
+    let base_tile = MlpTile::resolve(&base_opts, &ctx.info().driver)?;
+    let smallest = MlpTile {
+        spt: 1,
+        acc: 1,
+        unroll: 1,
+    };
+    for tile in [smallest, MlpTile::LARGE, MlpTile::CHUNKED] {
         if tile == base_tile {
             continue;
         }
+        let MlpTile { spt, acc, unroll } = tile;
         add(
             format!(
                 "MLP tile {spt} samples x {} outputs, unrolled by {unroll}",

@@ -159,18 +159,23 @@ impl MlpTile {
     /// unrolled (which is also what other devices get: untuned).
     pub fn default_for(driver: &str) -> Self {
         match mesa_major(driver) {
-            Some(major) if major >= 26 && driver.contains("llvmpipe") => Self {
-                spt: 4,
-                acc: 2,
-                unroll: 8,
-            },
-            _ => Self {
-                spt: 8,
-                acc: 4,
-                unroll: 1,
-            },
+            Some(major) if major >= 26 && driver.contains("llvmpipe") => Self::CHUNKED,
+            _ => Self::LARGE,
         }
     }
+
+    /// The large tile: 8 samples x 16 outputs, inputs one at a time (Mesa 25, other devices).
+    pub const LARGE: Self = Self {
+        spt: 8,
+        acc: 4,
+        unroll: 1,
+    };
+    /// The register-sized tile: 4 samples x 8 outputs, inputs in chunks of 8 (Mesa 26+ llvmpipe).
+    pub const CHUNKED: Self = Self {
+        spt: 4,
+        acc: 2,
+        unroll: 8,
+    };
 
     /// The options' shape, each 0 taken from `default_for(driver)`, with the ranges checked.
     pub fn resolve(opts: &RenderOptions, driver: &str) -> Result<Self, RenderError> {
