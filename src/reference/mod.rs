@@ -38,6 +38,16 @@ pub fn cross(a: V3, b: V3) -> V3 {
 pub fn norm(a: V3) -> f64 {
     dot(a, a).sqrt()
 }
+/// `a / |a|` (division, not a multiply by the reciprocal, so results stay bit-stable).
+#[inline]
+pub fn unit(a: V3) -> V3 {
+    let l = norm(a);
+    [a[0] / l, a[1] / l, a[2] / l]
+}
+#[inline]
+pub fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
 #[inline]
 pub fn add(a: V3, b: V3) -> V3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]

@@ -14,12 +14,8 @@ pub const IDENTITY: Mat4 = [
 /// A camera at `pos` looking at `target` with world "up" `up`, OpenCV axes (x right, y down,
 /// z forward): z = (target − pos)/|·|, x = (z × up)/|·|, y = z × x.
 pub fn look_at(pos: [f64; 3], target: [f64; 3], up: [f64; 3]) -> Mat4 {
-    use crate::reference::cross;
-    let unit = |v: [f64; 3]| {
-        let l = crate::reference::norm(v);
-        [v[0] / l, v[1] / l, v[2] / l]
-    };
-    let z = unit([target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]]);
+    use crate::reference::{cross, sub, unit};
+    let z = unit(sub(target, pos));
     let x = unit(cross(z, up));
     let y = cross(z, x);
     let mut m = IDENTITY;

@@ -5,25 +5,14 @@
 use super::dataset::View;
 use super::geometry::{centre, look_at, IDENTITY};
 
-type V3 = [f64; 3];
-
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn norm(a: V3) -> V3 {
-    let l = dot(a, a).sqrt();
-    [a[0] / l, a[1] / l, a[2] / l]
-}
+use crate::reference::{dot, sub, unit, V3};
 
 /// The point nearest to every optical axis, least squares: Σ(I − ddᵀ)p = Σ(I − ddᵀ)c.
 pub fn focus_point(views: &[View]) -> V3 {
     let mut a = [[0.0; 3]; 3];
     let mut b = [0.0; 3];
     for v in views {
-        let d = norm([v.c2w[0][2], v.c2w[1][2], v.c2w[2][2]]);
+        let d = unit([v.c2w[0][2], v.c2w[1][2], v.c2w[2][2]]);
         let c = centre(&v.c2w);
         for i in 0..3 {
             for j in 0..3 {
@@ -56,7 +45,7 @@ pub fn focus_point(views: &[View]) -> V3 {
 /// `n` views orbiting the fitted axis at the cameras' mean radius and height (`spiral`: the
 /// height and radius oscillate), looking at the focus point, with the first view's intrinsics.
 pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<View> {
-    let up = norm([0, 1, 2].map(|i| -views.iter().map(|v| v.c2w[i][1]).sum::<f64>()));
+    let up = unit([0, 1, 2].map(|i| -views.iter().map(|v| v.c2w[i][1]).sum::<f64>()));
     let focus = focus_point(views);
     let rel: Vec<V3> = views.iter().map(|v| sub(centre(&v.c2w), focus)).collect();
     let height = rel.iter().map(|r| dot(*r, up)).sum::<f64>() / rel.len() as f64;
@@ -70,7 +59,7 @@ pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<V
             .sum::<f64>()
         / rel.len() as f64;
     let seed = [1.0, 0.0, 0.0];
-    let e1 = norm(if dot(seed, up).abs() > 0.9 {
+    let e1 = unit(if dot(seed, up).abs() > 0.9 {
         sub(
             [0.0, 0.0, 1.0],
             [up[0] * up[2], up[1] * up[2], up[2] * up[2]],
