@@ -23,7 +23,7 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", cli::report(&e));
+            eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

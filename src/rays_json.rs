@@ -12,15 +12,15 @@ pub const DEFAULT_MIN_DEPTH: f32 = 1e-4;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RaysJsonError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {cause}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
-    #[error("{path}: not JSON: {source}")]
+    #[error("{path}: not JSON: {cause}")]
     Json {
         path: PathBuf,
-        source: serde_json::Error,
+        cause: serde_json::Error,
     },
     #[error("{path}: {key}: {reason}")]
     Field {
@@ -65,9 +65,9 @@ fn vec3_list(v: &Value, path: &Path, key: &str) -> Result<Vec<[f32; 3]>, RaysJso
 
 /// Parses rays from JSON text; `path` names the source in errors.
 pub fn parse(text: &str, path: &Path) -> Result<Rays, RaysJsonError> {
-    let v: Value = serde_json::from_str(text).map_err(|source| RaysJsonError::Json {
+    let v: Value = serde_json::from_str(text).map_err(|cause| RaysJsonError::Json {
         path: path.into(),
-        source,
+        cause,
     })?;
     let origin = vec3_list(&v, path, "ray_o")?;
     let dir = vec3_list(&v, path, "ray_d")?;
@@ -125,9 +125,9 @@ pub fn parse(text: &str, path: &Path) -> Result<Rays, RaysJsonError> {
 }
 
 pub fn load(path: &Path) -> Result<Rays, RaysJsonError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RaysJsonError::Io {
+    let text = std::fs::read_to_string(path).map_err(|cause| RaysJsonError::Io {
         path: path.into(),
-        source,
+        cause,
     })?;
     parse(&text, path)
 }

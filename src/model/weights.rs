@@ -13,10 +13,10 @@ use super::config::{ModelConfig, Volume, REMAP_WIDTH};
 /// fault, the tensor.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {cause}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{path}: not a safetensors file: {reason}")]
     Format { path: PathBuf, reason: String },
@@ -235,9 +235,9 @@ impl Model {
 
     /// Reads a model from a safetensors file (see the module docs for the naming).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+        let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
             path: path.into(),
-            source,
+            cause,
         })?;
         Self::from_bytes(&bytes, path)
     }
@@ -433,9 +433,9 @@ impl Model {
 
     /// Writes the model as safetensors with the config in the metadata, atomically (temp + rename).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        let io = |source| ModelError::Io {
+        let io = |cause| ModelError::Io {
             path: path.into(),
-            source,
+            cause,
         };
         let tensors = self.named_tensors();
         let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors

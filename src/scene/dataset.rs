@@ -12,10 +12,10 @@ use super::geometry::{centre, Mat4};
 /// Why a capture could not be read. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {cause}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },

@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum MatrixError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {cause}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{path}:{line}: `{token}` is not a number")]
     NotANumber {
@@ -65,9 +65,9 @@ pub fn parse(text: &str, path: &Path) -> Result<[[f64; 4]; 4], MatrixError> {
 }
 
 pub fn load(path: &Path) -> Result<[[f64; 4]; 4], MatrixError> {
-    let text = std::fs::read_to_string(path).map_err(|source| MatrixError::Io {
+    let text = std::fs::read_to_string(path).map_err(|cause| MatrixError::Io {
         path: path.into(),
-        source,
+        cause,
     })?;
     parse(&text, path)
 }

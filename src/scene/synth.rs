@@ -274,9 +274,9 @@ pub fn write(
     let mut ds = cameras(opts);
     let io = |path: &Path| {
         let path = path.to_path_buf();
-        move |source| DatasetError::Io {
+        move |cause| DatasetError::Io {
             path: path.clone(),
-            source,
+            cause,
         }
     };
     let total: usize = ds

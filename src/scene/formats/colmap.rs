@@ -192,9 +192,9 @@ impl Reader<'_> {
 
 fn parse_binary(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetError> {
     let cp = dir.join("cameras.bin");
-    let bytes = std::fs::read(&cp).map_err(|source| DatasetError::Io {
+    let bytes = std::fs::read(&cp).map_err(|cause| DatasetError::Io {
         path: cp.clone(),
-        source,
+        cause,
     })?;
     let mut r = Reader {
         b: &bytes,
@@ -213,9 +213,9 @@ fn parse_binary(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetErro
         cams.insert(id, make_cam(&cp, id, model, width, height, &params)?);
     }
     let ip = dir.join("images.bin");
-    let bytes = std::fs::read(&ip).map_err(|source| DatasetError::Io {
+    let bytes = std::fs::read(&ip).map_err(|cause| DatasetError::Io {
         path: ip.clone(),
-        source,
+        cause,
     })?;
     let mut r = Reader {
         b: &bytes,

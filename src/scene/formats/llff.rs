@@ -11,9 +11,9 @@ use crate::scene::dataset::{invalid, Dataset, DatasetError, View};
 use crate::scene::geometry::pinhole;
 
 fn read_npy(path: &Path) -> Result<(Vec<u64>, Vec<f64>), DatasetError> {
-    let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
+    let bytes = std::fs::read(path).map_err(|cause| DatasetError::Io {
         path: path.into(),
-        source,
+        cause,
     })?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;

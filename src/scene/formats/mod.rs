@@ -103,9 +103,9 @@ pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, D
 }
 
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    std::fs::read_to_string(path).map_err(|source| DatasetError::Io {
+    std::fs::read_to_string(path).map_err(|cause| DatasetError::Io {
         path: path.into(),
-        source,
+        cause,
     })
 }
 
@@ -169,9 +169,9 @@ pub(crate) fn find_image(base: &Path) -> Option<PathBuf> {
 
 /// Image files of a folder, sorted by name.
 pub(crate) fn list_images(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io {
+    let rd = std::fs::read_dir(dir).map_err(|cause| DatasetError::Io {
         path: dir.into(),
-        source,
+        cause,
     })?;
     let mut v: Vec<PathBuf> = rd
         .flatten()

@@ -15,9 +15,9 @@ use crate::scene::matrix_txt;
 pub const SPLITS: [&str; 4] = ["train", "test", "validation", "camera_path"];
 
 fn stems(dir: &Path, ext: &str) -> Result<Vec<(String, PathBuf)>, DatasetError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Io {
+    let rd = std::fs::read_dir(dir).map_err(|cause| DatasetError::Io {
         path: dir.into(),
-        source,
+        cause,
     })?;
     let mut v: Vec<(String, PathBuf)> = rd
         .flatten()
@@ -266,16 +266,16 @@ pub fn downscale(w: usize, h: usize, px: &[[f32; 3]], f: usize) -> (usize, usize
 
 fn write_png(path: &Path, w: usize, h: usize, px: &[[f32; 3]]) -> Result<(), DatasetError> {
     let rgb: Vec<[f64; 3]> = px.iter().map(|p| p.map(f64::from)).collect();
-    crate::image_io::write_png(path, w, h, &rgb).map_err(|source| DatasetError::Io {
+    crate::image_io::write_png(path, w, h, &rgb).map_err(|cause| DatasetError::Io {
         path: path.into(),
-        source,
+        cause,
     })
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), DatasetError> {
-    crate::io::write_atomic(path, text.as_bytes()).map_err(|source| DatasetError::Io {
+    crate::io::write_atomic(path, text.as_bytes()).map_err(|cause| DatasetError::Io {
         path: path.into(),
-        source,
+        cause,
     })
 }
 
@@ -293,9 +293,9 @@ pub fn write(
     for (split, views) in &ds.splits {
         let sdir = out.join(split);
         for sub in ["pose", "intrinsics"] {
-            std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io {
+            std::fs::create_dir_all(sdir.join(sub)).map_err(|cause| DatasetError::Io {
                 path: sdir.join(sub),
-                source,
+                cause,
             })?;
         }
         for v in views {
@@ -308,10 +308,10 @@ pub fn write(
                 &mat_text(&v.intrinsics),
             )?;
             if let Some(near) = v.near {
-                std::fs::create_dir_all(sdir.join("min_depth")).map_err(|source| {
+                std::fs::create_dir_all(sdir.join("min_depth")).map_err(|cause| {
                     DatasetError::Io {
                         path: sdir.join("min_depth"),
-                        source,
+                        cause,
                     }
                 })?;
                 write_text(
@@ -321,9 +321,9 @@ pub fn write(
             }
             for (sub, src) in [("rgb", &v.image), ("mask", &v.mask)] {
                 let Some(src) = src else { continue };
-                std::fs::create_dir_all(sdir.join(sub)).map_err(|source| DatasetError::Io {
+                std::fs::create_dir_all(sdir.join(sub)).map_err(|cause| DatasetError::Io {
                     path: sdir.join(sub),
-                    source,
+                    cause,
                 })?;
                 let dest = sdir.join(sub).join(format!("{}.png", v.name));
                 if std::fs::canonicalize(src)
