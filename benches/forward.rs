@@ -6,7 +6,7 @@ use nerfpp::model::{Model, ModelConfig};
 use nerfpp::nerf::{RenderOptions, Renderer};
 
 fn main() {
-    let ctx = match Context::new(&ContextDesc::from_env()) {
+    let ctx = match ContextDesc::from_env().and_then(|d| Context::new(&d)) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("forward bench skipped: no Vulkan device ({e})");

@@ -6,7 +6,7 @@ use nerfpp::nerf::trainer::{AdamConfig, Trainer};
 use nerfpp::train::TrainConfig;
 
 fn main() {
-    let ctx = match Context::new(&ContextDesc::from_env()) {
+    let ctx = match ContextDesc::from_env().and_then(|d| Context::new(&d)) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("train bench skipped: no Vulkan device ({e})");

@@ -16,7 +16,7 @@ fn main() -> anyhow::Result<()> {
         .map(String::as_str)
         .unwrap_or("tests/fixtures/nerfnet_tiny.safetensors");
     let base = Model::load(path.as_ref())?;
-    let ctx = Context::new(&ContextDesc::from_env())?;
+    let ctx = Context::new(&ContextDesc::from_env()?)?;
     // Views: (rays, image or None).
     let mut views: Vec<(Rays, Option<Vec<[f64; 3]>>)> = Vec::new();
     if let Some(dir) = args.get(2) {

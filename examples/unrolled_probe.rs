@@ -21,7 +21,7 @@ fn main() -> anyhow::Result<()> {
         depth: arg(2, 2) as u32,
         spt: arg(3, 1) as u32,
     };
-    let ctx = Context::new(&ContextDesc::from_env())?;
+    let ctx = Context::new(&ContextDesc::from_env()?)?;
     println!("device: {} ({})", ctx.info().name, ctx.info().driver);
     let t = Instant::now();
     let probe = UnrolledProbe::new(&ctx, shape, arg(4, 131_072) as usize)?;

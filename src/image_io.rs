@@ -42,20 +42,14 @@ pub fn write_exr_channel(
 ) -> std::io::Result<()> {
     use exr::prelude::*;
     assert_eq!(data.len(), width * height, "pixel count");
-    let tmp = path.with_file_name(format!(
-        ".{}.{}.tmp",
-        path.file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default(),
-        std::process::id()
-    ));
     let channels = SpecificChannels::build()
         .with_channel(name)
         .with_pixel_fn(|p: Vec2<usize>| (data[p.1 * width + p.0],));
     let image = Image::from_channels((width, height), channels);
+    let mut encoded = std::io::Cursor::new(Vec::new());
     image
         .write()
-        .to_file(&tmp)
+        .to_buffered(&mut encoded)
         .map_err(|e| std::io::Error::other(e.to_string()))?;
-    std::fs::rename(&tmp, path)
+    crate::io::write_atomic(path, encoded.get_ref())
 }

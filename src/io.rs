@@ -1,31 +1,144 @@
-//! File output helpers: everything nerfpp writes goes through [`write_atomic`], so a killed run
-//! never leaves a half-written file under the final name.
+//! File output helpers: everything nerfpp writes goes through [`write_atomic`] (or
+//! [`write_atomic_with`] for encoders that stream), so a killed run never leaves a half-written
+//! file under the final name, and a file that was renamed into place survives a power loss.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
-/// Writes `bytes` to `path` via a temporary file in the same directory, fsync, then rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
-        .parent()
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+fn parent(path: &Path) -> &Path {
+    path.parent()
         .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+        .unwrap_or(Path::new("."))
+}
+
+/// The temporary name a write of `path` goes through: `.NAME.PID-N.tmp` beside it (hidden,
+/// unique per process and write).
+pub fn temp_name(path: &Path) -> PathBuf {
     let name = path
         .file_name()
-        .ok_or_else(|| std::io::Error::other("path has no file name"))?;
-    let tmp = dir.join(format!(
-        ".{}.{}.tmp",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    parent(path).join(format!(
+        ".{name}.{}-{}.tmp",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ))
+}
+
+/// Whether `file_name` is a temporary file of a write of `target` (any process).
+fn is_temp_of(file_name: &str, target: Option<&str>) -> bool {
+    let Some(rest) = file_name.strip_prefix('.') else {
+        return false;
+    };
+    if !rest.ends_with(".tmp") {
+        return false;
+    }
+    match target {
+        Some(t) => rest
+            .strip_prefix(t)
+            .is_some_and(|r| r.starts_with('.') && r.len() > ".tmp".len()),
+        None => true,
+    }
+}
+
+/// fsyncs the directory holding `path`, so a rename into it is durable.
+pub fn sync_dir(path: &Path) -> std::io::Result<()> {
+    std::fs::File::open(parent(path))?.sync_all()
+}
+
+/// Writes `path` through a temporary file in the same directory: `write` fills it, then fsync,
+/// rename, fsync of the directory. On any error the temporary file is removed.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    if path.file_name().is_none() {
+        return Err(std::io::Error::other("path has no file name"));
+    }
+    let tmp = temp_name(path);
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        write(&mut f)?;
         f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        sync_dir(path)
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Writes `bytes` to `path` atomically (see [`write_atomic_with`]).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// Removes the temporary files a killed write of `target` left (any process's).
+pub fn remove_temp_files_of(target: &Path) {
+    let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return;
+    };
+    remove_matching(parent(target), Some(&name));
+}
+
+/// Removes every temporary file of [`write_atomic`] in `dir` (for a folder with one writer,
+/// such as a training run's).
+pub fn remove_temp_files(dir: &Path) {
+    remove_matching(dir, None);
+}
+
+fn remove_matching(dir: &Path, target: Option<&str>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if is_temp_of(&name, target) && e.file_type().map(|t| t.is_file()).unwrap_or(false) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temp_names_are_recognised_per_target() {
+        let t = temp_name(Path::new("/x/00001.png"));
+        let n = t.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(is_temp_of(&n, Some("00001.png")));
+        assert!(!is_temp_of(&n, Some("00001")));
+        assert!(!is_temp_of(&n, Some("0000")));
+        assert!(is_temp_of(&n, None));
+        assert!(!is_temp_of("00001.png", None));
+        assert!(!is_temp_of(".hidden", None));
+    }
+
+    #[test]
+    fn atomic_write_replaces_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("nerfpp-io-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.txt");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"two");
+        let err = write_atomic_with(&p, |_| Err(std::io::Error::other("encoder failed")));
+        assert!(err.is_err());
+        assert_eq!(std::fs::read(&p).unwrap(), b"two", "a failed write keeps the old file");
+        std::fs::write(dir.join(".a.txt.1-2.tmp"), b"left by a kill").unwrap();
+        remove_temp_files_of(&p);
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("a.txt")]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

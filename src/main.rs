@@ -20,10 +20,26 @@ fn main() -> std::process::ExitCode {
         cli::Command::Synth(a) => cli::scene::synth(a),
         cli::Command::Train(a) => cli::train::run(a),
     };
+    // Every context is dropped by now, so the layer has said all it will. An error it reported
+    // fails the command even where the work itself succeeded.
+    let (errors, first) = nerfpp::gpu::process_validation_errors();
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) if errors == 0 => std::process::ExitCode::SUCCESS,
+        Ok(()) => {
+            eprintln!(
+                "error: the Vulkan validation layer reported {errors} error(s); the first: {}",
+                first.unwrap_or_default()
+            );
+            std::process::ExitCode::FAILURE
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
+            if errors > 0 {
+                eprintln!(
+                    "error: the Vulkan validation layer also reported {errors} error(s); the first: {}",
+                    first.unwrap_or_default()
+                );
+            }
             std::process::ExitCode::FAILURE
         }
     }

@@ -5,8 +5,48 @@
 //! correction `N/(N−1)` with N = 121, mean over the map cropped by 5 pixels, then over channels.
 //! Masked variants average only over pixels whose mask is set.
 
+/// Why two images cannot be compared.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum MetricError {
+    #[error("the images have {a} and {b} pixels")]
+    Size { a: usize, b: usize },
+    #[error("the mask has {mask} pixels, the image {image}")]
+    Mask { mask: usize, image: usize },
+    #[error("SSIM needs images of at least 11x11 pixels (its window), this one is {w}x{h}")]
+    TooSmall { w: usize, h: usize },
+}
+
+/// The smallest width and height [`ssim`] takes.
+pub const SSIM_MIN_SIZE: usize = 11;
+
+fn check(a: usize, b: usize, mask: Option<&[bool]>) -> Result<(), MetricError> {
+    if a != b {
+        return Err(MetricError::Size { a, b });
+    }
+    match mask {
+        Some(m) if m.len() != a => Err(MetricError::Mask {
+            mask: m.len(),
+            image: a,
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// PSNR in dB over all pixels (or those with `mask[i]`); +∞ for identical images.
 pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
+    match try_psnr(a, b, mask) {
+        Ok(v) => v,
+        Err(_) => f64::NAN,
+    }
+}
+
+/// [`psnr`], with mismatched sizes an error instead of NaN.
+pub fn try_psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> Result<f64, MetricError> {
+    check(a.len(), b.len(), mask)?;
+    Ok(psnr_unchecked(a, b, mask))
+}
+
+fn psnr_unchecked(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
     let (mut se, mut n) = (0.0, 0usize);
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         if mask.map(|m| m[i]).unwrap_or(true) {
@@ -57,9 +97,18 @@ fn filter(img: &[f64], w: usize, h: usize, k: &[f64]) -> Vec<f64> {
 }
 
 /// Mean SSIM over channels (masked: over cropped pixels with `mask[i]`).
-pub fn ssim(a: &[[f64; 3]], b: &[[f64; 3]], w: usize, h: usize, mask: Option<&[bool]>) -> f64 {
-    assert_eq!(a.len(), w * h, "image size");
-    assert!(w >= 11 && h >= 11, "SSIM needs images of at least 11x11");
+pub fn ssim(
+    a: &[[f64; 3]],
+    b: &[[f64; 3]],
+    w: usize,
+    h: usize,
+    mask: Option<&[bool]>,
+) -> Result<f64, MetricError> {
+    check(a.len(), w.saturating_mul(h), None)?;
+    check(b.len(), a.len(), mask)?;
+    if w < SSIM_MIN_SIZE || h < SSIM_MIN_SIZE {
+        return Err(MetricError::TooSmall { w, h });
+    }
     let k = gaussian_kernel();
     let (c1, c2) = ((0.01f64).powi(2), (0.03f64).powi(2));
     let cov_norm = 121.0 / 120.0;
@@ -95,5 +144,23 @@ pub fn ssim(a: &[[f64; 3]], b: &[[f64; 3]], w: usize, h: usize, mask: Option<&[b
         }
         total += if n > 0 { sum / n as f64 } else { f64::NAN };
     }
-    total / 3.0
+    Ok(total / 3.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_or_mismatched_images_are_errors_not_panics() {
+        let img = vec![[0.5; 3]; 8 * 8];
+        assert_eq!(ssim(&img, &img, 8, 8, None), Err(MetricError::TooSmall { w: 8, h: 8 }));
+        let big = vec![[0.5; 3]; 12 * 12];
+        assert!(matches!(ssim(&big, &img, 12, 12, None), Err(MetricError::Size { .. })));
+        let mask = vec![true; 10];
+        assert!(matches!(ssim(&big, &big, 12, 12, Some(&mask)), Err(MetricError::Mask { .. })));
+        assert!(matches!(try_psnr(&big, &big, Some(&mask)), Err(MetricError::Mask { .. })));
+        assert!(psnr(&big, &img, None).is_nan());
+        assert!((ssim(&big, &big, 12, 12, None).unwrap() - 1.0).abs() < 1e-12);
+    }
 }

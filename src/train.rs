@@ -65,6 +65,29 @@ impl TrainConfig {
         })
     }
 
+    /// Checks the settings a run cannot start with.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        let bad = |flag: &str, why: &str| Err(RenderError::Option(format!("{flag}: {why}")));
+        if self.n_rand == 0 {
+            return bad("--rays 0", "a training step needs at least one ray");
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(&format!("--lr {}", self.lr), "the learning rate must be a finite number > 0");
+        }
+        if self.iters == 0 {
+            return bad("--iters 0", "at least one step");
+        }
+        if !(self.lrate_decay_factor.is_finite() && self.lrate_decay_factor > 0.0)
+            || !(self.lrate_decay_steps.is_finite() && self.lrate_decay_steps > 0.0)
+        {
+            return bad("lrate_decay_factor / lrate_decay_steps", "must be finite and > 0");
+        }
+        if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
+            return bad("min_depth", "must be finite and ≥ 0");
+        }
+        Ok(())
+    }
+
     /// Learning rate at `step` (0-based): `lr · decay_factor^(step / decay_steps)`.
     pub fn lr_at(&self, step: u64) -> f64 {
         self.lr
@@ -113,62 +136,297 @@ pub fn batch(images: &[TrainImage], cfg: &TrainConfig, step: u64) -> (Rays, Vec<
     (rays, target, (rng.next_u64() >> 32) as u32)
 }
 
-/// Files of a run folder.
+/// Files of a run folder. A checkpoint is one unit: the step-named model and optimizer files in
+/// `checkpoints/`, committed by the manifest `checkpoint.json` that names both (written last,
+/// atomically). `model.safetensors` at the top is the latest committed model, for users.
 pub struct RunPaths {
+    pub dir: PathBuf,
     pub model: PathBuf,
-    pub optim: PathBuf,
     pub config: PathBuf,
     pub metrics: PathBuf,
+    pub manifest: PathBuf,
+    pub checkpoints: PathBuf,
 }
 
 impl RunPaths {
     pub fn new(dir: &Path) -> Self {
         Self {
+            dir: dir.to_path_buf(),
             model: dir.join("model.safetensors"),
-            optim: dir.join("optim.safetensors"),
             config: dir.join("train.json"),
             metrics: dir.join("metrics.jsonl"),
+            manifest: dir.join("checkpoint.json"),
+            checkpoints: dir.join("checkpoints"),
         }
+    }
+
+    fn model_at(&self, step: u32) -> PathBuf {
+        self.checkpoints.join(format!("model_{step:08}.safetensors"))
+    }
+
+    fn optim_at(&self, step: u32) -> PathBuf {
+        self.checkpoints.join(format!("optim_{step:08}.safetensors"))
     }
 }
 
-/// Writes the model and the optimizer state atomically (the model last, so a model file always
-/// has its optimizer state beside it from the same or a later step).
+/// The manifest that commits a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub step: u32,
+    /// Paths relative to the run folder.
+    pub model: String,
+    pub optim: String,
+}
+
+fn opt_err(path: &Path, e: impl std::fmt::Display) -> RenderError {
+    RenderError::Option(format!("{}: {e}", path.display()))
+}
+
+/// Writes a checkpoint: the step's model and optimizer files (each atomic), then the manifest
+/// naming them (atomic: before it lands the previous checkpoint stays committed), then the
+/// top-level `model.safetensors`; files of older checkpoints are removed last.
 pub fn save_checkpoint(
     trainer: &Trainer,
     cfg: &TrainConfig,
     paths: &RunPaths,
 ) -> Result<(), RenderError> {
     let (m, v, step) = trainer.optimizer_state()?;
+    std::fs::create_dir_all(&paths.checkpoints).map_err(|e| opt_err(&paths.checkpoints, e))?;
     let mut meta = std::collections::HashMap::new();
     meta.insert("step".to_string(), step.to_string());
     meta.insert("seed".to_string(), cfg.seed.to_string());
     let (mb, vb): (&[u8], &[u8]) = (bytemuck::cast_slice(&m), bytemuck::cast_slice(&v));
+    fn tensor(data: &[u8], len: usize) -> Result<safetensors::tensor::TensorView<'_>, RenderError> {
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![len, 4], data)
+            .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))
+    }
     let views = vec![
-        (
-            "adam_m".to_string(),
-            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![m.len(), 4], mb)
-                .expect("shape matches"),
-        ),
-        (
-            "adam_v".to_string(),
-            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![v.len(), 4], vb)
-                .expect("shape matches"),
-        ),
+        ("adam_m".to_string(), tensor(mb, m.len())?),
+        ("adam_v".to_string(), tensor(vb, v.len())?),
     ];
     let bytes = safetensors::serialize(views, Some(meta))
         .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))?;
-    crate::io::write_atomic(&paths.optim, &bytes)
-        .map_err(|e| RenderError::Option(format!("{}: {e}", paths.optim.display())))?;
+    let optim = paths.optim_at(step);
+    crate::io::write_atomic(&optim, &bytes).map_err(|e| opt_err(&optim, e))?;
     let mut model = trainer.model()?;
     model
         .metadata
         .insert("numeric_mode".into(), cfg.numeric.name().into());
     model.metadata.insert("step".into(), step.to_string());
     model.metadata.insert("preset".into(), cfg.preset.clone());
+    let model_file = paths.model_at(step);
     model
-        .save(&paths.model)
-        .map_err(|e| RenderError::Option(e.to_string()))
+        .save(&model_file)
+        .map_err(|e| RenderError::Option(e.to_string()))?;
+    let rel = |p: &Path| {
+        p.strip_prefix(&paths.dir)
+            .unwrap_or(p)
+            .to_string_lossy()
+            .into_owned()
+    };
+    let manifest = Manifest {
+        step,
+        model: rel(&model_file),
+        optim: rel(&optim),
+    };
+    let text = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
+    crate::io::write_atomic(&paths.manifest, text.as_bytes())
+        .map_err(|e| opt_err(&paths.manifest, e))?;
+    publish_model(&model_file, &paths.model)?;
+    remove_stale(paths, &manifest);
+    Ok(())
+}
+
+/// Points the top-level `model.safetensors` at a committed model file: a hard link renamed into
+/// place (atomic, no copy), or an atomic copy where links are not supported.
+fn publish_model(src: &Path, dst: &Path) -> Result<(), RenderError> {
+    let tmp = crate::io::temp_name(dst);
+    let _ = std::fs::remove_file(&tmp);
+    let linked = std::fs::hard_link(src, &tmp)
+        .and_then(|()| std::fs::rename(&tmp, dst))
+        .and_then(|()| crate::io::sync_dir(dst));
+    if linked.is_ok() {
+        return Ok(());
+    }
+    let _ = std::fs::remove_file(&tmp);
+    let bytes = std::fs::read(src).map_err(|e| opt_err(src, e))?;
+    crate::io::write_atomic(dst, &bytes).map_err(|e| opt_err(dst, e))
+}
+
+/// Removes checkpoint files the manifest does not name, and temporary files a killed write left.
+fn remove_stale(paths: &RunPaths, keep: &Manifest) {
+    let keep: Vec<PathBuf> = [&keep.model, &keep.optim]
+        .iter()
+        .map(|p| paths.dir.join(p))
+        .collect();
+    if let Ok(entries) = std::fs::read_dir(&paths.checkpoints) {
+        for e in entries.flatten() {
+            let p = e.path();
+            if !keep.contains(&p) {
+                let _ = std::fs::remove_file(&p);
+            }
+        }
+    }
+    crate::io::remove_temp_files(&paths.dir);
+}
+
+/// A committed checkpoint as resume reads it.
+pub struct Checkpoint {
+    pub model: Model,
+    pub adam_m: Vec<[f32; 4]>,
+    pub adam_v: Vec<[f32; 4]>,
+    pub step: u32,
+}
+
+/// Reads the run's committed checkpoint (`None` where the run has none yet), checking that the
+/// model and the optimizer state are of the manifest's step. A run folder of an older nerfpp
+/// (`model.safetensors` + `optim.safetensors`, no manifest) is read when both files agree.
+pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderError> {
+    let (model_path, optim_path, step) = if paths.manifest.is_file() {
+        let text =
+            std::fs::read_to_string(&paths.manifest).map_err(|e| opt_err(&paths.manifest, e))?;
+        let m: Manifest = serde_json::from_str(&text)
+            .map_err(|e| opt_err(&paths.manifest, format!("not a checkpoint manifest: {e}")))?;
+        let inside = |p: &str| -> Result<PathBuf, RenderError> {
+            let rel = Path::new(p);
+            if rel.is_absolute()
+                || rel
+                    .components()
+                    .any(|c| !matches!(c, std::path::Component::Normal(_)))
+            {
+                return Err(opt_err(
+                    &paths.manifest,
+                    format!("`{p}` is not a path inside the run folder"),
+                ));
+            }
+            Ok(paths.dir.join(rel))
+        };
+        (inside(&m.model)?, inside(&m.optim)?, Some(m.step))
+    } else {
+        let legacy = paths.dir.join("optim.safetensors");
+        if !paths.model.is_file() && !legacy.is_file() {
+            return Ok(None);
+        }
+        (paths.model.clone(), legacy, None)
+    };
+    let model = Model::load(&model_path).map_err(|e| RenderError::Option(e.to_string()))?;
+    let (adam_m, adam_v, optim_step) = load_optimizer(&optim_path).map_err(RenderError::Option)?;
+    let model_step: Option<u32> = model.metadata.get("step").and_then(|s| s.parse().ok());
+    let want = step.unwrap_or(optim_step);
+    if model_step != Some(want) || optim_step != want {
+        return Err(RenderError::Option(format!(
+            "{}: the checkpoint does not match: model {} is at step {}, optimizer state {} at step {optim_step}{}; the run cannot resume exactly (start a new run, or train from the model with a fresh optimizer in another folder)",
+            paths.dir.display(),
+            model_path.display(),
+            model_step.map(|s| s.to_string()).unwrap_or_else(|| "?".into()),
+            optim_path.display(),
+            step.map(|s| format!(", manifest at step {s}")).unwrap_or_default()
+        )));
+    }
+    Ok(Some(Checkpoint {
+        model,
+        adam_m,
+        adam_v,
+        step: want,
+    }))
+}
+
+/// Keeps the lines of `metrics.jsonl` up to `step` (a killed run appended steps past its last
+/// checkpoint, and may have left half a line): rewritten atomically.
+pub fn truncate_metrics(path: &Path, step: u64) -> Result<(), RenderError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(opt_err(path, e)),
+    };
+    let mut kept = String::with_capacity(text.len());
+    for line in text.lines() {
+        let s = serde_json::from_str::<serde_json::Value>(line)
+            .ok()
+            .and_then(|v| v["step"].as_u64());
+        match s {
+            Some(s) if s <= step => {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+            _ => break,
+        }
+    }
+    if kept.len() != text.len() {
+        crate::io::write_atomic(path, kept.as_bytes()).map_err(|e| opt_err(path, e))?;
+    }
+    Ok(())
+}
+
+/// The settings a resumed run continues with: `saved` (the run's `train.json`) where
+/// `requested` differs only in what is safe to change (`iters`, `checkpoint_every`,
+/// `eval_every`: taken from `requested`, each change returned as a note); any other difference
+/// is an error naming the setting, since the run would no longer be the one it resumes.
+pub fn resume_config(
+    saved: &TrainConfig,
+    requested: &TrainConfig,
+    saved_path: &Path,
+) -> Result<(TrainConfig, Vec<String>), RenderError> {
+    let mut notes = Vec::new();
+    let fixed: [(&str, String, String); 8] = [
+        ("preset", saved.preset.clone(), requested.preset.clone()),
+        (
+            "model",
+            format!("{:?}", saved.model),
+            format!("{:?}", requested.model),
+        ),
+        ("rays (n_rand)", saved.n_rand.to_string(), requested.n_rand.to_string()),
+        ("lr", saved.lr.to_string(), requested.lr.to_string()),
+        (
+            "lrate_decay_factor / lrate_decay_steps",
+            format!("{} / {}", saved.lrate_decay_factor, saved.lrate_decay_steps),
+            format!(
+                "{} / {}",
+                requested.lrate_decay_factor, requested.lrate_decay_steps
+            ),
+        ),
+        ("seed", saved.seed.to_string(), requested.seed.to_string()),
+        (
+            "min_depth",
+            saved.min_depth.to_string(),
+            requested.min_depth.to_string(),
+        ),
+        (
+            "numeric",
+            saved.numeric.name().to_string(),
+            requested.numeric.name().to_string(),
+        ),
+    ];
+    for (name, a, b) in fixed {
+        if a != b {
+            return Err(RenderError::Option(format!(
+                "--resume: {name} is {a} in {} but {b} was asked for; a resumed run keeps its settings (leave the flag out, or train into a new folder)",
+                saved_path.display()
+            )));
+        }
+    }
+    let mut cfg = saved.clone();
+    let mut safe = |name: &str, a: u64, b: u64, slot: &mut u64| {
+        if a != b {
+            notes.push(format!("--resume: {name} changed from {a} to {b}"));
+            *slot = b;
+        }
+    };
+    safe("iters", saved.iters, requested.iters, &mut cfg.iters);
+    safe(
+        "checkpoint_every",
+        saved.checkpoint_every,
+        requested.checkpoint_every,
+        &mut cfg.checkpoint_every,
+    );
+    safe(
+        "eval_every",
+        saved.eval_every,
+        requested.eval_every,
+        &mut cfg.eval_every,
+    );
+    Ok((cfg, notes))
 }
 
 /// Loads the optimizer state of a run; returns (m, v, step).
@@ -259,25 +517,68 @@ pub fn run(
     let io = |p: &Path, e: std::io::Error| RenderError::Option(format!("{}: {e}", p.display()));
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let paths = RunPaths::new(dir);
-    let (model, state) = if opts.resume && paths.model.is_file() {
-        let model = Model::load(&paths.model).map_err(|e| RenderError::Option(e.to_string()))?;
-        if model.config != cfg.model {
-            return Err(RenderError::Option(format!(
-                "{}: the checkpoint's architecture differs from the configuration",
-                paths.model.display()
-            )));
-        }
-        (
-            model,
-            Some(load_optimizer(&paths.optim).map_err(RenderError::Option)?),
-        )
+    cfg.validate()?;
+    let has_checkpoint =
+        paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
+    if has_checkpoint && !opts.resume {
+        return Err(RenderError::Option(format!(
+            "{} already holds a training run's checkpoint: pass --resume to continue it, or train into another folder",
+            paths.dir.display()
+        )));
+    }
+    let checkpoint = if opts.resume {
+        load_checkpoint(&paths)?
     } else {
+        None
+    };
+    // A resumed run keeps the settings it was started with (train.json).
+    let resumed_cfg;
+    let cfg = match (&checkpoint, paths.config.is_file()) {
+        (Some(_), true) => {
+            let text =
+                std::fs::read_to_string(&paths.config).map_err(|e| io(&paths.config, e))?;
+            let saved: TrainConfig = serde_json::from_str(&text)
+                .map_err(|e| opt_err(&paths.config, format!("not a training configuration: {e}")))?;
+            let (c, notes) = resume_config(&saved, cfg, &paths.config)?;
+            for n in notes {
+                log::warn!("{n}");
+            }
+            resumed_cfg = c;
+            &resumed_cfg
+        }
+        _ => cfg,
+    };
+    let (model, state) = match checkpoint {
+        Some(c) => {
+            if c.model.config != cfg.model {
+                return Err(RenderError::Option(format!(
+                    "{}: the checkpoint's architecture differs from the configuration",
+                    paths.dir.display()
+                )));
+            }
+            truncate_metrics(&paths.metrics, c.step as u64)?;
+            crate::io::remove_temp_files(&paths.dir);
+            (c.model, Some((c.adam_m, c.adam_v, c.step)))
+        }
+        None => {
+            let text = serde_json::to_string_pretty(cfg).expect("config serialises");
+            crate::io::write_atomic(&paths.config, text.as_bytes())
+                .map_err(|e| io(&paths.config, e))?;
+            // A fresh run: no steps of an earlier one in its log.
+            truncate_metrics(&paths.metrics, 0)?;
+            (init_model(cfg), None)
+        }
+    };
+    if let Some((_, _, step)) = &state {
+        // train.json is the run's; write what this leg runs with (safe changes included).
         let text = serde_json::to_string_pretty(cfg).expect("config serialises");
         crate::io::write_atomic(&paths.config, text.as_bytes())
             .map_err(|e| io(&paths.config, e))?;
-        (init_model(cfg), None)
-    };
+        log::info!("resuming {} at step {step}", paths.dir.display());
+    }
     let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
+    // The batch as asked for (a step draws min(n_rand, pixels) rays), against the device.
+    trainer.check_batch(cfg.n_rand)?;
     if let Some((m, v, step)) = &state {
         trainer.set_optimizer_state(m, v, *step)?;
     }

@@ -214,11 +214,7 @@ fn selection_falls_back_to_portable_and_forcing_coopmat_is_a_clear_error() {
 #[test]
 fn coopmat_forward_matches_portable_within_the_fp16_budget() {
     let Some(ctx) = gpu() else { return };
-    if choose_shape(ctx.info()).is_none() {
-        eprintln!(
-            "{}: no cooperative-matrix shape; coopmat agreement not run here",
-            ctx.info().name
-        );
+    if !has_coopmat(&ctx, "coopmat forward agreement") {
         return;
     }
     for cfg in ["tiny", "paper"] {

@@ -165,10 +165,8 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
         bg_levels: vec![vec![u32::MAX; Occupancy::bg_words_per_level(4)]; levels],
     };
     let mut paths = vec![MlpChoice::Portable];
-    if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_some() {
+    if has_coopmat(&ctx, "culling on the coopmat path") {
         paths.push(MlpChoice::Coopmat);
-    } else {
-        eprintln!("no cooperative-matrix shape on this device: portable path only");
     }
     for mlp in paths {
         let exact = RenderOptions {

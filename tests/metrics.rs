@@ -31,12 +31,12 @@ fn psnr_and_ssim_match_scikit_image() {
         .pixels()
         .map(|p| p[0] > 127)
         .collect();
-    let ssim = nerfpp::metrics::ssim(&a, &b, w, h, None);
+    let ssim = nerfpp::metrics::ssim(&a, &b, w, h, None).expect("ssim");
     let psnr = nerfpp::metrics::psnr(&a, &b, None);
     assert!((ssim - 0.3817766151764613).abs() < 1e-9, "ssim {ssim}");
     assert!((psnr - 18.107665584872944).abs() < 1e-9, "psnr {psnr}");
     let psnr_m = nerfpp::metrics::psnr(&a, &b, Some(&mask));
-    let ssim_m = nerfpp::metrics::ssim(&a, &b, w, h, Some(&mask));
+    let ssim_m = nerfpp::metrics::ssim(&a, &b, w, h, Some(&mask)).expect("ssim");
     assert!(
         (psnr_m - 12.925941887618267).abs() < 1e-9,
         "masked psnr {psnr_m}"
@@ -46,5 +46,5 @@ fn psnr_and_ssim_match_scikit_image() {
         "masked ssim {ssim_m}"
     );
     assert_eq!(nerfpp::metrics::psnr(&a, &a, None), f64::INFINITY);
-    assert!((nerfpp::metrics::ssim(&a, &a, w, h, None) - 1.0).abs() < 1e-12);
+    assert!((nerfpp::metrics::ssim(&a, &a, w, h, None).expect("ssim") - 1.0).abs() < 1e-12);
 }

@@ -4,12 +4,13 @@
 //! and malformed input gives an error naming the file, never a panic.
 
 mod common;
+use common::formats::{flat, write_npy};
 use common::nerfpp_cmd;
 use std::path::{Path, PathBuf};
 
 use nerfpp::scene::dataset::{Dataset, View};
 use nerfpp::scene::formats::{self, Format, ReadOptions};
-use nerfpp::scene::geometry::{project, rigid_inverse, rot_to_quat, Mat4};
+use nerfpp::scene::geometry::project;
 use nerfpp::scene::synth::{self, SynthOptions};
 
 fn tmp(name: &str) -> PathBuf {
@@ -40,10 +41,6 @@ fn ring(ds: &Dataset) -> Vec<View> {
         .collect();
     v.sort_by(|a, b| a.name.cmp(&b.name));
     v
-}
-
-fn flat(m: &Mat4) -> Vec<f64> {
-    m.iter().flatten().copied().collect()
 }
 
 /// Points of the scene's geometry: object, pedestal, pillars, a far ball.
@@ -105,21 +102,6 @@ fn assert_same_cameras(what: &str, got: &Dataset, want: &[View], tol: f64) {
     }
 }
 
-fn json_mat(m: &Mat4) -> serde_json::Value {
-    serde_json::json!(m.iter().map(|r| r.to_vec()).collect::<Vec<_>>())
-}
-
-fn copy_images(views: &[View], dir: &Path, suffix: &str) {
-    std::fs::create_dir_all(dir).expect("dir");
-    for v in views {
-        std::fs::copy(
-            v.image.as_ref().expect("image"),
-            dir.join(format!("{}{suffix}", v.name)),
-        )
-        .expect("copy");
-    }
-}
-
 #[test]
 fn projection_of_known_points_matches_in_every_format() {
     let root = tmp("formats");
@@ -150,171 +132,19 @@ fn projection_of_known_points_matches_in_every_format() {
         "image-less camera_path split"
     );
 
-    // cam_dict_norm.json
-    let d = root.join("camdict");
-    copy_images(&want, &d.join("image"), ".png");
-    let mut cd = serde_json::Map::new();
-    for v in &want {
-        cd.insert(format!("{}.png", v.name), serde_json::json!({"K": flat(&v.intrinsics), "W2C": flat(&rigid_inverse(&v.c2w)), "img_size": [v.width, v.height]}));
-    }
-    std::fs::write(
-        d.join("cam_dict_norm.json"),
-        serde_json::Value::Object(cd).to_string(),
-    )
-    .expect("write");
-    assert_same_cameras(
-        "camdict",
-        &formats::read(&d, Format::Auto, &opts).expect("camdict reads"),
-        &want,
-        1e-9,
-    );
-
-    // Blender (camera_angle_x, extensionless file_path) and instant-ngp (fl_x...) transforms.
-    let d = root.join("blender");
-    copy_images(&want, &d.join("train"), ".png");
-    let gl = |m: &Mat4| {
-        let mut g = *m;
-        for r in g.iter_mut().take(3) {
-            r[1] = -r[1];
-            r[2] = -r[2];
+    for fx in common::formats::write_formats(&root, &want) {
+        let got = formats::read(&fx.dir, Format::Auto, &opts)
+            .unwrap_or_else(|e| panic!("{} reads: {e}", fx.name));
+        if fx.name == "instant-ngp" {
+            assert!(
+                got.warnings.iter().any(|w| w.contains("missing.png")),
+                "missing frame warned: {:?}",
+                got.warnings
+            );
         }
-        g
-    };
-    let (w, fx) = (want[0].width as f64, want[0].intrinsics[0][0]);
-    let frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("./train/{}", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
-    std::fs::write(
-        d.join("transforms_train.json"),
-        serde_json::json!({"camera_angle_x": 2.0 * (0.5 * w / fx).atan(), "frames": frames})
-            .to_string(),
-    )
-    .expect("write");
-    assert_same_cameras(
-        "blender",
-        &formats::read(&d, Format::Auto, &opts).expect("blender reads"),
-        &want,
-        1e-9,
-    );
-    let d2 = root.join("ngp");
-    copy_images(&want, &d2.join("images"), ".png");
-    let mut frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("images/{}.png", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
-    frames.push(serde_json::json!({"file_path": "images/missing.png", "transform_matrix": json_mat(&gl(&want[0].c2w))}));
-    let k = &want[0].intrinsics;
-    std::fs::write(d2.join("transforms.json"), serde_json::json!({"fl_x": k[0][0], "fl_y": k[1][1], "cx": k[0][2], "cy": k[1][2], "w": want[0].width, "h": want[0].height, "frames": frames}).to_string()).expect("write");
-    let ngp = formats::read(&d2, Format::Auto, &opts).expect("ngp reads");
-    assert!(
-        ngp.warnings.iter().any(|w| w.contains("missing.png")),
-        "missing frame warned: {:?}",
-        ngp.warnings
-    );
-    assert_same_cameras("instant-ngp", &ngp, &want, 1e-9);
-
-    // LLFF poses_bounds.npy (f64, N x 17; LLFF columns [down, right, back]).
-    let d = root.join("llff");
-    copy_images(&want, &d.join("images"), ".png");
-    let mut rows = Vec::new();
-    for v in &want {
-        let c = &v.c2w;
-        let (h, w, f) = (v.height as f64, v.width as f64, v.intrinsics[0][0]);
-        for r in 0..3 {
-            rows.extend_from_slice(&[c[r][1], c[r][0], -c[r][2], c[r][3], [h, w, f][r]]);
-        }
-        rows.extend_from_slice(&[0.1, 5.0]);
-    }
-    write_npy(&d.join("poses_bounds.npy"), want.len(), &rows);
-    assert_same_cameras(
-        "llff",
-        &formats::read(&d, Format::Auto, &opts).expect("llff reads"),
-        &want,
-        1e-9,
-    );
-
-    // COLMAP text and binary.
-    for binary in [false, true] {
-        let d = root.join(if binary { "colmap_bin" } else { "colmap_txt" });
-        copy_images(&want, &d.join("images"), ".png");
-        let sparse = d.join("sparse/0");
-        std::fs::create_dir_all(&sparse).expect("dir");
-        let k = &want[0].intrinsics;
-        let poses: Vec<([f64; 4], [f64; 3], String)> = want
-            .iter()
-            .map(|v| {
-                let w2c = rigid_inverse(&v.c2w);
-                (
-                    rot_to_quat(&w2c),
-                    [w2c[0][3], w2c[1][3], w2c[2][3]],
-                    format!("{}.png", v.name),
-                )
-            })
-            .collect();
-        if binary {
-            let mut cb = 1u64.to_le_bytes().to_vec();
-            cb.extend(1i32.to_le_bytes());
-            cb.extend(1i32.to_le_bytes()); // PINHOLE
-            cb.extend((want[0].width as u64).to_le_bytes());
-            cb.extend((want[0].height as u64).to_le_bytes());
-            for p in [k[0][0], k[1][1], k[0][2], k[1][2]] {
-                cb.extend(p.to_le_bytes());
-            }
-            std::fs::write(sparse.join("cameras.bin"), cb).expect("write");
-            let mut ib = (poses.len() as u64).to_le_bytes().to_vec();
-            for (i, (q, t, name)) in poses.iter().enumerate() {
-                ib.extend((i as i32 + 1).to_le_bytes());
-                q.iter().chain(t).for_each(|x| ib.extend(x.to_le_bytes()));
-                ib.extend(1i32.to_le_bytes());
-                ib.extend(name.as_bytes());
-                ib.push(0);
-                ib.extend(1u64.to_le_bytes());
-                ib.extend(1.5f64.to_le_bytes());
-                ib.extend(2.5f64.to_le_bytes());
-                ib.extend((-1i64).to_le_bytes());
-            }
-            std::fs::write(sparse.join("images.bin"), ib).expect("write");
-        } else {
-            std::fs::write(
-                sparse.join("cameras.txt"),
-                format!(
-                    "# camera list\n1 PINHOLE {} {} {} {} {} {}\n",
-                    want[0].width, want[0].height, k[0][0], k[1][1], k[0][2], k[1][2]
-                ),
-            )
-            .expect("write");
-            let mut t = String::from("# image list\n");
-            for (i, (q, tv, name)) in poses.iter().enumerate() {
-                t += &format!(
-                    "{} {} {} {} {} {} {} {} 1 {name}\n1.5 2.5 -1\n",
-                    i + 1,
-                    q[0],
-                    q[1],
-                    q[2],
-                    q[3],
-                    tv[0],
-                    tv[1],
-                    tv[2]
-                );
-            }
-            std::fs::write(sparse.join("images.txt"), t).expect("write");
-        }
-        assert_same_cameras(
-            if binary { "colmap bin" } else { "colmap txt" },
-            &formats::read(&d, Format::Auto, &opts).expect("colmap reads"),
-            &want,
-            1e-9,
-        );
+        assert_same_cameras(fx.name, &got, &want, 1e-9);
     }
     let _ = std::fs::remove_dir_all(&root);
-}
-
-fn write_npy(path: &Path, n: usize, data: &[f64]) {
-    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({n}, 17), }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend((header.len() as u16).to_le_bytes());
-    bytes.extend(header.as_bytes());
-    data.iter().for_each(|x| bytes.extend(x.to_le_bytes()));
-    std::fs::write(path, bytes).expect("write npy");
 }
 
 #[test]

@@ -124,11 +124,7 @@ fn gpu_gradients_and_adam_match_the_official_iteration() {
 #[test]
 fn coopmat_backward_matches_portable_within_the_fp16_budget() {
     let Some(ctx) = gpu() else { return };
-    if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_none() {
-        eprintln!(
-            "{}: no cooperative-matrix shape; coopmat wgrad not run here",
-            ctx.info().name
-        );
+    if !has_coopmat(&ctx, "coopmat backward agreement") {
         return;
     }
     let g = load_json("grad_tiny.json");

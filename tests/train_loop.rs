@@ -94,19 +94,11 @@ fn resume_reproduces_an_uninterrupted_run() {
     )
     .expect("resumed");
     let (a, b) = (straight.named_tensors(), resumed.named_tensors());
-    let mut worst = 0.0f32;
     for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
         assert_eq!(na, nb);
-        worst = da
-            .iter()
-            .zip(db.iter())
-            .map(|(x, y)| (x - y).abs())
-            .fold(worst, f32::max);
+        let same = da.len() == db.len() && da.iter().zip(db.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(same, "`{na}`: resumed parameters differ from the uninterrupted run");
     }
-    assert!(
-        worst <= 1e-6,
-        "resumed parameters differ from the uninterrupted run by {worst:e}"
-    );
     // The checkpoint is a model the renderer reads, marked with the run's numeric mode (robust
     // by default for models trained by nerfpp).
     let m =
@@ -217,71 +209,91 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
 }
 
 #[test]
-fn kill_minus_9_leaves_a_readable_checkpoint() {
-    if gpu().is_none() {
-        return;
+fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
+    let Some(ctx) = gpu() else { return };
+    let (root, images, mut cfg) = setup("unit");
+    cfg.checkpoint_every = 1;
+    let go = |cfg: &TrainConfig, dir: &str, resume: bool| {
+        run(
+            &ctx,
+            cfg,
+            &images,
+            None,
+            &root.join(dir),
+            &LoopOptions {
+                resume,
+                ..Default::default()
+            },
+            &mut |_| {},
+        )
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+    };
+    cfg.iters = 3;
+    go(&cfg, "three", false).expect("run");
+    cfg.iters = 4;
+    go(&cfg, "four", false).expect("run");
+    // One committed checkpoint: the manifest names the step's model and optimizer files.
+    let m: nerfpp::train::Manifest = serde_json::from_str(
+        &std::fs::read_to_string(root.join("four/checkpoint.json")).expect("manifest"),
+    )
+    .expect("manifest");
+    assert_eq!(m.step, 4);
+    assert!(root.join("four").join(&m.model).is_file() && root.join("four").join(&m.optim).is_file());
+    // A folder with a checkpoint is not overwritten by a run without --resume.
+    let err = go(&cfg, "four", false).expect_err("refused");
+    assert!(err.contains("--resume"), "{err}");
+    // A manifest whose step does not match its files: refused, naming both steps.
+    let tampered = root.join("four/checkpoint.json");
+    let good = std::fs::read_to_string(&tampered).expect("manifest");
+    std::fs::write(&tampered, good.replace("\"step\": 4", "\"step\": 3")).expect("write");
+    let err = go(&cfg, "four", true).expect_err("mismatch refused");
+    assert!(err.contains("does not match") && err.contains("step 4"), "{err}");
+    std::fs::write(&tampered, &good).expect("restore");
+    // An older run folder (model + optimizer side by side, no manifest) of mismatched steps.
+    let legacy = root.join("legacy");
+    std::fs::create_dir_all(&legacy).expect("dir");
+    std::fs::copy(root.join("four").join(&m.model), legacy.join("model.safetensors")).expect("copy");
+    std::fs::copy(
+        root.join("three/checkpoints/optim_00000003.safetensors"),
+        legacy.join("optim.safetensors"),
+    )
+    .expect("copy");
+    let err = go(&cfg, "legacy", true).expect_err("legacy mismatch refused");
+    assert!(err.contains("step 4") && err.contains("step 3"), "{err}");
+    // Resume keeps the run's settings: a different learning rate or seed is refused.
+    let changes: [fn(&mut TrainConfig); 3] = [
+        |c| c.lr *= 2.0,
+        |c| c.seed += 1,
+        |c| c.n_rand += 1,
+    ];
+    for change in changes {
+        let mut other = cfg.clone();
+        change(&mut other);
+        let err = go(&other, "four", true).expect_err("changed setting refused");
+        assert!(err.contains("--resume") && err.contains("train.json"), "{err}");
     }
-    let root = tmp_dir("train", "kill");
-    small_scene(&root, 6);
-    std::fs::write(root.join("cfg.json"), r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0, "checkpoint_every": 1}"#).expect("cfg");
-    let run = root.join("run");
-    let mut child = nerfpp_cmd()
-        .args([
-            "train",
-            "--data",
-            root.join("scene").to_str().expect("utf8"),
-            "--out",
-            run.to_str().expect("utf8"),
-            "--config",
-            root.join("cfg.json").to_str().expect("utf8"),
-            "--iters",
-            "100000",
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("spawns");
-    let t0 = std::time::Instant::now();
-    while !run.join("model.safetensors").is_file() && t0.elapsed().as_secs() < 120 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
+    // Steps a killed run logged past its checkpoint (and half a line) are dropped on resume.
+    {
+        use std::io::Write as _;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(root.join("four/metrics.jsonl"))
+            .expect("metrics");
+        write!(f, "{{\"step\": 5, \"loss\": [1.0]}}\n{{\"step\": 6, \"lo").expect("write");
     }
-    // Kill it mid-run, a few checkpoints later, at an arbitrary moment.
-    std::thread::sleep(std::time::Duration::from_millis(700));
-    child.kill().expect("SIGKILL");
-    let _ = child.wait();
-    let m = nerfpp::model::Model::load(&run.join("model.safetensors"))
-        .expect("the last checkpoint is a readable model");
-    let (mm, vv, step) = nerfpp::train::load_optimizer(&run.join("optim.safetensors"))
-        .expect("and a readable optimizer state");
-    assert!(step >= 1 && mm.len() == vv.len() && !mm.is_empty());
-    assert!(
-        m.metadata
-            .get("step")
-            .and_then(|s| s.parse::<u32>().ok())
-            .expect("step")
-            <= step,
-        "the model is never newer than its optimizer state"
-    );
-    // And the run resumes from it.
-    let st = nerfpp_cmd()
-        .args([
-            "train",
-            "--data",
-            root.join("scene").to_str().expect("utf8"),
-            "--out",
-            run.to_str().expect("utf8"),
-            "--config",
-            root.join("cfg.json").to_str().expect("utf8"),
-            "--iters",
-            &(step + 1).to_string(),
-            "--resume",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    cfg.iters = 6;
+    go(&cfg, "four", true).expect("resumes");
+    let steps: Vec<u64> = std::fs::read_to_string(root.join("four/metrics.jsonl"))
+        .expect("metrics")
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json")["step"].as_u64().expect("step"))
+        .collect();
+    assert_eq!(steps, vec![1, 2, 3, 4, 5, 6]);
+    let saved: TrainConfig = serde_json::from_str(
+        &std::fs::read_to_string(root.join("four/train.json")).expect("train.json"),
+    )
+    .expect("config");
+    assert_eq!(saved.iters, 6, "the safe change is recorded");
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -85,7 +85,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         rows.push(FrameRow {
             name: v.name.clone(),
             psnr: nerfpp::metrics::psnr(pred, &gt, None),
-            ssim: nerfpp::metrics::ssim(pred, &gt, w, h, None),
+            ssim: nerfpp::metrics::ssim(pred, &gt, w, h, None)
+                .with_context(|| format!("frame {}", v.name))?,
             seconds: secs,
         });
         bar.inc(1);

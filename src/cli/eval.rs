@@ -68,15 +68,24 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             v.width,
             v.height
         );
+        anyhow::ensure!(
+            w >= nerfpp::metrics::SSIM_MIN_SIZE && h >= nerfpp::metrics::SSIM_MIN_SIZE,
+            "{}: image is {w}x{h}; SSIM needs at least {m}x{m} pixels",
+            img.display(),
+            m = nerfpp::metrics::SSIM_MIN_SIZE
+        );
         let gt: Vec<[f64; 3]> = gt.iter().map(|p| p.map(f64::from)).collect();
         let mask: Option<Vec<bool>> = match &v.mask {
-            Some(m) => Some(
-                formats::nerfpp::load_rgb(m, [0.0; 3])?
-                    .2
-                    .iter()
-                    .map(|p| p[0] > 0.5)
-                    .collect(),
-            ),
+            Some(m) => {
+                let (mw, mh, px) = formats::nerfpp::load_rgb(m, [0.0; 3])?;
+                anyhow::ensure!(
+                    (mw, mh) == (w, h),
+                    "{}: mask is {mw}x{mh}, its image {} is {w}x{h}",
+                    m.display(),
+                    img.display()
+                );
+                Some(px.iter().map(|p| p[0] > 0.5).collect())
+            }
             None => None,
         };
         let t = Instant::now();
@@ -86,11 +95,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let secs = t.elapsed().as_secs_f64();
         let pred = &out.levels.last().expect("a level").rgb;
         let psnr = nerfpp::metrics::psnr(pred, &gt, None);
-        let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None);
+        let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None)
+            .with_context(|| format!("view `{}`", v.name))?;
         let (pm, sm) = match &mask {
             Some(m) => (
                 Some(nerfpp::metrics::psnr(pred, &gt, Some(m))),
-                Some(nerfpp::metrics::ssim(pred, &gt, w, h, Some(m))),
+                Some(
+                    nerfpp::metrics::ssim(pred, &gt, w, h, Some(m))
+                        .with_context(|| format!("view `{}`", v.name))?,
+                ),
             ),
             None => (None, None),
         };

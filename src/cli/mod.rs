@@ -55,12 +55,14 @@ pub struct TrainArgs {
     /// Dataset in the NeRF++ layout (`nerfpp import` writes one); cameras inside the unit sphere.
     #[arg(long)]
     pub data: PathBuf,
-    /// Run folder: model.safetensors, optim.safetensors, train.json, metrics.jsonl.
+    /// Run folder: model.safetensors (the latest model), train.json (the run's settings),
+    /// metrics.jsonl, checkpoint.json (the committed checkpoint) and checkpoints/.
     #[arg(long)]
     pub out: PathBuf,
     /// tiny (4x64, γ6/γ2, 16+32), small (6x128, γ8/γ4, 32+64) or paper (8x256, γ10/γ4, 64+128).
-    #[arg(long, default_value = "tiny")]
-    pub preset: String,
+    /// Default tiny; a resumed run keeps its own.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// JSON object overriding config fields (see train.json of a run for the names).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -70,7 +72,10 @@ pub struct TrainArgs {
     /// Wall-clock budget in minutes (checkpoints, then stops).
     #[arg(long)]
     pub minutes: Option<f64>,
-    /// Continue from the run folder's last checkpoint.
+    /// Continue from the run folder's last checkpoint with the run's own settings (train.json):
+    /// a flag that changes the result (--rays, --lr, --seed, --numeric, the model) is an error;
+    /// --iters, --minutes, --checkpoint-every and --eval-every may change. Without a
+    /// checkpoint in the folder, a new run starts.
     #[arg(long)]
     pub resume: bool,
     /// Rays per iteration (official N_rand, default 1024). On a CPU device (lavapipe) fewer rays
@@ -197,11 +202,12 @@ pub struct DeviceArgs {
 impl DeviceArgs {
     pub fn context(&self) -> anyhow::Result<nerfpp::gpu::Context> {
         use anyhow::Context as _;
-        nerfpp::gpu::Context::new(&nerfpp::gpu::ContextDesc {
-            device: self.device.clone(),
-            validation: self.validation,
-        })
-        .context("cannot open the Vulkan device")
+        // The fault-handling variables (memory limit, timeout, injection) come from the
+        // environment; the flags override device and validation.
+        let mut desc = nerfpp::gpu::ContextDesc::from_env()?;
+        desc.device = self.device.clone();
+        desc.validation = self.validation;
+        nerfpp::gpu::Context::new(&desc).context("cannot open the Vulkan device")
     }
 }
 

@@ -13,7 +13,6 @@ use nerfpp::model::Model;
 use nerfpp::output::LevelOutput;
 use nerfpp::scene::dataset::View;
 use nerfpp::scene::formats::{self, ReadOptions};
-use nerfpp::scene::geometry::pinhole;
 use nerfpp::scene::matrix_txt;
 
 pub const OUTPUTS: [&str; 6] = ["rgb", "depth", "fg", "bg", "bg_lambda", "weights_sum"];
@@ -31,6 +30,19 @@ pub fn frame_files(dir: &Path, name: &str, outputs: &[String]) -> Vec<(String, P
             (o.clone(), dir.join(file))
         })
         .collect()
+}
+
+/// The most pixels one view may have (2^28: a 16k x 16k image). Larger sizes are a typo or a
+/// hostile camera file, and would allocate their rays on the host without bound.
+pub const MAX_PIXELS: u64 = 1 << 28;
+
+fn check_size(w: usize, h: usize, what: &str) -> anyhow::Result<()> {
+    anyhow::ensure!(w > 0 && h > 0, "{what}: width and height must be positive (got {w}x{h})");
+    anyhow::ensure!(
+        (w as u64).saturating_mul(h as u64) <= MAX_PIXELS,
+        "{what}: {w}x{h} is more than the {MAX_PIXELS} pixels a view may have"
+    );
+    Ok(())
 }
 
 fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
@@ -60,64 +72,7 @@ fn load_path(path: &Path, split: &str) -> anyhow::Result<Vec<View>> {
             )
         });
     }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let (w, h) = (
-        v["width"]
-            .as_u64()
-            .with_context(|| format!("{}: `width` missing", path.display()))? as usize,
-        v["height"]
-            .as_u64()
-            .with_context(|| format!("{}: `height` missing", path.display()))? as usize,
-    );
-    let frames = v["frames"]
-        .as_array()
-        .with_context(|| format!("{}: `frames` missing", path.display()))?;
-    let mat = |f: &serde_json::Value, key: &str, i: usize| -> anyhow::Result<[[f64; 4]; 4]> {
-        let a: Vec<f64> = f[key]
-            .as_array()
-            .with_context(|| format!("{}: frames[{i}].{key} missing", path.display()))?
-            .iter()
-            .map(|x| x.as_f64().filter(|v| v.is_finite()))
-            .collect::<Option<_>>()
-            .with_context(|| {
-                format!("{}: frames[{i}].{key}: not finite numbers", path.display())
-            })?;
-        anyhow::ensure!(
-            a.len() == 16,
-            "{}: frames[{i}].{key}: 16 numbers expected, found {}",
-            path.display(),
-            a.len()
-        );
-        Ok([0, 1, 2, 3].map(|r| [a[4 * r], a[4 * r + 1], a[4 * r + 2], a[4 * r + 3]]))
-    };
-    frames
-        .iter()
-        .enumerate()
-        .map(|(i, f)| {
-            let c2w = mat(f, "c2w", i)?;
-            matrix_txt::check_pose(&c2w, path)?;
-            let k = if f.get("intrinsics").is_some() {
-                mat(f, "intrinsics", i)?
-            } else {
-                pinhole(w as f64, w as f64, w as f64 / 2.0, h as f64 / 2.0)
-            };
-            Ok(View {
-                name: format!("{i:05}"),
-                image: None,
-                mask: None,
-                width: w,
-                height: h,
-                intrinsics: k,
-                c2w,
-                near: None,
-                far: None,
-                distortion: None,
-            })
-        })
-        .collect()
+    Ok(nerfpp::scene::path::read_json(path)?)
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
@@ -136,7 +91,7 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
         args.height
             .context("--height is required for a single view")?,
     );
-    anyhow::ensure!(w > 0 && h > 0, "--width and --height must be positive");
+    check_size(w, h, "--width/--height")?;
     let k = matrix_txt::load(kp)?;
     matrix_txt::check_intrinsics(&k, kp)?;
     let c2w = matrix_txt::load(pp)?;
@@ -193,6 +148,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             );
         }
         (w, h) = (args.width.unwrap_or(w), args.height.unwrap_or(h));
+        check_size(w, h, &format!("camera `{}` (after --scale/--width/--height)", v.name))?;
         *v = v.resized(w, h);
     }
     let (k, n) = args
@@ -220,6 +176,12 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         })
         .collect();
     let skipped = mine.len() - todo.len();
+    // Temporary files a killed run left for this shard's frames (no other shard writes them).
+    for v in &mine {
+        for (_, p) in frame_files(&args.out, &v.name, &args.outputs) {
+            nerfpp::io::remove_temp_files_of(&p);
+        }
+    }
     let ctx = args.device.context()?;
     let mut opts = args.tuning.options(false, &model);
     opts.all_levels = false; // every output is the last level's
@@ -284,9 +246,11 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                 &mut |f, mut out| {
                     let v = &todo[f];
                     let l = out.levels.pop().expect("at least one level");
-                    // A send fails only when the writer stopped; its error is reported below.
-                    let _ = tx.send((v.name.clone(), v.width, v.height, l));
-                    Ok(())
+                    // A send fails only when the writer stopped (a failed write): stop rendering
+                    // at once; the writer's error is the one reported below.
+                    tx.send((v.name.clone(), v.width, v.height, l)).map_err(|_| {
+                        nerfpp::nerf::RenderError::Option("the frame writer stopped".into())
+                    })
                 },
             )
             .map_err(anyhow::Error::from);
@@ -294,7 +258,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         let written = writer
             .join()
             .map_err(|_| anyhow::anyhow!("the frame writer thread panicked"))?;
-        rendered.and(written)
+        written.and(rendered)
     })?;
     mp.clear().ok();
     let secs = t0.elapsed().as_secs_f64();

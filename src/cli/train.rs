@@ -9,8 +9,29 @@ use nerfpp::scene::formats::{self, ReadOptions};
 use nerfpp::train::{load_images, LoopOptions, TrainConfig};
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
-    let mut cfg = TrainConfig::preset(&a.preset)
-        .with_context(|| format!("unknown preset `{}` (tiny, small, paper)", a.preset))?;
+    // A resumed run starts from its own settings; flags and --config override them (and
+    // nerfpp::train::run refuses what would change the run).
+    let saved = a.out.join("train.json");
+    let resuming = a.resume && a.out.join("checkpoint.json").is_file() && saved.is_file();
+    let mut cfg = if resuming {
+        let text = std::fs::read_to_string(&saved)
+            .with_context(|| format!("cannot read {}", saved.display()))?;
+        let c: TrainConfig = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a training configuration", saved.display()))?;
+        if let Some(p) = &a.preset {
+            anyhow::ensure!(
+                *p == c.preset,
+                "--resume: the run in {} is preset `{}`, not `{p}` (leave --preset out)",
+                a.out.display(),
+                c.preset
+            );
+        }
+        c
+    } else {
+        let name = a.preset.as_deref().unwrap_or("tiny");
+        TrainConfig::preset(name)
+            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
+    };
     if let Some(p) = &a.config {
         let text =
             std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;

@@ -34,6 +34,16 @@ impl Buffer {
     /// A storage buffer of `size` bytes (rounded up to 16), usable as copy source and destination.
     pub fn new(ctx: &Context, name: &str, size: u64, memory: Memory) -> Result<Self> {
         let size = size.max(16).div_ceil(16) * 16;
+        if let Some(limit) = ctx.inner.memory_limit {
+            let live = ctx.inner.bytes_live.load(Ordering::SeqCst);
+            if live.saturating_add(size) > limit {
+                return Err(GpuError::OutOfDeviceMemory {
+                    what: format!(
+                        "`{name}` ({size} bytes) on top of {live} live bytes exceeds the {limit}-byte limit NERFPP_DEVICE_MEMORY_LIMIT sets"
+                    ),
+                });
+            }
+        }
         let dev = ctx.device();
         let info = vk::BufferCreateInfo::default()
             .size(size)
@@ -74,16 +84,32 @@ impl Buffer {
             Err(e) => {
                 // SAFETY: raw is unused.
                 unsafe { dev.destroy_buffer(raw, None) };
-                return Err(GpuError::Alloc {
-                    name: name.into(),
-                    size,
-                    reason: e.to_string(),
+                return Err(match e {
+                    gpu_allocator::AllocationError::OutOfMemory => GpuError::OutOfDeviceMemory {
+                        what: format!("`{name}` ({size} bytes)"),
+                    },
+                    e => GpuError::Alloc {
+                        name: name.into(),
+                        size,
+                        reason: e.to_string(),
+                    },
                 });
             }
         };
         // SAFETY: memory and buffer belong to this device; offset satisfies the requirements.
-        unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }
-            .vk("vkBindBufferMemory")?;
+        if let Err(e) =
+            unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }
+                .vk("vkBindBufferMemory")
+        {
+            if let Ok(mut guard) = ctx.inner.allocator.lock() {
+                if let Some(allocator) = guard.as_mut() {
+                    let _ = allocator.free(allocation);
+                }
+            }
+            // SAFETY: raw is unused (binding failed).
+            unsafe { dev.destroy_buffer(raw, None) };
+            return Err(e);
+        }
         ctx.set_name(raw, name);
         let live = ctx.inner.bytes_live.fetch_add(size, Ordering::SeqCst) + size;
         ctx.inner.bytes_peak.fetch_max(live, Ordering::SeqCst);
@@ -184,10 +210,12 @@ impl Buffer {
 impl Drop for Buffer {
     fn drop(&mut self) {
         if let Err(e) = self.wait_last_use() {
-            log::error!(
-                "buffer `{}`: waiting for its last use failed ({e}); destroying anyway",
-                self.name
-            );
+            // The GPU may still use it (a timeout) or its state is unknown (a lost device):
+            // freeing it could corrupt whatever reuses the memory. Leave it to the process exit.
+            log::debug!("buffer `{}` left allocated: {e}", self.name);
+            self.ctx.note_leak(self.size);
+            std::mem::forget(self.allocation.take());
+            return;
         }
         let dev = self.ctx.device();
         if let Some(a) = self.allocation.take() {

@@ -15,26 +15,114 @@ use super::error::{GpuError, Result, VkResultExt};
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
 /// How to pick and set up the device.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct ContextDesc {
     /// Device index (as `nerfpp info` lists them) or a case-insensitive substring of its name.
     /// `None`: first discrete GPU, else integrated, else virtual, else CPU.
     pub device: Option<String>,
     /// Enable VK_LAYER_KHRONOS_validation and route its messages to the canary.
     pub validation: bool,
+    /// With `validation`: also enable synchronization validation (hazards between dispatches,
+    /// copies and host access).
+    pub sync_validation: bool,
+    /// Cap on the bytes of live device buffers: an allocation past it fails as out of device
+    /// memory (for running a big job inside a budget, and for testing the out-of-memory paths).
+    pub memory_limit: Option<u64>,
+    /// How long one wait for the GPU may take before the work is abandoned.
+    pub timeout: std::time::Duration,
+    /// Testing aid: the submission with this timeline value fails as a lost device.
+    pub inject_device_lost: Option<u64>,
+    /// Testing aid: send one validation-error message through the debug messenger when the
+    /// device is created (as the layer would on a misuse), to check that it fails the command.
+    pub inject_validation_error: bool,
+}
+
+/// The default [`ContextDesc::timeout`].
+pub const DEFAULT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
+
+/// Parses a byte count: digits with an optional K, M or G suffix (powers of 1024).
+pub fn parse_bytes(s: &str) -> Option<u64> {
+    let s = s.trim();
+    let (digits, mult) = match s.char_indices().last()? {
+        (i, 'k' | 'K') => (&s[..i], 1u64 << 10),
+        (i, 'm' | 'M') => (&s[..i], 1 << 20),
+        (i, 'g' | 'G') => (&s[..i], 1 << 30),
+        _ => (s, 1),
+    };
+    digits.trim().parse::<u64>().ok()?.checked_mul(mult)
 }
 
 impl ContextDesc {
-    /// Reads `NERFPP_DEVICE` and `NERFPP_VALIDATION` (1/true) from the environment.
-    pub fn from_env() -> Self {
-        let validation = std::env::var("NERFPP_VALIDATION")
-            .map(|v| v == "1" || v.eq_ignore_ascii_case("true"))
-            .unwrap_or(false);
-        Self {
-            device: std::env::var("NERFPP_DEVICE")
+    /// Reads the environment: `NERFPP_DEVICE`, `NERFPP_VALIDATION` (1/true),
+    /// `NERFPP_SYNC_VALIDATION` (on with validation unless 0), `NERFPP_DEVICE_MEMORY_LIMIT`
+    /// (bytes, K/M/G suffix), `NERFPP_GPU_TIMEOUT_S` and `NERFPP_INJECT_DEVICE_LOST` (a
+    /// submission number, for tests). A malformed value is an error naming the variable.
+    pub fn from_env() -> Result<Self> {
+        let var = |k: &str| std::env::var(k).ok().filter(|s| !s.is_empty());
+        let bad = |k: &str, v: &str, want: &str| GpuError::Env {
+            var: k.to_string(),
+            value: v.to_string(),
+            want: want.to_string(),
+        };
+        let flag = |k: &str, default: bool| -> Result<bool> {
+            match var(k) {
+                None => Ok(default),
+                Some(v) if v == "1" || v.eq_ignore_ascii_case("true") => Ok(true),
+                Some(v) if v == "0" || v.eq_ignore_ascii_case("false") => Ok(false),
+                Some(v) => Err(bad(k, &v, "1 or 0")),
+            }
+        };
+        let validation = flag("NERFPP_VALIDATION", false)?;
+        let sync_validation = flag("NERFPP_SYNC_VALIDATION", true)?;
+        let memory_limit = match var("NERFPP_DEVICE_MEMORY_LIMIT") {
+            None => None,
+            Some(v) => Some(
+                parse_bytes(&v)
+                    .filter(|&b| b > 0)
+                    .ok_or_else(|| bad("NERFPP_DEVICE_MEMORY_LIMIT", &v, "a byte count > 0 such as 512M"))?,
+            ),
+        };
+        let timeout = match var("NERFPP_GPU_TIMEOUT_S") {
+            None => DEFAULT_TIMEOUT,
+            Some(v) => v
+                .parse::<f64>()
                 .ok()
-                .filter(|s| !s.is_empty()),
+                .filter(|s| s.is_finite() && *s > 0.0 && *s <= 1e6)
+                .map(std::time::Duration::from_secs_f64)
+                .ok_or_else(|| bad("NERFPP_GPU_TIMEOUT_S", &v, "seconds in (0, 1e6]"))?,
+        };
+        let inject_device_lost = match var("NERFPP_INJECT_DEVICE_LOST") {
+            None => None,
+            Some(v) => Some(
+                v.parse::<u64>()
+                    .ok()
+                    .filter(|&n| n > 0)
+                    .ok_or_else(|| bad("NERFPP_INJECT_DEVICE_LOST", &v, "a submission number ≥ 1"))?,
+            ),
+        };
+        let inject_validation_error = flag("NERFPP_INJECT_VALIDATION_ERROR", false)?;
+        Ok(Self {
+            inject_validation_error,
+            device: var("NERFPP_DEVICE"),
             validation,
+            sync_validation,
+            memory_limit,
+            timeout,
+            inject_device_lost,
+        })
+    }
+}
+
+impl Default for ContextDesc {
+    fn default() -> Self {
+        Self {
+            device: None,
+            validation: false,
+            sync_validation: true,
+            memory_limit: None,
+            timeout: DEFAULT_TIMEOUT,
+            inject_device_lost: None,
+            inject_validation_error: false,
         }
     }
 }
@@ -73,6 +161,10 @@ pub struct DeviceInfo {
     pub timestamp_period_ns: f32,
     pub cooperative_matrix: Vec<CoopMatShape>,
     pub device_local_bytes: u64,
+    /// `maxStorageBufferRange`: the largest buffer a kernel can address.
+    pub max_storage_buffer_range: u64,
+    /// `maxComputeWorkGroupCount`.
+    pub max_workgroup_count: [u32; 3],
 }
 
 pub(crate) struct Inner {
@@ -100,6 +192,14 @@ pub(crate) struct Inner {
     pub profile: Mutex<Option<super::profile::Profile>>,
     /// Submitted command buffers not yet retired.
     pub in_flight: Mutex<Vec<super::profile::InFlight>>,
+    /// The first fault (timeout, device lost): once set, nothing the GPU may touch is freed.
+    pub fault: Mutex<Option<String>>,
+    /// Objects (and their bytes) left alive because of a fault.
+    pub leaked: AtomicU64,
+    pub leaked_bytes: AtomicU64,
+    pub memory_limit: Option<u64>,
+    pub timeout: std::time::Duration,
+    pub inject_device_lost: Option<u64>,
 }
 
 /// Shared handle to the device; cheap to clone. Dropping the last clone waits for the GPU,
@@ -246,6 +346,8 @@ fn probe(
         timestamp_period_ns: p.limits.timestamp_period,
         cooperative_matrix,
         device_local_bytes,
+        max_storage_buffer_range: p.limits.max_storage_buffer_range as u64,
+        max_workgroup_count: p.limits.max_compute_work_group_count,
     }
 }
 
@@ -254,7 +356,7 @@ fn load_entry() -> Result<ash::Entry> {
     unsafe { ash::Entry::load() }.map_err(|e| GpuError::Loader(e.to_string()))
 }
 
-fn make_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+fn make_instance(entry: &ash::Entry, validation: bool, sync: bool) -> Result<ash::Instance> {
     let app = vk::ApplicationInfo::default()
         .application_name(c"nerfpp")
         .engine_name(c"nerfpp")
@@ -285,10 +387,31 @@ fn make_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> 
     if has_debug {
         exts.push(ash::ext::debug_utils::NAME.as_ptr());
     }
-    let info = vk::InstanceCreateInfo::default()
+    // Synchronization validation through VK_EXT_validation_features (the layer provides it).
+    let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+    let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
+    let mut info = vk::InstanceCreateInfo::default()
         .application_info(&app)
-        .enabled_layer_names(&layers)
-        .enabled_extension_names(&exts);
+        .enabled_layer_names(&layers);
+    if validation && sync {
+        // SAFETY: plain enumeration of the layer's own extensions.
+        let layer_exts =
+            unsafe { entry.enumerate_instance_extension_properties(Some(VALIDATION_LAYER)) }
+                .vk("vkEnumerateInstanceExtensionProperties")?;
+        let has_features = layer_exts.iter().any(|e| {
+            e.extension_name_as_c_str()
+                .map(|n| n == ash::ext::validation_features::NAME)
+                .unwrap_or(false)
+        });
+        if !has_features {
+            return Err(GpuError::MissingFeature(
+                "VK_EXT_validation_features in the validation layer (synchronization validation; NERFPP_SYNC_VALIDATION=0 turns it off)".into(),
+            ));
+        }
+        exts.push(ash::ext::validation_features::NAME.as_ptr());
+        info = info.push_next(&mut features);
+    }
+    let info = info.enabled_extension_names(&exts);
     // SAFETY: all pointers in `info` outlive the call.
     unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")
 }
@@ -296,7 +419,7 @@ fn make_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> 
 /// Lists every Vulkan device without creating one (for `nerfpp info`).
 pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     let entry = load_entry()?;
-    let instance = make_instance(&entry, false)?;
+    let instance = make_instance(&entry, false, false)?;
     // SAFETY: the instance is valid; destroyed below.
     let pds = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices");
     let infos = pds.map(|pds| {
@@ -352,7 +475,7 @@ impl Context {
     /// Creates the instance and device chosen by `desc`.
     pub fn new(desc: &ContextDesc) -> Result<Self> {
         let entry = load_entry()?;
-        let instance = make_instance(&entry, desc.validation)?;
+        let instance = make_instance(&entry, desc.validation, desc.sync_validation)?;
         let canary = Box::<ValidationCanary>::default();
         let debug = {
             let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
@@ -371,12 +494,23 @@ impl Context {
                 .user_data(&*canary as *const ValidationCanary as *mut std::ffi::c_void);
             // SAFETY: the canary box outlives the messenger (destroyed first in Drop).
             match unsafe { loader.create_debug_utils_messenger(&info, None) } {
-                Ok(m) => Some((loader, m)),
+                Ok(m) => {
+                    if desc.inject_validation_error {
+                        let data = vk::DebugUtilsMessengerCallbackDataEXT::default()
+                            .message(c"injected by NERFPP_INJECT_VALIDATION_ERROR");
+                        // SAFETY: the messenger was just created on this instance.
+                        unsafe {
+                            loader.submit_debug_utils_message(
+                                vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+                                vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION,
+                                &data,
+                            )
+                        };
+                    }
+                    Some((loader, m))
+                }
                 Err(e) if desc.validation => {
-                    return Err(GpuError::Vk {
-                        call: "vkCreateDebugUtilsMessengerEXT",
-                        result: e,
-                    })
+                    return Err(GpuError::from_vk("vkCreateDebugUtilsMessengerEXT", e))
                 }
                 Err(_) => None,
             }
@@ -507,6 +641,12 @@ impl Context {
                 timestamp_valid_bits,
                 profile: Mutex::new(None),
                 in_flight: Mutex::new(Vec::new()),
+                fault: Mutex::new(None),
+                leaked: AtomicU64::new(0),
+                leaked_bytes: AtomicU64::new(0),
+                memory_limit: desc.memory_limit,
+                timeout: desc.timeout,
+                inject_device_lost: desc.inject_device_lost,
             }),
         })
     }
@@ -561,12 +701,48 @@ impl Context {
         .vk("vkGetSemaphoreCounterValue")
     }
 
-    /// Blocks until the timeline reaches `value`.
+    /// The first fault of this device (a timeout or a lost device), if any.
+    pub fn fault(&self) -> Option<String> {
+        self.inner.fault.lock().ok().and_then(|f| f.clone())
+    }
+
+    /// Records a fault: from now on waits fail at once and nothing the GPU may use is freed.
+    pub(crate) fn set_fault(&self, e: &GpuError) {
+        if let Ok(mut f) = self.inner.fault.lock() {
+            if f.is_none() {
+                log::error!("device fault: {e}");
+                *f = Some(e.to_string());
+            }
+        }
+    }
+
+    /// Counts an object left alive because of a fault.
+    pub(crate) fn note_leak(&self, bytes: u64) {
+        self.inner.leaked.fetch_add(1, Ordering::SeqCst);
+        self.inner.leaked_bytes.fetch_add(bytes, Ordering::SeqCst);
+    }
+
+    /// Objects and bytes left alive because of a fault.
+    pub fn leaked(&self) -> (u64, u64) {
+        (
+            self.inner.leaked.load(Ordering::SeqCst),
+            self.inner.leaked_bytes.load(Ordering::SeqCst),
+        )
+    }
+
+    /// Blocks until the timeline reaches `value`. After a fault it fails at once, unless the
+    /// GPU had already passed `value`.
     pub fn wait(&self, value: u64) -> Result<()> {
         if value == 0 {
             return Ok(());
         }
-        let timeout = std::time::Duration::from_secs(600);
+        if let Some(f) = self.fault() {
+            return match self.completed() {
+                Ok(done) if done >= value => Ok(()),
+                _ => Err(GpuError::Faulted(f)),
+            };
+        }
+        let timeout = self.inner.timeout;
         let sems = [self.inner.timeline];
         let vals = [value];
         let info = vk::SemaphoreWaitInfo::default()
@@ -579,11 +755,16 @@ impl Context {
                 .wait_semaphores(&info, timeout.as_nanos() as u64)
         } {
             Ok(()) => Ok(()),
-            Err(vk::Result::TIMEOUT) => Err(GpuError::Timeout(timeout)),
-            Err(result) => Err(GpuError::Vk {
-                call: "vkWaitSemaphores",
-                result,
-            }),
+            Err(result) => {
+                let e = match result {
+                    vk::Result::TIMEOUT => GpuError::Timeout(timeout),
+                    r => GpuError::from_vk("vkWaitSemaphores", r),
+                };
+                if e.is_fault() {
+                    self.set_fault(&e);
+                }
+                Err(e)
+            }
         }
     }
 

@@ -7,6 +7,18 @@ use std::sync::Mutex;
 
 use ash::vk;
 
+/// Validation errors of every device of this process (what the CLI checks before exiting).
+static PROCESS_ERRORS: AtomicU64 = AtomicU64::new(0);
+static PROCESS_FIRST: Mutex<Option<String>> = Mutex::new(None);
+
+/// The validation errors reported so far in this process, on any device, and the first message.
+pub fn process_validation_errors() -> (u64, Option<String>) {
+    (
+        PROCESS_ERRORS.load(Ordering::SeqCst),
+        PROCESS_FIRST.lock().ok().and_then(|m| m.clone()),
+    )
+}
+
 /// Counts validation errors of one device and keeps the first few messages.
 #[derive(Default, Debug)]
 pub struct ValidationCanary {
@@ -29,6 +41,10 @@ impl ValidationCanary {
     fn record(&self, error: bool, text: String) {
         if error {
             self.errors.fetch_add(1, Ordering::SeqCst);
+            PROCESS_ERRORS.fetch_add(1, Ordering::SeqCst);
+            if let Ok(mut first) = PROCESS_FIRST.lock() {
+                first.get_or_insert_with(|| text.clone());
+            }
         } else {
             self.warnings.fetch_add(1, Ordering::SeqCst);
         }

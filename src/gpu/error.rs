@@ -27,8 +27,49 @@ pub enum GpuError {
     NoValidationLayer,
     #[error("kernel `{kernel}`: {reason}")]
     Layout { kernel: String, reason: String },
-    #[error("timed out after {0:?} waiting for the GPU")]
+    #[error("the GPU did not finish within {0:?} (NERFPP_GPU_TIMEOUT_S sets the limit); the work was abandoned and every buffer it could touch is left allocated until the process exits. On a slow device use a smaller --tile-rays (render) or --rays (train)")]
     Timeout(std::time::Duration),
+    #[error("the Vulkan device was lost in {call} (driver crash, GPU reset or watchdog); nothing it could touch was freed. Re-run; if it recurs, use a smaller --tile-rays or --rays (shorter submissions), or another device (--device)")]
+    DeviceLost { call: &'static str },
+    #[error("out of device memory: {what}. Use a smaller --tile-rays (render, eval, bench) or --rays (train), or another device (--device)")]
+    OutOfDeviceMemory { what: String },
+    #[error("out of host memory in {call}")]
+    OutOfHostMemory { call: &'static str },
+    #[error("{var}=`{value}`: expected {want}")]
+    Env {
+        var: String,
+        value: String,
+        want: String,
+    },
+    #[error("the device is unusable after an earlier fault ({0})")]
+    Faulted(String),
+}
+
+impl GpuError {
+    /// Whether the device is gone or abandoned (nothing it used may be freed).
+    pub fn is_fault(&self) -> bool {
+        matches!(
+            self,
+            GpuError::Timeout(_) | GpuError::DeviceLost { .. } | GpuError::Faulted(_)
+        )
+    }
+
+    /// Whether this is an out-of-device-memory condition (a smaller workload may fit).
+    pub fn is_out_of_memory(&self) -> bool {
+        matches!(self, GpuError::OutOfDeviceMemory { .. })
+    }
+
+    /// The error for a failed Vulkan call.
+    pub(crate) fn from_vk(call: &'static str, result: vk::Result) -> Self {
+        match result {
+            vk::Result::ERROR_DEVICE_LOST => GpuError::DeviceLost { call },
+            vk::Result::ERROR_OUT_OF_DEVICE_MEMORY => GpuError::OutOfDeviceMemory {
+                what: format!("{call} returned VK_ERROR_OUT_OF_DEVICE_MEMORY"),
+            },
+            vk::Result::ERROR_OUT_OF_HOST_MEMORY => GpuError::OutOfHostMemory { call },
+            result => GpuError::Vk { call, result },
+        }
+    }
 }
 
 pub type Result<T, E = GpuError> = std::result::Result<T, E>;
@@ -40,6 +81,6 @@ pub(crate) trait VkResultExt<T> {
 
 impl<T> VkResultExt<T> for std::result::Result<T, vk::Result> {
     fn vk(self, call: &'static str) -> Result<T> {
-        self.map_err(|result| GpuError::Vk { call, result })
+        self.map_err(|result| GpuError::from_vk(call, result))
     }
 }

@@ -11,7 +11,8 @@ pub mod profile;
 pub mod submit;
 
 pub use buffer::{Buffer, Memory};
-pub use context::{list_devices, Context, ContextDesc, CoopMatShape, DeviceInfo};
+pub use context::{list_devices, parse_bytes, Context, ContextDesc, CoopMatShape, DeviceInfo};
+pub use debug::process_validation_errors;
 pub use error::{GpuError, Result};
 pub use pipeline::Pipeline;
 pub use profile::{Profile, StageTime};

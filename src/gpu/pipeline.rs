@@ -97,10 +97,7 @@ impl Pipeline {
             .layout(layout)];
         // SAFETY: as above; module and layout are valid.
         let raw = unsafe { dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
-            .map_err(|(_, result)| GpuError::Vk {
-            call: "vkCreateComputePipelines",
-            result,
-        })?[0];
+            .map_err(|(_, result)| GpuError::from_vk("vkCreateComputePipelines", result))?[0];
         ctx.set_name(raw, kernel.name);
         Ok(Self {
             ctx: ctx.clone(),
@@ -120,7 +117,12 @@ impl Pipeline {
 impl Drop for Pipeline {
     fn drop(&mut self) {
         // A pipeline may be referenced by any submitted command buffer: wait for all of them.
-        let _ = self.ctx.wait_idle();
+        // After a fault (timeout, device lost) the GPU may still use it: leak it instead.
+        if let Err(e) = self.ctx.wait_idle() {
+            log::debug!("pipeline `{}` left alive: {e}", self.kernel.name);
+            self.ctx.note_leak(0);
+            return;
+        }
         let dev = self.ctx.device();
         // SAFETY: no submission that uses these objects is pending any more.
         unsafe {

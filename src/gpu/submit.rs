@@ -28,6 +28,8 @@ pub struct Recorder<'a> {
     cmd: vk::CommandBuffer,
     used: Vec<&'a Buffer>,
     submitted: bool,
+    /// `vkEndCommandBuffer` was called (a failed submit leaves it ended, not submitted).
+    ended: bool,
     timestamps: Option<Timestamps>,
     /// Prefix of the stage labels of the commands recorded next (e.g. the cascade level).
     stage: String,
@@ -63,6 +65,7 @@ impl<'a> Recorder<'a> {
             cmd,
             used: Vec::new(),
             submitted: false,
+            ended: false,
             timestamps: None,
             stage: String::new(),
         };
@@ -275,6 +278,7 @@ impl<'a> Recorder<'a> {
 
     fn submit_inner(&mut self) -> Result<u64> {
         let dev = self.ctx.device();
+        self.ended = true;
         // SAFETY: recording command buffer.
         unsafe { dev.end_command_buffer(self.cmd) }.vk("vkEndCommandBuffer")?;
         let queue = self.ctx.inner.queue.lock().expect("queue mutex poisoned");
@@ -287,8 +291,27 @@ impl<'a> Recorder<'a> {
             .command_buffers(&cmds)
             .signal_semaphores(&signal)
             .push_next(&mut tl)];
-        // SAFETY: the queue is externally synchronised by its mutex; timeline values increase.
-        unsafe { dev.queue_submit(*queue, &submit, vk::Fence::null()) }.vk("vkQueueSubmit")?;
+        if let Some(f) = self.ctx.fault() {
+            self.ctx.inner.submitted.fetch_sub(1, Ordering::SeqCst);
+            return Err(GpuError::Faulted(f));
+        }
+        let result = if self.ctx.inner.inject_device_lost == Some(value) {
+            Err(GpuError::DeviceLost {
+                call: "vkQueueSubmit (injected by NERFPP_INJECT_DEVICE_LOST)",
+            })
+        } else {
+            // SAFETY: the queue is externally synchronised by its mutex; timeline values increase.
+            unsafe { dev.queue_submit(*queue, &submit, vk::Fence::null()) }.vk("vkQueueSubmit")
+        };
+        if let Err(e) = result {
+            // Nothing was queued: the value will never be signalled (the queue lock is held, so
+            // no later value was handed out).
+            self.ctx.inner.submitted.fetch_sub(1, Ordering::SeqCst);
+            if e.is_fault() {
+                self.ctx.set_fault(&e);
+            }
+            return Err(e);
+        }
         drop(queue);
         for b in &self.used {
             b.last_use.fetch_max(value, Ordering::SeqCst);
@@ -317,8 +340,10 @@ impl Drop for Recorder<'_> {
             return; // retired by the context
         }
         let dev = self.ctx.device();
-        // SAFETY: never submitted; ending it only makes it freeable.
-        let _ = unsafe { dev.end_command_buffer(self.cmd) };
+        if !self.ended {
+            // SAFETY: never submitted; ending it only makes it freeable.
+            let _ = unsafe { dev.end_command_buffer(self.cmd) };
+        }
         if let Some(ts) = self.timestamps.take() {
             // SAFETY: never submitted, so no GPU use.
             unsafe { dev.destroy_query_pool(ts.pool, None) };

@@ -574,6 +574,63 @@ impl Renderer {
         self.mlp
     }
 
+    /// Bytes of one workspace for tiles of `tile` rays, and its largest buffer (name, bytes).
+    fn workspace_bytes(&self, tile: usize, live: bool) -> (u128, (&'static str, u128)) {
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u128;
+        let t = tile as u128;
+        let raw = t * n_max * 16; // fg_raw / bg_raw: one vec4 per sample
+        let per_level: u128 = (0..levels)
+            .map(|m| t * self.config.samples_at(m) as u128 * 4 * 4) // fg_z, bg_z, fg_w, bg_w
+            .sum();
+        let rays = t * (std::mem::size_of::<RayIn>() as u128 * 2 + 4)
+            + t * levels as u128 * std::mem::size_of::<RayOut>() as u128 * 2;
+        let lists = if live {
+            2 * (LIVE_IDS as u128 + t * n_max) * 4
+        } else {
+            0
+        };
+        (2 * raw + per_level + rays + lists, ("fg_raw", raw))
+    }
+
+    /// Checks tiles of `tile` rays against the device's limits: the largest buffer against
+    /// `maxStorageBufferRange`, the per-sample dispatches against `maxComputeWorkGroupCount`
+    /// and 32-bit sample indices, the two workspaces against the device-local heap.
+    fn check_tile(&self, tile: usize, live: bool) -> Result<(), RenderError> {
+        let info = self.ctx.info();
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u128;
+        let (total, (name, largest)) = self.workspace_bytes(tile, live);
+        let mib = |b: u128| b as f64 / (1u64 << 20) as f64;
+        let fits = |limit: u128| (limit / (n_max * 16)).max(1);
+        if largest > info.max_storage_buffer_range as u128 {
+            return Err(RenderError::Option(format!(
+                "--tile-rays {tile}: a tile's largest buffer ({name}: {tile} rays × {n_max} samples × 16 bytes = {:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use --tile-rays ≤ {}",
+                mib(largest),
+                mib(info.max_storage_buffer_range as u128),
+                fits(info.max_storage_buffer_range as u128)
+            )));
+        }
+        let items = tile as u128 * n_max;
+        let [gx, gy, _] = info.max_workgroup_count;
+        let max_items = (gx.min(65_535) as u128 * gy as u128 * 64).min(i32::MAX as u128);
+        if items > max_items {
+            return Err(RenderError::Option(format!(
+                "--tile-rays {tile}: {items} samples per dispatch exceed what the device can index ({max_items}: maxComputeWorkGroupCount {gx}x{gy} of 64, 31-bit indices); use --tile-rays ≤ {}",
+                max_items / n_max
+            )));
+        }
+        let heap = info.device_local_bytes as u128;
+        if heap > 0 && 2 * total > heap {
+            return Err(RenderError::Option(format!(
+                "--tile-rays {tile}: two tile workspaces need {:.1} MiB, more than the device's {:.1} MiB of device-local memory; use a smaller --tile-rays",
+                mib(2 * total),
+                mib(heap)
+            )));
+        }
+        Ok(())
+    }
+
     /// Two workspaces for tiles of up to `tile` rays, with sample lists where `live`.
     fn workspace(&mut self, tile: usize, live: bool) -> Result<(), GpuError> {
         if self.ws.len() == 2 && self.ws[0].tile >= tile && (!live || self.ws[0].live.is_some()) {
@@ -753,7 +810,27 @@ impl Renderer {
         if opts.empty_below > 0.0 {
             self.occupancy(opts.empty_grid, opts.empty_below)?;
         }
-        self.workspace(tile, opts.skip_spent > 0.0 || opts.empty_below > 0.0)?;
+        if opts.tile_rays == 0 {
+            return Err(RenderError::Option(
+                "--tile-rays 0: a tile needs at least one ray".into(),
+            ));
+        }
+        let live = opts.skip_spent > 0.0 || opts.empty_below > 0.0;
+        let mut tile = tile;
+        self.check_tile(tile, live)?;
+        if let Err(e) = self.workspace(tile, live) {
+            // Out of memory before the first tile: halve the tile once and say so.
+            if !e.is_out_of_memory() || tile < 2 {
+                return Err(e.into());
+            }
+            self.ws.clear();
+            log::warn!(
+                "out of device memory for tiles of {tile} rays ({e}); retrying with {} (--tile-rays sets it)",
+                tile / 2
+            );
+            tile /= 2;
+            self.workspace(tile, live)?;
+        }
         let samples: Vec<usize> = (0..self.config.cascade_samples.len())
             .map(|m| self.config.samples_at(m))
             .collect();

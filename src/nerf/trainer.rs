@@ -348,6 +348,37 @@ impl Trainer {
         })
     }
 
+    /// Checks a batch of `n` rays against the device's limits: the largest activation record
+    /// buffer against `maxStorageBufferRange`, the per-sample dispatches against 31-bit indices.
+    pub fn check_batch(&self, n: usize) -> Result<(), RenderError> {
+        let info = self.ctx.info();
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u128;
+        let rec = self
+            .nets_host
+            .iter()
+            .map(|d| rec_size(d).max(grec_size(d)))
+            .max()
+            .unwrap_or(0) as u128;
+        let largest = n as u128 * n_max * rec * 4;
+        let limit = info.max_storage_buffer_range as u128;
+        if largest > limit {
+            return Err(RenderError::Option(format!(
+                "--rays {n}: the largest activation buffer ({n} rays × {n_max} samples × {rec} floats = {:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use --rays ≤ {}",
+                largest as f64 / (1u64 << 20) as f64,
+                limit as f64 / (1u64 << 20) as f64,
+                (limit / (n_max * rec * 4)).max(1)
+            )));
+        }
+        if n as u128 * n_max > i32::MAX as u128 {
+            return Err(RenderError::Option(format!(
+                "--rays {n}: {} samples exceed 31-bit sample indices",
+                n as u128 * n_max
+            )));
+        }
+        Ok(())
+    }
+
     /// Fills the gradient arena for one batch (rays and their target colours); returns the
     /// loss of every level (`mean((rgb − gt)²)`). `seed`: `None` = deterministic sampling (as the
     /// oracle's gradient check); `Some(s)` = the official training sampling (perturbed level-0
@@ -360,9 +391,15 @@ impl Trainer {
     ) -> Result<Vec<f64>, RenderError> {
         check_rays(rays)?;
         assert_eq!(rays.len(), target.len(), "one target colour per ray");
+        let n = rays.len();
+        if n == 0 {
+            return Err(RenderError::Option(
+                "--rays 0: a training batch needs at least one ray".into(),
+            ));
+        }
+        self.check_batch(n)?;
         let ctx = &self.ctx;
         let cfg = &self.config;
-        let n = rays.len();
         let levels = cfg.cascade_samples.len();
         let ray_in: Vec<RayIn> = (0..n)
             .map(|i| RayIn {

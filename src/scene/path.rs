@@ -168,3 +168,91 @@ pub fn interpolate(keys: &[&View], n: usize) -> Vec<View> {
         })
         .collect()
 }
+
+/// The most frames a camera-path JSON may hold (a bound on what an untrusted file allocates).
+pub const MAX_PATH_FRAMES: usize = 1 << 20;
+
+/// Reads a camera-path JSON file (see [`parse_json`]).
+pub fn read_json(path: &std::path::Path) -> Result<Vec<View>, super::dataset::DatasetError> {
+    let text = std::fs::read_to_string(path).map_err(|cause| {
+        super::dataset::DatasetError::Io {
+            path: path.into(),
+            cause,
+        }
+    })?;
+    parse_json(&text, path)
+}
+
+/// Parses a camera-path JSON: `{"width": W, "height": H, "frames": [{"c2w": [16 numbers,
+/// row-major, OpenCV axes], "intrinsics": [16 numbers]?}, ...]}` (intrinsics default to a
+/// pinhole of focal W, centred). `path` names the file in errors.
+pub fn parse_json(
+    text: &str,
+    path: &std::path::Path,
+) -> Result<Vec<View>, super::dataset::DatasetError> {
+    use super::dataset::invalid;
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| invalid(path, format!("not JSON: {e}")))?;
+    let dim = |key: &str| -> Result<usize, super::dataset::DatasetError> {
+        let d = v[key]
+            .as_u64()
+            .ok_or_else(|| invalid(path, format!("`{key}` missing (a positive integer)")))?;
+        if d == 0 || d > 1 << 16 {
+            return Err(invalid(path, format!("`{key}` {d}: must be 1..=65536")));
+        }
+        Ok(d as usize)
+    };
+    let (w, h) = (dim("width")?, dim("height")?);
+    let frames = v["frames"]
+        .as_array()
+        .ok_or_else(|| invalid(path, "`frames` missing (a list)"))?;
+    if frames.len() > MAX_PATH_FRAMES {
+        return Err(invalid(
+            path,
+            format!("{} frames: at most {MAX_PATH_FRAMES}", frames.len()),
+        ));
+    }
+    let mat = |f: &serde_json::Value, key: &str, i: usize| {
+        let a: Vec<f64> = f[key]
+            .as_array()
+            .ok_or_else(|| invalid(path, format!("frames[{i}].{key} missing")))?
+            .iter()
+            .map(|x| x.as_f64().filter(|v| v.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(|| invalid(path, format!("frames[{i}].{key}: not finite numbers")))?;
+        if a.len() != 16 {
+            return Err(invalid(
+                path,
+                format!("frames[{i}].{key}: 16 numbers expected, found {}", a.len()),
+            ));
+        }
+        Ok([0, 1, 2, 3].map(|r| [a[4 * r], a[4 * r + 1], a[4 * r + 2], a[4 * r + 3]]))
+    };
+    frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let c2w = mat(f, "c2w", i)?;
+            super::matrix_txt::check_pose(&c2w, path)?;
+            let k = if f.get("intrinsics").is_some() {
+                let k = mat(f, "intrinsics", i)?;
+                super::matrix_txt::check_intrinsics(&k, path)?;
+                k
+            } else {
+                super::geometry::pinhole(w as f64, w as f64, w as f64 / 2.0, h as f64 / 2.0)
+            };
+            Ok(View {
+                name: format!("{i:05}"),
+                image: None,
+                mask: None,
+                width: w,
+                height: h,
+                intrinsics: k,
+                c2w,
+                near: None,
+                far: None,
+                distortion: None,
+            })
+        })
+        .collect()
+}

@@ -2,6 +2,8 @@
 //! the Vulkan test context (validation on; a validation error fails the test).
 #![allow(dead_code)]
 
+pub mod formats;
+
 use std::path::PathBuf;
 
 use serde_json::Value;
@@ -184,10 +186,51 @@ pub fn assert_level_matches(
     );
 }
 
+/// A test's Vulkan context: validation (and synchronization validation) on unless
+/// NERFPP_VALIDATION=0. Dropping it fails the test if the layer reported any error, so every
+/// GPU test checks the layer without having to remember to.
+pub struct TestGpu(pub nerfpp::gpu::Context);
+
+impl std::ops::Deref for TestGpu {
+    type Target = nerfpp::gpu::Context;
+    fn deref(&self) -> &nerfpp::gpu::Context {
+        &self.0
+    }
+}
+
+impl Drop for TestGpu {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            assert_no_validation_errors(&self.0);
+        }
+    }
+}
+
+fn env_flag(name: &str) -> bool {
+    std::env::var(name).map(|v| v == "1").unwrap_or(false)
+}
+
+/// Records that a test (or part of one) did not run: prints SKIPPED and appends a line to the
+/// file NERFPP_SKIP_LOG names (`.ci/run` counts them). `required` (an env var set to 1) turns the
+/// skip into a failure.
+pub fn skip(required: &str, what: &str) {
+    if env_flag(required) {
+        panic!("{required}=1 but {what}");
+    }
+    eprintln!("SKIPPED: {what}");
+    if let Some(log) = std::env::var_os("NERFPP_SKIP_LOG") {
+        use std::io::Write as _;
+        let test = std::thread::current().name().unwrap_or("?").to_string();
+        if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(log) {
+            let _ = writeln!(f, "{test}: {what}");
+        }
+    }
+}
+
 /// A Vulkan context for tests, with the validation layer on (unless NERFPP_VALIDATION=0).
-/// Without a device the test is skipped loudly, unless NERFPP_REQUIRE_GPU=1 (set by CI), where
-/// a missing device fails the test.
-pub fn gpu() -> Option<nerfpp::gpu::Context> {
+/// Without a device (or without the validation layer) the test is skipped loudly, unless
+/// NERFPP_REQUIRE_GPU=1 (set by CI), where it fails.
+pub fn gpu() -> Option<TestGpu> {
     let _ = env_logger::builder().is_test(true).try_init();
     let validation = std::env::var("NERFPP_VALIDATION")
         .map(|v| v != "0")
@@ -195,20 +238,34 @@ pub fn gpu() -> Option<nerfpp::gpu::Context> {
     let desc = nerfpp::gpu::ContextDesc {
         device: std::env::var("NERFPP_DEVICE").ok(),
         validation,
+        sync_validation: std::env::var("NERFPP_SYNC_VALIDATION")
+            .map(|v| v != "0")
+            .unwrap_or(true),
+        ..Default::default()
     };
     match nerfpp::gpu::Context::new(&desc) {
-        Ok(ctx) => Some(ctx),
+        Ok(ctx) => Some(TestGpu(ctx)),
         Err(e) => {
-            if std::env::var("NERFPP_REQUIRE_GPU")
-                .map(|v| v == "1")
-                .unwrap_or(false)
-            {
-                panic!("NERFPP_REQUIRE_GPU=1 but no usable Vulkan device: {e}");
-            }
-            eprintln!("SKIPPED: no usable Vulkan device ({e})");
+            skip(
+                "NERFPP_REQUIRE_GPU",
+                &format!("no usable Vulkan device with validation ({e})"),
+            );
             None
         }
     }
+}
+
+/// Whether `ctx` offers a cooperative-matrix shape the kernels can use; where not, records the
+/// skip of `what` (a failure under NERFPP_REQUIRE_COOPMAT=1).
+pub fn has_coopmat(ctx: &nerfpp::gpu::Context, what: &str) -> bool {
+    if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_some() {
+        return true;
+    }
+    skip(
+        "NERFPP_REQUIRE_COOPMAT",
+        &format!("{}: no cooperative-matrix shape; {what} not run", ctx.info().name),
+    );
+    false
 }
 
 /// Fails the test if the validation layer reported any error on `ctx`.
