@@ -10,15 +10,57 @@ use super::{find_image, image_size, list_images, ReadOptions};
 use crate::scene::dataset::{invalid, Dataset, DatasetError, View};
 use crate::scene::geometry::pinhole;
 
+/// Checks the .npy preamble's header length against the file before the reader allocates it.
+fn check_npy_sizes(bytes: &[u8]) -> Result<(), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("no .npy magic".into());
+    }
+    let (len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(format!("version {v} is not 1, 2 or 3")),
+    };
+    if start + len > bytes.len() {
+        return Err(format!(
+            "header of {len} bytes, the file has {}",
+            bytes.len()
+        ));
+    }
+    Ok(())
+}
+
 fn read_npy(path: &Path) -> Result<(Vec<u64>, Vec<f64>), DatasetError> {
     let bytes = std::fs::read(path).map_err(|cause| DatasetError::Io {
         path: path.into(),
         cause,
     })?;
+    check_npy_sizes(&bytes).map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
     let shape = npy.shape().to_vec();
     let dtype = npy.dtype();
+    // The data the header promises must be in the file before anything is allocated for it.
+    let count = shape
+        .iter()
+        .try_fold(1u64, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| invalid(path, format!("shape {shape:?} overflows")))?;
+    let item = match &dtype {
+        npyz::DType::Plain(t) => t.num_bytes().unwrap_or(0) as u64,
+        _ => 0,
+    };
+    if count.saturating_mul(item) > bytes.len() as u64 {
+        return Err(invalid(
+            path,
+            format!(
+                "shape {shape:?} needs {} bytes, the file has {}",
+                count.saturating_mul(item),
+                bytes.len()
+            ),
+        ));
+    }
     let data: Vec<f64> = match &dtype {
         npyz::DType::Plain(t) if t.to_string().ends_with("f8") => npy
             .into_vec::<f64>()
