@@ -36,11 +36,24 @@ fn is_temp_of(file_name: &str, target: Option<&str>) -> bool {
     if !rest.ends_with(".tmp") {
         return false;
     }
+    // The suffix temp_name adds: `.PID-N.tmp`.
+    let suffix_ok = |r: &str| {
+        r.strip_prefix('.')
+            .and_then(|r| r.strip_suffix(".tmp"))
+            .and_then(|r| r.split_once('-'))
+            .is_some_and(|(pid, n)| {
+                !pid.is_empty()
+                    && !n.is_empty()
+                    && pid.bytes().all(|b| b.is_ascii_digit())
+                    && n.bytes().all(|b| b.is_ascii_digit())
+            })
+    };
     match target {
-        Some(t) => rest
-            .strip_prefix(t)
-            .is_some_and(|r| r.starts_with('.') && r.len() > ".tmp".len()),
-        None => true,
+        Some(t) => rest.strip_prefix(t).is_some_and(suffix_ok),
+        None => rest
+            .char_indices()
+            .filter(|&(_, c)| c == '.')
+            .any(|(i, _)| i > 0 && suffix_ok(&rest[i..])),
     }
 }
 

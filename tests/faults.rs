@@ -322,3 +322,34 @@ fn small_images_and_mismatched_masks_are_clear_errors_in_eval() {
     fails_with(&eval(&data), &["mask is 8x8", "16x12"]);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn a_failed_frame_write_stops_the_path_and_names_the_file() {
+    if gpu().is_none() {
+        return;
+    }
+    let root = tmp_dir("faults", "writer");
+    let data = root.join("scene");
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width: 16,
+        height: 12,
+        n_train: 1,
+        n_test: 1,
+        n_path: 6,
+        seed: 4,
+    };
+    nerfpp::scene::synth::write(&opts, &data, &|_, _| {}).expect("synth");
+    let out = root.join("out");
+    // A folder where the first frame's file goes: its rename fails (as a full disk would).
+    std::fs::create_dir_all(out.join("0000.png")).expect("blocker");
+    let o = render(&data, &out, &[], &[]);
+    fails_with(&o, &["cannot write", "0000.png"]);
+    let later: Vec<_> = std::fs::read_dir(&out)
+        .expect("out")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "0000.png")
+        .collect();
+    assert!(later.is_empty(), "nothing written after the failed frame: {later:?}");
+    let _ = std::fs::remove_dir_all(&root);
+}
