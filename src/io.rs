@@ -86,6 +86,14 @@ pub fn write_atomic_with(
     result
 }
 
+/// Moves a finished temporary file (written by another program, e.g. ffmpeg) into place: fsync,
+/// rename, fsync of the directory.
+pub fn commit(tmp: &Path, path: &Path) -> std::io::Result<()> {
+    std::fs::OpenOptions::new().read(true).open(tmp)?.sync_all()?;
+    std::fs::rename(tmp, path)?;
+    sync_dir(path)
+}
+
 /// Writes `bytes` to `path` atomically (see [`write_atomic_with`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_atomic_with(path, |f| f.write_all(bytes))

@@ -23,3 +23,4 @@ pub mod rays_json;
 pub mod reference;
 pub mod scene;
 pub mod train;
+pub mod video;

@@ -192,11 +192,24 @@ pub fn save_checkpoint(
     paths: &RunPaths,
 ) -> Result<(), RenderError> {
     let (m, v, step) = trainer.optimizer_state()?;
+    write_checkpoint(paths, cfg, trainer.model()?, &m, &v, step)
+}
+
+/// Writes the checkpoint of `model` with its Adam moments `m`, `v` (arena layout) at `step`
+/// (see [`save_checkpoint`]).
+pub fn write_checkpoint(
+    paths: &RunPaths,
+    cfg: &TrainConfig,
+    mut model: Model,
+    m: &[[f32; 4]],
+    v: &[[f32; 4]],
+    step: u32,
+) -> Result<(), RenderError> {
     std::fs::create_dir_all(&paths.checkpoints).map_err(|e| opt_err(&paths.checkpoints, e))?;
     let mut meta = std::collections::HashMap::new();
     meta.insert("step".to_string(), step.to_string());
     meta.insert("seed".to_string(), cfg.seed.to_string());
-    let (mb, vb): (&[u8], &[u8]) = (bytemuck::cast_slice(&m), bytemuck::cast_slice(&v));
+    let (mb, vb): (&[u8], &[u8]) = (bytemuck::cast_slice(m), bytemuck::cast_slice(v));
     fn tensor(data: &[u8], len: usize) -> Result<safetensors::tensor::TensorView<'_>, RenderError> {
         safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![len, 4], data)
             .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))
@@ -209,7 +222,6 @@ pub fn save_checkpoint(
         .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))?;
     let optim = paths.optim_at(step);
     crate::io::write_atomic(&optim, &bytes).map_err(|e| opt_err(&optim, e))?;
-    let mut model = trainer.model()?;
     model
         .metadata
         .insert("numeric_mode".into(), cfg.numeric.name().into());
@@ -427,6 +439,66 @@ pub fn resume_config(
         &mut cfg.eval_every,
     );
     Ok((cfg, notes))
+}
+
+/// Makes `dir` a run folder that continues an official run: `train.json` from the official
+/// `args.txt` (learning rate and schedule, rays per step; numeric mode official) and a committed
+/// checkpoint holding the model and its Adam moments at the official step, so that
+/// `nerfpp train --resume` continues it.
+pub fn import_official_run(
+    dir: &Path,
+    ckpt: &crate::model::pth::OfficialCheckpoint,
+) -> Result<TrainConfig, RenderError> {
+    let adam = ckpt.adam.as_ref().ok_or_else(|| {
+        RenderError::Option("the checkpoint holds no optimizer state (optim_M) to continue from".into())
+    })?;
+    let paths = RunPaths::new(dir);
+    if paths.manifest.is_file() {
+        return Err(RenderError::Option(format!(
+            "{} already holds a training run",
+            dir.display()
+        )));
+    }
+    let mut cfg = TrainConfig::preset("tiny").expect("preset");
+    cfg.preset = "official".into();
+    cfg.model = ckpt.model.config.clone();
+    cfg.numeric = crate::model::NumericMode::Official;
+    if let Some(a) = &ckpt.args {
+        let e = |e: crate::model::ModelError| RenderError::Option(e.to_string());
+        if let Some(v) = a.num::<f64>("lrate").map_err(e)? {
+            cfg.lr = v;
+        }
+        if let Some(v) = a.num::<usize>("N_rand").map_err(e)? {
+            cfg.n_rand = v;
+        }
+        if let Some(v) = a.num::<f64>("lrate_decay_factor").map_err(e)? {
+            cfg.lrate_decay_factor = v;
+        }
+        if let Some(v) = a.num::<f64>("lrate_decay_steps").map_err(e)? {
+            cfg.lrate_decay_steps = v;
+        }
+    }
+    cfg.iters = cfg.iters.max(adam.step + 1);
+    cfg.validate()?;
+    std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
+    let pack = |m: &Model| {
+        crate::nerf::params::pack(m)
+            .map(|(arena, _)| arena)
+            .map_err(|e| RenderError::Option(e.to_string()))
+    };
+    let step = u32::try_from(adam.step)
+        .map_err(|_| RenderError::Option(format!("Adam step {} is too large", adam.step)))?;
+    let text = serde_json::to_string_pretty(&cfg).expect("config serialises");
+    crate::io::write_atomic(&paths.config, text.as_bytes()).map_err(|e| opt_err(&paths.config, e))?;
+    write_checkpoint(
+        &paths,
+        &cfg,
+        ckpt.model.clone(),
+        &pack(&adam.exp_avg)?,
+        &pack(&adam.exp_avg_sq)?,
+        step,
+    )?;
+    Ok(cfg)
 }
 
 /// Loads the optimizer state of a run; returns (m, v, step).

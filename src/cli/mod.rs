@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 pub mod bench;
 pub mod demo;
 pub mod eval;
+pub mod import_model;
 pub mod info;
 pub mod render;
 pub mod render_rays;
@@ -46,8 +47,45 @@ pub enum Command {
     Path(PathArgs),
     /// Generate the built-in scene: exact ray-traced 360° unbounded scene with depth and masks.
     Synth(SynthArgs),
+    /// Assemble the colour frames of a render folder (NAME.png, in name order) into an H.264
+    /// MP4 through ffmpeg, streaming one frame at a time (e.g. after sharded renders).
+    Video(VideoArgs),
+    /// Convert an official NeRF++ checkpoint (model_NNNNNN.pth) to a nerfpp model file, and
+    /// optionally into a run folder that `train --resume` continues with its Adam state.
+    ImportModel(ImportModelArgs),
     /// Train a NeRF++ model on a NeRF++-layout dataset (the official two-level loop, on the GPU).
     Train(TrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct VideoArgs {
+    /// The folder `render --path` wrote.
+    pub frames: PathBuf,
+    /// The video file (MP4, H.264).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frames per second.
+    #[arg(long, default_value_t = 24.0)]
+    pub fps: f64,
+}
+
+#[derive(Args, Debug)]
+pub struct ImportModelArgs {
+    /// The official checkpoint: `model_NNNNNN.pth` as `ddp_train_nerf.py` saves it (torch zip
+    /// container or the legacy pre-1.6 stream). Every `--model` also takes it directly.
+    pub checkpoint: PathBuf,
+    /// The nerfpp model file to write (safetensors; the architecture in its metadata).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The official `args.txt` with the architecture (default: the one beside the
+    /// checkpoint; without one it is inferred from the shapes, the sample counts defaulted).
+    #[arg(long)]
+    pub args: Option<PathBuf>,
+    /// Also make this folder a nerfpp run at the checkpoint's step (its Adam moments, the
+    /// official learning-rate schedule and rays per step): `nerfpp train --data D --out DIR
+    /// --resume` continues the official run.
+    #[arg(long)]
+    pub run: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -80,7 +118,7 @@ pub struct TrainArgs {
     pub resume: bool,
     /// Rays per iteration (official N_rand, default 1024). On a CPU device (lavapipe) fewer rays
     /// and more steps learn faster per second: `--rays 256 --lr 3e-3` was the best of the
-    /// 15-minute runs in the README.
+    /// 15-minute runs in docs/PERFORMANCE.md.
     #[arg(long)]
     pub rays: Option<usize>,
     /// Adam learning rate (official 5e-4).
@@ -122,9 +160,14 @@ pub struct ImportArgs {
     #[arg(long, default_value_t = 1)]
     pub downscale: usize,
     /// Normalise as the official normalize_cam_dict: mean camera centre → origin, farthest camera
-    /// at target_radius / 1.1.
-    #[arg(long)]
+    /// at target_radius / 1.1. The default for every format whose cameras are not already
+    /// NeRF++-normalised (Blender, instant-ngp, LLFF, COLMAP); this flag forces it for the
+    /// NeRF++ layout and cam_dict_norm.json too.
+    #[arg(long, conflicts_with = "no_normalize")]
     pub normalize: bool,
+    /// Keep the capture's own frame (cameras must then already lie inside the unit sphere).
+    #[arg(long)]
+    pub no_normalize: bool,
     #[arg(long, default_value_t = 1.0)]
     pub target_radius: f64,
     /// Background colour RGBA images are composited on: r,g,b in [0, 1].
@@ -166,6 +209,19 @@ pub struct PathArgs {
     /// Key views for `interpolate` (train view names, in order).
     #[arg(long, value_delimiter = ',')]
     pub keys: Vec<String>,
+    /// `nerfpp`: OUT/camera_path/{pose,intrinsics}/; `nerfstudio`: OUT as nerfstudio's
+    /// camera_path.json (OpenGL axes, vertical fov), in the NeRF++ frame.
+    #[arg(long, value_enum, default_value = "nerfpp")]
+    pub format: PathFormat,
+    /// Frames per second recorded in a nerfstudio camera path.
+    #[arg(long, default_value_t = 24.0)]
+    pub fps: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PathFormat {
+    Nerfpp,
+    Nerfstudio,
 }
 
 #[derive(Args, Debug)]
@@ -348,13 +404,22 @@ pub struct RenderArgs {
     /// Single view: camera-to-world pose, 4x4 row-major text, OpenCV axes (NeRF++ `pose/*.txt`).
     #[arg(long, conflicts_with = "path", requires = "intrinsics")]
     pub pose: Option<PathBuf>,
-    /// Camera path: a NeRF++ dataset folder (its `--split`) or a path JSON
-    /// {"width": W, "height": H, "frames": [{"intrinsics": [16], "c2w": [16]}, ...]}.
+    /// Camera path: a NeRF++ dataset folder (its `--split`), a split folder itself
+    /// (intrinsics/ + pose/, e.g. DATA/camera_path), a nerfstudio camera_path.json, or a path
+    /// JSON {"width": W, "height": H, "frames": [{"intrinsics": [16], "c2w": [16]}, ...]}.
     #[arg(long)]
     pub path: Option<PathBuf>,
     /// Split of a dataset folder to render.
     #[arg(long, default_value = "camera_path")]
     pub split: String,
+    /// With a nerfstudio camera_path.json: nerfstudio's dataparser_transforms.json, to take
+    /// the path from nerfstudio's world back to the capture's frame.
+    #[arg(long)]
+    pub path_transform: Option<PathBuf>,
+    /// With a nerfstudio camera_path.json: the target dataset's scene.json (what `nerfpp
+    /// import` normalised by), to move the path into the NeRF++-normalised frame.
+    #[arg(long)]
+    pub path_scene: Option<PathBuf>,
     /// Image size (single view: required; path: overrides the cameras' size, intrinsics rescaled).
     #[arg(long)]
     pub width: Option<usize>,
@@ -372,9 +437,23 @@ pub struct RenderArgs {
     /// Re-render frames whose outputs already exist (default: skip them, so a killed run resumes).
     #[arg(long)]
     pub force: bool,
-    /// Render every N-th frame starting at K (`K/N`), for array jobs with no coordinator.
+    /// Render every N-th frame starting at K (`K/N`, 0 ≤ K < N), for array jobs with no
+    /// coordinator. `auto`: K and N from the scheduler: Slurm (SLURM_ARRAY_TASK_ID minus
+    /// SLURM_ARRAY_TASK_MIN, SLURM_ARRAY_TASK_COUNT) or a Kubernetes Indexed Job
+    /// (JOB_COMPLETION_INDEX, with N from --shard-count or NERFPP_SHARD_COUNT).
     #[arg(long)]
     pub shard: Option<String>,
+    /// After the path: an H.264 MP4 of its colour frames (needs ffmpeg, and `rgb` among the
+    /// outputs; with several shards, run `nerfpp video` once they have all finished).
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Frames per second of `--video` (default: a nerfstudio path's own `fps`, else 24).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// The number of shards of `--shard auto` where the scheduler does not say (Kubernetes:
+    /// the Job's `completions`).
+    #[arg(long, env = "NERFPP_SHARD_COUNT")]
+    pub shard_count: Option<usize>,
     /// Near bound of the foreground samples.
     #[arg(long, default_value_t = 1e-4)]
     pub min_depth: f32,

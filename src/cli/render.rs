@@ -45,6 +45,53 @@ fn check_size(w: usize, h: usize, what: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--shard auto`: the shard of an array job, from the scheduler's environment (`var` reads
+/// it): Slurm, else a Kubernetes Indexed Job with `count` shards.
+pub fn shard_from_env(
+    var: &dyn Fn(&str) -> Option<String>,
+    count: Option<usize>,
+) -> anyhow::Result<(usize, usize)> {
+    let num = |name: &str| -> anyhow::Result<Option<usize>> {
+        match var(name).filter(|v| !v.trim().is_empty()) {
+            None => Ok(None),
+            Some(v) => v
+                .trim()
+                .parse::<usize>()
+                .map(Some)
+                .with_context(|| format!("--shard auto: {name}=`{v}` is not a non-negative integer")),
+        }
+    };
+    let (k, n) = if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
+        let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+        let n = num("SLURM_ARRAY_TASK_COUNT")?.context(
+            "--shard auto: SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not (is this an array job?)",
+        )?;
+        let k = id.checked_sub(min).with_context(|| {
+            format!("--shard auto: SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}")
+        })?;
+        anyhow::ensure!(
+            num("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1) == 1,
+            "--shard auto: a Slurm array with a step other than 1 (--array=A-B:S) does not number its tasks 0..N; use --array=0-{}",
+            n.saturating_sub(1)
+        );
+        (k, n)
+    } else if let Some(k) = num("JOB_COMPLETION_INDEX")? {
+        let n = count.context(
+            "--shard auto: JOB_COMPLETION_INDEX is set (a Kubernetes Indexed Job) but not the shard count: pass --shard-count N or set NERFPP_SHARD_COUNT (the Job's completions)",
+        )?;
+        (k, n)
+    } else {
+        anyhow::bail!(
+            "--shard auto: neither Slurm (SLURM_ARRAY_TASK_ID) nor a Kubernetes Indexed Job (JOB_COMPLETION_INDEX) is in the environment; give --shard K/N"
+        );
+    };
+    anyhow::ensure!(
+        n >= 1 && k < n,
+        "--shard auto: task {k} of {n}: need 0 ≤ K < N"
+    );
+    Ok((k, n))
+}
+
 fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
     let (k, n) = s
         .split_once('/')
@@ -61,18 +108,51 @@ fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
     Ok((k, n))
 }
 
-fn load_path(path: &Path, split: &str) -> anyhow::Result<Vec<View>> {
+/// The cameras of `--path`, and the frame rate the path file states (nerfstudio's `fps`).
+fn load_path(
+    args: &RenderArgs,
+    path: &Path,
+    split: &str,
+) -> anyhow::Result<(Vec<View>, Option<f64>)> {
+    // A split folder itself (intrinsics/ + pose/, e.g. a dataset's camera_path/).
+    if path.join("pose").is_dir() && path.join("intrinsics").is_dir() {
+        return Ok((formats::nerfpp::read_split(path, None, 1)?, None));
+    }
     if path.is_dir() {
         let ds = formats::read(path, formats::Format::Auto, &ReadOptions::default())?;
-        return ds.splits.get(split).cloned().with_context(|| {
+        let views = ds.splits.get(split).cloned().with_context(|| {
             format!(
                 "{}: no split `{split}` (has: {})",
                 path.display(),
                 ds.splits.keys().cloned().collect::<Vec<_>>().join(", ")
             )
-        });
+        })?;
+        return Ok((views, None));
     }
-    Ok(nerfpp::scene::path::read_json(path)?)
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    if nerfpp::scene::nerfstudio::is_camera_path(&v) {
+        let dp = args
+            .path_transform
+            .as_deref()
+            .map(nerfpp::scene::nerfstudio::DataparserTransform::read)
+            .transpose()?;
+        let scene = args
+            .path_scene
+            .as_deref()
+            .map(nerfpp::scene::nerfstudio::scene_similarity)
+            .transpose()?;
+        let cp = nerfpp::scene::nerfstudio::parse_camera_path(&v, path, dp.as_ref(), scene.as_ref())?;
+        return Ok((cp.views, cp.fps));
+    }
+    anyhow::ensure!(
+        args.path_transform.is_none() && args.path_scene.is_none(),
+        "--path-transform / --path-scene apply to nerfstudio camera paths; {} is not one",
+        path.display()
+    );
+    Ok((nerfpp::scene::path::parse_json(&text, path)?, None))
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
@@ -132,7 +212,8 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             OUTPUTS.join(", ")
         );
     }
-    let mut views = load_path(&src, &args.split)?;
+    let (mut views, path_fps) = load_path(&args, &src, &args.split)?;
+    let fps = args.fps.or(path_fps).unwrap_or(24.0);
     anyhow::ensure!(
         !views.is_empty(),
         "{}: the path has no cameras",
@@ -151,12 +232,32 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         check_size(w, h, &format!("camera `{}` (after --scale/--width/--height)", v.name))?;
         *v = v.resized(w, h);
     }
-    let (k, n) = args
-        .shard
-        .as_deref()
-        .map(parse_shard)
-        .transpose()?
-        .unwrap_or((0, 1));
+    if let Some(v) = &args.video {
+        anyhow::ensure!(
+            args.outputs.iter().any(|o| o == "rgb"),
+            "--video {}: the video is of the colour frames; add rgb to --outputs",
+            v.display()
+        );
+        if let Some(f) = args.fps {
+            anyhow::ensure!(
+                f.is_finite() && f > 0.0 && f <= 1000.0,
+                "--fps {f}: frames per second must be a number in (0, 1000]"
+            );
+        }
+    }
+    let (k, n) = match args.shard.as_deref() {
+        None => (0, 1),
+        Some("auto") => shard_from_env(&|v| std::env::var(v).ok(), args.shard_count)?,
+        Some(s) => parse_shard(s)?,
+    };
+    if let Some(video) = &args.video {
+        anyhow::ensure!(
+            n == 1,
+            "--video with --shard {k}/{n}: this shard renders only every {n}-th frame; once every shard has finished, run `nerfpp video {} --out {}`",
+            args.out.display(),
+            video.display()
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mine: Vec<&View> = views
@@ -294,6 +395,14 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         &args.out.join(name),
         serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
+    if let Some(video) = &args.video {
+        let files: Vec<PathBuf> = views
+            .iter()
+            .map(|v| args.out.join(format!("{}.png", v.name)))
+            .collect();
+        let (frames, w, h) = nerfpp::video::encode(&files, video, fps)?;
+        println!("video: {frames} frames of {w}x{h} at {fps} fps -> {}", video.display());
+    }
     Ok(())
 }
 
@@ -321,4 +430,31 @@ fn write_frame(
         res.with_context(|| format!("cannot write {}", file.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shard_from_env;
+
+    fn env<'a>(pairs: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
+        move |k| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+    }
+
+    #[test]
+    fn shards_come_from_slurm_or_kubernetes() {
+        let slurm = [("SLURM_ARRAY_TASK_ID", "7"), ("SLURM_ARRAY_TASK_MIN", "5"), ("SLURM_ARRAY_TASK_COUNT", "4")];
+        assert_eq!(shard_from_env(&env(&slurm), None).unwrap(), (2, 4));
+        let k8s = [("JOB_COMPLETION_INDEX", "3")];
+        assert_eq!(shard_from_env(&env(&k8s), Some(5)).unwrap(), (3, 5));
+        let msg = |pairs: &[(&str, &str)], count| {
+            format!("{:#}", shard_from_env(&env(pairs), count).unwrap_err())
+        };
+        assert!(msg(&k8s, None).contains("--shard-count"));
+        assert!(msg(&[], None).contains("neither Slurm"));
+        assert!(msg(&[("SLURM_ARRAY_TASK_ID", "1")], None).contains("SLURM_ARRAY_TASK_COUNT"));
+        assert!(msg(&[("JOB_COMPLETION_INDEX", "5")], Some(5)).contains("0 ≤ K < N"));
+        assert!(msg(&[("JOB_COMPLETION_INDEX", "x")], Some(5)).contains("not a non-negative integer"));
+        let stepped = [("SLURM_ARRAY_TASK_ID", "2"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_STEP", "2")];
+        assert!(msg(&stepped, None).contains("step"));
+    }
 }

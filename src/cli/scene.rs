@@ -38,9 +38,22 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
         downscale: a.downscale,
         background: parse_rgb(&a.background)?,
     };
-    let mut ds = formats::read(&a.src, a.format, &opts)?;
-    if a.normalize {
+    let format = match a.format {
+        formats::Format::Auto => formats::detect(&a.src)?,
+        f => f,
+    };
+    let mut ds = formats::read(&a.src, format, &opts)?;
+    // The official COLMAP scripts always normalise, nerfstudio scales by default: so does
+    // import, except for the layouts that are NeRF++-normalised already.
+    let already = matches!(format, formats::Format::Nerfpp | formats::Format::Camdict);
+    let normalize = a.normalize || (!a.no_normalize && !already);
+    if normalize {
         ds.normalize(a.target_radius);
+        eprintln!(
+            "normalised ({:?} cameras; --no-normalize keeps the capture's frame): mean centre to the origin, farthest camera at {:.3}",
+            format,
+            a.target_radius / 1.1
+        );
     }
     ds.check_inside_sphere()?;
     let total: usize = ds.splits.values().map(Vec::len).sum();
@@ -204,6 +217,18 @@ pub fn path(a: PathArgs) -> anyhow::Result<()> {
     let mut out = Dataset::default();
     out.splits.insert("camera_path".into(), views);
     out.check_inside_sphere()?;
+    if a.format == super::PathFormat::Nerfstudio {
+        anyhow::ensure!(
+            a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0,
+            "--fps {}: frames per second must be a number in (0, 1000]",
+            a.fps
+        );
+        let json = nerfpp::scene::nerfstudio::camera_path_json(&out.splits["camera_path"], a.fps, None);
+        nerfpp::io::write_atomic(&a.out, serde_json::to_string_pretty(&json)?.as_bytes())
+            .with_context(|| format!("cannot write {}", a.out.display()))?;
+        println!("{} frames -> {} (nerfstudio camera path)", a.frames, a.out.display());
+        return Ok(());
+    }
     formats::nerfpp::write(&out, &a.out, [1.0; 3], &|_, _| {})?;
     println!(
         "{} camera_path frames -> {}",

@@ -3,6 +3,7 @@
 
 mod config;
 mod init;
+pub mod pth;
 mod weights;
 
 pub use config::{ModelConfig, NumericMode, Volume, REMAP_WIDTH};

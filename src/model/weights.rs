@@ -46,6 +46,8 @@ pub enum ModelError {
     Config { path: PathBuf, reason: String },
     #[error("{path}: unexpected tensor `{tensor}` (not part of a NeRF++ model)")]
     Unexpected { path: PathBuf, tensor: String },
+    #[error("{path}: {reason}")]
+    Checkpoint { path: PathBuf, reason: String },
 }
 
 /// One `nn.Linear`: `y = x·Wᵀ + b`, `weight` row-major `[n_out][n_in]`.
@@ -204,6 +206,24 @@ impl Model {
         out
     }
 
+    /// Replaces every tensor's values, in [`Model::named_tensors`] order (shapes unchanged;
+    /// each slice must have its tensor's length).
+    pub fn set_tensors(&mut self, values: &[Vec<f32>]) {
+        let mut it = values.iter();
+        for level in &mut self.levels {
+            for net in [&mut level.fg, &mut level.bg] {
+                for layer in net.layers_mut() {
+                    let w = it.next().expect("one value list per tensor");
+                    assert_eq!(w.len(), layer.weight.len(), "weight length");
+                    layer.weight.clone_from(w);
+                    let b = it.next().expect("one value list per tensor");
+                    assert_eq!(b.len(), layer.bias.len(), "bias length");
+                    layer.bias.clone_from(b);
+                }
+            }
+        }
+    }
+
     /// A zero-initialised model of `config` (for tests and for initialisers to fill).
     pub fn zeros(config: ModelConfig) -> Self {
         let levels = (0..config.cascade_samples.len())
@@ -234,11 +254,34 @@ impl Model {
     }
 
     /// Reads a model from a safetensors file (see the module docs for the naming).
+    /// A nerfpp safetensors file, or a checkpoint of the official code (`.pth`, read by
+    /// [`crate::model::pth`] with the `args.txt` beside it), told apart by their first bytes.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
+        let io = |cause| ModelError::Io {
             path: path.into(),
             cause,
-        })?;
+        };
+        let mut head = [0u8; 9];
+        let n = {
+            use std::io::Read as _;
+            let mut f = std::fs::File::open(path).map_err(io)?;
+            let mut n = 0;
+            while n < head.len() {
+                match f.read(&mut head[n..]).map_err(io)? {
+                    0 => break,
+                    k => n += k,
+                }
+            }
+            n
+        };
+        if !super::pth::looks_like_safetensors(&head[..n]) {
+            let ckpt = super::pth::read(path, None)?;
+            for w in &ckpt.warnings {
+                log::warn!("{w}");
+            }
+            return Ok(ckpt.model);
+        }
+        let bytes = std::fs::read(path).map_err(io)?;
         Self::from_bytes(&bytes, path)
     }
 

@@ -153,7 +153,7 @@ pub struct MlpTile {
 }
 
 impl MlpTile {
-    /// The fastest shape measured for this driver (README "Performance"). Mesa 26's llvmpipe
+    /// The fastest shape measured for this driver (docs/PERFORMANCE.md). Mesa 26's llvmpipe
     /// keeps a 4 x 8 register tile in registers when 8 inputs are unrolled (1.15–1.8x on the
     /// tiny preset, interleaved runs); Mesa 25's bounds-checked scalar weight loads favour 8 samples x 16 outputs, not
     /// unrolled (which is also what other devices get: untuned).

@@ -1,5 +1,5 @@
 //! The CPU twin: a plain-Rust, f64 implementation of every GPU stage, written from the math
-//! (and the official code's semantics, see `README.md` "Official semantics"), never from the GLSL.
+//! (and the official code's semantics, see `docs/ARCHITECTURE.md` "Official semantics"), never from the GLSL.
 //! It is the readable specification and what every kernel test compares against.
 //!
 //! Data flow, one file per stage: [`rays`] → [`sphere`] (far bound, inverted-sphere points) →

@@ -5,5 +5,6 @@ pub mod dataset;
 pub mod formats;
 pub mod geometry;
 pub mod matrix_txt;
+pub mod nerfstudio;
 pub mod path;
 pub mod synth;

@@ -73,98 +73,17 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
         if !sdir.join("pose").is_dir() {
             continue;
         }
-        let poses = stems(&sdir.join("pose"), "txt")?;
-        let intr = stems(&sdir.join("intrinsics"), "txt")?;
-        if poses.len() != intr.len() {
-            return Err(invalid(
-                &sdir,
-                format!(
-                    "{} pose files but {} intrinsics files",
-                    poses.len(),
-                    intr.len()
-                ),
-            ));
-        }
-        let images = if sdir.join("rgb").is_dir() {
-            list_images(&sdir.join("rgb"))?
-        } else {
-            Vec::new()
-        };
-        if !images.is_empty() && images.len() != poses.len() {
-            return Err(invalid(
-                &sdir.join("rgb"),
-                format!("{} images for {} poses", images.len(), poses.len()),
-            ));
-        }
-        let masks = if sdir.join("mask").is_dir() {
-            list_images(&sdir.join("mask"))?
-        } else {
-            Vec::new()
-        };
-        let max_depth = read_optional_number(&sdir.join("max_depth.txt"))?;
         let size_hint = scene_json
             .as_ref()
-            .and_then(|s| s["splits"][split]["size"].as_array().cloned());
-        let mut views = Vec::new();
-        for ((name, pose_path), (iname, intr_path)) in poses.iter().zip(&intr) {
-            if name != iname {
-                return Err(invalid(
-                    &sdir,
-                    format!(
-                        "pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match"
-                    ),
-                ));
-            }
-            let c2w = matrix_txt::load(pose_path)?;
-            matrix_txt::check_pose(&c2w, pose_path)?;
-            let k = matrix_txt::load(intr_path)?;
-            matrix_txt::check_intrinsics(&k, intr_path)?;
-            let image = if images.is_empty() {
-                None
-            } else {
-                Some(find_image(&sdir.join("rgb").join(name)).ok_or_else(|| {
-                    invalid(
-                        &sdir.join("rgb"),
-                        format!("no image named `{name}` for pose `{name}.txt`"),
-                    )
-                })?)
-            };
-            let (width, height) = match (&image, &size_hint) {
-                (Some(p), _) => image_size(p)?,
-                (None, Some(s)) if s.len() == 2 => (
+            .and_then(|s| s["splits"][split]["size"].as_array().cloned())
+            .filter(|s| s.len() == 2)
+            .map(|s| {
+                (
                     s[0].as_u64().unwrap_or(0) as usize,
                     s[1].as_u64().unwrap_or(0) as usize,
-                ),
-                _ => (
-                    (2.0 * k[0][2]).round() as usize,
-                    (2.0 * k[1][2]).round() as usize,
-                ),
-            };
-            let near = read_optional_number(&sdir.join("min_depth").join(format!("{name}.txt")))?;
-            let mut k = k;
-            for r in k.iter_mut().take(2) {
-                for c in r.iter_mut().take(3) {
-                    *c /= f as f64;
-                }
-            }
-            let (width, height) = (width / f, height / f);
-            views.push(View {
-                name: name.clone(),
-                image,
-                mask: if masks.is_empty() {
-                    None
-                } else {
-                    find_image(&sdir.join("mask").join(name))
-                },
-                width,
-                height,
-                intrinsics: k,
-                c2w,
-                near,
-                far: max_depth,
-                distortion: None,
+                )
             });
-        }
+        let views = read_split(&sdir, size_hint, f)?;
         ds.splits.insert(split.to_string(), views);
     }
     if ds.splits.is_empty() {
@@ -174,6 +93,104 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
         ));
     }
     Ok(ds)
+}
+
+/// Reads one split folder (`pose/` and `intrinsics/` text files, optional `rgb/`, `mask/`,
+/// `min_depth/`, `max_depth.txt`). Image-less views take their size from `size_hint` (the
+/// dataset's `scene.json`), else from the principal point; `f` downscales.
+pub fn read_split(
+    sdir: &Path,
+    size_hint: Option<(usize, usize)>,
+    f: usize,
+) -> Result<Vec<View>, DatasetError> {
+    let f = f.max(1);
+    let poses = stems(&sdir.join("pose"), "txt")?;
+    let intr = stems(&sdir.join("intrinsics"), "txt")?;
+    if poses.len() != intr.len() {
+        return Err(invalid(
+            &sdir,
+            format!(
+                "{} pose files but {} intrinsics files",
+                poses.len(),
+                intr.len()
+            ),
+        ));
+    }
+    let images = if sdir.join("rgb").is_dir() {
+        list_images(&sdir.join("rgb"))?
+    } else {
+        Vec::new()
+    };
+    if !images.is_empty() && images.len() != poses.len() {
+        return Err(invalid(
+            &sdir.join("rgb"),
+            format!("{} images for {} poses", images.len(), poses.len()),
+        ));
+    }
+    let masks = if sdir.join("mask").is_dir() {
+        list_images(&sdir.join("mask"))?
+    } else {
+        Vec::new()
+    };
+    let max_depth = read_optional_number(&sdir.join("max_depth.txt"))?;
+    let mut views = Vec::new();
+    for ((name, pose_path), (iname, intr_path)) in poses.iter().zip(&intr) {
+        if name != iname {
+            return Err(invalid(
+                &sdir,
+                format!(
+                    "pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match"
+                ),
+            ));
+        }
+        let c2w = matrix_txt::load(pose_path)?;
+        matrix_txt::check_pose(&c2w, pose_path)?;
+        let k = matrix_txt::load(intr_path)?;
+        matrix_txt::check_intrinsics(&k, intr_path)?;
+        let image = if images.is_empty() {
+            None
+        } else {
+            Some(find_image(&sdir.join("rgb").join(name)).ok_or_else(|| {
+                invalid(
+                    &sdir.join("rgb"),
+                    format!("no image named `{name}` for pose `{name}.txt`"),
+                )
+            })?)
+        };
+        let (width, height) = match (&image, size_hint) {
+            (Some(p), _) => image_size(p)?,
+            (None, Some(s)) => s,
+            _ => (
+                (2.0 * k[0][2]).round() as usize,
+                (2.0 * k[1][2]).round() as usize,
+            ),
+        };
+        let near = read_optional_number(&sdir.join("min_depth").join(format!("{name}.txt")))?;
+        let mut k = k;
+        for r in k.iter_mut().take(2) {
+            for c in r.iter_mut().take(3) {
+                *c /= f as f64;
+            }
+        }
+        let (width, height) = (width / f, height / f);
+        views.push(View {
+            name: name.clone(),
+            image,
+            mask: if masks.is_empty() {
+                None
+            } else {
+                find_image(&sdir.join("mask").join(name))
+            },
+            width,
+            height,
+            intrinsics: k,
+            c2w,
+            near,
+            far: max_depth,
+            distortion: None,
+        });
+    }
+    Ok(views)
 }
 
 fn mat_text(m: &[[f64; 4]; 4]) -> String {
