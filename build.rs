@@ -70,6 +70,10 @@ struct Reflection {
     push_size: u32,
     local_size: [u32; 3],
     structs: Vec<(String, u32, Vec<(String, u32)>)>,
+    /// Specialisation constants: (name, SpecId).
+    spec_constants: Vec<(String, u32)>,
+    /// The struct type the push-constant block holds (`Push_ { X pc; }` → `X`).
+    push_struct: Option<String>,
 }
 
 /// The module-level part of a SPIR-V module that reflection reads (header, names, decorations,
@@ -250,7 +254,16 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
             _ => continue,
         };
         match sc {
-            StorageClass::PushConstant => r.push_size = sz(pointee),
+            StorageClass::PushConstant => {
+                r.push_size = sz(pointee);
+                r.push_struct = types
+                    .get(&pointee)
+                    .and_then(|st| match st.operands.first() {
+                        Some(Operand::IdRef(member)) => names.get(member).cloned(),
+                        _ => None,
+                    })
+                    .filter(|n| !n.is_empty());
+            }
             StorageClass::StorageBuffer | StorageClass::Uniform => {
                 let st = types.get(&pointee).expect("block type");
                 let n_members = st.operands.len() as u32;
@@ -278,6 +291,22 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
         }
     }
     r.bindings.sort_by_key(|b| (b.0, b.1));
+    for i in &module.types_global_values {
+        if matches!(
+            i.class.opcode,
+            Op::SpecConstant | Op::SpecConstantTrue | Op::SpecConstantFalse
+        ) {
+            let id = i.result_id.expect("constant has an id");
+            if let Some(spec_id) = deco(id, Decoration::SpecId) {
+                let name = names
+                    .get(&id)
+                    .filter(|n| !n.is_empty())
+                    .ok_or_else(|| format!("specialisation constant {spec_id} has no name"))?;
+                r.spec_constants.push((name.clone(), spec_id));
+            }
+        }
+    }
+    r.spec_constants.sort_by_key(|c| c.1);
     for i in &module.execution_modes {
         if let Some(Operand::ExecutionMode(m)) = i.operands.get(1) {
             let lits: Vec<u32> = i.operands[2..]
@@ -496,7 +525,7 @@ fn main() {
                 for (name, size, members) in &refl.structs {
                     writeln!(table, "            StructLayout {{ name: {name:?}, extent: {size}, members: &{members:?} }},").ok();
                 }
-                writeln!(table, "        ],\n    }},").ok();
+                writeln!(table, "        ],\n        spec_constants: &{:?},\n        push_struct: {:?},\n    }},", refl.spec_constants.iter().map(|(n, i)| (n.as_str(), *i)).collect::<Vec<_>>(), refl.push_struct.as_deref()).ok();
                 writeln!(
                     consts,
                     "    pub const {}: &Kernel = &super::KERNELS[{index}];",

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, Volume};
 use crate::nerf::{RenderError, RenderOptions, Renderer};
@@ -53,12 +53,7 @@ pub struct Throughput {
     pub mlp_gflops: f64,
 }
 
-/// Multiply-accumulates of the MLPs for one ray through every level, both volumes.
-pub fn macs_per_ray(model: &Model) -> usize {
-    macs_per_ray_with(model, &RenderOptions::default())
-}
-
-/// [`macs_per_ray`] of a render with `opts`: without the background volume if it is left out,
+/// Multiply-accumulates of the MLPs for one ray of a render with `opts`: without the background volume if it is left out,
 /// and without the colour branches of the levels before the last unless all are returned.
 pub fn macs_per_ray_with(model: &Model, opts: &RenderOptions) -> usize {
     let c = &model.config;
@@ -188,7 +183,7 @@ pub struct AluPeak {
 impl AluPeak {
     pub fn new(ctx: &Context, unroll: u32) -> Result<Self, GpuError> {
         Ok(Self {
-            pipe: Pipeline::new(ctx, k::ALU_PEAK, &[(0, unroll)])?,
+            pipe: Pipeline::new(ctx, k::ALU_PEAK, &[("UNROLL", unroll)])?,
             sink: Buffer::new(
                 ctx,
                 "bench.alu_sink",
@@ -214,7 +209,7 @@ impl AluPeak {
             &self.pipe,
             &[("sink", &self.sink)],
             &push,
-            grid(ALU_PEAK_INVOCATIONS, 64),
+            self.pipe.groups(ALU_PEAK_INVOCATIONS, 1),
         )?;
         rec.finish()?;
         Ok(t.elapsed().as_secs_f64())
@@ -286,8 +281,6 @@ pub struct UnrolledShape {
     pub spt: u32,
 }
 
-/// Invocations per `mlp_unrolled` workgroup.
-const UNROLLED_WG: usize = 64;
 /// The phase of the probe's inputs, x_i = sin((id + i)·1e-3 + phase).
 const UNROLLED_PHASE: f32 = 0.25;
 
@@ -374,13 +367,13 @@ impl UnrolledProbe {
             kernel: k::MLP_UNROLLED.name.into(),
             reason,
         })?;
-        let per_group = UNROLLED_WG * shape.spt as usize;
+        let per_group = (k::MLP_UNROLLED.local_size[0] * shape.spt) as usize;
         let samples = samples.max(1).div_ceil(per_group) * per_group;
         let spec = [
-            (0, shape.n_in),
-            (1, shape.width),
-            (2, shape.depth),
-            (3, shape.spt),
+            ("NIN", shape.n_in),
+            ("W", shape.width),
+            ("DEPTH", shape.depth),
+            ("S", shape.spt),
         ];
         Ok(Self {
             pipe: Pipeline::new(ctx, k::MLP_UNROLLED, &spec)?,
@@ -418,7 +411,7 @@ impl UnrolledProbe {
             &self.pipe,
             &[("params", &self.params), ("sink", &self.sink)],
             &push,
-            grid(self.samples, (UNROLLED_WG as u32) * self.shape.spt),
+            self.pipe.groups(self.samples, self.shape.spt),
         )?;
         rec.finish()?;
         Ok(t.elapsed().as_secs_f64())

@@ -36,6 +36,26 @@ pub struct Kernel {
     pub local_size: [u32; 3],
     pub bindings: &'static [Binding],
     pub structs: &'static [StructLayout],
+    /// Specialisation constants the kernel declares: (GLSL name, `constant_id`).
+    pub spec_constants: &'static [(&'static str, u32)],
+    /// The GLSL struct its push-constant block holds (checked against the Rust type at
+    /// every dispatch, see [`crate::abi::PushConstants`]).
+    pub push_struct: Option<&'static str>,
+}
+
+impl Kernel {
+    /// The `constant_id` of the specialisation constant `name`.
+    pub fn spec_id(&self, name: &str) -> Option<u32> {
+        self.spec_constants
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, id)| *id)
+    }
+
+    /// The struct layout named `name` as this kernel declares it.
+    pub fn struct_layout(&self, name: &str) -> Option<&'static StructLayout> {
+        self.structs.iter().find(|s| s.name == name)
+    }
 }
 
 include!(concat!(env!("OUT_DIR"), "/kernels.rs"));

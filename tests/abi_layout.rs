@@ -204,3 +204,64 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
     assert_eq!(ro("cull_fg", "live"), Some(false));
     assert_eq!(ro("mlp_fwd_fg", "live"), Some(true));
 }
+
+mod common;
+
+/// Every kernel's push block has its Rust twin (what each dispatch checks, listed here once).
+#[test]
+fn every_push_block_has_a_rust_twin_with_the_same_members() {
+    for k in KERNELS {
+        let Some(name) = k.push_struct else {
+            assert_eq!(k.push_constant_size, 0, "{}: push constants without a struct", k.name);
+            continue;
+        };
+        let (_, members) = PUSH_STRUCTS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .unwrap_or_else(|| panic!("{}: push struct {name} has no PushConstants type", k.name));
+        let layout = k.struct_layout(name).expect("reflected");
+        let glsl: Vec<(&str, usize)> = layout.members.iter().map(|(n, o)| (*n, *o as usize)).collect();
+        assert_eq!(glsl, members.to_vec(), "{}: {name}", k.name);
+    }
+}
+
+/// Specialisation constants are set by name: a name no permutation declares is an error.
+#[test]
+fn specialisation_constants_are_named_and_checked() {
+    let Some(ctx) = common::gpu() else { return };
+    assert_eq!(
+        nerfpp::kernels::k::MLP_FWD_FG.spec_id("SPT"),
+        Some(0),
+        "reflected from the SPIR-V"
+    );
+    let err = nerfpp::gpu::Pipeline::new(&ctx, nerfpp::kernels::k::MLP_FWD_FG, &[("SPTT", 2)])
+        .err()
+        .expect("a typo is refused");
+    assert!(err.to_string().contains("SPTT"), "{err}");
+    // ROBUST is compiled out of the foreground permutation but declared by the source: accepted.
+    nerfpp::gpu::Pipeline::new(&ctx, nerfpp::kernels::k::MLP_FWD_FG, &[("ROBUST", 1)]).expect("builds");
+}
+
+/// Barriers only between dependent commands: two fills of different buffers need none between
+/// them; a copy that reads one of them does.
+#[test]
+fn barriers_separate_dependent_commands_only() {
+    let Some(ctx) = common::gpu() else { return };
+    use nerfpp::gpu::{Buffer, Memory, Recorder};
+    let a = Buffer::new(&ctx, "a", 64, Memory::Device).expect("a");
+    let b = Buffer::new(&ctx, "b", 64, Memory::Device).expect("b");
+    let c = Buffer::new(&ctx, "c", 64, Memory::Device).expect("c");
+    let mut rec = Recorder::new(&ctx).expect("recorder");
+    rec.fill(&a, 64, 7, "fill a");
+    rec.fill(&b, 64, 9, "fill b");
+    assert_eq!(rec.barrier_counts(), (0, 2), "independent fills: no barrier");
+    rec.copy(&a, &c, 64, "a to c");
+    assert_eq!(rec.barrier_counts(), (1, 2), "the copy reads what a fill wrote");
+    rec.fill(&b, 64, 1, "fill b again");
+    assert_eq!(rec.barrier_counts(), (1, 3), "b was written before the last barrier");
+    rec.fill(&c, 64, 3, "overwrite c");
+    assert_eq!(rec.barrier_counts(), (2, 3), "write after write");
+    rec.finish().expect("runs");
+    assert_eq!(c.download::<u32>(16).expect("c"), vec![3; 16]);
+    assert_eq!(b.download::<u32>(16).expect("b"), vec![1; 16]);
+}

@@ -353,3 +353,48 @@ fn a_failed_frame_write_stops_the_path_and_names_the_file() {
     assert!(later.is_empty(), "nothing written after the failed frame: {later:?}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn the_pipeline_cache_is_kept_per_device_and_a_corrupt_one_is_ignored() {
+    let Some(ctx) = gpu() else { return };
+    let i = ctx.info();
+    let key = nerfpp::gpu::pipeline_cache::CacheKey {
+        vendor_id: i.vendor_id,
+        device_id: i.device_id,
+        driver_version: i.driver_version,
+        uuid: i.pipeline_cache_uuid,
+    };
+    drop(ctx);
+    let root = tmp_dir("faults", "pcache");
+    let data = root.join("scene");
+    scene(&data, 16, 12);
+    let cache = root.join("cache");
+    let cache_s = cache.to_str().expect("utf8").to_string();
+    let env = [("NERFPP_CACHE_DIR", cache_s.as_str())];
+    let file = cache.join(key.file_name());
+    let valid = |p: &Path| {
+        std::fs::read(p)
+            .map(|b| key.matches(&b).is_ok())
+            .unwrap_or(false)
+    };
+    let o = render(&data, &root.join("a"), &[], &env);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A driver that fills the cache gets this device's file; lavapipe keeps nothing in it.
+    assert!(!file.exists() || valid(&file), "{}", file.display());
+    let o = render(&data, &root.join("b"), &[], &env);
+    assert!(o.status.success() && !stderr(&o).contains("pipeline cache"), "{}", stderr(&o));
+    // A corrupt file (or another driver's) is ignored with a warning, and removed or rewritten.
+    std::fs::create_dir_all(&cache).expect("dir");
+    std::fs::write(&file, b"not a pipeline cache at all, just some bytes").expect("corrupt");
+    let o = render(&data, &root.join("c"), &[], &env);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("pipeline cache") && err.contains("ignored"), "{err}");
+    assert!(!file.exists() || valid(&file), "the corrupt file does not stay");
+    assert_eq!(
+        std::fs::read(root.join("a/0000.png")).expect("a"),
+        std::fs::read(root.join("c/0000.png")).expect("c"),
+        "the cache changes nothing but start-up"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -442,3 +442,41 @@ fn nerfstudio_frames_round_trip_through_the_dataparser_and_scene_transforms() {
     }
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A camera path as nerfstudio's viewer exports it (keyframes, crop and timing fields beside the
+/// rendered `camera_path`), read per its schema: `camera_to_world` row-major in OpenGL axes,
+/// vertical `fov` in degrees, focal = (H / 2) / tan(fov / 2).
+#[test]
+fn a_nerfstudio_viewer_export_reads_per_its_schema() {
+    let text = r#"{
+      "keyframes": [{"matrix": "[1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1]", "fov": 90, "aspect": 1.5, "properties": "[[\"FOV\",90]]"}],
+      "camera_type": "perspective",
+      "render_height": 12,
+      "render_width": 18,
+      "camera_path": [
+        {"camera_to_world": [1,0,0,0.1, 0,1,0,0.2, 0,0,1,0.3, 0,0,0,1], "fov": 90, "aspect": 1.5},
+        {"camera_to_world": [0,0,1,0, 0,1,0,0, -1,0,0,-0.2, 0,0,0,1], "fov": 60, "aspect": 1.5}
+      ],
+      "fps": 30,
+      "seconds": 2,
+      "smoothness_value": 0.5,
+      "is_cycle": false,
+      "crop": null
+    }"#;
+    let v: serde_json::Value = serde_json::from_str(text).expect("json");
+    assert!(nerfpp::scene::nerfstudio::is_camera_path(&v));
+    let p = nerfpp::scene::nerfstudio::parse_camera_path(&v, Path::new("export.json"), None, None)
+        .expect("parses");
+    assert_eq!(p.fps, Some(30.0));
+    assert_eq!(p.views.len(), 2);
+    let (a, b) = (&p.views[0], &p.views[1]);
+    assert_eq!((a.width, a.height), (18, 12));
+    // OpenGL identity = OpenCV camera with y and z flipped, at the given centre.
+    let want_a = [[1.0, 0.0, 0.0, 0.1], [0.0, -1.0, 0.0, 0.2], [0.0, 0.0, -1.0, 0.3], [0.0, 0.0, 0.0, 1.0]];
+    assert_eq!(a.c2w, want_a);
+    assert!((a.intrinsics[1][1] - 6.0).abs() < 1e-12 && (a.intrinsics[0][0] - 6.0).abs() < 1e-12);
+    assert!((a.intrinsics[0][2] - 9.0).abs() < 1e-12 && (a.intrinsics[1][2] - 6.0).abs() < 1e-12);
+    assert!((b.intrinsics[1][1] - 6.0 / (30f64.to_radians()).tan()).abs() < 1e-12);
+    // The second camera looks along its OpenGL -z axis, world -x: its OpenCV z axis.
+    assert_eq!([b.c2w[0][2], b.c2w[1][2], b.c2w[2][2]], [-1.0, 0.0, 0.0]);
+}

@@ -1,3 +1,29 @@
 //! `#[repr(C)]` Pod structs shared with the shaders: one Rust file per `glsl/abi/*.glsl` header.
 
 pub mod render;
+
+/// A push-constant struct: the name of its GLSL twin and its member offsets, which
+/// [`crate::gpu::Recorder::dispatch`] checks against the kernel's reflected push block (name,
+/// member names and offsets, size) at every dispatch.
+pub trait PushConstants: bytemuck::Pod {
+    const GLSL_NAME: &'static str;
+    const MEMBERS: &'static [(&'static str, usize)];
+}
+
+/// Kernels without push constants.
+impl PushConstants for () {
+    const GLSL_NAME: &'static str = "";
+    const MEMBERS: &'static [(&'static str, usize)] = &[];
+}
+
+/// Implements [`PushConstants`] for a struct named as its GLSL twin, listing every member.
+macro_rules! push_constants {
+    ($t:ident, [$($f:ident),* $(,)?]) => {
+        impl $crate::abi::PushConstants for $t {
+            const GLSL_NAME: &'static str = stringify!($t);
+            const MEMBERS: &'static [(&'static str, usize)] =
+                &[$((stringify!($f), std::mem::offset_of!($t, $f))),*];
+        }
+    };
+}
+pub(crate) use push_constants;

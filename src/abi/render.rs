@@ -159,3 +159,47 @@ pub struct UnrolledPush {
     pub pad0: u32,
     pub pad1: u32,
 }
+
+use super::push_constants;
+push_constants!(SamplePush, [n_rays, level, n_prev, n_new, perturb, seed]);
+push_constants!(MlpPush, [n_samples, samples_per_ray, net, colour, compacted, direct, pad1, pad2]);
+push_constants!(CullPush, [n_samples, samples_per_ray, spent_below, grid_res, grid_word, pad0, pad1, pad2]);
+push_constants!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
+push_constants!(CountPush, [n, pad0, pad1, pad2]);
+push_constants!(
+    TrainPush,
+    [
+        n_rays,
+        n_samples,
+        net,
+        layer,
+        samples_per_ray,
+        rec_stride,
+        grec_stride,
+        loss_scale,
+        chunk_samples,
+        chunk_first,
+        chunk_count,
+        accumulate,
+    ]
+);
+push_constants!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
+push_constants!(PeakPush, [iters, mul, add, pad0]);
+push_constants!(UnrolledPush, [n_weights, phase, pad0, pad1]);
+
+/// Every push-constant struct: (GLSL name, members), for the test that each kernel's push
+/// block has its Rust twin.
+pub const PUSH_STRUCTS: &[(&str, &[(&str, usize)])] = {
+    use super::PushConstants as P;
+    &[
+        (SamplePush::GLSL_NAME, SamplePush::MEMBERS),
+        (MlpPush::GLSL_NAME, MlpPush::MEMBERS),
+        (CullPush::GLSL_NAME, CullPush::MEMBERS),
+        (CompositePush::GLSL_NAME, CompositePush::MEMBERS),
+        (CountPush::GLSL_NAME, CountPush::MEMBERS),
+        (TrainPush::GLSL_NAME, TrainPush::MEMBERS),
+        (AdamPush::GLSL_NAME, AdamPush::MEMBERS),
+        (PeakPush::GLSL_NAME, PeakPush::MEMBERS),
+        (UnrolledPush::GLSL_NAME, UnrolledPush::MEMBERS),
+    ]
+};

@@ -130,7 +130,7 @@ pub struct TrainArgs {
     /// Numeric mode of sampling, forward and backward (default robust; `official` reproduces
     /// the official arithmetic and its mirrored background pdf). Stored in the model file.
     #[arg(long, value_enum)]
-    pub numeric: Option<nerfpp::model::NumericMode>,
+    pub numeric: Option<NumericArg>,
     /// Checkpoint (model + optimizer state, atomically) every K steps.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -142,7 +142,7 @@ pub struct TrainArgs {
     /// usable VK_KHR_cooperative_matrix shape, else the portable fp32 kernels; `portable` /
     /// `coopmat` force one. The forward pass that records the activations stays fp32.
     #[arg(long, value_enum, default_value = "auto")]
-    pub mlp: nerfpp::nerf::MlpChoice,
+    pub mlp: MlpArg,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -152,7 +152,7 @@ pub struct ImportArgs {
     /// Capture folder (or its transforms*.json / cam_dict_norm.json / poses_bounds.npy).
     pub src: PathBuf,
     #[arg(long, value_enum, default_value = "auto")]
-    pub format: nerfpp::scene::formats::Format,
+    pub format: FormatArg,
     /// Output folder for the NeRF++ layout.
     #[arg(long)]
     pub out: PathBuf,
@@ -216,6 +216,69 @@ pub struct PathArgs {
     /// Frames per second recorded in a nerfstudio camera path.
     #[arg(long, default_value_t = 24.0)]
     pub fps: f64,
+}
+
+/// `--numeric` (the library's [`nerfpp::model::NumericMode`]; the library does not use clap).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum NumericArg {
+    /// The official PyTorch code's arithmetic, quirks included.
+    Official,
+    /// Principled where the official arithmetic breaks (README "Numeric modes").
+    Robust,
+}
+
+impl From<NumericArg> for nerfpp::model::NumericMode {
+    fn from(a: NumericArg) -> Self {
+        match a {
+            NumericArg::Official => Self::Official,
+            NumericArg::Robust => Self::Robust,
+        }
+    }
+}
+
+/// `--mlp` ([`nerfpp::nerf::MlpChoice`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MlpArg {
+    /// Cooperative matrices where the device has a usable fp16 shape, else portable.
+    Auto,
+    /// Plain fp32 FMA loops (runs everywhere, lavapipe included).
+    Portable,
+    /// VK_KHR_cooperative_matrix (fp16 operands, fp32 sums); an error without a usable shape.
+    Coopmat,
+}
+
+impl From<MlpArg> for nerfpp::nerf::MlpChoice {
+    fn from(a: MlpArg) -> Self {
+        match a {
+            MlpArg::Auto => Self::Auto,
+            MlpArg::Portable => Self::Portable,
+            MlpArg::Coopmat => Self::Coopmat,
+        }
+    }
+}
+
+/// `import --format` ([`nerfpp::scene::formats::Format`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FormatArg {
+    Auto,
+    Nerfpp,
+    Camdict,
+    Blender,
+    Llff,
+    Colmap,
+}
+
+impl From<FormatArg> for nerfpp::scene::formats::Format {
+    fn from(a: FormatArg) -> Self {
+        match a {
+            FormatArg::Auto => Self::Auto,
+            FormatArg::Nerfpp => Self::Nerfpp,
+            FormatArg::Camdict => Self::Camdict,
+            FormatArg::Blender => Self::Blender,
+            FormatArg::Llff => Self::Llff,
+            FormatArg::Colmap => Self::Colmap,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -289,12 +352,12 @@ pub struct RenderTuning {
     /// fixes what is broken (README "Numeric modes"). Default: the model's metadata
     /// `numeric_mode`, else `official`.
     #[arg(long, value_enum)]
-    pub numeric: Option<nerfpp::model::NumericMode>,
+    pub numeric: Option<NumericArg>,
     /// Fused-MLP path: `auto` takes the cooperative-matrix fp16 kernel where the device lists
     /// a usable VK_KHR_cooperative_matrix shape (see `nerfpp info`), else the portable fp32
     /// kernel; `portable` / `coopmat` force one (coopmat fails clearly where unavailable).
     #[arg(long, value_enum, default_value = "auto")]
-    pub mlp: nerfpp::nerf::MlpChoice,
+    pub mlp: MlpArg,
     /// Leave out the background behind a spent foreground: rays whose foreground transmittance
     /// is below EPS get no background MLP work at the last level, which changes every output by
     /// less than EPS (`bench --knobs` measures the saving and the error). 0: exact.
@@ -356,9 +419,9 @@ impl RenderTuning {
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             mlp_unroll: self.mlp_unroll,
-            numeric: self.numeric.unwrap_or_else(|| model.numeric_mode()),
+            numeric: self.numeric.map(Into::into).unwrap_or_else(|| model.numeric_mode()),
             background: true,
-            mlp: self.mlp,
+            mlp: self.mlp.into(),
             bg_pdf: None,
         }
     }
@@ -479,7 +542,7 @@ pub struct DemoArgs {
     pub model: Option<PathBuf>,
     /// Numeric mode (default: the model's metadata).
     #[arg(long, value_enum)]
-    pub numeric: Option<nerfpp::model::NumericMode>,
+    pub numeric: Option<NumericArg>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }

@@ -38,7 +38,7 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
         downscale: a.downscale,
         background: parse_rgb(&a.background)?,
     };
-    let format = match a.format {
+    let format = match a.format.into() {
         formats::Format::Auto => formats::detect(&a.src)?,
         f => f,
     };

@@ -65,7 +65,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.seed {
         cfg.seed = v;
     }
-    if let Some(v) = a.numeric {
+    if let Some(v) = a.numeric.map(nerfpp::model::NumericMode::from) {
         cfg.numeric = v;
     }
     if let Some(v) = a.checkpoint_every {
@@ -109,7 +109,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         &LoopOptions {
             minutes: a.minutes,
             resume: a.resume,
-            mlp: a.mlp,
+            mlp: a.mlp.into(),
         },
         &mut |r| {
             last_step = r.step;

@@ -165,6 +165,11 @@ pub struct DeviceInfo {
     pub max_storage_buffer_range: u64,
     /// `maxComputeWorkGroupCount`.
     pub max_workgroup_count: [u32; 3],
+    /// What keys the on-disk pipeline cache ([`super::pipeline_cache`]).
+    pub vendor_id: u32,
+    pub device_id: u32,
+    pub driver_version: u32,
+    pub pipeline_cache_uuid: [u8; 16],
 }
 
 pub(crate) struct Inner {
@@ -200,6 +205,11 @@ pub(crate) struct Inner {
     pub memory_limit: Option<u64>,
     pub timeout: std::time::Duration,
     pub inject_device_lost: Option<u64>,
+    /// Every pipeline is created through this cache; `cache_file` is where it is kept.
+    pub pipeline_cache: vk::PipelineCache,
+    pub cache_file: Option<std::path::PathBuf>,
+    /// Pipelines created since the cache was loaded (the file is rewritten only if any were).
+    pub pipelines_created: AtomicU64,
 }
 
 /// Shared handle to the device; cheap to clone. Dropping the last clone waits for the GPU,
@@ -348,6 +358,10 @@ fn probe(
         device_local_bytes,
         max_storage_buffer_range: p.limits.max_storage_buffer_range as u64,
         max_workgroup_count: p.limits.max_compute_work_group_count,
+        vendor_id: p.vendor_id,
+        device_id: p.device_id,
+        driver_version: p.driver_version,
+        pipeline_cache_uuid: p.pipeline_cache_uuid,
     }
 }
 
@@ -598,6 +612,30 @@ impl Context {
         // SAFETY: valid device.
         let command_pool =
             unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let key = super::pipeline_cache::CacheKey {
+            vendor_id: info.vendor_id,
+            device_id: info.device_id,
+            driver_version: info.driver_version,
+            uuid: info.pipeline_cache_uuid,
+        };
+        let cache_file = super::pipeline_cache::cache_dir().map(|d| d.join(key.file_name()));
+        let initial = cache_file
+            .as_deref()
+            .map(|p| super::pipeline_cache::load(p, &key))
+            .unwrap_or_default();
+        // SAFETY: valid device; the initial data was checked against this device's header.
+        let pipeline_cache = unsafe {
+            device.create_pipeline_cache(
+                &vk::PipelineCacheCreateInfo::default().initial_data(&initial),
+                None,
+            )
+        }
+        .or_else(|_| {
+            // A driver that rejects the data anyway: start empty.
+            // SAFETY: as above, without initial data.
+            unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) }
+        })
+        .vk("vkCreatePipelineCache")?;
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.clone(),
             device: device.clone(),
@@ -647,6 +685,9 @@ impl Context {
                 memory_limit: desc.memory_limit,
                 timeout: desc.timeout,
                 inject_device_lost: desc.inject_device_lost,
+                pipeline_cache,
+                cache_file,
+                pipelines_created: AtomicU64::new(0),
             }),
         })
     }
@@ -793,6 +834,18 @@ impl Drop for Inner {
                     }
                 }
             }
+            if let Some(path) = &self.cache_file {
+                if self.pipelines_created.load(Ordering::SeqCst) > 0 {
+                    // A driver that keeps nothing in it (lavapipe: the 32-byte header alone,
+                    // it relies on Mesa's own disk cache) gets no file.
+                    if let Ok(data) = self.device.get_pipeline_cache_data(self.pipeline_cache) {
+                        if data.len() > 32 {
+                            super::pipeline_cache::store(path, &data);
+                        }
+                    }
+                }
+            }
+            self.device.destroy_pipeline_cache(self.pipeline_cache, None);
             // Destroying the pool frees the command buffers still in flight.
             if let Ok(pool) = self.command_pool.lock() {
                 self.device.destroy_command_pool(*pool, None);

@@ -7,6 +7,7 @@ pub mod context;
 pub mod debug;
 pub mod error;
 pub mod pipeline;
+pub mod pipeline_cache;
 pub mod profile;
 pub mod submit;
 

@@ -18,8 +18,29 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// Builds `kernel` with specialisation constants `spec` (`(constant_id, value)`).
-    pub fn new(ctx: &Context, kernel: &'static Kernel, spec: &[(u32, u32)]) -> Result<Self> {
+    /// Builds `kernel` with specialisation constants `spec` (`(GLSL name, value)`; the ids come
+    /// from the reflected kernel). A name that no permutation of the kernel's source declares is
+    /// an error; one this permutation's compiler removed as unused is left out.
+    pub fn new(ctx: &Context, kernel: &'static Kernel, spec: &[(&str, u32)]) -> Result<Self> {
+        let mut ids: Vec<(u32, u32)> = Vec::with_capacity(spec.len());
+        for (name, v) in spec {
+            match kernel.spec_id(name) {
+                Some(id) => ids.push((id, *v)),
+                None if crate::kernels::KERNELS
+                    .iter()
+                    .any(|k| k.source == kernel.source && k.spec_id(name).is_some()) => {}
+                None => {
+                    return Err(GpuError::Layout {
+                        kernel: kernel.name.into(),
+                        reason: format!(
+                            "no specialisation constant `{name}` in {} (it has {:?})",
+                            kernel.source, kernel.spec_constants
+                        ),
+                    })
+                }
+            }
+        }
+        let spec = ids;
         let dev = ctx.device();
         let bindings: Vec<vk::DescriptorSetLayoutBinding<'_>> = kernel
             .bindings
@@ -96,9 +117,12 @@ impl Pipeline {
             .stage(stage)
             .layout(layout)];
         // SAFETY: as above; module and layout are valid.
-        let raw = unsafe { dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
+        let raw = unsafe { dev.create_compute_pipelines(ctx.inner.pipeline_cache, &info, None) }
             .map_err(|(_, result)| GpuError::from_vk("vkCreateComputePipelines", result))?[0];
         ctx.set_name(raw, kernel.name);
+        ctx.inner
+            .pipelines_created
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         Ok(Self {
             ctx: ctx.clone(),
             kernel,
@@ -111,6 +135,17 @@ impl Pipeline {
 
     pub fn name(&self) -> &'static str {
         self.kernel.name
+    }
+
+    /// The workgroup grid for `items` work items, `per_invocation` each, at the kernel's
+    /// reflected local size.
+    pub fn groups(&self, items: usize, per_invocation: u32) -> [u32; 3] {
+        super::submit::grid(items, self.kernel.local_size[0] * per_invocation.max(1))
+    }
+
+    /// Items one workgroup takes at `per_invocation` each.
+    pub fn per_group(&self, per_invocation: u32) -> u32 {
+        self.kernel.local_size[0] * per_invocation.max(1)
     }
 }
 

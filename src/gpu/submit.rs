@@ -23,6 +23,42 @@ pub fn grid(items: usize, per_group: u32) -> [u32; 3] {
     [gx, wgs.div_ceil(gx), 1]
 }
 
+/// Checks the Rust push-constant type `P` against the kernel's reflected push block: the same
+/// struct name, member names and offsets.
+fn check_push<P: crate::abi::PushConstants>(k: &crate::kernels::Kernel) -> Result<()> {
+    let bad = |reason: String| GpuError::Layout {
+        kernel: k.name.into(),
+        reason,
+    };
+    let Some(name) = k.push_struct else {
+        return if P::GLSL_NAME.is_empty() {
+            Ok(())
+        } else {
+            Err(bad(format!("declares no push constants, given {}", P::GLSL_NAME)))
+        };
+    };
+    if name != P::GLSL_NAME {
+        return Err(bad(format!("push constants are {name}, given {}", P::GLSL_NAME)));
+    }
+    let layout = k
+        .struct_layout(name)
+        .ok_or_else(|| bad(format!("no reflected layout of {name}")))?;
+    let same = layout.members.len() == P::MEMBERS.len()
+        && layout
+            .members
+            .iter()
+            .zip(P::MEMBERS)
+            .all(|((gn, go), (rn, ro))| gn == rn && *go as usize == *ro);
+    if !same {
+        return Err(bad(format!(
+            "{name}: GLSL members {:?}, Rust {:?}",
+            layout.members,
+            P::MEMBERS
+        )));
+    }
+    Ok(())
+}
+
 pub struct Recorder<'a> {
     ctx: Context,
     cmd: vk::CommandBuffer,
@@ -33,6 +69,18 @@ pub struct Recorder<'a> {
     timestamps: Option<Timestamps>,
     /// Prefix of the stage labels of the commands recorded next (e.g. the cascade level).
     stage: String,
+    /// Buffers read and written since the last barrier: a command that touches one of them
+    /// in a conflicting way (read or write after a write, write after a read) gets a barrier
+    /// first; independent commands (the fg and bg stages of a level) run without one.
+    since_barrier: Access,
+    /// Barriers recorded and left out (for tests and profiles).
+    pub(crate) barriers: (u32, u32),
+}
+
+#[derive(Default)]
+struct Access {
+    reads: Vec<vk::Buffer>,
+    writes: Vec<vk::Buffer>,
 }
 
 impl<'a> Recorder<'a> {
@@ -68,6 +116,8 @@ impl<'a> Recorder<'a> {
             ended: false,
             timestamps: None,
             stage: String::new(),
+            since_barrier: Access::default(),
+            barriers: (0, 0),
         };
         if ctx.profiling() {
             let info = vk::QueryPoolCreateInfo::default()
@@ -86,6 +136,12 @@ impl<'a> Recorder<'a> {
             });
         }
         Ok(rec)
+    }
+
+    /// Barriers recorded so far, and commands that needed none (they touch nothing a command
+    /// since the last barrier wrote, and write nothing it read).
+    pub fn barrier_counts(&self) -> (u32, u32) {
+        self.barriers
     }
 
     /// Prefix for the stage labels of the commands recorded from now on (profiling only).
@@ -121,7 +177,7 @@ impl<'a> Recorder<'a> {
 
     /// Records one dispatch of `pipeline` with `buffers` bound by their GLSL instance names and
     /// `push` as push constants, followed by a compute→compute/transfer barrier.
-    pub fn dispatch<P: bytemuck::Pod>(
+    pub fn dispatch<P: crate::abi::PushConstants>(
         &mut self,
         pipeline: &Pipeline,
         buffers: &[(&str, &'a Buffer)],
@@ -173,6 +229,7 @@ impl<'a> Recorder<'a> {
                     .buffer_info(info)
             })
             .collect();
+        check_push::<P>(k)?;
         let bytes: &[u8] = bytemuck::bytes_of(push);
         if bytes.len() as u32 != k.push_constant_size {
             return Err(GpuError::Layout {
@@ -184,6 +241,17 @@ impl<'a> Recorder<'a> {
                 ),
             });
         }
+        let (mut buf_reads, mut buf_writes) = (Vec::new(), Vec::new());
+        for b in k.bindings {
+            if let Some((_, buf)) = buffers.iter().find(|(n, _)| *n == b.name) {
+                if b.readonly {
+                    buf_reads.push(buf.raw);
+                } else {
+                    buf_writes.push(buf.raw);
+                }
+            }
+        }
+        self.order(&buf_reads, &buf_writes);
         let dev = self.ctx.device();
         // SAFETY: the command buffer is recording; pipeline, layout and buffers are alive for 'a.
         unsafe {
@@ -206,7 +274,6 @@ impl<'a> Recorder<'a> {
             }
             dev.cmd_dispatch(self.cmd, groups[0], groups[1], groups[2]);
         }
-        self.barrier();
         self.timestamp(k.name);
         self.used.extend(buffers.iter().map(|(_, b)| *b));
         Ok(())
@@ -219,13 +286,13 @@ impl<'a> Recorder<'a> {
             dst_offset: 0,
             size: bytes,
         }];
+        self.order(&[src.raw], &[dst.raw]);
         // SAFETY: recording; both buffers are alive for 'a and large enough (checked by callers).
         unsafe {
             self.ctx
                 .device()
                 .cmd_copy_buffer(self.cmd, src.raw, dst.raw, &region)
         };
-        self.barrier();
         self.timestamp(label);
         self.used.push(src);
         self.used.push(dst);
@@ -233,6 +300,7 @@ impl<'a> Recorder<'a> {
 
     /// Fills the first `bytes` of `buf` (a multiple of 4) with the word `value`, timed as `label`.
     pub fn fill(&mut self, buf: &'a Buffer, bytes: u64, value: u32, label: &str) {
+        self.order(&[], &[buf.raw]);
         // SAFETY: recording; the buffer is alive for 'a, a transfer destination, and large
         // enough (checked by callers).
         unsafe {
@@ -240,13 +308,30 @@ impl<'a> Recorder<'a> {
                 .device()
                 .cmd_fill_buffer(self.cmd, buf.raw, 0, bytes, value)
         };
-        self.barrier();
         self.timestamp(label);
         self.used.push(buf);
     }
 
+    /// Records a barrier before a command that reads `reads` and writes `writes` where it
+    /// depends on a command since the last one (RAW, WAW, WAR); otherwise none.
+    fn order(&mut self, reads: &[vk::Buffer], writes: &[vk::Buffer]) {
+        let a = &self.since_barrier;
+        let conflict = reads.iter().chain(writes).any(|b| a.writes.contains(b))
+            || writes.iter().any(|b| a.reads.contains(b));
+        if conflict {
+            self.barrier();
+        } else if !(reads.is_empty() && writes.is_empty()) {
+            self.barriers.1 += 1;
+        }
+        self.since_barrier.reads.extend_from_slice(reads);
+        self.since_barrier.writes.extend_from_slice(writes);
+    }
+
     /// A full compute/transfer → compute/transfer/host memory barrier.
     fn barrier(&mut self) {
+        self.since_barrier.reads.clear();
+        self.since_barrier.writes.clear();
+        self.barriers.0 += 1;
         let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
         let mb = [vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
@@ -277,6 +362,8 @@ impl<'a> Recorder<'a> {
     }
 
     fn submit_inner(&mut self) -> Result<u64> {
+        // The last commands' writes made visible to the host and to the next submission.
+        self.barrier();
         let dev = self.ctx.device();
         self.ended = true;
         // SAFETY: recording command buffer.

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Which arithmetic the renderer follows (see the README, "Numeric modes").
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum NumericMode {
     /// The official PyTorch code's arithmetic, quirks included (TINY_NUMBER inside the

@@ -133,7 +133,6 @@ pub fn record_level<'a>(
         perturb: u32::from(opts.perturb_seed.is_some()),
         seed: opts.perturb_seed.unwrap_or(0),
     };
-    let groups = grid(n, 64);
     let [fz_prev, fw_prev, bz_prev, bw_prev] = io.prev;
     // rays → samples
     rec.dispatch(
@@ -146,14 +145,14 @@ pub fn record_level<'a>(
             ("far", io.far),
         ],
         &sp,
-        groups,
+        pipes.sample_fg.groups(n, 1),
     )?;
     if opts.background {
         rec.dispatch(
             &pipes.sample_bg,
             &[("z_prev", bz_prev), ("w_prev", bw_prev), ("z_out", io.bg_z)],
             &sp,
-            groups,
+            pipes.sample_bg.groups(n, 1),
         )?;
     }
     // samples → encoding → MLP
@@ -183,7 +182,7 @@ pub fn record_level<'a>(
                 ("bg_w", io.bg_w),
             ],
             &push,
-            groups,
+            pipes.composite.groups(n, 1),
         )
     };
     for (pipe, z, raw, volume, v) in volumes
@@ -236,7 +235,7 @@ pub fn record_level<'a>(
                 samples_per_ray: n_s as u32,
                 ..cull
             };
-            rec.dispatch(&pipes_cull[v], &cbind, &cpush, grid(total, 64))?;
+            rec.dispatch(&pipes_cull[v], &cbind, &cpush, pipes_cull[v].groups(total, 1))?;
             push.compacted = 1;
             bind.push(("live", live[v]));
         } else if pipe.kernel.bindings.iter().any(|b| b.name == "live") {

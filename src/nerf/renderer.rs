@@ -83,7 +83,7 @@ pub enum BgPdf {
 }
 
 /// Which fused-MLP implementation runs (`--mlp`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MlpChoice {
     /// Cooperative matrices where the device lists an fp16×fp16→fp32 subgroup shape the
@@ -126,12 +126,6 @@ impl Default for RenderOptions {
         }
     }
 }
-
-/// Specialisation-constant id of the numeric mode in every forward kernel.
-pub const ROBUST_ID: u32 = 10;
-
-/// Specialisation-constant id of the background pdf order in `sample_bg`.
-pub const BG_PDF_ID: u32 = 11;
 
 /// Largest number of samples one invocation of the fused MLP may carry.
 pub const MAX_SAMPLES_PER_THREAD: u32 = 8;
@@ -344,16 +338,16 @@ impl Renderer {
     pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
         let tile = MlpTile::resolve(opts, &ctx.info().driver)?;
-        let robust = (ROBUST_ID, u32::from(opts.numeric == NumericMode::Robust));
+        let robust = ("ROBUST", u32::from(opts.numeric == NumericMode::Robust));
         check_empty(opts)?;
         let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
         let (mlp_fg, mlp_bg) = match &coop {
             Some(c) => {
                 let spec = [
-                    (2, c.shape.m),
-                    (3, c.shape.n),
-                    (4, c.shape.k),
-                    (5, c.tile_m),
+                    ("CM_M", c.shape.m),
+                    ("CM_N", c.shape.n),
+                    ("CM_K", c.shape.k),
+                    ("TILE_M", c.tile_m),
                     robust,
                 ];
                 (
@@ -362,7 +356,7 @@ impl Renderer {
                 )
             }
             None => {
-                let spec = [(0, tile.spt), (1, tile.acc), (2, tile.unroll), robust];
+                let spec = [("SPT", tile.spt), ("ACC_V", tile.acc), ("KU", tile.unroll), robust];
                 (
                     Pipeline::new(ctx, k::MLP_FWD_FG, &spec)?,
                     Pipeline::new(ctx, k::MLP_FWD_BG, &spec)?,
@@ -377,7 +371,7 @@ impl Renderer {
                 &[
                     robust,
                     (
-                        BG_PDF_ID,
+                        "BG_PDF",
                         match opts.bg_pdf {
                             None => u32::MAX, // -1: as the numeric mode says
                             Some(BgPdf::Mirrored) => 0,
@@ -389,10 +383,8 @@ impl Renderer {
             mlp_fg,
             mlp_bg,
             composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[robust])?,
-            cull: Some([
-                Pipeline::new(ctx, k::CULL_FG, &[robust])?,
-                Pipeline::new(ctx, k::CULL_BG, &[robust])?,
-            ]),
+            // Built on first use: an exact render never compacts.
+            cull: None,
         };
         Ok(Self {
             ctx: ctx.clone(),
@@ -718,10 +710,6 @@ impl Renderer {
         }
     }
 
-    /// The numeric mode the pipelines were built for.
-    pub fn numeric(&self) -> NumericMode {
-        self.numeric
-    }
 
     /// Renders `rays` through every cascade level (numeric mode as given to [`Renderer::new`]).
     /// Like [`Renderer::render`] without [`check_rays`]: rays outside the official domain are
@@ -741,17 +729,6 @@ impl Renderer {
     ) -> Result<RenderOutput, RenderError> {
         check_rays(rays)?;
         self.render_impl(rays, opts, &|_, _| {})
-    }
-
-    /// [`Renderer::render`] calling `progress(rays_done, rays_total)` after every tile.
-    pub fn render_with_progress(
-        &mut self,
-        rays: &Rays,
-        opts: &RenderOptions,
-        progress: &dyn Fn(usize, usize),
-    ) -> Result<RenderOutput, RenderError> {
-        check_rays(rays)?;
-        self.render_impl(rays, opts, progress)
     }
 
     fn render_impl(
@@ -816,6 +793,13 @@ impl Renderer {
             ));
         }
         let live = opts.skip_spent > 0.0 || opts.empty_below > 0.0;
+        if live && self.pipes.cull.is_none() {
+            let robust = ("ROBUST", u32::from(self.numeric == NumericMode::Robust));
+            self.pipes.cull = Some([
+                Pipeline::new(&self.ctx, k::CULL_FG, &[robust])?,
+                Pipeline::new(&self.ctx, k::CULL_BG, &[robust])?,
+            ]);
+        }
         let mut tile = tile;
         self.check_tile(tile, live)?;
         if let Err(e) = self.workspace(tile, live) {
@@ -1091,7 +1075,7 @@ pub fn bg_points(
     let pipe = Pipeline::new(
         ctx,
         k::BG_POINTS,
-        &[(ROBUST_ID, u32::from(numeric == NumericMode::Robust))],
+        &[("ROBUST", u32::from(numeric == NumericMode::Robust))],
     )?;
     let input: Vec<RayIn> = items
         .iter()

@@ -259,7 +259,7 @@ impl Trainer {
             Some(s) if s.n % s.k == 0 => {
                 // The fp16 weights themselves come from pack_f16 before every pass.
                 let (src, _, nets16) = crate::nerf::coopmat::source_map(model, s)?;
-                let spec = [(2, s.m), (3, s.n), (4, s.k)];
+                let spec = [("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)];
                 Some(CoopBackward {
                     pack: Pipeline::new(ctx, k::PACK_F16, &[])?,
                     mlp_bwd: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
@@ -280,20 +280,20 @@ impl Trainer {
             Some(s) => Some(Pipeline::new(
                 ctx,
                 k::WGRAD_COOPMAT,
-                &[(2, s.m), (3, s.n), (4, s.k)],
+                &[("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)],
             )?),
             None => None,
         };
         let robust = u32::from(numeric == NumericMode::Robust);
-        let off = [(crate::nerf::renderer::ROBUST_ID, robust)];
+        let off = [("ROBUST", robust)];
         // The renderer's default tile shape for this driver (the grid of `mlp_fwd_train_*` is
         // derived from its samples per invocation).
         let tile = MlpTile::default_for(&ctx.info().driver);
         let mlp_spec = [
-            (0, tile.spt),
-            (1, tile.acc),
-            (2, tile.unroll),
-            (crate::nerf::renderer::ROBUST_ID, robust),
+            ("SPT", tile.spt),
+            ("ACC_V", tile.acc),
+            ("KU", tile.unroll),
+            ("ROBUST", robust),
         ];
         let pipes = Pipes {
             forward: ForwardPipes {
@@ -305,11 +305,11 @@ impl Trainer {
                 cull: None,
             },
             composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
-            mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[(0, BWD_MLP_SPT), (1, BWD_MLP_ACC)])?,
+            mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[("SPT", BWD_MLP_SPT), ("ACC_V", BWD_MLP_ACC)])?,
             wgrad: Pipeline::new(
                 ctx,
                 wgrad_kernel(ctx.info().subgroup_size),
-                &[(1, WGRAD_OUTPUTS), (2, WGRAD_COLUMNS_PER_LANE)],
+                &[("OUTS", WGRAD_OUTPUTS), ("CPL", WGRAD_COLUMNS_PER_LANE)],
             )?,
             wgrad_coopmat,
             wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
@@ -449,7 +449,6 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
-        let groups = |count: usize| grid(count, 64);
         if let Some(c) = &self.coop_bwd {
             // The backward MLP's fp16 weights from the current parameters.
             rec.dispatch(
@@ -459,7 +458,7 @@ impl Trainer {
                     n: c.n16,
                     ..Default::default()
                 },
-                groups(c.n16 as usize),
+                c.pack.groups(c.n16 as usize, 1),
             )?;
         }
         for m in 0..levels {
@@ -523,7 +522,7 @@ impl Trainer {
                     ("sq_err", &sq_err[m]),
                 ],
                 &tp,
-                groups(n),
+                p.composite_bwd.groups(n, 1),
             )?;
             for (acts, d_raw, gr, vol, rs, gs) in [
                 (
@@ -559,7 +558,7 @@ impl Trainer {
                         &p.mlp_bwd,
                         ("params", &self.params),
                         &self.nets,
-                        64 * BWD_MLP_SPT,
+                        p.mlp_bwd.per_group(BWD_MLP_SPT),
                     ),
                 };
                 rec.dispatch(
@@ -630,7 +629,7 @@ impl Trainer {
                                 ("grads", &self.grads),
                             ],
                             &tp,
-                            groups(elements),
+                            p.wgrad_reduce.groups(elements, 1),
                         )?;
                     }
                 }
@@ -742,7 +741,7 @@ impl Trainer {
                 ("adam_v", &self.adam_v),
             ],
             &push,
-            grid(self.arena_len, 64),
+            self.pipes.adam.groups(self.arena_len, 1),
         )?;
         rec.finish()
     }

@@ -14,7 +14,7 @@ pub mod llff;
 pub mod nerfpp;
 
 /// Capture formats `nerfpp import` reads.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
     Auto,
     Nerfpp,
