@@ -1,9 +1,14 @@
-//! The GPU NeRF++ pipeline: the parameter arena ([`params`]) and the forward renderer
-//! ([`renderer`]): rays → samples → encoding → fused MLP → compositing.
+//! The GPU NeRF++ pipeline: the parameter arena ([`params`]), one level's forward list
+//! ([`forward`]: rays → samples → encoding → fused MLP → compositing) and its mirror
+//! ([`backward`]), the optimiser ([`adam`]), the renderer ([`renderer`]) and the trainer
+//! ([`trainer`]).
 
+pub mod adam;
+pub mod backward;
 pub mod coopmat;
 pub mod forward;
 pub mod occupancy;
+pub mod options;
 pub mod params;
 pub mod renderer;
 pub mod train_layout;

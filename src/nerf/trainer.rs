@@ -1,12 +1,17 @@
-//! GPU gradients and optimisation. One iteration, per level m: the forward dispatches of the
-//! renderer with `mlp_fwd_train_*` (which also store every activation), then the backward list
-//! reversed: `composite_bwd` → `mlp_bwd` (fg, bg) → `wgrad` + `wgrad_reduce` per layer (split
-//! over chunks of samples, then added up in chunk order: deterministic) into the gradient
-//! arena; finally `adam` over the whole arena (one Adam per level in the official loop — same
-//! hyper-parameters and step, disjoint parameters, so one pass).
+//! GPU gradients and optimisation. One iteration, per level m: the forward list of the renderer
+//! ([`record_level`], with `mlp_fwd_train_*` storing every activation), then its mirror
+//! ([`record_level_backward`]) into the gradient arena; finally one Adam step over the arena
+//! ([`super::adam`]). This module holds the workspaces and the parameter arenas.
 
-use crate::abi::render::{AdamPush, NetDesc, RayIn, RayOut, TrainPush};
-use crate::gpu::{grid, Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::abi::render::{NetDesc, RayIn, RayOut};
+use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+pub use crate::nerf::adam::AdamConfig;
+use crate::nerf::adam::{record_adam, AdamArena};
+use crate::nerf::backward::{
+    record_level_backward, wgrad_kernel, BackwardPipes, BackwardWeights, LevelGrads,
+    VolumeRecords, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE, WGRAD_MAX_CHUNKS,
+    WGRAD_OUTPUTS,
+};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
@@ -15,47 +20,9 @@ use crate::nerf::train_layout::{grec_size, rec_size};
 use crate::nerf::{check_rays, MlpChoice, MlpTile, RenderError};
 use crate::reference::rays::Rays;
 
-/// Samples per invocation of the fused backward MLP (its tiles: 16 inputs x this many samples).
-const BWD_MLP_SPT: u32 = 4;
-/// Vec4 blocks of inputs per backward tile (16 inputs).
-const BWD_MLP_ACC: u32 = 4;
-/// Outputs per wgrad workgroup (its specialisation constant `OUTS`): the FMAs each per-lane
-/// activation load feeds.
-const WGRAD_OUTPUTS: u32 = 16;
-/// Input columns per wgrad lane (specialisation constant `CPL`); a workgroup takes
-/// local size x CPL columns.
-const WGRAD_COLUMNS_PER_LANE: u32 = 4;
-/// Chunks of samples per wgrad pass: the capacity of the partial-sum buffer (split-K).
-const WGRAD_MAX_CHUNKS: u32 = 64;
-/// Bytes of activation + gradient records per wgrad chunk: small enough that a chunk stays in
-/// a CPU core's L2 while every tile of the layer reads it (measured on llvmpipe: reading each
-/// sample's records once per tile straight from memory made wgrad 2x slower).
-const WGRAD_CHUNK_BYTES: usize = 512 << 10;
-
-/// The wgrad permutation whose workgroup is one subgroup of the device (8 on llvmpipe, 32 on
-/// NVIDIA, 64 on AMD wave64): its per-sample uniform loads then serve exactly one vector/warp.
-fn wgrad_kernel(subgroup_size: u32) -> &'static crate::kernels::Kernel {
-    match subgroup_size {
-        0..=8 => k::WGRAD,
-        9..=32 => k::WGRAD_32,
-        _ => k::WGRAD_64,
-    }
-}
-
-/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample.
-fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
-    let per_sample = 4 * (rec as usize + grec as usize);
-    (WGRAD_CHUNK_BYTES / per_sample).clamp(16, 1024) as u32
-}
-
 struct Pipes {
     forward: ForwardPipes,
-    composite_bwd: Pipeline,
-    mlp_bwd: Pipeline,
-    wgrad: Pipeline,
-    /// wgrad on cooperative matrices (`--mlp`), where chosen: same partial sums, fp16 operands.
-    wgrad_coopmat: Option<Pipeline>,
-    wgrad_reduce: Pipeline,
+    backward: BackwardPipes,
     adam: Pipeline,
 }
 
@@ -70,32 +37,6 @@ struct CoopBackward {
     /// Net descriptors with fp16-arena layer offsets.
     nets: Buffer,
     n16: u32,
-}
-
-/// Samples per mlp_bwd_coopmat workgroup (its `TILE_M`).
-const BWD_COOPMAT_TILE: u32 = 16;
-
-/// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`).
-const WGRAD_COOPMAT_TILE: [u32; 2] = [32, 32];
-
-/// Adam hyper-parameters (torch defaults; the official lr is 5e-4).
-#[derive(Clone, Copy, Debug)]
-pub struct AdamConfig {
-    pub lr: f64,
-    pub beta1: f64,
-    pub beta2: f64,
-    pub eps: f64,
-}
-
-impl Default for AdamConfig {
-    fn default() -> Self {
-        Self {
-            lr: 5e-4,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-        }
-    }
 }
 
 /// Per-batch device buffers, allocated once per batch size.
@@ -304,15 +245,21 @@ impl Trainer {
                 composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
                 cull: None,
             },
-            composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
-            mlp_bwd: Pipeline::new(ctx, k::MLP_BWD, &[("SPT", BWD_MLP_SPT), ("ACC_V", BWD_MLP_ACC)])?,
-            wgrad: Pipeline::new(
-                ctx,
-                wgrad_kernel(ctx.info().subgroup_size),
-                &[("OUTS", WGRAD_OUTPUTS), ("CPL", WGRAD_COLUMNS_PER_LANE)],
-            )?,
-            wgrad_coopmat,
-            wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
+            backward: BackwardPipes {
+                composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
+                mlp_bwd: Pipeline::new(
+                    ctx,
+                    k::MLP_BWD,
+                    &[("SPT", BWD_MLP_SPT), ("ACC_V", BWD_MLP_ACC)],
+                )?,
+                wgrad: Pipeline::new(
+                    ctx,
+                    wgrad_kernel(ctx.info().subgroup_size),
+                    &[("OUTS", WGRAD_OUTPUTS), ("CPL", WGRAD_COLUMNS_PER_LANE)],
+                )?,
+                wgrad_coopmat,
+                wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
+            },
             adam: Pipeline::new(ctx, k::ADAM, &[])?,
         };
         let zeros = vec![[0f32; 4]; arena.len()];
@@ -462,8 +409,6 @@ impl Trainer {
             )?;
         }
         for m in 0..levels {
-            let n_s = cfg.samples_at(m);
-            let total = n * n_s;
             // Forward, storing activations (the renderer's level, with records and jitter).
             let prev = if m == 0 {
                 [dummy; 4]
@@ -500,140 +445,50 @@ impl Trainer {
             };
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.
-            let tp = TrainPush {
-                n_rays: n as u32,
-                n_samples: n_s as u32,
-                loss_scale: 2.0 / (3.0 * n as f32),
-                ..Default::default()
-            };
-            rec.dispatch(
-                &p.composite_bwd,
-                &[
-                    ("rays", &rays_b),
-                    ("far", &far),
-                    ("fg_z", &fg_z[m]),
-                    ("bg_z", &bg_z[m]),
-                    ("fg_raw", &fg_raw[m]),
-                    ("bg_raw", &bg_raw[m]),
-                    ("result", &out[m]),
-                    ("target", &target_b),
-                    ("d_fg", &d_fg[m]),
-                    ("d_bg", &d_bg[m]),
-                    ("sq_err", &sq_err[m]),
+            let grads_io = LevelGrads {
+                n_rays: n,
+                rays: rays_b,
+                far,
+                target: target_b,
+                fg_z: &fg_z[m],
+                bg_z: &bg_z[m],
+                fg_raw: &fg_raw[m],
+                bg_raw: &bg_raw[m],
+                out: &out[m],
+                sq_err: &sq_err[m],
+                volumes: [
+                    VolumeRecords {
+                        acts: &acts_fg[m],
+                        d_raw: &d_fg[m],
+                        grec: &gr_fg[m],
+                        rec: rec_fg,
+                        grec_stride: grec_fg,
+                    },
+                    VolumeRecords {
+                        acts: &acts_bg[m],
+                        d_raw: &d_bg[m],
+                        grec: &gr_bg[m],
+                        rec: rec_bg,
+                        grec_stride: grec_bg,
+                    },
                 ],
-                &tp,
-                p.composite_bwd.groups(n, 1),
-            )?;
-            for (acts, d_raw, gr, vol, rs, gs) in [
-                (
-                    &acts_fg[m],
-                    &d_fg[m],
-                    &gr_fg[m],
-                    Volume::Fg,
-                    rec_fg,
-                    grec_fg,
-                ),
-                (
-                    &acts_bg[m],
-                    &d_bg[m],
-                    &gr_bg[m],
-                    Volume::Bg,
-                    rec_bg,
-                    grec_bg,
-                ),
-            ] {
-                let net = net_index(m, vol) as u32;
-                let tp = TrainPush {
-                    n_samples: total as u32,
-                    net,
-                    samples_per_ray: n_s as u32,
-                    rec_stride: rs,
-                    grec_stride: gs,
-                    ..Default::default()
-                };
-                // The same records in and out on either path; only the weights differ.
-                let (pipe, weights, nets, per_group) = match &self.coop_bwd {
-                    Some(c) => (&c.mlp_bwd, ("w16", &c.w16), &c.nets, BWD_COOPMAT_TILE),
-                    None => (
-                        &p.mlp_bwd,
-                        ("params", &self.params),
-                        &self.nets,
-                        p.mlp_bwd.per_group(BWD_MLP_SPT),
-                    ),
-                };
-                rec.dispatch(
-                    pipe,
-                    &[
-                        weights,
-                        ("nets", nets),
-                        ("acts", acts),
-                        ("d_raw", d_raw),
-                        ("grec", gr),
-                    ],
-                    &tp,
-                    grid(total, per_group),
-                )?;
-                // Weight gradients, split over chunks of samples: wgrad writes one partial
-                // sum per chunk, wgrad_reduce adds them up in order (deterministic).
-                let desc = &self.nets_host[net as usize];
-                let chunk = wgrad_chunk_samples(rs, gs);
-                let chunks = (total as u32).div_ceil(chunk);
-                for li in 0..(desc.n_base as usize + 4) {
-                    let l = &desc.layers[li];
-                    let elements = l.n_out.div_ceil(4) as usize * 4 * (l.n_in as usize + 1);
-                    for first in (0..chunks).step_by(WGRAD_MAX_CHUNKS as usize) {
-                        let tp = TrainPush {
-                            layer: li as u32,
-                            chunk_samples: chunk,
-                            chunk_first: first,
-                            chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
-                            accumulate: u32::from(first > 0),
-                            ..tp
-                        };
-                        let (wgrad, tiles) = match &p.wgrad_coopmat {
-                            Some(pipe) => (
-                                pipe,
-                                [
-                                    (l.n_in + 1).div_ceil(WGRAD_COOPMAT_TILE[1]),
-                                    l.n_out.div_ceil(WGRAD_COOPMAT_TILE[0]),
-                                    tp.chunk_count,
-                                ],
-                            ),
-                            None => (
-                                &p.wgrad,
-                                [
-                                    (l.n_in + 1).div_ceil(
-                                        p.wgrad.kernel.local_size[0] * WGRAD_COLUMNS_PER_LANE,
-                                    ),
-                                    l.n_out.div_ceil(WGRAD_OUTPUTS),
-                                    tp.chunk_count,
-                                ],
-                            ),
-                        };
-                        rec.dispatch(
-                            wgrad,
-                            &[
-                                ("nets", &self.nets),
-                                ("acts", acts),
-                                ("grec", gr),
-                                ("part", &self.wpart),
-                            ],
-                            &tp,
-                            tiles,
-                        )?;
-                        rec.dispatch(
-                            &p.wgrad_reduce,
-                            &[
-                                ("nets", &self.nets),
-                                ("part", &self.wpart),
-                                ("grads", &self.grads),
-                            ],
-                            &tp,
-                            p.wgrad_reduce.groups(elements, 1),
-                        )?;
-                    }
-                }
-            }
+                nets: &self.nets,
+                nets_host: &self.nets_host,
+                wpart: &self.wpart,
+                grads: &self.grads,
+            };
+            let weights = match &self.coop_bwd {
+                Some(c) => BackwardWeights::Coopmat {
+                    pipe: &c.mlp_bwd,
+                    w16: &c.w16,
+                    nets: &c.nets,
+                },
+                None => BackwardWeights::Portable {
+                    params: &self.params,
+                    nets: &self.nets,
+                },
+            };
+            record_level_backward(&mut rec, &p.backward, cfg, m, &grads_io, &weights)?;
         }
         rec.finish()?;
         let mut losses = Vec::new();
@@ -655,7 +510,7 @@ impl Trainer {
 
     /// The backward kernels in use, in words (for benches and logs).
     pub fn backward_path(&self) -> &'static str {
-        match (self.coop_bwd.is_some(), self.pipes.wgrad_coopmat.is_some()) {
+        match (self.coop_bwd.is_some(), self.pipes.backward.wgrad_coopmat.is_some()) {
             (true, true) => {
                 "cooperative matrix fp16 (fp32 sums): backward MLP and weight gradients"
             }
@@ -720,29 +575,15 @@ impl Trainer {
     /// One Adam step from the gradient arena (every level at once).
     pub fn adam_step(&mut self, adam: &AdamConfig) -> Result<(), GpuError> {
         self.step += 1;
-        let t = self.step as i32;
-        let push = AdamPush {
-            n: self.arena_len as u32,
-            lr: adam.lr as f32,
-            beta1: adam.beta1 as f32,
-            beta2: adam.beta2 as f32,
-            eps: adam.eps as f32,
-            bias_c1: (1.0 - adam.beta1.powi(t)) as f32,
-            bias_c2: (1.0 - adam.beta2.powi(t)) as f32,
-            pad0: 0,
-        };
         let mut rec = Recorder::new(&self.ctx)?;
-        rec.dispatch(
-            &self.pipes.adam,
-            &[
-                ("params", &self.params),
-                ("grads", &self.grads),
-                ("adam_m", &self.adam_m),
-                ("adam_v", &self.adam_v),
-            ],
-            &push,
-            self.pipes.adam.groups(self.arena_len, 1),
-        )?;
+        let arena = AdamArena {
+            params: &self.params,
+            grads: &self.grads,
+            m: &self.adam_m,
+            v: &self.adam_v,
+            len: self.arena_len,
+        };
+        record_adam(&mut rec, &self.pipes.adam, &arena, adam, self.step)?;
         rec.finish()
     }
 }

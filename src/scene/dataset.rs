@@ -101,15 +101,18 @@ impl Dataset {
     /// all views to the origin, then scale so that the farthest camera lies at
     /// `target_radius / 1.1` (`radius = 1.1·max distance → target_radius`).
     pub fn normalize(&mut self, target_radius: f64) {
-        let centres: Vec<[f64; 3]> = self.views().map(|(_, v)| centre(&v.c2w)).collect();
+        let centres: Vec<glam::DVec3> = self
+            .views()
+            .map(|(_, v)| glam::DVec3::from(centre(&v.c2w)))
+            .collect();
         if centres.is_empty() {
             return;
         }
-        let n = centres.len() as f64;
-        let mean = [0, 1, 2].map(|i| centres.iter().map(|c| c[i]).sum::<f64>() / n);
+        let mean_v = centres.iter().copied().sum::<glam::DVec3>() / centres.len() as f64;
+        let mean: [f64; 3] = mean_v.into();
         let diag = centres
             .iter()
-            .map(|c| (0..3).map(|i| (c[i] - mean[i]).powi(2)).sum::<f64>().sqrt())
+            .map(|c| c.distance(mean_v))
             .fold(0.0, f64::max);
         let radius = diag * 1.1;
         let scale = if radius > 0.0 {

@@ -1,6 +1,9 @@
 //! 4x4 row-major camera matrices (`[[f64; 4]; 4]`) and the conventions between capture formats.
 //! OpenCV camera axes (x right, y down, z forward) are nerfpp's; OpenGL/Blender use
-//! (x right, y up, z back); LLFF stores (down, right, back).
+//! (x right, y up, z back); LLFF stores (down, right, back). The arithmetic is glam's f64 types
+//! (`DVec3`, `DMat3`, `DMat4`, `DQuat`); the row-major arrays are the interchange format.
+
+use glam::{DMat3, DMat4, DQuat, DVec3};
 
 pub type Mat4 = [[f64; 4]; 4];
 
@@ -11,43 +14,49 @@ pub const IDENTITY: Mat4 = [
     [0.0, 0.0, 0.0, 1.0],
 ];
 
+/// The matrix as glam's column-major `DMat4`.
+pub fn to_dmat4(m: &Mat4) -> DMat4 {
+    DMat4::from_cols_array_2d(m).transpose()
+}
+
+/// A `DMat4` as nerfpp's row-major array.
+pub fn from_dmat4(m: DMat4) -> Mat4 {
+    m.transpose().to_cols_array_2d()
+}
+
+/// The rotation block.
+pub fn rotation(m: &Mat4) -> DMat3 {
+    DMat3::from_mat4(to_dmat4(m))
+}
+
+/// `[r | t]` with the last row `0 0 0 1`.
+pub fn rigid(r: DMat3, t: DVec3) -> Mat4 {
+    from_dmat4(DMat4::from_cols(
+        r.x_axis.extend(0.0),
+        r.y_axis.extend(0.0),
+        r.z_axis.extend(0.0),
+        t.extend(1.0),
+    ))
+}
+
 /// A camera at `pos` looking at `target` with world "up" `up`, OpenCV axes (x right, y down,
 /// z forward): z = (target − pos)/|·|, x = (z × up)/|·|, y = z × x.
 pub fn look_at(pos: [f64; 3], target: [f64; 3], up: [f64; 3]) -> Mat4 {
-    use crate::reference::{cross, sub, unit};
-    let z = unit(sub(target, pos));
-    let x = unit(cross(z, up));
-    let y = cross(z, x);
-    let mut m = IDENTITY;
-    for i in 0..3 {
-        m[i][0] = x[i];
-        m[i][1] = y[i];
-        m[i][2] = z[i];
-        m[i][3] = pos[i];
-    }
-    m
+    let (pos, target, up) = (DVec3::from(pos), DVec3::from(target), DVec3::from(up));
+    let z = (target - pos).normalize();
+    let x = z.cross(up).normalize();
+    let y = z.cross(x);
+    rigid(DMat3::from_cols(x, y, z), pos)
 }
 
 pub fn mul(a: &Mat4, b: &Mat4) -> Mat4 {
-    let mut m = [[0.0; 4]; 4];
-    for i in 0..4 {
-        for j in 0..4 {
-            m[i][j] = (0..4).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
+    from_dmat4(to_dmat4(a) * to_dmat4(b))
 }
 
 /// Inverse of a rigid transform `[R | t]` (R orthonormal): `[Rᵀ | −Rᵀt]`.
 pub fn rigid_inverse(m: &Mat4) -> Mat4 {
-    let mut r = IDENTITY;
-    for i in 0..3 {
-        for j in 0..3 {
-            r[i][j] = m[j][i];
-        }
-        r[i][3] = -(0..3).map(|k| m[k][i] * m[k][3]).sum::<f64>();
-    }
-    r
+    let rt = rotation(m).transpose();
+    rigid(rt, -(rt * DVec3::from(centre(m))))
 }
 
 /// Camera centre (translation column) of a camera-to-world matrix.
@@ -65,27 +74,11 @@ pub fn opengl_to_opencv(c2w: &Mat4) -> Mat4 {
     m
 }
 
-/// Rotation matrix of a unit quaternion `(w, x, y, z)` (COLMAP's `qvec`).
+/// Rotation matrix (row-major) of a quaternion `(w, x, y, z)` (COLMAP's `qvec`), normalised.
 pub fn quat_to_rot(q: [f64; 4]) -> [[f64; 3]; 3] {
-    let n = (q.iter().map(|v| v * v).sum::<f64>()).sqrt();
-    let [w, x, y, z] = q.map(|v| v / n);
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
+    let [w, x, y, z] = q;
+    let r = DMat3::from_quat(DQuat::from_xyzw(x, y, z, w).normalize());
+    r.transpose().to_cols_array_2d()
 }
 
 /// Intrinsics 4x4 of a pinhole camera.
@@ -101,53 +94,18 @@ pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64) -> Mat4 {
 /// Projects the world point `p` through a camera: pixel `(u, v)` (pixel centres at +0.5, so the
 /// centre of pixel (i, j) is (i + 0.5, j + 0.5)) and depth along the optical axis.
 pub fn project(k: &Mat4, c2w: &Mat4, p: [f64; 3]) -> ([f64; 2], f64) {
-    let w2c = rigid_inverse(c2w);
-    let c: Vec<f64> = (0..3)
-        .map(|i| (0..3).map(|j| w2c[i][j] * p[j]).sum::<f64>() + w2c[i][3])
-        .collect();
-    let u = (k[0][0] * c[0] + k[0][1] * c[1]) / c[2] + k[0][2];
-    let v = k[1][1] * c[1] / c[2] + k[1][2];
-    ([u, v], c[2])
+    let c = to_dmat4(&rigid_inverse(c2w)).transform_point3(DVec3::from(p));
+    let u = (k[0][0] * c.x + k[0][1] * c.y) / c.z + k[0][2];
+    let v = k[1][1] * c.y / c.z + k[1][2];
+    ([u, v], c.z)
 }
 
-/// Unit quaternion `(w, x, y, z)` of the rotation block of `m` (inverse of [`quat_to_rot`]).
+/// Unit quaternion `(w, x, y, z)` of the rotation block of `m` (inverse of [`quat_to_rot`]),
+/// with w ≥ 0.
 pub fn rot_to_quat(m: &[[f64; 4]; 4]) -> [f64; 4] {
-    let t = m[0][0] + m[1][1] + m[2][2];
-    let q = if t > 0.0 {
-        let s = (t + 1.0).sqrt() * 2.0;
-        [
-            0.25 * s,
-            (m[2][1] - m[1][2]) / s,
-            (m[0][2] - m[2][0]) / s,
-            (m[1][0] - m[0][1]) / s,
-        ]
-    } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
-        let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
-        [
-            (m[2][1] - m[1][2]) / s,
-            0.25 * s,
-            (m[0][1] + m[1][0]) / s,
-            (m[0][2] + m[2][0]) / s,
-        ]
-    } else if m[1][1] > m[2][2] {
-        let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
-        [
-            (m[0][2] - m[2][0]) / s,
-            (m[0][1] + m[1][0]) / s,
-            0.25 * s,
-            (m[1][2] + m[2][1]) / s,
-        ]
-    } else {
-        let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
-        [
-            (m[1][0] - m[0][1]) / s,
-            (m[0][2] + m[2][0]) / s,
-            (m[1][2] + m[2][1]) / s,
-            0.25 * s,
-        ]
-    };
-    let l = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    q.map(|v| v / l)
+    let q = DQuat::from_mat3(&rotation(m)).normalize();
+    let q = if q.w < 0.0 { -q } else { q };
+    [q.w, q.x, q.y, q.z]
 }
 
 #[cfg(test)]

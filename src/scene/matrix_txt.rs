@@ -84,21 +84,22 @@ pub fn check_pose(m: &[[f64; 4]; 4], path: &Path) -> Result<(), MatrixError> {
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
         return bad(format!("last row must be `0 0 0 1`, found {:?}", m[3]));
     }
+    // Rᵀ·R = I (orthonormal columns) and det R = +1 (not a reflection).
+    let r = crate::scene::geometry::rotation(m);
+    let gram = r.transpose() * r;
     for i in 0..3 {
         for j in 0..3 {
-            let dot: f64 = (0..3).map(|k| m[k][i] * m[k][j]).sum();
+            let got = gram.col(j)[i];
             let want = if i == j { 1.0 } else { 0.0 };
-            if (dot - want).abs() > 1e-4 {
+            if !((got - want).abs() <= 1e-4) {
                 return bad(format!(
-                    "the 3x3 block is not a rotation (column {i}·column {j} = {dot:.6})"
+                    "the 3x3 block is not a rotation (column {i}·column {j} = {got:.6})"
                 ));
             }
         }
     }
-    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    if det < 0.0 {
+    let det = r.determinant();
+    if !(det > 0.0) {
         return bad(format!(
             "the 3x3 block is a reflection (determinant {det:.6})"
         ));

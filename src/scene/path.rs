@@ -2,117 +2,72 @@
 //! the point all optical axes pass closest to), or smooth interpolation through key views
 //! (slerped rotations, Catmull–Rom positions: C¹).
 
+use glam::{DMat3, DQuat, DVec3};
+
 use super::dataset::View;
-use super::geometry::{centre, look_at, IDENTITY};
+use super::geometry::{centre, look_at, rigid, rotation};
 
-use crate::reference::{dot, sub, unit, V3};
-
-/// The point nearest to every optical axis, least squares: Σ(I − ddᵀ)p = Σ(I − ddᵀ)c.
-pub fn focus_point(views: &[View]) -> V3 {
-    let mut a = [[0.0; 3]; 3];
-    let mut b = [0.0; 3];
+/// The point nearest to every optical axis, least squares: Σ(I − ddᵀ)p = Σ(I − ddᵀ)c; the mean
+/// centre where the axes are (nearly) parallel.
+pub fn focus_point(views: &[View]) -> [f64; 3] {
+    let (mut a, mut b) = (DMat3::ZERO, DVec3::ZERO);
     for v in views {
-        let d = unit([v.c2w[0][2], v.c2w[1][2], v.c2w[2][2]]);
-        let c = centre(&v.c2w);
-        for i in 0..3 {
-            for j in 0..3 {
-                let m = if i == j { 1.0 } else { 0.0 } - d[i] * d[j];
-                a[i][j] += m;
-                b[i] += m * c[j];
-            }
-        }
+        let d = rotation(&v.c2w).z_axis.normalize();
+        let m = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
+        a += m;
+        b += m * DVec3::from(centre(&v.c2w));
     }
-    // Cramer's rule; fall back to the mean centre when the axes are (nearly) parallel.
-    let det3 = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let det = det3(&a);
-    if det.abs() < 1e-9 {
+    if a.determinant().abs() < 1e-9 {
         let n = views.len() as f64;
-        return [0, 1, 2].map(|i| views.iter().map(|v| centre(&v.c2w)[i]).sum::<f64>() / n);
+        return (views.iter().map(|v| DVec3::from(centre(&v.c2w))).sum::<DVec3>() / n).into();
     }
-    [0, 1, 2].map(|k| {
-        let mut m = a;
-        for i in 0..3 {
-            m[i][k] = b[i];
-        }
-        det3(&m) / det
-    })
+    (a.inverse() * b).into()
 }
 
 /// `n` views orbiting the fitted axis at the cameras' mean radius and height (`spiral`: the
 /// height and radius oscillate), looking at the focus point, with the first view's intrinsics.
 pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<View> {
-    let up = unit([0, 1, 2].map(|i| -views.iter().map(|v| v.c2w[i][1]).sum::<f64>()));
-    let focus = focus_point(views);
-    let rel: Vec<V3> = views.iter().map(|v| sub(centre(&v.c2w), focus)).collect();
-    let height = rel.iter().map(|r| dot(*r, up)).sum::<f64>() / rel.len() as f64;
+    // Up: against the cameras' mean y (down) axis.
+    let up = -views
+        .iter()
+        .map(|v| rotation(&v.c2w).y_axis)
+        .sum::<DVec3>()
+        .normalize();
+    let focus = DVec3::from(focus_point(views));
+    let rel: Vec<DVec3> = views.iter().map(|v| DVec3::from(centre(&v.c2w)) - focus).collect();
+    let count = rel.len() as f64;
+    let height = rel.iter().map(|r| r.dot(up)).sum::<f64>() / count;
     let radius = radius_scale
         * rel
             .iter()
-            .map(|r| {
-                let h = dot(*r, up);
-                (dot(*r, *r) - h * h).max(0.0).sqrt()
-            })
+            .map(|r| (r.length_squared() - r.dot(up).powi(2)).max(0.0).sqrt())
             .sum::<f64>()
-        / rel.len() as f64;
-    let seed = [1.0, 0.0, 0.0];
-    let e1 = unit(if dot(seed, up).abs() > 0.9 {
-        sub(
-            [0.0, 0.0, 1.0],
-            [up[0] * up[2], up[1] * up[2], up[2] * up[2]],
-        )
-    } else {
-        sub(seed, [up[0] * up[0], up[1] * up[0], up[2] * up[0]])
-    });
-    let e2 = [
-        up[1] * e1[2] - up[2] * e1[1],
-        up[2] * e1[0] - up[0] * e1[2],
-        up[0] * e1[1] - up[1] * e1[0],
-    ];
+        / count;
+    // An orthonormal basis of the orbit's plane.
+    let seed = if DVec3::X.dot(up).abs() > 0.9 { DVec3::Z } else { DVec3::X };
+    let e1 = (seed - up * seed.dot(up)).normalize();
+    let e2 = up.cross(e1);
     (0..n)
         .map(|i| {
-            let t = i as f64 / n as f64;
-            let a = std::f64::consts::TAU * t;
+            let a = std::f64::consts::TAU * i as f64 / n as f64;
             let (r, h) = if spiral {
                 (
                     radius * (1.0 + 0.15 * (2.0 * a).sin()),
-                    height + 0.5 * radius * (a).sin() * 0.3,
+                    height + 0.5 * radius * a.sin() * 0.3,
                 )
             } else {
                 (radius, height)
             };
-            let pos =
-                [0, 1, 2].map(|k| focus[k] + r * (a.cos() * e1[k] + a.sin() * e2[k]) + h * up[k]);
-            let mut c2w = look_at(pos, focus, up);
-            c2w[3] = IDENTITY[3];
+            let pos = focus + r * (a.cos() * e1 + a.sin() * e2) + h * up;
             View {
                 name: format!("{i:05}"),
                 image: None,
                 mask: None,
-                c2w,
+                c2w: look_at(pos.into(), focus.into(), up.into()),
                 ..views[0].clone()
             }
         })
         .collect()
-}
-
-fn slerp(a: [f64; 4], mut b: [f64; 4], t: f64) -> [f64; 4] {
-    let mut d: f64 = (0..4).map(|i| a[i] * b[i]).sum();
-    if d < 0.0 {
-        b = b.map(|v| -v);
-        d = -d;
-    }
-    if d > 0.9995 {
-        let q: Vec<f64> = (0..4).map(|i| a[i] + t * (b[i] - a[i])).collect();
-        let l = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        return [q[0] / l, q[1] / l, q[2] / l, q[3] / l];
-    }
-    let th = d.acos();
-    let (sa, sb) = (((1.0 - t) * th).sin() / th.sin(), (t * th).sin() / th.sin());
-    [0, 1, 2, 3].map(|i| sa * a[i] + sb * b[i])
 }
 
 /// `n` views through the key views in order: rotations slerped, positions on a Catmull–Rom
@@ -129,7 +84,8 @@ pub fn interpolate(keys: &[&View], n: usize) -> Vec<View> {
             .collect();
     }
     let segs = keys.len() - 1;
-    let p = |i: isize| centre(&keys[i.clamp(0, segs as isize) as usize].c2w);
+    let p = |i: isize| DVec3::from(centre(&keys[i.clamp(0, segs as isize) as usize].c2w));
+    let q = |i: usize| DQuat::from_mat3(&rotation(&keys[i].c2w)).normalize();
     (0..n)
         .map(|f| {
             let s = f as f64 / (n - 1) as f64 * segs as f64;
@@ -141,28 +97,18 @@ pub fn interpolate(keys: &[&View], n: usize) -> Vec<View> {
                 p(i as isize + 1),
                 p(i as isize + 2),
             );
-            let pos = [0, 1, 2].map(|k| {
-                0.5 * (2.0 * p1[k]
-                    + (-p0[k] + p2[k]) * t
-                    + (2.0 * p0[k] - 5.0 * p1[k] + 4.0 * p2[k] - p3[k]) * t * t
-                    + (-p0[k] + 3.0 * p1[k] - 3.0 * p2[k] + p3[k]) * t * t * t)
-            });
-            let q = slerp(
-                super::geometry::rot_to_quat(&keys[i].c2w),
-                super::geometry::rot_to_quat(&keys[i + 1].c2w),
-                t,
-            );
-            let r = super::geometry::quat_to_rot(q);
-            let mut c2w = IDENTITY;
-            for row in 0..3 {
-                c2w[row][..3].copy_from_slice(&r[row]);
-                c2w[row][3] = pos[row];
-            }
+            let pos = 0.5
+                * (2.0 * p1
+                    + (p2 - p0) * t
+                    + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * (t * t)
+                    + (3.0 * p1 - p0 - 3.0 * p2 + p3) * (t * t * t));
+            // slerp takes the shorter arc (it flips the sign of an opposite quaternion).
+            let r = DMat3::from_quat(q(i).slerp(q(i + 1), t).normalize());
             View {
                 name: format!("{f:05}"),
                 image: None,
                 mask: None,
-                c2w,
+                c2w: rigid(r, pos),
                 ..keys[i].clone()
             }
         })

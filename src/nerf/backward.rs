@@ -1,0 +1,241 @@
+//! The backward pass of one cascade level as one list of dispatches: the forward list of
+//! [`super::forward::record_level`] reversed. `composite_bwd` (the loss and the gradient of
+//! every sample's raw outputs) → `mlp_bwd` per volume (the activation records back through
+//! the MLP) → per layer `wgrad` (weight gradients, split over chunks of samples) and
+//! `wgrad_reduce` (the chunks added up in order: deterministic) into the gradient arena. The
+//! f64 twin of every stage is `reference::backward`.
+
+use crate::abi::render::{NetDesc, TrainPush};
+use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
+use crate::kernels::k;
+use crate::model::{ModelConfig, Volume};
+use crate::nerf::params::net_index;
+
+/// Samples per invocation of the fused backward MLP (its tiles: 16 inputs x this many samples).
+pub const BWD_MLP_SPT: u32 = 4;
+/// Vec4 blocks of inputs per backward tile (16 inputs).
+pub const BWD_MLP_ACC: u32 = 4;
+/// Outputs per wgrad workgroup (its specialisation constant `OUTS`): the FMAs each per-lane
+/// activation load feeds.
+pub const WGRAD_OUTPUTS: u32 = 16;
+/// Input columns per wgrad lane (specialisation constant `CPL`); a workgroup takes
+/// local size x CPL columns.
+pub const WGRAD_COLUMNS_PER_LANE: u32 = 4;
+/// Chunks of samples per wgrad pass: the capacity of the partial-sum buffer (split-K).
+pub const WGRAD_MAX_CHUNKS: u32 = 64;
+/// Bytes of activation + gradient records per wgrad chunk: small enough that a chunk stays in
+/// a CPU core's L2 while every tile of the layer reads it (measured on llvmpipe: reading each
+/// sample's records once per tile straight from memory made wgrad 2x slower).
+const WGRAD_CHUNK_BYTES: usize = 512 << 10;
+/// Samples per mlp_bwd_coopmat workgroup (its `TILE_M`).
+pub const BWD_COOPMAT_TILE: u32 = 16;
+/// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`).
+pub const WGRAD_COOPMAT_TILE: [u32; 2] = [32, 32];
+
+/// The wgrad permutation whose workgroup is one subgroup of the device (8 on llvmpipe, 32 on
+/// NVIDIA, 64 on AMD wave64): its per-sample uniform loads then serve exactly one vector/warp.
+pub fn wgrad_kernel(subgroup_size: u32) -> &'static crate::kernels::Kernel {
+    match subgroup_size {
+        0..=8 => k::WGRAD,
+        9..=32 => k::WGRAD_32,
+        _ => k::WGRAD_64,
+    }
+}
+
+/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample.
+pub fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
+    let per_sample = 4 * (rec as usize + grec as usize);
+    (WGRAD_CHUNK_BYTES / per_sample).clamp(16, 1024) as u32
+}
+
+/// The backward kernels.
+pub struct BackwardPipes {
+    pub composite_bwd: Pipeline,
+    pub mlp_bwd: Pipeline,
+    pub wgrad: Pipeline,
+    /// wgrad on cooperative matrices (`--mlp`), where chosen: same partial sums, fp16 operands.
+    pub wgrad_coopmat: Option<Pipeline>,
+    pub wgrad_reduce: Pipeline,
+}
+
+/// The weights the backward MLP reads: the fp32 parameters, or (cooperative matrices) the
+/// fp16 arena `pack_f16` refreshed from them, with its own net descriptors.
+pub enum BackwardWeights<'a> {
+    Portable {
+        params: &'a Buffer,
+        nets: &'a Buffer,
+    },
+    Coopmat {
+        pipe: &'a Pipeline,
+        w16: &'a Buffer,
+        nets: &'a Buffer,
+    },
+}
+
+/// One volume's records at one level.
+pub struct VolumeRecords<'a> {
+    /// Activations the training forward stored, `rec` floats per sample.
+    pub acts: &'a Buffer,
+    /// ∂L/∂(raw outputs) of every sample (composite_bwd writes it).
+    pub d_raw: &'a Buffer,
+    /// Per-layer output gradients, `grec` floats per sample (mlp_bwd writes them).
+    pub grec: &'a Buffer,
+    pub rec: u32,
+    pub grec_stride: u32,
+}
+
+/// The buffers of one level's backward pass (the forward's, plus the target and records).
+pub struct LevelGrads<'a> {
+    pub n_rays: usize,
+    pub rays: &'a Buffer,
+    pub far: &'a Buffer,
+    pub target: &'a Buffer,
+    pub fg_z: &'a Buffer,
+    pub bg_z: &'a Buffer,
+    pub fg_raw: &'a Buffer,
+    pub bg_raw: &'a Buffer,
+    pub out: &'a Buffer,
+    /// Per-ray squared error (the level's loss).
+    pub sq_err: &'a Buffer,
+    /// Foreground, background.
+    pub volumes: [VolumeRecords<'a>; 2],
+    /// The net descriptors of the fp32 arena, its host copy, wgrad's partial sums and the
+    /// gradient arena.
+    pub nets: &'a Buffer,
+    pub nets_host: &'a [NetDesc],
+    pub wpart: &'a Buffer,
+    pub grads: &'a Buffer,
+}
+
+/// Records level `m`'s backward pass (after its forward in the same recorder).
+pub fn record_level_backward<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a BackwardPipes,
+    cfg: &ModelConfig,
+    m: usize,
+    io: &LevelGrads<'a>,
+    weights: &BackwardWeights<'a>,
+) -> Result<(), GpuError> {
+    let n = io.n_rays;
+    let n_s = cfg.samples_at(m);
+    let total = n * n_s;
+    // composite_bwd: loss and ∂L/∂raw of both volumes.
+    let tp = TrainPush {
+        n_rays: n as u32,
+        n_samples: n_s as u32,
+        loss_scale: 2.0 / (3.0 * n as f32),
+        ..Default::default()
+    };
+    let [fg, bg] = &io.volumes;
+    rec.dispatch(
+        &pipes.composite_bwd,
+        &[
+            ("rays", io.rays),
+            ("far", io.far),
+            ("fg_z", io.fg_z),
+            ("bg_z", io.bg_z),
+            ("fg_raw", io.fg_raw),
+            ("bg_raw", io.bg_raw),
+            ("result", io.out),
+            ("target", io.target),
+            ("d_fg", fg.d_raw),
+            ("d_bg", bg.d_raw),
+            ("sq_err", io.sq_err),
+        ],
+        &tp,
+        pipes.composite_bwd.groups(n, 1),
+    )?;
+    for (vol, r) in [(Volume::Fg, fg), (Volume::Bg, bg)] {
+        let net = net_index(m, vol) as u32;
+        let tp = TrainPush {
+            n_samples: total as u32,
+            net,
+            samples_per_ray: n_s as u32,
+            rec_stride: r.rec,
+            grec_stride: r.grec_stride,
+            ..Default::default()
+        };
+        // mlp_bwd: the same records in and out on either path; only the weights differ.
+        let (pipe, w, nets, per_group) = match *weights {
+            BackwardWeights::Coopmat { pipe, w16, nets } => {
+                (pipe, ("w16", w16), nets, BWD_COOPMAT_TILE)
+            }
+            BackwardWeights::Portable { params, nets } => (
+                &pipes.mlp_bwd,
+                ("params", params),
+                nets,
+                pipes.mlp_bwd.per_group(BWD_MLP_SPT),
+            ),
+        };
+        rec.dispatch(
+            pipe,
+            &[
+                w,
+                ("nets", nets),
+                ("acts", r.acts),
+                ("d_raw", r.d_raw),
+                ("grec", r.grec),
+            ],
+            &tp,
+            grid(total, per_group),
+        )?;
+        // wgrad + wgrad_reduce per layer, over chunks of samples.
+        let desc = &io.nets_host[net as usize];
+        let chunk = wgrad_chunk_samples(r.rec, r.grec_stride);
+        let chunks = (total as u32).div_ceil(chunk);
+        for li in 0..(desc.n_base as usize + 4) {
+            let l = &desc.layers[li];
+            let elements = l.n_out.div_ceil(4) as usize * 4 * (l.n_in as usize + 1);
+            for first in (0..chunks).step_by(WGRAD_MAX_CHUNKS as usize) {
+                let tp = TrainPush {
+                    layer: li as u32,
+                    chunk_samples: chunk,
+                    chunk_first: first,
+                    chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
+                    accumulate: u32::from(first > 0),
+                    ..tp
+                };
+                let (wgrad, tiles) = match &pipes.wgrad_coopmat {
+                    Some(pipe) => (
+                        pipe,
+                        [
+                            (l.n_in + 1).div_ceil(WGRAD_COOPMAT_TILE[1]),
+                            l.n_out.div_ceil(WGRAD_COOPMAT_TILE[0]),
+                            tp.chunk_count,
+                        ],
+                    ),
+                    None => (
+                        &pipes.wgrad,
+                        [
+                            (l.n_in + 1).div_ceil(pipes.wgrad.per_group(WGRAD_COLUMNS_PER_LANE)),
+                            l.n_out.div_ceil(WGRAD_OUTPUTS),
+                            tp.chunk_count,
+                        ],
+                    ),
+                };
+                rec.dispatch(
+                    wgrad,
+                    &[
+                        ("nets", io.nets),
+                        ("acts", r.acts),
+                        ("grec", r.grec),
+                        ("part", io.wpart),
+                    ],
+                    &tp,
+                    tiles,
+                )?;
+                rec.dispatch(
+                    &pipes.wgrad_reduce,
+                    &[
+                        ("nets", io.nets),
+                        ("part", io.wpart),
+                        ("grads", io.grads),
+                    ],
+                    &tp,
+                    pipes.wgrad_reduce.groups(elements, 1),
+                )?;
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,306 @@
+//! What a render is asked for ([`RenderOptions`]: tiles, levels, the MLP path and tile, the
+//! approximations and their thresholds), the checks of those options and of the rays, and the
+//! renderer's errors.
+
+use crate::gpu::GpuError;
+use crate::model::NumericMode;
+use crate::nerf::occupancy::GRID_RES;
+use crate::nerf::params::Unsupported;
+use crate::reference::rays::Rays;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Unsupported(#[from] Unsupported),
+    #[error("ray {index}: {reason}")]
+    BadRay { index: usize, reason: String },
+    #[error("{0}")]
+    Option(String),
+}
+
+/// Options of a forward render.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// Rays per GPU batch: device memory is bounded by this, not by the number of rays.
+    pub tile_rays: usize,
+    /// Return per-sample depths and weights (`fg_z_vals`, `bg_z_vals`, `fg_weights`, `bg_weights`).
+    pub debug: bool,
+    /// Return every cascade level. `false`: only the last level is returned (`levels` has one
+    /// entry), and the levels before it are evaluated only as far as it needs — σ, then the
+    /// weights its importance samples come from — leaving out their colour branches (remap, view
+    /// branch, rgb head). The last level's results are the same either way.
+    pub all_levels: bool,
+    /// Leave out the last level's background behind a spent foreground: rays whose foreground
+    /// transmittance (`bg_lambda`) is below this get no background MLP work (`cull_bg` drops
+    /// their samples), which changes every output by less than this value. 0 (the default):
+    /// exact.
+    pub skip_spent: f32,
+    /// Leave out samples in known-empty space: cells of the occupancy grids
+    /// ([`crate::nerf::occupancy`], foreground and background) where the level's σ stays below
+    /// this get σ = 0 and no MLP work. 0 (the default): exact. The grids are built from the
+    /// model on first use.
+    pub empty_below: f32,
+    /// Cells per axis of the foreground grid (the background's: a quarter, at least 4).
+    pub empty_grid: u32,
+    /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
+    /// 0 = default). More samples reuse each weight load more often but need more private memory.
+    pub mlp_spt: u32,
+    /// Vec4 output blocks per fused-MLP tile (specialisation constant `ACC_V`, 1..=8; 0 = default).
+    /// More blocks reuse each activation read more often but need more registers.
+    pub mlp_acc: u32,
+    /// Inputs per unrolled chunk of the fused MLP's multiply-add loop (specialisation constant
+    /// `KU`, 1..=16; 0 = default). Chunks keep the accumulators out of llvmpipe's masked
+    /// loop-carried stores; see [`MlpTile`].
+    pub mlp_unroll: u32,
+    /// Official arithmetic or robust numerics (specialisation constant `ROBUST` of every stage).
+    pub numeric: NumericMode,
+    /// Evaluate the background volume. `false` leaves out its sampling and MLP passes entirely
+    /// (for foreground-only outputs): then `bg_rgb = 0` and `rgb = fg_rgb`.
+    pub background: bool,
+    /// Fused-MLP implementation: portable fp32, cooperative-matrix fp16, or the latter where
+    /// the device offers a usable shape (auto).
+    pub mlp: MlpChoice,
+    /// Background importance pdf of the fine level; `None`: as the numeric mode says
+    /// (official: mirrored, robust: correct). Set it to measure the quirk on its own.
+    pub bg_pdf: Option<BgPdf>,
+}
+
+/// Order of the background weights the fine level's importance samples are drawn from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum BgPdf {
+    /// The official quirk: flipped weights paired with ascending bins.
+    Mirrored,
+    /// Weights and bins in the same order.
+    Correct,
+}
+
+/// Which fused-MLP implementation runs (`--mlp`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MlpChoice {
+    /// Cooperative matrices where the device lists an fp16×fp16→fp32 subgroup shape the
+    /// kernel can use, else portable.
+    #[default]
+    Auto,
+    /// Plain fp32 FMA loops (runs everywhere, lavapipe included).
+    Portable,
+    /// VK_KHR_cooperative_matrix, fp16 weights and activations, fp32 accumulators; an error
+    /// where the device has no usable shape.
+    Coopmat,
+}
+
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            tile_rays: 4096,
+            debug: false,
+            all_levels: true,
+            skip_spent: 0.0,
+            empty_below: 0.0,
+            empty_grid: 64,
+            mlp_spt: 0,
+            mlp_acc: 0,
+            mlp_unroll: 0,
+            numeric: NumericMode::Official,
+            background: true,
+            mlp: MlpChoice::Auto,
+            bg_pdf: None,
+        }
+    }
+}
+
+/// Largest number of samples one invocation of the fused MLP may carry.
+pub const MAX_SAMPLES_PER_THREAD: u32 = 8;
+
+/// Largest number of vec4 output blocks one fused-MLP tile may hold.
+pub const MAX_ACC_BLOCKS: u32 = 8;
+
+/// Largest number of inputs per unrolled chunk of the fused MLP's multiply-add loop.
+pub const MAX_UNROLL: u32 = 16;
+
+/// The portable fused MLP's tile: `spt` samples per invocation x `4·acc` output neurons, the
+/// input loop in unrolled chunks of `unroll` (specialisation constants `SPT`, `ACC_V`, `KU` of
+/// glsl/mlp/mlp_fwd.comp). Every shape gives the same numbers; only the speed differs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MlpTile {
+    pub spt: u32,
+    pub acc: u32,
+    pub unroll: u32,
+}
+
+impl MlpTile {
+    /// The fastest shape measured for this driver (docs/PERFORMANCE.md). Mesa 26's llvmpipe
+    /// keeps a 4 x 8 register tile in registers when 8 inputs are unrolled (1.15–1.8x on the
+    /// tiny preset, interleaved runs); Mesa 25's bounds-checked scalar weight loads favour 8 samples x 16 outputs, not
+    /// unrolled (which is also what other devices get: untuned).
+    pub fn default_for(driver: &str) -> Self {
+        match mesa_major(driver) {
+            Some(major) if major >= 26 && driver.contains("llvmpipe") => Self::CHUNKED,
+            _ => Self::LARGE,
+        }
+    }
+
+    /// The large tile: 8 samples x 16 outputs, inputs one at a time (Mesa 25, other devices).
+    pub const LARGE: Self = Self {
+        spt: 8,
+        acc: 4,
+        unroll: 1,
+    };
+    /// The register-sized tile: 4 samples x 8 outputs, inputs in chunks of 8 (Mesa 26+ llvmpipe).
+    pub const CHUNKED: Self = Self {
+        spt: 4,
+        acc: 2,
+        unroll: 8,
+    };
+
+    /// The options' shape, each 0 taken from `default_for(driver)`, with the ranges checked.
+    pub fn resolve(opts: &RenderOptions, driver: &str) -> Result<Self, RenderError> {
+        let d = Self::default_for(driver);
+        let pick = |v: u32, default: u32, max: u32, flag: &str, what: &str| match v {
+            0 => Ok(default),
+            n if n <= max => Ok(n),
+            n => Err(RenderError::Option(format!(
+                "--{flag} {n}: {what} must be 1..={max}"
+            ))),
+        };
+        Ok(Self {
+            spt: pick(
+                opts.mlp_spt,
+                d.spt,
+                MAX_SAMPLES_PER_THREAD,
+                "mlp-spt",
+                "samples per invocation",
+            )?,
+            acc: pick(
+                opts.mlp_acc,
+                d.acc,
+                MAX_ACC_BLOCKS,
+                "mlp-acc",
+                "vec4 output blocks per tile",
+            )?,
+            unroll: pick(
+                opts.mlp_unroll,
+                d.unroll,
+                MAX_UNROLL,
+                "mlp-unroll",
+                "inputs per unrolled chunk",
+            )?,
+        })
+    }
+}
+
+/// The major version in a driver string such as "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)".
+pub(crate) fn mesa_major(driver: &str) -> Option<u32> {
+    let rest = &driver[driver.find("Mesa ")? + 5..];
+    rest.split('.').next()?.parse().ok()
+}
+
+/// Checks the leaving-out options: thresholds in range, a grid resolution the grid accepts.
+pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
+    if !(0.0..1.0).contains(&opts.skip_spent) {
+        return Err(RenderError::Option(format!(
+            "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
+            opts.skip_spent
+        )));
+    }
+    check_threshold(opts.empty_below)?;
+    if opts.empty_below > 0.0 {
+        check_grid(opts.empty_grid)?;
+    }
+    Ok(())
+}
+
+/// Checks an empty-space density threshold (σ below it counts as empty; 0 = exact).
+pub(crate) fn check_threshold(sigma_below: f32) -> Result<(), RenderError> {
+    if !(sigma_below >= 0.0 && sigma_below.is_finite()) {
+        return Err(RenderError::Option(format!(
+            "--empty-below {sigma_below}: a density threshold ≥ 0 (0 = exact)"
+        )));
+    }
+    Ok(())
+}
+
+/// Checks an occupancy-grid resolution (cells per axis of the foreground grid).
+pub(crate) fn check_grid(res: u32) -> Result<(), RenderError> {
+    if !GRID_RES.contains(&res) {
+        return Err(RenderError::Option(format!(
+            "--empty-grid {res}: cells per axis must be {}..={}",
+            GRID_RES.start(),
+            GRID_RES.end()
+        )));
+    }
+    Ok(())
+}
+
+/// Rejects rays NeRF++ cannot render, naming the ray: non-finite or zero input; origins on or
+/// outside the unit sphere (the official check misses those whose line still crosses the sphere,
+/// and then samples behind the camera); lines that miss the sphere (the official code raises).
+pub fn check_rays(rays: &Rays) -> Result<(), RenderError> {
+    for i in 0..rays.len() {
+        let (o, d, near) = (rays.origin[i], rays.dir[i], rays.min_depth[i]);
+        let bad = |reason: String| Err(RenderError::BadRay { index: i, reason });
+        if !o.iter().chain(&d).all(|v| v.is_finite()) || !near.is_finite() {
+            return bad(format!(
+                "non-finite origin {o:?} / direction {d:?} / min_depth {near}"
+            ));
+        }
+        let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        if dd == 0.0 {
+            return bad("zero direction".into());
+        }
+        let oo = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+        if !(oo < 1.0) {
+            return bad(format!("origin {o:?} is on or outside the unit sphere (|o| = {:.6}); cameras must lie inside it: normalise the scene", oo.sqrt()));
+        }
+        // The twin's intersect_sphere test, in float32 as the official code computes it.
+        if !(crate::reference::sphere::chord_midpoint_sq_f32(o, d) < 1.0) {
+            return bad(format!("origin {o:?} direction {d:?}: the ray's line does not cross the unit sphere (cameras must lie inside it; normalise the scene)"));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mlp_tile_defaults_follow_the_driver() {
+        let old = "llvmpipe Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)";
+        let new = "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)";
+        assert_eq!(mesa_major(old), Some(25));
+        assert_eq!(mesa_major(new), Some(26));
+        assert_eq!(mesa_major("NVIDIA 580.95.05"), None);
+        let big = MlpTile {
+            spt: 8,
+            acc: 4,
+            unroll: 1,
+        };
+        assert_eq!(MlpTile::default_for(old), big);
+        assert_eq!(MlpTile::default_for("NVIDIA 580.95.05"), big);
+        assert_eq!(
+            MlpTile::default_for(new),
+            MlpTile {
+                spt: 4,
+                acc: 2,
+                unroll: 8
+            }
+        );
+        // Options override the defaults field by field, within range.
+        let opts = RenderOptions {
+            mlp_unroll: 3,
+            ..Default::default()
+        };
+        let t = MlpTile::resolve(&opts, new).expect("in range");
+        assert_eq!((t.spt, t.acc, t.unroll), (4, 2, 3));
+        let opts = RenderOptions {
+            mlp_unroll: MAX_UNROLL + 1,
+            ..Default::default()
+        };
+        let err = MlpTile::resolve(&opts, old).expect_err("out of range");
+        assert!(err.to_string().contains("--mlp-unroll 17"), "{err}");
+    }
+}

@@ -1,0 +1,530 @@
+//! Streaming tiles through the GPU: two workspaces in turn (the host fills tile k + 1 and reads
+//! tile k − 1 while the GPU runs tile k, frame boundaries included), their sizes checked
+//! against the device, and the upload, dispatch list and read-back of one tile.
+
+use super::*;
+
+/// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
+/// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
+pub(super) struct Workspace {
+    tile: usize,
+    rays: Buffer,
+    /// Host-visible staging for `rays` and `out` where the device buffers are not mapped.
+    rays_up: Option<Buffer>,
+    out_down: Vec<Option<Buffer>>,
+    /// The tile in flight in this workspace: frame, first ray, ray count, timeline value.
+    pending: Option<(usize, usize, usize, u64)>,
+    far: Buffer,
+    dummy: Buffer,
+    fg_raw: Buffer,
+    bg_raw: Buffer,
+    /// Per level: z and weights of both volumes, and the per-ray result.
+    fg_z: Vec<Buffer>,
+    bg_z: Vec<Buffer>,
+    fg_w: Vec<Buffer>,
+    bg_w: Vec<Buffer>,
+    out: Vec<Buffer>,
+    /// Compacted sample lists of the fg and bg MLP, allocated only for renders that leave
+    /// samples out.
+    live: Option<[Buffer; 2]>,
+}
+
+impl Renderer {
+    /// Bytes of one workspace for tiles of `tile` rays, and its largest buffer (name, bytes).
+    fn workspace_bytes(&self, tile: usize, live: bool) -> (u128, (&'static str, u128)) {
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u128;
+        let t = tile as u128;
+        let raw = t * n_max * 16; // fg_raw / bg_raw: one vec4 per sample
+        let per_level: u128 = (0..levels)
+            .map(|m| t * self.config.samples_at(m) as u128 * 4 * 4) // fg_z, bg_z, fg_w, bg_w
+            .sum();
+        let rays = t * (std::mem::size_of::<RayIn>() as u128 * 2 + 4)
+            + t * levels as u128 * std::mem::size_of::<RayOut>() as u128 * 2;
+        let lists = if live {
+            2 * (LIVE_IDS as u128 + t * n_max) * 4
+        } else {
+            0
+        };
+        (2 * raw + per_level + rays + lists, ("fg_raw", raw))
+    }
+
+    /// Checks tiles of `tile` rays against the device's limits: the largest buffer against
+    /// `maxStorageBufferRange`, the per-sample dispatches against `maxComputeWorkGroupCount`
+    /// and 32-bit sample indices, the two workspaces against the device-local heap.
+    fn check_tile(&self, tile: usize, live: bool) -> Result<(), RenderError> {
+        let info = self.ctx.info();
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u128;
+        let (total, (name, largest)) = self.workspace_bytes(tile, live);
+        let mib = |b: u128| b as f64 / (1u64 << 20) as f64;
+        let fits = |limit: u128| (limit / (n_max * 16)).max(1);
+        if largest > info.max_storage_buffer_range as u128 {
+            return Err(RenderError::Option(format!(
+                "--tile-rays {tile}: a tile's largest buffer ({name}: {tile} rays × {n_max} samples × 16 bytes = {:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use --tile-rays ≤ {}",
+                mib(largest),
+                mib(info.max_storage_buffer_range as u128),
+                fits(info.max_storage_buffer_range as u128)
+            )));
+        }
+        let items = tile as u128 * n_max;
+        let [gx, gy, _] = info.max_workgroup_count;
+        let max_items = (gx.min(65_535) as u128 * gy as u128 * 64).min(i32::MAX as u128);
+        if items > max_items {
+            return Err(RenderError::Option(format!(
+                "--tile-rays {tile}: {items} samples per dispatch exceed what the device can index ({max_items}: maxComputeWorkGroupCount {gx}x{gy} of 64, 31-bit indices); use --tile-rays ≤ {}",
+                max_items / n_max
+            )));
+        }
+        let heap = info.device_local_bytes as u128;
+        if heap > 0 && 2 * total > heap {
+            return Err(RenderError::Option(format!(
+                "--tile-rays {tile}: two tile workspaces need {:.1} MiB, more than the device's {:.1} MiB of device-local memory; use a smaller --tile-rays",
+                mib(2 * total),
+                mib(heap)
+            )));
+        }
+        Ok(())
+    }
+
+    /// Two workspaces for tiles of up to `tile` rays, with sample lists where `live`.
+    fn workspace(&mut self, tile: usize, live: bool) -> Result<(), GpuError> {
+        if self.ws.len() == 2 && self.ws[0].tile >= tile && (!live || self.ws[0].live.is_some()) {
+            return Ok(());
+        }
+        self.ws.clear();
+        for slot in 0..2 {
+            let ws = self.new_workspace(tile, slot, live)?;
+            self.ws.push(ws);
+        }
+        Ok(())
+    }
+
+    fn new_workspace(&self, tile: usize, slot: usize, live: bool) -> Result<Workspace, GpuError> {
+        let ctx = &self.ctx;
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1);
+        let f = 4u64;
+        let buf = |name: &str, bytes: u64, memory: Memory| {
+            Buffer::new(ctx, &format!("{name}#{slot}"), bytes, memory)
+        };
+        let per_level = |name: &str| -> Result<Vec<Buffer>, GpuError> {
+            (0..levels)
+                .map(|m| {
+                    let bytes = (tile * self.config.samples_at(m)) as u64 * f;
+                    buf(&format!("{name}[{m}]"), bytes, Memory::Device)
+                })
+                .collect()
+        };
+        let ray_bytes = (tile * std::mem::size_of::<RayIn>()) as u64;
+        let out_bytes = (tile * std::mem::size_of::<RayOut>()) as u64;
+        let rays = buf("rays", ray_bytes, Memory::Device)?;
+        let rays_up = if rays.is_mapped() {
+            None
+        } else {
+            Some(buf("rays.upload", ray_bytes, Memory::Upload)?)
+        };
+        let out: Vec<Buffer> = (0..levels)
+            .map(|m| buf(&format!("out[{m}]"), out_bytes, Memory::Device))
+            .collect::<Result<_, _>>()?;
+        let out_down = out
+            .iter()
+            .enumerate()
+            .map(|(m, o)| {
+                if o.is_mapped() {
+                    Ok(None)
+                } else {
+                    buf(&format!("out[{m}].readback"), out_bytes, Memory::Readback).map(Some)
+                }
+            })
+            .collect::<Result<_, GpuError>>()?;
+        Ok(Workspace {
+            tile,
+            rays,
+            rays_up,
+            out_down,
+            pending: None,
+            far: buf("far", tile as u64 * f, Memory::Device)?,
+            dummy: buf("dummy", 16, Memory::Device)?,
+            fg_raw: buf("fg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            bg_raw: buf("bg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            fg_z: per_level("fg_z")?,
+            bg_z: per_level("bg_z")?,
+            fg_w: per_level("fg_w")?,
+            bg_w: per_level("bg_w")?,
+            out,
+            live: if live {
+                let bytes = ((LIVE_IDS + tile * n_max) * 4) as u64;
+                Some([
+                    buf("live_fg", bytes, Memory::Device)?,
+                    buf("live_bg", bytes, Memory::Device)?,
+                ])
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Index of the first cascade level a render with `opts` returns.
+    fn first_returned(&self, opts: &RenderOptions) -> usize {
+        if opts.all_levels {
+            0
+        } else {
+            self.config.cascade_samples.len() - 1
+        }
+    }
+
+
+    /// Renders `rays` through every cascade level (numeric mode as given to [`Renderer::new`]).
+    /// Like [`Renderer::render`] without [`check_rays`]: rays outside the official domain are
+    /// rendered with whatever the numeric mode gives (for the extreme-case tests).
+    pub fn render_unchecked(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+    ) -> Result<RenderOutput, RenderError> {
+        self.render_impl(rays, opts, &|_, _| {})
+    }
+
+    pub fn render(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+    ) -> Result<RenderOutput, RenderError> {
+        check_rays(rays)?;
+        self.render_impl(rays, opts, &|_, _| {})
+    }
+
+    fn render_impl(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<RenderOutput, RenderError> {
+        let tile = opts.tile_rays.max(1).min(rays.len().max(1));
+        let mut result = None;
+        self.render_stream(
+            std::iter::once(Ok(rays)),
+            tile,
+            opts,
+            &|_, done, total| progress(done, total),
+            &mut |_, out| {
+                result = Some(out);
+                Ok(())
+            },
+        )?;
+        Ok(result.expect("one frame rendered"))
+    }
+
+    /// Renders a sequence of frames with one tile pipeline across them: the host fills tile
+    /// k + 1 and reads tile k − 1 while the GPU runs tile k, frame boundaries included, so the
+    /// GPU is not left idle between frames. `sink(frame, output)` receives each frame, in order,
+    /// as soon as its last tile is read back; `progress(frame, rays_done, rays_total)` follows
+    /// every tile. Rays are not checked here (see [`check_rays`]); a frame that fails to come
+    /// (`Err` from `frames`) stops the stream with that error.
+    pub fn render_frames(
+        &mut self,
+        frames: impl Iterator<Item = Result<Rays, RenderError>>,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize, usize),
+        sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>,
+    ) -> Result<(), RenderError> {
+        self.render_stream(frames, opts.tile_rays.max(1), opts, progress, sink)
+    }
+
+    fn render_stream<R: std::borrow::Borrow<Rays>>(
+        &mut self,
+        frames: impl Iterator<Item = Result<R, RenderError>>,
+        tile: usize,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize, usize),
+        sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>,
+    ) -> Result<(), RenderError> {
+        if opts.numeric != self.numeric {
+            return Err(RenderError::Option(format!(
+                "renderer built for {} numerics, asked for {}",
+                self.numeric.name(),
+                opts.numeric.name()
+            )));
+        }
+        check_empty(opts)?;
+        if opts.empty_below > 0.0 {
+            self.occupancy(opts.empty_grid, opts.empty_below)?;
+        }
+        if opts.tile_rays == 0 {
+            return Err(RenderError::Option(
+                "--tile-rays 0: a tile needs at least one ray".into(),
+            ));
+        }
+        let live = opts.skip_spent > 0.0 || opts.empty_below > 0.0;
+        if live && self.pipes.cull.is_none() {
+            let robust = ("ROBUST", u32::from(self.numeric == NumericMode::Robust));
+            self.pipes.cull = Some([
+                Pipeline::new(&self.ctx, k::CULL_FG, &[robust])?,
+                Pipeline::new(&self.ctx, k::CULL_BG, &[robust])?,
+            ]);
+        }
+        let mut tile = tile;
+        self.check_tile(tile, live)?;
+        if let Err(e) = self.workspace(tile, live) {
+            // Out of memory before the first tile: halve the tile once and say so.
+            if !e.is_out_of_memory() || tile < 2 {
+                return Err(e.into());
+            }
+            self.ws.clear();
+            log::warn!(
+                "out of device memory for tiles of {tile} rays ({e}); retrying with {} (--tile-rays sets it)",
+                tile / 2
+            );
+            tile /= 2;
+            self.workspace(tile, live)?;
+        }
+        let samples: Vec<usize> = (0..self.config.cascade_samples.len())
+            .map(|m| self.config.samples_at(m))
+            .collect();
+        let first = self.first_returned(opts);
+        let empty = |n: usize| RenderOutput {
+            levels: samples[first..]
+                .iter()
+                .map(|&n_samples| LevelOutput {
+                    n_rays: n,
+                    n_samples,
+                    ..Default::default()
+                })
+                .collect(),
+        };
+        // Frames whose tiles are in flight or being read back, oldest first.
+        let mut open: std::collections::VecDeque<(usize, RenderOutput)> = Default::default();
+        let finish_ready =
+            |open: &mut std::collections::VecDeque<(usize, RenderOutput)>,
+             sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>|
+             -> Result<(), RenderError> {
+                while let Some((_, out)) = open.front() {
+                    if out.levels[0].rgb.len() < out.levels[0].n_rays {
+                        break;
+                    }
+                    let (f, out) = open.pop_front().expect("front exists");
+                    sink(f, out)?;
+                }
+                Ok(())
+            };
+        // Two workspaces in turn: before tile t is submitted into slot t % 2, tile t − 2 is
+        // collected from it; tile t − 1 keeps the GPU busy meanwhile.
+        let mut t = 0usize;
+        let result = (|| -> Result<(), RenderError> {
+            for (f, rays) in frames.enumerate() {
+                let rays = rays?;
+                let rays: &Rays = rays.borrow();
+                open.push_back((f, empty(rays.len())));
+                let mut start = 0;
+                while start < rays.len() {
+                    let end = (start + tile).min(rays.len());
+                    let slot = t % 2;
+                    self.collect_into(slot, opts, &mut open, progress)?;
+                    finish_ready(&mut open, sink)?;
+                    self.submit_tile(slot, &rays.slice(start, end), (f, start), opts)?;
+                    start = end;
+                    t += 1;
+                }
+            }
+            for slot in [t % 2, (t + 1) % 2] {
+                self.collect_into(slot, opts, &mut open, progress)?;
+                finish_ready(&mut open, sink)?;
+            }
+            Ok(())
+        })();
+        if result.is_err() {
+            // Leave no tile pending for the next render.
+            let _ = self.ctx.wait_idle();
+            for ws in &mut self.ws {
+                ws.pending = None;
+            }
+        }
+        result
+    }
+
+    /// Collects the tile pending in `slot` into its frame's output (the oldest open frame
+    /// whose rays it continues).
+    fn collect_into(
+        &mut self,
+        slot: usize,
+        opts: &RenderOptions,
+        open: &mut std::collections::VecDeque<(usize, RenderOutput)>,
+        progress: &dyn Fn(usize, usize, usize),
+    ) -> Result<(), RenderError> {
+        let Some((frame, _, _, _)) = self.ws[slot].pending else {
+            return Ok(());
+        };
+        let (_, out) = open
+            .iter_mut()
+            .find(|(f, _)| *f == frame)
+            .expect("the tile's frame is open");
+        if let Some(done) = self.collect(slot, opts, out)? {
+            progress(frame, done, out.levels[0].n_rays);
+        }
+        Ok(())
+    }
+
+    /// Uploads one tile into workspace `slot` and submits its dispatches without waiting.
+    fn submit_tile(
+        &mut self,
+        slot: usize,
+        rays: &Rays,
+        (frame, first): (usize, usize),
+        opts: &RenderOptions,
+    ) -> Result<(), RenderError> {
+        let n = rays.len();
+        let cfg = self.config.clone();
+        let levels = cfg.cascade_samples.len();
+        let ray_in: Vec<RayIn> = (0..n)
+            .map(|i| {
+                let (o, d) = (rays.origin[i], rays.dir[i]);
+                RayIn {
+                    origin_near: [o[0], o[1], o[2], rays.min_depth[i]],
+                    dir: [d[0], d[1], d[2], 0.0],
+                }
+            })
+            .collect();
+        let ws = &mut self.ws[slot];
+        debug_assert!(
+            ws.pending.is_none(),
+            "workspace reused before it was collected"
+        );
+        match ws.rays_up.as_mut() {
+            Some(up) => up.upload(&ray_in)?,
+            None => ws.rays.upload(&ray_in)?,
+        }
+        let ws = &self.ws[slot];
+        let p = &self.pipes;
+        let mut rec = Recorder::new(&self.ctx)?;
+        if let Some(up) = &ws.rays_up {
+            rec.copy(
+                up,
+                &ws.rays,
+                (n * std::mem::size_of::<RayIn>()) as u64,
+                "upload",
+            );
+        }
+        let mlp = self.mlp_params();
+        // Set above (`occupancy`) wherever empty_below > 0.
+        let grid = (opts.empty_below > 0.0)
+            .then_some(self.occupancy.as_ref())
+            .flatten()
+            .map(|(g, bits)| (bits, g.res, g.bg_res()));
+        for m in 0..levels {
+            rec.stage(&format!("L{m}"));
+            let prev = if m == 0 {
+                [&ws.dummy; 4]
+            } else {
+                [
+                    &ws.fg_z[m - 1],
+                    &ws.fg_w[m - 1],
+                    &ws.bg_z[m - 1],
+                    &ws.bg_w[m - 1],
+                ]
+            };
+            let io = LevelIo {
+                n_rays: n,
+                rays: &ws.rays,
+                far: &ws.far,
+                prev,
+                fg_z: &ws.fg_z[m],
+                bg_z: &ws.bg_z[m],
+                fg_w: &ws.fg_w[m],
+                bg_w: &ws.bg_w[m],
+                fg_raw: &ws.fg_raw,
+                bg_raw: &ws.bg_raw,
+                out: &ws.out[m],
+                acts: None,
+                live: ws.live.as_ref().map(|l| [&l[0], &l[1]]),
+                grid: grid.map(|(bits, res, bg_res)| {
+                    [
+                        GridRef {
+                            bits: &bits[0],
+                            res,
+                            word: (m * Occupancy::words_per_level(res)) as u32,
+                        },
+                        GridRef {
+                            bits: &bits[1],
+                            res: bg_res,
+                            word: (m * Occupancy::bg_words_per_level(bg_res)) as u32,
+                        },
+                    ]
+                }),
+            };
+            let level = LevelOptions {
+                perturb_seed: None,
+                background: opts.background,
+                write_weights: opts.debug || m + 1 < levels,
+                colour: opts.all_levels || m + 1 == levels,
+                // Earlier levels' background weights place the last level's samples: exact.
+                spent_below: if m + 1 == levels {
+                    opts.skip_spent
+                } else {
+                    0.0
+                },
+            };
+            record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
+        }
+        rec.stage("");
+        let first_out = self.first_returned(opts);
+        for (m, down) in ws.out_down.iter().enumerate().skip(first_out) {
+            if let Some(down) = down {
+                let bytes = (n * std::mem::size_of::<RayOut>()) as u64;
+                rec.copy(&ws.out[m], down, bytes, "download");
+            }
+        }
+        let value = rec.submit()?;
+        self.ws[slot].pending = Some((frame, first, n, value));
+        Ok(())
+    }
+
+    /// Waits for the tile pending in workspace `slot` (if any) and appends its results to
+    /// `out`; returns the number of rays complete after it.
+    fn collect(
+        &mut self,
+        slot: usize,
+        opts: &RenderOptions,
+        out: &mut RenderOutput,
+    ) -> Result<Option<usize>, RenderError> {
+        let Some((_, first, n, value)) = self.ws[slot].pending.take() else {
+            return Ok(None);
+        };
+        self.ctx.wait(value)?;
+        let first_out = self.first_returned(opts);
+        let cfg = &self.config;
+        let ws = &self.ws[slot];
+        for m in first_out..cfg.cascade_samples.len() {
+            let res: Vec<RayOut> = match &ws.out_down[m] {
+                Some(down) => down.download(n)?,
+                None => ws.out[m].download(n)?,
+            };
+            let lo = &mut out.levels[m - first_out];
+            for r in &res {
+                let v = |a: &[f32; 4]| [a[0] as f64, a[1] as f64, a[2] as f64];
+                lo.rgb.push(v(&r.rgb_lambda));
+                lo.bg_lambda.push(r.rgb_lambda[3] as f64);
+                lo.fg_rgb.push(v(&r.fg_rgb_depth));
+                lo.fg_depth.push(r.fg_rgb_depth[3] as f64);
+                lo.bg_rgb.push(v(&r.bg_rgb_depth));
+                lo.bg_depth.push(r.bg_rgb_depth[3] as f64);
+                lo.fg_weights_sum.push(r.far_pad[1] as f64);
+            }
+            if opts.debug {
+                let n_s = cfg.samples_at(m);
+                let rows = |b: &Buffer| -> Result<Vec<Vec<f64>>, GpuError> {
+                    let v: Vec<f32> = b.download(n * n_s)?;
+                    Ok(v.chunks(n_s)
+                        .map(|c| c.iter().map(|x| *x as f64).collect())
+                        .collect())
+                };
+                lo.fg_z_max.extend(res.iter().map(|r| r.far_pad[0] as f64));
+                lo.fg_z_vals.extend(rows(&ws.fg_z[m])?);
+                lo.bg_z_vals.extend(rows(&ws.bg_z[m])?);
+                lo.fg_weights.extend(rows(&ws.fg_w[m])?);
+                lo.bg_weights.extend(rows(&ws.bg_w[m])?);
+            }
+        }
+        Ok(Some(first + n))
+    }
+}

@@ -1,0 +1,104 @@
+//! Training: the run's settings ([`TrainConfig`]), the loop ([`run`]) and its checkpoints
+//! ([`checkpoint`]).
+//!
+//! The official training loop (`ddp_train_nerf.py`) on the GPU trainer: each iteration picks a
+//! random training image and `n_rand` random pixels of it, renders both levels with the official
+//! training sampling, takes each level's MSE gradient and an Adam step with
+//! `lr · decay_factor^(step / decay_steps)`. All randomness derives from (seed, iteration), so a
+//! resumed run reproduces an uninterrupted one exactly. Checkpoints (model + optimizer state) are
+//! written atomically.
+
+
+mod checkpoint;
+mod run;
+
+pub use checkpoint::*;
+pub use run::*;
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::{ModelConfig, NumericMode};
+use crate::nerf::RenderError;
+
+/// Everything a run is configured by (presets fill it; JSON and CLI flags override fields).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub preset: String,
+    pub model: ModelConfig,
+    /// Rays per iteration (official `N_rand`).
+    pub n_rand: usize,
+    pub iters: u64,
+    pub lr: f64,
+    pub lrate_decay_factor: f64,
+    pub lrate_decay_steps: f64,
+    pub seed: u64,
+    pub checkpoint_every: u64,
+    pub eval_every: u64,
+    pub min_depth: f32,
+    /// Numeric mode of sampling, forward and backward (robust for models trained by nerfpp;
+    /// `official` for comparisons with the official code). Written to the model's metadata.
+    #[serde(default = "robust")]
+    pub numeric: NumericMode,
+}
+
+fn robust() -> NumericMode {
+    NumericMode::Robust
+}
+
+impl TrainConfig {
+    /// `paper` (the official config), `small`, `tiny` (CPU/CI).
+    pub fn preset(name: &str) -> Option<Self> {
+        let (model, iters) = match name {
+            "paper" => (ModelConfig::paper(), 500_000),
+            "small" => (ModelConfig::small(), 50_000),
+            "tiny" => (ModelConfig::tiny(), 5_000),
+            _ => return None,
+        };
+        Some(Self {
+            preset: name.into(),
+            model,
+            n_rand: 1024,
+            iters,
+            lr: 5e-4,
+            lrate_decay_factor: 0.1,
+            lrate_decay_steps: 50_000_000.0,
+            seed: 777,
+            checkpoint_every: 100,
+            eval_every: 100,
+            min_depth: 1e-4,
+            numeric: NumericMode::Robust,
+        })
+    }
+
+    /// Checks the settings a run cannot start with.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        let bad = |flag: &str, why: &str| Err(RenderError::Option(format!("{flag}: {why}")));
+        if self.n_rand == 0 {
+            return bad("--rays 0", "a training step needs at least one ray");
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(&format!("--lr {}", self.lr), "the learning rate must be a finite number > 0");
+        }
+        if self.iters == 0 {
+            return bad("--iters 0", "at least one step");
+        }
+        if !(self.lrate_decay_factor.is_finite() && self.lrate_decay_factor > 0.0)
+            || !(self.lrate_decay_steps.is_finite() && self.lrate_decay_steps > 0.0)
+        {
+            return bad("lrate_decay_factor / lrate_decay_steps", "must be finite and > 0");
+        }
+        if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
+            return bad("min_depth", "must be finite and ≥ 0");
+        }
+        Ok(())
+    }
+
+    /// Learning rate at `step` (0-based): `lr · decay_factor^(step / decay_steps)`.
+    pub fn lr_at(&self, step: u64) -> f64 {
+        self.lr
+            * self
+                .lrate_decay_factor
+                .powf(step as f64 / self.lrate_decay_steps)
+    }
+}
+

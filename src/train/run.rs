@@ -1,0 +1,267 @@
+//! The training loop: batches, the step, test-view PSNR, the metrics log.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::model::{Model, SplitMix64};
+use crate::nerf::trainer::{AdamConfig, Trainer};
+use crate::nerf::RenderError;
+use crate::reference::rays::Rays;
+use crate::scene::dataset::View;
+
+use super::checkpoint::{load_checkpoint, opt_err, resume_config, save_checkpoint, truncate_metrics, RunPaths};
+use super::TrainConfig;
+
+/// One training image in memory.
+pub struct TrainImage {
+    pub view: View,
+    pub rgb: Vec<[f32; 3]>,
+}
+
+/// The rays and target colours of iteration `step`: image `hash(seed, step) mod n`, `n_rand`
+/// distinct pixels.
+pub fn batch(images: &[TrainImage], cfg: &TrainConfig, step: u64) -> (Rays, Vec<[f32; 3]>, u32) {
+    let mut rng = SplitMix64(cfg.seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let img = &images[(rng.next_u64() % images.len() as u64) as usize];
+    let n_px = img.view.width * img.view.height;
+    let k = cfg.n_rand.min(n_px);
+    // Floyd's algorithm: k distinct pixels, in draw order.
+    let mut chosen = std::collections::HashSet::with_capacity(k);
+    let mut pixels = Vec::with_capacity(k);
+    for j in (n_px - k)..n_px {
+        let t = (rng.next_u64() % (j as u64 + 1)) as usize;
+        let p = if chosen.insert(t) {
+            t
+        } else {
+            chosen.insert(j);
+            j
+        };
+        pixels.push(p);
+    }
+    let all = img
+        .view
+        .camera()
+        .rays(img.view.near.map(|x| x as f32).unwrap_or(cfg.min_depth));
+    let rays = Rays {
+        origin: pixels.iter().map(|&p| all.origin[p]).collect(),
+        dir: pixels.iter().map(|&p| all.dir[p]).collect(),
+        min_depth: pixels.iter().map(|&p| all.min_depth[p]).collect(),
+    };
+    let target = pixels.iter().map(|&p| img.rgb[p]).collect();
+    (rays, target, (rng.next_u64() >> 32) as u32)
+}
+
+/// Starting model of a run: PyTorch-default random init from the seed.
+pub fn init_model(cfg: &TrainConfig) -> Model {
+    let mut m = Model::random(cfg.model.clone(), cfg.seed);
+    m.metadata
+        .insert("numeric_mode".into(), cfg.numeric.name().into());
+    m
+}
+
+/// What one iteration reports (also one line of `metrics.jsonl`).
+#[derive(Clone, Debug, Serialize)]
+pub struct StepReport {
+    pub step: u64,
+    pub seconds: f64,
+    pub loss: Vec<f64>,
+    pub psnr: Vec<f64>,
+    pub lr: f64,
+    pub rays_per_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub test_psnr: Option<f64>,
+}
+
+/// How long to run.
+#[derive(Clone, Debug, Default)]
+pub struct LoopOptions {
+    /// Stop after this many wall-clock minutes (checkpointing first).
+    pub minutes: Option<f64>,
+    /// Continue from `model.safetensors` + `optim.safetensors` in the run folder.
+    pub resume: bool,
+    /// MLP path of the weight gradients (`--mlp`; see [`Trainer::with_options`]).
+    pub mlp: crate::nerf::MlpChoice,
+}
+
+/// PSNR of a rendering of `view` against its image, with the current parameters.
+pub fn test_psnr(
+    ctx: &crate::gpu::Context,
+    model: &Model,
+    img: &TrainImage,
+    min_depth: f32,
+) -> Result<f64, RenderError> {
+    // The numeric mode the model is trained in (its metadata).
+    let opts = crate::nerf::RenderOptions {
+        numeric: model.numeric_mode(),
+        all_levels: false, // PSNR of the last level only
+        ..Default::default()
+    };
+    let mut r = crate::nerf::Renderer::new(ctx, model, &opts)?;
+    let out = r.render(&img.view.camera().rays(min_depth), &opts)?;
+    let pred = &out.levels.last().expect("a level").rgb;
+    let gt: Vec<[f64; 3]> = img.rgb.iter().map(|p| p.map(f64::from)).collect();
+    Ok(crate::metrics::psnr(pred, &gt, None))
+}
+
+/// Runs (or resumes) training into `dir` until `cfg.iters` or the time budget; returns the model.
+pub fn run(
+    ctx: &crate::gpu::Context,
+    cfg: &TrainConfig,
+    images: &[TrainImage],
+    test: Option<&TrainImage>,
+    dir: &Path,
+    opts: &LoopOptions,
+    on_step: &mut dyn FnMut(&StepReport),
+) -> Result<Model, RenderError> {
+    use std::io::Write as _;
+    let io = |p: &Path, e: std::io::Error| RenderError::Option(format!("{}: {e}", p.display()));
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let paths = RunPaths::new(dir);
+    cfg.validate()?;
+    let has_checkpoint =
+        paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
+    if has_checkpoint && !opts.resume {
+        return Err(RenderError::Option(format!(
+            "{} already holds a training run's checkpoint: pass --resume to continue it, or train into another folder",
+            paths.dir.display()
+        )));
+    }
+    let checkpoint = if opts.resume {
+        load_checkpoint(&paths)?
+    } else {
+        None
+    };
+    // A resumed run keeps the settings it was started with (train.json).
+    let resumed_cfg;
+    let cfg = match (&checkpoint, paths.config.is_file()) {
+        (Some(_), true) => {
+            let text =
+                std::fs::read_to_string(&paths.config).map_err(|e| io(&paths.config, e))?;
+            let saved: TrainConfig = serde_json::from_str(&text)
+                .map_err(|e| opt_err(&paths.config, format!("not a training configuration: {e}")))?;
+            let (c, notes) = resume_config(&saved, cfg, &paths.config)?;
+            for n in notes {
+                log::warn!("{n}");
+            }
+            resumed_cfg = c;
+            &resumed_cfg
+        }
+        _ => cfg,
+    };
+    let (model, state) = match checkpoint {
+        Some(c) => {
+            if c.model.config != cfg.model {
+                return Err(RenderError::Option(format!(
+                    "{}: the checkpoint's architecture differs from the configuration",
+                    paths.dir.display()
+                )));
+            }
+            truncate_metrics(&paths.metrics, c.step as u64)?;
+            crate::io::remove_temp_files(&paths.dir);
+            (c.model, Some((c.adam_m, c.adam_v, c.step)))
+        }
+        None => {
+            let text = serde_json::to_string_pretty(cfg).expect("config serialises");
+            crate::io::write_atomic(&paths.config, text.as_bytes())
+                .map_err(|e| io(&paths.config, e))?;
+            // A fresh run: no steps of an earlier one in its log.
+            truncate_metrics(&paths.metrics, 0)?;
+            (init_model(cfg), None)
+        }
+    };
+    if let Some((_, _, step)) = &state {
+        // train.json is the run's; write what this leg runs with (safe changes included).
+        let text = serde_json::to_string_pretty(cfg).expect("config serialises");
+        crate::io::write_atomic(&paths.config, text.as_bytes())
+            .map_err(|e| io(&paths.config, e))?;
+        log::info!("resuming {} at step {step}", paths.dir.display());
+    }
+    let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
+    // The batch as asked for (a step draws min(n_rand, pixels) rays), against the device.
+    trainer.check_batch(cfg.n_rand)?;
+    if let Some((m, v, step)) = &state {
+        trainer.set_optimizer_state(m, v, *step)?;
+    }
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&paths.metrics)
+        .map_err(|e| io(&paths.metrics, e))?;
+    let t0 = std::time::Instant::now();
+    let start = trainer.step() as u64;
+    for step in start..cfg.iters {
+        let t = std::time::Instant::now();
+        let (rays, target, seed) = batch(images, cfg, step);
+        let loss = trainer.gradients(&rays, &target, Some(seed))?;
+        let lr = cfg.lr_at(step);
+        trainer.adam_step(&AdamConfig {
+            lr,
+            ..AdamConfig::default()
+        })?;
+        let done = step + 1;
+        let test_psnr = match test {
+            Some(img)
+                if cfg.eval_every > 0 && (done % cfg.eval_every == 0 || done == cfg.iters) =>
+            {
+                Some(test_psnr(ctx, &trainer.model()?, img, cfg.min_depth)?)
+            }
+            _ => None,
+        };
+        let report = StepReport {
+            step: done,
+            seconds: t0.elapsed().as_secs_f64(),
+            psnr: loss.iter().map(|l| -10.0 * l.log10()).collect(),
+            loss,
+            lr,
+            rays_per_s: rays.len() as f64 / t.elapsed().as_secs_f64(),
+            test_psnr,
+        };
+        writeln!(
+            log,
+            "{}",
+            serde_json::to_string(&report).expect("report serialises")
+        )
+        .map_err(|e| io(&paths.metrics, e))?;
+        on_step(&report);
+        let out_of_time = opts
+            .minutes
+            .map(|m| t0.elapsed().as_secs_f64() >= m * 60.0)
+            .unwrap_or(false);
+        if done % cfg.checkpoint_every.max(1) == 0 || done == cfg.iters || out_of_time {
+            save_checkpoint(&trainer, cfg, &paths)?;
+        }
+        if out_of_time {
+            break;
+        }
+    }
+    if trainer.step() as u64 == start {
+        save_checkpoint(&trainer, cfg, &paths)?;
+    }
+    Ok(trainer.model()?)
+}
+
+/// Loads the images of `views` (alpha composited on `background`).
+pub fn load_images(
+    views: &[View],
+    background: [f32; 3],
+) -> Result<Vec<TrainImage>, crate::scene::dataset::DatasetError> {
+    views
+        .iter()
+        .filter(|v| v.image.is_some())
+        .map(|v| {
+            let p = v.image.as_ref().expect("filtered");
+            let (w, h, rgb) = crate::scene::formats::nerfpp::load_rgb(p, background)?;
+            if (w, h) != (v.width, v.height) {
+                return Err(crate::scene::dataset::invalid(
+                    p,
+                    format!("image is {w}x{h}, its camera says {}x{}", v.width, v.height),
+                ));
+            }
+            Ok(TrainImage {
+                view: v.clone(),
+                rgb,
+            })
+        })
+        .collect()
+}
