@@ -285,7 +285,7 @@ fn help_explains_every_command() {
 #[test]
 fn info_names_the_driver_and_its_mlp_tile() {
     let Some(ctx) = gpu() else { return };
-    let tile = nerfpp::nerf::MlpTile::default_for(&ctx.info().driver);
+    let tile = nerfpp::nerf::MlpTile::default_for(ctx.info());
     drop(ctx);
     let out = bin().arg("info").output().expect("runs");
     assert!(
@@ -380,8 +380,9 @@ fn bench_knob_table_reports_error_next_to_time() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
-    // (The tile rows leave out the default shape: the rows before them ran it.)
-    assert_eq!(rows.len(), 17 + coop_rows);
+    // (The tile rows — smallest, and the CPU and GPU defaults — leave out the device's own
+    // default shape: the rows before them ran it.)
+    assert_eq!(rows.len(), 18 + coop_rows);
     assert!(j["mlp_unroll"].as_u64().expect("unroll") >= 1, "{j}");
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(

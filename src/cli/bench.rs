@@ -295,15 +295,15 @@ fn knob_table(
         )?;
     }
     // Portable MLP tile shapes (same numbers, other speed): the smallest, and the defaults of
-    // both driver families (MlpTile::default_for), less the one the rows above already ran.
+    // every device family (MlpTile::default_for), less the one the rows above already ran.
     use nerfpp::nerf::MlpTile;
-    let base_tile = MlpTile::resolve(&base_opts, &ctx.info().driver)?;
+    let base_tile = MlpTile::resolve(&base_opts, ctx.info())?;
     let smallest = MlpTile {
         spt: 1,
         acc: 1,
         unroll: 1,
     };
-    for tile in [smallest, MlpTile::LARGE, MlpTile::CHUNKED] {
+    for tile in [smallest, MlpTile::LARGE, MlpTile::CHUNKED, MlpTile::GPU] {
         if tile == base_tile {
             continue;
         }

@@ -62,7 +62,7 @@ pub fn run(args: InfoArgs) -> anyhow::Result<()> {
                 Err(why) => println!("  MLP path (--mlp auto) portable fp32 ({why})"),
             }
         }
-        let t = nerfpp::nerf::MlpTile::default_for(&d.driver);
+        let t = nerfpp::nerf::MlpTile::default_for(d);
         println!(
             "  portable MLP tile    {} samples x {} outputs, inputs unrolled by {} (--mlp-spt, --mlp-acc, --mlp-unroll)",
             t.spt,

@@ -132,18 +132,34 @@ pub struct MlpTile {
 }
 
 impl MlpTile {
-    /// The fastest shape measured for this driver (docs/PERFORMANCE.md). Mesa 26's llvmpipe
-    /// keeps a 4 x 8 register tile in registers when 8 inputs are unrolled (1.15–1.8x on the
-    /// tiny preset, interleaved runs); Mesa 25's bounds-checked scalar weight loads favour 8 samples x 16 outputs, not
-    /// unrolled (which is also what other devices get: untuned).
-    pub fn default_for(driver: &str) -> Self {
-        match mesa_major(driver) {
-            Some(major) if major >= 26 && driver.contains("llvmpipe") => Self::CHUNKED,
+    /// The tile for a device, from what limits it:
+    ///
+    /// | device | tile | why |
+    /// |---|---|---|
+    /// | CPU, Mesa ≥ 26 llvmpipe | [`MlpTile::CHUNKED`] 4 x 8, 8 inputs per chunk | the 4 x 8 accumulators stay in the 32 ymm registers when 8 inputs are unrolled: 1.15–1.8x on the tiny preset (docs/PERFORMANCE.md) |
+    /// | CPU, older Mesa | [`MlpTile::LARGE`] 8 x 16 | Mesa 25 loads each uniform weight behind a bounds-check branch; only 8 samples per load amortise it (measured fastest) |
+    /// | GPU (any vendor) | [`MlpTile::GPU`] 1 x 16, 4 inputs per chunk | parallelism comes from the samples (a tile has 10⁵–10⁶), so one sample per invocation; its activations (`act[SPT·ROWS]`, 1 KiB at width 256, against 8 KiB for 8 samples) and 16 accumulators keep register pressure in the range a GPU holds without spilling to local memory at full occupancy; the unrolled chunk gives each weight load 4 independent FMAs |
+    ///
+    /// The GPU row is reasoned, not measured (no GPU was available when it was set); every
+    /// tile gives the same numbers (tests/forward_oracle.rs runs them on lavapipe).
+    pub fn default_for(info: &crate::gpu::DeviceInfo) -> Self {
+        if info.kind != "CPU" {
+            return Self::GPU;
+        }
+        match mesa_major(&info.driver) {
+            Some(major) if major >= 26 && info.driver.contains("llvmpipe") => Self::CHUNKED,
             _ => Self::LARGE,
         }
     }
 
-    /// The large tile: 8 samples x 16 outputs, inputs one at a time (Mesa 25, other devices).
+    /// One sample per invocation, 16 outputs, 4 inputs per chunk (GPUs).
+    pub const GPU: Self = Self {
+        spt: 1,
+        acc: 4,
+        unroll: 4,
+    };
+
+    /// The large tile: 8 samples x 16 outputs, inputs one at a time (Mesa 25 and other CPUs).
     pub const LARGE: Self = Self {
         spt: 8,
         acc: 4,
@@ -156,9 +172,9 @@ impl MlpTile {
         unroll: 8,
     };
 
-    /// The options' shape, each 0 taken from `default_for(driver)`, with the ranges checked.
-    pub fn resolve(opts: &RenderOptions, driver: &str) -> Result<Self, RenderError> {
-        let d = Self::default_for(driver);
+    /// The options' shape, each 0 taken from `default_for(info)`, with the ranges checked.
+    pub fn resolve(opts: &RenderOptions, info: &crate::gpu::DeviceInfo) -> Result<Self, RenderError> {
+        let d = Self::default_for(info);
         let pick = |v: u32, default: u32, max: u32, flag: &str, what: &str| match v {
             0 => Ok(default),
             n if n <= max => Ok(n),
@@ -279,10 +295,17 @@ mod tests {
             acc: 4,
             unroll: 1,
         };
-        assert_eq!(MlpTile::default_for(old), big);
-        assert_eq!(MlpTile::default_for("NVIDIA 580.95.05"), big);
+        let dev = |driver: &str, kind: &str| crate::gpu::DeviceInfo {
+            driver: driver.into(),
+            kind: kind.into(),
+            ..Default::default()
+        };
+        let (old, new) = (dev(old, "CPU"), dev(new, "CPU"));
+        assert_eq!(MlpTile::default_for(&old), big);
+        assert_eq!(MlpTile::default_for(&dev("NVIDIA 580.95.05", "discrete GPU")), MlpTile::GPU);
+        assert_eq!(MlpTile::default_for(&dev("radv Mesa 26.0", "integrated GPU")), MlpTile::GPU);
         assert_eq!(
-            MlpTile::default_for(new),
+            MlpTile::default_for(&new),
             MlpTile {
                 spt: 4,
                 acc: 2,
@@ -294,13 +317,13 @@ mod tests {
             mlp_unroll: 3,
             ..Default::default()
         };
-        let t = MlpTile::resolve(&opts, new).expect("in range");
+        let t = MlpTile::resolve(&opts, &new).expect("in range");
         assert_eq!((t.spt, t.acc, t.unroll), (4, 2, 3));
         let opts = RenderOptions {
             mlp_unroll: MAX_UNROLL + 1,
             ..Default::default()
         };
-        let err = MlpTile::resolve(&opts, old).expect_err("out of range");
+        let err = MlpTile::resolve(&opts, &old).expect_err("out of range");
         assert!(err.to_string().contains("--mlp-unroll 17"), "{err}");
     }
 }

@@ -63,7 +63,7 @@ pub struct Renderer {
 impl Renderer {
     pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
-        let tile = MlpTile::resolve(opts, &ctx.info().driver)?;
+        let tile = MlpTile::resolve(opts, ctx.info())?;
         let robust = ("ROBUST", u32::from(opts.numeric == NumericMode::Robust));
         check_empty(opts)?;
         let coop = Self::coop_mlp(ctx, model, opts.mlp)?;

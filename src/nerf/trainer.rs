@@ -229,7 +229,7 @@ impl Trainer {
         let off = [("ROBUST", robust)];
         // The renderer's default tile shape for this driver (the grid of `mlp_fwd_train_*` is
         // derived from its samples per invocation).
-        let tile = MlpTile::default_for(&ctx.info().driver);
+        let tile = MlpTile::default_for(ctx.info());
         let mlp_spec = [
             ("SPT", tile.spt),
             ("ACC_V", tile.acc),
