@@ -34,10 +34,7 @@ fn check(a: usize, b: usize, mask: Option<&[bool]>) -> Result<(), MetricError> {
 
 /// PSNR in dB over all pixels (or those with `mask[i]`); +∞ for identical images.
 pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
-    match try_psnr(a, b, mask) {
-        Ok(v) => v,
-        Err(_) => f64::NAN,
-    }
+    try_psnr(a, b, mask).unwrap_or(f64::NAN)
 }
 
 /// [`psnr`], with mismatched sizes an error instead of NaN.

@@ -9,15 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 fn scene(dir: &Path, width: usize, height: usize) {
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width,
-        height,
-        n_train: 3,
-        n_test: 1,
-        n_path: 2,
-        seed: 4,
-    };
-    nerfpp::scene::synth::write(&opts, dir, &|_, _| {}).expect("synth");
+    synth_scene(dir, (width, height), (3, 1, 2), 4);
 }
 
 fn render(data: &Path, out: &Path, extra: &[&str], env: &[(&str, &str)]) -> Output {
@@ -330,15 +322,7 @@ fn a_failed_frame_write_stops_the_path_and_names_the_file() {
     }
     let root = tmp_dir("faults", "writer");
     let data = root.join("scene");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 16,
-        height: 12,
-        n_train: 1,
-        n_test: 1,
-        n_path: 6,
-        seed: 4,
-    };
-    nerfpp::scene::synth::write(&opts, &data, &|_, _| {}).expect("synth");
+    synth_scene(&data, (16, 12), (1, 1, 6), 4);
     let out = root.join("out");
     // A folder where the first frame's file goes: its rename fails (as a full disk would).
     std::fs::create_dir_all(out.join("0000.png")).expect("blocker");

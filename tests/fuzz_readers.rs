@@ -167,15 +167,7 @@ fn no_user_file_panics_hangs_or_allocates_without_bound() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(0xF022);
     let root = tmp_dir("fuzz", "readers");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 16,
-        height: 12,
-        n_train: 3,
-        n_test: 1,
-        n_path: 2,
-        seed: 9,
-    };
-    let ds = nerfpp::scene::synth::write(&opts, &root.join("synth"), &|_, _| {}).expect("synth");
+    let ds = synth_scene(&root.join("synth"), (16, 12), (3, 1, 2), 9);
     let mut want: Vec<_> = ds.splits["train"].to_vec();
     want.sort_by(|a, b| a.name.cmp(&b.name));
     let mut targets = Vec::new();

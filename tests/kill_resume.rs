@@ -135,15 +135,7 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
         return;
     }
     let root = tmp_dir("kill", "train");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 16,
-        height: 12,
-        n_train: 4,
-        n_test: 1,
-        n_path: 1,
-        seed: 5,
-    };
-    nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+    synth_scene(&root.join("scene"), (16, 12), (4, 1, 1), 5);
     std::fs::write(root.join("cfg.json"), TRAIN_CFG).expect("cfg");
 
     // The uninterrupted run, and how long its start-up and its whole run take.
@@ -239,15 +231,7 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
     }
     let root = tmp_dir("kill", "render");
     let data = root.join("scene");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 24,
-        height: 18,
-        n_train: 1,
-        n_test: 1,
-        n_path: 8,
-        seed: 2,
-    };
-    nerfpp::scene::synth::write(&opts, &data, &|_, _| {}).expect("synth");
+    synth_scene(&data, (24, 18), (1, 1, 8), 2);
     let reference = root.join("reference");
     let whole = run_ok(render_cmd(&data, &reference), "render");
     let frames: Vec<String> = tree(&reference)

@@ -174,15 +174,7 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
     let Some(ctx) = gpu() else { return };
     drop(ctx);
     let root = tmp_dir("pth", "resume");
-    let opts = nerfpp::scene::synth::SynthOptions {
-        width: 16,
-        height: 12,
-        n_train: 3,
-        n_test: 1,
-        n_path: 1,
-        seed: 1,
-    };
-    nerfpp::scene::synth::write(&opts, &root.join("scene"), &|_, _| {}).expect("synth");
+    synth_scene(&root.join("scene"), (16, 12), (3, 1, 1), 1);
     let model = root.join("imported.safetensors");
     let run = root.join("run");
     let st = nerfpp_cmd()

@@ -96,11 +96,10 @@ impl Buffer {
                 });
             }
         };
-        // SAFETY: memory and buffer belong to this device; offset satisfies the requirements.
-        if let Err(e) =
-            unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }
-                .vk("vkBindBufferMemory")
-        {
+        let bound =
+            // SAFETY: memory and buffer belong to this device; offset satisfies the requirements.
+            unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) };
+        if let Err(e) = bound.vk("vkBindBufferMemory") {
             if let Ok(mut guard) = ctx.inner.allocator.lock() {
                 if let Some(allocator) = guard.as_mut() {
                     let _ = allocator.free(allocation);

@@ -118,6 +118,12 @@ fn format_err(path: &Path, reason: impl Into<String>) -> ModelError {
     }
 }
 
+/// A tensor's shape and values.
+type Shaped = (Vec<usize>, Vec<f32>);
+/// One parameter's Adam state as the file has it: (exp_avg, exp_avg_sq, step), keyed by
+/// (level, parameter index).
+type Slot = (Option<Shaped>, Option<Shaped>, Option<f64>);
+
 /// One level's Adam state in the model's layout: the moments as models (same tensors, same
 /// order), and the step count.
 #[derive(Clone, Debug)]
@@ -196,8 +202,6 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
     // Sort the entries: nets, autoexposure, optimizer state; anything else is refused.
     let mut net: BTreeMap<String, (Vec<usize>, Vec<f32>)> = BTreeMap::new();
     let mut autoexpo: BTreeMap<String, BTreeMap<String, Vec<f32>>> = BTreeMap::new();
-    // (level, param index) → (exp_avg, exp_avg_sq, step)
-    type Slot = (Option<(Vec<usize>, Vec<f32>)>, Option<(Vec<usize>, Vec<f32>)>, Option<f64>);
     let mut optim: BTreeMap<(usize, usize), Slot> = BTreeMap::new();
     let mut names: Vec<&String> = tensors.keys().collect();
     names.sort();
@@ -324,7 +328,7 @@ fn model_from(
 /// level's optimizer; the autoexposure parameters after them are dropped).
 fn adam_state(
     model: &Model,
-    optim: &BTreeMap<(usize, usize), (Option<(Vec<usize>, Vec<f32>)>, Option<(Vec<usize>, Vec<f32>)>, Option<f64>)>,
+    optim: &BTreeMap<(usize, usize), Slot>,
     path: &Path,
 ) -> Result<Option<OfficialAdam>, ModelError> {
     if optim.is_empty() {

@@ -160,15 +160,7 @@ pub fn parse_camera_path(
             ))
         }
     }
-    let dim = |key: &str| -> Result<usize, DatasetError> {
-        let d = v[key]
-            .as_u64()
-            .ok_or_else(|| invalid(path, format!("`{key}` missing (a positive integer)")))?;
-        if d == 0 || d > 1 << 16 {
-            return Err(invalid(path, format!("`{key}` {d}: must be 1..=65536")));
-        }
-        Ok(d as usize)
-    };
+    let dim = |key: &str| super::path::json_dim(v, key, path);
     let (w, h) = (dim("render_width")?, dim("render_height")?);
     let fps = match v.get("fps") {
         None | Some(serde_json::Value::Null) => None,

@@ -118,6 +118,22 @@ pub fn interpolate(keys: &[&View], n: usize) -> Vec<View> {
 /// The most frames a camera-path JSON may hold (a bound on what an untrusted file allocates).
 pub const MAX_PATH_FRAMES: usize = 1 << 20;
 
+/// An image dimension of a camera file: `v[key]`, an integer in 1..=65536.
+pub fn json_dim(
+    v: &serde_json::Value,
+    key: &str,
+    path: &std::path::Path,
+) -> Result<usize, super::dataset::DatasetError> {
+    use super::dataset::invalid;
+    let d = v[key]
+        .as_u64()
+        .ok_or_else(|| invalid(path, format!("`{key}` missing (a positive integer)")))?;
+    if d == 0 || d > 1 << 16 {
+        return Err(invalid(path, format!("`{key}` {d}: must be 1..=65536")));
+    }
+    Ok(d as usize)
+}
+
 /// Reads a camera-path JSON file (see [`parse_json`]).
 pub fn read_json(path: &std::path::Path) -> Result<Vec<View>, super::dataset::DatasetError> {
     let text = std::fs::read_to_string(path).map_err(|cause| {
@@ -139,16 +155,7 @@ pub fn parse_json(
     use super::dataset::invalid;
     let v: serde_json::Value =
         serde_json::from_str(text).map_err(|e| invalid(path, format!("not JSON: {e}")))?;
-    let dim = |key: &str| -> Result<usize, super::dataset::DatasetError> {
-        let d = v[key]
-            .as_u64()
-            .ok_or_else(|| invalid(path, format!("`{key}` missing (a positive integer)")))?;
-        if d == 0 || d > 1 << 16 {
-            return Err(invalid(path, format!("`{key}` {d}: must be 1..=65536")));
-        }
-        Ok(d as usize)
-    };
-    let (w, h) = (dim("width")?, dim("height")?);
+    let (w, h) = (json_dim(&v, "width", path)?, json_dim(&v, "height", path)?);
     let frames = v["frames"]
         .as_array()
         .ok_or_else(|| invalid(path, "`frames` missing (a list)"))?;

@@ -16,6 +16,24 @@ pub fn tmp_dir(prefix: &str, name: &str) -> PathBuf {
     d
 }
 
+/// The built-in scene at `width`x`height` with `(train, test, path)` views, written to `dir`.
+pub fn synth_scene(
+    dir: &std::path::Path,
+    (width, height): (usize, usize),
+    (n_train, n_test, n_path): (usize, usize, usize),
+    seed: u64,
+) -> nerfpp::scene::dataset::Dataset {
+    let opts = nerfpp::scene::synth::SynthOptions {
+        width,
+        height,
+        n_train,
+        n_test,
+        n_path,
+        seed,
+    };
+    nerfpp::scene::synth::write(&opts, dir, &|_, _| {}).expect("synth")
+}
+
 /// A file of `tests/fixtures/`. `NERFPP_FIXTURES` overrides the folder (test executables run on
 /// another machine, e.g. by `.ci/gpu-check`, where the build's source path does not exist).
 pub fn fixture(name: &str) -> PathBuf {

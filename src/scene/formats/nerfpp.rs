@@ -108,7 +108,7 @@ pub fn read_split(
     let intr = stems(&sdir.join("intrinsics"), "txt")?;
     if poses.len() != intr.len() {
         return Err(invalid(
-            &sdir,
+            sdir,
             format!(
                 "{} pose files but {} intrinsics files",
                 poses.len(),
@@ -137,7 +137,7 @@ pub fn read_split(
     for ((name, pose_path), (iname, intr_path)) in poses.iter().zip(&intr) {
         if name != iname {
             return Err(invalid(
-                &sdir,
+                sdir,
                 format!(
                     "pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match"
                 ),
