@@ -134,6 +134,9 @@ fn abi_constants_match_the_glsl_header() {
         ("MAX_UNROLLED_WIDTH", MAX_UNROLLED_WIDTH),
         ("MAX_UNROLLED_SPT", MAX_UNROLLED_SPT),
         ("MAX_UNROLLED_WEIGHTS", MAX_UNROLLED_WEIGHTS),
+        ("BWD_COOPMAT_TILE_M", BWD_COOPMAT_TILE_M),
+        ("WGRAD_COOPMAT_TM", WGRAD_COOPMAT_TM),
+        ("WGRAD_COOPMAT_TN", WGRAD_COOPMAT_TN),
     ];
     for (name, value) in &defines {
         let host = rust.iter().find(|(n, _)| n == name);

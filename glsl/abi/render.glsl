@@ -131,6 +131,12 @@ struct PeakPush {
     uint pad0;
 };
 
+// Workgroup tiles of the cooperative-matrix training kernels (the host sizes their grids):
+// samples per mlp_bwd_coopmat workgroup, outputs x input columns per wgrad_coopmat workgroup.
+#define BWD_COOPMAT_TILE_M 16u
+#define WGRAD_COOPMAT_TM 32u
+#define WGRAD_COOPMAT_TN 32u
+
 // The mlp_unrolled probe (glsl/bench/mlp_unrolled.comp): the widths of its private arrays, its
 // samples per invocation, and the weights its shared memory holds (32 KiB).
 #define MAX_UNROLLED_WIDTH 64

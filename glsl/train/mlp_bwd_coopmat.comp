@@ -23,7 +23,7 @@ layout(constant_id = 2) const uint CM_M = 16;
 layout(constant_id = 3) const uint CM_N = 16;
 layout(constant_id = 4) const uint CM_K = 16;   // the host requires CM_N % CM_K == 0
 layout(local_size_x = 128) in;
-const uint TILE_M = 16u;                  // samples per workgroup (shared memory: < 32 KiB)
+const uint TILE_M = BWD_COOPMAT_TILE_M;   // samples per workgroup (shared memory: < 32 KiB)
 
 layout(std430, binding = 0) readonly buffer W16_ { float16_t v[]; } w16;
 layout(std430, binding = 1) readonly buffer Nets_ { NetDesc v[]; } nets;   // fp16-arena offsets

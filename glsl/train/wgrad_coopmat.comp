@@ -27,8 +27,8 @@ layout(constant_id = 3) const uint CM_N = 16;
 layout(constant_id = 4) const uint CM_K = 16;
 // 128 invocations: the (TM/CM_M)·(TN/CM_N) sub-tiles are dealt to gl_NumSubgroups subgroups.
 layout(local_size_x = 128) in;
-const uint TM = 32u;    // outputs per workgroup
-const uint TN = 32u;    // input columns per workgroup
+const uint TM = WGRAD_COOPMAT_TM;    // outputs per workgroup
+const uint TN = WGRAD_COOPMAT_TN;    // input columns per workgroup
 const uint KS = 32u;    // samples per staging step (a multiple of CM_K)
 const uint MAX_SUB = 4u; // sub-tiles one subgroup may hold (16 sub-tiles of 8x8, ≥ 4 subgroups)
 

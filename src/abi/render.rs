@@ -145,6 +145,12 @@ pub struct PeakPush {
     pub pad0: u32,
 }
 
+/// Workgroup tiles of the cooperative-matrix training kernels (`BWD_COOPMAT_TILE_M`,
+/// `WGRAD_COOPMAT_TM`, `WGRAD_COOPMAT_TN` of the header).
+pub const BWD_COOPMAT_TILE_M: usize = 16;
+pub const WGRAD_COOPMAT_TM: usize = 32;
+pub const WGRAD_COOPMAT_TN: usize = 32;
+
 /// Limits of the `mlp_unrolled` probe (`MAX_UNROLLED_*`): widths of its private arrays,
 /// samples per invocation, weights that fit its 32 KiB of shared memory.
 pub const MAX_UNROLLED_WIDTH: usize = 64;

@@ -27,10 +27,13 @@ pub const WGRAD_MAX_CHUNKS: u32 = 64;
 /// a CPU core's L2 while every tile of the layer reads it (measured on llvmpipe: reading each
 /// sample's records once per tile straight from memory made wgrad 2x slower).
 const WGRAD_CHUNK_BYTES: usize = 512 << 10;
-/// Samples per mlp_bwd_coopmat workgroup (its `TILE_M`).
-pub const BWD_COOPMAT_TILE: u32 = 16;
-/// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`).
-pub const WGRAD_COOPMAT_TILE: [u32; 2] = [32, 32];
+/// Samples per mlp_bwd_coopmat workgroup (its `TILE_M`, from the ABI header).
+pub const BWD_COOPMAT_TILE: u32 = crate::abi::render::BWD_COOPMAT_TILE_M as u32;
+/// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`, from the ABI header).
+pub const WGRAD_COOPMAT_TILE: [u32; 2] = [
+    crate::abi::render::WGRAD_COOPMAT_TM as u32,
+    crate::abi::render::WGRAD_COOPMAT_TN as u32,
+];
 
 /// The wgrad permutation whose workgroup is one subgroup of the device (8 on llvmpipe, 32 on
 /// NVIDIA, 64 on AMD wave64): its per-sample uniform loads then serve exactly one vector/warp.
