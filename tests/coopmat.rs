@@ -58,6 +58,17 @@ fn shape_choice_follows_the_device_list() {
     assert_eq!(choose_shape(&lvp32k), Some(Shape { m: 8, n: 8, k: 8 }));
     assert_eq!(tile_samples(&lvp32k, Shape { m: 8, n: 8, k: 8 }), Some(16));
     assert!(shared_bytes(16) <= 32768 && shared_bytes(32) > 32768);
+    // More shared memory, larger tiles (each weight layer read once per more samples): 64 at
+    // 96 KiB, 128 at 192 KiB; NVIDIA's 48 KiB (above) keeps 32.
+    let big = |bytes: u32| DeviceInfo {
+        max_shared_memory: bytes,
+        ..lvp.clone()
+    };
+    let s8 = Shape { m: 8, n: 8, k: 8 };
+    assert_eq!(tile_samples(&big(96 << 10), s8), Some(64));
+    assert_eq!(tile_samples(&big(192 << 10), s8), Some(128));
+    assert_eq!(tile_samples(&big(64 << 10), s8), Some(32));
+    assert!(shared_bytes(64) > 64 << 10 && shared_bytes(128) <= 192 << 10);
     // `--mlp auto`: a GPU with fp16 takes the shape; a CPU device (emulated matrices) does not.
     let fp16 = |kind: &str, base: &DeviceInfo| DeviceInfo {
         kind: kind.into(),

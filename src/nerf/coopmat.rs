@@ -15,9 +15,13 @@ use crate::model::{Model, Volume, REMAP_WIDTH};
 use crate::nerf::params::{net_index, Unsupported};
 use crate::nerf::MlpChoice;
 
-/// Samples per workgroup the coopmat kernel can take (`TILE_M`, specialisation constant 5),
-/// preferred first: 32, or 16 where shared memory is smaller (lavapipe's 32 KiB).
-pub const TILE_M_CHOICES: [u32; 2] = [32, 16];
+/// Samples per workgroup the coopmat kernel can take (`TILE_M`, specialisation constant 5; the
+/// kernel holds up to 128, one sample per invocation), preferred first: each hidden layer's
+/// weights are read once per workgroup, so larger tiles read them less often. The shared memory
+/// decides ([`shared_bytes`]): 128 needs 181 KiB, 64 needs 90 KiB (more than the 48 KiB NVIDIA's
+/// Vulkan driver and the 64 KiB AMD's and Intel's report, so they run 32), 32 needs 45 KiB, and
+/// lavapipe's 32 KiB takes 16. Only 32 and 16 have run on a device so far.
+pub const TILE_M_CHOICES: [u32; 4] = [128, 64, 32, 16];
 /// Padded widths the kernel's shared memory holds (`POS_PITCH − 8`, `DIR_PITCH − 8`).
 pub const MAX_POS_PAD: usize = 96;
 pub const MAX_DIR_PAD: usize = 32;
