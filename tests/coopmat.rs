@@ -219,8 +219,8 @@ fn selection_falls_back_to_portable_and_forcing_coopmat_is_a_clear_error() {
     assert_no_validation_errors(&ctx);
 }
 
-/// On a device with a usable shape (not lavapipe; run through the `device` tool, see
-/// `.ci/gpu-check`): coopmat forward vs portable and vs the fp16-storage twin on the oracle
+/// On a device with a usable shape (Mesa 26 lavapipe through `.ci/mesa-next`, an NVIDIA GPU
+/// through `.ci/gpu-check`): coopmat forward vs portable and vs the fp16-storage twin on the oracle
 /// rays, the fp16 budget of the issue (mean symmetric relative error ≤ 1e-2, rgb max ≤ 2e-3).
 #[test]
 fn coopmat_forward_matches_portable_within_the_fp16_budget() {
