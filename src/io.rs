@@ -89,7 +89,10 @@ pub fn write_atomic_with(
 /// Moves a finished temporary file (written by another program, e.g. ffmpeg) into place: fsync,
 /// rename, fsync of the directory.
 pub fn commit(tmp: &Path, path: &Path) -> std::io::Result<()> {
-    std::fs::OpenOptions::new().read(true).open(tmp)?.sync_all()?;
+    std::fs::OpenOptions::new()
+        .read(true)
+        .open(tmp)?
+        .sync_all()?;
     std::fs::rename(tmp, path)?;
     sync_dir(path)
 }
@@ -152,7 +155,11 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         let err = write_atomic_with(&p, |_| Err(std::io::Error::other("encoder failed")));
         assert!(err.is_err());
-        assert_eq!(std::fs::read(&p).unwrap(), b"two", "a failed write keeps the old file");
+        assert_eq!(
+            std::fs::read(&p).unwrap(),
+            b"two",
+            "a failed write keeps the old file"
+        );
         std::fs::write(dir.join(".a.txt.1-2.tmp"), b"left by a kill").unwrap();
         remove_temp_files_of(&p);
         let names: Vec<_> = std::fs::read_dir(&dir)

@@ -151,12 +151,24 @@ mod tests {
     #[test]
     fn small_or_mismatched_images_are_errors_not_panics() {
         let img = vec![[0.5; 3]; 8 * 8];
-        assert_eq!(ssim(&img, &img, 8, 8, None), Err(MetricError::TooSmall { w: 8, h: 8 }));
+        assert_eq!(
+            ssim(&img, &img, 8, 8, None),
+            Err(MetricError::TooSmall { w: 8, h: 8 })
+        );
         let big = vec![[0.5; 3]; 12 * 12];
-        assert!(matches!(ssim(&big, &img, 12, 12, None), Err(MetricError::Size { .. })));
+        assert!(matches!(
+            ssim(&big, &img, 12, 12, None),
+            Err(MetricError::Size { .. })
+        ));
         let mask = vec![true; 10];
-        assert!(matches!(ssim(&big, &big, 12, 12, Some(&mask)), Err(MetricError::Mask { .. })));
-        assert!(matches!(try_psnr(&big, &big, Some(&mask)), Err(MetricError::Mask { .. })));
+        assert!(matches!(
+            ssim(&big, &big, 12, 12, Some(&mask)),
+            Err(MetricError::Mask { .. })
+        ));
+        assert!(matches!(
+            try_psnr(&big, &big, Some(&mask)),
+            Err(MetricError::Mask { .. })
+        ));
         assert!(psnr(&big, &img, None).is_nan());
         assert!((ssim(&big, &big, 12, 12, None).unwrap() - 1.0).abs() < 1e-12);
     }

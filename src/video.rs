@@ -41,7 +41,10 @@ pub fn rgb_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
         .flatten()
         .map(|e| e.path())
         .filter(|p| {
-            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
             name.ends_with(".png")
                 && !name.starts_with('.')
                 && !name.ends_with("_fg.png")
@@ -89,11 +92,25 @@ pub fn encode(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(usize, u32, u
     let program = ffmpeg_program();
     let mut child = Command::new(&program)
         .args(["-hide_banner", "-loglevel", "error", "-nostdin", "-y"])
-        .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-s", &format!("{w}x{h}")])
+        .args([
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            &format!("{w}x{h}"),
+        ])
         .args(["-framerate", &format!("{fps}"), "-i", "-"])
         // H.264 in yuv420p needs even sizes: pad by one pixel where odd.
         .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-movflags", "+faststart"])
+        .args([
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-movflags",
+            "+faststart",
+        ])
         .args(["-f", "mp4"])
         .arg(&tmp)
         .stdin(Stdio::piped())

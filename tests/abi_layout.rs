@@ -215,7 +215,11 @@ mod common;
 fn every_push_block_has_a_rust_twin_with_the_same_members() {
     for k in KERNELS {
         let Some(name) = k.push_struct else {
-            assert_eq!(k.push_constant_size, 0, "{}: push constants without a struct", k.name);
+            assert_eq!(
+                k.push_constant_size, 0,
+                "{}: push constants without a struct",
+                k.name
+            );
             continue;
         };
         let (_, members) = PUSH_STRUCTS
@@ -223,7 +227,11 @@ fn every_push_block_has_a_rust_twin_with_the_same_members() {
             .find(|(n, _)| *n == name)
             .unwrap_or_else(|| panic!("{}: push struct {name} has no PushConstants type", k.name));
         let layout = k.struct_layout(name).expect("reflected");
-        let glsl: Vec<(&str, usize)> = layout.members.iter().map(|(n, o)| (*n, *o as usize)).collect();
+        let glsl: Vec<(&str, usize)> = layout
+            .members
+            .iter()
+            .map(|(n, o)| (*n, *o as usize))
+            .collect();
         assert_eq!(glsl, members.to_vec(), "{}: {name}", k.name);
     }
 }
@@ -242,7 +250,8 @@ fn specialisation_constants_are_named_and_checked() {
         .expect("a typo is refused");
     assert!(err.to_string().contains("SPTT"), "{err}");
     // ROBUST is compiled out of the foreground permutation but declared by the source: accepted.
-    nerfpp::gpu::Pipeline::new(&ctx, nerfpp::kernels::k::MLP_FWD_FG, &[("ROBUST", 1)]).expect("builds");
+    nerfpp::gpu::Pipeline::new(&ctx, nerfpp::kernels::k::MLP_FWD_FG, &[("ROBUST", 1)])
+        .expect("builds");
 }
 
 /// Barriers only between dependent commands: two fills of different buffers need none between
@@ -257,11 +266,23 @@ fn barriers_separate_dependent_commands_only() {
     let mut rec = Recorder::new(&ctx).expect("recorder");
     rec.fill(&a, 64, 7, "fill a");
     rec.fill(&b, 64, 9, "fill b");
-    assert_eq!(rec.barrier_counts(), (0, 2), "independent fills: no barrier");
+    assert_eq!(
+        rec.barrier_counts(),
+        (0, 2),
+        "independent fills: no barrier"
+    );
     rec.copy(&a, &c, 64, "a to c");
-    assert_eq!(rec.barrier_counts(), (1, 2), "the copy reads what a fill wrote");
+    assert_eq!(
+        rec.barrier_counts(),
+        (1, 2),
+        "the copy reads what a fill wrote"
+    );
     rec.fill(&b, 64, 1, "fill b again");
-    assert_eq!(rec.barrier_counts(), (1, 3), "b was written before the last barrier");
+    assert_eq!(
+        rec.barrier_counts(),
+        (1, 3),
+        "b was written before the last barrier"
+    );
     rec.fill(&c, 64, 3, "overwrite c");
     assert_eq!(rec.barrier_counts(), (2, 3), "write after write");
     rec.finish().expect("runs");

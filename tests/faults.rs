@@ -38,7 +38,10 @@ fn stderr(o: &Output) -> String {
 /// A failed run: non-zero exit, the message contains every one of `want`, and no panic.
 fn fails_with(o: &Output, want: &[&str]) {
     let err = stderr(o);
-    assert!(!o.status.success(), "expected a failure, got success: {err}");
+    assert!(
+        !o.status.success(),
+        "expected a failure, got success: {err}"
+    );
     assert!(!err.contains("panicked"), "a panic, not an error: {err}");
     for w in want {
         assert!(err.contains(w), "`{w}` missing from: {err}");
@@ -70,7 +73,10 @@ fn a_validation_error_fails_the_command() {
     );
     fails_with(
         &bad,
-        &["validation layer reported 1 error", "NERFPP_INJECT_VALIDATION_ERROR"],
+        &[
+            "validation layer reported 1 error",
+            "NERFPP_INJECT_VALIDATION_ERROR",
+        ],
     );
     // The work itself was done: the error is the layer's alone.
     assert!(root.join("b/render.json").is_file());
@@ -89,8 +95,12 @@ fn the_test_context_fails_a_test_on_a_validation_error() {
     };
     let ctx = nerfpp::gpu::Context::new(&desc).expect("context");
     assert_eq!(ctx.canary().errors(), 1);
-    let guarded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || drop(TestGpu(ctx))));
-    assert!(guarded.is_err(), "dropping a TestGpu with an error must fail the test");
+    let guarded =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || drop(TestGpu(ctx))));
+    assert!(
+        guarded.is_err(),
+        "dropping a TestGpu with an error must fail the test"
+    );
 }
 
 #[test]
@@ -118,7 +128,8 @@ fn out_of_device_memory_halves_the_tile_once_then_names_the_limit() {
     let err = stderr(&retried);
     assert!(retried.status.success(), "{err}");
     assert!(
-        err.contains("out of device memory for tiles of 8192 rays") && err.contains("retrying with 4096"),
+        err.contains("out of device memory for tiles of 8192 rays")
+            && err.contains("retrying with 4096"),
         "the retry is said: {err}"
     );
     for f in ["0000.png", "0001.png"] {
@@ -135,7 +146,14 @@ fn out_of_device_memory_halves_the_tile_once_then_names_the_limit() {
         &[],
         &[("NERFPP_DEVICE_MEMORY_LIMIT", "64K")],
     );
-    fails_with(&none, &["out of device memory", "NERFPP_DEVICE_MEMORY_LIMIT", "--tile-rays"]);
+    fails_with(
+        &none,
+        &[
+            "out of device memory",
+            "NERFPP_DEVICE_MEMORY_LIMIT",
+            "--tile-rays",
+        ],
+    );
     let bad = render(
         &data,
         &root.join("none"),
@@ -208,8 +226,7 @@ fn a_gpu_timeout_abandons_the_work_without_freeing_it() {
         ..Default::default()
     };
     let ctx = nerfpp::gpu::Context::new(&desc).expect("context");
-    let model =
-        nerfpp::model::Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let model = nerfpp::model::Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
     let opts = nerfpp::nerf::RenderOptions::default();
     let cam = nerfpp::reference::rays::Camera {
         width: 64,
@@ -231,14 +248,22 @@ fn a_gpu_timeout_abandons_the_work_without_freeing_it() {
     );
     assert!(ctx.fault().is_some());
     let (objects, _) = ctx.leaked();
-    assert!(objects > 0, "the tile buffers the GPU may still use are left allocated");
+    assert!(
+        objects > 0,
+        "the tile buffers the GPU may still use are left allocated"
+    );
     assert_eq!(ctx.canary().errors(), 0, "{:?}", ctx.canary().messages());
     drop(ctx);
     // Through the CLI: a clear error, no hang, no panic.
     let root = tmp_dir("faults", "timeout");
     let data = root.join("scene");
     scene(&data, 32, 24);
-    let o = render(&data, &root.join("r"), &[], &[("NERFPP_GPU_TIMEOUT_S", "0.000000001")]);
+    let o = render(
+        &data,
+        &root.join("r"),
+        &[],
+        &[("NERFPP_GPU_TIMEOUT_S", "0.000000001")],
+    );
     fails_with(&o, &["did not finish within", "NERFPP_GPU_TIMEOUT_S"]);
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -253,10 +278,22 @@ fn counts_and_sizes_are_checked_against_the_device() {
     scene(&data, 16, 12);
     std::fs::write(root.join("cfg.json"), CFG).expect("cfg");
     let o = render(&data, &root.join("a"), &["--tile-rays", "100000000"], &[]);
-    fails_with(&o, &["--tile-rays 100000000", "maxStorageBufferRange", "use --tile-rays ≤"]);
+    fails_with(
+        &o,
+        &[
+            "--tile-rays 100000000",
+            "maxStorageBufferRange",
+            "use --tile-rays ≤",
+        ],
+    );
     let o = render(&data, &root.join("a"), &["--tile-rays", "0"], &[]);
     fails_with(&o, &["--tile-rays 0"]);
-    let o = render(&data, &root.join("a"), &["--width", "100000", "--height", "100000"], &[]);
+    let o = render(
+        &data,
+        &root.join("a"),
+        &["--width", "100000", "--height", "100000"],
+        &[],
+    );
     fails_with(&o, &["100000x100000", "pixels"]);
     let run: PathBuf = root.join("run");
     for (flag, value, want) in [
@@ -310,7 +347,9 @@ fn small_images_and_mismatched_masks_are_clear_errors_in_eval() {
         .next()
         .expect("a mask")
         .path();
-    image::RgbImage::new(8, 8).save(&mask).expect("smaller mask");
+    image::RgbImage::new(8, 8)
+        .save(&mask)
+        .expect("smaller mask");
     fails_with(&eval(&data), &["mask is 8x8", "16x12"]);
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -334,7 +373,10 @@ fn a_failed_frame_write_stops_the_path_and_names_the_file() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n != "0000.png")
         .collect();
-    assert!(later.is_empty(), "nothing written after the failed frame: {later:?}");
+    assert!(
+        later.is_empty(),
+        "nothing written after the failed frame: {later:?}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -366,15 +408,25 @@ fn the_pipeline_cache_is_kept_per_device_and_a_corrupt_one_is_ignored() {
     // A driver that fills the cache gets this device's file; lavapipe keeps nothing in it.
     assert!(!file.exists() || valid(&file), "{}", file.display());
     let o = render(&data, &root.join("b"), &[], &env);
-    assert!(o.status.success() && !stderr(&o).contains("pipeline cache"), "{}", stderr(&o));
+    assert!(
+        o.status.success() && !stderr(&o).contains("pipeline cache"),
+        "{}",
+        stderr(&o)
+    );
     // A corrupt file (or another driver's) is ignored with a warning, and removed or rewritten.
     std::fs::create_dir_all(&cache).expect("dir");
     std::fs::write(&file, b"not a pipeline cache at all, just some bytes").expect("corrupt");
     let o = render(&data, &root.join("c"), &[], &env);
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("pipeline cache") && err.contains("ignored"), "{err}");
-    assert!(!file.exists() || valid(&file), "the corrupt file does not stay");
+    assert!(
+        err.contains("pipeline cache") && err.contains("ignored"),
+        "{err}"
+    );
+    assert!(
+        !file.exists() || valid(&file),
+        "the corrupt file does not stay"
+    );
     assert_eq!(
         std::fs::read(root.join("a/0000.png")).expect("a"),
         std::fs::read(root.join("c/0000.png")).expect("c"),

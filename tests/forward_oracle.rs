@@ -60,9 +60,13 @@ fn tiling_does_not_change_results() {
     // The tiny net's inputs are 39 (fg position), 52 (bg), 64, 256 (remap) + 15 (view) and 32
     // wide, so at 5 most layers also run the remainder loop; 1 x 16 by 4 is the GPU default.
     // (Mesa 26's default shape, 4 x 8 unrolled by 8, is what the tests above run there.)
-    for (tile_rays, mlp_spt, mlp_acc, mlp_unroll) in
-        [(7, 1, 1, 0), (64, 3, 2, 0), (33, 5, 8, 1), (64, 3, 2, 5), (64, 1, 4, 4)]
-    {
+    for (tile_rays, mlp_spt, mlp_acc, mlp_unroll) in [
+        (7, 1, 1, 0),
+        (64, 3, 2, 0),
+        (33, 5, 8, 1),
+        (64, 3, 2, 5),
+        (64, 1, 4, 4),
+    ] {
         check(
             "tiny",
             RenderOptions {

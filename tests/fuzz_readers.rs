@@ -49,8 +49,20 @@ unsafe impl GlobalAlloc for Bounded {
 static ALLOC: Bounded = Bounded;
 
 const INTERESTING: [&[u8]; 14] = [
-    b"0", b"-1", b"1e308", b"NaN", b"4294967296", b"18446744073709551615", b"{", b"}", b"[", b"]",
-    b",", b"\"", b"\xff\xff\xff\x7f", b"\x00\x00\x00\x80",
+    b"0",
+    b"-1",
+    b"1e308",
+    b"NaN",
+    b"4294967296",
+    b"18446744073709551615",
+    b"{",
+    b"}",
+    b"[",
+    b"]",
+    b",",
+    b"\"",
+    b"\xff\xff\xff\x7f",
+    b"\x00\x00\x00\x80",
 ];
 
 fn mutate(rng: &mut SplitMix64, input: &[u8]) -> Vec<u8> {
@@ -84,7 +96,11 @@ fn mutate(rng: &mut SplitMix64, input: &[u8]) -> Vec<u8> {
                     1 => (1u64 << 40).to_le_bytes(),
                     _ => (-1i64).to_le_bytes(),
                 };
-                let k = if b.len() >= 8 && rng.next_u64() % 2 == 0 { 8 } else { 4 };
+                let k = if b.len() >= 8 && rng.next_u64() % 2 == 0 {
+                    8
+                } else {
+                    4
+                };
                 let at = pos.min(b.len() - k);
                 b[at..at + k].copy_from_slice(&w[..k]);
             }
@@ -119,7 +135,8 @@ fn fuzz(targets: Vec<Target>, budget: Duration, seed: u64) {
             let (tx, rx) = std::sync::mpsc::channel();
             let tc = t.clone();
             std::thread::spawn(move || {
-                let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (tc.parse)(&tc.file)));
+                let r =
+                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (tc.parse)(&tc.file)));
                 let _ = tx.send(r);
             });
             let keep = |why: &str| {
@@ -128,7 +145,11 @@ fn fuzz(targets: Vec<Target>, budget: Duration, seed: u64) {
                     t.name.replace(' ', "_")
                 ));
                 std::fs::write(&f, &input).expect("save case");
-                panic!("{}: {why} on case {cases} (saved to {})", t.name, f.display());
+                panic!(
+                    "{}: {why} on case {cases} (saved to {})",
+                    t.name,
+                    f.display()
+                );
             };
             match rx.recv_timeout(Duration::from_secs(1)) {
                 Ok(Ok(ok)) => accepted += u64::from(ok),
@@ -138,7 +159,11 @@ fn fuzz(targets: Vec<Target>, budget: Duration, seed: u64) {
             cases += 1;
         }
         std::fs::write(&t.file, &t.original).expect("restore");
-        assert!((t.parse)(&t.file), "{}: the unmutated fixture reads", t.name);
+        assert!(
+            (t.parse)(&t.file),
+            "{}: the unmutated fixture reads",
+            t.name
+        );
         report.push(format!("{}: {cases} cases ({accepted} accepted)", t.name));
     }
     eprintln!("fuzzed for {budget:?}:\n  {}", report.join("\n  "));
@@ -175,7 +200,11 @@ fn no_user_file_panics_hangs_or_allocates_without_bound() {
     let first = &want[0].name;
     for sub in ["pose", "intrinsics"] {
         let f = root.join(format!("synth/train/{sub}/{first}.txt"));
-        targets.push(dataset_target(&format!("nerfpp {sub}"), &root.join("synth"), &f));
+        targets.push(dataset_target(
+            &format!("nerfpp {sub}"),
+            &root.join("synth"),
+            &f,
+        ));
     }
     for fx in common::formats::write_formats(&root, &want) {
         for f in &fx.camera_files {
@@ -189,8 +218,11 @@ fn no_user_file_panics_hangs_or_allocates_without_bound() {
         .iter()
         .map(|v| serde_json::json!({"c2w": v.c2w.iter().flatten().collect::<Vec<_>>(), "intrinsics": v.intrinsics.iter().flatten().collect::<Vec<_>>()}))
         .collect();
-    std::fs::write(&path_json, serde_json::json!({"width": 16, "height": 12, "frames": frames}).to_string())
-        .expect("path");
+    std::fs::write(
+        &path_json,
+        serde_json::json!({"width": 16, "height": 12, "frames": frames}).to_string(),
+    )
+    .expect("path");
     targets.push(Target {
         name: "camera path json".into(),
         file: path_json.clone(),
@@ -230,7 +262,8 @@ fn no_user_file_panics_hangs_or_allocates_without_bound() {
     let ns = root.join("ns_path.json");
     std::fs::write(
         &ns,
-        nerfpp::scene::nerfstudio::camera_path_json(&ds.splits["camera_path"], 24.0, None).to_string(),
+        nerfpp::scene::nerfstudio::camera_path_json(&ds.splits["camera_path"], 24.0, None)
+            .to_string(),
     )
     .expect("ns");
     targets.push(Target {

@@ -92,7 +92,11 @@ fn no_temporaries(dir: &Path) {
         .into_iter()
         .filter(|f| f.ends_with(".tmp"))
         .collect();
-    assert!(tmp.is_empty(), "temporary files left in {}: {tmp:?}", dir.display());
+    assert!(
+        tmp.is_empty(),
+        "temporary files left in {}: {tmp:?}",
+        dir.display()
+    );
 }
 
 const TRAIN_CFG: &str = r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 3, "checkpoint_every": 1}"#;
@@ -171,7 +175,10 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
     let (mut kills, mut chains) = (0usize, 0usize);
     while kills < target {
         chains += 1;
-        assert!(chains <= target, "too few kills landed ({kills} in {chains} chains)");
+        assert!(
+            chains <= target,
+            "too few kills landed ({kills} in {chains} chains)"
+        );
         let run = root.join(format!("chain{chains}"));
         let mut legs = 0;
         // Kill, resume, kill, … until a leg finishes.
@@ -189,8 +196,14 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
         assert_eq!(got.metadata.get("step").map(String::as_str), Some("10"));
         for ((name, _, a), (_, _, b)) in got.named_tensors().iter().zip(want.named_tensors().iter())
         {
-            let same = a.len() == b.len() && a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
-            assert!(same, "chain {chains}: `{name}` differs from the uninterrupted run");
+            let same = a.len() == b.len()
+                && a.iter()
+                    .zip(b.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(
+                same,
+                "chain {chains}: `{name}` differs from the uninterrupted run"
+            );
         }
         assert_eq!(
             metric_steps(&run),
@@ -245,7 +258,10 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
     let (mut kills, mut chains) = (0usize, 0usize);
     while kills < target {
         chains += 1;
-        assert!(chains <= target, "too few kills landed ({kills} in {chains} chains)");
+        assert!(
+            chains <= target,
+            "too few kills landed ({kills} in {chains} chains)"
+        );
         let out: PathBuf = root.join(format!("chain{chains}"));
         let mut legs = 0;
         loop {
@@ -261,8 +277,12 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
         no_temporaries(&out);
         for f in &frames {
             let a = std::fs::read(reference.join(f)).expect("reference frame");
-            let b = std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("chain {chains}: {f}: {e}"));
-            assert!(a == b, "chain {chains}: {f} differs from the uninterrupted render");
+            let b =
+                std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("chain {chains}: {f}: {e}"));
+            assert!(
+                a == b,
+                "chain {chains}: {f} differs from the uninterrupted render"
+            );
         }
     }
     eprintln!("{kills} kills over {chains} renders: every frame identical");

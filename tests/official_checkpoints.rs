@@ -22,7 +22,11 @@ fn assert_same_tensors(what: &str, a: &Model, b: &Model) {
     assert_eq!(ta.len(), tb.len(), "{what}: tensor count");
     for ((na, sa, da), (nb, sb, db)) in ta.iter().zip(&tb) {
         assert_eq!((na, sa), (nb, sb), "{what}");
-        let same = da.len() == db.len() && da.iter().zip(db.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same = da.len() == db.len()
+            && da
+                .iter()
+                .zip(db.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits());
         assert!(same, "{what}: `{na}` differs");
     }
 }
@@ -36,26 +40,56 @@ fn zip_and_legacy_checkpoints_import_bit_identically() {
     .expect("json");
     for file in ["model_000096.pth", "model_000096_legacy.pth"] {
         let ckpt = pth::read(&official(file), None).expect("reads");
-        assert!(ckpt.warnings.is_empty(), "{file}: args.txt beside it: {:?}", ckpt.warnings);
-        assert_eq!(ckpt.model.config, want.config, "{file}: architecture from args.txt");
+        assert!(
+            ckpt.warnings.is_empty(),
+            "{file}: args.txt beside it: {:?}",
+            ckpt.warnings
+        );
+        assert_eq!(
+            ckpt.model.config, want.config,
+            "{file}: architecture from args.txt"
+        );
         assert_eq!(ckpt.model.config.cascade_samples, vec![16, 32]);
         assert_same_tensors(file, &ckpt.model, &want);
-        assert_eq!(ckpt.model.numeric_mode(), nerfpp::model::NumericMode::Official);
-        assert_eq!(ckpt.model.metadata.get("step").map(String::as_str), Some("96"));
+        assert_eq!(
+            ckpt.model.numeric_mode(),
+            nerfpp::model::NumericMode::Official
+        );
+        assert_eq!(
+            ckpt.model.metadata.get("step").map(String::as_str),
+            Some("96")
+        );
         let ae: serde_json::Value = serde_json::from_str(
-            ckpt.model.metadata.get("autoexpo_params").expect("autoexposure kept"),
+            ckpt.model
+                .metadata
+                .get("autoexpo_params")
+                .expect("autoexposure kept"),
         )
         .expect("json");
         for net in ["net_0", "net_1"] {
             let params = ae[net].as_object().expect("per level");
-            assert_eq!(params.len(), images.len(), "{file}: one pair per training image");
-            assert!(params.values().all(|v| v.as_array().map(|a| a.len()) == Some(2)));
+            assert_eq!(
+                params.len(),
+                images.len(),
+                "{file}: one pair per training image"
+            );
+            assert!(params
+                .values()
+                .all(|v| v.as_array().map(|a| a.len()) == Some(2)));
         }
         let adam = ckpt.adam.expect("optimizer state");
         assert_eq!(adam.step, 96);
-        assert!(adam.exp_avg_sq.named_tensors().iter().all(|(_, _, d)| d.iter().all(|x| *x >= 0.0)));
+        assert!(adam
+            .exp_avg_sq
+            .named_tensors()
+            .iter()
+            .all(|(_, _, d)| d.iter().all(|x| *x >= 0.0)));
         // Every --model takes the .pth directly.
-        assert_same_tensors("Model::load", &Model::load(&official(file)).expect("loads"), &want);
+        assert_same_tensors(
+            "Model::load",
+            &Model::load(&official(file)).expect("loads"),
+            &want,
+        );
     }
 }
 
@@ -66,7 +100,9 @@ fn without_args_txt_the_architecture_is_inferred_and_said() {
     std::fs::copy(official("model_000096.pth"), &p).expect("copy");
     let ckpt = pth::read(&p, None).expect("reads");
     assert!(
-        ckpt.warnings.iter().any(|w| w.contains("inferred") && w.contains("sample counts")),
+        ckpt.warnings
+            .iter()
+            .any(|w| w.contains("inferred") && w.contains("sample counts")),
         "{:?}",
         ckpt.warnings
     );
@@ -116,7 +152,11 @@ fn replace(bytes: Vec<u8>, from: &[u8], to: &[u8]) -> Vec<u8> {
             i += 1;
         }
     }
-    assert!(n > 0, "pattern {:?} not in data.pkl", String::from_utf8_lossy(from));
+    assert!(
+        n > 0,
+        "pattern {:?} not in data.pkl",
+        String::from_utf8_lossy(from)
+    );
     out
 }
 
@@ -147,7 +187,10 @@ fn malformed_and_foreign_checkpoints_are_clear_errors() {
         replace(replace(b, b"net_", b"fcx_"), b"optim_", b"sgdst_")
     });
     let e = err(&foreign);
-    assert!(e.contains("not part of a NeRF++ checkpoint") || e.contains("not a NeRF++ checkpoint"), "{e}");
+    assert!(
+        e.contains("not part of a NeRF++ checkpoint") || e.contains("not a NeRF++ checkpoint"),
+        "{e}"
+    );
     // A pickle that names an unexpected global (as a malicious file would): refused, not run.
     let hostile = edited_zip(&dir, "hostile.pth", |b| {
         replace(b, b"torch._utils\n_rebuild_tensor_v2\n", b"posix\nsystem\n")
@@ -165,7 +208,10 @@ fn malformed_and_foreign_checkpoints_are_clear_errors() {
         .output()
         .expect("runs");
     let stderr = String::from_utf8_lossy(&st.stderr);
-    assert!(!st.status.success() && !stderr.contains("panicked") && stderr.contains("hostile.pth"), "{stderr}");
+    assert!(
+        !st.status.success() && !stderr.contains("panicked") && stderr.contains("hostile.pth"),
+        "{stderr}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -186,7 +232,11 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
         .arg(&run)
         .output()
         .expect("runs");
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     assert_same_tensors(
         "import-model",
         &Model::load(&model).expect("written"),
@@ -201,10 +251,18 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
     assert_eq!(c.step, 96);
     let (m, _) = nerfpp::nerf::params::pack(&adam.exp_avg).expect("packs");
     let (v, _) = nerfpp::nerf::params::pack(&adam.exp_avg_sq).expect("packs");
-    assert!(c.adam_m == m && c.adam_v == v, "moments carried over exactly");
+    assert!(
+        c.adam_m == m && c.adam_v == v,
+        "moments carried over exactly"
+    );
     let cfg: nerfpp::train::TrainConfig =
-        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("json")).expect("cfg");
-    assert_eq!((cfg.lr, cfg.n_rand), (1e-3, 1024), "the official lrate and N_rand");
+        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("json"))
+            .expect("cfg");
+    assert_eq!(
+        (cfg.lr, cfg.n_rand),
+        (1e-3, 1024),
+        "the official lrate and N_rand"
+    );
     assert_eq!(cfg.numeric, nerfpp::model::NumericMode::Official);
     let st = nerfpp_cmd()
         .args(["train", "--data"])
@@ -214,10 +272,15 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
         .args(["--resume", "--iters", "98", "--eval-every", "0"])
         .output()
         .expect("runs");
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    let m: nerfpp::train::Manifest =
-        serde_json::from_str(&std::fs::read_to_string(run.join("checkpoint.json")).expect("manifest"))
-            .expect("manifest");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let m: nerfpp::train::Manifest = serde_json::from_str(
+        &std::fs::read_to_string(run.join("checkpoint.json")).expect("manifest"),
+    )
+    .expect("manifest");
     assert_eq!(m.step, 98, "continued from the official step");
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -249,7 +249,11 @@ fn run_ok(args: &[&std::ffi::OsStr], env: &[(&str, &str)]) -> String {
         c.env(k, v);
     }
     let st = c.output().expect("runs");
-    assert!(st.status.success(), "{args:?}: {}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     String::from_utf8_lossy(&st.stdout).into_owned()
 }
 
@@ -261,7 +265,10 @@ fn run_err(args: &[&std::ffi::OsStr], env: &[(&str, &str)]) -> String {
     }
     let st = c.output().expect("runs");
     let err = String::from_utf8_lossy(&st.stderr).into_owned();
-    assert!(!st.status.success() && !err.contains("panicked"), "{args:?}: {err}");
+    assert!(
+        !st.status.success() && !err.contains("panicked"),
+        "{args:?}: {err}"
+    );
     err
 }
 
@@ -286,31 +293,53 @@ fn shards_from_slurm_and_kubernetes_cover_the_path() {
     let data = root.join("scene");
     scene(&data);
     let model = fixture("nerfnet_tiny.safetensors");
-    let base = |out: &Path| os(&[&"render", &"--model", &model, &"--path", &data, &"--out", &out, &"--shard", &"auto"]);
+    let base = |out: &Path| {
+        os(&[
+            &"render", &"--model", &model, &"--path", &data, &"--out", &out, &"--shard", &"auto",
+        ])
+    };
     let slurm = root.join("slurm");
     for id in 10..13 {
         let id = id.to_string();
         run_ok(
             &refs(&base(&slurm)),
-            &[("SLURM_ARRAY_TASK_ID", &id), ("SLURM_ARRAY_TASK_MIN", "10"), ("SLURM_ARRAY_TASK_COUNT", "3")],
+            &[
+                ("SLURM_ARRAY_TASK_ID", &id),
+                ("SLURM_ARRAY_TASK_MIN", "10"),
+                ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ],
         );
     }
     let k8s = root.join("k8s");
     for id in 0..2 {
         let id = id.to_string();
-        run_ok(&refs(&base(&k8s)), &[("JOB_COMPLETION_INDEX", &id), ("NERFPP_SHARD_COUNT", "2")]);
+        run_ok(
+            &refs(&base(&k8s)),
+            &[("JOB_COMPLETION_INDEX", &id), ("NERFPP_SHARD_COUNT", "2")],
+        );
     }
     let full = root.join("full");
     let _ = render(&data, &full, &[]);
-    assert_eq!(files(&slurm), files(&full), "the Slurm shards' union is the path");
-    assert_eq!(files(&k8s), files(&full), "the Kubernetes shards' union is the path");
+    assert_eq!(
+        files(&slurm),
+        files(&full),
+        "the Slurm shards' union is the path"
+    );
+    assert_eq!(
+        files(&k8s),
+        files(&full),
+        "the Kubernetes shards' union is the path"
+    );
     for f in files(&full) {
         assert_eq!(pixels(&slurm.join(&f)), pixels(&full.join(&f)), "{f}");
     }
     assert!(slurm.join("render.2of3.json").is_file() && k8s.join("render.1of2.json").is_file());
     let err = run_err(&refs(&base(&root.join("none"))), &[]);
     assert!(err.contains("neither Slurm"), "{err}");
-    let err = run_err(&refs(&base(&root.join("none"))), &[("JOB_COMPLETION_INDEX", "0")]);
+    let err = run_err(
+        &refs(&base(&root.join("none"))),
+        &[("JOB_COMPLETION_INDEX", "0")],
+    );
     assert!(err.contains("--shard-count"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -329,11 +358,25 @@ fn nerfstudio_paths_split_folders_and_video() {
     let ns = root.join("orbit.json");
     for (out, fmt) in [(&ours, "nerfpp"), (&ns, "nerfstudio")] {
         run_ok(
-            &refs(&os(&[&"path", &"orbit", &"--data", &data, &"--out", out, &"--frames", &"4", &"--format", &fmt, &"--fps", &"12"])),
+            &refs(&os(&[
+                &"path",
+                &"orbit",
+                &"--data",
+                &data,
+                &"--out",
+                out,
+                &"--frames",
+                &"4",
+                &"--format",
+                &fmt,
+                &"--fps",
+                &"12",
+            ])),
             &[],
         );
     }
-    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&ns).expect("json")).expect("json");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ns).expect("json")).expect("json");
     assert_eq!(j["camera_type"], "perspective");
     assert_eq!(j["camera_path"].as_array().expect("frames").len(), 4);
     assert!(j["render_width"].as_u64().is_some() && j["fps"].as_f64() == Some(12.0));
@@ -344,27 +387,63 @@ fn nerfstudio_paths_split_folders_and_video() {
     }
     let (a, b) = (root.join("a"), root.join("b"));
     for (path, out) in [(ours.join("camera_path"), &a), (ns.clone(), &b)] {
-        run_ok(&refs(&os(&[&"render", &"--model", &model, &"--path", &path, &"--out", out])), &[]);
+        run_ok(
+            &refs(&os(&[
+                &"render", &"--model", &model, &"--path", &path, &"--out", out,
+            ])),
+            &[],
+        );
     }
     assert_eq!(files(&a), files(&b));
     assert_eq!(files(&a).len(), 4);
     for f in files(&a) {
         let (pa, pb) = (pixels(&a.join(&f)), pixels(&b.join(&f)));
-        let worst = pa.iter().zip(&pb).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0);
-        assert!(worst <= 1, "{f}: the same camera either way (max |Δ| {worst}/255)");
+        let worst = pa
+            .iter()
+            .zip(&pb)
+            .map(|(x, y)| x.abs_diff(*y))
+            .max()
+            .unwrap_or(0);
+        assert!(
+            worst <= 1,
+            "{f}: the same camera either way (max |Δ| {worst}/255)"
+        );
     }
     // Video: while rendering (the nerfstudio file's own fps), and from a folder afterwards.
     let v = root.join("video");
     let out = run_ok(
-        &refs(&os(&[&"render", &"--model", &model, &"--path", &ns, &"--out", &v, &"--video", &v.join("path.mp4")])),
+        &refs(&os(&[
+            &"render",
+            &"--model",
+            &model,
+            &"--path",
+            &ns,
+            &"--out",
+            &v,
+            &"--video",
+            &v.join("path.mp4"),
+        ])),
         &[],
     );
     assert!(out.contains("at 12 fps"), "{out}");
     let v2 = root.join("again.mp4");
-    run_ok(&refs(&os(&[&"video", &v, &"--out", &v2, &"--fps", &"30"])), &[]);
+    run_ok(
+        &refs(&os(&[&"video", &v, &"--out", &v2, &"--fps", &"30"])),
+        &[],
+    );
     for (file, fps) in [(v.join("path.mp4"), "12/1"), (v2.clone(), "30/1")] {
         let probe = std::process::Command::new("ffprobe")
-            .args(["-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries", "stream=nb_read_frames,width,height,r_frame_rate,codec_name", "-of", "json"])
+            .args([
+                "-v",
+                "error",
+                "-count_frames",
+                "-select_streams",
+                "v:0",
+                "-show_entries",
+                "stream=nb_read_frames,width,height,r_frame_rate,codec_name",
+                "-of",
+                "json",
+            ])
             .arg(&file)
             .output()
             .expect("ffprobe runs (installed by .ci/install-deps)");
@@ -372,7 +451,11 @@ fn nerfstudio_paths_split_folders_and_video() {
         let s = &p["streams"][0];
         assert_eq!(s["codec_name"], "h264", "{p}");
         assert_eq!(s["nb_read_frames"], "4", "{p}");
-        assert_eq!((s["width"].as_u64(), s["height"].as_u64()), (Some(16), Some(12)), "{p}");
+        assert_eq!(
+            (s["width"].as_u64(), s["height"].as_u64()),
+            (Some(16), Some(12)),
+            "{p}"
+        );
         assert_eq!(s["r_frame_rate"], fps, "{p}");
     }
     // Bad input: clear errors naming the file or flag.
@@ -381,24 +464,69 @@ fn nerfstudio_paths_split_folders_and_video() {
         edit(&mut jj);
         let p = root.join(name);
         std::fs::write(&p, jj.to_string()).expect("write");
-        run_err(&refs(&os(&[&"render", &"--model", &model, &"--path", &p, &"--out", &root.join("x")])), &[])
+        run_err(
+            &refs(&os(&[
+                &"render",
+                &"--model",
+                &model,
+                &"--path",
+                &p,
+                &"--out",
+                &root.join("x"),
+            ])),
+            &[],
+        )
     };
-    let e = bad("shear.json", &|j| j["camera_path"][1]["camera_to_world"][1] = serde_json::json!(0.7));
-    assert!(e.contains("shear.json") && e.contains("camera_path[1]") && e.contains("rigid"), "{e}");
+    let e = bad("shear.json", &|j| {
+        j["camera_path"][1]["camera_to_world"][1] = serde_json::json!(0.7)
+    });
+    assert!(
+        e.contains("shear.json") && e.contains("camera_path[1]") && e.contains("rigid"),
+        "{e}"
+    );
     for fov in [0.0, 180.0, -5.0] {
-        let e = bad("fov.json", &|j| j["camera_path"][0]["fov"] = serde_json::json!(fov));
+        let e = bad("fov.json", &|j| {
+            j["camera_path"][0]["fov"] = serde_json::json!(fov)
+        });
         assert!(e.contains("fov.json") && e.contains("fov"), "{e}");
     }
-    let e = bad("fisheye.json", &|j| j["camera_type"] = serde_json::json!("fisheye"));
+    let e = bad("fisheye.json", &|j| {
+        j["camera_type"] = serde_json::json!("fisheye")
+    });
     assert!(e.contains("fisheye"), "{e}");
-    let e = run_err(&refs(&os(&[&"video", &v, &"--out", &root.join("z.mp4"), &"--fps", &"0"])), &[]);
+    let e = run_err(
+        &refs(&os(&[
+            &"video",
+            &v,
+            &"--out",
+            &root.join("z.mp4"),
+            &"--fps",
+            &"0",
+        ])),
+        &[],
+    );
     assert!(e.contains("--fps 0"), "{e}");
     let e = run_err(
         &refs(&os(&[&"video", &v, &"--out", &root.join("z.mp4")])),
         &[("NERFPP_FFMPEG", "/nonexistent/ffmpeg")],
     );
     assert!(e.contains("apt-get install ffmpeg"), "{e}");
-    let e = run_err(&refs(&os(&[&"render", &"--model", &model, &"--path", &ns, &"--out", &root.join("y"), &"--video", &root.join("y.mp4"), &"--shard", &"0/2"])), &[]);
+    let e = run_err(
+        &refs(&os(&[
+            &"render",
+            &"--model",
+            &model,
+            &"--path",
+            &ns,
+            &"--out",
+            &root.join("y"),
+            &"--video",
+            &root.join("y.mp4"),
+            &"--shard",
+            &"0/2",
+        ])),
+        &[],
+    );
     assert!(e.contains("nerfpp video"), "{e}");
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -409,8 +537,12 @@ fn nerfstudio_frames_round_trip_through_the_dataparser_and_scene_transforms() {
     let root = tmp("nsframes");
     let data = root.join("scene");
     scene(&data);
-    let ds = nerfpp::scene::formats::read(&data, nerfpp::scene::formats::Format::Auto, &Default::default())
-        .expect("reads");
+    let ds = nerfpp::scene::formats::read(
+        &data,
+        nerfpp::scene::formats::Format::Auto,
+        &Default::default(),
+    )
+    .expect("reads");
     let views = &ds.splits["camera_path"];
     let (c, s) = (0.6f64.cos(), 0.6f64.sin());
     let dp = DataparserTransform {
@@ -422,7 +554,12 @@ fn nerfstudio_frames_round_trip_through_the_dataparser_and_scene_transforms() {
     for (a, b) in views.iter().zip(&back.views) {
         for r in 0..4 {
             for k in 0..4 {
-                assert!((a.c2w[r][k] - b.c2w[r][k]).abs() < 1e-9, "{:?} vs {:?}", a.c2w, b.c2w);
+                assert!(
+                    (a.c2w[r][k] - b.c2w[r][k]).abs() < 1e-9,
+                    "{:?} vs {:?}",
+                    a.c2w,
+                    b.c2w
+                );
             }
         }
         assert!((a.intrinsics[1][1] - b.intrinsics[1][1]).abs() < 1e-9);
@@ -432,8 +569,13 @@ fn nerfstudio_frames_round_trip_through_the_dataparser_and_scene_transforms() {
         translate: [0.1, -0.2, 0.3],
         scale: 0.5,
     };
-    let moved = parse_camera_path(&camera_path_json(views, 24.0, None), Path::new("p.json"), None, Some(&sim))
-        .expect("parses");
+    let moved = parse_camera_path(
+        &camera_path_json(views, 24.0, None),
+        Path::new("p.json"),
+        None,
+        Some(&sim),
+    )
+    .expect("parses");
     for (a, b) in views.iter().zip(&moved.views) {
         let want = sim.apply([a.c2w[0][3], a.c2w[1][3], a.c2w[2][3]]);
         for r in 0..3 {
@@ -472,7 +614,12 @@ fn a_nerfstudio_viewer_export_reads_per_its_schema() {
     let (a, b) = (&p.views[0], &p.views[1]);
     assert_eq!((a.width, a.height), (18, 12));
     // OpenGL identity = OpenCV camera with y and z flipped, at the given centre.
-    let want_a = [[1.0, 0.0, 0.0, 0.1], [0.0, -1.0, 0.0, 0.2], [0.0, 0.0, -1.0, 0.3], [0.0, 0.0, 0.0, 1.0]];
+    let want_a = [
+        [1.0, 0.0, 0.0, 0.1],
+        [0.0, -1.0, 0.0, 0.2],
+        [0.0, 0.0, -1.0, 0.3],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
     assert_eq!(a.c2w, want_a);
     assert!((a.intrinsics[1][1] - 6.0).abs() < 1e-12 && (a.intrinsics[0][0] - 6.0).abs() < 1e-12);
     assert!((a.intrinsics[0][2] - 9.0).abs() < 1e-12 && (a.intrinsics[1][2] - 6.0).abs() < 1e-12);

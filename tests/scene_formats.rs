@@ -580,7 +580,8 @@ fn import_normalises_captures_that_are_not_normalised_already() {
             String::from_utf8_lossy(&st.stderr)
         );
         let got = formats::read(&out, Format::Nerfpp, &ReadOptions::default()).expect("reads");
-        got.check_inside_sphere().expect("normalised into the unit sphere");
+        got.check_inside_sphere()
+            .expect("normalised into the unit sphere");
         let st = run(&["--no-normalize"]);
         let err = String::from_utf8_lossy(&st.stderr);
         assert!(
@@ -590,7 +591,10 @@ fn import_normalises_captures_that_are_not_normalised_already() {
         );
     }
     // cam_dict_norm.json is normalised already: kept as it is unless --normalize is given.
-    let cd = fixtures.iter().find(|f| f.name == "camdict").expect("camdict");
+    let cd = fixtures
+        .iter()
+        .find(|f| f.name == "camdict")
+        .expect("camdict");
     let st = nerfpp_cmd()
         .arg("import")
         .arg(&cd.dir)
@@ -598,6 +602,9 @@ fn import_normalises_captures_that_are_not_normalised_already() {
         .arg(root.join("out-camdict"))
         .output()
         .expect("runs");
-    assert!(!st.status.success(), "cam_dict_norm is not renormalised silently");
+    assert!(
+        !st.status.success(),
+        "cam_dict_norm is not renormalised silently"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

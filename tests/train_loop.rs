@@ -96,8 +96,15 @@ fn resume_reproduces_an_uninterrupted_run() {
     let (a, b) = (straight.named_tensors(), resumed.named_tensors());
     for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
         assert_eq!(na, nb);
-        let same = da.len() == db.len() && da.iter().zip(db.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
-        assert!(same, "`{na}`: resumed parameters differ from the uninterrupted run");
+        let same = da.len() == db.len()
+            && da
+                .iter()
+                .zip(db.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(
+            same,
+            "`{na}`: resumed parameters differ from the uninterrupted run"
+        );
     }
     // The checkpoint is a model the renderer reads, marked with the run's numeric mode (robust
     // by default for models trained by nerfpp).
@@ -239,7 +246,9 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     )
     .expect("manifest");
     assert_eq!(m.step, 4);
-    assert!(root.join("four").join(&m.model).is_file() && root.join("four").join(&m.optim).is_file());
+    assert!(
+        root.join("four").join(&m.model).is_file() && root.join("four").join(&m.optim).is_file()
+    );
     // A folder with a checkpoint is not overwritten by a run without --resume.
     let err = go(&cfg, "four", false).expect_err("refused");
     assert!(err.contains("--resume"), "{err}");
@@ -248,12 +257,19 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     let good = std::fs::read_to_string(&tampered).expect("manifest");
     std::fs::write(&tampered, good.replace("\"step\": 4", "\"step\": 3")).expect("write");
     let err = go(&cfg, "four", true).expect_err("mismatch refused");
-    assert!(err.contains("does not match") && err.contains("step 4"), "{err}");
+    assert!(
+        err.contains("does not match") && err.contains("step 4"),
+        "{err}"
+    );
     std::fs::write(&tampered, &good).expect("restore");
     // An older run folder (model + optimizer side by side, no manifest) of mismatched steps.
     let legacy = root.join("legacy");
     std::fs::create_dir_all(&legacy).expect("dir");
-    std::fs::copy(root.join("four").join(&m.model), legacy.join("model.safetensors")).expect("copy");
+    std::fs::copy(
+        root.join("four").join(&m.model),
+        legacy.join("model.safetensors"),
+    )
+    .expect("copy");
     std::fs::copy(
         root.join("three/checkpoints/optim_00000003.safetensors"),
         legacy.join("optim.safetensors"),
@@ -262,16 +278,15 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     let err = go(&cfg, "legacy", true).expect_err("legacy mismatch refused");
     assert!(err.contains("step 4") && err.contains("step 3"), "{err}");
     // Resume keeps the run's settings: a different learning rate or seed is refused.
-    let changes: [fn(&mut TrainConfig); 3] = [
-        |c| c.lr *= 2.0,
-        |c| c.seed += 1,
-        |c| c.n_rand += 1,
-    ];
+    let changes: [fn(&mut TrainConfig); 3] = [|c| c.lr *= 2.0, |c| c.seed += 1, |c| c.n_rand += 1];
     for change in changes {
         let mut other = cfg.clone();
         change(&mut other);
         let err = go(&other, "four", true).expect_err("changed setting refused");
-        assert!(err.contains("--resume") && err.contains("train.json"), "{err}");
+        assert!(
+            err.contains("--resume") && err.contains("train.json"),
+            "{err}"
+        );
     }
     // Steps a killed run logged past its checkpoint (and half a line) are dropped on resume.
     {
@@ -287,7 +302,11 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     let steps: Vec<u64> = std::fs::read_to_string(root.join("four/metrics.jsonl"))
         .expect("metrics")
         .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json")["step"].as_u64().expect("step"))
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).expect("json")["step"]
+                .as_u64()
+                .expect("step")
+        })
         .collect();
     assert_eq!(steps, vec![1, 2, 3, 4, 5, 6]);
     let saved: TrainConfig = serde_json::from_str(

@@ -168,8 +168,32 @@ pub struct UnrolledPush {
 
 use super::push_constants;
 push_constants!(SamplePush, [n_rays, level, n_prev, n_new, perturb, seed]);
-push_constants!(MlpPush, [n_samples, samples_per_ray, net, colour, compacted, direct, pad1, pad2]);
-push_constants!(CullPush, [n_samples, samples_per_ray, spent_below, grid_res, grid_word, pad0, pad1, pad2]);
+push_constants!(
+    MlpPush,
+    [
+        n_samples,
+        samples_per_ray,
+        net,
+        colour,
+        compacted,
+        direct,
+        pad1,
+        pad2
+    ]
+);
+push_constants!(
+    CullPush,
+    [
+        n_samples,
+        samples_per_ray,
+        spent_below,
+        grid_res,
+        grid_word,
+        pad0,
+        pad1,
+        pad2
+    ]
+);
 push_constants!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
 push_constants!(CountPush, [n, pad0, pad1, pad2]);
 push_constants!(

@@ -37,7 +37,10 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         )
         .context("the bundled demo model")?,
     };
-    let numeric = a.numeric.map(Into::into).unwrap_or_else(|| model.numeric_mode());
+    let numeric = a
+        .numeric
+        .map(Into::into)
+        .unwrap_or_else(|| model.numeric_mode());
     let scene = synth::cameras(&SynthOptions::default());
     let mut path = scene.splits["camera_path"].clone();
     if let Some(n) = a.frames {

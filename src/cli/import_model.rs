@@ -57,6 +57,10 @@ pub fn video(a: VideoArgs) -> anyhow::Result<()> {
         a.frames.display()
     );
     let (n, w, h) = nerfpp::video::encode(&frames, &a.out, a.fps)?;
-    println!("{n} frames of {w}x{h} at {} fps -> {}", a.fps, a.out.display());
+    println!(
+        "{n} frames of {w}x{h} at {} fps -> {}",
+        a.fps,
+        a.out.display()
+    );
     Ok(())
 }

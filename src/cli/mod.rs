@@ -419,7 +419,10 @@ impl RenderTuning {
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             mlp_unroll: self.mlp_unroll,
-            numeric: self.numeric.map(Into::into).unwrap_or_else(|| model.numeric_mode()),
+            numeric: self
+                .numeric
+                .map(Into::into)
+                .unwrap_or_else(|| model.numeric_mode()),
             background: true,
             mlp: self.mlp.into(),
             bg_pdf: None,

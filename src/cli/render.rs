@@ -37,7 +37,10 @@ pub fn frame_files(dir: &Path, name: &str, outputs: &[String]) -> Vec<(String, P
 pub const MAX_PIXELS: u64 = 1 << 28;
 
 fn check_size(w: usize, h: usize, what: &str) -> anyhow::Result<()> {
-    anyhow::ensure!(w > 0 && h > 0, "{what}: width and height must be positive (got {w}x{h})");
+    anyhow::ensure!(
+        w > 0 && h > 0,
+        "{what}: width and height must be positive (got {w}x{h})"
+    );
     anyhow::ensure!(
         (w as u64).saturating_mul(h as u64) <= MAX_PIXELS,
         "{what}: {w}x{h} is more than the {MAX_PIXELS} pixels a view may have"
@@ -54,11 +57,9 @@ pub fn shard_from_env(
     let num = |name: &str| -> anyhow::Result<Option<usize>> {
         match var(name).filter(|v| !v.trim().is_empty()) {
             None => Ok(None),
-            Some(v) => v
-                .trim()
-                .parse::<usize>()
-                .map(Some)
-                .with_context(|| format!("--shard auto: {name}=`{v}` is not a non-negative integer")),
+            Some(v) => v.trim().parse::<usize>().map(Some).with_context(|| {
+                format!("--shard auto: {name}=`{v}` is not a non-negative integer")
+            }),
         }
     };
     let (k, n) = if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
@@ -144,7 +145,8 @@ fn load_path(
             .as_deref()
             .map(nerfpp::scene::nerfstudio::scene_similarity)
             .transpose()?;
-        let cp = nerfpp::scene::nerfstudio::parse_camera_path(&v, path, dp.as_ref(), scene.as_ref())?;
+        let cp =
+            nerfpp::scene::nerfstudio::parse_camera_path(&v, path, dp.as_ref(), scene.as_ref())?;
         return Ok((cp.views, cp.fps));
     }
     anyhow::ensure!(
@@ -229,7 +231,11 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             );
         }
         (w, h) = (args.width.unwrap_or(w), args.height.unwrap_or(h));
-        check_size(w, h, &format!("camera `{}` (after --scale/--width/--height)", v.name))?;
+        check_size(
+            w,
+            h,
+            &format!("camera `{}` (after --scale/--width/--height)", v.name),
+        )?;
         *v = v.resized(w, h);
     }
     if let Some(v) = &args.video {
@@ -349,9 +355,10 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                     let l = out.levels.pop().expect("at least one level");
                     // A send fails only when the writer stopped (a failed write): stop rendering
                     // at once; the writer's error is the one reported below.
-                    tx.send((v.name.clone(), v.width, v.height, l)).map_err(|_| {
-                        nerfpp::nerf::RenderError::Option("the frame writer stopped".into())
-                    })
+                    tx.send((v.name.clone(), v.width, v.height, l))
+                        .map_err(|_| {
+                            nerfpp::nerf::RenderError::Option("the frame writer stopped".into())
+                        })
                 },
             )
             .map_err(anyhow::Error::from);
@@ -401,7 +408,10 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             .map(|v| args.out.join(format!("{}.png", v.name)))
             .collect();
         let (frames, w, h) = nerfpp::video::encode(&files, video, fps)?;
-        println!("video: {frames} frames of {w}x{h} at {fps} fps -> {}", video.display());
+        println!(
+            "video: {frames} frames of {w}x{h} at {fps} fps -> {}",
+            video.display()
+        );
     }
     Ok(())
 }
@@ -437,12 +447,21 @@ mod tests {
     use super::shard_from_env;
 
     fn env<'a>(pairs: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
-        move |k| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+        move |k| {
+            pairs
+                .iter()
+                .find(|(n, _)| *n == k)
+                .map(|(_, v)| v.to_string())
+        }
     }
 
     #[test]
     fn shards_come_from_slurm_or_kubernetes() {
-        let slurm = [("SLURM_ARRAY_TASK_ID", "7"), ("SLURM_ARRAY_TASK_MIN", "5"), ("SLURM_ARRAY_TASK_COUNT", "4")];
+        let slurm = [
+            ("SLURM_ARRAY_TASK_ID", "7"),
+            ("SLURM_ARRAY_TASK_MIN", "5"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+        ];
         assert_eq!(shard_from_env(&env(&slurm), None).unwrap(), (2, 4));
         let k8s = [("JOB_COMPLETION_INDEX", "3")];
         assert_eq!(shard_from_env(&env(&k8s), Some(5)).unwrap(), (3, 5));
@@ -453,8 +472,14 @@ mod tests {
         assert!(msg(&[], None).contains("neither Slurm"));
         assert!(msg(&[("SLURM_ARRAY_TASK_ID", "1")], None).contains("SLURM_ARRAY_TASK_COUNT"));
         assert!(msg(&[("JOB_COMPLETION_INDEX", "5")], Some(5)).contains("0 ≤ K < N"));
-        assert!(msg(&[("JOB_COMPLETION_INDEX", "x")], Some(5)).contains("not a non-negative integer"));
-        let stepped = [("SLURM_ARRAY_TASK_ID", "2"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_STEP", "2")];
+        assert!(
+            msg(&[("JOB_COMPLETION_INDEX", "x")], Some(5)).contains("not a non-negative integer")
+        );
+        let stepped = [
+            ("SLURM_ARRAY_TASK_ID", "2"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_STEP", "2"),
+        ];
         assert!(msg(&stepped, None).contains("step"));
     }
 }

@@ -223,10 +223,15 @@ pub fn path(a: PathArgs) -> anyhow::Result<()> {
             "--fps {}: frames per second must be a number in (0, 1000]",
             a.fps
         );
-        let json = nerfpp::scene::nerfstudio::camera_path_json(&out.splits["camera_path"], a.fps, None);
+        let json =
+            nerfpp::scene::nerfstudio::camera_path_json(&out.splits["camera_path"], a.fps, None);
         nerfpp::io::write_atomic(&a.out, serde_json::to_string_pretty(&json)?.as_bytes())
             .with_context(|| format!("cannot write {}", a.out.display()))?;
-        println!("{} frames -> {} (nerfstudio camera path)", a.frames, a.out.display());
+        println!(
+            "{} frames -> {} (nerfstudio camera path)",
+            a.frames,
+            a.out.display()
+        );
         return Ok(());
     }
     formats::nerfpp::write(&out, &a.out, [1.0; 3], &|_, _| {})?;

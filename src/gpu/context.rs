@@ -76,11 +76,13 @@ impl ContextDesc {
         let sync_validation = flag("NERFPP_SYNC_VALIDATION", true)?;
         let memory_limit = match var("NERFPP_DEVICE_MEMORY_LIMIT") {
             None => None,
-            Some(v) => Some(
-                parse_bytes(&v)
-                    .filter(|&b| b > 0)
-                    .ok_or_else(|| bad("NERFPP_DEVICE_MEMORY_LIMIT", &v, "a byte count > 0 such as 512M"))?,
-            ),
+            Some(v) => Some(parse_bytes(&v).filter(|&b| b > 0).ok_or_else(|| {
+                bad(
+                    "NERFPP_DEVICE_MEMORY_LIMIT",
+                    &v,
+                    "a byte count > 0 such as 512M",
+                )
+            })?),
         };
         let timeout = match var("NERFPP_GPU_TIMEOUT_S") {
             None => DEFAULT_TIMEOUT,
@@ -91,15 +93,13 @@ impl ContextDesc {
                 .map(std::time::Duration::from_secs_f64)
                 .ok_or_else(|| bad("NERFPP_GPU_TIMEOUT_S", &v, "seconds in (0, 1e6]"))?,
         };
-        let inject_device_lost = match var("NERFPP_INJECT_DEVICE_LOST") {
-            None => None,
-            Some(v) => Some(
-                v.parse::<u64>()
-                    .ok()
-                    .filter(|&n| n > 0)
-                    .ok_or_else(|| bad("NERFPP_INJECT_DEVICE_LOST", &v, "a submission number ≥ 1"))?,
-            ),
-        };
+        let inject_device_lost =
+            match var("NERFPP_INJECT_DEVICE_LOST") {
+                None => None,
+                Some(v) => Some(v.parse::<u64>().ok().filter(|&n| n > 0).ok_or_else(|| {
+                    bad("NERFPP_INJECT_DEVICE_LOST", &v, "a submission number ≥ 1")
+                })?),
+            };
         let inject_validation_error = flag("NERFPP_INJECT_VALIDATION_ERROR", false)?;
         Ok(Self {
             inject_validation_error,
@@ -845,7 +845,8 @@ impl Drop for Inner {
                     }
                 }
             }
-            self.device.destroy_pipeline_cache(self.pipeline_cache, None);
+            self.device
+                .destroy_pipeline_cache(self.pipeline_cache, None);
             // Destroying the pool frees the command buffers still in flight.
             if let Ok(pool) = self.command_pool.lock() {
                 self.device.destroy_command_pool(*pool, None);

@@ -35,12 +35,16 @@ impl CacheKey {
         if data.len() < 32 {
             return Err(format!("{} bytes: shorter than a cache header", data.len()));
         }
-        let u32_at = |o: usize| u32::from_le_bytes([data[o], data[o + 1], data[o + 2], data[o + 3]]);
+        let u32_at =
+            |o: usize| u32::from_le_bytes([data[o], data[o + 1], data[o + 2], data[o + 3]]);
         let (len, version) = (u32_at(0), u32_at(4));
         if len < 32 || version != vk::PipelineCacheHeaderVersion::ONE.as_raw() as u32 {
-            return Err(format!("header length {len}, version {version}: not a version-one cache"));
+            return Err(format!(
+                "header length {len}, version {version}: not a version-one cache"
+            ));
         }
-        if u32_at(8) != self.vendor_id || u32_at(12) != self.device_id || data[16..32] != self.uuid {
+        if u32_at(8) != self.vendor_id || u32_at(12) != self.device_id || data[16..32] != self.uuid
+        {
             return Err("written by another device or driver".into());
         }
         Ok(())
@@ -49,7 +53,9 @@ impl CacheKey {
 
 /// Where caches live, or `None` where the cache is off.
 pub fn cache_dir() -> Option<PathBuf> {
-    if std::env::var("NERFPP_PIPELINE_CACHE").is_ok_and(|v| v == "0" || v.eq_ignore_ascii_case("false")) {
+    if std::env::var("NERFPP_PIPELINE_CACHE")
+        .is_ok_and(|v| v == "0" || v.eq_ignore_ascii_case("false"))
+    {
         return None;
     }
     if let Some(d) = std::env::var_os("NERFPP_CACHE_DIR").filter(|d| !d.is_empty()) {
@@ -77,7 +83,10 @@ pub fn load(path: &std::path::Path, key: &CacheKey) -> Vec<u8> {
         Ok(data) => match key.matches(&data) {
             Ok(()) => data,
             Err(why) => {
-                log::warn!("pipeline cache {} ignored ({why}) and removed", path.display());
+                log::warn!(
+                    "pipeline cache {} ignored ({why}) and removed",
+                    path.display()
+                );
                 let _ = std::fs::remove_file(path);
                 Vec::new()
             }
@@ -124,7 +133,11 @@ mod tests {
         other[20] = 9;
         assert!(key.matches(&other).unwrap_err().contains("another device"));
         assert!(key.matches(&h[..20]).is_err());
-        assert!(key.matches(b"garbage garbage garbage garbage garbage").is_err());
-        assert!(key.file_name().starts_with("pipelines-10de-2330-00000007-0303"));
+        assert!(key
+            .matches(b"garbage garbage garbage garbage garbage")
+            .is_err());
+        assert!(key
+            .file_name()
+            .starts_with("pipelines-10de-2330-00000007-0303"));
     }
 }

@@ -34,11 +34,17 @@ fn check_push<P: crate::abi::PushConstants>(k: &crate::kernels::Kernel) -> Resul
         return if P::GLSL_NAME.is_empty() {
             Ok(())
         } else {
-            Err(bad(format!("declares no push constants, given {}", P::GLSL_NAME)))
+            Err(bad(format!(
+                "declares no push constants, given {}",
+                P::GLSL_NAME
+            )))
         };
     };
     if name != P::GLSL_NAME {
-        return Err(bad(format!("push constants are {name}, given {}", P::GLSL_NAME)));
+        return Err(bad(format!(
+            "push constants are {name}, given {}",
+            P::GLSL_NAME
+        )));
     }
     let layout = k
         .struct_layout(name)

@@ -36,7 +36,10 @@ impl OfficialArgs {
             cause,
         })?;
         if meta.len() > 1 << 20 {
-            return Err(config_err(path, format!("{} bytes: not an args.txt", meta.len())));
+            return Err(config_err(
+                path,
+                format!("{} bytes: not an args.txt", meta.len()),
+            ));
         }
         let text = std::fs::read_to_string(path).map_err(|cause| ModelError::Io {
             path: path.into(),
@@ -161,7 +164,10 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
         })?
         .len();
     if len > MAX_PTH_BYTES {
-        return Err(format_err(path, format!("{len} bytes: larger than any NeRF++ checkpoint")));
+        return Err(format_err(
+            path,
+            format!("{len} bytes: larger than any NeRF++ checkpoint"),
+        ));
     }
     let mut warnings = Vec::new();
     let args = match args {
@@ -179,7 +185,10 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
         .map_err(|e| format_err(path, format!("not a readable PyTorch checkpoint: {e}")))?;
     let tensors = reader.tensors();
     if tensors.is_empty() {
-        return Err(format_err(path, "holds no tensors: not a NeRF++ checkpoint"));
+        return Err(format_err(
+            path,
+            "holds no tensors: not a NeRF++ checkpoint",
+        ));
     }
     let read_f32 = |name: &str, t: &pytorch_reader::Tensor| -> Result<Vec<f32>, ModelError> {
         if !matches!(t.dtype(), pytorch_reader::DType::F32) {
@@ -194,7 +203,11 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
         if bytes.len() != t.num_elements() * 4 {
             return Err(format_err(
                 path,
-                format!("`{name}`: {} bytes for {} elements", bytes.len(), t.num_elements()),
+                format!(
+                    "`{name}`: {} bytes for {} elements",
+                    bytes.len(),
+                    t.num_elements()
+                ),
             ));
         }
         Ok(bytemuck::pod_collect_to_vec(&bytes))
@@ -214,7 +227,10 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
             )
         };
         let (head, rest) = name.split_once('.').ok_or_else(unexpected)?;
-        if let Some(m) = head.strip_prefix("net_").and_then(|m| m.parse::<usize>().ok()) {
+        if let Some(m) = head
+            .strip_prefix("net_")
+            .and_then(|m| m.parse::<usize>().ok())
+        {
             let rest = rest.strip_prefix("module.").unwrap_or(rest);
             if let Some(inner) = rest.strip_prefix("nerf_net.") {
                 net.insert(
@@ -229,7 +245,10 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
             } else {
                 return Err(unexpected());
             }
-        } else if let Some(m) = head.strip_prefix("optim_").and_then(|m| m.parse::<usize>().ok()) {
+        } else if let Some(m) = head
+            .strip_prefix("optim_")
+            .and_then(|m| m.parse::<usize>().ok())
+        {
             let mut parts = rest.splitn(3, '.');
             let (Some("state"), Some(i), Some(field)) = (parts.next(), parts.next(), parts.next())
             else {
@@ -346,9 +365,16 @@ fn adam_state(
     let mut exp_avg_sq: Vec<Vec<f32>> = Vec::with_capacity(names.len());
     for m in 0..levels {
         let prefix = format!("net_{m}.");
-        for (i, (name, shape)) in names.iter().filter(|(n, _)| n.starts_with(&prefix)).enumerate() {
+        for (i, (name, shape)) in names
+            .iter()
+            .filter(|(n, _)| n.starts_with(&prefix))
+            .enumerate()
+        {
             let slot = optim.get(&(m, i)).ok_or_else(|| {
-                format_err(path, format!("optim_{m} has no state for parameter {i} (`{name}`)"))
+                format_err(
+                    path,
+                    format!("optim_{m} has no state for parameter {i} (`{name}`)"),
+                )
             })?;
             let (Some((sa, a)), Some((sb, b)), Some(s)) = (&slot.0, &slot.1, slot.2) else {
                 return Err(format_err(
@@ -359,7 +385,9 @@ fn adam_state(
             if sa != shape || sb != shape {
                 return Err(format_err(
                     path,
-                    format!("optim_{m}.state.{i} has shape {sa:?}, its parameter `{name}` {shape:?}"),
+                    format!(
+                        "optim_{m}.state.{i} has shape {sa:?}, its parameter `{name}` {shape:?}"
+                    ),
                 ));
             }
             match step {
@@ -378,7 +406,10 @@ fn adam_state(
     }
     let step = step.unwrap_or(0.0);
     if !(step.is_finite() && step >= 0.0 && step.fract() == 0.0 && step < u32::MAX as f64) {
-        return Err(format_err(path, format!("Adam step {step} is not a step count")));
+        return Err(format_err(
+            path,
+            format!("Adam step {step} is not a step count"),
+        ));
     }
     m_model.set_tensors(&exp_avg);
     v_model.set_tensors(&exp_avg_sq);

@@ -229,11 +229,7 @@ pub fn record_level_backward<'a>(
                 )?;
                 rec.dispatch(
                     &pipes.wgrad_reduce,
-                    &[
-                        ("nets", io.nets),
-                        ("part", io.wpart),
-                        ("grads", io.grads),
-                    ],
+                    &[("nets", io.nets), ("part", io.wpart), ("grads", io.grads)],
                     &tp,
                     pipes.wgrad_reduce.groups(elements, 1),
                 )?;

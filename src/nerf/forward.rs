@@ -235,7 +235,12 @@ pub fn record_level<'a>(
                 samples_per_ray: n_s as u32,
                 ..cull
             };
-            rec.dispatch(&pipes_cull[v], &cbind, &cpush, pipes_cull[v].groups(total, 1))?;
+            rec.dispatch(
+                &pipes_cull[v],
+                &cbind,
+                &cpush,
+                pipes_cull[v].groups(total, 1),
+            )?;
             push.compacted = 1;
             bind.push(("live", live[v]));
         } else if pipe.kernel.bindings.iter().any(|b| b.name == "live") {

@@ -91,7 +91,6 @@ pub enum MlpChoice {
     Coopmat,
 }
 
-
 impl Default for RenderOptions {
     fn default() -> Self {
         Self {
@@ -173,7 +172,10 @@ impl MlpTile {
     };
 
     /// The options' shape, each 0 taken from `default_for(info)`, with the ranges checked.
-    pub fn resolve(opts: &RenderOptions, info: &crate::gpu::DeviceInfo) -> Result<Self, RenderError> {
+    pub fn resolve(
+        opts: &RenderOptions,
+        info: &crate::gpu::DeviceInfo,
+    ) -> Result<Self, RenderError> {
         let d = Self::default_for(info);
         let pick = |v: u32, default: u32, max: u32, flag: &str, what: &str| match v {
             0 => Ok(default),
@@ -302,8 +304,14 @@ mod tests {
         };
         let (old, new) = (dev(old, "CPU"), dev(new, "CPU"));
         assert_eq!(MlpTile::default_for(&old), big);
-        assert_eq!(MlpTile::default_for(&dev("NVIDIA 580.95.05", "discrete GPU")), MlpTile::GPU);
-        assert_eq!(MlpTile::default_for(&dev("radv Mesa 26.0", "integrated GPU")), MlpTile::GPU);
+        assert_eq!(
+            MlpTile::default_for(&dev("NVIDIA 580.95.05", "discrete GPU")),
+            MlpTile::GPU
+        );
+        assert_eq!(
+            MlpTile::default_for(&dev("radv Mesa 26.0", "integrated GPU")),
+            MlpTile::GPU
+        );
         assert_eq!(
             MlpTile::default_for(&new),
             MlpTile {

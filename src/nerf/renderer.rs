@@ -44,8 +44,6 @@ impl SigmaSource for GpuSigma<'_> {
     }
 }
 
-
-
 pub struct Renderer {
     ctx: Context,
     config: ModelConfig,
@@ -82,7 +80,12 @@ impl Renderer {
                 )
             }
             None => {
-                let spec = [("SPT", tile.spt), ("ACC_V", tile.acc), ("KU", tile.unroll), robust];
+                let spec = [
+                    ("SPT", tile.spt),
+                    ("ACC_V", tile.acc),
+                    ("KU", tile.unroll),
+                    robust,
+                ];
                 (
                     Pipeline::new(ctx, k::MLP_FWD_FG, &spec)?,
                     Pipeline::new(ctx, k::MLP_FWD_BG, &spec)?,
@@ -291,7 +294,6 @@ impl Renderer {
     pub fn mlp_shape(&self) -> MlpTile {
         self.mlp
     }
-
 }
 
 /// Evaluates the inverted-sphere mapping on the GPU for `(origin, direction, 1/r)` triples

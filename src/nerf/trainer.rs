@@ -5,15 +5,14 @@
 
 use crate::abi::render::{NetDesc, RayIn, RayOut};
 use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::kernels::k;
+use crate::model::{Model, ModelConfig, NumericMode, Volume};
 pub use crate::nerf::adam::AdamConfig;
 use crate::nerf::adam::{record_adam, AdamArena};
 use crate::nerf::backward::{
-    record_level_backward, wgrad_kernel, BackwardPipes, BackwardWeights, LevelGrads,
-    VolumeRecords, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE, WGRAD_MAX_CHUNKS,
-    WGRAD_OUTPUTS,
+    record_level_backward, wgrad_kernel, BackwardPipes, BackwardWeights, LevelGrads, VolumeRecords,
+    BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE, WGRAD_MAX_CHUNKS, WGRAD_OUTPUTS,
 };
-use crate::kernels::k;
-use crate::model::{Model, ModelConfig, NumericMode, Volume};
 use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
@@ -510,7 +509,10 @@ impl Trainer {
 
     /// The backward kernels in use, in words (for benches and logs).
     pub fn backward_path(&self) -> &'static str {
-        match (self.coop_bwd.is_some(), self.pipes.backward.wgrad_coopmat.is_some()) {
+        match (
+            self.coop_bwd.is_some(),
+            self.pipes.backward.wgrad_coopmat.is_some(),
+        ) {
             (true, true) => {
                 "cooperative matrix fp16 (fp32 sums): backward MLP and weight gradients"
             }

@@ -84,7 +84,9 @@ impl DataparserTransform {
         out[3] = [0.0, 0.0, 0.0, 1.0];
         for i in 0..3 {
             for j in 0..4 {
-                out[i][j] = (0..3).map(|k| self.transform[i][k] * c2w[k][j]).sum::<f64>()
+                out[i][j] = (0..3)
+                    .map(|k| self.transform[i][k] * c2w[k][j])
+                    .sum::<f64>()
                     + if j == 3 { self.transform[i][3] } else { 0.0 };
             }
             out[i][3] *= self.scale;
@@ -100,7 +102,10 @@ fn read_small(path: &Path) -> Result<String, DatasetError> {
     };
     let len = std::fs::metadata(path).map_err(io)?.len();
     if len > 256 << 20 {
-        return Err(invalid(path, format!("{len} bytes: too large for a camera file")));
+        return Err(invalid(
+            path,
+            format!("{len} bytes: too large for a camera file"),
+        ));
     }
     std::fs::read_to_string(path).map_err(io)
 }
@@ -115,7 +120,8 @@ pub fn scene_similarity(path: &Path) -> Result<Similarity, DatasetError> {
         Some(t) => {
             let s: Similarity = serde_json::from_value(t.clone())
                 .map_err(|e| invalid(path, format!("`transform`: {e}")))?;
-            if !(s.scale.is_finite() && s.scale > 0.0 && s.translate.iter().all(|x| x.is_finite())) {
+            if !(s.scale.is_finite() && s.scale > 0.0 && s.translate.iter().all(|x| x.is_finite()))
+            {
                 return Err(invalid(path, "`transform`: scale must be > 0 and finite"));
             }
             Ok(s)
@@ -170,7 +176,9 @@ pub fn parse_camera_path(
                 .ok_or_else(|| invalid(path, format!("`fps` {f}: must be in (0, 1000]")))?,
         ),
     };
-    let frames = v["camera_path"].as_array().expect("checked by is_camera_path");
+    let frames = v["camera_path"]
+        .as_array()
+        .expect("checked by is_camera_path");
     if frames.len() > super::path::MAX_PATH_FRAMES {
         return Err(invalid(path, format!("{} frames: too many", frames.len())));
     }
@@ -242,10 +250,7 @@ pub fn camera_path_json(
     fps: f64,
     dataparser: Option<&DataparserTransform>,
 ) -> serde_json::Value {
-    let (w, h) = views
-        .first()
-        .map(|v| (v.width, v.height))
-        .unwrap_or((1, 1));
+    let (w, h) = views.first().map(|v| (v.width, v.height)).unwrap_or((1, 1));
     let frames: Vec<serde_json::Value> = views
         .iter()
         .map(|v| {
@@ -253,7 +258,10 @@ pub fn camera_path_json(
             if let Some(d) = dataparser {
                 gl = d.apply(&gl);
             }
-            let fov = 2.0 * (0.5 * v.height as f64 / v.intrinsics[1][1]).atan().to_degrees();
+            let fov = 2.0
+                * (0.5 * v.height as f64 / v.intrinsics[1][1])
+                    .atan()
+                    .to_degrees();
             serde_json::json!({
                 "camera_to_world": gl.iter().flatten().collect::<Vec<_>>(),
                 "fov": fov,

@@ -19,7 +19,12 @@ pub fn focus_point(views: &[View]) -> [f64; 3] {
     }
     if a.determinant().abs() < 1e-9 {
         let n = views.len() as f64;
-        return (views.iter().map(|v| DVec3::from(centre(&v.c2w))).sum::<DVec3>() / n).into();
+        return (views
+            .iter()
+            .map(|v| DVec3::from(centre(&v.c2w)))
+            .sum::<DVec3>()
+            / n)
+            .into();
     }
     (a.inverse() * b).into()
 }
@@ -34,7 +39,10 @@ pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<V
         .sum::<DVec3>()
         .normalize();
     let focus = DVec3::from(focus_point(views));
-    let rel: Vec<DVec3> = views.iter().map(|v| DVec3::from(centre(&v.c2w)) - focus).collect();
+    let rel: Vec<DVec3> = views
+        .iter()
+        .map(|v| DVec3::from(centre(&v.c2w)) - focus)
+        .collect();
     let count = rel.len() as f64;
     let height = rel.iter().map(|r| r.dot(up)).sum::<f64>() / count;
     let radius = radius_scale
@@ -44,7 +52,11 @@ pub fn orbit(views: &[View], n: usize, spiral: bool, radius_scale: f64) -> Vec<V
             .sum::<f64>()
         / count;
     // An orthonormal basis of the orbit's plane.
-    let seed = if DVec3::X.dot(up).abs() > 0.9 { DVec3::Z } else { DVec3::X };
+    let seed = if DVec3::X.dot(up).abs() > 0.9 {
+        DVec3::Z
+    } else {
+        DVec3::X
+    };
     let e1 = (seed - up * seed.dot(up)).normalize();
     let e2 = up.cross(e1);
     (0..n)
@@ -136,11 +148,9 @@ pub fn json_dim(
 
 /// Reads a camera-path JSON file (see [`parse_json`]).
 pub fn read_json(path: &std::path::Path) -> Result<Vec<View>, super::dataset::DatasetError> {
-    let text = std::fs::read_to_string(path).map_err(|cause| {
-        super::dataset::DatasetError::Io {
-            path: path.into(),
-            cause,
-        }
+    let text = std::fs::read_to_string(path).map_err(|cause| super::dataset::DatasetError::Io {
+        path: path.into(),
+        cause,
     })?;
     parse_json(&text, path)
 }

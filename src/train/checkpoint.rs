@@ -37,11 +37,13 @@ impl RunPaths {
     }
 
     fn model_at(&self, step: u32) -> PathBuf {
-        self.checkpoints.join(format!("model_{step:08}.safetensors"))
+        self.checkpoints
+            .join(format!("model_{step:08}.safetensors"))
     }
 
     fn optim_at(&self, step: u32) -> PathBuf {
-        self.checkpoints.join(format!("optim_{step:08}.safetensors"))
+        self.checkpoints
+            .join(format!("optim_{step:08}.safetensors"))
     }
 }
 
@@ -264,7 +266,11 @@ pub fn resume_config(
             format!("{:?}", saved.model),
             format!("{:?}", requested.model),
         ),
-        ("rays (n_rand)", saved.n_rand.to_string(), requested.n_rand.to_string()),
+        (
+            "rays (n_rand)",
+            saved.n_rand.to_string(),
+            requested.n_rand.to_string(),
+        ),
         ("lr", saved.lr.to_string(), requested.lr.to_string()),
         (
             "lrate_decay_factor / lrate_decay_steps",
@@ -326,7 +332,9 @@ pub fn import_official_run(
     ckpt: &crate::model::pth::OfficialCheckpoint,
 ) -> Result<TrainConfig, RenderError> {
     let adam = ckpt.adam.as_ref().ok_or_else(|| {
-        RenderError::Option("the checkpoint holds no optimizer state (optim_M) to continue from".into())
+        RenderError::Option(
+            "the checkpoint holds no optimizer state (optim_M) to continue from".into(),
+        )
     })?;
     let paths = RunPaths::new(dir);
     if paths.manifest.is_file() {
@@ -365,7 +373,8 @@ pub fn import_official_run(
     let step = u32::try_from(adam.step)
         .map_err(|_| RenderError::Option(format!("Adam step {} is too large", adam.step)))?;
     let text = serde_json::to_string_pretty(&cfg).expect("config serialises");
-    crate::io::write_atomic(&paths.config, text.as_bytes()).map_err(|e| opt_err(&paths.config, e))?;
+    crate::io::write_atomic(&paths.config, text.as_bytes())
+        .map_err(|e| opt_err(&paths.config, e))?;
     write_checkpoint(
         &paths,
         &cfg,

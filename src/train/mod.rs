@@ -8,7 +8,6 @@
 //! resumed run reproduces an uninterrupted one exactly. Checkpoints (model + optimizer state) are
 //! written atomically.
 
-
 mod checkpoint;
 mod run;
 
@@ -77,7 +76,10 @@ impl TrainConfig {
             return bad("--rays 0", "a training step needs at least one ray");
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return bad(&format!("--lr {}", self.lr), "the learning rate must be a finite number > 0");
+            return bad(
+                &format!("--lr {}", self.lr),
+                "the learning rate must be a finite number > 0",
+            );
         }
         if self.iters == 0 {
             return bad("--iters 0", "at least one step");
@@ -85,7 +87,10 @@ impl TrainConfig {
         if !(self.lrate_decay_factor.is_finite() && self.lrate_decay_factor > 0.0)
             || !(self.lrate_decay_steps.is_finite() && self.lrate_decay_steps > 0.0)
         {
-            return bad("lrate_decay_factor / lrate_decay_steps", "must be finite and > 0");
+            return bad(
+                "lrate_decay_factor / lrate_decay_steps",
+                "must be finite and > 0",
+            );
         }
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
             return bad("min_depth", "must be finite and ≥ 0");
@@ -101,4 +106,3 @@ impl TrainConfig {
                 .powf(step as f64 / self.lrate_decay_steps)
     }
 }
-

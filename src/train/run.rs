@@ -10,7 +10,9 @@ use crate::nerf::RenderError;
 use crate::reference::rays::Rays;
 use crate::scene::dataset::View;
 
-use super::checkpoint::{load_checkpoint, opt_err, resume_config, save_checkpoint, truncate_metrics, RunPaths};
+use super::checkpoint::{
+    load_checkpoint, opt_err, resume_config, save_checkpoint, truncate_metrics, RunPaths,
+};
 use super::TrainConfig;
 
 /// One training image in memory.
@@ -119,8 +121,7 @@ pub fn run(
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let paths = RunPaths::new(dir);
     cfg.validate()?;
-    let has_checkpoint =
-        paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
+    let has_checkpoint = paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
     if has_checkpoint && !opts.resume {
         return Err(RenderError::Option(format!(
             "{} already holds a training run's checkpoint: pass --resume to continue it, or train into another folder",
@@ -136,10 +137,10 @@ pub fn run(
     let resumed_cfg;
     let cfg = match (&checkpoint, paths.config.is_file()) {
         (Some(_), true) => {
-            let text =
-                std::fs::read_to_string(&paths.config).map_err(|e| io(&paths.config, e))?;
-            let saved: TrainConfig = serde_json::from_str(&text)
-                .map_err(|e| opt_err(&paths.config, format!("not a training configuration: {e}")))?;
+            let text = std::fs::read_to_string(&paths.config).map_err(|e| io(&paths.config, e))?;
+            let saved: TrainConfig = serde_json::from_str(&text).map_err(|e| {
+                opt_err(&paths.config, format!("not a training configuration: {e}"))
+            })?;
             let (c, notes) = resume_config(&saved, cfg, &paths.config)?;
             for n in notes {
                 log::warn!("{n}");

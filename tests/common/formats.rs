@@ -58,7 +58,11 @@ pub fn write_formats(root: &Path, want: &[View]) -> Vec<FormatFixture> {
     }
     let f = d.join("cam_dict_norm.json");
     std::fs::write(&f, serde_json::Value::Object(cd).to_string()).expect("write");
-    out.push(FormatFixture { name: "camdict", dir: d, camera_files: vec![f] });
+    out.push(FormatFixture {
+        name: "camdict",
+        dir: d,
+        camera_files: vec![f],
+    });
 
     // Blender (camera_angle_x, extensionless file_path) and instant-ngp (fl_x...) transforms.
     let d = root.join("blender");
@@ -80,7 +84,11 @@ pub fn write_formats(root: &Path, want: &[View]) -> Vec<FormatFixture> {
             .to_string(),
     )
     .expect("write");
-    out.push(FormatFixture { name: "blender", dir: d, camera_files: vec![f] });
+    out.push(FormatFixture {
+        name: "blender",
+        dir: d,
+        camera_files: vec![f],
+    });
     let d = root.join("ngp");
     copy_images(want, &d.join("images"), ".png");
     let mut frames: Vec<_> = want.iter().map(|v| serde_json::json!({"file_path": format!("images/{}.png", v.name), "transform_matrix": json_mat(&gl(&v.c2w))})).collect();
@@ -88,7 +96,11 @@ pub fn write_formats(root: &Path, want: &[View]) -> Vec<FormatFixture> {
     let k = &want[0].intrinsics;
     let f = d.join("transforms.json");
     std::fs::write(&f, serde_json::json!({"fl_x": k[0][0], "fl_y": k[1][1], "cx": k[0][2], "cy": k[1][2], "w": want[0].width, "h": want[0].height, "frames": frames}).to_string()).expect("write");
-    out.push(FormatFixture { name: "instant-ngp", dir: d, camera_files: vec![f] });
+    out.push(FormatFixture {
+        name: "instant-ngp",
+        dir: d,
+        camera_files: vec![f],
+    });
 
     // LLFF poses_bounds.npy (f64, N x 17; LLFF columns [down, right, back]).
     let d = root.join("llff");
@@ -104,7 +116,11 @@ pub fn write_formats(root: &Path, want: &[View]) -> Vec<FormatFixture> {
     }
     let f = d.join("poses_bounds.npy");
     write_npy(&f, want.len(), &rows);
-    out.push(FormatFixture { name: "llff", dir: d, camera_files: vec![f] });
+    out.push(FormatFixture {
+        name: "llff",
+        dir: d,
+        camera_files: vec![f],
+    });
 
     // COLMAP text and binary.
     for binary in [false, true] {

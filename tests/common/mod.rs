@@ -239,7 +239,11 @@ pub fn skip(required: &str, what: &str) {
     if let Some(log) = std::env::var_os("NERFPP_SKIP_LOG") {
         use std::io::Write as _;
         let test = std::thread::current().name().unwrap_or("?").to_string();
-        if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(log) {
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+        {
             let _ = writeln!(f, "{test}: {what}");
         }
     }
@@ -281,7 +285,10 @@ pub fn has_coopmat(ctx: &nerfpp::gpu::Context, what: &str) -> bool {
     }
     skip(
         "NERFPP_REQUIRE_COOPMAT",
-        &format!("{}: no cooperative-matrix shape; {what} not run", ctx.info().name),
+        &format!(
+            "{}: no cooperative-matrix shape; {what} not run",
+            ctx.info().name
+        ),
     );
     false
 }

@@ -174,7 +174,6 @@ impl Renderer {
         }
     }
 
-
     /// Renders `rays` through every cascade level (numeric mode as given to [`Renderer::new`]).
     /// Like [`Renderer::render`] without [`check_rays`]: rays outside the official domain are
     /// rendered with whatever the numeric mode gives (for the extreme-case tests).

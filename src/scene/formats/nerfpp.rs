@@ -138,9 +138,7 @@ pub fn read_split(
         if name != iname {
             return Err(invalid(
                 sdir,
-                format!(
-                    "pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match"
-                ),
+                format!("pose `{name}.txt` pairs with intrinsics `{iname}.txt`: names must match"),
             ));
         }
         let c2w = matrix_txt::load(pose_path)?;
