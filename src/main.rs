@@ -20,7 +20,7 @@ fn main() -> std::process::ExitCode {
         cli::Command::Synth(a) => cli::scene::synth(a),
         cli::Command::Train(a) => cli::train::run(a),
         cli::Command::ImportModel(a) => cli::import_model::run(a),
-        cli::Command::Video(a) => cli::import_model::video(a),
+        cli::Command::Video(a) => cli::video::run(a),
     };
     // Every context is dropped by now, so the layer has said all it will. An error it reported
     // fails the command even where the work itself succeeded.

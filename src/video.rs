@@ -30,6 +30,15 @@ pub enum VideoError {
     },
 }
 
+/// Checks a frame rate: a number in (0, 1000].
+pub fn check_fps(fps: f64) -> Result<(), VideoError> {
+    if fps.is_finite() && fps > 0.0 && fps <= 1000.0 {
+        Ok(())
+    } else {
+        Err(VideoError::Fps(fps))
+    }
+}
+
 /// The colour frames of a render folder in order: `NAME.png`, leaving out the `NAME_fg.png` /
 /// `NAME_bg.png` outputs and hidden (temporary) files.
 pub fn rgb_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
@@ -81,9 +90,7 @@ fn decode(path: &Path) -> Result<image::RgbImage, VideoError> {
 /// Encodes `frames` (PNGs of one size, in order) as an H.264 MP4 at `out`, `fps` frames per
 /// second; returns the frame count and size.
 pub fn encode(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(usize, u32, u32), VideoError> {
-    if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
-        return Err(VideoError::Fps(fps));
-    }
+    check_fps(fps)?;
     let first = frames
         .first()
         .ok_or_else(|| VideoError::NoFrames(out.parent().unwrap_or(Path::new(".")).into()))?;

@@ -2,7 +2,7 @@
 //! bit-identical, architecture from args.txt, autoexposure kept in the metadata), and with
 //! `--run` a run folder that `train --resume` continues with the official Adam state.
 
-use super::{ImportModelArgs, VideoArgs};
+use super::ImportModelArgs;
 
 pub fn run(a: ImportModelArgs) -> anyhow::Result<()> {
     let ckpt = nerfpp::model::pth::read(&a.checkpoint, a.args.as_deref())?;
@@ -45,22 +45,5 @@ pub fn run(a: ImportModelArgs) -> anyhow::Result<()> {
             dir.display()
         );
     }
-    Ok(())
-}
-
-/// `nerfpp video`: a render folder's colour frames to an MP4.
-pub fn video(a: VideoArgs) -> anyhow::Result<()> {
-    let frames = nerfpp::video::rgb_frames(&a.frames)?;
-    anyhow::ensure!(
-        !frames.is_empty(),
-        "{}: no colour frames (NAME.png) in the folder",
-        a.frames.display()
-    );
-    let (n, w, h) = nerfpp::video::encode(&frames, &a.out, a.fps)?;
-    println!(
-        "{n} frames of {w}x{h} at {} fps -> {}",
-        a.fps,
-        a.out.display()
-    );
     Ok(())
 }

@@ -13,6 +13,7 @@ pub mod render;
 pub mod render_rays;
 pub mod scene;
 pub mod train;
+pub mod video;
 
 #[derive(Parser, Debug)]
 #[command(name = "nerfpp", version, about = "NeRF++ on Vulkan: render, evaluate and benchmark NeRF++ models on any Vulkan device (lavapipe included)", long_about = None)]

@@ -130,31 +130,21 @@ fn load_path(
         })?;
         return Ok((views, None));
     }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    if nerfpp::scene::nerfstudio::is_camera_path(&v) {
-        let dp = args
-            .path_transform
-            .as_deref()
-            .map(nerfpp::scene::nerfstudio::DataparserTransform::read)
-            .transpose()?;
-        let scene = args
-            .path_scene
-            .as_deref()
-            .map(nerfpp::scene::nerfstudio::scene_similarity)
-            .transpose()?;
-        let cp =
-            nerfpp::scene::nerfstudio::parse_camera_path(&v, path, dp.as_ref(), scene.as_ref())?;
-        return Ok((cp.views, cp.fps));
-    }
-    anyhow::ensure!(
-        args.path_transform.is_none() && args.path_scene.is_none(),
-        "--path-transform / --path-scene apply to nerfstudio camera paths; {} is not one",
-        path.display()
-    );
-    Ok((nerfpp::scene::path::parse_json(&text, path)?, None))
+    let dp = args
+        .path_transform
+        .as_deref()
+        .map(nerfpp::scene::nerfstudio::DataparserTransform::read)
+        .transpose()?;
+    let scene = args
+        .path_scene
+        .as_deref()
+        .map(nerfpp::scene::nerfstudio::scene_similarity)
+        .transpose()?;
+    Ok(nerfpp::scene::path::read_camera_file(
+        path,
+        dp.as_ref(),
+        scene.as_ref(),
+    )?)
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
@@ -245,10 +235,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             v.display()
         );
         if let Some(f) = args.fps {
-            anyhow::ensure!(
-                f.is_finite() && f > 0.0 && f <= 1000.0,
-                "--fps {f}: frames per second must be a number in (0, 1000]"
-            );
+            nerfpp::video::check_fps(f)?;
         }
     }
     let (k, n) = match args.shard.as_deref() {

@@ -218,11 +218,7 @@ pub fn path(a: PathArgs) -> anyhow::Result<()> {
     out.splits.insert("camera_path".into(), views);
     out.check_inside_sphere()?;
     if a.format == super::PathFormat::Nerfstudio {
-        anyhow::ensure!(
-            a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0,
-            "--fps {}: frames per second must be a number in (0, 1000]",
-            a.fps
-        );
+        nerfpp::video::check_fps(a.fps)?;
         let json =
             nerfpp::scene::nerfstudio::camera_path_json(&out.splits["camera_path"], a.fps, None);
         nerfpp::io::write_atomic(&a.out, serde_json::to_string_pretty(&json)?.as_bytes())

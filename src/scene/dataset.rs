@@ -71,6 +71,23 @@ impl Default for Similarity {
 }
 
 impl Similarity {
+    /// The `transform` of a dataset's `scene.json` (identity where absent); `path` names the
+    /// file in errors. The scale must be finite and > 0, the translation finite.
+    pub fn from_scene_json(v: &serde_json::Value, path: &Path) -> Result<Self, DatasetError> {
+        let Some(t) = v.get("transform") else {
+            return Ok(Self::default());
+        };
+        let s: Self = serde_json::from_value(t.clone())
+            .map_err(|e| invalid(path, format!("`transform`: {e}")))?;
+        if !(s.scale.is_finite() && s.scale > 0.0 && s.translate.iter().all(|x| x.is_finite())) {
+            return Err(invalid(
+                path,
+                "`transform`: the scale must be finite and > 0, the translation finite",
+            ));
+        }
+        Ok(s)
+    }
+
     pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
         [0, 1, 2].map(|i| self.scale * (p[i] + self.translate[i]))
     }

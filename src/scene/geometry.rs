@@ -64,7 +64,8 @@ pub fn centre(c2w: &Mat4) -> [f64; 3] {
     [c2w[0][3], c2w[1][3], c2w[2][3]]
 }
 
-/// OpenGL/Blender camera-to-world (x right, y up, z back) → OpenCV (negate columns 1 and 2).
+/// OpenGL/Blender camera-to-world (x right, y up, z back) → OpenCV (negate columns 1 and 2);
+/// its own inverse.
 pub fn opengl_to_opencv(c2w: &Mat4) -> Mat4 {
     let mut m = *c2w;
     for row in m.iter_mut().take(3) {

@@ -14,7 +14,10 @@
 use std::path::Path;
 
 use super::dataset::{invalid, DatasetError, Similarity, View};
-use super::geometry::{pinhole, Mat4};
+use glam::{DMat3, DVec3};
+
+use super::formats::read_text;
+use super::geometry::{centre, opengl_to_opencv, pinhole, rigid, rotation, Mat4};
 
 /// nerfstudio's `dataparser_transforms.json`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,7 +29,7 @@ pub struct DataparserTransform {
 
 impl DataparserTransform {
     pub fn read(path: &Path) -> Result<Self, DatasetError> {
-        let text = read_small(path)?;
+        let text = read_text(path)?;
         let v: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| invalid(path, format!("not JSON: {e}")))?;
         let rows = v["transform"]
@@ -60,83 +63,40 @@ impl DataparserTransform {
         })
     }
 
-    /// Takes a camera-to-world of nerfstudio's world back to the capture's frame.
+    /// The rotation and translation of `transform`.
+    fn parts(&self) -> (DMat3, DVec3) {
+        let t = &self.transform;
+        let r = DMat3::from_cols_array_2d(&[0, 1, 2].map(|j| [t[0][j], t[1][j], t[2][j]]));
+        (r, DVec3::new(t[0][3], t[1][3], t[2][3]))
+    }
+
+    /// Takes a camera-to-world of nerfstudio's world back to the capture's frame:
+    /// `R = Tᵣᵀ·R_ns`, `t = Tᵣᵀ·(t_ns / s − Tₜ)`.
     pub fn invert(&self, c2w: &Mat4) -> Mat4 {
-        let r = |i: usize, j: usize| self.transform[i][j];
-        let mut out = [[0.0; 4]; 4];
-        out[3] = [0.0, 0.0, 0.0, 1.0];
-        for i in 0..3 {
-            for j in 0..3 {
-                // Rᵀ · R_ns
-                out[i][j] = (0..3).map(|k| r(k, i) * c2w[k][j]).sum();
-            }
-            // Rᵀ · (t_ns / s − t)
-            out[i][3] = (0..3)
-                .map(|k| r(k, i) * (c2w[k][3] / self.scale - self.transform[k][3]))
-                .sum();
-        }
-        out
+        let (r, t) = self.parts();
+        let rt = r.transpose();
+        rigid(
+            rt * rotation(c2w),
+            rt * (DVec3::from(centre(c2w)) / self.scale - t),
+        )
     }
 
-    /// The forward map (capture → nerfstudio's world), for writing paths.
+    /// The forward map (capture → nerfstudio's world), for writing paths:
+    /// `R_ns = Tᵣ·R`, `t_ns = s·(Tᵣ·t + Tₜ)`.
     pub fn apply(&self, c2w: &Mat4) -> Mat4 {
-        let mut out = [[0.0; 4]; 4];
-        out[3] = [0.0, 0.0, 0.0, 1.0];
-        for i in 0..3 {
-            for j in 0..4 {
-                out[i][j] = (0..3)
-                    .map(|k| self.transform[i][k] * c2w[k][j])
-                    .sum::<f64>()
-                    + if j == 3 { self.transform[i][3] } else { 0.0 };
-            }
-            out[i][3] *= self.scale;
-        }
-        out
+        let (r, t) = self.parts();
+        rigid(
+            r * rotation(c2w),
+            self.scale * (r * DVec3::from(centre(c2w)) + t),
+        )
     }
-}
-
-fn read_small(path: &Path) -> Result<String, DatasetError> {
-    let io = |cause| DatasetError::Io {
-        path: path.into(),
-        cause,
-    };
-    let len = std::fs::metadata(path).map_err(io)?.len();
-    if len > 256 << 20 {
-        return Err(invalid(
-            path,
-            format!("{len} bytes: too large for a camera file"),
-        ));
-    }
-    std::fs::read_to_string(path).map_err(io)
 }
 
 /// The similarity of a dataset's `scene.json` (`transform`; identity where absent).
 pub fn scene_similarity(path: &Path) -> Result<Similarity, DatasetError> {
-    let text = read_small(path)?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| invalid(path, format!("not JSON: {e}")))?;
-    match v.get("transform") {
-        None => Ok(Similarity::default()),
-        Some(t) => {
-            let s: Similarity = serde_json::from_value(t.clone())
-                .map_err(|e| invalid(path, format!("`transform`: {e}")))?;
-            if !(s.scale.is_finite() && s.scale > 0.0 && s.translate.iter().all(|x| x.is_finite()))
-            {
-                return Err(invalid(path, "`transform`: scale must be > 0 and finite"));
-            }
-            Ok(s)
-        }
-    }
-}
-
-/// Flips the y and z camera axes: OpenGL ↔ OpenCV (its own inverse).
-fn flip_axes(m: &Mat4) -> Mat4 {
-    let mut g = *m;
-    for r in g.iter_mut().take(3) {
-        r[1] = -r[1];
-        r[2] = -r[2];
-    }
-    g
+    let v: serde_json::Value = serde_json::from_str(&read_text(path)?)
+        .map_err(|e| invalid(path, format!("not JSON: {e}")))?;
+    Similarity::from_scene_json(&v, path)
 }
 
 /// Whether a JSON value is a nerfstudio camera path (it has a `camera_path` list).
@@ -218,7 +178,7 @@ pub fn parse_camera_path(
             if let Some(d) = dataparser {
                 c2w = d.invert(&c2w);
             }
-            let mut c2w = flip_axes(&c2w);
+            let mut c2w = opengl_to_opencv(&c2w);
             if let Some(s) = scene {
                 let c = s.apply([c2w[0][3], c2w[1][3], c2w[2][3]]);
                 for (r, x) in c.iter().enumerate() {
@@ -254,7 +214,7 @@ pub fn camera_path_json(
     let frames: Vec<serde_json::Value> = views
         .iter()
         .map(|v| {
-            let mut gl = flip_axes(&v.c2w);
+            let mut gl = opengl_to_opencv(&v.c2w);
             if let Some(d) = dataparser {
                 gl = d.apply(&gl);
             }

@@ -102,11 +102,21 @@ pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, D
     Ok(ds)
 }
 
+/// The most bytes a text file of a capture or camera path may have (a bound on what an
+/// untrusted file makes us read).
+pub const MAX_TEXT_BYTES: u64 = 256 << 20;
+
+/// Reads a text file of a capture (camera files, JSON), refusing one over [`MAX_TEXT_BYTES`].
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    std::fs::read_to_string(path).map_err(|cause| DatasetError::Io {
+    let io = |cause| DatasetError::Io {
         path: path.into(),
         cause,
-    })
+    };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_TEXT_BYTES {
+        return Err(invalid(path, format!("{len} bytes: too large for a camera file")));
+    }
+    std::fs::read_to_string(path).map_err(io)
 }
 
 pub(crate) fn json_num(v: &serde_json::Value, path: &Path, key: &str) -> Result<f64, DatasetError> {

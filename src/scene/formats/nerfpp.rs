@@ -64,9 +64,8 @@ pub fn read(dir: &Path, opts: &super::ReadOptions) -> Result<Dataset, DatasetErr
         }
     };
     let mut ds = Dataset::default();
-    if let Some(t) = scene_json.as_ref().and_then(|s| s.get("transform")) {
-        ds.transform = serde_json::from_value::<Similarity>(t.clone())
-            .map_err(|e| invalid(&dir.join("scene.json"), format!("`transform`: {e}")))?;
+    if let Some(s) = &scene_json {
+        ds.transform = Similarity::from_scene_json(s, &dir.join("scene.json"))?;
     }
     for split in SPLITS {
         let sdir = dir.join(split);
