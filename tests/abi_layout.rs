@@ -60,55 +60,10 @@ fn abi_structs_match_spirv() {
         ]
     );
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
-    layout!(SamplePush, [n_rays, level, n_prev, n_new, perturb, seed]);
-    layout!(
-        MlpPush,
-        [
-            n_samples,
-            samples_per_ray,
-            net,
-            colour,
-            compacted,
-            direct,
-            pad1,
-            pad2
-        ]
-    );
-    layout!(
-        CullPush,
-        [
-            n_samples,
-            samples_per_ray,
-            spent_below,
-            grid_res,
-            grid_word,
-            pad0,
-            pad1,
-            pad2
-        ]
-    );
-    layout!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
-    layout!(CountPush, [n, pad0, pad1, pad2]);
-    layout!(
-        TrainPush,
-        [
-            n_rays,
-            n_samples,
-            net,
-            layer,
-            samples_per_ray,
-            rec_stride,
-            grec_stride,
-            loss_scale,
-            chunk_samples,
-            chunk_first,
-            chunk_count,
-            accumulate
-        ]
-    );
-    layout!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
-    layout!(PeakPush, [iters, mul, add, pad0]);
-    layout!(UnrolledPush, [n_weights, phase, pad0, pad1]);
+    // The push-constant structs, from their one member list (`push_constants!` in src/abi).
+    for (name, members, size) in PUSH_STRUCTS {
+        check(name, *size, members);
+    }
 }
 
 /// The limits both sides hard-code (`#define` in glsl/abi/render.glsl, `const` in src/abi/) are
@@ -222,9 +177,9 @@ fn every_push_block_has_a_rust_twin_with_the_same_members() {
             );
             continue;
         };
-        let (_, members) = PUSH_STRUCTS
+        let (_, members, _) = PUSH_STRUCTS
             .iter()
-            .find(|(n, _)| *n == name)
+            .find(|(n, _, _)| *n == name)
             .unwrap_or_else(|| panic!("{}: push struct {name} has no PushConstants type", k.name));
         let layout = k.struct_layout(name).expect("reflected");
         let glsl: Vec<(&str, usize)> = layout

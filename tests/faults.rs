@@ -13,17 +13,7 @@ fn scene(dir: &Path, width: usize, height: usize) {
 }
 
 fn render(data: &Path, out: &Path, extra: &[&str], env: &[(&str, &str)]) -> Output {
-    let model = fixture("nerfnet_tiny.safetensors");
-    let mut c = nerfpp_cmd();
-    c.args([
-        "render",
-        "--model",
-        model.to_str().expect("utf8"),
-        "--path",
-        data.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-    ]);
+    let mut c = render_path_cmd(data, out);
     c.args(extra);
     for (k, v) in env {
         c.env(k, v);

@@ -219,21 +219,8 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
 }
 
 fn render_cmd(data: &Path, out: &Path) -> Command {
-    let model = fixture("nerfnet_tiny.safetensors");
-    let mut c = nerfpp_cmd();
-    c.args([
-        "render",
-        "--model",
-        model.to_str().expect("utf8"),
-        "--path",
-        data.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-        "--outputs",
-        "rgb,depth,bg_lambda",
-        "--tile-rays",
-        "256",
-    ]);
+    let mut c = render_path_cmd(data, out);
+    c.args(["--outputs", "rgb,depth,bg_lambda", "--tile-rays", "256"]);
     c
 }
 

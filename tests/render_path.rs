@@ -22,19 +22,8 @@ fn scene(dir: &Path) {
 }
 
 fn render(data: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
-    let model = fixture("nerfnet_tiny.safetensors");
-    let mut args = vec![
-        "render",
-        "--model",
-        model.to_str().expect("utf8"),
-        "--path",
-        data.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-    ];
-    args.extend_from_slice(extra);
-    let st = nerfpp_cmd()
-        .args(&args)
+    let st = render_path_cmd(data, out)
+        .args(extra)
         .env("NERFPP_VALIDATION", "1")
         .output()
         .expect("runs");

@@ -217,19 +217,22 @@ push_constants!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
 push_constants!(PeakPush, [iters, mul, add, pad0]);
 push_constants!(UnrolledPush, [n_weights, phase, pad0, pad1]);
 
-/// Every push-constant struct: (GLSL name, members), for the test that each kernel's push
-/// block has its Rust twin.
-pub const PUSH_STRUCTS: &[(&str, &[(&str, usize)])] = {
-    use super::PushConstants as P;
+/// Every push-constant struct: (GLSL name, members, size), for the tests that check each
+/// against the SPIR-V and each kernel's push block against its twin.
+pub const PUSH_STRUCTS: &[(&str, &[(&str, usize)], usize)] = {
+    use super::PushConstants;
+    const fn row<P: PushConstants>() -> (&'static str, &'static [(&'static str, usize)], usize) {
+        (P::GLSL_NAME, P::MEMBERS, std::mem::size_of::<P>())
+    }
     &[
-        (SamplePush::GLSL_NAME, SamplePush::MEMBERS),
-        (MlpPush::GLSL_NAME, MlpPush::MEMBERS),
-        (CullPush::GLSL_NAME, CullPush::MEMBERS),
-        (CompositePush::GLSL_NAME, CompositePush::MEMBERS),
-        (CountPush::GLSL_NAME, CountPush::MEMBERS),
-        (TrainPush::GLSL_NAME, TrainPush::MEMBERS),
-        (AdamPush::GLSL_NAME, AdamPush::MEMBERS),
-        (PeakPush::GLSL_NAME, PeakPush::MEMBERS),
-        (UnrolledPush::GLSL_NAME, UnrolledPush::MEMBERS),
+        row::<SamplePush>(),
+        row::<MlpPush>(),
+        row::<CullPush>(),
+        row::<CompositePush>(),
+        row::<CountPush>(),
+        row::<TrainPush>(),
+        row::<AdamPush>(),
+        row::<PeakPush>(),
+        row::<UnrolledPush>(),
     ]
 };

@@ -11,13 +11,13 @@ use nerfpp::train::{load_images, LoopOptions, TrainConfig};
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     // A resumed run starts from its own settings; flags and --config override them (and
     // nerfpp::train::run refuses what would change the run).
-    let saved = a.out.join("train.json");
-    let resuming = a.resume && a.out.join("checkpoint.json").is_file() && saved.is_file();
-    let mut cfg = if resuming {
-        let text = std::fs::read_to_string(&saved)
-            .with_context(|| format!("cannot read {}", saved.display()))?;
-        let c: TrainConfig = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a training configuration", saved.display()))?;
+    let paths = nerfpp::train::RunPaths::new(&a.out);
+    let saved = if a.resume && paths.manifest.is_file() {
+        nerfpp::train::saved_config(&paths)?
+    } else {
+        None
+    };
+    let mut cfg = if let Some(c) = saved {
         if let Some(p) = &a.preset {
             anyhow::ensure!(
                 *p == c.preset,

@@ -199,6 +199,8 @@ pub(crate) struct Inner {
     pub in_flight: Mutex<Vec<super::profile::InFlight>>,
     /// The first fault (timeout, device lost): once set, nothing the GPU may touch is freed.
     pub fault: Mutex<Option<String>>,
+    /// Whether `fault` is set: every wait and submission checks it, without the lock.
+    pub faulted: std::sync::atomic::AtomicBool,
     /// Objects (and their bytes) left alive because of a fault.
     pub leaked: AtomicU64,
     pub leaked_bytes: AtomicU64,
@@ -680,6 +682,7 @@ impl Context {
                 profile: Mutex::new(None),
                 in_flight: Mutex::new(Vec::new()),
                 fault: Mutex::new(None),
+                faulted: std::sync::atomic::AtomicBool::new(false),
                 leaked: AtomicU64::new(0),
                 leaked_bytes: AtomicU64::new(0),
                 memory_limit: desc.memory_limit,
@@ -744,6 +747,9 @@ impl Context {
 
     /// The first fault of this device (a timeout or a lost device), if any.
     pub fn fault(&self) -> Option<String> {
+        if !self.inner.faulted.load(Ordering::Acquire) {
+            return None;
+        }
         self.inner.fault.lock().ok().and_then(|f| f.clone())
     }
 
@@ -753,6 +759,7 @@ impl Context {
             if f.is_none() {
                 log::error!("device fault: {e}");
                 *f = Some(e.to_string());
+                self.inner.faulted.store(true, Ordering::Release);
             }
         }
     }

@@ -199,6 +199,8 @@ impl<'a> Recorder<'a> {
                 });
             }
         }
+        // Descriptor writes, and what the dispatch reads and writes (for its barrier).
+        let (mut buf_reads, mut buf_writes) = (Vec::new(), Vec::new());
         let infos: Vec<(u32, vk::DescriptorType, [vk::DescriptorBufferInfo; 1])> = k
             .bindings
             .iter()
@@ -211,6 +213,11 @@ impl<'a> Recorder<'a> {
                         kernel: k.name.into(),
                         reason: format!("binding `{}` was not given a buffer", b.name),
                     })?;
+                if b.readonly {
+                    buf_reads.push(buf.raw);
+                } else {
+                    buf_writes.push(buf.raw);
+                }
                 let ty = match b.kind {
                     crate::kernels::DescriptorKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
                     crate::kernels::DescriptorKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
@@ -246,16 +253,6 @@ impl<'a> Recorder<'a> {
                     k.push_constant_size
                 ),
             });
-        }
-        let (mut buf_reads, mut buf_writes) = (Vec::new(), Vec::new());
-        for b in k.bindings {
-            if let Some((_, buf)) = buffers.iter().find(|(n, _)| *n == b.name) {
-                if b.readonly {
-                    buf_reads.push(buf.raw);
-                } else {
-                    buf_writes.push(buf.raw);
-                }
-            }
         }
         self.order(&buf_reads, &buf_writes);
         let dev = self.ctx.device();

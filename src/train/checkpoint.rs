@@ -161,6 +161,17 @@ fn remove_stale(paths: &RunPaths, keep: &Manifest) {
     crate::io::remove_temp_files(&paths.dir);
 }
 
+/// The settings a run was started with (`train.json`), where the folder has them.
+pub fn saved_config(paths: &RunPaths) -> Result<Option<TrainConfig>, RenderError> {
+    if !paths.config.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&paths.config).map_err(|e| opt_err(&paths.config, e))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| opt_err(&paths.config, format!("not a training configuration: {e}")))
+}
+
 /// A committed checkpoint as resume reads it.
 pub struct Checkpoint {
     pub model: Model,

@@ -11,7 +11,7 @@ use crate::reference::rays::Rays;
 use crate::scene::dataset::View;
 
 use super::checkpoint::{
-    load_checkpoint, opt_err, resume_config, save_checkpoint, truncate_metrics, RunPaths,
+    load_checkpoint, resume_config, save_checkpoint, saved_config, truncate_metrics, RunPaths,
 };
 use super::TrainConfig;
 
@@ -135,12 +135,12 @@ pub fn run(
     };
     // A resumed run keeps the settings it was started with (train.json).
     let resumed_cfg;
-    let cfg = match (&checkpoint, paths.config.is_file()) {
-        (Some(_), true) => {
-            let text = std::fs::read_to_string(&paths.config).map_err(|e| io(&paths.config, e))?;
-            let saved: TrainConfig = serde_json::from_str(&text).map_err(|e| {
-                opt_err(&paths.config, format!("not a training configuration: {e}"))
-            })?;
+    let saved = match &checkpoint {
+        Some(_) => saved_config(&paths)?,
+        None => None,
+    };
+    let cfg = match saved {
+        Some(saved) => {
             let (c, notes) = resume_config(&saved, cfg, &paths.config)?;
             for n in notes {
                 log::warn!("{n}");

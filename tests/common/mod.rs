@@ -34,6 +34,19 @@ pub fn synth_scene(
     nerfpp::scene::synth::write(&opts, dir, &|_, _| {}).expect("synth")
 }
 
+/// `nerfpp render` of the camera path `path` with the tiny fixture model into `out`.
+pub fn render_path_cmd(path: &std::path::Path, out: &std::path::Path) -> std::process::Command {
+    let mut c = nerfpp_cmd();
+    c.arg("render")
+        .arg("--model")
+        .arg(fixture("nerfnet_tiny.safetensors"))
+        .arg("--path")
+        .arg(path)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
 /// A file of `tests/fixtures/`. `NERFPP_FIXTURES` overrides the folder (test executables run on
 /// another machine, e.g. by `.ci/gpu-check`, where the build's source path does not exist).
 pub fn fixture(name: &str) -> PathBuf {

@@ -6,6 +6,19 @@ use super::*;
 
 /// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
 /// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
+/// Bytes of each buffer of a workspace (see [`Renderer::tile_sizes`]).
+struct TileSizes {
+    rays: u64,
+    out: u64,
+    far: u64,
+    /// fg_raw / bg_raw: one vec4 per sample of the last level.
+    raw: u64,
+    /// fg_z, bg_z, fg_w, bg_w of each level: one float per sample.
+    per_level: Vec<u64>,
+    /// live_fg / live_bg: the compacted sample lists.
+    live: u64,
+}
+
 pub(super) struct Workspace {
     tile: usize,
     rays: Buffer,
@@ -30,23 +43,36 @@ pub(super) struct Workspace {
 }
 
 impl Renderer {
-    /// Bytes of one workspace for tiles of `tile` rays, and its largest buffer (name, bytes).
-    fn workspace_bytes(&self, tile: usize, live: bool) -> (u128, (&'static str, u128)) {
+    /// The buffer sizes of a workspace for tiles of `tile` rays: what [`Self::new_workspace`]
+    /// allocates and [`Self::check_tile`] checks.
+    fn tile_sizes(&self, tile: usize) -> TileSizes {
         let levels = self.config.cascade_samples.len();
-        let n_max = self.config.samples_at(levels - 1) as u128;
-        let t = tile as u128;
-        let raw = t * n_max * 16; // fg_raw / bg_raw: one vec4 per sample
-        let per_level: u128 = (0..levels)
-            .map(|m| t * self.config.samples_at(m) as u128 * 4 * 4) // fg_z, bg_z, fg_w, bg_w
-            .sum();
-        let rays = t * (std::mem::size_of::<RayIn>() as u128 * 2 + 4)
-            + t * levels as u128 * std::mem::size_of::<RayOut>() as u128 * 2;
-        let lists = if live {
-            2 * (LIVE_IDS as u128 + t * n_max) * 4
-        } else {
-            0
-        };
-        (2 * raw + per_level + rays + lists, ("fg_raw", raw))
+        let t = tile as u64;
+        let n_max = self.config.samples_at(levels - 1) as u64;
+        TileSizes {
+            rays: t * std::mem::size_of::<RayIn>() as u64,
+            out: t * std::mem::size_of::<RayOut>() as u64,
+            far: t * 4,
+            raw: t * n_max * 16,
+            per_level: (0..levels)
+                .map(|m| t * self.config.samples_at(m) as u64 * 4)
+                .collect(),
+            live: (LIVE_IDS as u64 + t * n_max) * 4,
+        }
+    }
+
+    /// Bytes of one workspace for tiles of `tile` rays (at most: staging buffers counted), and
+    /// its largest buffer (name, bytes).
+    fn workspace_bytes(&self, tile: usize, live: bool) -> (u128, (&'static str, u128)) {
+        let s = self.tile_sizes(tile);
+        let levels = s.per_level.len() as u64;
+        let total = 2 * s.rays
+            + s.far
+            + 2 * levels * s.out
+            + 2 * s.raw
+            + 4 * s.per_level.iter().sum::<u64>()
+            + if live { 2 * s.live } else { 0 };
+        (total as u128, ("fg_raw", s.raw as u128))
     }
 
     /// Checks tiles of `tile` rays against the device's limits: the largest buffer against
@@ -102,22 +128,17 @@ impl Renderer {
 
     fn new_workspace(&self, tile: usize, slot: usize, live: bool) -> Result<Workspace, GpuError> {
         let ctx = &self.ctx;
-        let levels = self.config.cascade_samples.len();
-        let n_max = self.config.samples_at(levels - 1);
-        let f = 4u64;
+        let sizes = self.tile_sizes(tile);
+        let levels = sizes.per_level.len();
         let buf = |name: &str, bytes: u64, memory: Memory| {
             Buffer::new(ctx, &format!("{name}#{slot}"), bytes, memory)
         };
         let per_level = |name: &str| -> Result<Vec<Buffer>, GpuError> {
             (0..levels)
-                .map(|m| {
-                    let bytes = (tile * self.config.samples_at(m)) as u64 * f;
-                    buf(&format!("{name}[{m}]"), bytes, Memory::Device)
-                })
+                .map(|m| buf(&format!("{name}[{m}]"), sizes.per_level[m], Memory::Device))
                 .collect()
         };
-        let ray_bytes = (tile * std::mem::size_of::<RayIn>()) as u64;
-        let out_bytes = (tile * std::mem::size_of::<RayOut>()) as u64;
+        let (ray_bytes, out_bytes) = (sizes.rays, sizes.out);
         let rays = buf("rays", ray_bytes, Memory::Device)?;
         let rays_up = if rays.is_mapped() {
             None
@@ -144,20 +165,19 @@ impl Renderer {
             rays_up,
             out_down,
             pending: None,
-            far: buf("far", tile as u64 * f, Memory::Device)?,
+            far: buf("far", sizes.far, Memory::Device)?,
             dummy: buf("dummy", 16, Memory::Device)?,
-            fg_raw: buf("fg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
-            bg_raw: buf("bg_raw", (tile * n_max) as u64 * 16, Memory::Device)?,
+            fg_raw: buf("fg_raw", sizes.raw, Memory::Device)?,
+            bg_raw: buf("bg_raw", sizes.raw, Memory::Device)?,
             fg_z: per_level("fg_z")?,
             bg_z: per_level("bg_z")?,
             fg_w: per_level("fg_w")?,
             bg_w: per_level("bg_w")?,
             out,
             live: if live {
-                let bytes = ((LIVE_IDS + tile * n_max) * 4) as u64;
                 Some([
-                    buf("live_fg", bytes, Memory::Device)?,
-                    buf("live_bg", bytes, Memory::Device)?,
+                    buf("live_fg", sizes.live, Memory::Device)?,
+                    buf("live_bg", sizes.live, Memory::Device)?,
                 ])
             } else {
                 None

@@ -114,7 +114,10 @@ pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
     };
     let len = std::fs::metadata(path).map_err(io)?.len();
     if len > MAX_TEXT_BYTES {
-        return Err(invalid(path, format!("{len} bytes: too large for a camera file")));
+        return Err(invalid(
+            path,
+            format!("{len} bytes: too large for a camera file"),
+        ));
     }
     std::fs::read_to_string(path).map_err(io)
 }
