@@ -54,6 +54,24 @@ pub struct View {
     pub distortion: Option<super::formats::Distortion>,
 }
 
+impl View {
+    /// A camera without an image (a camera-path frame): `width`x`height`, intrinsics `k`.
+    pub fn without_image(name: String, width: usize, height: usize, k: Mat4, c2w: Mat4) -> Self {
+        Self {
+            name,
+            image: None,
+            mask: None,
+            width,
+            height,
+            intrinsics: k,
+            c2w,
+            near: None,
+            far: None,
+            distortion: None,
+        }
+    }
+}
+
 /// `x_new = scale · (x_old + translate)`: what normalisation applied to camera centres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Similarity {

@@ -186,18 +186,8 @@ pub fn parse_camera_path(
                 }
             }
             let fy = 0.5 * h as f64 / (0.5 * fov.to_radians()).tan();
-            Ok(View {
-                name: format!("{i:05}"),
-                image: None,
-                mask: None,
-                width: w,
-                height: h,
-                intrinsics: pinhole(fy, fy, w as f64 / 2.0, h as f64 / 2.0),
-                c2w,
-                near: None,
-                far: None,
-                distortion: None,
-            })
+            let k = pinhole(fy, fy, w as f64 / 2.0, h as f64 / 2.0);
+            Ok(View::without_image(format!("{i:05}"), w, h, k, c2w))
         })
         .collect::<Result<Vec<_>, _>>()
         .map(|views| CameraPath { views, fps })

@@ -233,18 +233,7 @@ fn parse_value(
             } else {
                 super::geometry::pinhole(w as f64, w as f64, w as f64 / 2.0, h as f64 / 2.0)
             };
-            Ok(View {
-                name: format!("{i:05}"),
-                image: None,
-                mask: None,
-                width: w,
-                height: h,
-                intrinsics: k,
-                c2w,
-                near: None,
-                far: None,
-                distortion: None,
-            })
+            Ok(View::without_image(format!("{i:05}"), w, h, k, c2w))
         })
         .collect()
 }

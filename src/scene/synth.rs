@@ -182,17 +182,14 @@ pub fn cameras(opts: &SynthOptions) -> Dataset {
     let mut rng = SplitMix64(opts.seed ^ 0x5EED);
     let f = 0.75 * opts.width as f64;
     let k = pinhole(f, f, opts.width as f64 / 2.0, opts.height as f64 / 2.0);
-    let view = |name: String, pos: [f64; 3]| View {
-        name,
-        image: None,
-        mask: None,
-        width: opts.width,
-        height: opts.height,
-        intrinsics: k,
-        c2w: look_at(pos, [0.0, 0.05, 0.0]),
-        near: None,
-        far: None,
-        distortion: None,
+    let view = |name: String, pos: [f64; 3]| {
+        View::without_image(
+            name,
+            opts.width,
+            opts.height,
+            k,
+            look_at(pos, [0.0, 0.05, 0.0]),
+        )
     };
     let n_ring = opts.n_train + opts.n_test;
     let (mut train, mut test) = (Vec::new(), Vec::new());
