@@ -41,9 +41,19 @@ pub struct LevelOutput {
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct RenderOutput {
     pub levels: Vec<LevelOutput>,
+    /// MLP evaluations per cascade level (every level, returned or not) and volume
+    /// ([foreground, background]): the samples the render did not leave out.
+    #[serde(skip)]
+    pub mlp_evals: Vec<[u64; 2]>,
 }
 
 impl RenderOutput {
+    /// MLP evaluations per ray, all levels and volumes together.
+    pub fn mlp_evals_per_ray(&self) -> f64 {
+        let n = self.levels.first().map_or(0, |l| l.n_rays).max(1);
+        self.mlp_evals.iter().flatten().sum::<u64>() as f64 / n as f64
+    }
+
     /// Drops the per-sample arrays (what `render-rays` writes without `--debug`).
     pub fn strip_debug(&mut self) {
         for l in &mut self.levels {

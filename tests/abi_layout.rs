@@ -86,6 +86,7 @@ fn abi_constants_match_the_glsl_header() {
         ("MAX_LAYERS", MAX_LAYERS),
         ("MAX_SAMPLES", MAX_SAMPLES),
         ("LIVE_IDS", LIVE_IDS),
+        ("MAX_GROUPS_X", MAX_GROUPS_X as usize),
         ("MAX_UNROLLED_WIDTH", MAX_UNROLLED_WIDTH),
         ("MAX_UNROLLED_SPT", MAX_UNROLLED_SPT),
         ("MAX_UNROLLED_WEIGHTS", MAX_UNROLLED_WEIGHTS),
@@ -123,8 +124,13 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
             &["rays", "z", "params", "nets", "raw", "live"],
             32,
         ),
-        ("cull_fg", &["rays", "z", "raw", "live", "occ"], 32),
-        ("cull_bg", &["rays", "z", "raw", "live", "occ", "spent"], 32),
+        ("cull_fg", &["rays", "z", "raw", "live", "occ", "trans"], 32),
+        (
+            "cull_bg",
+            &["rays", "z", "raw", "live", "occ", "spent", "trans"],
+            32,
+        ),
+        ("march_fg", &["rays", "far", "z", "raw", "trans"], 16),
         (
             "composite_fwd",
             &[

@@ -183,7 +183,120 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
         };
         let b = r.render(&rays, &culled).expect("renders");
         assert_eq!(a, b, "{mlp:?}: compacted render differs from the exact one");
+        // Early ray termination whose threshold no ray reaches (official transmittance keeps
+        // TINY_NUMBER per sample, so it never falls below 1e-30): segments, the running
+        // transmittance and the indirect grids alone, bit for bit.
+        for segment in [1, 7, 16] {
+            let segmented = RenderOptions {
+                stop_below: 1e-30,
+                segment,
+                ..exact.clone()
+            };
+            let c = r.render(&rays, &segmented).expect("renders");
+            assert_eq!(a, c, "{mlp:?}: segments of {segment} differ from the exact render");
+        }
     }
+    assert_no_validation_errors(&ctx);
+}
+
+/// Early ray termination: the GPU equals its twin (the same segments, the same transmittance
+/// rule) to the forward oracle's tolerance on every ray whose decision is not within fp32 reach
+/// of the threshold, counts the same MLP evaluations, leaves real work out, and moves every
+/// output of every ray by at most ε times the largest value it can take (colour and opacity:
+/// 1; foreground depth: the ray's far bound; background depth in 1/r: 1).
+#[test]
+fn early_termination_matches_its_twin_and_its_bound() {
+    let Some(ctx) = gpu() else { return };
+    let model = demo_model();
+    let rays = demo_rays(5);
+    let base = exact_options(&model);
+    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
+    let exact = r.render(&rays, &base).expect("renders");
+    let last = exact.levels.len() - 1;
+    let n_s = model.config.samples_at(last);
+    let twin = |eps: f64, segment: usize| {
+        let cull = Cull {
+            stop_below: eps,
+            segment,
+            ..Default::default()
+        };
+        render_culled(
+            &model,
+            &rays,
+            base.numeric,
+            nerfpp::reference::mlp::Storage::F64,
+            &cull,
+        )
+        .expect("twin renders")
+    };
+    for (eps, segment) in [(0.3f32, 8u32), (0.6, 5), (0.05, 16)] {
+        let o = RenderOptions {
+            stop_below: eps,
+            segment,
+            ..base.clone()
+        };
+        let gpu = r.render(&rays, &o).expect("renders");
+        let t = twin(eps as f64, segment as usize);
+        // Rays whose decision a relative 1e-4 of ε changes: fp32 may decide those either way.
+        let (lo, hi) = (twin(eps as f64 * (1.0 - 1e-4), segment as usize), twin(eps as f64 * (1.0 + 1e-4), segment as usize));
+        let l = last;
+        let ambiguous: Vec<bool> = (0..rays.len())
+            .map(|i| lo.levels[l].rgb[i] != hi.levels[l].rgb[i] || lo.levels[l].bg_lambda[i] != hi.levels[l].bg_lambda[i])
+            .collect();
+        let n_amb = ambiguous.iter().filter(|&&a| a).count();
+        assert!(n_amb * 50 <= rays.len(), "ε {eps}: {n_amb} of {} rays within fp32 reach of the threshold", rays.len());
+        let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
+        let (g, tw) = (&gpu.levels[l], &t.levels[l]);
+        let pick3 = |v: &[[f64; 3]]| flat3(&keep.iter().map(|&i| v[i]).collect::<Vec<_>>());
+        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
+        for (what, a, b) in [
+            ("rgb", pick3(&g.rgb), pick3(&tw.rgb)),
+            ("fg_rgb", pick3(&g.fg_rgb), pick3(&tw.fg_rgb)),
+            ("bg_rgb", pick3(&g.bg_rgb), pick3(&tw.bg_rgb)),
+            ("bg_lambda", pick(&g.bg_lambda), pick(&tw.bg_lambda)),
+        ] {
+            let d = max_abs(&a, &b);
+            assert!(d <= 1e-4, "ε {eps}, segment {segment}: {what} max |Δ| {d:.2e} to the twin");
+        }
+        let d = max_rel(&pick(&g.fg_depth), &pick(&tw.fg_depth), 1e-3);
+        assert!(d <= 1e-4, "ε {eps}: fg_depth relative error {d:.2e} to the twin");
+        // The same work: the twin's evaluations, up to the ambiguous rays' samples.
+        for v in 0..2 {
+            let (ge, te) = (gpu.mlp_evals[l][v] as i64, t.mlp_evals[l][v] as i64);
+            assert!(
+                (ge - te).unsigned_abs() as usize <= n_amb * n_s,
+                "ε {eps}: volume {v}: GPU evaluated {ge} samples, the twin {te}"
+            );
+        }
+        let total = 2 * rays.len() * n_s;
+        let evaluated = (gpu.mlp_evals[l][0] + gpu.mlp_evals[l][1]) as usize;
+        assert!(evaluated < total, "ε {eps}: nothing left out ({evaluated} of {total})");
+        // The bound, on every ray.
+        let e = &exact.levels[l];
+        let slack = 1.0 + 1e-3;
+        for i in 0..rays.len() {
+            let far = e.fg_z_max[i];
+            let checks = [
+                ("rgb", (0..3).map(|c| (g.rgb[i][c] - e.rgb[i][c]).abs()).fold(0.0, f64::max), 1.0),
+                ("fg_rgb", (0..3).map(|c| (g.fg_rgb[i][c] - e.fg_rgb[i][c]).abs()).fold(0.0, f64::max), 1.0),
+                ("bg_rgb", (0..3).map(|c| (g.bg_rgb[i][c] - e.bg_rgb[i][c]).abs()).fold(0.0, f64::max), 1.0),
+                ("bg_lambda", (g.bg_lambda[i] - e.bg_lambda[i]).abs(), 1.0),
+                ("fg_depth", (g.fg_depth[i] - e.fg_depth[i]).abs(), far),
+                ("bg_depth", (g.bg_depth[i] - e.bg_depth[i]).abs(), 1.0),
+            ];
+            for (what, d, max) in checks {
+                assert!(
+                    d <= eps as f64 * max * slack + 1e-6,
+                    "ε {eps}, segment {segment}, ray {i}: {what} moved by {d:.3e}, more than ε·{max:.3}"
+                );
+            }
+        }
+        eprintln!(
+            "ε {eps}, segment {segment}: {:.1} % of the last level's samples evaluated, {n_amb} ambiguous rays",
+            100.0 * evaluated as f64 / total as f64
+        );
+    }
+    drop(r);
     assert_no_validation_errors(&ctx);
 }
 
@@ -212,6 +325,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
         let cull = Cull {
             grid: grid.as_ref(),
             spent_below: skip_spent as f64,
+            ..Default::default()
         };
         let twin = render_culled(
             &model,

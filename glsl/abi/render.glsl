@@ -71,6 +71,10 @@ struct MlpPush {
 // sample ids from live[LIVE_IDS] on, in no particular order (every sample is independent).
 #define LIVE_IDS 4u
 
+// Largest x of a workgroup grid (the guaranteed maxComputeWorkGroupCount[0]); the rest goes in y
+// and kernels index gl_WorkGroupID.y · gl_NumWorkGroups.x + gl_WorkGroupID.x.
+#define MAX_GROUPS_X 65535u
+
 struct CullPush {
     uint n_samples;      // total samples in the batch
     uint samples_per_ray;
@@ -78,9 +82,28 @@ struct CullPush {
                          // is below this; 0 = never
     uint grid_res;       // occupancy grid cells per axis (see lib/occupancy.glsl); 0 = no grid
     uint grid_word;      // first word of this net's grid in occ[]
+    float stop_below;    // early ray termination: leave out the segment's samples of rays whose
+                         // transmittance so far (trans[ray], glsl/composite/march.comp) is below
+                         // this; 0 = never
+    uint seg_first;      // the samples tested: per ray, positions seg_first .. seg_first + seg_len
+    uint seg_len;        // in near → far order (bg: stored far → near, so index spr − 1 − j);
+                         // seg_len = 0: all samples_per_ray of them
+};
+
+// march_fg / march_bg: a segment of each ray's samples, composited into its transmittance.
+struct MarchPush {
+    uint n_rays;
+    uint samples_per_ray;
+    uint seg_first;      // near → far positions seg_first .. seg_first + seg_len (as CullPush)
+    uint seg_len;
+};
+
+// dispatch_args: the indirect dispatch of the MLP over a compacted list.
+struct ArgsPush {
+    uint per_group;      // samples one MLP workgroup takes
+    uint stat;           // index into stats[] the list's length is added to
     uint pad0;
     uint pad1;
-    uint pad2;
 };
 
 struct CompositePush {

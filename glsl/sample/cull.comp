@@ -1,12 +1,16 @@
 // cull_fg / cull_bg: leave out the samples a render does not need before the fused MLP runs.
-// Every sample of the batch is tested once; the live ones are appended to `live` (count in
+// The samples tested are one segment of every ray's (CullPush.seg_first, seg_len; all of them
+// where seg_len = 0), each tested once; the live ones are appended to `live` (count in
 // live[0], ids from live[LIVE_IDS], one atomic per subgroup), the others get raw = 0 (σ = 0,
 // rgb = 0: no weight, no colour) and no MLP work. The MLP kernels then take the list
 // (MlpPush.compacted). A sample is left out when
 //   cull_fg: its point o + z·d lies in a clear cell of the occupancy grid (known-empty space);
 //   cull_bg: its ray's foreground transmittance (spent[ray].rgb_lambda.w, from a foreground-only
 //            composite) is below spent_below — the background adds less than that to any output —
-//            or its point (x', y', z', 1/r) lies in a clear cell of the background grid.
+//            or its point (x', y', z', 1/r) lies in a clear cell of the background grid;
+//   both:    early ray termination, its ray's transmittance so far (trans[ray]: the segments
+//            before this one composited by march_*, the foreground's included for cull_bg) is
+//            below stop_below.
 // Twin: src/nerf/occupancy.rs (`occupied`) and src/reference/render.rs (`render_culled`).
 #version 460
 #extension GL_GOOGLE_include_directive : require
@@ -24,6 +28,7 @@ layout(std430, binding = 1) readonly buffer Z_ { float v[]; } z;
 layout(std430, binding = 2) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(std430, binding = 3) buffer Live_ { uint v[]; } live;
 layout(std430, binding = 4) readonly buffer Occ_ { uint v[]; } occ;
+layout(std430, binding = 6) readonly buffer Trans_ { float v[]; } trans;
 #ifdef VOLUME_BG
 layout(std430, binding = 5) readonly buffer Spent_ { RayOut v[]; } spent;
 #endif
@@ -31,13 +36,23 @@ layout(push_constant) uniform Push_ { CullPush pc; };
 
 void main() {
     uint wg = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;   // 2-D grid
-    uint sid = wg * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
-    bool exists = sid < pc.n_samples;
-    uint s = min(sid, pc.n_samples - 1u);
-    uint ray = s / pc.samples_per_ray;
-    bool keep = true;
+    uint item = wg * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    uint spr = pc.samples_per_ray;
+    uint seg = pc.seg_len == 0u ? spr : pc.seg_len;
+    uint n_items = pc.n_samples / spr * seg;
+    bool exists = item < n_items;
+    uint it = min(item, n_items - 1u);
+    uint ray = it / seg;
+    uint j = pc.seg_first + it % seg;   // near → far position along the ray
 #ifdef VOLUME_BG
-    if (pc.spent_below > 0.0) keep = spent.v[ray].rgb_lambda.w >= pc.spent_below;
+    uint sid = ray * spr + (spr - 1u - j);   // stored far → near
+#else
+    uint sid = ray * spr + j;
+#endif
+    uint s = sid;
+    bool keep = !(pc.stop_below > 0.0 && trans.v[ray] < pc.stop_below);
+#ifdef VOLUME_BG
+    if (keep && pc.spent_below > 0.0) keep = spent.v[ray].rgb_lambda.w >= pc.spent_below;
     if (keep && pc.grid_res > 0u) {
         // The point the background MLP evaluates (glsl/mlp/mlp_fwd.comp).
         vec3 o = rays.v[ray].origin_near.xyz, d = rays.v[ray].dir.xyz;
@@ -46,7 +61,7 @@ void main() {
         keep = ((occ.v[pc.grid_word + c / 32u] >> (c % 32u)) & 1u) != 0u;
     }
 #else
-    if (pc.grid_res > 0u) {
+    if (keep && pc.grid_res > 0u) {
         // Not contracted into an fma, so that the twin's f32 point is the same.
         precise vec3 p = rays.v[ray].origin_near.xyz + z.v[s] * rays.v[ray].dir.xyz;
         uint c = occupancy_cell(p, pc.grid_res);

@@ -75,6 +75,10 @@ pub struct MlpPush {
 /// First sample id in a compacted list (`LIVE_IDS`); word 0 holds the count.
 pub const LIVE_IDS: usize = 4;
 
+/// Largest x of a workgroup grid (`MAX_GROUPS_X`: the guaranteed `maxComputeWorkGroupCount[0]`);
+/// the rest goes in y.
+pub const MAX_GROUPS_X: u32 = 65_535;
+
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct CullPush {
@@ -83,9 +87,27 @@ pub struct CullPush {
     pub spent_below: f32,
     pub grid_res: u32,
     pub grid_word: u32,
+    pub stop_below: f32,
+    pub seg_first: u32,
+    pub seg_len: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct MarchPush {
+    pub n_rays: u32,
+    pub samples_per_ray: u32,
+    pub seg_first: u32,
+    pub seg_len: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct ArgsPush {
+    pub per_group: u32,
+    pub stat: u32,
     pub pad0: u32,
     pub pad1: u32,
-    pub pad2: u32,
 }
 
 #[repr(C)]
@@ -189,11 +211,13 @@ push_constants!(
         spent_below,
         grid_res,
         grid_word,
-        pad0,
-        pad1,
-        pad2
+        stop_below,
+        seg_first,
+        seg_len
     ]
 );
+push_constants!(MarchPush, [n_rays, samples_per_ray, seg_first, seg_len]);
+push_constants!(ArgsPush, [per_group, stat, pad0, pad1]);
 push_constants!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
 push_constants!(CountPush, [n, pad0, pad1, pad2]);
 push_constants!(
@@ -228,6 +252,8 @@ pub const PUSH_STRUCTS: &[(&str, &[(&str, usize)], usize)] = {
         row::<SamplePush>(),
         row::<MlpPush>(),
         row::<CullPush>(),
+        row::<MarchPush>(),
+        row::<ArgsPush>(),
         row::<CompositePush>(),
         row::<CountPush>(),
         row::<TrainPush>(),

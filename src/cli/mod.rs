@@ -364,6 +364,16 @@ pub struct RenderTuning {
     /// less than EPS (`bench --knobs` measures the saving and the error). 0: exact.
     #[arg(long, value_name = "EPS", default_value_t = 0.0)]
     pub skip_spent: f32,
+    /// Early ray termination: the last level's samples are evaluated in segments of
+    /// `--segment` per ray, near to far (foreground, then background), and a ray whose
+    /// transmittance in front of a segment is below EPS gets no further MLP work. Every output
+    /// moves by at most EPS times the largest value it can take. EPS in (0, 1); 0: exact.
+    #[arg(long, value_name = "EPS", default_value_t = 0.0)]
+    pub early_stop: f32,
+    /// Samples per ray in each segment of `--early-stop` (1..=512): shorter segments stop
+    /// sooner, at the cost of more (smaller) dispatches.
+    #[arg(long, value_name = "N", default_value_t = 16)]
+    pub segment: u32,
     /// Leave out samples in known-empty space: occupancy grids are built from the model's own
     /// nets (foreground: σ at every cell corner and centre; background: over (x', y', z', 1/r)
     /// alike; one cell of margin), and samples in cells where σ stays below SIGMA get σ = 0 and
@@ -415,6 +425,8 @@ impl RenderTuning {
             debug,
             all_levels: true,
             skip_spent: self.skip_spent,
+            stop_below: self.early_stop,
+            segment: self.segment,
             empty_below: self.empty_below,
             empty_grid: self.empty_grid,
             mlp_spt: self.mlp_spt,

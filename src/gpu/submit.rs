@@ -19,8 +19,15 @@ use super::profile::{InFlight, Timestamps, TIMESTAMP_CAPACITY};
 /// `gl_WorkGroupID.y · gl_NumWorkGroups.x + gl_WorkGroupID.x`.
 pub fn grid(items: usize, per_group: u32) -> [u32; 3] {
     let wgs = (items as u32).div_ceil(per_group).max(1);
-    let gx = wgs.min(65_535);
+    let gx = wgs.min(crate::abi::render::MAX_GROUPS_X);
     [gx, wgs.div_ceil(gx), 1]
+}
+
+/// A dispatch's workgroup grid: given, or read from a buffer on the device.
+#[derive(Clone, Copy)]
+enum Grid<'a> {
+    Direct([u32; 3]),
+    Indirect(&'a Buffer),
 }
 
 /// Checks the Rust push-constant type `P` against the kernel's reflected push block: the same
@@ -190,6 +197,35 @@ impl<'a> Recorder<'a> {
         push: &P,
         groups: [u32; 3],
     ) -> Result<()> {
+        self.record_dispatch(pipeline, buffers, push, Grid::Direct(groups))
+    }
+
+    /// Like [`Self::dispatch`], with the workgroup grid read on the device from the first 12
+    /// bytes of `args` (a `VkDispatchIndirectCommand` an earlier dispatch wrote; the barrier
+    /// before it makes that write visible to the indirect read).
+    pub fn dispatch_indirect<P: crate::abi::PushConstants>(
+        &mut self,
+        pipeline: &Pipeline,
+        buffers: &[(&str, &'a Buffer)],
+        push: &P,
+        args: &'a Buffer,
+    ) -> Result<()> {
+        if args.size() < 12 {
+            return Err(GpuError::Layout {
+                kernel: pipeline.kernel.name.into(),
+                reason: format!("indirect arguments `{}` hold {} bytes, not 12", args.name(), args.size()),
+            });
+        }
+        self.record_dispatch(pipeline, buffers, push, Grid::Indirect(args))
+    }
+
+    fn record_dispatch<P: crate::abi::PushConstants>(
+        &mut self,
+        pipeline: &Pipeline,
+        buffers: &[(&str, &'a Buffer)],
+        push: &P,
+        groups: Grid<'a>,
+    ) -> Result<()> {
         let k = pipeline.kernel;
         for (name, _) in buffers {
             if !k.bindings.iter().any(|b| b.name == *name) {
@@ -254,6 +290,9 @@ impl<'a> Recorder<'a> {
                 ),
             });
         }
+        if let Grid::Indirect(args) = groups {
+            buf_reads.push(args.raw);
+        }
         self.order(&buf_reads, &buf_writes);
         let dev = self.ctx.device();
         // SAFETY: the command buffer is recording; pipeline, layout and buffers are alive for 'a.
@@ -275,10 +314,16 @@ impl<'a> Recorder<'a> {
                     bytes,
                 );
             }
-            dev.cmd_dispatch(self.cmd, groups[0], groups[1], groups[2]);
+            match groups {
+                Grid::Direct([x, y, z]) => dev.cmd_dispatch(self.cmd, x, y, z),
+                Grid::Indirect(args) => dev.cmd_dispatch_indirect(self.cmd, args.raw, 0),
+            }
         }
         self.timestamp(k.name);
         self.used.extend(buffers.iter().map(|(_, b)| *b));
+        if let Grid::Indirect(args) = groups {
+            self.used.push(args);
+        }
         Ok(())
     }
 
@@ -330,7 +375,7 @@ impl<'a> Recorder<'a> {
         self.since_barrier.writes.extend_from_slice(writes);
     }
 
-    /// A full compute/transfer → compute/transfer/host memory barrier.
+    /// A full compute/transfer → compute/transfer/indirect-argument/host memory barrier.
     fn barrier(&mut self) {
         self.since_barrier.reads.clear();
         self.since_barrier.writes.clear();
@@ -343,6 +388,7 @@ impl<'a> Recorder<'a> {
                     | vk::AccessFlags::SHADER_WRITE
                     | vk::AccessFlags::TRANSFER_READ
                     | vk::AccessFlags::TRANSFER_WRITE
+                    | vk::AccessFlags::INDIRECT_COMMAND_READ
                     | vk::AccessFlags::HOST_READ,
             )];
         // SAFETY: recording command buffer.
@@ -350,7 +396,7 @@ impl<'a> Recorder<'a> {
             self.ctx.device().cmd_pipeline_barrier(
                 self.cmd,
                 stages,
-                stages | vk::PipelineStageFlags::HOST,
+                stages | vk::PipelineStageFlags::DRAW_INDIRECT | vk::PipelineStageFlags::HOST,
                 vk::DependencyFlags::empty(),
                 &mb,
                 &[],

@@ -4,7 +4,7 @@
 //! the MLP evaluates) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
-use crate::abi::render::{CompositePush, CullPush, MlpPush, SamplePush, LIVE_IDS};
+use crate::abi::render::{ArgsPush, CompositePush, CullPush, MarchPush, MlpPush, SamplePush, LIVE_IDS};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
@@ -16,8 +16,19 @@ pub struct ForwardPipes {
     pub mlp_fg: Pipeline,
     pub mlp_bg: Pipeline,
     pub composite: Pipeline,
-    /// `cull_fg`, `cull_bg` (the renderer's; the trainer evaluates every sample).
-    pub cull: Option<[Pipeline; 2]>,
+    /// The stages that leave samples out (the renderer's; the trainer evaluates every sample).
+    pub cull: Option<CullPipes>,
+}
+
+/// The pipelines of a level that leaves samples out: compaction, the indirect grid of the MLP
+/// over what is left, and early ray termination's running transmittance.
+pub struct CullPipes {
+    /// `cull_fg`, `cull_bg`.
+    pub cull: [Pipeline; 2],
+    /// `march_fg`, `march_bg`.
+    pub march: [Pipeline; 2],
+    /// `dispatch_args`.
+    pub args: Pipeline,
 }
 
 /// One level's occupancy grid of one volume on the device (see [`crate::nerf::occupancy`]).
@@ -92,6 +103,18 @@ pub struct LevelIo<'a> {
     /// Leave out the samples in the clear cells of these grids (fg, bg; known-empty space:
     /// σ = 0 there, no MLP work).
     pub grid: Option<[GridRef<'a>; 2]>,
+    /// What leaving samples out needs besides the lists: the indirect grid of each MLP
+    /// dispatch (12 bytes), the per-ray transmittance of early ray termination (a float per
+    /// ray) and the counts of evaluated samples (`stats[2·level + volume]`, u32, added to).
+    pub cull_io: Option<CullIo<'a>>,
+}
+
+/// Buffers of a level that leaves samples out (see [`LevelIo::cull_io`]).
+#[derive(Clone, Copy)]
+pub struct CullIo<'a> {
+    pub args: &'a Buffer,
+    pub trans: &'a Buffer,
+    pub stats: &'a Buffer,
 }
 
 /// What varies between the renderer's and the trainer's use of a level.
@@ -110,6 +133,20 @@ pub struct LevelOptions {
     /// a foreground-only composite runs first, and `cull_bg` drops every sample of a spent ray
     /// before the background MLP. Changes any output by less than this.
     pub spent_below: f32,
+    /// Early ray termination (0: never): the level's samples are evaluated in segments of
+    /// `segment` samples per ray, near to far, the foreground's and then the background's; a
+    /// segment of a ray whose transmittance in front of it is below this gets no MLP work
+    /// (σ = 0, rgb = 0 there). Changes any output by at most this times its largest value.
+    pub stop_below: f32,
+    /// Samples per ray and segment of early ray termination (≥ 1).
+    pub segment: u32,
+}
+
+impl LevelOptions {
+    /// Whether `volume` of this level leaves samples out (and so runs compacted).
+    pub fn culls(&self, volume: Volume, grid: bool) -> bool {
+        grid || self.stop_below > 0.0 || (volume == Volume::Bg && self.spent_below > 0.0)
+    }
 }
 
 /// Records level `m` for the `io.n_rays` rays.
@@ -189,15 +226,6 @@ pub fn record_level<'a>(
         .into_iter()
         .take(if opts.background { 2 } else { 1 })
     {
-        // Which samples this volume leaves out, if any.
-        let grid_ref = io.grid.map(|g| g[v]);
-        let spent = volume == Volume::Bg && opts.spent_below > 0.0;
-        let cull = (grid_ref.is_some() || spent).then(|| CullPush {
-            spent_below: if spent { opts.spent_below } else { 0.0 },
-            grid_res: grid_ref.map_or(0, |g| g.res),
-            grid_word: grid_ref.map_or(0, |g| g.word),
-            ..Default::default()
-        });
         let mut push = MlpPush {
             n_samples: total as u32,
             samples_per_ray: n_s as u32,
@@ -207,50 +235,101 @@ pub fn record_level<'a>(
         };
         let mut bind: Vec<(&'static str, &'a Buffer)> =
             vec![("rays", io.rays), ("z", z), ("raw", raw)];
-        if let Some(cull) = cull {
-            let (Some(pipes_cull), Some(live)) = (pipes.cull.as_ref(), io.live) else {
-                return Err(GpuError::Layout {
-                    kernel: pipe.kernel.name.into(),
-                    reason: "samples left out without cull pipelines or live lists".into(),
-                });
-            };
-            let mut cbind: Vec<(&str, &'a Buffer)> =
-                vec![("rays", io.rays), ("z", z), ("raw", raw), ("live", live[v])];
-            // Unused bindings get any buffer (the kernel does not read them then).
-            cbind.push(("occ", grid_ref.map_or(live[v], |g| g.bits)));
-            if volume == Volume::Bg {
-                if spent {
-                    // The foreground's transmittance per ray, before the background runs.
-                    composite(rec, true)?;
-                }
-                cbind.push(("spent", io.out));
+        if let Some(acts) = io.acts {
+            bind.push(("acts", acts[v]));
+        }
+        if !opts.culls(volume, io.grid.is_some()) {
+            if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
+                bind.push(("live", z)); // not read (compacted = 0)
             }
-            // Bind only what the kernel declares (the compiler drops bindings it never reads).
-            let declared =
-                |name: &str| pipes_cull[v].kernel.bindings.iter().any(|b| b.name == name);
-            cbind.retain(|(name, _)| declared(name));
+            let per_group = mlp.bind(pipe, &mut bind);
+            rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
+            continue;
+        }
+        // Leaving samples out: per segment, compact the samples still needed into `live`,
+        // size the MLP's grid by their count on the device, evaluate them, and composite the
+        // segment into the rays' transmittance (early ray termination only).
+        let (Some(cp), Some(live), Some(cio)) = (pipes.cull.as_ref(), io.live, io.cull_io) else {
+            return Err(GpuError::Layout {
+                kernel: pipe.kernel.name.into(),
+                reason: "samples left out without cull pipelines, live lists or their buffers".into(),
+            });
+        };
+        let grid_ref = io.grid.map(|g| g[v]);
+        let spent = volume == Volume::Bg && opts.spent_below > 0.0;
+        let stop = opts.stop_below > 0.0;
+        let seg = if stop { (opts.segment.max(1) as usize).min(n_s) } else { n_s };
+        let mut cbind: Vec<(&str, &'a Buffer)> = vec![
+            ("rays", io.rays),
+            ("z", z),
+            ("raw", raw),
+            ("live", live[v]),
+            ("trans", cio.trans),
+            // Unused bindings get any buffer (the kernel does not read them then).
+            ("occ", grid_ref.map_or(live[v], |g| g.bits)),
+        ];
+        if volume == Volume::Bg {
+            if spent {
+                // The foreground's transmittance per ray, before the background runs.
+                composite(rec, true)?;
+            }
+            cbind.push(("spent", io.out));
+        }
+        // Bind only what the kernel declares (the compiler drops bindings it never reads).
+        let declared = |name: &str| cp.cull[v].kernel.bindings.iter().any(|b| b.name == name);
+        cbind.retain(|(name, _)| declared(name));
+        if stop && volume == Volume::Fg {
+            rec.fill(cio.trans, (n * 4) as u64, 1.0f32.to_bits(), "march reset");
+        }
+        push.compacted = 1;
+        bind.push(("live", live[v]));
+        let per_group = mlp.bind(pipe, &mut bind);
+        for first in (0..n_s).step_by(seg) {
+            let len = seg.min(n_s - first);
             rec.fill(live[v], (LIVE_IDS * 4) as u64, 0, "cull reset");
             let cpush = CullPush {
                 n_samples: total as u32,
                 samples_per_ray: n_s as u32,
-                ..cull
+                spent_below: if spent { opts.spent_below } else { 0.0 },
+                grid_res: grid_ref.map_or(0, |g| g.res),
+                grid_word: grid_ref.map_or(0, |g| g.word),
+                stop_below: opts.stop_below,
+                seg_first: first as u32,
+                seg_len: len as u32,
+            };
+            rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;
+            let apush = ArgsPush {
+                per_group,
+                stat: (2 * m + v) as u32,
+                ..Default::default()
             };
             rec.dispatch(
-                &pipes_cull[v],
-                &cbind,
-                &cpush,
-                pipes_cull[v].groups(total, 1),
+                &cp.args,
+                &[("live", live[v]), ("args", cio.args), ("stats", cio.stats)],
+                &apush,
+                [1, 1, 1],
             )?;
-            push.compacted = 1;
-            bind.push(("live", live[v]));
-        } else if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
-            bind.push(("live", z)); // not read (compacted = 0)
+            rec.dispatch_indirect(pipe, &bind, &push, cio.args)?;
+            if stop && (first + len < n_s || (volume == Volume::Fg && opts.background)) {
+                let mpush = MarchPush {
+                    n_rays: n as u32,
+                    samples_per_ray: n_s as u32,
+                    seg_first: first as u32,
+                    seg_len: len as u32,
+                };
+                let mut mbind: Vec<(&str, &'a Buffer)> = vec![
+                    ("rays", io.rays),
+                    ("far", io.far),
+                    ("z", z),
+                    ("raw", raw),
+                    ("trans", cio.trans),
+                ];
+                let declared =
+                    |name: &str| cp.march[v].kernel.bindings.iter().any(|b| b.name == name);
+                mbind.retain(|(name, _)| declared(name));
+                rec.dispatch(&cp.march[v], &mbind, &mpush, cp.march[v].groups(n, 1))?;
+            }
         }
-        if let Some(acts) = io.acts {
-            bind.push(("acts", acts[v]));
-        }
-        let per_group = mlp.bind(pipe, &mut bind);
-        rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
     }
     // MLP → compositing
     composite(rec, !opts.background)

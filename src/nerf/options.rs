@@ -37,6 +37,14 @@ pub struct RenderOptions {
     /// their samples), which changes every output by less than this value. 0 (the default):
     /// exact.
     pub skip_spent: f32,
+    /// Early ray termination in the last level: its samples are evaluated in segments of
+    /// `segment` per ray, near to far (foreground, then background), and a ray whose
+    /// transmittance in front of a segment is below this gets no further MLP work (σ = 0 and
+    /// rgb = 0 for the samples left). Every output moves by at most this times the largest value
+    /// it can take (colour: 1 per channel; depth: the largest depth). 0 (the default): exact.
+    pub stop_below: f32,
+    /// Samples per ray and segment of early ray termination (1..=`MAX_SAMPLES`).
+    pub segment: u32,
     /// Leave out samples in known-empty space: cells of the occupancy grids
     /// ([`crate::nerf::occupancy`], foreground and background) where the level's σ stays below
     /// this get σ = 0 and no MLP work. 0 (the default): exact. The grids are built from the
@@ -98,6 +106,8 @@ impl Default for RenderOptions {
             debug: false,
             all_levels: true,
             skip_spent: 0.0,
+            stop_below: 0.0,
+            segment: 16,
             empty_below: 0.0,
             empty_grid: 64,
             mlp_spt: 0,
@@ -222,6 +232,19 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
         return Err(RenderError::Option(format!(
             "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
             opts.skip_spent
+        )));
+    }
+    if !(0.0..1.0).contains(&opts.stop_below) {
+        return Err(RenderError::Option(format!(
+            "--early-stop {}: a transmittance threshold ε in (0, 1) (0 = exact, no early stop)",
+            opts.stop_below
+        )));
+    }
+    let max_seg = crate::abi::render::MAX_SAMPLES as u32;
+    if !(1..=max_seg).contains(&opts.segment) {
+        return Err(RenderError::Option(format!(
+            "--segment {}: samples per ray and segment must be 1..={max_seg}",
+            opts.segment
         )));
     }
     check_threshold(opts.empty_below)?;

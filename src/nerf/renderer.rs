@@ -8,7 +8,9 @@ use crate::abi::render::{MlpPush, RayIn, RayOut, LIVE_IDS};
 use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
-use crate::nerf::forward::{record_level, ForwardPipes, GridRef, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::forward::{
+    record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions, MlpParams,
+};
 use crate::nerf::occupancy::{Occupancy, SigmaSource};
 use crate::nerf::params::pack;
 use crate::output::{LevelOutput, RenderOutput};

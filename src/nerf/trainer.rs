@@ -429,6 +429,7 @@ impl Trainer {
                 acts: Some([&acts_fg[m], &acts_bg[m]]),
                 live: None,
                 grid: None,
+                cull_io: None,
             };
             let mlp = MlpParams::Portable {
                 params: &self.params,
@@ -441,6 +442,8 @@ impl Trainer {
                 write_weights: true,
                 colour: true, // every level has its own loss, and the records need every layer
                 spent_below: 0.0,
+                stop_below: 0.0,
+                segment: 1,
             };
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.

@@ -60,6 +60,24 @@ pub struct Cull<'a> {
     pub grid: Option<&'a crate::nerf::occupancy::Occupancy>,
     /// Background samples of the last level's rays whose foreground transmittance is below this.
     pub spent_below: f64,
+    /// Early ray termination in the last level (0: off): its samples in segments of `segment`
+    /// per ray, near to far (foreground, then background); a segment is left out when the
+    /// ray's transmittance in front of it is below this. That transmittance is the product of
+    /// the evaluated samples' factors as the compositing has them (official: 1 − α + TINY,
+    /// robust: exp(−τ)), the foreground's carried into the background (glsl/composite/march.comp).
+    pub stop_below: f64,
+    /// Samples per segment (with `stop_below`).
+    pub segment: usize,
+}
+
+/// One sample's transmittance factor, as the compositing has it (σ ≥ 0 after activation).
+fn trans_factor(sigma: f64, dist: f64, robust: bool) -> f64 {
+    if robust {
+        let tau = if dist > 0.0 && sigma > 0.0 { sigma * dist } else { 0.0 };
+        (-tau).exp()
+    } else {
+        1.0 - (1.0 - (-sigma * dist).exp()) + 1e-6
+    }
 }
 
 /// [`render_storage`] leaving out what `cull` says. (Near a cell boundary or the threshold,
@@ -74,6 +92,7 @@ pub fn render_culled(
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
     let n_levels = model.levels.len();
+    let mut evals = vec![[0u64; 2]; n_levels];
     let mut levels: Vec<LevelOutput> = (0..n_levels)
         .map(|m| LevelOutput {
             n_rays: rays.len(),
@@ -119,8 +138,25 @@ pub fn render_culled(
                 fg_z = sample::sorted_union(&fg_z, &fs);
                 bg_z = sample::sorted_union(&bg_z, &bs);
             }
+            let last = m + 1 == n_levels;
+            let stop = last && cull.stop_below > 0.0;
+            let seg = cull.segment.max(1);
+            // Early ray termination's transmittance in front of the current segment.
+            let mut t_dec = 1.0f64;
+            let n_s = fg_z.len();
             let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
-            for &z in &fg_z {
+            for (i, &z) in fg_z.iter().enumerate() {
+                if stop && i % seg == 0 && i > 0 {
+                    for j in i - seg..i {
+                        let next = if j + 1 < n_s { fg_z[j + 1] } else { far };
+                        t_dec *= trans_factor(fg_sigma[j], d_norm * (next - fg_z[j]), robust);
+                    }
+                }
+                if stop && t_dec < cull.stop_below {
+                    fg_rgb.push([0.0; 3]);
+                    fg_sigma.push(0.0);
+                    continue;
+                }
                 let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
                 if let Some(g) = cull.grid {
                     // The device's point: f32 multiply, then f32 add (not fused).
@@ -133,8 +169,17 @@ pub fn render_culled(
                     }
                 }
                 let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir, st);
+                evals[m][0] += 1;
                 fg_rgb.push(rgb);
                 fg_sigma.push(s);
+            }
+            if stop {
+                // The last segment's factors, carried into the background.
+                let first = (n_s - 1) / seg * seg;
+                for j in first..n_s {
+                    let next = if j + 1 < n_s { fg_z[j + 1] } else { far };
+                    t_dec *= trans_factor(fg_sigma[j], d_norm * (next - fg_z[j]), robust);
+                }
             }
             let f = if robust {
                 composite::fg_robust(&fg_z, far, d_norm, &fg_sigma, &fg_rgb)
@@ -143,8 +188,23 @@ pub fn render_culled(
             };
             let spent =
                 m + 1 == n_levels && cull.spent_below > 0.0 && f.bg_lambda < cull.spent_below;
-            let (mut bg_sigma, mut bg_rgb) = (Vec::new(), Vec::new());
-            for &z in &bg_z {
+            // Near → far is descending 1/r: position j along the ray is bg_z[n − 1 − j].
+            let nb = bg_z.len();
+            let (mut bg_sigma, mut bg_rgb) = (vec![0.0; nb], vec![[0.0; 3]; nb]);
+            for j in 0..nb {
+                let i = nb - 1 - j;
+                if stop && j % seg == 0 && j > 0 {
+                    for jj in j - seg..j {
+                        let ii = nb - 1 - jj;
+                        let dist = if jj + 1 < nb { bg_z[ii] - bg_z[ii - 1] } else { 1e10 };
+                        t_dec *= if robust && jj + 1 == nb {
+                            if bg_sigma[ii] > 0.0 { 0.0 } else { 1.0 }
+                        } else {
+                            trans_factor(bg_sigma[ii], dist, robust)
+                        };
+                    }
+                }
+                let z = bg_z[i];
                 let p4 = if robust {
                     sphere::depth2pts_outside_robust(o, d, z)
                 } else {
@@ -153,14 +213,13 @@ pub fn render_culled(
                 let empty = cull
                     .grid
                     .is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
-                if spent || empty {
-                    bg_rgb.push([0.0; 3]);
-                    bg_sigma.push(0.0);
+                if spent || empty || (stop && t_dec < cull.stop_below) {
                     continue;
                 }
                 let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir, st);
-                bg_rgb.push(rgb);
-                bg_sigma.push(s);
+                evals[m][1] += 1;
+                bg_rgb[i] = rgb;
+                bg_sigma[i] = s;
             }
             let b = if robust {
                 composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb)
@@ -190,5 +249,8 @@ pub fn render_culled(
             out.bg_weights.push(b.weights_flipped);
         }
     }
-    Ok(RenderOutput { levels })
+    Ok(RenderOutput {
+        levels,
+        mlp_evals: evals,
+    })
 }

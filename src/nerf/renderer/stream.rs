@@ -3,6 +3,7 @@
 //! against the device, and the upload, dispatch list and read-back of one tile.
 
 use super::*;
+use crate::model::Volume;
 
 /// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
 /// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
@@ -40,6 +41,15 @@ pub(super) struct Workspace {
     /// Compacted sample lists of the fg and bg MLP, allocated only for renders that leave
     /// samples out.
     live: Option<[Buffer; 2]>,
+    /// With `live`: the MLP's indirect grid, the rays' transmittance (early ray termination)
+    /// and the counts of evaluated samples per level and volume (host-visible).
+    cull: Option<CullBuffers>,
+}
+
+struct CullBuffers {
+    args: Buffer,
+    trans: Buffer,
+    stats: Buffer,
 }
 
 impl Renderer {
@@ -71,7 +81,7 @@ impl Renderer {
             + 2 * levels * s.out
             + 2 * s.raw
             + 4 * s.per_level.iter().sum::<u64>()
-            + if live { 2 * s.live } else { 0 };
+            + if live { 2 * s.live + s.far + 32 + 8 * levels } else { 0 };
         (total as u128, ("fg_raw", s.raw as u128))
     }
 
@@ -182,6 +192,15 @@ impl Renderer {
             } else {
                 None
             },
+            cull: if live {
+                Some(CullBuffers {
+                    args: buf("dispatch_args", 16, Memory::Device)?,
+                    trans: buf("trans", sizes.far, Memory::Device)?,
+                    stats: buf("mlp_evals", (8 * levels) as u64, Memory::Readback)?,
+                })
+            } else {
+                None
+            },
         })
     }
 
@@ -275,13 +294,20 @@ impl Renderer {
                 "--tile-rays 0: a tile needs at least one ray".into(),
             ));
         }
-        let live = opts.skip_spent > 0.0 || opts.empty_below > 0.0;
+        let live = leaves_out(opts);
         if live && self.pipes.cull.is_none() {
             let robust = ("ROBUST", u32::from(self.numeric == NumericMode::Robust));
-            self.pipes.cull = Some([
-                Pipeline::new(&self.ctx, k::CULL_FG, &[robust])?,
-                Pipeline::new(&self.ctx, k::CULL_BG, &[robust])?,
-            ]);
+            self.pipes.cull = Some(CullPipes {
+                cull: [
+                    Pipeline::new(&self.ctx, k::CULL_FG, &[robust])?,
+                    Pipeline::new(&self.ctx, k::CULL_BG, &[robust])?,
+                ],
+                march: [
+                    Pipeline::new(&self.ctx, k::MARCH_FG, &[robust])?,
+                    Pipeline::new(&self.ctx, k::MARCH_BG, &[robust])?,
+                ],
+                args: Pipeline::new(&self.ctx, k::DISPATCH_ARGS, &[])?,
+            });
         }
         let mut tile = tile;
         self.check_tile(tile, live)?;
@@ -303,6 +329,7 @@ impl Renderer {
             .collect();
         let first = self.first_returned(opts);
         let empty = |n: usize| RenderOutput {
+            mlp_evals: vec![[0; 2]; samples.len()],
             levels: samples[first..]
                 .iter()
                 .map(|&n_samples| LevelOutput {
@@ -424,6 +451,9 @@ impl Renderer {
                 "upload",
             );
         }
+        if let Some(c) = &ws.cull {
+            rec.fill(&c.stats, (8 * levels) as u64, 0, "stats reset");
+        }
         let mlp = self.mlp_params();
         // Set above (`occupancy`) wherever empty_below > 0.
         let grid = (opts.empty_below > 0.0)
@@ -456,6 +486,11 @@ impl Renderer {
                 out: &ws.out[m],
                 acts: None,
                 live: ws.live.as_ref().map(|l| [&l[0], &l[1]]),
+                cull_io: ws.cull.as_ref().map(|c| CullIo {
+                    args: &c.args,
+                    trans: &c.trans,
+                    stats: &c.stats,
+                }),
                 grid: grid.map(|(bits, res, bg_res)| {
                     [
                         GridRef {
@@ -471,18 +506,7 @@ impl Renderer {
                     ]
                 }),
             };
-            let level = LevelOptions {
-                perturb_seed: None,
-                background: opts.background,
-                write_weights: opts.debug || m + 1 < levels,
-                colour: opts.all_levels || m + 1 == levels,
-                // Earlier levels' background weights place the last level's samples: exact.
-                spent_below: if m + 1 == levels {
-                    opts.skip_spent
-                } else {
-                    0.0
-                },
-            };
+            let level = level_options(opts, m, levels);
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
         }
         rec.stage("");
@@ -513,6 +537,24 @@ impl Renderer {
         let first_out = self.first_returned(opts);
         let cfg = &self.config;
         let ws = &self.ws[slot];
+        let levels = cfg.cascade_samples.len();
+        let counted: Option<Vec<u32>> = match &ws.cull {
+            Some(c) => Some(c.stats.download(2 * levels)?),
+            None => None,
+        };
+        for m in 0..levels {
+            let lo = &mut out.mlp_evals[m];
+            let level = level_options(opts, m, levels);
+            for (v, volume) in [Volume::Fg, Volume::Bg].into_iter().enumerate() {
+                if volume == Volume::Bg && !opts.background {
+                    continue;
+                }
+                lo[v] += match &counted {
+                    Some(c) if level.culls(volume, opts.empty_below > 0.0) => c[2 * m + v] as u64,
+                    _ => (n * cfg.samples_at(m)) as u64,
+                };
+            }
+        }
         for m in first_out..cfg.cascade_samples.len() {
             let res: Vec<RayOut> = match &ws.out_down[m] {
                 Some(down) => down.download(n)?,
@@ -545,5 +587,25 @@ impl Renderer {
             }
         }
         Ok(Some(first + n))
+    }
+}
+
+/// Whether a render with `opts` leaves samples out (and so needs the compaction stages).
+fn leaves_out(opts: &RenderOptions) -> bool {
+    opts.skip_spent > 0.0 || opts.empty_below > 0.0 || opts.stop_below > 0.0
+}
+
+/// What level `m` of `levels` does under `opts`: the approximations act on the last level only
+/// (earlier levels' weights place its samples), the occupancy grid on every level.
+fn level_options(opts: &RenderOptions, m: usize, levels: usize) -> LevelOptions {
+    let last = m + 1 == levels;
+    LevelOptions {
+        perturb_seed: None,
+        background: opts.background,
+        write_weights: opts.debug || !last,
+        colour: opts.all_levels || last,
+        spent_below: if last { opts.skip_spent } else { 0.0 },
+        stop_below: if last { opts.stop_below } else { 0.0 },
+        segment: opts.segment,
     }
 }
