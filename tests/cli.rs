@@ -133,6 +133,9 @@ fn render_writes_a_png_of_the_requested_size() {
             "--skip-spent",
             "0.05",
         ][..],
+        &["--early-stop", "0.05", "--segment", "3"][..],
+        // The probe: every knob set on the view's rays, then the render with the winner.
+        &["--fast", "--min-psnr", "30"][..],
     ] {
         let st = bin().args(args(extra)).output().expect("runs");
         assert!(
@@ -150,6 +153,16 @@ fn render_writes_a_png_of_the_requested_size() {
         ),
         (&["--empty-below=-1"][..], "--empty-below -1"),
         (&["--skip-spent", "2"][..], "--skip-spent 2"),
+        (&["--early-stop", "1"][..], "--early-stop 1"),
+        (&["--early-stop=-0.1"][..], "--early-stop -0.1"),
+        (&["--early-stop", "NaN"][..], "--early-stop NaN"),
+        (
+            &["--early-stop", "0.1", "--segment", "0"][..],
+            "--segment 0",
+        ),
+        (&["--min-psnr", "0"][..], "--min-psnr 0"),
+        (&["--fast", "--min-psnr", "NaN"][..], "--min-psnr NaN"),
+        (&["--min-psnr=-5"][..], "--min-psnr -5"),
     ] {
         let a = args(extra);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
@@ -335,6 +348,8 @@ fn bench_knob_table_reports_error_next_to_time() {
             "12",
             "--knob-height",
             "12",
+            "--empty-grid",
+            "16",
             "--json",
             json.to_str().expect("utf8"),
             "--plot",
@@ -382,7 +397,15 @@ fn bench_knob_table_reports_error_next_to_time() {
     let rows = j["knobs"].as_array().expect("knobs");
     // (The tile rows — smallest, and the CPU and GPU defaults — leave out the device's own
     // default shape: the rows before them ran it.)
-    assert_eq!(rows.len(), 18 + coop_rows);
+    assert_eq!(rows.len(), 23 + coop_rows);
+    let fast = rows
+        .iter()
+        .find(|r| r["knob"].as_str().expect("name").starts_with("--fast"))
+        .expect("--fast row");
+    assert!(
+        fast["psnr_to_exact"].as_f64().expect("psnr") >= 40.0,
+        "{fast}"
+    );
     assert!(j["mlp_unroll"].as_u64().expect("unroll") >= 1, "{j}");
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(

@@ -193,7 +193,10 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
                 ..exact.clone()
             };
             let c = r.render(&rays, &segmented).expect("renders");
-            assert_eq!(a, c, "{mlp:?}: segments of {segment} differ from the exact render");
+            assert_eq!(
+                a, c,
+                "{mlp:?}: segments of {segment} differ from the exact render"
+            );
         }
     }
     assert_no_validation_errors(&ctx);
@@ -238,13 +241,23 @@ fn early_termination_matches_its_twin_and_its_bound() {
         let gpu = r.render(&rays, &o).expect("renders");
         let t = twin(eps as f64, segment as usize);
         // Rays whose decision a relative 1e-4 of ε changes: fp32 may decide those either way.
-        let (lo, hi) = (twin(eps as f64 * (1.0 - 1e-4), segment as usize), twin(eps as f64 * (1.0 + 1e-4), segment as usize));
+        let (lo, hi) = (
+            twin(eps as f64 * (1.0 - 1e-4), segment as usize),
+            twin(eps as f64 * (1.0 + 1e-4), segment as usize),
+        );
         let l = last;
         let ambiguous: Vec<bool> = (0..rays.len())
-            .map(|i| lo.levels[l].rgb[i] != hi.levels[l].rgb[i] || lo.levels[l].bg_lambda[i] != hi.levels[l].bg_lambda[i])
+            .map(|i| {
+                lo.levels[l].rgb[i] != hi.levels[l].rgb[i]
+                    || lo.levels[l].bg_lambda[i] != hi.levels[l].bg_lambda[i]
+            })
             .collect();
         let n_amb = ambiguous.iter().filter(|&&a| a).count();
-        assert!(n_amb * 50 <= rays.len(), "ε {eps}: {n_amb} of {} rays within fp32 reach of the threshold", rays.len());
+        assert!(
+            n_amb * 50 <= rays.len(),
+            "ε {eps}: {n_amb} of {} rays within fp32 reach of the threshold",
+            rays.len()
+        );
         let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
         let (g, tw) = (&gpu.levels[l], &t.levels[l]);
         let pick3 = |v: &[[f64; 3]]| flat3(&keep.iter().map(|&i| v[i]).collect::<Vec<_>>());
@@ -256,10 +269,16 @@ fn early_termination_matches_its_twin_and_its_bound() {
             ("bg_lambda", pick(&g.bg_lambda), pick(&tw.bg_lambda)),
         ] {
             let d = max_abs(&a, &b);
-            assert!(d <= 1e-4, "ε {eps}, segment {segment}: {what} max |Δ| {d:.2e} to the twin");
+            assert!(
+                d <= 1e-4,
+                "ε {eps}, segment {segment}: {what} max |Δ| {d:.2e} to the twin"
+            );
         }
         let d = max_rel(&pick(&g.fg_depth), &pick(&tw.fg_depth), 1e-3);
-        assert!(d <= 1e-4, "ε {eps}: fg_depth relative error {d:.2e} to the twin");
+        assert!(
+            d <= 1e-4,
+            "ε {eps}: fg_depth relative error {d:.2e} to the twin"
+        );
         // The same work: the twin's evaluations, up to the ambiguous rays' samples.
         for v in 0..2 {
             let (ge, te) = (gpu.mlp_evals[l][v] as i64, t.mlp_evals[l][v] as i64);
@@ -270,16 +289,37 @@ fn early_termination_matches_its_twin_and_its_bound() {
         }
         let total = 2 * rays.len() * n_s;
         let evaluated = (gpu.mlp_evals[l][0] + gpu.mlp_evals[l][1]) as usize;
-        assert!(evaluated < total, "ε {eps}: nothing left out ({evaluated} of {total})");
+        assert!(
+            evaluated < total,
+            "ε {eps}: nothing left out ({evaluated} of {total})"
+        );
         // The bound, on every ray.
         let e = &exact.levels[l];
         let slack = 1.0 + 1e-3;
         for i in 0..rays.len() {
             let far = e.fg_z_max[i];
             let checks = [
-                ("rgb", (0..3).map(|c| (g.rgb[i][c] - e.rgb[i][c]).abs()).fold(0.0, f64::max), 1.0),
-                ("fg_rgb", (0..3).map(|c| (g.fg_rgb[i][c] - e.fg_rgb[i][c]).abs()).fold(0.0, f64::max), 1.0),
-                ("bg_rgb", (0..3).map(|c| (g.bg_rgb[i][c] - e.bg_rgb[i][c]).abs()).fold(0.0, f64::max), 1.0),
+                (
+                    "rgb",
+                    (0..3)
+                        .map(|c| (g.rgb[i][c] - e.rgb[i][c]).abs())
+                        .fold(0.0, f64::max),
+                    1.0,
+                ),
+                (
+                    "fg_rgb",
+                    (0..3)
+                        .map(|c| (g.fg_rgb[i][c] - e.fg_rgb[i][c]).abs())
+                        .fold(0.0, f64::max),
+                    1.0,
+                ),
+                (
+                    "bg_rgb",
+                    (0..3)
+                        .map(|c| (g.bg_rgb[i][c] - e.bg_rgb[i][c]).abs())
+                        .fold(0.0, f64::max),
+                    1.0,
+                ),
                 ("bg_lambda", (g.bg_lambda[i] - e.bg_lambda[i]).abs(), 1.0),
                 ("fg_depth", (g.fg_depth[i] - e.fg_depth[i]).abs(), far),
                 ("bg_depth", (g.bg_depth[i] - e.bg_depth[i]).abs(), 1.0),
@@ -447,6 +487,62 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
             assert!(clear_samples > 0.2 * total, "too little empty space found");
         }
     }
+    drop(r);
+    assert_no_validation_errors(&ctx);
+}
+
+/// `--fast`: the probe measures every knob set against the exact render and never takes one
+/// over its budget — with none within it, the exact render is the choice.
+#[test]
+fn fast_probe_never_takes_a_knob_set_over_its_budget() {
+    use nerfpp::nerf::fast::{choose, probe_rays, Knobs, PROBE_RAYS};
+    let Some(ctx) = gpu() else { return };
+    let model = demo_model();
+    let rays = demo_rays(3);
+    let probe = probe_rays([&rays, &rays, &rays]);
+    assert!(probe.len() <= PROBE_RAYS && probe.len() * 4 >= PROBE_RAYS.min(3 * rays.len()));
+    let base = RenderOptions {
+        all_levels: false,
+        numeric: model.numeric_mode(),
+        ..Default::default()
+    };
+    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
+    let coarse = Knobs {
+        early_stop: 0.9,
+        segment: 1,
+        ..Knobs::EXACT
+    };
+    let harmless = Knobs {
+        early_stop: 1e-30,
+        ..Knobs::EXACT
+    };
+    let (o, p) =
+        choose(&mut r, &probe, &base, 40.0, &[coarse, harmless], &|_, _| {}).expect("probes");
+    assert!(
+        !p.rows[0].within_budget && p.rows[0].psnr_to_exact < 40.0,
+        "{}",
+        p.report()
+    );
+    assert!(
+        p.rows[0].mlp_evals_per_ray < p.exact_mlp_evals_per_ray,
+        "{}",
+        p.report()
+    );
+    assert!(
+        p.rows[1].within_budget && p.rows[1].psnr_to_exact.is_infinite(),
+        "{}",
+        p.report()
+    );
+    assert!(
+        p.chosen == Knobs::EXACT || p.chosen == harmless,
+        "{}",
+        p.report()
+    );
+    assert_eq!(Knobs::of(&o), p.chosen);
+    let (o, p) = choose(&mut r, &probe, &base, 40.0, &[coarse], &|_, _| {}).expect("probes");
+    assert_eq!(p.chosen, Knobs::EXACT, "{}", p.report());
+    assert_eq!(o.stop_below, 0.0);
+    assert!(choose(&mut r, &probe, &base, f64::NAN, &[coarse], &|_, _| {}).is_err());
     drop(r);
     assert_no_validation_errors(&ctx);
 }

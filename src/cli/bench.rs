@@ -167,7 +167,11 @@ struct KnobRow {
     seconds: f64,
     rays_per_s: f64,
     psnr_to_reference: f64,
+    /// PSNR to the model's exact render (last level, its own sample counts).
+    psnr_to_exact: f64,
     max_abs_error: f64,
+    /// MLP evaluations per ray, per cascade level and volume ([fg, bg]).
+    mlp_evals_per_ray: Vec<[f64; 2]>,
 }
 
 fn knob_table(
@@ -189,7 +193,8 @@ fn knob_table(
             .collect();
         m
     };
-    let render = |m: &Model, o: &RenderOptions| -> anyhow::Result<(Vec<[f64; 3]>, f64)> {
+    type Rendered = (Vec<[f64; 3]>, f64, Vec<[f64; 2]>);
+    let render = |m: &Model, o: &RenderOptions| -> anyhow::Result<Rendered> {
         let mut r = Renderer::new(ctx, m, o)?;
         // A warm-up render of a few rays first: llvmpipe compiles a pipeline at its first
         // dispatch, which is not what the knob costs.
@@ -204,12 +209,19 @@ fn knob_table(
         }
         times.sort_by(f64::total_cmp);
         let mut out = out.expect("rendered");
-        Ok((out.levels.pop().expect("a level").rgb, times[1]))
+        let per_ray = |n: u64| n as f64 / rays.len().max(1) as f64;
+        let evals = out.mlp_evals.iter().map(|e| e.map(per_ray)).collect();
+        Ok((out.levels.pop().expect("a level").rgb, times[1], evals))
     };
-    let (reference, _) = render(&with_samples(4.0), &base_opts)?;
+    let (reference, _, _) = render(&with_samples(4.0), &base_opts)?;
+    let last_only = RenderOptions {
+        all_levels: false,
+        ..base_opts.clone()
+    };
+    let (exact, _, _) = render(model, &last_only)?;
     let mut rows = Vec::new();
     let mut add = |name: String, m: &Model, o: &RenderOptions| -> anyhow::Result<()> {
-        let (rgb, secs) = render(m, o)?;
+        let (rgb, secs, evals) = render(m, o)?;
         let max = rgb
             .iter()
             .zip(&reference)
@@ -220,7 +232,13 @@ fn knob_table(
             seconds: secs,
             rays_per_s: rays.len() as f64 / secs,
             psnr_to_reference: nerfpp::metrics::psnr(&rgb, &reference, None),
+            psnr_to_exact: if m.config.cascade_samples == model.config.cascade_samples {
+                nerfpp::metrics::psnr(&rgb, &exact, None)
+            } else {
+                f64::NAN
+            },
             max_abs_error: max,
+            mlp_evals_per_ray: evals,
         });
         Ok(())
     };
@@ -280,6 +298,41 @@ fn knob_table(
             format!(
                 "last level, empty space σ < {sigma} (occupied: fg {fg:.0} %, bg {bg:.0} %; grids built in {built:.1} s)"
             ),
+            model,
+            &o,
+        )?;
+    }
+    // Early ray termination in the last level (approximate, bounded by ε per output).
+    for (eps, segment) in [(0.01f32, 16u32), (0.01, 8), (0.02, 8), (0.05, 8)] {
+        add(
+            format!("last level, early stop ε {eps}, segments of {segment}"),
+            model,
+            &RenderOptions {
+                all_levels: false,
+                stop_below: eps,
+                segment,
+                ..base_opts.clone()
+            },
+        )?;
+    }
+    // --fast: the probe on this frame's rays picks the knobs; the row is their render.
+    {
+        let mut r = Renderer::new(ctx, model, &last_only)?;
+        let budget = args
+            .tuning
+            .min_psnr
+            .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
+        let (o, probe) = nerfpp::nerf::fast::choose(
+            &mut r,
+            &rays,
+            &last_only,
+            budget,
+            &nerfpp::nerf::fast::candidates(base_opts.empty_grid),
+            &|_, _| {},
+        )?;
+        drop(r);
+        add(
+            format!("--fast (≥ {budget} dB to exact): {}", probe.chosen_flags),
             model,
             &o,
         )?;
@@ -381,13 +434,24 @@ fn knob_table(
         s.iter().map(|n| n * 4).collect::<Vec<_>>()
     );
     println!(
-        "{:<44} {:>9} {:>10} {:>12} {:>10}",
-        "knob", "seconds", "rays/s", "PSNR to ref", "max |Δ|"
+        "{:<44} {:>9} {:>10} {:>12} {:>13} {:>10} {:>17}",
+        "knob", "seconds", "rays/s", "PSNR to ref", "PSNR to exact", "max |Δ|", "MLP evals fg/bg"
     );
     for r in &rows {
+        let evals: (f64, f64) = r
+            .mlp_evals_per_ray
+            .iter()
+            .fold((0.0, 0.0), |a, e| (a.0 + e[0], a.1 + e[1]));
         println!(
-            "{:<44} {:>9.3} {:>10.0} {:>12.2} {:>10.5}",
-            r.knob, r.seconds, r.rays_per_s, r.psnr_to_reference, r.max_abs_error
+            "{:<44} {:>9.3} {:>10.0} {:>12.2} {:>13.2} {:>10.5} {:>8.1}/{:<8.1}",
+            r.knob,
+            r.seconds,
+            r.rays_per_s,
+            r.psnr_to_reference,
+            r.psnr_to_exact,
+            r.max_abs_error,
+            evals.0,
+            evals.1
         );
     }
     Ok(rows)

@@ -42,6 +42,16 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let mut opts = a.tuning.options(false, &model);
     opts.all_levels = false; // scores are the last level's
     let mut r = super::renderer(&ctx, &model, &opts)?;
+    // --fast: the probe spreads over the first views.
+    let first: Vec<_> = views
+        .iter()
+        .take(3)
+        .map(|v| v.camera().rays(a.min_depth))
+        .collect();
+    let (opts, probe) = a
+        .tuning
+        .choose(&mut r, &nerfpp::nerf::fast::probe_rays(&first), opts)?;
+    let mut evals = 0.0;
     if let Some(dir) = &a.images {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
@@ -93,6 +103,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             .render(&v.camera().rays(a.min_depth), &opts)
             .with_context(|| format!("view `{}`", v.name))?;
         let secs = t.elapsed().as_secs_f64();
+        evals += out.mlp_evals_per_ray() / views.len() as f64;
         let pred = &out.levels.last().expect("a level").rgb;
         let psnr = nerfpp::metrics::psnr(pred, &gt, None);
         let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None)
@@ -151,7 +162,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     );
     let j = serde_json::json!({
         "model": a.model.display().to_string(), "data": a.data.display().to_string(), "split": a.split, "device": ctx.info().name,
-        "numeric": opts.numeric.name(), "views": rows,
+        "numeric": opts.numeric.name(), "views": rows, "mlp_evals_per_ray": evals, "fast": probe,
         "mean": {"psnr": mean("psnr"), "ssim": mean("ssim"), "psnr_masked": mean("psnr_masked"), "ssim_masked": mean("ssim_masked"), "seconds": mean("seconds")},
     });
     nerfpp::io::write_atomic(&a.json, serde_json::to_string_pretty(&j)?.as_bytes())

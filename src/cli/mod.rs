@@ -374,6 +374,17 @@ pub struct RenderTuning {
     /// sooner, at the cost of more (smaller) dispatches.
     #[arg(long, value_name = "N", default_value_t = 16)]
     pub segment: u32,
+    /// The fastest approximations within an error budget: a probe of a few thousand rays
+    /// spread over the first frames is rendered exactly and with each knob set (early ray
+    /// termination, known-empty space, both); the fastest whose PSNR to the exact render is at
+    /// least `--min-psnr` is used for the job (the exact render where none is). The probe's
+    /// table goes to stderr and into the job's JSON summary. Overrides the knob flags above.
+    #[arg(long)]
+    pub fast: bool,
+    /// Error budget of `--fast` (implies it): dB of PSNR to the exact render, measured on the
+    /// probe. Default 40.
+    #[arg(long, value_name = "DB")]
+    pub min_psnr: Option<f64>,
     /// Leave out samples in known-empty space: occupancy grids are built from the model's own
     /// nets (foreground: σ at every cell corner and centre; background: over (x', y', z', 1/r)
     /// alike; one cell of margin), and samples in cells where σ stays below SIGMA get σ = 0 and
@@ -382,7 +393,7 @@ pub struct RenderTuning {
     pub empty_below: f32,
     /// Cells per axis of the foreground occupancy grid over [-1, 1]³ (4..=256); the background
     /// grid has a quarter of it per axis (at least 4).
-    #[arg(long, value_name = "N", default_value_t = 64)]
+    #[arg(long, value_name = "N", default_value_t = 128)]
     pub empty_grid: u32,
 }
 
@@ -415,6 +426,45 @@ pub fn renderer(
 }
 
 impl RenderTuning {
+    /// Whether `--fast` (or `--min-psnr`) asks for a probe.
+    pub fn fast(&self) -> bool {
+        self.fast || self.min_psnr.is_some()
+    }
+
+    /// With `--fast`: probes `probe` rays (see [`nerfpp::nerf::fast`]), prints the table on
+    /// stderr and returns the chosen options and the figures; else `opts` as they are.
+    pub fn choose(
+        &self,
+        renderer: &mut nerfpp::nerf::Renderer,
+        probe: &nerfpp::reference::rays::Rays,
+        opts: nerfpp::nerf::RenderOptions,
+    ) -> anyhow::Result<(
+        nerfpp::nerf::RenderOptions,
+        Option<nerfpp::nerf::fast::Probe>,
+    )> {
+        use nerfpp::nerf::fast;
+        if !self.fast() {
+            return Ok((opts, None));
+        }
+        let budget = self.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
+        fast::check_budget(budget)?;
+        let knobs = fast::candidates(opts.empty_grid);
+        eprintln!(
+            "--fast: probing {} knob sets on {} rays (budget ≥ {budget} dB PSNR to the exact render) ...",
+            knobs.len(),
+            probe.len()
+        );
+        let (o, p) = fast::choose(renderer, probe, &opts, budget, &knobs, &|i, n| {
+            if i < n {
+                eprint!("\r  knob set {}/{n} ", i + 1);
+            } else {
+                eprintln!();
+            }
+        })?;
+        eprintln!("{}", p.report());
+        Ok((o, Some(p)))
+    }
+
     pub fn options(
         &self,
         debug: bool,

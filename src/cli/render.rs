@@ -180,6 +180,9 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let mut opts = args.tuning.options(false, model);
     opts.all_levels = false; // the image is the last level's
     let mut r = super::renderer(&ctx, model, &opts)?;
+    let (opts, _) = args
+        .tuning
+        .choose(&mut r, &nerfpp::nerf::fast::probe_rays([&rays]), opts)?;
     let t = Instant::now();
     let out = r.render(&rays, &opts)?;
     let secs = t.elapsed().as_secs_f64();
@@ -284,6 +287,22 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         .iter()
         .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
     let mut renderer = super::renderer(&ctx, &model, &opts)?;
+    // --fast: the probe spreads over the first frames of this shard's path.
+    let (opts, probe) = if args.tuning.fast() && !todo.is_empty() {
+        let first: Vec<_> = todo
+            .iter()
+            .take(3)
+            .map(|v| v.camera().rays(args.min_depth))
+            .collect();
+        for (v, r) in todo.iter().zip(&first) {
+            nerfpp::nerf::check_rays(r).with_context(|| format!("camera `{}`", v.name))?;
+        }
+        args.tuning
+            .choose(&mut renderer, &nerfpp::nerf::fast::probe_rays(&first), opts)?
+    } else {
+        (opts, None)
+    };
+    let evals = std::cell::Cell::new(0.0f64);
     ctx.reset_peak();
     let mp = MultiProgress::new();
     let all = mp.add(ProgressBar::new(todo.len() as u64));
@@ -338,6 +357,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                     frame.set_position(done as u64);
                 },
                 &mut |f, mut out| {
+                    evals.set(evals.get() + out.mlp_evals_per_ray() / todo.len() as f64);
                     let v = &todo[f];
                     let l = out.levels.pop().expect("at least one level");
                     // A send fails only when the writer stopped (a failed write): stop rendering
@@ -379,6 +399,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
         "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
         "background_pass": opts.background, "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
+        "mlp_evals_per_ray": evals.get(), "knobs": nerfpp::nerf::fast::Knobs::of(&opts), "fast": probe,
     });
     let name = if n > 1 {
         format!("render.{k}of{n}.json")

@@ -213,7 +213,11 @@ impl<'a> Recorder<'a> {
         if args.size() < 12 {
             return Err(GpuError::Layout {
                 kernel: pipeline.kernel.name.into(),
-                reason: format!("indirect arguments `{}` hold {} bytes, not 12", args.name(), args.size()),
+                reason: format!(
+                    "indirect arguments `{}` hold {} bytes, not 12",
+                    args.name(),
+                    args.size()
+                ),
             });
         }
         self.record_dispatch(pipeline, buffers, push, Grid::Indirect(args))

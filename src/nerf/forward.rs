@@ -4,7 +4,9 @@
 //! the MLP evaluates) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
-use crate::abi::render::{ArgsPush, CompositePush, CullPush, MarchPush, MlpPush, SamplePush, LIVE_IDS};
+use crate::abi::render::{
+    ArgsPush, CompositePush, CullPush, MarchPush, MlpPush, SamplePush, LIVE_IDS,
+};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
@@ -252,13 +254,18 @@ pub fn record_level<'a>(
         let (Some(cp), Some(live), Some(cio)) = (pipes.cull.as_ref(), io.live, io.cull_io) else {
             return Err(GpuError::Layout {
                 kernel: pipe.kernel.name.into(),
-                reason: "samples left out without cull pipelines, live lists or their buffers".into(),
+                reason: "samples left out without cull pipelines, live lists or their buffers"
+                    .into(),
             });
         };
         let grid_ref = io.grid.map(|g| g[v]);
         let spent = volume == Volume::Bg && opts.spent_below > 0.0;
         let stop = opts.stop_below > 0.0;
-        let seg = if stop { (opts.segment.max(1) as usize).min(n_s) } else { n_s };
+        let seg = if stop {
+            (opts.segment.max(1) as usize).min(n_s)
+        } else {
+            n_s
+        };
         let mut cbind: Vec<(&str, &'a Buffer)> = vec![
             ("rays", io.rays),
             ("z", z),

@@ -6,6 +6,7 @@
 pub mod adam;
 pub mod backward;
 pub mod coopmat;
+pub mod fast;
 pub mod forward;
 pub mod occupancy;
 pub mod options;

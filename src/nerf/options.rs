@@ -109,7 +109,7 @@ impl Default for RenderOptions {
             stop_below: 0.0,
             segment: 16,
             empty_below: 0.0,
-            empty_grid: 64,
+            empty_grid: 128,
             mlp_spt: 0,
             mlp_acc: 0,
             mlp_unroll: 0,

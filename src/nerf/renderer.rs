@@ -31,8 +31,13 @@ struct CoopMlp {
     bias: Buffer,
     nets: Buffer,
 }
-/// The GPU's σ for [`Occupancy::build`].
-struct GpuSigma<'r>(&'r Renderer);
+/// The GPU's σ for [`Occupancy::build`] of grids at `res` cells per axis, kept for the next
+/// build at the same resolution (the lattice depends on the resolution only, so grids of other
+/// thresholds need no new σ).
+struct GpuSigma<'r> {
+    renderer: &'r Renderer,
+    res: u32,
+}
 
 impl SigmaSource for GpuSigma<'_> {
     type Error = RenderError;
@@ -42,9 +47,22 @@ impl SigmaSource for GpuSigma<'_> {
         volume: crate::model::Volume,
         points: &[[f32; 4]],
     ) -> Result<Vec<f32>, RenderError> {
-        self.0.sigma(level, volume, points)
+        let mut cache = self.renderer.lattice_sigma.borrow_mut();
+        if cache.0 != self.res {
+            *cache = (self.res, Default::default());
+        }
+        let key = (level, volume == crate::model::Volume::Bg);
+        if let Some(s) = cache.1.get(&key).filter(|s| s.len() == points.len()) {
+            return Ok(s.clone());
+        }
+        let s = self.renderer.sigma(level, volume, points)?;
+        cache.1.insert(key, s.clone());
+        Ok(s)
     }
 }
+
+/// σ at the occupancy lattice of one resolution, per (level, background).
+type LatticeSigma = (u32, std::collections::HashMap<(usize, bool), Vec<f32>>);
 
 pub struct Renderer {
     ctx: Context,
@@ -58,6 +76,8 @@ pub struct Renderer {
     ws: Vec<Workspace>,
     /// The occupancy grids in use and their device copies (fg, bg).
     occupancy: Option<(Occupancy, [Buffer; 2])>,
+    /// σ at the lattice the last grids were built from (see [`GpuSigma`]).
+    lattice_sigma: std::cell::RefCell<LatticeSigma>,
 }
 
 impl Renderer {
@@ -128,6 +148,7 @@ impl Renderer {
             coop,
             ws: Vec::new(),
             occupancy: None,
+            lattice_sigma: Default::default(),
         })
     }
 
@@ -140,7 +161,11 @@ impl Renderer {
         let fresh = !matches!(&self.occupancy, Some((o, _)) if o.res == res && o.sigma_below == sigma_below);
         if fresh {
             let levels = self.config.cascade_samples.len();
-            let grid = Occupancy::build(res, sigma_below, levels, GpuSigma(self))?;
+            let sigma = GpuSigma {
+                renderer: self,
+                res,
+            };
+            let grid = Occupancy::build(res, sigma_below, levels, sigma)?;
             self.set_occupancy(grid)?;
         }
         Ok(&self.occupancy.as_ref().expect("set above").0)

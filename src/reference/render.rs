@@ -73,7 +73,11 @@ pub struct Cull<'a> {
 /// One sample's transmittance factor, as the compositing has it (σ ≥ 0 after activation).
 fn trans_factor(sigma: f64, dist: f64, robust: bool) -> f64 {
     if robust {
-        let tau = if dist > 0.0 && sigma > 0.0 { sigma * dist } else { 0.0 };
+        let tau = if dist > 0.0 && sigma > 0.0 {
+            sigma * dist
+        } else {
+            0.0
+        };
         (-tau).exp()
     } else {
         1.0 - (1.0 - (-sigma * dist).exp()) + 1e-6
@@ -196,9 +200,17 @@ pub fn render_culled(
                 if stop && j % seg == 0 && j > 0 {
                     for jj in j - seg..j {
                         let ii = nb - 1 - jj;
-                        let dist = if jj + 1 < nb { bg_z[ii] - bg_z[ii - 1] } else { 1e10 };
+                        let dist = if jj + 1 < nb {
+                            bg_z[ii] - bg_z[ii - 1]
+                        } else {
+                            1e10
+                        };
                         t_dec *= if robust && jj + 1 == nb {
-                            if bg_sigma[ii] > 0.0 { 0.0 } else { 1.0 }
+                            if bg_sigma[ii] > 0.0 {
+                                0.0
+                            } else {
+                                1.0
+                            }
                         } else {
                             trans_factor(bg_sigma[ii], dist, robust)
                         };

@@ -81,7 +81,11 @@ impl Renderer {
             + 2 * levels * s.out
             + 2 * s.raw
             + 4 * s.per_level.iter().sum::<u64>()
-            + if live { 2 * s.live + s.far + 32 + 8 * levels } else { 0 };
+            + if live {
+                2 * s.live + s.far + 32 + 8 * levels
+            } else {
+                0
+            };
         (total as u128, ("fg_raw", s.raw as u128))
     }
 

@@ -1,0 +1,289 @@
+//! `--fast`: the fastest set of approximations whose measured error stays within a budget.
+//!
+//! A *probe* — a few thousand rays spread over the first frames of the job — is rendered
+//! exactly and with each knob set of [`candidates`] (early ray termination, known-empty space,
+//! both); each is timed after a warm-up (pipelines compiled, grids built) and compared with the
+//! exact render. The fastest set whose PSNR to the exact render is at or above the budget wins;
+//! where none is, the exact render does. The error budget is measured on the probe, never
+//! promised for the rest of the job, and the probe's figures go into the job's summary.
+
+use crate::nerf::{RenderError, RenderOptions, Renderer};
+use crate::reference::rays::Rays;
+
+/// Default error budget: PSNR to the exact render, in dB.
+pub const DEFAULT_MIN_PSNR: f64 = 40.0;
+
+/// Rays a probe takes (at most).
+pub const PROBE_RAYS: usize = 4096;
+
+/// Checks an error budget (`--min-psnr`).
+pub fn check_budget(min_psnr: f64) -> Result<(), RenderError> {
+    if !(min_psnr > 0.0 && min_psnr.is_finite()) {
+        return Err(RenderError::Option(format!(
+            "--min-psnr {min_psnr}: an error budget in dB of PSNR to the exact render, > 0 and finite"
+        )));
+    }
+    Ok(())
+}
+
+/// One set of approximations (the knobs of [`RenderOptions`] a probe varies).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Knobs {
+    /// [`RenderOptions::stop_below`] (early ray termination; 0: off).
+    pub early_stop: f32,
+    /// [`RenderOptions::segment`].
+    pub segment: u32,
+    /// [`RenderOptions::empty_below`] (known-empty space; 0: off).
+    pub empty_below: f32,
+    /// [`RenderOptions::empty_grid`].
+    pub empty_grid: u32,
+}
+
+impl Knobs {
+    /// No approximation.
+    pub const EXACT: Knobs = Knobs {
+        early_stop: 0.0,
+        segment: 16,
+        empty_below: 0.0,
+        empty_grid: 128,
+    };
+
+    /// The knobs `opts` sets.
+    pub fn of(opts: &RenderOptions) -> Knobs {
+        Knobs {
+            early_stop: opts.stop_below,
+            segment: opts.segment,
+            empty_below: opts.empty_below,
+            empty_grid: opts.empty_grid,
+        }
+    }
+
+    /// `base` with these knobs.
+    pub fn apply(&self, base: &RenderOptions) -> RenderOptions {
+        RenderOptions {
+            stop_below: self.early_stop,
+            segment: self.segment,
+            empty_below: self.empty_below,
+            empty_grid: self.empty_grid,
+            ..base.clone()
+        }
+    }
+
+    /// The flags that give these knobs.
+    pub fn flags(&self) -> String {
+        let mut f = Vec::new();
+        if self.early_stop > 0.0 {
+            f.push(format!(
+                "--early-stop {} --segment {}",
+                self.early_stop, self.segment
+            ));
+        }
+        if self.empty_below > 0.0 {
+            f.push(format!(
+                "--empty-below {} --empty-grid {}",
+                self.empty_below, self.empty_grid
+            ));
+        }
+        if f.is_empty() {
+            "exact".into()
+        } else {
+            f.join(" ")
+        }
+    }
+}
+
+/// The knob sets a probe tries, mildest first; occupancy grids of `empty_grid` cells per axis.
+pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
+    let stop = |early_stop: f32, segment: u32| Knobs {
+        early_stop,
+        segment,
+        ..Knobs::EXACT
+    };
+    let both = |early_stop: f32, empty_below: f32| Knobs {
+        early_stop,
+        segment: 8,
+        empty_below,
+        empty_grid,
+    };
+    // One grid resolution: its lattice σ is evaluated once, and each threshold re-reads it.
+    vec![
+        stop(0.01, 8),
+        stop(0.02, 8),
+        both(0.01, 0.05),
+        both(0.01, 0.1),
+        both(0.02, 0.15),
+        both(0.02, 0.2),
+    ]
+}
+
+/// One knob set's figures on the probe.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ProbeRow {
+    pub knobs: Knobs,
+    pub flags: String,
+    pub seconds: f64,
+    pub rays_per_s: f64,
+    /// PSNR of its colours to the exact render's (dB; infinite where equal).
+    pub psnr_to_exact: f64,
+    pub max_abs_error: f64,
+    pub mlp_evals_per_ray: f64,
+    /// Seconds spent building its occupancy grids (once per job, not in `seconds`).
+    pub grid_seconds: f64,
+    pub within_budget: bool,
+}
+
+/// What a probe measured and chose.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Probe {
+    pub rays: usize,
+    pub min_psnr: f64,
+    pub exact_seconds: f64,
+    pub exact_rays_per_s: f64,
+    pub exact_mlp_evals_per_ray: f64,
+    pub rows: Vec<ProbeRow>,
+    /// The knob set chosen ([`Knobs::EXACT`] where none stayed within the budget).
+    pub chosen: Knobs,
+    pub chosen_flags: String,
+    /// Its probe speed-up over the exact render.
+    pub speedup: f64,
+    /// Wall-clock seconds the whole probe took.
+    pub probe_seconds: f64,
+}
+
+/// `probe` rays spread evenly over `frames` (every k-th ray of their concatenation), at most
+/// [`PROBE_RAYS`].
+pub fn probe_rays<'a>(frames: impl IntoIterator<Item = &'a Rays>) -> Rays {
+    let all: Vec<&Rays> = frames.into_iter().collect();
+    let total: usize = all.iter().map(|r| r.len()).sum();
+    let step = total.div_ceil(PROBE_RAYS).max(1);
+    let mut out = Rays {
+        origin: Vec::new(),
+        dir: Vec::new(),
+        min_depth: Vec::new(),
+    };
+    let mut i = 0usize;
+    for r in all {
+        for j in 0..r.len() {
+            if i % step == 0 {
+                out.origin.push(r.origin[j]);
+                out.dir.push(r.dir[j]);
+                out.min_depth.push(r.min_depth[j]);
+            }
+            i += 1;
+        }
+    }
+    out
+}
+
+/// Renders `rays` with `opts` once to warm up (pipelines compiled, grids built) and once
+/// timed; returns the last level's colours, the seconds and the MLP evaluations per ray.
+fn timed(
+    r: &mut Renderer,
+    rays: &Rays,
+    opts: &RenderOptions,
+) -> Result<(Vec<[f64; 3]>, f64, f64), RenderError> {
+    r.render(&rays.slice(0, rays.len().min(64)), opts)?;
+    let t = std::time::Instant::now();
+    let mut out = r.render(rays, opts)?;
+    let secs = t.elapsed().as_secs_f64();
+    let evals = out.mlp_evals_per_ray();
+    Ok((out.levels.pop().expect("a level").rgb, secs, evals))
+}
+
+/// Probes every knob set of `candidates` on `rays` against the exact render with `base` (whose
+/// own knobs are ignored), and returns the options of the fastest set within `min_psnr`
+/// together with the figures. `progress(i, n)` follows the knob sets.
+pub fn choose(
+    r: &mut Renderer,
+    rays: &Rays,
+    base: &RenderOptions,
+    min_psnr: f64,
+    candidates: &[Knobs],
+    progress: &dyn Fn(usize, usize),
+) -> Result<(RenderOptions, Probe), RenderError> {
+    check_budget(min_psnr)?;
+    let t0 = std::time::Instant::now();
+    let exact_opts = Knobs::EXACT.apply(base);
+    let (exact, exact_s, exact_evals) = timed(r, rays, &exact_opts)?;
+    let mut rows = Vec::new();
+    for (i, k) in candidates.iter().enumerate() {
+        progress(i, candidates.len());
+        let o = k.apply(base);
+        let tg = std::time::Instant::now();
+        if o.empty_below > 0.0 {
+            r.occupancy(o.empty_grid, o.empty_below)?;
+        }
+        let grid_seconds = tg.elapsed().as_secs_f64();
+        let (rgb, secs, evals) = timed(r, rays, &o)?;
+        let psnr = crate::metrics::psnr(&rgb, &exact, None);
+        let max = rgb
+            .iter()
+            .zip(&exact)
+            .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
+            .fold(0.0, f64::max);
+        rows.push(ProbeRow {
+            knobs: *k,
+            flags: k.flags(),
+            seconds: secs,
+            rays_per_s: rays.len() as f64 / secs,
+            psnr_to_exact: psnr,
+            max_abs_error: max,
+            mlp_evals_per_ray: evals,
+            grid_seconds,
+            within_budget: psnr >= min_psnr,
+        });
+    }
+    progress(candidates.len(), candidates.len());
+    let best = rows
+        .iter()
+        .filter(|row| row.within_budget && row.seconds < exact_s)
+        .min_by(|a, b| a.seconds.total_cmp(&b.seconds));
+    let (chosen, speedup) = match best {
+        Some(row) => (row.knobs, exact_s / row.seconds),
+        None => (Knobs::EXACT, 1.0),
+    };
+    let probe = Probe {
+        rays: rays.len(),
+        min_psnr,
+        exact_seconds: exact_s,
+        exact_rays_per_s: rays.len() as f64 / exact_s,
+        exact_mlp_evals_per_ray: exact_evals,
+        rows,
+        chosen,
+        chosen_flags: chosen.flags(),
+        speedup,
+        probe_seconds: t0.elapsed().as_secs_f64(),
+    };
+    Ok((chosen.apply(base), probe))
+}
+
+impl Probe {
+    /// The probe as a table (one line per knob set) and the choice.
+    pub fn report(&self) -> String {
+        let mut s = format!(
+            "probe: {} rays, exact {:.3} s ({:.0} rays/s, {:.1} MLP evaluations per ray), budget ≥ {} dB PSNR to exact\n",
+            self.rays, self.exact_seconds, self.exact_rays_per_s, self.exact_mlp_evals_per_ray, self.min_psnr
+        );
+        s += &format!(
+            "  {:<54} {:>8} {:>9} {:>8} {:>9} {:>10}\n",
+            "knobs", "seconds", "speed-up", "evals", "PSNR", "max |Δ|"
+        );
+        for r in &self.rows {
+            s += &format!(
+                "  {:<54} {:>8.3} {:>8.2}x {:>8.1} {:>9.2} {:>10.5}{}\n",
+                r.flags,
+                r.seconds,
+                self.exact_seconds / r.seconds,
+                r.mlp_evals_per_ray,
+                r.psnr_to_exact,
+                r.max_abs_error,
+                if r.within_budget { "" } else { "  over budget" }
+            );
+        }
+        s += &format!(
+            "chosen: {} ({:.2}x on the probe; probe took {:.1} s)",
+            self.chosen_flags, self.speedup, self.probe_seconds
+        );
+        s
+    }
+}
