@@ -158,3 +158,109 @@ pub fn scatter_png(
     crate::io::write_atomic(path, &png).map_err(|e| err(e.to_string()))?;
     Ok(has_font)
 }
+
+/// One curve of [`curves_png`]: a label and its (x, y) points in order.
+#[derive(Clone, Debug)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Draws `series` as lines with point markers (x: `x_label`, linear; y: `y_label`) into the
+/// PNG `path`, written atomically; non-finite points are left out. Returns whether text could
+/// be drawn (a font was found).
+pub fn curves_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<bool, PlotError> {
+    let err = |reason: String| PlotError::Draw {
+        path: path.display().to_string(),
+        reason,
+    };
+    let has_font = font();
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    let fold = |f: fn(&(f64, f64)) -> f64| {
+        pts.iter()
+            .map(f)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            })
+    };
+    let (mut x0, mut x1) = fold(|p| p.0);
+    let (mut y0, mut y1) = fold(|p| p.1);
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let (xpad, ypad) = (((x1 - x0) * 0.03).max(1e-3), ((y1 - y0) * 0.1).max(0.5));
+    let (x0, x1, y0, y1) = (x0.min(0.0), x1 + xpad, y0 - ypad, y1 + ypad);
+    let (w, h) = (1000u32, 600u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut builder = ChartBuilder::on(&root);
+        builder.margin(20);
+        if has_font {
+            builder
+                .caption(title, ("sans-serif", 22))
+                .x_label_area_size(45)
+                .y_label_area_size(60);
+        }
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| err(e.to_string()))?;
+        let mut mesh = chart.configure_mesh();
+        if has_font {
+            mesh.x_desc(x_label).y_desc(y_label);
+        } else {
+            mesh.disable_x_mesh().disable_y_mesh();
+        }
+        mesh.draw().map_err(|e| err(e.to_string()))?;
+        let colours = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+        for (i, s) in series.iter().enumerate() {
+            let c = colours[i % colours.len()];
+            let p: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect();
+            let line = chart
+                .draw_series(LineSeries::new(p.iter().copied(), c.stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?;
+            if has_font {
+                let label = s.label.clone();
+                line.label(label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            }
+            if p.len() <= 200 {
+                chart
+                    .draw_series(p.iter().map(|&q| Circle::new(q, 3, c.filled())))
+                    .map_err(|e| err(e.to_string()))?;
+            }
+        }
+        if has_font {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| err(e.to_string()))?;
+    crate::io::write_atomic(path, &png).map_err(|e| err(e.to_string()))?;
+    Ok(has_font)
+}

@@ -473,7 +473,10 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
         String::from_utf8_lossy(&st.stderr)
     );
     let out = String::from_utf8_lossy(&st.stdout);
-    assert!(out.contains("mean PSNR") && out.contains("frames"), "{out}");
+    assert!(
+        out.contains("--fast") && out.contains("PSNR") && out.contains("frames"),
+        "{out}"
+    );
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("demo.json")).expect("demo.json"))
             .expect("json");
@@ -499,5 +502,29 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
         "demo PSNR {psnr:.2} vs constant image {constant:.2}"
     );
     assert!(ssim.is_finite() && ssim > 0.0);
+    // The --fast pass beside it: its own frames, no more MLP work than the exact pass, a
+    // probe that kept its choice within the budget, and the ground-truth PSNR close to exact's.
+    let (exact, fast) = (&j["exact"], &j["fast"]);
+    for f in fast["frames"].as_array().expect("fast frames") {
+        let name = f["name"].as_str().expect("name");
+        image::open(dir.join("frames_fast").join(format!("{name}.png"))).expect("fast frame");
+    }
+    let evals = |p: &serde_json::Value| p["mlp_evals_per_ray"].as_f64().expect("evals");
+    assert!(evals(fast) <= evals(exact), "{j}");
+    let chosen = j["probe"]["chosen_flags"].as_str().expect("chosen");
+    let rows = j["probe"]["rows"].as_array().expect("rows");
+    assert!(
+        chosen == "exact"
+            || rows
+                .iter()
+                .any(|r| r["flags"] == chosen && r["within_budget"] == true),
+        "{j}"
+    );
+    let loss =
+        exact["mean_psnr"].as_f64().expect("psnr") - fast["mean_psnr"].as_f64().expect("psnr");
+    assert!(
+        loss.abs() < 0.5,
+        "--fast moved the PSNR to the truth by {loss:.3} dB"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -492,7 +492,8 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
 }
 
 /// `--fast`: the probe measures every knob set against the exact render and never takes one
-/// over its budget — with none within it, the exact render is the choice.
+/// over its budget, nor one that leaves no work out (its time can only be the timer's noise) —
+/// with none left, the exact render is the choice.
 #[test]
 fn fast_probe_never_takes_a_knob_set_over_its_budget() {
     use nerfpp::nerf::fast::{choose, probe_rays, Knobs, PROBE_RAYS};

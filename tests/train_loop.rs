@@ -191,6 +191,14 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
         metrics.lines().nth(1).expect("line").contains("test_psnr"),
         "held-out PSNR every 2 steps"
     );
+    // The curves people look at: psnr.png, drawn at each evaluation from metrics.jsonl, with
+    // the resumed run's clock continuing the first run's.
+    let png = image::open(root.join("run/psnr.png")).expect("psnr.png decodes");
+    assert_eq!((png.width(), png.height()), (1000, 600));
+    let (train, test) =
+        nerfpp::train::read_curves(&root.join("run/metrics.jsonl")).expect("curves");
+    assert_eq!((train.len(), test.len()), (3, 2));
+    assert!(train.windows(2).all(|w| w[1].0 >= w[0].0), "{train:?}");
     std::fs::write(root.join("bad.json"), r#"{"n_rays": 3}"#).expect("cfg");
     let st = nerfpp_cmd()
         .args([

@@ -382,7 +382,8 @@ pub struct RenderTuning {
     #[arg(long)]
     pub fast: bool,
     /// Error budget of `--fast` (implies it): dB of PSNR to the exact render, measured on the
-    /// probe. Default 40.
+    /// probe. Default 45 (an error that costs ≤ 0.1 dB against the ground truth for renders up to
+    /// ~32 dB PSNR).
     #[arg(long, value_name = "DB")]
     pub min_psnr: Option<f64>,
     /// Leave out samples in known-empty space: occupancy grids are built from the model's own
@@ -597,13 +598,14 @@ pub struct RenderArgs {
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Output folder: frames/, ground_truth/ and demo.json.
+    /// Output folder: frames/ (exact), frames_fast/ (--fast), ground_truth/ and demo.json.
     #[arg(long, default_value = "nerfpp-demo")]
     pub out: PathBuf,
     /// Render only the first N frames of the path (24).
     #[arg(long)]
     pub frames: Option<usize>,
-    /// A model to use instead of the bundled one (trained on the built-in scene at 64x48).
+    /// A model to use instead of the bundled one (the official code's, trained on the built-in
+    /// scene at 96x72).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Numeric mode (default: the model's metadata).

@@ -10,8 +10,11 @@
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::reference::rays::Rays;
 
-/// Default error budget: PSNR to the exact render, in dB.
-pub const DEFAULT_MIN_PSNR: f64 = 40.0;
+/// Default error budget: PSNR to the exact render, in dB. An error of RMS e on top of a render
+/// whose error to the ground truth is RMS E costs 10·log10(1 + e²/E²) dB against the truth: at
+/// 45 dB (e = 0.0056) that is ≤ 0.1 dB for renders of up to ~32 dB PSNR to the truth, where 40
+/// dB would cost 0.17 dB at 26 dB (measured: a 40.3 dB knob set lost 0.27 dB on the demo path).
+pub const DEFAULT_MIN_PSNR: f64 = 45.0;
 
 /// Rays a probe takes (at most).
 pub const PROBE_RAYS: usize = 4096;
@@ -111,8 +114,8 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
         stop(0.02, 8),
         both(0.01, 0.05),
         both(0.01, 0.1),
+        both(0.01, 0.12),
         both(0.02, 0.15),
-        both(0.02, 0.2),
     ]
 }
 
@@ -234,9 +237,13 @@ pub fn choose(
         });
     }
     progress(candidates.len(), candidates.len());
+    // A set that leaves no MLP work out cannot be faster than the exact render (it only adds
+    // compaction): where its time says otherwise, that is the timer's noise.
     let best = rows
         .iter()
-        .filter(|row| row.within_budget && row.seconds < exact_s)
+        .filter(|row| {
+            row.within_budget && row.seconds < exact_s && row.mlp_evals_per_ray < exact_evals
+        })
         .min_by(|a, b| a.seconds.total_cmp(&b.seconds));
     let (chosen, speedup) = match best {
         Some(row) => (row.knobs, exact_s / row.seconds),

@@ -86,7 +86,80 @@ pub struct LoopOptions {
     pub mlp: crate::nerf::MlpChoice,
 }
 
-/// PSNR of a rendering of `view` against its image, with the current parameters.
+/// Draws `psnr.png` from `metrics.jsonl`: test PSNR and the last level's training PSNR
+/// against wall-clock seconds (resumed runs continue the clock of the run before). A plot that
+/// cannot be drawn is a warning, not a reason to stop training.
+pub fn draw_curves(metrics: &std::path::Path, png: &std::path::Path) {
+    if let Err(e) = try_draw_curves(metrics, png) {
+        log::warn!("cannot draw {}: {e}", png.display());
+    }
+}
+
+/// The curves of [`draw_curves`]: (training PSNR of the last level, test PSNR) over seconds.
+pub fn read_curves(
+    metrics: &std::path::Path,
+) -> std::io::Result<(Vec<(f64, f64)>, Vec<(f64, f64)>)> {
+    use std::io::BufRead;
+    let f = std::fs::File::open(metrics)?;
+    let (mut train, mut test) = (Vec::new(), Vec::new());
+    let (mut offset, mut last) = (0.0, 0.0);
+    for line in std::io::BufReader::new(f).lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&line?) else {
+            continue; // a half-written last line
+        };
+        let Some(secs) = v["seconds"].as_f64() else {
+            continue;
+        };
+        if secs < last {
+            offset += last; // a resumed run's clock starts again
+        }
+        last = secs;
+        let t = offset + secs;
+        if let Some(p) = v["psnr"]
+            .as_array()
+            .and_then(|a| a.last())
+            .and_then(|p| p.as_f64())
+        {
+            train.push((t, p));
+        }
+        if let Some(p) = v["test_psnr"].as_f64() {
+            test.push((t, p));
+        }
+    }
+    // At most ~2,000 training points: the mean of each run of steps.
+    let k = train.len().div_ceil(2000).max(1);
+    let train = train
+        .chunks(k)
+        .map(|c| {
+            let n = c.len() as f64;
+            (
+                c.iter().map(|p| p.0).sum::<f64>() / n,
+                c.iter().map(|p| p.1).sum::<f64>() / n,
+            )
+        })
+        .collect();
+    Ok((train, test))
+}
+
+fn try_draw_curves(metrics: &std::path::Path, png: &std::path::Path) -> Result<(), String> {
+    let (train, test) = read_curves(metrics).map_err(|e| format!("{}: {e}", metrics.display()))?;
+    let series = [
+        crate::plot::Series {
+            label: "training PSNR (last level, batch)".into(),
+            points: train,
+        },
+        crate::plot::Series {
+            label: "test PSNR".into(),
+            points: test,
+        },
+    ];
+    crate::plot::curves_png(png, "training", "wall-clock seconds", "PSNR (dB)", &series)
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// PSNR of a rendering of `view` against its image, with the current parameters, on the fixed
+/// subset of its pixels [`TEST_RAYS`] says (all of them for images of up to 4,096 pixels).
 pub fn test_psnr(
     ctx: &crate::gpu::Context,
     model: &Model,
@@ -100,11 +173,30 @@ pub fn test_psnr(
         ..Default::default()
     };
     let mut r = crate::nerf::Renderer::new(ctx, model, &opts)?;
-    let out = r.render(&img.view.camera().rays(min_depth), &opts)?;
+    // A fixed subset: every k-th pixel, at most TEST_RAYS of them, so that an evaluation costs
+    // a few percent of the training time whatever the image size.
+    let all = img.view.camera().rays(min_depth);
+    let k = all.len().div_ceil(TEST_RAYS).max(1);
+    let pick = |i: &usize| i % k == 0;
+    let rays = crate::reference::rays::Rays {
+        origin: (0..all.len()).filter(pick).map(|i| all.origin[i]).collect(),
+        dir: (0..all.len()).filter(pick).map(|i| all.dir[i]).collect(),
+        min_depth: (0..all.len())
+            .filter(pick)
+            .map(|i| all.min_depth[i])
+            .collect(),
+    };
+    let out = r.render(&rays, &opts)?;
     let pred = &out.levels.last().expect("a level").rgb;
-    let gt: Vec<[f64; 3]> = img.rgb.iter().map(|p| p.map(f64::from)).collect();
+    let gt: Vec<[f64; 3]> = (0..img.rgb.len())
+        .filter(pick)
+        .map(|i| img.rgb[i].map(f64::from))
+        .collect();
     Ok(crate::metrics::psnr(pred, &gt, None))
 }
+
+/// Pixels of the held-out view a periodic test evaluation renders (every k-th, at most this).
+pub const TEST_RAYS: usize = 4096;
 
 /// Runs (or resumes) training into `dir` until `cfg.iters` or the time budget; returns the model.
 pub fn run(
@@ -225,6 +317,10 @@ pub fn run(
         )
         .map_err(|e| io(&paths.metrics, e))?;
         on_step(&report);
+        if report.test_psnr.is_some() {
+            log.flush().map_err(|e| io(&paths.metrics, e))?;
+            draw_curves(&paths.metrics, &paths.dir.join("psnr.png"));
+        }
         let out_of_time = opts
             .minutes
             .map(|m| t0.elapsed().as_secs_f64() >= m * 60.0)
