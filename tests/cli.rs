@@ -154,6 +154,14 @@ fn render_writes_a_png_of_the_requested_size() {
         (&["--empty-below=-1"][..], "--empty-below -1"),
         (&["--skip-spent", "2"][..], "--skip-spent 2"),
         (&["--early-stop", "1"][..], "--early-stop 1"),
+        (
+            &["--empty-below-bg", "1"][..],
+            "--empty-below-bg 1 needs --empty-below",
+        ),
+        (
+            &["--empty-below", "0.5", "--empty-below-bg=-1"][..],
+            "--empty-below-bg -1",
+        ),
         (&["--early-stop=-0.1"][..], "--early-stop -0.1"),
         (&["--early-stop", "NaN"][..], "--early-stop NaN"),
         (

@@ -110,8 +110,8 @@ fn occupancy_grid_matches_the_twin() {
             "threshold σ = {tau:.4} (gap {gap:.2e} between {} probe σ values)",
             ["fg", "bg"][v]
         );
-        let gpu_grid = r.occupancy(res, tau).expect("gpu grid").clone();
-        let twin_grid = Occupancy::build(res, tau, levels, twin_sigma(&model)).unwrap();
+        let gpu_grid = r.occupancy(res, [tau; 2]).expect("gpu grid").clone();
+        let twin_grid = Occupancy::build(res, [tau; 2], levels, twin_sigma(&model)).unwrap();
         for level in 0..levels {
             let (f, b) = (
                 gpu_grid.occupied_fraction(level),
@@ -160,7 +160,7 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
     let levels = model.config.cascade_samples.len();
     let full = Occupancy {
         res: 4,
-        sigma_below: 1.0,
+        sigma_below: [1.0; 2],
         levels: vec![vec![u32::MAX; Occupancy::words_per_level(4)]; levels],
         bg_levels: vec![vec![u32::MAX; Occupancy::bg_words_per_level(4)]; levels],
     };
@@ -361,7 +361,8 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
             ..base.clone()
         };
         let gpu = r.render(&rays, &o).expect("renders");
-        let grid = (empty_below > 0.0).then(|| r.occupancy(32, empty_below).expect("grid").clone());
+        let grid =
+            (empty_below > 0.0).then(|| r.occupancy(32, [empty_below; 2]).expect("grid").clone());
         let cull = Cull {
             grid: grid.as_ref(),
             spent_below: skip_spent as f64,

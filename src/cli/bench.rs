@@ -286,7 +286,7 @@ fn knob_table(
         };
         let mut r = Renderer::new(ctx, model, &o)?;
         let t = std::time::Instant::now();
-        let grid = r.occupancy(o.empty_grid, sigma)?;
+        let grid = r.occupancy(o.empty_grid, [sigma; 2])?;
         let built = t.elapsed().as_secs_f64();
         let last = model.config.cascade_samples.len() - 1;
         let (fg, bg) = (

@@ -392,6 +392,11 @@ pub struct RenderTuning {
     /// no MLP work. An approximation: `bench --knobs` measures its saving and error. 0: exact.
     #[arg(long, value_name = "SIGMA", default_value_t = 0.0)]
     pub empty_below: f32,
+    /// The background grid's own threshold (with `--empty-below`; default: the same SIGMA).
+    /// The background's σ is a density per unit of 1/r, the unit of its intervals, so the same
+    /// opacity takes other values there than in the foreground.
+    #[arg(long, value_name = "SIGMA")]
+    pub empty_below_bg: Option<f32>,
     /// Cells per axis of the foreground occupancy grid over [-1, 1]³ (4..=256); the background
     /// grid has a quarter of it per axis (at least 4).
     #[arg(long, value_name = "N", default_value_t = 128)]
@@ -409,12 +414,13 @@ pub fn renderer(
     if opts.empty_below > 0.0 {
         let t = std::time::Instant::now();
         eprintln!(
-            "building occupancy grids ({}³ fg, {}⁴ bg cells, σ < {}) ...",
+            "building occupancy grids ({}³ fg, {}⁴ bg cells, σ < {} fg, {} bg) ...",
             opts.empty_grid,
             nerfpp::nerf::occupancy::bg_res_for(opts.empty_grid),
-            opts.empty_below
+            opts.empty_thresholds()[0],
+            opts.empty_thresholds()[1]
         );
-        let g = r.occupancy(opts.empty_grid, opts.empty_below)?;
+        let g = r.occupancy(opts.empty_grid, opts.empty_thresholds())?;
         let last = g.levels.len() - 1;
         eprintln!(
             "occupancy grids built in {:.1} s: last level {:.0} % of the fg cells, {:.0} % of the bg cells occupied",
@@ -479,6 +485,7 @@ impl RenderTuning {
             stop_below: self.early_stop,
             segment: self.segment,
             empty_below: self.empty_below,
+            empty_below_bg: self.empty_below_bg,
             empty_grid: self.empty_grid,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,

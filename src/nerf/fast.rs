@@ -38,6 +38,8 @@ pub struct Knobs {
     pub segment: u32,
     /// [`RenderOptions::empty_below`] (known-empty space; 0: off).
     pub empty_below: f32,
+    /// The background grid's threshold ([`RenderOptions::empty_below_bg`], resolved).
+    pub empty_below_bg: f32,
     /// [`RenderOptions::empty_grid`].
     pub empty_grid: u32,
 }
@@ -48,6 +50,7 @@ impl Knobs {
         early_stop: 0.0,
         segment: 16,
         empty_below: 0.0,
+        empty_below_bg: 0.0,
         empty_grid: 128,
     };
 
@@ -57,6 +60,7 @@ impl Knobs {
             early_stop: opts.stop_below,
             segment: opts.segment,
             empty_below: opts.empty_below,
+            empty_below_bg: opts.empty_thresholds()[1],
             empty_grid: opts.empty_grid,
         }
     }
@@ -67,6 +71,7 @@ impl Knobs {
             stop_below: self.early_stop,
             segment: self.segment,
             empty_below: self.empty_below,
+            empty_below_bg: (self.empty_below > 0.0).then_some(self.empty_below_bg),
             empty_grid: self.empty_grid,
             ..base.clone()
         }
@@ -83,8 +88,8 @@ impl Knobs {
         }
         if self.empty_below > 0.0 {
             f.push(format!(
-                "--empty-below {} --empty-grid {}",
-                self.empty_below, self.empty_grid
+                "--empty-below {} --empty-below-bg {} --empty-grid {}",
+                self.empty_below, self.empty_below_bg, self.empty_grid
             ));
         }
         if f.is_empty() {
@@ -102,20 +107,25 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
         segment,
         ..Knobs::EXACT
     };
-    let both = |early_stop: f32, empty_below: f32| Knobs {
+    let both = |early_stop: f32, empty_below: f32, empty_below_bg: f32| Knobs {
         early_stop,
         segment: 8,
         empty_below,
+        empty_below_bg,
         empty_grid,
     };
-    // One grid resolution: its lattice σ is evaluated once, and each threshold re-reads it.
+    // One grid resolution: its lattice σ is evaluated once, and each threshold re-reads it. The
+    // background's σ is per unit of 1/r, whose intervals are short: it takes higher thresholds
+    // for the same error (measured on the official-trained built-in-scene model: fg 0.1 with bg
+    // 2 left out 20 % more work than bg 0.1 at 50.6 dB PSNR to exact).
     vec![
         stop(0.01, 8),
-        stop(0.02, 8),
-        both(0.01, 0.05),
-        both(0.01, 0.1),
-        both(0.01, 0.12),
-        both(0.02, 0.15),
+        both(0.01, 0.05, 0.05),
+        both(0.01, 0.1, 0.1),
+        both(0.01, 0.1, 1.0),
+        both(0.01, 0.1, 2.0),
+        both(0.01, 0.12, 2.0),
+        both(0.02, 0.15, 5.0),
     ]
 }
 
@@ -214,7 +224,7 @@ pub fn choose(
         let o = k.apply(base);
         let tg = std::time::Instant::now();
         if o.empty_below > 0.0 {
-            r.occupancy(o.empty_grid, o.empty_below)?;
+            r.occupancy(o.empty_grid, o.empty_thresholds())?;
         }
         let grid_seconds = tg.elapsed().as_secs_f64();
         let (rgb, secs, evals) = timed(r, rays, &o)?;

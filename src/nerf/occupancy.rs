@@ -33,8 +33,10 @@ use crate::reference::{encode, mlp};
 pub struct Occupancy {
     /// Cells per axis.
     pub res: u32,
-    /// The σ a cell must reach somewhere to be occupied.
-    pub sigma_below: f32,
+    /// The σ a cell must reach somewhere to be occupied: [foreground, background]. The
+    /// background's σ is a density per unit of 1/r (its intervals are in 1/r), so the same
+    /// opacity takes other values there.
+    pub sigma_below: [f32; 2],
     /// Per level, foreground: `res³` bits in u32 words, cell (ix, iy, iz) at bit
     /// (iz·res + iy)·res + ix.
     pub levels: Vec<Vec<u32>>,
@@ -123,14 +125,16 @@ impl Occupancy {
     /// the level's σ of that volume at each point (in order; foreground points use xyz).
     pub fn build<E>(
         res: u32,
-        sigma_below: f32,
+        sigma_below: [f32; 2],
         levels: usize,
         mut sigma: E,
     ) -> Result<Self, E::Error>
     where
         E: SigmaSource,
     {
-        let hit = |v: f32| v >= sigma_below || v.is_nan(); // NaN counts as occupied
+        // NaN counts as occupied.
+        let hit = |v: f32| v >= sigma_below[0] || v.is_nan();
+        let bg_hit = |v: f32| v >= sigma_below[1] || v.is_nan();
         let bg_res = bg_res_for(res);
         let (fg_pts, fg_cells) = fg_lattice(res);
         let (bg_pts, bg_cells) = bg_lattice(bg_res);
@@ -149,7 +153,7 @@ impl Occupancy {
             for (c, pts) in &bg_cells {
                 // The first 1/r bin holds the farthest sample, whose interval is infinite
                 // (HUGE_NUMBER): any σ > 0 there is opaque, so that bin is never clear.
-                occ[*c] = *c < first_bin || pts.iter().any(|&i| hit(s[i as usize]));
+                occ[*c] = *c < first_bin || pts.iter().any(|&i| bg_hit(s[i as usize]));
             }
             bg.push(pack_bits(&dilate(&occ, bg_res as usize, 4)));
         }
@@ -401,7 +405,7 @@ mod tests {
                     .collect())
             }
         }
-        let g = Occupancy::build(8, 0.5, 1, Blob).unwrap();
+        let g = Occupancy::build(8, [0.5; 2], 1, Blob).unwrap();
         // (0.375, ...) is the centre of cell (5, 5, 5): it and its 26 neighbours.
         let on: Vec<usize> = (0..512)
             .filter(|&c| g.levels[0][c / 32] >> (c % 32) & 1 == 1)
@@ -424,6 +428,14 @@ mod tests {
         // 56 cube cells meet the sphere: bins 0 and 1 (112) plus bin 2's 16 + 12 of 224.
         let f = g.bg_occupied_fraction(0);
         assert!((f - 140.0 / 224.0).abs() < 1e-12, "{f}");
+        // Each volume its own threshold: above the blob's σ in the background only, the
+        // foreground grid is the same and the background keeps only bin 0 and its dilation.
+        let h = Occupancy::build(8, [0.5, 2.0], 1, Blob).unwrap();
+        assert_eq!(h.levels, g.levels);
+        assert!(!h.bg_occupied(0, [1.0, 0.0, 0.0, 0.6]));
+        assert!(h.bg_occupied(0, [1.0, 0.0, 0.0, 0.3]));
+        let f = h.bg_occupied_fraction(0);
+        assert!((f - 112.0 / 224.0).abs() < 1e-12, "{f}");
     }
 
     #[test]

@@ -50,6 +50,9 @@ pub struct RenderOptions {
     /// this get σ = 0 and no MLP work. 0 (the default): exact. The grids are built from the
     /// model on first use.
     pub empty_below: f32,
+    /// The background grid's threshold (σ per unit of 1/r, its intervals' unit); `None`: as
+    /// `empty_below`. Used where `empty_below > 0`.
+    pub empty_below_bg: Option<f32>,
     /// Cells per axis of the foreground grid (the background's: a quarter, at least 4).
     pub empty_grid: u32,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
@@ -99,6 +102,16 @@ pub enum MlpChoice {
     Coopmat,
 }
 
+impl RenderOptions {
+    /// The occupancy grids' thresholds, [foreground, background].
+    pub fn empty_thresholds(&self) -> [f32; 2] {
+        [
+            self.empty_below,
+            self.empty_below_bg.unwrap_or(self.empty_below),
+        ]
+    }
+}
+
 impl Default for RenderOptions {
     fn default() -> Self {
         Self {
@@ -109,6 +122,7 @@ impl Default for RenderOptions {
             stop_below: 0.0,
             segment: 16,
             empty_below: 0.0,
+            empty_below_bg: None,
             empty_grid: 128,
             mlp_spt: 0,
             mlp_acc: 0,
@@ -247,7 +261,15 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
             opts.segment
         )));
     }
-    check_threshold(opts.empty_below)?;
+    check_threshold(opts.empty_below, "--empty-below")?;
+    if let Some(bg) = opts.empty_below_bg {
+        check_threshold(bg, "--empty-below-bg")?;
+        if opts.empty_below == 0.0 {
+            return Err(RenderError::Option(format!(
+                "--empty-below-bg {bg} needs --empty-below (the grids are built where it is > 0)"
+            )));
+        }
+    }
     if opts.empty_below > 0.0 {
         check_grid(opts.empty_grid)?;
     }
@@ -255,10 +277,10 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
 }
 
 /// Checks an empty-space density threshold (σ below it counts as empty; 0 = exact).
-pub(crate) fn check_threshold(sigma_below: f32) -> Result<(), RenderError> {
+pub(crate) fn check_threshold(sigma_below: f32, flag: &str) -> Result<(), RenderError> {
     if !(sigma_below >= 0.0 && sigma_below.is_finite()) {
         return Err(RenderError::Option(format!(
-            "--empty-below {sigma_below}: a density threshold ≥ 0 (0 = exact)"
+            "{flag} {sigma_below}: a density threshold ≥ 0 (0 = exact)"
         )));
     }
     Ok(())

@@ -152,11 +152,16 @@ impl Renderer {
         })
     }
 
-    /// The occupancy grids of this model at `res` foreground cells per axis and threshold
-    /// `sigma_below`, built on the GPU from the model's own nets (σ at every lattice point, see
+    /// The occupancy grids of this model at `res` foreground cells per axis and thresholds
+    /// `sigma_below` (foreground, background), built on the GPU from the model's own nets (σ at every lattice point, see
     /// [`crate::nerf::occupancy`]) and kept for later renders.
-    pub fn occupancy(&mut self, res: u32, sigma_below: f32) -> Result<&Occupancy, RenderError> {
-        check_threshold(sigma_below)?;
+    pub fn occupancy(
+        &mut self,
+        res: u32,
+        sigma_below: [f32; 2],
+    ) -> Result<&Occupancy, RenderError> {
+        check_threshold(sigma_below[0], "--empty-below")?;
+        check_threshold(sigma_below[1], "--empty-below-bg")?;
         check_grid(res)?;
         let fresh = !matches!(&self.occupancy, Some((o, _)) if o.res == res && o.sigma_below == sigma_below);
         if fresh {

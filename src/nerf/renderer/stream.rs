@@ -291,7 +291,7 @@ impl Renderer {
         }
         check_empty(opts)?;
         if opts.empty_below > 0.0 {
-            self.occupancy(opts.empty_grid, opts.empty_below)?;
+            self.occupancy(opts.empty_grid, opts.empty_thresholds())?;
         }
         if opts.tile_rays == 0 {
             return Err(RenderError::Option(
