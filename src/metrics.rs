@@ -33,6 +33,15 @@ fn check(a: usize, b: usize, mask: Option<&[bool]>) -> Result<(), MetricError> {
 }
 
 /// PSNR in dB over all pixels (or those with `mask[i]`); +∞ for identical images.
+/// Largest absolute difference of any channel of any pixel (0 for empty images; pairs beyond
+/// the shorter image are not compared).
+pub fn max_abs_error(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] - y[c]).abs()))
+        .fold(0.0, f64::max)
+}
+
 pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
     try_psnr(a, b, mask).unwrap_or(f64::NAN)
 }

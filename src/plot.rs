@@ -23,6 +23,19 @@ pub enum PlotError {
     Draw { path: String, reason: String },
 }
 
+/// Writes an RGB8 drawing buffer of `w`x`h` as the PNG `path`, atomically.
+fn write_png(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), PlotError> {
+    let err = |reason: String| PlotError::Draw {
+        path: path.display().to_string(),
+        reason,
+    };
+    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| err(e.to_string()))?;
+    crate::io::write_atomic(path, &png).map_err(|e| err(e.to_string()))
+}
+
 /// One point: a label, run time (x) and error measure (y).
 #[derive(Clone, Debug)]
 pub struct Point {
@@ -151,11 +164,7 @@ pub fn scatter_png(
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| err(e.to_string()))?;
-    crate::io::write_atomic(path, &png).map_err(|e| err(e.to_string()))?;
+    write_png(path, w, h, rgb)?;
     Ok(has_font)
 }
 
@@ -257,10 +266,6 @@ pub fn curves_png(
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| err(e.to_string()))?;
-    crate::io::write_atomic(path, &png).map_err(|e| err(e.to_string()))?;
+    write_png(path, w, h, rgb)?;
     Ok(has_font)
 }

@@ -13,6 +13,37 @@ use nerfpp::reference::rays::Rays;
 use nerfpp::reference::render::{render_culled, Cull};
 use nerfpp::reference::{sphere::depth2pts_outside, to64};
 
+/// The GPU's level `g` equals the twin's `t` on the rays `keep`, at the forward oracle's
+/// tolerance: colours, opacity to 1e-4 absolute, depths to 1e-4 relative.
+fn assert_matches_twin(
+    g: &nerfpp::output::LevelOutput,
+    t: &nerfpp::output::LevelOutput,
+    keep: &[usize],
+    what: &str,
+) {
+    let pick3 = |v: &[[f64; 3]]| flat3(&keep.iter().map(|&i| v[i]).collect::<Vec<_>>());
+    let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    for (name, a, b) in [
+        ("rgb", pick3(&g.rgb), pick3(&t.rgb)),
+        ("fg_rgb", pick3(&g.fg_rgb), pick3(&t.fg_rgb)),
+        ("bg_rgb", pick3(&g.bg_rgb), pick3(&t.bg_rgb)),
+        ("bg_lambda", pick(&g.bg_lambda), pick(&t.bg_lambda)),
+    ] {
+        let d = max_abs(&a, &b);
+        assert!(d <= 1e-4, "{what}: {name} max |Δ| {d:.2e} to the twin");
+    }
+    for (name, a, b) in [
+        ("fg_depth", pick(&g.fg_depth), pick(&t.fg_depth)),
+        ("bg_depth", pick(&g.bg_depth), pick(&t.bg_depth)),
+    ] {
+        let d = max_rel(&a, &b, 1e-3);
+        assert!(
+            d <= 1e-4,
+            "{what}: {name} relative error {d:.2e} to the twin"
+        );
+    }
+}
+
 fn demo_model() -> Model {
     Model::load(&demo_model_path()).expect("demo model")
 }
@@ -259,25 +290,12 @@ fn early_termination_matches_its_twin_and_its_bound() {
             rays.len()
         );
         let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
-        let (g, tw) = (&gpu.levels[l], &t.levels[l]);
-        let pick3 = |v: &[[f64; 3]]| flat3(&keep.iter().map(|&i| v[i]).collect::<Vec<_>>());
-        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
-        for (what, a, b) in [
-            ("rgb", pick3(&g.rgb), pick3(&tw.rgb)),
-            ("fg_rgb", pick3(&g.fg_rgb), pick3(&tw.fg_rgb)),
-            ("bg_rgb", pick3(&g.bg_rgb), pick3(&tw.bg_rgb)),
-            ("bg_lambda", pick(&g.bg_lambda), pick(&tw.bg_lambda)),
-        ] {
-            let d = max_abs(&a, &b);
-            assert!(
-                d <= 1e-4,
-                "ε {eps}, segment {segment}: {what} max |Δ| {d:.2e} to the twin"
-            );
-        }
-        let d = max_rel(&pick(&g.fg_depth), &pick(&tw.fg_depth), 1e-3);
-        assert!(
-            d <= 1e-4,
-            "ε {eps}: fg_depth relative error {d:.2e} to the twin"
+        let g = &gpu.levels[l];
+        assert_matches_twin(
+            g,
+            &t.levels[l],
+            &keep,
+            &format!("ε {eps}, segment {segment}"),
         );
         // The same work: the twin's evaluations, up to the ambiguous rays' samples.
         for v in 0..2 {
@@ -433,31 +451,12 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
         );
         let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
         for m in 0..=last {
-            let (g, t) = (&gpu.levels[m], &twin.levels[m]);
-            let pick3 = |v: &[[f64; 3]]| flat3(&keep.iter().map(|&i| v[i]).collect::<Vec<_>>());
-            let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
-            for (what, a, b) in [
-                ("rgb", pick3(&g.rgb), pick3(&t.rgb)),
-                ("fg_rgb", pick3(&g.fg_rgb), pick3(&t.fg_rgb)),
-                ("bg_rgb", pick3(&g.bg_rgb), pick3(&t.bg_rgb)),
-                ("bg_lambda", pick(&g.bg_lambda), pick(&t.bg_lambda)),
-            ] {
-                let d = max_abs(&a, &b);
-                assert!(
-                    d <= 1e-4,
-                    "empty_below {empty_below}, skip_spent {skip_spent}, level {m}: {what} max |Δ| {d:.2e} to the twin"
-                );
-            }
-            for (what, a, b) in [
-                ("fg_depth", pick(&g.fg_depth), pick(&t.fg_depth)),
-                ("bg_depth", pick(&g.bg_depth), pick(&t.bg_depth)),
-            ] {
-                let d = max_rel(&a, &b, 1e-3);
-                assert!(
-                    d <= 1e-4,
-                    "empty_below {empty_below}, skip_spent {skip_spent}, level {m}: {what} relative error {d:.2e} to the twin"
-                );
-            }
+            assert_matches_twin(
+                &gpu.levels[m],
+                &twin.levels[m],
+                &keep,
+                &format!("empty_below {empty_below}, skip_spent {skip_spent}, level {m}"),
+            );
         }
         // How much was left out, and what it did to the last level (against the exact render).
         let (e, g) = (&exact.levels[last], &gpu.levels[last]);

@@ -222,11 +222,7 @@ fn knob_table(
     let mut rows = Vec::new();
     let mut add = |name: String, m: &Model, o: &RenderOptions| -> anyhow::Result<()> {
         let (rgb, secs, evals) = render(m, o)?;
-        let max = rgb
-            .iter()
-            .zip(&reference)
-            .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
-            .fold(0.0, f64::max);
+        let max = nerfpp::metrics::max_abs_error(&rgb, &reference);
         rows.push(KnobRow {
             knob: name,
             seconds: secs,

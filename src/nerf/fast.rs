@@ -229,11 +229,7 @@ pub fn choose(
         let grid_seconds = tg.elapsed().as_secs_f64();
         let (rgb, secs, evals) = timed(r, rays, &o)?;
         let psnr = crate::metrics::psnr(&rgb, &exact, None);
-        let max = rgb
-            .iter()
-            .zip(&exact)
-            .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
-            .fold(0.0, f64::max);
+        let max = crate::metrics::max_abs_error(&rgb, &exact);
         rows.push(ProbeRow {
             knobs: *k,
             flags: k.flags(),
