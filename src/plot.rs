@@ -23,12 +23,17 @@ pub enum PlotError {
     Draw { path: String, reason: String },
 }
 
-/// Writes an RGB8 drawing buffer of `w`x`h` as the PNG `path`, atomically.
-fn write_png(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), PlotError> {
-    let err = |reason: String| PlotError::Draw {
+/// The error of drawing into `path`, for a reason.
+fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+    move |reason| PlotError::Draw {
         path: path.display().to_string(),
         reason,
-    };
+    }
+}
+
+/// Writes an RGB8 drawing buffer of `w`x`h` as the PNG `path`, atomically.
+fn write_png(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), PlotError> {
+    let err = draw_error(path);
     let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
@@ -73,10 +78,7 @@ pub fn scatter_png(
     y_label: &str,
     points: &[Point],
 ) -> Result<bool, PlotError> {
-    let err = |reason: String| PlotError::Draw {
-        path: path.display().to_string(),
-        reason,
-    };
+    let err = draw_error(path);
     let has_font = font();
     let finite: Vec<f64> = points
         .iter()
@@ -185,10 +187,7 @@ pub fn curves_png(
     y_label: &str,
     series: &[Series],
 ) -> Result<bool, PlotError> {
-    let err = |reason: String| PlotError::Draw {
-        path: path.display().to_string(),
-        reason,
-    };
+    let err = draw_error(path);
     let has_font = font();
     let pts: Vec<(f64, f64)> = series
         .iter()

@@ -44,6 +44,23 @@ fn assert_matches_twin(
     }
 }
 
+/// The f64 twin's render of `rays` with `cull` left out, in `opts`' numeric mode.
+fn twin_render(
+    model: &Model,
+    rays: &Rays,
+    opts: &RenderOptions,
+    cull: &Cull,
+) -> nerfpp::output::RenderOutput {
+    render_culled(
+        model,
+        rays,
+        opts.numeric,
+        nerfpp::reference::mlp::Storage::F64,
+        cull,
+    )
+    .expect("twin renders")
+}
+
 fn demo_model() -> Model {
     Model::load(&demo_model_path()).expect("demo model")
 }
@@ -254,14 +271,7 @@ fn early_termination_matches_its_twin_and_its_bound() {
             segment,
             ..Default::default()
         };
-        render_culled(
-            &model,
-            &rays,
-            base.numeric,
-            nerfpp::reference::mlp::Storage::F64,
-            &cull,
-        )
-        .expect("twin renders")
+        twin_render(&model, &rays, &base, &cull)
     };
     for (eps, segment) in [(0.3f32, 8u32), (0.6, 5), (0.05, 16)] {
         let o = RenderOptions {
@@ -386,14 +396,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
             spent_below: skip_spent as f64,
             ..Default::default()
         };
-        let twin = render_culled(
-            &model,
-            &rays,
-            base.numeric,
-            nerfpp::reference::mlp::Storage::F64,
-            &cull,
-        )
-        .expect("twin renders");
+        let twin = twin_render(&model, &rays, &base, &cull);
         // Rays where the GPU decided a sample differently from the twin: its fp32 depths put a
         // point in another cell, or its transmittance fell on the other side of the threshold.
         // (The cull kernel's point is o + z·d in f32 without fusing, reproduced here exactly.)
@@ -511,11 +514,11 @@ fn fast_probe_never_takes_a_knob_set_over_its_budget() {
     let coarse = Knobs {
         early_stop: 0.9,
         segment: 1,
-        ..Knobs::EXACT
+        ..Knobs::exact()
     };
     let harmless = Knobs {
         early_stop: 1e-30,
-        ..Knobs::EXACT
+        ..Knobs::exact()
     };
     let (o, p) =
         choose(&mut r, &probe, &base, 40.0, &[coarse, harmless], &|_, _| {}).expect("probes");
@@ -535,13 +538,13 @@ fn fast_probe_never_takes_a_knob_set_over_its_budget() {
         p.report()
     );
     assert!(
-        p.chosen == Knobs::EXACT || p.chosen == harmless,
+        p.chosen == Knobs::exact() || p.chosen == harmless,
         "{}",
         p.report()
     );
     assert_eq!(Knobs::of(&o), p.chosen);
     let (o, p) = choose(&mut r, &probe, &base, 40.0, &[coarse], &|_, _| {}).expect("probes");
-    assert_eq!(p.chosen, Knobs::EXACT, "{}", p.report());
+    assert_eq!(p.chosen, Knobs::exact(), "{}", p.report());
     assert_eq!(o.stop_below, 0.0);
     assert!(choose(&mut r, &probe, &base, f64::NAN, &[coarse], &|_, _| {}).is_err());
     drop(r);

@@ -43,14 +43,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     opts.all_levels = false; // scores are the last level's
     let mut r = super::renderer(&ctx, &model, &opts)?;
     // --fast: the probe spreads over the first views.
-    let first: Vec<_> = views
-        .iter()
-        .take(3)
-        .map(|v| v.camera().rays(a.min_depth))
-        .collect();
-    let (opts, probe) = a
-        .tuning
-        .choose(&mut r, &nerfpp::nerf::fast::probe_rays(&first), opts)?;
+    let probe = || {
+        let first: Vec<_> = views
+            .iter()
+            .take(3)
+            .map(|v| v.camera().rays(a.min_depth))
+            .collect();
+        Ok(nerfpp::nerf::fast::probe_rays(&first))
+    };
+    let (opts, probe) = a.tuning.choose(&mut r, probe, opts)?;
     let mut evals = 0.0;
     if let Some(dir) = &a.images {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -438,12 +438,13 @@ impl RenderTuning {
         self.fast || self.min_psnr.is_some()
     }
 
-    /// With `--fast`: probes `probe` rays (see [`nerfpp::nerf::fast`]), prints the table on
-    /// stderr and returns the chosen options and the figures; else `opts` as they are.
+    /// With `--fast`: probes the rays `probe` gives (made only then; see
+    /// [`nerfpp::nerf::fast`]), prints the table on stderr and returns the chosen options and
+    /// the figures; else `opts` as they are.
     pub fn choose(
         &self,
         renderer: &mut nerfpp::nerf::Renderer,
-        probe: &nerfpp::reference::rays::Rays,
+        probe: impl FnOnce() -> anyhow::Result<nerfpp::reference::rays::Rays>,
         opts: nerfpp::nerf::RenderOptions,
     ) -> anyhow::Result<(
         nerfpp::nerf::RenderOptions,
@@ -455,6 +456,7 @@ impl RenderTuning {
         }
         let budget = self.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
         fast::check_budget(budget)?;
+        let probe = &probe()?;
         let knobs = fast::candidates(opts.empty_grid);
         eprintln!(
             "--fast: probing {} knob sets on {} rays (budget ≥ {budget} dB PSNR to the exact render) ...",

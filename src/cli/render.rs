@@ -180,9 +180,9 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let mut opts = args.tuning.options(false, model);
     opts.all_levels = false; // the image is the last level's
     let mut r = super::renderer(&ctx, model, &opts)?;
-    let (opts, _) = args
-        .tuning
-        .choose(&mut r, &nerfpp::nerf::fast::probe_rays([&rays]), opts)?;
+    let (opts, _) =
+        args.tuning
+            .choose(&mut r, || Ok(nerfpp::nerf::fast::probe_rays([&rays])), opts)?;
     let t = Instant::now();
     let out = r.render(&rays, &opts)?;
     let secs = t.elapsed().as_secs_f64();
@@ -288,19 +288,21 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
     let mut renderer = super::renderer(&ctx, &model, &opts)?;
     // --fast: the probe spreads over the first frames of this shard's path.
-    let (opts, probe) = if args.tuning.fast() && !todo.is_empty() {
-        let first: Vec<_> = todo
-            .iter()
-            .take(3)
-            .map(|v| v.camera().rays(args.min_depth))
-            .collect();
-        for (v, r) in todo.iter().zip(&first) {
-            nerfpp::nerf::check_rays(r).with_context(|| format!("camera `{}`", v.name))?;
-        }
-        args.tuning
-            .choose(&mut renderer, &nerfpp::nerf::fast::probe_rays(&first), opts)?
-    } else {
+    let (opts, probe) = if todo.is_empty() {
         (opts, None)
+    } else {
+        let probe = || {
+            let first: Vec<_> = todo
+                .iter()
+                .take(3)
+                .map(|v| v.camera().rays(args.min_depth))
+                .collect();
+            for (v, r) in todo.iter().zip(&first) {
+                nerfpp::nerf::check_rays(r).with_context(|| format!("camera `{}`", v.name))?;
+            }
+            Ok(nerfpp::nerf::fast::probe_rays(&first))
+        };
+        args.tuning.choose(&mut renderer, probe, opts)?
     };
     let evals = std::cell::Cell::new(0.0f64);
     ctx.reset_peak();

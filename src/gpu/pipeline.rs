@@ -143,6 +143,12 @@ impl Pipeline {
         super::submit::grid(items, self.kernel.local_size[0] * per_invocation.max(1))
     }
 
+    /// Drops the bindings the kernel does not declare (the compiler removes the ones a
+    /// permutation never reads), so that one binding list serves every permutation.
+    pub fn keep_declared<B>(&self, bindings: &mut Vec<(&str, B)>) {
+        bindings.retain(|(name, _)| self.kernel.bindings.iter().any(|b| b.name == *name));
+    }
+
     /// Items one workgroup takes at `per_invocation` each.
     pub fn per_group(&self, per_invocation: u32) -> u32 {
         self.kernel.local_size[0] * per_invocation.max(1)

@@ -45,14 +45,10 @@ pub struct Knobs {
 }
 
 impl Knobs {
-    /// No approximation.
-    pub const EXACT: Knobs = Knobs {
-        early_stop: 0.0,
-        segment: 16,
-        empty_below: 0.0,
-        empty_below_bg: 0.0,
-        empty_grid: 128,
-    };
+    /// No approximation (the default options' knobs).
+    pub fn exact() -> Knobs {
+        Knobs::of(&RenderOptions::default())
+    }
 
     /// The knobs `opts` sets.
     pub fn of(opts: &RenderOptions) -> Knobs {
@@ -105,7 +101,7 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
     let stop = |early_stop: f32, segment: u32| Knobs {
         early_stop,
         segment,
-        ..Knobs::EXACT
+        ..Knobs::exact()
     };
     let both = |early_stop: f32, empty_below: f32, empty_below_bg: f32| Knobs {
         early_stop,
@@ -154,7 +150,7 @@ pub struct Probe {
     pub exact_rays_per_s: f64,
     pub exact_mlp_evals_per_ray: f64,
     pub rows: Vec<ProbeRow>,
-    /// The knob set chosen ([`Knobs::EXACT`] where none stayed within the budget).
+    /// The knob set chosen ([`Knobs::exact`] where none stayed within the budget).
     pub chosen: Knobs,
     pub chosen_flags: String,
     /// Its probe speed-up over the exact render.
@@ -216,7 +212,7 @@ pub fn choose(
 ) -> Result<(RenderOptions, Probe), RenderError> {
     check_budget(min_psnr)?;
     let t0 = std::time::Instant::now();
-    let exact_opts = Knobs::EXACT.apply(base);
+    let exact_opts = Knobs::exact().apply(base);
     let (exact, exact_s, exact_evals) = timed(r, rays, &exact_opts)?;
     let mut rows = Vec::new();
     for (i, k) in candidates.iter().enumerate() {
@@ -253,7 +249,7 @@ pub fn choose(
         .min_by(|a, b| a.seconds.total_cmp(&b.seconds));
     let (chosen, speedup) = match best {
         Some(row) => (row.knobs, exact_s / row.seconds),
-        None => (Knobs::EXACT, 1.0),
+        None => (Knobs::exact(), 1.0),
     };
     let probe = Probe {
         rays: rays.len(),

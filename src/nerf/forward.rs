@@ -99,21 +99,20 @@ pub struct LevelIo<'a> {
     pub out: &'a Buffer,
     /// Activation records of the fg and bg MLP (the `TRAIN` kernels only).
     pub acts: Option<[&'a Buffer; 2]>,
-    /// Compacted sample lists of the fg and bg MLP (`LIVE_IDS` + the level's samples, u32),
-    /// needed where samples are left out.
-    pub live: Option<[&'a Buffer; 2]>,
     /// Leave out the samples in the clear cells of these grids (fg, bg; known-empty space:
     /// σ = 0 there, no MLP work).
     pub grid: Option<[GridRef<'a>; 2]>,
-    /// What leaving samples out needs besides the lists: the indirect grid of each MLP
-    /// dispatch (12 bytes), the per-ray transmittance of early ray termination (a float per
-    /// ray) and the counts of evaluated samples (`stats[2·level + volume]`, u32, added to).
+    /// What leaving samples out needs: the compacted sample lists of the fg and bg MLP
+    /// (`LIVE_IDS` + the level's samples, u32), the indirect grid of each MLP dispatch (12
+    /// bytes), the per-ray transmittance of early ray termination (a float per ray) and the
+    /// counts of evaluated samples (`stats[2·level + volume]`, u32, added to).
     pub cull_io: Option<CullIo<'a>>,
 }
 
 /// Buffers of a level that leaves samples out (see [`LevelIo::cull_io`]).
 #[derive(Clone, Copy)]
 pub struct CullIo<'a> {
+    pub live: [&'a Buffer; 2],
     pub args: &'a Buffer,
     pub trans: &'a Buffer,
     pub stats: &'a Buffer,
@@ -251,13 +250,13 @@ pub fn record_level<'a>(
         // Leaving samples out: per segment, compact the samples still needed into `live`,
         // size the MLP's grid by their count on the device, evaluate them, and composite the
         // segment into the rays' transmittance (early ray termination only).
-        let (Some(cp), Some(live), Some(cio)) = (pipes.cull.as_ref(), io.live, io.cull_io) else {
+        let (Some(cp), Some(cio)) = (pipes.cull.as_ref(), io.cull_io) else {
             return Err(GpuError::Layout {
                 kernel: pipe.kernel.name.into(),
-                reason: "samples left out without cull pipelines, live lists or their buffers"
-                    .into(),
+                reason: "samples left out without cull pipelines or their buffers".into(),
             });
         };
+        let live = cio.live;
         let grid_ref = io.grid.map(|g| g[v]);
         let spent = volume == Volume::Bg && opts.spent_below > 0.0;
         let stop = opts.stop_below > 0.0;
@@ -282,9 +281,7 @@ pub fn record_level<'a>(
             }
             cbind.push(("spent", io.out));
         }
-        // Bind only what the kernel declares (the compiler drops bindings it never reads).
-        let declared = |name: &str| cp.cull[v].kernel.bindings.iter().any(|b| b.name == name);
-        cbind.retain(|(name, _)| declared(name));
+        cp.cull[v].keep_declared(&mut cbind);
         if stop && volume == Volume::Fg {
             rec.fill(cio.trans, (n * 4) as u64, 1.0f32.to_bits(), "march reset");
         }
@@ -331,9 +328,7 @@ pub fn record_level<'a>(
                     ("raw", raw),
                     ("trans", cio.trans),
                 ];
-                let declared =
-                    |name: &str| cp.march[v].kernel.bindings.iter().any(|b| b.name == name);
-                mbind.retain(|(name, _)| declared(name));
+                cp.march[v].keep_declared(&mut mbind);
                 rec.dispatch(&cp.march[v], &mbind, &mpush, cp.march[v].groups(n, 1))?;
             }
         }

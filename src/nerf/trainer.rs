@@ -427,7 +427,6 @@ impl Trainer {
                 bg_raw: &bg_raw[m],
                 out: &out[m],
                 acts: Some([&acts_fg[m], &acts_bg[m]]),
-                live: None,
                 grid: None,
                 cull_io: None,
             };

@@ -18,6 +18,10 @@ struct TileSizes {
     per_level: Vec<u64>,
     /// live_fg / live_bg: the compacted sample lists.
     live: u64,
+    /// The MLP's indirect grid (a `VkDispatchIndirectCommand`, padded).
+    args: u64,
+    /// Evaluated-sample counts: a u32 per level and volume.
+    stats: u64,
 }
 
 pub(super) struct Workspace {
@@ -38,15 +42,15 @@ pub(super) struct Workspace {
     fg_w: Vec<Buffer>,
     bg_w: Vec<Buffer>,
     out: Vec<Buffer>,
-    /// Compacted sample lists of the fg and bg MLP, allocated only for renders that leave
-    /// samples out.
-    live: Option<[Buffer; 2]>,
-    /// With `live`: the MLP's indirect grid, the rays' transmittance (early ray termination)
-    /// and the counts of evaluated samples per level and volume (host-visible).
+    /// What leaving samples out needs, allocated only for renders that do.
     cull: Option<CullBuffers>,
 }
 
+/// The compacted sample lists of the fg and bg MLP, the MLP's indirect grid, the rays'
+/// transmittance (early ray termination) and the counts of evaluated samples per level and
+/// volume (host-visible).
 struct CullBuffers {
+    live: [Buffer; 2],
     args: Buffer,
     trans: Buffer,
     stats: Buffer,
@@ -68,6 +72,8 @@ impl Renderer {
                 .map(|m| t * self.config.samples_at(m) as u64 * 4)
                 .collect(),
             live: (LIVE_IDS as u64 + t * n_max) * 4,
+            args: 16,
+            stats: 2 * levels as u64 * 4,
         }
     }
 
@@ -82,7 +88,7 @@ impl Renderer {
             + 2 * s.raw
             + 4 * s.per_level.iter().sum::<u64>()
             + if live {
-                2 * s.live + s.far + 32 + 8 * levels
+                2 * s.live + s.far + s.args + s.stats
             } else {
                 0
             };
@@ -129,7 +135,7 @@ impl Renderer {
 
     /// Two workspaces for tiles of up to `tile` rays, with sample lists where `live`.
     fn workspace(&mut self, tile: usize, live: bool) -> Result<(), GpuError> {
-        if self.ws.len() == 2 && self.ws[0].tile >= tile && (!live || self.ws[0].live.is_some()) {
+        if self.ws.len() == 2 && self.ws[0].tile >= tile && (!live || self.ws[0].cull.is_some()) {
             return Ok(());
         }
         self.ws.clear();
@@ -188,19 +194,15 @@ impl Renderer {
             fg_w: per_level("fg_w")?,
             bg_w: per_level("bg_w")?,
             out,
-            live: if live {
-                Some([
-                    buf("live_fg", sizes.live, Memory::Device)?,
-                    buf("live_bg", sizes.live, Memory::Device)?,
-                ])
-            } else {
-                None
-            },
             cull: if live {
                 Some(CullBuffers {
-                    args: buf("dispatch_args", 16, Memory::Device)?,
+                    live: [
+                        buf("live_fg", sizes.live, Memory::Device)?,
+                        buf("live_bg", sizes.live, Memory::Device)?,
+                    ],
+                    args: buf("dispatch_args", sizes.args, Memory::Device)?,
                     trans: buf("trans", sizes.far, Memory::Device)?,
-                    stats: buf("mlp_evals", (8 * levels) as u64, Memory::Readback)?,
+                    stats: buf("mlp_evals", sizes.stats, Memory::Readback)?,
                 })
             } else {
                 None
@@ -456,7 +458,7 @@ impl Renderer {
             );
         }
         if let Some(c) = &ws.cull {
-            rec.fill(&c.stats, (8 * levels) as u64, 0, "stats reset");
+            rec.fill(&c.stats, c.stats.size(), 0, "stats reset");
         }
         let mlp = self.mlp_params();
         // Set above (`occupancy`) wherever empty_below > 0.
@@ -489,8 +491,8 @@ impl Renderer {
                 bg_raw: &ws.bg_raw,
                 out: &ws.out[m],
                 acts: None,
-                live: ws.live.as_ref().map(|l| [&l[0], &l[1]]),
                 cull_io: ws.cull.as_ref().map(|c| CullIo {
+                    live: [&c.live[0], &c.live[1]],
                     args: &c.args,
                     trans: &c.trans,
                     stats: &c.stats,
