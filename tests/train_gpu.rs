@@ -194,3 +194,83 @@ fn coopmat_backward_matches_portable_within_the_fp16_budget() {
     }
     assert_no_validation_errors(&ctx);
 }
+
+/// A step recorded in chunks of rays (`--train-chunk`) gives the gradient of the whole step bit
+/// for bit, and the same losses: the training sampling's random stream is keyed by the ray's
+/// index in the step, the loss is the step's mean, the weight gradients' sample blocks end at
+/// chunk boundaries and the chunks add up in order. Tiny at chunks of one quantum, three
+/// (the last chunk partial) and the automatic one; paper (a quantum of 1) at 1 and 2 rays.
+/// Then the chunk's bad inputs: 0, not a multiple of the quantum, larger than the step.
+#[test]
+fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
+    use nerfpp::nerf::trainer::TrainChunk;
+    let Some(ctx) = gpu() else { return };
+    let g = load_json("grad_tiny.json");
+    let rays = json_rays(&g["rays"], 1e-4);
+    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
+    for (cfg, n) in [("tiny", rays.len()), ("paper", 5)] {
+        let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
+        let rays = rays.slice(0, n);
+        let target = &target[..n];
+        let mut t = Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Auto)
+            .expect("trainer");
+        let q = t.chunk_quantum();
+        let mut step = |chunk: TrainChunk| {
+            t.set_chunk(chunk).expect("chunk");
+            // The training sampling (perturbed depths, random u), so the stream's keying counts.
+            let losses = t.gradients(&rays, target, Some(12345)).expect("gradients");
+            let bits: Vec<u32> = t
+                .gradient_tensors()
+                .expect("download")
+                .named_tensors()
+                .into_iter()
+                .flat_map(|(_, _, d)| d.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+                .collect();
+            (losses, bits)
+        };
+        let (whole_loss, whole) = step(TrainChunk::Fixed(n));
+        assert!(whole.iter().any(|b| *b != 0), "{cfg}: an all-zero gradient");
+        let chunks: Vec<TrainChunk> = if cfg == "tiny" {
+            assert!(q > 1 && n > 3 * q, "tiny's quantum {q} splits {n} rays");
+            vec![
+                TrainChunk::Fixed(q),
+                TrainChunk::Fixed(3 * q),
+                TrainChunk::Auto,
+            ]
+        } else {
+            vec![TrainChunk::Fixed(q), TrainChunk::Fixed(2 * q)]
+        };
+        for c in chunks {
+            let (loss, bits) = step(c);
+            assert_eq!(loss, whole_loss, "{cfg} at {c:?}: losses differ");
+            let diff = bits.iter().zip(&whole).filter(|(a, b)| a != b).count();
+            assert_eq!(
+                diff,
+                0,
+                "{cfg} at {c:?}: {diff} of {} gradient values differ from the whole step's",
+                whole.len()
+            );
+        }
+        eprintln!("{cfg}: quantum {q} rays, chunked gradients bit-identical");
+        // Bad chunks: clear errors naming the flag.
+        let err = |c: usize, t: &mut Trainer| {
+            t.set_chunk(TrainChunk::Fixed(c))
+                .and_then(|_| t.check_batch(n))
+                .expect_err("a bad chunk")
+                .to_string()
+        };
+        let e0 = err(0, &mut t);
+        assert!(e0.contains("--train-chunk 0"), "{e0}");
+        if q > 1 {
+            let e = err(q + 1, &mut t);
+            assert!(
+                e.contains("multiple of") && e.contains(&format!("{}", 2 * q)),
+                "{e}"
+            );
+        }
+        let e = err(n + q, &mut t);
+        assert!(e.contains("larger than") && e.contains("--rays"), "{e}");
+    }
+    assert_no_validation_errors(&ctx);
+}

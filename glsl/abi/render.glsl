@@ -52,6 +52,8 @@ struct SamplePush {
     uint n_new;          // samples added at this level
     uint perturb;        // 1: training sampling (perturbed level 0, random u in sample_pdf)
     uint seed;           // random stream of this iteration (hashed with ray and sample index)
+    uint ray_base;       // index in the whole batch of this dispatch's ray 0 (the random stream is
+                         // keyed by it, so a batch drawn in chunks of rays draws the same numbers)
 };
 
 struct MlpPush {

@@ -38,7 +38,7 @@ void perturb_samples(uint r) {
         float upper = i + 1u < n ? 0.5 * (new_z[i] + new_z[i + 1u]) : new_z[i];
         float lower = prev_mid;
         prev_mid = upper;
-        new_z[i] = lower + (upper - lower) * uniform01(pc.seed, r, i);
+        new_z[i] = lower + (upper - lower) * uniform01(pc.seed, pc.ray_base + r, i);
     }
 }
 
@@ -92,7 +92,7 @@ void main() {
     // Deterministic u = linspace(0, 1, n); training draws u ~ U[0, 1) and sorts it (sample_pdf is
     // elementwise in u, and the result is sorted below anyway).
     float u_buf[MAX_SAMPLES];
-    for (uint j = 0u; j < pc.n_new; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, r, 4096u + j) : torch_linspace01(j, pc.n_new);
+    for (uint j = 0u; j < pc.n_new; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, pc.ray_base + r, 4096u + j) : torch_linspace01(j, pc.n_new);
     if (pc.perturb != 0u) {
         for (uint j = 1u; j < pc.n_new; j++) {
             float v = u_buf[j];

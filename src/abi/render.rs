@@ -57,6 +57,7 @@ pub struct SamplePush {
     pub n_new: u32,
     pub perturb: u32,
     pub seed: u32,
+    pub ray_base: u32,
 }
 
 #[repr(C)]
@@ -189,7 +190,10 @@ pub struct UnrolledPush {
 }
 
 use super::push_constants;
-push_constants!(SamplePush, [n_rays, level, n_prev, n_new, perturb, seed]);
+push_constants!(
+    SamplePush,
+    [n_rays, level, n_prev, n_new, perturb, seed, ray_base]
+);
 push_constants!(
     MlpPush,
     [

@@ -144,6 +144,14 @@ pub struct TrainArgs {
     /// `coopmat` force one. The forward pass that records the activations stays fp32.
     #[arg(long, value_enum, default_value = "auto")]
     pub mlp: MlpArg,
+    /// Rays per submission: a step's rays are recorded in chunks of this many, their gradients
+    /// added up (the same gradient, bit for bit, at any chunk), so device memory is bounded by
+    /// the chunk, not by --rays. A multiple of the model's weight-gradient block (the error
+    /// names it), at most --rays. Default: chosen per step, at most 1 GiB of buffers (a
+    /// quarter of the device's memory if less), sized so one submission takes about 2 s.
+    /// May change on --resume.
+    #[arg(long, value_name = "RAYS")]
+    pub train_chunk: Option<usize>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }

@@ -110,6 +110,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             minutes: a.minutes,
             resume: a.resume,
             mlp: a.mlp.into(),
+            train_chunk: a.train_chunk,
         },
         &mut |r| {
             last_step = r.step;
@@ -136,9 +137,10 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     pb.finish_and_clear();
     drop(model);
     println!(
-        "trained to step {last_step} in {:.1} s on {} -> {} (metrics: {})",
+        "trained to step {last_step} in {:.1} s on {} (peak device memory {:.1} MiB) -> {} (metrics: {})",
         t0.elapsed().as_secs_f64(),
         ctx.info().name,
+        ctx.peak_bytes() as f64 / (1u64 << 20) as f64,
         a.out.join("model.safetensors").display(),
         a.out.join("metrics.jsonl").display()
     );

@@ -27,11 +27,11 @@ pub enum GpuError {
     NoValidationLayer,
     #[error("kernel `{kernel}`: {reason}")]
     Layout { kernel: String, reason: String },
-    #[error("the GPU did not finish within {0:?} (NERFPP_GPU_TIMEOUT_S sets the limit); the work was abandoned and every buffer it could touch is left allocated until the process exits. On a slow device use a smaller --tile-rays (render) or --rays (train)")]
+    #[error("the GPU did not finish within {0:?} (NERFPP_GPU_TIMEOUT_S sets the limit); the work was abandoned and every buffer it could touch is left allocated until the process exits. On a slow device use a smaller --tile-rays (render) or --train-chunk (train)")]
     Timeout(std::time::Duration),
     #[error("the Vulkan device was lost in {call} (driver crash, GPU reset or watchdog); nothing it could touch was freed. Re-run; if it recurs, use a smaller --tile-rays or --rays (shorter submissions), or another device (--device)")]
     DeviceLost { call: &'static str },
-    #[error("out of device memory: {what}. Use a smaller --tile-rays (render, eval, bench) or --rays (train), or another device (--device)")]
+    #[error("out of device memory: {what}. Use a smaller --tile-rays (render, eval, bench) or --train-chunk (train), or another device (--device)")]
     OutOfDeviceMemory { what: String },
     #[error("out of host memory in {call}")]
     OutOfHostMemory { call: &'static str },

@@ -45,10 +45,13 @@ pub fn wgrad_kernel(subgroup_size: u32) -> &'static crate::kernels::Kernel {
     }
 }
 
-/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample.
+/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample: a power of two
+/// (so that a training step split into chunks of rays splits at block boundaries, see
+/// `Trainer::chunk_quantum`).
 pub fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
     let per_sample = 4 * (rec as usize + grec as usize);
-    (WGRAD_CHUNK_BYTES / per_sample).clamp(16, 1024) as u32
+    let s = (WGRAD_CHUNK_BYTES / per_sample).clamp(16, 1024) as u32;
+    1 << (31 - s.leading_zeros())
 }
 
 /// The backward kernels.
@@ -89,7 +92,12 @@ pub struct VolumeRecords<'a> {
 
 /// The buffers of one level's backward pass (the forward's, plus the target and records).
 pub struct LevelGrads<'a> {
+    /// Rays of this chunk.
     pub n_rays: usize,
+    /// Rays of the whole step (the loss is their mean).
+    pub loss_rays: usize,
+    /// Add to the gradient arena (a step's later chunks) instead of overwriting it.
+    pub accumulate: bool,
     pub rays: &'a Buffer,
     pub far: &'a Buffer,
     pub target: &'a Buffer,
@@ -126,7 +134,7 @@ pub fn record_level_backward<'a>(
     let tp = TrainPush {
         n_rays: n as u32,
         n_samples: n_s as u32,
-        loss_scale: 2.0 / (3.0 * n as f32),
+        loss_scale: 2.0 / (3.0 * io.loss_rays as f32),
         ..Default::default()
     };
     let [fg, bg] = &io.volumes;
@@ -195,7 +203,7 @@ pub fn record_level_backward<'a>(
                     chunk_samples: chunk,
                     chunk_first: first,
                     chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
-                    accumulate: u32::from(first > 0),
+                    accumulate: u32::from(first > 0 || io.accumulate),
                     ..tp
                 };
                 let (wgrad, tiles) = match &pipes.wgrad_coopmat {

@@ -123,6 +123,9 @@ pub struct CullIo<'a> {
 pub struct LevelOptions {
     /// Training sampling (perturbed level 0, random `u` in `sample_pdf`) with this seed.
     pub perturb_seed: Option<u32>,
+    /// Index in the whole training batch of this level's ray 0: the random stream is keyed by
+    /// it, so a batch recorded in chunks of rays draws the numbers the whole batch draws.
+    pub ray_base: u32,
     /// Evaluate the background volume (its sampling and MLP; else bg_rgb = 0).
     pub background: bool,
     /// Write per-sample weights (needed by the next level, the backward pass or debug output).
@@ -170,6 +173,7 @@ pub fn record_level<'a>(
         n_new: cfg.cascade_samples[m] as u32,
         perturb: u32::from(opts.perturb_seed.is_some()),
         seed: opts.perturb_seed.unwrap_or(0),
+        ray_base: opts.ray_base,
     };
     let [fz_prev, fw_prev, bz_prev, bw_prev] = io.prev;
     // rays → samples

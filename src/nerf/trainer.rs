@@ -10,8 +10,9 @@ use crate::model::{Model, ModelConfig, NumericMode, Volume};
 pub use crate::nerf::adam::AdamConfig;
 use crate::nerf::adam::{record_adam, AdamArena};
 use crate::nerf::backward::{
-    record_level_backward, wgrad_kernel, BackwardPipes, BackwardWeights, LevelGrads, VolumeRecords,
-    BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE, WGRAD_MAX_CHUNKS, WGRAD_OUTPUTS,
+    record_level_backward, wgrad_chunk_samples, wgrad_kernel, BackwardPipes, BackwardWeights,
+    LevelGrads, VolumeRecords, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE, WGRAD_MAX_CHUNKS,
+    WGRAD_OUTPUTS,
 };
 use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
 use crate::nerf::params::{net_index, pack, unpack};
@@ -38,8 +39,9 @@ struct CoopBackward {
     n16: u32,
 }
 
-/// Per-batch device buffers, allocated once per batch size.
+/// The per-chunk device buffers, allocated once for the largest chunk a step records.
 struct TrainWorkspace {
+    /// Rays the buffers hold.
     n: usize,
     rays_b: Buffer,
     target_b: Buffer,
@@ -65,11 +67,57 @@ struct TrainWorkspace {
     grec_bg: u32,
 }
 
+/// Record sizes (floats per sample) of the two volumes: activations fg, bg; gradients fg, bg.
+fn record_sizes(nets: &[NetDesc]) -> [u32; 4] {
+    let (fg, bg) = (
+        &nets[net_index(0, Volume::Fg)],
+        &nets[net_index(0, Volume::Bg)],
+    );
+    [rec_size(fg), rec_size(bg), grec_size(fg), grec_size(bg)]
+}
+
+/// Bytes per sample of each per-level buffer of the workspace, in allocation order: the one
+/// table [`TrainWorkspace::new`] allocates from and [`workspace_bytes`] sizes chunks by.
+fn per_sample_bytes(rec: [u32; 4]) -> [(&'static str, u64); 12] {
+    let [rf, rb, gf, gb] = rec.map(|r| r as u64 * 4);
+    [
+        ("fg_z", 4),
+        ("bg_z", 4),
+        ("fg_w", 4),
+        ("bg_w", 4),
+        ("fg_raw", 16),
+        ("bg_raw", 16),
+        ("d_fg", 16),
+        ("d_bg", 16),
+        ("acts_fg", rf),
+        ("acts_bg", rb),
+        ("grec_fg", gf),
+        ("grec_bg", gb),
+    ]
+}
+
+/// Bytes per ray of the per-ray buffers: rays, target, far (once); out, sq_err (per level).
+const PER_RAY_BYTES: u64 = std::mem::size_of::<RayIn>() as u64 + 16 + 4;
+const PER_RAY_LEVEL_BYTES: u64 = std::mem::size_of::<RayOut>() as u64 + 4;
+
+/// Device bytes of a workspace for `n` rays (every buffer [`TrainWorkspace::new`] allocates).
+fn workspace_bytes(cfg: &ModelConfig, nets: &[NetDesc], n: usize) -> u64 {
+    let per_sample: u64 = per_sample_bytes(record_sizes(nets))
+        .iter()
+        .map(|(_, b)| b)
+        .sum();
+    let samples: u64 = (0..cfg.cascade_samples.len())
+        .map(|m| cfg.samples_at(m) as u64)
+        .sum();
+    let levels = cfg.cascade_samples.len() as u64;
+    n as u64 * (samples * per_sample + PER_RAY_BYTES + levels * PER_RAY_LEVEL_BYTES) + 16
+}
+
 impl TrainWorkspace {
     fn new(ctx: &Context, cfg: &ModelConfig, nets: &[NetDesc], n: usize) -> Result<Self, GpuError> {
         let levels = cfg.cascade_samples.len();
-        let f = 4u64;
-        let per_level = |name: &str, per_sample: u64| -> Result<Vec<Buffer>, GpuError> {
+        let rec = record_sizes(nets);
+        let mut per_level = per_sample_bytes(rec).into_iter().map(|(name, per_sample)| {
             (0..levels)
                 .map(|m| {
                     Buffer::new(
@@ -79,18 +127,21 @@ impl TrainWorkspace {
                         Memory::Device,
                     )
                 })
+                .collect::<Result<Vec<_>, _>>()
+        });
+        let mut next = || per_level.next().expect("twelve per-level buffers");
+        let per_ray = |name: &str, bytes: u64| -> Result<Vec<Buffer>, GpuError> {
+            (0..levels)
+                .map(|m| {
+                    Buffer::new(
+                        ctx,
+                        &format!("train.{name}[{m}]"),
+                        n as u64 * bytes,
+                        Memory::Device,
+                    )
+                })
                 .collect()
         };
-        let (nd_fg, nd_bg) = (
-            &nets[net_index(0, Volume::Fg)],
-            &nets[net_index(0, Volume::Bg)],
-        );
-        let (rec_fg, rec_bg, grec_fg, grec_bg) = (
-            rec_size(nd_fg),
-            rec_size(nd_bg),
-            grec_size(nd_fg),
-            grec_size(nd_bg),
-        );
         Ok(Self {
             n,
             rays_b: Buffer::new(
@@ -100,47 +151,52 @@ impl TrainWorkspace {
                 Memory::Device,
             )?,
             target_b: Buffer::new(ctx, "train.target", n as u64 * 16, Memory::Device)?,
-            far: Buffer::new(ctx, "train.far", n as u64 * f, Memory::Device)?,
+            far: Buffer::new(ctx, "train.far", n as u64 * 4, Memory::Device)?,
             dummy: Buffer::new(ctx, "train.dummy", 16, Memory::Device)?,
-            fg_z: per_level("fg_z", f)?,
-            bg_z: per_level("bg_z", f)?,
-            fg_w: per_level("fg_w", f)?,
-            bg_w: per_level("bg_w", f)?,
-            fg_raw: per_level("fg_raw", 16)?,
-            bg_raw: per_level("bg_raw", 16)?,
-            d_fg: per_level("d_fg", 16)?,
-            d_bg: per_level("d_bg", 16)?,
-            acts_fg: per_level("acts_fg", rec_fg as u64 * f)?,
-            acts_bg: per_level("acts_bg", rec_bg as u64 * f)?,
-            gr_fg: per_level("grec_fg", grec_fg as u64 * f)?,
-            gr_bg: per_level("grec_bg", grec_bg as u64 * f)?,
-            out: (0..levels)
-                .map(|m| {
-                    Buffer::new(
-                        ctx,
-                        &format!("train.out[{m}]"),
-                        (n * std::mem::size_of::<RayOut>()) as u64,
-                        Memory::Device,
-                    )
-                })
-                .collect::<Result<_, _>>()?,
-            sq_err: (0..levels)
-                .map(|m| {
-                    Buffer::new(
-                        ctx,
-                        &format!("train.sq_err[{m}]"),
-                        n as u64 * f,
-                        Memory::Device,
-                    )
-                })
-                .collect::<Result<_, _>>()?,
-            rec_fg,
-            rec_bg,
-            grec_fg,
-            grec_bg,
+            fg_z: next()?,
+            bg_z: next()?,
+            fg_w: next()?,
+            bg_w: next()?,
+            fg_raw: next()?,
+            bg_raw: next()?,
+            d_fg: next()?,
+            d_bg: next()?,
+            acts_fg: next()?,
+            acts_bg: next()?,
+            gr_fg: next()?,
+            gr_bg: next()?,
+            out: per_ray("out", std::mem::size_of::<RayOut>() as u64)?,
+            sq_err: per_ray("sq_err", 4)?,
+            rec_fg: rec[0],
+            rec_bg: rec[1],
+            grec_fg: rec[2],
+            grec_bg: rec[3],
         })
     }
 }
+
+/// How a step's rays are split into chunks. Each chunk is its own submission; the gradient
+/// of a step is the same, bit for bit, whatever the split (the weight gradients' sample
+/// blocks never straddle a chunk, and the chunks add up in order).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrainChunk {
+    /// This many rays per chunk (`--train-chunk`): a multiple of
+    /// [`Trainer::chunk_quantum`], at most the memory bound of [`Trainer::check_chunk`].
+    Fixed(usize),
+    /// Chosen from the device: at most [`Trainer::chunk_cap`] rays (a share of its memory),
+    /// resized after every full chunk so that one submission takes about [`CHUNK_SECONDS`].
+    Auto,
+}
+
+/// Device memory the automatic chunk's workspace may take: a quarter of the device-local
+/// heap, at most this.
+pub const CHUNK_MEMORY: u64 = 1 << 30;
+/// Seconds one submission of the automatic chunk aims at (far inside the GPU wait's limit
+/// and a desktop GPU's watchdog).
+pub const CHUNK_SECONDS: f64 = 2.0;
+/// Multiply-adds the automatic chunk's first step records per submission (before a
+/// submission has been timed): about a second on a 2-core lavapipe (4–5 GMAC/s).
+const FIRST_CHUNK_MACS: f64 = 4e9;
 
 pub struct Trainer {
     ctx: Context,
@@ -161,6 +217,9 @@ pub struct Trainer {
     arena_len: usize,
     step: u32,
     ws: Option<TrainWorkspace>,
+    chunk: TrainChunk,
+    /// Rays of the automatic chunk's next step.
+    auto_rays: usize,
 }
 
 impl Trainer {
@@ -291,44 +350,175 @@ impl Trainer {
             arena_len: arena.len(),
             step: 0,
             ws: None,
-        })
+            chunk: TrainChunk::Auto,
+            auto_rays: 0,
+        }
+        .with_first_chunk())
     }
 
-    /// Checks a batch of `n` rays against the device's limits: the largest activation record
-    /// buffer against `maxStorageBufferRange`, the per-sample dispatches against 31-bit indices.
-    pub fn check_batch(&self, n: usize) -> Result<(), RenderError> {
-        let info = self.ctx.info();
-        let levels = self.config.cascade_samples.len();
-        let n_max = self.config.samples_at(levels - 1) as u128;
-        let rec = self
-            .nets_host
-            .iter()
-            .map(|d| rec_size(d).max(grec_size(d)))
-            .max()
-            .unwrap_or(0) as u128;
-        let largest = n as u128 * n_max * rec * 4;
-        let limit = info.max_storage_buffer_range as u128;
-        if largest > limit {
-            return Err(RenderError::Option(format!(
-                "--rays {n}: the largest activation buffer ({n} rays × {n_max} samples × {rec} floats = {:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use --rays ≤ {}",
-                largest as f64 / (1u64 << 20) as f64,
-                limit as f64 / (1u64 << 20) as f64,
-                (limit / (n_max * rec * 4)).max(1)
-            )));
+    fn with_first_chunk(mut self) -> Self {
+        let macs = self.macs_per_ray().max(1.0);
+        self.auto_rays = self.round_chunk((FIRST_CHUNK_MACS / macs) as usize);
+        self
+    }
+
+    /// Multiply-adds one ray costs a training step (forward, backward MLP, weight gradients).
+    fn macs_per_ray(&self) -> f64 {
+        let cfg = &self.config;
+        (0..cfg.cascade_samples.len())
+            .map(|m| {
+                let per_sample: f64 = [Volume::Fg, Volume::Bg]
+                    .iter()
+                    .map(|&v| {
+                        let d = &self.nets_host[net_index(m, v)];
+                        d.layers[..d.n_base as usize + 4]
+                            .iter()
+                            .map(|l| l.n_in as f64 * l.n_out as f64)
+                            .sum::<f64>()
+                    })
+                    .sum();
+                3.0 * per_sample * cfg.samples_at(m) as f64
+            })
+            .sum()
+    }
+
+    /// Rays a chunk is a multiple of (except a step's last): every level's weight-gradient
+    /// sample blocks then end where a chunk ends, so a step recorded in chunks adds up the
+    /// same partial sums in the same order as one recorded whole.
+    pub fn chunk_quantum(&self) -> usize {
+        let cfg = &self.config;
+        let rec = record_sizes(&self.nets_host);
+        let mut q = 1;
+        for m in 0..cfg.cascade_samples.len() {
+            for (r, g) in [(rec[0], rec[2]), (rec[1], rec[3])] {
+                let block = wgrad_chunk_samples(r, g) as usize;
+                q = q.max(block / gcd(block, cfg.samples_at(m)));
+            }
         }
-        if n as u128 * n_max > i32::MAX as u128 {
-            return Err(RenderError::Option(format!(
-                "--rays {n}: {} samples exceed 31-bit sample indices",
-                n as u128 * n_max
-            )));
+        q
+    }
+
+    /// The largest chunk this device holds: its workspace within [`CHUNK_MEMORY`] (and a
+    /// quarter of the device-local heap), every buffer within `maxStorageBufferRange` and 31-bit
+    /// sample indices; a multiple of [`Trainer::chunk_quantum`].
+    pub fn chunk_cap(&self) -> usize {
+        let info = self.ctx.info();
+        let budget = CHUNK_MEMORY.min(info.device_local_bytes / 4).max(1);
+        let per_ray = workspace_bytes(&self.config, &self.nets_host, 1).max(1);
+        let (largest, n_max) = self.largest_record_per_ray();
+        let by_range = info.max_storage_buffer_range / largest.max(1);
+        let by_index = i32::MAX as u64 / n_max.max(1);
+        let q = self.chunk_quantum() as u64;
+        let rays = (budget / per_ray).min(by_range).min(by_index);
+        ((rays / q).max(1) * q) as usize
+    }
+
+    /// Bytes per ray of the largest single buffer (a record buffer of the last level), and the
+    /// last level's samples per ray.
+    fn largest_record_per_ray(&self) -> (u64, u64) {
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u64;
+        let rec = record_sizes(&self.nets_host).into_iter().max().unwrap_or(0) as u64;
+        (n_max * rec * 4, n_max)
+    }
+
+    fn round_chunk(&self, rays: usize) -> usize {
+        let q = self.chunk_quantum();
+        ((rays / q).max(1) * q).min(self.chunk_cap())
+    }
+
+    /// Sets how a step's rays are split (see [`TrainChunk`]); a fixed chunk is checked by
+    /// [`Trainer::check_chunk`].
+    pub fn set_chunk(&mut self, chunk: TrainChunk) -> Result<(), RenderError> {
+        if let TrainChunk::Fixed(c) = chunk {
+            self.check_chunk(c)?;
+        }
+        self.chunk = chunk;
+        Ok(())
+    }
+
+    /// Checks a `--train-chunk` of `rays`: at least one quantum, a multiple of it, and every
+    /// buffer of its workspace within the device's limits.
+    pub fn check_chunk(&self, rays: usize) -> Result<(), RenderError> {
+        let q = self.chunk_quantum();
+        let bad = |why: String| Err(RenderError::Option(format!("--train-chunk {rays}: {why}")));
+        if rays == 0 {
+            return bad("a chunk needs at least one ray".into());
+        }
+        if rays % q != 0 {
+            let lo = (rays / q) * q;
+            return bad(format!(
+                "must be a multiple of {q} rays (this model's weight-gradient blocks), so that the gradient is the same as the whole step's; use {} or {}",
+                lo.max(q),
+                lo + q
+            ));
+        }
+        let info = self.ctx.info();
+        let (largest, n_max) = self.largest_record_per_ray();
+        let limit = info.max_storage_buffer_range as u128;
+        if rays as u128 * largest as u128 > limit {
+            return bad(format!(
+                "its largest activation buffer ({:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use at most {} rays",
+                (rays as u128 * largest as u128) as f64 / (1u64 << 20) as f64,
+                limit as f64 / (1u64 << 20) as f64,
+                ((limit / largest.max(1) as u128) as usize / q * q).max(q)
+            ));
+        }
+        if rays as u128 * n_max as u128 > i32::MAX as u128 {
+            return bad(format!(
+                "{} samples exceed 31-bit sample indices",
+                rays as u128 * n_max as u128
+            ));
+        }
+        let bytes = workspace_bytes(&self.config, &self.nets_host, rays);
+        if bytes > info.device_local_bytes {
+            return bad(format!(
+                "its buffers ({:.1} MiB) exceed the device's memory ({:.1} MiB)",
+                bytes as f64 / (1u64 << 20) as f64,
+                info.device_local_bytes as f64 / (1u64 << 20) as f64
+            ));
         }
         Ok(())
+    }
+
+    /// Rays per chunk the next step records with `n` rays.
+    pub fn chunk_rays(&self, n: usize) -> usize {
+        match self.chunk {
+            TrainChunk::Fixed(c) => c,
+            TrainChunk::Auto => self.auto_rays,
+        }
+        .min(n)
+        .max(1)
+    }
+
+    /// Device bytes of the workspace the trainer holds now (0 before the first step).
+    pub fn workspace_bytes(&self) -> u64 {
+        self.ws
+            .as_ref()
+            .map(|w| workspace_bytes(&self.config, &self.nets_host, w.n))
+            .unwrap_or(0)
+    }
+
+    /// Checks a step of `n` rays against the chunking: a fixed chunk may not exceed it.
+    pub fn check_batch(&self, n: usize) -> Result<(), RenderError> {
+        if n == 0 {
+            return Err(RenderError::Option(
+                "--rays 0: a training batch needs at least one ray".into(),
+            ));
+        }
+        match self.chunk {
+            TrainChunk::Fixed(c) if c > n => Err(RenderError::Option(format!(
+                "--train-chunk {c} is larger than the step's {n} rays (--rays): use at most {n}"
+            ))),
+            _ => Ok(()),
+        }
     }
 
     /// Fills the gradient arena for one batch (rays and their target colours); returns the
     /// loss of every level (`mean((rgb − gt)²)`). `seed`: `None` = deterministic sampling (as the
     /// oracle's gradient check); `Some(s)` = the official training sampling (perturbed level-0
-    /// depths, random `u` in `sample_pdf`) from the random stream `s`.
+    /// depths, random `u` in `sample_pdf`) from the random stream `s`. The rays are recorded in
+    /// chunks ([`TrainChunk`]), each its own submission, their gradients added up in order.
     pub fn gradients(
         &mut self,
         rays: &Rays,
@@ -343,10 +533,7 @@ impl Trainer {
                 "--rays 0: a training batch needs at least one ray".into(),
             ));
         }
-        self.check_batch(n)?;
-        let ctx = &self.ctx;
-        let cfg = &self.config;
-        let levels = cfg.cascade_samples.len();
+        let levels = self.config.cascade_samples.len();
         let ray_in: Vec<RayIn> = (0..n)
             .map(|i| RayIn {
                 origin_near: [
@@ -359,14 +546,62 @@ impl Trainer {
             })
             .collect();
         let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
-        if self.ws.as_ref().map(|w| w.n != n).unwrap_or(true) {
+        // The workspace holds the largest chunk a step of this size records.
+        let hold = match self.chunk {
+            TrainChunk::Fixed(c) => c.min(n),
+            TrainChunk::Auto => self.chunk_cap().min(n),
+        };
+        if self.ws.as_ref().map(|w| w.n != hold).unwrap_or(true) {
             self.ws = None;
-            self.ws = Some(TrainWorkspace::new(ctx, cfg, &self.nets_host, n)?);
+            self.ws = Some(TrainWorkspace::new(
+                &self.ctx,
+                &self.config,
+                &self.nets_host,
+                hold,
+            )?);
         }
-        let ws = self.ws.as_mut().expect("allocated above");
-        ws.rays_b.upload(&ray_in)?;
-        ws.target_b.upload(&tgt)?;
-        let ws = self.ws.as_ref().expect("allocated above");
+        let mut sq_err: Vec<Vec<f32>> = vec![Vec::with_capacity(n); levels];
+        let mut first = 0;
+        while first < n {
+            let chunk = self.chunk_rays(n);
+            let len = chunk.min(n - first);
+            let t = std::time::Instant::now();
+            let ws = self.ws.as_mut().expect("allocated above");
+            ws.rays_b.upload(&ray_in[first..first + len])?;
+            ws.target_b.upload(&tgt[first..first + len])?;
+            let part = ChunkRange {
+                first,
+                len,
+                batch: n,
+            };
+            self.record_chunk(&part, seed)?;
+            let ws = self.ws.as_ref().expect("allocated above");
+            for (m, e) in ws.sq_err.iter().enumerate() {
+                sq_err[m].extend(e.download::<f32>(len)?);
+            }
+            if self.chunk == TrainChunk::Auto && len == chunk {
+                // Aim the next submission at CHUNK_SECONDS (at most 4x either way), from a
+                // full chunk's time (a step's short last chunk is mostly fixed overhead).
+                let scale = (CHUNK_SECONDS / t.elapsed().as_secs_f64().max(1e-6)).clamp(0.25, 4.0);
+                self.auto_rays = self.round_chunk((chunk as f64 * scale) as usize);
+            }
+            first += len;
+        }
+        Ok(sq_err
+            .iter()
+            .map(|v| v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64)
+            .collect())
+    }
+
+    /// Records and submits the forward and backward passes of the rays `part` of one step
+    /// (already uploaded to the workspace), adding their gradients to the arena (the first
+    /// chunk overwrites it).
+    fn record_chunk(&self, part: &ChunkRange, seed: Option<u32>) -> Result<(), RenderError> {
+        let ctx = &self.ctx;
+        let cfg = &self.config;
+        let levels = cfg.cascade_samples.len();
+        let n = part.len;
+        let ws = self.ws.as_ref().expect("allocated by gradients");
         let TrainWorkspace {
             rays_b,
             target_b,
@@ -395,8 +630,8 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
-        if let Some(c) = &self.coop_bwd {
-            // The backward MLP's fp16 weights from the current parameters.
+        if let (Some(c), 0) = (&self.coop_bwd, part.first) {
+            // The backward MLP's fp16 weights from the current parameters (once a step).
             rec.dispatch(
                 &c.pack,
                 &[("params", &self.params), ("src", &c.src), ("w16", &c.w16)],
@@ -437,6 +672,7 @@ impl Trainer {
             };
             let level = LevelOptions {
                 perturb_seed: seed,
+                ray_base: part.first as u32,
                 background: true,
                 write_weights: true,
                 colour: true, // every level has its own loss, and the records need every layer
@@ -448,6 +684,8 @@ impl Trainer {
             // Backward: the same list reversed.
             let grads_io = LevelGrads {
                 n_rays: n,
+                loss_rays: part.batch,
+                accumulate: part.first > 0,
                 rays: rays_b,
                 far,
                 target: target_b,
@@ -492,12 +730,8 @@ impl Trainer {
             record_level_backward(&mut rec, &p.backward, cfg, m, &grads_io, &weights)?;
         }
         rec.finish()?;
-        let mut losses = Vec::new();
-        for e in sq_err {
-            let v: Vec<f32> = e.download(n)?;
-            losses.push(v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64);
-        }
-        Ok(losses)
+        let _ = sq_err; // downloaded by the caller
+        Ok(())
     }
 
     /// The cooperative-matrix backward's fp16 weight arena as of the last gradient pass (raw
@@ -589,5 +823,20 @@ impl Trainer {
         };
         record_adam(&mut rec, &self.pipes.adam, &arena, adam, self.step)?;
         rec.finish()
+    }
+}
+
+/// The rays `first .. first + len` of a step of `batch` rays.
+struct ChunkRange {
+    first: usize,
+    len: usize,
+    batch: usize,
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
     }
 }

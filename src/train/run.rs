@@ -71,6 +71,8 @@ pub struct StepReport {
     pub psnr: Vec<f64>,
     pub lr: f64,
     pub rays_per_s: f64,
+    /// Rays per submission of this step ([`Trainer::chunk_rays`]).
+    pub chunk: usize,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub test_psnr: Option<f64>,
 }
@@ -84,6 +86,9 @@ pub struct LoopOptions {
     pub resume: bool,
     /// MLP path of the weight gradients (`--mlp`; see [`Trainer::with_options`]).
     pub mlp: crate::nerf::MlpChoice,
+    /// Rays per submission (`--train-chunk`; None: chosen from the device, see
+    /// [`crate::nerf::trainer::TrainChunk`]). Never changes the result.
+    pub train_chunk: Option<usize>,
 }
 
 /// Draws `psnr.png` from `metrics.jsonl`: test PSNR and the last level's training PSNR
@@ -271,6 +276,9 @@ pub fn run(
         log::info!("resuming {} at step {step}", paths.dir.display());
     }
     let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
+    if let Some(c) = opts.train_chunk {
+        trainer.set_chunk(crate::nerf::trainer::TrainChunk::Fixed(c))?;
+    }
     // The batch as asked for (a step draws min(n_rand, pixels) rays), against the device.
     trainer.check_batch(cfg.n_rand)?;
     if let Some((m, v, step)) = &state {
@@ -286,6 +294,7 @@ pub fn run(
     for step in start..cfg.iters {
         let t = std::time::Instant::now();
         let (rays, target, seed) = batch(images, cfg, step);
+        let chunk = trainer.chunk_rays(rays.len());
         let loss = trainer.gradients(&rays, &target, Some(seed))?;
         let lr = cfg.lr_at(step);
         trainer.adam_step(&AdamConfig {
@@ -308,6 +317,7 @@ pub fn run(
             loss,
             lr,
             rays_per_s: rays.len() as f64 / t.elapsed().as_secs_f64(),
+            chunk,
             test_psnr,
         };
         writeln!(

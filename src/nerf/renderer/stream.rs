@@ -607,6 +607,7 @@ fn level_options(opts: &RenderOptions, m: usize, levels: usize) -> LevelOptions 
     let last = m + 1 == levels;
     LevelOptions {
         perturb_seed: None,
+        ray_base: 0,
         background: opts.background,
         write_weights: opts.debug || !last,
         colour: opts.all_levels || last,
