@@ -274,3 +274,173 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
     }
     assert_no_validation_errors(&ctx);
 }
+
+/// Occupancy-guided training: the samples in clear cells get σ = 0, rgb = 0 and no forward or
+/// backward MLP work. With every cell occupied the gradient is the grid-less one bit for bit
+/// (and again after the grid is taken away); with a grid that clears cells at random it
+/// matches the f64 twin (`level_grads_culled`) at the oracle's tolerance, and the forward
+/// evaluated exactly the samples the twin did.
+#[test]
+fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing() {
+    use nerfpp::nerf::occupancy::Occupancy;
+    let Some(ctx) = gpu() else { return };
+    let g = load_json("grad_tiny.json");
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let rays = json_rays(&g["rays"], 1e-4);
+    let target64 = vec3(&g["rgb_target"]);
+    let target: Vec<[f32; 3]> = target64.iter().map(|v| v.map(|x| x as f32)).collect();
+    let levels = model.config.cascade_samples.len();
+    let mut t =
+        Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Auto).expect("trainer");
+    let mut step = |t: &mut Trainer| {
+        let losses = t.gradients(&rays, &target, None).expect("gradients");
+        let named: Vec<(String, Vec<f32>)> = t
+            .gradient_tensors()
+            .expect("download")
+            .named_tensors()
+            .into_iter()
+            .map(|(n, _, d)| (n, d.to_vec()))
+            .collect();
+        (losses, named)
+    };
+    let bits = |v: &[(String, Vec<f32>)]| -> Vec<u32> {
+        v.iter()
+            .flat_map(|(_, d)| d.iter().map(|x| x.to_bits()))
+            .collect()
+    };
+    // The grid-less step on the same (portable) kernels the grid's steps take.
+    let mut p = Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Portable)
+        .expect("trainer");
+    let (l0, g0) = step(&mut p);
+    let res = 8;
+    let full = Occupancy {
+        res,
+        sigma_below: [1.0; 2],
+        levels: vec![vec![u32::MAX; Occupancy::words_per_level(res)]; levels],
+        bg_levels: vec![vec![u32::MAX; Occupancy::bg_words_per_level(4)]; levels],
+    };
+    t.set_occupancy(Some(full)).expect("fits");
+    let (l1, g1) = step(&mut t);
+    assert_eq!(l1, l0, "a full grid changed the losses");
+    assert!(bits(&g1) == bits(&g0), "a full grid changed the gradient");
+    assert!((t.evaluated_share() - 1.0).abs() < 1e-12);
+    // Cells cleared by a hash: about 40 % of a grid. One case clears cells of level 0's grids
+    // only, one of level 1's only. (Where level 0 was culled, level 1 samples a pdf that is
+    // flat to 1e-5 over the emptied bins, and fp32 sample placement there is ill-conditioned:
+    // its gradients part from the f64 twin's by ~1e-2 though both cull the same samples. So
+    // the first case checks level 0's gradients, the second both levels'.)
+    let hashed = |words: usize, salt: u32| -> Vec<u32> {
+        (0..words as u32)
+            .map(|w| {
+                (0..32).fold(0u32, |acc, b| {
+                    let h = (w * 32 + b + salt)
+                        .wrapping_mul(2_654_435_761)
+                        .rotate_left(13);
+                    acc | (u32::from(h % 10 < 6) << b)
+                })
+            })
+            .collect()
+    };
+    for culled in 0..levels {
+        let pick = |m: usize, words: usize, salt: u32| {
+            if m == culled {
+                hashed(words, salt)
+            } else {
+                vec![u32::MAX; words]
+            }
+        };
+        let grid = Occupancy {
+            res,
+            sigma_below: [1.0; 2],
+            levels: (0..levels)
+                .map(|m| pick(m, Occupancy::words_per_level(res), 0))
+                .collect(),
+            bg_levels: (0..levels)
+                .map(|m| pick(m, Occupancy::bg_words_per_level(4), 100))
+                .collect(),
+        };
+        t.set_occupancy(Some(grid.clone())).expect("fits");
+        let (l2, g2) = step(&mut t);
+        let share = t.evaluated_share();
+        let evaluated = t.evaluated().to_vec();
+        let twin_fwd = nerfpp::reference::render::render_culled(
+            &model,
+            &rays,
+            NumericMode::Robust,
+            nerfpp::reference::mlp::Storage::F64,
+            &nerfpp::reference::render::Cull {
+                grid: Some(&grid),
+                spent_below: 0.0,
+                stop_below: 0.0,
+                segment: 1,
+            },
+        )
+        .expect("twin");
+        assert_eq!(
+            evaluated, twin_fwd.mlp_evals,
+            "grid at level {culled}: samples evaluated per level and volume, GPU vs twin"
+        );
+        let left_out = evaluated[culled].iter().sum::<u64>() as f64
+            / (2 * rays.len() * model.config.samples_at(culled)) as f64;
+        assert!(
+            left_out < 0.8,
+            "level {culled}: the grid left out too little"
+        );
+        let twin = nerfpp::reference::backward::level_grads_culled(
+            &model,
+            &rays,
+            &target64,
+            NumericMode::Robust,
+            Some(&grid),
+        );
+        let mut worst = (0.0f64, String::new());
+        for m in 0..levels {
+            if culled == 0 && m > 0 {
+                continue; // (see above)
+            }
+            assert!(
+                (l2[m] - twin[m].loss).abs() / twin[m].loss < 1e-5,
+                "grid at level {culled}: L{m} loss {} vs twin {}",
+                l2[m],
+                twin[m].loss
+            );
+            for (name, _, tw) in nerfpp::reference::backward::named_level_grads(
+                &model.config,
+                &model.levels[m],
+                &twin[m],
+            ) {
+                let key = format!("net_{m}.{name}");
+                let gv: Vec<f64> = g2
+                    .iter()
+                    .find(|(n, _)| *n == key)
+                    .expect("tensor")
+                    .1
+                    .iter()
+                    .map(|x| *x as f64)
+                    .collect();
+                let e = rel_l2(&gv, &tw);
+                if e > worst.0 {
+                    worst = (e, key.clone());
+                }
+                assert!(
+                    e <= 1e-3,
+                    "grid at level {culled}: {key}: culled GPU gradient vs f64 twin rel {e:.2e}"
+                );
+            }
+        }
+        eprintln!(
+            "grid at level {culled}: {:.1} % of the step's samples evaluated; worst per-tensor error vs twin {:.2e} ({})",
+            100.0 * share,
+            worst.0,
+            worst.1
+        );
+    }
+    t.set_occupancy(None).expect("none");
+    let (l3, g3) = step(&mut t);
+    assert_eq!(l3, l0);
+    assert!(
+        bits(&g3) == bits(&g0),
+        "the grid left a trace after it was taken away"
+    );
+    assert_no_validation_errors(&ctx);
+}

@@ -122,6 +122,100 @@ fn resume_reproduces_an_uninterrupted_run() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// Occupancy-guided training resumes exactly: the grid in use at a checkpoint is saved with it
+/// and restored, so a run killed between two grid rebuilds continues with the same grid and
+/// ends at the uninterrupted run's parameters, bit for bit; and the grid really left samples
+/// out.
+#[test]
+fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
+    let Some(ctx) = gpu() else { return };
+    let (root, images, mut cfg) = setup("resume_grid");
+    cfg.iters = 7;
+    cfg.grid = nerfpp::train::GridConfig {
+        res: 8,
+        warmup: 2,
+        every: 3,
+        alpha: 0.3,
+    };
+    let mut shares = Vec::new();
+    let straight = run(
+        &ctx,
+        &cfg,
+        &images,
+        None,
+        &root.join("a"),
+        &LoopOptions::default(),
+        &mut |r| shares.push(r.evaluated),
+    )
+    .expect("run");
+    eprintln!("evaluated share per step: {shares:.3?}");
+    assert!(
+        shares[..2].iter().all(|s| *s == 1.0),
+        "warm-up steps cull nothing"
+    );
+    assert!(
+        shares[2..].iter().all(|s| *s < 0.95),
+        "the grid left out too little: {shares:?}"
+    );
+    // Killed after the step-3 checkpoint: the grid built before step 3 (at 2) is in use until
+    // the rebuild before step 6.
+    let mut half = cfg.clone();
+    half.iters = 3;
+    run(
+        &ctx,
+        &half,
+        &images,
+        None,
+        &root.join("b"),
+        &LoopOptions::default(),
+        &mut |_| {},
+    )
+    .expect("first half");
+    let optim = std::fs::read_dir(root.join("b/checkpoints"))
+        .expect("checkpoints")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.to_string_lossy().contains("optim_"))
+        .expect("optimizer file");
+    let grid = nerfpp::train::load_grid(&optim)
+        .expect("reads")
+        .expect("a grid");
+    assert_eq!(grid.res, 8);
+    let mut resumed_shares = Vec::new();
+    let resumed = run(
+        &ctx,
+        &cfg,
+        &images,
+        None,
+        &root.join("b"),
+        &LoopOptions {
+            resume: true,
+            ..Default::default()
+        },
+        &mut |r| resumed_shares.push(r.evaluated),
+    )
+    .expect("resumed");
+    assert_eq!(
+        resumed_shares,
+        shares[3..],
+        "the resumed steps evaluated other samples"
+    );
+    for ((na, _, da), (nb, _, db)) in straight
+        .named_tensors()
+        .iter()
+        .zip(&resumed.named_tensors())
+    {
+        assert_eq!(na, nb);
+        assert!(
+            da.iter()
+                .zip(db.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "`{na}`: resumed parameters differ from the uninterrupted run"
+        );
+    }
+    assert_no_validation_errors(&ctx);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 #[test]
 fn training_lowers_the_loss_on_the_built_in_scene() {
     let Some(ctx) = gpu() else { return };
@@ -199,6 +293,49 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
         nerfpp::train::read_curves(&root.join("run/metrics.jsonl")).expect("curves");
     assert_eq!((train.len(), test.len()), (3, 2));
     assert!(train.windows(2).all(|w| w[1].0 >= w[0].0), "{train:?}");
+    // Bad chunks and grids: clear errors naming the flag, before any step (this model's chunk
+    // quantum is 16 rays: 20 is not a multiple, 48 is but exceeds --rays 32).
+    for (flags, want) in [
+        (&["--train-chunk", "0"][..], "--train-chunk 0"),
+        (&["--train-chunk", "20"][..], "multiple of 16"),
+        (&["--train-chunk", "48"][..], "larger than"),
+        (&["--grid", "3"][..], "--grid 3"),
+        (
+            &["--grid", "16", "--grid-alpha", "1.5"][..],
+            "--grid-alpha 1.5",
+        ),
+        (&["--grid", "16", "--grid-every", "0"][..], "--grid-every 0"),
+    ] {
+        let mut args = vec!["--iters", "1"];
+        args.extend_from_slice(flags);
+        let out = tmp_dir("train", "cli_bad");
+        let st = nerfpp_cmd()
+            .args([
+                "train",
+                "--data",
+                root.join("scene").to_str().expect("utf8"),
+                "--out",
+                out.to_str().expect("utf8"),
+                "--config",
+                root.join("cfg.json").to_str().expect("utf8"),
+            ])
+            .args(&args)
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&st.stderr);
+        assert!(
+            !st.status.success() && err.contains(want) && !err.contains("panicked"),
+            "{flags:?}: {err}"
+        );
+        assert!(
+            !out.join("metrics.jsonl").exists()
+                || std::fs::read_to_string(out.join("metrics.jsonl"))
+                    .expect("reads")
+                    .is_empty(),
+            "{flags:?}: a step ran"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
     std::fs::write(root.join("bad.json"), r#"{"n_rays": 3}"#).expect("cfg");
     let st = nerfpp_cmd()
         .args([

@@ -90,6 +90,7 @@ struct CullPush {
     uint seg_first;      // the samples tested: per ray, positions seg_first .. seg_first + seg_len
     uint seg_len;        // in near → far order (bg: stored far → near, so index spr − 1 − j);
                          // seg_len = 0: all samples_per_ray of them
+    uint write_mask;     // 1: mask[sample] = 1 if kept, 0 if left out (training: wgrad skips them)
 };
 
 // march_fg / march_bg: a segment of each ray's samples, composited into its transmittance.
@@ -136,6 +137,9 @@ struct TrainPush {
     uint chunk_first;     // wgrad: first chunk of this pass
     uint chunk_count;     // wgrad: chunks in this pass (≤ the partial buffer's capacity)
     uint accumulate;      // wgrad_reduce: 1 = add to the gradient arena, 0 = overwrite it
+    uint compacted;       // mlp_bwd: 1 = the samples are the list live[LIVE_IDS ..][0 .. live[0])
+                          // the training forward evaluated (the others have no records)
+    uint masked;          // wgrad: 1 = only samples with mask[s] != 0 (written by cull_*) count
 };
 
 struct AdamPush {

@@ -34,10 +34,8 @@ layout(push_constant) uniform Push_ { MlpPush pc; };
 // Per-sample activation records for the backward pass (glsl/lib/train_record.glsl).
 layout(std430, binding = 5) writeonly buffer Acts_ { float v[]; } acts;
 #endif
-#ifndef TRAIN
 // The samples to evaluate where pc.compacted (glsl/sample/cull.comp): count, then ids.
 layout(std430, binding = 6) readonly buffer Live_ { uint v[]; } live;
-#endif
 
 // Per-sample rows: encoded position, encoded view direction, two ping-pong hidden buffers.
 #define POS_ROW 0u
@@ -46,6 +44,8 @@ layout(std430, binding = 6) readonly buffer Live_ { uint v[]; } live;
 #define H1_ROW uint(MAX_POS_EMBED + MAX_DIR_EMBED + MAX_WIDTH)
 #define ROWS uint(MAX_POS_EMBED + MAX_DIR_EMBED + 2 * MAX_WIDTH)
 float act[SPT * ROWS];
+// The sample of each of this invocation's slots.
+uint sids[SPT];
 
 #include "lib/tile_ops_portable.glsl"
 #ifdef TRAIN
@@ -53,7 +53,7 @@ float act[SPT * ROWS];
 // Copies rows [row, row + n) of every sample of this invocation into its record at `off`.
 void store_rows(uint first, uint row, uint n, uint off, uint stride) {
     for (uint s = 0u; s < SPT; s++) {
-        uint sid = min(first + s * WG, pc.n_samples - 1u);
+        uint sid = sids[s];   // lanes past the end rewrite the last sample's record, unchanged
         for (uint k = 0u; k < n; k++) acts.v[sid * stride + off + k] = act[s * ROWS + row + k];
     }
 }
@@ -80,19 +80,14 @@ void main() {
     // Slot j of this invocation's samples is sample_id(j) for j < n; workgroups past the end
     // of a compacted list have nothing to do.
     uint n = pc.n_samples;
-#ifndef TRAIN
     bool compacted = pc.compacted != 0u;
     if (compacted) {
         n = live.v[0];
         if (wg * WG * SPT >= n) return;   // uniform: the whole workgroup
     }
 #define SAMPLE_ID(j) (compacted ? live.v[LIVE_IDS + min(j, n - 1u)] : min(j, n - 1u))
-#else
-#define SAMPLE_ID(j) min(j, n - 1u)
-#endif
 
     // Points, view directions and their encodings.
-    uint sids[SPT];
     for (uint s = 0u; s < SPT; s++) {
         uint sid = SAMPLE_ID(first + s * WG);   // lanes past the end redo the last sample
         sids[s] = sid;

@@ -29,6 +29,7 @@ layout(std430, binding = 2) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(std430, binding = 3) buffer Live_ { uint v[]; } live;
 layout(std430, binding = 4) readonly buffer Occ_ { uint v[]; } occ;
 layout(std430, binding = 6) readonly buffer Trans_ { float v[]; } trans;
+layout(std430, binding = 7) writeonly buffer Mask_ { uint v[]; } mask;
 #ifdef VOLUME_BG
 layout(std430, binding = 5) readonly buffer Spent_ { RayOut v[]; } spent;
 #endif
@@ -70,6 +71,7 @@ void main() {
 #endif
     keep = keep && exists;
     if (exists && !keep) raw.v[sid] = vec4(0.0);
+    if (exists && pc.write_mask != 0u) mask.v[sid] = keep ? 1u : 0u;
     uvec4 ballot = subgroupBallot(keep);
     uint n = subgroupBallotBitCount(ballot);
     uint base = 0u;

@@ -19,6 +19,8 @@ layout(std430, binding = 1) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 2) readonly buffer Acts_ { float v[]; } acts;
 layout(std430, binding = 3) readonly buffer DRaw_ { vec4 v[]; } d_raw;
 layout(std430, binding = 4) writeonly buffer Grads_ { float v[]; } grec;
+// The samples to carry back where pc.compacted: the training forward's list (count, then ids).
+layout(std430, binding = 5) readonly buffer Live_ { uint v[]; } live;
 layout(push_constant) uniform Push_ { TrainPush pc; };
 
 // Per-sample rows: dy (the gradient entering a layer's outputs, zero-padded to whole blocks)
@@ -33,8 +35,12 @@ float act[SPT * ROWS];
 #include "lib/tile_ops_portable.glsl"
 #include "lib/train_record.glsl"
 
-uint sample_id(uint first, uint s) { return min(first + s * WG, pc.n_samples - 1u); }
-bool sample_valid(uint first, uint s) { return first + s * WG < pc.n_samples; }
+uint sample_count() { return pc.compacted != 0u ? live.v[0] : pc.n_samples; }
+uint sample_id(uint first, uint s) {
+    uint j = min(first + s * WG, sample_count() - 1u);
+    return pc.compacted != 0u ? live.v[LIVE_IDS + j] : j;
+}
+bool sample_valid(uint first, uint s) { return first + s * WG < sample_count(); }
 
 // act[dx_row + i] = (Wᵀ dy)_i for the first n inputs of layer L.
 void back_dense(LayerDesc L, uint n) {
@@ -68,7 +74,8 @@ void main() {
     uint wg = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
     uint first = wg * WG * SPT + gl_LocalInvocationID.x;
     // No early return: uniform weight loads need every lane active; lanes past the end redo
-    // the last sample and write nothing.
+    // the last sample and write nothing. (An empty list returns for the whole dispatch.)
+    if (sample_count() == 0u) return;
     NetDesc net = nets.v[pc.net];
     uint nb = net.n_base, w = net.width;
     uint stride = rec_size(net), gstride = grec_size(net);

@@ -25,6 +25,7 @@ layout(std430, binding = 0) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 1) readonly buffer Acts_ { float v[]; } acts;
 layout(std430, binding = 2) readonly buffer Grec_ { float v[]; } grec;
 layout(std430, binding = 3) writeonly buffer Part_ { float v[]; } part;
+layout(std430, binding = 4) readonly buffer Mask_ { uint v[]; } mask;   // where pc.masked
 layout(push_constant) uniform Push_ { TrainPush pc; };
 
 #include "lib/train_record.glsl"
@@ -51,6 +52,8 @@ void main() {
     float acc[CPL * OUTS];
     for (uint r = 0u; r < CPL * OUTS; r++) acc[r] = 0.0;
     for (uint s = s0; s < s1; s++) {
+        // Samples the training forward left out carry no gradient (and have no records).
+        if (pc.masked != 0u && mask.v[subgroupBroadcastFirst(s)] == 0u) continue;
         float x[CPL];
         for (uint c = 0u; c < CPL; c++) x[c] = acts.v[s * pc.rec_stride + xo[c]] * keep[c] + one[c];
         uint gb = s * pc.grec_stride + g0;

@@ -91,6 +91,7 @@ pub struct CullPush {
     pub stop_below: f32,
     pub seg_first: u32,
     pub seg_len: u32,
+    pub write_mask: u32,
 }
 
 #[repr(C)]
@@ -144,6 +145,8 @@ pub struct TrainPush {
     pub chunk_first: u32,
     pub chunk_count: u32,
     pub accumulate: u32,
+    pub compacted: u32,
+    pub masked: u32,
 }
 
 #[repr(C)]
@@ -217,7 +220,8 @@ push_constants!(
         grid_word,
         stop_below,
         seg_first,
-        seg_len
+        seg_len,
+        write_mask
     ]
 );
 push_constants!(MarchPush, [n_rays, samples_per_ray, seg_first, seg_len]);
@@ -239,6 +243,8 @@ push_constants!(
         chunk_first,
         chunk_count,
         accumulate,
+        compacted,
+        masked,
     ]
 );
 push_constants!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);

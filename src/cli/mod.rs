@@ -152,6 +152,22 @@ pub struct TrainArgs {
     /// May change on --resume.
     #[arg(long, value_name = "RAYS")]
     pub train_chunk: Option<usize>,
+    /// Occupancy-guided training: foreground grid cells per axis (4–256; the background's is a
+    /// quarter; 0 = off). From --grid-warmup on, every --grid-every steps, the grids are rebuilt
+    /// from the nets' own density, and samples in cells a ray crossing them would collect less
+    /// than --grid-alpha opacity from get no MLP work, forward or backward. Saved in each
+    /// checkpoint; a resumed run continues with its grid.
+    #[arg(long, value_name = "RES")]
+    pub grid: Option<u32>,
+    /// Steps before the first grid (the nets' density means nothing at initialisation).
+    #[arg(long, value_name = "STEPS")]
+    pub grid_warmup: Option<u64>,
+    /// Steps between grid rebuilds.
+    #[arg(long, value_name = "STEPS")]
+    pub grid_every: Option<u64>,
+    /// Opacity over one cell below which the cell is clear, in (0, 1).
+    #[arg(long, value_name = "ALPHA")]
+    pub grid_alpha: Option<f64>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }

@@ -74,6 +74,18 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.eval_every {
         cfg.eval_every = v;
     }
+    if let Some(v) = a.grid {
+        cfg.grid.res = v;
+    }
+    if let Some(v) = a.grid_warmup {
+        cfg.grid.warmup = v;
+    }
+    if let Some(v) = a.grid_every {
+        cfg.grid.every = v;
+    }
+    if let Some(v) = a.grid_alpha {
+        cfg.grid.alpha = v;
+    }
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
     ds.check_inside_sphere()?;
     let train = ds

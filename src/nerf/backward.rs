@@ -5,7 +5,7 @@
 //! `wgrad_reduce` (the chunks added up in order: deterministic) into the gradient arena. The
 //! f64 twin of every stage is `reference::backward`.
 
-use crate::abi::render::{NetDesc, TrainPush};
+use crate::abi::render::{ArgsPush, NetDesc, TrainPush};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
@@ -116,6 +116,21 @@ pub struct LevelGrads<'a> {
     pub nets_host: &'a [NetDesc],
     pub wpart: &'a Buffer,
     pub grads: &'a Buffer,
+    /// The training forward left samples out (occupancy): its lists and masks.
+    pub compacted: Option<CompactedBackward<'a>>,
+}
+
+/// What the backward of a level whose forward left samples out reads: the forward's sample
+/// lists (mlp_bwd carries back only those samples) and per-sample masks (wgrad skips the
+/// others), and where `dispatch_args` writes mlp_bwd's grid.
+pub struct CompactedBackward<'a> {
+    pub live: [&'a Buffer; 2],
+    pub mask: [&'a Buffer; 2],
+    pub args: &'a Buffer,
+    pub stats: &'a Buffer,
+    pub args_pipe: &'a Pipeline,
+    /// stats[] entry of this level's volume 0 (volume 1 the next).
+    pub stat: u32,
 }
 
 /// Records level `m`'s backward pass (after its forward in the same recorder).
@@ -178,18 +193,41 @@ pub fn record_level_backward<'a>(
                 pipes.mlp_bwd.per_group(BWD_MLP_SPT),
             ),
         };
-        rec.dispatch(
-            pipe,
-            &[
-                w,
-                ("nets", nets),
-                ("acts", r.acts),
-                ("d_raw", r.d_raw),
-                ("grec", r.grec),
-            ],
-            &tp,
-            grid(total, per_group),
-        )?;
+        let mut bind = vec![
+            w,
+            ("nets", nets),
+            ("acts", r.acts),
+            ("d_raw", r.d_raw),
+            ("grec", r.grec),
+        ];
+        let v = vol as usize;
+        match &io.compacted {
+            Some(c) => {
+                // Only the samples the forward evaluated (its list), on a grid the device
+                // sizes from the list's length.
+                bind.push(("live", c.live[v]));
+                pipe.keep_declared(&mut bind);
+                let apush = ArgsPush {
+                    per_group,
+                    stat: c.stat + v as u32,
+                    ..Default::default()
+                };
+                rec.dispatch(
+                    c.args_pipe,
+                    &[("live", c.live[v]), ("args", c.args), ("stats", c.stats)],
+                    &apush,
+                    [1, 1, 1],
+                )?;
+                let tp = TrainPush { compacted: 1, ..tp };
+                rec.dispatch_indirect(pipe, &bind, &tp, c.args)?;
+            }
+            None => {
+                if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
+                    bind.push(("live", r.d_raw)); // not read (compacted = 0)
+                }
+                rec.dispatch(pipe, &bind, &tp, grid(total, per_group))?;
+            }
+        }
         // wgrad + wgrad_reduce per layer, over chunks of samples.
         let desc = &io.nets_host[net as usize];
         let chunk = wgrad_chunk_samples(r.rec, r.grec_stride);
@@ -204,9 +242,16 @@ pub fn record_level_backward<'a>(
                     chunk_first: first,
                     chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
                     accumulate: u32::from(first > 0 || io.accumulate),
+                    masked: u32::from(io.compacted.is_some()),
                     ..tp
                 };
-                let (wgrad, tiles) = match &pipes.wgrad_coopmat {
+                // The cooperative-matrix wgrad has no mask: a compacted level takes the
+                // portable one.
+                let coop = pipes
+                    .wgrad_coopmat
+                    .as_ref()
+                    .filter(|_| io.compacted.is_none());
+                let (wgrad, tiles) = match coop {
                     Some(pipe) => (
                         pipe,
                         [
@@ -224,17 +269,16 @@ pub fn record_level_backward<'a>(
                         ],
                     ),
                 };
-                rec.dispatch(
-                    wgrad,
-                    &[
-                        ("nets", io.nets),
-                        ("acts", r.acts),
-                        ("grec", r.grec),
-                        ("part", io.wpart),
-                    ],
-                    &tp,
-                    tiles,
-                )?;
+                let mask = io.compacted.as_ref().map_or(r.grec, |c| c.mask[v]);
+                let mut bind = vec![
+                    ("nets", io.nets),
+                    ("acts", r.acts),
+                    ("grec", r.grec),
+                    ("part", io.wpart),
+                    ("mask", mask), // read where masked
+                ];
+                wgrad.keep_declared(&mut bind);
+                rec.dispatch(wgrad, &bind, &tp, tiles)?;
                 rec.dispatch(
                     &pipes.wgrad_reduce,
                     &[("nets", io.nets), ("part", io.wpart), ("grads", io.grads)],

@@ -116,6 +116,9 @@ pub struct CullIo<'a> {
     pub args: &'a Buffer,
     pub trans: &'a Buffer,
     pub stats: &'a Buffer,
+    /// Training: per sample of each volume, 1 = evaluated, 0 = left out (the backward's
+    /// weight gradients skip the latter). None: not written.
+    pub mask: Option<[&'a Buffer; 2]>,
 }
 
 /// What varies between the renderer's and the trainer's use of a level.
@@ -277,6 +280,7 @@ pub fn record_level<'a>(
             ("trans", cio.trans),
             // Unused bindings get any buffer (the kernel does not read them then).
             ("occ", grid_ref.map_or(live[v], |g| g.bits)),
+            ("mask", cio.mask.map_or(live[v], |m| m[v])),
         ];
         if volume == Volume::Bg {
             if spent {
@@ -304,6 +308,7 @@ pub fn record_level<'a>(
                 stop_below: opts.stop_below,
                 seg_first: first as u32,
                 seg_len: len as u32,
+                write_mask: u32::from(cio.mask.is_some()),
             };
             rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;
             let apush = ArgsPush {

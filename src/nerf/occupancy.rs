@@ -71,6 +71,23 @@ pub fn cell(p: [f32; 3], res: u32) -> usize {
 }
 
 impl Occupancy {
+    /// Checks that the grids hold `levels` cascade levels of whole grids at their resolution.
+    pub fn check_fits(&self, levels: usize) -> Result<(), String> {
+        let words = Self::words_per_level(self.res);
+        let bg_words = Self::bg_words_per_level(self.bg_res());
+        let fits = |l: &[Vec<u32>], w: usize| l.len() == levels && l.iter().all(|l| l.len() == w);
+        if !fits(&self.levels, words) || !fits(&self.bg_levels, bg_words) {
+            return Err(format!(
+                "occupancy grids ({} + {} levels, {}³ fg and {}⁴ bg cells) do not fit this model's {levels} levels",
+                self.levels.len(),
+                self.bg_levels.len(),
+                self.res,
+                self.bg_res()
+            ));
+        }
+        Ok(())
+    }
+
     /// u32 words of one level's foreground grid.
     pub fn words_per_level(res: u32) -> usize {
         (res as usize).pow(3).div_ceil(32)

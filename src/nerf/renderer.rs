@@ -179,19 +179,8 @@ impl Renderer {
     /// Uses `grid` (e.g. one built by the twin, or loaded) for renders with `empty_below > 0`
     /// whose resolution and threshold match it.
     pub fn set_occupancy(&mut self, grid: Occupancy) -> Result<(), RenderError> {
-        let levels = self.config.cascade_samples.len();
-        let words = Occupancy::words_per_level(grid.res);
-        let bg_words = Occupancy::bg_words_per_level(grid.bg_res());
-        let fits = |l: &[Vec<u32>], w: usize| l.len() == levels && l.iter().all(|l| l.len() == w);
-        if !fits(&grid.levels, words) || !fits(&grid.bg_levels, bg_words) {
-            return Err(RenderError::Option(format!(
-                "occupancy grids ({} + {} levels, {}³ fg and {}⁴ bg cells) do not fit this model's {levels} levels",
-                grid.levels.len(),
-                grid.bg_levels.len(),
-                grid.res,
-                grid.bg_res()
-            )));
-        }
+        grid.check_fits(self.config.cascade_samples.len())
+            .map_err(RenderError::Option)?;
         let fg = Buffer::from_slice(&self.ctx, "occupancy.fg", &grid.words())?;
         let bg = Buffer::from_slice(&self.ctx, "occupancy.bg", &grid.bg_words())?;
         self.occupancy = Some((grid, [fg, bg]));

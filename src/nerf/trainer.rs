@@ -3,7 +3,7 @@
 //! ([`record_level_backward`]) into the gradient arena; finally one Adam step over the arena
 //! ([`super::adam`]). This module holds the workspaces and the parameter arenas.
 
-use crate::abi::render::{NetDesc, RayIn, RayOut};
+use crate::abi::render::{NetDesc, RayIn, RayOut, LIVE_IDS};
 use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode, Volume};
@@ -11,10 +11,13 @@ pub use crate::nerf::adam::AdamConfig;
 use crate::nerf::adam::{record_adam, AdamArena};
 use crate::nerf::backward::{
     record_level_backward, wgrad_chunk_samples, wgrad_kernel, BackwardPipes, BackwardWeights,
-    LevelGrads, VolumeRecords, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE, WGRAD_MAX_CHUNKS,
-    WGRAD_OUTPUTS,
+    CompactedBackward, LevelGrads, VolumeRecords, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE,
+    WGRAD_MAX_CHUNKS, WGRAD_OUTPUTS,
 };
-use crate::nerf::forward::{record_level, ForwardPipes, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::forward::{
+    record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions, MlpParams,
+};
+use crate::nerf::occupancy::Occupancy;
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
 use crate::nerf::{check_rays, MlpChoice, MlpTile, RenderError};
@@ -65,6 +68,24 @@ struct TrainWorkspace {
     rec_bg: u32,
     grec_fg: u32,
     grec_bg: u32,
+    /// Where the occupancy grid leaves samples out: the forward's lists and masks.
+    cull: Option<TrainCull>,
+}
+
+/// The buffers of a training forward that leaves samples out (per volume: the compacted list
+/// and the per-sample mask of the level being recorded; the indirect grid, the transmittance
+/// the cull kernels bind, the counts of evaluated samples).
+struct TrainCull {
+    live: [Buffer; 2],
+    mask: [Buffer; 2],
+    args: Buffer,
+    trans: Buffer,
+    stats: Buffer,
+}
+
+/// Bytes per ray of [`TrainCull`] for `n_max` samples per ray: two lists and two masks.
+fn cull_bytes_per_ray(n_max: u64) -> u64 {
+    2 * (4 * n_max + 4 * n_max) + 4
 }
 
 /// Record sizes (floats per sample) of the two volumes: activations fg, bg; gradients fg, bg.
@@ -100,8 +121,9 @@ fn per_sample_bytes(rec: [u32; 4]) -> [(&'static str, u64); 12] {
 const PER_RAY_BYTES: u64 = std::mem::size_of::<RayIn>() as u64 + 16 + 4;
 const PER_RAY_LEVEL_BYTES: u64 = std::mem::size_of::<RayOut>() as u64 + 4;
 
-/// Device bytes of a workspace for `n` rays (every buffer [`TrainWorkspace::new`] allocates).
-fn workspace_bytes(cfg: &ModelConfig, nets: &[NetDesc], n: usize) -> u64 {
+/// Device bytes of a workspace for `n` rays (every buffer [`TrainWorkspace::new`] allocates,
+/// with the grid's [`TrainCull`] where `culls`).
+fn workspace_bytes(cfg: &ModelConfig, nets: &[NetDesc], n: usize, culls: bool) -> u64 {
     let per_sample: u64 = per_sample_bytes(record_sizes(nets))
         .iter()
         .map(|(_, b)| b)
@@ -110,12 +132,42 @@ fn workspace_bytes(cfg: &ModelConfig, nets: &[NetDesc], n: usize) -> u64 {
         .map(|m| cfg.samples_at(m) as u64)
         .sum();
     let levels = cfg.cascade_samples.len() as u64;
-    n as u64 * (samples * per_sample + PER_RAY_BYTES + levels * PER_RAY_LEVEL_BYTES) + 16
+    let plain =
+        n as u64 * (samples * per_sample + PER_RAY_BYTES + levels * PER_RAY_LEVEL_BYTES) + 16;
+    if !culls {
+        return plain;
+    }
+    let n_max = cfg.samples_at(cfg.cascade_samples.len() - 1) as u64;
+    plain + n as u64 * cull_bytes_per_ray(n_max) + 2 * LIVE_IDS as u64 * 4 + 16 + 16 * levels
 }
 
 impl TrainWorkspace {
-    fn new(ctx: &Context, cfg: &ModelConfig, nets: &[NetDesc], n: usize) -> Result<Self, GpuError> {
+    fn new(
+        ctx: &Context,
+        cfg: &ModelConfig,
+        nets: &[NetDesc],
+        n: usize,
+        culls: bool,
+    ) -> Result<Self, GpuError> {
         let levels = cfg.cascade_samples.len();
+        let n_max = cfg.samples_at(levels - 1) as u64;
+        let cull = if culls {
+            let dev = |name: &str, bytes: u64| Buffer::new(ctx, name, bytes, Memory::Device);
+            let list = (LIVE_IDS as u64 + n as u64 * n_max) * 4;
+            Some(TrainCull {
+                live: [dev("train.live_fg", list)?, dev("train.live_bg", list)?],
+                mask: [
+                    dev("train.mask_fg", n as u64 * n_max * 4)?,
+                    dev("train.mask_bg", n as u64 * n_max * 4)?,
+                ],
+                args: dev("train.cull_args", 16)?,
+                trans: dev("train.cull_trans", n as u64 * 4)?,
+                // Forward, then backward: per level and volume.
+                stats: dev("train.cull_stats", 16 * levels as u64)?,
+            })
+        } else {
+            None
+        };
         let rec = record_sizes(nets);
         let mut per_level = per_sample_bytes(rec).into_iter().map(|(name, per_sample)| {
             (0..levels)
@@ -171,6 +223,7 @@ impl TrainWorkspace {
             rec_bg: rec[1],
             grec_fg: rec[2],
             grec_bg: rec[3],
+            cull,
         })
     }
 }
@@ -220,6 +273,12 @@ pub struct Trainer {
     chunk: TrainChunk,
     /// Rays of the automatic chunk's next step.
     auto_rays: usize,
+    /// The occupancy grid the forward leaves samples out by, on the device (fg, bg bits).
+    grid: Option<(Occupancy, [Buffer; 2])>,
+    numeric: NumericMode,
+    /// Samples the last step's forward evaluated and held, per level and volume.
+    evaluated: Vec<[u64; 2]>,
+    held: Vec<[u64; 2]>,
 }
 
 impl Trainer {
@@ -352,6 +411,10 @@ impl Trainer {
             ws: None,
             chunk: TrainChunk::Auto,
             auto_rays: 0,
+            grid: None,
+            numeric,
+            evaluated: Vec::new(),
+            held: Vec::new(),
         }
         .with_first_chunk())
     }
@@ -404,7 +467,7 @@ impl Trainer {
     pub fn chunk_cap(&self) -> usize {
         let info = self.ctx.info();
         let budget = CHUNK_MEMORY.min(info.device_local_bytes / 4).max(1);
-        let per_ray = workspace_bytes(&self.config, &self.nets_host, 1).max(1);
+        let per_ray = workspace_bytes(&self.config, &self.nets_host, 1, true).max(1);
         let (largest, n_max) = self.largest_record_per_ray();
         let by_range = info.max_storage_buffer_range / largest.max(1);
         let by_index = i32::MAX as u64 / n_max.max(1);
@@ -470,7 +533,7 @@ impl Trainer {
                 rays as u128 * n_max as u128
             ));
         }
-        let bytes = workspace_bytes(&self.config, &self.nets_host, rays);
+        let bytes = workspace_bytes(&self.config, &self.nets_host, rays, true);
         if bytes > info.device_local_bytes {
             return bad(format!(
                 "its buffers ({:.1} MiB) exceed the device's memory ({:.1} MiB)",
@@ -495,8 +558,61 @@ impl Trainer {
     pub fn workspace_bytes(&self) -> u64 {
         self.ws
             .as_ref()
-            .map(|w| workspace_bytes(&self.config, &self.nets_host, w.n))
+            .map(|w| workspace_bytes(&self.config, &self.nets_host, w.n, w.cull.is_some()))
             .unwrap_or(0)
+    }
+
+    /// Leaves out, from the next step on, the samples in clear cells of `grid` (every level, as
+    /// the renderer's `--empty-below`): σ = 0 and rgb = 0 there, and no MLP work forward or
+    /// backward (the samples get no gradient). `None`: every sample, bit-identical to a trainer
+    /// that never had a grid. Such steps take the portable backward kernels (the
+    /// cooperative-matrix ones read no sample lists).
+    pub fn set_occupancy(&mut self, grid: Option<Occupancy>) -> Result<(), RenderError> {
+        let Some(grid) = grid else {
+            self.grid = None;
+            return Ok(());
+        };
+        grid.check_fits(self.config.cascade_samples.len())
+            .map_err(RenderError::Option)?;
+        if self.pipes.forward.cull.is_none() {
+            let robust = [("ROBUST", u32::from(self.numeric == NumericMode::Robust))];
+            self.pipes.forward.cull = Some(CullPipes {
+                cull: [
+                    Pipeline::new(&self.ctx, k::CULL_FG, &robust)?,
+                    Pipeline::new(&self.ctx, k::CULL_BG, &robust)?,
+                ],
+                march: [
+                    Pipeline::new(&self.ctx, k::MARCH_FG, &robust)?,
+                    Pipeline::new(&self.ctx, k::MARCH_BG, &robust)?,
+                ],
+                args: Pipeline::new(&self.ctx, k::DISPATCH_ARGS, &[])?,
+            });
+        }
+        let fg = Buffer::from_slice(&self.ctx, "train.occupancy_fg", &grid.words())?;
+        let bg = Buffer::from_slice(&self.ctx, "train.occupancy_bg", &grid.bg_words())?;
+        self.grid = Some((grid, [fg, bg]));
+        Ok(())
+    }
+
+    /// The occupancy grid in use ([`Trainer::set_occupancy`]).
+    pub fn occupancy(&self) -> Option<&Occupancy> {
+        self.grid.as_ref().map(|g| &g.0)
+    }
+
+    /// Samples the last step's forward evaluated, per level and volume (all of them without a
+    /// grid).
+    pub fn evaluated(&self) -> &[[u64; 2]] {
+        &self.evaluated
+    }
+
+    /// The share of the last step's samples its forward evaluated (1 without a grid).
+    pub fn evaluated_share(&self) -> f64 {
+        let sum = |v: &[[u64; 2]]| v.iter().flatten().sum::<u64>() as f64;
+        if self.held.is_empty() {
+            1.0
+        } else {
+            sum(&self.evaluated) / sum(&self.held).max(1.0)
+        }
     }
 
     /// Checks a step of `n` rays against the chunking: a fixed chunk may not exceed it.
@@ -551,13 +667,20 @@ impl Trainer {
             TrainChunk::Fixed(c) => c.min(n),
             TrainChunk::Auto => self.chunk_cap().min(n),
         };
-        if self.ws.as_ref().map(|w| w.n != hold).unwrap_or(true) {
+        let culls = self.grid.is_some();
+        if self
+            .ws
+            .as_ref()
+            .map(|w| w.n != hold || w.cull.is_some() != culls)
+            .unwrap_or(true)
+        {
             self.ws = None;
             self.ws = Some(TrainWorkspace::new(
                 &self.ctx,
                 &self.config,
                 &self.nets_host,
                 hold,
+                culls,
             )?);
         }
         let mut sq_err: Vec<Vec<f32>> = vec![Vec::with_capacity(n); levels];
@@ -587,6 +710,18 @@ impl Trainer {
             }
             first += len;
         }
+        // What the forward evaluated (its lists' lengths, summed over the chunks).
+        let samples: Vec<u64> = (0..levels)
+            .map(|m| self.config.samples_at(m) as u64 * n as u64)
+            .collect();
+        self.held = samples.iter().map(|&s| [s, s]).collect();
+        self.evaluated = match &self.ws.as_ref().expect("allocated above").cull {
+            Some(c) => {
+                let st: Vec<u32> = c.stats.download(2 * levels)?;
+                st.chunks(2).map(|p| [p[0] as u64, p[1] as u64]).collect()
+            }
+            None => self.held.clone(),
+        };
         Ok(sq_err
             .iter()
             .map(|v| v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64)
@@ -630,7 +765,11 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
-        if let (Some(c), 0) = (&self.coop_bwd, part.first) {
+        let cull = ws.cull.as_ref().zip(self.grid.as_ref());
+        if let (Some((c, _)), 0) = (cull, part.first) {
+            rec.fill(&c.stats, 16 * levels as u64, 0, "cull stats reset");
+        }
+        if let (Some(c), 0, None) = (&self.coop_bwd, part.first, cull) {
             // The backward MLP's fp16 weights from the current parameters (once a step).
             rec.dispatch(
                 &c.pack,
@@ -662,8 +801,27 @@ impl Trainer {
                 bg_raw: &bg_raw[m],
                 out: &out[m],
                 acts: Some([&acts_fg[m], &acts_bg[m]]),
-                grid: None,
-                cull_io: None,
+                grid: cull.map(|(_, (g, bits))| {
+                    [
+                        GridRef {
+                            bits: &bits[0],
+                            res: g.res,
+                            word: (m * Occupancy::words_per_level(g.res)) as u32,
+                        },
+                        GridRef {
+                            bits: &bits[1],
+                            res: g.bg_res(),
+                            word: (m * Occupancy::bg_words_per_level(g.bg_res())) as u32,
+                        },
+                    ]
+                }),
+                cull_io: cull.map(|(c, _)| CullIo {
+                    live: [&c.live[0], &c.live[1]],
+                    args: &c.args,
+                    trans: &c.trans,
+                    stats: &c.stats,
+                    mask: Some([&c.mask[0], &c.mask[1]]),
+                }),
             };
             let mlp = MlpParams::Portable {
                 params: &self.params,
@@ -715,8 +873,16 @@ impl Trainer {
                 nets_host: &self.nets_host,
                 wpart: &self.wpart,
                 grads: &self.grads,
+                compacted: cull.map(|(c, _)| CompactedBackward {
+                    live: [&c.live[0], &c.live[1]],
+                    mask: [&c.mask[0], &c.mask[1]],
+                    args: &c.args,
+                    stats: &c.stats,
+                    args_pipe: &p.forward.cull.as_ref().expect("with the grid").args,
+                    stat: (2 * (levels + m)) as u32,
+                }),
             };
-            let weights = match &self.coop_bwd {
+            let weights = match self.coop_bwd.as_ref().filter(|_| cull.is_none()) {
                 Some(c) => BackwardWeights::Coopmat {
                     pipe: &c.mlp_bwd,
                     w16: &c.w16,

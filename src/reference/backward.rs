@@ -407,9 +407,31 @@ pub fn level_grads_mode(
     target: &[[f64; 3]],
     mode: NumericMode,
 ) -> Vec<LevelGrad> {
+    level_grads_culled(model, rays, target, mode, None)
+}
+
+/// [`level_grads_mode`] of a training step that leaves out the samples in clear cells of
+/// `grid` (every level): σ = 0 and rgb = 0 there (so the next level's samples follow the
+/// culled weights), and no gradient through them. The cell of a sample is decided as the
+/// renderer's twin does ([`super::render::render_culled`]): near a cell boundary an fp32
+/// device may decide the other way.
+pub fn level_grads_culled(
+    model: &Model,
+    rays: &Rays,
+    target: &[[f64; 3]],
+    mode: NumericMode,
+    grid: Option<&crate::nerf::occupancy::Occupancy>,
+) -> Vec<LevelGrad> {
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
-    let fwd = super::render::render_mode(model, rays, mode).expect("rays inside the sphere");
+    let cull = super::render::Cull {
+        grid,
+        spent_below: 0.0,
+        stop_below: 0.0,
+        segment: 1,
+    };
+    let fwd = super::render::render_culled(model, rays, mode, super::mlp::Storage::F64, &cull)
+        .expect("rays inside the sphere");
     let n = rays.len() as f64;
     let mut out = Vec::new();
     for (m, level) in model.levels.iter().enumerate() {
@@ -425,11 +447,18 @@ pub fn level_grads_mode(
             let vdir = [d[0] / d_norm, d[1] / d_norm, d[2] / d_norm];
             let de = encode::embed(&vdir, cfg.max_freq_log2_viewdirs);
             let (fz, bz, far) = (&lo.fg_z_vals[r], &lo.bg_z_vals[r], lo.fg_z_max[r]);
+            // None: a sample left out (σ = 0, rgb = 0, no gradient).
             let fg: Vec<_> = fz
                 .iter()
                 .map(|&z| {
                     let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-                    forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), &de)
+                    let clear = grid.is_some_and(|g| {
+                        let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
+                        !g.occupied(m, [0, 1, 2].map(|i| o32[i] + z32 * d32[i]))
+                    });
+                    (!clear).then(|| {
+                        forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), &de)
+                    })
                 })
                 .collect();
             let bg: Vec<_> = bz
@@ -440,13 +469,19 @@ pub fn level_grads_mode(
                     } else {
                         sphere::depth2pts_outside(o, d, z).0
                     };
-                    forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), &de)
+                    let clear = grid.is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
+                    (!clear).then(|| {
+                        forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), &de)
+                    })
                 })
                 .collect();
-            let fs: Vec<f64> = fg.iter().map(|x| x.1).collect();
-            let fc: Vec<[f64; 3]> = fg.iter().map(|x| x.0).collect();
-            let bs: Vec<f64> = bg.iter().map(|x| x.1).collect();
-            let bc: Vec<[f64; 3]> = bg.iter().map(|x| x.0).collect();
+            type Cached = ([f64; 3], f64, Cache);
+            let sigma = |x: &Option<Cached>| x.as_ref().map_or(0.0, |x| x.1);
+            let colour = |x: &Option<Cached>| x.as_ref().map_or([0.0; 3], |x| x.0);
+            let fs: Vec<f64> = fg.iter().map(sigma).collect();
+            let fc: Vec<[f64; 3]> = fg.iter().map(colour).collect();
+            let bs: Vec<f64> = bg.iter().map(sigma).collect();
+            let bc: Vec<[f64; 3]> = bg.iter().map(colour).collect();
             let (f, b) = if robust {
                 (
                     composite::fg_robust(fz, far, d_norm, &fs, &fc),
@@ -474,24 +509,26 @@ pub fn level_grads_mode(
                 )
             };
             for i in 0..fz.len() {
+                let Some(fgi) = &fg[i] else { continue };
                 let w = fgr.w[i];
                 backward(
                     &level.fg,
                     cfg,
                     Volume::Fg,
-                    &fg[i].2,
+                    &fgi.2,
                     gvec.map(|x| x * w),
                     fgr.d_sigma[i],
                     &mut g.fg,
                 );
             }
             for i in 0..bz.len() {
+                let Some(bgi) = &bg[i] else { continue };
                 let w = bgr.w[i];
                 backward(
                     &level.bg,
                     cfg,
                     Volume::Bg,
-                    &bg[i].2,
+                    &bgi.2,
                     gb.map(|x| x * w),
                     bgr.d_sigma[i],
                     &mut g.bg,

@@ -11,6 +11,7 @@ use crate::nerf::trainer::Trainer;
 use crate::nerf::RenderError;
 
 use super::TrainConfig;
+use crate::nerf::occupancy::Occupancy;
 
 /// Files of a run folder. A checkpoint is one unit: the step-named model and optimizer files in
 /// `checkpoints/`, committed by the manifest `checkpoint.json` that names both (written last,
@@ -70,7 +71,15 @@ pub fn save_checkpoint(
     paths: &RunPaths,
 ) -> Result<(), RenderError> {
     let (m, v, step) = trainer.optimizer_state()?;
-    write_checkpoint(paths, cfg, trainer.model()?, &m, &v, step)
+    write_checkpoint(
+        paths,
+        cfg,
+        trainer.model()?,
+        &m,
+        &v,
+        step,
+        trainer.occupancy(),
+    )
 }
 
 /// Writes the checkpoint of `model` with its Adam moments `m`, `v` (arena layout) at `step`
@@ -82,20 +91,41 @@ pub fn write_checkpoint(
     m: &[[f32; 4]],
     v: &[[f32; 4]],
     step: u32,
+    grid: Option<&Occupancy>,
 ) -> Result<(), RenderError> {
     std::fs::create_dir_all(&paths.checkpoints).map_err(|e| opt_err(&paths.checkpoints, e))?;
     let mut meta = std::collections::HashMap::new();
     meta.insert("step".to_string(), step.to_string());
     meta.insert("seed".to_string(), cfg.seed.to_string());
     let (mb, vb): (&[u8], &[u8]) = (bytemuck::cast_slice(m), bytemuck::cast_slice(v));
+    let err =
+        |e: safetensors::SafeTensorError| RenderError::Option(format!("optimizer state: {e}"));
     fn tensor(data: &[u8], len: usize) -> Result<safetensors::tensor::TensorView<'_>, RenderError> {
         safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![len, 4], data)
             .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))
     }
-    let views = vec![
+    let mut views = vec![
         ("adam_m".to_string(), tensor(mb, m.len())?),
         ("adam_v".to_string(), tensor(vb, v.len())?),
     ];
+    // The occupancy grid the next step leaves samples out by (resume continues with it).
+    let (fg_words, bg_words): (Vec<u32>, Vec<u32>) =
+        grid.map(|g| (g.words(), g.bg_words())).unwrap_or_default();
+    if let Some(g) = grid {
+        meta.insert("grid_res".into(), g.res.to_string());
+        meta.insert("grid_sigma_fg".into(), g.sigma_below[0].to_string());
+        meta.insert("grid_sigma_bg".into(), g.sigma_below[1].to_string());
+        let levels = g.levels.len();
+        for (name, words) in [("grid_fg", &fg_words), ("grid_bg", &bg_words)] {
+            let view = safetensors::tensor::TensorView::new(
+                safetensors::Dtype::U32,
+                vec![levels, words.len() / levels.max(1)],
+                bytemuck::cast_slice(words),
+            )
+            .map_err(err)?;
+            views.push((name.to_string(), view));
+        }
+    }
     let bytes = safetensors::serialize(views, Some(meta))
         .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))?;
     let optim = paths.optim_at(step);
@@ -178,6 +208,8 @@ pub struct Checkpoint {
     pub adam_m: Vec<[f32; 4]>,
     pub adam_v: Vec<[f32; 4]>,
     pub step: u32,
+    /// The occupancy grid in use at the checkpoint (occupancy-guided training).
+    pub grid: Option<Occupancy>,
 }
 
 /// Reads the run's committed checkpoint (`None` where the run has none yet), checking that the
@@ -225,11 +257,13 @@ pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderErr
             step.map(|s| format!(", manifest at step {s}")).unwrap_or_default()
         )));
     }
+    let grid = load_grid(&optim_path).map_err(RenderError::Option)?;
     Ok(Some(Checkpoint {
         model,
         adam_m,
         adam_v,
         step: want,
+        grid,
     }))
 }
 
@@ -270,7 +304,7 @@ pub fn resume_config(
     saved_path: &Path,
 ) -> Result<(TrainConfig, Vec<String>), RenderError> {
     let mut notes = Vec::new();
-    let fixed: [(&str, String, String); 8] = [
+    let fixed: [(&str, String, String); 9] = [
         ("preset", saved.preset.clone(), requested.preset.clone()),
         (
             "model",
@@ -301,6 +335,11 @@ pub fn resume_config(
             "numeric",
             saved.numeric.name().to_string(),
             requested.numeric.name().to_string(),
+        ),
+        (
+            "grid (res / warmup / every / alpha)",
+            format!("{:?}", saved.grid),
+            format!("{:?}", requested.grid),
         ),
     ];
     for (name, a, b) in fixed {
@@ -393,6 +432,7 @@ pub fn import_official_run(
         &pack(&adam.exp_avg)?,
         &pack(&adam.exp_avg_sq)?,
         step,
+        None,
     )?;
     Ok(cfg)
 }
@@ -417,4 +457,54 @@ pub fn load_optimizer(path: &Path) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32)
         Ok(bytemuck::pod_collect_to_vec(t.data()))
     };
     Ok((get("adam_m")?, get("adam_v")?, step))
+}
+
+/// Reads the occupancy grid a checkpoint's optimizer file holds (None: the run had none yet).
+pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let meta = meta.metadata().clone().unwrap_or_default();
+    let Some(res) = meta.get("grid_res") else {
+        return Ok(None);
+    };
+    let bad = |why: String| format!("{}: occupancy grid: {why}", path.display());
+    let res: u32 = res
+        .parse()
+        .ok()
+        .filter(|r| crate::nerf::occupancy::GRID_RES.contains(r))
+        .ok_or_else(|| {
+            bad(format!(
+                "resolution `{res}` outside {:?}",
+                crate::nerf::occupancy::GRID_RES
+            ))
+        })?;
+    let sigma = |k: &str| -> Result<f32, String> {
+        meta.get(k)
+            .and_then(|v| v.parse::<f32>().ok())
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .ok_or_else(|| bad(format!("`{k}` missing or not a positive number")))
+    };
+    let sigma_below = [sigma("grid_sigma_fg")?, sigma("grid_sigma_bg")?];
+    let words = |name: &str, per_level: usize| -> Result<Vec<Vec<u32>>, String> {
+        let t = st.tensor(name).map_err(|e| bad(format!("`{name}`: {e}")))?;
+        let shape = t.shape();
+        if t.dtype() != safetensors::Dtype::U32 || shape.len() != 2 || shape[1] != per_level {
+            return Err(bad(format!(
+                "`{name}` is {:?} {shape:?}, expected u32 [levels, {per_level}]",
+                t.dtype()
+            )));
+        }
+        let all: Vec<u32> = bytemuck::pod_collect_to_vec(t.data());
+        Ok(all.chunks(per_level).map(|c| c.to_vec()).collect())
+    };
+    let bg_res = crate::nerf::occupancy::bg_res_for(res);
+    Ok(Some(Occupancy {
+        res,
+        sigma_below,
+        levels: words("grid_fg", Occupancy::words_per_level(res))?,
+        bg_levels: words("grid_bg", Occupancy::bg_words_per_level(bg_res))?,
+    }))
 }

@@ -38,6 +38,81 @@ pub struct TrainConfig {
     /// `official` for comparisons with the official code). Written to the model's metadata.
     #[serde(default = "robust")]
     pub numeric: NumericMode,
+    /// Occupancy-guided training (off in runs of an older nerfpp, whose train.json lacks it).
+    #[serde(default)]
+    pub grid: GridConfig,
+}
+
+/// Occupancy-guided training: from step `warmup` on, every `every` steps, the occupancy grids
+/// of every level are rebuilt from the nets' own density (the renderer's grids:
+/// [`crate::nerf::occupancy`], σ at each cell's corners and centre, dilated by one cell) and
+/// the samples in clear cells get no forward or backward MLP work until the next rebuild
+/// ([`crate::nerf::trainer::Trainer::set_occupancy`]). A cell is clear when the opacity a ray
+/// would collect crossing it, α = 1 − exp(−σ·δ), stays below `alpha` (δ: the cell's edge,
+/// 2/res in the foreground, 1/bg_res of 1/r in the background).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GridConfig {
+    /// Cells per axis of the foreground grid (0: off; the background's is res/4).
+    pub res: u32,
+    pub warmup: u64,
+    pub every: u64,
+    pub alpha: f64,
+}
+
+impl Default for GridConfig {
+    /// Off.
+    fn default() -> Self {
+        Self {
+            res: 0,
+            warmup: 0,
+            every: 1,
+            alpha: 0.01,
+        }
+    }
+}
+
+impl GridConfig {
+    /// Whether the grids are rebuilt before step `step` (0-based).
+    pub fn due(&self, step: u64) -> bool {
+        self.res > 0 && step >= self.warmup && (step - self.warmup) % self.every.max(1) == 0
+    }
+
+    /// The σ thresholds [fg, bg] that make a cell of opacity `alpha` (see [`GridConfig`]).
+    pub fn sigma_below(&self) -> [f32; 2] {
+        let per_unit = -(1.0 - self.alpha).ln();
+        let bg_res = crate::nerf::occupancy::bg_res_for(self.res) as f64;
+        [
+            (per_unit * self.res as f64 / 2.0) as f32,
+            (per_unit * bg_res) as f32,
+        ]
+    }
+
+    /// Checks the settings (flag names as the CLI has them).
+    pub fn validate(&self) -> Result<(), RenderError> {
+        let bad = |flag: String, why: &str| Err(RenderError::Option(format!("{flag}: {why}")));
+        if self.res > 0 && !crate::nerf::occupancy::GRID_RES.contains(&self.res) {
+            return bad(
+                format!("--grid {}", self.res),
+                &format!(
+                    "cells per axis must be 0 (off) or within {:?}",
+                    crate::nerf::occupancy::GRID_RES
+                ),
+            );
+        }
+        if self.every == 0 {
+            return bad(
+                "--grid-every 0".into(),
+                "rebuild at least every N ≥ 1 steps",
+            );
+        }
+        if !(self.alpha > 0.0 && self.alpha < 1.0) {
+            return bad(
+                format!("--grid-alpha {}", self.alpha),
+                "the opacity threshold must lie in (0, 1)",
+            );
+        }
+        Ok(())
+    }
 }
 
 fn robust() -> NumericMode {
@@ -66,6 +141,7 @@ impl TrainConfig {
             eval_every: 100,
             min_depth: 1e-4,
             numeric: NumericMode::Robust,
+            grid: GridConfig::default(),
         })
     }
 
@@ -95,7 +171,7 @@ impl TrainConfig {
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
             return bad("min_depth", "must be finite and ≥ 0");
         }
-        Ok(())
+        self.grid.validate()
     }
 
     /// Learning rate at `step` (0-based): `lr · decay_factor^(step / decay_steps)`.

@@ -73,6 +73,8 @@ pub struct StepReport {
     pub rays_per_s: f64,
     /// Rays per submission of this step ([`Trainer::chunk_rays`]).
     pub chunk: usize,
+    /// Share of the step's samples its forward evaluated (below 1 with an occupancy grid).
+    pub evaluated: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub test_psnr: Option<f64>,
 }
@@ -200,6 +202,21 @@ pub fn test_psnr(
     Ok(crate::metrics::psnr(pred, &gt, None))
 }
 
+/// The occupancy grids of `model` for occupancy-guided training ([`super::GridConfig`]): the
+/// renderer's, from the nets' σ at the lattice of each grid.
+pub fn occupancy_of(
+    ctx: &crate::gpu::Context,
+    model: &Model,
+    grid: &super::GridConfig,
+) -> Result<crate::nerf::occupancy::Occupancy, RenderError> {
+    let opts = crate::nerf::RenderOptions {
+        numeric: model.numeric_mode(),
+        ..Default::default()
+    };
+    let mut r = crate::nerf::Renderer::new(ctx, model, &opts)?;
+    Ok(r.occupancy(grid.res, grid.sigma_below())?.clone())
+}
+
 /// Pixels of the held-out view a periodic test evaluation renders (every k-th, at most this).
 pub const TEST_RAYS: usize = 4096;
 
@@ -247,6 +264,7 @@ pub fn run(
         }
         _ => cfg,
     };
+    let mut resumed_grid = None;
     let (model, state) = match checkpoint {
         Some(c) => {
             if c.model.config != cfg.model {
@@ -257,6 +275,7 @@ pub fn run(
             }
             truncate_metrics(&paths.metrics, c.step as u64)?;
             crate::io::remove_temp_files(&paths.dir);
+            resumed_grid = c.grid;
             (c.model, Some((c.adam_m, c.adam_v, c.step)))
         }
         None => {
@@ -284,6 +303,8 @@ pub fn run(
     if let Some((m, v, step)) = &state {
         trainer.set_optimizer_state(m, v, *step)?;
     }
+    // A resumed run continues with the grid its checkpoint was taken with.
+    trainer.set_occupancy(resumed_grid)?;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -293,6 +314,10 @@ pub fn run(
     let start = trainer.step() as u64;
     for step in start..cfg.iters {
         let t = std::time::Instant::now();
+        if cfg.grid.due(step) {
+            let grid = occupancy_of(ctx, &trainer.model()?, &cfg.grid)?;
+            trainer.set_occupancy(Some(grid))?;
+        }
         let (rays, target, seed) = batch(images, cfg, step);
         let chunk = trainer.chunk_rays(rays.len());
         let loss = trainer.gradients(&rays, &target, Some(seed))?;
@@ -318,6 +343,7 @@ pub fn run(
             lr,
             rays_per_s: rays.len() as f64 / t.elapsed().as_secs_f64(),
             chunk,
+            evaluated: trainer.evaluated_share(),
             test_psnr,
         };
         writeln!(

@@ -496,6 +496,7 @@ impl Renderer {
                     args: &c.args,
                     trans: &c.trans,
                     stats: &c.stats,
+                    mask: None,
                 }),
                 grid: grid.map(|(bits, res, bg_res)| {
                     [
