@@ -102,6 +102,12 @@ pub struct TrainArgs {
     /// Default tiny; a resumed run keeps its own.
     #[arg(long)]
     pub preset: Option<String>,
+    /// The preset's rays per step and learning rate: `default` = what learned fastest per
+    /// second in nerfpp's measurements (tiny: 128 rays at lr 3e-3; small and paper: the
+    /// official values), `official` = the official loop (1,024 rays at 5e-4), for comparisons.
+    /// --rays and --lr override either.
+    #[arg(long, value_enum)]
+    pub schedule: Option<ScheduleArg>,
     /// JSON object overriding config fields (see train.json of a run for the names).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -117,12 +123,10 @@ pub struct TrainArgs {
     /// checkpoint in the folder, a new run starts.
     #[arg(long)]
     pub resume: bool,
-    /// Rays per iteration (official N_rand, default 1024). On a CPU device (lavapipe) fewer rays
-    /// and more steps learn faster per second: `--rays 256 --lr 3e-3` was the best of the
-    /// 15-minute runs in docs/PERFORMANCE.md.
+    /// Rays per iteration (official N_rand; the preset's schedule sets the default).
     #[arg(long)]
     pub rays: Option<usize>,
-    /// Adam learning rate (official 5e-4).
+    /// Adam learning rate (official 5e-4; the preset's schedule sets the default).
     #[arg(long)]
     pub lr: Option<f64>,
     /// Seed of the ray batches, stratified jitter and importance samples (a run is reproducible).
@@ -257,6 +261,22 @@ impl From<NumericArg> for nerfpp::model::NumericMode {
         match a {
             NumericArg::Official => Self::Official,
             NumericArg::Robust => Self::Robust,
+        }
+    }
+}
+
+/// `train --schedule` ([`nerfpp::train::Schedule`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScheduleArg {
+    Default,
+    Official,
+}
+
+impl From<ScheduleArg> for nerfpp::train::Schedule {
+    fn from(s: ScheduleArg) -> Self {
+        match s {
+            ScheduleArg::Default => Self::Default,
+            ScheduleArg::Official => Self::Official,
         }
     }
 }

@@ -18,6 +18,15 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         None
     };
     let mut cfg = if let Some(c) = saved {
+        if let Some(s) = a.schedule.map(nerfpp::train::Schedule::from) {
+            anyhow::ensure!(
+                s == c.schedule,
+                "--resume: the run in {} has schedule `{}`, not `{}` (leave --schedule out)",
+                a.out.display(),
+                c.schedule.name(),
+                s.name()
+            );
+        }
         if let Some(p) = &a.preset {
             anyhow::ensure!(
                 *p == c.preset,
@@ -29,7 +38,11 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         c
     } else {
         let name = a.preset.as_deref().unwrap_or("tiny");
-        TrainConfig::preset(name)
+        let schedule = a
+            .schedule
+            .map(Into::into)
+            .unwrap_or(nerfpp::train::Schedule::Default);
+        TrainConfig::preset_with(name, schedule)
             .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
     };
     if let Some(p) = &a.config {

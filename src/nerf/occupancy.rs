@@ -88,6 +88,24 @@ impl Occupancy {
         Ok(())
     }
 
+    /// Checks that the device can hold the grids: each volume's words of every level in one
+    /// storage buffer within `maxStorageBufferRange` (`flag`: the option that set `res`).
+    pub fn check_device(&self, max_storage_buffer_range: u64, flag: &str) -> Result<(), String> {
+        let levels = self.levels.len().max(self.bg_levels.len()) as u64;
+        let fg = levels * Self::words_per_level(self.res) as u64 * 4;
+        let bg = levels * Self::bg_words_per_level(self.bg_res()) as u64 * 4;
+        let largest = fg.max(bg);
+        if largest > max_storage_buffer_range {
+            return Err(format!(
+                "{flag} {}: the occupancy grids take {:.1} MiB per volume, more than the device's maxStorageBufferRange ({:.1} MiB); use a smaller resolution",
+                self.res,
+                largest as f64 / (1u64 << 20) as f64,
+                max_storage_buffer_range as f64 / (1u64 << 20) as f64
+            ));
+        }
+        Ok(())
+    }
+
     /// u32 words of one level's foreground grid.
     pub fn words_per_level(res: u32) -> usize {
         (res as usize).pow(3).div_ceil(32)
@@ -387,6 +405,24 @@ fn pack_bits(occ: &[bool]) -> Vec<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_grid_larger_than_the_device_holds_is_an_error_naming_the_flag() {
+        let res = 64;
+        let g = Occupancy {
+            res,
+            sigma_below: [1.0; 2],
+            levels: vec![vec![0; Occupancy::words_per_level(res)]; 2],
+            bg_levels: vec![vec![0; Occupancy::bg_words_per_level(bg_res_for(res))]; 2],
+        };
+        // 2 levels x 64³ bits = 64 KiB for the foreground.
+        let e = g.check_device(32 << 10, "--grid").expect_err("too large");
+        assert!(
+            e.contains("--grid 64") && e.contains("maxStorageBufferRange"),
+            "{e}"
+        );
+        assert!(g.check_device(64 << 10, "--grid").is_ok());
+    }
 
     #[test]
     fn cells_clamp_and_index_like_the_shader() {

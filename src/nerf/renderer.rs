@@ -181,6 +181,8 @@ impl Renderer {
     pub fn set_occupancy(&mut self, grid: Occupancy) -> Result<(), RenderError> {
         grid.check_fits(self.config.cascade_samples.len())
             .map_err(RenderError::Option)?;
+        grid.check_device(self.ctx.info().max_storage_buffer_range, "--empty-grid")
+            .map_err(RenderError::Option)?;
         let fg = Buffer::from_slice(&self.ctx, "occupancy.fg", &grid.words())?;
         let bg = Buffer::from_slice(&self.ctx, "occupancy.bg", &grid.bg_words())?;
         self.occupancy = Some((grid, [fg, bg]));

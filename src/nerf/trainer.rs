@@ -574,6 +574,8 @@ impl Trainer {
         };
         grid.check_fits(self.config.cascade_samples.len())
             .map_err(RenderError::Option)?;
+        grid.check_device(self.ctx.info().max_storage_buffer_range, "--grid")
+            .map_err(RenderError::Option)?;
         if self.pipes.forward.cull.is_none() {
             let robust = [("ROBUST", u32::from(self.numeric == NumericMode::Robust))];
             self.pipes.forward.cull = Some(CullPipes {

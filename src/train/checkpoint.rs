@@ -393,7 +393,7 @@ pub fn import_official_run(
             dir.display()
         )));
     }
-    let mut cfg = TrainConfig::preset("tiny").expect("preset");
+    let mut cfg = TrainConfig::preset_with("tiny", super::Schedule::Official).expect("preset");
     cfg.preset = "official".into();
     cfg.model = ckpt.model.config.clone();
     cfg.numeric = crate::model::NumericMode::Official;

@@ -23,6 +23,10 @@ use crate::nerf::RenderError;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     pub preset: String,
+    /// Where the preset's rays per step and learning rate came from (runs of an older nerfpp:
+    /// the official ones).
+    #[serde(default = "official")]
+    pub schedule: Schedule,
     pub model: ModelConfig,
     /// Rays per iteration (official `N_rand`).
     pub n_rand: usize,
@@ -119,21 +123,58 @@ fn robust() -> NumericMode {
     NumericMode::Robust
 }
 
+/// Where a preset's step settings (rays per step, learning rate) come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// The settings that learned fastest per second in nerfpp's measurements (tiny: 128 rays
+    /// per step at lr 3e-3, docs/PERFORMANCE.md); small and paper, not measured yet, keep the
+    /// official ones.
+    Default,
+    /// The official loop: 1,024 rays per step at lr 5e-4 (`--schedule official`).
+    Official,
+}
+
+impl Schedule {
+    pub fn name(self) -> &'static str {
+        match self {
+            Schedule::Default => "default",
+            Schedule::Official => "official",
+        }
+    }
+}
+
+fn official() -> Schedule {
+    Schedule::Official
+}
+
 impl TrainConfig {
-    /// `paper` (the official config), `small`, `tiny` (CPU/CI).
+    /// `paper` (the official config), `small`, `tiny` (CPU/CI), with the default schedule.
     pub fn preset(name: &str) -> Option<Self> {
+        Self::preset_with(name, Schedule::Default)
+    }
+
+    /// `preset` with the step settings of `schedule`.
+    pub fn preset_with(name: &str, schedule: Schedule) -> Option<Self> {
         let (model, iters) = match name {
             "paper" => (ModelConfig::paper(), 500_000),
             "small" => (ModelConfig::small(), 50_000),
             "tiny" => (ModelConfig::tiny(), 5_000),
             _ => return None,
         };
+        // On mold_gold_cape (tiny, 128 px, 5 min, 2-core lavapipe) 128 rays at 3e-3 reached
+        // 15.20 dB; 64 rays 15.01, 256 rays 14.80 (at 5e-3: 14.89); docs/PERFORMANCE.md.
+        let (n_rand, lr) = match (schedule, name) {
+            (Schedule::Default, "tiny") => (128, 3e-3),
+            _ => (1024, 5e-4),
+        };
         Some(Self {
             preset: name.into(),
+            schedule,
             model,
-            n_rand: 1024,
+            n_rand,
             iters,
-            lr: 5e-4,
+            lr,
             lrate_decay_factor: 0.1,
             lrate_decay_steps: 50_000_000.0,
             seed: 777,
@@ -180,5 +221,39 @@ impl TrainConfig {
             * self
                 .lrate_decay_factor
                 .powf(step as f64 / self.lrate_decay_steps)
+    }
+}
+
+#[cfg(test)]
+mod schedule_tests {
+    use super::*;
+
+    #[test]
+    fn the_default_schedule_is_the_measured_one_and_official_is_the_official_loop() {
+        let tiny = TrainConfig::preset("tiny").expect("tiny");
+        assert_eq!(
+            (tiny.n_rand, tiny.lr, tiny.schedule),
+            (128, 3e-3, Schedule::Default)
+        );
+        let off = TrainConfig::preset_with("tiny", Schedule::Official).expect("tiny");
+        assert_eq!((off.n_rand, off.lr), (1024, 5e-4));
+        for p in ["small", "paper"] {
+            let c = TrainConfig::preset(p).expect("preset");
+            assert_eq!(
+                (c.n_rand, c.lr),
+                (1024, 5e-4),
+                "{p}: not measured, official"
+            );
+        }
+        assert_eq!(tiny.grid, GridConfig::default());
+        // A train.json of an older nerfpp (no schedule, no grid) reads as the official loop
+        // without a grid, as it ran.
+        let mut v = serde_json::to_value(&off).expect("serialises");
+        let o = v.as_object_mut().expect("object");
+        o.remove("schedule");
+        o.remove("grid");
+        let old: TrainConfig = serde_json::from_value(v).expect("reads");
+        assert_eq!(old.schedule, Schedule::Official);
+        assert_eq!(old.grid.res, 0);
     }
 }
