@@ -285,6 +285,14 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
         metrics.lines().nth(1).expect("line").contains("test_psnr"),
         "held-out PSNR every 2 steps"
     );
+    // The evaluations' time is recorded (it is off the --minutes clock).
+    let line: serde_json::Value =
+        serde_json::from_str(metrics.lines().nth(1).expect("line")).expect("json");
+    let (eval_s, secs) = (
+        line["eval_seconds"].as_f64().expect("eval_seconds"),
+        line["seconds"].as_f64().expect("seconds"),
+    );
+    assert!(eval_s > 0.0 && eval_s < secs, "eval {eval_s} s of {secs} s");
     // The curves people look at: psnr.png, drawn at each evaluation from metrics.jsonl, with
     // the resumed run's clock continuing the first run's.
     let png = image::open(root.join("run/psnr.png")).expect("psnr.png decodes");

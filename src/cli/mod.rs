@@ -114,7 +114,9 @@ pub struct TrainArgs {
     /// Total iterations (stop there; a resumed run continues to it).
     #[arg(long)]
     pub iters: Option<u64>,
-    /// Wall-clock budget in minutes (checkpoints, then stops).
+    /// Training budget in minutes (checkpoints, then stops). The periodic test evaluations are
+    /// off this clock (metrics.jsonl: `seconds` is wall-clock, `eval_seconds` what the
+    /// evaluations took).
     #[arg(long)]
     pub minutes: Option<f64>,
     /// Continue from the run folder's last checkpoint with the run's own settings (train.json):

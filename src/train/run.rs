@@ -75,6 +75,9 @@ pub struct StepReport {
     pub chunk: usize,
     /// Share of the step's samples its forward evaluated (below 1 with an occupancy grid).
     pub evaluated: f64,
+    /// Seconds the test evaluations of this leg took so far (off the `--minutes` clock;
+    /// `seconds` is wall-clock and includes them).
+    pub eval_seconds: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub test_psnr: Option<f64>,
 }
@@ -82,7 +85,8 @@ pub struct StepReport {
 /// How long to run.
 #[derive(Clone, Debug, Default)]
 pub struct LoopOptions {
-    /// Stop after this many wall-clock minutes (checkpointing first).
+    /// Stop after this many minutes of training (checkpointing first): wall-clock time less the
+    /// periodic test evaluations.
     pub minutes: Option<f64>,
     /// Continue from `model.safetensors` + `optim.safetensors` in the run folder.
     pub resume: bool,
@@ -311,6 +315,8 @@ pub fn run(
         .open(&paths.metrics)
         .map_err(|e| io(&paths.metrics, e))?;
     let t0 = std::time::Instant::now();
+    // Seconds of test evaluations in this leg: off the --minutes clock.
+    let mut eval_seconds = 0.0;
     let start = trainer.step() as u64;
     for step in start..cfg.iters {
         let t = std::time::Instant::now();
@@ -327,6 +333,8 @@ pub fn run(
             ..AdamConfig::default()
         })?;
         let done = step + 1;
+        let step_seconds = t.elapsed().as_secs_f64();
+        let te = std::time::Instant::now();
         let test_psnr = match test {
             Some(img)
                 if cfg.eval_every > 0 && (done % cfg.eval_every == 0 || done == cfg.iters) =>
@@ -335,13 +343,17 @@ pub fn run(
             }
             _ => None,
         };
+        if test_psnr.is_some() {
+            eval_seconds += te.elapsed().as_secs_f64();
+        }
         let report = StepReport {
             step: done,
             seconds: t0.elapsed().as_secs_f64(),
             psnr: loss.iter().map(|l| -10.0 * l.log10()).collect(),
             loss,
             lr,
-            rays_per_s: rays.len() as f64 / t.elapsed().as_secs_f64(),
+            rays_per_s: rays.len() as f64 / step_seconds,
+            eval_seconds,
             chunk,
             evaluated: trainer.evaluated_share(),
             test_psnr,
@@ -359,7 +371,7 @@ pub fn run(
         }
         let out_of_time = opts
             .minutes
-            .map(|m| t0.elapsed().as_secs_f64() >= m * 60.0)
+            .map(|m| t0.elapsed().as_secs_f64() - eval_seconds >= m * 60.0)
             .unwrap_or(false);
         if done % cfg.checkpoint_every.max(1) == 0 || done == cfg.iters || out_of_time {
             save_checkpoint(&trainer, cfg, &paths)?;
