@@ -111,9 +111,9 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
         (
             "sample_fg",
             &["rays", "z_prev", "w_prev", "z_out", "far"],
-            24,
+            28,
         ),
-        ("sample_bg", &["z_prev", "w_prev", "z_out"], 24),
+        ("sample_bg", &["z_prev", "w_prev", "z_out"], 28),
         (
             "mlp_fwd_fg",
             &["rays", "z", "params", "nets", "raw", "live"],
@@ -124,11 +124,15 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
             &["rays", "z", "params", "nets", "raw", "live"],
             32,
         ),
-        ("cull_fg", &["rays", "z", "raw", "live", "occ", "trans"], 32),
+        (
+            "cull_fg",
+            &["rays", "z", "raw", "live", "occ", "trans", "mask"],
+            36,
+        ),
         (
             "cull_bg",
-            &["rays", "z", "raw", "live", "occ", "spent", "trans"],
-            32,
+            &["rays", "z", "raw", "live", "occ", "spent", "trans", "mask"],
+            36,
         ),
         ("march_fg", &["rays", "far", "z", "raw", "trans"], 16),
         (

@@ -898,7 +898,6 @@ impl Trainer {
             record_level_backward(&mut rec, &p.backward, cfg, m, &grads_io, &weights)?;
         }
         rec.finish()?;
-        let _ = sq_err; // downloaded by the caller
         Ok(())
     }
 
