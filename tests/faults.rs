@@ -286,13 +286,20 @@ fn counts_and_sizes_are_checked_against_the_device() {
     );
     fails_with(&o, &["100000x100000", "pixels"]);
     let run: PathBuf = root.join("run");
-    for (flag, value, want) in [
-        ("--rays", "0", "--rays 0"),
-        ("--rays", "50000000", "maxStorageBufferRange"),
-        ("--lr", "0", "--lr 0"),
+    // (A huge --rays alone is no error: a step runs in chunks of rays that fit the device; a
+    // chunk of that size is.)
+    for (flags, want) in [
+        (&["--rays", "0"][..], "--rays 0"),
+        (
+            &["--rays", "50000000", "--train-chunk", "50000000"][..],
+            "maxStorageBufferRange",
+        ),
+        (&["--lr", "0"][..], "--lr 0"),
     ] {
+        let mut args = flags.to_vec();
+        args.extend(["--iters", "2"]);
         let st = nerfpp_cmd()
-            .args(train_args(&root, &run, &[flag, value, "--iters", "2"]))
+            .args(train_args(&root, &run, &args))
             .output()
             .expect("runs");
         fails_with(&st, &[want]);
