@@ -292,7 +292,7 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
     let levels = model.config.cascade_samples.len();
     let mut t =
         Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Auto).expect("trainer");
-    let mut step = |t: &mut Trainer| {
+    let step = |t: &mut Trainer| {
         let losses = t.gradients(&rays, &target, None).expect("gradients");
         let named: Vec<(String, Vec<f32>)> = t
             .gradient_tensors()

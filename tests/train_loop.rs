@@ -39,6 +39,22 @@ fn setup(
     (root, images, cfg)
 }
 
+/// `run` into `dir` (resuming when asked), every step reported to `on_step`.
+fn train_into(
+    ctx: &nerfpp::gpu::Context,
+    cfg: &TrainConfig,
+    images: &[nerfpp::train::TrainImage],
+    dir: &std::path::Path,
+    resume: bool,
+    on_step: &mut dyn FnMut(&nerfpp::train::StepReport),
+) -> nerfpp::model::Model {
+    let opts = LoopOptions {
+        resume,
+        ..Default::default()
+    };
+    run(ctx, cfg, images, None, dir, &opts, on_step).expect("run")
+}
+
 /// A 4-view 16x12 built-in scene (1 test view) in `root/scene` for the CLI runs.
 fn small_scene(root: &std::path::Path, seed: u64) {
     let opts = nerfpp::scene::synth::SynthOptions {
@@ -57,42 +73,12 @@ fn resume_reproduces_an_uninterrupted_run() {
     let Some(ctx) = gpu() else { return };
     let (root, images, mut cfg) = setup("resume");
     cfg.iters = 6;
-    let straight = run(
-        &ctx,
-        &cfg,
-        &images,
-        None,
-        &root.join("a"),
-        &LoopOptions::default(),
-        &mut |_| {},
-    )
-    .expect("run");
+    let straight = train_into(&ctx, &cfg, &images, &root.join("a"), false, &mut |_| {});
     // The same run stopped after 3 steps (as a kill after the step-3 checkpoint leaves it), then resumed.
     let mut half = cfg.clone();
     half.iters = 3;
-    run(
-        &ctx,
-        &half,
-        &images,
-        None,
-        &root.join("b"),
-        &LoopOptions::default(),
-        &mut |_| {},
-    )
-    .expect("first half");
-    let resumed = run(
-        &ctx,
-        &cfg,
-        &images,
-        None,
-        &root.join("b"),
-        &LoopOptions {
-            resume: true,
-            ..Default::default()
-        },
-        &mut |_| {},
-    )
-    .expect("resumed");
+    train_into(&ctx, &half, &images, &root.join("b"), false, &mut |_| {});
+    let resumed = train_into(&ctx, &cfg, &images, &root.join("b"), true, &mut |_| {});
     let (a, b) = (straight.named_tensors(), resumed.named_tensors());
     for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
         assert_eq!(na, nb);
@@ -138,16 +124,9 @@ fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
         alpha: 0.3,
     };
     let mut shares = Vec::new();
-    let straight = run(
-        &ctx,
-        &cfg,
-        &images,
-        None,
-        &root.join("a"),
-        &LoopOptions::default(),
-        &mut |r| shares.push(r.evaluated),
-    )
-    .expect("run");
+    let straight = train_into(&ctx, &cfg, &images, &root.join("a"), false, &mut |r| {
+        shares.push(r.evaluated)
+    });
     eprintln!("evaluated share per step: {shares:.3?}");
     assert!(
         shares[..2].iter().all(|s| *s == 1.0),
@@ -161,16 +140,7 @@ fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
     // the rebuild before step 6.
     let mut half = cfg.clone();
     half.iters = 3;
-    run(
-        &ctx,
-        &half,
-        &images,
-        None,
-        &root.join("b"),
-        &LoopOptions::default(),
-        &mut |_| {},
-    )
-    .expect("first half");
+    train_into(&ctx, &half, &images, &root.join("b"), false, &mut |_| {});
     let optim = std::fs::read_dir(root.join("b/checkpoints"))
         .expect("checkpoints")
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -181,19 +151,9 @@ fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
         .expect("a grid");
     assert_eq!(grid.res, 8);
     let mut resumed_shares = Vec::new();
-    let resumed = run(
-        &ctx,
-        &cfg,
-        &images,
-        None,
-        &root.join("b"),
-        &LoopOptions {
-            resume: true,
-            ..Default::default()
-        },
-        &mut |r| resumed_shares.push(r.evaluated),
-    )
-    .expect("resumed");
+    let resumed = train_into(&ctx, &cfg, &images, &root.join("b"), true, &mut |r| {
+        resumed_shares.push(r.evaluated)
+    });
     assert_eq!(
         resumed_shares,
         shares[3..],
@@ -223,16 +183,9 @@ fn training_lowers_the_loss_on_the_built_in_scene() {
     cfg.iters = 60;
     cfg.lr = 5e-3;
     let mut losses = Vec::new();
-    run(
-        &ctx,
-        &cfg,
-        &images,
-        None,
-        &root.join("run"),
-        &LoopOptions::default(),
-        &mut |r| losses.push(r.loss[1]),
-    )
-    .expect("run");
+    train_into(&ctx, &cfg, &images, &root.join("run"), false, &mut |r| {
+        losses.push(r.loss[1])
+    });
     let first: f64 = losses[..10].iter().sum::<f64>() / 10.0;
     let last: f64 = losses[losses.len() - 10..].iter().sum::<f64>() / 10.0;
     eprintln!("fine-level loss: first 10 steps {first:.4}, last 10 steps {last:.4}");

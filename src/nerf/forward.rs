@@ -8,6 +8,7 @@ use crate::abi::render::{
     ArgsPush, CompositePush, CullPush, MarchPush, MlpPush, SamplePush, LIVE_IDS,
 };
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
+use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
 
@@ -33,6 +34,30 @@ pub struct CullPipes {
     pub args: Pipeline,
 }
 
+impl CullPipes {
+    /// The kernels that leave samples out, in `numeric`'s background mapping and compositing.
+    pub fn new(
+        ctx: &crate::gpu::Context,
+        numeric: crate::model::NumericMode,
+    ) -> Result<Self, GpuError> {
+        let robust = [(
+            "ROBUST",
+            u32::from(numeric == crate::model::NumericMode::Robust),
+        )];
+        Ok(Self {
+            cull: [
+                Pipeline::new(ctx, k::CULL_FG, &robust)?,
+                Pipeline::new(ctx, k::CULL_BG, &robust)?,
+            ],
+            march: [
+                Pipeline::new(ctx, k::MARCH_FG, &robust)?,
+                Pipeline::new(ctx, k::MARCH_BG, &robust)?,
+            ],
+            args: Pipeline::new(ctx, k::DISPATCH_ARGS, &[])?,
+        })
+    }
+}
+
 /// One level's occupancy grid of one volume on the device (see [`crate::nerf::occupancy`]).
 #[derive(Clone, Copy)]
 pub struct GridRef<'a> {
@@ -41,6 +66,31 @@ pub struct GridRef<'a> {
     pub res: u32,
     /// First word of this level's grid in `bits`.
     pub word: u32,
+}
+
+impl<'a> GridRef<'a> {
+    /// Level `m`'s [foreground, background] grids of `grid`, whose words are in `bits`
+    /// ([`Occupancy::words`], [`Occupancy::bg_words`]).
+    pub fn level(
+        grid: &crate::nerf::occupancy::Occupancy,
+        bits: &'a [Buffer; 2],
+        m: usize,
+    ) -> [GridRef<'a>; 2] {
+        use crate::nerf::occupancy::Occupancy;
+        let (res, bg_res) = (grid.res, grid.bg_res());
+        [
+            GridRef {
+                bits: &bits[0],
+                res,
+                word: (m * Occupancy::words_per_level(res)) as u32,
+            },
+            GridRef {
+                bits: &bits[1],
+                res: bg_res,
+                word: (m * Occupancy::bg_words_per_level(bg_res)) as u32,
+            },
+        ]
+    }
 }
 
 /// How the fused MLP reads its parameters, and how many samples one workgroup takes.

@@ -276,9 +276,9 @@ pub struct Trainer {
     /// The occupancy grid the forward leaves samples out by, on the device (fg, bg bits).
     grid: Option<(Occupancy, [Buffer; 2])>,
     numeric: NumericMode,
-    /// Samples the last step's forward evaluated and held, per level and volume.
+    /// Samples the last step's forward evaluated, per level and volume, and its rays.
     evaluated: Vec<[u64; 2]>,
-    held: Vec<[u64; 2]>,
+    last_rays: usize,
 }
 
 impl Trainer {
@@ -414,7 +414,7 @@ impl Trainer {
             grid: None,
             numeric,
             evaluated: Vec::new(),
-            held: Vec::new(),
+            last_rays: 0,
         }
         .with_first_chunk())
     }
@@ -577,18 +577,7 @@ impl Trainer {
         grid.check_device(self.ctx.info().max_storage_buffer_range, "--grid")
             .map_err(RenderError::Option)?;
         if self.pipes.forward.cull.is_none() {
-            let robust = [("ROBUST", u32::from(self.numeric == NumericMode::Robust))];
-            self.pipes.forward.cull = Some(CullPipes {
-                cull: [
-                    Pipeline::new(&self.ctx, k::CULL_FG, &robust)?,
-                    Pipeline::new(&self.ctx, k::CULL_BG, &robust)?,
-                ],
-                march: [
-                    Pipeline::new(&self.ctx, k::MARCH_FG, &robust)?,
-                    Pipeline::new(&self.ctx, k::MARCH_BG, &robust)?,
-                ],
-                args: Pipeline::new(&self.ctx, k::DISPATCH_ARGS, &[])?,
-            });
+            self.pipes.forward.cull = Some(CullPipes::new(&self.ctx, self.numeric)?);
         }
         let fg = Buffer::from_slice(&self.ctx, "train.occupancy_fg", &grid.words())?;
         let bg = Buffer::from_slice(&self.ctx, "train.occupancy_bg", &grid.bg_words())?;
@@ -609,11 +598,16 @@ impl Trainer {
 
     /// The share of the last step's samples its forward evaluated (1 without a grid).
     pub fn evaluated_share(&self) -> f64 {
-        let sum = |v: &[[u64; 2]]| v.iter().flatten().sum::<u64>() as f64;
-        if self.held.is_empty() {
+        let evaluated = self.evaluated.iter().flatten().sum::<u64>() as f64;
+        let held = 2
+            * self.last_rays
+            * (0..self.config.cascade_samples.len())
+                .map(|m| self.config.samples_at(m))
+                .sum::<usize>();
+        if held == 0 {
             1.0
         } else {
-            sum(&self.evaluated) / sum(&self.held).max(1.0)
+            evaluated / held as f64
         }
     }
 
@@ -713,16 +707,15 @@ impl Trainer {
             first += len;
         }
         // What the forward evaluated (its lists' lengths, summed over the chunks).
-        let samples: Vec<u64> = (0..levels)
-            .map(|m| self.config.samples_at(m) as u64 * n as u64)
-            .collect();
-        self.held = samples.iter().map(|&s| [s, s]).collect();
+        self.last_rays = n;
         self.evaluated = match &self.ws.as_ref().expect("allocated above").cull {
             Some(c) => {
                 let st: Vec<u32> = c.stats.download(2 * levels)?;
                 st.chunks(2).map(|p| [p[0] as u64, p[1] as u64]).collect()
             }
-            None => self.held.clone(),
+            None => (0..levels)
+                .map(|m| [(self.config.samples_at(m) * n) as u64; 2])
+                .collect(),
         };
         Ok(sq_err
             .iter()
@@ -803,20 +796,7 @@ impl Trainer {
                 bg_raw: &bg_raw[m],
                 out: &out[m],
                 acts: Some([&acts_fg[m], &acts_bg[m]]),
-                grid: cull.map(|(_, (g, bits))| {
-                    [
-                        GridRef {
-                            bits: &bits[0],
-                            res: g.res,
-                            word: (m * Occupancy::words_per_level(g.res)) as u32,
-                        },
-                        GridRef {
-                            bits: &bits[1],
-                            res: g.bg_res(),
-                            word: (m * Occupancy::bg_words_per_level(g.bg_res())) as u32,
-                        },
-                    ]
-                }),
+                grid: cull.map(|(_, (g, bits))| GridRef::level(g, bits, m)),
                 cull_io: cull.map(|(c, _)| CullIo {
                     live: [&c.live[0], &c.live[1]],
                     args: &c.args,

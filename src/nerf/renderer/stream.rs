@@ -302,18 +302,7 @@ impl Renderer {
         }
         let live = leaves_out(opts);
         if live && self.pipes.cull.is_none() {
-            let robust = ("ROBUST", u32::from(self.numeric == NumericMode::Robust));
-            self.pipes.cull = Some(CullPipes {
-                cull: [
-                    Pipeline::new(&self.ctx, k::CULL_FG, &[robust])?,
-                    Pipeline::new(&self.ctx, k::CULL_BG, &[robust])?,
-                ],
-                march: [
-                    Pipeline::new(&self.ctx, k::MARCH_FG, &[robust])?,
-                    Pipeline::new(&self.ctx, k::MARCH_BG, &[robust])?,
-                ],
-                args: Pipeline::new(&self.ctx, k::DISPATCH_ARGS, &[])?,
-            });
+            self.pipes.cull = Some(CullPipes::new(&self.ctx, self.numeric)?);
         }
         let mut tile = tile;
         self.check_tile(tile, live)?;
@@ -464,8 +453,7 @@ impl Renderer {
         // Set above (`occupancy`) wherever empty_below > 0.
         let grid = (opts.empty_below > 0.0)
             .then_some(self.occupancy.as_ref())
-            .flatten()
-            .map(|(g, bits)| (bits, g.res, g.bg_res()));
+            .flatten();
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
             let prev = if m == 0 {
@@ -498,20 +486,7 @@ impl Renderer {
                     stats: &c.stats,
                     mask: None,
                 }),
-                grid: grid.map(|(bits, res, bg_res)| {
-                    [
-                        GridRef {
-                            bits: &bits[0],
-                            res,
-                            word: (m * Occupancy::words_per_level(res)) as u32,
-                        },
-                        GridRef {
-                            bits: &bits[1],
-                            res: bg_res,
-                            word: (m * Occupancy::bg_words_per_level(bg_res)) as u32,
-                        },
-                    ]
-                }),
+                grid: grid.map(|(g, bits)| GridRef::level(g, bits, m)),
             };
             let level = level_options(opts, m, levels);
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
