@@ -32,6 +32,7 @@ fn setup(
         max_freq_log2_viewdirs: 2,
         cascade_samples: vec![8, 8],
         skips: vec![4],
+        background: Default::default(),
     };
     cfg.n_rand = 64;
     cfg.checkpoint_every = 3;

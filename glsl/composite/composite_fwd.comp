@@ -4,6 +4,7 @@
 //       T = cumprod(1 − α + TINY); w_i = α_i·T_{i−1}; bg_lambda = T_{N−1}
 //   bg: flipped to near→far; dist in 1/r units, last = HUGE_NUMBER; same transmittance rule;
 //       bg_rgb = bg_lambda·Σ w·rgb, bg_depth = bg_lambda·Σ w·(1/r)
+//   bounded scene: bg_rgb = bg_lambda·BG_RGB (a constant), bg_depth = 0
 // In:  rays, far [n_rays]; fg_z, bg_z [n_rays][N]; fg_raw, bg_raw [n_rays·N] vec4(rgb, σ).
 // Out: out [n_rays] RayOut; fg_w [n_rays][N]; bg_w [n_rays][N] (official flipped order).
 #version 460
@@ -16,6 +17,12 @@ layout(local_size_x = 64) in;
 // no negative intervals, α = 1 − exp(−τ) without cancellation, transmittance exp(−Σ τ) with no
 // TINY_NUMBER fudge (weights sum to ≤ 1), the last bg interval as its limit (α = 1 where σ > 0).
 layout(constant_id = 10) const bool ROBUST = false;
+// A bounded scene (no background network): the constant colour BG_RGB lies behind the
+// foreground, bg_rgb = bg_lambda·BG_RGB, bg_depth = 0 (the background loop never runs).
+layout(constant_id = 11) const bool BOUNDED = false;
+layout(constant_id = 12) const float BG_R = 0.0;
+layout(constant_id = 13) const float BG_G = 0.0;
+layout(constant_id = 14) const float BG_B = 0.0;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Far_ { float v[]; } far;
@@ -70,7 +77,7 @@ void main() {
     tau_sum = 0.0;
     vec3 bg_rgb = vec3(0.0);
     float bg_depth = 0.0;
-    for (uint j = 0u; j < n && pc.skip_bg == 0u; j++) {
+    for (uint j = 0u; j < n && pc.skip_bg == 0u && !BOUNDED; j++) {
         uint i = n - 1u - j;
         float zi = bg_z.v[base + i];
         vec4 rs = bg_raw.v[base + i];
@@ -91,6 +98,7 @@ void main() {
         bg_rgb += w * rs.xyz;
         bg_depth += w * zi;
     }
+    if (BOUNDED) bg_rgb = vec3(BG_R, BG_G, BG_B);
     bg_rgb *= bg_lambda;
     bg_depth *= bg_lambda;
 

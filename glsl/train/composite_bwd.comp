@@ -10,6 +10,7 @@
 //   Σ_{k>i} (g·c_i − g·c_k) w_k + g·c_i·T_end (− g·B·λ for fg), which has no fp32 cancellation
 //   where neighbouring colours agree (O(N²) per ray, negligible next to the MLPs).
 // In:  rays, far, fg_z, bg_z [n_rays][N], fg_raw, bg_raw [n_rays·N], result [n_rays], target.
+// Bounded scene (BOUNDED): B = BG_RGB, a constant, and no background gradient.
 // Out: d_fg, d_bg [n_rays·N] vec4(∂rgb, ∂σ); sq_err [n_rays] (Σ over channels).
 #version 460
 #extension GL_GOOGLE_include_directive : require
@@ -18,6 +19,12 @@
 
 layout(local_size_x = 64) in;
 layout(constant_id = 10) const bool ROBUST = false;
+// A bounded scene: B is the constant BG_RGB, and there is no background to carry back into
+// (d_bg is not written).
+layout(constant_id = 11) const bool BOUNDED = false;
+layout(constant_id = 12) const float BG_R = 0.0;
+layout(constant_id = 13) const float BG_G = 0.0;
+layout(constant_id = 14) const float BG_B = 0.0;
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Far_ { float v[]; } far;
@@ -42,8 +49,11 @@ void robust_backward(uint r, vec3 g) {
     uint base = r * n;
     // Background forward, near → far (j), into alpha_buf (τ), t_buf (T_j), dist_buf (δ).
     float tau_sum = 0.0;
+    // (A branch: written `BOUNDED ? vec3(..) : vec3(0)`, a specialisation-constant select of
+    // vectors, it gave wrong values on Mesa 25 lavapipe.)
     vec3 bsum = vec3(0.0);
-    for (uint j = 0u; j < n; j++) {
+    if (BOUNDED) bsum = vec3(BG_R, BG_G, BG_B);
+    for (uint j = 0u; j < n && !BOUNDED; j++) {
         uint i = n - 1u - j;
         bool last = j + 1u == n;
         float sigma = bg_raw.v[base + i].w;
@@ -89,6 +99,7 @@ void robust_backward(uint r, vec3 g) {
         bool ok = fd[i] > 0.0 && !isinf(fa[i]);
         d_fg.v[base + i] = vec4(g * w, ok ? d_tau * fd[i] : 0.0);
     }
+    if (BOUNDED) return;
     // Background backward, same form; the residual T after the last interval is
     // T_last·(1 − α_last) (0 where the last sample has density).
     vec3 gb = g * lambda;
@@ -129,8 +140,11 @@ void main() {
 
     // Background sum B (before λ), near → far, and its weights.
     float t_excl = 1.0;
+    // (A branch: written `BOUNDED ? vec3(..) : vec3(0)`, a specialisation-constant select of
+    // vectors, it gave wrong values on Mesa 25 lavapipe.)
     vec3 bsum = vec3(0.0);
-    for (uint j = 0u; j < n; j++) {
+    if (BOUNDED) bsum = vec3(BG_R, BG_G, BG_B);
+    for (uint j = 0u; j < n && !BOUNDED; j++) {
         uint i = n - 1u - j;
         float dist = j + 1u < n ? bg_z.v[base + i] - bg_z.v[base + i - 1u] : HUGE_NUMBER;
         float a = 1.0 - exp(-bg_raw.v[base + i].w * dist);
@@ -170,6 +184,7 @@ void main() {
         float d_sigma = d_alpha * fd[i] * exp(-rs.w * fd[i]);
         d_fg.v[base + i] = vec4(g * w, d_sigma);
     }
+    if (BOUNDED) return;
     vec3 gb = g * lambda;
     suffix = 0.0;
     for (uint k = 0u; k < n; k++) {

@@ -12,13 +12,10 @@ use nerfpp::scene::formats::{self, ReadOptions};
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let model = Model::load(&a.model)?;
-    let bgc: Vec<f32> = a
-        .background
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--background `{}`", a.background))?;
-    anyhow::ensure!(bgc.len() == 3, "--background: expected r,g,b");
+    let bgc = match &a.background {
+        Some(s) => super::parse_rgb("--background", s)?,
+        None => model.config.background.colour().unwrap_or([1.0; 3]),
+    };
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
     let mut views = ds.splits.get(&a.split).cloned().with_context(|| {
         format!(
@@ -71,7 +68,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     );
     for v in &views {
         let img = v.image.as_ref().expect("retained above");
-        let (w, h, gt) = formats::nerfpp::load_rgb(img, [bgc[0], bgc[1], bgc[2]])?;
+        let (w, h, gt) = formats::nerfpp::load_rgb(img, bgc)?;
         anyhow::ensure!(
             (w, h) == (v.width, v.height),
             "{}: image is {w}x{h}, camera says {}x{}",

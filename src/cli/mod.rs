@@ -128,6 +128,11 @@ pub struct TrainArgs {
     /// Rays per iteration (official N_rand; the preset's schedule sets the default).
     #[arg(long)]
     pub rays: Option<usize>,
+    /// Where a step's rays come from: `image` = distinct pixels of one random training image
+    /// (the official loop), `all` = distinct pixels drawn from every training image together
+    /// (the preset's schedule sets the default).
+    #[arg(long, value_enum)]
+    pub rays_from: Option<RaySourceArg>,
     /// Adam learning rate (official 5e-4; the preset's schedule sets the default).
     #[arg(long)]
     pub lr: Option<f64>,
@@ -158,6 +163,11 @@ pub struct TrainArgs {
     /// May change on --resume.
     #[arg(long, value_name = "RAYS")]
     pub train_chunk: Option<usize>,
+    /// A bounded scene: no background network; the foreground is composited over this constant
+    /// colour (white, black or r,g,b in [0, 1]), and RGBA training images over the same colour.
+    /// Default: the paper's background NeRF (RGBA images over white). A resumed run keeps its own.
+    #[arg(long, value_name = "COLOUR")]
+    pub background: Option<String>,
     /// Occupancy-guided training: foreground grid cells per axis (4–256; the background's is a
     /// quarter; 0 = off). From --grid-warmup on, every --grid-every steps, the grids are rebuilt
     /// from the nets' own density, and samples in cells a ray crossing them would collect less
@@ -201,7 +211,7 @@ pub struct ImportArgs {
     pub no_normalize: bool,
     #[arg(long, default_value_t = 1.0)]
     pub target_radius: f64,
-    /// Background colour RGBA images are composited on: r,g,b in [0, 1].
+    /// Background colour RGBA images are composited on: white, black or r,g,b in [0, 1].
     #[arg(long, default_value = "1,1,1")]
     pub background: String,
 }
@@ -267,6 +277,27 @@ impl From<NumericArg> for nerfpp::model::NumericMode {
     }
 }
 
+/// A colour flag's value: `white`, `black` or `r,g,b` in [0, 1] (linear, as the images are
+/// composited).
+pub fn parse_rgb(flag: &str, s: &str) -> anyhow::Result<[f32; 3]> {
+    match s.trim() {
+        "white" => return Ok([1.0; 3]),
+        "black" => return Ok([0.0; 3]),
+        _ => {}
+    }
+    let bad = || anyhow::anyhow!("{flag} `{s}`: expected white, black or r,g,b in [0, 1]");
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
+    anyhow::ensure!(
+        v.len() == 3 && v.iter().all(|x| (0.0..=1.0).contains(x)),
+        bad()
+    );
+    Ok([v[0], v[1], v[2]])
+}
+
 /// `train --schedule` ([`nerfpp::train::Schedule`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ScheduleArg {
@@ -279,6 +310,22 @@ impl From<ScheduleArg> for nerfpp::train::Schedule {
         match s {
             ScheduleArg::Default => Self::Default,
             ScheduleArg::Official => Self::Official,
+        }
+    }
+}
+
+/// `train --rays-from` ([`nerfpp::train::RaySource`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RaySourceArg {
+    Image,
+    All,
+}
+
+impl From<RaySourceArg> for nerfpp::train::RaySource {
+    fn from(s: RaySourceArg) -> Self {
+        match s {
+            RaySourceArg::Image => Self::Image,
+            RaySourceArg::All => Self::All,
         }
     }
 }
@@ -542,7 +589,8 @@ impl RenderTuning {
                 .numeric
                 .map(Into::into)
                 .unwrap_or_else(|| model.numeric_mode()),
-            background: true,
+            // A bounded scene has no background volume.
+            background: model.config.background.is_nerf(),
             mlp: self.mlp.into(),
             bg_pdf: None,
         }
@@ -689,9 +737,10 @@ pub struct EvalArgs {
     /// Also write side-by-side (ground truth | render | 4x error) PNGs here.
     #[arg(long)]
     pub images: Option<PathBuf>,
-    /// Background colour RGBA ground-truth images are composited on: r,g,b in [0, 1].
-    #[arg(long, default_value = "1,1,1")]
-    pub background: String,
+    /// Background colour RGBA ground-truth images are composited on: white, black or r,g,b
+    /// in [0, 1] (default: a bounded model's own background colour, else white).
+    #[arg(long)]
+    pub background: Option<String>,
     #[arg(long, default_value_t = 1e-4)]
     pub min_depth: f32,
     #[command(flatten)]

@@ -206,6 +206,11 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             "--outputs: unknown output `{o}` (choose from {})",
             OUTPUTS.join(", ")
         );
+        anyhow::ensure!(
+            o != "bg" || model.config.background.is_nerf(),
+            "--outputs bg: {} is a bounded scene (background `none`): it has no background volume to render (fg, rgb, depth, bg_lambda and weights_sum are there)",
+            args.model.display()
+        );
     }
     let (mut views, path_fps) = load_path(&args, &src, &args.split)?;
     let fps = args.fps.or(path_fps).unwrap_or(24.0);

@@ -19,24 +19,11 @@ fn bar(total: usize, what: &str) -> ProgressBar {
     pb
 }
 
-fn parse_rgb(s: &str) -> anyhow::Result<[f32; 3]> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--background `{s}`: expected r,g,b in [0, 1]"))?;
-    anyhow::ensure!(
-        v.len() == 3 && v.iter().all(|x| (0.0..=1.0).contains(x)),
-        "--background `{s}`: expected r,g,b in [0, 1]"
-    );
-    Ok([v[0], v[1], v[2]])
-}
-
 pub fn import(a: ImportArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.downscale >= 1, "--downscale must be ≥ 1");
     let opts = ReadOptions {
         downscale: a.downscale,
-        background: parse_rgb(&a.background)?,
+        background: super::parse_rgb("--background", &a.background)?,
     };
     let format = match a.format.into() {
         formats::Format::Auto => formats::detect(&a.src)?,

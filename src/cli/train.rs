@@ -72,6 +72,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.rays {
         cfg.n_rand = v;
     }
+    if let Some(v) = a.rays_from {
+        cfg.rays_from = v.into();
+    }
     if let Some(v) = a.lr {
         cfg.lr = v;
     }
@@ -86,6 +89,10 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(v) = a.eval_every {
         cfg.eval_every = v;
+    }
+    if let Some(b) = &a.background {
+        cfg.model.background =
+            nerfpp::model::Background::Colour(super::parse_rgb("--background", b)?);
     }
     if let Some(v) = a.grid {
         cfg.grid.res = v;
@@ -105,14 +112,16 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         .splits
         .get("train")
         .with_context(|| format!("{}: no `train` split", a.data.display()))?;
-    let images = load_images(train, [1.0; 3])?;
+    // RGBA images over the colour a bounded scene's foreground is composited on.
+    let backdrop = cfg.model.background.colour().unwrap_or([1.0; 3]);
+    let images = load_images(train, backdrop)?;
     anyhow::ensure!(
         !images.is_empty(),
         "{}: the train split has no images",
         a.data.display()
     );
     let test = match ds.splits.get("test") {
-        Some(t) if !t.is_empty() => load_images(&t[..1], [1.0; 3])?.pop(),
+        Some(t) if !t.is_empty() => load_images(&t[..1], backdrop)?.pop(),
         _ => None,
     };
     let ctx = a.device.context()?;

@@ -28,8 +28,35 @@ impl NumericMode {
     }
 }
 
+/// What lies behind the foreground's unit sphere.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Background {
+    /// The paper's inverted-sphere background NeRF (`bg_net` of every level).
+    #[default]
+    Nerf,
+    /// A bounded scene: no background network; this constant linear RGB lies behind the
+    /// foreground, `rgb = fg_rgb + bg_lambda · colour` (how captures with alpha are composited
+    /// on import).
+    Colour([f32; 3]),
+}
+
+impl Background {
+    pub fn is_nerf(&self) -> bool {
+        *self == Background::Nerf
+    }
+
+    /// The constant colour of a bounded scene.
+    pub fn colour(&self) -> Option<[f32; 3]> {
+        match *self {
+            Background::Nerf => None,
+            Background::Colour(c) => Some(c),
+        }
+    }
+}
+
 /// The official NeRF++ network configuration (`ddp_train_nerf.py` arguments).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
     /// Number of base layers `D` (official `netdepth`).
     pub netdepth: usize,
@@ -43,6 +70,10 @@ pub struct ModelConfig {
     pub cascade_samples: Vec<usize>,
     /// Base-layer indices after which the encoded position is concatenated (official `[4]`).
     pub skips: Vec<usize>,
+    /// The background network, or a constant colour (a bounded scene: the model has no
+    /// `bg_net` tensors and no stage evaluates the background).
+    #[serde(default, skip_serializing_if = "Background::is_nerf")]
+    pub background: Background,
 }
 
 /// Width of the remap layer: hard-coded to 256 in the official `MLPNet`, whatever `W` is.
@@ -58,6 +89,7 @@ impl ModelConfig {
             max_freq_log2_viewdirs: 4,
             cascade_samples: vec![64, 128],
             skips: vec![4],
+            background: Background::Nerf,
         }
     }
 
@@ -70,6 +102,7 @@ impl ModelConfig {
             max_freq_log2_viewdirs: 2,
             cascade_samples: vec![16, 32],
             skips: vec![4],
+            background: Background::Nerf,
         }
     }
 
@@ -82,6 +115,16 @@ impl ModelConfig {
             max_freq_log2_viewdirs: 4,
             cascade_samples: vec![32, 64],
             skips: vec![4],
+            background: Background::Nerf,
+        }
+    }
+
+    /// The volumes with a network: foreground and background, or (a bounded scene) the
+    /// foreground alone.
+    pub fn volumes(&self) -> &'static [Volume] {
+        match self.background {
+            Background::Nerf => &Volume::ALL,
+            Background::Colour(_) => &[Volume::Fg],
         }
     }
 

@@ -6,6 +6,6 @@ mod init;
 pub mod pth;
 mod weights;
 
-pub use config::{ModelConfig, NumericMode, Volume, REMAP_WIDTH};
+pub use config::{Background, ModelConfig, NumericMode, Volume, REMAP_WIDTH};
 pub use init::SplitMix64;
 pub use weights::{Linear, MlpNet, Model, ModelError, NerfNet};

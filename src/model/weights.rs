@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use safetensors::{Dtype, SafeTensors};
 
-use super::config::{ModelConfig, Volume, REMAP_WIDTH};
+use super::config::{Background, ModelConfig, Volume, REMAP_WIDTH};
 
 /// Why a model file could not be used. Every variant names the file and, where one is at
 /// fault, the tensor.
@@ -180,6 +180,11 @@ struct OfficialConfig {
     cascade_samples: Option<serde_json::Value>,
     #[serde(default)]
     skips: Option<Vec<usize>>,
+    /// nerfpp's bounded scenes: `"none"` (no `bg_net` tensors), with `background_rgb`.
+    #[serde(default)]
+    background: Option<String>,
+    #[serde(default)]
+    background_rgb: Option<[f32; 3]>,
 }
 
 impl Model {
@@ -187,7 +192,7 @@ impl Model {
     pub fn named_tensors(&self) -> Vec<(String, Vec<usize>, &[f32])> {
         let mut out = Vec::new();
         for (m, level) in self.levels.iter().enumerate() {
-            for volume in Volume::ALL {
+            for &volume in self.config.volumes() {
                 let net = level.net(volume);
                 for (stem, layer) in MlpNet::layer_names(self.config.netdepth)
                     .iter()
@@ -210,8 +215,14 @@ impl Model {
     /// each slice must have its tensor's length).
     pub fn set_tensors(&mut self, values: &[Vec<f32>]) {
         let mut it = values.iter();
+        let bounded = !self.config.background.is_nerf();
         for level in &mut self.levels {
-            for net in [&mut level.fg, &mut level.bg] {
+            let nets = if bounded {
+                vec![&mut level.fg]
+            } else {
+                vec![&mut level.fg, &mut level.bg]
+            };
+            for net in nets {
                 for layer in net.layers_mut() {
                     let w = it.next().expect("one value list per tensor");
                     assert_eq!(w.len(), layer.weight.len(), "weight length");
@@ -310,7 +321,7 @@ impl Model {
         let mut model = Model::zeros(config.clone());
         model.metadata = metadata;
         for m in 0..config.cascade_samples.len() {
-            for volume in Volume::ALL {
+            for &volume in config.volumes() {
                 let shapes = MlpNet::layer_shapes(&config, volume);
                 let names = MlpNet::layer_names(config.netdepth);
                 let net = match volume {
@@ -390,6 +401,20 @@ impl Model {
                 cascade_samples.len()
             )));
         }
+        let background = match (oc.background.as_deref(), oc.background_rgb) {
+            (None | Some("nerf"), None) => Background::Nerf,
+            (Some("none"), Some(c)) if c.iter().all(|v| v.is_finite()) => Background::Colour(c),
+            (Some("none"), c) => {
+                return Err(bad(format!(
+                    "background `none` needs a finite background_rgb [r, g, b], found {c:?}"
+                )))
+            }
+            (b, c) => {
+                return Err(bad(format!(
+                    "background {b:?} with background_rgb {c:?}: expected \"nerf\" (no colour) or \"none\" with a colour"
+                )))
+            }
+        };
         let cfg = ModelConfig {
             netdepth: oc.netdepth,
             netwidth: oc.netwidth,
@@ -397,6 +422,7 @@ impl Model {
             max_freq_log2_viewdirs: oc.max_freq_log2_viewdirs,
             cascade_samples,
             skips: oc.skips.unwrap_or_else(|| vec![4]),
+            background,
         };
         validate_config(&cfg).map_err(bad)?;
         Ok(cfg)
@@ -458,6 +484,12 @@ impl Model {
             .map(|i| i - 1)
             .collect::<Vec<_>>();
         let defaults = [64usize, 128, 128, 128];
+        // Without a background net the file is a bounded scene; its colour is not in it.
+        let background = if tensors.contains_key("net_0.bg_net.base_layers.0.0.weight") {
+            Background::Nerf
+        } else {
+            Background::Colour([1.0; 3])
+        };
         let cfg = ModelConfig {
             netdepth: depth,
             netwidth: width,
@@ -465,6 +497,7 @@ impl Model {
             max_freq_log2_viewdirs: (dir_dim / 3 - 1) / 2,
             cascade_samples: defaults.iter().copied().take(n_levels).collect(),
             skips: if skips.is_empty() { vec![4] } else { skips },
+            background,
         };
         log::warn!(
             "{}: no `config` metadata; inferred {cfg:?} (sample counts are the paper's defaults)",
@@ -492,17 +525,18 @@ impl Model {
             .collect();
         let mut meta: HashMap<String, String> = self.metadata.clone().into_iter().collect();
         let c = &self.config;
-        meta.insert(
-            "config".into(),
-            serde_json::json!({
-                "netdepth": c.netdepth, "netwidth": c.netwidth, "max_freq_log2": c.max_freq_log2,
-                "max_freq_log2_viewdirs": c.max_freq_log2_viewdirs, "use_viewdirs": true,
-                "cascade_level": c.cascade_samples.len(),
-                "cascade_samples": c.cascade_samples.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(","),
-                "skips": c.skips,
-            })
-            .to_string(),
-        );
+        let mut config = serde_json::json!({
+            "netdepth": c.netdepth, "netwidth": c.netwidth, "max_freq_log2": c.max_freq_log2,
+            "max_freq_log2_viewdirs": c.max_freq_log2_viewdirs, "use_viewdirs": true,
+            "cascade_level": c.cascade_samples.len(),
+            "cascade_samples": c.cascade_samples.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(","),
+            "skips": c.skips,
+        });
+        if let Some(rgb) = c.background.colour() {
+            config["background"] = "none".into();
+            config["background_rgb"] = serde_json::json!(rgb);
+        }
+        meta.insert("config".into(), config.to_string());
         let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| ModelError::Format {
             path: path.into(),
             reason: e.to_string(),

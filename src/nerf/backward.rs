@@ -171,7 +171,11 @@ pub fn record_level_backward<'a>(
         &tp,
         pipes.composite_bwd.groups(n, 1),
     )?;
-    for (vol, r) in [(Volume::Fg, fg), (Volume::Bg, bg)] {
+    // A bounded scene has no background to carry back into.
+    for (vol, r) in [(Volume::Fg, fg), (Volume::Bg, bg)]
+        .into_iter()
+        .take(cfg.volumes().len())
+    {
         let net = net_index(m, vol) as u32;
         let tp = TrainPush {
             n_samples: total as u32,

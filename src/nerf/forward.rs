@@ -58,6 +58,26 @@ impl CullPipes {
     }
 }
 
+/// Specialisation constants of `composite_fwd` and `composite_bwd` for a model of `cfg` in
+/// `numeric`: the numeric mode and, for a bounded scene, its constant background colour.
+pub fn composite_spec(
+    cfg: &ModelConfig,
+    numeric: crate::model::NumericMode,
+) -> [(&'static str, u32); 5] {
+    let rgb = cfg.background.colour();
+    let c = rgb.unwrap_or([0.0; 3]);
+    [
+        (
+            "ROBUST",
+            u32::from(numeric == crate::model::NumericMode::Robust),
+        ),
+        ("BOUNDED", u32::from(rgb.is_some())),
+        ("BG_R", c[0].to_bits()),
+        ("BG_G", c[1].to_bits()),
+        ("BG_B", c[2].to_bits()),
+    ]
+}
+
 /// One level's occupancy grid of one volume on the device (see [`crate::nerf::occupancy`]).
 #[derive(Clone, Copy)]
 pub struct GridRef<'a> {
@@ -179,7 +199,8 @@ pub struct LevelOptions {
     /// Index in the whole training batch of this level's ray 0: the random stream is keyed by
     /// it, so a batch recorded in chunks of rays draws the numbers the whole batch draws.
     pub ray_base: u32,
-    /// Evaluate the background volume (its sampling and MLP; else bg_rgb = 0).
+    /// Evaluate the background volume (its sampling and MLP; else bg_rgb = 0). A bounded
+    /// scene has none to evaluate whatever this says (its compositing adds the constant).
     pub background: bool,
     /// Write per-sample weights (needed by the next level, the backward pass or debug output).
     pub write_weights: bool,
@@ -219,6 +240,10 @@ pub fn record_level<'a>(
     let n = io.n_rays;
     let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
     let n_s = cfg.samples_at(m);
+    let opts = LevelOptions {
+        background: opts.background && cfg.background.is_nerf(),
+        ..opts
+    };
     let sp = SamplePush {
         n_rays: n as u32,
         level: m as u32,

@@ -9,7 +9,8 @@ use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
 use crate::nerf::forward::{
-    record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions, MlpParams,
+    composite_spec, record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions,
+    MlpParams,
 };
 use crate::nerf::occupancy::{Occupancy, SigmaSource};
 use crate::nerf::params::pack;
@@ -133,7 +134,11 @@ impl Renderer {
             )?,
             mlp_fg,
             mlp_bg,
-            composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &[robust])?,
+            composite: Pipeline::new(
+                ctx,
+                k::COMPOSITE_FWD,
+                &composite_spec(&model.config, opts.numeric),
+            )?,
             // Built on first use: an exact render never compacts.
             cull: None,
         };

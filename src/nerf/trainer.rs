@@ -15,7 +15,8 @@ use crate::nerf::backward::{
     WGRAD_MAX_CHUNKS, WGRAD_OUTPUTS,
 };
 use crate::nerf::forward::{
-    record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions, MlpParams,
+    composite_spec, record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions,
+    MlpParams,
 };
 use crate::nerf::occupancy::Occupancy;
 use crate::nerf::params::{net_index, pack, unpack};
@@ -359,11 +360,19 @@ impl Trainer {
                 sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
                 mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
                 mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
-                composite: Pipeline::new(ctx, k::COMPOSITE_FWD, &off)?,
+                composite: Pipeline::new(
+                    ctx,
+                    k::COMPOSITE_FWD,
+                    &composite_spec(&model.config, numeric),
+                )?,
                 cull: None,
             },
             backward: BackwardPipes {
-                composite_bwd: Pipeline::new(ctx, k::COMPOSITE_BWD, &off)?,
+                composite_bwd: Pipeline::new(
+                    ctx,
+                    k::COMPOSITE_BWD,
+                    &composite_spec(&model.config, numeric),
+                )?,
                 mlp_bwd: Pipeline::new(
                     ctx,
                     k::MLP_BWD,
@@ -430,7 +439,8 @@ impl Trainer {
         let cfg = &self.config;
         (0..cfg.cascade_samples.len())
             .map(|m| {
-                let per_sample: f64 = [Volume::Fg, Volume::Bg]
+                let per_sample: f64 = cfg
+                    .volumes()
                     .iter()
                     .map(|&v| {
                         let d = &self.nets_host[net_index(m, v)];

@@ -433,6 +433,7 @@ pub fn level_grads_culled(
     let fwd = super::render::render_culled(model, rays, mode, super::mlp::Storage::F64, &cull)
         .expect("rays inside the sphere");
     let n = rays.len() as f64;
+    let bounded = cfg.background.colour().map(|c| c.map(f64::from));
     let mut out = Vec::new();
     for (m, level) in model.levels.iter().enumerate() {
         let mut g = LevelGrad {
@@ -469,7 +470,8 @@ pub fn level_grads_culled(
                     } else {
                         sphere::depth2pts_outside(o, d, z).0
                     };
-                    let clear = grid.is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
+                    let clear = bounded.is_some()
+                        || grid.is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
                     (!clear).then(|| {
                         forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), &de)
                     })
@@ -482,7 +484,7 @@ pub fn level_grads_culled(
             let fc: Vec<[f64; 3]> = fg.iter().map(colour).collect();
             let bs: Vec<f64> = bg.iter().map(sigma).collect();
             let bc: Vec<[f64; 3]> = bg.iter().map(colour).collect();
-            let (f, b) = if robust {
+            let (f, mut b) = if robust {
                 (
                     composite::fg_robust(fz, far, d_norm, &fs, &fc),
                     composite::bg_robust(bz, &bs, &bc),
@@ -493,6 +495,9 @@ pub fn level_grads_culled(
                     composite::bg(bz, &bs, &bc),
                 )
             };
+            if let Some(c) = bounded {
+                b.rgb = c; // the constant colour behind the foreground, no gradient
+            }
             let rgb = [0, 1, 2].map(|c| f.rgb[c] + f.bg_lambda * b.rgb[c]);
             let gvec = [0, 1, 2].map(|c| 2.0 * (rgb[c] - target[r][c]) / (3.0 * n));
             g.loss += (0..3).map(|c| (rgb[c] - target[r][c]).powi(2)).sum::<f64>() / (3.0 * n);
@@ -581,10 +586,14 @@ pub fn named_level_grads<'a>(
     g: &'a LevelGrad,
 ) -> Vec<(String, &'a [f32], &'a [f64])> {
     let mut v = Vec::new();
+    // A bounded scene's model has no background tensors.
     for (volume, net, grads) in [
         (Volume::Fg, &level.fg, &g.fg),
         (Volume::Bg, &level.bg, &g.bg),
-    ] {
+    ]
+    .into_iter()
+    .take(cfg.volumes().len())
+    {
         for ((stem, layer), lg) in MlpNet::layer_names(cfg.netdepth)
             .iter()
             .zip(net.layers())

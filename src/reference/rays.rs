@@ -40,6 +40,21 @@ pub struct Camera {
 impl Camera {
     /// All rays of the image, computed in f64 and rounded to f32.
     pub fn rays(&self, min_depth: f32) -> Rays {
+        let mut rays = Rays::default();
+        for v in 0..self.height {
+            for u in 0..self.width {
+                let (o, d) = self.ray(u, v);
+                rays.origin.push(o);
+                rays.dir.push(d);
+                rays.min_depth.push(min_depth);
+            }
+        }
+        rays
+    }
+
+    /// The ray (origin, direction) through the centre of pixel `(u, v)`, computed in f64 and
+    /// rounded to f32 (the rays of [`Camera::rays`], one at a time).
+    pub fn ray(&self, u: usize, v: usize) -> ([f32; 3], [f32; 3]) {
         let k = &self.intrinsics;
         // K⁻¹ for an upper-triangular pinhole K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]].
         let (fx, s, cx, fy, cy) = (k[0][0], k[0][1], k[0][2], k[1][1], k[1][2]);
@@ -48,24 +63,15 @@ impl Camera {
             self.c2w[1][3] as f32,
             self.c2w[2][3] as f32,
         ];
-        let mut rays = Rays::default();
-        for v in 0..self.height {
-            for u in 0..self.width {
-                let (px, py) = (u as f64 + 0.5, v as f64 + 0.5);
-                let yc = (py - cy) / fy;
-                let xc = (px - cx - s * yc) / fx;
-                let cam = [xc, yc, 1.0];
-                let mut d = [0f32; 3];
-                for (r, di) in d.iter_mut().enumerate() {
-                    *di = (self.c2w[r][0] * cam[0]
-                        + self.c2w[r][1] * cam[1]
-                        + self.c2w[r][2] * cam[2]) as f32;
-                }
-                rays.origin.push(o);
-                rays.dir.push(d);
-                rays.min_depth.push(min_depth);
-            }
+        let (px, py) = (u as f64 + 0.5, v as f64 + 0.5);
+        let yc = (py - cy) / fy;
+        let xc = (px - cx - s * yc) / fx;
+        let cam = [xc, yc, 1.0];
+        let mut d = [0f32; 3];
+        for (r, di) in d.iter_mut().enumerate() {
+            *di = (self.c2w[r][0] * cam[0] + self.c2w[r][1] * cam[1] + self.c2w[r][2] * cam[2])
+                as f32;
         }
-        rays
+        (o, d)
     }
 }

@@ -95,6 +95,7 @@ pub fn render_culled(
 ) -> Result<RenderOutput, TwinError> {
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
+    let bounded = cfg.background.colour();
     let n_levels = model.levels.len();
     let mut evals = vec![[0u64; 2]; n_levels];
     let mut levels: Vec<LevelOutput> = (0..n_levels)
@@ -225,7 +226,7 @@ pub fn render_culled(
                 let empty = cull
                     .grid
                     .is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
-                if spent || empty || (stop && t_dec < cull.stop_below) {
+                if bounded.is_some() || spent || empty || (stop && t_dec < cull.stop_below) {
                     continue;
                 }
                 let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir, st);
@@ -233,11 +234,15 @@ pub fn render_culled(
                 bg_rgb[i] = rgb;
                 bg_sigma[i] = s;
             }
-            let b = if robust {
+            let mut b = if robust {
                 composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb)
             } else {
                 composite::bg(&bg_z, &bg_sigma, &bg_rgb)
             };
+            if let Some(c) = bounded {
+                // A bounded scene: the constant colour behind the foreground.
+                b.rgb = c.map(f64::from);
+            }
             let out = &mut levels[m];
             let bg_rgb_l = [
                 b.rgb[0] * f.bg_lambda,

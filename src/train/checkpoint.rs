@@ -304,7 +304,7 @@ pub fn resume_config(
     saved_path: &Path,
 ) -> Result<(TrainConfig, Vec<String>), RenderError> {
     let mut notes = Vec::new();
-    let fixed: [(&str, String, String); 9] = [
+    let fixed: [(&str, String, String); 10] = [
         ("preset", saved.preset.clone(), requested.preset.clone()),
         (
             "model",
@@ -315,6 +315,11 @@ pub fn resume_config(
             "rays (n_rand)",
             saved.n_rand.to_string(),
             requested.n_rand.to_string(),
+        ),
+        (
+            "rays_from",
+            saved.rays_from.name().to_string(),
+            requested.rays_from.name().to_string(),
         ),
         ("lr", saved.lr.to_string(), requested.lr.to_string()),
         (

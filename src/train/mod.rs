@@ -30,6 +30,9 @@ pub struct TrainConfig {
     pub model: ModelConfig,
     /// Rays per iteration (official `N_rand`).
     pub n_rand: usize,
+    /// Where a step's rays come from (runs of an older nerfpp: one image, the official way).
+    #[serde(default)]
+    pub rays_from: RaySource,
     pub iters: u64,
     pub lr: f64,
     pub lrate_decay_factor: f64,
@@ -119,6 +122,27 @@ impl GridConfig {
     }
 }
 
+/// Where the `n_rand` distinct pixels of a training step are drawn from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RaySource {
+    /// One random training image per step (the official loop).
+    #[default]
+    Image,
+    /// All training images together: each step's pixels are a uniform draw from every pixel
+    /// of the set, so one step's gradient sees many views.
+    All,
+}
+
+impl RaySource {
+    pub fn name(self) -> &'static str {
+        match self {
+            RaySource::Image => "image",
+            RaySource::All => "all",
+        }
+    }
+}
+
 fn robust() -> NumericMode {
     NumericMode::Robust
 }
@@ -127,11 +151,12 @@ fn robust() -> NumericMode {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
-    /// The settings that learned fastest per second in nerfpp's measurements (tiny: 128 rays
-    /// per step at lr 3e-3, docs/PERFORMANCE.md); small and paper, not measured yet, keep the
-    /// official ones.
+    /// The settings that learned fastest per second in nerfpp's measurements: each step's
+    /// rays drawn from every training image; tiny: 128 rays per step at lr 3e-3
+    /// (docs/PERFORMANCE.md); small and paper keep the official rays and learning rate.
     Default,
-    /// The official loop: 1,024 rays per step at lr 5e-4 (`--schedule official`).
+    /// The official loop: 1,024 rays per step of one random image, at lr 5e-4
+    /// (`--schedule official`).
     Official,
 }
 
@@ -168,11 +193,18 @@ impl TrainConfig {
             (Schedule::Default, "tiny") => (128, 3e-3),
             _ => (1024, 5e-4),
         };
+        // Rays from every image learned faster per step and per second than one image's
+        // (mold_gold_cape, 5 min: docs/PERFORMANCE.md).
+        let rays_from = match schedule {
+            Schedule::Default => RaySource::All,
+            Schedule::Official => RaySource::Image,
+        };
         Some(Self {
             preset: name.into(),
             schedule,
             model,
             n_rand,
+            rays_from,
             iters,
             lr,
             lrate_decay_factor: 0.1,
@@ -246,14 +278,18 @@ mod schedule_tests {
             );
         }
         assert_eq!(tiny.grid, GridConfig::default());
+        assert_eq!(tiny.rays_from, RaySource::All);
+        assert_eq!(off.rays_from, RaySource::Image);
         // A train.json of an older nerfpp (no schedule, no grid) reads as the official loop
         // without a grid, as it ran.
         let mut v = serde_json::to_value(&off).expect("serialises");
         let o = v.as_object_mut().expect("object");
         o.remove("schedule");
         o.remove("grid");
+        o.remove("rays_from");
         let old: TrainConfig = serde_json::from_value(v).expect("reads");
         assert_eq!(old.schedule, Schedule::Official);
         assert_eq!(old.grid.res, 0);
+        assert_eq!(old.rays_from, RaySource::Image);
     }
 }

@@ -13,7 +13,7 @@ use crate::scene::dataset::View;
 use super::checkpoint::{
     load_checkpoint, resume_config, save_checkpoint, saved_config, truncate_metrics, RunPaths,
 };
-use super::TrainConfig;
+use super::{RaySource, TrainConfig};
 
 /// One training image in memory.
 pub struct TrainImage {
@@ -21,17 +21,62 @@ pub struct TrainImage {
     pub rgb: Vec<[f32; 3]>,
 }
 
-/// The rays and target colours of iteration `step`: image `hash(seed, step) mod n`, `n_rand`
-/// distinct pixels.
+/// The rays and target colours of iteration `step` and the seed of its sampling. Where the
+/// `n_rand` distinct pixels come from is [`TrainConfig::rays_from`]: one training image
+/// `hash(seed, step) mod n` (the official loop) or all of them together.
 pub fn batch(images: &[TrainImage], cfg: &TrainConfig, step: u64) -> (Rays, Vec<[f32; 3]>, u32) {
     let mut rng = SplitMix64(cfg.seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let img = &images[(rng.next_u64() % images.len() as u64) as usize];
-    let n_px = img.view.width * img.view.height;
-    let k = cfg.n_rand.min(n_px);
-    // Floyd's algorithm: k distinct pixels, in draw order.
+    // (image, pixel) of each ray, in draw order.
+    let picks: Vec<(usize, usize)> = match cfg.rays_from {
+        RaySource::Image => {
+            let i = (rng.next_u64() % images.len() as u64) as usize;
+            let n_px = images[i].view.width * images[i].view.height;
+            distinct(&mut rng, n_px, cfg.n_rand.min(n_px))
+                .into_iter()
+                .map(|p| (i, p))
+                .collect()
+        }
+        RaySource::All => {
+            // Pixel g of the whole set lies in image i where start[i] ≤ g < start[i + 1].
+            let mut start = Vec::with_capacity(images.len() + 1);
+            start.push(0usize);
+            for img in images {
+                start.push(start.last().expect("pushed") + img.view.width * img.view.height);
+            }
+            let total = *start.last().expect("pushed");
+            distinct(&mut rng, total, cfg.n_rand.min(total))
+                .into_iter()
+                .map(|g| {
+                    let i = start.partition_point(|&s| s <= g) - 1;
+                    (i, g - start[i])
+                })
+                .collect()
+        }
+    };
+    let mut rays = Rays::default();
+    let mut target = Vec::with_capacity(picks.len());
+    let mut camera = None;
+    for &(i, p) in &picks {
+        let img = &images[i];
+        let cam = match &camera {
+            Some((j, c)) if *j == i => c,
+            _ => &camera.insert((i, img.view.camera())).1,
+        };
+        let (o, d) = cam.ray(p % img.view.width, p / img.view.width);
+        rays.origin.push(o);
+        rays.dir.push(d);
+        rays.min_depth
+            .push(img.view.near.map(|x| x as f32).unwrap_or(cfg.min_depth));
+        target.push(img.rgb[p]);
+    }
+    (rays, target, (rng.next_u64() >> 32) as u32)
+}
+
+/// `k` distinct indices in `0..n`, in draw order (Floyd's algorithm: k draws from `rng`).
+fn distinct(rng: &mut SplitMix64, n: usize, k: usize) -> Vec<usize> {
     let mut chosen = std::collections::HashSet::with_capacity(k);
-    let mut pixels = Vec::with_capacity(k);
-    for j in (n_px - k)..n_px {
+    let mut picks = Vec::with_capacity(k);
+    for j in (n - k)..n {
         let t = (rng.next_u64() % (j as u64 + 1)) as usize;
         let p = if chosen.insert(t) {
             t
@@ -39,19 +84,9 @@ pub fn batch(images: &[TrainImage], cfg: &TrainConfig, step: u64) -> (Rays, Vec<
             chosen.insert(j);
             j
         };
-        pixels.push(p);
+        picks.push(p);
     }
-    let all = img
-        .view
-        .camera()
-        .rays(img.view.near.map(|x| x as f32).unwrap_or(cfg.min_depth));
-    let rays = Rays {
-        origin: pixels.iter().map(|&p| all.origin[p]).collect(),
-        dir: pixels.iter().map(|&p| all.dir[p]).collect(),
-        min_depth: pixels.iter().map(|&p| all.min_depth[p]).collect(),
-    };
-    let target = pixels.iter().map(|&p| img.rgb[p]).collect();
-    (rays, target, (rng.next_u64() >> 32) as u32)
+    picks
 }
 
 /// Starting model of a run: PyTorch-default random init from the seed.
@@ -409,4 +444,80 @@ pub fn load_images(
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod batch_tests {
+    use super::*;
+
+    fn images() -> Vec<TrainImage> {
+        let k = [
+            [20.0, 0.0, 8.0, 0.0],
+            [0.0, 20.0, 6.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        (0..5)
+            .map(|i| {
+                let mut c2w = [[0.0; 4]; 4];
+                for (d, row) in c2w.iter_mut().enumerate() {
+                    row[d] = 1.0;
+                }
+                c2w[0][3] = 0.1 * i as f64;
+                let (w, h) = (16 + i, 12);
+                TrainImage {
+                    view: View::without_image(format!("v{i}"), w, h, k, c2w),
+                    // Pixel p of image i has colour (i, p, 0): a target names its source.
+                    rgb: (0..w * h).map(|p| [i as f32, p as f32, 0.0]).collect(),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_step_of_one_image_is_its_pixels_and_a_step_of_all_draws_from_every_image() {
+        let imgs = images();
+        let mut cfg =
+            TrainConfig::preset_with("tiny", super::super::Schedule::Official).expect("preset");
+        cfg.n_rand = 40;
+        // One image: the rays are that image's own camera rays at the drawn pixels.
+        let (rays, target, seed) = batch(&imgs, &cfg, 7);
+        assert_eq!(batch(&imgs, &cfg, 7), (rays.clone(), target.clone(), seed));
+        let i = target[0][0] as usize;
+        let all = imgs[i].view.camera().rays(cfg.min_depth);
+        for (r, t) in target.iter().enumerate() {
+            assert_eq!(t[0] as usize, i, "one image per step");
+            let p = t[1] as usize;
+            assert_eq!((rays.origin[r], rays.dir[r]), (all.origin[p], all.dir[p]));
+        }
+        // All images: distinct pixels of several images, each ray its own camera's.
+        cfg.rays_from = RaySource::All;
+        cfg.n_rand = 200;
+        let (rays, target, _) = batch(&imgs, &cfg, 7);
+        assert_eq!(rays.len(), 200);
+        let mut seen = std::collections::HashSet::new();
+        for (r, t) in target.iter().enumerate() {
+            let (i, p) = (t[0] as usize, t[1] as usize);
+            assert!(seen.insert((i, p)), "pixel {p} of image {i} drawn twice");
+            let (o, d) = imgs[i]
+                .view
+                .camera()
+                .ray(p % imgs[i].view.width, p / imgs[i].view.width);
+            assert_eq!((rays.origin[r], rays.dir[r]), (o, d));
+        }
+        let images_used: std::collections::HashSet<usize> =
+            target.iter().map(|t| t[0] as usize).collect();
+        assert_eq!(
+            images_used.len(),
+            imgs.len(),
+            "200 of 1,010 pixels miss no image"
+        );
+        // More rays than pixels: every pixel once.
+        cfg.n_rand = 5_000;
+        let (rays, _, _) = batch(&imgs, &cfg, 1);
+        assert_eq!(
+            rays.len(),
+            imgs.iter().map(|i| i.view.width * 12).sum::<usize>()
+        );
+    }
 }

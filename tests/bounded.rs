@@ -1,0 +1,242 @@
+//! Bounded scenes (`background: none`): a model with no background networks, its foreground
+//! composited over a constant colour. The model file's round trip, the GPU forward and
+//! gradients against their f64 twins in both numeric modes, and the CLI: `train --background`,
+//! `render --outputs bg` refused, `eval` and `bench` on such a model.
+
+mod common;
+use common::*;
+use nerfpp::model::{Background, Model, NumericMode};
+use nerfpp::nerf::trainer::Trainer;
+use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
+
+const COLOUR: [f32; 3] = [0.2, 0.5, 0.9];
+
+#[test]
+fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins() {
+    let Some(ctx) = gpu() else { return };
+    let g = load_json("grad_tiny.json");
+    let two = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let mut model = two.clone();
+    model.config.background = Background::Colour(COLOUR);
+    // The file: the foreground's tensors only, the colour in the config.
+    let dir = tmp_dir("bounded", "file");
+    let path = dir.join("bounded.safetensors");
+    model.save(&path).expect("save");
+    let loaded = Model::load(&path).expect("load");
+    assert_eq!(loaded.config, model.config);
+    let names: Vec<String> = loaded
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, _)| n)
+        .collect();
+    assert!(names.iter().all(|n| n.contains(".fg_net.")), "{names:?}");
+    let fg_two: Vec<(String, Vec<f32>)> = two
+        .named_tensors()
+        .into_iter()
+        .filter(|(n, _, _)| n.contains(".fg_net."))
+        .map(|(n, _, d)| (n, d.to_vec()))
+        .collect();
+    let fg_loaded: Vec<(String, Vec<f32>)> = loaded
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, d)| (n, d.to_vec()))
+        .collect();
+    assert!(fg_loaded == fg_two, "the foreground changed in the file");
+
+    let rays = json_rays(&g["rays"], 1e-4);
+    let target64 = vec3(&g["rgb_target"]);
+    let target: Vec<[f32; 3]> = target64.iter().map(|v| v.map(|x| x as f32)).collect();
+    for mode in [NumericMode::Official, NumericMode::Robust] {
+        // Forward: GPU vs twin; the twin's colour is fg + λ·colour, not the background net's.
+        let opts = RenderOptions {
+            numeric: mode,
+            debug: true,
+            mlp: MlpChoice::Portable,
+            ..Default::default()
+        };
+        let mut r = Renderer::new(&ctx, &loaded, &opts).expect("renderer");
+        let out = r.render(&rays, &opts).expect("renders");
+        let twin = nerfpp::reference::render::render_mode(&loaded, &rays, mode).expect("twin");
+        let twin_two = nerfpp::reference::render::render_mode(&two, &rays, mode).expect("twin");
+        for (m, (gl, tl)) in out.levels.iter().zip(&twin.levels).enumerate() {
+            for (r, (rgb, (fg, lambda))) in tl
+                .rgb
+                .iter()
+                .zip(tl.fg_rgb.iter().zip(&tl.bg_lambda))
+                .enumerate()
+            {
+                for c in 0..3 {
+                    let want = fg[c] + lambda * COLOUR[c] as f64;
+                    assert!(
+                        (rgb[c] - want).abs() < 1e-12,
+                        "{mode:?} L{m} ray {r}: twin rgb {} vs fg + λ·colour {want}",
+                        rgb[c]
+                    );
+                }
+            }
+            let e = max_abs(&flat3(&gl.rgb), &flat3(&tl.rgb));
+            let e_fg = max_abs(&flat3(&gl.fg_rgb), &flat3(&tl.fg_rgb));
+            let e_l = max_abs(&gl.bg_lambda, &tl.bg_lambda);
+            eprintln!("bounded {mode:?} L{m}: GPU vs twin rgb {e:.2e}, fg {e_fg:.2e}, λ {e_l:.2e}");
+            assert!(e <= 1e-4 && e_fg <= 1e-4 && e_l <= 1e-4, "{mode:?} L{m}");
+            let apart = max_abs(&flat3(&tl.rgb), &flat3(&twin_two.levels[m].rgb));
+            assert!(
+                apart > 1e-2,
+                "{mode:?} L{m}: the bounded render equals the two-volume one ({apart:.2e})"
+            );
+        }
+        assert_eq!(
+            out.mlp_evals.iter().map(|e| e[1]).sum::<u64>(),
+            0,
+            "{mode:?}: background samples were evaluated"
+        );
+        drop(r);
+
+        // Gradients: GPU vs twin, foreground tensors only.
+        let mut t =
+            Trainer::with_options(&ctx, &loaded, mode, MlpChoice::Portable).expect("trainer");
+        let losses = t.gradients(&rays, &target, None).expect("gradients");
+        let grads = t.gradient_tensors().expect("download");
+        let named: Vec<(String, Vec<f64>)> = grads
+            .named_tensors()
+            .into_iter()
+            .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+            .collect();
+        assert!(named.iter().all(|(n, _)| n.contains(".fg_net.")));
+        let twin = nerfpp::reference::backward::level_grads_mode(&loaded, &rays, &target64, mode);
+        for m in 0..loaded.levels.len() {
+            assert!(
+                (losses[m] - twin[m].loss).abs() / twin[m].loss < 1e-5,
+                "{mode:?} L{m}: loss {} vs twin {}",
+                losses[m],
+                twin[m].loss
+            );
+            let twin_named = nerfpp::reference::backward::named_level_grads(
+                &loaded.config,
+                &loaded.levels[m],
+                &twin[m],
+            );
+            assert_eq!(twin_named.len(), named.len() / loaded.levels.len());
+            let mut worst = 0.0f64;
+            for (name, _, tw) in &twin_named {
+                let key = format!("net_{m}.{name}");
+                let gv = &named.iter().find(|(n, _)| *n == key).expect("tensor").1;
+                let e = rel_l2(gv, tw);
+                worst = worst.max(e);
+                assert!(
+                    e <= 1e-3,
+                    "{mode:?} {key}: GPU gradient vs f64 twin rel {e:.2e}"
+                );
+            }
+            eprintln!("bounded {mode:?} L{m}: worst gradient error vs twin {worst:.2e}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_validation_errors(&ctx);
+}
+
+#[test]
+fn train_background_makes_a_bounded_run_that_render_eval_and_bench_take() {
+    if gpu().is_none() {
+        return;
+    }
+    let root = tmp_dir("bounded", "cli");
+    synth_scene(&root.join("scene"), (16, 12), (4, 2, 2), 1);
+    std::fs::write(
+        root.join("cfg.json"),
+        r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0}"#,
+    )
+    .expect("cfg");
+    let run = root.join("run");
+    let train = |extra: &[&str]| {
+        let mut c = nerfpp_cmd();
+        c.arg("train")
+            .arg("--data")
+            .arg(root.join("scene"))
+            .arg("--out")
+            .arg(&run)
+            .arg("--config")
+            .arg(root.join("cfg.json"))
+            .args(extra);
+        c.output().expect("runs")
+    };
+    let bad = train(&["--iters", "2", "--background", "purple"]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--background `purple`"), "{err}");
+    let ok = train(&["--iters", "2", "--background", "black"]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let model = run.join("model.safetensors");
+    let m = Model::load(&model).expect("the run's model");
+    assert_eq!(m.config.background, Background::Colour([0.0; 3]));
+    assert!(m
+        .named_tensors()
+        .iter()
+        .all(|(n, _, _)| n.contains(".fg_net.")));
+    // A resumed run keeps its background; asking for another is refused.
+    let other = train(&["--iters", "3", "--resume", "--background", "white"]);
+    assert!(!other.status.success());
+    let err = String::from_utf8_lossy(&other.stderr);
+    assert!(err.contains("model"), "{err}");
+
+    let render = |outputs: &str, out: &str| {
+        nerfpp_cmd()
+            .arg("render")
+            .arg("--model")
+            .arg(&model)
+            .arg("--path")
+            .arg(root.join("scene"))
+            .arg("--split")
+            .arg("camera_path")
+            .args(["--outputs", outputs, "--out"])
+            .arg(root.join(out))
+            .output()
+            .expect("runs")
+    };
+    let bg = render("rgb,bg", "with_bg");
+    assert!(!bg.status.success());
+    let err = String::from_utf8_lossy(&bg.stderr);
+    assert!(
+        err.contains("--outputs bg") && err.contains("bounded scene"),
+        "{err}"
+    );
+    let fine = render("rgb,fg,bg_lambda", "frames");
+    assert!(
+        fine.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fine.stderr)
+    );
+    let eval = nerfpp_cmd()
+        .arg("eval")
+        .arg("--model")
+        .arg(&model)
+        .arg("--data")
+        .arg(root.join("scene"))
+        .arg("--json")
+        .arg(root.join("eval.json"))
+        .output()
+        .expect("runs");
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let bench = nerfpp_cmd()
+        .arg("bench")
+        .arg("--model")
+        .arg(&model)
+        .args(["--rays", "64", "--repeats", "1", "--json"])
+        .arg(root.join("bench.json"))
+        .output()
+        .expect("runs");
+    assert!(
+        bench.status.success(),
+        "{}",
+        String::from_utf8_lossy(&bench.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
