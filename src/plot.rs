@@ -258,6 +258,9 @@ pub fn curves_png(
         if has_font {
             chart
                 .configure_series_labels()
+                // Rising curves leave the lower right empty (the default, middle right, hid
+                // the end of a training curve).
+                .position(SeriesLabelPosition::LowerRight)
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .draw()

@@ -444,3 +444,116 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
     );
     assert_no_validation_errors(&ctx);
 }
+
+/// Early ray termination in training (`Trainer::set_early_stop`): the last level's segments
+/// behind a spent transmittance get no MLP work forward or backward. The samples evaluated
+/// and the gradients match the f64 twin (`reference::backward::level_grads_cull`, whose
+/// forward decides the segments as the renderer's twin does); switched off, the step is
+/// bit-identical to one that never had it; bad settings are errors naming the flag.
+#[test]
+fn early_terminated_training_gradients_match_their_twin() {
+    let Some(ctx) = gpu() else { return };
+    let g = load_json("grad_tiny.json");
+    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let rays = json_rays(&g["rays"], 1e-4);
+    let target64 = vec3(&g["rgb_target"]);
+    let target: Vec<[f32; 3]> = target64.iter().map(|v| v.map(|x| x as f32)).collect();
+    let levels = model.config.cascade_samples.len();
+    let named_grads = |t: &Trainer| -> Vec<(String, Vec<f32>)> {
+        t.gradient_tensors()
+            .expect("download")
+            .named_tensors()
+            .into_iter()
+            .map(|(n, _, d)| (n, d.to_vec()))
+            .collect()
+    };
+    let (eps, segment) = (0.5f32, 4u32);
+    for mode in [NumericMode::Official, NumericMode::Robust] {
+        let mut t =
+            Trainer::with_options(&ctx, &model, mode, MlpChoice::Portable).expect("trainer");
+        let (l0, g0) = {
+            let l = t.gradients(&rays, &target, None).expect("gradients");
+            (l, named_grads(&t))
+        };
+        t.set_early_stop(eps, segment).expect("valid");
+        let l1 = t.gradients(&rays, &target, None).expect("gradients");
+        let g1 = named_grads(&t);
+        let evaluated = t.evaluated().to_vec();
+        let cull = nerfpp::reference::render::Cull {
+            grid: None,
+            spent_below: 0.0,
+            stop_below: eps as f64,
+            segment: segment as usize,
+        };
+        let (twin_fwd, _) = nerfpp::reference::render::render_culled_flags(
+            &model,
+            &rays,
+            mode,
+            nerfpp::reference::mlp::Storage::F64,
+            &cull,
+        )
+        .expect("twin");
+        assert_eq!(
+            evaluated, twin_fwd.mlp_evals,
+            "{mode:?}: samples evaluated per level and volume, GPU vs twin"
+        );
+        let last = levels - 1;
+        let full = (rays.len() * model.config.samples_at(last)) as u64;
+        let left = evaluated[last].iter().sum::<u64>() as f64 / (2 * full) as f64;
+        assert!(
+            left < 0.9,
+            "{mode:?}: early termination left out too little ({left:.2})"
+        );
+        assert!(evaluated[0] == [(rays.len() * model.config.samples_at(0)) as u64; 2]);
+        assert_eq!(l1[0], l0[0], "{mode:?}: level 0 does not terminate early");
+        let twin =
+            nerfpp::reference::backward::level_grads_cull(&model, &rays, &target64, mode, &cull);
+        let mut worst = 0.0f64;
+        for m in 0..levels {
+            assert!(
+                (l1[m] - twin[m].loss).abs() / twin[m].loss < 1e-5,
+                "{mode:?} L{m}: loss {} vs twin {}",
+                l1[m],
+                twin[m].loss
+            );
+            for (name, _, tw) in nerfpp::reference::backward::named_level_grads(
+                &model.config,
+                &model.levels[m],
+                &twin[m],
+            ) {
+                let key = format!("net_{m}.{name}");
+                let gv: Vec<f64> = g1
+                    .iter()
+                    .find(|(n, _)| *n == key)
+                    .expect("tensor")
+                    .1
+                    .iter()
+                    .map(|x| *x as f64)
+                    .collect();
+                let e = rel_l2(&gv, &tw);
+                worst = worst.max(e);
+                assert!(e <= 1e-3, "{mode:?} {key}: GPU vs f64 twin rel {e:.2e}");
+            }
+        }
+        eprintln!(
+            "{mode:?}: early stop below {eps} in segments of {segment}: {:.1} % of the last level's samples evaluated; worst gradient error vs twin {worst:.2e}",
+            100.0 * left
+        );
+        t.set_early_stop(0.0, segment).expect("off");
+        let l2 = t.gradients(&rays, &target, None).expect("gradients");
+        assert_eq!(l2, l0);
+        assert!(
+            named_grads(&t) == g0,
+            "{mode:?}: early stop left a trace when off"
+        );
+        for (bad, seg, flag) in [
+            (1.0, 4, "--early-stop 1"),
+            (-0.1, 4, "--early-stop -0.1"),
+            (0.5, 0, "--segment 0"),
+        ] {
+            let e = t.set_early_stop(bad, seg).expect_err("bad").to_string();
+            assert!(e.contains(flag), "{e}");
+        }
+    }
+    assert_no_validation_errors(&ctx);
+}

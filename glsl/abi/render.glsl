@@ -91,6 +91,10 @@ struct CullPush {
     uint seg_len;        // in near → far order (bg: stored far → near, so index spr − 1 − j);
                          // seg_len = 0: all samples_per_ray of them
     uint write_mask;     // 1: mask[sample] = 1 if kept, 0 if left out (training: wgrad skips them)
+    uint from_mask;      // 1: keep exactly the samples whose mask[sample] != 0 (training: the list
+                         // of every segment's kept samples, for the backward), nothing else tested
+    uint pad0;
+    uint pad1;
 };
 
 // march_fg / march_bg: a segment of each ray's samples, composited into its transmittance.

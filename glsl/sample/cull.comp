@@ -11,6 +11,8 @@
 //   both:    early ray termination, its ray's transmittance so far (trans[ray]: the segments
 //            before this one composited by march_*, the foreground's included for cull_bg) is
 //            below stop_below.
+// With from_mask, nothing is tested: the list is of the samples whose mask is set (training
+// gathers the kept samples of every segment for the backward this way).
 // Twin: src/nerf/occupancy.rs (`occupied`) and src/reference/render.rs (`render_culled`).
 #version 460
 #extension GL_GOOGLE_include_directive : require
@@ -29,7 +31,7 @@ layout(std430, binding = 2) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(std430, binding = 3) buffer Live_ { uint v[]; } live;
 layout(std430, binding = 4) readonly buffer Occ_ { uint v[]; } occ;
 layout(std430, binding = 6) readonly buffer Trans_ { float v[]; } trans;
-layout(std430, binding = 7) writeonly buffer Mask_ { uint v[]; } mask;
+layout(std430, binding = 7) buffer Mask_ { uint v[]; } mask;
 #ifdef VOLUME_BG
 layout(std430, binding = 5) readonly buffer Spent_ { RayOut v[]; } spent;
 #endif
@@ -69,9 +71,14 @@ void main() {
         keep = ((occ.v[pc.grid_word + c / 32u] >> (c % 32u)) & 1u) != 0u;
     }
 #endif
-    keep = keep && exists;
-    if (exists && !keep) raw.v[sid] = vec4(0.0);
-    if (exists && pc.write_mask != 0u) mask.v[sid] = keep ? 1u : 0u;
+    if (pc.from_mask != 0u) {
+        // The segments' decisions, gathered into one list (their raw and mask are written).
+        keep = exists && mask.v[sid] != 0u;
+    } else {
+        keep = keep && exists;
+        if (exists && !keep) raw.v[sid] = vec4(0.0);
+        if (exists && pc.write_mask != 0u) mask.v[sid] = keep ? 1u : 0u;
+    }
     uvec4 ballot = subgroupBallot(keep);
     uint n = subgroupBallotBitCount(ballot);
     uint base = 0u;

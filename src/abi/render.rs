@@ -92,6 +92,9 @@ pub struct CullPush {
     pub seg_first: u32,
     pub seg_len: u32,
     pub write_mask: u32,
+    pub from_mask: u32,
+    pub pad0: u32,
+    pub pad1: u32,
 }
 
 #[repr(C)]
@@ -221,7 +224,10 @@ push_constants!(
         stop_below,
         seg_first,
         seg_len,
-        write_mask
+        write_mask,
+        from_mask,
+        pad0,
+        pad1
     ]
 );
 push_constants!(MarchPush, [n_rays, samples_per_ray, seg_first, seg_len]);

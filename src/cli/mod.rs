@@ -168,6 +168,14 @@ pub struct TrainArgs {
     /// Default: the paper's background NeRF (RGBA images over white). A resumed run keeps its own.
     #[arg(long, value_name = "COLOUR")]
     pub background: Option<String>,
+    /// Early ray termination in the last level: a ray's samples, in segments of --segment per
+    /// ray near to far (foreground, then background), get no MLP work forward or backward once
+    /// its transmittance in front of them is below this (0 = off, the default; e.g. 0.01).
+    #[arg(long, value_name = "EPS")]
+    pub early_stop: Option<f64>,
+    /// Samples per ray and segment of --early-stop.
+    #[arg(long, value_name = "N")]
+    pub segment: Option<u32>,
     /// Occupancy-guided training: foreground grid cells per axis (4–256; the background's is a
     /// quarter; 0 = off). From --grid-warmup on, every --grid-every steps, the grids are rebuilt
     /// from the nets' own density, and samples in cells a ray crossing them would collect less

@@ -97,6 +97,12 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.grid {
         cfg.grid.res = v;
     }
+    if let Some(v) = a.early_stop {
+        cfg.early_stop = v;
+    }
+    if let Some(v) = a.segment {
+        cfg.segment = v;
+    }
     if let Some(v) = a.grid_warmup {
         cfg.grid.warmup = v;
     }

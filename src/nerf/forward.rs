@@ -384,6 +384,7 @@ pub fn record_level<'a>(
                 seg_first: first as u32,
                 seg_len: len as u32,
                 write_mask: u32::from(cio.mask.is_some()),
+                ..Default::default()
             };
             rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;
             let apush = ArgsPush {
@@ -415,6 +416,18 @@ pub fn record_level<'a>(
                 cp.march[v].keep_declared(&mut mbind);
                 rec.dispatch(&cp.march[v], &mbind, &mpush, cp.march[v].groups(n, 1))?;
             }
+        }
+        if cio.mask.is_some() && seg < n_s {
+            // Training: `live` holds the last segment's samples; the backward carries back
+            // every segment's, so gather them again from the masks the segments wrote.
+            rec.fill(live[v], (LIVE_IDS * 4) as u64, 0, "cull reset");
+            let cpush = CullPush {
+                n_samples: total as u32,
+                samples_per_ray: n_s as u32,
+                from_mask: 1,
+                ..Default::default()
+            };
+            rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(total, 1))?;
         }
     }
     // MLP → compositing

@@ -182,8 +182,12 @@ impl Occupancy {
                 occ[*c] = pts.iter().any(|&i| hit(s[i as usize]));
             }
             fg.push(pack_bits(&dilate(&occ, res as usize, 3)));
-            let s = sigma.sigma(level, Volume::Bg, &bg_pts)?;
             let mut occ = vec![false; (bg_res as usize).pow(4)];
+            if !sigma.has_background() {
+                bg.push(pack_bits(&occ));
+                continue;
+            }
+            let s = sigma.sigma(level, Volume::Bg, &bg_pts)?;
             let first_bin = (bg_res as usize).pow(3);
             for (c, pts) in &bg_cells {
                 // The first 1/r bin holds the farthest sample, whose interval is infinite
@@ -305,6 +309,11 @@ pub trait SigmaSource {
         volume: Volume,
         points: &[[f32; 4]],
     ) -> Result<Vec<f32>, Self::Error>;
+    /// Whether the model has a background network (a bounded scene has none: its background
+    /// grids are left clear, never evaluated, and no stage reads them).
+    fn has_background(&self) -> bool {
+        true
+    }
 }
 
 /// The f64 twin's σ (official arithmetic) — the reference for the GPU evaluator.
@@ -312,6 +321,9 @@ pub fn twin_sigma(model: &Model) -> impl SigmaSource<Error = std::convert::Infal
     struct Twin<'m>(&'m Model);
     impl SigmaSource for Twin<'_> {
         type Error = std::convert::Infallible;
+        fn has_background(&self) -> bool {
+            self.0.config.background.is_nerf()
+        }
         fn sigma(
             &mut self,
             level: usize,

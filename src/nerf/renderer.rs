@@ -42,6 +42,9 @@ struct GpuSigma<'r> {
 
 impl SigmaSource for GpuSigma<'_> {
     type Error = RenderError;
+    fn has_background(&self) -> bool {
+        self.renderer.config.background.is_nerf()
+    }
     fn sigma(
         &mut self,
         level: usize,

@@ -276,6 +276,9 @@ pub struct Trainer {
     auto_rays: usize,
     /// The occupancy grid the forward leaves samples out by, on the device (fg, bg bits).
     grid: Option<(Occupancy, [Buffer; 2])>,
+    /// Early ray termination in the last level: (transmittance below which a ray's remaining
+    /// samples get no MLP work, samples per segment).
+    stop: Option<(f32, u32)>,
     numeric: NumericMode,
     /// Samples the last step's forward evaluated, per level and volume, and its rays.
     evaluated: Vec<[u64; 2]>,
@@ -421,6 +424,7 @@ impl Trainer {
             chunk: TrainChunk::Auto,
             auto_rays: 0,
             grid: None,
+            stop: None,
             numeric,
             evaluated: Vec::new(),
             last_rays: 0,
@@ -595,6 +599,39 @@ impl Trainer {
         Ok(())
     }
 
+    /// Early ray termination in the last level, from the next step on (as the renderer's
+    /// `--early-stop`): its samples are evaluated in segments of `segment` per ray, near to far,
+    /// the foreground's and then the background's, and a segment of a ray whose transmittance in
+    /// front of it is below `stop_below` gets no MLP work forward or backward (σ = 0, rgb = 0
+    /// there, no gradient). `stop_below` = 0: off, bit-identical to a trainer that never had it.
+    pub fn set_early_stop(&mut self, stop_below: f32, segment: u32) -> Result<(), RenderError> {
+        if !(0.0..1.0).contains(&stop_below) {
+            return Err(RenderError::Option(format!(
+                "--early-stop {stop_below}: the transmittance threshold must lie in [0, 1) (0: off)"
+            )));
+        }
+        if segment == 0 {
+            return Err(RenderError::Option(
+                "--segment 0: a segment holds at least one sample per ray".into(),
+            ));
+        }
+        if stop_below == 0.0 {
+            self.stop = None;
+            return Ok(());
+        }
+        if self.pipes.forward.cull.is_none() {
+            self.pipes.forward.cull = Some(CullPipes::new(&self.ctx, self.numeric)?);
+        }
+        self.stop = Some((stop_below, segment));
+        Ok(())
+    }
+
+    /// Whether level `m` leaves samples out (an occupancy grid: every level; early ray
+    /// termination: the last).
+    fn level_culls(&self, m: usize) -> bool {
+        self.grid.is_some() || (self.stop.is_some() && m + 1 == self.config.cascade_samples.len())
+    }
+
     /// The occupancy grid in use ([`Trainer::set_occupancy`]).
     pub fn occupancy(&self) -> Option<&Occupancy> {
         self.grid.as_ref().map(|g| &g.0)
@@ -609,7 +646,7 @@ impl Trainer {
     /// The share of the last step's samples its forward evaluated (1 without a grid).
     pub fn evaluated_share(&self) -> f64 {
         let evaluated = self.evaluated.iter().flatten().sum::<u64>() as f64;
-        let held = 2
+        let held = self.config.volumes().len()
             * self.last_rays
             * (0..self.config.cascade_samples.len())
                 .map(|m| self.config.samples_at(m))
@@ -673,7 +710,7 @@ impl Trainer {
             TrainChunk::Fixed(c) => c.min(n),
             TrainChunk::Auto => self.chunk_cap().min(n),
         };
-        let culls = self.grid.is_some();
+        let culls = self.grid.is_some() || self.stop.is_some();
         if self
             .ws
             .as_ref()
@@ -718,15 +755,20 @@ impl Trainer {
         }
         // What the forward evaluated (its lists' lengths, summed over the chunks).
         self.last_rays = n;
-        self.evaluated = match &self.ws.as_ref().expect("allocated above").cull {
-            Some(c) => {
-                let st: Vec<u32> = c.stats.download(2 * levels)?;
-                st.chunks(2).map(|p| [p[0] as u64, p[1] as u64]).collect()
-            }
-            None => (0..levels)
-                .map(|m| [(self.config.samples_at(m) * n) as u64; 2])
-                .collect(),
+        let counted: Option<Vec<u32>> = match &self.ws.as_ref().expect("allocated above").cull {
+            Some(c) => Some(c.stats.download(2 * levels)?),
+            None => None,
         };
+        let vols = self.config.volumes().len();
+        self.evaluated = (0..levels)
+            .map(|m| match &counted {
+                Some(st) if self.level_culls(m) => [st[2 * m] as u64, st[2 * m + 1] as u64],
+                _ => {
+                    let all = (self.config.samples_at(m) * n) as u64;
+                    [all, if vols == 2 { all } else { 0 }]
+                }
+            })
+            .collect();
         Ok(sq_err
             .iter()
             .map(|v| v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64)
@@ -770,8 +812,9 @@ impl Trainer {
         let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
         let p = &self.pipes;
         let mut rec = Recorder::new(ctx)?;
-        let cull = ws.cull.as_ref().zip(self.grid.as_ref());
-        if let (Some((c, _)), 0) = (cull, part.first) {
+        // Buffers of the levels that leave samples out (a grid or early ray termination).
+        let cull = ws.cull.as_ref();
+        if let (Some(c), 0) = (cull, part.first) {
             rec.fill(&c.stats, 16 * levels as u64, 0, "cull stats reset");
         }
         if let (Some(c), 0, None) = (&self.coop_bwd, part.first, cull) {
@@ -806,8 +849,11 @@ impl Trainer {
                 bg_raw: &bg_raw[m],
                 out: &out[m],
                 acts: Some([&acts_fg[m], &acts_bg[m]]),
-                grid: cull.map(|(_, (g, bits))| GridRef::level(g, bits, m)),
-                cull_io: cull.map(|(c, _)| CullIo {
+                grid: self
+                    .grid
+                    .as_ref()
+                    .map(|(g, bits)| GridRef::level(g, bits, m)),
+                cull_io: cull.map(|c| CullIo {
                     live: [&c.live[0], &c.live[1]],
                     args: &c.args,
                     trans: &c.trans,
@@ -827,8 +873,11 @@ impl Trainer {
                 write_weights: true,
                 colour: true, // every level has its own loss, and the records need every layer
                 spent_below: 0.0,
-                stop_below: 0.0,
-                segment: 1,
+                stop_below: match self.stop {
+                    Some((below, _)) if m + 1 == levels => below,
+                    _ => 0.0,
+                },
+                segment: self.stop.map_or(1, |(_, seg)| seg),
             };
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.
@@ -865,14 +914,16 @@ impl Trainer {
                 nets_host: &self.nets_host,
                 wpart: &self.wpart,
                 grads: &self.grads,
-                compacted: cull.map(|(c, _)| CompactedBackward {
-                    live: [&c.live[0], &c.live[1]],
-                    mask: [&c.mask[0], &c.mask[1]],
-                    args: &c.args,
-                    stats: &c.stats,
-                    args_pipe: &p.forward.cull.as_ref().expect("with the grid").args,
-                    stat: (2 * (levels + m)) as u32,
-                }),
+                compacted: cull
+                    .filter(|_| self.level_culls(m))
+                    .map(|c| CompactedBackward {
+                        live: [&c.live[0], &c.live[1]],
+                        mask: [&c.mask[0], &c.mask[1]],
+                        args: &c.args,
+                        stats: &c.stats,
+                        args_pipe: &p.forward.cull.as_ref().expect("with the cull buffers").args,
+                        stat: (2 * (levels + m)) as u32,
+                    }),
             };
             let weights = match self.coop_bwd.as_ref().filter(|_| cull.is_none()) {
                 Some(c) => BackwardWeights::Coopmat {

@@ -422,16 +422,31 @@ pub fn level_grads_culled(
     mode: NumericMode,
     grid: Option<&crate::nerf::occupancy::Occupancy>,
 ) -> Vec<LevelGrad> {
-    let robust = mode == NumericMode::Robust;
-    let cfg = &model.config;
     let cull = super::render::Cull {
         grid,
         spent_below: 0.0,
         stop_below: 0.0,
         segment: 1,
     };
-    let fwd = super::render::render_culled(model, rays, mode, super::mlp::Storage::F64, &cull)
-        .expect("rays inside the sphere");
+    level_grads_cull(model, rays, target, mode, &cull)
+}
+
+/// [`level_grads_mode`] of a training step that leaves out what `cull` says (its grid on
+/// every level, early ray termination on the last; `spent_below` is not a training knob): the
+/// samples the forward twin [`super::render::render_culled_flags`] did not evaluate have σ = 0
+/// and rgb = 0 and get no gradient.
+pub fn level_grads_cull(
+    model: &Model,
+    rays: &Rays,
+    target: &[[f64; 3]],
+    mode: NumericMode,
+    cull: &super::render::Cull,
+) -> Vec<LevelGrad> {
+    let robust = mode == NumericMode::Robust;
+    let cfg = &model.config;
+    let (fwd, evaluated) =
+        super::render::render_culled_flags(model, rays, mode, super::mlp::Storage::F64, cull)
+            .expect("rays inside the sphere");
     let n = rays.len() as f64;
     let bounded = cfg.background.colour().map(|c| c.map(f64::from));
     let mut out = Vec::new();
@@ -449,30 +464,27 @@ pub fn level_grads_culled(
             let de = encode::embed(&vdir, cfg.max_freq_log2_viewdirs);
             let (fz, bz, far) = (&lo.fg_z_vals[r], &lo.bg_z_vals[r], lo.fg_z_max[r]);
             // None: a sample left out (σ = 0, rgb = 0, no gradient).
+            let [fg_eval, bg_eval] = &evaluated[m][r];
             let fg: Vec<_> = fz
                 .iter()
-                .map(|&z| {
+                .zip(fg_eval)
+                .map(|(&z, &eval)| {
                     let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-                    let clear = grid.is_some_and(|g| {
-                        let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
-                        !g.occupied(m, [0, 1, 2].map(|i| o32[i] + z32 * d32[i]))
-                    });
-                    (!clear).then(|| {
+                    eval.then(|| {
                         forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), &de)
                     })
                 })
                 .collect();
             let bg: Vec<_> = bz
                 .iter()
-                .map(|&z| {
+                .zip(bg_eval)
+                .map(|(&z, &eval)| {
                     let p4 = if robust {
                         sphere::depth2pts_outside_robust(o, d, z)
                     } else {
                         sphere::depth2pts_outside(o, d, z).0
                     };
-                    let clear = bounded.is_some()
-                        || grid.is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
-                    (!clear).then(|| {
+                    eval.then(|| {
                         forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), &de)
                     })
                 })

@@ -93,11 +93,28 @@ pub fn render_culled(
     st: mlp::Storage,
     cull: &Cull,
 ) -> Result<RenderOutput, TwinError> {
+    Ok(render_culled_flags(model, rays, mode, st, cull)?.0)
+}
+
+/// Which samples a render evaluated: per level, per ray, [foreground (as `fg_z_vals`),
+/// background (as `bg_z_vals`, ascending 1/r)].
+pub type Evaluated = Vec<Vec<[Vec<bool>; 2]>>;
+
+/// [`render_culled`], also returning which samples it evaluated (the training twin gives
+/// exactly those a gradient).
+pub fn render_culled_flags(
+    model: &Model,
+    rays: &Rays,
+    mode: NumericMode,
+    st: mlp::Storage,
+    cull: &Cull,
+) -> Result<(RenderOutput, Evaluated), TwinError> {
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
     let bounded = cfg.background.colour();
     let n_levels = model.levels.len();
     let mut evals = vec![[0u64; 2]; n_levels];
+    let mut flags: Evaluated = vec![Vec::with_capacity(rays.len()); n_levels];
     let mut levels: Vec<LevelOutput> = (0..n_levels)
         .map(|m| LevelOutput {
             n_rays: rays.len(),
@@ -150,6 +167,7 @@ pub fn render_culled(
             let mut t_dec = 1.0f64;
             let n_s = fg_z.len();
             let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
+            let mut fg_eval = Vec::with_capacity(n_s);
             for (i, &z) in fg_z.iter().enumerate() {
                 if stop && i % seg == 0 && i > 0 {
                     for j in i - seg..i {
@@ -160,6 +178,7 @@ pub fn render_culled(
                 if stop && t_dec < cull.stop_below {
                     fg_rgb.push([0.0; 3]);
                     fg_sigma.push(0.0);
+                    fg_eval.push(false);
                     continue;
                 }
                 let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
@@ -170,6 +189,7 @@ pub fn render_culled(
                     if !g.occupied(m, p32) {
                         fg_rgb.push([0.0; 3]);
                         fg_sigma.push(0.0);
+                        fg_eval.push(false);
                         continue;
                     }
                 }
@@ -177,6 +197,7 @@ pub fn render_culled(
                 evals[m][0] += 1;
                 fg_rgb.push(rgb);
                 fg_sigma.push(s);
+                fg_eval.push(true);
             }
             if stop {
                 // The last segment's factors, carried into the background.
@@ -196,6 +217,7 @@ pub fn render_culled(
             // Near → far is descending 1/r: position j along the ray is bg_z[n − 1 − j].
             let nb = bg_z.len();
             let (mut bg_sigma, mut bg_rgb) = (vec![0.0; nb], vec![[0.0; 3]; nb]);
+            let mut bg_eval = vec![false; nb];
             for j in 0..nb {
                 let i = nb - 1 - j;
                 if stop && j % seg == 0 && j > 0 {
@@ -233,6 +255,7 @@ pub fn render_culled(
                 evals[m][1] += 1;
                 bg_rgb[i] = rgb;
                 bg_sigma[i] = s;
+                bg_eval[i] = true;
             }
             let mut b = if robust {
                 composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb)
@@ -264,10 +287,14 @@ pub fn render_culled(
             out.bg_z_vals.push(bg_z.clone());
             out.fg_weights.push(f.weights);
             out.bg_weights.push(b.weights_flipped);
+            flags[m].push([fg_eval, bg_eval]);
         }
     }
-    Ok(RenderOutput {
-        levels,
-        mlp_evals: evals,
-    })
+    Ok((
+        RenderOutput {
+            levels,
+            mlp_evals: evals,
+        },
+        flags,
+    ))
 }

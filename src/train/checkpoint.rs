@@ -304,7 +304,7 @@ pub fn resume_config(
     saved_path: &Path,
 ) -> Result<(TrainConfig, Vec<String>), RenderError> {
     let mut notes = Vec::new();
-    let fixed: [(&str, String, String); 10] = [
+    let fixed: [(&str, String, String); 11] = [
         ("preset", saved.preset.clone(), requested.preset.clone()),
         (
             "model",
@@ -331,6 +331,11 @@ pub fn resume_config(
             ),
         ),
         ("seed", saved.seed.to_string(), requested.seed.to_string()),
+        (
+            "early_stop / segment",
+            format!("{} / {}", saved.early_stop, saved.segment),
+            format!("{} / {}", requested.early_stop, requested.segment),
+        ),
         (
             "min_depth",
             saved.min_depth.to_string(),

@@ -48,6 +48,18 @@ pub struct TrainConfig {
     /// Occupancy-guided training (off in runs of an older nerfpp, whose train.json lacks it).
     #[serde(default)]
     pub grid: GridConfig,
+    /// Early ray termination in the last level: a ray's samples behind the point where its
+    /// transmittance fell below this get no MLP work, forward or backward
+    /// ([`crate::nerf::trainer::Trainer::set_early_stop`]); 0: off.
+    #[serde(default)]
+    pub early_stop: f64,
+    /// Samples per ray and segment of early ray termination.
+    #[serde(default = "default_segment")]
+    pub segment: u32,
+}
+
+fn default_segment() -> u32 {
+    16
 }
 
 /// Occupancy-guided training: from step `warmup` on, every `every` steps, the occupancy grids
@@ -215,6 +227,8 @@ impl TrainConfig {
             min_depth: 1e-4,
             numeric: NumericMode::Robust,
             grid: GridConfig::default(),
+            early_stop: 0.0,
+            segment: default_segment(),
         })
     }
 
@@ -243,6 +257,15 @@ impl TrainConfig {
         }
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
             return bad("min_depth", "must be finite and ≥ 0");
+        }
+        if !(0.0..1.0).contains(&self.early_stop) {
+            return bad(
+                &format!("--early-stop {}", self.early_stop),
+                "the transmittance threshold must lie in [0, 1) (0: off)",
+            );
+        }
+        if self.segment == 0 {
+            return bad("--segment 0", "a segment holds at least one sample per ray");
         }
         self.grid.validate()
     }

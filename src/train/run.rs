@@ -344,6 +344,7 @@ pub fn run(
     }
     // A resumed run continues with the grid its checkpoint was taken with.
     trainer.set_occupancy(resumed_grid)?;
+    trainer.set_early_stop(cfg.early_stop as f32, cfg.segment)?;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
