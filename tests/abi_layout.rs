@@ -127,12 +127,12 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
         (
             "cull_fg",
             &["rays", "z", "raw", "live", "occ", "trans", "mask"],
-            36,
+            48,
         ),
         (
             "cull_bg",
             &["rays", "z", "raw", "live", "occ", "spent", "trans", "mask"],
-            36,
+            48,
         ),
         ("march_fg", &["rays", "far", "z", "raw", "trans"], 16),
         (
@@ -170,6 +170,8 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
     assert_eq!(ro("mlp_fwd_fg", "raw"), Some(false));
     assert_eq!(ro("composite_fwd", "result"), Some(false));
     assert_eq!(ro("cull_fg", "live"), Some(false));
+    // Training gathers the segments' decisions from the mask (CullPush.from_mask).
+    assert_eq!(ro("cull_fg", "mask"), Some(false));
     assert_eq!(ro("mlp_fwd_fg", "live"), Some(true));
 }
 
