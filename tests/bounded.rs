@@ -96,40 +96,26 @@ fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins()
         let mut t =
             Trainer::with_options(&ctx, &loaded, mode, MlpChoice::Portable).expect("trainer");
         let losses = t.gradients(&rays, &target, None).expect("gradients");
-        let grads = t.gradient_tensors().expect("download");
-        let named: Vec<(String, Vec<f64>)> = grads
+        let named: Vec<(String, Vec<f32>)> = t
+            .gradient_tensors()
+            .expect("download")
             .named_tensors()
             .into_iter()
-            .map(|(n, _, d)| (n, d.iter().map(|x| *x as f64).collect()))
+            .map(|(n, _, d)| (n, d.to_vec()))
             .collect();
         assert!(named.iter().all(|(n, _)| n.contains(".fg_net.")));
         let twin = nerfpp::reference::backward::level_grads_mode(&loaded, &rays, &target64, mode);
-        for m in 0..loaded.levels.len() {
-            assert!(
-                (losses[m] - twin[m].loss).abs() / twin[m].loss < 1e-5,
-                "{mode:?} L{m}: loss {} vs twin {}",
-                losses[m],
-                twin[m].loss
-            );
-            let twin_named = nerfpp::reference::backward::named_level_grads(
-                &loaded.config,
-                &loaded.levels[m],
-                &twin[m],
-            );
-            assert_eq!(twin_named.len(), named.len() / loaded.levels.len());
-            let mut worst = 0.0f64;
-            for (name, _, tw) in &twin_named {
-                let key = format!("net_{m}.{name}");
-                let gv = &named.iter().find(|(n, _)| *n == key).expect("tensor").1;
-                let e = rel_l2(gv, tw);
-                worst = worst.max(e);
-                assert!(
-                    e <= 1e-3,
-                    "{mode:?} {key}: GPU gradient vs f64 twin rel {e:.2e}"
-                );
-            }
-            eprintln!("bounded {mode:?} L{m}: worst gradient error vs twin {worst:.2e}");
-        }
+        let worst = assert_grads_match_twin(
+            &format!("bounded {mode:?}"),
+            &loaded,
+            &losses,
+            &named,
+            &twin,
+        );
+        eprintln!(
+            "bounded {mode:?}: worst gradient error vs twin {:.2e} ({})",
+            worst.0, worst.1
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
     assert_no_validation_errors(&ctx);

@@ -393,41 +393,15 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
             NumericMode::Robust,
             Some(&grid),
         );
-        let mut worst = (0.0f64, String::new());
-        for m in 0..levels {
-            if culled == 0 && m > 0 {
-                continue; // (see above)
-            }
-            assert!(
-                (l2[m] - twin[m].loss).abs() / twin[m].loss < 1e-5,
-                "grid at level {culled}: L{m} loss {} vs twin {}",
-                l2[m],
-                twin[m].loss
-            );
-            for (name, _, tw) in nerfpp::reference::backward::named_level_grads(
-                &model.config,
-                &model.levels[m],
-                &twin[m],
-            ) {
-                let key = format!("net_{m}.{name}");
-                let gv: Vec<f64> = g2
-                    .iter()
-                    .find(|(n, _)| *n == key)
-                    .expect("tensor")
-                    .1
-                    .iter()
-                    .map(|x| *x as f64)
-                    .collect();
-                let e = rel_l2(&gv, &tw);
-                if e > worst.0 {
-                    worst = (e, key.clone());
-                }
-                assert!(
-                    e <= 1e-3,
-                    "grid at level {culled}: {key}: culled GPU gradient vs f64 twin rel {e:.2e}"
-                );
-            }
-        }
+        // (Level 0 culled: its gradients only, see above.)
+        let checked = if culled == 0 { 1 } else { levels };
+        let worst = assert_grads_match_twin(
+            &format!("grid at level {culled}"),
+            &model,
+            &l2,
+            &g2,
+            &twin[..checked],
+        );
         eprintln!(
             "grid at level {culled}: {:.1} % of the step's samples evaluated; worst per-tensor error vs twin {:.2e} ({})",
             100.0 * share,
@@ -508,36 +482,12 @@ fn early_terminated_training_gradients_match_their_twin() {
         assert_eq!(l1[0], l0[0], "{mode:?}: level 0 does not terminate early");
         let twin =
             nerfpp::reference::backward::level_grads_cull(&model, &rays, &target64, mode, &cull);
-        let mut worst = 0.0f64;
-        for m in 0..levels {
-            assert!(
-                (l1[m] - twin[m].loss).abs() / twin[m].loss < 1e-5,
-                "{mode:?} L{m}: loss {} vs twin {}",
-                l1[m],
-                twin[m].loss
-            );
-            for (name, _, tw) in nerfpp::reference::backward::named_level_grads(
-                &model.config,
-                &model.levels[m],
-                &twin[m],
-            ) {
-                let key = format!("net_{m}.{name}");
-                let gv: Vec<f64> = g1
-                    .iter()
-                    .find(|(n, _)| *n == key)
-                    .expect("tensor")
-                    .1
-                    .iter()
-                    .map(|x| *x as f64)
-                    .collect();
-                let e = rel_l2(&gv, &tw);
-                worst = worst.max(e);
-                assert!(e <= 1e-3, "{mode:?} {key}: GPU vs f64 twin rel {e:.2e}");
-            }
-        }
+        let worst = assert_grads_match_twin(&format!("{mode:?}"), &model, &l1, &g1, &twin);
         eprintln!(
-            "{mode:?}: early stop below {eps} in segments of {segment}: {:.1} % of the last level's samples evaluated; worst gradient error vs twin {worst:.2e}",
-            100.0 * left
+            "{mode:?}: early stop below {eps} in segments of {segment}: {:.1} % of the last level's samples evaluated; worst gradient error vs twin {:.2e} ({})",
+            100.0 * left,
+            worst.0,
+            worst.1
         );
         t.set_early_stop(0.0, segment).expect("off");
         let l2 = t.gradients(&rays, &target, None).expect("gradients");

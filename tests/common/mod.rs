@@ -351,3 +351,54 @@ pub fn nerfpp_cmd() -> std::process::Command {
     );
     c
 }
+
+/// The GPU's gradients of one step (`named`: the trainer's `gradient_tensors`, by name) and
+/// its level losses against the f64 twin's (`reference::backward`): every level's loss within
+/// 1e-5 relative, every tensor of the twin (the model's own: a bounded scene has no
+/// background tensors) within 1e-3 relative L2, for the levels `twin` holds (a prefix of the
+/// model's). Returns the worst tensor error and its name.
+pub fn assert_grads_match_twin(
+    what: &str,
+    model: &nerfpp::model::Model,
+    losses: &[f64],
+    named: &[(String, Vec<f32>)],
+    twin: &[nerfpp::reference::backward::LevelGrad],
+) -> (f64, String) {
+    let mut worst = (0.0f64, String::new());
+    for (m, tw) in twin.iter().enumerate() {
+        assert!(
+            (losses[m] - tw.loss).abs() / tw.loss < 1e-5,
+            "{what} L{m}: loss {} vs twin {}",
+            losses[m],
+            tw.loss
+        );
+        let twin_named =
+            nerfpp::reference::backward::named_level_grads(&model.config, &model.levels[m], tw);
+        let prefix = format!("net_{m}.");
+        assert_eq!(
+            twin_named.len(),
+            named.iter().filter(|(n, _)| n.starts_with(&prefix)).count(),
+            "{what} L{m}: tensors"
+        );
+        for (name, _, t) in &twin_named {
+            let key = format!("net_{m}.{name}");
+            let gv: Vec<f64> = named
+                .iter()
+                .find(|(n, _)| *n == key)
+                .unwrap_or_else(|| panic!("{what}: no GPU gradient of {key}"))
+                .1
+                .iter()
+                .map(|x| *x as f64)
+                .collect();
+            let e = rel_l2(&gv, t);
+            if e > worst.0 {
+                worst = (e, key.clone());
+            }
+            assert!(
+                e <= 1e-3,
+                "{what}: {key}: GPU gradient vs f64 twin rel {e:.2e}"
+            );
+        }
+    }
+    worst
+}
