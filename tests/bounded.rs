@@ -14,8 +14,7 @@ const COLOUR: [f32; 3] = [0.2, 0.5, 0.9];
 #[test]
 fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins() {
     let Some(ctx) = gpu() else { return };
-    let g = load_json("grad_tiny.json");
-    let two = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
+    let (two, rays, target64, target) = oracle_batch();
     let mut model = two.clone();
     model.config.background = Background::Colour(COLOUR);
     // The file: the foreground's tensors only, the colour in the config.
@@ -43,9 +42,6 @@ fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins()
         .collect();
     assert!(fg_loaded == fg_two, "the foreground changed in the file");
 
-    let rays = json_rays(&g["rays"], 1e-4);
-    let target64 = vec3(&g["rgb_target"]);
-    let target: Vec<[f32; 3]> = target64.iter().map(|v| v.map(|x| x as f32)).collect();
     for mode in [NumericMode::Official, NumericMode::Robust] {
         // Forward: GPU vs twin; the twin's colour is fg + λ·colour, not the background net's.
         let opts = RenderOptions {
@@ -96,13 +92,7 @@ fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins()
         let mut t =
             Trainer::with_options(&ctx, &loaded, mode, MlpChoice::Portable).expect("trainer");
         let losses = t.gradients(&rays, &target, None).expect("gradients");
-        let named: Vec<(String, Vec<f32>)> = t
-            .gradient_tensors()
-            .expect("download")
-            .named_tensors()
-            .into_iter()
-            .map(|(n, _, d)| (n, d.to_vec()))
-            .collect();
+        let named = named_gradients(&t);
         assert!(named.iter().all(|(n, _)| n.contains(".fg_net.")));
         let twin = nerfpp::reference::backward::level_grads_mode(&loaded, &rays, &target64, mode);
         let worst = assert_grads_match_twin(

@@ -284,24 +284,13 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
 fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing() {
     use nerfpp::nerf::occupancy::Occupancy;
     let Some(ctx) = gpu() else { return };
-    let g = load_json("grad_tiny.json");
-    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
-    let rays = json_rays(&g["rays"], 1e-4);
-    let target64 = vec3(&g["rgb_target"]);
-    let target: Vec<[f32; 3]> = target64.iter().map(|v| v.map(|x| x as f32)).collect();
+    let (model, rays, target64, target) = oracle_batch();
     let levels = model.config.cascade_samples.len();
     let mut t =
         Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Auto).expect("trainer");
     let step = |t: &mut Trainer| {
         let losses = t.gradients(&rays, &target, None).expect("gradients");
-        let named: Vec<(String, Vec<f32>)> = t
-            .gradient_tensors()
-            .expect("download")
-            .named_tensors()
-            .into_iter()
-            .map(|(n, _, d)| (n, d.to_vec()))
-            .collect();
-        (losses, named)
+        (losses, named_gradients(t))
     };
     let bits = |v: &[(String, Vec<f32>)]| -> Vec<u32> {
         v.iter()
@@ -427,20 +416,9 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
 #[test]
 fn early_terminated_training_gradients_match_their_twin() {
     let Some(ctx) = gpu() else { return };
-    let g = load_json("grad_tiny.json");
-    let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
-    let rays = json_rays(&g["rays"], 1e-4);
-    let target64 = vec3(&g["rgb_target"]);
-    let target: Vec<[f32; 3]> = target64.iter().map(|v| v.map(|x| x as f32)).collect();
+    let (model, rays, target64, target) = oracle_batch();
     let levels = model.config.cascade_samples.len();
-    let named_grads = |t: &Trainer| -> Vec<(String, Vec<f32>)> {
-        t.gradient_tensors()
-            .expect("download")
-            .named_tensors()
-            .into_iter()
-            .map(|(n, _, d)| (n, d.to_vec()))
-            .collect()
-    };
+    let named_grads = named_gradients;
     let (eps, segment) = (0.5f32, 4u32);
     for mode in [NumericMode::Official, NumericMode::Robust] {
         let mut t =

@@ -402,3 +402,29 @@ pub fn assert_grads_match_twin(
     }
     worst
 }
+
+/// The oracle's training batch (`grad_tiny.json`) and the tiny fixture model: (model, rays,
+/// targets in f64 as the twin takes them, the same in f32 as the trainer does).
+pub fn oracle_batch() -> (
+    nerfpp::model::Model,
+    nerfpp::reference::rays::Rays,
+    Vec<[f64; 3]>,
+    Vec<[f32; 3]>,
+) {
+    let g = load_json("grad_tiny.json");
+    let model =
+        nerfpp::model::Model::load(&fixture("nerfnet_tiny.safetensors")).expect("fixture model");
+    let target64 = vec3(&g["rgb_target"]);
+    let target = target64.iter().map(|v| v.map(|x| x as f32)).collect();
+    (model, json_rays(&g["rays"], 1e-4), target64, target)
+}
+
+/// The last gradient pass of `t`, by tensor name.
+pub fn named_gradients(t: &nerfpp::nerf::trainer::Trainer) -> Vec<(String, Vec<f32>)> {
+    t.gradient_tensors()
+        .expect("download")
+        .named_tensors()
+        .into_iter()
+        .map(|(n, _, d)| (n, d.to_vec()))
+        .collect()
+}
