@@ -148,6 +148,13 @@ fn train_background_makes_a_bounded_run_that_render_eval_and_bench_take() {
     );
     let model = run.join("model.safetensors");
     let m = Model::load(&model).expect("the run's model");
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("train.json"))
+            .expect("JSON");
+    assert_eq!(
+        cfg["grid"]["res"], 64,
+        "a bounded run trains with the grid by default"
+    );
     assert_eq!(m.config.background, Background::Colour([0.0; 3]));
     assert!(m
         .named_tensors()

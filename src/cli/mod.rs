@@ -165,7 +165,9 @@ pub struct TrainArgs {
     pub train_chunk: Option<usize>,
     /// A bounded scene: no background network; the foreground is composited over this constant
     /// colour (white, black or r,g,b in [0, 1]), and RGBA training images over the same colour.
-    /// Default: the paper's background NeRF (RGBA images over white). A resumed run keeps its own.
+    /// Such a run also trains with the occupancy grid unless --grid says otherwise (64³ from step
+    /// 100, every 50 steps; --grid 0 turns it off). Default: the paper's background NeRF (RGBA
+    /// images over white). A resumed run keeps its own.
     #[arg(long, value_name = "COLOUR")]
     pub background: Option<String>,
     /// Early ray termination in the last level: a ray's samples, in segments of --segment per

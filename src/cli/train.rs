@@ -93,6 +93,10 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if let Some(b) = &a.background {
         cfg.model.background =
             nerfpp::model::Background::Colour(super::parse_rgb("--background", b)?);
+        // A new bounded run trains with the occupancy grid unless a grid was asked for.
+        if !a.resume && a.grid.is_none() && cfg.grid.res == 0 {
+            cfg.grid = nerfpp::train::GridConfig::bounded_default();
+        }
     }
     if let Some(v) = a.grid {
         cfg.grid.res = v;

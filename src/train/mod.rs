@@ -91,6 +91,19 @@ impl Default for GridConfig {
 }
 
 impl GridConfig {
+    /// The grid a bounded scene trains with unless told otherwise: 64³ from step 100, rebuilt
+    /// every 50 steps. On lego (bounded, tiny, five minutes) it made 1,451 steps against 1,208
+    /// without, the forward evaluating 23 % of the samples, and reached 19.62 dB against 19.20
+    /// (docs/PERFORMANCE.md); on mold_gold_cape, an unbounded capture, it did not pay.
+    pub fn bounded_default() -> Self {
+        Self {
+            res: 64,
+            warmup: 100,
+            every: 50,
+            alpha: 0.01,
+        }
+    }
+
     /// Whether the grids are rebuilt before step `step` (0-based).
     pub fn due(&self, step: u64) -> bool {
         self.res > 0 && step >= self.warmup && (step - self.warmup) % self.every.max(1) == 0
