@@ -93,6 +93,16 @@ fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins()
             Trainer::with_options(&ctx, &loaded, mode, MlpChoice::Portable).expect("trainer");
         let losses = t.gradients(&rays, &target, None).expect("gradients");
         let named = named_gradients(&t);
+        // No background records: the workspace is the foreground's alone.
+        let mut t2 = Trainer::with_options(&ctx, &two, mode, MlpChoice::Portable).expect("trainer");
+        t2.gradients(&rays, &target, None).expect("gradients");
+        assert!(
+            (t.workspace_bytes() as f64) < 0.6 * t2.workspace_bytes() as f64,
+            "{mode:?}: bounded workspace {} B vs two volumes {} B",
+            t.workspace_bytes(),
+            t2.workspace_bytes()
+        );
+        drop(t2);
         assert!(named.iter().all(|(n, _)| n.contains(".fg_net.")));
         let twin = nerfpp::reference::backward::level_grads_mode(&loaded, &rays, &target64, mode);
         let worst = assert_grads_match_twin(

@@ -56,8 +56,8 @@ pub struct Throughput {
 pub fn macs_per_ray_with(model: &Model, opts: &RenderOptions) -> usize {
     let c = &model.config;
     let levels = c.cascade_samples.len();
-    let volumes: &[Volume] = if opts.background {
-        c.volumes()
+    let volumes: &[Volume] = if opts.background_pass(c) {
+        &Volume::ALL
     } else {
         &[Volume::Fg]
     };
@@ -91,13 +91,10 @@ pub fn forward(
     times.sort_by(f64::total_cmp);
     let seconds = times[times.len() / 2];
     let c = &model.config;
-    let evals = if opts.background {
-        c.volumes().len()
-    } else {
-        1
-    } * (0..c.cascade_samples.len())
-        .map(|m| c.samples_at(m))
-        .sum::<usize>();
+    let evals = if opts.background_pass(c) { 2 } else { 1 }
+        * (0..c.cascade_samples.len())
+            .map(|m| c.samples_at(m))
+            .sum::<usize>();
     Ok(Throughput {
         rays: rays.len(),
         seconds,

@@ -20,6 +20,12 @@ pub enum NumericMode {
 }
 
 impl NumericMode {
+    /// The specialisation constant every numeric-mode-dependent kernel declares
+    /// (`constant_id = 10 const bool ROBUST`), with this mode's value.
+    pub fn spec(self) -> (&'static str, u32) {
+        ("ROBUST", u32::from(self == NumericMode::Robust))
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             NumericMode::Official => "official",

@@ -26,14 +26,10 @@ impl Model {
     pub fn random(config: ModelConfig, seed: u64) -> Self {
         let mut model = Model::zeros(config);
         let mut rng = SplitMix64(seed);
-        let bounded = !model.config.background.is_nerf();
+        let volumes = model.config.volumes();
         for level in &mut model.levels {
-            let nets = if bounded {
-                vec![&mut level.fg]
-            } else {
-                vec![&mut level.fg, &mut level.bg]
-            };
-            for net in nets {
+            for &volume in volumes {
+                let net = level.net_mut(volume);
                 for layer in net.base.iter_mut().chain([
                     &mut net.sigma,
                     &mut net.remap,

@@ -156,6 +156,13 @@ impl NerfNet {
             Volume::Bg => &self.bg,
         }
     }
+
+    pub fn net_mut(&mut self, volume: Volume) -> &mut MlpNet {
+        match volume {
+            Volume::Fg => &mut self.fg,
+            Volume::Bg => &mut self.bg,
+        }
+    }
 }
 
 /// A whole NeRF++ model: configuration plus one [`NerfNet`] per cascade level.
@@ -215,15 +222,10 @@ impl Model {
     /// each slice must have its tensor's length).
     pub fn set_tensors(&mut self, values: &[Vec<f32>]) {
         let mut it = values.iter();
-        let bounded = !self.config.background.is_nerf();
+        let volumes = self.config.volumes();
         for level in &mut self.levels {
-            let nets = if bounded {
-                vec![&mut level.fg]
-            } else {
-                vec![&mut level.fg, &mut level.bg]
-            };
-            for net in nets {
-                for layer in net.layers_mut() {
+            for &volume in volumes {
+                for layer in level.net_mut(volume).layers_mut() {
                     let w = it.next().expect("one value list per tensor");
                     assert_eq!(w.len(), layer.weight.len(), "weight length");
                     layer.weight.clone_from(w);
@@ -324,10 +326,7 @@ impl Model {
             for &volume in config.volumes() {
                 let shapes = MlpNet::layer_shapes(&config, volume);
                 let names = MlpNet::layer_names(config.netdepth);
-                let net = match volume {
-                    Volume::Fg => &mut model.levels[m].fg,
-                    Volume::Bg => &mut model.levels[m].bg,
-                };
+                let net = model.levels[m].net_mut(volume);
                 for ((stem, (n_in, n_out)), layer) in names.iter().zip(shapes).zip(net.layers_mut())
                 {
                     let p = format!("net_{m}.{}.{stem}", volume.net_name());

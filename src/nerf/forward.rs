@@ -40,10 +40,7 @@ impl CullPipes {
         ctx: &crate::gpu::Context,
         numeric: crate::model::NumericMode,
     ) -> Result<Self, GpuError> {
-        let robust = [(
-            "ROBUST",
-            u32::from(numeric == crate::model::NumericMode::Robust),
-        )];
+        let robust = [numeric.spec()];
         Ok(Self {
             cull: [
                 Pipeline::new(ctx, k::CULL_FG, &robust)?,
@@ -67,10 +64,7 @@ pub fn composite_spec(
     let rgb = cfg.background.colour();
     let c = rgb.unwrap_or([0.0; 3]);
     [
-        (
-            "ROBUST",
-            u32::from(numeric == crate::model::NumericMode::Robust),
-        ),
+        numeric.spec(),
         ("BOUNDED", u32::from(rgb.is_some())),
         ("BG_R", c[0].to_bits()),
         ("BG_G", c[1].to_bits()),

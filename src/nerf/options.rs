@@ -103,6 +103,13 @@ pub enum MlpChoice {
 }
 
 impl RenderOptions {
+    /// Whether a render of a model of `cfg` runs the background volume: asked for
+    /// ([`RenderOptions::background`]) and there (a bounded scene has none; `record_level`
+    /// leaves it out whatever the options say).
+    pub fn background_pass(&self, cfg: &crate::model::ModelConfig) -> bool {
+        self.background && cfg.background.is_nerf()
+    }
+
     /// The occupancy grids' thresholds, [foreground, background].
     pub fn empty_thresholds(&self) -> [f32; 2] {
         [
@@ -248,19 +255,7 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
             opts.skip_spent
         )));
     }
-    if !(0.0..1.0).contains(&opts.stop_below) {
-        return Err(RenderError::Option(format!(
-            "--early-stop {}: a transmittance threshold ε in (0, 1) (0 = exact, no early stop)",
-            opts.stop_below
-        )));
-    }
-    let max_seg = crate::abi::render::MAX_SAMPLES as u32;
-    if !(1..=max_seg).contains(&opts.segment) {
-        return Err(RenderError::Option(format!(
-            "--segment {}: samples per ray and segment must be 1..={max_seg}",
-            opts.segment
-        )));
-    }
+    check_early_stop(opts.stop_below, opts.segment)?;
     check_threshold(opts.empty_below, "--empty-below")?;
     if let Some(bg) = opts.empty_below_bg {
         check_threshold(bg, "--empty-below-bg")?;
@@ -272,6 +267,24 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
     }
     if opts.empty_below > 0.0 {
         check_grid(opts.empty_grid)?;
+    }
+    Ok(())
+}
+
+/// Checks early ray termination's settings (the renderer's and the trainer's `--early-stop`,
+/// `--segment`): a transmittance threshold in [0, 1) (0 = off) and 1..=MAX_SAMPLES samples
+/// per segment.
+pub fn check_early_stop(stop_below: f32, segment: u32) -> Result<(), RenderError> {
+    if !(0.0..1.0).contains(&stop_below) {
+        return Err(RenderError::Option(format!(
+            "--early-stop {stop_below}: a transmittance threshold ε in (0, 1) (0 = exact, no early stop)"
+        )));
+    }
+    let max_seg = crate::abi::render::MAX_SAMPLES as u32;
+    if !(1..=max_seg).contains(&segment) {
+        return Err(RenderError::Option(format!(
+            "--segment {segment}: samples per ray and segment must be 1..={max_seg}"
+        )));
     }
     Ok(())
 }

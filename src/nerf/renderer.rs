@@ -88,7 +88,7 @@ impl Renderer {
     pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
         let tile = MlpTile::resolve(opts, ctx.info())?;
-        let robust = ("ROBUST", u32::from(opts.numeric == NumericMode::Robust));
+        let robust = opts.numeric.spec();
         check_empty(opts)?;
         let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
         let (mlp_fg, mlp_bg) = match &coop {
@@ -334,11 +334,7 @@ pub fn bg_points(
     items: &[([f32; 3], [f32; 3], f32)],
     numeric: NumericMode,
 ) -> Result<Vec<[f32; 4]>, RenderError> {
-    let pipe = Pipeline::new(
-        ctx,
-        k::BG_POINTS,
-        &[("ROBUST", u32::from(numeric == NumericMode::Robust))],
-    )?;
+    let pipe = Pipeline::new(ctx, k::BG_POINTS, &[numeric.spec()])?;
     let input: Vec<RayIn> = items
         .iter()
         .map(|(o, d, z)| RayIn {

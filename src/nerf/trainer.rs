@@ -84,33 +84,42 @@ struct TrainCull {
     stats: Buffer,
 }
 
-/// Bytes per ray of [`TrainCull`] for `n_max` samples per ray: two lists and two masks.
-fn cull_bytes_per_ray(n_max: u64) -> u64 {
-    2 * (4 * n_max + 4 * n_max) + 4
+/// Bytes per ray of [`TrainCull`] for `n_max` samples per ray: a list and a mask per volume
+/// with a network (`volumes`), and the transmittance.
+fn cull_bytes_per_ray(n_max: u64, volumes: u64) -> u64 {
+    volumes * (4 * n_max + 4 * n_max) + 4
 }
 
 /// Record sizes (floats per sample) of the two volumes: activations fg, bg; gradients fg, bg.
-fn record_sizes(nets: &[NetDesc]) -> [u32; 4] {
+/// A bounded scene's background has none (no stage evaluates it).
+fn record_sizes(cfg: &ModelConfig, nets: &[NetDesc]) -> [u32; 4] {
     let (fg, bg) = (
         &nets[net_index(0, Volume::Fg)],
         &nets[net_index(0, Volume::Bg)],
     );
-    [rec_size(fg), rec_size(bg), grec_size(fg), grec_size(bg)]
+    if cfg.background.is_nerf() {
+        [rec_size(fg), rec_size(bg), grec_size(fg), grec_size(bg)]
+    } else {
+        [rec_size(fg), 0, grec_size(fg), 0]
+    }
 }
 
 /// Bytes per sample of each per-level buffer of the workspace, in allocation order: the one
-/// table [`TrainWorkspace::new`] allocates from and [`workspace_bytes`] sizes chunks by.
-fn per_sample_bytes(rec: [u32; 4]) -> [(&'static str, u64); 12] {
+/// table [`TrainWorkspace::new`] allocates from and [`workspace_bytes`] sizes chunks by. A
+/// bounded scene's background buffers are 0 per sample (allocated at a token size: bound,
+/// never read).
+fn per_sample_bytes(cfg: &ModelConfig, rec: [u32; 4]) -> [(&'static str, u64); 12] {
     let [rf, rb, gf, gb] = rec.map(|r| r as u64 * 4);
+    let bg = u64::from(cfg.background.is_nerf());
     [
         ("fg_z", 4),
-        ("bg_z", 4),
+        ("bg_z", 4 * bg),
         ("fg_w", 4),
-        ("bg_w", 4),
+        ("bg_w", 4 * bg),
         ("fg_raw", 16),
-        ("bg_raw", 16),
+        ("bg_raw", 16 * bg),
         ("d_fg", 16),
-        ("d_bg", 16),
+        ("d_bg", 16 * bg),
         ("acts_fg", rf),
         ("acts_bg", rb),
         ("grec_fg", gf),
@@ -125,7 +134,7 @@ const PER_RAY_LEVEL_BYTES: u64 = std::mem::size_of::<RayOut>() as u64 + 4;
 /// Device bytes of a workspace for `n` rays (every buffer [`TrainWorkspace::new`] allocates,
 /// with the grid's [`TrainCull`] where `culls`).
 fn workspace_bytes(cfg: &ModelConfig, nets: &[NetDesc], n: usize, culls: bool) -> u64 {
-    let per_sample: u64 = per_sample_bytes(record_sizes(nets))
+    let per_sample: u64 = per_sample_bytes(cfg, record_sizes(cfg, nets))
         .iter()
         .map(|(_, b)| b)
         .sum();
@@ -139,7 +148,12 @@ fn workspace_bytes(cfg: &ModelConfig, nets: &[NetDesc], n: usize, culls: bool) -
         return plain;
     }
     let n_max = cfg.samples_at(cfg.cascade_samples.len() - 1) as u64;
-    plain + n as u64 * cull_bytes_per_ray(n_max) + 2 * LIVE_IDS as u64 * 4 + 16 + 16 * levels
+    let volumes = cfg.volumes().len() as u64;
+    plain
+        + n as u64 * cull_bytes_per_ray(n_max, volumes)
+        + volumes * LIVE_IDS as u64 * 4
+        + 16
+        + 16 * levels
 }
 
 impl TrainWorkspace {
@@ -155,12 +169,12 @@ impl TrainWorkspace {
         let cull = if culls {
             let dev = |name: &str, bytes: u64| Buffer::new(ctx, name, bytes, Memory::Device);
             let list = (LIVE_IDS as u64 + n as u64 * n_max) * 4;
+            let mask = n as u64 * n_max * 4;
+            // A bounded scene's background is never culled: token buffers.
+            let bg = |bytes: u64| if cfg.background.is_nerf() { bytes } else { 16 };
             Some(TrainCull {
-                live: [dev("train.live_fg", list)?, dev("train.live_bg", list)?],
-                mask: [
-                    dev("train.mask_fg", n as u64 * n_max * 4)?,
-                    dev("train.mask_bg", n as u64 * n_max * 4)?,
-                ],
+                live: [dev("train.live_fg", list)?, dev("train.live_bg", bg(list))?],
+                mask: [dev("train.mask_fg", mask)?, dev("train.mask_bg", bg(mask))?],
                 args: dev("train.cull_args", 16)?,
                 trans: dev("train.cull_trans", n as u64 * 4)?,
                 // Forward, then backward: per level and volume.
@@ -169,19 +183,21 @@ impl TrainWorkspace {
         } else {
             None
         };
-        let rec = record_sizes(nets);
-        let mut per_level = per_sample_bytes(rec).into_iter().map(|(name, per_sample)| {
-            (0..levels)
-                .map(|m| {
-                    Buffer::new(
-                        ctx,
-                        &format!("train.{name}[{m}]"),
-                        (n * cfg.samples_at(m)) as u64 * per_sample,
-                        Memory::Device,
-                    )
-                })
-                .collect::<Result<Vec<_>, _>>()
-        });
+        let rec = record_sizes(cfg, nets);
+        let mut per_level = per_sample_bytes(cfg, rec)
+            .into_iter()
+            .map(|(name, per_sample)| {
+                (0..levels)
+                    .map(|m| {
+                        Buffer::new(
+                            ctx,
+                            &format!("train.{name}[{m}]"),
+                            ((n * cfg.samples_at(m)) as u64 * per_sample).max(16),
+                            Memory::Device,
+                        )
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+            });
         let mut next = || per_level.next().expect("twelve per-level buffers");
         let per_ray = |name: &str, bytes: u64| -> Result<Vec<Buffer>, GpuError> {
             (0..levels)
@@ -346,8 +362,7 @@ impl Trainer {
             )?),
             None => None,
         };
-        let robust = u32::from(numeric == NumericMode::Robust);
-        let off = [("ROBUST", robust)];
+        let off = [numeric.spec()];
         // The renderer's default tile shape for this driver (the grid of `mlp_fwd_train_*` is
         // derived from its samples per invocation).
         let tile = MlpTile::default_for(ctx.info());
@@ -355,7 +370,7 @@ impl Trainer {
             ("SPT", tile.spt),
             ("ACC_V", tile.acc),
             ("KU", tile.unroll),
-            ("ROBUST", robust),
+            numeric.spec(),
         ];
         let pipes = Pipes {
             forward: ForwardPipes {
@@ -464,10 +479,13 @@ impl Trainer {
     /// same partial sums in the same order as one recorded whole.
     pub fn chunk_quantum(&self) -> usize {
         let cfg = &self.config;
-        let rec = record_sizes(&self.nets_host);
+        let rec = record_sizes(cfg, &self.nets_host);
         let mut q = 1;
         for m in 0..cfg.cascade_samples.len() {
-            for (r, g) in [(rec[0], rec[2]), (rec[1], rec[3])] {
+            for (r, g) in [(rec[0], rec[2]), (rec[1], rec[3])]
+                .into_iter()
+                .take(cfg.volumes().len())
+            {
                 let block = wgrad_chunk_samples(r, g) as usize;
                 q = q.max(block / gcd(block, cfg.samples_at(m)));
             }
@@ -495,7 +513,10 @@ impl Trainer {
     fn largest_record_per_ray(&self) -> (u64, u64) {
         let levels = self.config.cascade_samples.len();
         let n_max = self.config.samples_at(levels - 1) as u64;
-        let rec = record_sizes(&self.nets_host).into_iter().max().unwrap_or(0) as u64;
+        let rec = record_sizes(&self.config, &self.nets_host)
+            .into_iter()
+            .max()
+            .unwrap_or(0) as u64;
         (n_max * rec * 4, n_max)
     }
 
@@ -605,16 +626,7 @@ impl Trainer {
     /// front of it is below `stop_below` gets no MLP work forward or backward (σ = 0, rgb = 0
     /// there, no gradient). `stop_below` = 0: off, bit-identical to a trainer that never had it.
     pub fn set_early_stop(&mut self, stop_below: f32, segment: u32) -> Result<(), RenderError> {
-        if !(0.0..1.0).contains(&stop_below) {
-            return Err(RenderError::Option(format!(
-                "--early-stop {stop_below}: the transmittance threshold must lie in [0, 1) (0: off)"
-            )));
-        }
-        if segment == 0 {
-            return Err(RenderError::Option(
-                "--segment 0: a segment holds at least one sample per ray".into(),
-            ));
-        }
+        crate::nerf::options::check_early_stop(stop_below, segment)?;
         if stop_below == 0.0 {
             self.stop = None;
             return Ok(());

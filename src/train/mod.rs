@@ -271,15 +271,7 @@ impl TrainConfig {
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
             return bad("min_depth", "must be finite and ≥ 0");
         }
-        if !(0.0..1.0).contains(&self.early_stop) {
-            return bad(
-                &format!("--early-stop {}", self.early_stop),
-                "the transmittance threshold must lie in [0, 1) (0: off)",
-            );
-        }
-        if self.segment == 0 {
-            return bad("--segment 0", "a segment holds at least one sample per ray");
-        }
+        crate::nerf::options::check_early_stop(self.early_stop as f32, self.segment)?;
         self.grid.validate()
     }
 

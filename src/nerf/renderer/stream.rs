@@ -528,7 +528,7 @@ impl Renderer {
             let lo = &mut out.mlp_evals[m];
             let level = level_options(opts, m, levels);
             for (v, volume) in [Volume::Fg, Volume::Bg].into_iter().enumerate() {
-                if volume == Volume::Bg && !(opts.background && cfg.background.is_nerf()) {
+                if volume == Volume::Bg && !opts.background_pass(cfg) {
                     continue;
                 }
                 lo[v] += match &counted {
