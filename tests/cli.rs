@@ -134,6 +134,7 @@ fn render_writes_a_png_of_the_requested_size() {
             "0.05",
         ][..],
         &["--early-stop", "0.05", "--segment", "3"][..],
+        &["--coarse-lattice", "--empty-grid", "8"][..],
         // The probe: every knob set on the view's rays, then the render with the winner.
         &["--fast", "--min-psnr", "30"][..],
     ] {
@@ -171,6 +172,10 @@ fn render_writes_a_png_of_the_requested_size() {
         (&["--min-psnr", "0"][..], "--min-psnr 0"),
         (&["--fast", "--min-psnr", "NaN"][..], "--min-psnr NaN"),
         (&["--min-psnr=-5"][..], "--min-psnr -5"),
+        (
+            &["--coarse-lattice", "--empty-grid", "2"][..],
+            "--empty-grid 2",
+        ),
     ] {
         let a = args(extra);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
@@ -195,6 +200,21 @@ fn bad_input_is_a_clear_error_naming_the_file() {
         e.contains("rays.json") && e.contains("ray_d") && e.contains("missing"),
         "{e}"
     );
+
+    // The coarse level's density lattice computes no coarse colour: render-rays, which
+    // returns every level, refuses it.
+    std::fs::write(&rays, r#"{"ray_o": [[0,0,0]], "ray_d": [[1,0,0]]}"#).expect("write");
+    let e = run_err(&[
+        "render-rays",
+        "--model",
+        m,
+        "--rays",
+        r,
+        "--out",
+        o,
+        "--coarse-lattice",
+    ]);
+    assert!(e.contains("--coarse-lattice") && e.contains("render-rays"), "{e}");
 
     std::fs::write(&rays, r#"{"ray_o": [[0,0,0]], "ray_d": [[1,0]]}"#).expect("write");
     let e = run_err(&["render-rays", "--model", m, "--rays", r, "--out", o]);
@@ -405,7 +425,19 @@ fn bench_knob_table_reports_error_next_to_time() {
     let rows = j["knobs"].as_array().expect("knobs");
     // (The tile rows — smallest, and the CPU and GPU defaults — leave out the device's own
     // default shape: the rows before them ran it.)
-    assert_eq!(rows.len(), 23 + coop_rows);
+    assert_eq!(rows.len(), 24 + coop_rows);
+    // The coarse level's density lattice: no coarse foreground MLP work, the rest evaluated.
+    let lattice = rows
+        .iter()
+        .find(|r| r["knob"].as_str().expect("name").contains("density lattice"))
+        .expect("density lattice row");
+    let evals = &lattice["mlp_evals_per_ray"];
+    assert_eq!(evals[0][0].as_f64(), Some(0.0), "{lattice}");
+    assert!(evals[1][0].as_f64().expect("fine fg") > 0.0, "{lattice}");
+    assert!(
+        lattice["psnr_to_exact"].as_f64().expect("psnr").is_finite(),
+        "{lattice}"
+    );
     let fast = rows
         .iter()
         .find(|r| r["knob"].as_str().expect("name").starts_with("--fast"))

@@ -550,3 +550,74 @@ fn fast_probe_never_takes_a_knob_set_over_its_budget() {
     drop(r);
     assert_no_validation_errors(&ctx);
 }
+
+/// The coarse level's density lattice (`--coarse-lattice`): the GPU's render equals its twin's
+/// (the same lattice, trilinear at the coarse samples, the fine samples placed from it) to the
+/// forward oracle's tolerance; the coarse foreground gets no MLP work; the lattice is σ of the
+/// coarse net at its corners (the twin's σ there); and a render that returns every level is
+/// refused, naming the flag.
+#[test]
+fn coarse_density_lattice_matches_its_twin() {
+    let Some(ctx) = gpu() else { return };
+    let model = demo_model();
+    let rays = demo_rays(5);
+    let base = RenderOptions {
+        all_levels: false,
+        ..exact_options(&model)
+    };
+    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
+    let exact = r.render(&rays, &base).expect("renders");
+    let res = 16;
+    let o = RenderOptions {
+        coarse_lattice: true,
+        empty_grid: res,
+        ..base.clone()
+    };
+    let gpu = r.render(&rays, &o).expect("renders");
+    let lattices = r.density_lattices(res).expect("lattice").to_vec();
+    assert_eq!(lattices.len(), 1, "one level before the last");
+    // The lattice holds the coarse net's σ at the corners of the cells touching the ball.
+    let corners: Vec<[f32; 4]> = (0..(res as usize + 1).pow(3))
+        .step_by(97)
+        .map(|i| {
+            let n = res as usize + 1;
+            let at = |k: usize| (-1.0 + 2.0 * k as f64 / res as f64) as f32;
+            [at(i % n), at(i / n % n), at(i / (n * n)), 0.0]
+        })
+        .filter(|p| p[0] * p[0] + p[1] * p[1] + p[2] * p[2] < 0.8)
+        .collect();
+    use nerfpp::nerf::occupancy::SigmaSource;
+    let twin_s = twin_sigma(&model)
+        .sigma(0, Volume::Fg, &corners)
+        .expect("twin σ");
+    for (p, s) in corners.iter().zip(&twin_s) {
+        let l = lattices[0].at([p[0], p[1], p[2]]);
+        assert!(
+            (l - *s as f64).abs() <= 1e-4 * (1.0 + s.abs() as f64),
+            "corner {p:?}: lattice σ {l}, twin σ {s}"
+        );
+    }
+    let cull = Cull {
+        coarse_lattice: &lattices,
+        ..Default::default()
+    };
+    let twin = twin_render(&model, &rays, &base, &cull);
+    let last = twin.levels.len() - 1;
+    let all: Vec<usize> = (0..rays.len()).collect();
+    assert_matches_twin(&gpu.levels[0], &twin.levels[last], &all, "coarse lattice");
+    // No coarse foreground MLP work, every other sample evaluated.
+    assert_eq!((gpu.mlp_evals[0][0], twin.mlp_evals[0][0]), (0, 0));
+    let n = rays.len() as u64;
+    assert_eq!(gpu.mlp_evals[0][1], n * model.config.samples_at(0) as u64);
+    assert_eq!(gpu.mlp_evals[last][0], n * model.config.samples_at(last) as u64);
+    // An approximation that moves the fine samples, not a copy of the exact render.
+    assert_ne!(gpu.levels[0].rgb, exact.levels[0].rgb);
+    let every = RenderOptions {
+        all_levels: true,
+        ..o.clone()
+    };
+    let e = r.render(&rays, &every).expect_err("every level returned");
+    assert!(e.to_string().contains("--coarse-lattice"), "{e}");
+    drop(r);
+    assert_no_validation_errors(&ctx);
+}

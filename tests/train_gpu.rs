@@ -362,6 +362,7 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
                 spent_below: 0.0,
                 stop_below: 0.0,
                 segment: 1,
+                coarse_lattice: &[],
             },
         )
         .expect("twin");
@@ -436,6 +437,7 @@ fn early_terminated_training_gradients_match_their_twin() {
             spent_below: 0.0,
             stop_below: eps as f64,
             segment: segment as usize,
+            coarse_lattice: &[],
         };
         let (twin_fwd, _) = nerfpp::reference::render::render_culled_flags(
             &model,

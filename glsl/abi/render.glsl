@@ -113,6 +113,14 @@ struct ArgsPush {
     uint pad1;
 };
 
+// lattice_fg: a level's foreground σ from its density lattice.
+struct LatticePush {
+    uint n_samples;      // total samples in the batch
+    uint samples_per_ray;
+    uint res;            // lattice cells per axis ((res + 1)³ corner values)
+    uint first;          // this level's first corner value in lattice[]
+};
+
 struct CompositePush {
     uint n_rays;
     uint n_samples;      // per ray, fg and bg alike

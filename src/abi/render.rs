@@ -117,6 +117,15 @@ pub struct ArgsPush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct LatticePush {
+    pub n_samples: u32,
+    pub samples_per_ray: u32,
+    pub res: u32,
+    pub first: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct CompositePush {
     pub n_rays: u32,
     pub n_samples: u32,
@@ -232,6 +241,7 @@ push_constants!(
 );
 push_constants!(MarchPush, [n_rays, samples_per_ray, seg_first, seg_len]);
 push_constants!(ArgsPush, [per_group, stat, pad0, pad1]);
+push_constants!(LatticePush, [n_samples, samples_per_ray, res, first]);
 push_constants!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
 push_constants!(CountPush, [n, pad0, pad1, pad2]);
 push_constants!(
@@ -270,6 +280,7 @@ pub const PUSH_STRUCTS: &[(&str, &[(&str, usize)], usize)] = {
         row::<CullPush>(),
         row::<MarchPush>(),
         row::<ArgsPush>(),
+        row::<LatticePush>(),
         row::<CompositePush>(),
         row::<CountPush>(),
         row::<TrainPush>(),

@@ -52,7 +52,8 @@ pub struct Throughput {
 }
 
 /// Multiply-accumulates of the MLPs for one ray of a render with `opts`: without the background volume if it is left out,
-/// and without the colour branches of the levels before the last unless all are returned.
+/// without the colour branches of the levels before the last unless all are returned, and
+/// without the coarse levels' foreground where a density lattice stands in for it.
 pub fn macs_per_ray_with(model: &Model, opts: &RenderOptions) -> usize {
     let c = &model.config;
     let levels = c.cascade_samples.len();
@@ -64,8 +65,11 @@ pub fn macs_per_ray_with(model: &Model, opts: &RenderOptions) -> usize {
     (0..levels)
         .map(|m| {
             let colour = opts.all_levels || m + 1 == levels;
+            // A density lattice stands in for the coarse levels' foreground MLP.
+            let lattice = |v: Volume| opts.coarse_lattice && m + 1 < levels && v == Volume::Fg;
             let per_eval: usize = volumes
                 .iter()
+                .filter(|&&v| !lattice(v))
                 .map(|&v| c.macs_sigma(v) + if colour { c.macs_colour() } else { 0 })
                 .sum();
             c.samples_at(m) * per_eval

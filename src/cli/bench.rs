@@ -26,7 +26,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let side = (args.rays as f64).sqrt().ceil() as usize;
     let mut rays = nerfpp::bench::timing_camera(side, side).rays(1e-4);
     rays = rays.slice(0, args.rays.min(rays.len()));
-    let t = nerfpp::bench::forward(&mut renderer, &model, &rays, &opts, args.repeats)?;
+    // Every level returned; the coarse levels' density lattice applies where only the last is.
+    let all_opts = nerfpp::nerf::RenderOptions {
+        coarse_lattice: false,
+        ..opts.clone()
+    };
+    let t = nerfpp::bench::forward(&mut renderer, &model, &rays, &all_opts, args.repeats)?;
     // What `render`, `eval` and camera paths run: the same last level, earlier levels σ only.
     let last_opts = nerfpp::nerf::RenderOptions {
         all_levels: false,
@@ -66,10 +71,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     );
     println!(
         "last level  {:.0} rays/s ({:.2}x), {:.1} GFLOP/s: only the last level returned, as render, eval \
-         and camera paths do (earlier levels σ only; same last-level result)",
+         and camera paths do (earlier levels σ only; {})",
         t_last.rays_per_s,
         t_last.rays_per_s / t.rays_per_s,
-        t_last.mlp_gflops
+        t_last.mlp_gflops,
+        if opts.coarse_lattice {
+            "their foreground σ from the density lattice, the throughput line without it"
+        } else {
+            "same last-level result"
+        }
     );
     let ceiling = nerfpp::bench::alu_ceiling(&ctx)?;
     println!(
@@ -86,7 +96,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         "peak device memory {:.1} MiB",
         ctx.peak_bytes() as f64 / (1 << 20) as f64
     );
-    let stages = stage_table(&ctx, &mut renderer, &rays, &opts)?;
+    let stages = stage_table(
+        &ctx,
+        &mut renderer,
+        &rays,
+        if opts.coarse_lattice { &last_opts } else { &all_opts },
+    )?;
     let knobs = if args.knobs {
         let rows = knob_table(&ctx, &model, &args)?;
         let points: Vec<nerfpp::plot::Point> = rows
@@ -293,6 +308,28 @@ fn knob_table(
         add(
             format!(
                 "last level, empty space σ < {sigma} (occupied: fg {fg:.0} %, bg {bg:.0} %; grids built in {built:.1} s)"
+            ),
+            model,
+            &o,
+        )?;
+    }
+    // The coarse level's foreground σ from a density lattice of its own net (approximate:
+    // the fine samples move with the interpolated σ).
+    {
+        let o = RenderOptions {
+            all_levels: false,
+            coarse_lattice: true,
+            ..base_opts.clone()
+        };
+        let mut r = Renderer::new(ctx, model, &o)?;
+        let t = std::time::Instant::now();
+        r.density_lattices(o.empty_grid)?;
+        let built = t.elapsed().as_secs_f64();
+        drop(r);
+        add(
+            format!(
+                "last level, coarse σ from a {}³ density lattice (built in {built:.1} s)",
+                o.empty_grid
             ),
             model,
             &o,

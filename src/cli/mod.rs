@@ -504,6 +504,13 @@ pub struct RenderTuning {
     /// grid has a quarter of it per axis (at least 4).
     #[arg(long, value_name = "N", default_value_t = 128)]
     pub empty_grid: u32,
+    /// The coarse level's foreground σ from a density lattice of its own net (`--empty-grid`
+    /// cells per axis, trilinear; built once, shared with the occupancy grid) instead of its
+    /// MLP: the coarse level only places the fine level's samples, so they are placed at no
+    /// MLP cost. An approximation (the fine samples move a little): `bench --knobs` measures it.
+    /// Not for render-rays (it returns the coarse level too).
+    #[arg(long)]
+    pub coarse_lattice: bool,
 }
 
 /// A renderer for `opts`, with its occupancy grids built up front (and said so on stderr)
@@ -530,6 +537,18 @@ pub fn renderer(
             t.elapsed().as_secs_f64(),
             100.0 * g.occupied_fraction(last),
             100.0 * g.bg_occupied_fraction(last)
+        );
+    }
+    if opts.coarse_lattice {
+        let t = std::time::Instant::now();
+        eprintln!(
+            "building the coarse levels' density lattices ({}³ cells) ...",
+            opts.empty_grid
+        );
+        r.density_lattices(opts.empty_grid)?;
+        eprintln!(
+            "density lattices built in {:.1} s",
+            t.elapsed().as_secs_f64()
         );
     }
     Ok(r)
@@ -592,6 +611,7 @@ impl RenderTuning {
             empty_below: self.empty_below,
             empty_below_bg: self.empty_below_bg,
             empty_grid: self.empty_grid,
+            coarse_lattice: self.coarse_lattice,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             mlp_unroll: self.mlp_unroll,

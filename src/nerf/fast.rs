@@ -2,7 +2,7 @@
 //!
 //! A *probe* — a few thousand rays spread over the first frames of the job — is rendered
 //! exactly and with each knob set of [`candidates`] (early ray termination, known-empty space,
-//! both); each is timed after a warm-up (pipelines compiled, grids built) and compared with the
+//! the coarse level's density lattice); each is timed after a warm-up (pipelines compiled, grids built) and compared with the
 //! exact render. The fastest set whose PSNR to the exact render is at or above the budget wins;
 //! where none is, the exact render does. The error budget is measured on the probe, never
 //! promised for the rest of the job, and the probe's figures go into the job's summary.
@@ -42,6 +42,8 @@ pub struct Knobs {
     pub empty_below_bg: f32,
     /// [`RenderOptions::empty_grid`].
     pub empty_grid: u32,
+    /// [`RenderOptions::coarse_lattice`] (at `empty_grid` cells per axis).
+    pub coarse_lattice: bool,
 }
 
 impl Knobs {
@@ -58,6 +60,7 @@ impl Knobs {
             empty_below: opts.empty_below,
             empty_below_bg: opts.empty_thresholds()[1],
             empty_grid: opts.empty_grid,
+            coarse_lattice: opts.coarse_lattice,
         }
     }
 
@@ -69,6 +72,7 @@ impl Knobs {
             empty_below: self.empty_below,
             empty_below_bg: (self.empty_below > 0.0).then_some(self.empty_below_bg),
             empty_grid: self.empty_grid,
+            coarse_lattice: self.coarse_lattice,
             ..base.clone()
         }
     }
@@ -84,9 +88,15 @@ impl Knobs {
         }
         if self.empty_below > 0.0 {
             f.push(format!(
-                "--empty-below {} --empty-below-bg {} --empty-grid {}",
-                self.empty_below, self.empty_below_bg, self.empty_grid
+                "--empty-below {} --empty-below-bg {}",
+                self.empty_below, self.empty_below_bg
             ));
+        }
+        if self.coarse_lattice {
+            f.push("--coarse-lattice".into());
+        }
+        if self.empty_below > 0.0 || self.coarse_lattice {
+            f.push(format!("--empty-grid {}", self.empty_grid));
         }
         if f.is_empty() {
             "exact".into()
@@ -96,7 +106,8 @@ impl Knobs {
     }
 }
 
-/// The knob sets a probe tries, mildest first; occupancy grids of `empty_grid` cells per axis.
+/// The knob sets a probe tries, mildest first; occupancy grids and density lattices of
+/// `empty_grid` cells per axis.
 pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
     let stop = |early_stop: f32, segment: u32| Knobs {
         early_stop,
@@ -109,17 +120,26 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
         empty_below,
         empty_below_bg,
         empty_grid,
+        coarse_lattice: false,
     };
-    // One grid resolution: its lattice σ is evaluated once, and each threshold re-reads it. The
-    // background's σ is per unit of 1/r, whose intervals are short: it takes higher thresholds
-    // for the same error (measured on the official-trained built-in-scene model: fg 0.1 with bg
-    // 2 left out 20 % more work than bg 0.1 at 50.6 dB PSNR to exact).
+    let lattice = |k: Knobs| Knobs {
+        coarse_lattice: true,
+        empty_grid,
+        ..k
+    };
+    // One grid resolution: its lattice σ is evaluated once, and each threshold (and the
+    // coarse level's density lattice) re-reads it. The background's σ is per unit of 1/r,
+    // whose intervals are short: it takes higher thresholds for the same error (measured on
+    // the official-trained built-in-scene model: fg 0.1 with bg 2 left out 20 % more work than
+    // bg 0.1 at 50.6 dB PSNR to exact).
     vec![
         stop(0.01, 8),
-        both(0.01, 0.05, 0.05),
+        lattice(stop(0.01, 8)),
         both(0.01, 0.1, 0.1),
         both(0.01, 0.1, 1.0),
         both(0.01, 0.1, 2.0),
+        lattice(both(0.01, 0.1, 1.0)),
+        lattice(both(0.01, 0.1, 2.0)),
         both(0.01, 0.12, 2.0),
         both(0.02, 0.15, 5.0),
     ]
@@ -136,7 +156,8 @@ pub struct ProbeRow {
     pub psnr_to_exact: f64,
     pub max_abs_error: f64,
     pub mlp_evals_per_ray: f64,
-    /// Seconds spent building its occupancy grids (once per job, not in `seconds`).
+    /// Seconds spent building its occupancy grids and density lattices (once per job, not in
+    /// `seconds`).
     pub grid_seconds: f64,
     pub within_budget: bool,
 }
@@ -222,6 +243,9 @@ pub fn choose(
         if o.empty_below > 0.0 {
             r.occupancy(o.empty_grid, o.empty_thresholds())?;
         }
+        if o.coarse_lattice {
+            r.density_lattices(o.empty_grid)?;
+        }
         let grid_seconds = tg.elapsed().as_secs_f64();
         let (rgb, secs, evals) = timed(r, rays, &o)?;
         let psnr = crate::metrics::psnr(&rgb, &exact, None);
@@ -274,12 +298,12 @@ impl Probe {
             self.rays, self.exact_seconds, self.exact_rays_per_s, self.exact_mlp_evals_per_ray, self.min_psnr
         );
         s += &format!(
-            "  {:<54} {:>8} {:>9} {:>8} {:>9} {:>10}\n",
+            "  {:<72} {:>8} {:>9} {:>8} {:>9} {:>10}\n",
             "knobs", "seconds", "speed-up", "evals", "PSNR", "max |Δ|"
         );
         for r in &self.rows {
             s += &format!(
-                "  {:<54} {:>8.3} {:>8.2}x {:>8.1} {:>9.2} {:>10.5}{}\n",
+                "  {:<72} {:>8.3} {:>8.2}x {:>8.1} {:>9.2} {:>10.5}{}\n",
                 r.flags,
                 r.seconds,
                 self.exact_seconds / r.seconds,

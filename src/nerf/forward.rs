@@ -5,7 +5,7 @@
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
 use crate::abi::render::{
-    ArgsPush, CompositePush, CullPush, MarchPush, MlpPush, SamplePush, LIVE_IDS,
+    ArgsPush, CompositePush, CullPush, LatticePush, MarchPush, MlpPush, SamplePush, LIVE_IDS,
 };
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
@@ -21,6 +21,9 @@ pub struct ForwardPipes {
     pub composite: Pipeline,
     /// The stages that leave samples out (the renderer's; the trainer evaluates every sample).
     pub cull: Option<CullPipes>,
+    /// `lattice_fg`: a level's foreground σ from its density lattice (the renderer's, on
+    /// first use).
+    pub lattice: Option<Pipeline>,
 }
 
 /// The pipelines of a level that leaves samples out: compaction, the indirect grid of the MLP
@@ -107,6 +110,17 @@ impl<'a> GridRef<'a> {
     }
 }
 
+/// One level's density lattice on the device (see [`crate::nerf::occupancy::DensityLattice`]).
+#[derive(Clone, Copy)]
+pub struct LatticeRef<'a> {
+    /// Every level's corner values, level after level.
+    pub sigma: &'a Buffer,
+    /// Cells per axis.
+    pub res: u32,
+    /// This level's first value in `sigma`.
+    pub first: u32,
+}
+
 /// How the fused MLP reads its parameters, and how many samples one workgroup takes.
 pub enum MlpParams<'a> {
     /// The fp32 arena of [`crate::nerf::params`]; `spt` samples per invocation (the kernel's
@@ -166,6 +180,9 @@ pub struct LevelIo<'a> {
     /// Leave out the samples in the clear cells of these grids (fg, bg; known-empty space:
     /// σ = 0 there, no MLP work).
     pub grid: Option<[GridRef<'a>; 2]>,
+    /// Take the foreground's σ from this density lattice instead of the MLP (rgb = 0, every
+    /// sample; the grid does not apply to the foreground then).
+    pub lattice: Option<LatticeRef<'a>>,
     /// What leaving samples out needs: the compacted sample lists of the fg and bg MLP
     /// (`LIVE_IDS` + the level's samples, u32), the indirect grid of each MLP dispatch (12
     /// bytes), the per-ray transmittance of early ray termination (a float per ray) and the
@@ -310,6 +327,27 @@ pub fn record_level<'a>(
             colour: u32::from(opts.colour),
             ..Default::default()
         };
+        if let (Volume::Fg, Some(lat)) = (volume, io.lattice) {
+            let Some(pipe) = pipes.lattice.as_ref() else {
+                return Err(GpuError::Layout {
+                    kernel: "lattice_fg".into(),
+                    reason: "a density lattice without its pipeline".into(),
+                });
+            };
+            let lpush = LatticePush {
+                n_samples: total as u32,
+                samples_per_ray: n_s as u32,
+                res: lat.res,
+                first: lat.first,
+            };
+            rec.dispatch(
+                pipe,
+                &[("rays", io.rays), ("z", z), ("raw", raw), ("lattice", lat.sigma)],
+                &lpush,
+                pipe.groups(total, 1),
+            )?;
+            continue;
+        }
         let mut bind: Vec<(&'static str, &'a Buffer)> =
             vec![("rays", io.rays), ("z", z), ("raw", raw)];
         if let Some(acts) = io.acts {

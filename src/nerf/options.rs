@@ -53,8 +53,16 @@ pub struct RenderOptions {
     /// The background grid's threshold (σ per unit of 1/r, its intervals' unit); `None`: as
     /// `empty_below`. Used where `empty_below > 0`.
     pub empty_below_bg: Option<f32>,
-    /// Cells per axis of the foreground grid (the background's: a quarter, at least 4).
+    /// Cells per axis of the foreground grid (the background's: a quarter, at least 4), and of
+    /// the density lattices of `coarse_lattice`.
     pub empty_grid: u32,
+    /// The levels before the last take their foreground σ from a density lattice of their own
+    /// net (`empty_grid` cells per axis, trilinear: [`crate::nerf::occupancy::DensityLattice`])
+    /// instead of its MLP: they only place the last level's samples, so the lattice places them
+    /// at no MLP cost. An approximation (the last level's samples move), measured like the
+    /// others; only where the last level alone is returned (`all_levels = false`). The lattice
+    /// is the occupancy grid's: built on first use, shared with it.
+    pub coarse_lattice: bool,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
     /// 0 = default). More samples reuse each weight load more often but need more private memory.
     pub mlp_spt: u32,
@@ -131,6 +139,7 @@ impl Default for RenderOptions {
             empty_below: 0.0,
             empty_below_bg: None,
             empty_grid: 128,
+            coarse_lattice: false,
             mlp_spt: 0,
             mlp_acc: 0,
             mlp_unroll: 0,
@@ -265,8 +274,19 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
             )));
         }
     }
-    if opts.empty_below > 0.0 {
+    if opts.empty_below > 0.0 || opts.coarse_lattice {
         check_grid(opts.empty_grid)?;
+    }
+    Ok(())
+}
+
+/// Checks that a render with `opts` can use the coarse levels' density lattice: it computes
+/// no colour for them, so only where the last level alone is returned.
+pub(crate) fn check_lattice(opts: &RenderOptions) -> Result<(), RenderError> {
+    if opts.coarse_lattice && opts.all_levels {
+        return Err(RenderError::Option(
+            "--coarse-lattice: the levels before the last take σ from a lattice and compute no colour, so it applies where only the last level is returned (render, eval, bench), not where every level is (render-rays)".into(),
+        ));
     }
     Ok(())
 }

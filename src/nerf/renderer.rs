@@ -12,7 +12,7 @@ use crate::nerf::forward::{
     composite_spec, record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions,
     MlpParams,
 };
-use crate::nerf::occupancy::{Occupancy, SigmaSource};
+use crate::nerf::occupancy::{fg_lattice_points, DensityLattice, Occupancy, SigmaSource};
 use crate::nerf::params::pack;
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
@@ -21,7 +21,7 @@ mod stream;
 use stream::Workspace;
 
 pub use crate::nerf::options::*;
-use crate::nerf::options::{check_empty, check_grid, check_threshold};
+use crate::nerf::options::{check_empty, check_grid, check_lattice, check_threshold};
 
 /// The cooperative-matrix MLP's resources.
 struct CoopMlp {
@@ -82,6 +82,8 @@ pub struct Renderer {
     occupancy: Option<(Occupancy, [Buffer; 2])>,
     /// σ at the lattice the last grids were built from (see [`GpuSigma`]).
     lattice_sigma: std::cell::RefCell<LatticeSigma>,
+    /// The density lattices in use (levels before the last) and their device copy.
+    lattices: Option<(Vec<DensityLattice>, Buffer)>,
 }
 
 impl Renderer {
@@ -144,6 +146,7 @@ impl Renderer {
             )?,
             // Built on first use: an exact render never compacts.
             cull: None,
+            lattice: None,
         };
         Ok(Self {
             ctx: ctx.clone(),
@@ -157,6 +160,7 @@ impl Renderer {
             ws: Vec::new(),
             occupancy: None,
             lattice_sigma: Default::default(),
+            lattices: None,
         })
     }
 
@@ -182,6 +186,62 @@ impl Renderer {
             self.set_occupancy(grid)?;
         }
         Ok(&self.occupancy.as_ref().expect("set above").0)
+    }
+
+    /// The density lattices of the levels before the last at `res` cells per axis (σ of each
+    /// level's foreground net at the occupancy lattice's corners, on the GPU; shared with the
+    /// occupancy grids of that resolution), kept for later renders.
+    pub fn density_lattices(&mut self, res: u32) -> Result<&[DensityLattice], RenderError> {
+        check_grid(res)?;
+        if !matches!(&self.lattices, Some((l, _)) if l.first().is_some_and(|l| l.res == res)) {
+            let coarse = self.config.cascade_samples.len().saturating_sub(1);
+            let per_level = (res as u64 + 1).pow(3) * 4;
+            let max = self.ctx.info().max_storage_buffer_range;
+            if per_level * coarse as u64 > max {
+                return Err(RenderError::Option(format!(
+                    "--empty-grid {res}: the density lattices take {:.1} MiB, more than the device's maxStorageBufferRange ({:.1} MiB); use a smaller resolution",
+                    (per_level * coarse as u64) as f64 / (1u64 << 20) as f64,
+                    max as f64 / (1u64 << 20) as f64
+                )));
+            }
+            let points = fg_lattice_points(res);
+            let mut sigma = GpuSigma {
+                renderer: self,
+                res,
+            };
+            let lattices = (0..coarse)
+                .map(|m| {
+                    let s = sigma.sigma(m, crate::model::Volume::Fg, &points)?;
+                    DensityLattice::from_points(res, &s).map_err(RenderError::Option)
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            self.set_density_lattices(lattices)?;
+        }
+        Ok(&self.lattices.as_ref().expect("set above").0)
+    }
+
+    /// Uses `lattices` (one per level before the last, e.g. built by the twin) for renders
+    /// with `coarse_lattice` at their resolution.
+    pub fn set_density_lattices(&mut self, lattices: Vec<DensityLattice>) -> Result<(), RenderError> {
+        let coarse = self.config.cascade_samples.len().saturating_sub(1);
+        let res = lattices.first().map_or(0, |l| l.res);
+        if lattices.len() != coarse
+            || lattices
+                .iter()
+                .any(|l| l.res != res || l.sigma.len() != (res as usize + 1).pow(3))
+        {
+            return Err(RenderError::Option(format!(
+                "{} density lattices do not fit this model's {coarse} levels before the last",
+                lattices.len()
+            )));
+        }
+        let all: Vec<f32> = lattices.iter().flat_map(|l| l.sigma.iter().copied()).collect();
+        let buf = Buffer::from_slice(&self.ctx, "density_lattice", &all)?;
+        if self.pipes.lattice.is_none() {
+            self.pipes.lattice = Some(Pipeline::new(&self.ctx, k::LATTICE_FG, &[])?);
+        }
+        self.lattices = Some((lattices, buf));
+        Ok(())
     }
 
     /// Uses `grid` (e.g. one built by the twin, or loaded) for renders with `empty_below > 0`

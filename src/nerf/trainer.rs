@@ -384,6 +384,7 @@ impl Trainer {
                     &composite_spec(&model.config, numeric),
                 )?,
                 cull: None,
+                lattice: None,
             },
             backward: BackwardPipes {
                 composite_bwd: Pipeline::new(
@@ -865,6 +866,7 @@ impl Trainer {
                     .grid
                     .as_ref()
                     .map(|(g, bits)| GridRef::level(g, bits, m)),
+                lattice: None,
                 cull_io: cull.map(|c| CullIo {
                     live: [&c.live[0], &c.live[1]],
                     args: &c.args,

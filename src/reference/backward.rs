@@ -427,6 +427,7 @@ pub fn level_grads_culled(
         spent_below: 0.0,
         stop_below: 0.0,
         segment: 1,
+        coarse_lattice: &[],
     };
     level_grads_cull(model, rays, target, mode, &cull)
 }

@@ -68,6 +68,11 @@ pub struct Cull<'a> {
     pub stop_below: f64,
     /// Samples per segment (with `stop_below`).
     pub segment: usize,
+    /// Density lattices of the levels before the last (empty: none): level m takes its
+    /// foreground σ from `coarse_lattice[m]` (trilinear, at every sample; no MLP, rgb = 0; the
+    /// grid does not apply there), so the lattice places the last level's samples
+    /// ([`crate::nerf::occupancy::DensityLattice`]).
+    pub coarse_lattice: &'a [crate::nerf::occupancy::DensityLattice],
 }
 
 /// One sample's transmittance factor, as the compositing has it (σ ≥ 0 after activation).
@@ -182,6 +187,13 @@ pub fn render_culled_flags(
                     continue;
                 }
                 let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+                if let Some(lat) = cull.coarse_lattice.get(m).filter(|_| !last) {
+                    let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
+                    fg_rgb.push([0.0; 3]);
+                    fg_sigma.push(lat.at([0, 1, 2].map(|i| o32[i] + z32 * d32[i])));
+                    fg_eval.push(false);
+                    continue;
+                }
                 if let Some(g) = cull.grid {
                     // The device's point: f32 multiply, then f32 add (not fused).
                     let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);

@@ -292,8 +292,12 @@ impl Renderer {
             )));
         }
         check_empty(opts)?;
+        check_lattice(opts)?;
         if opts.empty_below > 0.0 {
             self.occupancy(opts.empty_grid, opts.empty_thresholds())?;
+        }
+        if opts.coarse_lattice {
+            self.density_lattices(opts.empty_grid)?;
         }
         if opts.tile_rays == 0 {
             return Err(RenderError::Option(
@@ -454,6 +458,11 @@ impl Renderer {
         let grid = (opts.empty_below > 0.0)
             .then_some(self.occupancy.as_ref())
             .flatten();
+        // Set above (`density_lattices`) wherever coarse_lattice is.
+        let lattices = opts
+            .coarse_lattice
+            .then_some(self.lattices.as_ref())
+            .flatten();
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
             let prev = if m == 0 {
@@ -487,6 +496,13 @@ impl Renderer {
                     mask: None,
                 }),
                 grid: grid.map(|(g, bits)| GridRef::level(g, bits, m)),
+                lattice: lattices.and_then(|(l, buf)| {
+                    l.get(m).map(|l| crate::nerf::forward::LatticeRef {
+                        sigma: buf,
+                        res: l.res,
+                        first: (m * l.sigma.len()) as u32,
+                    })
+                }),
             };
             let level = level_options(opts, m, levels);
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
@@ -531,7 +547,9 @@ impl Renderer {
                 if volume == Volume::Bg && !opts.background_pass(cfg) {
                     continue;
                 }
+                let lattice = opts.coarse_lattice && m + 1 < levels && volume == Volume::Fg;
                 lo[v] += match &counted {
+                    _ if lattice => 0,
                     Some(c) if level.culls(volume, opts.empty_below > 0.0) => c[2 * m + v] as u64,
                     _ => (n * cfg.samples_at(m)) as u64,
                 };
