@@ -543,6 +543,18 @@ fn fast_probe_never_takes_a_knob_set_over_its_budget() {
         p.report()
     );
     assert_eq!(Knobs::of(&o), p.chosen);
+    // Each row against the exact time interpolated to its place between the exact render's
+    // timings before and after the rows.
+    assert!(p.exact_seconds > 0.0 && p.exact_seconds_after > 0.0, "{}", p.report());
+    for (i, row) in p.rows.iter().enumerate() {
+        let exact_here =
+            p.exact_seconds + (p.exact_seconds_after - p.exact_seconds) * (i as f64 + 0.5) / 2.0;
+        assert!(
+            (row.speedup - exact_here / row.seconds).abs() <= 1e-12 * row.speedup,
+            "{}",
+            p.report()
+        );
+    }
     let (o, p) = choose(&mut r, &probe, &base, 40.0, &[coarse], &|_, _| {}).expect("probes");
     assert_eq!(p.chosen, Knobs::exact(), "{}", p.report());
     assert_eq!(o.stop_below, 0.0);

@@ -2,8 +2,10 @@
 //!
 //! A *probe* — a few thousand rays spread over the first frames of the job — is rendered
 //! exactly and with each knob set of [`candidates`] (early ray termination, known-empty space,
-//! the coarse level's density lattice); each is timed after a warm-up (pipelines compiled, grids built) and compared with the
-//! exact render. The fastest set whose PSNR to the exact render is at or above the budget wins;
+//! the coarse level's density lattice); each is timed after a warm-up (pipelines compiled,
+//! grids built) and compared with the exact render, timed before and after the sets (a device
+//! whose speed drifts is compared at the exact time interpolated to each set's place). The
+//! fastest set whose PSNR to the exact render is at or above the budget wins;
 //! where none is, the exact render does. The error budget is measured on the probe, never
 //! promised for the rest of the job, and the probe's figures go into the job's summary.
 
@@ -152,6 +154,9 @@ pub struct ProbeRow {
     pub flags: String,
     pub seconds: f64,
     pub rays_per_s: f64,
+    /// The exact render's time at this row, interpolated between its timings before and after
+    /// the rows ([`Probe::exact_seconds`], [`Probe::exact_seconds_after`]), over this time.
+    pub speedup: f64,
     /// PSNR of its colours to the exact render's (dB; infinite where equal).
     pub psnr_to_exact: f64,
     pub max_abs_error: f64,
@@ -167,14 +172,18 @@ pub struct ProbeRow {
 pub struct Probe {
     pub rays: usize,
     pub min_psnr: f64,
+    /// The exact render's time before the knob sets' rows, and again after them: the
+    /// device's speed may drift during a probe (this platform's does, by up to 2×), so each
+    /// row is compared with the exact time interpolated to its place between the two.
     pub exact_seconds: f64,
+    pub exact_seconds_after: f64,
     pub exact_rays_per_s: f64,
     pub exact_mlp_evals_per_ray: f64,
     pub rows: Vec<ProbeRow>,
     /// The knob set chosen ([`Knobs::exact`] where none stayed within the budget).
     pub chosen: Knobs,
     pub chosen_flags: String,
-    /// Its probe speed-up over the exact render.
+    /// Its probe speed-up over the exact render (its row's [`ProbeRow::speedup`]; 1: exact).
     pub speedup: f64,
     /// Wall-clock seconds the whole probe took.
     pub probe_seconds: f64,
@@ -255,6 +264,7 @@ pub fn choose(
             flags: k.flags(),
             seconds: secs,
             rays_per_s: rays.len() as f64 / secs,
+            speedup: f64::NAN, // set below, against the exact time interpolated to this row
             psnr_to_exact: psnr,
             max_abs_error: max,
             mlp_evals_per_ray: evals,
@@ -263,22 +273,31 @@ pub fn choose(
         });
     }
     progress(candidates.len(), candidates.len());
+    // The exact render again: row i of n is compared with the exact time interpolated to its
+    // place, (i + 0.5) / n of the way from the first timing to the second.
+    let (_, exact_after, _) = timed(r, rays, &exact_opts)?;
+    let n = rows.len().max(1) as f64;
+    for (i, row) in rows.iter_mut().enumerate() {
+        let at = (i as f64 + 0.5) / n;
+        row.speedup = (exact_s + (exact_after - exact_s) * at) / row.seconds;
+    }
     // A set that leaves no MLP work out cannot be faster than the exact render (it only adds
     // compaction): where its time says otherwise, that is the timer's noise.
     let best = rows
         .iter()
         .filter(|row| {
-            row.within_budget && row.seconds < exact_s && row.mlp_evals_per_ray < exact_evals
+            row.within_budget && row.speedup > 1.0 && row.mlp_evals_per_ray < exact_evals
         })
-        .min_by(|a, b| a.seconds.total_cmp(&b.seconds));
+        .max_by(|a, b| a.speedup.total_cmp(&b.speedup));
     let (chosen, speedup) = match best {
-        Some(row) => (row.knobs, exact_s / row.seconds),
+        Some(row) => (row.knobs, row.speedup),
         None => (Knobs::exact(), 1.0),
     };
     let probe = Probe {
         rays: rays.len(),
         min_psnr,
         exact_seconds: exact_s,
+        exact_seconds_after: exact_after,
         exact_rays_per_s: rays.len() as f64 / exact_s,
         exact_mlp_evals_per_ray: exact_evals,
         rows,
@@ -294,8 +313,8 @@ impl Probe {
     /// The probe as a table (one line per knob set) and the choice.
     pub fn report(&self) -> String {
         let mut s = format!(
-            "probe: {} rays, exact {:.3} s ({:.0} rays/s, {:.1} MLP evaluations per ray), budget ≥ {} dB PSNR to exact\n",
-            self.rays, self.exact_seconds, self.exact_rays_per_s, self.exact_mlp_evals_per_ray, self.min_psnr
+            "probe: {} rays, exact {:.3} s before the knob sets and {:.3} s after ({:.0} rays/s, {:.1} MLP evaluations per ray; speed-ups against the time interpolated between them), budget ≥ {} dB PSNR to exact\n",
+            self.rays, self.exact_seconds, self.exact_seconds_after, self.exact_rays_per_s, self.exact_mlp_evals_per_ray, self.min_psnr
         );
         s += &format!(
             "  {:<72} {:>8} {:>9} {:>8} {:>9} {:>10}\n",
@@ -306,7 +325,7 @@ impl Probe {
                 "  {:<72} {:>8.3} {:>8.2}x {:>8.1} {:>9.2} {:>10.5}{}\n",
                 r.flags,
                 r.seconds,
-                self.exact_seconds / r.seconds,
+                r.speedup,
                 r.mlp_evals_per_ray,
                 r.psnr_to_exact,
                 r.max_abs_error,
