@@ -5,7 +5,9 @@
 //! the coarse level's density lattice); each is timed after a warm-up (pipelines compiled,
 //! grids built) and compared with the exact render, timed before and after the sets (a device
 //! whose speed drifts is compared at the exact time interpolated to each set's place). The
-//! fastest set whose PSNR to the exact render is at or above the budget wins;
+//! fastest set whose PSNR to the exact render is at or above the budget wins (sets within
+//! [`SPEED_TIE`] of the fastest count as equally fast, and the one with the least MLP work
+//! among them wins);
 //! where none is, the exact render does. The error budget is measured on the probe, never
 //! promised for the rest of the job, and the probe's figures go into the job's summary.
 
@@ -17,6 +19,12 @@ use crate::reference::rays::Rays;
 /// 45 dB (e = 0.0056) that is ≤ 0.1 dB for renders of up to ~32 dB PSNR to the truth, where 40
 /// dB would cost 0.17 dB at 26 dB (measured: a 40.3 dB knob set lost 0.27 dB on the demo path).
 pub const DEFAULT_MIN_PSNR: f64 = 45.0;
+
+/// Probe speed-ups within this factor of the fastest count as equally fast: the one with the
+/// fewest MLP evaluations per ray is chosen among them. (On lavapipe a probe's timings move by
+/// 15–30 % with the VM's speed, which the exact render's two timings follow only roughly: one
+/// 64+128 probe timed the exact render at 12.7 s before the sets and 7.1 s after.)
+pub const SPEED_TIE: f64 = 1.15;
 
 /// Rays a probe takes (at most).
 pub const PROBE_RAYS: usize = 4096;
@@ -281,14 +289,7 @@ pub fn choose(
         let at = (i as f64 + 0.5) / n;
         row.speedup = (exact_s + (exact_after - exact_s) * at) / row.seconds;
     }
-    // A set that leaves no MLP work out cannot be faster than the exact render (it only adds
-    // compaction): where its time says otherwise, that is the timer's noise.
-    let best = rows
-        .iter()
-        .filter(|row| {
-            row.within_budget && row.speedup > 1.0 && row.mlp_evals_per_ray < exact_evals
-        })
-        .max_by(|a, b| a.speedup.total_cmp(&b.speedup));
+    let best = pick(&rows, exact_evals);
     let (chosen, speedup) = match best {
         Some(row) => (row.knobs, row.speedup),
         None => (Knobs::exact(), 1.0),
@@ -307,6 +308,32 @@ pub fn choose(
         probe_seconds: t0.elapsed().as_secs_f64(),
     };
     Ok((chosen.apply(base), probe))
+}
+
+/// The row a probe chooses: within the budget, faster than the exact render and doing less
+/// MLP work than it; among those, the fastest — where sets within [`SPEED_TIE`] of the fastest
+/// count as equally fast and the one with the fewest MLP evaluations per ray among them wins.
+pub fn pick(rows: &[ProbeRow], exact_evals: f64) -> Option<&ProbeRow> {
+    // A set that leaves no MLP work out cannot be faster than the exact render (it only adds
+    // compaction): where its time says otherwise, that is the timer's noise.
+    let eligible: Vec<&ProbeRow> = rows
+        .iter()
+        .filter(|row| {
+            row.within_budget && row.speedup > 1.0 && row.mlp_evals_per_ray < exact_evals
+        })
+        .collect();
+    // Timings within SPEED_TIE of the fastest are not told apart (this VM's speed moves by
+    // more than that within one probe); among those, the set that does the least MLP work —
+    // a count, not a timing — wins.
+    let fastest = eligible.iter().map(|r| r.speedup).fold(0.0, f64::max);
+    eligible
+        .into_iter()
+        .filter(|r| r.speedup * SPEED_TIE >= fastest)
+        .min_by(|a, b| {
+            a.mlp_evals_per_ray
+                .total_cmp(&b.mlp_evals_per_ray)
+                .then(b.speedup.total_cmp(&a.speedup))
+        })
 }
 
 impl Probe {
@@ -337,5 +364,45 @@ impl Probe {
             self.chosen_flags, self.speedup, self.probe_seconds
         );
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(speedup: f64, evals: f64, within_budget: bool) -> ProbeRow {
+        ProbeRow {
+            knobs: Knobs {
+                early_stop: 0.01,
+                ..Knobs::exact()
+            },
+            flags: String::new(),
+            seconds: 1.0 / speedup,
+            rays_per_s: speedup,
+            speedup,
+            psnr_to_exact: 50.0,
+            max_abs_error: 0.0,
+            mlp_evals_per_ray: evals,
+            grid_seconds: 0.0,
+            within_budget,
+        }
+    }
+
+    #[test]
+    fn the_probe_picks_the_fastest_and_breaks_near_ties_by_mlp_work() {
+        // 1.90x at 286 evaluations and 1.76x at 224 are within 15 %: less work wins.
+        let rows = [row(1.90, 286.0, true), row(1.76, 224.0, true), row(1.3, 200.0, true)];
+        assert_eq!(pick(&rows, 512.0).unwrap().mlp_evals_per_ray, 224.0);
+        // Outside the tie, the faster set wins whatever its work.
+        let rows = [row(2.0, 286.0, true), row(1.6, 224.0, true)];
+        assert_eq!(pick(&rows, 512.0).unwrap().speedup, 2.0);
+        // Over the budget, not faster than exact, or no less work than exact: never.
+        let rows = [
+            row(3.0, 100.0, false),
+            row(0.9, 100.0, true),
+            row(1.5, 512.0, true),
+        ];
+        assert!(pick(&rows, 512.0).is_none());
     }
 }

@@ -193,8 +193,13 @@ impl Renderer {
     /// occupancy grids of that resolution), kept for later renders.
     pub fn density_lattices(&mut self, res: u32) -> Result<&[DensityLattice], RenderError> {
         check_grid(res)?;
+        let coarse = self.config.cascade_samples.len().saturating_sub(1);
+        if coarse == 0 {
+            return Err(RenderError::Option(
+                "--coarse-lattice: this model has a single cascade level, so there is no coarse level whose σ a lattice could give".into(),
+            ));
+        }
         if !matches!(&self.lattices, Some((l, _)) if l.first().is_some_and(|l| l.res == res)) {
-            let coarse = self.config.cascade_samples.len().saturating_sub(1);
             let per_level = (res as u64 + 1).pow(3) * 4;
             let max = self.ctx.info().max_storage_buffer_range;
             if per_level * coarse as u64 > max {
