@@ -27,7 +27,11 @@ fn main() -> anyhow::Result<()> {
     let pts = fg_lattice_points(res);
     let s = r.sigma(0, Volume::Fg, &pts)?;
     let lat = DensityLattice::from_points(res, &s).map_err(anyhow::Error::msg)?;
-    eprintln!("lattice {res}: {} points in {:.1} s", pts.len(), t.elapsed().as_secs_f64());
+    eprintln!(
+        "lattice {res}: {} points in {:.1} s",
+        pts.len(),
+        t.elapsed().as_secs_f64()
+    );
     let mode = model.numeric_mode();
     let (mut p_ex, mut p_lat, mut p_ex_gt) = (0.0, 0.0, 0.0);
     for img in images.iter().take(n_views) {
@@ -51,7 +55,10 @@ fn main() -> anyhow::Result<()> {
                 ..Default::default()
             },
         )?;
-        let (e, l) = (&ex.levels.last().unwrap().rgb, &la.levels.last().unwrap().rgb);
+        let (e, l) = (
+            &ex.levels.last().unwrap().rgb,
+            &la.levels.last().unwrap().rgb,
+        );
         let (a1, a2, a3) = (
             nerfpp::metrics::psnr(l, e, None),
             nerfpp::metrics::psnr(e, &gt, None),

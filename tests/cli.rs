@@ -135,6 +135,8 @@ fn render_writes_a_png_of_the_requested_size() {
         ][..],
         &["--early-stop", "0.05", "--segment", "3"][..],
         &["--coarse-lattice", "--empty-grid", "8"][..],
+        // Other sample counts for the same weights.
+        &["--samples", "8,12"][..],
         // The probe: every knob set on the view's rays, then the render with the winner.
         &["--fast", "--min-psnr", "30"][..],
     ] {
@@ -176,6 +178,18 @@ fn render_writes_a_png_of_the_requested_size() {
             &["--coarse-lattice", "--empty-grid", "2"][..],
             "--empty-grid 2",
         ),
+        (
+            &["--samples", "8"][..],
+            "--samples 8: the model has 2 cascade levels",
+        ),
+        (
+            &["--samples", "2,8"][..],
+            "--samples 2,8: every level needs at least 3",
+        ),
+        (
+            &["--samples", "300,300"][..],
+            "--samples 300,300: the last level would have 600",
+        ),
     ] {
         let a = args(extra);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
@@ -214,7 +228,39 @@ fn bad_input_is_a_clear_error_naming_the_file() {
         o,
         "--coarse-lattice",
     ]);
-    assert!(e.contains("--coarse-lattice") && e.contains("render-rays"), "{e}");
+    assert!(
+        e.contains("--coarse-lattice") && e.contains("render-rays"),
+        "{e}"
+    );
+    // --samples: the same weights at other sample counts, one per level.
+    let st = bin()
+        .args([
+            "render-rays",
+            "--model",
+            m,
+            "--rays",
+            r,
+            "--out",
+            o,
+            "--debug",
+            "--samples",
+            "5,7",
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("out")).expect("json");
+    for (level, n) in [(0, 5), (1, 12)] {
+        let z = j["levels"][level]["fg_z_vals"][0]
+            .as_array()
+            .expect("fg_z_vals");
+        assert_eq!(z.len(), n, "level {level}");
+    }
 
     std::fs::write(&rays, r#"{"ray_o": [[0,0,0]], "ray_d": [[1,0]]}"#).expect("write");
     let e = run_err(&["render-rays", "--model", m, "--rays", r, "--out", o]);
@@ -429,7 +475,12 @@ fn bench_knob_table_reports_error_next_to_time() {
     // The coarse level's density lattice: no coarse foreground MLP work, the rest evaluated.
     let lattice = rows
         .iter()
-        .find(|r| r["knob"].as_str().expect("name").contains("density lattice"))
+        .find(|r| {
+            r["knob"]
+                .as_str()
+                .expect("name")
+                .contains("density lattice")
+        })
         .expect("density lattice row");
     let evals = &lattice["mlp_evals_per_ray"];
     assert_eq!(evals[0][0].as_f64(), Some(0.0), "{lattice}");

@@ -545,7 +545,11 @@ fn fast_probe_never_takes_a_knob_set_over_its_budget() {
     assert_eq!(Knobs::of(&o), p.chosen);
     // Each row against the exact time interpolated to its place between the exact render's
     // timings before and after the rows.
-    assert!(p.exact_seconds > 0.0 && p.exact_seconds_after > 0.0, "{}", p.report());
+    assert!(
+        p.exact_seconds > 0.0 && p.exact_seconds_after > 0.0,
+        "{}",
+        p.report()
+    );
     for (i, row) in p.rows.iter().enumerate() {
         let exact_here =
             p.exact_seconds + (p.exact_seconds_after - p.exact_seconds) * (i as f64 + 0.5) / 2.0;
@@ -621,7 +625,10 @@ fn coarse_density_lattice_matches_its_twin() {
     assert_eq!((gpu.mlp_evals[0][0], twin.mlp_evals[0][0]), (0, 0));
     let n = rays.len() as u64;
     assert_eq!(gpu.mlp_evals[0][1], n * model.config.samples_at(0) as u64);
-    assert_eq!(gpu.mlp_evals[last][0], n * model.config.samples_at(last) as u64);
+    assert_eq!(
+        gpu.mlp_evals[last][0],
+        n * model.config.samples_at(last) as u64
+    );
     // An approximation that moves the fine samples, not a copy of the exact render.
     assert_ne!(gpu.levels[0].rgb, exact.levels[0].rgb);
     let every = RenderOptions {

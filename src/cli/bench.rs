@@ -20,6 +20,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             )
         }
     };
+    let model = args.tuning.with_samples(model)?;
     let ctx = args.device.context()?;
     let opts = args.tuning.options(false, &model);
     let mut renderer = super::renderer(&ctx, &model, &opts)?;
@@ -100,7 +101,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         &ctx,
         &mut renderer,
         &rays,
-        if opts.coarse_lattice { &last_opts } else { &all_opts },
+        if opts.coarse_lattice {
+            &last_opts
+        } else {
+            &all_opts
+        },
     )?;
     let knobs = if args.knobs {
         let rows = knob_table(&ctx, &model, &args)?;

@@ -11,7 +11,7 @@ use nerfpp::model::Model;
 use nerfpp::scene::formats::{self, ReadOptions};
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let model = Model::load(&a.model)?;
+    let model = a.tuning.with_samples(Model::load(&a.model)?)?;
     let bgc = match &a.background {
         Some(s) => super::parse_rgb("--background", s)?,
         None => model.config.background.colour().unwrap_or([1.0; 3]),
@@ -159,7 +159,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         f(mean("seconds"))
     );
     let j = serde_json::json!({
-        "model": a.model.display().to_string(), "data": a.data.display().to_string(), "split": a.split, "device": ctx.info().name,
+        "model": a.model.display().to_string(), "samples": model.config.cascade_samples, "data": a.data.display().to_string(), "split": a.split, "device": ctx.info().name,
         "numeric": opts.numeric.name(), "views": rows, "mlp_evals_per_ray": evals, "fast": probe,
         "mean": {"psnr": mean("psnr"), "ssim": mean("ssim"), "psnr_masked": mean("psnr_masked"), "ssim_masked": mean("ssim_masked"), "seconds": mean("seconds")},
     });

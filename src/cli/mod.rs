@@ -511,6 +511,11 @@ pub struct RenderTuning {
     /// Not for render-rays (it returns the coarse level too).
     #[arg(long)]
     pub coarse_lattice: bool,
+    /// Samples per cascade level for this run, e.g. `64,128` (the paper's counts); default:
+    /// the model's own (its config's `cascade_samples`). The weights are the same, only the
+    /// quadrature changes: one count per level, each at least 3.
+    #[arg(long, value_name = "N,N", value_delimiter = ',')]
+    pub samples: Option<Vec<usize>>,
 }
 
 /// A renderer for `opts`, with its occupancy grids built up front (and said so on stderr)
@@ -555,6 +560,37 @@ pub fn renderer(
 }
 
 impl RenderTuning {
+    /// `model` with the sample counts of `--samples`, where given.
+    pub fn with_samples(
+        &self,
+        mut model: nerfpp::model::Model,
+    ) -> anyhow::Result<nerfpp::model::Model> {
+        if let Some(s) = &self.samples {
+            let levels = model.config.cascade_samples.len();
+            let list = s
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(",");
+            anyhow::ensure!(
+                s.len() == levels,
+                "--samples {list}: the model has {levels} cascade levels, so give {levels} counts"
+            );
+            anyhow::ensure!(
+                s.iter().all(|&n| n >= 3),
+                "--samples {list}: every level needs at least 3 samples"
+            );
+            let per_level: usize = s.iter().sum();
+            anyhow::ensure!(
+                per_level <= nerfpp::abi::render::MAX_SAMPLES,
+                "--samples {list}: the last level would have {per_level} samples per ray, more than the {} the kernels hold",
+                nerfpp::abi::render::MAX_SAMPLES
+            );
+            model.config.cascade_samples = s.clone();
+        }
+        Ok(model)
+    }
+
     /// Whether `--fast` (or `--min-psnr`) asks for a probe.
     pub fn fast(&self) -> bool {
         self.fast || self.min_psnr.is_some()

@@ -148,7 +148,7 @@ fn load_path(
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
-    let model = Model::load(&args.model)?;
+    let model = args.tuning.with_samples(Model::load(&args.model)?)?;
     match (&args.path, &args.intrinsics, &args.pose) {
         (Some(_), _, _) => render_path(args, model),
         (None, Some(k), Some(p)) => render_view(&args, &model, k, p),
@@ -405,7 +405,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     let summary = serde_json::json!({
         "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
         "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
-        "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
+        "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
         "mlp_evals_per_ray": evals.get(), "knobs": nerfpp::nerf::fast::Knobs::of(&opts), "fast": probe,
     });
     let name = if n > 1 {

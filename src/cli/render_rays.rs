@@ -6,7 +6,7 @@ use super::RenderRaysArgs;
 use nerfpp::model::Model;
 
 pub fn run(args: RenderRaysArgs) -> anyhow::Result<()> {
-    let model = Model::load(&args.model)?;
+    let model = args.tuning.with_samples(Model::load(&args.model)?)?;
     let rays = nerfpp::rays_json::load(&args.rays)?;
     nerfpp::nerf::check_rays(&rays).with_context(|| format!("{}", args.rays.display()))?;
     let opts = args.tuning.options(args.debug, &model);

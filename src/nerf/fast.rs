@@ -318,9 +318,7 @@ pub fn pick(rows: &[ProbeRow], exact_evals: f64) -> Option<&ProbeRow> {
     // compaction): where its time says otherwise, that is the timer's noise.
     let eligible: Vec<&ProbeRow> = rows
         .iter()
-        .filter(|row| {
-            row.within_budget && row.speedup > 1.0 && row.mlp_evals_per_ray < exact_evals
-        })
+        .filter(|row| row.within_budget && row.speedup > 1.0 && row.mlp_evals_per_ray < exact_evals)
         .collect();
     // Timings within SPEED_TIE of the fastest are not told apart (this VM's speed moves by
     // more than that within one probe); among those, the set that does the least MLP work —
@@ -392,7 +390,11 @@ mod tests {
     #[test]
     fn the_probe_picks_the_fastest_and_breaks_near_ties_by_mlp_work() {
         // 1.90x at 286 evaluations and 1.76x at 224 are within 15 %: less work wins.
-        let rows = [row(1.90, 286.0, true), row(1.76, 224.0, true), row(1.3, 200.0, true)];
+        let rows = [
+            row(1.90, 286.0, true),
+            row(1.76, 224.0, true),
+            row(1.3, 200.0, true),
+        ];
         assert_eq!(pick(&rows, 512.0).unwrap().mlp_evals_per_ray, 224.0);
         // Outside the tie, the faster set wins whatever its work.
         let rows = [row(2.0, 286.0, true), row(1.6, 224.0, true)];

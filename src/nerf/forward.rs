@@ -342,7 +342,12 @@ pub fn record_level<'a>(
             };
             rec.dispatch(
                 pipe,
-                &[("rays", io.rays), ("z", z), ("raw", raw), ("lattice", lat.sigma)],
+                &[
+                    ("rays", io.rays),
+                    ("z", z),
+                    ("raw", raw),
+                    ("lattice", lat.sigma),
+                ],
                 &lpush,
                 pipe.groups(total, 1),
             )?;

@@ -227,7 +227,10 @@ impl Renderer {
 
     /// Uses `lattices` (one per level before the last, e.g. built by the twin) for renders
     /// with `coarse_lattice` at their resolution.
-    pub fn set_density_lattices(&mut self, lattices: Vec<DensityLattice>) -> Result<(), RenderError> {
+    pub fn set_density_lattices(
+        &mut self,
+        lattices: Vec<DensityLattice>,
+    ) -> Result<(), RenderError> {
         let coarse = self.config.cascade_samples.len().saturating_sub(1);
         let res = lattices.first().map_or(0, |l| l.res);
         if lattices.len() != coarse
@@ -240,7 +243,10 @@ impl Renderer {
                 lattices.len()
             )));
         }
-        let all: Vec<f32> = lattices.iter().flat_map(|l| l.sigma.iter().copied()).collect();
+        let all: Vec<f32> = lattices
+            .iter()
+            .flat_map(|l| l.sigma.iter().copied())
+            .collect();
         let buf = Buffer::from_slice(&self.ctx, "density_lattice", &all)?;
         if self.pipes.lattice.is_none() {
             self.pipes.lattice = Some(Pipeline::new(&self.ctx, k::LATTICE_FG, &[])?);
