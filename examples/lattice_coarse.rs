@@ -4,17 +4,22 @@
 
 use nerfpp::gpu::{Context, ContextDesc};
 use nerfpp::model::{Model, Volume};
-use nerfpp::nerf::occupancy::{fg_lattice_points, DensityLattice};
+use nerfpp::nerf::occupancy::{DensityLattice, FgLattice};
 use nerfpp::nerf::{RenderOptions, Renderer};
 use nerfpp::reference::rays::Rays;
 use nerfpp::reference::render::{render_culled, Cull};
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
+    anyhow::ensure!(
+        a.len() >= 4,
+        "usage: lattice_coarse MODEL DATA RES [VIEWS] [STRIDE]"
+    );
     let model = Model::load(a[1].as_ref())?;
     let res: u32 = a[3].parse()?;
     let n_views: usize = a.get(4).map_or(Ok(2), |s| s.parse())?;
     let stride: usize = a.get(5).map_or(Ok(4), |s| s.parse())?;
+    anyhow::ensure!(stride >= 1, "STRIDE {stride}: at least 1");
     let ds = nerfpp::scene::formats::read(
         a[2].as_ref(),
         nerfpp::scene::formats::Format::Auto,
@@ -24,12 +29,12 @@ fn main() -> anyhow::Result<()> {
     let ctx = Context::new(&ContextDesc::from_env()?)?;
     let r = Renderer::new(&ctx, &model, &RenderOptions::default())?;
     let t = std::time::Instant::now();
-    let pts = fg_lattice_points(res);
-    let s = r.sigma(0, Volume::Fg, &pts)?;
-    let lat = DensityLattice::from_points(res, &s).map_err(anyhow::Error::msg)?;
+    let pts = FgLattice::new(res);
+    let s = r.sigma(0, Volume::Fg, &pts.points)?;
+    let lat = DensityLattice::from_sigma(&pts, &s).map_err(anyhow::Error::msg)?;
     eprintln!(
         "lattice {res}: {} points in {:.1} s",
-        pts.len(),
+        pts.points.len(),
         t.elapsed().as_secs_f64()
     );
     let mode = model.numeric_mode();
@@ -55,10 +60,13 @@ fn main() -> anyhow::Result<()> {
                 ..Default::default()
             },
         )?;
-        let (e, l) = (
-            &ex.levels.last().unwrap().rgb,
-            &la.levels.last().unwrap().rgb,
-        );
+        let last = |o: &nerfpp::output::RenderOutput| {
+            o.levels
+                .last()
+                .map(|l| l.rgb.clone())
+                .ok_or_else(|| anyhow::anyhow!("the twin rendered no level"))
+        };
+        let (e, l) = (&last(&ex)?, &last(&la)?);
         let (a1, a2, a3) = (
             nerfpp::metrics::psnr(l, e, None),
             nerfpp::metrics::psnr(e, &gt, None),

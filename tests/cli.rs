@@ -14,6 +14,17 @@ fn tmp(name: &str) -> PathBuf {
     tmp_dir("cli", name)
 }
 
+/// Runs nerfpp with `args`, which must succeed; returns its stdout.
+fn run_ok<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(args: &[S]) -> String {
+    let out = bin().args(args).output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 fn run_err(args: &[&str]) -> String {
     let out = bin().args(args).output().expect("runs");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -47,12 +58,7 @@ fn render_rays_matches_the_oracle_and_documents_its_schema() {
         if debug {
             args.push("--debug");
         }
-        let st = bin().args(&args).output().expect("runs");
-        assert!(
-            st.status.success(),
-            "render-rays failed: {}",
-            String::from_utf8_lossy(&st.stderr)
-        );
+        run_ok(&args);
         let got: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&out).expect("output")).expect("json");
         let levels = got["levels"].as_array().expect("levels");
@@ -140,12 +146,7 @@ fn render_writes_a_png_of_the_requested_size() {
         // The probe: every knob set on the view's rays, then the render with the winner.
         &["--fast", "--min-psnr", "30"][..],
     ] {
-        let st = bin().args(args(extra)).output().expect("runs");
-        assert!(
-            st.status.success(),
-            "{extra:?}: {}",
-            String::from_utf8_lossy(&st.stderr)
-        );
+        run_ok(&args(extra));
         let img = image::open(&png).expect("png decodes").to_rgb8();
         assert_eq!((img.width(), img.height()), (8, 6));
     }
@@ -184,11 +185,11 @@ fn render_writes_a_png_of_the_requested_size() {
         ),
         (
             &["--samples", "2,8"][..],
-            "--samples 2,8: every level needs at least 3",
+            "--samples 2,8: cascade_samples [2, 8]: every level needs at least 3",
         ),
         (
             &["--samples", "300,300"][..],
-            "--samples 300,300: the last level would have 600",
+            "--samples 300,300: the fused kernels hold at most samples per ray = 512; this model needs 600",
         ),
     ] {
         let a = args(extra);
@@ -233,26 +234,18 @@ fn bad_input_is_a_clear_error_naming_the_file() {
         "{e}"
     );
     // --samples: the same weights at other sample counts, one per level.
-    let st = bin()
-        .args([
-            "render-rays",
-            "--model",
-            m,
-            "--rays",
-            r,
-            "--out",
-            o,
-            "--debug",
-            "--samples",
-            "5,7",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    run_ok(&[
+        "render-rays",
+        "--model",
+        m,
+        "--rays",
+        r,
+        "--out",
+        o,
+        "--debug",
+        "--samples",
+        "5,7",
+    ]);
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).expect("out")).expect("json");
     for (level, n) in [(0, 5), (1, 12)] {
@@ -374,13 +367,7 @@ fn info_names_the_driver_and_its_mlp_tile() {
     let Some(ctx) = gpu() else { return };
     let tile = nerfpp::nerf::MlpTile::default_for(ctx.info());
     drop(ctx);
-    let out = bin().arg("info").output().expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = run_ok(&["info"]);
     let want = format!(
         "portable MLP tile    {} samples x {} outputs, inputs unrolled by {}",
         tile.spt,
@@ -408,35 +395,26 @@ fn bench_knob_table_reports_error_next_to_time() {
     drop(ctx);
     let dir = tmp("bench");
     let json = dir.join("bench.json");
-    let st = bin()
-        .args([
-            "bench",
-            "--preset",
-            "tiny",
-            "--rays",
-            "64",
-            "--repeats",
-            "1",
-            "--knobs",
-            "--knob-width",
-            "12",
-            "--knob-height",
-            "12",
-            "--empty-grid",
-            "16",
-            "--json",
-            json.to_str().expect("utf8"),
-            "--plot",
-            dir.join("knobs.png").to_str().expect("utf8"),
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
-    let out = String::from_utf8_lossy(&st.stdout);
+    let out = run_ok(&[
+        "bench",
+        "--preset",
+        "tiny",
+        "--rays",
+        "64",
+        "--repeats",
+        "1",
+        "--knobs",
+        "--knob-width",
+        "12",
+        "--knob-height",
+        "12",
+        "--empty-grid",
+        "16",
+        "--json",
+        json.to_str().expect("utf8"),
+        "--plot",
+        dir.join("knobs.png").to_str().expect("utf8"),
+    ]);
     assert!(
         out.contains("seeded random weights") && out.contains("PSNR to ref"),
         "{out}"
@@ -548,22 +526,13 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
         return;
     }
     let dir = tmp("demo");
-    let st = bin()
-        .args([
-            "demo",
-            "--frames",
-            "3",
-            "--out",
-            dir.to_str().expect("utf8"),
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
-    let out = String::from_utf8_lossy(&st.stdout);
+    let out = run_ok(&[
+        "demo",
+        "--frames",
+        "3",
+        "--out",
+        dir.to_str().expect("utf8"),
+    ]);
     assert!(
         out.contains("--fast") && out.contains("PSNR") && out.contains("frames"),
         "{out}"

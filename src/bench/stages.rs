@@ -66,7 +66,7 @@ pub fn macs_per_ray_with(model: &Model, opts: &RenderOptions) -> usize {
         .map(|m| {
             let colour = opts.all_levels || m + 1 == levels;
             // A density lattice stands in for the coarse levels' foreground MLP.
-            let lattice = |v: Volume| opts.coarse_lattice && m + 1 < levels && v == Volume::Fg;
+            let lattice = |v: Volume| opts.lattice_at(m, levels) && v == Volume::Fg;
             let per_eval: usize = volumes
                 .iter()
                 .filter(|&&v| !lattice(v))

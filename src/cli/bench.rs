@@ -214,8 +214,12 @@ fn knob_table(
         m
     };
     type Rendered = (Vec<[f64; 3]>, f64, Vec<[f64; 2]>);
-    let render = |m: &Model, o: &RenderOptions| -> anyhow::Result<Rendered> {
-        let mut r = Renderer::new(ctx, m, o)?;
+    // `r`: a renderer that already holds what `o` needs built (its grids), else a new one.
+    let render = |m: &Model, o: &RenderOptions, r: Option<Renderer>| -> anyhow::Result<Rendered> {
+        let mut r = match r {
+            Some(r) => r,
+            None => Renderer::new(ctx, m, o)?,
+        };
         // A warm-up render of a few rays first: llvmpipe compiles a pipeline at its first
         // dispatch, which is not what the knob costs.
         r.render(&rays.slice(0, rays.len().min(8)), o)?;
@@ -233,31 +237,32 @@ fn knob_table(
         let evals = out.mlp_evals.iter().map(|e| e.map(per_ray)).collect();
         Ok((out.levels.pop().expect("a level").rgb, times[1], evals))
     };
-    let (reference, _, _) = render(&with_samples(4.0), &base_opts)?;
+    let (reference, _, _) = render(&with_samples(4.0), &base_opts, None)?;
     let last_only = RenderOptions {
         all_levels: false,
         ..base_opts.clone()
     };
-    let (exact, _, _) = render(model, &last_only)?;
+    let (exact, _, _) = render(model, &last_only, None)?;
     let mut rows = Vec::new();
-    let mut add = |name: String, m: &Model, o: &RenderOptions| -> anyhow::Result<()> {
-        let (rgb, secs, evals) = render(m, o)?;
-        let max = nerfpp::metrics::max_abs_error(&rgb, &reference);
-        rows.push(KnobRow {
-            knob: name,
-            seconds: secs,
-            rays_per_s: rays.len() as f64 / secs,
-            psnr_to_reference: nerfpp::metrics::psnr(&rgb, &reference, None),
-            psnr_to_exact: if m.config.cascade_samples == model.config.cascade_samples {
-                nerfpp::metrics::psnr(&rgb, &exact, None)
-            } else {
-                f64::NAN
-            },
-            max_abs_error: max,
-            mlp_evals_per_ray: evals,
-        });
-        Ok(())
-    };
+    let mut add =
+        |name: String, m: &Model, o: &RenderOptions, r: Option<Renderer>| -> anyhow::Result<()> {
+            let (rgb, secs, evals) = render(m, o, r)?;
+            let max = nerfpp::metrics::max_abs_error(&rgb, &reference);
+            rows.push(KnobRow {
+                knob: name,
+                seconds: secs,
+                rays_per_s: rays.len() as f64 / secs,
+                psnr_to_reference: nerfpp::metrics::psnr(&rgb, &reference, None),
+                psnr_to_exact: if m.config.cascade_samples == model.config.cascade_samples {
+                    nerfpp::metrics::psnr(&rgb, &exact, None)
+                } else {
+                    f64::NAN
+                },
+                max_abs_error: max,
+                mlp_evals_per_ray: evals,
+            });
+            Ok(())
+        };
     let s = &model.config.cascade_samples;
     for f in [0.5, 1.0, 2.0] {
         let m = with_samples(f);
@@ -269,6 +274,7 @@ fn knob_table(
             ),
             &m,
             &base_opts,
+            None,
         )?;
     }
     // What `render`, `eval` and camera paths do: earlier levels only for their weights.
@@ -279,6 +285,7 @@ fn knob_table(
             all_levels: false,
             ..base_opts.clone()
         },
+        None,
     )?;
     // Leaving out the background behind a spent foreground (approximate, bounded by ε).
     for eps in [1e-2f32, 1e-1] {
@@ -290,6 +297,7 @@ fn knob_table(
                 skip_spent: eps,
                 ..base_opts.clone()
             },
+            None,
         )?;
     }
     // Leaving out known-empty space (approximate: σ = 0 in grid cells where the model's σ stays
@@ -309,13 +317,13 @@ fn knob_table(
             100.0 * grid.occupied_fraction(last),
             100.0 * grid.bg_occupied_fraction(last),
         );
-        drop(r);
         add(
             format!(
                 "last level, empty space σ < {sigma} (occupied: fg {fg:.0} %, bg {bg:.0} %; grids built in {built:.1} s)"
             ),
             model,
             &o,
+            Some(r),
         )?;
     }
     // The coarse level's foreground σ from a density lattice of its own net (approximate:
@@ -330,7 +338,6 @@ fn knob_table(
         let t = std::time::Instant::now();
         r.density_lattices(o.empty_grid)?;
         let built = t.elapsed().as_secs_f64();
-        drop(r);
         add(
             format!(
                 "last level, coarse σ from a {}³ density lattice (built in {built:.1} s)",
@@ -338,6 +345,7 @@ fn knob_table(
             ),
             model,
             &o,
+            Some(r),
         )?;
     }
     // Early ray termination in the last level (approximate, bounded by ε per output).
@@ -351,6 +359,7 @@ fn knob_table(
                 segment,
                 ..base_opts.clone()
             },
+            None,
         )?;
     }
     // --fast: the probe on this frame's rays picks the knobs; the row is their render.
@@ -368,11 +377,11 @@ fn knob_table(
             &nerfpp::nerf::fast::candidates(base_opts.empty_grid),
             &|_, _| {},
         )?;
-        drop(r);
         add(
             format!("--fast (≥ {budget} dB to exact): {}", probe.chosen_flags),
             model,
             &o,
+            Some(r),
         )?;
     }
     for tile in [256usize, 1024] {
@@ -383,6 +392,7 @@ fn knob_table(
                 tile_rays: tile,
                 ..base_opts.clone()
             },
+            None,
         )?;
     }
     // Portable MLP tile shapes (same numbers, other speed): the smallest, and the defaults of
@@ -411,6 +421,7 @@ fn knob_table(
                 mlp_unroll: unroll,
                 ..base_opts.clone()
             },
+            None,
         )?;
     }
     // The background-pdf quirk on its own: same model, numeric mode and sample budget.
@@ -428,6 +439,7 @@ fn knob_table(
                 bg_pdf: Some(pdf),
                 ..base_opts.clone()
             },
+            None,
         )?;
     }
     if nerfpp::nerf::coopmat::choose_shape(ctx.info()).is_some() {
@@ -445,6 +457,7 @@ fn knob_table(
                     mlp,
                     ..base_opts.clone()
                 },
+                None,
             )?;
         }
     }
@@ -461,6 +474,7 @@ fn knob_table(
                 numeric: mode,
                 ..base_opts.clone()
             },
+            None,
         )?;
     }
     println!();

@@ -513,7 +513,8 @@ pub struct RenderTuning {
     pub coarse_lattice: bool,
     /// Samples per cascade level for this run, e.g. `64,128` (the paper's counts); default:
     /// the model's own (its config's `cascade_samples`). The weights are the same, only the
-    /// quadrature changes: one count per level, each at least 3.
+    /// quadrature changes: one count per level, each at least 3, the last level's sum within
+    /// what the fused kernels hold (512).
     #[arg(long, value_name = "N,N", value_delimiter = ',')]
     pub samples: Option<Vec<usize>>,
 }
@@ -576,17 +577,14 @@ impl RenderTuning {
                 s.len() == levels,
                 "--samples {list}: the model has {levels} cascade levels, so give {levels} counts"
             );
-            anyhow::ensure!(
-                s.iter().all(|&n| n >= 3),
-                "--samples {list}: every level needs at least 3 samples"
-            );
-            let per_level: usize = s.iter().sum();
-            anyhow::ensure!(
-                per_level <= nerfpp::abi::render::MAX_SAMPLES,
-                "--samples {list}: the last level would have {per_level} samples per ray, more than the {} the kernels hold",
-                nerfpp::abi::render::MAX_SAMPLES
-            );
             model.config.cascade_samples = s.clone();
+            // What every model file must satisfy, and what the fused kernels hold.
+            model
+                .config
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--samples {list}: {e}"))?;
+            nerfpp::nerf::params::descriptors(&model)
+                .map_err(|e| anyhow::anyhow!("--samples {list}: {e}"))?;
         }
         Ok(model)
     }

@@ -86,6 +86,24 @@ pub struct ModelConfig {
 pub const REMAP_WIDTH: usize = 256;
 
 impl ModelConfig {
+    /// Checks what every model must satisfy: an even width, at least one layer, and at least 3
+    /// samples on every cascade level.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.netdepth == 0 || self.netwidth < 2 || self.netwidth % 2 != 0 {
+            return Err(format!(
+                "netdepth {} / netwidth {} must be ≥ 1 / even",
+                self.netdepth, self.netwidth
+            ));
+        }
+        if self.cascade_samples.is_empty() || self.cascade_samples.iter().any(|&n| n < 3) {
+            return Err(format!(
+                "cascade_samples {:?}: every level needs at least 3 samples",
+                self.cascade_samples
+            ));
+        }
+        Ok(())
+    }
+
     /// The official paper configuration (8x256, γ10/γ4, 64+128 samples).
     pub fn paper() -> Self {
         Self {

@@ -423,7 +423,7 @@ impl Model {
             skips: oc.skips.unwrap_or_else(|| vec![4]),
             background,
         };
-        validate_config(&cfg).map_err(bad)?;
+        cfg.validate().map_err(bad)?;
         Ok(cfg)
     }
 
@@ -502,7 +502,7 @@ impl Model {
             "{}: no `config` metadata; inferred {cfg:?} (sample counts are the paper's defaults)",
             path.display()
         );
-        validate_config(&cfg).map_err(bad)?;
+        cfg.validate().map_err(bad)?;
         Ok(cfg)
     }
 
@@ -542,22 +542,6 @@ impl Model {
         })?;
         crate::io::write_atomic(path, &bytes).map_err(io)
     }
-}
-
-fn validate_config(c: &ModelConfig) -> Result<(), String> {
-    if c.netdepth == 0 || c.netwidth < 2 || c.netwidth % 2 != 0 {
-        return Err(format!(
-            "netdepth {} / netwidth {} must be ≥ 1 / even",
-            c.netdepth, c.netwidth
-        ));
-    }
-    if c.cascade_samples.is_empty() || c.cascade_samples.iter().any(|&n| n < 3) {
-        return Err(format!(
-            "cascade_samples {:?}: every level needs at least 3 samples",
-            c.cascade_samples
-        ));
-    }
-    Ok(())
 }
 
 fn take_f32(

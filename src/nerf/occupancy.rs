@@ -225,26 +225,31 @@ pub struct DensityLattice {
 }
 
 impl DensityLattice {
-    /// The lattice of `res` from σ at [`fg_lattice_points`]`(res)` (in that order).
-    pub fn from_points(res: u32, sigma: &[f32]) -> Result<Self, String> {
-        let r = res as usize;
-        let (points, cells) = cube_lattice(res, |c| touches_ball(c, res));
-        if sigma.len() != points.len() {
+    /// The lattice of `points.res` from σ at `points.points` (in that order).
+    pub fn from_sigma(points: &FgLattice, sigma: &[f32]) -> Result<Self, String> {
+        if sigma.len() != points.points.len() {
             return Err(format!(
-                "density lattice {res}: {} σ values for {} lattice points",
+                "density lattice {}: {} σ values for {} lattice points",
+                points.res,
                 sigma.len(),
-                points.len()
+                points.points.len()
             ));
         }
-        let mut dense = vec![0f32; (r + 1).pow(3)];
-        for (c, ids) in &cells {
-            let (x, y, z) = (c % r, c / r % r, c / (r * r));
-            for (k, &id) in ids.iter().take(8).enumerate() {
-                let (cx, cy, cz) = (x + (k & 1), y + (k >> 1 & 1), z + (k >> 2));
-                dense[(cz * (r + 1) + cy) * (r + 1) + cx] = sigma[id as usize];
-            }
-        }
-        Ok(Self { res, sigma: dense })
+        let sigma = points
+            .corner
+            .iter()
+            .map(|&id| {
+                if id == u32::MAX {
+                    0.0
+                } else {
+                    sigma[id as usize]
+                }
+            })
+            .collect();
+        Ok(Self {
+            res: points.res,
+            sigma,
+        })
     }
 
     /// σ at `p` (f64 twin of the shader's interpolation; the cell and the fractions in f32 as
@@ -273,18 +278,39 @@ impl DensityLattice {
     }
 }
 
-/// The foreground lattice points of `res` (corners and centres of the cells touching the unit
-/// ball, xyz and a 0): the points [`Occupancy::build`] asks σ at, in its order.
-pub fn fg_lattice_points(res: u32) -> Vec<[f32; 4]> {
-    fg_lattice(res).0
+/// The foreground lattice of `res`: its points (corners and centres of the cells touching the
+/// unit ball, xyz and a 0), which [`Occupancy::build`] asks σ at in this order, and where each
+/// corner of the `(res + 1)³` lattice is among them.
+pub struct FgLattice {
+    pub res: u32,
+    pub points: Vec<[f32; 4]>,
+    /// Per corner (ix, iy, iz), at (iz·(res + 1) + iy)·(res + 1) + ix: its index in `points`,
+    /// or `u32::MAX` where no cell touching the ball has it.
+    corner: Vec<u32>,
+}
+
+impl FgLattice {
+    pub fn new(res: u32) -> Self {
+        let (points, _, corner) = cube_lattice(res, |c| touches_ball(c, res));
+        Self {
+            res,
+            points: to_f32(&points),
+            corner,
+        }
+    }
 }
 
 /// Probe points, and per sampled cell (its index) the indices of its points among them.
 type Lattice = (Vec<[f32; 4]>, Vec<(usize, Vec<u32>)>);
 
+/// Points of a cube lattice, per sampled cell its index and points, and per corner of the
+/// `(res + 1)³` lattice its point (`u32::MAX`: none).
+type CubeLattice = (Vec<[f64; 3]>, Vec<(usize, Vec<u32>)>, Vec<u32>);
+
 /// The cube lattice of the cells `keep` selects: their corners (each once) and centres, in
-/// [-1, 1]³, and per cell its index and the indices of its 9 points (8 corners, then centre).
-fn cube_lattice(res: u32, keep: impl Fn(usize) -> bool) -> (Vec<[f64; 3]>, Vec<(usize, Vec<u32>)>) {
+/// [-1, 1]³, per cell its index and the indices of its 9 points (8 corners, then centre), and
+/// per lattice corner its index among the points.
+fn cube_lattice(res: u32, keep: impl Fn(usize) -> bool) -> CubeLattice {
     let r = res as usize;
     let at = |i: usize| -1.0 + 2.0 * i as f64 / res as f64;
     let mid = |i: usize| -1.0 + (2.0 * i as f64 + 1.0) / res as f64;
@@ -308,17 +334,20 @@ fn cube_lattice(res: u32, keep: impl Fn(usize) -> bool) -> (Vec<[f64; 3]>, Vec<(
         points.push([mid(x), mid(y), mid(z)]);
         cells.push((c, ids));
     }
-    (points, cells)
+    (points, cells, index)
+}
+
+fn to_f32(points: &[[f64; 3]]) -> Vec<[f32; 4]> {
+    points
+        .iter()
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 0.0])
+        .collect()
 }
 
 /// Foreground lattice: the corners and centres of every cell touching the unit ball.
 fn fg_lattice(res: u32) -> Lattice {
-    let (points, cells) = cube_lattice(res, |c| touches_ball(c, res));
-    let points = points
-        .iter()
-        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 0.0])
-        .collect();
-    (points, cells)
+    let (points, cells, _) = cube_lattice(res, |c| touches_ball(c, res));
+    (to_f32(&points), cells)
 }
 
 /// Background lattice: per cube cell touching the sphere, its direction points (corners and
@@ -326,7 +355,7 @@ fn fg_lattice(res: u32) -> Lattice {
 /// indices of its 27 points.
 fn bg_lattice(res: u32) -> Lattice {
     let r = res as usize;
-    let (cube_pts, cube) = cube_lattice(res, |c| touches_sphere(c, res));
+    let (cube_pts, cube, _) = cube_lattice(res, |c| touches_sphere(c, res));
     let dirs: Vec<[f64; 3]> = cube_pts
         .iter()
         .map(|v| {
@@ -583,9 +612,9 @@ mod tests {
         // reproduces it anywhere inside the ball, and each corner lands in its own entry.
         let f = |p: [f32; 4]| 1.0 + 0.5 * p[0] as f64 - 0.25 * p[1] as f64 + 2.0 * p[2] as f64;
         let res = 8;
-        let pts = fg_lattice_points(res);
-        let s: Vec<f32> = pts.iter().map(|&p| f(p) as f32).collect();
-        let lat = DensityLattice::from_points(res, &s).unwrap();
+        let pts = FgLattice::new(res);
+        let s: Vec<f32> = pts.points.iter().map(|&p| f(p) as f32).collect();
+        let lat = DensityLattice::from_sigma(&pts, &s).unwrap();
         assert_eq!(lat.sigma.len(), 9 * 9 * 9);
         // Corner (ix, iy, iz) = (5, 2, 7) is (0.25, -0.5, 0.75); corner (0, 0, 0), outside
         // every cell touching the ball, holds 0.
@@ -601,7 +630,7 @@ mod tests {
         }
         // Points beyond the cube clamp to its border.
         assert_eq!(lat.at([5.0, 0.0, 0.0]), lat.at([1.0, 0.0, 0.0]));
-        assert!(DensityLattice::from_points(res, &s[1..]).is_err());
+        assert!(DensityLattice::from_sigma(&pts, &s[1..]).is_err());
     }
 
     #[test]

@@ -118,6 +118,12 @@ impl RenderOptions {
         self.background && cfg.background.is_nerf()
     }
 
+    /// Whether level `m` of `levels` takes its foreground σ from a density lattice
+    /// ([`RenderOptions::coarse_lattice`]: every level before the last).
+    pub fn lattice_at(&self, m: usize, levels: usize) -> bool {
+        self.coarse_lattice && m + 1 < levels
+    }
+
     /// The occupancy grids' thresholds, [foreground, background].
     pub fn empty_thresholds(&self) -> [f32; 2] {
         [

@@ -12,7 +12,7 @@ use crate::nerf::forward::{
     composite_spec, record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions,
     MlpParams,
 };
-use crate::nerf::occupancy::{fg_lattice_points, DensityLattice, Occupancy, SigmaSource};
+use crate::nerf::occupancy::{DensityLattice, FgLattice, Occupancy, SigmaSource};
 use crate::nerf::params::pack;
 use crate::output::{LevelOutput, RenderOutput};
 use crate::reference::rays::Rays;
@@ -209,15 +209,15 @@ impl Renderer {
                     max as f64 / (1u64 << 20) as f64
                 )));
             }
-            let points = fg_lattice_points(res);
+            let points = FgLattice::new(res);
             let mut sigma = GpuSigma {
                 renderer: self,
                 res,
             };
             let lattices = (0..coarse)
                 .map(|m| {
-                    let s = sigma.sigma(m, crate::model::Volume::Fg, &points)?;
-                    DensityLattice::from_points(res, &s).map_err(RenderError::Option)
+                    let s = sigma.sigma(m, crate::model::Volume::Fg, &points.points)?;
+                    DensityLattice::from_sigma(&points, &s).map_err(RenderError::Option)
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             self.set_density_lattices(lattices)?;

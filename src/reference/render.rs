@@ -180,36 +180,25 @@ pub fn render_culled_flags(
                         t_dec *= trans_factor(fg_sigma[j], d_norm * (next - fg_z[j]), robust);
                     }
                 }
-                if stop && t_dec < cull.stop_below {
-                    fg_rgb.push([0.0; 3]);
-                    fg_sigma.push(0.0);
-                    fg_eval.push(false);
-                    continue;
-                }
-                let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-                if let Some(lat) = cull.coarse_lattice.get(m).filter(|_| !last) {
-                    let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
-                    fg_rgb.push([0.0; 3]);
-                    fg_sigma.push(lat.at([0, 1, 2].map(|i| o32[i] + z32 * d32[i])));
-                    fg_eval.push(false);
-                    continue;
-                }
-                if let Some(g) = cull.grid {
-                    // The device's point: f32 multiply, then f32 add (not fused).
-                    let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
-                    let p32 = [0, 1, 2].map(|i| o32[i] + z32 * d32[i]);
-                    if !g.occupied(m, p32) {
-                        fg_rgb.push([0.0; 3]);
-                        fg_sigma.push(0.0);
-                        fg_eval.push(false);
-                        continue;
-                    }
-                }
-                let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir, st);
-                evals[m][0] += 1;
+                // The device's point for the grid and the lattice: f32 multiply, then f32 add
+                // (not fused).
+                let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
+                let p32 = [0, 1, 2].map(|i| o32[i] + z32 * d32[i]);
+                let (rgb, sigma, evaluated) = if stop && t_dec < cull.stop_below {
+                    ([0.0; 3], 0.0, false)
+                } else if let Some(lat) = cull.coarse_lattice.get(m).filter(|_| !last) {
+                    ([0.0; 3], lat.at(p32), false)
+                } else if cull.grid.is_some_and(|g| !g.occupied(m, p32)) {
+                    ([0.0; 3], 0.0, false)
+                } else {
+                    let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+                    evals[m][0] += 1;
+                    let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir, st);
+                    (rgb, s, true)
+                };
                 fg_rgb.push(rgb);
-                fg_sigma.push(s);
-                fg_eval.push(true);
+                fg_sigma.push(sigma);
+                fg_eval.push(evaluated);
             }
             if stop {
                 // The last segment's factors, carried into the background.

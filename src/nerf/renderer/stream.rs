@@ -458,11 +458,6 @@ impl Renderer {
         let grid = (opts.empty_below > 0.0)
             .then_some(self.occupancy.as_ref())
             .flatten();
-        // Set above (`density_lattices`) wherever coarse_lattice is.
-        let lattices = opts
-            .coarse_lattice
-            .then_some(self.lattices.as_ref())
-            .flatten();
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
             let prev = if m == 0 {
@@ -496,13 +491,17 @@ impl Renderer {
                     mask: None,
                 }),
                 grid: grid.map(|(g, bits)| GridRef::level(g, bits, m)),
-                lattice: lattices.and_then(|(l, buf)| {
-                    l.get(m).map(|l| crate::nerf::forward::LatticeRef {
-                        sigma: buf,
-                        res: l.res,
-                        first: (m * l.sigma.len()) as u32,
-                    })
-                }),
+                // Set above (`density_lattices`) wherever coarse_lattice is.
+                lattice: match &self.lattices {
+                    Some((l, buf)) if opts.lattice_at(m, levels) => {
+                        Some(crate::nerf::forward::LatticeRef {
+                            sigma: buf,
+                            res: l[m].res,
+                            first: (m * l[m].sigma.len()) as u32,
+                        })
+                    }
+                    _ => None,
+                },
             };
             let level = level_options(opts, m, levels);
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
@@ -547,7 +546,7 @@ impl Renderer {
                 if volume == Volume::Bg && !opts.background_pass(cfg) {
                     continue;
                 }
-                let lattice = opts.coarse_lattice && m + 1 < levels && volume == Volume::Fg;
+                let lattice = opts.lattice_at(m, levels) && volume == Volume::Fg;
                 lo[v] += match &counted {
                     _ if lattice => 0,
                     Some(c) if level.culls(volume, opts.empty_below > 0.0) => c[2 * m + v] as u64,
