@@ -111,9 +111,9 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
         (
             "sample_fg",
             &["rays", "z_prev", "w_prev", "z_out", "far"],
-            28,
+            32,
         ),
-        ("sample_bg", &["z_prev", "w_prev", "z_out"], 28),
+        ("sample_bg", &["z_prev", "w_prev", "z_out", "w_fg"], 32),
         (
             "mlp_fwd_fg",
             &["rays", "z", "params", "nets", "raw", "live"],

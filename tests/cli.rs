@@ -141,6 +141,7 @@ fn render_writes_a_png_of_the_requested_size() {
         ][..],
         &["--early-stop", "0.05", "--segment", "3"][..],
         &["--coarse-lattice", "--empty-grid", "8"][..],
+        &["--adaptive-samples", "4", "--early-stop", "0.01"][..],
         // Other sample counts for the same weights.
         &["--samples", "8,12"][..],
         // The probe: every knob set on the view's rays, then the render with the winner.
@@ -183,6 +184,9 @@ fn render_writes_a_png_of_the_requested_size() {
             &["--samples", "8"][..],
             "--samples 8: the model has 2 cascade levels",
         ),
+        (&["--adaptive-samples=-2"][..], "--adaptive-samples -2"),
+        (&["--adaptive-samples", "NaN"][..], "--adaptive-samples NaN"),
+        (&["--adaptive-samples", "inf"][..], "--adaptive-samples inf"),
         (
             &["--samples", "2,8"][..],
             "--samples 2,8: cascade_samples [2, 8]: every level needs at least 3",
@@ -449,7 +453,32 @@ fn bench_knob_table_reports_error_next_to_time() {
     let rows = j["knobs"].as_array().expect("knobs");
     // (The tile rows — smallest, and the CPU and GPU defaults — leave out the device's own
     // default shape: the rows before them ran it.)
-    assert_eq!(rows.len(), 24 + coop_rows);
+    assert_eq!(rows.len(), 27 + coop_rows);
+    // Per-ray importance counts: fewer fine samples evaluated than the exact last level's.
+    let exact_fine = |r: &serde_json::Value| {
+        let e = &r["mlp_evals_per_ray"];
+        e[e.as_array().expect("levels").len() - 1][0]
+            .as_f64()
+            .expect("fine fg")
+    };
+    let model_fine = exact_fine(
+        rows.iter()
+            .find(|r| r["knob"].as_str().expect("name").ends_with("(model)"))
+            .expect("model row"),
+    );
+    let counts: Vec<&serde_json::Value> = rows
+        .iter()
+        .filter(|r| {
+            r["knob"]
+                .as_str()
+                .expect("name")
+                .contains("per-ray importance counts")
+        })
+        .collect();
+    assert_eq!(counts.len(), 3);
+    for r in counts {
+        assert!(exact_fine(r) < model_fine, "{r} against {model_fine}");
+    }
     // The coarse level's density lattice: no coarse foreground MLP work, the rest evaluated.
     let lattice = rows
         .iter()

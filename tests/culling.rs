@@ -640,3 +640,86 @@ fn coarse_density_lattice_matches_its_twin() {
     drop(r);
     assert_no_validation_errors(&ctx);
 }
+
+/// Per-ray importance counts (`--adaptive-samples K`): the GPU's render equals its twin's (a
+/// ray draws ⌈K·c⌉ importance samples per volume, the other slots repeat its first coarse
+/// sample and get no MLP work) to the forward oracle's tolerance on every ray whose count is
+/// not within fp32 reach of an integer, each ray draws the twin's count, the work is the
+/// twin's, and it is less than the exact render's.
+#[test]
+fn adaptive_sample_counts_match_their_twin() {
+    let Some(ctx) = gpu() else { return };
+    let model = demo_model();
+    let rays = demo_rays(5);
+    let base = exact_options(&model);
+    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
+    let exact = r.render(&rays, &base).expect("renders");
+    let last = exact.levels.len() - 1;
+    let n_s = model.config.samples_at(last);
+    let twin = |k: f64| {
+        let cull = Cull {
+            adaptive: k,
+            ..Default::default()
+        };
+        twin_render(&model, &rays, &base, &cull)
+    };
+    for k in [4.0f32, 12.0] {
+        let o = RenderOptions {
+            adaptive: k,
+            ..base.clone()
+        };
+        let gpu = r.render(&rays, &o).expect("renders");
+        let t = twin(k as f64);
+        // Rays whose count a relative 1e-4 of K changes: fp32 may count those either way.
+        let (lo, hi) = (twin(k as f64 * (1.0 - 1e-4)), twin(k as f64 * (1.0 + 1e-4)));
+        let ambiguous: Vec<bool> = (0..rays.len())
+            .map(|i| {
+                lo.levels[last].fg_z_vals[i] != hi.levels[last].fg_z_vals[i]
+                    || lo.levels[last].bg_z_vals[i] != hi.levels[last].bg_z_vals[i]
+            })
+            .collect();
+        let n_amb = ambiguous.iter().filter(|&&a| a).count();
+        assert!(
+            n_amb * 50 <= rays.len(),
+            "K {k}: {n_amb} of {} rays within fp32 reach of a count",
+            rays.len()
+        );
+        let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
+        let (g, tl) = (&gpu.levels[last], &t.levels[last]);
+        assert_matches_twin(g, tl, &keep, &format!("K {k}"));
+        // The count: the slots left unused repeat the first sample (empty intervals).
+        let repeats = |z: &[f64]| z.iter().take_while(|&&v| v == z[0]).count();
+        for &i in &keep {
+            for (name, a, b) in [
+                ("fg", &g.fg_z_vals[i], &tl.fg_z_vals[i]),
+                ("bg", &g.bg_z_vals[i], &tl.bg_z_vals[i]),
+            ] {
+                assert_eq!(
+                    repeats(a),
+                    repeats(b),
+                    "K {k}, ray {i}: {name} samples drawn, the GPU's {a:?}, the twin's {b:?}"
+                );
+            }
+        }
+        for v in 0..2 {
+            let (ge, te) = (gpu.mlp_evals[last][v] as i64, t.mlp_evals[last][v] as i64);
+            assert!(
+                (ge - te).unsigned_abs() as usize <= n_amb * n_s,
+                "K {k}: volume {v}: GPU evaluated {ge} samples, the twin {te}"
+            );
+            assert!(
+                gpu.mlp_evals[last][v] < exact.mlp_evals[last][v],
+                "K {k}: volume {v}: nothing left out"
+            );
+        }
+        // An approximation, not a copy of the exact render.
+        assert_ne!(g.rgb, exact.levels[last].rgb, "K {k}");
+        eprintln!(
+            "K {k}: {:.1} of {n_s} fg and {:.1} bg samples per ray evaluated, {n_amb} ambiguous rays",
+            gpu.mlp_evals[last][0] as f64 / rays.len() as f64,
+            gpu.mlp_evals[last][1] as f64 / rays.len() as f64,
+        );
+    }
+    drop(r);
+    assert_no_validation_errors(&ctx);
+}

@@ -54,6 +54,11 @@ struct SamplePush {
     uint seed;           // random stream of this iteration (hashed with ray and sample index)
     uint ray_base;       // index in the whole batch of this dispatch's ray 0 (the random stream is
                          // keyed by it, so a batch drawn in chunks of rays draws the same numbers)
+    float adaptive;      // per-ray importance counts (level > 0; 0 = off, all n_new): a volume's
+                         // ray draws k = min(n_new, ceil(adaptive·c)) samples, c = its share of
+                         // the ray's colour at the previous level (fg: Σ w_fg; bg:
+                         // max(0, 1 − Σ w_fg)·Σ w_bg); its other n_new − k slots repeat the ray's
+                         // first previous sample (empty intervals: no weight, no MLP work)
 };
 
 struct MlpPush {
@@ -93,7 +98,10 @@ struct CullPush {
     uint write_mask;     // 1: mask[sample] = 1 if kept, 0 if left out (training: wgrad skips them)
     uint from_mask;      // 1: keep exactly the samples whose mask[sample] != 0 (training: the list
                          // of every segment's kept samples, for the backward), nothing else tested
-    uint pad0;
+    uint empty_intervals; // 1: leave out the samples whose interval is empty (fg: z[j] = z[j+1];
+                         // bg: its 1/r equals the next nearer one's): α = 0 there whatever σ is,
+                         // so leaving them out changes nothing (the slots per-ray importance
+                         // counts leave unused, SamplePush.adaptive)
     uint pad1;
 };
 

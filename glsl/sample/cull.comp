@@ -8,7 +8,8 @@
 //   cull_bg: its ray's foreground transmittance (spent[ray].rgb_lambda.w, from a foreground-only
 //            composite) is below spent_below — the background adds less than that to any output —
 //            or its point (x', y', z', 1/r) lies in a clear cell of the background grid;
-//   both:    early ray termination, its ray's transmittance so far (trans[ray]: the segments
+//   both:    its interval is empty (empty_intervals: per-ray importance counts' unused slots),
+//            or early ray termination, its ray's transmittance so far (trans[ray]: the segments
 //            before this one composited by march_*, the foreground's included for cull_bg) is
 //            below stop_below.
 // With from_mask, nothing is tested: the list is of the samples whose mask is set (training
@@ -71,6 +72,15 @@ void main() {
         keep = ((occ.v[pc.grid_word + c / 32u] >> (c % 32u)) & 1u) != 0u;
     }
 #endif
+    if (keep && pc.empty_intervals != 0u) {
+        // An empty interval (α = 0 whatever σ is): fg [z_j, z_{j+1}]; bg, stored far → near,
+        // [z_{i−1}, z_i] in 1/r (the farthest, i = 0, reaches to infinity).
+#ifdef VOLUME_BG
+        keep = !(j + 1u < spr && z.v[s] == z.v[s - 1u]);
+#else
+        keep = !(j + 1u < spr && z.v[s] == z.v[s + 1u]);
+#endif
+    }
     if (pc.from_mask != 0u) {
         // The segments' decisions, gathered into one list (their raw and mask are written).
         keep = exists && mask.v[sid] != 0u;

@@ -3,6 +3,10 @@
 //   level 0, fg: far = intersect_sphere(o, d); z[i] = near + i·(far − near)/(N−1)
 //   level 0, bg: z[i] = torch.linspace(0, 1, N)[i]              (1/r, ascending)
 //   level >0   : z = sort(z_prev ∪ sample_pdf(mid(z_prev), w_prev[1:-1], n_new))
+//   per-ray importance counts (SamplePush.adaptive > 0): k = min(n_new, ceil(adaptive·c))
+//                samples are drawn (u = linspace(0, 1, k)), c the volume's share of the ray's
+//                colour at the previous level (fg: Σ w_fg; bg: max(0, 1 − Σ w_fg)·Σ w_bg); the
+//                other n_new − k slots repeat z_prev[0] (empty intervals, left out by cull_*).
 // In:  rays [n_rays] RayIn; z_prev, w_prev [n_rays][n_prev] (level > 0; bg weights in the
 //      official flipped order, paired with ascending bins as the official code does).
 // Out: z_out [n_rays][n_prev + n_new]; far [n_rays] (fg, level 0).
@@ -24,6 +28,10 @@ layout(std430, binding = 1) readonly buffer ZPrev_ { float v[]; } z_prev;
 layout(std430, binding = 2) readonly buffer WPrev_ { float v[]; } w_prev;
 layout(std430, binding = 3) writeonly buffer ZOut_ { float v[]; } z_out;
 layout(std430, binding = 4) buffer Far_ { float v[]; } far;
+#ifdef VOLUME_BG
+// The foreground's weights of the previous level (per-ray importance counts only).
+layout(std430, binding = 5) readonly buffer WFg_ { float v[]; } w_fg;
+#endif
 layout(push_constant) uniform Push_ { SamplePush pc; };
 
 float cdf_buf[MAX_SAMPLES];
@@ -89,12 +97,25 @@ void main() {
         acc += (w_prev.v[in_base + (unflip ? m - k : k + 1u)] + TINY_NUMBER) / total;
         cdf_buf[k + 1u] = ROBUST ? min(acc, 1.0) : acc;
     }
+    // Per-ray importance counts: n_draw of the n_new slots drawn, the rest repeat z_prev[0].
+    uint n_draw = pc.n_new;
+    if (pc.adaptive > 0.0) {
+        float c = 0.0;
+        for (uint i = 0u; i < pc.n_prev; i++) c += w_prev.v[in_base + i];
+#ifdef VOLUME_BG
+        float fg_sum = 0.0;
+        for (uint i = 0u; i < pc.n_prev; i++) fg_sum += w_fg.v[in_base + i];
+        c *= max(1.0 - fg_sum, 0.0);
+#endif
+        float want = ceil(pc.adaptive * max(c, 0.0));
+        n_draw = want < float(pc.n_new) ? uint(want) : pc.n_new;   // NaN → all of them
+    }
     // Deterministic u = linspace(0, 1, n); training draws u ~ U[0, 1) and sorts it (sample_pdf is
     // elementwise in u, and the result is sorted below anyway).
     float u_buf[MAX_SAMPLES];
-    for (uint j = 0u; j < pc.n_new; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, pc.ray_base + r, 4096u + j) : torch_linspace01(j, pc.n_new);
+    for (uint j = 0u; j < n_draw; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, pc.ray_base + r, 4096u + j) : torch_linspace01(j, n_draw);
     if (pc.perturb != 0u) {
-        for (uint j = 1u; j < pc.n_new; j++) {
+        for (uint j = 1u; j < n_draw; j++) {
             float v = u_buf[j];
             uint i = j;
             while (i > 0u && u_buf[i - 1u] > v) { u_buf[i] = u_buf[i - 1u]; i--; }
@@ -102,7 +123,7 @@ void main() {
         }
     }
     uint above = 0u;
-    for (uint j = 0u; j < pc.n_new; j++) {
+    for (uint j = 0u; j < n_draw; j++) {
         float u = u_buf[j];
         // above = #{k < M : u ≥ cdf[k]}; u ascends and cdf is non-decreasing.
         while (above < m && u >= cdf_buf[above]) above++;
@@ -115,11 +136,18 @@ void main() {
         new_z[j] = bin_lo + t * (bin_hi - bin_lo + TINY_NUMBER);
     }
     // The samples ascend up to ±1e-6 (the bin-width quirk): insertion sort is linear here.
-    for (uint j = 1u; j < pc.n_new; j++) {
+    for (uint j = 1u; j < n_draw; j++) {
         float v = new_z[j];
         uint i = j;
         while (i > 0u && new_z[i - 1u] > v) { new_z[i] = new_z[i - 1u]; i--; }
         new_z[i] = v;
+    }
+    if (n_draw < pc.n_new) {
+        // The drawn samples to the end, the unused slots in front as copies of z_prev[0] (the
+        // merge puts z_prev[0] first, then its copies: only the last of them has an interval).
+        uint gap = pc.n_new - n_draw;
+        for (uint j = pc.n_new; j > gap; j--) new_z[j - 1u] = new_z[j - 1u - gap];
+        for (uint j = 0u; j < gap; j++) new_z[j] = z_prev.v[in_base];
     }
     // Merge with the (sorted) previous samples.
     uint a = 0u, b = 0u;

@@ -58,6 +58,7 @@ pub struct SamplePush {
     pub perturb: u32,
     pub seed: u32,
     pub ray_base: u32,
+    pub adaptive: f32,
 }
 
 #[repr(C)]
@@ -93,7 +94,7 @@ pub struct CullPush {
     pub seg_len: u32,
     pub write_mask: u32,
     pub from_mask: u32,
-    pub pad0: u32,
+    pub empty_intervals: u32,
     pub pad1: u32,
 }
 
@@ -207,7 +208,7 @@ pub struct UnrolledPush {
 use super::push_constants;
 push_constants!(
     SamplePush,
-    [n_rays, level, n_prev, n_new, perturb, seed, ray_base]
+    [n_rays, level, n_prev, n_new, perturb, seed, ray_base, adaptive]
 );
 push_constants!(
     MlpPush,
@@ -235,7 +236,7 @@ push_constants!(
         seg_len,
         write_mask,
         from_mask,
-        pad0,
+        empty_intervals,
         pad1
     ]
 );

@@ -362,6 +362,20 @@ fn knob_table(
             None,
         )?;
     }
+    // Per-ray importance counts in the last level (approximate: rays a volume hardly colours
+    // draw fewer importance samples there).
+    for k in [16.0f32, 32.0, 64.0] {
+        add(
+            format!("last level, per-ray importance counts ⌈{k}·share⌉"),
+            model,
+            &RenderOptions {
+                all_levels: false,
+                adaptive: k,
+                ..base_opts.clone()
+            },
+            None,
+        )?;
+    }
     // --fast: the probe on this frame's rays picks the knobs; the row is their render.
     {
         let mut r = Renderer::new(ctx, model, &last_only)?;

@@ -479,7 +479,8 @@ pub struct RenderTuning {
     pub segment: u32,
     /// The fastest approximations within an error budget: a probe of a few thousand rays
     /// spread over the first frames is rendered exactly and with each knob set (early ray
-    /// termination, known-empty space, both); the fastest whose PSNR to the exact render is at
+    /// termination, known-empty space, the coarse level's density lattice, per-ray importance
+    /// counts, combined); the fastest whose PSNR to the exact render is at
     /// least `--min-psnr` is used for the job (the exact render where none is). The probe's
     /// table goes to stderr and into the job's JSON summary. Overrides the knob flags above.
     #[arg(long)]
@@ -511,6 +512,14 @@ pub struct RenderTuning {
     /// Not for render-rays (it returns the coarse level too).
     #[arg(long)]
     pub coarse_lattice: bool,
+    /// Per-ray importance counts in the last level: in each volume a ray draws ⌈K·c⌉ of the
+    /// level's importance samples (at most all of them), c that volume's share of the ray's
+    /// colour at the level before (foreground: its opacity; background: what the foreground
+    /// lets through times the background's opacity), so a volume that gives a ray its whole
+    /// colour gets K samples there and one that hardly colours it few. 0: off (every ray draws
+    /// all). An approximation: `bench --knobs` measures it (e.g. 32 at the paper's 64+128).
+    #[arg(long, value_name = "K", default_value_t = 0.0)]
+    pub adaptive_samples: f32,
     /// Samples per cascade level for this run, e.g. `64,128` (the paper's counts); default:
     /// the model's own (its config's `cascade_samples`). The weights are the same, only the
     /// quadrature changes: one count per level, each at least 3, the last level's sum within
@@ -646,6 +655,7 @@ impl RenderTuning {
             empty_below_bg: self.empty_below_bg,
             empty_grid: self.empty_grid,
             coarse_lattice: self.coarse_lattice,
+            adaptive: self.adaptive_samples,
             mlp_spt: self.mlp_spt,
             mlp_acc: self.mlp_acc,
             mlp_unroll: self.mlp_unroll,

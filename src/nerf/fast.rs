@@ -2,7 +2,7 @@
 //!
 //! A *probe* — a few thousand rays spread over the first frames of the job — is rendered
 //! exactly and with each knob set of [`candidates`] (early ray termination, known-empty space,
-//! the coarse level's density lattice); each is timed after a warm-up (pipelines compiled,
+//! the coarse level's density lattice, per-ray importance counts); each is timed after a warm-up (pipelines compiled,
 //! grids built) and compared with the exact render, timed before and after the sets (a device
 //! whose speed drifts is compared at the exact time interpolated to each set's place). The
 //! fastest set whose PSNR to the exact render is at or above the budget wins (sets within
@@ -54,6 +54,8 @@ pub struct Knobs {
     pub empty_grid: u32,
     /// [`RenderOptions::coarse_lattice`] (at `empty_grid` cells per axis).
     pub coarse_lattice: bool,
+    /// [`RenderOptions::adaptive`] (per-ray importance counts; 0: off).
+    pub adaptive: f32,
 }
 
 impl Knobs {
@@ -71,6 +73,7 @@ impl Knobs {
             empty_below_bg: opts.empty_thresholds()[1],
             empty_grid: opts.empty_grid,
             coarse_lattice: opts.coarse_lattice,
+            adaptive: opts.adaptive,
         }
     }
 
@@ -83,6 +86,7 @@ impl Knobs {
             empty_below_bg: (self.empty_below > 0.0).then_some(self.empty_below_bg),
             empty_grid: self.empty_grid,
             coarse_lattice: self.coarse_lattice,
+            adaptive: self.adaptive,
             ..base.clone()
         }
     }
@@ -108,6 +112,9 @@ impl Knobs {
         if self.empty_below > 0.0 || self.coarse_lattice {
             f.push(format!("--empty-grid {}", self.empty_grid));
         }
+        if self.adaptive > 0.0 {
+            f.push(format!("--adaptive-samples {}", self.adaptive));
+        }
         if f.is_empty() {
             "exact".into()
         } else {
@@ -131,27 +138,35 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
         empty_below_bg,
         empty_grid,
         coarse_lattice: false,
+        adaptive: 0.0,
     };
     let lattice = |k: Knobs| Knobs {
         coarse_lattice: true,
         empty_grid,
         ..k
     };
+    let adaptive = |samples: f32, k: Knobs| Knobs {
+        adaptive: samples,
+        ..k
+    };
     // One grid resolution: its lattice σ is evaluated once, and each threshold (and the
     // coarse level's density lattice) re-reads it. The background's σ is per unit of 1/r,
     // whose intervals are short: it takes higher thresholds for the same error (measured on
     // the official-trained built-in-scene model: fg 0.1 with bg 2 left out 20 % more work than
-    // bg 0.1 at 50.6 dB PSNR to exact).
+    // bg 0.1 at 50.6 dB PSNR to exact). Per-ray importance counts cost little error at 32
+    // samples for an opaque volume (51.6 dB to exact at 64+128, 48.6 dB at 16+32, with the
+    // grids); the density lattice errs more at 16+32 (40.7 dB) than at 64+128 (51.6 dB), so
+    // each comes with and without it. Early termination alone is slower than the exact render
+    // on foggy models (0.83x: its segments' dispatches cost more than it leaves out), so it
+    // always comes with another knob.
     vec![
-        stop(0.01, 8),
-        lattice(stop(0.01, 8)),
-        both(0.01, 0.1, 0.1),
+        adaptive(64.0, stop(0.01, 8)),
         both(0.01, 0.1, 1.0),
-        both(0.01, 0.1, 2.0),
-        lattice(both(0.01, 0.1, 1.0)),
-        lattice(both(0.01, 0.1, 2.0)),
-        both(0.01, 0.12, 2.0),
-        both(0.02, 0.15, 5.0),
+        adaptive(64.0, both(0.01, 0.1, 2.0)),
+        adaptive(32.0, both(0.01, 0.1, 2.0)),
+        adaptive(32.0, lattice(stop(0.01, 8))),
+        adaptive(64.0, lattice(both(0.01, 0.1, 2.0))),
+        adaptive(32.0, lattice(both(0.01, 0.1, 2.0))),
     ]
 }
 

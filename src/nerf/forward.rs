@@ -229,12 +229,20 @@ pub struct LevelOptions {
     pub stop_below: f32,
     /// Samples per ray and segment of early ray termination (≥ 1).
     pub segment: u32,
+    /// Per-ray importance counts (level > 0; 0: off, every ray draws all of the level's new
+    /// samples): a volume's ray draws `min(n_new, ceil(adaptive·c))` of them, `c` its
+    /// share of the ray's colour at the previous level (fg: Σ w_fg; bg: max(0, 1 − Σ w_fg)·Σ
+    /// w_bg); the unused slots repeat the ray's first previous sample, so their intervals are
+    /// empty, and `cull_*` gives them no MLP work (which changes nothing: α = 0 there).
+    pub adaptive: f32,
 }
 
 impl LevelOptions {
     /// Whether `volume` of this level leaves samples out (and so runs compacted).
     pub fn culls(&self, volume: Volume, grid: bool) -> bool {
-        grid || self.stop_below > 0.0 || (volume == Volume::Bg && self.spent_below > 0.0)
+        grid || self.stop_below > 0.0
+            || self.adaptive > 0.0
+            || (volume == Volume::Bg && self.spent_below > 0.0)
     }
 }
 
@@ -263,6 +271,7 @@ pub fn record_level<'a>(
         perturb: u32::from(opts.perturb_seed.is_some()),
         seed: opts.perturb_seed.unwrap_or(0),
         ray_base: opts.ray_base,
+        adaptive: if m > 0 { opts.adaptive } else { 0.0 },
     };
     let [fz_prev, fw_prev, bz_prev, bw_prev] = io.prev;
     // rays → samples
@@ -281,7 +290,12 @@ pub fn record_level<'a>(
     if opts.background {
         rec.dispatch(
             &pipes.sample_bg,
-            &[("z_prev", bz_prev), ("w_prev", bw_prev), ("z_out", io.bg_z)],
+            &[
+                ("z_prev", bz_prev),
+                ("w_prev", bw_prev),
+                ("z_out", io.bg_z),
+                ("w_fg", fw_prev),
+            ],
             &sp,
             pipes.sample_bg.groups(n, 1),
         )?;
@@ -421,6 +435,7 @@ pub fn record_level<'a>(
                 seg_first: first as u32,
                 seg_len: len as u32,
                 write_mask: u32::from(cio.mask.is_some()),
+                empty_intervals: u32::from(m > 0 && opts.adaptive > 0.0),
                 ..Default::default()
             };
             rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;

@@ -63,6 +63,14 @@ pub struct RenderOptions {
     /// others; only where the last level alone is returned (`all_levels = false`). The lattice
     /// is the occupancy grid's: built on first use, shared with it.
     pub coarse_lattice: bool,
+    /// Per-ray importance counts in the last level (0, the default: off, every ray draws all
+    /// of its importance samples): a volume's ray draws `min(n, ceil(adaptive·c))` of the
+    /// level's `n` new samples, `c` the volume's share of the ray's colour at the level before
+    /// (foreground: its opacity Σ w; background: the foreground's transparency times its own
+    /// Σ w) — `adaptive` samples for a volume that gives the whole colour, fewer for one that
+    /// hardly colours the ray. The slots left unused get no MLP work and no weight (the render
+    /// equals one with only the drawn samples). An approximation, measured like the others.
+    pub adaptive: f32,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;
     /// 0 = default). More samples reuse each weight load more often but need more private memory.
     pub mlp_spt: u32,
@@ -146,6 +154,7 @@ impl Default for RenderOptions {
             empty_below_bg: None,
             empty_grid: 128,
             coarse_lattice: false,
+            adaptive: 0.0,
             mlp_spt: 0,
             mlp_acc: 0,
             mlp_unroll: 0,
@@ -279,6 +288,12 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
                 "--empty-below-bg {bg} needs --empty-below (the grids are built where it is > 0)"
             )));
         }
+    }
+    if !(opts.adaptive >= 0.0 && opts.adaptive.is_finite()) {
+        return Err(RenderError::Option(format!(
+            "--adaptive-samples {}: importance samples for a volume that gives a ray its whole colour, > 0 and finite (0 = off, every ray draws all of them)",
+            opts.adaptive
+        )));
     }
     if opts.empty_below > 0.0 || opts.coarse_lattice {
         check_grid(opts.empty_grid)?;

@@ -892,6 +892,7 @@ impl Trainer {
                     _ => 0.0,
                 },
                 segment: self.stop.map_or(1, |(_, seg)| seg),
+                adaptive: 0.0,
             };
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.

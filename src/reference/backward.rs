@@ -428,6 +428,7 @@ pub fn level_grads_culled(
         stop_below: 0.0,
         segment: 1,
         coarse_lattice: &[],
+        adaptive: 0.0,
     };
     level_grads_cull(model, rays, target, mode, &cull)
 }

@@ -73,6 +73,12 @@ pub struct Cull<'a> {
     /// grid does not apply there), so the lattice places the last level's samples
     /// ([`crate::nerf::occupancy::DensityLattice`]).
     pub coarse_lattice: &'a [crate::nerf::occupancy::DensityLattice],
+    /// Per-ray importance counts in the last level (0: off): a volume's ray draws
+    /// `min(n, ceil(adaptive·c))` of the level's `n` importance samples (`u` =
+    /// linspace(0, 1, k)), `c` its share of the ray's colour at the level before (fg: Σ w_fg;
+    /// bg: max(0, 1 − Σ w_fg)·Σ w_bg); the other slots repeat the ray's first sample of the
+    /// level before, and samples whose interval is empty get no MLP work (α = 0 there anyway).
+    pub adaptive: f64,
 }
 
 /// One sample's transmittance factor, as the compositing has it (σ ≥ 0 after activation).
@@ -147,25 +153,45 @@ pub fn render_culled_flags(
             .map(f64::from)
             .collect();
         for (m, level) in model.levels.iter().enumerate() {
+            let last = m + 1 == n_levels;
+            let adaptive = last && m > 0 && cull.adaptive > 0.0;
             if m > 0 {
                 let prev = &levels[m - 1];
-                let u: Vec<f64> = sample::torch_linspace_f32(0.0, 1.0, cfg.cascade_samples[m])
-                    .into_iter()
-                    .map(f64::from)
-                    .collect();
+                let n_new = cfg.cascade_samples[m];
+                // Per-ray importance counts: k drawn, the other slots repeat z_prev[0].
+                let draws = |c: f64| -> usize {
+                    let want = (cull.adaptive * c.max(0.0)).ceil();
+                    if adaptive && want < n_new as f64 {
+                        want as usize
+                    } else {
+                        n_new
+                    }
+                };
+                let u = |k: usize| -> Vec<f64> {
+                    sample::torch_linspace_f32(0.0, 1.0, k)
+                        .into_iter()
+                        .map(f64::from)
+                        .collect()
+                };
                 let fw = &prev.fg_weights[r];
-                let fs = sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &u);
+                let fg_share: f64 = fw.iter().sum();
+                let kf = draws(fg_share);
+                let mut fs =
+                    sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &u(kf));
+                fs.resize(n_new, fg_z[0]);
                 // Official quirk: the flipped bg weights are paired with ascending bins; robust
                 // mode un-flips them first.
                 let mut bw = prev.bg_weights[r].clone();
+                let kb = draws((1.0 - fg_share).max(0.0) * bw.iter().sum::<f64>());
                 if robust {
                     bw.reverse();
                 }
-                let bs = sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &u);
+                let mut bs =
+                    sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &u(kb));
+                bs.resize(n_new, bg_z[0]);
                 fg_z = sample::sorted_union(&fg_z, &fs);
                 bg_z = sample::sorted_union(&bg_z, &bs);
             }
-            let last = m + 1 == n_levels;
             let stop = last && cull.stop_below > 0.0;
             let seg = cull.segment.max(1);
             // Early ray termination's transmittance in front of the current segment.
@@ -188,6 +214,9 @@ pub fn render_culled_flags(
                     ([0.0; 3], 0.0, false)
                 } else if let Some(lat) = cull.coarse_lattice.get(m).filter(|_| !last) {
                     ([0.0; 3], lat.at(p32), false)
+                } else if adaptive && i + 1 < n_s && fg_z[i] == fg_z[i + 1] {
+                    // An empty interval.
+                    ([0.0; 3], 0.0, false)
                 } else if cull.grid.is_some_and(|g| !g.occupied(m, p32)) {
                     ([0.0; 3], 0.0, false)
                 } else {
@@ -249,6 +278,8 @@ pub fn render_culled_flags(
                 let empty = cull
                     .grid
                     .is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
+                // An empty interval: [bg_z[i − 1], bg_z[i]] in 1/r.
+                let empty = empty || (adaptive && i > 0 && bg_z[i] == bg_z[i - 1]);
                 if bounded.is_some() || spent || empty || (stop && t_dec < cull.stop_below) {
                     continue;
                 }

@@ -299,6 +299,11 @@ impl Renderer {
         if opts.coarse_lattice {
             self.density_lattices(opts.empty_grid)?;
         }
+        if opts.adaptive > 0.0 && self.config.cascade_samples.len() < 2 {
+            return Err(RenderError::Option(
+                "--adaptive-samples: this model has a single cascade level, so there are no importance samples to count per ray".into(),
+            ));
+        }
         if opts.tile_rays == 0 {
             return Err(RenderError::Option(
                 "--tile-rays 0: a tile needs at least one ray".into(),
@@ -591,7 +596,7 @@ impl Renderer {
 
 /// Whether a render with `opts` leaves samples out (and so needs the compaction stages).
 fn leaves_out(opts: &RenderOptions) -> bool {
-    opts.skip_spent > 0.0 || opts.empty_below > 0.0 || opts.stop_below > 0.0
+    opts.skip_spent > 0.0 || opts.empty_below > 0.0 || opts.stop_below > 0.0 || opts.adaptive > 0.0
 }
 
 /// What level `m` of `levels` does under `opts`: the approximations act on the last level only
@@ -607,5 +612,6 @@ fn level_options(opts: &RenderOptions, m: usize, levels: usize) -> LevelOptions 
         spent_below: if last { opts.skip_spent } else { 0.0 },
         stop_below: if last { opts.stop_below } else { 0.0 },
         segment: opts.segment,
+        adaptive: if last && m > 0 { opts.adaptive } else { 0.0 },
     }
 }
