@@ -61,6 +61,19 @@ fn twin_render(
     .expect("twin renders")
 }
 
+/// The rays the twin decides alike on either side of a threshold (`differs(i)`: ray i's
+/// results differ between the twin at the threshold's fp32 reach below and above it), and how
+/// many it does not; at most 2 % may be that close.
+fn unambiguous(n_rays: usize, what: &str, differs: impl Fn(usize) -> bool) -> (Vec<usize>, usize) {
+    let ambiguous: Vec<bool> = (0..n_rays).map(differs).collect();
+    let n_amb = ambiguous.iter().filter(|&&a| a).count();
+    assert!(
+        n_amb * 50 <= n_rays,
+        "{what}: {n_amb} of {n_rays} rays within fp32 reach of the threshold"
+    );
+    ((0..n_rays).filter(|&i| !ambiguous[i]).collect(), n_amb)
+}
+
 fn demo_model() -> Model {
     Model::load(&demo_model_path()).expect("demo model")
 }
@@ -287,19 +300,10 @@ fn early_termination_matches_its_twin_and_its_bound() {
             twin(eps as f64 * (1.0 + 1e-4), segment as usize),
         );
         let l = last;
-        let ambiguous: Vec<bool> = (0..rays.len())
-            .map(|i| {
-                lo.levels[l].rgb[i] != hi.levels[l].rgb[i]
-                    || lo.levels[l].bg_lambda[i] != hi.levels[l].bg_lambda[i]
-            })
-            .collect();
-        let n_amb = ambiguous.iter().filter(|&&a| a).count();
-        assert!(
-            n_amb * 50 <= rays.len(),
-            "ε {eps}: {n_amb} of {} rays within fp32 reach of the threshold",
-            rays.len()
-        );
-        let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
+        let (keep, n_amb) = unambiguous(rays.len(), &format!("ε {eps}"), |i| {
+            lo.levels[l].rgb[i] != hi.levels[l].rgb[i]
+                || lo.levels[l].bg_lambda[i] != hi.levels[l].bg_lambda[i]
+        });
         let g = &gpu.levels[l];
         assert_matches_twin(
             g,
@@ -672,19 +676,10 @@ fn adaptive_sample_counts_match_their_twin() {
         let t = twin(k as f64);
         // Rays whose count a relative 1e-4 of K changes: fp32 may count those either way.
         let (lo, hi) = (twin(k as f64 * (1.0 - 1e-4)), twin(k as f64 * (1.0 + 1e-4)));
-        let ambiguous: Vec<bool> = (0..rays.len())
-            .map(|i| {
-                lo.levels[last].fg_z_vals[i] != hi.levels[last].fg_z_vals[i]
-                    || lo.levels[last].bg_z_vals[i] != hi.levels[last].bg_z_vals[i]
-            })
-            .collect();
-        let n_amb = ambiguous.iter().filter(|&&a| a).count();
-        assert!(
-            n_amb * 50 <= rays.len(),
-            "K {k}: {n_amb} of {} rays within fp32 reach of a count",
-            rays.len()
-        );
-        let keep: Vec<usize> = (0..rays.len()).filter(|&i| !ambiguous[i]).collect();
+        let (keep, n_amb) = unambiguous(rays.len(), &format!("K {k}"), |i| {
+            lo.levels[last].fg_z_vals[i] != hi.levels[last].fg_z_vals[i]
+                || lo.levels[last].bg_z_vals[i] != hi.levels[last].bg_z_vals[i]
+        });
         let (g, tl) = (&gpu.levels[last], &t.levels[last]);
         assert_matches_twin(g, tl, &keep, &format!("K {k}"));
         // The count: the slots left unused repeat the first sample (empty intervals).

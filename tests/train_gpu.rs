@@ -359,10 +359,8 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
             nerfpp::reference::mlp::Storage::F64,
             &nerfpp::reference::render::Cull {
                 grid: Some(&grid),
-                spent_below: 0.0,
-                stop_below: 0.0,
                 segment: 1,
-                coarse_lattice: &[],
+                ..Default::default()
             },
         )
         .expect("twin");
@@ -433,11 +431,9 @@ fn early_terminated_training_gradients_match_their_twin() {
         let g1 = named_grads(&t);
         let evaluated = t.evaluated().to_vec();
         let cull = nerfpp::reference::render::Cull {
-            grid: None,
-            spent_below: 0.0,
             stop_below: eps as f64,
             segment: segment as usize,
-            coarse_lattice: &[],
+            ..Default::default()
         };
         let (twin_fwd, _) = nerfpp::reference::render::render_culled_flags(
             &model,

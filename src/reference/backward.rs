@@ -424,11 +424,8 @@ pub fn level_grads_culled(
 ) -> Vec<LevelGrad> {
     let cull = super::render::Cull {
         grid,
-        spent_below: 0.0,
-        stop_below: 0.0,
         segment: 1,
-        coarse_lattice: &[],
-        adaptive: 0.0,
+        ..Default::default()
     };
     level_grads_cull(model, rays, target, mode, &cull)
 }
