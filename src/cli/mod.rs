@@ -493,7 +493,10 @@ pub struct RenderTuning {
     /// Leave out samples in known-empty space: occupancy grids are built from the model's own
     /// nets (foreground: σ at every cell corner and centre; background: over (x', y', z', 1/r)
     /// alike; one cell of margin), and samples in cells where σ stays below SIGMA get σ = 0 and
-    /// no MLP work. An approximation: `bench --knobs` measures its saving and error. 0: exact.
+    /// no MLP work. SIGMA is an opacity over a cell: a ray crossing a clear cell along an edge
+    /// collects less than α = 1 − exp(−SIGMA·2/N) (N = --empty-grid; σ 0.1 at 128 cells: α <
+    /// 1.6e-3), which the grid build prints. An approximation: `bench --knobs` measures its
+    /// saving and error. 0: exact.
     #[arg(long, value_name = "SIGMA", default_value_t = 0.0)]
     pub empty_below: f32,
     /// The background grid's own threshold (with `--empty-below`; default: the same SIGMA).
@@ -538,8 +541,10 @@ pub fn renderer(
     let mut r = nerfpp::nerf::Renderer::new(ctx, model, opts)?;
     if opts.empty_below > 0.0 {
         let t = std::time::Instant::now();
+        let [a_fg, a_bg] =
+            nerfpp::nerf::occupancy::cell_opacity(opts.empty_thresholds(), opts.empty_grid);
         eprintln!(
-            "building occupancy grids ({}³ fg, {}⁴ bg cells, σ < {} fg, {} bg) ...",
+            "building occupancy grids ({}³ fg, {}⁴ bg cells, σ < {} fg, {} bg: opacity α < {a_fg:.2e} over a fg cell edge, {a_bg:.2e} over a bg 1/r bin) ...",
             opts.empty_grid,
             nerfpp::nerf::occupancy::bg_res_for(opts.empty_grid),
             opts.empty_thresholds()[0],

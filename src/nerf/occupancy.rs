@@ -50,6 +50,18 @@ pub fn bg_res_for(res: u32) -> u32 {
     (res / 4).max(4)
 }
 
+/// What the thresholds `[fg, bg]` mean as opacity: α = 1 − exp(−σ·δ) collected over one
+/// foreground cell edge (δ = 2 / res) and one background 1/r bin (δ = 1 / bg_res) by σ at the
+/// threshold. A clear cell is one where σ stays below it, so a ray crossing the cell along an
+/// edge collects less than this opacity there.
+pub fn cell_opacity(thresholds: [f32; 2], res: u32) -> [f64; 2] {
+    let alpha = |sigma: f32, delta: f64| 1.0 - (-(sigma as f64) * delta).exp();
+    [
+        alpha(thresholds[0], 2.0 / res as f64),
+        alpha(thresholds[1], 1.0 / bg_res_for(res) as f64),
+    ]
+}
+
 /// The background cell of point (x', y', z', 1/r), with the arithmetic of
 /// glsl/lib/occupancy.glsl.
 pub fn bg_cell(p: [f32; 4], res: u32) -> usize {
@@ -545,6 +557,18 @@ mod tests {
         assert_eq!(cell([0.99, -1.0, -1.0], 4), 3);
         assert_eq!(cell([5.0, 5.0, 5.0], 4), 63);
         assert_eq!(cell([-0.49, 0.01, 0.51], 4), (3 * 4 + 2) * 4 + 1);
+    }
+
+    #[test]
+    fn a_threshold_is_an_opacity_over_one_cell() {
+        let [fg, bg] = cell_opacity([0.1, 2.0], 128);
+        assert!(
+            (fg - (1.0 - (-f64::from(0.1f32) * 2.0 / 128.0).exp())).abs() < 1e-15,
+            "{fg}"
+        );
+        assert!((bg - (1.0 - (-2.0f64 / 32.0).exp())).abs() < 1e-15, "{bg}");
+        // Finer cells collect less at the same σ.
+        assert!(cell_opacity([0.1, 2.0], 256)[0] < fg);
     }
 
     #[test]
