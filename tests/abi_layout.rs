@@ -110,10 +110,10 @@ fn every_kernel_has_a_table_entry_with_bindings_and_push_constants() {
     let expect: &[(&str, &[&str], u32)] = &[
         (
             "sample_fg",
-            &["rays", "z_prev", "w_prev", "z_out", "far"],
+            &["rays", "z_prev", "w_prev", "z_out", "far", "prev_out"],
             32,
         ),
-        ("sample_bg", &["z_prev", "w_prev", "z_out", "w_fg"], 32),
+        ("sample_bg", &["z_prev", "w_prev", "z_out", "prev_out"], 32),
         (
             "mlp_fwd_fg",
             &["rays", "z", "params", "nets", "raw", "live"],

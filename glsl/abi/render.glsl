@@ -42,7 +42,7 @@ struct RayOut {
     vec4 rgb_lambda;     // rgb = fg_rgb + bg_rgb, w = bg_lambda
     vec4 fg_rgb_depth;   // fg_rgb, w = fg_depth
     vec4 bg_rgb_depth;   // bg_rgb (times bg_lambda), w = bg_depth (times bg_lambda)
-    vec4 far_pad;        // x = fg far bound, y = Σ fg weights (fg opacity)
+    vec4 far_pad;        // x = fg far bound, y = Σ fg weights (fg opacity), z = Σ bg weights
 };
 
 struct SamplePush {
@@ -57,7 +57,7 @@ struct SamplePush {
     float adaptive;      // per-ray importance counts (level > 0; 0 = off, all n_new): a volume's
                          // ray draws k = min(n_new, ceil(adaptive·c)) samples, c = its share of
                          // the ray's colour at the previous level (fg: Σ w_fg; bg:
-                         // max(0, 1 − Σ w_fg)·Σ w_bg); its other n_new − k slots repeat the ray's
+                         // bg_lambda·Σ w_bg, from its RayOut); its other n_new − k slots repeat the ray's
                          // first previous sample (empty intervals: no weight, no MLP work)
 };
 

@@ -77,6 +77,7 @@ void main() {
     tau_sum = 0.0;
     vec3 bg_rgb = vec3(0.0);
     float bg_depth = 0.0;
+    float bg_wsum = 0.0;
     for (uint j = 0u; j < n && pc.skip_bg == 0u && !BOUNDED; j++) {
         uint i = n - 1u - j;
         float zi = bg_z.v[base + i];
@@ -95,6 +96,7 @@ void main() {
             t_excl *= 1.0 - alpha + TINY_NUMBER;
         }
         if (pc.write_weights != 0u) bg_w.v[base + j] = w;
+        bg_wsum += w;
         bg_rgb += w * rs.xyz;
         bg_depth += w * zi;
     }
@@ -106,6 +108,6 @@ void main() {
     o.rgb_lambda = vec4(fg_rgb + bg_rgb, bg_lambda);
     o.fg_rgb_depth = vec4(fg_rgb, fg_depth);
     o.bg_rgb_depth = vec4(bg_rgb, bg_depth);
-    o.far_pad = vec4(f, fg_wsum, 0.0, 0.0);
+    o.far_pad = vec4(f, fg_wsum, bg_wsum, 0.0);
     result.v[r] = o;
 }

@@ -5,7 +5,7 @@
 //   level >0   : z = sort(z_prev ∪ sample_pdf(mid(z_prev), w_prev[1:-1], n_new))
 //   per-ray importance counts (SamplePush.adaptive > 0): k = min(n_new, ceil(adaptive·c))
 //                samples are drawn (u = linspace(0, 1, k)), c the volume's share of the ray's
-//                colour at the previous level (fg: Σ w_fg; bg: max(0, 1 − Σ w_fg)·Σ w_bg); the
+//                colour at the previous level (its RayOut: fg Σ w_fg, bg bg_lambda·Σ w_bg); the
 //                other n_new − k slots repeat z_prev[0] (empty intervals, left out by cull_*).
 // In:  rays [n_rays] RayIn; z_prev, w_prev [n_rays][n_prev] (level > 0; bg weights in the
 //      official flipped order, paired with ascending bins as the official code does).
@@ -28,10 +28,8 @@ layout(std430, binding = 1) readonly buffer ZPrev_ { float v[]; } z_prev;
 layout(std430, binding = 2) readonly buffer WPrev_ { float v[]; } w_prev;
 layout(std430, binding = 3) writeonly buffer ZOut_ { float v[]; } z_out;
 layout(std430, binding = 4) buffer Far_ { float v[]; } far;
-#ifdef VOLUME_BG
-// The foreground's weights of the previous level (per-ray importance counts only).
-layout(std430, binding = 5) readonly buffer WFg_ { float v[]; } w_fg;
-#endif
+// The previous level's per-ray results (per-ray importance counts only).
+layout(std430, binding = 5) readonly buffer PrevOut_ { RayOut v[]; } prev_out;
 layout(push_constant) uniform Push_ { SamplePush pc; };
 
 float cdf_buf[MAX_SAMPLES];
@@ -100,12 +98,11 @@ void main() {
     // Per-ray importance counts: n_draw of the n_new slots drawn, the rest repeat z_prev[0].
     uint n_draw = pc.n_new;
     if (pc.adaptive > 0.0) {
-        float c = 0.0;
-        for (uint i = 0u; i < pc.n_prev; i++) c += w_prev.v[in_base + i];
+        RayOut po = prev_out.v[r];
 #ifdef VOLUME_BG
-        float fg_sum = 0.0;
-        for (uint i = 0u; i < pc.n_prev; i++) fg_sum += w_fg.v[in_base + i];
-        c *= max(1.0 - fg_sum, 0.0);
+        float c = po.rgb_lambda.w * po.far_pad.z;
+#else
+        float c = po.far_pad.y;
 #endif
         float want = ceil(pc.adaptive * max(c, 0.0));
         n_draw = want < float(pc.n_new) ? uint(want) : pc.n_new;   // NaN → all of them
@@ -122,6 +119,7 @@ void main() {
             u_buf[i] = v;
         }
     }
+    uint gap = pc.n_new - n_draw;   // slots left unused (0 without per-ray counts)
     uint above = 0u;
     for (uint j = 0u; j < n_draw; j++) {
         float u = u_buf[j];
@@ -133,22 +131,18 @@ void main() {
         float t = (u - cdf_buf[below]) / denom;
         float bin_lo = 0.5 * (z_prev.v[in_base + below] + z_prev.v[in_base + below + 1u]);
         float bin_hi = 0.5 * (z_prev.v[in_base + above] + z_prev.v[in_base + above + 1u]);
-        new_z[j] = bin_lo + t * (bin_hi - bin_lo + TINY_NUMBER);
+        new_z[gap + j] = bin_lo + t * (bin_hi - bin_lo + TINY_NUMBER);
     }
     // The samples ascend up to ±1e-6 (the bin-width quirk): insertion sort is linear here.
-    for (uint j = 1u; j < n_draw; j++) {
+    for (uint j = gap + 1u; j < pc.n_new; j++) {
         float v = new_z[j];
         uint i = j;
-        while (i > 0u && new_z[i - 1u] > v) { new_z[i] = new_z[i - 1u]; i--; }
+        while (i > gap && new_z[i - 1u] > v) { new_z[i] = new_z[i - 1u]; i--; }
         new_z[i] = v;
     }
-    if (n_draw < pc.n_new) {
-        // The drawn samples to the end, the unused slots in front as copies of z_prev[0] (the
-        // merge puts z_prev[0] first, then its copies: only the last of them has an interval).
-        uint gap = pc.n_new - n_draw;
-        for (uint j = pc.n_new; j > gap; j--) new_z[j - 1u] = new_z[j - 1u - gap];
-        for (uint j = 0u; j < gap; j++) new_z[j] = z_prev.v[in_base];
-    }
+    // The unused slots in front, as copies of z_prev[0] (the merge puts z_prev[0] first, then
+    // its copies: only the last of them has an interval); the drawn samples after them.
+    for (uint j = 0u; j < gap; j++) new_z[j] = z_prev.v[in_base];
     // Merge with the (sorted) previous samples.
     uint a = 0u, b = 0u;
     for (uint i = 0u; i < n_out; i++) {

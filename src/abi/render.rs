@@ -45,6 +45,7 @@ pub struct RayOut {
     pub rgb_lambda: [f32; 4],
     pub fg_rgb_depth: [f32; 4],
     pub bg_rgb_depth: [f32; 4],
+    /// x: the fg far bound, y: Σ fg weights (fg opacity), z: Σ bg weights (bg opacity).
     pub far_pad: [f32; 4],
 }
 

@@ -410,10 +410,10 @@ mod tests {
             row(1.76, 224.0, true),
             row(1.3, 200.0, true),
         ];
-        assert_eq!(pick(&rows, 512.0).unwrap().mlp_evals_per_ray, 224.0);
+        assert_eq!(pick(&rows, 512.0).expect("a pick").mlp_evals_per_ray, 224.0);
         // Outside the tie, the faster set wins whatever its work.
         let rows = [row(2.0, 286.0, true), row(1.6, 224.0, true)];
-        assert_eq!(pick(&rows, 512.0).unwrap().speedup, 2.0);
+        assert_eq!(pick(&rows, 512.0).expect("a pick").speedup, 2.0);
         // Over the budget, not faster than exact, or no less work than exact: never.
         let rows = [
             row(3.0, 100.0, false),

@@ -166,8 +166,10 @@ pub struct LevelIo<'a> {
     pub n_rays: usize,
     pub rays: &'a Buffer,
     pub far: &'a Buffer,
-    /// Depths and weights of the previous level (fg z, fg w, bg z, bg w); level 0: anything.
-    pub prev: [&'a Buffer; 4],
+    /// Depths and weights of the previous level (fg z, fg w, bg z, bg w) and its per-ray
+    /// results (`RayOut`: opacities and `bg_lambda` for per-ray importance counts); level 0:
+    /// anything.
+    pub prev: [&'a Buffer; 5],
     pub fg_z: &'a Buffer,
     pub bg_z: &'a Buffer,
     pub fg_w: &'a Buffer,
@@ -231,8 +233,7 @@ pub struct LevelOptions {
     pub segment: u32,
     /// Per-ray importance counts (level > 0; 0: off, every ray draws all of the level's new
     /// samples): a volume's ray draws `min(n_new, ceil(adaptive·c))` of them, `c` its
-    /// share of the ray's colour at the previous level (fg: Σ w_fg; bg: max(0, 1 − Σ w_fg)·Σ
-    /// w_bg); the unused slots repeat the ray's first previous sample, so their intervals are
+    /// share of the ray's colour at the previous level (fg: Σ w_fg; bg: bg_lambda·Σ w_bg); the unused slots repeat the ray's first previous sample, so their intervals are
     /// empty, and `cull_*` gives them no MLP work (which changes nothing: α = 0 there).
     pub adaptive: f32,
 }
@@ -271,9 +272,9 @@ pub fn record_level<'a>(
         perturb: u32::from(opts.perturb_seed.is_some()),
         seed: opts.perturb_seed.unwrap_or(0),
         ray_base: opts.ray_base,
-        adaptive: if m > 0 { opts.adaptive } else { 0.0 },
+        adaptive: opts.adaptive,
     };
-    let [fz_prev, fw_prev, bz_prev, bw_prev] = io.prev;
+    let [fz_prev, fw_prev, bz_prev, bw_prev, out_prev] = io.prev;
     // rays → samples
     rec.dispatch(
         &pipes.sample_fg,
@@ -283,6 +284,7 @@ pub fn record_level<'a>(
             ("w_prev", fw_prev),
             ("z_out", io.fg_z),
             ("far", io.far),
+            ("prev_out", out_prev),
         ],
         &sp,
         pipes.sample_fg.groups(n, 1),
@@ -294,7 +296,7 @@ pub fn record_level<'a>(
                 ("z_prev", bz_prev),
                 ("w_prev", bw_prev),
                 ("z_out", io.bg_z),
-                ("w_fg", fw_prev),
+                ("prev_out", out_prev),
             ],
             &sp,
             pipes.sample_bg.groups(n, 1),
@@ -435,7 +437,7 @@ pub fn record_level<'a>(
                 seg_first: first as u32,
                 seg_len: len as u32,
                 write_mask: u32::from(cio.mask.is_some()),
-                empty_intervals: u32::from(m > 0 && opts.adaptive > 0.0),
+                empty_intervals: u32::from(opts.adaptive > 0.0),
                 ..Default::default()
             };
             rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;

@@ -638,7 +638,7 @@ mod tests {
         let res = 8;
         let pts = FgLattice::new(res);
         let s: Vec<f32> = pts.points.iter().map(|&p| f(p) as f32).collect();
-        let lat = DensityLattice::from_sigma(&pts, &s).unwrap();
+        let lat = DensityLattice::from_sigma(&pts, &s).expect("a lattice");
         assert_eq!(lat.sigma.len(), 9 * 9 * 9);
         // Corner (ix, iy, iz) = (5, 2, 7) is (0.25, -0.5, 0.75); corner (0, 0, 0), outside
         // every cell touching the ball, holds 0.

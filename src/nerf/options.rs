@@ -66,8 +66,8 @@ pub struct RenderOptions {
     /// Per-ray importance counts in the last level (0, the default: off, every ray draws all
     /// of its importance samples): a volume's ray draws `min(n, ceil(adaptive·c))` of the
     /// level's `n` new samples, `c` the volume's share of the ray's colour at the level before
-    /// (foreground: its opacity Σ w; background: the foreground's transparency times its own
-    /// Σ w) — `adaptive` samples for a volume that gives the whole colour, fewer for one that
+    /// (foreground: its opacity Σ w; background: the foreground's transmittance `bg_lambda`
+    /// times its own Σ w) — `adaptive` samples for a volume that gives the whole colour, fewer for one that
     /// hardly colours the ray. The slots left unused get no MLP work and no weight (the render
     /// equals one with only the drawn samples). An approximation, measured like the others.
     pub adaptive: f32,

@@ -845,9 +845,15 @@ impl Trainer {
         for m in 0..levels {
             // Forward, storing activations (the renderer's level, with records and jitter).
             let prev = if m == 0 {
-                [dummy; 4]
+                [dummy; 5]
             } else {
-                [&fg_z[m - 1], &fg_w[m - 1], &bg_z[m - 1], &bg_w[m - 1]]
+                [
+                    &fg_z[m - 1],
+                    &fg_w[m - 1],
+                    &bg_z[m - 1],
+                    &bg_w[m - 1],
+                    &out[m - 1],
+                ]
             };
             let io = LevelIo {
                 n_rays: n,

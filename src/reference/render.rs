@@ -76,7 +76,7 @@ pub struct Cull<'a> {
     /// Per-ray importance counts in the last level (0: off): a volume's ray draws
     /// `min(n, ceil(adaptive·c))` of the level's `n` importance samples (`u` =
     /// linspace(0, 1, k)), `c` its share of the ray's colour at the level before (fg: Σ w_fg;
-    /// bg: max(0, 1 − Σ w_fg)·Σ w_bg); the other slots repeat the ray's first sample of the
+    /// bg: bg_lambda·Σ w_bg); the other slots repeat the ray's first sample of the
     /// level before, and samples whose interval is empty get no MLP work (α = 0 there anyway).
     pub adaptive: f64,
 }
@@ -182,7 +182,7 @@ pub fn render_culled_flags(
                 // Official quirk: the flipped bg weights are paired with ascending bins; robust
                 // mode un-flips them first.
                 let mut bw = prev.bg_weights[r].clone();
-                let kb = draws((1.0 - fg_share).max(0.0) * bw.iter().sum::<f64>());
+                let kb = draws(prev.bg_lambda[r] * bw.iter().sum::<f64>());
                 if robust {
                     bw.reverse();
                 }

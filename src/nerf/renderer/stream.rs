@@ -309,7 +309,7 @@ impl Renderer {
                 "--tile-rays 0: a tile needs at least one ray".into(),
             ));
         }
-        let live = leaves_out(opts);
+        let live = leaves_out(opts, self.config.cascade_samples.len());
         if live && self.pipes.cull.is_none() {
             self.pipes.cull = Some(CullPipes::new(&self.ctx, self.numeric)?);
         }
@@ -466,13 +466,14 @@ impl Renderer {
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
             let prev = if m == 0 {
-                [&ws.dummy; 4]
+                [&ws.dummy; 5]
             } else {
                 [
                     &ws.fg_z[m - 1],
                     &ws.fg_w[m - 1],
                     &ws.bg_z[m - 1],
                     &ws.bg_w[m - 1],
+                    &ws.out[m - 1],
                 ]
             };
             let io = LevelIo {
@@ -594,9 +595,11 @@ impl Renderer {
     }
 }
 
-/// Whether a render with `opts` leaves samples out (and so needs the compaction stages).
-fn leaves_out(opts: &RenderOptions) -> bool {
-    opts.skip_spent > 0.0 || opts.empty_below > 0.0 || opts.stop_below > 0.0 || opts.adaptive > 0.0
+/// Whether a render with `opts` of a model with `levels` cascade levels leaves samples out (and
+/// so needs the compaction stages): its last level culls (the approximations act there, the
+/// occupancy grid on every level).
+fn leaves_out(opts: &RenderOptions, levels: usize) -> bool {
+    level_options(opts, levels - 1, levels).culls(Volume::Bg, opts.empty_below > 0.0)
 }
 
 /// What level `m` of `levels` does under `opts`: the approximations act on the last level only
