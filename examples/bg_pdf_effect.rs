@@ -61,9 +61,9 @@ fn main() -> anyhow::Result<()> {
         let reference = render(&dense, BgPdf::Correct, rays)?;
         for (k, pdf) in [BgPdf::Mirrored, BgPdf::Correct].into_iter().enumerate() {
             let rgb = render(&base, pdf, rays)?;
-            sums[k][0] += nerfpp::metrics::psnr(&rgb, &reference, None);
+            sums[k][0] += nerfpp::metrics::psnr(&rgb, &reference, None).expect("same sizes");
             if let Some(gt) = gt {
-                sums[k][1] += nerfpp::metrics::psnr(&rgb, gt, None);
+                sums[k][1] += nerfpp::metrics::psnr(&rgb, gt, None).expect("same sizes");
             }
         }
     }

@@ -68,9 +68,9 @@ fn main() -> anyhow::Result<()> {
         };
         let (e, l) = (&last(&ex)?, &last(&la)?);
         let (a1, a2, a3) = (
-            nerfpp::metrics::psnr(l, e, None),
-            nerfpp::metrics::psnr(e, &gt, None),
-            nerfpp::metrics::psnr(l, &gt, None),
+            nerfpp::metrics::psnr(l, e, None).expect("same sizes"),
+            nerfpp::metrics::psnr(e, &gt, None).expect("same sizes"),
+            nerfpp::metrics::psnr(l, &gt, None).expect("same sizes"),
         );
         println!("view: lattice to exact {a1:.2} dB; to images exact {a2:.4}, lattice {a3:.4}");
         p_ex += a1;

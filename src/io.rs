@@ -2,11 +2,23 @@
 //! [`write_atomic_with`] for encoders that stream), so a killed run never leaves a half-written
 //! file under the final name, and a file that was renamed into place survives a power loss.
 
+use std::hash::{BuildHasher, Hasher};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A number nobody can predict: std's per-process random hash keys over a counter and the
+/// clock. Temporary names carry it, so a link planted at a guessed name is never met.
+fn unpredictable() -> u64 {
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u64(COUNTER.fetch_add(1, Ordering::Relaxed));
+    if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+        h.write_u128(t.as_nanos());
+    }
+    h.finish()
+}
 
 fn parent(path: &Path) -> &Path {
     path.parent()
@@ -14,8 +26,9 @@ fn parent(path: &Path) -> &Path {
         .unwrap_or(Path::new("."))
 }
 
-/// The temporary name a write of `path` goes through: `.NAME.PID-N.tmp` beside it (hidden,
-/// unique per process and write).
+/// The temporary name a write of `path` goes through: `.NAME.PID-R.tmp` beside it (hidden,
+/// R a random 64-bit number: unique per write and not guessable, so nobody can plant a link
+/// there beforehand; the file is created with `create_new` anyway, which never follows one).
 pub fn temp_name(path: &Path) -> PathBuf {
     let name = path
         .file_name()
@@ -24,8 +37,17 @@ pub fn temp_name(path: &Path) -> PathBuf {
     parent(path).join(format!(
         ".{name}.{}-{}.tmp",
         std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
+        unpredictable()
     ))
+}
+
+/// Creates a new file at `path`, failing if anything (a file, a symbolic link) is there:
+/// `O_CREAT | O_EXCL`, which never follows a link.
+pub fn create_new(path: &Path) -> std::io::Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
 }
 
 /// Whether `file_name` is a temporary file of a write of `target` (any process).
@@ -73,7 +95,7 @@ pub fn write_atomic_with(
     }
     let tmp = temp_name(path);
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = create_new(&tmp)?;
         write(&mut f)?;
         f.sync_all()?;
         drop(f);
@@ -167,6 +189,37 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("a.txt")]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn temporary_names_are_unpredictable_and_never_follow_a_link() {
+        let dir = std::env::temp_dir().join(format!("nerfpp-io-link-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let target = dir.join("victim.txt");
+        std::fs::write(&target, b"precious").unwrap();
+        let p = dir.join("out.png");
+        let (a, b) = (temp_name(&p), temp_name(&p));
+        assert_ne!(a, b);
+        // Not the old counter scheme: the part after the pid is no small number.
+        let n = a.file_name().unwrap().to_string_lossy().into_owned();
+        let r: u64 = n.rsplit('-').next().unwrap().trim_end_matches(".tmp").parse().unwrap();
+        assert!(r > 1_000_000, "{n}");
+        // A link where the temporary file goes: create_new refuses it, the target is untouched.
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(&target, &a).unwrap();
+            assert!(create_new(&a).is_err());
+            assert_eq!(std::fs::read(&target).unwrap(), b"precious");
+            // A link at the final name is replaced, not written through.
+            std::fs::remove_file(&a).unwrap();
+            std::os::unix::fs::symlink(&target, &p).unwrap();
+            write_atomic(&p, b"frame").unwrap();
+            assert_eq!(std::fs::read(&target).unwrap(), b"precious");
+            assert_eq!(std::fs::read(&p).unwrap(), b"frame");
+            assert!(!std::fs::symlink_metadata(&p).unwrap().file_type().is_symlink());
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

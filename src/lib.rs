@@ -14,6 +14,7 @@ pub mod gpu;
 pub mod image_io;
 pub mod io;
 pub mod kernels;
+pub mod lock;
 pub mod metrics;
 pub mod model;
 pub mod nerf;

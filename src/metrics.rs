@@ -42,14 +42,24 @@ pub fn max_abs_error(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
-    try_psnr(a, b, mask).unwrap_or(f64::NAN)
-}
-
-/// [`psnr`], with mismatched sizes an error instead of NaN.
-pub fn try_psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> Result<f64, MetricError> {
+/// Images of different sizes (or a mask of another size) are an error, never a NaN.
+pub fn psnr(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> Result<f64, MetricError> {
     check(a.len(), b.len(), mask)?;
     Ok(psnr_unchecked(a, b, mask))
+}
+
+/// The PSNR reports give identical images (whose PSNR is +∞, which JSON cannot hold): that of
+/// a mean squared error of 1e-10, above any two 8- or 16-bit images that differ.
+pub const PSNR_IDENTICAL_DB: f64 = 100.0;
+
+/// `psnr` as a report holds it: +∞ (identical images) becomes [`PSNR_IDENTICAL_DB`], with
+/// `true` saying so.
+pub fn psnr_for_report(psnr: f64) -> (f64, bool) {
+    if psnr == f64::INFINITY {
+        (PSNR_IDENTICAL_DB, true)
+    } else {
+        (psnr, false)
+    }
 }
 
 fn psnr_unchecked(a: &[[f64; 3]], b: &[[f64; 3]], mask: Option<&[bool]>) -> f64 {
@@ -175,10 +185,10 @@ mod tests {
             Err(MetricError::Mask { .. })
         ));
         assert!(matches!(
-            try_psnr(&big, &big, Some(&mask)),
+            psnr(&big, &big, Some(&mask)),
             Err(MetricError::Mask { .. })
         ));
-        assert!(psnr(&big, &img, None).is_nan());
+        assert!(matches!(psnr(&big, &img, None), Err(MetricError::Size { .. })));
         assert!((ssim(&big, &big, 12, 12, None).unwrap() - 1.0).abs() < 1e-12);
     }
 }

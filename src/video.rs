@@ -61,8 +61,45 @@ pub fn rgb_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
                 && p.is_file()
         })
         .collect();
-    frames.sort();
+    frames.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
     Ok(frames)
+}
+
+/// Natural order: runs of digits compare as numbers (`r_2` before `r_10`), the rest as text;
+/// equal numbers with more leading zeros come after, so the order is total.
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    use std::cmp::Ordering;
+    let (mut x, mut y) = (a.as_bytes(), b.as_bytes());
+    loop {
+        match (x.first(), y.first()) {
+            (None, None) => return Ordering::Equal,
+            (None, _) => return Ordering::Less,
+            (_, None) => return Ordering::Greater,
+            (Some(p), Some(q)) if p.is_ascii_digit() && q.is_ascii_digit() => {
+                let run = |s: &[u8]| s.iter().take_while(|c| c.is_ascii_digit()).count();
+                let (n, m) = (run(x), run(y));
+                let (dx, dy) = (&x[..n], &y[..m]);
+                let zx = dx.iter().take_while(|&&c| c == b'0').count();
+                let zy = dy.iter().take_while(|&&c| c == b'0').count();
+                let (vx, vy) = (&dx[zx..], &dy[zy..]);
+                let ord = vx
+                    .len()
+                    .cmp(&vy.len())
+                    .then_with(|| vx.cmp(vy))
+                    .then_with(|| zx.cmp(&zy));
+                if ord != Ordering::Equal {
+                    return ord;
+                }
+                (x, y) = (&x[n..], &y[m..]);
+            }
+            (Some(p), Some(q)) => {
+                if p != q {
+                    return p.cmp(q);
+                }
+                (x, y) = (&x[1..], &y[1..]);
+            }
+        }
+    }
 }
 
 fn ffmpeg_program() -> String {
@@ -184,4 +221,20 @@ pub fn encode(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(usize, u32, u
         let _ = std::fs::remove_file(&tmp);
     }
     done.map(|()| (frames.len(), w, h))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_cmp;
+
+    #[test]
+    fn frames_sort_in_natural_order() {
+        let mut v = vec!["r_10.png", "r_2.png", "r_1.png", "a.png", "r_02.png", "r_100.png", "b10.png", "b9.png"];
+        v.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(v, ["a.png", "b9.png", "b10.png", "r_1.png", "r_2.png", "r_02.png", "r_10.png", "r_100.png"]);
+        // Zero-padded names keep their plain order.
+        let mut p: Vec<String> = (0..120).rev().map(|i| format!("{i:05}.png")).collect();
+        p.sort_by(|a, b| natural_cmp(a, b));
+        assert!(p.windows(2).all(|w| w[0] < w[1]));
+    }
 }

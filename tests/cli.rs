@@ -581,7 +581,7 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
         assert_eq!((img.width(), img.height()), (gt.width(), gt.height()));
         let px: Vec<[f64; 3]> = gt.pixels().map(|p| p.0.map(|c| c as f64 / 255.0)).collect();
         let mean = [0, 1, 2].map(|c| px.iter().map(|p| p[c]).sum::<f64>() / px.len() as f64);
-        constant += nerfpp::metrics::psnr(&vec![mean; px.len()], &px, None) / 3.0;
+        constant += nerfpp::metrics::psnr(&vec![mean; px.len()], &px, None).unwrap() / 3.0;
     }
     let psnr = j["mean_psnr"].as_f64().expect("psnr");
     let ssim = j["mean_ssim"].as_f64().expect("ssim");

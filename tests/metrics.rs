@@ -32,10 +32,10 @@ fn psnr_and_ssim_match_scikit_image() {
         .map(|p| p[0] > 127)
         .collect();
     let ssim = nerfpp::metrics::ssim(&a, &b, w, h, None).expect("ssim");
-    let psnr = nerfpp::metrics::psnr(&a, &b, None);
+    let psnr = nerfpp::metrics::psnr(&a, &b, None).unwrap();
     assert!((ssim - 0.3817766151764613).abs() < 1e-9, "ssim {ssim}");
     assert!((psnr - 18.107665584872944).abs() < 1e-9, "psnr {psnr}");
-    let psnr_m = nerfpp::metrics::psnr(&a, &b, Some(&mask));
+    let psnr_m = nerfpp::metrics::psnr(&a, &b, Some(&mask)).unwrap();
     let ssim_m = nerfpp::metrics::ssim(&a, &b, w, h, Some(&mask)).expect("ssim");
     assert!(
         (psnr_m - 12.925941887618267).abs() < 1e-9,
@@ -45,6 +45,15 @@ fn psnr_and_ssim_match_scikit_image() {
         (ssim_m - 0.2809659374120291).abs() < 1e-9,
         "masked ssim {ssim_m}"
     );
-    assert_eq!(nerfpp::metrics::psnr(&a, &a, None), f64::INFINITY);
+    assert_eq!(nerfpp::metrics::psnr(&a, &a, None), Ok(f64::INFINITY));
+    // Mismatched sizes are an error, not a NaN that a mean would swallow.
+    assert_eq!(
+        nerfpp::metrics::psnr(&a, &a[1..], None),
+        Err(nerfpp::metrics::MetricError::Size { a: a.len(), b: a.len() - 1 })
+    );
+    assert_eq!(
+        nerfpp::metrics::psnr_for_report(f64::INFINITY),
+        (nerfpp::metrics::PSNR_IDENTICAL_DB, true)
+    );
     assert!((nerfpp::metrics::ssim(&a, &a, w, h, None).expect("ssim") - 1.0).abs() < 1e-12);
 }

@@ -284,3 +284,43 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
     assert_eq!(m.step, 98, "continued from the official step");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn expanded_and_misshapen_tensors_are_refused_before_they_are_materialised() {
+    let dir = tmp_dir("pth", "expand");
+    std::fs::copy(official("args.txt"), dir.join("args.txt")).expect("args");
+    // The first weight, size (64, 39) stride (39, 1), becomes size (30,000,000, 39) stride
+    // (0, 1): an `expand` of its 2,496-element storage to 4.7 GB.
+    let expanded = edited_zip(&dir, "expanded.pth", |b| {
+        replace(
+            b,
+            b"K@K'\x86q\x0bK'K\x01\x86",
+            b"J\x80\xc3\xc9\x01K'\x86q\x0bK\x00K\x01\x86",
+        )
+    });
+    let t = std::time::Instant::now();
+    let e = pth::read(&expanded, None).expect_err("refused").to_string();
+    assert!(
+        e.contains("expanded.pth") && e.contains("past the file"),
+        "{e}"
+    );
+    assert!(t.elapsed().as_secs() < 5, "refused before reading: {:?}", t.elapsed());
+    // The same weight as a vector (no args.txt, so the architecture is inferred from it): an
+    // error naming the tensor, not an index out of bounds.
+    let flat_dir = tmp_dir("pth", "flat");
+    let flat = edited_zip(&flat_dir, "flat.pth", |b| {
+        replace(b, b"K@K'\x86q\x0bK'K\x01\x86", b"M\xc0\t\x85q\x0bK\x01\x85")
+    });
+    let r = std::panic::catch_unwind(|| pth::read(&flat, None).map(|_| ()));
+    let e = match r {
+        Ok(Err(e)) => e.to_string(),
+        Ok(Ok(())) => panic!("a vector weight was accepted"),
+        Err(_) => panic!("a vector weight panicked"),
+    };
+    assert!(
+        e.contains("flat.pth") && e.contains("base_layers.0.0.weight"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&flat_dir);
+}

@@ -252,9 +252,9 @@ fn knob_table(
                 knob: name,
                 seconds: secs,
                 rays_per_s: rays.len() as f64 / secs,
-                psnr_to_reference: nerfpp::metrics::psnr(&rgb, &reference, None),
+                psnr_to_reference: nerfpp::metrics::psnr(&rgb, &reference, None)?,
                 psnr_to_exact: if m.config.cascade_samples == model.config.cascade_samples {
-                    nerfpp::metrics::psnr(&rgb, &exact, None)
+                    nerfpp::metrics::psnr(&rgb, &exact, None)?
                 } else {
                     f64::NAN
                 },

@@ -192,7 +192,8 @@ fn render_pass(
             .with_context(|| format!("cannot write {}", file.display()))?;
         rows.push(FrameRow {
             name: v.name.clone(),
-            psnr: nerfpp::metrics::psnr(pred, gt, None),
+            psnr: nerfpp::metrics::psnr(pred, gt, None)
+                .with_context(|| format!("frame {}", v.name))?,
             ssim: nerfpp::metrics::ssim(pred, gt, w, h, None)
                 .with_context(|| format!("frame {}", v.name))?,
             seconds: secs,

@@ -62,6 +62,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         .progress_chars("=> "),
     );
     let mut rows = Vec::new();
+    let mut identical_views = 0usize;
     println!(
         "{:<16} {:>8} {:>8} {:>10} {:>10} {:>8}",
         "view", "PSNR", "SSIM", "PSNR(mask)", "SSIM(mask)", "s"
@@ -103,12 +104,22 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let secs = t.elapsed().as_secs_f64();
         evals += out.mlp_evals_per_ray() / views.len() as f64;
         let pred = &out.levels.last().expect("a level").rgb;
-        let psnr = nerfpp::metrics::psnr(pred, &gt, None);
+        let (psnr, identical) = nerfpp::metrics::psnr_for_report(
+            nerfpp::metrics::psnr(pred, &gt, None)
+                .with_context(|| format!("view `{}`", v.name))?,
+        );
+        identical_views += usize::from(identical);
         let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None)
             .with_context(|| format!("view `{}`", v.name))?;
         let (pm, sm) = match &mask {
             Some(m) => (
-                Some(nerfpp::metrics::psnr(pred, &gt, Some(m))),
+                Some(
+                    nerfpp::metrics::psnr_for_report(
+                        nerfpp::metrics::psnr(pred, &gt, Some(m))
+                            .with_context(|| format!("view `{}`", v.name))?,
+                    )
+                    .0,
+                ),
                 Some(
                     nerfpp::metrics::ssim(pred, &gt, w, h, Some(m))
                         .with_context(|| format!("view `{}`", v.name))?,
@@ -140,7 +151,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             nerfpp::image_io::write_png(&p, 3 * w, h, &side)
                 .with_context(|| format!("cannot write {}", p.display()))?;
         }
-        rows.push(serde_json::json!({"view": v.name, "psnr": psnr, "ssim": ssim, "psnr_masked": pm, "ssim_masked": sm, "seconds": secs}));
+        rows.push(serde_json::json!({"view": v.name, "psnr": psnr, "identical": identical, "ssim": ssim, "psnr_masked": pm, "ssim_masked": sm, "seconds": secs}));
         pb.inc(1);
     }
     pb.finish_and_clear();
@@ -148,6 +159,12 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let v: Vec<f64> = rows.iter().filter_map(|r| r[k].as_f64()).collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
     };
+    if identical_views > 0 {
+        println!(
+            "{identical_views} view(s) equal the ground truth exactly (PSNR +∞): counted at {} dB",
+            nerfpp::metrics::PSNR_IDENTICAL_DB
+        );
+    }
     let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
     println!(
         "{:<16} {:>8} {:>8} {:>10} {:>10} {:>8}",
@@ -161,6 +178,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let j = serde_json::json!({
         "model": a.model.display().to_string(), "samples": model.config.cascade_samples, "data": a.data.display().to_string(), "split": a.split, "device": ctx.info().name,
         "numeric": opts.numeric.name(), "views": rows, "mlp_evals_per_ray": evals, "fast": probe,
+        "views_identical": identical_views,
+        "views_identical_doc": format!("views whose render equals the ground truth exactly (PSNR +∞): counted at {} dB in psnr and the mean", nerfpp::metrics::PSNR_IDENTICAL_DB),
         "mean": {"psnr": mean("psnr"), "ssim": mean("ssim"), "psnr_masked": mean("psnr_masked"), "ssim_masked": mean("ssim_masked"), "seconds": mean("seconds")},
     });
     nerfpp::io::write_atomic(&a.json, serde_json::to_string_pretty(&j)?.as_bytes())

@@ -252,7 +252,7 @@ pub struct PathArgs {
     /// Output folder: OUT/camera_path/{pose,intrinsics}/.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 60)]
+    #[arg(long, default_value_t = 60, value_parser = positive)]
     pub frames: usize,
     /// Orbit radius relative to the cameras' mean radius around the axis.
     #[arg(long, default_value_t = 1.0)]
@@ -396,18 +396,30 @@ pub struct SynthArgs {
     /// Output folder for the NeRF++ layout (train, test, camera_path) with depth/ and mask/.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = positive)]
     pub width: usize,
-    #[arg(long, default_value_t = 48)]
+    #[arg(long, default_value_t = 48, value_parser = positive)]
     pub height: usize,
-    #[arg(long, default_value_t = 32)]
+    /// Training views (at least 1).
+    #[arg(long, default_value_t = 32, value_parser = positive)]
     pub train: usize,
+    /// Held-out views (0: no test split).
     #[arg(long, default_value_t = 8)]
     pub test: usize,
+    /// Camera-path frames (0: no camera_path split).
     #[arg(long, default_value_t = 24)]
     pub path: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// A count that must be at least 1 (a flag's value parser).
+fn positive(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        Ok(_) => Err("must be at least 1".into()),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// Which Vulkan device to use and whether to validate.
@@ -746,8 +758,10 @@ pub struct RenderArgs {
     /// Only what is asked for is computed: without rgb, bg and bg_lambda no background pass runs.
     #[arg(long, value_delimiter = ',', default_value = "rgb")]
     pub outputs: Vec<String>,
-    /// Re-render frames whose outputs already exist (default: skip them, so a killed run resumes).
-    #[arg(long)]
+    /// Re-render frames whose outputs already exist (default: skip them, so a killed run
+    /// resumes). Without it, a folder whose frames came from another model or other settings
+    /// (its `frames.json` says) is an error rather than a mix.
+    #[arg(long, visible_alias = "overwrite")]
     pub force: bool,
     /// Render every N-th frame starting at K (`K/N`, 0 ≤ K < N), for array jobs with no
     /// coordinator. `auto`: K and N from the scheduler: Slurm (SLURM_ARRAY_TASK_ID minus

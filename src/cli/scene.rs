@@ -69,6 +69,10 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
 pub fn summary(ds: &Dataset) -> String {
     let mut out = String::new();
     for (split, views) in &ds.splits {
+        let Some(first) = views.first() else {
+            out += &format!("{split:<12}    0 views\n");
+            continue;
+        };
         let radii: Vec<f64> = views
             .iter()
             .map(|v| centre(&v.c2w))
@@ -83,9 +87,9 @@ pub fn summary(ds: &Dataset) -> String {
         out += &format!(
             "{split:<12} {:>4} views  {}x{}  images {with_img}  masks {masks}  camera radius {rmin:.3}..{rmax:.3}  focal {:.1}\n",
             views.len(),
-            views[0].width,
-            views[0].height,
-            views[0].intrinsics[0][0]
+            first.width,
+            first.height,
+            first.intrinsics[0][0]
         );
     }
     out

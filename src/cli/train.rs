@@ -12,7 +12,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     // A resumed run starts from its own settings; flags and --config override them (and
     // nerfpp::train::run refuses what would change the run).
     let paths = nerfpp::train::RunPaths::new(&a.out);
-    let saved = if a.resume && paths.manifest.is_file() {
+    let saved = if a.resume && paths.config.is_file() {
         nerfpp::train::saved_config(&paths)?
     } else {
         None

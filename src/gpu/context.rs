@@ -32,6 +32,10 @@ pub struct ContextDesc {
     pub timeout: std::time::Duration,
     /// Testing aid: the submission with this timeline value fails as a lost device.
     pub inject_device_lost: Option<u64>,
+    /// Testing aid: the submission with this timeline value goes to the GPU, and the first
+    /// wait for it reports a lost device while the work still runs (a device lost mid-frame
+    /// or mid-step, with work in flight).
+    pub inject_lost_in_flight: Option<u64>,
     /// Testing aid: send one validation-error message through the debug messenger when the
     /// device is created (as the layer would on a misuse), to check that it fails the command.
     pub inject_validation_error: bool,
@@ -93,13 +97,22 @@ impl ContextDesc {
                 .map(std::time::Duration::from_secs_f64)
                 .ok_or_else(|| bad("NERFPP_GPU_TIMEOUT_S", &v, "seconds in (0, 1e6]"))?,
         };
-        let inject_device_lost =
-            match var("NERFPP_INJECT_DEVICE_LOST") {
-                None => None,
-                Some(v) => Some(v.parse::<u64>().ok().filter(|&n| n > 0).ok_or_else(|| {
-                    bad("NERFPP_INJECT_DEVICE_LOST", &v, "a submission number ≥ 1")
-                })?),
+        // `N`: submission N fails as a lost device; `after:N`: submission N runs and the
+        // wait for it reports the device lost while it does.
+        let (mut inject_device_lost, mut inject_lost_in_flight) = (None, None);
+        if let Some(v) = var("NERFPP_INJECT_DEVICE_LOST") {
+            let (slot, n) = match v.strip_prefix("after:") {
+                Some(n) => (&mut inject_lost_in_flight, n),
+                None => (&mut inject_device_lost, v.as_str()),
             };
+            *slot = Some(n.parse::<u64>().ok().filter(|&n| n > 0).ok_or_else(|| {
+                bad(
+                    "NERFPP_INJECT_DEVICE_LOST",
+                    &v,
+                    "a submission number ≥ 1, or after:N",
+                )
+            })?);
+        }
         let inject_validation_error = flag("NERFPP_INJECT_VALIDATION_ERROR", false)?;
         Ok(Self {
             inject_validation_error,
@@ -109,6 +122,7 @@ impl ContextDesc {
             memory_limit,
             timeout,
             inject_device_lost,
+            inject_lost_in_flight,
         })
     }
 }
@@ -122,6 +136,7 @@ impl Default for ContextDesc {
             memory_limit: None,
             timeout: DEFAULT_TIMEOUT,
             inject_device_lost: None,
+            inject_lost_in_flight: None,
             inject_validation_error: false,
         }
     }
@@ -207,6 +222,7 @@ pub(crate) struct Inner {
     pub memory_limit: Option<u64>,
     pub timeout: std::time::Duration,
     pub inject_device_lost: Option<u64>,
+    pub inject_lost_in_flight: Option<u64>,
     /// Every pipeline is created through this cache; `cache_file` is where it is kept.
     pub pipeline_cache: vk::PipelineCache,
     pub cache_file: Option<std::path::PathBuf>,
@@ -688,6 +704,7 @@ impl Context {
                 memory_limit: desc.memory_limit,
                 timeout: desc.timeout,
                 inject_device_lost: desc.inject_device_lost,
+                inject_lost_in_flight: desc.inject_lost_in_flight,
                 pipeline_cache,
                 cache_file,
                 pipelines_created: AtomicU64::new(0),
@@ -790,6 +807,15 @@ impl Context {
                 _ => Err(GpuError::Faulted(f)),
             };
         }
+        if let Some(n) = self.inner.inject_lost_in_flight {
+            if value >= n && self.inner.submitted.load(Ordering::SeqCst) >= n {
+                let e = GpuError::DeviceLost {
+                    call: "vkWaitSemaphores (injected by NERFPP_INJECT_DEVICE_LOST=after:N)",
+                };
+                self.set_fault(&e);
+                return Err(e);
+            }
+        }
         let timeout = self.inner.timeout;
         let sems = [self.inner.timeline];
         let vals = [value];
@@ -824,10 +850,34 @@ impl Context {
 
 impl Drop for Inner {
     fn drop(&mut self) {
-        // SAFETY: last owner: every Buffer/Pipeline holds a Context clone, so none remains. Wait for
-        // the GPU, then destroy in reverse creation order.
+        // After a fault (a timeout, a lost device) the GPU may still run work that uses the
+        // objects below, and waiting for it may never end: leak them all (the process's exit
+        // returns them) rather than hang before the error is printed.
+        if self.faulted.load(Ordering::Acquire) {
+            log::warn!("the device faulted: its objects are left to the process's exit");
+            return;
+        }
+        // Otherwise wait for what was submitted, at most the timeout; past it, leak likewise.
+        let submitted = self.submitted.load(Ordering::SeqCst);
+        if submitted > 0 {
+            let (sems, vals) = ([self.timeline], [submitted]);
+            let info = vk::SemaphoreWaitInfo::default()
+                .semaphores(&sems)
+                .values(&vals);
+            let nanos = u64::try_from(self.timeout.as_nanos()).unwrap_or(u64::MAX);
+            // SAFETY: the semaphore belongs to this device, which is still alive.
+            if let Err(e) = unsafe { self.device.wait_semaphores(&info, nanos) } {
+                log::warn!(
+                    "the GPU did not finish its work within {:?} at exit ({e:?}): its objects are left to the process's exit",
+                    self.timeout
+                );
+                return;
+            }
+        }
+        // SAFETY: last owner: every Buffer/Pipeline holds a Context clone, so none remains, and
+        // the GPU has finished every submission (waited for above; nothing is submitted after
+        // the last owner goes). Destroy in reverse creation order.
         unsafe {
-            let _ = self.device.device_wait_idle();
             if let Ok(mut a) = self.allocator.lock() {
                 if let Some(alloc) = a.take() {
                     alloc.report_memory_leaks(log::Level::Warn);

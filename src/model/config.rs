@@ -86,19 +86,63 @@ pub struct ModelConfig {
 pub const REMAP_WIDTH: usize = 256;
 
 impl ModelConfig {
-    /// Checks what every model must satisfy: an even width, at least one layer, and at least 3
-    /// samples on every cascade level.
+    /// Checks what every model must satisfy before anything is allocated for it: an even width,
+    /// at least one layer, at least 3 samples on every level, and every size within what the
+    /// fused kernels hold ([`crate::abi::render`]: width ≤ 256, depth ≤ 12, encodings ≤ 84 / 27
+    /// wide, ≤ 512 samples per ray), so that a model file of a few bytes cannot ask for an
+    /// unbounded network.
     pub fn validate(&self) -> Result<(), String> {
+        use crate::abi::render::{MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH};
         if self.netdepth == 0 || self.netwidth < 2 || self.netwidth % 2 != 0 {
             return Err(format!(
                 "netdepth {} / netwidth {} must be ≥ 1 / even",
                 self.netdepth, self.netwidth
             ));
         }
+        let max_depth = MAX_LAYERS - 4; // + σ head, remap, view branch, rgb head
+        if self.netdepth > max_depth || self.netwidth > MAX_WIDTH {
+            return Err(format!(
+                "netdepth {} / netwidth {}: the kernels hold at most {max_depth} layers of width {MAX_WIDTH}",
+                self.netdepth, self.netwidth
+            ));
+        }
+        // Encoded widths, computed without overflow for any input.
+        let pos = self.max_freq_log2.saturating_mul(2).saturating_add(1).saturating_mul(4);
+        let dir = self
+            .max_freq_log2_viewdirs
+            .saturating_mul(2)
+            .saturating_add(1)
+            .saturating_mul(3);
+        if pos > MAX_POS_EMBED || dir > MAX_DIR_EMBED {
+            return Err(format!(
+                "max_freq_log2 {} / max_freq_log2_viewdirs {}: the kernels hold at most {} / {} frequencies",
+                self.max_freq_log2,
+                self.max_freq_log2_viewdirs,
+                (MAX_POS_EMBED / 4 - 1) / 2,
+                (MAX_DIR_EMBED / 3 - 1) / 2
+            ));
+        }
         if self.cascade_samples.is_empty() || self.cascade_samples.iter().any(|&n| n < 3) {
             return Err(format!(
                 "cascade_samples {:?}: every level needs at least 3 samples",
                 self.cascade_samples
+            ));
+        }
+        let total = self
+            .cascade_samples
+            .iter()
+            .try_fold(0usize, |a, &n| a.checked_add(n))
+            .unwrap_or(usize::MAX);
+        if total > MAX_SAMPLES {
+            return Err(format!(
+                "cascade_samples {:?}: {total} samples per ray, the kernels hold at most {MAX_SAMPLES}",
+                self.cascade_samples
+            ));
+        }
+        if self.skips.len() > self.netdepth {
+            return Err(format!(
+                "skips {:?}: more skip connections than the {} layers",
+                self.skips, self.netdepth
             ));
         }
         Ok(())

@@ -190,6 +190,31 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
             "holds no tensors: not a NeRF++ checkpoint",
         ));
     }
+    // Nothing is materialised beyond what the file holds. A view can declare more elements
+    // than its storage has (`expand` gives stride 0; `as_strided` overlaps), so the reader's
+    // own check (the view's reach within its storage) bounds nothing: the tensors' bytes must
+    // add up to at most the file's. A NeRF++ checkpoint stores every parameter and moment in
+    // a storage of its own, so a real one always passes; a view that repeats its storage
+    // beyond that is refused here, before any tensor is read.
+    {
+        let mut names: Vec<&String> = tensors.keys().collect();
+        names.sort();
+        let mut total: u64 = 0;
+        for name in names {
+            let t = &tensors[name];
+            let bytes = (t.num_elements() as u64).saturating_mul(t.dtype().size() as u64);
+            total = total.saturating_add(bytes);
+            if bytes > len || total > len {
+                return Err(format_err(
+                    path,
+                    format!(
+                        "`{name}` ({:?}, {bytes} bytes) takes the tensors past the file's {len} bytes: a view larger than its storage (an expanded or overlapping tensor) is not a NeRF++ checkpoint",
+                        t.shape()
+                    ),
+                ));
+            }
+        }
+    }
     let read_f32 = |name: &str, t: &pytorch_reader::Tensor| -> Result<Vec<f32>, ModelError> {
         if !matches!(t.dtype(), pytorch_reader::DType::F32) {
             return Err(format_err(

@@ -454,13 +454,19 @@ impl Model {
         let depth = (0..)
             .take_while(|i| tensors.contains_key(&format!("net_0.fg_net.base_layers.{i}.0.weight")))
             .count();
-        let l0 = shape("net_0.fg_net.base_layers.0.0.weight")?;
-        let (width, pos_dim) = (l0[0], l0[1]);
-        let rgb0 = shape("net_0.fg_net.rgb_layers.0.weight")?;
         let bad = |reason: String| ModelError::Config {
             path: path.into(),
             reason,
         };
+        // A weight is a matrix: a tensor of another rank is refused before it is indexed.
+        let matrix = |name: &str| -> Result<(usize, usize), ModelError> {
+            match shape(name)?.as_slice() {
+                &[rows, cols] => Ok((rows, cols)),
+                s => Err(bad(format!("`{name}` has shape {s:?}, expected a matrix"))),
+            }
+        };
+        let (width, pos_dim) = matrix("net_0.fg_net.base_layers.0.0.weight")?;
+        let rgb0 = [0, matrix("net_0.fg_net.rgb_layers.0.weight")?.1];
         if pos_dim % 3 != 0 || (pos_dim / 3) % 2 != 1 {
             return Err(bad(format!(
                 "cannot infer position frequencies from input width {pos_dim}"
@@ -476,8 +482,8 @@ impl Model {
         }
         let skips = (1..depth)
             .filter(|i| {
-                shape(&format!("net_0.fg_net.base_layers.{i}.0.weight"))
-                    .map(|s| s[1] == width + pos_dim)
+                matrix(&format!("net_0.fg_net.base_layers.{i}.0.weight"))
+                    .map(|(_, cols)| cols == width + pos_dim)
                     .unwrap_or(false)
             })
             .map(|i| i - 1)

@@ -280,7 +280,7 @@ pub fn choose(
         }
         let grid_seconds = tg.elapsed().as_secs_f64();
         let (rgb, secs, evals) = timed(r, rays, &o)?;
-        let psnr = crate::metrics::psnr(&rgb, &exact, None);
+        let psnr = crate::metrics::psnr(&rgb, &exact, None)?;
         let max = crate::metrics::max_abs_error(&rgb, &exact);
         rows.push(ProbeRow {
             knobs: *k,

@@ -16,6 +16,10 @@ pub enum RenderError {
     Unsupported(#[from] Unsupported),
     #[error("ray {index}: {reason}")]
     BadRay { index: usize, reason: String },
+    #[error(transparent)]
+    Lock(#[from] crate::lock::LockError),
+    #[error(transparent)]
+    Metric(#[from] crate::metrics::MetricError),
     #[error("{0}")]
     Option(String),
 }

@@ -123,9 +123,40 @@ pub struct Dataset {
     /// Where the data came from (format, source path), for `scene.json`.
     pub provenance: BTreeMap<String, String>,
     pub warnings: Vec<String>,
+    /// Views whose file names are not simply their name's stem in the capture (two views of a
+    /// split shared a stem, see [`super::names`]): split → file name → name in the capture.
+    pub view_names: BTreeMap<String, BTreeMap<String, String>>,
 }
 
 impl Dataset {
+    /// Reduces every view's name (as the capture gives it) to a safe file stem, unique within
+    /// its split ([`super::names::assign`]); the renames go to [`Dataset::view_names`] and a
+    /// warning. `source` is the file named in errors.
+    pub fn assign_names(&mut self, source: &Path) -> Result<(), DatasetError> {
+        for (split, views) in &mut self.splits {
+            let renamed = super::names::assign(views, source)?;
+            if renamed.is_empty() {
+                continue;
+            }
+            let shown: Vec<String> = renamed
+                .iter()
+                .take(4)
+                .map(|(n, r)| format!("`{r}` → {n}"))
+                .collect();
+            self.warnings.push(format!(
+                "split `{split}`: {} views share a file name with another view and are named after their path instead ({}{}); the mapping is in scene.json (`view_names`)",
+                renamed.len(),
+                shown.join(", "),
+                if renamed.len() > 4 { ", …" } else { "" }
+            ));
+            self.view_names
+                .entry(split.clone())
+                .or_default()
+                .extend(renamed);
+        }
+        Ok(())
+    }
+
     pub fn views(&self) -> impl Iterator<Item = (&str, &View)> {
         self.splits
             .iter()

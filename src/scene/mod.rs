@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod formats;
 pub mod geometry;
 pub mod matrix_txt;
+pub mod names;
 pub mod nerfstudio;
 pub mod path;
 pub mod synth;

@@ -210,9 +210,12 @@ pub fn cameras(opts: &SynthOptions) -> Dataset {
         view(format!("{i:04}"), [0.7 * a.cos(), -0.1, 0.7 * a.sin()])
     });
     let mut ds = Dataset::default();
-    ds.splits.insert("train".into(), train);
-    ds.splits.insert("test".into(), test);
-    ds.splits.insert("camera_path".into(), path.collect());
+    // A split asked for with no views (`--test 0`) is left out, not written empty.
+    for (name, views) in [("train", train), ("test", test), ("camera_path", path.collect())] {
+        if !views.is_empty() {
+            ds.splits.insert(name.into(), views);
+        }
+    }
     ds.provenance.insert("format".into(), "synth".into());
     ds.provenance.insert(
         "synth".into(),

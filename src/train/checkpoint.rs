@@ -174,7 +174,19 @@ fn publish_model(src: &Path, dst: &Path) -> Result<(), RenderError> {
     crate::io::write_atomic(dst, &bytes).map_err(|e| opt_err(dst, e))
 }
 
-/// Removes checkpoint files the manifest does not name, and temporary files a killed write left.
+/// Whether `name` is a checkpoint file nerfpp writes: `model_STEP.safetensors` or
+/// `optim_STEP.safetensors`, STEP eight digits ([`RunPaths::model_at`]).
+fn is_checkpoint_name(name: &str) -> bool {
+    ["model_", "optim_"].iter().any(|p| {
+        name.strip_prefix(p)
+            .and_then(|r| r.strip_suffix(".safetensors"))
+            .is_some_and(|d| d.len() == 8 && d.bytes().all(|b| b.is_ascii_digit()))
+    })
+}
+
+/// Removes the checkpoint files of older steps (those the manifest does not name), and
+/// temporary files a killed write left. Only names nerfpp itself produces are removed: a file a
+/// user put in `checkpoints/` stays.
 fn remove_stale(paths: &RunPaths, keep: &Manifest) {
     let keep: Vec<PathBuf> = [&keep.model, &keep.optim]
         .iter()
@@ -183,7 +195,9 @@ fn remove_stale(paths: &RunPaths, keep: &Manifest) {
     if let Ok(entries) = std::fs::read_dir(&paths.checkpoints) {
         for e in entries.flatten() {
             let p = e.path();
-            if !keep.contains(&p) {
+            let ours = e.file_name().to_str().is_some_and(is_checkpoint_name)
+                && e.file_type().is_ok_and(|t| t.is_file());
+            if ours && !keep.contains(&p) {
                 let _ = std::fs::remove_file(&p);
             }
         }
@@ -397,10 +411,19 @@ pub fn import_official_run(
         )
     })?;
     let paths = RunPaths::new(dir);
-    if paths.manifest.is_file() {
+    std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
+    let _lock = crate::lock::FolderLock::exclusive(dir, "import-model --run")?;
+    // Any trace of a run (its settings, a checkpoint of this nerfpp or an older one, a model)
+    // is kept: the import never writes over a run.
+    let legacy = paths.dir.join("optim.safetensors");
+    if let Some(p) = [&paths.manifest, &paths.config, &paths.model, &legacy]
+        .into_iter()
+        .find(|p| p.exists())
+    {
         return Err(RenderError::Option(format!(
-            "{} already holds a training run",
-            dir.display()
+            "{} already holds a training run ({} exists): import into an empty folder",
+            dir.display(),
+            p.display()
         )));
     }
     let mut cfg = TrainConfig::preset_with("tiny", super::Schedule::Official).expect("preset");
@@ -517,4 +540,24 @@ pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, String> {
         levels: words("grid_fg", Occupancy::words_per_level(res))?,
         bg_levels: words("grid_bg", Occupancy::bg_words_per_level(bg_res))?,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_checkpoint_name;
+
+    #[test]
+    fn only_checkpoint_names_count_as_ours() {
+        assert!(is_checkpoint_name("model_00000100.safetensors"));
+        assert!(is_checkpoint_name("optim_00000100.safetensors"));
+        for n in [
+            "notes.txt",
+            "model_100.safetensors",
+            "model_00000100.safetensors.bak",
+            "my_model.safetensors",
+            "optim_0000010x.safetensors",
+        ] {
+            assert!(!is_checkpoint_name(n), "{n}");
+        }
+    }
 }

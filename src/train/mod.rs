@@ -56,6 +56,78 @@ pub struct TrainConfig {
     /// Samples per ray and segment of early ray termination.
     #[serde(default = "default_segment")]
     pub segment: u32,
+    /// What the run depends on beyond these settings, recorded when it starts (runs of an
+    /// older nerfpp: nothing); a resume checks it ([`RunRecord::check_resume`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorded: Option<RunRecord>,
+}
+
+/// What a run's results depend on besides its settings: the MLP path its gradients take, the
+/// device, and the training data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The weight-gradient path in use (`portable`, `coopmat 16x16x16`, …): `--mlp auto` picks
+    /// by device, and the two paths round differently.
+    pub mlp: String,
+    /// The device's name; another device gives other roundings.
+    pub device: String,
+    /// SHA-256 of the training and held-out cameras (names, sizes, intrinsics, poses) in order.
+    pub dataset_sha256: String,
+}
+
+impl RunRecord {
+    /// Whether a run recorded as `saved` may continue as `now`: another MLP path or dataset is an
+    /// error (the run would no longer be the one it resumes); another device is allowed, with
+    /// the returned warning that the continuation is no longer bit-identical.
+    pub fn check_resume(saved: &Self, now: &Self, path: &std::path::Path) -> Result<Option<String>, RenderError> {
+        if saved.dataset_sha256 != now.dataset_sha256 {
+            return Err(RenderError::Option(format!(
+                "--resume: {} was trained on other cameras (dataset SHA-256 {}, this --data has {}): a resumed run keeps its data; train into a new folder",
+                path.display(),
+                saved.dataset_sha256,
+                now.dataset_sha256
+            )));
+        }
+        if saved.mlp != now.mlp {
+            return Err(RenderError::Option(format!(
+                "--resume: {} trains on the `{}` MLP path but this device gives `{}`: pass --mlp to match, or train into a new folder",
+                path.display(),
+                saved.mlp,
+                now.mlp
+            )));
+        }
+        Ok((saved.device != now.device).then(|| {
+            format!(
+                "--resume: {} was trained on `{}`, this is `{}`: the run continues, but no longer bit-identical to an uninterrupted one",
+                path.display(),
+                saved.device,
+                now.device
+            )
+        }))
+    }
+}
+
+/// SHA-256 of a run's cameras: each view's name, size, intrinsics and pose, in order.
+pub fn dataset_sha256<'a>(views: impl IntoIterator<Item = &'a crate::scene::dataset::View>) -> String {
+    use sha2::Digest as _;
+    let mut h = sha2::Sha256::new();
+    for v in views {
+        h.update((v.name.len() as u64).to_le_bytes());
+        h.update(v.name.as_bytes());
+        h.update((v.width as u64).to_le_bytes());
+        h.update((v.height as u64).to_le_bytes());
+        for m in [&v.intrinsics, &v.c2w] {
+            for x in m.iter().flatten() {
+                h.update(x.to_le_bytes());
+            }
+        }
+    }
+    hex(&h.finalize())
+}
+
+/// Lower-case hex of `bytes`.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn default_segment() -> u32 {
@@ -238,6 +310,7 @@ impl TrainConfig {
             checkpoint_every: 100,
             eval_every: 100,
             min_depth: 1e-4,
+            recorded: None,
             numeric: NumericMode::Robust,
             grid: GridConfig::default(),
             early_stop: 0.0,

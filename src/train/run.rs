@@ -13,7 +13,7 @@ use crate::scene::dataset::View;
 use super::checkpoint::{
     load_checkpoint, resume_config, save_checkpoint, saved_config, truncate_metrics, RunPaths,
 };
-use super::{RaySource, TrainConfig};
+use super::{dataset_sha256, RaySource, RunRecord, TrainConfig};
 
 /// One training image in memory.
 pub struct TrainImage {
@@ -238,7 +238,7 @@ pub fn test_psnr(
         .filter(pick)
         .map(|i| img.rgb[i].map(f64::from))
         .collect();
-    Ok(crate::metrics::psnr(pred, &gt, None))
+    Ok(crate::metrics::psnr(pred, &gt, None)?)
 }
 
 /// The occupancy grids of `model` for occupancy-guided training ([`super::GridConfig`]): the
@@ -272,13 +272,17 @@ pub fn run(
     use std::io::Write as _;
     let io = |p: &Path, e: std::io::Error| RenderError::Option(format!("{}: {e}", p.display()));
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    // One process per run folder: a second (a requeued job while the first still runs) is
+    // refused before it touches anything. Held until the run returns.
+    let _lock = crate::lock::FolderLock::exclusive(dir, "train")?;
     let paths = RunPaths::new(dir);
     cfg.validate()?;
     let has_checkpoint = paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
-    if has_checkpoint && !opts.resume {
+    if (has_checkpoint || paths.config.is_file()) && !opts.resume {
         return Err(RenderError::Option(format!(
-            "{} already holds a training run's checkpoint: pass --resume to continue it, or train into another folder",
-            paths.dir.display()
+            "{} already holds a training run ({}): pass --resume to continue it, or train into another folder",
+            paths.dir.display(),
+            if has_checkpoint { "a checkpoint" } else { "its train.json, no checkpoint yet" }
         )));
     }
     let checkpoint = if opts.resume {
@@ -286,22 +290,22 @@ pub fn run(
     } else {
         None
     };
-    // A resumed run keeps the settings it was started with (train.json).
-    let resumed_cfg;
-    let saved = match &checkpoint {
-        Some(_) => saved_config(&paths)?,
-        None => None,
+    // A resumed run keeps the settings it was started with: train.json is the run's from the
+    // moment it exists, checkpoint or not.
+    let saved = if opts.resume {
+        saved_config(&paths)?
+    } else {
+        None
     };
-    let cfg = match saved {
+    let mut cfg = match &saved {
         Some(saved) => {
-            let (c, notes) = resume_config(&saved, cfg, &paths.config)?;
+            let (c, notes) = resume_config(saved, cfg, &paths.config)?;
             for n in notes {
                 log::warn!("{n}");
             }
-            resumed_cfg = c;
-            &resumed_cfg
+            c
         }
-        _ => cfg,
+        None => cfg.clone(),
     };
     let mut resumed_grid = None;
     let (model, state) = match checkpoint {
@@ -318,22 +322,32 @@ pub fn run(
             (c.model, Some((c.adam_m, c.adam_v, c.step)))
         }
         None => {
-            let text = serde_json::to_string_pretty(cfg).expect("config serialises");
-            crate::io::write_atomic(&paths.config, text.as_bytes())
-                .map_err(|e| io(&paths.config, e))?;
-            // A fresh run: no steps of an earlier one in its log.
+            // No step of this run is committed: it starts from step 0 (with its own settings).
             truncate_metrics(&paths.metrics, 0)?;
-            (init_model(cfg), None)
+            (init_model(&cfg), None)
         }
     };
+    let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
+    // What the run depends on besides its settings; a resume must match it.
+    let record = RunRecord {
+        mlp: trainer.backward_path().to_string(),
+        device: ctx.info().name.clone(),
+        dataset_sha256: dataset_sha256(images.iter().chain(test).map(|i| &i.view)),
+    };
+    if let Some(saved) = saved.as_ref().and_then(|s| s.recorded.as_ref()) {
+        if let Some(w) = RunRecord::check_resume(saved, &record, &paths.config)? {
+            log::warn!("{w}");
+            eprintln!("warning: {w}");
+        }
+    }
+    cfg.recorded = Some(record);
+    // train.json is the run's; write what this leg runs with (safe changes included).
+    let text = serde_json::to_string_pretty(&cfg).expect("config serialises");
+    crate::io::write_atomic(&paths.config, text.as_bytes()).map_err(|e| io(&paths.config, e))?;
     if let Some((_, _, step)) = &state {
-        // train.json is the run's; write what this leg runs with (safe changes included).
-        let text = serde_json::to_string_pretty(cfg).expect("config serialises");
-        crate::io::write_atomic(&paths.config, text.as_bytes())
-            .map_err(|e| io(&paths.config, e))?;
         log::info!("resuming {} at step {step}", paths.dir.display());
     }
-    let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
+    let cfg = &cfg;
     if let Some(c) = opts.train_chunk {
         trainer.set_chunk(crate::nerf::trainer::TrainChunk::Fixed(c))?;
     }

@@ -102,10 +102,12 @@ fn read_file(
             }
         }
         let f = opts.downscale.max(1);
-        let name = Path::new(fp)
-            .file_stem()
-            .map(|s| s.to_string_lossy().to_string())
-            .unwrap_or_else(|| format!("{i:05}"));
+        // The path as the file has it: `formats::read` reduces it to a safe, unique stem.
+        let name = if fp.trim().is_empty() {
+            format!("{i:05}")
+        } else {
+            fp.to_string()
+        };
         views.push(View {
             name,
             image: Some(image),

@@ -73,7 +73,8 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
             }
         }
         views.push(View {
-            name: stem,
+            // The name as the file has it: `formats::read` reduces it to a safe, unique stem.
+            name: name.clone(),
             image,
             mask: None,
             width: w / f,

@@ -161,15 +161,18 @@ struct Reader<'a> {
 
 impl Reader<'_> {
     fn take(&mut self, n: usize) -> Result<&[u8], DatasetError> {
+        // A count read from the file can be anything: the end is computed without overflow.
         let s = self
-            .b
-            .get(self.at..self.at + n)
+            .at
+            .checked_add(n)
+            .and_then(|end| self.b.get(self.at..end))
             .ok_or_else(|| invalid(self.path, format!("truncated at byte {}", self.at)))?;
         self.at += n;
         Ok(s)
     }
     fn u64(&mut self) -> Result<u64, DatasetError> {
         Ok(u64::from_le_bytes(
+            // take(8) returned 8 bytes.
             self.take(8)?.try_into().expect("8 bytes"),
         ))
     }
@@ -296,10 +299,8 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
         let image = find_image(&image_dir.join(&img.name));
         let s = f as f64;
         views.push(View {
-            name: Path::new(&img.name)
-                .file_stem()
-                .map(|s| s.to_string_lossy().to_string())
-                .unwrap_or_else(|| img.name.clone()),
+            // The name as the file has it: `formats::read` reduces it to a safe, unique stem.
+            name: img.name.clone(),
             image,
             mask: None,
             width: cam.width / f,

@@ -42,6 +42,13 @@ fn read_npy(path: &Path) -> Result<(Vec<u64>, Vec<f64>), DatasetError> {
         .map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
     let shape = npy.shape().to_vec();
     let dtype = npy.dtype();
+    let fortran = npy.order() == npyz::Order::Fortran;
+    if fortran && shape.len() > 2 {
+        return Err(invalid(
+            path,
+            format!("a Fortran-order array of shape {shape:?}: only 1-D and 2-D ones are read (save it with numpy's default C order)"),
+        ));
+    }
     // The data the header promises must be in the file before anything is allocated for it.
     let count = shape
         .iter()
@@ -78,7 +85,31 @@ fn read_npy(path: &Path) -> Result<(Vec<u64>, Vec<f64>), DatasetError> {
             ))
         }
     };
-    Ok((shape, data))
+    Ok((shape.clone(), c_order(&shape, data, fortran)))
+}
+
+/// The elements of a 2-D array in row-major (C) order: a Fortran-order file holds them
+/// column by column.
+fn c_order(shape: &[u64], data: Vec<f64>, fortran: bool) -> Vec<f64> {
+    match (fortran, shape) {
+        (true, &[rows, cols]) => {
+            let (r, c) = (rows as usize, cols as usize);
+            (0..r * c).map(|k| data[(k % c) * r + k / c]).collect()
+        }
+        _ => data,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn fortran_order_is_read_transposed_back() {
+        // [[1, 2, 3], [4, 5, 6]] stored column by column.
+        let f = vec![1.0, 4.0, 2.0, 5.0, 3.0, 6.0];
+        assert_eq!(super::c_order(&[2, 3], f, true), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        let c = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        assert_eq!(super::c_order(&[2, 3], c.clone(), false), c);
+    }
 }
 
 pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
@@ -153,12 +184,18 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_default();
+        // The file's whole name (`a.png` and `a.jpg` stay two views): `formats::read` reduces
+        // it to a safe, unique stem.
+        let file_name = image
+            .file_name()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
         let mask = ["masks", "mask"].iter().find_map(|md| {
             find_image(&dir.join(md).join(&name))
                 .or_else(|| find_image(&dir.join(md).join(format!("{name}_mask"))))
         });
         views.push(View {
-            name,
+            name: file_name,
             image: Some(image),
             mask,
             width: vw,

@@ -94,6 +94,13 @@ pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, D
         Format::Llff => llff::read(src, opts)?,
         Format::Colmap => colmap::read(src, opts)?,
     };
+    // Errors about a name point at the file that holds it, where there is one.
+    let names_from = match format {
+        Format::Camdict if src.is_dir() => src.join("cam_dict_norm.json"),
+        Format::Llff if src.is_dir() => src.join("poses_bounds.npy"),
+        _ => src.to_path_buf(),
+    };
+    ds.assign_names(&names_from)?;
     ds.provenance
         .insert("format".into(), format!("{format:?}").to_lowercase());
     ds.provenance

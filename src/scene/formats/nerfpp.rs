@@ -305,6 +305,9 @@ pub fn write(
     let mut done = 0;
     let mut split_info = BTreeMap::new();
     for (split, views) in &ds.splits {
+        let Some(first) = views.first() else {
+            continue; // an empty split is not written (readers refuse one)
+        };
         let sdir = out.join(split);
         for sub in ["pose", "intrinsics"] {
             std::fs::create_dir_all(sdir.join(sub)).map_err(|cause| DatasetError::Io {
@@ -313,6 +316,9 @@ pub fn write(
             })?;
         }
         for v in views {
+            // Names reach here reduced (`Dataset::assign_names`); a caller that built its
+            // own views gets an error rather than a file outside `out`.
+            crate::scene::names::check(&v.name, out)?;
             write_text(
                 &sdir.join("pose").join(format!("{}.txt", v.name)),
                 &mat_text(&v.c2w),
@@ -372,7 +378,7 @@ pub fn write(
         if let Some(far) = views.iter().filter_map(|v| v.far).reduce(f64::max) {
             write_text(&sdir.join("max_depth.txt"), &format!("{far:.17e}\n"))?;
         }
-        split_info.insert(split.clone(), json!({"views": views.len(), "size": [views[0].width, views[0].height], "images": views[0].image.is_some()}));
+        split_info.insert(split.clone(), json!({"views": views.len(), "size": [first.width, first.height], "images": first.image.is_some()}));
     }
     let scene = json!({
         "nerfpp_layout": 1,
@@ -381,6 +387,7 @@ pub fn write(
         "transform_doc": "normalised = scale * (original + translate)",
         "splits": split_info,
         "warnings": ds.warnings,
+        "view_names": ds.view_names,
     });
     write_text(
         &out.join("scene.json"),
