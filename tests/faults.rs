@@ -368,7 +368,8 @@ fn a_failed_frame_write_stops_the_path_and_names_the_file() {
         .expect("out")
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n != "0000.png")
+        // The folder's lock and the record of what its frames come from precede any frame.
+        .filter(|n| !["0000.png", ".nerfpp.lock", "frames.json"].contains(&n.as_str()))
         .collect();
     assert!(
         later.is_empty(),
@@ -573,7 +574,7 @@ fn a_device_lost_mid_frame_or_mid_step_ends_clearly_and_keeps_the_run() {
     let o = output_within(
         {
             let mut c = nerfpp_cmd();
-            c.args(train_args(&root, &run, &["--iters", "6", "--resume", "--train-chunk", "8"]))
+            c.args(train_args(&root, &run, &["--iters", "6", "--resume", "--train-chunk", "16"]))
                 .env("NERFPP_INJECT_DEVICE_LOST", "after:6");
             c
         },

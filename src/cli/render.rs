@@ -34,7 +34,7 @@ pub fn frame_files(dir: &Path, name: &str, outputs: &[String]) -> Vec<(String, P
 
 /// The most pixels one view may have (2^28: a 16k x 16k image). Larger sizes are a typo or a
 /// hostile camera file, and would allocate their rays on the host without bound.
-pub const MAX_PIXELS: u64 = 1 << 28;
+pub const MAX_PIXELS: u64 = nerfpp::scene::dataset::MAX_VIEW_PIXELS;
 
 fn check_size(w: usize, h: usize, what: &str) -> anyhow::Result<()> {
     anyhow::ensure!(
@@ -492,7 +492,7 @@ impl FramesKey {
         let any_frame = || {
             views
                 .iter()
-                .any(|v| dir.join(format!("{}.png", v.name)).exists())
+                .any(|v| dir.join(format!("{}.png", v.name)).is_file())
         };
         let why = match &old {
             Some(o) if same(o) => return Ok(force),

@@ -188,11 +188,14 @@ pub struct DeviceInfo {
 }
 
 pub(crate) struct Inner {
-    pub entry: ash::Entry,
+    /// Kept loaded until the instance is destroyed; never unloaded after a fault (see Drop).
+    pub entry: std::mem::ManuallyDrop<ash::Entry>,
     pub instance: ash::Instance,
     pub debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
     pub debug_device: Option<ash::ext::debug_utils::Device>,
-    pub canary: Box<ValidationCanary>,
+    /// The messenger's user data: alive while the messenger is, so never freed after a fault
+    /// (the messenger is then never destroyed, and the layer may still call it).
+    pub canary: std::mem::ManuallyDrop<Box<ValidationCanary>>,
     pub physical: vk::PhysicalDevice,
     pub device: ash::Device,
     pub push_descriptor: ash::khr::push_descriptor::Device,
@@ -677,11 +680,11 @@ impl Context {
         );
         Ok(Self {
             inner: Arc::new(Inner {
-                entry,
+                entry: std::mem::ManuallyDrop::new(entry),
                 instance,
                 debug,
                 debug_device,
-                canary,
+                canary: std::mem::ManuallyDrop::new(canary),
                 physical,
                 device,
                 push_descriptor,
@@ -848,6 +851,20 @@ impl Context {
     }
 }
 
+impl Inner {
+    /// Leaves every object that owns device memory or that the driver may still call to the
+    /// process's exit. Returning from `drop` drops the fields that have their own `Drop`: the
+    /// allocator (whose blocks would be freed under running work, reported to the messenger)
+    /// is taken out and forgotten; the canary and the loader are `ManuallyDrop` and stay.
+    fn leak(&mut self) {
+        let alloc = match self.allocator.get_mut() {
+            Ok(a) => a.take(),
+            Err(poisoned) => poisoned.into_inner().take(),
+        };
+        std::mem::forget(alloc);
+    }
+}
+
 impl Drop for Inner {
     fn drop(&mut self) {
         // After a fault (a timeout, a lost device) the GPU may still run work that uses the
@@ -855,6 +872,7 @@ impl Drop for Inner {
         // returns them) rather than hang before the error is printed.
         if self.faulted.load(Ordering::Acquire) {
             log::warn!("the device faulted: its objects are left to the process's exit");
+            self.leak();
             return;
         }
         // Otherwise wait for what was submitted, at most the timeout; past it, leak likewise.
@@ -871,6 +889,7 @@ impl Drop for Inner {
                     "the GPU did not finish its work within {:?} at exit ({e:?}): its objects are left to the process's exit",
                     self.timeout
                 );
+                self.leak();
                 return;
             }
         }
@@ -914,8 +933,11 @@ impl Drop for Inner {
                 loader.destroy_debug_utils_messenger(m, None);
             }
             self.instance.destroy_instance(None);
+            // The messenger and the instance are gone: nothing calls into the canary or the
+            // loader any more.
+            std::mem::ManuallyDrop::drop(&mut self.canary);
+            std::mem::ManuallyDrop::drop(&mut self.entry);
         }
-        let _ = &self.entry;
         let _ = self.physical;
         let _ = self.queue_family;
     }

@@ -546,10 +546,9 @@ impl Trainer {
         }
         if rays % q != 0 {
             let lo = (rays / q) * q;
+            let nearest = if lo == 0 { format!("{q}") } else { format!("{lo} or {}", lo + q) };
             return bad(format!(
-                "must be a multiple of {q} rays (this model's weight-gradient blocks), so that the gradient is the same as the whole step's; use {} or {}",
-                lo.max(q),
-                lo + q
+                "must be a multiple of {q} rays (this model's weight-gradient blocks), so that the gradient is the same as the whole step's; use {nearest}"
             ));
         }
         let info = self.ctx.info();

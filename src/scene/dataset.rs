@@ -9,6 +9,11 @@ use serde::{Deserialize, Serialize};
 
 use super::geometry::{centre, Mat4};
 
+/// The largest side of a view, in pixels.
+pub const MAX_SIDE: usize = 1 << 16;
+/// The most pixels a view may have (256 Mpx; the renderer's own bound).
+pub const MAX_VIEW_PIXELS: u64 = 1 << 28;
+
 /// Why a capture could not be read. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
@@ -234,6 +239,17 @@ impl Dataset {
                 return Err(invalid(source, format!("split `{split}` is empty")));
             }
             let (w, h) = (views[0].width, views[0].height);
+            // Every size later becomes a u32 image extent and a pixel count that is allocated:
+            // bounded here, where the file is named.
+            if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE || (w as u64) * (h as u64) > MAX_VIEW_PIXELS {
+                return Err(invalid(
+                    source,
+                    format!(
+                        "`{}` is {w}x{h}: each side must be 1..={MAX_SIDE} and the view at most {MAX_VIEW_PIXELS} pixels",
+                        views[0].name
+                    ),
+                ));
+            }
             for v in views {
                 if (v.width, v.height) != (w, h) {
                     return Err(invalid(
