@@ -193,7 +193,7 @@ fn render_writes_a_png_of_the_requested_size() {
         ),
         (
             &["--samples", "300,300"][..],
-            "--samples 300,300: the fused kernels hold at most samples per ray = 512; this model needs 600",
+            "--samples 300,300: cascade_samples [300, 300]: 600 samples per ray, the kernels hold at most 512",
         ),
     ] {
         let a = args(extra);

@@ -39,14 +39,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let mut opts = a.tuning.options(false, &model);
     opts.all_levels = false; // scores are the last level's
     let mut r = super::renderer(&ctx, &model, &opts)?;
-    // --fast: the probe spreads over the first views.
+    // --fast: the probe spreads over every view (up to fast::PROBE_FRAMES of them), sized to
+    // about a tenth of the exact evaluation.
+    let sets = nerfpp::nerf::fast::candidates(opts.empty_grid).len();
     let probe = || {
-        let first: Vec<_> = views
-            .iter()
-            .take(3)
-            .map(|v| v.camera().rays(a.min_depth))
-            .collect();
-        Ok(nerfpp::nerf::fast::probe_rays(&first))
+        let cams: Vec<_> = views.iter().map(|v| v.camera()).collect();
+        let job: usize = cams.iter().map(|c| c.width * c.height).sum();
+        let rays = nerfpp::nerf::fast::path_probe(&cams, a.min_depth, nerfpp::nerf::fast::probe_size(job, sets));
+        nerfpp::nerf::check_rays(&rays).context("the probe's rays")?;
+        Ok(rays)
     };
     let (opts, probe) = a.tuning.choose(&mut r, probe, opts)?;
     let mut evals = 0.0;

@@ -422,6 +422,14 @@ fn positive(s: &str) -> Result<usize, String> {
     }
 }
 
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+        Ok(_) => Err("must be a positive, finite number of seconds".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// Which Vulkan device to use and whether to validate.
 #[derive(Args, Debug, Clone)]
 pub struct DeviceArgs {
@@ -489,16 +497,20 @@ pub struct RenderTuning {
     /// sooner, at the cost of more (smaller) dispatches.
     #[arg(long, value_name = "N", default_value_t = 16)]
     pub segment: u32,
-    /// The fastest approximations within an error budget: a probe of a few thousand rays
-    /// spread over the first frames is rendered exactly and with each knob set (early ray
-    /// termination, known-empty space, the coarse level's density lattice, per-ray importance
-    /// counts, combined); the fastest whose PSNR to the exact render is at
-    /// least `--min-psnr` is used for the job (the exact render where none is). The probe's
-    /// table goes to stderr and into the job's JSON summary. Overrides the knob flags above.
+    /// The fastest approximations within an error budget: a probe of a few hundred to a few
+    /// thousand rays spread over the whole job (about a tenth of its exact time) is rendered
+    /// exactly and with each knob set (early ray termination, known-empty space, the coarse
+    /// level's density lattice, per-ray importance counts, combined); the fastest whose PSNR
+    /// to the exact render is at least `--min-psnr` is used (the exact render where none is).
+    /// `render --path` then checks every frame: a stratified random subset of its pixels is
+    /// rendered exactly, and a frame whose estimated PSNR to exact has a 95 % lower bound
+    /// under the budget is rendered again with a milder set, ultimately exactly; render.json
+    /// holds each frame's knobs, estimate, bound and seconds. The probe's table goes to stderr
+    /// and into the job's JSON summary. Overrides the knob flags above.
     #[arg(long)]
     pub fast: bool,
     /// Error budget of `--fast` (implies it): dB of PSNR to the exact render, measured on the
-    /// probe. Default 45 (an error that costs ≤ 0.1 dB against the ground truth for renders up to
+    /// probe and, for `render --path`, held on every frame. Default 45 (an error that costs ≤ 0.1 dB against the ground truth for renders up to
     /// ~32 dB PSNR).
     #[arg(long, value_name = "DB")]
     pub min_psnr: Option<f64>,
@@ -776,6 +788,13 @@ pub struct RenderArgs {
     /// Frames per second of `--video` (default: a nerfstudio path's own `fps`, else 24).
     #[arg(long)]
     pub fps: Option<f64>,
+    /// With --path: a time budget, seconds per frame (implies --fast). The probe predicts
+    /// each knob set's time per frame (its frame check included); the mildest that fits is
+    /// used (the exact render if it does; the fastest if none does), and every frame's PSNR
+    /// to the exact render is estimated and reported. With --min-psnr as well, a frame under
+    /// that budget falls back to milder sets.
+    #[arg(long, value_name = "S", value_parser = positive_seconds)]
+    pub seconds_per_frame: Option<f64>,
     /// The number of shards of `--shard auto` where the scheduler does not say (Kubernetes:
     /// the Job's `completions`).
     #[arg(long, env = "NERFPP_SHARD_COUNT")]

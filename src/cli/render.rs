@@ -10,6 +10,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use super::RenderArgs;
 use nerfpp::model::Model;
+use nerfpp::nerf::fast::Knobs;
 use nerfpp::output::LevelOutput;
 use nerfpp::scene::dataset::View;
 use nerfpp::scene::formats::{self, ReadOptions};
@@ -180,13 +181,22 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let mut opts = args.tuning.options(false, model);
     opts.all_levels = false; // the image is the last level's
     let mut r = super::renderer(&ctx, model, &opts)?;
-    let (opts, _) =
-        args.tuning
-            .choose(&mut r, || Ok(nerfpp::nerf::fast::probe_rays([&rays])), opts)?;
+    // --fast: the view checks itself like a path's frame (nerf::job).
+    let plan = plan_job(args, &mut r, std::slice::from_ref(&cam), &opts)?;
     let t = Instant::now();
-    let out = r.render(&rays, &opts)?;
+    let (out, record) = match &plan {
+        Some((plan, _)) if plan.chain != [Knobs::exact()] => {
+            let frame = nerfpp::nerf::job::Frame { camera: &cam, min_depth: args.min_depth, index: 0 };
+            let (out, rec) = nerfpp::nerf::job::render_frame(&mut r, &frame, &opts, plan, &|_, _| {})?;
+            (out, Some(rec))
+        }
+        _ => (r.render(&rays, &opts)?, None),
+    };
     let secs = t.elapsed().as_secs_f64();
-    let fine = out.levels.last().expect("at least one level");
+    let fine = out
+        .levels
+        .last()
+        .context("the render returned no level")?;
     nerfpp::image_io::write_png(&args.out, w, h, &fine.rgb)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     println!(
@@ -195,6 +205,20 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
         ctx.info().name,
         args.out.display()
     );
+    if let Some(rec) = record {
+        match rec.estimate {
+            Some(e) => println!(
+                "checked: {}; estimated PSNR to exact {:.2} dB (95 % bound {:.2} dB, {} exact rays, {:.1} % of the time){}",
+                rec.flags,
+                e.psnr,
+                e.psnr_lower,
+                e.rays,
+                100.0 * rec.check_seconds / (rec.check_seconds + rec.seconds).max(1e-12),
+                if rec.fell_back { "; fell back from the probe's choice" } else { "" }
+            ),
+            None => println!("checked: under the budget with every faster set; rendered exactly"),
+        }
+    }
     Ok(())
 }
 
@@ -302,23 +326,19 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         .iter()
         .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
     let mut renderer = super::renderer(&ctx, &model, &opts)?;
-    // --fast: the probe spreads over the first frames of this shard's path.
-    let (opts, probe) = if todo.is_empty() {
-        (opts, None)
-    } else {
-        let probe = || {
-            let first: Vec<_> = todo
-                .iter()
-                .take(3)
-                .map(|v| v.camera().rays(args.min_depth))
-                .collect();
-            for (v, r) in todo.iter().zip(&first) {
-                nerfpp::nerf::check_rays(r).with_context(|| format!("camera `{}`", v.name))?;
-            }
-            Ok(nerfpp::nerf::fast::probe_rays(&first))
-        };
-        args.tuning.choose(&mut renderer, probe, opts)?
+    let cams: Vec<nerfpp::reference::rays::Camera> = todo.iter().map(|v| v.camera()).collect();
+    // --fast / --seconds-per-frame: a probe spanning this shard's frames picks the knob sets;
+    // every frame then checks itself against exact rays (nerf::job).
+    let base = opts.clone();
+    let (opts, plan, probe) = match plan_job(&args, &mut renderer, &cams, &opts)? {
+        None => (opts, None, None),
+        Some((plan, probe)) if plan.chain == [Knobs::exact()] => {
+            eprintln!("--fast: no knob set pays on this job; rendering it exactly");
+            (Knobs::exact().apply(&opts), None, Some(probe))
+        }
+        Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), Some(probe)),
     };
+    let mut records: Vec<(String, nerfpp::nerf::job::FrameRecord)> = Vec::new();
     let evals = std::cell::Cell::new(0.0f64);
     ctx.reset_peak();
     let mp = MultiProgress::new();
@@ -351,41 +371,93 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             }
             Ok(())
         });
-        // One tile pipeline across all frames: the next frame's first tiles are uploaded while
-        // the GPU finishes this one; each finished frame goes to the writer thread.
-        let frames = todo.iter().map(|v| {
-            let rays = v.camera().rays(args.min_depth);
-            nerfpp::nerf::check_rays(&rays).map_err(|e| {
-                nerfpp::nerf::RenderError::Option(format!(
-                    "{}: camera `{}`: {e}",
-                    src.display(),
-                    v.name
-                ))
-            })?;
-            rays_total += rays.len();
-            Ok(rays)
-        });
-        let rendered = renderer
-            .render_frames(
-                frames,
-                &opts,
-                &|_, done, total| {
-                    frame.set_length(total as u64);
-                    frame.set_position(done as u64);
-                },
-                &mut |f, mut out| {
-                    evals.set(evals.get() + out.mlp_evals_per_ray() / todo.len() as f64);
-                    let v = &todo[f];
-                    let l = out.levels.pop().expect("at least one level");
-                    // A send fails only when the writer stopped (a failed write): stop rendering
-                    // at once; the writer's error is the one reported below.
-                    tx.send((v.name.clone(), v.width, v.height, l))
-                        .map_err(|_| {
-                            nerfpp::nerf::RenderError::Option("the frame writer stopped".into())
-                        })
-                },
-            )
-            .map_err(anyhow::Error::from);
+        let rendered = match &plan {
+            None => {
+                // One tile pipeline across all frames: the next frame's first tiles are uploaded while
+                // the GPU finishes this one; each finished frame goes to the writer thread.
+                let frames = todo.iter().map(|v| {
+                    let rays = v.camera().rays(args.min_depth);
+                    nerfpp::nerf::check_rays(&rays).map_err(|e| {
+                        nerfpp::nerf::RenderError::Option(format!(
+                            "{}: camera `{}`: {e}",
+                            src.display(),
+                            v.name
+                        ))
+                    })?;
+                    rays_total += rays.len();
+                    Ok(rays)
+                });
+                renderer
+                    .render_frames(
+                        frames,
+                        &opts,
+                        &|_, done, total| {
+                            frame.set_length(total as u64);
+                            frame.set_position(done as u64);
+                        },
+                        &mut |f, mut out| {
+                            evals.set(evals.get() + out.mlp_evals_per_ray() / todo.len() as f64);
+                            let v = &todo[f];
+                            let l = out.levels.pop().expect("at least one level");
+                            // A send fails only when the writer stopped (a failed write): stop rendering
+                            // at once; the writer's error is the one reported below.
+                            tx.send((v.name.clone(), v.width, v.height, l))
+                                .map_err(|_| {
+                                    nerfpp::nerf::RenderError::Option("the frame writer stopped".into())
+                                })
+                        },
+                    )
+                    .map_err(anyhow::Error::from)
+            }
+            Some(plan) => {
+                let mut done = Ok(());
+                for (f, v) in todo.iter().enumerate() {
+                    let index = views.iter().position(|w| std::ptr::eq(w, *v)).unwrap_or(f);
+                    let spec = nerfpp::nerf::job::Frame { camera: &cams[f], min_depth: args.min_depth, index };
+                    let r = nerfpp::nerf::job::render_frame(&mut renderer, &spec, &base, plan, &|done, total| {
+                        frame.set_length(total as u64);
+                        frame.set_position(done as u64);
+                    })
+                    .with_context(|| format!("{}: camera `{}`", src.display(), v.name));
+                    let (mut out, rec) = match r {
+                        Ok(x) => x,
+                        Err(e) => {
+                            done = Err(e);
+                            break;
+                        }
+                    };
+                    rays_total += v.width * v.height;
+                    evals.set(evals.get() + rec.mlp_evals_per_ray / todo.len() as f64);
+                    if rec.fell_back {
+                        let tried: Vec<String> = rec.attempts[..rec.attempts.len() - 1]
+                            .iter()
+                            .map(|a| match a.estimate {
+                                Some(e) => format!("{} (estimated {:.2} dB, bound {:.2} dB)", a.flags, e.psnr, e.psnr_lower),
+                                None => a.flags.clone(),
+                            })
+                            .collect();
+                        mp.println(format!(
+                            "frame `{}`: under the {} dB budget with {}; rendered with {}",
+                            v.name,
+                            plan.min_psnr,
+                            tried.join(", then "),
+                            rec.flags
+                        ))
+                        .ok();
+                    }
+                    let Some(l) = out.levels.pop() else {
+                        done = Err(anyhow::anyhow!("camera `{}`: the render returned no level", v.name));
+                        break;
+                    };
+                    records.push((v.name.clone(), rec));
+                    if tx.send((v.name.clone(), v.width, v.height, l)).is_err() {
+                        // The writer stopped (a failed write): its error is the one reported.
+                        break;
+                    }
+                }
+                done
+            }
+        };
         drop(tx);
         let written = writer
             .join()
@@ -412,11 +484,35 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         args.out.display(),
         ctx.peak_bytes() as f64 / (1 << 20) as f64
     );
+    // Per frame: the knobs kept, the estimated PSNR to exact with its bound, MLP work, seconds.
+    let check = plan.as_ref().map(|p| nerfpp::nerf::job::summarise(&records.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(), p.min_psnr, p.z));
+    if let Some(c) = &check {
+        println!(
+            "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest 95 % bound {}); the checks took {:.1} % of the time",
+            c.frames,
+            c.fell_back,
+            c.exact,
+            c.min_psnr_estimate.map_or("-".into(), |x| format!("{x:.2} dB")),
+            c.min_psnr_lower.map_or("-".into(), |x| format!("{x:.2} dB")),
+            100.0 * c.check_share
+        );
+    }
+    let frame_table: Vec<serde_json::Value> = records
+        .iter()
+        .map(|(name, r)| {
+            let mut v = serde_json::to_value(r).unwrap_or_default();
+            if let Some(o) = v.as_object_mut() {
+                o.insert("name".into(), name.clone().into());
+            }
+            v
+        })
+        .collect();
     let summary = serde_json::json!({
         "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
         "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
         "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
-        "mlp_evals_per_ray": evals.get(), "knobs": nerfpp::nerf::fast::Knobs::of(&opts), "fast": probe,
+        "mlp_evals_per_ray": evals.get(), "knobs": Knobs::of(&opts), "fast": probe,
+        "checked": check, "frames": frame_table,
     });
     let name = if n > 1 {
         format!("render.{k}of{n}.json")
@@ -439,6 +535,72 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// With `--fast` or `--seconds-per-frame`: probes knob sets on rays spanning the job's frames
+/// (sized to about a tenth of the exact job) and returns the plan every frame follows — the
+/// first set, the milder fallbacks, the exact render — with the probe's figures. None: exact.
+fn plan_job(
+    args: &RenderArgs,
+    renderer: &mut nerfpp::nerf::Renderer,
+    cams: &[nerfpp::reference::rays::Camera],
+    opts: &nerfpp::nerf::RenderOptions,
+) -> anyhow::Result<Option<(nerfpp::nerf::job::Plan, nerfpp::nerf::fast::Probe)>> {
+    use nerfpp::nerf::{fast, job};
+    let time = args.seconds_per_frame;
+    if cams.is_empty() || !(args.tuning.fast() || time.is_some()) {
+        return Ok(None);
+    }
+    let budget = args.tuning.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
+    fast::check_budget(budget)?;
+    let knobs = fast::candidates(opts.empty_grid);
+    let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
+    let n = fast::probe_size(job_rays, knobs.len());
+    let probe_rays = fast::path_probe(cams, args.min_depth, n);
+    nerfpp::nerf::check_rays(&probe_rays).context("the probe's rays")?;
+    eprintln!(
+        "--fast: probing {} knob sets on {} rays from {} of the {} frames (about {:.0} % of the exact job), budget ≥ {budget} dB PSNR to the exact render ...",
+        knobs.len(),
+        probe_rays.len(),
+        cams.len().min(fast::PROBE_FRAMES),
+        cams.len(),
+        100.0 * (knobs.len() + 2) as f64 * probe_rays.len() as f64 / job_rays.max(1) as f64
+    );
+    let (_, p) = fast::choose(renderer, &probe_rays, opts, budget, &knobs, &|i, n| {
+        if i < n {
+            eprint!("\r  knob set {}/{n} ", i + 1);
+        } else {
+            eprintln!();
+        }
+    })?;
+    eprintln!("{}", p.report());
+    let frame_rays = job_rays / cams.len();
+    let (first, chain) = match time {
+        None => (p.chosen, None),
+        Some(s) => {
+            let (k, t) = fast::for_time(&p, frame_rays, job::check_rays_for(frame_rays, 2.0), s);
+            eprintln!(
+                "--seconds-per-frame {s}: {} (predicted {t:.3} s per frame{})",
+                k.flags(),
+                if t > s { "; no knob set fits, this is the fastest" } else { "" }
+            );
+            // A time budget alone keeps its set on every frame (the frames' PSNR reported);
+            // with --min-psnr, frames under it still fall back.
+            (k, args.tuning.min_psnr.is_none().then(|| vec![k]))
+        }
+    };
+    let speedup = p.rows.iter().find(|r| r.knobs == first).map_or(1.0, |r| r.speedup);
+    let chain = chain.unwrap_or_else(|| job::chain(first, &p, 1));
+    Ok(Some((
+        job::Plan {
+            chain,
+            min_psnr: if time.is_some() && args.tuning.min_psnr.is_none() { 0.0 } else { budget },
+            z: job::Z_95,
+            check_rays: None,
+            speedup,
+        },
+        p,
+    )))
 }
 
 /// What a render folder's frames were made from (`frames.json`, written before the first
@@ -464,7 +626,7 @@ impl FramesKey {
         let mut tuning = args.tuning.clone();
         tuning.tile_rays = 0;
         let mut h = sha2::Sha256::new();
-        h.update(format!("{tuning:?}|{:?}|{}", model.config, args.min_depth));
+        h.update(format!("{tuning:?}|{:?}|{}|{:?}", model.config, args.min_depth, args.seconds_per_frame));
         h.update(nerfpp::train::dataset_sha256(views));
         Ok(Self {
             model: args.model.display().to_string(),

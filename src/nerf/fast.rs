@@ -1,6 +1,6 @@
 //! `--fast`: the fastest set of approximations whose measured error stays within a budget.
 //!
-//! A *probe* — a few thousand rays spread over the first frames of the job — is rendered
+//! A *probe* — a few hundred to a few thousand rays spread over the job — is rendered
 //! exactly and with each knob set of [`candidates`] (early ray termination, known-empty space,
 //! the coarse level's density lattice, per-ray importance counts); each is timed after a warm-up (pipelines compiled,
 //! grids built) and compared with the exact render, timed before and after the sets (a device
@@ -235,6 +235,70 @@ pub fn probe_rays<'a>(frames: impl IntoIterator<Item = &'a Rays>) -> Rays {
         }
     }
     out
+}
+
+/// Frames a job's probe spans at most (evenly spaced, the first and the last included).
+pub const PROBE_FRAMES: usize = 16;
+/// Fewest rays a probe takes (fewer, and its timings are the dispatches' fixed costs).
+pub const MIN_PROBE_RAYS: usize = 512;
+/// The share of the exact job's time a probe is sized to.
+pub const PROBE_SHARE: f64 = 0.10;
+
+/// Rays of a probe of `sets` knob sets on a job of `job_rays` rays. The probe renders its rays
+/// timed once per set and twice exactly (plus 64 rays of warm-up each), and a set costs about
+/// the exact render or less, so (sets + 2) probe renders take about PROBE_SHARE of the exact
+/// job at PROBE_SHARE · job_rays / (sets + 2) rays; within [`MIN_PROBE_RAYS`]..=[`PROBE_RAYS`]
+/// and never more than the job has.
+pub fn probe_size(job_rays: usize, sets: usize) -> usize {
+    let share = (PROBE_SHARE * job_rays as f64 / (sets + 2) as f64) as usize;
+    share.clamp(MIN_PROBE_RAYS, PROBE_RAYS).min(job_rays)
+}
+
+/// A probe that spans a job: `rays` rays from up to [`PROBE_FRAMES`] of `cameras`, evenly
+/// spaced over the job (the first and the last included), from stratified pixels of each
+/// (keyed by the frame's place, so a re-run probes the same rays). Only those rays are made.
+pub fn path_probe(cameras: &[crate::reference::rays::Camera], min_depth: f32, rays: usize) -> Rays {
+    let n = cameras.len();
+    let k = n.min(PROBE_FRAMES).max(1);
+    let picks: Vec<usize> = if k <= 1 {
+        vec![0]
+    } else {
+        (0..k).map(|i| i * (n - 1) / (k - 1)).collect()
+    };
+    let mut out = Rays::default();
+    for (j, &f) in picks.iter().enumerate() {
+        let Some(cam) = cameras.get(f) else { continue };
+        // The rays left, shared by the frames left.
+        let want = rays.saturating_sub(out.len()) / (picks.len() - j);
+        let at = crate::nerf::job::stratified_pixels(cam.width, cam.height, want, (f as u64) << 32 | 0x9e37);
+        let r = crate::nerf::job::rays_at(cam, &at, min_depth);
+        out.origin.extend(r.origin);
+        out.dir.extend(r.dir);
+        out.min_depth.extend(r.min_depth);
+    }
+    out
+}
+
+/// For a time budget: the mildest of the probe's sets (and the exact render) whose predicted
+/// seconds per frame of `frame_rays` rays fit `seconds`, where a set's time is the frame at its
+/// probe rate plus `check_rays` at the exact rate (the exact render needs no check). Milder
+/// means a higher PSNR to exact on the probe (the exact render first). Where none fits, the
+/// fastest. Returns the set and its predicted seconds.
+pub fn for_time(probe: &Probe, frame_rays: usize, check_rays: usize, seconds: f64) -> (Knobs, f64) {
+    let exact_rate = probe.exact_rays_per_s.max(1e-9);
+    // The exact rate at the rows' place (the device's speed drifts during a probe): each row's
+    // rate is its speed-up over the interpolated exact time.
+    let mut sets: Vec<(Knobs, f64, f64)> = vec![(Knobs::exact(), f64::INFINITY, frame_rays as f64 / exact_rate)];
+    for r in &probe.rows {
+        let t = frame_rays as f64 / (exact_rate * r.speedup.max(1e-9)) + check_rays as f64 / exact_rate;
+        sets.push((r.knobs, r.psnr_to_exact, t));
+    }
+    sets.sort_by(|a, b| b.1.total_cmp(&a.1));
+    if let Some(&(k, _, t)) = sets.iter().find(|s| s.2 <= seconds) {
+        return (k, t);
+    }
+    let &(k, _, t) = sets.iter().min_by(|a, b| a.2.total_cmp(&b.2)).expect("the exact render is a set");
+    (k, t)
 }
 
 /// Renders `rays` with `opts` once to warm up (pipelines compiled, grids built) and once

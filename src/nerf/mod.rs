@@ -8,6 +8,7 @@ pub mod backward;
 pub mod coopmat;
 pub mod fast;
 pub mod forward;
+pub mod job;
 pub mod occupancy;
 pub mod options;
 pub mod params;

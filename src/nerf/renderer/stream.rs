@@ -239,6 +239,17 @@ impl Renderer {
         self.render_impl(rays, opts, &|_, _| {})
     }
 
+    /// [`Renderer::render`] with `progress(rays_done, rays_total)` after every tile.
+    pub fn render_with_progress(
+        &mut self,
+        rays: &Rays,
+        opts: &RenderOptions,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<RenderOutput, RenderError> {
+        check_rays(rays)?;
+        self.render_impl(rays, opts, progress)
+    }
+
     fn render_impl(
         &mut self,
         rays: &Rays,

@@ -1,0 +1,149 @@
+//! A checked render job (`nerf::job`): every frame rendered with approximations checks itself
+//! against exact rays and falls back where its bound breaks the budget. Measured here against
+//! separate exact renders of every frame, on a path built to defeat a first-frames probe: it
+//! starts looking up into the empty sky of the built-in scene and turns onto the object.
+
+mod common;
+use common::*;
+use nerfpp::model::Model;
+use nerfpp::nerf::fast::Knobs;
+use nerfpp::nerf::{job, RenderOptions, Renderer};
+use nerfpp::scene::dataset::View;
+use nerfpp::scene::geometry::{look_at, pinhole};
+
+/// The official-trained model of the built-in scene (bundled beside the demo model).
+fn official_model() -> Model {
+    let path = demo_model_path().with_file_name("official_synth96_tiny.safetensors");
+    Model::load(&path).expect("the official-trained model")
+}
+
+/// `n` frames of `w`x`h` on the built-in scene's path radius: the first look straight up (the
+/// sky, nothing near), the last at the object, the target swept between them.
+pub fn turning_path(n: usize, w: usize, h: usize) -> Vec<View> {
+    let f = 0.75 * w as f64;
+    let k = pinhole(f, f, w as f64 / 2.0, h as f64 / 2.0);
+    (0..n)
+        .map(|i| {
+            let t = i as f64 / (n - 1).max(1) as f64;
+            let a = 0.4 + 0.8 * t;
+            let pos = [0.7 * a.cos(), -0.1, 0.7 * a.sin()];
+            // Up is −y in this scene.
+            let sky = [pos[0] * 0.9, -1.5, pos[2] * 0.9];
+            let s = (t * 1.6).min(1.0);
+            let target = [sky[0] * (1.0 - s), sky[1] * (1.0 - s) + 0.05 * s, sky[2] * (1.0 - s)];
+            View::without_image(format!("{i:04}"), w, h, k, look_at(pos, target, [0.0, -1.0, 0.0]))
+        })
+        .collect()
+}
+
+fn options(model: &Model) -> RenderOptions {
+    RenderOptions {
+        all_levels: false,
+        numeric: model.numeric_mode(),
+        background: model.config.background.is_nerf(),
+        ..RenderOptions::default()
+    }
+}
+
+fn measured(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    nerfpp::metrics::psnr(a, b, None).expect("same size")
+}
+
+/// An aggressive set: coarse termination, high emptiness thresholds, the density lattice and
+/// few importance samples — it errs on frames with content and little where there is none.
+fn aggressive() -> Knobs {
+    Knobs {
+        early_stop: 0.05,
+        segment: 4,
+        empty_below: 0.5,
+        empty_below_bg: 8.0,
+        empty_grid: 32,
+        coarse_lattice: true,
+        adaptive: 8.0,
+    }
+}
+
+#[test]
+fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
+    let Some(gpu) = gpu() else { return };
+    let model = official_model();
+    let base = options(&model);
+    let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
+    let views = turning_path(10, 64, 48);
+    let cams: Vec<_> = views.iter().map(|v| v.camera()).collect();
+    // The exact frames, and what the aggressive set gives on each (the truth the checks are
+    // measured against).
+    let exact: Vec<Vec<[f64; 3]>> = cams
+        .iter()
+        .map(|c| r.render(&c.rays(1e-4), &base).expect("exact").levels.remove(0).rgb)
+        .collect();
+    let fast: Vec<f64> = cams
+        .iter()
+        .zip(&exact)
+        .map(|(c, e)| measured(&r.render(&c.rays(1e-4), &aggressive().apply(&base)).expect("fast").levels.remove(0).rgb, e))
+        .collect();
+    // The budget between the frames' own errors (their median), so that the path has frames
+    // on both sides of it, whatever the platform's arithmetic.
+    let mut sorted = fast.clone();
+    sorted.sort_by(f64::total_cmp);
+    let budget = sorted[sorted.len() / 2];
+    eprintln!("aggressive set, PSNR to exact per frame: {fast:.2?}; budget {budget:.2} dB");
+    assert!(sorted[0] + 3.0 < sorted[sorted.len() - 1], "the path's frames differ in error: {fast:.2?}");
+    let plan = job::Plan {
+        chain: vec![aggressive(), Knobs::exact()],
+        min_psnr: budget,
+        z: job::Z_95,
+        check_rays: Some(512),
+        speedup: 1.0,
+    };
+    let mut records = Vec::new();
+    for (i, cam) in cams.iter().enumerate() {
+        let frame = job::Frame { camera: cam, min_depth: 1e-4, index: i };
+        let (mut out, rec) = job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("checked frame");
+        let kept = out.levels.remove(0).rgb;
+        let truth = measured(&kept, &exact[i]);
+        let first = rec.attempts[0].estimate.expect("the approximate try has a check");
+        eprintln!(
+            "frame {i}: measured {:.2} dB, estimated {:.2} dB (bound {:.2}), kept {} ({:.1} ms check, {:.1} ms frame)",
+            fast[i],
+            first.psnr,
+            first.psnr_lower,
+            rec.flags,
+            1e3 * rec.check_seconds,
+            1e3 * rec.seconds
+        );
+        // The estimate is within 1 dB of the frame's measured PSNR to exact.
+        assert!((first.psnr - fast[i]).abs() <= 1.0, "frame {i}: estimated {:.2} dB, measured {:.2} dB", first.psnr, fast[i]);
+        if rec.fell_back {
+            // Rendered again exactly: the exact render, bit for bit.
+            assert_eq!(kept, exact[i], "frame {i}: a fallback to exact is the exact render");
+            assert!(first.psnr_lower < budget);
+        } else {
+            // Kept: its bound held, and so does the measured error.
+            assert!(first.psnr_lower >= budget);
+            assert!(truth >= budget, "frame {i}: kept at {truth:.2} dB, under the {budget:.2} dB budget");
+        }
+        records.push(rec);
+    }
+    let s = job::summarise(&records, budget, job::Z_95);
+    assert!(s.fell_back >= 1 && s.fell_back < records.len(), "some frames fall back, not all: {s:?}");
+    // The first frames (the sky) keep the fast set: a first-frames probe would have seen only
+    // them.
+    assert!(!records[0].fell_back, "the sky frame keeps the aggressive set");
+    assert!(records.last().expect("frames").fell_back || fast[fast.len() - 1] >= budget);
+}
+
+#[test]
+fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
+    let Some(gpu) = gpu() else { return };
+    let model = official_model();
+    let base = options(&model);
+    let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
+    let cam = turning_path(3, 32, 24)[2].camera();
+    let plan = job::Plan { chain: vec![Knobs::exact()], min_psnr: 45.0, z: job::Z_95, check_rays: None, speedup: 1.0 };
+    let frame = job::Frame { camera: &cam, min_depth: 1e-4, index: 0 };
+    let (out, rec) = job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("frame");
+    let exact = r.render(&cam.rays(1e-4), &base).expect("exact");
+    assert_eq!(out.levels[0].rgb, exact.levels[0].rgb);
+    assert!(rec.estimate.is_none() && !rec.fell_back && rec.check_seconds == 0.0);
+}
