@@ -1,0 +1,91 @@
+//! How a frame's error to the exact render is spread, and what a checked render's estimate of
+//! it sees: float and 8-bit PSNR of one knob set on one camera, and the estimate from checks
+//! of several sizes.
+//!
+//! `cargo run --example check_error -- MODEL DATA SPLIT FRAME "FLAGS"` where FLAGS are the
+//! knob set's as `render --fast` prints them (e.g. `--early-stop 0.01 --segment 8
+//! --adaptive-samples 32`).
+
+use nerfpp::nerf::fast::Knobs;
+use nerfpp::nerf::job;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let [_, model, data, split, frame, flags] = &a[..] else {
+        eprintln!("usage: check_error MODEL DATA SPLIT FRAME FLAGS");
+        std::process::exit(2);
+    };
+    let model = nerfpp::model::Model::load(std::path::Path::new(model)).expect("model");
+    let ds = nerfpp::scene::formats::read(std::path::Path::new(data), nerfpp::scene::formats::Format::Auto, &Default::default()).expect("data");
+    let view = ds.splits[split].iter().find(|v| &v.name == frame).expect("frame");
+    let mut k = Knobs::exact();
+    let f: Vec<&str> = flags.split_whitespace().collect();
+    for w in f.windows(2) {
+        let v = || w[1].parse::<f32>().expect("number");
+        match w[0] {
+            "--early-stop" => k.early_stop = v(),
+            "--segment" => k.segment = v() as u32,
+            "--empty-below" => k.empty_below = v(),
+            "--empty-below-bg" => k.empty_below_bg = v(),
+            "--empty-grid" => k.empty_grid = v() as u32,
+            "--adaptive-samples" => k.adaptive = v(),
+            _ => {}
+        }
+    }
+    k.coarse_lattice = f.contains(&"--coarse-lattice");
+    let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
+    let base = nerfpp::nerf::RenderOptions { all_levels: false, numeric: model.numeric_mode(), ..Default::default() };
+    let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &base).expect("renderer");
+    let cam = view.camera();
+    let rays = cam.rays(1e-4);
+    let exact = r.render(&rays, &base).expect("exact").levels.remove(0).rgb;
+    let fast = r.render(&rays, &k.apply(&base)).expect("fast").levels.remove(0).rgb;
+    let q = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|c| ((c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8) as f64 / 255.0)).collect::<Vec<_>>();
+    let psnr = nerfpp::metrics::psnr(&fast, &exact, None).expect("psnr");
+    let psnr8 = nerfpp::metrics::psnr(&q(&fast), &q(&exact), None).expect("psnr");
+    let mut d: Vec<f64> = fast.iter().zip(&exact).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0).collect();
+    let total: f64 = d.iter().sum();
+    d.sort_by(|a, b| b.total_cmp(a));
+    let top = |share: f64| d[..((d.len() as f64 * share) as usize).max(1)].iter().sum::<f64>() / total;
+    println!("{}: {} — float PSNR {psnr:.2} dB, 8-bit {psnr8:.2} dB; the worst 1 % of pixels hold {:.0} % of the squared error, the worst 0.1 % {:.0} %", view.name, k.flags(), 100.0 * top(0.01), 100.0 * top(0.001));
+    // Proxies of where the error is, from the approximate render alone: the image's local
+    // contrast, and the coarse level's disagreement with the fine one.
+    let (w, h) = (cam.width, cam.height);
+    let contrast: Vec<f64> = (0..w * h)
+        .map(|i| {
+            let (u, v) = (i % w, i / w);
+            let mut m = 0.0f64;
+            for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                let (x, y) = (u as i64 + du, v as i64 + dv);
+                if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                    let j = y as usize * w + x as usize;
+                    m = m.max((0..3).map(|c| (fast[i][c] - fast[j][c]).abs()).fold(0.0, f64::max));
+                }
+            }
+            m
+        })
+        .collect();
+    let both = r.render(&rays, &nerfpp::nerf::RenderOptions { all_levels: true, ..k.apply(&base) }).expect("levels");
+    let cascade: Vec<f64> = both.levels[0].rgb.iter().zip(&both.levels[1].rgb).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max)).collect();
+    let err: Vec<f64> = fast.iter().zip(&exact).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0).collect();
+    for (name, proxy) in [("contrast", &contrast), ("coarse-vs-fine", &cascade)] {
+        let mut idx: Vec<usize> = (0..w * h).collect();
+        idx.sort_by(|&a, &b| proxy[b].total_cmp(&proxy[a]));
+        let held = |share: f64| idx[..((idx.len() as f64 * share) as usize).max(1)].iter().map(|&i| err[i]).sum::<f64>() / total;
+        println!("  {name}: its top 1 % of pixels hold {:.0} % of the squared error, top 2 % {:.0} %, top 5 % {:.0} %, top 10 % {:.0} %", 100.0 * held(0.01), 100.0 * held(0.02), 100.0 * held(0.05), 100.0 * held(0.10));
+    }
+    for n in [256, 1024, 4096] {
+        let mut est = Vec::new();
+        for seed in 0..20 {
+            let at = job::stratified_pixels(cam.width, cam.height, n, seed);
+            let w: Vec<f64> = at.iter().map(|p| p.1).collect();
+            let ea: Vec<_> = at.iter().map(|p| fast[p.0]).collect();
+            let ee: Vec<_> = at.iter().map(|p| exact[p.0]).collect();
+            est.push(job::estimate(&ea, &ee, &w, rays.len(), job::Z_95));
+        }
+        let below = est.iter().filter(|e| e.psnr_lower > psnr).count();
+        let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
+        let (lo, hi) = est.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| (a.min(e.psnr), b.max(e.psnr)));
+        println!("  {n:>5} check rays, 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}); bound above the truth in {below}/20");
+    }
+}
