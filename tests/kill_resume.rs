@@ -234,9 +234,10 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
     synth_scene(&data, (24, 18), (1, 1, 8), 2);
     let reference = root.join("reference");
     let whole = run_ok(render_cmd(&data, &reference), "render");
+    // The frames: not the summaries, the folder's lock or its record of the frames' source.
     let frames: Vec<String> = tree(&reference)
         .into_iter()
-        .filter(|f| !f.starts_with("render"))
+        .filter(|f| !f.starts_with("render") && !f.starts_with(".nerfpp.") && f != "frames.json")
         .collect();
     assert_eq!(frames.len(), 8 * 3, "{frames:?}");
 

@@ -48,7 +48,9 @@ fn files(dir: &Path) -> Vec<String> {
         .expect("dir")
         .flatten()
         .map(|e| e.file_name().to_string_lossy().to_string())
-        .filter(|n| !n.starts_with("render"))
+        // The frames: not the summaries, the folder's locks or its record of what the frames
+        // come from.
+        .filter(|n| !n.starts_with("render") && !n.starts_with(".nerfpp.") && n != "frames.json")
         .collect();
     v.sort();
     v

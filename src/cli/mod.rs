@@ -422,6 +422,15 @@ fn positive(s: &str) -> Result<usize, String> {
     }
 }
 
+/// A probe's progress on stderr: `knob set i/n`, then a newline.
+pub fn probe_progress(i: usize, n: usize) {
+    if i < n {
+        eprint!("\r  knob set {}/{n} ", i + 1);
+    } else {
+        eprintln!();
+    }
+}
+
 fn positive_seconds(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
@@ -657,13 +666,7 @@ impl RenderTuning {
             knobs.len(),
             probe.len()
         );
-        let (o, p) = fast::choose(renderer, probe, &opts, budget, &knobs, &|i, n| {
-            if i < n {
-                eprint!("\r  knob set {}/{n} ", i + 1);
-            } else {
-                eprintln!();
-            }
-        })?;
+        let (o, p) = fast::choose(renderer, probe, &opts, budget, &knobs, &probe_progress)?;
         eprintln!("{}", p.report());
         Ok((o, Some(p)))
     }

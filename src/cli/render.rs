@@ -411,24 +411,30 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             }
             Some(plan) => {
                 let mut done = Ok(());
+                let mut ladder = nerfpp::nerf::job::Ladder::default();
                 for (f, v) in todo.iter().enumerate() {
+                    let this = ladder.plan(plan);
                     let index = views.iter().position(|w| std::ptr::eq(w, *v)).unwrap_or(f);
                     let spec = nerfpp::nerf::job::Frame { camera: &cams[f], min_depth: args.min_depth, index };
-                    let r = nerfpp::nerf::job::render_frame(&mut renderer, &spec, &base, plan, &|done, total| {
+                    let r = nerfpp::nerf::job::render_frame(&mut renderer, &spec, &base, &this, &|done, total| {
                         frame.set_length(total as u64);
                         frame.set_position(done as u64);
                     })
                     .with_context(|| format!("{}: camera `{}`", src.display(), v.name));
-                    let (mut out, rec) = match r {
+                    let (mut out, mut rec) = match r {
                         Ok(x) => x,
                         Err(e) => {
                             done = Err(e);
                             break;
                         }
                     };
+                    ladder.update(plan, &rec);
+                    // In the job's terms: kept with another set than the probe's choice.
+                    let tried_more = rec.attempts.len() > 1;
+                    rec.fell_back = rec.attempts.last().is_some_and(|a| a.knobs != plan.chain[0]);
                     rays_total += v.width * v.height;
                     evals.set(evals.get() + rec.mlp_evals_per_ray / todo.len() as f64);
-                    if rec.fell_back {
+                    if tried_more {
                         let tried: Vec<String> = rec.attempts[..rec.attempts.len() - 1]
                             .iter()
                             .map(|a| match a.estimate {
@@ -553,8 +559,9 @@ fn plan_job(
     }
     let budget = args.tuning.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
     fast::check_budget(budget)?;
-    let knobs = fast::candidates(opts.empty_grid);
     let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
+    // Grids sized to the job (their build is a fixed cost a short job cannot carry).
+    let knobs = fast::candidates(fast::grid_for_job(job_rays, renderer.config(), opts.empty_grid));
     let n = fast::probe_size(job_rays, knobs.len());
     let probe_rays = fast::path_probe(cams, args.min_depth, n);
     nerfpp::nerf::check_rays(&probe_rays).context("the probe's rays")?;
@@ -566,13 +573,7 @@ fn plan_job(
         cams.len(),
         100.0 * (knobs.len() + 2) as f64 * probe_rays.len() as f64 / job_rays.max(1) as f64
     );
-    let (_, p) = fast::choose(renderer, &probe_rays, opts, budget, &knobs, &|i, n| {
-        if i < n {
-            eprint!("\r  knob set {}/{n} ", i + 1);
-        } else {
-            eprintln!();
-        }
-    })?;
+    let (_, p) = fast::choose(renderer, &probe_rays, opts, budget, &knobs, &super::probe_progress)?;
     eprintln!("{}", p.report());
     let frame_rays = job_rays / cams.len();
     let (first, chain) = match time {

@@ -254,6 +254,32 @@ pub fn probe_size(job_rays: usize, sets: usize) -> usize {
     share.clamp(MIN_PROBE_RAYS, PROBE_RAYS).min(job_rays)
 }
 
+/// The share of the exact job's MLP work the occupancy grids and density lattices of a probe
+/// may take.
+pub const GRID_SHARE: f64 = 0.05;
+
+/// The grid resolution (cells per axis) a job affords: building its grids evaluates σ at
+/// (res + 1)³ lattice corners per cascade level and volume, which should stay within
+/// [`GRID_SHARE`] of the exact job's MLP evaluations (`job_rays` × the exact render's
+/// evaluations per ray: each level's samples, the importance ones included, in both volumes).
+/// The largest power of two from 16 up to `max` that does (16 where none does): a 96x72 job
+/// of 8 frames of a 16+32 model affords 32, a 1280x720 path of 24 frames 128.
+pub fn grid_for_job(job_rays: usize, config: &crate::model::ModelConfig, max: u32) -> u32 {
+    let levels = config.cascade_samples.len().max(1);
+    let mut per_ray = 0usize;
+    let mut cumulative = 0usize;
+    for &n in &config.cascade_samples {
+        cumulative += n;
+        per_ray += 2 * cumulative;
+    }
+    let afford = GRID_SHARE * job_rays as f64 * per_ray as f64 / (2 * levels) as f64;
+    let mut res = 16u32.min(max);
+    while res * 2 <= max && f64::from(res * 2 + 1).powi(3) <= afford {
+        res *= 2;
+    }
+    res
+}
+
 /// A probe that spans a job: `rays` rays from up to [`PROBE_FRAMES`] of `cameras`, evenly
 /// spaced over the job (the first and the last included), from stratified pixels of each
 /// (keyed by the frame's place, so a re-run probes the same rays). Only those rays are made.
@@ -464,6 +490,20 @@ mod tests {
             grid_seconds: 0.0,
             within_budget,
         }
+    }
+
+    #[test]
+    fn grids_are_sized_to_the_job() {
+        let c = crate::model::ModelConfig::tiny();
+        assert_eq!(c.cascade_samples, vec![16, 32]);
+        assert_eq!(grid_for_job(8 * 96 * 72, &c, 128), 32);
+        assert_eq!(grid_for_job(24 * 1280 * 720, &c, 128), 128);
+        assert_eq!(grid_for_job(24 * 1280 * 720, &c, 64), 64);
+        assert_eq!(grid_for_job(10, &c, 128), 16);
+        // A probe's share of a job, and its bounds.
+        assert_eq!(probe_size(8 * 96 * 72, 7), 614);
+        assert_eq!(probe_size(100, 7), 100);
+        assert_eq!(probe_size(1 << 30, 7), PROBE_RAYS);
     }
 
     #[test]

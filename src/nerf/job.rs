@@ -196,7 +196,8 @@ pub struct FrameRecord {
     pub estimate: Option<Estimate>,
     /// Every set tried, in order (the last one kept).
     pub attempts: Vec<Attempt>,
-    /// Whether a milder set than the job's first had to render it.
+    /// Whether a milder set than the first one tried had to render it (a job that starts
+    /// frames along a [`Ladder`] says: than the job's first set).
     pub fell_back: bool,
     pub mlp_evals_per_ray: f64,
     /// Seconds of the kept render and every failed one.
@@ -327,6 +328,48 @@ pub fn chain(first: Knobs, probe: &crate::nerf::fast::Probe, milder: usize) -> V
     v.extend(rows.iter().take(milder).map(|r| r.knobs));
     v.push(Knobs::exact());
     v
+}
+
+/// Where along a plan's chain each frame starts. Frames of a path look alike, so a frame
+/// starts with the set the previous frame kept (not the exact render: a frame that needed it
+/// starts the next one on the mildest approximate set); after [`Ladder::RETRY_AFTER`] frames
+/// kept at the start, the next starts one set faster again.
+#[derive(Clone, Debug, Default)]
+pub struct Ladder {
+    start: usize,
+    kept_in_a_row: usize,
+}
+
+impl Ladder {
+    pub const RETRY_AFTER: usize = 4;
+
+    /// The plan for the next frame: `plan`'s chain from this ladder's start.
+    pub fn plan(&self, plan: &Plan) -> Plan {
+        let start = self.start.min(plan.chain.len().saturating_sub(1));
+        Plan {
+            chain: plan.chain[start..].to_vec(),
+            ..plan.clone()
+        }
+    }
+
+    /// Moves the start after a frame rendered with [`Ladder::plan`] of `plan`.
+    pub fn update(&mut self, plan: &Plan, record: &FrameRecord) {
+        let n = plan.chain.len();
+        if n < 2 {
+            return;
+        }
+        let kept = self.start.min(n - 1) + record.attempts.len().saturating_sub(1);
+        if kept > self.start {
+            self.start = kept.min(n - 2);
+            self.kept_in_a_row = 0;
+        } else {
+            self.kept_in_a_row += 1;
+            if self.kept_in_a_row >= Self::RETRY_AFTER && self.start > 0 {
+                self.start -= 1;
+                self.kept_in_a_row = 0;
+            }
+        }
+    }
 }
 
 /// A checked job's totals.
@@ -468,6 +511,34 @@ mod tests {
         assert_eq!(est.psnr, est.psnr_lower);
         let same = estimate(&exact, &exact, &wt, 48, Z_95);
         assert_eq!(same.psnr, crate::metrics::PSNR_IDENTICAL_DB);
+    }
+
+    #[test]
+    fn frames_start_where_the_last_one_was_kept_and_retry_faster_sets() {
+        let k = |e: f32| Knobs { early_stop: e, segment: 8, ..Knobs::exact() };
+        let plan = Plan { chain: vec![k(0.1), k(0.01), Knobs::exact()], min_psnr: 45.0, z: Z_95, check_rays: None, speedup: 2.0 };
+        let rec = |tries: usize| FrameRecord {
+            frame: 0,
+            flags: String::new(),
+            estimate: None,
+            attempts: (0..tries)
+                .map(|_| Attempt { knobs: Knobs::exact(), flags: String::new(), estimate: None, accepted: false, seconds: 0.0, mlp_evals_per_ray: 0.0 })
+                .collect(),
+            fell_back: tries > 1,
+            mlp_evals_per_ray: 0.0,
+            seconds: 0.0,
+            check_seconds: 0.0,
+        };
+        let mut l = Ladder::default();
+        assert_eq!(l.plan(&plan).chain, plan.chain);
+        // Down to exact: the next frame starts on the mildest approximate set, not exact.
+        l.update(&plan, &rec(3));
+        assert_eq!(l.plan(&plan).chain, vec![k(0.01), Knobs::exact()]);
+        // Kept there RETRY_AFTER times: one set faster again.
+        for _ in 0..Ladder::RETRY_AFTER {
+            l.update(&plan, &rec(1));
+        }
+        assert_eq!(l.plan(&plan).chain, plan.chain);
     }
 
     #[test]

@@ -392,6 +392,11 @@ impl Renderer {
         &self.ctx
     }
 
+    /// The architecture this renderer runs (the model's, with any `--samples` applied).
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
     /// The portable fused MLP's tile (samples, vec4 output blocks, unrolled inputs).
     pub fn mlp_shape(&self) -> MlpTile {
         self.mlp

@@ -203,6 +203,7 @@ fn remove_stale(paths: &RunPaths, keep: &Manifest) {
         }
     }
     crate::io::remove_temp_files(&paths.dir);
+    crate::io::remove_temp_files(&paths.checkpoints);
 }
 
 /// The settings a run was started with (`train.json`), where the folder has them.

@@ -317,7 +317,9 @@ pub fn run(
                 )));
             }
             truncate_metrics(&paths.metrics, c.step as u64)?;
+            // The run folder is locked: temporary files in it are a killed writer's.
             crate::io::remove_temp_files(&paths.dir);
+            crate::io::remove_temp_files(&paths.checkpoints);
             resumed_grid = c.grid;
             (c.model, Some((c.adam_m, c.adam_v, c.step)))
         }
