@@ -147,3 +147,46 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
     assert_eq!(out.levels[0].rgb, exact.levels[0].rgb);
     assert!(rec.estimate.is_none() && !rec.fell_back && rec.check_seconds == 0.0);
 }
+
+#[test]
+fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
+    if gpu().is_none() {
+        return;
+    }
+    let root = tmp_dir("job", "cli");
+    let data = root.join("scene");
+    synth_scene(&data, (24, 18), (1, 1, 4), 3);
+    // The path's frames each get a record: knobs, estimate and bound, seconds, check seconds.
+    let out = root.join("fast");
+    let o = render_path_cmd(&data, &out).args(["--fast", "--min-psnr", "30"]).output().expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("render.json")).expect("render.json")).expect("json");
+    let frames = j["frames"].as_array().expect("per-frame records");
+    let probe_chose_exact = j["fast"]["chosen_flags"] == "exact";
+    if probe_chose_exact {
+        // Nothing to check: the exact render, said so.
+        assert!(frames.is_empty() && j["checked"].is_null(), "{j}");
+    } else {
+        assert_eq!(frames.len(), 4, "{j}");
+        for f in frames {
+            assert!(f["name"].is_string() && f["flags"].is_string() && f["seconds"].as_f64().is_some() && f["check_seconds"].as_f64().is_some(), "{f}");
+            if let Some(e) = f["estimate"].as_object() {
+                let (p, lo) = (e["psnr"].as_f64().expect("psnr"), e["psnr_lower"].as_f64().expect("bound"));
+                assert!(lo <= p && lo >= 30.0, "kept frames hold the budget: {f}");
+            }
+        }
+        assert_eq!(j["checked"]["frames"], 4);
+        assert!(j["checked"]["guarantee"].as_str().expect("words").contains("95 %"));
+    }
+    // A time budget: taken, and every frame still reports what it cost in error.
+    let out = root.join("timed");
+    let o = render_path_cmd(&data, &out).args(["--seconds-per-frame", "100"]).output().expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--seconds-per-frame 100"), "{err}");
+    // 100 s a frame fits the exact render: nothing approximated, nothing to check.
+    assert!(err.contains("--seconds-per-frame 100: exact"), "{err}");
+    let o = render_path_cmd(&data, &root.join("bad")).args(["--seconds-per-frame", "0"]).output().expect("runs");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("positive"));
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -333,7 +333,11 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     let (opts, plan, probe) = match plan_job(&args, &mut renderer, &cams, &opts)? {
         None => (opts, None, None),
         Some((plan, probe)) if plan.chain == [Knobs::exact()] => {
-            eprintln!("--fast: no knob set pays on this job; rendering it exactly");
+            if args.seconds_per_frame.is_some() {
+                eprintln!("--seconds-per-frame: the exact render fits; rendering the job exactly");
+            } else {
+                eprintln!("--fast: no knob set pays on this job; rendering it exactly");
+            }
             (Knobs::exact().apply(&opts), None, Some(probe))
         }
         Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), Some(probe)),
