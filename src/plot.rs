@@ -69,14 +69,35 @@ fn font() -> bool {
     })
 }
 
+/// The points no other point beats in both time and value (less or equal time and a higher
+/// or equal value, one of them strictly): their indices, fastest first. A non-finite value
+/// counts as the highest.
+pub fn pareto_front(points: &[Point]) -> Vec<usize> {
+    let v = |p: &Point| if p.value.is_nan() { f64::NEG_INFINITY } else { p.value };
+    let mut front: Vec<usize> = (0..points.len())
+        .filter(|&i| {
+            !points.iter().enumerate().any(|(j, q)| {
+                j != i
+                    && q.seconds <= points[i].seconds
+                    && v(q) >= v(&points[i])
+                    && (q.seconds < points[i].seconds || v(q) > v(&points[i]))
+            })
+        })
+        .collect();
+    front.sort_by(|&a, &b| points[a].seconds.total_cmp(&points[b].seconds));
+    front
+}
+
 /// Draws `points` as a labelled scatter plot (x: seconds, log scale; y: `y_label`) into the
-/// PNG `path`, written atomically. Returns whether text could be drawn (a font was found).
+/// PNG `path`, written atomically, with their Pareto front ([`pareto_front`]) as a line and
+/// point `chosen` (if any) in red. Returns whether text could be drawn (a font was found).
 /// Non-finite values are drawn at the top edge and labelled as such.
 pub fn scatter_png(
     path: &Path,
     title: &str,
     y_label: &str,
     points: &[Point],
+    chosen: Option<usize>,
 ) -> Result<bool, PlotError> {
     let err = draw_error(path);
     let has_font = font();
@@ -116,7 +137,7 @@ pub fn scatter_png(
         let (plot_area, legend) = root.split_horizontally(w - 330);
         if has_font {
             for (i, p) in points.iter().enumerate() {
-                let line = format!("{:>2}  {}", i + 1, p.label);
+                let line = format!("{:>2}{} {}", i + 1, if chosen == Some(i) { "*" } else { " " }, p.label);
                 legend
                     .draw(&Text::new(
                         line,
@@ -146,13 +167,21 @@ pub fn scatter_png(
             mesh.disable_x_mesh().disable_y_mesh();
         }
         mesh.draw().map_err(|e| err(e.to_string()))?;
+        let y_of = |p: &Point| if p.value.is_finite() { p.value } else { y1 - pad * 0.3 };
+        let front: Vec<(f64, f64)> = pareto_front(points).into_iter().map(|i| (xs[i], y_of(&points[i]))).collect();
+        if front.len() > 1 {
+            chart
+                .draw_series(LineSeries::new(front, RGBColor(120, 120, 120).stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?;
+        }
         for (i, (p, &x)) in points.iter().zip(&xs).enumerate() {
             let (y, label) = if p.value.is_finite() {
                 (p.value, format!("{}", i + 1))
             } else {
-                (y1 - pad * 0.3, format!("{} ({})", i + 1, p.value))
+                (y_of(p), format!("{} ({})", i + 1, p.value))
             };
-            let marker = EmptyElement::at((x, y)) + Circle::new((0, 0), 5, BLUE.filled());
+            let colour = if chosen == Some(i) { RED } else { BLUE };
+            let marker = EmptyElement::at((x, y)) + Circle::new((0, 0), if chosen == Some(i) { 8 } else { 5 }, colour.filled());
             if has_font {
                 let text = Text::new(label, (7, -16), ("sans-serif", 14).into_font());
                 chart
@@ -270,4 +299,18 @@ pub fn curves_png(
     }
     write_png(path, w, h, rgb)?;
     Ok(has_font)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_front_keeps_what_nothing_beats_in_time_and_value() {
+        let p = |seconds: f64, value: f64| Point { label: String::new(), seconds, value };
+        // exact (slow, best), a fast good set, a slower worse one, the fastest worst one.
+        let pts = [p(4.0, f64::INFINITY), p(2.0, 50.0), p(3.0, 48.0), p(1.0, 40.0)];
+        assert_eq!(pareto_front(&pts), vec![3, 1, 0]);
+        assert_eq!(pareto_front(&[p(1.0, 1.0), p(1.0, 1.0)]), vec![0, 1], "ties beat neither");
+    }
 }

@@ -122,7 +122,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             info.name, args.knob_width, args.knob_height
         );
         let text =
-            nerfpp::plot::scatter_png(&args.plot, &title, "PSNR to fp32 reference (dB)", &points)?;
+            nerfpp::plot::scatter_png(&args.plot, &title, "PSNR to fp32 reference (dB)", &points, None)?;
         println!(
             "plot        {}{}",
             args.plot.display(),

@@ -594,6 +594,9 @@ fn plan_job(
             (k, args.tuning.min_psnr.is_none().then(|| vec![k]))
         }
     };
+    if args.path.is_some() {
+        write_probe_plot(&args.out.join("fast.png"), &p, frame_rays, first)?;
+    }
     let speedup = p.rows.iter().find(|r| r.knobs == first).map_or(1.0, |r| r.speedup);
     let chain = chain.unwrap_or_else(|| job::chain(first, &p, 1));
     Ok(Some((
@@ -606,6 +609,32 @@ fn plan_job(
         },
         p,
     )))
+}
+
+/// The probe's quality-against-time plot: PSNR to the exact render against the seconds a frame
+/// of `frame_rays` rays takes at each set's probe rate (the exact render at the top, the Pareto
+/// front drawn, the job's first set in red).
+fn write_probe_plot(path: &Path, p: &nerfpp::nerf::fast::Probe, frame_rays: usize, first: Knobs) -> anyhow::Result<()> {
+    let rate = p.exact_rays_per_s.max(1e-9);
+    let mut points = vec![nerfpp::plot::Point {
+        label: "exact".into(),
+        seconds: frame_rays as f64 / rate,
+        value: f64::INFINITY,
+    }];
+    points.extend(p.rows.iter().map(|r| nerfpp::plot::Point {
+        label: r.flags.replace("--", "").replace("empty-below", "empty").replace("adaptive-samples", "adaptive"),
+        seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
+        value: r.psnr_to_exact,
+    }));
+    let chosen = if first == Knobs::exact() { Some(0) } else { p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1) };
+    let title = format!("probe: PSNR to exact vs seconds per frame (budget {} dB)", p.min_psnr);
+    let text = nerfpp::plot::scatter_png(path, &title, "PSNR to the exact render (dB)", &points, chosen)?;
+    eprintln!(
+        "quality against time: {}{}",
+        path.display(),
+        if text { "" } else { " (no TrueType font found: drawn without text; set NERFPP_FONT)" }
+    );
+    Ok(())
 }
 
 /// What a render folder's frames were made from (`frames.json`, written before the first
