@@ -16,8 +16,16 @@ fn main() {
         std::process::exit(2);
     };
     let model = nerfpp::model::Model::load(std::path::Path::new(model)).expect("model");
-    let ds = nerfpp::scene::formats::read(std::path::Path::new(data), nerfpp::scene::formats::Format::Auto, &Default::default()).expect("data");
-    let view = ds.splits[split].iter().find(|v| &v.name == frame).expect("frame");
+    let ds = nerfpp::scene::formats::read(
+        std::path::Path::new(data),
+        nerfpp::scene::formats::Format::Auto,
+        &Default::default(),
+    )
+    .expect("data");
+    let view = ds.splits[split]
+        .iter()
+        .find(|v| &v.name == frame)
+        .expect("frame");
     let mut k = Knobs::exact();
     let f: Vec<&str> = flags.split_whitespace().collect();
     for w in f.windows(2) {
@@ -34,19 +42,41 @@ fn main() {
     }
     k.coarse_lattice = f.contains(&"--coarse-lattice");
     let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
-    let base = nerfpp::nerf::RenderOptions { all_levels: false, numeric: model.numeric_mode(), ..Default::default() };
+    let base = nerfpp::nerf::RenderOptions {
+        all_levels: false,
+        numeric: model.numeric_mode(),
+        ..Default::default()
+    };
     let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &base).expect("renderer");
     let cam = view.camera();
     let rays = cam.rays(1e-4);
     let exact = r.render(&rays, &base).expect("exact").levels.remove(0).rgb;
-    let fast = r.render(&rays, &k.apply(&base)).expect("fast").levels.remove(0).rgb;
-    let q = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|c| ((c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8) as f64 / 255.0)).collect::<Vec<_>>();
+    let fast = r
+        .render(&rays, &k.apply(&base))
+        .expect("fast")
+        .levels
+        .remove(0)
+        .rgb;
+    let q = |v: &[[f64; 3]]| {
+        v.iter()
+            .map(|p| p.map(|c| ((c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8) as f64 / 255.0))
+            .collect::<Vec<_>>()
+    };
     let psnr = nerfpp::metrics::psnr(&fast, &exact, None).expect("psnr");
     let psnr8 = nerfpp::metrics::psnr(&q(&fast), &q(&exact), None).expect("psnr");
-    let mut d: Vec<f64> = fast.iter().zip(&exact).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0).collect();
+    let mut d: Vec<f64> = fast
+        .iter()
+        .zip(&exact)
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
+        .collect();
     let total: f64 = d.iter().sum();
     d.sort_by(|a, b| b.total_cmp(a));
-    let top = |share: f64| d[..((d.len() as f64 * share) as usize).max(1)].iter().sum::<f64>() / total;
+    let top = |share: f64| {
+        d[..((d.len() as f64 * share) as usize).max(1)]
+            .iter()
+            .sum::<f64>()
+            / total
+    };
     println!("{}: {} — float PSNR {psnr:.2} dB, 8-bit {psnr8:.2} dB; the worst 1 % of pixels hold {:.0} % of the squared error, the worst 0.1 % {:.0} %", view.name, k.flags(), 100.0 * top(0.01), 100.0 * top(0.001));
     // Proxies of where the error is, from the approximate render alone: the image's local
     // contrast, and the coarse level's disagreement with the fine one.
@@ -59,19 +89,46 @@ fn main() {
                 let (x, y) = (u as i64 + du, v as i64 + dv);
                 if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
                     let j = y as usize * w + x as usize;
-                    m = m.max((0..3).map(|c| (fast[i][c] - fast[j][c]).abs()).fold(0.0, f64::max));
+                    m = m.max(
+                        (0..3)
+                            .map(|c| (fast[i][c] - fast[j][c]).abs())
+                            .fold(0.0, f64::max),
+                    );
                 }
             }
             m
         })
         .collect();
-    let both = r.render(&rays, &nerfpp::nerf::RenderOptions { all_levels: true, ..k.apply(&base) }).expect("levels");
-    let cascade: Vec<f64> = both.levels[0].rgb.iter().zip(&both.levels[1].rgb).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max)).collect();
-    let err: Vec<f64> = fast.iter().zip(&exact).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0).collect();
+    let both = r
+        .render(
+            &rays,
+            &nerfpp::nerf::RenderOptions {
+                all_levels: true,
+                ..k.apply(&base)
+            },
+        )
+        .expect("levels");
+    let cascade: Vec<f64> = both.levels[0]
+        .rgb
+        .iter()
+        .zip(&both.levels[1].rgb)
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max))
+        .collect();
+    let err: Vec<f64> = fast
+        .iter()
+        .zip(&exact)
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
+        .collect();
     for (name, proxy) in [("contrast", &contrast), ("coarse-vs-fine", &cascade)] {
         let mut idx: Vec<usize> = (0..w * h).collect();
         idx.sort_by(|&a, &b| proxy[b].total_cmp(&proxy[a]));
-        let held = |share: f64| idx[..((idx.len() as f64 * share) as usize).max(1)].iter().map(|&i| err[i]).sum::<f64>() / total;
+        let held = |share: f64| {
+            idx[..((idx.len() as f64 * share) as usize).max(1)]
+                .iter()
+                .map(|&i| err[i])
+                .sum::<f64>()
+                / total
+        };
         println!("  {name}: its top 1 % of pixels hold {:.0} % of the squared error, top 2 % {:.0} %, top 5 % {:.0} %, top 10 % {:.0} %", 100.0 * held(0.01), 100.0 * held(0.02), 100.0 * held(0.05), 100.0 * held(0.10));
     }
     for n in [256, 1024, 4096] {
@@ -85,7 +142,11 @@ fn main() {
         }
         let below = est.iter().filter(|e| e.psnr_lower > psnr).count();
         let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
-        let (lo, hi) = est.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| (a.min(e.psnr), b.max(e.psnr)));
+        let (lo, hi) = est
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+                (a.min(e.psnr), b.max(e.psnr))
+            });
         println!("  {n:>5} check rays, 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}); bound above the truth in {below}/20");
     }
 }

@@ -7,8 +7,18 @@
 use std::path::Path;
 
 fn load(p: &Path) -> Vec<[f64; 3]> {
-    let img = image::open(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())).to_rgb8();
-    img.pixels().map(|q| [q[0] as f64 / 255.0, q[1] as f64 / 255.0, q[2] as f64 / 255.0]).collect()
+    let img = image::open(p)
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .to_rgb8();
+    img.pixels()
+        .map(|q| {
+            [
+                q[0] as f64 / 255.0,
+                q[1] as f64 / 255.0,
+                q[2] as f64 / 255.0,
+            ]
+        })
+        .collect()
 }
 
 fn main() {
@@ -32,7 +42,10 @@ fn main() {
         .filter(|n| n.ends_with(".png") && !n.contains('_'))
         .collect();
     names.sort();
-    println!("{:<10} {:>10} {:>10} {:>10} {:>9} {:>9}  knobs", "frame", "measured", "estimate", "bound", "seconds", "check s");
+    println!(
+        "{:<10} {:>10} {:>10} {:>10} {:>9} {:>9}  knobs",
+        "frame", "measured", "estimate", "bound", "seconds", "check s"
+    );
     let mut worst = f64::INFINITY;
     for n in names {
         let x = load(&a.join(&n));
@@ -41,10 +54,22 @@ fn main() {
         worst = worst.min(m);
         let stem = n.trim_end_matches(".png");
         let rec = frames.iter().find(|f| f["name"] == stem);
-        let f = |k: &str| rec.and_then(|r| r["estimate"][k].as_f64()).map_or("-".to_string(), |v| format!("{v:.2}"));
-        let g = |k: &str| rec.and_then(|r| r[k].as_f64()).map_or("-".to_string(), |v| format!("{v:.3}"));
+        let f = |k: &str| {
+            rec.and_then(|r| r["estimate"][k].as_f64())
+                .map_or("-".to_string(), |v| format!("{v:.2}"))
+        };
+        let g = |k: &str| {
+            rec.and_then(|r| r[k].as_f64())
+                .map_or("-".to_string(), |v| format!("{v:.3}"))
+        };
         let knobs = rec.and_then(|r| r["flags"].as_str()).unwrap_or("-");
-        println!("{stem:<10} {m:>10.2} {:>10} {:>10} {:>9} {:>9}  {knobs}", f("psnr"), f("psnr_lower"), g("seconds"), g("check_seconds"));
+        println!(
+            "{stem:<10} {m:>10.2} {:>10} {:>10} {:>9} {:>9}  {knobs}",
+            f("psnr"),
+            f("psnr_lower"),
+            g("seconds"),
+            g("check_seconds")
+        );
     }
     println!("worst frame: {worst:.2} dB (8-bit frames)");
 }

@@ -204,7 +204,13 @@ mod tests {
         assert_ne!(a, b);
         // Not the old counter scheme: the part after the pid is no small number.
         let n = a.file_name().unwrap().to_string_lossy().into_owned();
-        let r: u64 = n.rsplit('-').next().unwrap().trim_end_matches(".tmp").parse().unwrap();
+        let r: u64 = n
+            .rsplit('-')
+            .next()
+            .unwrap()
+            .trim_end_matches(".tmp")
+            .parse()
+            .unwrap();
         assert!(r > 1_000_000, "{n}");
         // A link where the temporary file goes: create_new refuses it, the target is untouched.
         #[cfg(unix)]
@@ -218,7 +224,10 @@ mod tests {
             write_atomic(&p, b"frame").unwrap();
             assert_eq!(std::fs::read(&target).unwrap(), b"precious");
             assert_eq!(std::fs::read(&p).unwrap(), b"frame");
-            assert!(!std::fs::symlink_metadata(&p).unwrap().file_type().is_symlink());
+            assert!(!std::fs::symlink_metadata(&p)
+                .unwrap()
+                .file_type()
+                .is_symlink());
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

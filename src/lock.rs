@@ -67,13 +67,12 @@ fn stamp(f: &mut File, what: &str) {
     let _ = f.flush();
 }
 
-fn try_take(
-    f: &mut File,
-    dir: &Path,
-    path: &Path,
-    shared: bool,
-) -> Result<(), LockError> {
-    let r = if shared { f.try_lock_shared() } else { f.try_lock() };
+fn try_take(f: &mut File, dir: &Path, path: &Path, shared: bool) -> Result<(), LockError> {
+    let r = if shared {
+        f.try_lock_shared()
+    } else {
+        f.try_lock()
+    };
     match r {
         Ok(()) => Ok(()),
         Err(std::fs::TryLockError::WouldBlock) => Err(LockError::Held {
@@ -120,9 +119,7 @@ impl FolderLock {
         let mut s = open(&path)?;
         try_take(&mut s, dir, &path, false)?;
         stamp(&mut s, &format!("{what} --shard {k}/{n}"));
-        Ok(Self {
-            _files: vec![f, s],
-        })
+        Ok(Self { _files: vec![f, s] })
     }
 }
 
@@ -142,7 +139,10 @@ mod tests {
         let a = FolderLock::exclusive(&d, "train").unwrap();
         let e = FolderLock::exclusive(&d, "train").unwrap_err().to_string();
         assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
-        assert!(e.contains("nerfpp train") && e.contains(&d.display().to_string()), "{e}");
+        assert!(
+            e.contains("nerfpp train") && e.contains(&d.display().to_string()),
+            "{e}"
+        );
         // Shards are refused while an unsharded job holds the folder.
         assert!(FolderLock::shard(&d, 0, 2, "render").is_err());
         drop(a);
@@ -155,7 +155,9 @@ mod tests {
         let d = dir("shard");
         let s0 = FolderLock::shard(&d, 0, 2, "render").unwrap();
         let _s1 = FolderLock::shard(&d, 1, 2, "render").unwrap();
-        let e = FolderLock::shard(&d, 0, 2, "render").unwrap_err().to_string();
+        let e = FolderLock::shard(&d, 0, 2, "render")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--shard 0/2"), "{e}");
         assert!(FolderLock::exclusive(&d, "render").is_err());
         drop(s0);

@@ -188,7 +188,10 @@ mod tests {
             psnr(&big, &big, Some(&mask)),
             Err(MetricError::Mask { .. })
         ));
-        assert!(matches!(psnr(&big, &img, None), Err(MetricError::Size { .. })));
+        assert!(matches!(
+            psnr(&big, &img, None),
+            Err(MetricError::Size { .. })
+        ));
         assert!((ssim(&big, &big, 12, 12, None).unwrap() - 1.0).abs() < 1e-12);
     }
 }

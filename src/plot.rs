@@ -73,7 +73,13 @@ fn font() -> bool {
 /// or equal value, one of them strictly): their indices, fastest first. A non-finite value
 /// counts as the highest.
 pub fn pareto_front(points: &[Point]) -> Vec<usize> {
-    let v = |p: &Point| if p.value.is_nan() { f64::NEG_INFINITY } else { p.value };
+    let v = |p: &Point| {
+        if p.value.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            p.value
+        }
+    };
     let mut front: Vec<usize> = (0..points.len())
         .filter(|&i| {
             !points.iter().enumerate().any(|(j, q)| {
@@ -137,7 +143,12 @@ pub fn scatter_png(
         let (plot_area, legend) = root.split_horizontally(w - 330);
         if has_font {
             for (i, p) in points.iter().enumerate() {
-                let line = format!("{:>2}{} {}", i + 1, if chosen == Some(i) { "*" } else { " " }, p.label);
+                let line = format!(
+                    "{:>2}{} {}",
+                    i + 1,
+                    if chosen == Some(i) { "*" } else { " " },
+                    p.label
+                );
                 legend
                     .draw(&Text::new(
                         line,
@@ -167,11 +178,23 @@ pub fn scatter_png(
             mesh.disable_x_mesh().disable_y_mesh();
         }
         mesh.draw().map_err(|e| err(e.to_string()))?;
-        let y_of = |p: &Point| if p.value.is_finite() { p.value } else { y1 - pad * 0.3 };
-        let front: Vec<(f64, f64)> = pareto_front(points).into_iter().map(|i| (xs[i], y_of(&points[i]))).collect();
+        let y_of = |p: &Point| {
+            if p.value.is_finite() {
+                p.value
+            } else {
+                y1 - pad * 0.3
+            }
+        };
+        let front: Vec<(f64, f64)> = pareto_front(points)
+            .into_iter()
+            .map(|i| (xs[i], y_of(&points[i])))
+            .collect();
         if front.len() > 1 {
             chart
-                .draw_series(LineSeries::new(front, RGBColor(120, 120, 120).stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    front,
+                    RGBColor(120, 120, 120).stroke_width(2),
+                ))
                 .map_err(|e| err(e.to_string()))?;
         }
         for (i, (p, &x)) in points.iter().zip(&xs).enumerate() {
@@ -181,7 +204,12 @@ pub fn scatter_png(
                 (y_of(p), format!("{} ({})", i + 1, p.value))
             };
             let colour = if chosen == Some(i) { RED } else { BLUE };
-            let marker = EmptyElement::at((x, y)) + Circle::new((0, 0), if chosen == Some(i) { 8 } else { 5 }, colour.filled());
+            let marker = EmptyElement::at((x, y))
+                + Circle::new(
+                    (0, 0),
+                    if chosen == Some(i) { 8 } else { 5 },
+                    colour.filled(),
+                );
             if has_font {
                 let text = Text::new(label, (7, -16), ("sans-serif", 14).into_font());
                 chart
@@ -307,10 +335,23 @@ mod tests {
 
     #[test]
     fn the_front_keeps_what_nothing_beats_in_time_and_value() {
-        let p = |seconds: f64, value: f64| Point { label: String::new(), seconds, value };
+        let p = |seconds: f64, value: f64| Point {
+            label: String::new(),
+            seconds,
+            value,
+        };
         // exact (slow, best), a fast good set, a slower worse one, the fastest worst one.
-        let pts = [p(4.0, f64::INFINITY), p(2.0, 50.0), p(3.0, 48.0), p(1.0, 40.0)];
+        let pts = [
+            p(4.0, f64::INFINITY),
+            p(2.0, 50.0),
+            p(3.0, 48.0),
+            p(1.0, 40.0),
+        ];
         assert_eq!(pareto_front(&pts), vec![3, 1, 0]);
-        assert_eq!(pareto_front(&[p(1.0, 1.0), p(1.0, 1.0)]), vec![0, 1], "ties beat neither");
+        assert_eq!(
+            pareto_front(&[p(1.0, 1.0), p(1.0, 1.0)]),
+            vec![0, 1],
+            "ties beat neither"
+        );
     }
 }

@@ -229,9 +229,30 @@ mod tests {
 
     #[test]
     fn frames_sort_in_natural_order() {
-        let mut v = vec!["r_10.png", "r_2.png", "r_1.png", "a.png", "r_02.png", "r_100.png", "b10.png", "b9.png"];
+        let mut v = vec![
+            "r_10.png",
+            "r_2.png",
+            "r_1.png",
+            "a.png",
+            "r_02.png",
+            "r_100.png",
+            "b10.png",
+            "b9.png",
+        ];
         v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(v, ["a.png", "b9.png", "b10.png", "r_1.png", "r_2.png", "r_02.png", "r_10.png", "r_100.png"]);
+        assert_eq!(
+            v,
+            [
+                "a.png",
+                "b9.png",
+                "b10.png",
+                "r_1.png",
+                "r_2.png",
+                "r_02.png",
+                "r_10.png",
+                "r_100.png"
+            ]
+        );
         // Zero-padded names keep their plain order.
         let mut p: Vec<String> = (0..120).rev().map(|i| format!("{i:05}.png")).collect();
         p.sort_by(|a, b| natural_cmp(a, b));

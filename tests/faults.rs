@@ -473,7 +473,13 @@ fn output_within(mut c: std::process::Command, limit: std::time::Duration) -> Ou
 }
 
 /// A frame of `side`² rays in one tile of the tiny model, and how long the GPU takes for it.
-fn one_tile_frame(side: usize) -> (nerfpp::model::Model, nerfpp::reference::rays::Rays, nerfpp::nerf::RenderOptions) {
+fn one_tile_frame(
+    side: usize,
+) -> (
+    nerfpp::model::Model,
+    nerfpp::reference::rays::Rays,
+    nerfpp::nerf::RenderOptions,
+) {
     let model = nerfpp::model::Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
     let opts = nerfpp::nerf::RenderOptions {
         tile_rays: side * side,
@@ -482,7 +488,12 @@ fn one_tile_frame(side: usize) -> (nerfpp::model::Model, nerfpp::reference::rays
     let cam = nerfpp::reference::rays::Camera {
         width: side,
         height: side,
-        intrinsics: nerfpp::scene::geometry::pinhole(side as f64, side as f64, side as f64 / 2.0, side as f64 / 2.0),
+        intrinsics: nerfpp::scene::geometry::pinhole(
+            side as f64,
+            side as f64,
+            side as f64 / 2.0,
+            side as f64 / 2.0,
+        ),
         c2w: [
             [1.0, 0.0, 0.0, 0.0],
             [0.0, 1.0, 0.0, 0.0],
@@ -574,8 +585,12 @@ fn a_device_lost_mid_frame_or_mid_step_ends_clearly_and_keeps_the_run() {
     let o = output_within(
         {
             let mut c = nerfpp_cmd();
-            c.args(train_args(&root, &run, &["--iters", "6", "--resume", "--train-chunk", "16"]))
-                .env("NERFPP_INJECT_DEVICE_LOST", "after:6");
+            c.args(train_args(
+                &root,
+                &run,
+                &["--iters", "6", "--resume", "--train-chunk", "16"],
+            ))
+            .env("NERFPP_INJECT_DEVICE_LOST", "after:6");
             c
         },
         std::time::Duration::from_secs(300),
@@ -584,7 +599,11 @@ fn a_device_lost_mid_frame_or_mid_step_ends_clearly_and_keeps_the_run() {
     // The run folder is intact: a committed checkpoint (the one before or a later one) that
     // resumes.
     let now = std::fs::read(run.join("checkpoint.json")).expect("manifest");
-    let step = |m: &[u8]| serde_json::from_slice::<serde_json::Value>(m).expect("json")["step"].as_u64().expect("step");
+    let step = |m: &[u8]| {
+        serde_json::from_slice::<serde_json::Value>(m).expect("json")["step"]
+            .as_u64()
+            .expect("step")
+    };
     assert!(step(&now) >= step(&manifest));
     let o = output_within(
         {

@@ -80,7 +80,12 @@ const BUDGET_PER_BYTE: usize = 16;
 
 /// Runs `parse` on one case (written to `file` first, kept where it fails) and checks the
 /// peak heap growth. Returns whether the input was accepted.
-fn run_case(name: &str, file: &Path, input: &[u8], parse: &dyn Fn(&Path) -> bool) -> Result<bool, TestCaseError> {
+fn run_case(
+    name: &str,
+    file: &Path,
+    input: &[u8],
+    parse: &dyn Fn(&Path) -> bool,
+) -> Result<bool, TestCaseError> {
     std::fs::write(file, input).expect("write case");
     let base = LIVE.load(Ordering::Relaxed);
     PEAK.store(base, Ordering::Relaxed);
@@ -88,7 +93,12 @@ fn run_case(name: &str, file: &Path, input: &[u8], parse: &dyn Fn(&Path) -> bool
     let grown = PEAK.load(Ordering::Relaxed).saturating_sub(base);
     let accepted = match r {
         Ok(ok) => ok,
-        Err(_) => return Err(TestCaseError::fail(format!("{name}: panicked (case kept in {})", file.display()))),
+        Err(_) => {
+            return Err(TestCaseError::fail(format!(
+                "{name}: panicked (case kept in {})",
+                file.display()
+            )))
+        }
     };
     let budget = BUDGET_FIXED + BUDGET_PER_BYTE * input.len();
     prop_assert!(
@@ -120,7 +130,10 @@ fn runner() -> TestRunner {
         max_shrink_iters: 200,
         ..Config::default()
     };
-    match std::env::var("PROPTEST_RNG_SEED").ok().and_then(|s| s.parse::<u64>().ok()) {
+    match std::env::var("PROPTEST_RNG_SEED")
+        .ok()
+        .and_then(|s| s.parse::<u64>().ok())
+    {
         Some(seed) => {
             let mut bytes = [0u8; 32];
             bytes[..8].copy_from_slice(&seed.to_le_bytes());
@@ -186,7 +199,15 @@ fn tensor_entry() -> impl Strategy<Value = (String, String, Vec<String>, (String
             Just("net_1.fg_net.sigma_layers.0.weight".to_string()),
             "[a-z_.0-9]{1,12}",
         ],
-        prop_oneof![Just("F32"), Just("F16"), Just("U8"), Just("I64"), Just("F64"), Just("BOGUS")].prop_map(String::from),
+        prop_oneof![
+            Just("F32"),
+            Just("F16"),
+            Just("U8"),
+            Just("I64"),
+            Just("F64"),
+            Just("BOGUS")
+        ]
+        .prop_map(String::from),
         proptest::collection::vec(hostile_number(), 0..4),
         (hostile_number(), hostile_number()),
     )
@@ -265,13 +286,23 @@ fn matrix() -> impl Strategy<Value = Vec<f64>> {
 }
 
 fn camdict() -> impl Strategy<Value = Vec<u8>> {
-    proptest::collection::vec((hostile_name(), matrix(), prop_oneof![4 => Just((32u64, 24u64)), 1 => (0u64..5000, 0u64..5000)]), 1..8).prop_map(|views| {
+    proptest::collection::vec(
+        (
+            hostile_name(),
+            matrix(),
+            prop_oneof![4 => Just((32u64, 24u64)), 1 => (0u64..5000, 0u64..5000)],
+        ),
+        1..8,
+    )
+    .prop_map(|views| {
         let mut text = String::from("{");
         for (i, (name, w2c, (w, h))) in views.iter().enumerate() {
             if i > 0 {
                 text.push_str(", ");
             }
-            let k = [50.0, 0.0, 16.0, 0.0, 0.0, 50.0, 12.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+            let k = [
+                50.0, 0.0, 16.0, 0.0, 0.0, 50.0, 12.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+            ];
             text.push_str(&format!(
                 "{}: {{\"K\": {:?}, \"W2C\": {:?}, \"img_size\": [{w}, {h}]}}",
                 serde_json::to_string(name).expect("a string"),
@@ -295,41 +326,52 @@ fn colmap_binary() -> impl Strategy<Value = (Vec<u8>, Vec<u8>)> {
     (
         count.clone(),
         prop_oneof![3 => Just(1i32), 1 => -2i32..13],
-        (prop_oneof![3 => 1u64..64, 1 => 0u64..70000, 1 => Just(u64::MAX)], 1u64..64),
+        (
+            prop_oneof![3 => 1u64..64, 1 => 0u64..70000, 1 => Just(u64::MAX)],
+            1u64..64,
+        ),
         params,
         count.clone(),
         prop_oneof![3 => Just(0u64), 1 => count],
         hostile_name(),
         proptest::bool::weighted(0.9),
     )
-        .prop_map(|(ncam, model, (w, h), params, nimg, npts, name, terminate)| {
-            let mut cams = ncam.to_le_bytes().to_vec();
-            cams.extend_from_slice(&1i32.to_le_bytes());
-            cams.extend_from_slice(&model.to_le_bytes());
-            cams.extend_from_slice(&w.to_le_bytes());
-            cams.extend_from_slice(&h.to_le_bytes());
-            for p in &params {
-                cams.extend_from_slice(&p.to_le_bytes());
-            }
-            // Two images (the first a test view, the second a training one), the first with
-            // the hostile name and counts.
-            let nimg = if nimg == 1 { 2 } else { nimg };
-            let mut imgs = nimg.to_le_bytes().to_vec();
-            for (i, (name, terminate, npts)) in [(name.replace('\0', ""), terminate, npts), ("z.png".to_string(), true, 0)].into_iter().enumerate() {
-                imgs.extend_from_slice(&(i as i32).to_le_bytes());
-                for q in [1.0f64, 0.0, 0.0, 0.0, 0.1 * i as f64, 0.0, 0.2] {
-                    imgs.extend_from_slice(&q.to_le_bytes());
+        .prop_map(
+            |(ncam, model, (w, h), params, nimg, npts, name, terminate)| {
+                let mut cams = ncam.to_le_bytes().to_vec();
+                cams.extend_from_slice(&1i32.to_le_bytes());
+                cams.extend_from_slice(&model.to_le_bytes());
+                cams.extend_from_slice(&w.to_le_bytes());
+                cams.extend_from_slice(&h.to_le_bytes());
+                for p in &params {
+                    cams.extend_from_slice(&p.to_le_bytes());
                 }
-                imgs.extend_from_slice(&1i32.to_le_bytes());
-                imgs.extend_from_slice(name.as_bytes());
-                if terminate {
-                    imgs.push(0);
+                // Two images (the first a test view, the second a training one), the first with
+                // the hostile name and counts.
+                let nimg = if nimg == 1 { 2 } else { nimg };
+                let mut imgs = nimg.to_le_bytes().to_vec();
+                for (i, (name, terminate, npts)) in [
+                    (name.replace('\0', ""), terminate, npts),
+                    ("z.png".to_string(), true, 0),
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    imgs.extend_from_slice(&(i as i32).to_le_bytes());
+                    for q in [1.0f64, 0.0, 0.0, 0.0, 0.1 * i as f64, 0.0, 0.2] {
+                        imgs.extend_from_slice(&q.to_le_bytes());
+                    }
+                    imgs.extend_from_slice(&1i32.to_le_bytes());
+                    imgs.extend_from_slice(name.as_bytes());
+                    if terminate {
+                        imgs.push(0);
+                    }
+                    imgs.extend_from_slice(&npts.to_le_bytes());
+                    imgs.extend_from_slice(&[0u8; 24]);
                 }
-                imgs.extend_from_slice(&npts.to_le_bytes());
-                imgs.extend_from_slice(&[0u8; 24]);
-            }
-            (cams, imgs)
-        })
+                (cams, imgs)
+            },
+        )
 }
 
 /// Where the integers are in a torch pickle (protocol 2, as `torch.save` writes it): the byte
@@ -352,11 +394,20 @@ fn pickle_ints(pkl: &[u8]) -> Vec<(usize, usize)> {
             b'X' | b'T' => 4 + u32_at(i + 1),
             b'U' | 0x8c => 1 + pkl[i + 1] as usize,
             b'c' => {
-                let nl1 = pkl[i + 1..].iter().position(|&b| b == b'\n').expect("module line") + 1;
-                let nl2 = pkl[i + 1 + nl1..].iter().position(|&b| b == b'\n').expect("name line") + 1;
+                let nl1 = pkl[i + 1..]
+                    .iter()
+                    .position(|&b| b == b'\n')
+                    .expect("module line")
+                    + 1;
+                let nl2 = pkl[i + 1 + nl1..]
+                    .iter()
+                    .position(|&b| b == b'\n')
+                    .expect("name line")
+                    + 1;
                 nl1 + nl2
             }
-            b'(' | b'}' | b')' | b']' | 0x85 | 0x86 | 0x87 | b't' | 0x88 | 0x89 | b'R' | b'Q' | b'u' | b's' | b'e' | b'a' | b'N' | b'b' | b'0' => 0,
+            b'(' | b'}' | b')' | b']' | 0x85 | 0x86 | 0x87 | b't' | 0x88 | 0x89 | b'R' | b'Q'
+            | b'u' | b's' | b'e' | b'a' | b'N' | b'b' | b'0' => 0,
             b'.' => break,
             other => panic!("opcode {other:#x} at {i}: extend the walker"),
         };
@@ -408,7 +459,8 @@ fn zip_of(entries: &[(String, Vec<u8>)]) -> Vec<u8> {
     use std::io::Write;
     let mut zout = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     for (name, bytes) in entries {
-        let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
         zout.start_file(name.as_str(), opts).expect("start");
         zout.write_all(bytes).expect("write");
     }
@@ -446,7 +498,10 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
     let accepted = std::cell::Cell::new(0u32);
     runner()
         .run(&safetensors_file(), |input| {
-            accepted.set(accepted.get() + u32::from(run_case("safetensors header", &file, &input, &parse_model)?));
+            accepted.set(
+                accepted.get()
+                    + u32::from(run_case("safetensors header", &file, &input, &parse_model)?),
+            );
             Ok(())
         })
         .unwrap();
@@ -469,7 +524,9 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
     // The fixture's own config passes the same path (the generator's rejections are its
     // contents', not the harness's).
     let real = serde_json::json!({"netdepth": 4, "netwidth": 64, "max_freq_log2": 6, "max_freq_log2_viewdirs": 2, "cascade_samples": "16,32", "use_viewdirs": true}).to_string();
-    assert!(run_case("model config", &file, &tiny_model_with(&real), &parse_model).expect("bounded"));
+    assert!(
+        run_case("model config", &file, &tiny_model_with(&real), &parse_model).expect("bounded")
+    );
     report.push(format!("model configs: {} accepted", accepted.get()));
 
     // Official checkpoints: the fixture's pickle with hostile integers in its tensor records.
@@ -477,7 +534,11 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
     let pkl = entries[pkl_at].1.clone();
     let entries = std::cell::RefCell::new(entries);
     let ints = pickle_ints(&pkl);
-    assert!(ints.len() > 100, "the walker found the tensor records ({} integers)", ints.len());
+    assert!(
+        ints.len() > 100,
+        "the walker found the tensor records ({} integers)",
+        ints.len()
+    );
     let file = dir.join("case.pth");
     let parse_pth = |p: &Path| nerfpp::model::pth::read(p, None).is_ok();
     let accepted = std::cell::Cell::new(0u32);
@@ -497,33 +558,63 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
             edited.extend_from_slice(&pkl[at..]);
             entries.borrow_mut()[pkl_at].1 = edited;
             let input = zip_of(&entries.borrow());
-            accepted.set(accepted.get() + u32::from(run_case("official checkpoint", &file, &input, &parse_pth)?));
+            accepted.set(
+                accepted.get()
+                    + u32::from(run_case("official checkpoint", &file, &input, &parse_pth)?),
+            );
             Ok(())
         })
         .unwrap();
     // Unedited, the same path imports it.
     entries.borrow_mut()[pkl_at].1 = pkl.clone();
-    assert!(run_case("official checkpoint", &file, &zip_of(&entries.borrow()), &parse_pth).expect("bounded"));
-    report.push(format!("official checkpoint pickles: {} accepted", accepted.get()));
+    assert!(run_case(
+        "official checkpoint",
+        &file,
+        &zip_of(&entries.borrow()),
+        &parse_pth
+    )
+    .expect("bounded"));
+    report.push(format!(
+        "official checkpoint pickles: {} accepted",
+        accepted.get()
+    ));
 
     // Captures: every accepted view name is a plain, unique file stem.
     let cap = dir.join("camdict");
     std::fs::create_dir_all(&cap).expect("capture folder");
     let json = cap.join("cam_dict_norm.json");
     let read_cap = |p: &Path| {
-        nerfpp::scene::formats::read(p.parent().expect("folder"), nerfpp::scene::formats::Format::Camdict, &Default::default()).is_ok()
+        nerfpp::scene::formats::read(
+            p.parent().expect("folder"),
+            nerfpp::scene::formats::Format::Camdict,
+            &Default::default(),
+        )
+        .is_ok()
     };
     let accepted = std::cell::Cell::new(0u32);
     runner()
         .run(&camdict(), |input| {
             let ok = run_case("cam_dict_norm.json", &json, &input, &read_cap)?;
             if ok {
-                let ds = nerfpp::scene::formats::read(&cap, nerfpp::scene::formats::Format::Camdict, &Default::default()).expect("reads again");
+                let ds = nerfpp::scene::formats::read(
+                    &cap,
+                    nerfpp::scene::formats::Format::Camdict,
+                    &Default::default(),
+                )
+                .expect("reads again");
                 for views in ds.splits.values() {
                     let mut seen = std::collections::HashSet::new();
                     for v in views {
-                        prop_assert!(nerfpp::scene::names::is_safe(&v.name), "unsafe name {:?}", v.name);
-                        prop_assert!(seen.insert(v.name.to_lowercase()), "two views named {:?}", v.name);
+                        prop_assert!(
+                            nerfpp::scene::names::is_safe(&v.name),
+                            "unsafe name {:?}",
+                            v.name
+                        );
+                        prop_assert!(
+                            seen.insert(v.name.to_lowercase()),
+                            "two views named {:?}",
+                            v.name
+                        );
                     }
                 }
             }
@@ -542,9 +633,22 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
             std::fs::write(col.join("cameras.bin"), &cams).expect("write");
             std::fs::write(col.join("points3D.bin"), 0u64.to_le_bytes()).expect("write");
             let read_col = |_: &Path| {
-                nerfpp::scene::formats::read(&col, nerfpp::scene::formats::Format::Colmap, &Default::default()).is_ok()
+                nerfpp::scene::formats::read(
+                    &col,
+                    nerfpp::scene::formats::Format::Colmap,
+                    &Default::default(),
+                )
+                .is_ok()
             };
-            accepted.set(accepted.get() + u32::from(run_case("COLMAP binary", &col.join("images.bin"), &imgs, &read_col)?));
+            accepted.set(
+                accepted.get()
+                    + u32::from(run_case(
+                        "COLMAP binary",
+                        &col.join("images.bin"),
+                        &imgs,
+                        &read_col,
+                    )?),
+            );
             Ok(())
         })
         .unwrap();

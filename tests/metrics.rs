@@ -49,7 +49,10 @@ fn psnr_and_ssim_match_scikit_image() {
     // Mismatched sizes are an error, not a NaN that a mean would swallow.
     assert_eq!(
         nerfpp::metrics::psnr(&a, &a[1..], None),
-        Err(nerfpp::metrics::MetricError::Size { a: a.len(), b: a.len() - 1 })
+        Err(nerfpp::metrics::MetricError::Size {
+            a: a.len(),
+            b: a.len() - 1
+        })
     );
     assert_eq!(
         nerfpp::metrics::psnr_for_report(f64::INFINITY),

@@ -304,7 +304,11 @@ fn expanded_and_misshapen_tensors_are_refused_before_they_are_materialised() {
         e.contains("expanded.pth") && e.contains("past the file"),
         "{e}"
     );
-    assert!(t.elapsed().as_secs() < 5, "refused before reading: {:?}", t.elapsed());
+    assert!(
+        t.elapsed().as_secs() < 5,
+        "refused before reading: {:?}",
+        t.elapsed()
+    );
     // The same weight as a vector (no args.txt, so the architecture is inferred from it): an
     // error naming the tensor, not an index out of bounds.
     let flat_dir = tmp_dir("pth", "flat");

@@ -30,8 +30,18 @@ pub fn turning_path(n: usize, w: usize, h: usize) -> Vec<View> {
             // Up is −y in this scene.
             let sky = [pos[0] * 0.9, -1.5, pos[2] * 0.9];
             let s = (t * 1.6).min(1.0);
-            let target = [sky[0] * (1.0 - s), sky[1] * (1.0 - s) + 0.05 * s, sky[2] * (1.0 - s)];
-            View::without_image(format!("{i:04}"), w, h, k, look_at(pos, target, [0.0, -1.0, 0.0]))
+            let target = [
+                sky[0] * (1.0 - s),
+                sky[1] * (1.0 - s) + 0.05 * s,
+                sky[2] * (1.0 - s),
+            ];
+            View::without_image(
+                format!("{i:04}"),
+                w,
+                h,
+                k,
+                look_at(pos, target, [0.0, -1.0, 0.0]),
+            )
         })
         .collect()
 }
@@ -75,12 +85,27 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
     // measured against).
     let exact: Vec<Vec<[f64; 3]>> = cams
         .iter()
-        .map(|c| r.render(&c.rays(1e-4), &base).expect("exact").levels.remove(0).rgb)
+        .map(|c| {
+            r.render(&c.rays(1e-4), &base)
+                .expect("exact")
+                .levels
+                .remove(0)
+                .rgb
+        })
         .collect();
     let fast: Vec<f64> = cams
         .iter()
         .zip(&exact)
-        .map(|(c, e)| measured(&r.render(&c.rays(1e-4), &aggressive().apply(&base)).expect("fast").levels.remove(0).rgb, e))
+        .map(|(c, e)| {
+            measured(
+                &r.render(&c.rays(1e-4), &aggressive().apply(&base))
+                    .expect("fast")
+                    .levels
+                    .remove(0)
+                    .rgb,
+                e,
+            )
+        })
         .collect();
     // The budget between the frames' own errors (their median), so that the path has frames
     // on both sides of it, whatever the platform's arithmetic.
@@ -88,7 +113,10 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
     sorted.sort_by(f64::total_cmp);
     let budget = sorted[sorted.len() / 2];
     eprintln!("aggressive set, PSNR to exact per frame: {fast:.2?}; budget {budget:.2} dB");
-    assert!(sorted[0] + 3.0 < sorted[sorted.len() - 1], "the path's frames differ in error: {fast:.2?}");
+    assert!(
+        sorted[0] + 3.0 < sorted[sorted.len() - 1],
+        "the path's frames differ in error: {fast:.2?}"
+    );
     let plan = job::Plan {
         chain: vec![aggressive(), Knobs::exact()],
         min_psnr: budget,
@@ -98,11 +126,18 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
     };
     let mut records = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
-        let frame = job::Frame { camera: cam, min_depth: 1e-4, index: i };
-        let (mut out, rec) = job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("checked frame");
+        let frame = job::Frame {
+            camera: cam,
+            min_depth: 1e-4,
+            index: i,
+        };
+        let (mut out, rec) =
+            job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("checked frame");
         let kept = out.levels.remove(0).rgb;
         let truth = measured(&kept, &exact[i]);
-        let first = rec.attempts[0].estimate.expect("the approximate try has a check");
+        let first = rec.attempts[0]
+            .estimate
+            .expect("the approximate try has a check");
         eprintln!(
             "frame {i}: measured {:.2} dB, estimated {:.2} dB (bound {:.2}), kept {} ({:.1} ms check, {:.1} ms frame)",
             fast[i],
@@ -113,23 +148,40 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
             1e3 * rec.seconds
         );
         // The estimate is within 1 dB of the frame's measured PSNR to exact.
-        assert!((first.psnr - fast[i]).abs() <= 1.0, "frame {i}: estimated {:.2} dB, measured {:.2} dB", first.psnr, fast[i]);
+        assert!(
+            (first.psnr - fast[i]).abs() <= 1.0,
+            "frame {i}: estimated {:.2} dB, measured {:.2} dB",
+            first.psnr,
+            fast[i]
+        );
         if rec.fell_back {
             // Rendered again exactly: the exact render, bit for bit.
-            assert_eq!(kept, exact[i], "frame {i}: a fallback to exact is the exact render");
+            assert_eq!(
+                kept, exact[i],
+                "frame {i}: a fallback to exact is the exact render"
+            );
             assert!(first.psnr_lower < budget);
         } else {
             // Kept: its bound held, and so does the measured error.
             assert!(first.psnr_lower >= budget);
-            assert!(truth >= budget, "frame {i}: kept at {truth:.2} dB, under the {budget:.2} dB budget");
+            assert!(
+                truth >= budget,
+                "frame {i}: kept at {truth:.2} dB, under the {budget:.2} dB budget"
+            );
         }
         records.push(rec);
     }
     let s = job::summarise(&records, budget, job::Z_95);
-    assert!(s.fell_back >= 1 && s.fell_back < records.len(), "some frames fall back, not all: {s:?}");
+    assert!(
+        s.fell_back >= 1 && s.fell_back < records.len(),
+        "some frames fall back, not all: {s:?}"
+    );
     // The first frames (the sky) keep the fast set: a first-frames probe would have seen only
     // them.
-    assert!(!records[0].fell_back, "the sky frame keeps the aggressive set");
+    assert!(
+        !records[0].fell_back,
+        "the sky frame keeps the aggressive set"
+    );
     assert!(records.last().expect("frames").fell_back || fast[fast.len() - 1] >= budget);
 }
 
@@ -140,8 +192,18 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
     let base = options(&model);
     let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
     let cam = turning_path(3, 32, 24)[2].camera();
-    let plan = job::Plan { chain: vec![Knobs::exact()], min_psnr: 45.0, z: job::Z_95, check_rays: None, speedup: 1.0 };
-    let frame = job::Frame { camera: &cam, min_depth: 1e-4, index: 0 };
+    let plan = job::Plan {
+        chain: vec![Knobs::exact()],
+        min_psnr: 45.0,
+        z: job::Z_95,
+        check_rays: None,
+        speedup: 1.0,
+    };
+    let frame = job::Frame {
+        camera: &cam,
+        min_depth: 1e-4,
+        index: 0,
+    };
     let (out, rec) = job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("frame");
     let exact = r.render(&cam.rays(1e-4), &base).expect("exact");
     assert_eq!(out.levels[0].rgb, exact.levels[0].rgb);
@@ -158,9 +220,14 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
     synth_scene(&data, (24, 18), (1, 1, 4), 3);
     // The path's frames each get a record: knobs, estimate and bound, seconds, check seconds.
     let out = root.join("fast");
-    let o = render_path_cmd(&data, &out).args(["--fast", "--min-psnr", "30"]).output().expect("runs");
+    let o = render_path_cmd(&data, &out)
+        .args(["--fast", "--min-psnr", "30"])
+        .output()
+        .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("render.json")).expect("render.json")).expect("json");
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("render.json")).expect("render.json"))
+            .expect("json");
     let frames = j["frames"].as_array().expect("per-frame records");
     let probe_chose_exact = j["fast"]["chosen_flags"] == "exact";
     if probe_chose_exact {
@@ -169,24 +236,42 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
     } else {
         assert_eq!(frames.len(), 4, "{j}");
         for f in frames {
-            assert!(f["name"].is_string() && f["flags"].is_string() && f["seconds"].as_f64().is_some() && f["check_seconds"].as_f64().is_some(), "{f}");
+            assert!(
+                f["name"].is_string()
+                    && f["flags"].is_string()
+                    && f["seconds"].as_f64().is_some()
+                    && f["check_seconds"].as_f64().is_some(),
+                "{f}"
+            );
             if let Some(e) = f["estimate"].as_object() {
-                let (p, lo) = (e["psnr"].as_f64().expect("psnr"), e["psnr_lower"].as_f64().expect("bound"));
+                let (p, lo) = (
+                    e["psnr"].as_f64().expect("psnr"),
+                    e["psnr_lower"].as_f64().expect("bound"),
+                );
                 assert!(lo <= p && lo >= 30.0, "kept frames hold the budget: {f}");
             }
         }
         assert_eq!(j["checked"]["frames"], 4);
-        assert!(j["checked"]["guarantee"].as_str().expect("words").contains("95 %"));
+        assert!(j["checked"]["guarantee"]
+            .as_str()
+            .expect("words")
+            .contains("95 %"));
     }
     // A time budget: taken, and every frame still reports what it cost in error.
     let out = root.join("timed");
-    let o = render_path_cmd(&data, &out).args(["--seconds-per-frame", "100"]).output().expect("runs");
+    let o = render_path_cmd(&data, &out)
+        .args(["--seconds-per-frame", "100"])
+        .output()
+        .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--seconds-per-frame 100"), "{err}");
     // 100 s a frame fits the exact render: nothing approximated, nothing to check.
     assert!(err.contains("--seconds-per-frame 100: exact"), "{err}");
-    let o = render_path_cmd(&data, &root.join("bad")).args(["--seconds-per-frame", "0"]).output().expect("runs");
+    let o = render_path_cmd(&data, &root.join("bad"))
+        .args(["--seconds-per-frame", "0"])
+        .output()
+        .expect("runs");
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("positive"));
     let _ = std::fs::remove_dir_all(&root);
 }

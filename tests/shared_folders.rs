@@ -17,7 +17,10 @@ fn stderr(o: &Output) -> String {
 
 fn fails_with(o: &Output, want: &[&str]) {
     let err = stderr(o);
-    assert!(!o.status.success(), "expected a failure, got success: {err}");
+    assert!(
+        !o.status.success(),
+        "expected a failure, got success: {err}"
+    );
     assert!(!err.contains("panicked"), "a panic, not an error: {err}");
     for w in want {
         assert!(err.contains(w), "`{w}` missing from: {err}");
@@ -79,14 +82,20 @@ fn a_second_process_on_a_run_or_output_folder_is_refused_and_a_killed_one_leaves
         .expect("runs");
     fails_with(
         &second,
-        &["in use by another nerfpp process", &format!("pid {}", first.id()), "nerfpp train"],
+        &[
+            "in use by another nerfpp process",
+            &format!("pid {}", first.id()),
+            "nerfpp train",
+        ],
     );
     // The first run went on untouched: its checkpoint is still the one it commits.
     assert!(run.join("checkpoint.json").is_file());
     // kill -9: the kernel drops the lock with the process; the run resumes at once.
     first.kill().expect("kill");
     first.wait().expect("reaped");
-    ok(&train(&root, &data, &run, &["--iters", "3", "--resume"]).output().expect("runs"));
+    ok(&train(&root, &data, &run, &["--iters", "3", "--resume"])
+        .output()
+        .expect("runs"));
 
     // Two renders into one folder: the second is refused; shards of one job share it.
     let out = root.join("frames");
@@ -100,11 +109,17 @@ fn a_second_process_on_a_run_or_output_folder_is_refused_and_a_killed_one_leaves
     let other = render_path_cmd(&data, &out).output().expect("runs");
     let alive = slow.try_wait().expect("status").is_none();
     if alive {
-        fails_with(&other, &["in use by another nerfpp process", "nerfpp render"]);
+        fails_with(
+            &other,
+            &["in use by another nerfpp process", "nerfpp render"],
+        );
     }
     let _ = slow.kill();
     let _ = slow.wait();
-    assert!(alive, "the slow render ended before the second started; nothing was checked");
+    assert!(
+        alive,
+        "the slow render ended before the second started; nothing was checked"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -121,15 +136,22 @@ fn a_resume_before_the_first_checkpoint_keeps_the_runs_settings_and_checks_its_d
     )
     .expect("cfg");
     // Lost on an early submission: train.json exists, no checkpoint does.
-    let lost = train(&root, &data, &run, &["--iters", "50", "--rays", "24", "--lr", "1e-3"])
-        .env("NERFPP_INJECT_DEVICE_LOST", "12")
-        .output()
-        .expect("runs");
+    let lost = train(
+        &root,
+        &data,
+        &run,
+        &["--iters", "50", "--rays", "24", "--lr", "1e-3"],
+    )
+    .env("NERFPP_INJECT_DEVICE_LOST", "12")
+    .output()
+    .expect("runs");
     fails_with(&lost, &["device was lost"]);
     assert!(run.join("train.json").is_file() && !run.join("checkpoint.json").exists());
     // Without --resume the folder is not silently restarted.
     fails_with(
-        &train(&root, &data, &run, &["--iters", "2"]).output().expect("runs"),
+        &train(&root, &data, &run, &["--iters", "2"])
+            .output()
+            .expect("runs"),
         &["already holds a training run", "--resume"],
     );
     // --resume with no flags: the run's own 24 rays at lr 1e-3, not the preset's.
@@ -149,7 +171,11 @@ fn a_resume_before_the_first_checkpoint_keeps_the_runs_settings_and_checks_its_d
     // What the run depends on is recorded.
     let rec = &cfg["recorded"];
     assert!(rec["mlp"].is_string() && rec["device"].is_string(), "{cfg}");
-    assert_eq!(rec["dataset_sha256"].as_str().map(str::len), Some(64), "{cfg}");
+    assert_eq!(
+        rec["dataset_sha256"].as_str().map(str::len),
+        Some(64),
+        "{cfg}"
+    );
     // Another capture under the same run: refused, the run folder unchanged.
     let other = root.join("other");
     synth_scene(&other, (16, 12), (3, 1, 4), 5);
@@ -161,7 +187,10 @@ fn a_resume_before_the_first_checkpoint_keeps_the_runs_settings_and_checks_its_d
         .arg("--out")
         .arg(&run)
         .args(["--resume", "--iters", "4"]);
-    fails_with(&c.output().expect("runs"), &["other cameras", "train into a new folder"]);
+    fails_with(
+        &c.output().expect("runs"),
+        &["other cameras", "train into a new folder"],
+    );
     assert_eq!(std::fs::read(run.join("train.json")).expect("read"), before);
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -173,12 +202,18 @@ fn files_nerfpp_did_not_write_are_kept() {
     }
     let (root, data) = setup("keep");
     let run = root.join("run");
-    ok(&train(&root, &data, &run, &["--iters", "2"]).output().expect("runs"));
+    ok(&train(&root, &data, &run, &["--iters", "2"])
+        .output()
+        .expect("runs"));
     let mine = run.join("checkpoints").join("notes.txt");
     std::fs::write(&mine, b"my notes").expect("write");
-    let near_miss = run.join("checkpoints").join("model_00000001.safetensors.bak");
+    let near_miss = run
+        .join("checkpoints")
+        .join("model_00000001.safetensors.bak");
     std::fs::write(&near_miss, b"a backup").expect("write");
-    ok(&train(&root, &data, &run, &["--iters", "5", "--resume"]).output().expect("runs"));
+    ok(&train(&root, &data, &run, &["--iters", "5", "--resume"])
+        .output()
+        .expect("runs"));
     assert_eq!(std::fs::read(&mine).expect("kept"), b"my notes");
     assert!(near_miss.is_file());
     // Older checkpoints of nerfpp's own naming are gone; the committed one stays.
@@ -231,8 +266,11 @@ fn camdict_capture(dir: &Path, names: &[&str]) {
             }),
         );
     }
-    std::fs::write(dir.join("cam_dict_norm.json"), serde_json::to_string(&m).expect("json"))
-        .expect("write");
+    std::fs::write(
+        dir.join("cam_dict_norm.json"),
+        serde_json::to_string(&m).expect("json"),
+    )
+    .expect("write");
 }
 
 /// Every file below `dir`.
@@ -282,19 +320,34 @@ fn view_names_stay_inside_the_output_folder_and_never_collide() {
         .expect("runs");
     ok(&o);
     // Nothing outside --out; every view has its own pose file.
-    assert!(files_below(&outside).is_empty(), "{:?}", files_below(&outside));
-    assert!(!root.join("sneaky.txt").exists() && !root.parent().expect("tmp").join("sneaky.txt").exists());
+    assert!(
+        files_below(&outside).is_empty(),
+        "{:?}",
+        files_below(&outside)
+    );
+    assert!(
+        !root.join("sneaky.txt").exists()
+            && !root.parent().expect("tmp").join("sneaky.txt").exists()
+    );
     let poses: Vec<PathBuf> = files_below(&out)
         .into_iter()
-        .filter(|p| p.extension().is_some_and(|e| e == "txt") && p.parent().is_some_and(|d| d.ends_with("pose")))
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "txt")
+                && p.parent().is_some_and(|d| d.ends_with("pose"))
+        })
         .collect();
     assert_eq!(poses.len(), names.len(), "{poses:?}");
-    assert!(out.join("train/pose/a_0001.txt").is_file() && out.join("train/pose/b_0001.txt").is_file());
+    assert!(
+        out.join("train/pose/a_0001.txt").is_file() && out.join("train/pose/b_0001.txt").is_file()
+    );
     // The renames are said and kept in scene.json.
     let scene: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).expect("json"))
             .expect("json");
-    assert_eq!(scene["view_names"]["train"]["a_0001"], "a/0001.png", "{scene}");
+    assert_eq!(
+        scene["view_names"]["train"]["a_0001"], "a/0001.png",
+        "{scene}"
+    );
     assert!(String::from_utf8_lossy(&o.stdout).contains("a_0001") || stderr(&o).contains("a_0001"));
     // A name with nothing left is refused, naming the entry.
     let bad = root.join("bad");
@@ -323,7 +376,11 @@ fn a_rerender_with_another_model_never_keeps_the_old_frames() {
     // The same job again: every frame skipped as complete.
     let again = render_path_cmd(&data, &out).output().expect("runs");
     ok(&again);
-    assert!(String::from_utf8_lossy(&again.stdout).contains("4 skipped"), "{}", String::from_utf8_lossy(&again.stdout));
+    assert!(
+        String::from_utf8_lossy(&again.stdout).contains("4 skipped"),
+        "{}",
+        String::from_utf8_lossy(&again.stdout)
+    );
     // Another model into the same folder: refused without --force.
     let other = || {
         let mut c = nerfpp_cmd();
@@ -336,16 +393,26 @@ fn a_rerender_with_another_model_never_keeps_the_old_frames() {
             .arg(&out);
         c
     };
-    fails_with(&other().output().expect("runs"), &["another model", "--force"]);
+    fails_with(
+        &other().output().expect("runs"),
+        &["another model", "--force"],
+    );
     assert_eq!(std::fs::read(out.join("0000.png")).expect("frame"), first);
     // Other settings likewise; with --overwrite every frame is rendered again.
     fails_with(
-        &render_path_cmd(&data, &out).args(["--samples", "12,12"]).output().expect("runs"),
+        &render_path_cmd(&data, &out)
+            .args(["--samples", "12,12"])
+            .output()
+            .expect("runs"),
         &["other settings"],
     );
     let o = other().arg("--overwrite").output().expect("runs");
     ok(&o);
-    assert!(String::from_utf8_lossy(&o.stdout).contains("rendered 4 frames (0 skipped"), "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("rendered 4 frames (0 skipped"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
     assert_ne!(std::fs::read(out.join("0000.png")).expect("frame"), first);
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -355,7 +422,10 @@ fn empty_and_absurd_sizes_are_clear_errors_or_empty_results() {
     let root = tmp_dir("shared", "empty");
     // No test views: a scene without a test split.
     let o = nerfpp_cmd()
-        .args(["synth", "--width", "8", "--height", "6", "--train", "2", "--test", "0", "--path", "0", "--out"])
+        .args([
+            "synth", "--width", "8", "--height", "6", "--train", "2", "--test", "0", "--path", "0",
+            "--out",
+        ])
         .arg(root.join("s"))
         .output()
         .expect("runs");
@@ -375,7 +445,10 @@ fn empty_and_absurd_sizes_are_clear_errors_or_empty_results() {
             "{{\"netdepth\": 4, \"netwidth\": 64, \"max_freq_log2\": 6, \"max_freq_log2_viewdirs\": 2, \"cascade_samples\": \"16,32\"}}"
         )
         .replace(&format!("\"{key}\": {}", if key == "netwidth" { "64" } else { "4" }), &format!("\"{key}\": {v}"));
-        let header = format!("{{\"__metadata__\": {{\"config\": {}}}}}", serde_json::to_string(&cfg).expect("json"));
+        let header = format!(
+            "{{\"__metadata__\": {{\"config\": {}}}}}",
+            serde_json::to_string(&cfg).expect("json")
+        );
         let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
         bytes.extend_from_slice(header.as_bytes());
         assert!(bytes.len() < 300);
@@ -394,7 +467,10 @@ fn empty_and_absurd_sizes_are_clear_errors_or_empty_results() {
             .arg(root.join("o.json"))
             .output()
             .expect("runs");
-        fails_with(&o, &[&format!("{key}.safetensors"), "the kernels hold at most"]);
+        fails_with(
+            &o,
+            &[&format!("{key}.safetensors"), "the kernels hold at most"],
+        );
         assert!(t.elapsed() < Duration::from_secs(30), "{:?}", t.elapsed());
     }
     let _ = std::fs::remove_dir_all(&root);

@@ -121,8 +121,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "{}: error vs time per knob, {}x{} frame",
             info.name, args.knob_width, args.knob_height
         );
-        let text =
-            nerfpp::plot::scatter_png(&args.plot, &title, "PSNR to fp32 reference (dB)", &points, None)?;
+        let text = nerfpp::plot::scatter_png(
+            &args.plot,
+            &title,
+            "PSNR to fp32 reference (dB)",
+            &points,
+            None,
+        )?;
         println!(
             "plot        {}{}",
             args.plot.display(),

@@ -49,7 +49,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     let sets = nerfpp::nerf::fast::candidates(opts.empty_grid).len();
     let probe = || {
-        let rays = nerfpp::nerf::fast::path_probe(&cams, a.min_depth, nerfpp::nerf::fast::probe_size(job, sets));
+        let rays = nerfpp::nerf::fast::path_probe(
+            &cams,
+            a.min_depth,
+            nerfpp::nerf::fast::probe_size(job, sets),
+        );
         nerfpp::nerf::check_rays(&rays).context("the probe's rays")?;
         Ok(rays)
     };
@@ -110,8 +114,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         evals += out.mlp_evals_per_ray() / views.len() as f64;
         let pred = &out.levels.last().expect("a level").rgb;
         let (psnr, identical) = nerfpp::metrics::psnr_for_report(
-            nerfpp::metrics::psnr(pred, &gt, None)
-                .with_context(|| format!("view `{}`", v.name))?,
+            nerfpp::metrics::psnr(pred, &gt, None).with_context(|| format!("view `{}`", v.name))?,
         );
         identical_views += usize::from(identical);
         let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None)

@@ -186,17 +186,19 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let t = Instant::now();
     let (out, record) = match &plan {
         Some((plan, _)) if plan.chain != [Knobs::exact()] => {
-            let frame = nerfpp::nerf::job::Frame { camera: &cam, min_depth: args.min_depth, index: 0 };
-            let (out, rec) = nerfpp::nerf::job::render_frame(&mut r, &frame, &opts, plan, &|_, _| {})?;
+            let frame = nerfpp::nerf::job::Frame {
+                camera: &cam,
+                min_depth: args.min_depth,
+                index: 0,
+            };
+            let (out, rec) =
+                nerfpp::nerf::job::render_frame(&mut r, &frame, &opts, plan, &|_, _| {})?;
             (out, Some(rec))
         }
         _ => (r.render(&rays, &opts)?, None),
     };
     let secs = t.elapsed().as_secs_f64();
-    let fine = out
-        .levels
-        .last()
-        .context("the render returned no level")?;
+    let fine = out.levels.last().context("the render returned no level")?;
     nerfpp::image_io::write_png(&args.out, w, h, &fine.rgb)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     println!(
@@ -407,7 +409,9 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                             // at once; the writer's error is the one reported below.
                             tx.send((v.name.clone(), v.width, v.height, l))
                                 .map_err(|_| {
-                                    nerfpp::nerf::RenderError::Option("the frame writer stopped".into())
+                                    nerfpp::nerf::RenderError::Option(
+                                        "the frame writer stopped".into(),
+                                    )
                                 })
                         },
                     )
@@ -419,11 +423,21 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                 for (f, v) in todo.iter().enumerate() {
                     let this = ladder.plan(plan);
                     let index = views.iter().position(|w| std::ptr::eq(w, *v)).unwrap_or(f);
-                    let spec = nerfpp::nerf::job::Frame { camera: &cams[f], min_depth: args.min_depth, index };
-                    let r = nerfpp::nerf::job::render_frame(&mut renderer, &spec, &base, &this, &|done, total| {
-                        frame.set_length(total as u64);
-                        frame.set_position(done as u64);
-                    })
+                    let spec = nerfpp::nerf::job::Frame {
+                        camera: &cams[f],
+                        min_depth: args.min_depth,
+                        index,
+                    };
+                    let r = nerfpp::nerf::job::render_frame(
+                        &mut renderer,
+                        &spec,
+                        &base,
+                        &this,
+                        &|done, total| {
+                            frame.set_length(total as u64);
+                            frame.set_position(done as u64);
+                        },
+                    )
                     .with_context(|| format!("{}: camera `{}`", src.display(), v.name));
                     let (mut out, mut rec) = match r {
                         Ok(x) => x,
@@ -435,14 +449,20 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                     ladder.update(plan, &rec);
                     // In the job's terms: kept with another set than the probe's choice.
                     let tried_more = rec.attempts.len() > 1;
-                    rec.fell_back = rec.attempts.last().is_some_and(|a| a.knobs != plan.chain[0]);
+                    rec.fell_back = rec
+                        .attempts
+                        .last()
+                        .is_some_and(|a| a.knobs != plan.chain[0]);
                     rays_total += v.width * v.height;
                     evals.set(evals.get() + rec.mlp_evals_per_ray / todo.len() as f64);
                     if tried_more {
                         let tried: Vec<String> = rec.attempts[..rec.attempts.len() - 1]
                             .iter()
                             .map(|a| match a.estimate {
-                                Some(e) => format!("{} (estimated {:.2} dB, bound {:.2} dB)", a.flags, e.psnr, e.psnr_lower),
+                                Some(e) => format!(
+                                    "{} (estimated {:.2} dB, bound {:.2} dB)",
+                                    a.flags, e.psnr, e.psnr_lower
+                                ),
                                 None => a.flags.clone(),
                             })
                             .collect();
@@ -456,7 +476,10 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                         .ok();
                     }
                     let Some(l) = out.levels.pop() else {
-                        done = Err(anyhow::anyhow!("camera `{}`: the render returned no level", v.name));
+                        done = Err(anyhow::anyhow!(
+                            "camera `{}`: the render returned no level",
+                            v.name
+                        ));
                         break;
                     };
                     records.push((v.name.clone(), rec));
@@ -495,7 +518,13 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         ctx.peak_bytes() as f64 / (1 << 20) as f64
     );
     // Per frame: the knobs kept, the estimated PSNR to exact with its bound, MLP work, seconds.
-    let check = plan.as_ref().map(|p| nerfpp::nerf::job::summarise(&records.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(), p.min_psnr, p.z));
+    let check = plan.as_ref().map(|p| {
+        nerfpp::nerf::job::summarise(
+            &records.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(),
+            p.min_psnr,
+            p.z,
+        )
+    });
     if let Some(c) = &check {
         println!(
             "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest 95 % bound {}); the checks took {:.1} % of the time",
@@ -565,7 +594,11 @@ fn plan_job(
     fast::check_budget(budget)?;
     let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
     // Grids sized to the job (their build is a fixed cost a short job cannot carry).
-    let knobs = fast::candidates(fast::grid_for_job(job_rays, renderer.config(), opts.empty_grid));
+    let knobs = fast::candidates(fast::grid_for_job(
+        job_rays,
+        renderer.config(),
+        opts.empty_grid,
+    ));
     let n = fast::probe_size(job_rays, knobs.len());
     let probe_rays = fast::path_probe(cams, args.min_depth, n);
     nerfpp::nerf::check_rays(&probe_rays).context("the probe's rays")?;
@@ -577,7 +610,14 @@ fn plan_job(
         cams.len(),
         100.0 * (knobs.len() + 2) as f64 * probe_rays.len() as f64 / job_rays.max(1) as f64
     );
-    let (_, p) = fast::choose(renderer, &probe_rays, opts, budget, &knobs, &super::probe_progress)?;
+    let (_, p) = fast::choose(
+        renderer,
+        &probe_rays,
+        opts,
+        budget,
+        &knobs,
+        &super::probe_progress,
+    )?;
     eprintln!("{}", p.report());
     let frame_rays = job_rays / cams.len();
     let (first, chain) = match time {
@@ -587,7 +627,11 @@ fn plan_job(
             eprintln!(
                 "--seconds-per-frame {s}: {} (predicted {t:.3} s per frame{})",
                 k.flags(),
-                if t > s { "; no knob set fits, this is the fastest" } else { "" }
+                if t > s {
+                    "; no knob set fits, this is the fastest"
+                } else {
+                    ""
+                }
             );
             // A time budget alone keeps its set on every frame (the frames' PSNR reported);
             // with --min-psnr, frames under it still fall back.
@@ -597,12 +641,20 @@ fn plan_job(
     if args.path.is_some() {
         write_probe_plot(&args.out.join("fast.png"), &p, frame_rays, first)?;
     }
-    let speedup = p.rows.iter().find(|r| r.knobs == first).map_or(1.0, |r| r.speedup);
+    let speedup = p
+        .rows
+        .iter()
+        .find(|r| r.knobs == first)
+        .map_or(1.0, |r| r.speedup);
     let chain = chain.unwrap_or_else(|| job::chain(first, &p, 1));
     Ok(Some((
         job::Plan {
             chain,
-            min_psnr: if time.is_some() && args.tuning.min_psnr.is_none() { 0.0 } else { budget },
+            min_psnr: if time.is_some() && args.tuning.min_psnr.is_none() {
+                0.0
+            } else {
+                budget
+            },
             z: job::Z_95,
             check_rays: None,
             speedup,
@@ -614,25 +666,53 @@ fn plan_job(
 /// The probe's quality-against-time plot: PSNR to the exact render against the seconds a frame
 /// of `frame_rays` rays takes at each set's probe rate (the exact render at the top, the Pareto
 /// front drawn, the job's first set in red).
-fn write_probe_plot(path: &Path, p: &nerfpp::nerf::fast::Probe, frame_rays: usize, first: Knobs) -> anyhow::Result<()> {
+fn write_probe_plot(
+    path: &Path,
+    p: &nerfpp::nerf::fast::Probe,
+    frame_rays: usize,
+    first: Knobs,
+) -> anyhow::Result<()> {
     let rate = p.exact_rays_per_s.max(1e-9);
     let mut points = vec![nerfpp::plot::Point {
         label: "exact".into(),
         seconds: frame_rays as f64 / rate,
         value: f64::INFINITY,
     }];
-    points.extend(p.rows.iter().map(|r| nerfpp::plot::Point {
-        label: r.flags.replace("--", "").replace("empty-below", "empty").replace("adaptive-samples", "adaptive"),
-        seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
-        value: r.psnr_to_exact,
+    points.extend(p.rows.iter().map(|r| {
+        nerfpp::plot::Point {
+            label: r
+                .flags
+                .replace("--", "")
+                .replace("empty-below", "empty")
+                .replace("adaptive-samples", "adaptive"),
+            seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
+            value: r.psnr_to_exact,
+        }
     }));
-    let chosen = if first == Knobs::exact() { Some(0) } else { p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1) };
-    let title = format!("probe: PSNR to exact vs seconds per frame (budget {} dB)", p.min_psnr);
-    let text = nerfpp::plot::scatter_png(path, &title, "PSNR to the exact render (dB)", &points, chosen)?;
+    let chosen = if first == Knobs::exact() {
+        Some(0)
+    } else {
+        p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1)
+    };
+    let title = format!(
+        "probe: PSNR to exact vs seconds per frame (budget {} dB)",
+        p.min_psnr
+    );
+    let text = nerfpp::plot::scatter_png(
+        path,
+        &title,
+        "PSNR to the exact render (dB)",
+        &points,
+        chosen,
+    )?;
     eprintln!(
         "quality against time: {}{}",
         path.display(),
-        if text { "" } else { " (no TrueType font found: drawn without text; set NERFPP_FONT)" }
+        if text {
+            ""
+        } else {
+            " (no TrueType font found: drawn without text; set NERFPP_FONT)"
+        }
     );
     Ok(())
 }
@@ -660,7 +740,10 @@ impl FramesKey {
         let mut tuning = args.tuning.clone();
         tuning.tile_rays = 0;
         let mut h = sha2::Sha256::new();
-        h.update(format!("{tuning:?}|{:?}|{}|{:?}", model.config, args.min_depth, args.seconds_per_frame));
+        h.update(format!(
+            "{tuning:?}|{:?}|{}|{:?}",
+            model.config, args.min_depth, args.seconds_per_frame
+        ));
         h.update(nerfpp::train::dataset_sha256(views));
         Ok(Self {
             model: args.model.display().to_string(),

@@ -92,7 +92,9 @@ impl ModelConfig {
     /// wide, ≤ 512 samples per ray), so that a model file of a few bytes cannot ask for an
     /// unbounded network.
     pub fn validate(&self) -> Result<(), String> {
-        use crate::abi::render::{MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH};
+        use crate::abi::render::{
+            MAX_DIR_EMBED, MAX_LAYERS, MAX_POS_EMBED, MAX_SAMPLES, MAX_WIDTH,
+        };
         if self.netdepth == 0 || self.netwidth < 2 || self.netwidth % 2 != 0 {
             return Err(format!(
                 "netdepth {} / netwidth {} must be ≥ 1 / even",
@@ -107,7 +109,11 @@ impl ModelConfig {
             ));
         }
         // Encoded widths, computed without overflow for any input.
-        let pos = self.max_freq_log2.saturating_mul(2).saturating_add(1).saturating_mul(4);
+        let pos = self
+            .max_freq_log2
+            .saturating_mul(2)
+            .saturating_add(1)
+            .saturating_mul(4);
         let dir = self
             .max_freq_log2_viewdirs
             .saturating_mul(2)

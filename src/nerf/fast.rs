@@ -296,7 +296,12 @@ pub fn path_probe(cameras: &[crate::reference::rays::Camera], min_depth: f32, ra
         let Some(cam) = cameras.get(f) else { continue };
         // The rays left, shared by the frames left.
         let want = rays.saturating_sub(out.len()) / (picks.len() - j);
-        let at = crate::nerf::job::stratified_pixels(cam.width, cam.height, want, (f as u64) << 32 | 0x9e37);
+        let at = crate::nerf::job::stratified_pixels(
+            cam.width,
+            cam.height,
+            want,
+            (f as u64) << 32 | 0x9e37,
+        );
         let r = crate::nerf::job::rays_at(cam, &at, min_depth);
         out.origin.extend(r.origin);
         out.dir.extend(r.dir);
@@ -314,16 +319,24 @@ pub fn for_time(probe: &Probe, frame_rays: usize, check_rays: usize, seconds: f6
     let exact_rate = probe.exact_rays_per_s.max(1e-9);
     // The exact rate at the rows' place (the device's speed drifts during a probe): each row's
     // rate is its speed-up over the interpolated exact time.
-    let mut sets: Vec<(Knobs, f64, f64)> = vec![(Knobs::exact(), f64::INFINITY, frame_rays as f64 / exact_rate)];
+    let mut sets: Vec<(Knobs, f64, f64)> = vec![(
+        Knobs::exact(),
+        f64::INFINITY,
+        frame_rays as f64 / exact_rate,
+    )];
     for r in &probe.rows {
-        let t = frame_rays as f64 / (exact_rate * r.speedup.max(1e-9)) + check_rays as f64 / exact_rate;
+        let t =
+            frame_rays as f64 / (exact_rate * r.speedup.max(1e-9)) + check_rays as f64 / exact_rate;
         sets.push((r.knobs, r.psnr_to_exact, t));
     }
     sets.sort_by(|a, b| b.1.total_cmp(&a.1));
     if let Some(&(k, _, t)) = sets.iter().find(|s| s.2 <= seconds) {
         return (k, t);
     }
-    let &(k, _, t) = sets.iter().min_by(|a, b| a.2.total_cmp(&b.2)).expect("the exact render is a set");
+    let &(k, _, t) = sets
+        .iter()
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+        .expect("the exact render is a set");
     (k, t)
 }
 

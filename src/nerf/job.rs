@@ -135,7 +135,13 @@ fn db(mse: f64) -> f64 {
 /// Estimates a frame's MSE to the exact render from `approx` and `exact` colours at the
 /// pixels of [`stratified_pixels`] (their `weights`, summing to 1) of a frame of `pixels`
 /// pixels (see the module doc), with bound multiplier `z`.
-pub fn estimate(approx: &[[f64; 3]], exact: &[[f64; 3]], weights: &[f64], pixels: usize, z: f64) -> Estimate {
+pub fn estimate(
+    approx: &[[f64; 3]],
+    exact: &[[f64; 3]],
+    weights: &[f64],
+    pixels: usize,
+    z: f64,
+) -> Estimate {
     let n = approx.len().min(exact.len()).min(weights.len());
     let d: Vec<f64> = approx
         .iter()
@@ -149,7 +155,11 @@ pub fn estimate(approx: &[[f64; 3]], exact: &[[f64; 3]], weights: &[f64], pixels
     // of independent draws, Σ w_j² (d_j − m)² · n/(n − 1), which one draw per stratum can
     // only overstate.
     let mean = d.iter().zip(w).map(|(x, w)| w * x).sum::<f64>() / wsum;
-    let bessel = if n > 1 { n as f64 / (n - 1) as f64 } else { 0.0 };
+    let bessel = if n > 1 {
+        n as f64 / (n - 1) as f64
+    } else {
+        0.0
+    };
     let var_mean = d
         .iter()
         .zip(w)
@@ -162,9 +172,18 @@ pub fn estimate(approx: &[[f64; 3]], exact: &[[f64; 3]], weights: &[f64], pixels
     // of skewed draws falls below the truth more often than a normal one: Johnson's (1978)
     // correction moves the bound up by μ₃ / (6 σ² n), μ₃ and σ² the draws' third and second
     // central moments.
-    let moment = |k: i32| d.iter().zip(w).map(|(x, w)| w / wsum * (x - mean).powi(k)).sum::<f64>();
+    let moment = |k: i32| {
+        d.iter()
+            .zip(w)
+            .map(|(x, w)| w / wsum * (x - mean).powi(k))
+            .sum::<f64>()
+    };
     let (m2, m3) = (moment(2), moment(3));
-    let skew = if m2 > 0.0 && n > 2 { (m3 / (6.0 * m2 * n as f64)).max(0.0) * fpc } else { 0.0 };
+    let skew = if m2 > 0.0 && n > 2 {
+        (m3 / (6.0 * m2 * n as f64)).max(0.0) * fpc
+    } else {
+        0.0
+    };
     Estimate {
         rays: n,
         mse: mean,
@@ -297,7 +316,9 @@ pub fn render_frame(
             return Ok((out, record));
         }
     }
-    Err(RenderError::Option("a checked render needs at least one knob set".into()))
+    Err(RenderError::Option(
+        "a checked render needs at least one knob set".into(),
+    ))
 }
 
 /// The fallback chain after `first`: the probe's sets within the budget that measured milder
@@ -413,7 +434,10 @@ pub fn summarise(records: &[FrameRecord], min_psnr: f64, z: f64) -> Summary {
 fn normal_cdf(z: f64) -> f64 {
     let x = z.abs() / std::f64::consts::SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * x);
-    let poly = t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let erf = 1.0 - poly * (-x * x).exp();
     if z >= 0.0 {
         0.5 * (1.0 + erf)
@@ -428,10 +452,21 @@ mod tests {
 
     #[test]
     fn strata_cover_the_image_with_distinct_pixels() {
-        for &(w, h, n) in &[(96, 72, 256), (1280, 720, 4096), (7, 3, 5), (1, 100, 10), (10, 10, 100), (10, 10, 1000)] {
+        for &(w, h, n) in &[
+            (96, 72, 256),
+            (1280, 720, 4096),
+            (7, 3, 5),
+            (1, 100, 10),
+            (10, 10, 100),
+            (10, 10, 1000),
+        ] {
             let drawn = stratified_pixels(w, h, n, 3);
             let p: Vec<usize> = drawn.iter().map(|d| d.0).collect();
-            assert!(p.len() >= n.min(w * h) && p.len() <= n.min(w * h) + w, "{w}x{h} n={n}: {}", p.len());
+            assert!(
+                p.len() >= n.min(w * h) && p.len() <= n.min(w * h) + w,
+                "{w}x{h} n={n}: {}",
+                p.len()
+            );
             let share: f64 = drawn.iter().map(|d| d.1).sum();
             assert!((share - 1.0).abs() < 1e-12, "the cells tile the image");
             assert!(p.windows(2).all(|x| x[0] < x[1]), "distinct, sorted");
@@ -443,13 +478,22 @@ mod tests {
                         .iter()
                         .filter(|&&i| (i % w) * 2 / w == qx && (i / w) * 2 / h == qy)
                         .count() as f64;
-                    assert!((k / p.len() as f64 - 0.25).abs() < 0.08, "{w}x{h}: quarter ({qx},{qy}) has {k}");
+                    assert!(
+                        (k / p.len() as f64 - 0.25).abs() < 0.08,
+                        "{w}x{h}: quarter ({qx},{qy}) has {k}"
+                    );
                 }
             }
         }
         // The draw is keyed by the seed: the same frame draws the same pixels.
-        assert_eq!(stratified_pixels(96, 72, 256, 5), stratified_pixels(96, 72, 256, 5));
-        assert_ne!(stratified_pixels(96, 72, 256, 5), stratified_pixels(96, 72, 256, 6));
+        assert_eq!(
+            stratified_pixels(96, 72, 256, 5),
+            stratified_pixels(96, 72, 256, 5)
+        );
+        assert_ne!(
+            stratified_pixels(96, 72, 256, 5),
+            stratified_pixels(96, 72, 256, 6)
+        );
     }
 
     /// A synthetic frame: most pixels exact, an error concentrated in a region (the case a
@@ -466,7 +510,11 @@ mod tests {
             .enumerate()
             .map(|(i, e)| {
                 let (u, v) = (i % w, i / w);
-                let err = if u > w / 2 && v > h / 3 { 0.02 * (next() - 0.3) } else { 0.001 * (next() - 0.5) };
+                let err = if u > w / 2 && v > h / 3 {
+                    0.02 * (next() - 0.3)
+                } else {
+                    0.001 * (next() - 0.5)
+                };
                 [e[0] + err, e[1] - err, e[2] + 0.5 * err]
             })
             .collect();
@@ -480,7 +528,11 @@ mod tests {
         for t in 0..trials {
             let (approx, exact) = frame(w, h, 1000 + t);
             let truth = -10.0 * {
-                let se: f64 = approx.iter().zip(&exact).map(|(a, e)| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>()).sum();
+                let se: f64 = approx
+                    .iter()
+                    .zip(&exact)
+                    .map(|(a, e)| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>())
+                    .sum();
                 (se / (3 * w * h) as f64).log10()
             };
             let at = stratified_pixels(w, h, 256, t);
@@ -495,8 +547,14 @@ mod tests {
             within_1db += usize::from((est.psnr - truth).abs() <= 1.0);
         }
         // 95 %: at least 93 % of trials (400 trials: binomial sd ≈ 1.1 %).
-        assert!(covered as f64 >= 0.93 * trials as f64, "one-sided bound covered {covered}/{trials}");
-        assert!(calibrated as f64 >= 0.93 * trials as f64, "two-sided interval covered {calibrated}/{trials}");
+        assert!(
+            covered as f64 >= 0.93 * trials as f64,
+            "one-sided bound covered {covered}/{trials}"
+        );
+        assert!(
+            calibrated as f64 >= 0.93 * trials as f64,
+            "two-sided interval covered {calibrated}/{trials}"
+        );
         eprintln!("256 of 6,912 pixels: bound covered {covered}/{trials}, interval {calibrated}/{trials}, estimate within 1 dB {within_1db}/{trials}");
     }
 
@@ -515,14 +573,31 @@ mod tests {
 
     #[test]
     fn frames_start_where_the_last_one_was_kept_and_retry_faster_sets() {
-        let k = |e: f32| Knobs { early_stop: e, segment: 8, ..Knobs::exact() };
-        let plan = Plan { chain: vec![k(0.1), k(0.01), Knobs::exact()], min_psnr: 45.0, z: Z_95, check_rays: None, speedup: 2.0 };
+        let k = |e: f32| Knobs {
+            early_stop: e,
+            segment: 8,
+            ..Knobs::exact()
+        };
+        let plan = Plan {
+            chain: vec![k(0.1), k(0.01), Knobs::exact()],
+            min_psnr: 45.0,
+            z: Z_95,
+            check_rays: None,
+            speedup: 2.0,
+        };
         let rec = |tries: usize| FrameRecord {
             frame: 0,
             flags: String::new(),
             estimate: None,
             attempts: (0..tries)
-                .map(|_| Attempt { knobs: Knobs::exact(), flags: String::new(), estimate: None, accepted: false, seconds: 0.0, mlp_evals_per_ray: 0.0 })
+                .map(|_| Attempt {
+                    knobs: Knobs::exact(),
+                    flags: String::new(),
+                    estimate: None,
+                    accepted: false,
+                    seconds: 0.0,
+                    mlp_evals_per_ray: 0.0,
+                })
                 .collect(),
             fell_back: tries > 1,
             mlp_evals_per_ray: 0.0,
@@ -545,7 +620,10 @@ mod tests {
     fn the_check_is_sized_to_its_share_within_bounds() {
         assert_eq!(check_rays_for(96 * 72, 2.6), MIN_CHECK_RAYS);
         assert_eq!(check_rays_for(1280 * 720, 2.0), MAX_CHECK_RAYS);
-        assert_eq!(check_rays_for(1920 * 1080, 40.0), (0.05 * 1920.0 * 1080.0 / 40.0) as usize);
+        assert_eq!(
+            check_rays_for(1920 * 1080, 40.0),
+            (0.05 * 1920.0 * 1080.0 / 40.0) as usize
+        );
         assert_eq!(check_rays_for(100, 1.0), 100);
         assert!((normal_cdf(Z_95) - 0.95).abs() < 1e-6);
     }

@@ -546,7 +546,11 @@ impl Trainer {
         }
         if rays % q != 0 {
             let lo = (rays / q) * q;
-            let nearest = if lo == 0 { format!("{q}") } else { format!("{lo} or {}", lo + q) };
+            let nearest = if lo == 0 {
+                format!("{q}")
+            } else {
+                format!("{lo} or {}", lo + q)
+            };
             return bad(format!(
                 "must be a multiple of {q} rays (this model's weight-gradient blocks), so that the gradient is the same as the whole step's; use {nearest}"
             ));

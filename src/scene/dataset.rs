@@ -241,7 +241,12 @@ impl Dataset {
             let (w, h) = (views[0].width, views[0].height);
             // Every size later becomes a u32 image extent and a pixel count that is allocated:
             // bounded here, where the file is named.
-            if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE || (w as u64) * (h as u64) > MAX_VIEW_PIXELS {
+            if w == 0
+                || h == 0
+                || w > MAX_SIDE
+                || h > MAX_SIDE
+                || (w as u64) * (h as u64) > MAX_VIEW_PIXELS
+            {
                 return Err(invalid(
                     source,
                     format!(

@@ -31,7 +31,9 @@ fn clean_component(c: &str) -> String {
             }
         })
         .collect();
-    let s = s.trim_start_matches(['.', ' ']).trim_end_matches(['.', ' ']);
+    let s = s
+        .trim_start_matches(['.', ' '])
+        .trim_end_matches(['.', ' ']);
     let mut end = s.len().min(MAX_STEM_BYTES);
     while !s.is_char_boundary(end) {
         end -= 1;
@@ -88,7 +90,10 @@ pub fn check(name: &str, path: &Path) -> Result<(), DatasetError> {
     } else {
         Err(invalid(
             path,
-            format!("view name `{}` is not a plain file name: nothing is written for it", name.escape_debug()),
+            format!(
+                "view name `{}` is not a plain file name: nothing is written for it",
+                name.escape_debug()
+            ),
         ))
     }
 }
@@ -208,22 +213,40 @@ mod tests {
 
     #[test]
     fn colliding_stems_are_told_apart_by_their_folders_then_extensions() {
-        let mut vs: Vec<View> = ["a/0001.png", "b/0001.png", "c/0002.png", "x.png", "x.jpg", "A/0003.png", "a/0003.png", "d.png", "d.png"]
-            .iter()
-            .map(|n| view(n))
-            .collect();
+        let mut vs: Vec<View> = [
+            "a/0001.png",
+            "b/0001.png",
+            "c/0002.png",
+            "x.png",
+            "x.jpg",
+            "A/0003.png",
+            "a/0003.png",
+            "d.png",
+            "d.png",
+        ]
+        .iter()
+        .map(|n| view(n))
+        .collect();
         let renamed = assign(&mut vs, Path::new("cams.json")).unwrap();
         let names: Vec<&str> = vs.iter().map(|v| v.name.as_str()).collect();
         assert_eq!(
             names,
             [
-                "a_0001", "b_0001", "0002", "x_png", "x_jpg", "A_0003_png_1", "a_0003_png_2",
-                "d_png_1", "d_png_2"
+                "a_0001",
+                "b_0001",
+                "0002",
+                "x_png",
+                "x_jpg",
+                "A_0003_png_1",
+                "a_0003_png_2",
+                "d_png_1",
+                "d_png_2"
             ]
         );
         assert!(renamed.contains(&("a_0001".into(), "a/0001.png".into())));
         assert!(!renamed.iter().any(|(n, _)| n == "0002"));
-        let lower: std::collections::HashSet<String> = names.iter().map(|n| n.to_lowercase()).collect();
+        let lower: std::collections::HashSet<String> =
+            names.iter().map(|n| n.to_lowercase()).collect();
         assert_eq!(lower.len(), names.len());
         let e = assign(&mut [view("ok"), view("sub/..")], Path::new("cams.json"))
             .unwrap_err()

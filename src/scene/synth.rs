@@ -211,7 +211,11 @@ pub fn cameras(opts: &SynthOptions) -> Dataset {
     });
     let mut ds = Dataset::default();
     // A split asked for with no views (`--test 0`) is left out, not written empty.
-    for (name, views) in [("train", train), ("test", test), ("camera_path", path.collect())] {
+    for (name, views) in [
+        ("train", train),
+        ("test", test),
+        ("camera_path", path.collect()),
+    ] {
         if !views.is_empty() {
             ds.splits.insert(name.into(), views);
         }

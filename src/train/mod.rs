@@ -79,7 +79,11 @@ impl RunRecord {
     /// Whether a run recorded as `saved` may continue as `now`: another MLP path or dataset is an
     /// error (the run would no longer be the one it resumes); another device is allowed, with
     /// the returned warning that the continuation is no longer bit-identical.
-    pub fn check_resume(saved: &Self, now: &Self, path: &std::path::Path) -> Result<Option<String>, RenderError> {
+    pub fn check_resume(
+        saved: &Self,
+        now: &Self,
+        path: &std::path::Path,
+    ) -> Result<Option<String>, RenderError> {
         if saved.dataset_sha256 != now.dataset_sha256 {
             return Err(RenderError::Option(format!(
                 "--resume: {} was trained on other cameras (dataset SHA-256 {}, this --data has {}): a resumed run keeps its data; train into a new folder",
@@ -108,7 +112,9 @@ impl RunRecord {
 }
 
 /// SHA-256 of a run's cameras: each view's name, size, intrinsics and pose, in order.
-pub fn dataset_sha256<'a>(views: impl IntoIterator<Item = &'a crate::scene::dataset::View>) -> String {
+pub fn dataset_sha256<'a>(
+    views: impl IntoIterator<Item = &'a crate::scene::dataset::View>,
+) -> String {
     use sha2::Digest as _;
     let mut h = sha2::Sha256::new();
     for v in views {

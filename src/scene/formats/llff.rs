@@ -106,7 +106,10 @@ mod tests {
     fn fortran_order_is_read_transposed_back() {
         // [[1, 2, 3], [4, 5, 6]] stored column by column.
         let f = vec![1.0, 4.0, 2.0, 5.0, 3.0, 6.0];
-        assert_eq!(super::c_order(&[2, 3], f, true), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_eq!(
+            super::c_order(&[2, 3], f, true),
+            [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        );
         let c = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
         assert_eq!(super::c_order(&[2, 3], c.clone(), false), c);
     }
