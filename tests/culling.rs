@@ -503,12 +503,12 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
 /// with none left, the exact render is the choice.
 #[test]
 fn fast_probe_never_takes_a_knob_set_over_its_budget() {
-    use nerfpp::nerf::fast::{choose, probe_rays, Knobs, PROBE_RAYS};
+    use nerfpp::nerf::fast::{choose, Knobs};
     let Some(ctx) = gpu() else { return };
     let model = demo_model();
     let rays = demo_rays(3);
-    let probe = probe_rays([&rays, &rays, &rays]);
-    assert!(probe.len() <= PROBE_RAYS && probe.len() * 4 >= PROBE_RAYS.min(3 * rays.len()));
+    // The probe's rays (how a job's are drawn is fast::path_probe's, tested there).
+    let probe = rays.clone();
     let base = RenderOptions {
         all_levels: false,
         numeric: model.numeric_mode(),

@@ -130,6 +130,7 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
             camera: cam,
             min_depth: 1e-4,
             index: i,
+            name: "frame",
         };
         let (mut out, rec) =
             job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("checked frame");
@@ -203,6 +204,7 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
         camera: &cam,
         min_depth: 1e-4,
         index: 0,
+        name: "view",
     };
     let (out, rec) = job::render_frame(&mut r, &frame, &base, &plan, &|_, _| {}).expect("frame");
     let exact = r.render(&cam.rays(1e-4), &base).expect("exact");
@@ -229,34 +231,31 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
         serde_json::from_slice(&std::fs::read(out.join("render.json")).expect("render.json"))
             .expect("json");
     let frames = j["frames"].as_array().expect("per-frame records");
-    let probe_chose_exact = j["fast"]["chosen_flags"] == "exact";
-    if probe_chose_exact {
-        // Nothing to check: the exact render, said so.
-        assert!(frames.is_empty() && j["checked"].is_null(), "{j}");
-    } else {
-        assert_eq!(frames.len(), 4, "{j}");
-        for f in frames {
-            assert!(
-                f["name"].is_string()
-                    && f["flags"].is_string()
-                    && f["seconds"].as_f64().is_some()
-                    && f["check_seconds"].as_f64().is_some(),
-                "{f}"
+    // The sets leave out half the MLP work or more at a 30 dB budget: the probe picks one,
+    // and the per-frame checks run.
+    assert_ne!(j["fast"]["chosen_flags"], "exact", "{}", j["fast"]);
+    assert_eq!(frames.len(), 4, "{j}");
+    for f in frames {
+        assert!(
+            f["name"].is_string()
+                && f["flags"].is_string()
+                && f["seconds"].as_f64().is_some()
+                && f["check_seconds"].as_f64().is_some(),
+            "{f}"
+        );
+        if let Some(e) = f["estimate"].as_object() {
+            let (p, lo) = (
+                e["psnr"].as_f64().expect("psnr"),
+                e["psnr_lower"].as_f64().expect("bound"),
             );
-            if let Some(e) = f["estimate"].as_object() {
-                let (p, lo) = (
-                    e["psnr"].as_f64().expect("psnr"),
-                    e["psnr_lower"].as_f64().expect("bound"),
-                );
-                assert!(lo <= p && lo >= 30.0, "kept frames hold the budget: {f}");
-            }
+            assert!(lo <= p && lo >= 30.0, "kept frames hold the budget: {f}");
         }
-        assert_eq!(j["checked"]["frames"], 4);
-        assert!(j["checked"]["guarantee"]
-            .as_str()
-            .expect("words")
-            .contains("95 %"));
     }
+    assert_eq!(j["checked"]["frames"], 4);
+    assert!(j["checked"]["guarantee"]
+        .as_str()
+        .expect("words")
+        .contains("95 %"));
     // A time budget: taken, and every frame still reports what it cost in error.
     let out = root.join("timed");
     let o = render_path_cmd(&data, &out)

@@ -8,6 +8,8 @@ use std::time::Instant;
 use anyhow::Context as _;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
+use super::frames_key::FramesKey;
+use super::render_plan::plan_job;
 use super::RenderArgs;
 use nerfpp::model::Model;
 use nerfpp::nerf::fast::Knobs;
@@ -190,6 +192,7 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
                 camera: &cam,
                 min_depth: args.min_depth,
                 index: 0,
+                name: "view",
             };
             let (out, rec) =
                 nerfpp::nerf::job::render_frame(&mut r, &frame, &opts, plan, &|_, _| {})?;
@@ -344,7 +347,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         }
         Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), Some(probe)),
     };
-    let mut records: Vec<(String, nerfpp::nerf::job::FrameRecord)> = Vec::new();
+    let mut records: Vec<nerfpp::nerf::job::FrameRecord> = Vec::new();
     let evals = std::cell::Cell::new(0.0f64);
     ctx.reset_peak();
     let mp = MultiProgress::new();
@@ -427,6 +430,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                         camera: &cams[f],
                         min_depth: args.min_depth,
                         index,
+                        name: &v.name,
                     };
                     let r = nerfpp::nerf::job::render_frame(
                         &mut renderer,
@@ -446,13 +450,8 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                             break;
                         }
                     };
-                    ladder.update(plan, &rec);
-                    // In the job's terms: kept with another set than the probe's choice.
+                    ladder.update(plan, &mut rec);
                     let tried_more = rec.attempts.len() > 1;
-                    rec.fell_back = rec
-                        .attempts
-                        .last()
-                        .is_some_and(|a| a.knobs != plan.chain[0]);
                     rays_total += v.width * v.height;
                     evals.set(evals.get() + rec.mlp_evals_per_ray / todo.len() as f64);
                     if tried_more {
@@ -482,7 +481,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
                         ));
                         break;
                     };
-                    records.push((v.name.clone(), rec));
+                    records.push(rec);
                     if tx.send((v.name.clone(), v.width, v.height, l)).is_err() {
                         // The writer stopped (a failed write): its error is the one reported.
                         break;
@@ -518,13 +517,9 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         ctx.peak_bytes() as f64 / (1 << 20) as f64
     );
     // Per frame: the knobs kept, the estimated PSNR to exact with its bound, MLP work, seconds.
-    let check = plan.as_ref().map(|p| {
-        nerfpp::nerf::job::summarise(
-            &records.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(),
-            p.min_psnr,
-            p.z,
-        )
-    });
+    let check = plan
+        .as_ref()
+        .map(|p| nerfpp::nerf::job::summarise(&records, p.min_psnr, p.z));
     if let Some(c) = &check {
         println!(
             "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest 95 % bound {}); the checks took {:.1} % of the time",
@@ -536,22 +531,12 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             100.0 * c.check_share
         );
     }
-    let frame_table: Vec<serde_json::Value> = records
-        .iter()
-        .map(|(name, r)| {
-            let mut v = serde_json::to_value(r).unwrap_or_default();
-            if let Some(o) = v.as_object_mut() {
-                o.insert("name".into(), name.clone().into());
-            }
-            v
-        })
-        .collect();
     let summary = serde_json::json!({
         "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
         "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
         "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
         "mlp_evals_per_ray": evals.get(), "knobs": Knobs::of(&opts), "fast": probe,
-        "checked": check, "frames": frame_table,
+        "checked": check, "frames": records,
     });
     let name = if n > 1 {
         format!("render.{k}of{n}.json")
@@ -574,228 +559,6 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// With `--fast` or `--seconds-per-frame`: probes knob sets on rays spanning the job's frames
-/// (sized to about a tenth of the exact job) and returns the plan every frame follows — the
-/// first set, the milder fallbacks, the exact render — with the probe's figures. None: exact.
-fn plan_job(
-    args: &RenderArgs,
-    renderer: &mut nerfpp::nerf::Renderer,
-    cams: &[nerfpp::reference::rays::Camera],
-    opts: &nerfpp::nerf::RenderOptions,
-) -> anyhow::Result<Option<(nerfpp::nerf::job::Plan, nerfpp::nerf::fast::Probe)>> {
-    use nerfpp::nerf::{fast, job};
-    let time = args.seconds_per_frame;
-    if cams.is_empty() || !(args.tuning.fast() || time.is_some()) {
-        return Ok(None);
-    }
-    let budget = args.tuning.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
-    fast::check_budget(budget)?;
-    let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
-    // Grids sized to the job (their build is a fixed cost a short job cannot carry).
-    let knobs = fast::candidates(fast::grid_for_job(
-        job_rays,
-        renderer.config(),
-        opts.empty_grid,
-    ));
-    let n = fast::probe_size(job_rays, knobs.len());
-    let probe_rays = fast::path_probe(cams, args.min_depth, n);
-    nerfpp::nerf::check_rays(&probe_rays).context("the probe's rays")?;
-    eprintln!(
-        "--fast: probing {} knob sets on {} rays from {} of the {} frames (about {:.0} % of the exact job), budget ≥ {budget} dB PSNR to the exact render ...",
-        knobs.len(),
-        probe_rays.len(),
-        cams.len().min(fast::PROBE_FRAMES),
-        cams.len(),
-        100.0 * (knobs.len() + 2) as f64 * probe_rays.len() as f64 / job_rays.max(1) as f64
-    );
-    let (_, p) = fast::choose(
-        renderer,
-        &probe_rays,
-        opts,
-        budget,
-        &knobs,
-        &super::probe_progress,
-    )?;
-    eprintln!("{}", p.report());
-    let frame_rays = job_rays / cams.len();
-    let (first, chain) = match time {
-        None => (p.chosen, None),
-        Some(s) => {
-            let (k, t) = fast::for_time(&p, frame_rays, job::check_rays_for(frame_rays, 2.0), s);
-            eprintln!(
-                "--seconds-per-frame {s}: {} (predicted {t:.3} s per frame{})",
-                k.flags(),
-                if t > s {
-                    "; no knob set fits, this is the fastest"
-                } else {
-                    ""
-                }
-            );
-            // A time budget alone keeps its set on every frame (the frames' PSNR reported);
-            // with --min-psnr, frames under it still fall back.
-            (k, args.tuning.min_psnr.is_none().then(|| vec![k]))
-        }
-    };
-    if args.path.is_some() {
-        write_probe_plot(&args.out.join("fast.png"), &p, frame_rays, first)?;
-    }
-    let speedup = p
-        .rows
-        .iter()
-        .find(|r| r.knobs == first)
-        .map_or(1.0, |r| r.speedup);
-    let chain = chain.unwrap_or_else(|| job::chain(first, &p, 1));
-    Ok(Some((
-        job::Plan {
-            chain,
-            min_psnr: if time.is_some() && args.tuning.min_psnr.is_none() {
-                0.0
-            } else {
-                budget
-            },
-            z: job::Z_95,
-            check_rays: None,
-            speedup,
-        },
-        p,
-    )))
-}
-
-/// The probe's quality-against-time plot: PSNR to the exact render against the seconds a frame
-/// of `frame_rays` rays takes at each set's probe rate (the exact render at the top, the Pareto
-/// front drawn, the job's first set in red).
-fn write_probe_plot(
-    path: &Path,
-    p: &nerfpp::nerf::fast::Probe,
-    frame_rays: usize,
-    first: Knobs,
-) -> anyhow::Result<()> {
-    let rate = p.exact_rays_per_s.max(1e-9);
-    let mut points = vec![nerfpp::plot::Point {
-        label: "exact".into(),
-        seconds: frame_rays as f64 / rate,
-        value: f64::INFINITY,
-    }];
-    points.extend(p.rows.iter().map(|r| {
-        nerfpp::plot::Point {
-            label: r
-                .flags
-                .replace("--", "")
-                .replace("empty-below", "empty")
-                .replace("adaptive-samples", "adaptive"),
-            seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
-            value: r.psnr_to_exact,
-        }
-    }));
-    let chosen = if first == Knobs::exact() {
-        Some(0)
-    } else {
-        p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1)
-    };
-    let title = format!(
-        "probe: PSNR to exact vs seconds per frame (budget {} dB)",
-        p.min_psnr
-    );
-    let text = nerfpp::plot::scatter_png(
-        path,
-        &title,
-        "PSNR to the exact render (dB)",
-        &points,
-        chosen,
-    )?;
-    eprintln!(
-        "quality against time: {}{}",
-        path.display(),
-        if text {
-            ""
-        } else {
-            " (no TrueType font found: drawn without text; set NERFPP_FONT)"
-        }
-    );
-    Ok(())
-}
-
-/// What a render folder's frames were made from (`frames.json`, written before the first
-/// frame): the model file's SHA-256 and every setting that changes a pixel (numeric mode,
-/// sample counts, MLP path, the approximation knobs as asked for, the near bound, each frame's
-/// camera and size). `--tile-rays` is left out: it changes no pixel.
-#[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
-struct FramesKey {
-    model: String,
-    model_sha256: String,
-    settings_sha256: String,
-}
-
-/// The file [`FramesKey`] lives in.
-const FRAMES_KEY: &str = "frames.json";
-
-impl FramesKey {
-    fn new(args: &RenderArgs, model: &Model, views: &[View]) -> anyhow::Result<Self> {
-        use sha2::Digest as _;
-        let bytes = std::fs::read(&args.model)
-            .with_context(|| format!("cannot read {}", args.model.display()))?;
-        let model_sha256 = nerfpp::train::hex(&sha2::Sha256::digest(&bytes));
-        let mut tuning = args.tuning.clone();
-        tuning.tile_rays = 0;
-        let mut h = sha2::Sha256::new();
-        h.update(format!(
-            "{tuning:?}|{:?}|{}|{:?}",
-            model.config, args.min_depth, args.seconds_per_frame
-        ));
-        h.update(nerfpp::train::dataset_sha256(views));
-        Ok(Self {
-            model: args.model.display().to_string(),
-            model_sha256,
-            settings_sha256: nerfpp::train::hex(&h.finalize()),
-        })
-    }
-
-    /// Whether every frame must be rendered again: `force`, or frames in `dir` from another
-    /// key (then only with `force`; without it an error says so). Frames with no record of
-    /// what made them are treated as another key's.
-    fn check(&self, dir: &Path, views: &[View], force: bool) -> anyhow::Result<bool> {
-        let path = dir.join(FRAMES_KEY);
-        let old: Option<FramesKey> = match std::fs::read_to_string(&path) {
-            Ok(t) => Some(
-                serde_json::from_str(&t)
-                    .with_context(|| format!("{}: not a frames record", path.display()))?,
-            ),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-            Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
-        };
-        let same = |o: &FramesKey| {
-            o.model_sha256 == self.model_sha256 && o.settings_sha256 == self.settings_sha256
-        };
-        let any_frame = || {
-            views
-                .iter()
-                .any(|v| dir.join(format!("{}.png", v.name)).is_file())
-        };
-        let why = match &old {
-            Some(o) if same(o) => return Ok(force),
-            Some(o) if o.model_sha256 != self.model_sha256 => format!(
-                "were rendered from another model ({}, SHA-256 {})",
-                o.model, o.model_sha256
-            ),
-            Some(_) => "were rendered with other settings (sample counts, approximations, numeric mode, MLP path, near bound or cameras)".to_string(),
-            None if any_frame() => format!("have no record ({FRAMES_KEY}) of the model and settings they came from"),
-            None => return Ok(force),
-        };
-        anyhow::ensure!(
-            force,
-            "{}: the frames there {why}; pass --force (or --overwrite) to render them again with this model and these settings, or render into another folder",
-            dir.display()
-        );
-        Ok(true)
-    }
-
-    fn write(&self, dir: &Path) -> anyhow::Result<()> {
-        let path = dir.join(FRAMES_KEY);
-        nerfpp::io::write_atomic(&path, serde_json::to_string_pretty(self)?.as_bytes())
-            .with_context(|| format!("cannot write {}", path.display()))
-    }
 }
 
 /// Writes the requested outputs of one frame (each file atomically).

@@ -212,31 +212,6 @@ pub struct Probe {
     pub probe_seconds: f64,
 }
 
-/// `probe` rays spread evenly over `frames` (every k-th ray of their concatenation), at most
-/// [`PROBE_RAYS`].
-pub fn probe_rays<'a>(frames: impl IntoIterator<Item = &'a Rays>) -> Rays {
-    let all: Vec<&Rays> = frames.into_iter().collect();
-    let total: usize = all.iter().map(|r| r.len()).sum();
-    let step = total.div_ceil(PROBE_RAYS).max(1);
-    let mut out = Rays {
-        origin: Vec::new(),
-        dir: Vec::new(),
-        min_depth: Vec::new(),
-    };
-    let mut i = 0usize;
-    for r in all {
-        for j in 0..r.len() {
-            if i % step == 0 {
-                out.origin.push(r.origin[j]);
-                out.dir.push(r.dir[j]);
-                out.min_depth.push(r.min_depth[j]);
-            }
-            i += 1;
-        }
-    }
-    out
-}
-
 /// Frames a job's probe spans at most (evenly spaced, the first and the last included).
 pub const PROBE_FRAMES: usize = 16;
 /// Fewest rays a probe takes (fewer, and its timings are the dispatches' fixed costs).
@@ -517,6 +492,44 @@ mod tests {
         assert_eq!(probe_size(8 * 96 * 72, 7), 614);
         assert_eq!(probe_size(100, 7), 100);
         assert_eq!(probe_size(1 << 30, 7), PROBE_RAYS);
+    }
+
+    #[test]
+    fn a_probe_spans_the_job_with_the_rays_asked_for() {
+        let cam = |i: usize| crate::reference::rays::Camera {
+            width: 96,
+            height: 72,
+            intrinsics: [
+                [72.0, 0.0, 48.0, 0.0],
+                [0.0, 72.0, 36.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            c2w: [
+                [1.0, 0.0, 0.0, 0.01 * i as f64],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+        };
+        let cams: Vec<_> = (0..40).map(cam).collect();
+        let p = path_probe(&cams, 1e-4, 614);
+        // About the rays asked for (strata round up by at most a row per frame).
+        assert!(
+            p.len() >= 614 && p.len() <= 614 + PROBE_FRAMES * 10,
+            "{}",
+            p.len()
+        );
+        // From PROBE_FRAMES frames, the first and the last among them (told apart by origin).
+        let mut origins: Vec<i64> = p
+            .origin
+            .iter()
+            .map(|o| (o[0] * 1e4).round() as i64)
+            .collect();
+        origins.dedup();
+        assert_eq!(origins.len(), PROBE_FRAMES);
+        assert_eq!((origins[0], *origins.last().expect("frames")), (0, 3900));
+        assert!(p.min_depth.iter().all(|&d| d == 1e-4));
     }
 
     #[test]

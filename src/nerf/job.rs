@@ -208,6 +208,8 @@ pub struct Attempt {
 /// What one frame of a checked job did.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct FrameRecord {
+    /// The frame's name (its files' stem) and index in the job.
+    pub name: String,
     pub frame: usize,
     /// The knob set whose render was kept.
     pub flags: String,
@@ -244,6 +246,8 @@ pub struct Frame<'a> {
     pub min_depth: f32,
     /// The frame's index in the job (keys its pixel draw).
     pub index: usize,
+    /// Its name, for the record.
+    pub name: &'a str,
 }
 
 /// Renders one frame under `plan`: the check's pixels exactly, then the frame with each knob
@@ -304,6 +308,7 @@ pub fn render_frame(
         });
         if accepted {
             let record = FrameRecord {
+                name: frame.name.to_string(),
                 frame: frame.index,
                 flags: knobs.flags(),
                 estimate: est,
@@ -373,8 +378,13 @@ impl Ladder {
         }
     }
 
-    /// Moves the start after a frame rendered with [`Ladder::plan`] of `plan`.
-    pub fn update(&mut self, plan: &Plan, record: &FrameRecord) {
+    /// Moves the start after a frame rendered with [`Ladder::plan`] of `plan`, and states the
+    /// frame's `fell_back` in the job's terms: kept with another set than the job's first.
+    pub fn update(&mut self, plan: &Plan, record: &mut FrameRecord) {
+        record.fell_back = record
+            .attempts
+            .last()
+            .is_some_and(|a| Some(&a.knobs) != plan.chain.first());
         let n = plan.chain.len();
         if n < 2 {
             return;
@@ -586,6 +596,7 @@ mod tests {
             speedup: 2.0,
         };
         let rec = |tries: usize| FrameRecord {
+            name: String::new(),
             frame: 0,
             flags: String::new(),
             estimate: None,
@@ -607,11 +618,11 @@ mod tests {
         let mut l = Ladder::default();
         assert_eq!(l.plan(&plan).chain, plan.chain);
         // Down to exact: the next frame starts on the mildest approximate set, not exact.
-        l.update(&plan, &rec(3));
+        l.update(&plan, &mut rec(3));
         assert_eq!(l.plan(&plan).chain, vec![k(0.01), Knobs::exact()]);
         // Kept there RETRY_AFTER times: one set faster again.
         for _ in 0..Ladder::RETRY_AFTER {
-            l.update(&plan, &rec(1));
+            l.update(&plan, &mut rec(1));
         }
         assert_eq!(l.plan(&plan).chain, plan.chain);
     }
