@@ -81,33 +81,16 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     let t0 = Instant::now();
     let exact = render_pass(&mut renderer, &path, &truth, &opts, &frames, "exact")?;
-    // --fast: the probe spreads over the whole path, sized to about a tenth of the exact pass,
-    // with grids sized to it (as `render --fast` does).
+    // --fast: the probe spreads over the whole path, as `render --fast`'s does.
     let cams: Vec<_> = path.iter().map(|v| v.camera()).collect();
-    let job: usize = cams.iter().map(|c| c.width * c.height).sum();
-    let knobs = nerfpp::nerf::fast::candidates(nerfpp::nerf::fast::grid_for_job(
-        job,
-        &model.config,
-        opts.empty_grid,
-    ));
-    let probe_rays = nerfpp::nerf::fast::path_probe(
+    let probe = super::probe_job(
+        &mut renderer,
         &cams,
         1e-4,
-        nerfpp::nerf::fast::probe_size(job, knobs.len()),
-    );
-    eprintln!(
-        "--fast: probing the knob sets on {} rays across the path ...",
-        probe_rays.len()
-    );
-    let (fast_opts, probe) = nerfpp::nerf::fast::choose(
-        &mut renderer,
-        &probe_rays,
         &opts,
         nerfpp::nerf::fast::DEFAULT_MIN_PSNR,
-        &knobs,
-        &|_, _| {},
     )?;
-    eprintln!("{}", probe.report());
+    let fast_opts = probe.chosen.apply(&opts);
     let fast = render_pass(
         &mut renderer,
         &path,

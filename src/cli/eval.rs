@@ -39,25 +39,9 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let mut opts = a.tuning.options(false, &model);
     opts.all_levels = false; // scores are the last level's
     let mut r = super::renderer(&ctx, &model, &opts)?;
-    // --fast: the probe spreads over every view (up to fast::PROBE_FRAMES of them), sized to
-    // about a tenth of the exact evaluation.
+    // --fast: the probe spreads over every view (up to fast::PROBE_FRAMES of them).
     let cams: Vec<_> = views.iter().map(|v| v.camera()).collect();
-    let job: usize = cams.iter().map(|c| c.width * c.height).sum();
-    if a.tuning.fast() {
-        // Grids sized to the job (their build is a fixed cost a short job cannot carry).
-        opts.empty_grid = nerfpp::nerf::fast::grid_for_job(job, r.config(), opts.empty_grid);
-    }
-    let sets = nerfpp::nerf::fast::candidates(opts.empty_grid).len();
-    let probe = || {
-        let rays = nerfpp::nerf::fast::path_probe(
-            &cams,
-            a.min_depth,
-            nerfpp::nerf::fast::probe_size(job, sets),
-        );
-        nerfpp::nerf::check_rays(&rays).context("the probe's rays")?;
-        Ok(rays)
-    };
-    let (opts, probe) = a.tuning.choose(&mut r, probe, opts)?;
+    let (opts, probe) = a.tuning.choose(&mut r, &cams, a.min_depth, opts)?;
     let mut evals = 0.0;
     if let Some(dir) = &a.images {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -424,6 +424,38 @@ fn positive(s: &str) -> Result<usize, String> {
     }
 }
 
+/// The probe of a job of `cams` (see [`nerfpp::nerf::fast`]): every knob set, with grids
+/// sized to the job, on rays spanning its frames (about a tenth of the exact job), against
+/// the exact render, under a budget of `budget` dB; the table goes to stderr.
+pub fn probe_job(
+    renderer: &mut nerfpp::nerf::Renderer,
+    cams: &[nerfpp::reference::rays::Camera],
+    min_depth: f32,
+    opts: &nerfpp::nerf::RenderOptions,
+    budget: f64,
+) -> anyhow::Result<nerfpp::nerf::fast::Probe> {
+    use anyhow::Context as _;
+    use nerfpp::nerf::fast;
+    fast::check_budget(budget)?;
+    let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
+    // Grids sized to the job (their build is a fixed cost a short job cannot carry).
+    let grid = fast::grid_for_job(job_rays, renderer.config(), opts.empty_grid);
+    let knobs = fast::candidates(grid);
+    let rays = fast::path_probe(cams, min_depth, fast::probe_size(job_rays, knobs.len()));
+    nerfpp::nerf::check_rays(&rays).context("the probe's rays")?;
+    eprintln!(
+        "--fast: probing {} knob sets on {} rays from {} of the {} frames (about {:.0} % of the exact job), budget ≥ {budget} dB PSNR to the exact render ...",
+        knobs.len(),
+        rays.len(),
+        cams.len().min(fast::PROBE_FRAMES),
+        cams.len(),
+        100.0 * (knobs.len() + 2) as f64 * rays.len() as f64 / job_rays.max(1) as f64
+    );
+    let (_, p) = fast::choose(renderer, &rays, opts, budget, &knobs, &probe_progress)?;
+    eprintln!("{}", p.report());
+    Ok(p)
+}
+
 /// A probe's progress on stderr: `knob set i/n`, then a newline.
 pub fn probe_progress(i: usize, n: usize) {
     if i < n {
@@ -643,34 +675,37 @@ impl RenderTuning {
         self.fast || self.min_psnr.is_some()
     }
 
-    /// With `--fast`: probes the rays `probe` gives (made only then; see
-    /// [`nerfpp::nerf::fast`]), prints the table on stderr and returns the chosen options and
-    /// the figures; else `opts` as they are.
+    /// With `--fast`: probes the knob sets on rays spanning `cams` and returns the chosen
+    /// options and the figures (see [`RenderTuning::probe`]); else `opts` as they are.
     pub fn choose(
         &self,
         renderer: &mut nerfpp::nerf::Renderer,
-        probe: impl FnOnce() -> anyhow::Result<nerfpp::reference::rays::Rays>,
+        cams: &[nerfpp::reference::rays::Camera],
+        min_depth: f32,
         opts: nerfpp::nerf::RenderOptions,
     ) -> anyhow::Result<(
         nerfpp::nerf::RenderOptions,
         Option<nerfpp::nerf::fast::Probe>,
     )> {
-        use nerfpp::nerf::fast;
-        if !self.fast() {
+        if !self.fast() || cams.is_empty() {
             return Ok((opts, None));
         }
-        let budget = self.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
-        fast::check_budget(budget)?;
-        let probe = &probe()?;
-        let knobs = fast::candidates(opts.empty_grid);
-        eprintln!(
-            "--fast: probing {} knob sets on {} rays (budget ≥ {budget} dB PSNR to the exact render) ...",
-            knobs.len(),
-            probe.len()
-        );
-        let (o, p) = fast::choose(renderer, probe, &opts, budget, &knobs, &probe_progress)?;
-        eprintln!("{}", p.report());
-        Ok((o, Some(p)))
+        let p = self.probe(renderer, cams, min_depth, &opts)?;
+        Ok((p.chosen.apply(&opts), Some(p)))
+    }
+
+    /// The probe of a job of `cams` under `--min-psnr` (see [`probe_job`]).
+    pub fn probe(
+        &self,
+        renderer: &mut nerfpp::nerf::Renderer,
+        cams: &[nerfpp::reference::rays::Camera],
+        min_depth: f32,
+        opts: &nerfpp::nerf::RenderOptions,
+    ) -> anyhow::Result<nerfpp::nerf::fast::Probe> {
+        let budget = self
+            .min_psnr
+            .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
+        probe_job(renderer, cams, min_depth, opts, budget)
     }
 
     pub fn options(

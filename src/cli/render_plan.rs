@@ -3,8 +3,6 @@
 
 use std::path::Path;
 
-use anyhow::Context as _;
-
 use super::RenderArgs;
 use nerfpp::nerf::fast::Knobs;
 
@@ -22,35 +20,9 @@ pub fn plan_job(
     if cams.is_empty() || !(args.tuning.fast() || time.is_some()) {
         return Ok(None);
     }
-    let budget = args.tuning.min_psnr.unwrap_or(fast::DEFAULT_MIN_PSNR);
-    fast::check_budget(budget)?;
+    let p = args.tuning.probe(renderer, cams, args.min_depth, opts)?;
+    let budget = p.min_psnr;
     let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
-    // Grids sized to the job (their build is a fixed cost a short job cannot carry).
-    let knobs = fast::candidates(fast::grid_for_job(
-        job_rays,
-        renderer.config(),
-        opts.empty_grid,
-    ));
-    let n = fast::probe_size(job_rays, knobs.len());
-    let probe_rays = fast::path_probe(cams, args.min_depth, n);
-    nerfpp::nerf::check_rays(&probe_rays).context("the probe's rays")?;
-    eprintln!(
-        "--fast: probing {} knob sets on {} rays from {} of the {} frames (about {:.0} % of the exact job), budget ≥ {budget} dB PSNR to the exact render ...",
-        knobs.len(),
-        probe_rays.len(),
-        cams.len().min(fast::PROBE_FRAMES),
-        cams.len(),
-        100.0 * (knobs.len() + 2) as f64 * probe_rays.len() as f64 / job_rays.max(1) as f64
-    );
-    let (_, p) = fast::choose(
-        renderer,
-        &probe_rays,
-        opts,
-        budget,
-        &knobs,
-        &super::probe_progress,
-    )?;
-    eprintln!("{}", p.report());
     let frame_rays = job_rays / cams.len();
     let (first, chain) = match time {
         None => (p.chosen, None),
