@@ -7,7 +7,7 @@
 use nerfpp::gpu::{Context, ContextDesc};
 use nerfpp::model::Model;
 use nerfpp::nerf::{BgPdf, RenderOptions, Renderer};
-use nerfpp::reference::rays::Rays;
+use nerfpp::rays::Rays;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

@@ -20,6 +20,7 @@ pub mod model;
 pub mod nerf;
 pub mod output;
 pub mod plot;
+pub mod rays;
 pub mod rays_json;
 pub mod reference;
 pub mod scene;

@@ -235,14 +235,16 @@ pub struct Series {
 }
 
 /// Draws `series` as lines with point markers (x: `x_label`, linear; y: `y_label`) into the
-/// PNG `path`, written atomically; non-finite points are left out. Returns whether text could
-/// be drawn (a font was found).
+/// PNG `path`, written atomically; non-finite points are left out. `secondary` (label, curve)
+/// is drawn on a logarithmic right axis (a training run's learning rate against its PSNR).
+/// Returns whether text could be drawn (a font was found).
 pub fn curves_png(
     path: &Path,
     title: &str,
     x_label: &str,
     y_label: &str,
     series: &[Series],
+    secondary: Option<&Series>,
 ) -> Result<bool, PlotError> {
     let err = draw_error(path);
     let has_font = font();
@@ -277,10 +279,31 @@ pub fn curves_png(
                 .caption(title, ("sans-serif", 22))
                 .x_label_area_size(45)
                 .y_label_area_size(60);
+            if secondary.is_some() {
+                builder.right_y_label_area_size(70);
+            }
         }
+        let sec: Vec<(f64, f64)> = secondary
+            .map(|s| {
+                s.points
+                    .iter()
+                    .copied()
+                    .filter(|(x, y)| x.is_finite() && y.is_finite() && *y > 0.0)
+                    .collect()
+            })
+            .unwrap_or_default();
+        let (s0, s1) = sec.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+            (a.min(p.1), b.max(p.1))
+        });
+        let (s0, s1) = if s0.is_finite() {
+            (s0 / 1.5, s1 * 1.5)
+        } else {
+            (1e-4, 1e-2)
+        };
         let mut chart = builder
             .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| err(e.to_string()))?
+            .set_secondary_coord(x0..x1, (s0..s1).log_scale());
         let mut mesh = chart.configure_mesh();
         if has_font {
             mesh.x_desc(x_label).y_desc(y_label);
@@ -310,6 +333,25 @@ pub fn curves_png(
                 chart
                     .draw_series(p.iter().map(|&q| Circle::new(q, 3, c.filled())))
                     .map_err(|e| err(e.to_string()))?;
+            }
+        }
+        if let Some(s) = secondary {
+            if has_font {
+                chart
+                    .configure_secondary_axes()
+                    .y_desc(s.label.as_str())
+                    .y_label_formatter(&|v| format!("{v:.0e}"))
+                    .draw()
+                    .map_err(|e| err(e.to_string()))?;
+            }
+            let c = BLACK.mix(0.6);
+            let line = chart
+                .draw_secondary_series(LineSeries::new(sec.iter().copied(), c.stroke_width(1)))
+                .map_err(|e| err(e.to_string()))?;
+            if has_font {
+                line.label(s.label.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(1))
+                });
             }
         }
         if has_font {

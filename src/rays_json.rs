@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 /// Default near bound of the official sampler (`RaySamplerSingleImage.get_all`).
 pub const DEFAULT_MIN_DEPTH: f32 = 1e-4;

@@ -93,6 +93,7 @@ fn abi_constants_match_the_glsl_header() {
         ("BWD_COOPMAT_TILE_M", BWD_COOPMAT_TILE_M),
         ("WGRAD_COOPMAT_TM", WGRAD_COOPMAT_TM),
         ("WGRAD_COOPMAT_TN", WGRAD_COOPMAT_TN),
+        ("WGRAD_COOPMAT_MAX_SUB", WGRAD_COOPMAT_MAX_SUB),
     ];
     for (name, value) in &defines {
         let host = rust.iter().find(|(n, _)| n == name);

@@ -617,3 +617,91 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `train --mlp coopmat` and `render --mlp coopmat` end to end with the validation layer on,
+/// where the device lists a usable shape (CI's cooperative-matrix leg): `info` marks the shape
+/// usable, the run records the coopmat gradient path and learns, and the trained model renders
+/// on the coopmat forward. Elsewhere a skip, which NERFPP_REQUIRE_COOPMAT makes a failure.
+#[test]
+fn coopmat_train_and_render_through_the_cli() {
+    let Some(ctx) = gpu() else { return };
+    if !has_coopmat(&ctx, "train and render --mlp coopmat through the CLI") {
+        return;
+    }
+    drop(ctx);
+    assert!(run_ok(&["info"]).contains("usable"), "info marks the shape");
+    let dir = tmp("coopmat");
+    synth_scene(&dir.join("scene"), (16, 12), (4, 1, 0), 5);
+    let cfg = dir.join("cfg.json");
+    std::fs::write(
+        &cfg,
+        r#"{"model": {"netdepth": 2, "netwidth": 32, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 64, "eval_every": 0, "checkpoint_every": 100}"#,
+    )
+    .expect("config");
+    let run = dir.join("run");
+    let s = |p: &std::path::Path| p.to_str().expect("utf8").to_string();
+    run_ok(&[
+        "train".to_string(),
+        "--data".into(),
+        s(&dir.join("scene")),
+        "--out".into(),
+        s(&run),
+        "--config".into(),
+        s(&cfg),
+        "--iters".into(),
+        "8".into(),
+        "--mlp".into(),
+        "coopmat".into(),
+    ]);
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("train.json"))
+            .expect("json");
+    let path = record["recorded"]["mlp"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        path.starts_with("cooperative matrix"),
+        "gradient path {path}"
+    );
+    let steps: Vec<Vec<f64>> = std::fs::read_to_string(run.join("metrics.jsonl"))
+        .expect("metrics")
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("json");
+            v["loss"]
+                .as_array()
+                .expect("loss per level")
+                .iter()
+                .map(|x| x.as_f64().expect("loss"))
+                .collect()
+        })
+        .collect();
+    assert_eq!(steps.len(), 8);
+    assert!(
+        steps.iter().flatten().all(|l| l.is_finite() && *l > 0.0),
+        "{steps:?}"
+    );
+    let (k, p, png) = (dir.join("K.txt"), dir.join("pose.txt"), dir.join("img.png"));
+    std::fs::write(&k, "12 0 8 0\n0 12 6 0\n0 0 1 0\n0 0 0 1\n").expect("K");
+    std::fs::write(&p, "1 0 0 0.1\n0 1 0 -0.2\n0 0 1 0.05\n0 0 0 1\n").expect("pose");
+    let out = run_ok(&[
+        "render".to_string(),
+        "--model".into(),
+        s(&run.join("model.safetensors")),
+        "--intrinsics".into(),
+        s(&k),
+        "--pose".into(),
+        s(&p),
+        "--width".into(),
+        "16".into(),
+        "--height".into(),
+        "12".into(),
+        "--mlp".into(),
+        "coopmat".into(),
+        "--out".into(),
+        s(&png),
+    ]);
+    let img = image::open(&png).expect("png").to_rgb8();
+    assert_eq!(img.dimensions(), (16, 12), "{out}");
+}

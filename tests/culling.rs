@@ -7,9 +7,10 @@
 mod common;
 use common::*;
 use nerfpp::model::{Model, Volume};
-use nerfpp::nerf::occupancy::{twin_sigma, Occupancy};
+use nerfpp::nerf::occupancy::Occupancy;
 use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
-use nerfpp::reference::rays::Rays;
+use nerfpp::rays::Rays;
+use nerfpp::reference::occupancy::twin_sigma;
 use nerfpp::reference::render::{render_culled, Cull};
 use nerfpp::reference::{sphere::depth2pts_outside, to64};
 

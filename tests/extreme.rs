@@ -7,7 +7,7 @@ use common::*;
 use nerfpp::model::{Model, NumericMode};
 use nerfpp::nerf::{RenderOptions, Renderer};
 use nerfpp::output::LevelOutput;
-use nerfpp::reference::rays::Rays;
+use nerfpp::rays::Rays;
 
 /// The per-case weight modification described in `extreme.json`.
 fn model_for(case: &str) -> Model {

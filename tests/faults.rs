@@ -218,7 +218,7 @@ fn a_gpu_timeout_abandons_the_work_without_freeing_it() {
     let ctx = nerfpp::gpu::Context::new(&desc).expect("context");
     let model = nerfpp::model::Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
     let opts = nerfpp::nerf::RenderOptions::default();
-    let cam = nerfpp::reference::rays::Camera {
+    let cam = nerfpp::rays::Camera {
         width: 64,
         height: 64,
         intrinsics: nerfpp::scene::geometry::pinhole(64.0, 64.0, 32.0, 32.0),
@@ -477,7 +477,7 @@ fn one_tile_frame(
     side: usize,
 ) -> (
     nerfpp::model::Model,
-    nerfpp::reference::rays::Rays,
+    nerfpp::rays::Rays,
     nerfpp::nerf::RenderOptions,
 ) {
     let model = nerfpp::model::Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model");
@@ -485,7 +485,7 @@ fn one_tile_frame(
         tile_rays: side * side,
         ..Default::default()
     };
-    let cam = nerfpp::reference::rays::Camera {
+    let cam = nerfpp::rays::Camera {
         width: side,
         height: side,
         intrinsics: nerfpp::scene::geometry::pinhole(

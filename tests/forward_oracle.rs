@@ -139,7 +139,7 @@ fn gpu_sphere_mapping_matches_official_where_finite() {
         let d = vec1(&f["ray_d"]);
         if f["intersect_sphere"].is_null() {
             // The official code raises for these rays; nerfpp rejects them up front, naming the ray.
-            let rays = nerfpp::reference::rays::Rays {
+            let rays = nerfpp::rays::Rays {
                 origin: vec![[o[0] as f32, o[1] as f32, o[2] as f32]],
                 dir: vec![[d[0] as f32, d[1] as f32, d[2] as f32]],
                 min_depth: vec![1e-4],

@@ -86,7 +86,7 @@ fn robust_gradients_match_finite_differences_of_the_twin() {
 }
 
 fn fd_check(mode: NumericMode) {
-    let level_grads = |m: &Model, r: &nerfpp::reference::rays::Rays, t: &[[f64; 3]]| {
+    let level_grads = |m: &Model, r: &nerfpp::rays::Rays, t: &[[f64; 3]]| {
         nerfpp::reference::backward::level_grads_mode(m, r, t, mode)
     };
     let g = load_json("grad_tiny.json");

@@ -49,8 +49,23 @@ fn train_into(
     resume: bool,
     on_step: &mut dyn FnMut(&nerfpp::train::StepReport),
 ) -> nerfpp::model::Model {
+    train_leg(ctx, cfg, images, dir, resume, None, on_step)
+}
+
+/// [`train_into`] stopping after `stop_after` steps of this leg (as a kill after that
+/// step's checkpoint leaves the run).
+fn train_leg(
+    ctx: &nerfpp::gpu::Context,
+    cfg: &TrainConfig,
+    images: &[nerfpp::train::TrainImage],
+    dir: &std::path::Path,
+    resume: bool,
+    stop_after: Option<u64>,
+    on_step: &mut dyn FnMut(&nerfpp::train::StepReport),
+) -> nerfpp::model::Model {
     let opts = LoopOptions {
         resume,
+        stop_after,
         ..Default::default()
     };
     run(ctx, cfg, images, None, dir, &opts, on_step).expect("run")
@@ -76,9 +91,15 @@ fn resume_reproduces_an_uninterrupted_run() {
     cfg.iters = 6;
     let straight = train_into(&ctx, &cfg, &images, &root.join("a"), false, &mut |_| {});
     // The same run stopped after 3 steps (as a kill after the step-3 checkpoint leaves it), then resumed.
-    let mut half = cfg.clone();
-    half.iters = 3;
-    train_into(&ctx, &half, &images, &root.join("b"), false, &mut |_| {});
+    train_leg(
+        &ctx,
+        &cfg,
+        &images,
+        &root.join("b"),
+        false,
+        Some(3),
+        &mut |_| {},
+    );
     let resumed = train_into(&ctx, &cfg, &images, &root.join("b"), true, &mut |_| {});
     let (a, b) = (straight.named_tensors(), resumed.named_tensors());
     for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
@@ -139,9 +160,15 @@ fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
     );
     // Killed after the step-3 checkpoint: the grid built before step 3 (at 2) is in use until
     // the rebuild before step 6.
-    let mut half = cfg.clone();
-    half.iters = 3;
-    train_into(&ctx, &half, &images, &root.join("b"), false, &mut |_| {});
+    train_leg(
+        &ctx,
+        &cfg,
+        &images,
+        &root.join("b"),
+        false,
+        Some(3),
+        &mut |_| {},
+    );
     let optim = std::fs::read_dir(root.join("b/checkpoints"))
         .expect("checkpoints")
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -183,6 +210,8 @@ fn training_lowers_the_loss_on_the_built_in_scene() {
     let (root, images, mut cfg) = setup("loss");
     cfg.iters = 60;
     cfg.lr = 5e-3;
+    // The gradients and Adam lower the loss (at a constant rate; the schedule is tested apart).
+    cfg.lr_decay = nerfpp::train::LrDecay::Official;
     let mut losses = Vec::new();
     train_into(&ctx, &cfg, &images, &root.join("run"), false, &mut |r| {
         losses.push(r.loss[1])
@@ -251,9 +280,9 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
     // the resumed run's clock continuing the first run's.
     let png = image::open(root.join("run/psnr.png")).expect("psnr.png decodes");
     assert_eq!((png.width(), png.height()), (1000, 600));
-    let (train, test) =
-        nerfpp::train::read_curves(&root.join("run/metrics.jsonl")).expect("curves");
-    assert_eq!((train.len(), test.len()), (3, 2));
+    let curves = nerfpp::train::read_curves(&root.join("run/metrics.jsonl")).expect("curves");
+    let (train, test) = (&curves.train, &curves.test);
+    assert_eq!((train.len(), test.len(), curves.lr.len()), (3, 2, 3));
     assert!(train.windows(2).all(|w| w[1].0 >= w[0].0), "{train:?}");
     // Bad chunks and grids: clear errors naming the flag, before any step (this model's chunk
     // quantum is 16 rays: 20 is not a multiple, 48 is but exceeds --rays 32).

@@ -185,6 +185,8 @@ struct PeakPush {
 #define BWD_COOPMAT_TILE_M 16u
 #define WGRAD_COOPMAT_TM 32u
 #define WGRAD_COOPMAT_TN 32u
+// Sub-tiles one subgroup of wgrad_coopmat holds (its 128 invocations deal (TM/M)·(TN/N) of them).
+#define WGRAD_COOPMAT_MAX_SUB 4u
 
 // The mlp_unrolled probe (glsl/bench/mlp_unrolled.comp): the widths of its private arrays, its
 // samples per invocation, and the weights its shared memory holds (32 KiB).

@@ -30,7 +30,7 @@ layout(local_size_x = 128) in;
 const uint TM = WGRAD_COOPMAT_TM;    // outputs per workgroup
 const uint TN = WGRAD_COOPMAT_TN;    // input columns per workgroup
 const uint KS = 32u;    // samples per staging step (a multiple of CM_K)
-const uint MAX_SUB = 4u; // sub-tiles one subgroup may hold (16 sub-tiles of 8x8, ≥ 4 subgroups)
+const uint MAX_SUB = WGRAD_COOPMAT_MAX_SUB;   // sub-tiles one subgroup may hold (the host checks)
 
 layout(std430, binding = 0) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 1) readonly buffer Acts_ { float v[]; } acts;

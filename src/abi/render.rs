@@ -190,6 +190,9 @@ pub struct PeakPush {
 pub const BWD_COOPMAT_TILE_M: usize = 16;
 pub const WGRAD_COOPMAT_TM: usize = 32;
 pub const WGRAD_COOPMAT_TN: usize = 32;
+/// Sub-tiles one subgroup of wgrad_coopmat holds (`WGRAD_COOPMAT_MAX_SUB`): its 128
+/// invocations deal (TM/M)·(TN/N) of them, so a shape needs 128/subgroup·MAX_SUB ≥ that.
+pub const WGRAD_COOPMAT_MAX_SUB: usize = 4;
 
 /// Limits of the `mlp_unrolled` probe (`MAX_UNROLLED_*`): widths of its private arrays,
 /// samples per invocation, weights that fit its 32 KiB of shared memory.

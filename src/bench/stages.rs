@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use crate::model::{Model, Volume};
 use crate::nerf::{RenderError, RenderOptions, Renderer};
-use crate::reference::rays::{Camera, Rays};
+use crate::rays::{Camera, Rays};
 
 /// The camera of the official timing run (`oracle/timing.json`): 64x64 pinhole, f = 64,
 /// centre (0.2, −0.3, 0.1) inside the unit sphere.

@@ -161,7 +161,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
 fn stage_table(
     ctx: &nerfpp::gpu::Context,
     renderer: &mut nerfpp::nerf::Renderer,
-    rays: &nerfpp::reference::rays::Rays,
+    rays: &nerfpp::rays::Rays,
     opts: &nerfpp::nerf::RenderOptions,
 ) -> anyhow::Result<Vec<nerfpp::bench::StageRow>> {
     if let Err(e) = ctx.set_profiling(true) {

@@ -50,8 +50,12 @@ pub fn run(args: InfoArgs) -> anyhow::Result<()> {
                 d.cooperative_matrix.len()
             );
             for s in &d.cooperative_matrix {
+                let verdict = match nerfpp::nerf::coopmat::refusal(s) {
+                    Some(why) => format!("not used: {why}"),
+                    None => "usable".to_string(),
+                };
                 println!(
-                    "    {}x{}x{}  A {} B {} C {} -> {}  ({})",
+                    "    {}x{}x{}  A {} B {} C {} -> {}  ({})  {verdict}",
                     s.m, s.n, s.k, s.a, s.b, s.c, s.result, s.scope
                 );
             }

@@ -171,7 +171,7 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     matrix_txt::check_intrinsics(&k, kp)?;
     let c2w = matrix_txt::load(pp)?;
     matrix_txt::check_pose(&c2w, pp)?;
-    let cam = nerfpp::reference::rays::Camera {
+    let cam = nerfpp::rays::Camera {
         width: w,
         height: h,
         intrinsics: k,
@@ -331,7 +331,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         .iter()
         .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
     let mut renderer = super::renderer(&ctx, &model, &opts)?;
-    let cams: Vec<nerfpp::reference::rays::Camera> = todo.iter().map(|v| v.camera()).collect();
+    let cams: Vec<nerfpp::rays::Camera> = todo.iter().map(|v| v.camera()).collect();
     // --fast / --seconds-per-frame: a probe spanning this shard's frames picks the knob sets;
     // every frame then checks itself against exact rays (nerf::job).
     let base = opts.clone();

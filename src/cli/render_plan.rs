@@ -12,7 +12,7 @@ use nerfpp::nerf::fast::Knobs;
 pub fn plan_job(
     args: &RenderArgs,
     renderer: &mut nerfpp::nerf::Renderer,
-    cams: &[nerfpp::reference::rays::Camera],
+    cams: &[nerfpp::rays::Camera],
     opts: &nerfpp::nerf::RenderOptions,
 ) -> anyhow::Result<Option<(nerfpp::nerf::job::Plan, nerfpp::nerf::fast::Probe)>> {
     use nerfpp::nerf::{fast, job};

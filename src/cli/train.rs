@@ -152,6 +152,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         &a.out,
         &LoopOptions {
             minutes: a.minutes,
+            stop_after: None,
             resume: a.resume,
             mlp: a.mlp.into(),
             train_chunk: a.train_chunk,

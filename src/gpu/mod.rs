@@ -1,19 +1,25 @@
-//! The Vulkan layer: context and device selection ([`context`]), RAII buffers ([`buffer`]),
+//! The Vulkan layer: the instance ([`instance`]), devices and their features ([`adapter`]),
+//! the context ([`context`], created from a [`desc::ContextDesc`]), RAII buffers ([`buffer`]),
 //! pipelines built from the reflected kernel table ([`pipeline`]), recording and
 //! timeline-semaphore submission ([`submit`]), and the validation messenger ([`debug`]).
 
+pub mod adapter;
 pub mod buffer;
 pub mod context;
 pub mod debug;
+pub mod desc;
 pub mod error;
+pub mod instance;
 pub mod pipeline;
 pub mod pipeline_cache;
 pub mod profile;
 pub mod submit;
 
+pub use adapter::{list_devices, CoopMatShape, DeviceInfo};
 pub use buffer::{Buffer, Memory};
-pub use context::{list_devices, parse_bytes, Context, ContextDesc, CoopMatShape, DeviceInfo};
+pub use context::Context;
 pub use debug::process_validation_errors;
+pub use desc::{parse_bytes, ContextDesc, DEFAULT_TIMEOUT};
 pub use error::{GpuError, Result};
 pub use pipeline::Pipeline;
 pub use profile::{Profile, StageTime};

@@ -6,7 +6,7 @@
 //! fp16 `[n_out_pad][pitch]` row-major, where the pitch is the layer's input segments each padded
 //! to the shape's K (`[pos | h]` for a skip layer, `[remap | dir]` for the view branch), padding
 //! zero; biases fp32 replicated over the shape's M rows, `[M][n_out_pad]`, `n_out_pad` a multiple
-//! of N. The net descriptors reuse [`NetDesc`] with `w_off` in fp16 elements, `b_off` in fp32
+//! of N and of K. The net descriptors reuse [`NetDesc`] with `w_off` in fp16 elements, `b_off` in fp32
 //! elements, `n_in = pitch`, `n_out = n_out_pad`.
 
 use crate::abi::render::{LayerDesc, NetDesc, MAX_WIDTH};
@@ -47,17 +47,62 @@ impl std::fmt::Display for Shape {
     }
 }
 
+/// Why the kernels cannot use a shape a driver lists, or None where they can. The kernels take
+/// fp16×fp16→fp32 subgroup matrices; M must divide the backward's 16-sample tile (and so the
+/// forward's and the weight gradient's); N must divide 16, the columns of the σ/rgb head logits
+/// the forward stores; K must divide 16, to which the encodings' pitches and every layer's
+/// width are padded. The fp16 shapes drivers list — NVIDIA's 16x16x16 and 16x8x16, AMD's
+/// 16x16x16, Intel's 8x16x16, lavapipe's 8x8x8 — all pass.
+pub fn refusal(s: &CoopMatShape) -> Option<String> {
+    let types = [&s.a, &s.b, &s.c, &s.result];
+    if types != ["f16", "f16", "f32", "f32"] {
+        return Some(format!(
+            "{}×{}+{}→{}: the kernels take fp16×fp16→fp32",
+            s.a, s.b, s.c, s.result
+        ));
+    }
+    if !s.scope.to_ascii_uppercase().contains("SUBGROUP") {
+        return Some(format!(
+            "scope {}: the kernels take subgroup matrices",
+            s.scope
+        ));
+    }
+    let divides = |x: u32, of: u32| x > 0 && of % x == 0;
+    if !divides(s.m, crate::abi::render::BWD_COOPMAT_TILE_M as u32) {
+        return Some(format!(
+            "M = {} does not divide the backward's 16-sample tile",
+            s.m
+        ));
+    }
+    if !divides(s.n, 16) {
+        return Some(format!(
+            "N = {} does not divide the 16 head-logit columns",
+            s.n
+        ));
+    }
+    if !divides(s.k, 16) {
+        return Some(format!("K = {} does not divide the padding of 16", s.k));
+    }
+    None
+}
+
 fn usable(s: &CoopMatShape) -> bool {
-    s.a == "f16"
-        && s.b == "f16"
-        && s.c == "f32"
-        && s.result == "f32"
-        && s.scope.to_ascii_uppercase().contains("SUBGROUP")
-        && s.m > 0
-        && s.n <= 16
-        && 16 % s.n == 0
-        && s.k > 0
-        && 16 % s.k == 0
+    refusal(s).is_none()
+}
+
+/// Why the cooperative-matrix weight gradient cannot run `shape` with subgroups of up to
+/// `max_subgroup` invocations, or None: its 128 invocations deal (TM/M)·(TN/N) sub-tiles to
+/// 128/subgroup subgroups, each holding at most `WGRAD_COOPMAT_MAX_SUB`.
+pub fn wgrad_refusal(shape: Shape, max_subgroup: u32) -> Option<String> {
+    use crate::abi::render::{WGRAD_COOPMAT_MAX_SUB, WGRAD_COOPMAT_TM, WGRAD_COOPMAT_TN};
+    let subs = (WGRAD_COOPMAT_TM as u32 / shape.m) * (WGRAD_COOPMAT_TN as u32 / shape.n);
+    let groups = (128 / max_subgroup.clamp(1, 128)).max(1);
+    (subs > groups * WGRAD_COOPMAT_MAX_SUB as u32).then(|| {
+        format!(
+            "{shape}: {subs} sub-tiles per workgroup, more than {groups} subgroups of {max_subgroup} hold ({} each)",
+            WGRAD_COOPMAT_MAX_SUB
+        )
+    })
 }
 
 /// Samples per workgroup for `shape` on `info`'s device: the largest of [`TILE_M_CHOICES`] that
@@ -231,7 +276,9 @@ fn arena_with<T: Clone>(
                 };
                 debug_assert_eq!(segs.iter().map(|s| s.0).sum::<usize>(), layer.n_in);
                 let pitch: usize = segs.iter().map(|s| s.1).sum();
-                let n_out_pad = pad(layer.n_out, shape.n);
+                // A multiple of N (the forward's output tiles) and of K (the backward's K blocks
+                // run over a layer's outputs); both divide 16, so the larger is their lcm.
+                let n_out_pad = pad(layer.n_out, shape.n.max(shape.k));
                 let w_off = w16.len() as u32;
                 let sl = src_desc.layers[li];
                 for o in 0..n_out_pad {

@@ -12,7 +12,7 @@
 //! promised for the rest of the job, and the probe's figures go into the job's summary.
 
 use crate::nerf::{RenderError, RenderOptions, Renderer};
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 /// Default error budget: PSNR to the exact render, in dB. An error of RMS e on top of a render
 /// whose error to the ground truth is RMS E costs 10·log10(1 + e²/E²) dB against the truth: at
@@ -258,7 +258,7 @@ pub fn grid_for_job(job_rays: usize, config: &crate::model::ModelConfig, max: u3
 /// A probe that spans a job: `rays` rays from up to [`PROBE_FRAMES`] of `cameras`, evenly
 /// spaced over the job (the first and the last included), from stratified pixels of each
 /// (keyed by the frame's place, so a re-run probes the same rays). Only those rays are made.
-pub fn path_probe(cameras: &[crate::reference::rays::Camera], min_depth: f32, rays: usize) -> Rays {
+pub fn path_probe(cameras: &[crate::rays::Camera], min_depth: f32, rays: usize) -> Rays {
     let n = cameras.len();
     let k = n.min(PROBE_FRAMES).max(1);
     let picks: Vec<usize> = if k <= 1 {
@@ -496,7 +496,7 @@ mod tests {
 
     #[test]
     fn a_probe_spans_the_job_with_the_rays_asked_for() {
-        let cam = |i: usize| crate::reference::rays::Camera {
+        let cam = |i: usize| crate::rays::Camera {
             width: 96,
             height: 72,
             intrinsics: [

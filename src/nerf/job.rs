@@ -27,7 +27,7 @@
 use crate::nerf::fast::Knobs;
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::RenderOutput;
-use crate::reference::rays::{Camera, Rays};
+use crate::rays::{Camera, Rays};
 
 /// One-sided 95 % quantile of the standard normal distribution.
 pub const Z_95: f64 = 1.644_853_626_951_472_2;

@@ -23,10 +23,9 @@
 //! against time), never assumed — `nerfpp bench --knobs` lists it.
 //!
 //! The grid is built from the model itself ([`Occupancy::build`] with a σ evaluator: the GPU
-//! MLP in [`crate::nerf::Renderer::occupancy`], the f64 twin in [`twin_sigma`]).
+//! MLP in [`crate::nerf::Renderer::occupancy`], the f64 twin in [`crate::reference::occupancy::twin_sigma`]).
 
-use crate::model::{Model, Volume};
-use crate::reference::{encode, mlp};
+use crate::model::Volume;
 
 /// Foreground occupancy grids of every cascade level of one model.
 #[derive(Clone, Debug, PartialEq)]
@@ -429,40 +428,6 @@ pub trait SigmaSource {
     fn has_background(&self) -> bool {
         true
     }
-}
-
-/// The f64 twin's σ (official arithmetic) — the reference for the GPU evaluator.
-pub fn twin_sigma(model: &Model) -> impl SigmaSource<Error = std::convert::Infallible> + '_ {
-    struct Twin<'m>(&'m Model);
-    impl SigmaSource for Twin<'_> {
-        type Error = std::convert::Infallible;
-        fn has_background(&self) -> bool {
-            self.0.config.background.is_nerf()
-        }
-        fn sigma(
-            &mut self,
-            level: usize,
-            volume: Volume,
-            points: &[[f32; 4]],
-        ) -> Result<Vec<f32>, Self::Error> {
-            let (model, cfg) = (self.0, &self.0.config);
-            let de = encode::embed(&[0.0, 0.0, 1.0], cfg.max_freq_log2_viewdirs);
-            let (net, dim) = match volume {
-                Volume::Fg => (&model.levels[level].fg, 3),
-                Volume::Bg => (&model.levels[level].bg, 4),
-            };
-            Ok(points
-                .iter()
-                .map(|p| {
-                    let pos: Vec<f64> = p[..dim].iter().map(|&v| v as f64).collect();
-                    let pe = encode::embed(&pos, cfg.max_freq_log2);
-                    debug_assert_eq!(pe.len(), cfg.pos_embed_dim(volume));
-                    mlp::forward(net, cfg, &pe, &de).1 as f32
-                })
-                .collect())
-        }
-    }
-    Twin(model)
 }
 
 /// Whether cell `c` of a `res³` grid over [-1, 1]³ touches the closed unit ball.

@@ -6,7 +6,7 @@ use crate::gpu::GpuError;
 use crate::model::NumericMode;
 use crate::nerf::occupancy::GRID_RES;
 use crate::nerf::params::Unsupported;
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
@@ -377,7 +377,7 @@ pub fn check_rays(rays: &Rays) -> Result<(), RenderError> {
             return bad(format!("origin {o:?} is on or outside the unit sphere (|o| = {:.6}); cameras must lie inside it: normalise the scene", oo.sqrt()));
         }
         // The twin's intersect_sphere test, in float32 as the official code computes it.
-        if !(crate::reference::sphere::chord_midpoint_sq_f32(o, d) < 1.0) {
+        if !(crate::rays::chord_midpoint_sq_f32(o, d) < 1.0) {
             return bad(format!("origin {o:?} direction {d:?}: the ray's line does not cross the unit sphere (cameras must lie inside it; normalise the scene)"));
         }
     }

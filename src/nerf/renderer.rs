@@ -15,7 +15,7 @@ use crate::nerf::forward::{
 use crate::nerf::occupancy::{DensityLattice, FgLattice, Occupancy, SigmaSource};
 use crate::nerf::params::pack;
 use crate::output::{LevelOutput, RenderOutput};
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 mod stream;
 use stream::Workspace;

@@ -22,7 +22,7 @@ use crate::nerf::occupancy::Occupancy;
 use crate::nerf::params::{net_index, pack, unpack};
 use crate::nerf::train_layout::{grec_size, rec_size};
 use crate::nerf::{check_rays, MlpChoice, MlpTile, RenderError};
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 struct Pipes {
     forward: ForwardPipes,
@@ -331,10 +331,10 @@ impl Trainer {
         let coop_shape = crate::nerf::coopmat::resolve(ctx.info(), mlp)
             .map_err(RenderError::Option)?
             .map(|p| p.shape);
-        // The backward MLP's K blocks run over a layer's padded outputs: N must be a multiple
-        // of K (16x16x16, 8x8x8 are); other shapes keep the portable backward MLP.
+        // The backward MLP's K blocks run over a layer's outputs, padded to a multiple of N and
+        // K by the arena (checked at every listed shape by reference::mlp_bwd_coopmat).
         let coop_bwd = match coop_shape {
-            Some(s) if s.n % s.k == 0 => {
+            Some(s) => {
                 // The fp16 weights themselves come from pack_f16 before every pass.
                 let (src, _, nets16) = crate::nerf::coopmat::source_map(model, s)?;
                 let spec = [("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)];
@@ -354,7 +354,20 @@ impl Trainer {
             }
             _ => None,
         };
-        let wgrad_coopmat = match coop_shape {
+        // The weight gradient deals its sub-tiles to the workgroup's subgroups; a shape too
+        // fine for the device's widest subgroup keeps the portable wgrad.
+        let max_subgroup = ctx.info().max_subgroup_size.max(ctx.info().subgroup_size);
+        let wgrad_coop_shape =
+            coop_shape.filter(
+                |&s| match crate::nerf::coopmat::wgrad_refusal(s, max_subgroup) {
+                    Some(why) => {
+                        log::info!("portable weight gradient: {why}");
+                        false
+                    }
+                    None => true,
+                },
+            );
+        let wgrad_coopmat = match wgrad_coop_shape {
             Some(s) => Some(Pipeline::new(
                 ctx,
                 k::WGRAD_COOPMAT,
@@ -985,6 +998,7 @@ impl Trainer {
                 "cooperative matrix fp16 (fp32 sums): backward MLP and weight gradients"
             }
             (false, true) => "cooperative matrix fp16 (fp32 sums): weight gradients",
+            (true, false) => "cooperative matrix fp16 (fp32 sums): backward MLP",
             _ => "portable fp32",
         }
     }

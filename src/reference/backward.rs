@@ -10,7 +10,7 @@
 
 use super::{composite, encode, sphere, to64, HUGE_NUMBER, TINY_NUMBER};
 use crate::model::{Linear, MlpNet, Model, ModelConfig, NerfNet, NumericMode, Volume};
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 /// Gradients of one `nn.Linear`.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -145,8 +145,9 @@ fn backward(
     d_rgb: [f64; 3],
     d_sigma: f64,
     g: &mut MlpGrad,
-) {
+) -> Vec<Vec<f64>> {
     let nb = net.base.len();
+    let mut dys = vec![Vec::new(); nb + 4];
     let (gi_sigma, gi_remap, gi_rgb0, gi_rgb2) = (nb, nb + 1, nb + 2, nb + 3);
     let d_logits: Vec<f64> = (0..3)
         .map(|k| d_rgb[k] * c.rgb[k] * (1.0 - c.rgb[k]))
@@ -158,6 +159,9 @@ fn backward(
         .map(|(d, z)| if *z > 0.0 { *d } else { 0.0 })
         .collect();
     let d_in = dense_back(&net.rgb0, &mut g.layers[gi_rgb0], &c.rgb0_in, &d_z0);
+    dys[gi_rgb2] = d_logits;
+    dys[gi_rgb0] = d_z0;
+    dys[gi_remap] = d_in[..net.remap.n_out].to_vec();
     let mut d_h = dense_back(
         &net.remap,
         &mut g.layers[gi_remap],
@@ -174,6 +178,7 @@ fn backward(
             0.0
         };
     let d_h_sigma = dense_back(&net.sigma, &mut g.layers[gi_sigma], &c.h, &[d_s]);
+    dys[gi_sigma] = vec![d_s];
     for (a, b) in d_h.iter_mut().zip(d_h_sigma) {
         *a += b;
     }
@@ -185,6 +190,7 @@ fn backward(
             .map(|(d, z)| if *z > 0.0 { *d } else { 0.0 })
             .collect();
         let d_x = dense_back(&net.base[l], &mut g.layers[l], x, &d_z);
+        dys[l] = d_z;
         if l == 0 {
             break;
         }
@@ -195,6 +201,31 @@ fn backward(
             d_x
         };
     }
+    dys
+}
+
+/// One sample through one net: what the gradient pass reads of its forward
+/// ([`super::mlp_bwd_coopmat::SampleActs`]) and the gradient with respect to every layer's
+/// pre-activation (in the order of [`MlpNet::layers`]) from the upstream `(∂rgb, ∂σ)`.
+pub fn sample_grads(
+    net: &MlpNet,
+    cfg: &ModelConfig,
+    volume: Volume,
+    pe: &[f64],
+    de: &[f64],
+    d_rgb: [f64; 3],
+    d_sigma: f64,
+) -> (super::mlp_bwd_coopmat::SampleActs, Vec<Vec<f64>>) {
+    let (_, _, c) = forward_cached(net, cfg, pe, de);
+    let mut g = MlpGrad::zeros(net);
+    let dys = backward(net, cfg, volume, &c, d_rgb, d_sigma, &mut g);
+    let acts = super::mlp_bwd_coopmat::SampleActs {
+        base_h: c.base.iter().map(|(_, z)| relu(z)).collect(),
+        sigma_pre: c.sigma_pre,
+        z0: c.rgb2_in.clone(),
+        rgb: c.rgb,
+    };
+    (acts, dys)
 }
 
 /// One official training iteration's gradients (deterministic samples, official arithmetic):

@@ -2,7 +2,7 @@
 //! (and the official code's semantics, see `docs/ARCHITECTURE.md` "Official semantics"), never from the GLSL.
 //! It is the readable specification and what every kernel test compares against.
 //!
-//! Data flow, one file per stage: [`rays`] → [`sphere`] (far bound, inverted-sphere points) →
+//! Data flow, one file per stage: [`crate::rays`] → [`sphere`] (far bound, inverted-sphere points) →
 //! [`sample`] (depths, importance sampling) → [`encode`] → [`mlp`] → [`composite`]; [`render`]
 //! strings them into the official two-level render.
 
@@ -10,7 +10,9 @@ pub mod backward;
 pub mod composite;
 pub mod encode;
 pub mod mlp;
-pub mod rays;
+pub mod mlp_bwd_coopmat;
+pub mod mlp_fwd_coopmat;
+pub mod occupancy;
 pub mod render;
 pub mod sample;
 pub mod sphere;

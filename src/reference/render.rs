@@ -4,7 +4,7 @@
 use super::{composite, encode, mlp, sample, sphere, to64};
 use crate::model::{MlpNet, Model, ModelConfig, NumericMode, Volume};
 use crate::output::{LevelOutput, RenderOutput};
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 
 /// Why the twin could not render a ray.
 #[derive(Debug, thiserror::Error)]

@@ -15,15 +15,6 @@ pub fn intersect_sphere(o: V3, d: V3) -> Option<f64> {
     Some(d1 + (1.0 - p_norm_sq).sqrt() / norm(d))
 }
 
-/// `|p_mid|²` of [`intersect_sphere`] in float32, op for op as the official code (and the
-/// shaders) compute it: the ray's line crosses the unit sphere where it is `< 1`.
-pub fn chord_midpoint_sq_f32(o: [f32; 3], d: [f32; 3]) -> f32 {
-    let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-    let d1 = -(d[0] * o[0] + d[1] * o[1] + d[2] * o[2]) / dd;
-    let p = [o[0] + d1 * d[0], o[1] + d1 * d[1], o[2] + d1 * d[2]];
-    p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
-}
-
 /// The background point at inverse radius `depth` = 1/r ∈ [0, 1] on the ray, as
 /// `(x', y', z', 1/r)` with `(x', y', z')` a unit vector, plus its ray parameter `depth_real`
 /// (with the official `+TINY_NUMBER` regulariser). Official arithmetic: NaN where `o × p_sphere`

@@ -276,8 +276,8 @@ impl Dataset {
 
 impl View {
     /// The pinhole camera of this view (for ray generation).
-    pub fn camera(&self) -> crate::reference::rays::Camera {
-        crate::reference::rays::Camera {
+    pub fn camera(&self) -> crate::rays::Camera {
+        crate::rays::Camera {
             width: self.width,
             height: self.height,
             intrinsics: self.intrinsics,

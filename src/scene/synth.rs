@@ -233,7 +233,7 @@ pub fn cameras(opts: &SynthOptions) -> Dataset {
 
 /// Renders one view exactly: (rgb, z-depth, foreground mask), row-major.
 pub fn render_view(v: &View) -> (Vec<[f64; 3]>, Vec<f32>, Vec<bool>) {
-    let cam = crate::reference::rays::Camera {
+    let cam = crate::rays::Camera {
         width: v.width,
         height: v.height,
         intrinsics: v.intrinsics,

@@ -69,6 +69,7 @@ pub fn save_checkpoint(
     trainer: &Trainer,
     cfg: &TrainConfig,
     paths: &RunPaths,
+    train_seconds: f64,
 ) -> Result<(), RenderError> {
     let (m, v, step) = trainer.optimizer_state()?;
     write_checkpoint(
@@ -77,25 +78,27 @@ pub fn save_checkpoint(
         trainer.model()?,
         &m,
         &v,
-        step,
+        (step, train_seconds),
         trainer.occupancy(),
     )
 }
 
-/// Writes the checkpoint of `model` with its Adam moments `m`, `v` (arena layout) at `step`
-/// (see [`save_checkpoint`]).
+/// Writes the checkpoint of `model` with its Adam moments `m`, `v` (arena layout) at `step`,
+/// after `train_seconds` of the run's training clock (see [`save_checkpoint`]).
 pub fn write_checkpoint(
     paths: &RunPaths,
     cfg: &TrainConfig,
     mut model: Model,
     m: &[[f32; 4]],
     v: &[[f32; 4]],
-    step: u32,
+    (step, train_seconds): (u32, f64),
     grid: Option<&Occupancy>,
 ) -> Result<(), RenderError> {
     std::fs::create_dir_all(&paths.checkpoints).map_err(|e| opt_err(&paths.checkpoints, e))?;
     let mut meta = std::collections::HashMap::new();
     meta.insert("step".to_string(), step.to_string());
+    // The run's training clock, which the horizon schedule and --minutes continue from.
+    meta.insert("train_seconds".to_string(), format!("{train_seconds:?}"));
     meta.insert("seed".to_string(), cfg.seed.to_string());
     let (mb, vb): (&[u8], &[u8]) = (bytemuck::cast_slice(m), bytemuck::cast_slice(v));
     let err =
@@ -223,6 +226,8 @@ pub struct Checkpoint {
     pub adam_m: Vec<[f32; 4]>,
     pub adam_v: Vec<[f32; 4]>,
     pub step: u32,
+    /// The run's training clock at the checkpoint (0 in runs of an older nerfpp).
+    pub train_seconds: f64,
     /// The occupancy grid in use at the checkpoint (occupancy-guided training).
     pub grid: Option<Occupancy>,
 }
@@ -273,11 +278,13 @@ pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderErr
         )));
     }
     let grid = load_grid(&optim_path).map_err(RenderError::Option)?;
+    let train_seconds = optimizer_clock(&optim_path).map_err(RenderError::Option)?;
     Ok(Some(Checkpoint {
         model,
         adam_m,
         adam_v,
         step: want,
+        train_seconds,
         grid,
     }))
 }
@@ -465,7 +472,7 @@ pub fn import_official_run(
         ckpt.model.clone(),
         &pack(&adam.exp_avg)?,
         &pack(&adam.exp_avg_sq)?,
-        step,
+        (step, 0.0),
         None,
     )?;
     Ok(cfg)
@@ -494,6 +501,30 @@ pub fn load_optimizer(path: &Path) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32)
 }
 
 /// Reads the occupancy grid a checkpoint's optimizer file holds (None: the run had none yet).
+/// The training clock an optimizer file records (`train_seconds`; 0 where it has none).
+pub fn optimizer_clock(path: &Path) -> Result<f64, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    match meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("train_seconds"))
+    {
+        None => Ok(0.0),
+        Some(v) => v
+            .parse::<f64>()
+            .ok()
+            .filter(|t| t.is_finite() && *t >= 0.0)
+            .ok_or_else(|| {
+                format!(
+                    "{}: `train_seconds` = `{v}` is not a number of seconds ≥ 0",
+                    path.display()
+                )
+            }),
+    }
+}
+
 pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
@@ -545,7 +576,52 @@ pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, String> {
 
 #[cfg(test)]
 mod tests {
-    use super::is_checkpoint_name;
+    use super::*;
+
+    /// The run's training clock travels with the checkpoint (the horizon schedule and
+    /// `--minutes` continue from it on resume); an optimizer file without one reads 0.
+    #[test]
+    fn a_checkpoint_keeps_the_runs_training_clock() {
+        let dir = std::env::temp_dir().join(format!("nerfpp-clock-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let paths = RunPaths::new(&dir);
+        let cfg = TrainConfig::preset("tiny").expect("tiny");
+        let model = Model::zeros(cfg.model.clone());
+        let n = crate::nerf::params::pack(&model).expect("packs").0.len();
+        let zeros = vec![[0f32; 4]; n];
+        write_checkpoint(
+            &paths,
+            &cfg,
+            model.clone(),
+            &zeros,
+            &zeros,
+            (7, 123.25),
+            None,
+        )
+        .expect("writes");
+        let c = load_checkpoint(&paths)
+            .expect("reads")
+            .expect("a checkpoint");
+        assert_eq!((c.step, c.train_seconds), (7, 123.25));
+        // An older nerfpp's optimizer file: no clock.
+        let bytes = safetensors::serialize(
+            [(
+                "adam_m",
+                safetensors::tensor::TensorView::new(
+                    safetensors::Dtype::F32,
+                    vec![1, 4],
+                    &[0u8; 16],
+                )
+                .expect("view"),
+            )],
+            None,
+        )
+        .expect("serialises");
+        let old = dir.join("old.safetensors");
+        std::fs::write(&old, bytes).expect("writes");
+        assert_eq!(optimizer_clock(&old), Ok(0.0));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn only_checkpoint_names_count_as_ours() {

@@ -17,6 +17,12 @@ pub use run::*;
 use serde::{Deserialize, Serialize};
 
 use crate::model::{ModelConfig, NumericMode};
+
+/// Where the default schedule's learning rate ends at the run's horizon, as a share of its
+/// start (docs/PERFORMANCE.md "Learning-rate schedule").
+pub const DEFAULT_DECAY_TO: f64 = 0.1;
+/// The share of the run's horizon after which the default schedule starts to decay.
+pub const DEFAULT_DECAY_FROM: f64 = 0.5;
 use crate::nerf::RenderError;
 
 /// Everything a run is configured by (presets fill it; JSON and CLI flags override fields).
@@ -37,6 +43,13 @@ pub struct TrainConfig {
     pub lr: f64,
     pub lrate_decay_factor: f64,
     pub lrate_decay_steps: f64,
+    /// How the learning rate falls (runs of an older nerfpp: the official exponential decay).
+    #[serde(default)]
+    pub lr_decay: LrDecay,
+    /// The run's training-time horizon in minutes (`--minutes`, the whole run's, resumed legs
+    /// included), which [`LrDecay::Horizon`] decays to; None: the horizon is `iters`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minutes: Option<f64>,
     pub seed: u64,
     pub checkpoint_every: u64,
     pub eval_every: u64,
@@ -272,6 +285,25 @@ impl Schedule {
     }
 }
 
+/// The learning rate's course over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LrDecay {
+    /// `lr · lrate_decay_factor^(step / lrate_decay_steps)`: the official code's (with its
+    /// factor 0.1 over 50,000,000 steps, in effect constant over any run here).
+    #[default]
+    Official,
+    /// Constant until the share `from` of the run's horizon is done, then exponential down to
+    /// `lr · to` at the horizon: `lr · to^(max(0, p − from) / (1 − from))`, `p` the share done
+    /// (training seconds over `minutes · 60` with `--minutes`, else `step / iters`). The last
+    /// minutes of a run are spent at a low rate, where a constant one only rattles.
+    Horizon {
+        to: f64,
+        #[serde(default)]
+        from: f64,
+    },
+}
+
 fn official() -> Schedule {
     Schedule::Official
 }
@@ -312,6 +344,14 @@ impl TrainConfig {
             lr,
             lrate_decay_factor: 0.1,
             lrate_decay_steps: 50_000_000.0,
+            lr_decay: match schedule {
+                Schedule::Default => LrDecay::Horizon {
+                    to: DEFAULT_DECAY_TO,
+                    from: DEFAULT_DECAY_FROM,
+                },
+                Schedule::Official => LrDecay::Official,
+            },
+            minutes: None,
             seed: 777,
             checkpoint_every: 100,
             eval_every: 100,
@@ -350,16 +390,48 @@ impl TrainConfig {
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
             return bad("min_depth", "must be finite and ≥ 0");
         }
+        if let LrDecay::Horizon { to, from } = self.lr_decay {
+            if !(to.is_finite() && to > 0.0 && to <= 1.0) {
+                return bad("lr_decay.horizon.to", "must be in (0, 1]");
+            }
+            if !(from.is_finite() && (0.0..1.0).contains(&from)) {
+                return bad("lr_decay.horizon.from", "must be in [0, 1)");
+            }
+        }
+        if let Some(m) = self.minutes {
+            if !(m.is_finite() && m > 0.0) {
+                return bad(&format!("--minutes {m}"), "must be a finite number > 0");
+            }
+        }
         crate::nerf::options::check_early_stop(self.early_stop as f32, self.segment)?;
         self.grid.validate()
     }
 
-    /// Learning rate at `step` (0-based): `lr · decay_factor^(step / decay_steps)`.
-    pub fn lr_at(&self, step: u64) -> f64 {
-        self.lr
-            * self
-                .lrate_decay_factor
-                .powf(step as f64 / self.lrate_decay_steps)
+    /// Learning rate at `step` (0-based) after `train_seconds` of training (the run's clock,
+    /// test evaluations off it; [`LrDecay`]).
+    pub fn lr_at(&self, step: u64, train_seconds: f64) -> f64 {
+        match self.lr_decay {
+            LrDecay::Official => {
+                self.lr
+                    * self
+                        .lrate_decay_factor
+                        .powf(step as f64 / self.lrate_decay_steps)
+            }
+            LrDecay::Horizon { to, from } => {
+                let p = self.progress(step, train_seconds);
+                self.lr * to.powf(((p - from) / (1.0 - from)).max(0.0))
+            }
+        }
+    }
+
+    /// The share of the run's horizon done, in [0, 1]: `train_seconds / (minutes · 60)` with a
+    /// time horizon, else `step / iters`.
+    pub fn progress(&self, step: u64, train_seconds: f64) -> f64 {
+        let p = match self.minutes {
+            Some(m) => train_seconds / (m * 60.0),
+            None => step as f64 / self.iters.max(1) as f64,
+        };
+        p.clamp(0.0, 1.0)
     }
 }
 
@@ -394,9 +466,49 @@ mod schedule_tests {
         o.remove("schedule");
         o.remove("grid");
         o.remove("rays_from");
+        o.remove("lr_decay");
         let old: TrainConfig = serde_json::from_value(v).expect("reads");
         assert_eq!(old.schedule, Schedule::Official);
+        assert_eq!(old.lr_decay, LrDecay::Official);
         assert_eq!(old.grid.res, 0);
         assert_eq!(old.rays_from, RaySource::Image);
+    }
+
+    /// The default schedule decays to its horizon: over `iters` steps, or over `--minutes` of
+    /// training clock; the official one keeps the official (in effect constant) decay.
+    #[test]
+    fn the_learning_rate_decays_to_the_runs_horizon() {
+        let mut c = TrainConfig::preset("tiny").expect("tiny");
+        let (to, from) = (DEFAULT_DECAY_TO, DEFAULT_DECAY_FROM);
+        assert_eq!(c.lr_decay, LrDecay::Horizon { to, from });
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs();
+        // Halfway through the decaying part: lr · √to.
+        let mid = (from + 1.0) / 2.0;
+        assert!(close(c.lr_at(0, 0.0), c.lr));
+        assert!(close(c.lr_at((from * c.iters as f64) as u64, 0.0), c.lr));
+        assert!(close(
+            c.lr_at((mid * c.iters as f64) as u64, 0.0),
+            c.lr * to.sqrt()
+        ));
+        assert!(close(c.lr_at(c.iters, 0.0), c.lr * to));
+        assert!(
+            close(c.lr_at(10 * c.iters, 0.0), c.lr * to),
+            "held after the horizon"
+        );
+        // A time horizon: the clock decides, not the step.
+        c.minutes = Some(10.0);
+        assert!(close(c.lr_at(1, mid * 600.0), c.lr * to.sqrt()));
+        assert!(close(c.lr_at(c.iters, 0.0), c.lr));
+        assert!(close(c.lr_at(1, 600.0), c.lr * to));
+        c.lr_decay = LrDecay::Horizon { to: 0.0, from };
+        assert!(c.validate().is_err());
+        c.lr_decay = LrDecay::Horizon { to, from: 1.0 };
+        assert!(c.validate().is_err());
+        let off = TrainConfig::preset_with("tiny", Schedule::Official).expect("tiny");
+        assert_eq!(off.lr_decay, LrDecay::Official);
+        assert!(close(
+            off.lr_at(5000, 600.0),
+            off.lr * 0.1f64.powf(5000.0 / 5e7)
+        ));
     }
 }

@@ -7,7 +7,7 @@ use serde::Serialize;
 use crate::model::{Model, SplitMix64};
 use crate::nerf::trainer::{AdamConfig, Trainer};
 use crate::nerf::RenderError;
-use crate::reference::rays::Rays;
+use crate::rays::Rays;
 use crate::scene::dataset::View;
 
 use super::checkpoint::{
@@ -120,9 +120,14 @@ pub struct StepReport {
 /// How long to run.
 #[derive(Clone, Debug, Default)]
 pub struct LoopOptions {
-    /// Stop after this many minutes of training (checkpointing first): wall-clock time less the
-    /// periodic test evaluations.
+    /// Stop once the run has trained this many minutes (checkpointing first): wall-clock time
+    /// less the periodic test evaluations, summed over the run's legs (the clock is saved in
+    /// each checkpoint); the learning rate of [`super::LrDecay::Horizon`] decays to it. A
+    /// resume without it keeps the run's recorded horizon.
     pub minutes: Option<f64>,
+    /// Stop this leg after this many steps (checkpointing first), as a scheduler's time slice
+    /// or a kill after that checkpoint would: the run's horizon stays its `iters`.
+    pub stop_after: Option<u64>,
     /// Continue from `model.safetensors` + `optim.safetensors` in the run folder.
     pub resume: bool,
     /// MLP path of the weight gradients (`--mlp`; see [`Trainer::with_options`]).
@@ -141,13 +146,21 @@ pub fn draw_curves(metrics: &std::path::Path, png: &std::path::Path) {
     }
 }
 
-/// The curves of [`draw_curves`]: (training PSNR of the last level, test PSNR) over seconds.
-pub fn read_curves(
-    metrics: &std::path::Path,
-) -> std::io::Result<(Vec<(f64, f64)>, Vec<(f64, f64)>)> {
+/// The curves of [`draw_curves`] over the run's wall-clock seconds.
+#[derive(Clone, Debug, Default)]
+pub struct Curves {
+    /// Training PSNR of the last level (the batch's), at most ~2,000 points.
+    pub train: Vec<(f64, f64)>,
+    pub test: Vec<(f64, f64)>,
+    /// The learning rate of each step (as `train`, thinned).
+    pub lr: Vec<(f64, f64)>,
+}
+
+/// Reads [`Curves`] from `metrics.jsonl`.
+pub fn read_curves(metrics: &std::path::Path) -> std::io::Result<Curves> {
     use std::io::BufRead;
     let f = std::fs::File::open(metrics)?;
-    let (mut train, mut test) = (Vec::new(), Vec::new());
+    let mut c = Curves::default();
     let (mut offset, mut last) = (0.0, 0.0);
     for line in std::io::BufReader::new(f).lines() {
         let Ok(v) = serde_json::from_str::<serde_json::Value>(&line?) else {
@@ -166,41 +179,58 @@ pub fn read_curves(
             .and_then(|a| a.last())
             .and_then(|p| p.as_f64())
         {
-            train.push((t, p));
+            c.train.push((t, p));
+        }
+        if let Some(lr) = v["lr"].as_f64() {
+            c.lr.push((t, lr));
         }
         if let Some(p) = v["test_psnr"].as_f64() {
-            test.push((t, p));
+            c.test.push((t, p));
         }
     }
-    // At most ~2,000 training points: the mean of each run of steps.
-    let k = train.len().div_ceil(2000).max(1);
-    let train = train
-        .chunks(k)
-        .map(|c| {
-            let n = c.len() as f64;
-            (
-                c.iter().map(|p| p.0).sum::<f64>() / n,
-                c.iter().map(|p| p.1).sum::<f64>() / n,
-            )
-        })
-        .collect();
-    Ok((train, test))
+    // At most ~2,000 points per curve: the mean of each run of steps.
+    let thin = |pts: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        let k = pts.len().div_ceil(2000).max(1);
+        pts.chunks(k)
+            .map(|c| {
+                let n = c.len() as f64;
+                (
+                    c.iter().map(|p| p.0).sum::<f64>() / n,
+                    c.iter().map(|p| p.1).sum::<f64>() / n,
+                )
+            })
+            .collect()
+    };
+    c.train = thin(&c.train);
+    c.lr = thin(&c.lr);
+    Ok(c)
 }
 
 fn try_draw_curves(metrics: &std::path::Path, png: &std::path::Path) -> Result<(), String> {
-    let (train, test) = read_curves(metrics).map_err(|e| format!("{}: {e}", metrics.display()))?;
+    let c = read_curves(metrics).map_err(|e| format!("{}: {e}", metrics.display()))?;
     let series = [
         crate::plot::Series {
             label: "training PSNR (last level, batch)".into(),
-            points: train,
+            points: c.train,
         },
         crate::plot::Series {
             label: "test PSNR".into(),
-            points: test,
+            points: c.test,
         },
     ];
-    crate::plot::curves_png(png, "training", "wall-clock seconds", "PSNR (dB)", &series)
-        .map_err(|e| e.to_string())?;
+    let lr = crate::plot::Series {
+        label: "learning rate".into(),
+        points: c.lr,
+    };
+    crate::plot::curves_png(
+        png,
+        "training",
+        "wall-clock seconds",
+        "PSNR (dB)",
+        &series,
+        Some(&lr),
+    )
+    .map_err(|e| e.to_string())?;
     Ok(())
 }
 
@@ -224,7 +254,7 @@ pub fn test_psnr(
     let all = img.view.camera().rays(min_depth);
     let k = all.len().div_ceil(TEST_RAYS).max(1);
     let pick = |i: &usize| i % k == 0;
-    let rays = crate::reference::rays::Rays {
+    let rays = crate::rays::Rays {
         origin: (0..all.len()).filter(pick).map(|i| all.origin[i]).collect(),
         dir: (0..all.len()).filter(pick).map(|i| all.dir[i]).collect(),
         min_depth: (0..all.len())
@@ -307,6 +337,23 @@ pub fn run(
         }
         None => cfg.clone(),
     };
+    // The run's training clock (seconds, test evaluations off it) at the checkpoint resumed.
+    let mut clock_before = 0.0;
+    // `--minutes` is the whole run's horizon; a resume without it keeps the recorded one.
+    if opts.minutes.is_some() {
+        if let Some(old) = saved
+            .as_ref()
+            .and_then(|s| s.minutes)
+            .filter(|m| Some(*m) != opts.minutes)
+        {
+            log::warn!(
+                "the run's horizon changes from {old} to {} minutes",
+                opts.minutes.unwrap_or(old)
+            );
+        }
+        cfg.minutes = opts.minutes;
+    }
+    cfg.validate()?;
     let mut resumed_grid = None;
     let (model, state) = match checkpoint {
         Some(c) => {
@@ -321,6 +368,7 @@ pub fn run(
             crate::io::remove_temp_files(&paths.dir);
             crate::io::remove_temp_files(&paths.checkpoints);
             resumed_grid = c.grid;
+            clock_before = c.train_seconds;
             (c.model, Some((c.adam_m, c.adam_v, c.step)))
         }
         None => {
@@ -379,7 +427,10 @@ pub fn run(
         let (rays, target, seed) = batch(images, cfg, step);
         let chunk = trainer.chunk_rays(rays.len());
         let loss = trainer.gradients(&rays, &target, Some(seed))?;
-        let lr = cfg.lr_at(step);
+        let lr = cfg.lr_at(
+            step,
+            clock_before + t0.elapsed().as_secs_f64() - eval_seconds,
+        );
         trainer.adam_step(&AdamConfig {
             lr,
             ..AdamConfig::default()
@@ -421,19 +472,18 @@ pub fn run(
             log.flush().map_err(|e| io(&paths.metrics, e))?;
             draw_curves(&paths.metrics, &paths.dir.join("psnr.png"));
         }
-        let out_of_time = opts
-            .minutes
-            .map(|m| t0.elapsed().as_secs_f64() - eval_seconds >= m * 60.0)
-            .unwrap_or(false);
+        let clock = clock_before + t0.elapsed().as_secs_f64() - eval_seconds;
+        let out_of_time = cfg.minutes.map(|m| clock >= m * 60.0).unwrap_or(false)
+            || opts.stop_after.is_some_and(|n| done >= start + n);
         if done % cfg.checkpoint_every.max(1) == 0 || done == cfg.iters || out_of_time {
-            save_checkpoint(&trainer, cfg, &paths)?;
+            save_checkpoint(&trainer, cfg, &paths, clock)?;
         }
         if out_of_time {
             break;
         }
     }
     if trainer.step() as u64 == start {
-        save_checkpoint(&trainer, cfg, &paths)?;
+        save_checkpoint(&trainer, cfg, &paths, clock_before)?;
     }
     Ok(trainer.model()?)
 }

@@ -93,15 +93,15 @@ pub fn vec3(v: &Value) -> Vec<[f64; 3]> {
 }
 
 /// The oracle rays of `oracle_{cfg}.json`.
-pub fn oracle_rays(oracle: &Value) -> nerfpp::reference::rays::Rays {
+pub fn oracle_rays(oracle: &Value) -> nerfpp::rays::Rays {
     json_rays(&oracle["rays"], num(&oracle["min_depth"]) as f32)
 }
 
 /// The rays of a fixture object with `ray_o` and `ray_d` (lists of 3-vectors), as f32.
-pub fn json_rays(v: &Value, min_depth: f32) -> nerfpp::reference::rays::Rays {
+pub fn json_rays(v: &Value, min_depth: f32) -> nerfpp::rays::Rays {
     let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
     let o = vec3(&v["ray_o"]);
-    nerfpp::reference::rays::Rays {
+    nerfpp::rays::Rays {
         origin: o.iter().map(f).collect(),
         dir: vec3(&v["ray_d"]).iter().map(f).collect(),
         min_depth: vec![min_depth; o.len()],
@@ -407,7 +407,7 @@ pub fn assert_grads_match_twin(
 /// targets in f64 as the twin takes them, the same in f32 as the trainer does).
 pub fn oracle_batch() -> (
     nerfpp::model::Model,
-    nerfpp::reference::rays::Rays,
+    nerfpp::rays::Rays,
     Vec<[f64; 3]>,
     Vec<[f32; 3]>,
 ) {

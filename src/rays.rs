@@ -1,3 +1,4 @@
+//! The renderer's input: rays and pinhole cameras (below both the GPU path and its twin).
 //! Camera rays, the official `get_rays_single_image`: OpenCV pinhole, pixel centres at +0.5,
 //! `ray_d = R·K⁻¹·[u+0.5, v+0.5, 1]ᵀ` (not normalised), `ray_o` = camera centre.
 //! Rays are row-major over pixels (`index = v·W + u`).
@@ -74,4 +75,13 @@ impl Camera {
         }
         (o, d)
     }
+}
+
+/// `|p_mid|²` of [`crate::reference::sphere::intersect_sphere`] in float32, op for op as the official code (and the
+/// shaders) compute it: the ray's line crosses the unit sphere where it is `< 1`.
+pub fn chord_midpoint_sq_f32(o: [f32; 3], d: [f32; 3]) -> f32 {
+    let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let d1 = -(d[0] * o[0] + d[1] * o[1] + d[2] * o[2]) / dd;
+    let p = [o[0] + d1 * d[0], o[1] + d1 * d[1], o[2] + d1 * d[2]];
+    p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
 }
