@@ -71,6 +71,24 @@ fn train_leg(
     run(ctx, cfg, images, None, dir, &opts, on_step).expect("run")
 }
 
+/// Every parameter of the resumed run equals the uninterrupted run's, bit for bit.
+fn assert_same_parameters(straight: &nerfpp::model::Model, resumed: &nerfpp::model::Model) {
+    let (a, b) = (straight.named_tensors(), resumed.named_tensors());
+    assert_eq!(a.len(), b.len());
+    for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        let same = da.len() == db.len()
+            && da
+                .iter()
+                .zip(db.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(
+            same,
+            "`{na}`: resumed parameters differ from the uninterrupted run"
+        );
+    }
+}
+
 /// A 4-view 16x12 built-in scene (1 test view) in `root/scene` for the CLI runs.
 fn small_scene(root: &std::path::Path, seed: u64) {
     let opts = nerfpp::scene::synth::SynthOptions {
@@ -101,19 +119,7 @@ fn resume_reproduces_an_uninterrupted_run() {
         &mut |_| {},
     );
     let resumed = train_into(&ctx, &cfg, &images, &root.join("b"), true, &mut |_| {});
-    let (a, b) = (straight.named_tensors(), resumed.named_tensors());
-    for ((na, _, da), (nb, _, db)) in a.iter().zip(&b) {
-        assert_eq!(na, nb);
-        let same = da.len() == db.len()
-            && da
-                .iter()
-                .zip(db.iter())
-                .all(|(x, y)| x.to_bits() == y.to_bits());
-        assert!(
-            same,
-            "`{na}`: resumed parameters differ from the uninterrupted run"
-        );
-    }
+    assert_same_parameters(&straight, &resumed);
     // The checkpoint is a model the renderer reads, marked with the run's numeric mode (robust
     // by default for models trained by nerfpp).
     let m =
@@ -187,19 +193,7 @@ fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
         shares[3..],
         "the resumed steps evaluated other samples"
     );
-    for ((na, _, da), (nb, _, db)) in straight
-        .named_tensors()
-        .iter()
-        .zip(&resumed.named_tensors())
-    {
-        assert_eq!(na, nb);
-        assert!(
-            da.iter()
-                .zip(db.iter())
-                .all(|(x, y)| x.to_bits() == y.to_bits()),
-            "`{na}`: resumed parameters differ from the uninterrupted run"
-        );
-    }
+    assert_same_parameters(&straight, &resumed);
     assert_no_validation_errors(&ctx);
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -16,13 +16,8 @@ layout(local_size_x = 64) in;
 // Numeric mode: false = official arithmetic, true = robust: optical depths σ·δ with no Inf·0 and
 // no negative intervals, α = 1 − exp(−τ) without cancellation, transmittance exp(−Σ τ) with no
 // TINY_NUMBER fudge (weights sum to ≤ 1), the last bg interval as its limit (α = 1 where σ > 0).
-layout(constant_id = 10) const bool ROBUST = false;
-// A bounded scene (no background network): the constant colour BG_RGB lies behind the
-// foreground, bg_rgb = bg_lambda·BG_RGB, bg_depth = 0 (the background loop never runs).
-layout(constant_id = 11) const bool BOUNDED = false;
-layout(constant_id = 12) const float BG_R = 0.0;
-layout(constant_id = 13) const float BG_G = 0.0;
-layout(constant_id = 14) const float BG_B = 0.0;
+#define SPEC_BOUNDED
+#include "lib/spec.glsl"
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Far_ { float v[]; } far;

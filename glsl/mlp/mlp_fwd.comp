@@ -22,7 +22,7 @@ layout(constant_id = 1) const uint ACC_V = 1;
 layout(constant_id = 2) const uint KU = 1;
 #define TILE_KU KU
 // Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
-layout(constant_id = 10) const bool ROBUST = false;
+#include "lib/spec.glsl"
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Z_ { float v[]; } z;

@@ -26,10 +26,8 @@
 #include "lib/encode.glsl"
 
 // Tile shape from vkGetPhysicalDeviceCooperativeMatrixPropertiesKHR (16x16x16 on NVIDIA/AMD).
-layout(constant_id = 2) const uint CM_M = 16;
-layout(constant_id = 3) const uint CM_N = 16;
-layout(constant_id = 4) const uint CM_K = 16;
-layout(constant_id = 10) const bool ROBUST = false;
+#define SPEC_COOPMAT
+#include "lib/spec.glsl"
 // 128 invocations: 4 subgroups on NVIDIA (32), 2 on AMD (64); tiles are dealt to
 // gl_NumSubgroups subgroups, so any subgroup size that divides 128 works.
 layout(local_size_x = 128) in;

@@ -8,7 +8,7 @@
 #include "lib/sphere.glsl"
 
 layout(local_size_x = 64) in;
-layout(constant_id = 10) const bool ROBUST = false;
+#include "lib/spec.glsl"
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) writeonly buffer Pts_ { vec4 v[]; } pts;
 layout(push_constant) uniform Push_ { CountPush pc; };

@@ -18,7 +18,7 @@
 
 layout(local_size_x = 64) in;
 // Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
-layout(constant_id = 10) const bool ROBUST = false;
+#include "lib/spec.glsl"
 // Background importance pdf: -1 as the numeric mode says (official: mirrored, robust: correct),
 // 0 mirrored (the official quirk), 1 correctly ordered — to measure the quirk on its own.
 layout(constant_id = 11) const int BG_PDF = -1;

@@ -18,13 +18,8 @@
 #include "lib/sphere.glsl"
 
 layout(local_size_x = 64) in;
-layout(constant_id = 10) const bool ROBUST = false;
-// A bounded scene: B is the constant BG_RGB, and there is no background to carry back into
-// (d_bg is not written).
-layout(constant_id = 11) const bool BOUNDED = false;
-layout(constant_id = 12) const float BG_R = 0.0;
-layout(constant_id = 13) const float BG_G = 0.0;
-layout(constant_id = 14) const float BG_B = 0.0;
+#define SPEC_BOUNDED
+#include "lib/spec.glsl"
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Far_ { float v[]; } far;

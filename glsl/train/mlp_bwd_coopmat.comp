@@ -19,9 +19,8 @@
 #include "abi/render.glsl"
 #include "lib/fp16.glsl"
 
-layout(constant_id = 2) const uint CM_M = 16;
-layout(constant_id = 3) const uint CM_N = 16;
-layout(constant_id = 4) const uint CM_K = 16;   // the host requires CM_N % CM_K == 0
+#define SPEC_COOPMAT
+#include "lib/spec.glsl"
 layout(local_size_x = 128) in;
 const uint TILE_M = BWD_COOPMAT_TILE_M;   // samples per workgroup (shared memory: < 32 KiB)
 

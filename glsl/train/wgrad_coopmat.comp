@@ -22,9 +22,8 @@
 #include "lib/fp16.glsl"
 
 // Tile shape from vkGetPhysicalDeviceCooperativeMatrixPropertiesKHR, as the forward kernel.
-layout(constant_id = 2) const uint CM_M = 16;
-layout(constant_id = 3) const uint CM_N = 16;
-layout(constant_id = 4) const uint CM_K = 16;
+#define SPEC_COOPMAT
+#include "lib/spec.glsl"
 // 128 invocations: the (TM/CM_M)·(TN/CM_N) sub-tiles are dealt to gl_NumSubgroups subgroups.
 layout(local_size_x = 128) in;
 const uint TM = WGRAD_COOPMAT_TM;    // outputs per workgroup

@@ -54,15 +54,17 @@ pub struct RenderTuning {
     #[arg(long, default_value_t = 4096)]
     pub tile_rays: usize,
     /// Samples each portable fused-MLP invocation carries (1..=8; 0 = the driver's default:
-    /// 8, or 4 on Mesa 26+ llvmpipe). Every tile shape gives the same numbers.
+    /// 1 on GPUs, 4 on Mesa 26+ llvmpipe, 8 on other CPUs; `nerfpp info` prints it). Every
+    /// tile shape gives the same numbers.
     #[arg(long, default_value_t = 0)]
     pub mlp_spt: u32,
     /// Vec4 output blocks per portable fused-MLP tile, i.e. 4·N output neurons (1..=8; 0 = the
-    /// driver's default: 4, or 2 on Mesa 26+ llvmpipe).
+    /// driver's default: 4 on GPUs and most CPUs, 2 on Mesa 26+ llvmpipe).
     #[arg(long, default_value_t = 0)]
     pub mlp_acc: u32,
     /// Inputs per unrolled chunk of the portable fused MLP's multiply-add loop (1..=16; 0 = the
-    /// driver's default: 1, or 8 on Mesa 26+ llvmpipe). Longer chunks compile longer.
+    /// driver's default: 4 on GPUs, 8 on Mesa 26+ llvmpipe, 1 on other CPUs). Longer chunks
+    /// compile longer.
     #[arg(long, default_value_t = 0)]
     pub mlp_unroll: u32,
     /// Numeric mode: `official` reproduces the official code's arithmetic and quirks, `robust`

@@ -189,7 +189,8 @@ impl<'a> Recorder<'a> {
     }
 
     /// Records one dispatch of `pipeline` with `buffers` bound by their GLSL instance names and
-    /// `push` as push constants, followed by a compute→compute/transfer barrier.
+    /// `push` as push constants, after a barrier where it reads or writes a buffer in conflict
+    /// with what was recorded since the last one (see `since_barrier`).
     pub fn dispatch<P: crate::abi::PushConstants>(
         &mut self,
         pipeline: &Pipeline,
@@ -202,7 +203,7 @@ impl<'a> Recorder<'a> {
 
     /// Like [`Self::dispatch`], with the workgroup grid read on the device from the first 12
     /// bytes of `args` (a `VkDispatchIndirectCommand` an earlier dispatch wrote; the barrier
-    /// before it makes that write visible to the indirect read).
+    /// recorded before it makes that write visible to the indirect read).
     pub fn dispatch_indirect<P: crate::abi::PushConstants>(
         &mut self,
         pipeline: &Pipeline,

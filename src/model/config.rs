@@ -233,11 +233,6 @@ impl ModelConfig {
         self.cascade_samples[..=level].iter().sum()
     }
 
-    /// Total fp32 multiply-accumulates of one MLP evaluation (used by throughput reports).
-    pub fn macs_per_eval(&self, volume: Volume) -> usize {
-        self.macs_sigma(volume) + self.macs_colour()
-    }
-
     /// Multiply-accumulates of the base layers and the σ head: all a level read only for its
     /// weights evaluates.
     pub fn macs_sigma(&self, volume: Volume) -> usize {

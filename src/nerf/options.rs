@@ -20,6 +20,16 @@ pub enum RenderError {
     Lock(#[from] crate::lock::LockError),
     #[error(transparent)]
     Metric(#[from] crate::metrics::MetricError),
+    /// A model file (its reader names the file and the tensor).
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// A file of a run (checkpoint, optimizer state, settings, manifest) that cannot be read,
+    /// written or used, and why.
+    #[error("{}: {why}", path.display())]
+    File {
+        path: std::path::PathBuf,
+        why: String,
+    },
     #[error("{0}")]
     Option(String),
 }

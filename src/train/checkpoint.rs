@@ -59,7 +59,10 @@ pub struct Manifest {
 }
 
 pub(crate) fn opt_err(path: &Path, e: impl std::fmt::Display) -> RenderError {
-    RenderError::Option(format!("{}: {e}", path.display()))
+    RenderError::File {
+        path: path.to_path_buf(),
+        why: e.to_string(),
+    }
 }
 
 /// Writes a checkpoint: the step's model and optimizer files (each atomic), then the manifest
@@ -101,12 +104,12 @@ pub fn write_checkpoint(
     meta.insert("train_seconds".to_string(), format!("{train_seconds:?}"));
     meta.insert("seed".to_string(), cfg.seed.to_string());
     let (mb, vb): (&[u8], &[u8]) = (bytemuck::cast_slice(m), bytemuck::cast_slice(v));
-    let err =
-        |e: safetensors::SafeTensorError| RenderError::Option(format!("optimizer state: {e}"));
-    fn tensor(data: &[u8], len: usize) -> Result<safetensors::tensor::TensorView<'_>, RenderError> {
+    let optim = paths.optim_at(step);
+    let err = |e: safetensors::SafeTensorError| opt_err(&optim, format!("optimizer state: {e}"));
+    let tensor = |data, len| {
         safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![len, 4], data)
-            .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))
-    }
+            .map_err(err)
+    };
     let mut views = vec![
         ("adam_m".to_string(), tensor(mb, m.len())?),
         ("adam_v".to_string(), tensor(vb, v.len())?),
@@ -129,9 +132,7 @@ pub fn write_checkpoint(
             views.push((name.to_string(), view));
         }
     }
-    let bytes = safetensors::serialize(views, Some(meta))
-        .map_err(|e| RenderError::Option(format!("optimizer state: {e}")))?;
-    let optim = paths.optim_at(step);
+    let bytes = safetensors::serialize(views, Some(meta)).map_err(err)?;
     crate::io::write_atomic(&optim, &bytes).map_err(|e| opt_err(&optim, e))?;
     model
         .metadata
@@ -139,9 +140,7 @@ pub fn write_checkpoint(
     model.metadata.insert("step".into(), step.to_string());
     model.metadata.insert("preset".into(), cfg.preset.clone());
     let model_file = paths.model_at(step);
-    model
-        .save(&model_file)
-        .map_err(|e| RenderError::Option(e.to_string()))?;
+    model.save(&model_file)?;
     let rel = |p: &Path| {
         p.strip_prefix(&paths.dir)
             .unwrap_or(p)
@@ -263,22 +262,21 @@ pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderErr
         }
         (paths.model.clone(), legacy, None)
     };
-    let model = Model::load(&model_path).map_err(|e| RenderError::Option(e.to_string()))?;
-    let (adam_m, adam_v, optim_step) = load_optimizer(&optim_path).map_err(RenderError::Option)?;
+    let model = Model::load(&model_path)?;
+    let (adam_m, adam_v, optim_step) = load_optimizer(&optim_path)?;
     let model_step: Option<u32> = model.metadata.get("step").and_then(|s| s.parse().ok());
     let want = step.unwrap_or(optim_step);
     if model_step != Some(want) || optim_step != want {
-        return Err(RenderError::Option(format!(
-            "{}: the checkpoint does not match: model {} is at step {}, optimizer state {} at step {optim_step}{}; the run cannot resume exactly (start a new run, or train from the model with a fresh optimizer in another folder)",
-            paths.dir.display(),
+        return Err(opt_err(&paths.dir, format!(
+            "the checkpoint does not match: model {} is at step {}, optimizer state {} at step {optim_step}{}; the run cannot resume exactly (start a new run, or train from the model with a fresh optimizer in another folder)",
             model_path.display(),
             model_step.map(|s| s.to_string()).unwrap_or_else(|| "?".into()),
             optim_path.display(),
             step.map(|s| format!(", manifest at step {s}")).unwrap_or_default()
         )));
     }
-    let grid = load_grid(&optim_path).map_err(RenderError::Option)?;
-    let train_seconds = optimizer_clock(&optim_path).map_err(RenderError::Option)?;
+    let grid = load_grid(&optim_path)?;
+    let train_seconds = optimizer_clock(&optim_path)?;
     Ok(Some(Checkpoint {
         model,
         adam_m,
@@ -428,18 +426,20 @@ pub fn import_official_run(
         .into_iter()
         .find(|p| p.exists())
     {
-        return Err(RenderError::Option(format!(
-            "{} already holds a training run ({} exists): import into an empty folder",
-            dir.display(),
-            p.display()
-        )));
+        return Err(opt_err(
+            dir,
+            format!(
+                "already holds a training run ({} exists): import into an empty folder",
+                p.display()
+            ),
+        ));
     }
     let mut cfg = TrainConfig::preset_with("tiny", super::Schedule::Official).expect("preset");
     cfg.preset = "official".into();
     cfg.model = ckpt.model.config.clone();
     cfg.numeric = crate::model::NumericMode::Official;
     if let Some(a) = &ckpt.args {
-        let e = |e: crate::model::ModelError| RenderError::Option(e.to_string());
+        let e = RenderError::Model;
         if let Some(v) = a.num::<f64>("lrate").map_err(e)? {
             cfg.lr = v;
         }
@@ -456,11 +456,7 @@ pub fn import_official_run(
     cfg.iters = cfg.iters.max(adam.step + 1);
     cfg.validate()?;
     std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
-    let pack = |m: &Model| {
-        crate::nerf::params::pack(m)
-            .map(|(arena, _)| arena)
-            .map_err(|e| RenderError::Option(e.to_string()))
-    };
+    let pack = |m: &Model| -> Result<_, RenderError> { Ok(crate::nerf::params::pack(m)?.0) };
     let step = u32::try_from(adam.step)
         .map_err(|_| RenderError::Option(format!("Adam step {} is too large", adam.step)))?;
     let text = serde_json::to_string_pretty(&cfg).expect("config serialises");
@@ -478,64 +474,75 @@ pub fn import_official_run(
     Ok(cfg)
 }
 
+/// An optimizer file read once: its bytes and metadata. Every error names the file.
+struct OptimFile<'p> {
+    path: &'p Path,
+    bytes: Vec<u8>,
+    meta: std::collections::HashMap<String, String>,
+}
+
+impl<'p> OptimFile<'p> {
+    fn read(path: &'p Path) -> Result<Self, RenderError> {
+        let bytes = std::fs::read(path).map_err(|e| opt_err(path, e))?;
+        let (_, meta) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| opt_err(path, e))?;
+        let meta = meta.metadata().clone().unwrap_or_default();
+        Ok(Self { path, bytes, meta })
+    }
+
+    fn bad(&self, why: impl std::fmt::Display) -> RenderError {
+        opt_err(self.path, why)
+    }
+
+    fn tensors(&self) -> Result<safetensors::SafeTensors<'_>, RenderError> {
+        safetensors::SafeTensors::deserialize(&self.bytes).map_err(|e| self.bad(e))
+    }
+}
+
 /// Loads the optimizer state of a run; returns (m, v, step).
-pub fn load_optimizer(path: &Path) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32), String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let step: u32 = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("step"))
+pub fn load_optimizer(path: &Path) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32), RenderError> {
+    let f = OptimFile::read(path)?;
+    let st = f.tensors()?;
+    let step: u32 = f
+        .meta
+        .get("step")
         .and_then(|s| s.parse().ok())
-        .ok_or_else(|| format!("{}: metadata `step` missing", path.display()))?;
-    let get = |name: &str| -> Result<Vec<[f32; 4]>, String> {
+        .ok_or_else(|| f.bad("metadata `step` missing"))?;
+    let get = |name: &str| -> Result<Vec<[f32; 4]>, RenderError> {
         let t = st
             .tensor(name)
-            .map_err(|e| format!("{}: `{name}`: {e}", path.display()))?;
+            .map_err(|e| f.bad(format!("`{name}`: {e}")))?;
         Ok(bytemuck::pod_collect_to_vec(t.data()))
     };
     Ok((get("adam_m")?, get("adam_v")?, step))
 }
 
-/// Reads the occupancy grid a checkpoint's optimizer file holds (None: the run had none yet).
 /// The training clock an optimizer file records (`train_seconds`; 0 where it has none).
-pub fn optimizer_clock(path: &Path) -> Result<f64, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    match meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("train_seconds"))
-    {
+pub fn optimizer_clock(path: &Path) -> Result<f64, RenderError> {
+    let f = OptimFile::read(path)?;
+    match f.meta.get("train_seconds") {
         None => Ok(0.0),
         Some(v) => v
             .parse::<f64>()
             .ok()
             .filter(|t| t.is_finite() && *t >= 0.0)
             .ok_or_else(|| {
-                format!(
-                    "{}: `train_seconds` = `{v}` is not a number of seconds ≥ 0",
-                    path.display()
-                )
+                f.bad(format!(
+                    "`train_seconds` = `{v}` is not a number of seconds ≥ 0"
+                ))
             }),
     }
 }
 
-pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let meta = meta.metadata().clone().unwrap_or_default();
+/// Reads the occupancy grid a checkpoint's optimizer file holds (None: the run had none yet).
+pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, RenderError> {
+    let f = OptimFile::read(path)?;
+    let st = f.tensors()?;
+    let meta = &f.meta;
     let Some(res) = meta.get("grid_res") else {
         return Ok(None);
     };
-    let bad = |why: String| format!("{}: occupancy grid: {why}", path.display());
+    let bad = |why: String| f.bad(format!("occupancy grid: {why}"));
     let res: u32 = res
         .parse()
         .ok()
@@ -546,14 +553,14 @@ pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, String> {
                 crate::nerf::occupancy::GRID_RES
             ))
         })?;
-    let sigma = |k: &str| -> Result<f32, String> {
+    let sigma = |k: &str| -> Result<f32, RenderError> {
         meta.get(k)
             .and_then(|v| v.parse::<f32>().ok())
             .filter(|v| v.is_finite() && *v > 0.0)
             .ok_or_else(|| bad(format!("`{k}` missing or not a positive number")))
     };
     let sigma_below = [sigma("grid_sigma_fg")?, sigma("grid_sigma_bg")?];
-    let words = |name: &str, per_level: usize| -> Result<Vec<Vec<u32>>, String> {
+    let words = |name: &str, per_level: usize| -> Result<Vec<Vec<u32>>, RenderError> {
         let t = st.tensor(name).map_err(|e| bad(format!("`{name}`: {e}")))?;
         let shape = t.shape();
         if t.dtype() != safetensors::Dtype::U32 || shape.len() != 2 || shape[1] != per_level {
@@ -619,7 +626,7 @@ mod tests {
         .expect("serialises");
         let old = dir.join("old.safetensors");
         std::fs::write(&old, bytes).expect("writes");
-        assert_eq!(optimizer_clock(&old), Ok(0.0));
+        assert_eq!(optimizer_clock(&old).expect("reads"), 0.0);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

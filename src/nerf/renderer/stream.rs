@@ -5,8 +5,6 @@
 use super::*;
 use crate::model::Volume;
 
-/// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
-/// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
 /// Bytes of each buffer of a workspace (see [`Renderer::tile_sizes`]).
 struct TileSizes {
     rays: u64,
@@ -24,6 +22,8 @@ struct TileSizes {
     stats: u64,
 }
 
+/// Per-tile device buffers, allocated once for the largest tile. The renderer keeps two, so
+/// that the host fills tile k + 1 and reads tile k − 1 while the GPU runs tile k.
 pub(super) struct Workspace {
     tile: usize,
     rays: Buffer,
