@@ -10,6 +10,7 @@ use crate::model::Model;
 use crate::nerf::trainer::Trainer;
 use crate::nerf::RenderError;
 
+use super::optim_file::OptimFile;
 use super::TrainConfig;
 use crate::nerf::occupancy::Occupancy;
 
@@ -263,7 +264,9 @@ pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderErr
         (paths.model.clone(), legacy, None)
     };
     let model = Model::load(&model_path)?;
-    let (adam_m, adam_v, optim_step) = load_optimizer(&optim_path)?;
+    // One read of the optimizer file for its moments, grid and clock.
+    let optim = OptimFile::read(&optim_path)?;
+    let (adam_m, adam_v, optim_step) = optim.moments()?;
     let model_step: Option<u32> = model.metadata.get("step").and_then(|s| s.parse().ok());
     let want = step.unwrap_or(optim_step);
     if model_step != Some(want) || optim_step != want {
@@ -275,8 +278,8 @@ pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderErr
             step.map(|s| format!(", manifest at step {s}")).unwrap_or_default()
         )));
     }
-    let grid = load_grid(&optim_path)?;
-    let train_seconds = optimizer_clock(&optim_path)?;
+    let grid = optim.grid()?;
+    let train_seconds = optim.clock()?;
     Ok(Some(Checkpoint {
         model,
         adam_m,
@@ -474,113 +477,6 @@ pub fn import_official_run(
     Ok(cfg)
 }
 
-/// An optimizer file read once: its bytes and metadata. Every error names the file.
-struct OptimFile<'p> {
-    path: &'p Path,
-    bytes: Vec<u8>,
-    meta: std::collections::HashMap<String, String>,
-}
-
-impl<'p> OptimFile<'p> {
-    fn read(path: &'p Path) -> Result<Self, RenderError> {
-        let bytes = std::fs::read(path).map_err(|e| opt_err(path, e))?;
-        let (_, meta) =
-            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| opt_err(path, e))?;
-        let meta = meta.metadata().clone().unwrap_or_default();
-        Ok(Self { path, bytes, meta })
-    }
-
-    fn bad(&self, why: impl std::fmt::Display) -> RenderError {
-        opt_err(self.path, why)
-    }
-
-    fn tensors(&self) -> Result<safetensors::SafeTensors<'_>, RenderError> {
-        safetensors::SafeTensors::deserialize(&self.bytes).map_err(|e| self.bad(e))
-    }
-}
-
-/// Loads the optimizer state of a run; returns (m, v, step).
-pub fn load_optimizer(path: &Path) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, u32), RenderError> {
-    let f = OptimFile::read(path)?;
-    let st = f.tensors()?;
-    let step: u32 = f
-        .meta
-        .get("step")
-        .and_then(|s| s.parse().ok())
-        .ok_or_else(|| f.bad("metadata `step` missing"))?;
-    let get = |name: &str| -> Result<Vec<[f32; 4]>, RenderError> {
-        let t = st
-            .tensor(name)
-            .map_err(|e| f.bad(format!("`{name}`: {e}")))?;
-        Ok(bytemuck::pod_collect_to_vec(t.data()))
-    };
-    Ok((get("adam_m")?, get("adam_v")?, step))
-}
-
-/// The training clock an optimizer file records (`train_seconds`; 0 where it has none).
-pub fn optimizer_clock(path: &Path) -> Result<f64, RenderError> {
-    let f = OptimFile::read(path)?;
-    match f.meta.get("train_seconds") {
-        None => Ok(0.0),
-        Some(v) => v
-            .parse::<f64>()
-            .ok()
-            .filter(|t| t.is_finite() && *t >= 0.0)
-            .ok_or_else(|| {
-                f.bad(format!(
-                    "`train_seconds` = `{v}` is not a number of seconds ≥ 0"
-                ))
-            }),
-    }
-}
-
-/// Reads the occupancy grid a checkpoint's optimizer file holds (None: the run had none yet).
-pub fn load_grid(path: &Path) -> Result<Option<Occupancy>, RenderError> {
-    let f = OptimFile::read(path)?;
-    let st = f.tensors()?;
-    let meta = &f.meta;
-    let Some(res) = meta.get("grid_res") else {
-        return Ok(None);
-    };
-    let bad = |why: String| f.bad(format!("occupancy grid: {why}"));
-    let res: u32 = res
-        .parse()
-        .ok()
-        .filter(|r| crate::nerf::occupancy::GRID_RES.contains(r))
-        .ok_or_else(|| {
-            bad(format!(
-                "resolution `{res}` outside {:?}",
-                crate::nerf::occupancy::GRID_RES
-            ))
-        })?;
-    let sigma = |k: &str| -> Result<f32, RenderError> {
-        meta.get(k)
-            .and_then(|v| v.parse::<f32>().ok())
-            .filter(|v| v.is_finite() && *v > 0.0)
-            .ok_or_else(|| bad(format!("`{k}` missing or not a positive number")))
-    };
-    let sigma_below = [sigma("grid_sigma_fg")?, sigma("grid_sigma_bg")?];
-    let words = |name: &str, per_level: usize| -> Result<Vec<Vec<u32>>, RenderError> {
-        let t = st.tensor(name).map_err(|e| bad(format!("`{name}`: {e}")))?;
-        let shape = t.shape();
-        if t.dtype() != safetensors::Dtype::U32 || shape.len() != 2 || shape[1] != per_level {
-            return Err(bad(format!(
-                "`{name}` is {:?} {shape:?}, expected u32 [levels, {per_level}]",
-                t.dtype()
-            )));
-        }
-        let all: Vec<u32> = bytemuck::pod_collect_to_vec(t.data());
-        Ok(all.chunks(per_level).map(|c| c.to_vec()).collect())
-    };
-    let bg_res = crate::nerf::occupancy::bg_res_for(res);
-    Ok(Some(Occupancy {
-        res,
-        sigma_below,
-        levels: words("grid_fg", Occupancy::words_per_level(res))?,
-        bg_levels: words("grid_bg", Occupancy::bg_words_per_level(bg_res))?,
-    }))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -626,7 +522,7 @@ mod tests {
         .expect("serialises");
         let old = dir.join("old.safetensors");
         std::fs::write(&old, bytes).expect("writes");
-        assert_eq!(optimizer_clock(&old).expect("reads"), 0.0);
+        assert_eq!(crate::train::optimizer_clock(&old).expect("reads"), 0.0);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

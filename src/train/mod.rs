@@ -9,9 +9,11 @@
 //! written atomically.
 
 mod checkpoint;
+mod optim_file;
 mod run;
 
 pub use checkpoint::*;
+pub use optim_file::{load_grid, load_optimizer, optimizer_clock};
 pub use run::*;
 
 use serde::{Deserialize, Serialize};
