@@ -26,21 +26,7 @@ fn main() {
         .iter()
         .find(|v| &v.name == frame)
         .expect("frame");
-    let mut k = Knobs::exact();
-    let f: Vec<&str> = flags.split_whitespace().collect();
-    for w in f.windows(2) {
-        let v = || w[1].parse::<f32>().expect("number");
-        match w[0] {
-            "--early-stop" => k.early_stop = v(),
-            "--segment" => k.segment = v() as u32,
-            "--empty-below" => k.empty_below = v(),
-            "--empty-below-bg" => k.empty_below_bg = v(),
-            "--empty-grid" => k.empty_grid = v() as u32,
-            "--adaptive-samples" => k.adaptive = v(),
-            _ => {}
-        }
-    }
-    k.coarse_lattice = f.contains(&"--coarse-lattice");
+    let k = Knobs::from_flags(flags).expect("FLAGS as render --fast prints them");
     let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
     let base = nerfpp::nerf::RenderOptions {
         all_levels: false,

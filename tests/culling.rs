@@ -647,7 +647,8 @@ fn coarse_density_lattice_matches_its_twin() {
 }
 
 /// Per-ray importance counts (`--adaptive-samples K`): the GPU's render equals its twin's (a
-/// ray draws ⌈K·c⌉ importance samples per volume, the other slots repeat its first coarse
+/// ray draws a subset of its importance samples per volume, every s-th of the exact render's
+/// for ⌈K·c⌉·s ≤ n < 2·⌈K·c⌉·s (`reference::render::adaptive_draws`), the other slots repeat its first coarse
 /// sample and get no MLP work) to the forward oracle's tolerance on every ray whose count is
 /// not within fp32 reach of an integer, each ray draws the twin's count, the work is the
 /// twin's, and it is less than the exact render's.

@@ -3,10 +3,13 @@
 //   level 0, fg: far = intersect_sphere(o, d); z[i] = near + i·(far − near)/(N−1)
 //   level 0, bg: z[i] = torch.linspace(0, 1, N)[i]              (1/r, ascending)
 //   level >0   : z = sort(z_prev ∪ sample_pdf(mid(z_prev), w_prev[1:-1], n_new))
-//   per-ray importance counts (SamplePush.adaptive > 0): k = min(n_new, ceil(adaptive·c))
-//                samples are drawn (u = linspace(0, 1, k)), c the volume's share of the ray's
-//                colour at the previous level (its RayOut: fg Σ w_fg, bg bg_lambda·Σ w_bg); the
-//                other n_new − k slots repeat z_prev[0] (empty intervals, left out by cull_*).
+//   per-ray importance counts (SamplePush.adaptive > 0): w = ceil(adaptive·c), c the volume's
+//                share of the ray's colour at the previous level (its RayOut: fg Σ w_fg, bg
+//                bg_lambda·Σ w_bg); w ≥ n_new: all of them; w = 0: none; else the largest
+//                power of two s with w·s ≤ n_new, and the samples at u = linspace(0, 1,
+//                n_new)[o + j·s], o = (s − 1)/2, j = 0, 1, … while o + j·s < n_new (a subset of
+//                the exact render's samples, between w and 2w of them); the other slots repeat
+//                z_prev[0] (empty intervals, left out by cull_*).
 // In:  rays [n_rays] RayIn; z_prev, w_prev [n_rays][n_prev] (level > 0; bg weights in the
 //      official flipped order, paired with ascending bins as the official code does).
 // Out: z_out [n_rays][n_prev + n_new]; far [n_rays] (fg, level 0).
@@ -95,8 +98,11 @@ void main() {
         acc += (w_prev.v[in_base + (unflip ? m - k : k + 1u)] + TINY_NUMBER) / total;
         cdf_buf[k + 1u] = ROBUST ? min(acc, 1.0) : acc;
     }
-    // Per-ray importance counts: n_draw of the n_new slots drawn, the rest repeat z_prev[0].
+    // Per-ray importance counts: n_draw of the n_new slots drawn — every stride-th of the exact
+    // render's u, from offset (stride − 1)/2 — the rest repeat z_prev[0].
     uint n_draw = pc.n_new;
+    uint stride = 1u;
+    uint offset = 0u;
     if (pc.adaptive > 0.0) {
         RayOut po = prev_out.v[r];
 #ifdef VOLUME_BG
@@ -104,13 +110,22 @@ void main() {
 #else
         float c = po.far_pad.y;
 #endif
-        float want = ceil(pc.adaptive * max(c, 0.0));
-        n_draw = want < float(pc.n_new) ? uint(want) : pc.n_new;   // NaN → all of them
+        float want = c < 0.0 ? 0.0 : ceil(pc.adaptive * c);   // NaN stays NaN
+        if (want < float(pc.n_new)) {   // NaN → all of them
+            uint w = uint(want);
+            if (w == 0u) {
+                n_draw = 0u;
+            } else {
+                while (w * stride * 2u <= pc.n_new) stride *= 2u;
+                offset = (stride - 1u) / 2u;
+                n_draw = (pc.n_new - offset + stride - 1u) / stride;
+            }
+        }
     }
     // Deterministic u = linspace(0, 1, n); training draws u ~ U[0, 1) and sorts it (sample_pdf is
     // elementwise in u, and the result is sorted below anyway).
     float u_buf[MAX_SAMPLES];
-    for (uint j = 0u; j < n_draw; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, pc.ray_base + r, 4096u + j) : torch_linspace01(j, n_draw);
+    for (uint j = 0u; j < n_draw; j++) u_buf[j] = pc.perturb != 0u ? uniform01(pc.seed, pc.ray_base + r, 4096u + j) : torch_linspace01(offset + j * stride, pc.n_new);
     if (pc.perturb != 0u) {
         for (uint j = 1u; j < n_draw; j++) {
             float v = u_buf[j];

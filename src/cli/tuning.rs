@@ -134,12 +134,13 @@ pub struct RenderTuning {
     /// Not for render-rays (it returns the coarse level too).
     #[arg(long)]
     pub coarse_lattice: bool,
-    /// Per-ray importance counts in the last level: in each volume a ray draws ⌈K·c⌉ of the
-    /// level's importance samples (at most all of them), c that volume's share of the ray's
-    /// colour at the level before (foreground: its opacity; background: what the foreground
-    /// lets through times the background's opacity), so a volume that gives a ray its whole
-    /// colour gets K samples there and one that hardly colours it few. 0: off (every ray draws
-    /// all). An approximation: `bench --knobs` measures it (e.g. 32 at the paper's 64+128).
+    /// Per-ray importance counts in the last level: in each volume a ray draws w = ⌈K·c⌉ to
+    /// 2w of the level's n importance samples — every s-th of the exact render's, s the
+    /// largest power of two with w·s ≤ n, so all of them where 2w > n — c that volume's share
+    /// of the ray's colour at the level before (foreground: its opacity; background: what the
+    /// foreground lets through times the background's opacity): a volume that gives a ray most
+    /// of its colour keeps every sample, one that hardly colours it few. 0: off (every ray
+    /// draws all). An approximation: `bench --knobs` measures it (e.g. 32 at the paper's 64+128).
     #[arg(long, value_name = "K", default_value_t = 0.0)]
     pub adaptive_samples: f32,
     /// Samples per cascade level for this run, e.g. `64,128` (the paper's counts); default:

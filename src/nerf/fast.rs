@@ -121,6 +121,33 @@ impl Knobs {
             f.join(" ")
         }
     }
+
+    /// The knobs of a [`Knobs::flags`] string (as render.json records them); None where a
+    /// word is not one of those flags or a value does not parse.
+    pub fn from_flags(flags: &str) -> Option<Knobs> {
+        let mut k = Knobs::exact();
+        if flags.trim() == "exact" {
+            return Some(k);
+        }
+        let mut words = flags.split_whitespace();
+        while let Some(w) = words.next() {
+            if w == "--coarse-lattice" {
+                k.coarse_lattice = true;
+                continue;
+            }
+            let v: f32 = words.next()?.parse().ok()?;
+            match w {
+                "--early-stop" => k.early_stop = v,
+                "--segment" => k.segment = v as u32,
+                "--empty-below" => k.empty_below = v,
+                "--empty-below-bg" => k.empty_below_bg = v,
+                "--empty-grid" => k.empty_grid = v as u32,
+                "--adaptive-samples" => k.adaptive = v,
+                _ => return None,
+            }
+        }
+        Some(k)
+    }
 }
 
 /// The knob sets a probe tries, mildest first; occupancy grids and density lattices of
@@ -154,8 +181,8 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
     // whose intervals are short: it takes higher thresholds for the same error (measured on
     // the official-trained built-in-scene model: fg 0.1 with bg 2 left out 20 % more work than
     // bg 0.1 at 50.6 dB PSNR to exact). Per-ray importance counts cost little error at 32
-    // samples for an opaque volume (51.6 dB to exact at 64+128, 48.6 dB at 16+32, with the
-    // grids); the density lattice errs more at 16+32 (40.7 dB) than at 64+128 (51.6 dB), so
+    // (57.3–57.5 dB to exact at 16+32 with the grids and early stop, on two test views: an
+    // opaque volume keeps all its samples); the density lattice errs more at 16+32 (40.7 dB) than at 64+128 (51.6 dB), so
     // each comes with and without it. Early termination alone is slower than the exact render
     // on foggy models (0.83x: its segments' dispatches cost more than it leaves out), so it
     // always comes with another knob.
@@ -478,6 +505,18 @@ mod tests {
             grid_seconds: 0.0,
             within_budget,
         }
+    }
+
+    /// Every candidate's flags (and the exact render's) read back to the same knobs; words
+    /// that are not knob flags do not.
+    #[test]
+    fn flags_read_back_to_their_knobs() {
+        for k in candidates(32).into_iter().chain([Knobs::exact()]) {
+            assert_eq!(Knobs::from_flags(&k.flags()), Some(k), "{}", k.flags());
+        }
+        assert_eq!(Knobs::from_flags("--early-stop"), None);
+        assert_eq!(Knobs::from_flags("--early-stop x"), None);
+        assert_eq!(Knobs::from_flags("--samples 4"), None);
     }
 
     #[test]

@@ -232,7 +232,8 @@ pub struct LevelOptions {
     /// Samples per ray and segment of early ray termination (≥ 1).
     pub segment: u32,
     /// Per-ray importance counts (level > 0; 0: off, every ray draws all of the level's new
-    /// samples): a volume's ray draws `min(n_new, ceil(adaptive·c))` of them, `c` its
+    /// samples): a volume's ray draws a subset of them, every s-th of the exact render's
+    /// ([`crate::reference::render::adaptive_draws`] of `c`), `c` its
     /// share of the ray's colour at the previous level (fg: Σ w_fg; bg: bg_lambda·Σ w_bg); the unused slots repeat the ray's first previous sample, so their intervals are
     /// empty, and `cull_*` gives them no MLP work (which changes nothing: α = 0 there).
     pub adaptive: f32,

@@ -78,11 +78,13 @@ pub struct RenderOptions {
     /// is the occupancy grid's: built on first use, shared with it.
     pub coarse_lattice: bool,
     /// Per-ray importance counts in the last level (0, the default: off, every ray draws all
-    /// of its importance samples): a volume's ray draws `min(n, ceil(adaptive·c))` of the
-    /// level's `n` new samples, `c` the volume's share of the ray's colour at the level before
-    /// (foreground: its opacity Σ w; background: the foreground's transmittance `bg_lambda`
-    /// times its own Σ w) — `adaptive` samples for a volume that gives the whole colour, fewer for one that
-    /// hardly colours the ray. The slots left unused get no MLP work and no weight (the render
+    /// of its importance samples): a volume's ray draws a subset of the level's `n` new
+    /// samples, every s-th of the exact render's, between w and 2w of them for w =
+    /// ⌈adaptive·c⌉ (all where 2w > n; [`crate::reference::render::adaptive_draws`]), `c` the
+    /// volume's share of the ray's colour at the level before (foreground: its opacity Σ w;
+    /// background: the foreground's transmittance `bg_lambda` times its own Σ w) — all of
+    /// them for a volume that gives most of the colour, few for one that hardly colours the
+    /// ray. The slots left unused get no MLP work and no weight (the render
     /// equals one with only the drawn samples). An approximation, measured like the others.
     pub adaptive: f32,
     /// Samples each invocation of the fused MLP carries (specialisation constant `SPT`, 1..=8;

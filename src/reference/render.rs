@@ -73,12 +73,40 @@ pub struct Cull<'a> {
     /// grid does not apply there), so the lattice places the last level's samples
     /// ([`crate::nerf::occupancy::DensityLattice`]).
     pub coarse_lattice: &'a [crate::nerf::occupancy::DensityLattice],
-    /// Per-ray importance counts in the last level (0: off): a volume's ray draws
-    /// `min(n, ceil(adaptive·c))` of the level's `n` importance samples (`u` =
-    /// linspace(0, 1, k)), `c` its share of the ray's colour at the level before (fg: Σ w_fg;
-    /// bg: bg_lambda·Σ w_bg); the other slots repeat the ray's first sample of the
-    /// level before, and samples whose interval is empty get no MLP work (α = 0 there anyway).
+    /// Per-ray importance counts in the last level (0: off): a volume's ray draws a subset of
+    /// the level's `n` importance samples ([`adaptive_draws`]: between w = ⌈adaptive·c⌉ and
+    /// 2w of them, every s-th of the exact render's), `c` its share of the ray's colour at
+    /// the level before (fg: Σ w_fg; bg: bg_lambda·Σ w_bg); the other slots repeat the ray's
+    /// first sample of the level before, and samples whose interval is empty get no MLP work
+    /// (α = 0 there anyway).
     pub adaptive: f64,
+}
+
+/// Per-ray importance counts: of a level's `n` importance samples (u = linspace(0, 1, n)[i]),
+/// a volume whose share of the ray's colour is `c` draws `(count, stride, offset)`: the
+/// samples i = offset + j·stride, j < count. With w = ⌈adaptive·c⌉: all of them where w ≥ n
+/// (or NaN), none where w = 0, else s the largest power of two with w·s ≤ n, offset (s − 1)/2
+/// and every s-th from there (count between w and 2w). A subset of the exact render's
+/// samples, not new ones: a volume whose w exceeds n/2 keeps them all (its render is the
+/// exact one), and the others keep evenly spaced quantiles of the same pdf. (Drawing
+/// linspace(0, 1, w) instead moves every sample of an opaque surface a little, and its colour
+/// with them: on the official-trained built-in-scene model that put 93 % of a view's squared
+/// error in 1 % of its pixels, the rays whose coarse opacity was 0.92–0.96.)
+pub fn adaptive_draws(adaptive: f64, c: f64, n: usize) -> (usize, usize, usize) {
+    let want = if c < 0.0 { 0.0 } else { (adaptive * c).ceil() };
+    if !(want < n as f64) {
+        return (n, 1, 0);
+    }
+    let w = want as usize;
+    if w == 0 {
+        return (0, 1, 0);
+    }
+    let mut stride = 1;
+    while w * stride * 2 <= n {
+        stride *= 2;
+    }
+    let offset = (stride - 1) / 2;
+    (n.saturating_sub(offset).div_ceil(stride), stride, offset)
 }
 
 /// One sample's transmittance factor, as the compositing has it (σ ≥ 0 after activation).
@@ -159,35 +187,37 @@ pub fn render_culled_flags(
                 let prev = &levels[m - 1];
                 let n_new = cfg.cascade_samples[m];
                 // Per-ray importance counts: k drawn, the other slots repeat z_prev[0].
-                let draws = |c: f64| -> usize {
-                    let want = (cull.adaptive * c.max(0.0)).ceil();
-                    if adaptive && want < n_new as f64 {
-                        want as usize
+                // The u of the drawn samples: every stride-th of the exact render's.
+                let u = |c: f64| -> Vec<f64> {
+                    let (count, stride, offset) = if adaptive {
+                        adaptive_draws(cull.adaptive, c, n_new)
                     } else {
-                        n_new
-                    }
-                };
-                let u = |k: usize| -> Vec<f64> {
-                    sample::torch_linspace_f32(0.0, 1.0, k)
+                        (n_new, 1, 0)
+                    };
+                    sample::torch_linspace_f32(0.0, 1.0, n_new)
                         .into_iter()
+                        .skip(offset)
+                        .step_by(stride)
+                        .take(count)
                         .map(f64::from)
                         .collect()
                 };
                 let fw = &prev.fg_weights[r];
                 let fg_share: f64 = fw.iter().sum();
-                let kf = draws(fg_share);
+                let uf = u(fg_share);
                 let mut fs =
-                    sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &u(kf));
+                    sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &uf);
                 fs.resize(n_new, fg_z[0]);
                 // Official quirk: the flipped bg weights are paired with ascending bins; robust
                 // mode un-flips them first.
                 let mut bw = prev.bg_weights[r].clone();
-                let kb = draws(prev.bg_lambda[r] * bw.iter().sum::<f64>());
+                let bg_share = prev.bg_lambda[r] * bw.iter().sum::<f64>();
+                let ub = u(bg_share);
                 if robust {
                     bw.reverse();
                 }
                 let mut bs =
-                    sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &u(kb));
+                    sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &ub);
                 bs.resize(n_new, bg_z[0]);
                 fg_z = sample::sorted_union(&fg_z, &fs);
                 bg_z = sample::sorted_union(&bg_z, &bs);
@@ -329,4 +359,41 @@ pub fn render_culled_flags(
         },
         flags,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::adaptive_draws;
+
+    /// The drawn samples are a subset of the exact render's, between w and 2w of them, all of
+    /// them where 2w > n, none where c = 0, spread over the whole of u.
+    #[test]
+    fn adaptive_draws_are_a_subset_of_w_to_2w_exact_samples() {
+        for n in [1usize, 2, 5, 16, 32, 48, 128] {
+            for k in [1.0, 8.0, 16.0, 32.0, 64.0] {
+                for step in 0..=100 {
+                    let c = step as f64 / 100.0;
+                    let (count, stride, offset) = adaptive_draws(k, c, n);
+                    let w = (k * c).ceil() as usize;
+                    let last = offset + count.saturating_sub(1) * stride;
+                    assert!(count == 0 || last < n, "n {n} K {k} c {c}: index {last}");
+                    if w == 0 {
+                        assert_eq!(count, 0, "n {n} K {k} c {c}");
+                    } else if 2 * w > n {
+                        assert_eq!((count, stride, offset), (n, 1, 0), "n {n} K {k} c {c}");
+                    } else {
+                        assert!(stride.is_power_of_two() && w * stride <= n && 2 * w * stride > n);
+                        assert!((w..=2 * w).contains(&count), "n {n} K {k} c {c}: {count}");
+                        // Evenly spread: the first and the last gap to the ends under a stride.
+                        assert!(
+                            offset < stride && n - 1 - last < stride,
+                            "n {n} K {k} c {c}"
+                        );
+                    }
+                }
+            }
+        }
+        assert_eq!(adaptive_draws(32.0, f64::NAN, 32), (32, 1, 0));
+        assert_eq!(adaptive_draws(32.0, 0.25, 32), (8, 4, 1)); // u index 1, 5, …, 29
+    }
 }
