@@ -6,8 +6,8 @@
 //! knob set's as `render --fast` prints them (e.g. `--early-stop 0.01 --segment 8
 //! --adaptive-samples 32`).
 
+use nerfpp::nerf::check;
 use nerfpp::nerf::fast::Knobs;
-use nerfpp::nerf::job;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -120,11 +120,11 @@ fn main() {
     for n in [256, 1024, 4096] {
         let mut est = Vec::new();
         for seed in 0..20 {
-            let at = job::stratified_pixels(cam.width, cam.height, n, seed);
+            let at = check::stratified_pixels(cam.width, cam.height, n, seed);
             let w: Vec<f64> = at.iter().map(|p| p.1).collect();
             let ea: Vec<_> = at.iter().map(|p| fast[p.0]).collect();
             let ee: Vec<_> = at.iter().map(|p| exact[p.0]).collect();
-            est.push(job::estimate(&ea, &ee, &w, rays.len(), job::Z_95));
+            est.push(check::estimate(&ea, &ee, &w, rays.len(), check::Z_95));
         }
         let below = est.iter().filter(|e| e.psnr_lower > psnr).count();
         let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;

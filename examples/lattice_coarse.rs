@@ -4,7 +4,7 @@
 
 use nerfpp::gpu::{Context, ContextDesc};
 use nerfpp::model::{Model, Volume};
-use nerfpp::nerf::occupancy::{DensityLattice, FgLattice};
+use nerfpp::nerf::lattice::{DensityLattice, FgLattice};
 use nerfpp::nerf::{RenderOptions, Renderer};
 use nerfpp::rays::Rays;
 use nerfpp::reference::render::{render_culled, Cull};

@@ -10,6 +10,7 @@
 
 pub mod abi;
 pub mod bench;
+pub mod contact_sheet;
 pub mod gpu;
 pub mod image_io;
 pub mod io;

@@ -24,7 +24,7 @@ pub enum PlotError {
 }
 
 /// The error of drawing into `path`, for a reason.
-fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+pub(crate) fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
     move |reason| PlotError::Draw {
         path: path.display().to_string(),
         reason,
@@ -32,7 +32,7 @@ fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
 }
 
 /// Writes an RGB8 drawing buffer of `w`x`h` as the PNG `path`, atomically.
-fn write_png(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), PlotError> {
+pub(crate) fn write_png(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), PlotError> {
     let err = draw_error(path);
     let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err("bad buffer".into()))?;
     let mut png = Vec::new();
@@ -49,7 +49,7 @@ pub struct Point {
     pub value: f64,
 }
 
-fn font() -> bool {
+pub(crate) fn font() -> bool {
     static FONT: OnceLock<bool> = OnceLock::new();
     *FONT.get_or_init(|| {
         let env = std::env::var("NERFPP_FONT").ok();

@@ -615,6 +615,29 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
         loss.abs() < 0.5,
         "--fast moved the PSNR to the truth by {loss:.3} dB"
     );
+    // Every --fast frame checked itself (a set and its estimate, or the exact render), the
+    // totals say how many fell back, and the probe's rows carry their PSNR to the truth.
+    for f in fast["frames"].as_array().expect("fast frames") {
+        let c = &f["check"];
+        assert!(c["flags"].is_string(), "{f}");
+        assert!(
+            c["flags"] == "exact" || c["estimate"]["psnr_lower"].as_f64().is_some(),
+            "{f}"
+        );
+    }
+    assert_eq!(j["checked"]["frames"], 3, "{j}");
+    assert!(j["probe"]["exact_psnr_to_truth"].as_f64().is_some(), "{j}");
+    assert!(
+        rows.iter().all(|r| r["psnr_to_truth"].as_f64().is_some()),
+        "{j}"
+    );
+    // The pictures: a contact sheet of the 3 frames (one row each, four tiles wide) and the
+    // quality-against-time plot.
+    let sheet = image::open(dir.join("contact_sheet.png")).expect("contact sheet");
+    let first = frames[0]["name"].as_str().expect("name");
+    let frame0 = image::open(dir.join("frames").join(format!("{first}.png"))).expect("frame");
+    assert!(sheet.width() >= 4 * frame0.width() && sheet.height() >= 3 * frame0.height());
+    image::open(dir.join("fast.png")).expect("quality against time");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

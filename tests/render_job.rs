@@ -120,7 +120,7 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
     let plan = job::Plan {
         chain: vec![aggressive(), Knobs::exact()],
         min_psnr: budget,
-        z: job::Z_95,
+        z: nerfpp::nerf::check::Z_95,
         check_rays: Some(512),
         speedup: 1.0,
     };
@@ -172,7 +172,7 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
         }
         records.push(rec);
     }
-    let s = job::summarise(&records, budget, job::Z_95);
+    let s = job::summarise(&records, budget, nerfpp::nerf::check::Z_95);
     assert!(
         s.fell_back >= 1 && s.fell_back < records.len(),
         "some frames fall back, not all: {s:?}"
@@ -196,7 +196,7 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
     let plan = job::Plan {
         chain: vec![Knobs::exact()],
         min_psnr: 45.0,
-        z: job::Z_95,
+        z: nerfpp::nerf::check::Z_95,
         check_rays: None,
         speedup: 1.0,
     };

@@ -230,6 +230,44 @@ fn eval_writes_per_view_and_mean_metrics() {
         );
     }
     assert!(root.join("img/0000.png").is_file(), "side-by-side image");
+    // --fast: the probe's sets against the views' images too, plotted beside the JSON.
+    let fast_json = root.join("fast.json");
+    let st = nerfpp_cmd()
+        .args(["eval", "--fast", "--min-psnr", "30", "--model"])
+        .arg(&model)
+        .arg("--data")
+        .arg(&data)
+        .arg("--json")
+        .arg(&fast_json)
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&fast_json).expect("fast.json"))
+            .expect("json");
+    let p = &j["fast"];
+    assert!(
+        p["exact_psnr_to_truth"]
+            .as_f64()
+            .is_some_and(f64::is_finite),
+        "{p}"
+    );
+    let rows = p["rows"].as_array().expect("rows");
+    assert!(!rows.is_empty());
+    for r in rows {
+        assert!(
+            r["psnr_to_truth"].as_f64().is_some_and(f64::is_finite),
+            "{r}"
+        );
+    }
+    assert!(
+        root.join("fast_fast.png").is_file(),
+        "the probe's plot against the truth"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -1,8 +1,11 @@
 //! `nerfpp demo`: the README's main job. Renders the built-in scene's camera path with the
 //! bundled model — trained by the official NeRF++ code on that scene — twice: exactly, and with
-//! `--fast` (the knobs a probe of the first frames picks within 45 dB of the exact render);
-//! evaluates every frame of both against the exact ray-traced ground truth, and prints the two
-//! side by side: seconds per frame, MLP evaluations per ray, PSNR/SSIM.
+//! `--fast` (the knobs a probe spanning the path picks within 45 dB of the exact render, every
+//! frame checked against exact pixels as `render --fast` checks it); evaluates every frame of
+//! both against the exact ray-traced ground truth, prints the two side by side (seconds per
+//! frame, MLP evaluations per ray, PSNR/SSIM, the checks), and draws `contact_sheet.png` (four
+//! frames: exact | --fast | truth | the difference magnified, their PSNRs under them) and
+//! `fast.png` (the probe's PSNR to the truth against seconds per frame, per knob set).
 //!
 //! The bundled model is `assets/official_synth96_tiny.safetensors`: the official implementation's
 //! checkpoint of 9,772 steps on the built-in scene at 96x72 (48 training views, 16+32 samples,
@@ -27,6 +30,8 @@ struct FrameRow {
     ssim: f64,
     seconds: f64,
     mlp_evals_per_ray: f64,
+    /// The frame's check (`--fast`: what `render --fast` records per frame).
+    check: Option<nerfpp::nerf::job::FrameRecord>,
 }
 
 /// One pass over the path: its rows and the seconds spent rendering.
@@ -39,7 +44,20 @@ struct Pass {
     seconds_per_frame: f64,
     rays_per_second: f64,
     mlp_evals_per_ray: f64,
+    /// The frames' colours, for the contact sheet.
+    #[serde(skip)]
+    images: Vec<Vec<[f64; 3]>>,
 }
+
+/// Renders one frame of a pass: its output and, for a checked frame, its record.
+type FrameRender<'a> = dyn FnMut(
+        &mut nerfpp::nerf::Renderer,
+        usize,
+        &nerfpp::scene::dataset::View,
+    ) -> anyhow::Result<(
+        nerfpp::output::RenderOutput,
+        Option<nerfpp::nerf::job::FrameRecord>,
+    )> + 'a;
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let model = match &a.model {
@@ -80,24 +98,68 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", gfile.display()))?;
     }
     let t0 = Instant::now();
-    let exact = render_pass(&mut renderer, &path, &truth, &opts, &frames, "exact")?;
-    // --fast: the probe spreads over the whole path, as `render --fast`'s does.
+    let exact = render_pass(
+        &mut renderer,
+        &path,
+        &truth,
+        &frames,
+        "exact",
+        &mut |r, _, v| Ok((r.render(&v.camera().rays(1e-4), &opts)?, None)),
+    )?;
+    // --fast: the probe spreads over the whole path, as `render --fast`'s does, and every
+    // frame checks itself against exact pixels and falls back where its bound breaks the
+    // budget (nerf::job), as `render --fast`'s frames do.
     let cams: Vec<_> = path.iter().map(|v| v.camera()).collect();
+    let image_of = |i: usize| -> anyhow::Result<Vec<[f64; 3]>> { Ok(truth[i].clone()) };
     let probe = super::probe_job(
         &mut renderer,
         &cams,
         1e-4,
         &opts,
         nerfpp::nerf::fast::DEFAULT_MIN_PSNR,
+        Some(&image_of),
     )?;
-    let fast_opts = probe.chosen.apply(&opts);
+    let plan = nerfpp::nerf::job::Plan {
+        chain: nerfpp::nerf::job::chain(probe.chosen, &probe, 1),
+        min_psnr: probe.min_psnr,
+        z: nerfpp::nerf::check::Z_95,
+        check_rays: None,
+        speedup: probe.speedup,
+    };
+    let mut ladder = nerfpp::nerf::job::Ladder::default();
     let fast = render_pass(
         &mut renderer,
         &path,
         &truth,
-        &fast_opts,
         &fast_frames,
         "fast",
+        &mut |r, i, v| {
+            let cam = v.camera();
+            let frame = nerfpp::nerf::job::Frame {
+                camera: &cam,
+                min_depth: 1e-4,
+                index: i,
+                name: &v.name,
+            };
+            let (out, mut rec) =
+                nerfpp::nerf::job::render_frame(r, &frame, &opts, &ladder.plan(&plan), &|_, _| {})?;
+            ladder.update(&plan, &mut rec);
+            Ok((out, Some(rec)))
+        },
+    )?;
+    let checks: Vec<_> = fast.frames.iter().filter_map(|f| f.check.clone()).collect();
+    let checked = nerfpp::nerf::job::summarise(&checks, plan.min_psnr, plan.z);
+    // The picture: a few frames side by side, and the probe's quality against time.
+    let sheet = a.out.join("contact_sheet.png");
+    write_sheet(&sheet, &path, &truth, &exact, &fast)?;
+    let plot = a.out.join("fast.png");
+    let v0 = &path[0];
+    super::tuning::write_probe_plot(
+        &plot,
+        &probe,
+        v0.width * v0.height,
+        probe.chosen,
+        super::tuning::PlotAgainst::Truth,
     )?;
     let info = ctx.info();
     let origin = match &a.model {
@@ -143,8 +205,24 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64(),
         probe.probe_seconds
     );
+    println!(
+        "checked     {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {}; the checks took {:.1} % of the time",
+        checked.frames,
+        checked.fell_back,
+        checked.exact,
+        checked
+            .min_psnr_estimate
+            .map_or_else(|| "-".into(), |v| format!("{v:.2} dB")),
+        100.0 * checked.check_share
+    );
+    println!(
+        "pictures    {} (frames side by side), {} (quality against time)",
+        sheet.display(),
+        plot.display()
+    );
     let summary = serde_json::json!({
-        "exact": exact, "fast": fast, "probe": probe,
+        "exact": exact, "fast": fast, "probe": probe, "checked": checked,
+        "contact_sheet": sheet.display().to_string(), "quality_vs_time": plot.display().to_string(),
         "frames": exact.frames, "mean_psnr": exact.mean_psnr, "mean_ssim": exact.mean_ssim,
         "seconds_per_frame": exact.seconds_per_frame, "rays_per_second": exact.rays_per_second,
         "device": info.name, "driver": info.driver, "model": origin, "numeric": numeric.name(),
@@ -156,14 +234,68 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Renders every view of `path` with `opts` into `dir` and scores it against `truth`.
+/// The contact sheet of four frames spread over the path: exact | --fast | ground truth |
+/// |fast − exact| ×50, each row captioned with its PSNRs (and the frame's check).
+fn write_sheet(
+    file: &std::path::Path,
+    path: &[nerfpp::scene::dataset::View],
+    truth: &[Vec<[f64; 3]>],
+    exact: &Pass,
+    fast: &Pass,
+) -> anyhow::Result<()> {
+    use nerfpp::contact_sheet::{self, Row};
+    let n = path.len();
+    let mut picks: Vec<usize> = (0..4.min(n)).map(|i| i * (n - 1) / 3.max(1)).collect();
+    picks.dedup();
+    let mut rows = Vec::new();
+    for &i in &picks {
+        let (e, f) = (&exact.images[i], &fast.images[i]);
+        let to_exact = nerfpp::metrics::psnr(f, e, None)?;
+        let check = fast.frames[i]
+            .check
+            .as_ref()
+            .and_then(|c| c.estimate)
+            .map(|e| format!(" (its check: {:.1} dB, bound {:.1})", e.psnr, e.psnr_lower))
+            .unwrap_or_default();
+        rows.push(Row {
+            tiles: vec![
+                e.clone(),
+                f.clone(),
+                truth[i].clone(),
+                contact_sheet::difference(f, e, 50.0),
+            ],
+            caption: format!(
+                "{}: --fast {to_exact:.1} dB to exact{check}; to the truth exact {:.2}, --fast {:.2} dB",
+                path[i].name, exact.frames[i].psnr, fast.frames[i].psnr
+            ),
+        });
+    }
+    let (w, h) = (path[0].width, path[0].height);
+    let text = contact_sheet::write(
+        file,
+        &["exact", "--fast", "ground truth", "|fast - exact| x50"],
+        &rows,
+        w,
+        h,
+        (400 / w.max(1)).clamp(1, 8) as u32,
+    )?;
+    if !text {
+        eprintln!(
+            "{}: no TrueType font found: drawn without text (set NERFPP_FONT)",
+            file.display()
+        );
+    }
+    Ok(())
+}
+
+/// Renders every view of `path` with `render` into `dir` and scores it against `truth`.
 fn render_pass(
     renderer: &mut nerfpp::nerf::Renderer,
     path: &[nerfpp::scene::dataset::View],
     truth: &[Vec<[f64; 3]>],
-    opts: &nerfpp::nerf::RenderOptions,
     dir: &std::path::Path,
     label: &str,
+    render: &mut FrameRender<'_>,
 ) -> anyhow::Result<Pass> {
     let bar = ProgressBar::new(path.len() as u64);
     bar.set_style(
@@ -176,12 +308,19 @@ fn render_pass(
     let mut rows = Vec::new();
     let mut render_secs = 0.0;
     let mut rays_total = 0usize;
-    for (v, gt) in path.iter().zip(truth) {
-        let rays = v.camera().rays(1e-4);
-        rays_total += rays.len();
+    let mut images = Vec::new();
+    // The knob sets the frames kept, in order of first use.
+    let mut kept: Vec<String> = Vec::new();
+    for (i, (v, gt)) in path.iter().zip(truth).enumerate() {
+        rays_total += v.width * v.height;
         let t = Instant::now();
-        let out = renderer.render(&rays, opts)?;
+        let (out, check) = render(renderer, i, v)?;
         let secs = t.elapsed().as_secs_f64();
+        if let Some(c) = &check {
+            if !kept.contains(&c.flags) {
+                kept.push(c.flags.clone());
+            }
+        }
         render_secs += secs;
         let pred = &out.levels.last().expect("a level").rgb;
         let (w, h) = (v.width, v.height);
@@ -196,18 +335,25 @@ fn render_pass(
                 .with_context(|| format!("frame {}", v.name))?,
             seconds: secs,
             mlp_evals_per_ray: out.mlp_evals_per_ray(),
+            check,
         });
+        images.push(pred.clone());
         bar.inc(1);
     }
     bar.finish_and_clear();
     let n = rows.len() as f64;
     Ok(Pass {
-        knobs: nerfpp::nerf::fast::Knobs::of(opts).flags(),
+        knobs: if kept.is_empty() {
+            "exact".into()
+        } else {
+            kept.join(" | ")
+        },
         mean_psnr: rows.iter().map(|r| r.psnr).sum::<f64>() / n,
         mean_ssim: rows.iter().map(|r| r.ssim).sum::<f64>() / n,
         seconds_per_frame: render_secs / n,
         rays_per_second: rays_total as f64 / render_secs,
         mlp_evals_per_ray: rows.iter().map(|r| r.mlp_evals_per_ray).sum::<f64>() / n,
         frames: rows,
+        images,
     })
 }

@@ -10,6 +10,15 @@ use super::EvalArgs;
 use nerfpp::model::Model;
 use nerfpp::scene::formats::{self, ReadOptions};
 
+/// Where `eval --fast` draws its probe's quality against time: beside the results JSON,
+/// `NAME_fast.png` for `NAME.json`.
+pub fn fast_plot_path(json: &std::path::Path) -> std::path::PathBuf {
+    let stem = json
+        .file_stem()
+        .map_or_else(|| "eval".into(), |s| s.to_string_lossy().into_owned());
+    json.with_file_name(format!("{stem}_fast.png"))
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let model = a.tuning.with_samples(Model::load(&a.model)?)?;
     let bgc = match &a.background {
@@ -41,7 +50,27 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let mut r = super::renderer(&ctx, &model, &opts)?;
     // --fast: the probe spreads over every view (up to fast::PROBE_FRAMES of them).
     let cams: Vec<_> = views.iter().map(|v| v.camera()).collect();
-    let (opts, probe) = a.tuning.choose(&mut r, &cams, a.min_depth, opts)?;
+    // Its pixels are compared with the views' images too: the probe's error against the
+    // truth, next to its time (eval_fast.png).
+    let image_of = |i: usize| -> anyhow::Result<Vec<[f64; 3]>> {
+        let img = views[i].image.as_ref().expect("retained above");
+        let (_, _, px) = formats::nerfpp::load_rgb(img, bgc)?;
+        Ok(px.iter().map(|p| p.map(f64::from)).collect())
+    };
+    let (opts, probe) = a
+        .tuning
+        .choose(&mut r, &cams, a.min_depth, opts, Some(&image_of))?;
+    if let Some(p) = &probe {
+        let plot = fast_plot_path(&a.json);
+        let v = &views[0];
+        super::tuning::write_probe_plot(
+            &plot,
+            p,
+            v.width * v.height,
+            p.chosen,
+            super::tuning::PlotAgainst::Truth,
+        )?;
+    }
     let mut evals = 0.0;
     if let Some(dir) = &a.images {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -1,4 +1,5 @@
-//! Command-line interface: every clap type lives here; one module per subcommand.
+//! Command-line interface: the commands and their argument structs live here, the flags' value
+//! types in [`values`]; one module per subcommand.
 
 use std::path::PathBuf;
 
@@ -14,9 +15,13 @@ pub mod render;
 mod render_plan;
 pub mod render_rays;
 pub mod scene;
+mod shard;
 pub mod train;
 mod tuning;
+pub mod values;
 pub mod video;
+
+pub use values::{parse_rgb, FormatArg, MlpArg, NumericArg, PathFormat, RaySourceArg, ScheduleArg};
 
 pub use tuning::{probe_job, renderer, RenderTuning};
 
@@ -274,128 +279,6 @@ pub struct PathArgs {
     /// Frames per second recorded in a nerfstudio camera path.
     #[arg(long, default_value_t = 24.0)]
     pub fps: f64,
-}
-
-/// `--numeric` (the library's [`nerfpp::model::NumericMode`]; the library does not use clap).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum NumericArg {
-    /// The official PyTorch code's arithmetic, quirks included.
-    Official,
-    /// Principled where the official arithmetic breaks (README "Numeric modes").
-    Robust,
-}
-
-impl From<NumericArg> for nerfpp::model::NumericMode {
-    fn from(a: NumericArg) -> Self {
-        match a {
-            NumericArg::Official => Self::Official,
-            NumericArg::Robust => Self::Robust,
-        }
-    }
-}
-
-/// A colour flag's value: `white`, `black` or `r,g,b` in [0, 1] (linear, as the images are
-/// composited).
-pub fn parse_rgb(flag: &str, s: &str) -> anyhow::Result<[f32; 3]> {
-    match s.trim() {
-        "white" => return Ok([1.0; 3]),
-        "black" => return Ok([0.0; 3]),
-        _ => {}
-    }
-    let bad = || anyhow::anyhow!("{flag} `{s}`: expected white, black or r,g,b in [0, 1]");
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| bad())?;
-    anyhow::ensure!(
-        v.len() == 3 && v.iter().all(|x| (0.0..=1.0).contains(x)),
-        bad()
-    );
-    Ok([v[0], v[1], v[2]])
-}
-
-/// `train --schedule` ([`nerfpp::train::Schedule`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ScheduleArg {
-    Default,
-    Official,
-}
-
-impl From<ScheduleArg> for nerfpp::train::Schedule {
-    fn from(s: ScheduleArg) -> Self {
-        match s {
-            ScheduleArg::Default => Self::Default,
-            ScheduleArg::Official => Self::Official,
-        }
-    }
-}
-
-/// `train --rays-from` ([`nerfpp::train::RaySource`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum RaySourceArg {
-    Image,
-    All,
-}
-
-impl From<RaySourceArg> for nerfpp::train::RaySource {
-    fn from(s: RaySourceArg) -> Self {
-        match s {
-            RaySourceArg::Image => Self::Image,
-            RaySourceArg::All => Self::All,
-        }
-    }
-}
-
-/// `--mlp` ([`nerfpp::nerf::MlpChoice`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum MlpArg {
-    /// Cooperative matrices where the device has a usable fp16 shape, else portable.
-    Auto,
-    /// Plain fp32 FMA loops (runs everywhere, lavapipe included).
-    Portable,
-    /// VK_KHR_cooperative_matrix (fp16 operands, fp32 sums); an error without a usable shape.
-    Coopmat,
-}
-
-impl From<MlpArg> for nerfpp::nerf::MlpChoice {
-    fn from(a: MlpArg) -> Self {
-        match a {
-            MlpArg::Auto => Self::Auto,
-            MlpArg::Portable => Self::Portable,
-            MlpArg::Coopmat => Self::Coopmat,
-        }
-    }
-}
-
-/// `import --format` ([`nerfpp::scene::formats::Format`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum FormatArg {
-    Auto,
-    Nerfpp,
-    Camdict,
-    Blender,
-    Llff,
-    Colmap,
-}
-
-impl From<FormatArg> for nerfpp::scene::formats::Format {
-    fn from(a: FormatArg) -> Self {
-        match a {
-            FormatArg::Auto => Self::Auto,
-            FormatArg::Nerfpp => Self::Nerfpp,
-            FormatArg::Camdict => Self::Camdict,
-            FormatArg::Blender => Self::Blender,
-            FormatArg::Llff => Self::Llff,
-            FormatArg::Colmap => Self::Colmap,
-        }
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum PathFormat {
-    Nerfpp,
-    Nerfstudio,
 }
 
 #[derive(Args, Debug)]

@@ -1,10 +1,7 @@
 //! `render --fast` / `--seconds-per-frame`: the probe over the job and the plan every frame
-//! follows (`nerf::job`), and the probe's quality-against-time plot.
-
-use std::path::Path;
+//! follows (`nerf::job`); its quality-against-time plot is `tuning::write_probe_plot`.
 
 use super::RenderArgs;
-use nerfpp::nerf::fast::Knobs;
 
 /// With `--fast` or `--seconds-per-frame`: probes knob sets on rays spanning the job's frames
 /// (sized to about a tenth of the exact job) and returns the plan every frame follows — the
@@ -15,19 +12,21 @@ pub fn plan_job(
     cams: &[nerfpp::rays::Camera],
     opts: &nerfpp::nerf::RenderOptions,
 ) -> anyhow::Result<Option<(nerfpp::nerf::job::Plan, nerfpp::nerf::fast::Probe)>> {
-    use nerfpp::nerf::{fast, job};
+    use nerfpp::nerf::{check, fast, job};
     let time = args.seconds_per_frame;
     if cams.is_empty() || !(args.tuning.fast() || time.is_some()) {
         return Ok(None);
     }
-    let p = args.tuning.probe(renderer, cams, args.min_depth, opts)?;
+    let p = args
+        .tuning
+        .probe(renderer, cams, args.min_depth, opts, None)?;
     let budget = p.min_psnr;
     let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
     let frame_rays = job_rays / cams.len();
     let (first, chain) = match time {
         None => (p.chosen, None),
         Some(s) => {
-            let (k, t) = fast::for_time(&p, frame_rays, job::check_rays_for(frame_rays, 2.0), s);
+            let (k, t) = fast::for_time(&p, frame_rays, check::check_rays_for(frame_rays, 2.0), s);
             eprintln!(
                 "--seconds-per-frame {s}: {} (predicted {t:.3} s per frame{})",
                 k.flags(),
@@ -43,7 +42,13 @@ pub fn plan_job(
         }
     };
     if args.path.is_some() {
-        write_probe_plot(&args.out.join("fast.png"), &p, frame_rays, first)?;
+        super::tuning::write_probe_plot(
+            &args.out.join("fast.png"),
+            &p,
+            frame_rays,
+            first,
+            super::tuning::PlotAgainst::Exact,
+        )?;
     }
     let speedup = p
         .rows
@@ -59,64 +64,10 @@ pub fn plan_job(
             } else {
                 budget
             },
-            z: job::Z_95,
+            z: check::Z_95,
             check_rays: None,
             speedup,
         },
         p,
     )))
-}
-
-/// The probe's quality-against-time plot: PSNR to the exact render against the seconds a frame
-/// of `frame_rays` rays takes at each set's probe rate (the exact render at the top, the Pareto
-/// front drawn, the job's first set in red).
-pub fn write_probe_plot(
-    path: &Path,
-    p: &nerfpp::nerf::fast::Probe,
-    frame_rays: usize,
-    first: Knobs,
-) -> anyhow::Result<()> {
-    let rate = p.exact_rays_per_s.max(1e-9);
-    let mut points = vec![nerfpp::plot::Point {
-        label: "exact".into(),
-        seconds: frame_rays as f64 / rate,
-        value: f64::INFINITY,
-    }];
-    points.extend(p.rows.iter().map(|r| {
-        nerfpp::plot::Point {
-            label: r
-                .flags
-                .replace("--", "")
-                .replace("empty-below", "empty")
-                .replace("adaptive-samples", "adaptive"),
-            seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
-            value: r.psnr_to_exact,
-        }
-    }));
-    let chosen = if first == Knobs::exact() {
-        Some(0)
-    } else {
-        p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1)
-    };
-    let title = format!(
-        "probe: PSNR to exact vs seconds per frame (budget {} dB)",
-        p.min_psnr
-    );
-    let text = nerfpp::plot::scatter_png(
-        path,
-        &title,
-        "PSNR to the exact render (dB)",
-        &points,
-        chosen,
-    )?;
-    eprintln!(
-        "quality against time: {}{}",
-        path.display(),
-        if text {
-            ""
-        } else {
-            " (no TrueType font found: drawn without text; set NERFPP_FONT)"
-        }
-    );
-    Ok(())
 }

@@ -6,15 +6,21 @@ use clap::Args;
 
 use super::{MlpArg, NumericArg};
 
+/// A job's ground truth, frame by frame: the image of frame `i` (row-major linear colours of
+/// its camera's size). Only the probed frames are asked for.
+pub type Truth<'a> = &'a dyn Fn(usize) -> anyhow::Result<Vec<[f64; 3]>>;
+
 /// The probe of a job of `cams` (see [`nerfpp::nerf::fast`]): every knob set, with grids
 /// sized to the job, on rays spanning its frames (about a tenth of the exact job), against
-/// the exact render, under a budget of `budget` dB; the table goes to stderr.
+/// the exact render, under a budget of `budget` dB, and against the frames' images where
+/// `truth` gives them; the table goes to stderr.
 pub fn probe_job(
     renderer: &mut nerfpp::nerf::Renderer,
     cams: &[nerfpp::rays::Camera],
     min_depth: f32,
     opts: &nerfpp::nerf::RenderOptions,
     budget: f64,
+    truth: Option<Truth<'_>>,
 ) -> anyhow::Result<nerfpp::nerf::fast::Probe> {
     use anyhow::Context as _;
     use nerfpp::nerf::fast;
@@ -23,8 +29,28 @@ pub fn probe_job(
     // Grids sized to the job (their build is a fixed cost a short job cannot carry).
     let grid = fast::grid_for_job(job_rays, renderer.config(), opts.empty_grid);
     let knobs = fast::candidates(grid);
-    let rays = fast::path_probe(cams, min_depth, fast::probe_size(job_rays, knobs.len()));
+    let n_rays = fast::probe_size(job_rays, knobs.len());
+    let rays = fast::path_probe(cams, min_depth, n_rays);
     nerfpp::nerf::check_rays(&rays).context("the probe's rays")?;
+    // The probed pixels' ground truth, in the probe's order.
+    let truth = match truth {
+        Some(image_of) => {
+            let mut t = Vec::with_capacity(rays.len());
+            for (f, at) in fast::path_probe_pixels(cams, n_rays) {
+                let img = image_of(f)?;
+                anyhow::ensure!(
+                    img.len() == cams[f].width * cams[f].height,
+                    "frame {f}: its image has {} pixels, its camera {}x{}",
+                    img.len(),
+                    cams[f].width,
+                    cams[f].height
+                );
+                t.extend(at.iter().map(|&(p, _)| img[p]));
+            }
+            Some(t)
+        }
+        None => None,
+    };
     eprintln!(
         "--fast: probing {} knob sets on {} rays from {} of the {} frames (about {:.0} % of the exact job), budget ≥ {budget} dB PSNR to the exact render ...",
         knobs.len(),
@@ -33,9 +59,104 @@ pub fn probe_job(
         cams.len(),
         100.0 * (knobs.len() + 2) as f64 * rays.len() as f64 / job_rays.max(1) as f64
     );
-    let (_, p) = fast::choose(renderer, &rays, opts, budget, &knobs, &probe_progress)?;
+    let (_, p) = fast::choose_with_truth(
+        renderer,
+        &rays,
+        truth.as_deref(),
+        opts,
+        budget,
+        &knobs,
+        &probe_progress,
+    )?;
     eprintln!("{}", p.report());
     Ok(p)
+}
+
+/// What a probe plot's quality axis measures against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlotAgainst {
+    /// The exact render (`render --fast`): the exact render at the top.
+    Exact,
+    /// The probed views' images (`eval --fast`, `demo`): the exact render among the points.
+    Truth,
+}
+
+/// The probe's quality-against-time plot: PSNR (to the exact render or to the images, as
+/// `against` says) against the seconds a frame of `frame_rays` rays takes at each set's
+/// probe rate, the exact render a point of its own, the Pareto front drawn, `first` (the
+/// job's set) in red.
+pub fn write_probe_plot(
+    path: &std::path::Path,
+    p: &nerfpp::nerf::fast::Probe,
+    frame_rays: usize,
+    first: nerfpp::nerf::fast::Knobs,
+    against: PlotAgainst,
+) -> anyhow::Result<()> {
+    use nerfpp::nerf::fast::Knobs;
+    let rate = p.exact_rays_per_s.max(1e-9);
+    let truth = against == PlotAgainst::Truth;
+    anyhow::ensure!(
+        !truth || p.exact_psnr_to_truth.is_some(),
+        "{}: the probe has no ground truth to plot against",
+        path.display()
+    );
+    let mut points = vec![nerfpp::plot::Point {
+        label: "exact".into(),
+        seconds: frame_rays as f64 / rate,
+        value: if truth {
+            p.exact_psnr_to_truth.unwrap_or(f64::NAN)
+        } else {
+            f64::INFINITY
+        },
+    }];
+    points.extend(p.rows.iter().map(|r| {
+        nerfpp::plot::Point {
+            label: r
+                .flags
+                .replace("--", "")
+                .replace("empty-below", "empty")
+                .replace("adaptive-samples", "adaptive"),
+            seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
+            value: if truth {
+                r.psnr_to_truth.unwrap_or(f64::NAN)
+            } else {
+                r.psnr_to_exact
+            },
+        }
+    }));
+    let chosen = if first == Knobs::exact() {
+        Some(0)
+    } else {
+        p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1)
+    };
+    let (title, y) = if truth {
+        (
+            format!(
+                "probe: PSNR to the images vs seconds per view (budget {} dB to exact)",
+                p.min_psnr
+            ),
+            "PSNR to the images on the probe's pixels (dB)",
+        )
+    } else {
+        (
+            format!(
+                "probe: PSNR to exact vs seconds per frame (budget {} dB)",
+                p.min_psnr
+            ),
+            "PSNR to the exact render (dB)",
+        )
+    };
+    let text = nerfpp::plot::scatter_png(path, &title, y, &points, chosen)?;
+    eprintln!(
+        "quality against time: {}{}",
+        path.display(),
+        if text {
+            ""
+        } else {
+            " (no TrueType font found: drawn without text; set NERFPP_FONT)"
+        }
+    );
+    Ok(())
 }
 
 /// A probe's progress on stderr: `knob set i/n`, then a newline.
@@ -228,14 +349,16 @@ impl RenderTuning {
         self.fast || self.min_psnr.is_some()
     }
 
-    /// With `--fast`: probes the knob sets on rays spanning `cams` and returns the chosen
-    /// options and the figures (see [`RenderTuning::probe`]); else `opts` as they are.
+    /// With `--fast`: probes the knob sets on rays spanning `cams` (against `truth` too, where
+    /// given) and returns the chosen options and the figures (see [`RenderTuning::probe`]);
+    /// else `opts` as they are.
     pub fn choose(
         &self,
         renderer: &mut nerfpp::nerf::Renderer,
         cams: &[nerfpp::rays::Camera],
         min_depth: f32,
         opts: nerfpp::nerf::RenderOptions,
+        truth: Option<Truth<'_>>,
     ) -> anyhow::Result<(
         nerfpp::nerf::RenderOptions,
         Option<nerfpp::nerf::fast::Probe>,
@@ -243,7 +366,7 @@ impl RenderTuning {
         if !self.fast() || cams.is_empty() {
             return Ok((opts, None));
         }
-        let p = self.probe(renderer, cams, min_depth, &opts)?;
+        let p = self.probe(renderer, cams, min_depth, &opts, truth)?;
         Ok((p.chosen.apply(&opts), Some(p)))
     }
 
@@ -254,11 +377,12 @@ impl RenderTuning {
         cams: &[nerfpp::rays::Camera],
         min_depth: f32,
         opts: &nerfpp::nerf::RenderOptions,
+        truth: Option<Truth<'_>>,
     ) -> anyhow::Result<nerfpp::nerf::fast::Probe> {
         let budget = self
             .min_psnr
             .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
-        probe_job(renderer, cams, min_depth, opts, budget)
+        probe_job(renderer, cams, min_depth, opts, budget, truth)
     }
 
     pub fn options(

@@ -11,6 +11,10 @@
 //! where none is, the exact render does. The error budget is measured on the probe, never
 //! promised for the rest of the job, and the probe's figures go into the job's summary.
 
+pub use crate::nerf::probe_rays::{
+    grid_for_job, path_probe, path_probe_pixels, probe_size, GRID_SHARE, MIN_PROBE_RAYS,
+    PROBE_FRAMES, PROBE_RAYS, PROBE_SHARE,
+};
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::rays::Rays;
 
@@ -25,9 +29,6 @@ pub const DEFAULT_MIN_PSNR: f64 = 45.0;
 /// 15–30 % with the VM's speed, which the exact render's two timings follow only roughly: one
 /// 64+128 probe timed the exact render at 12.7 s before the sets and 7.1 s after.)
 pub const SPEED_TIE: f64 = 1.15;
-
-/// Rays a probe takes (at most).
-pub const PROBE_RAYS: usize = 4096;
 
 /// Checks an error budget (`--min-psnr`).
 pub fn check_budget(min_psnr: f64) -> Result<(), RenderError> {
@@ -209,6 +210,9 @@ pub struct ProbeRow {
     pub speedup: f64,
     /// PSNR of its colours to the exact render's (dB; infinite where equal).
     pub psnr_to_exact: f64,
+    /// PSNR of its colours to the probed views' images (dB), where the job has them
+    /// ([`choose_with_truth`]).
+    pub psnr_to_truth: Option<f64>,
     pub max_abs_error: f64,
     pub mlp_evals_per_ray: f64,
     /// Seconds spent building its occupancy grids and density lattices (once per job, not in
@@ -229,6 +233,8 @@ pub struct Probe {
     pub exact_seconds_after: f64,
     pub exact_rays_per_s: f64,
     pub exact_mlp_evals_per_ray: f64,
+    /// The exact render's PSNR to the probed views' images, where the job has them.
+    pub exact_psnr_to_truth: Option<f64>,
     pub rows: Vec<ProbeRow>,
     /// The knob set chosen ([`Knobs::exact`] where none stayed within the budget).
     pub chosen: Knobs,
@@ -237,79 +243,6 @@ pub struct Probe {
     pub speedup: f64,
     /// Wall-clock seconds the whole probe took.
     pub probe_seconds: f64,
-}
-
-/// Frames a job's probe spans at most (evenly spaced, the first and the last included).
-pub const PROBE_FRAMES: usize = 16;
-/// Fewest rays a probe takes (fewer, and its timings are the dispatches' fixed costs).
-pub const MIN_PROBE_RAYS: usize = 512;
-/// The share of the exact job's time a probe is sized to.
-pub const PROBE_SHARE: f64 = 0.10;
-
-/// Rays of a probe of `sets` knob sets on a job of `job_rays` rays. The probe renders its rays
-/// timed once per set and twice exactly (plus 64 rays of warm-up each), and a set costs about
-/// the exact render or less, so (sets + 2) probe renders take about PROBE_SHARE of the exact
-/// job at PROBE_SHARE · job_rays / (sets + 2) rays; within [`MIN_PROBE_RAYS`]..=[`PROBE_RAYS`]
-/// and never more than the job has.
-pub fn probe_size(job_rays: usize, sets: usize) -> usize {
-    let share = (PROBE_SHARE * job_rays as f64 / (sets + 2) as f64) as usize;
-    share.clamp(MIN_PROBE_RAYS, PROBE_RAYS).min(job_rays)
-}
-
-/// The share of the exact job's MLP work the occupancy grids and density lattices of a probe
-/// may take.
-pub const GRID_SHARE: f64 = 0.05;
-
-/// The grid resolution (cells per axis) a job affords: building its grids evaluates σ at
-/// (res + 1)³ lattice corners per cascade level and volume, which should stay within
-/// [`GRID_SHARE`] of the exact job's MLP evaluations (`job_rays` × the exact render's
-/// evaluations per ray: each level's samples, the importance ones included, in both volumes).
-/// The largest power of two from 16 up to `max` that does (16 where none does): a 96x72 job
-/// of 8 frames of a 16+32 model affords 32, a 1280x720 path of 24 frames 128.
-pub fn grid_for_job(job_rays: usize, config: &crate::model::ModelConfig, max: u32) -> u32 {
-    let levels = config.cascade_samples.len().max(1);
-    let mut per_ray = 0usize;
-    let mut cumulative = 0usize;
-    for &n in &config.cascade_samples {
-        cumulative += n;
-        per_ray += 2 * cumulative;
-    }
-    let afford = GRID_SHARE * job_rays as f64 * per_ray as f64 / (2 * levels) as f64;
-    let mut res = 16u32.min(max);
-    while res * 2 <= max && f64::from(res * 2 + 1).powi(3) <= afford {
-        res *= 2;
-    }
-    res
-}
-
-/// A probe that spans a job: `rays` rays from up to [`PROBE_FRAMES`] of `cameras`, evenly
-/// spaced over the job (the first and the last included), from stratified pixels of each
-/// (keyed by the frame's place, so a re-run probes the same rays). Only those rays are made.
-pub fn path_probe(cameras: &[crate::rays::Camera], min_depth: f32, rays: usize) -> Rays {
-    let n = cameras.len();
-    let k = n.min(PROBE_FRAMES).max(1);
-    let picks: Vec<usize> = if k <= 1 {
-        vec![0]
-    } else {
-        (0..k).map(|i| i * (n - 1) / (k - 1)).collect()
-    };
-    let mut out = Rays::default();
-    for (j, &f) in picks.iter().enumerate() {
-        let Some(cam) = cameras.get(f) else { continue };
-        // The rays left, shared by the frames left.
-        let want = rays.saturating_sub(out.len()) / (picks.len() - j);
-        let at = crate::nerf::job::stratified_pixels(
-            cam.width,
-            cam.height,
-            want,
-            (f as u64) << 32 | 0x9e37,
-        );
-        let r = crate::nerf::job::rays_at(cam, &at, min_depth);
-        out.origin.extend(r.origin);
-        out.dir.extend(r.dir);
-        out.min_depth.extend(r.min_depth);
-    }
-    out
 }
 
 /// For a time budget: the mildest of the probe's sets (and the exact render) whose predicted
@@ -368,10 +301,39 @@ pub fn choose(
     candidates: &[Knobs],
     progress: &dyn Fn(usize, usize),
 ) -> Result<(RenderOptions, Probe), RenderError> {
+    choose_with_truth(r, rays, None, base, min_psnr, candidates, progress)
+}
+
+/// [`choose`], and where `truth` holds the ground-truth colour of each probe ray (from the
+/// images of the probed views), every set's PSNR to it as well ([`ProbeRow::psnr_to_truth`],
+/// [`Probe::exact_psnr_to_truth`]): the probe's error against the truth, next to its time.
+pub fn choose_with_truth(
+    r: &mut Renderer,
+    rays: &Rays,
+    truth: Option<&[[f64; 3]]>,
+    base: &RenderOptions,
+    min_psnr: f64,
+    candidates: &[Knobs],
+    progress: &dyn Fn(usize, usize),
+) -> Result<(RenderOptions, Probe), RenderError> {
+    if truth.is_some_and(|t| t.len() != rays.len()) {
+        return Err(RenderError::Option(format!(
+            "the probe's ground truth holds {} colours for {} rays",
+            truth.map_or(0, <[_]>::len),
+            rays.len()
+        )));
+    }
+    let to_truth = |rgb: &[[f64; 3]]| -> Result<Option<f64>, RenderError> {
+        truth
+            .map(|t| crate::metrics::psnr(rgb, t, None))
+            .transpose()
+            .map_err(RenderError::from)
+    };
     check_budget(min_psnr)?;
     let t0 = std::time::Instant::now();
     let exact_opts = Knobs::exact().apply(base);
     let (exact, exact_s, exact_evals) = timed(r, rays, &exact_opts)?;
+    let exact_psnr_to_truth = to_truth(&exact)?;
     let mut rows = Vec::new();
     for (i, k) in candidates.iter().enumerate() {
         progress(i, candidates.len());
@@ -386,6 +348,7 @@ pub fn choose(
         let grid_seconds = tg.elapsed().as_secs_f64();
         let (rgb, secs, evals) = timed(r, rays, &o)?;
         let psnr = crate::metrics::psnr(&rgb, &exact, None)?;
+        let psnr_to_truth = to_truth(&rgb)?;
         let max = crate::metrics::max_abs_error(&rgb, &exact);
         rows.push(ProbeRow {
             knobs: *k,
@@ -394,6 +357,7 @@ pub fn choose(
             rays_per_s: rays.len() as f64 / secs,
             speedup: f64::NAN, // set below, against the exact time interpolated to this row
             psnr_to_exact: psnr,
+            psnr_to_truth,
             max_abs_error: max,
             mlp_evals_per_ray: evals,
             grid_seconds,
@@ -421,6 +385,7 @@ pub fn choose(
         exact_seconds_after: exact_after,
         exact_rays_per_s: rays.len() as f64 / exact_s,
         exact_mlp_evals_per_ray: exact_evals,
+        exact_psnr_to_truth,
         rows,
         chosen,
         chosen_flags: chosen.flags(),
@@ -467,15 +432,21 @@ impl Probe {
         );
         for r in &self.rows {
             s += &format!(
-                "  {:<72} {:>8.3} {:>8.2}x {:>8.1} {:>9.2} {:>10.5}{}\n",
+                "  {:<72} {:>8.3} {:>8.2}x {:>8.1} {:>9.2} {:>10.5}{}{}\n",
                 r.flags,
                 r.seconds,
                 r.speedup,
                 r.mlp_evals_per_ray,
                 r.psnr_to_exact,
                 r.max_abs_error,
+                r.psnr_to_truth
+                    .map(|t| format!("  {t:.2} dB to the images"))
+                    .unwrap_or_default(),
                 if r.within_budget { "" } else { "  over budget" }
             );
+        }
+        if let Some(t) = self.exact_psnr_to_truth {
+            s += &format!("  the exact render: {t:.2} dB to the images on the probe's pixels\n");
         }
         s += &format!(
             "chosen: {} ({:.2}x on the probe; probe took {:.1} s)",
@@ -500,6 +471,7 @@ mod tests {
             rays_per_s: speedup,
             speedup,
             psnr_to_exact: 50.0,
+            psnr_to_truth: None,
             max_abs_error: 0.0,
             mlp_evals_per_ray: evals,
             grid_seconds: 0.0,
@@ -517,58 +489,6 @@ mod tests {
         assert_eq!(Knobs::from_flags("--early-stop"), None);
         assert_eq!(Knobs::from_flags("--early-stop x"), None);
         assert_eq!(Knobs::from_flags("--samples 4"), None);
-    }
-
-    #[test]
-    fn grids_are_sized_to_the_job() {
-        let c = crate::model::ModelConfig::tiny();
-        assert_eq!(c.cascade_samples, vec![16, 32]);
-        assert_eq!(grid_for_job(8 * 96 * 72, &c, 128), 32);
-        assert_eq!(grid_for_job(24 * 1280 * 720, &c, 128), 128);
-        assert_eq!(grid_for_job(24 * 1280 * 720, &c, 64), 64);
-        assert_eq!(grid_for_job(10, &c, 128), 16);
-        // A probe's share of a job, and its bounds.
-        assert_eq!(probe_size(8 * 96 * 72, 7), 614);
-        assert_eq!(probe_size(100, 7), 100);
-        assert_eq!(probe_size(1 << 30, 7), PROBE_RAYS);
-    }
-
-    #[test]
-    fn a_probe_spans_the_job_with_the_rays_asked_for() {
-        let cam = |i: usize| crate::rays::Camera {
-            width: 96,
-            height: 72,
-            intrinsics: [
-                [72.0, 0.0, 48.0, 0.0],
-                [0.0, 72.0, 36.0, 0.0],
-                [0.0, 0.0, 1.0, 0.0],
-                [0.0, 0.0, 0.0, 1.0],
-            ],
-            c2w: [
-                [1.0, 0.0, 0.0, 0.01 * i as f64],
-                [0.0, 1.0, 0.0, 0.0],
-                [0.0, 0.0, 1.0, 0.0],
-                [0.0, 0.0, 0.0, 1.0],
-            ],
-        };
-        let cams: Vec<_> = (0..40).map(cam).collect();
-        let p = path_probe(&cams, 1e-4, 614);
-        // About the rays asked for (strata round up by at most a row per frame).
-        assert!(
-            p.len() >= 614 && p.len() <= 614 + PROBE_FRAMES * 10,
-            "{}",
-            p.len()
-        );
-        // From PROBE_FRAMES frames, the first and the last among them (told apart by origin).
-        let mut origins: Vec<i64> = p
-            .origin
-            .iter()
-            .map(|o| (o[0] * 1e4).round() as i64)
-            .collect();
-        origins.dedup();
-        assert_eq!(origins.len(), PROBE_FRAMES);
-        assert_eq!((origins[0], *origins.last().expect("frames")), (0, 3900));
-        assert!(p.min_depth.iter().all(|&d| d == 1e-4));
     }
 
     #[test]

@@ -110,7 +110,7 @@ impl<'a> GridRef<'a> {
     }
 }
 
-/// One level's density lattice on the device (see [`crate::nerf::occupancy::DensityLattice`]).
+/// One level's density lattice on the device (see [`crate::nerf::lattice::DensityLattice`]).
 #[derive(Clone, Copy)]
 pub struct LatticeRef<'a> {
     /// Every level's corner values, level after level.

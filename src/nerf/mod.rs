@@ -1,17 +1,21 @@
 //! The GPU NeRF++ pipeline: the parameter arena ([`params`]), one level's forward list
 //! ([`forward`]: rays → samples → encoding → fused MLP → compositing) and its mirror
 //! ([`backward`]), the optimiser ([`adam`]), the renderer ([`renderer`]) and the trainer
-//! ([`trainer`]).
+//! ([`trainer`]); the knobs that leave work out ([`occupancy`], [`lattice`]), `--fast`'s probe
+//! ([`fast`], [`probe_rays`]) and the checked render job ([`job`], [`check`]).
 
 pub mod adam;
 pub mod backward;
+pub mod check;
 pub mod coopmat;
 pub mod fast;
 pub mod forward;
 pub mod job;
+pub mod lattice;
 pub mod occupancy;
 pub mod options;
 pub mod params;
+pub mod probe_rays;
 pub mod renderer;
 pub mod train_layout;
 pub mod trainer;

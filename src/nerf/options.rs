@@ -71,7 +71,7 @@ pub struct RenderOptions {
     /// the density lattices of `coarse_lattice`.
     pub empty_grid: u32,
     /// The levels before the last take their foreground σ from a density lattice of their own
-    /// net (`empty_grid` cells per axis, trilinear: [`crate::nerf::occupancy::DensityLattice`])
+    /// net (`empty_grid` cells per axis, trilinear: [`crate::nerf::lattice::DensityLattice`])
     /// instead of its MLP: they only place the last level's samples, so the lattice places them
     /// at no MLP cost. An approximation (the last level's samples move), measured like the
     /// others; only where the last level alone is returned (`all_levels = false`). The lattice

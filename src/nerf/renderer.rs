@@ -12,13 +12,15 @@ use crate::nerf::forward::{
     composite_spec, record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions,
     MlpParams,
 };
-use crate::nerf::occupancy::{DensityLattice, FgLattice, Occupancy, SigmaSource};
+use crate::nerf::lattice::{DensityLattice, FgLattice};
+use crate::nerf::occupancy::{Occupancy, SigmaSource};
 use crate::nerf::params::pack;
 use crate::output::{LevelOutput, RenderOutput};
 use crate::rays::Rays;
 
 mod stream;
-use stream::Workspace;
+mod workspace;
+use workspace::Workspace;
 
 pub use crate::nerf::options::*;
 use crate::nerf::options::{check_empty, check_grid, check_lattice, check_threshold};

@@ -8,6 +8,7 @@
 
 pub mod backward;
 pub mod composite;
+pub mod composite_bwd;
 pub mod encode;
 pub mod mlp;
 pub mod mlp_bwd_coopmat;

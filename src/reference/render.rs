@@ -71,8 +71,8 @@ pub struct Cull<'a> {
     /// Density lattices of the levels before the last (empty: none): level m takes its
     /// foreground σ from `coarse_lattice[m]` (trilinear, at every sample; no MLP, rgb = 0; the
     /// grid does not apply there), so the lattice places the last level's samples
-    /// ([`crate::nerf::occupancy::DensityLattice`]).
-    pub coarse_lattice: &'a [crate::nerf::occupancy::DensityLattice],
+    /// ([`crate::nerf::lattice::DensityLattice`]).
+    pub coarse_lattice: &'a [crate::nerf::lattice::DensityLattice],
     /// Per-ray importance counts in the last level (0: off): a volume's ray draws a subset of
     /// the level's `n` importance samples ([`adaptive_draws`]: between w = ⌈adaptive·c⌉ and
     /// 2w of them, every s-th of the exact render's), `c` its share of the ray's colour at

@@ -1,0 +1,201 @@
+//! How many rays one submission of the trainer records (a chunk): bounded by device memory
+//! and by a time per submission, rounded to the MLP tile, and the chunks of a batch.
+
+use super::workspace::{record_sizes, workspace_bytes};
+use super::Trainer;
+use crate::nerf::backward::wgrad_chunk_samples;
+use crate::nerf::params::net_index;
+use crate::nerf::RenderError;
+
+/// How a step's rays are split into chunks. Each chunk is its own submission; the gradient
+/// of a step is the same, bit for bit, whatever the split (the weight gradients' sample
+/// blocks never straddle a chunk, and the chunks add up in order).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrainChunk {
+    /// This many rays per chunk (`--train-chunk`): a multiple of
+    /// [`Trainer::chunk_quantum`], at most the memory bound of [`Trainer::check_chunk`].
+    Fixed(usize),
+    /// Chosen from the device: at most [`Trainer::chunk_cap`] rays (a share of its memory),
+    /// resized after every full chunk so that one submission takes about [`CHUNK_SECONDS`].
+    Auto,
+}
+
+/// Device memory the automatic chunk's workspace may take: a quarter of the device-local
+/// heap, at most this.
+pub const CHUNK_MEMORY: u64 = 1 << 30;
+/// Seconds one submission of the automatic chunk aims at (far inside the GPU wait's limit
+/// and a desktop GPU's watchdog).
+pub const CHUNK_SECONDS: f64 = 2.0;
+/// Multiply-adds the automatic chunk's first step records per submission (before a
+/// submission has been timed): about a second on a 2-core lavapipe (4–5 GMAC/s).
+const FIRST_CHUNK_MACS: f64 = 4e9;
+
+impl Trainer {
+    pub(super) fn with_first_chunk(mut self) -> Self {
+        let macs = self.macs_per_ray().max(1.0);
+        self.auto_rays = self.round_chunk((FIRST_CHUNK_MACS / macs) as usize);
+        self
+    }
+
+    /// Multiply-adds one ray costs a training step (forward, backward MLP, weight gradients).
+    pub(super) fn macs_per_ray(&self) -> f64 {
+        let cfg = &self.config;
+        (0..cfg.cascade_samples.len())
+            .map(|m| {
+                let per_sample: f64 = cfg
+                    .volumes()
+                    .iter()
+                    .map(|&v| {
+                        let d = &self.nets_host[net_index(m, v)];
+                        d.layers[..d.n_base as usize + 4]
+                            .iter()
+                            .map(|l| l.n_in as f64 * l.n_out as f64)
+                            .sum::<f64>()
+                    })
+                    .sum();
+                3.0 * per_sample * cfg.samples_at(m) as f64
+            })
+            .sum()
+    }
+
+    /// Rays a chunk is a multiple of (except a step's last): every level's weight-gradient
+    /// sample blocks then end where a chunk ends, so a step recorded in chunks adds up the
+    /// same partial sums in the same order as one recorded whole.
+    pub fn chunk_quantum(&self) -> usize {
+        let cfg = &self.config;
+        let rec = record_sizes(cfg, &self.nets_host);
+        let mut q = 1;
+        for m in 0..cfg.cascade_samples.len() {
+            for (r, g) in [(rec[0], rec[2]), (rec[1], rec[3])]
+                .into_iter()
+                .take(cfg.volumes().len())
+            {
+                let block = wgrad_chunk_samples(r, g) as usize;
+                q = q.max(block / gcd(block, cfg.samples_at(m)));
+            }
+        }
+        q
+    }
+
+    /// The largest chunk this device holds: its workspace within [`CHUNK_MEMORY`] (and a
+    /// quarter of the device-local heap), every buffer within `maxStorageBufferRange` and 31-bit
+    /// sample indices; a multiple of [`Trainer::chunk_quantum`].
+    pub fn chunk_cap(&self) -> usize {
+        let info = self.ctx.info();
+        let budget = CHUNK_MEMORY.min(info.device_local_bytes / 4).max(1);
+        let per_ray = workspace_bytes(&self.config, &self.nets_host, 1, true).max(1);
+        let (largest, n_max) = self.largest_record_per_ray();
+        let by_range = info.max_storage_buffer_range / largest.max(1);
+        let by_index = i32::MAX as u64 / n_max.max(1);
+        let q = self.chunk_quantum() as u64;
+        let rays = (budget / per_ray).min(by_range).min(by_index);
+        ((rays / q).max(1) * q) as usize
+    }
+
+    /// Bytes per ray of the largest single buffer (a record buffer of the last level), and the
+    /// last level's samples per ray.
+    pub(super) fn largest_record_per_ray(&self) -> (u64, u64) {
+        let levels = self.config.cascade_samples.len();
+        let n_max = self.config.samples_at(levels - 1) as u64;
+        let rec = record_sizes(&self.config, &self.nets_host)
+            .into_iter()
+            .max()
+            .unwrap_or(0) as u64;
+        (n_max * rec * 4, n_max)
+    }
+
+    pub(super) fn round_chunk(&self, rays: usize) -> usize {
+        let q = self.chunk_quantum();
+        ((rays / q).max(1) * q).min(self.chunk_cap())
+    }
+
+    /// Sets how a step's rays are split (see [`TrainChunk`]); a fixed chunk is checked by
+    /// [`Trainer::check_chunk`].
+    pub fn set_chunk(&mut self, chunk: TrainChunk) -> Result<(), RenderError> {
+        if let TrainChunk::Fixed(c) = chunk {
+            self.check_chunk(c)?;
+        }
+        self.chunk = chunk;
+        Ok(())
+    }
+
+    /// Checks a `--train-chunk` of `rays`: at least one quantum, a multiple of it, and every
+    /// buffer of its workspace within the device's limits.
+    pub fn check_chunk(&self, rays: usize) -> Result<(), RenderError> {
+        let q = self.chunk_quantum();
+        let bad = |why: String| Err(RenderError::Option(format!("--train-chunk {rays}: {why}")));
+        if rays == 0 {
+            return bad("a chunk needs at least one ray".into());
+        }
+        if rays % q != 0 {
+            let lo = (rays / q) * q;
+            let nearest = if lo == 0 {
+                format!("{q}")
+            } else {
+                format!("{lo} or {}", lo + q)
+            };
+            return bad(format!(
+                "must be a multiple of {q} rays (this model's weight-gradient blocks), so that the gradient is the same as the whole step's; use {nearest}"
+            ));
+        }
+        let info = self.ctx.info();
+        let (largest, n_max) = self.largest_record_per_ray();
+        let limit = info.max_storage_buffer_range as u128;
+        if rays as u128 * largest as u128 > limit {
+            return bad(format!(
+                "its largest activation buffer ({:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use at most {} rays",
+                (rays as u128 * largest as u128) as f64 / (1u64 << 20) as f64,
+                limit as f64 / (1u64 << 20) as f64,
+                ((limit / largest.max(1) as u128) as usize / q * q).max(q)
+            ));
+        }
+        if rays as u128 * n_max as u128 > i32::MAX as u128 {
+            return bad(format!(
+                "{} samples exceed 31-bit sample indices",
+                rays as u128 * n_max as u128
+            ));
+        }
+        let bytes = workspace_bytes(&self.config, &self.nets_host, rays, true);
+        if bytes > info.device_local_bytes {
+            return bad(format!(
+                "its buffers ({:.1} MiB) exceed the device's memory ({:.1} MiB)",
+                bytes as f64 / (1u64 << 20) as f64,
+                info.device_local_bytes as f64 / (1u64 << 20) as f64
+            ));
+        }
+        Ok(())
+    }
+
+    /// Rays per chunk the next step records with `n` rays.
+    pub fn chunk_rays(&self, n: usize) -> usize {
+        match self.chunk {
+            TrainChunk::Fixed(c) => c,
+            TrainChunk::Auto => self.auto_rays,
+        }
+        .min(n)
+        .max(1)
+    }
+
+    /// Device bytes of the workspace the trainer holds now (0 before the first step).
+    pub fn workspace_bytes(&self) -> u64 {
+        self.ws
+            .as_ref()
+            .map(|w| workspace_bytes(&self.config, &self.nets_host, w.n, w.cull.is_some()))
+            .unwrap_or(0)
+    }
+}
+
+/// The rays `first .. first + len` of a step of `batch` rays.
+pub(super) struct ChunkRange {
+    pub(super) first: usize,
+    pub(super) len: usize,
+    pub(super) batch: usize,
+}
+
+pub(super) fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}

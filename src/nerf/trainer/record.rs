@@ -1,0 +1,308 @@
+//! One gradient pass: the batch cut into chunks, each recorded as one submission — per level
+//! the forward list (activations stored), then its mirror into the gradient arena.
+
+use super::chunk::{ChunkRange, TrainChunk, CHUNK_SECONDS};
+use super::workspace::TrainWorkspace;
+use super::Trainer;
+use crate::abi::render::RayIn;
+use crate::gpu::Recorder;
+use crate::nerf::backward::{
+    record_level_backward, BackwardWeights, CompactedBackward, LevelGrads, VolumeRecords,
+};
+use crate::nerf::forward::{record_level, CullIo, GridRef, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::{check_rays, RenderError};
+use crate::rays::Rays;
+
+impl Trainer {
+    /// Checks a step of `n` rays against the chunking: a fixed chunk may not exceed it.
+    pub fn check_batch(&self, n: usize) -> Result<(), RenderError> {
+        if n == 0 {
+            return Err(RenderError::Option(
+                "--rays 0: a training batch needs at least one ray".into(),
+            ));
+        }
+        match self.chunk {
+            TrainChunk::Fixed(c) if c > n => Err(RenderError::Option(format!(
+                "--train-chunk {c} is larger than the step's {n} rays (--rays): use at most {n}"
+            ))),
+            _ => Ok(()),
+        }
+    }
+
+    /// Fills the gradient arena for one batch (rays and their target colours); returns the
+    /// loss of every level (`mean((rgb − gt)²)`). `seed`: `None` = deterministic sampling (as the
+    /// oracle's gradient check); `Some(s)` = the official training sampling (perturbed level-0
+    /// depths, random `u` in `sample_pdf`) from the random stream `s`. The rays are recorded in
+    /// chunks ([`TrainChunk`]), each its own submission, their gradients added up in order.
+    pub fn gradients(
+        &mut self,
+        rays: &Rays,
+        target: &[[f32; 3]],
+        seed: Option<u32>,
+    ) -> Result<Vec<f64>, RenderError> {
+        check_rays(rays)?;
+        assert_eq!(rays.len(), target.len(), "one target colour per ray");
+        let n = rays.len();
+        if n == 0 {
+            return Err(RenderError::Option(
+                "--rays 0: a training batch needs at least one ray".into(),
+            ));
+        }
+        let levels = self.config.cascade_samples.len();
+        let ray_in: Vec<RayIn> = (0..n)
+            .map(|i| RayIn {
+                origin_near: [
+                    rays.origin[i][0],
+                    rays.origin[i][1],
+                    rays.origin[i][2],
+                    rays.min_depth[i],
+                ],
+                dir: [rays.dir[i][0], rays.dir[i][1], rays.dir[i][2], 0.0],
+            })
+            .collect();
+        let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+        // The workspace holds the largest chunk a step of this size records.
+        let hold = match self.chunk {
+            TrainChunk::Fixed(c) => c.min(n),
+            TrainChunk::Auto => self.chunk_cap().min(n),
+        };
+        let culls = self.grid.is_some() || self.stop.is_some();
+        if self
+            .ws
+            .as_ref()
+            .map(|w| w.n != hold || w.cull.is_some() != culls)
+            .unwrap_or(true)
+        {
+            self.ws = None;
+            self.ws = Some(TrainWorkspace::new(
+                &self.ctx,
+                &self.config,
+                &self.nets_host,
+                hold,
+                culls,
+            )?);
+        }
+        let mut sq_err: Vec<Vec<f32>> = vec![Vec::with_capacity(n); levels];
+        let mut first = 0;
+        while first < n {
+            let chunk = self.chunk_rays(n);
+            let len = chunk.min(n - first);
+            let t = std::time::Instant::now();
+            let ws = self.ws.as_mut().expect("allocated above");
+            ws.rays_b.upload(&ray_in[first..first + len])?;
+            ws.target_b.upload(&tgt[first..first + len])?;
+            let part = ChunkRange {
+                first,
+                len,
+                batch: n,
+            };
+            self.record_chunk(&part, seed)?;
+            let ws = self.ws.as_ref().expect("allocated above");
+            for (m, e) in ws.sq_err.iter().enumerate() {
+                sq_err[m].extend(e.download::<f32>(len)?);
+            }
+            if self.chunk == TrainChunk::Auto && len == chunk {
+                // Aim the next submission at CHUNK_SECONDS (at most 4x either way), from a
+                // full chunk's time (a step's short last chunk is mostly fixed overhead).
+                let scale = (CHUNK_SECONDS / t.elapsed().as_secs_f64().max(1e-6)).clamp(0.25, 4.0);
+                self.auto_rays = self.round_chunk((chunk as f64 * scale) as usize);
+            }
+            first += len;
+        }
+        // What the forward evaluated (its lists' lengths, summed over the chunks).
+        self.last_rays = n;
+        let counted: Option<Vec<u32>> = match &self.ws.as_ref().expect("allocated above").cull {
+            Some(c) => Some(c.stats.download(2 * levels)?),
+            None => None,
+        };
+        let vols = self.config.volumes().len();
+        self.evaluated = (0..levels)
+            .map(|m| match &counted {
+                Some(st) if self.level_culls(m) => [st[2 * m] as u64, st[2 * m + 1] as u64],
+                _ => {
+                    let all = (self.config.samples_at(m) * n) as u64;
+                    [all, if vols == 2 { all } else { 0 }]
+                }
+            })
+            .collect();
+        Ok(sq_err
+            .iter()
+            .map(|v| v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64)
+            .collect())
+    }
+
+    /// Records and submits the forward and backward passes of the rays `part` of one step
+    /// (already uploaded to the workspace), adding their gradients to the arena (the first
+    /// chunk overwrites it).
+    fn record_chunk(&self, part: &ChunkRange, seed: Option<u32>) -> Result<(), RenderError> {
+        let ctx = &self.ctx;
+        let cfg = &self.config;
+        let levels = cfg.cascade_samples.len();
+        let n = part.len;
+        let ws = self.ws.as_ref().expect("allocated by gradients");
+        let TrainWorkspace {
+            rays_b,
+            target_b,
+            far,
+            dummy,
+            fg_z,
+            bg_z,
+            fg_w,
+            bg_w,
+            fg_raw,
+            bg_raw,
+            d_fg,
+            d_bg,
+            acts_fg,
+            acts_bg,
+            gr_fg,
+            gr_bg,
+            out,
+            sq_err,
+            rec_fg,
+            rec_bg,
+            grec_fg,
+            grec_bg,
+            ..
+        } = ws;
+        let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
+        let p = &self.pipes;
+        let mut rec = Recorder::new(ctx)?;
+        // Buffers of the levels that leave samples out (a grid or early ray termination).
+        let cull = ws.cull.as_ref();
+        if let (Some(c), 0) = (cull, part.first) {
+            rec.fill(&c.stats, 16 * levels as u64, 0, "cull stats reset");
+        }
+        if let (Some(c), 0, None) = (&self.coop_bwd, part.first, cull) {
+            // The backward MLP's fp16 weights from the current parameters (once a step).
+            rec.dispatch(
+                &c.pack,
+                &[("params", &self.params), ("src", &c.src), ("w16", &c.w16)],
+                &crate::abi::render::CountPush {
+                    n: c.n16,
+                    ..Default::default()
+                },
+                c.pack.groups(c.n16 as usize, 1),
+            )?;
+        }
+        for m in 0..levels {
+            // Forward, storing activations (the renderer's level, with records and jitter).
+            let prev = if m == 0 {
+                [dummy; 5]
+            } else {
+                [
+                    &fg_z[m - 1],
+                    &fg_w[m - 1],
+                    &bg_z[m - 1],
+                    &bg_w[m - 1],
+                    &out[m - 1],
+                ]
+            };
+            let io = LevelIo {
+                n_rays: n,
+                rays: rays_b,
+                far,
+                prev,
+                fg_z: &fg_z[m],
+                bg_z: &bg_z[m],
+                fg_w: &fg_w[m],
+                bg_w: &bg_w[m],
+                fg_raw: &fg_raw[m],
+                bg_raw: &bg_raw[m],
+                out: &out[m],
+                acts: Some([&acts_fg[m], &acts_bg[m]]),
+                grid: self
+                    .grid
+                    .as_ref()
+                    .map(|(g, bits)| GridRef::level(g, bits, m)),
+                lattice: None,
+                cull_io: cull.map(|c| CullIo {
+                    live: [&c.live[0], &c.live[1]],
+                    args: &c.args,
+                    trans: &c.trans,
+                    stats: &c.stats,
+                    mask: Some([&c.mask[0], &c.mask[1]]),
+                }),
+            };
+            let mlp = MlpParams::Portable {
+                params: &self.params,
+                nets: &self.nets,
+                spt: self.fwd_spt,
+            };
+            let level = LevelOptions {
+                perturb_seed: seed,
+                ray_base: part.first as u32,
+                background: true,
+                write_weights: true,
+                colour: true, // every level has its own loss, and the records need every layer
+                spent_below: 0.0,
+                stop_below: match self.stop {
+                    Some((below, _)) if m + 1 == levels => below,
+                    _ => 0.0,
+                },
+                segment: self.stop.map_or(1, |(_, seg)| seg),
+                adaptive: 0.0,
+            };
+            record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
+            // Backward: the same list reversed.
+            let grads_io = LevelGrads {
+                n_rays: n,
+                loss_rays: part.batch,
+                accumulate: part.first > 0,
+                rays: rays_b,
+                far,
+                target: target_b,
+                fg_z: &fg_z[m],
+                bg_z: &bg_z[m],
+                fg_raw: &fg_raw[m],
+                bg_raw: &bg_raw[m],
+                out: &out[m],
+                sq_err: &sq_err[m],
+                volumes: [
+                    VolumeRecords {
+                        acts: &acts_fg[m],
+                        d_raw: &d_fg[m],
+                        grec: &gr_fg[m],
+                        rec: rec_fg,
+                        grec_stride: grec_fg,
+                    },
+                    VolumeRecords {
+                        acts: &acts_bg[m],
+                        d_raw: &d_bg[m],
+                        grec: &gr_bg[m],
+                        rec: rec_bg,
+                        grec_stride: grec_bg,
+                    },
+                ],
+                nets: &self.nets,
+                nets_host: &self.nets_host,
+                wpart: &self.wpart,
+                grads: &self.grads,
+                compacted: cull
+                    .filter(|_| self.level_culls(m))
+                    .map(|c| CompactedBackward {
+                        live: [&c.live[0], &c.live[1]],
+                        mask: [&c.mask[0], &c.mask[1]],
+                        args: &c.args,
+                        stats: &c.stats,
+                        args_pipe: &p.forward.cull.as_ref().expect("with the cull buffers").args,
+                        stat: (2 * (levels + m)) as u32,
+                    }),
+            };
+            let weights = match self.coop_bwd.as_ref().filter(|_| cull.is_none()) {
+                Some(c) => BackwardWeights::Coopmat {
+                    pipe: &c.mlp_bwd,
+                    w16: &c.w16,
+                    nets: &c.nets,
+                },
+                None => BackwardWeights::Portable {
+                    params: &self.params,
+                    nets: &self.nets,
+                },
+            };
+            record_level_backward(&mut rec, &p.backward, cfg, m, &grads_io, &weights)?;
+        }
+        rec.finish()?;
+        Ok(())
+    }
+}
