@@ -631,12 +631,19 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
         rows.iter().all(|r| r["psnr_to_truth"].as_f64().is_some()),
         "{j}"
     );
-    // The pictures: a contact sheet of the 3 frames (one row each, four tiles wide) and the
-    // quality-against-time plot.
+    // The pictures: a contact sheet of the 3 frames (one row each, four tiles wide, each tile
+    // scaled up to about 400 pixels wide) and the quality-against-time plot.
     let sheet = image::open(dir.join("contact_sheet.png")).expect("contact sheet");
     let first = frames[0]["name"].as_str().expect("name");
     let frame0 = image::open(dir.join("frames").join(format!("{first}.png"))).expect("frame");
-    assert!(sheet.width() >= 4 * frame0.width() && sheet.height() >= 3 * frame0.height());
+    let scale = (400 / frame0.width()).clamp(1, 8);
+    assert!(
+        sheet.width() >= 4 * scale * frame0.width()
+            && sheet.height() >= 3 * scale * frame0.height(),
+        "{}x{}",
+        sheet.width(),
+        sheet.height()
+    );
     image::open(dir.join("fast.png")).expect("quality against time");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -244,11 +244,8 @@ fn write_sheet(
     fast: &Pass,
 ) -> anyhow::Result<()> {
     use nerfpp::contact_sheet::{self, Row};
-    let n = path.len();
-    let mut picks: Vec<usize> = (0..4.min(n)).map(|i| i * (n - 1) / 3.max(1)).collect();
-    picks.dedup();
     let mut rows = Vec::new();
-    for &i in &picks {
+    for i in nerfpp::nerf::probe_rays::evenly_spaced(path.len(), 4) {
         let (e, f) = (&exact.images[i], &fast.images[i]);
         let to_exact = nerfpp::metrics::psnr(f, e, None)?;
         let check = fast.frames[i]

@@ -4,6 +4,16 @@
 
 use crate::rays::Rays;
 
+/// Up to `k` distinct indices of `0..n`, evenly spaced, the first and the last included
+/// (`[0]` where n ≤ 1 or k ≤ 1).
+pub fn evenly_spaced(n: usize, k: usize) -> Vec<usize> {
+    let k = n.min(k).max(1);
+    if k <= 1 {
+        return vec![0];
+    }
+    (0..k).map(|i| i * (n - 1) / (k - 1)).collect()
+}
+
 /// Rays a probe takes (at most).
 pub const PROBE_RAYS: usize = 4096;
 
@@ -71,12 +81,7 @@ pub fn path_probe_pixels(
     rays: usize,
 ) -> Vec<(usize, Vec<(usize, f64)>)> {
     let n = cameras.len();
-    let k = n.min(PROBE_FRAMES).max(1);
-    let picks: Vec<usize> = if k <= 1 {
-        vec![0]
-    } else {
-        (0..k).map(|i| i * (n - 1) / (k - 1)).collect()
-    };
+    let picks = evenly_spaced(n, PROBE_FRAMES);
     let mut out = Vec::new();
     let mut taken = 0;
     for (j, &f) in picks.iter().enumerate() {
@@ -98,6 +103,14 @@ pub fn path_probe_pixels(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn picks_are_evenly_spaced_distinct_and_span_the_range() {
+        assert_eq!(evenly_spaced(3, 4), vec![0, 1, 2]);
+        assert_eq!(evenly_spaced(24, 4), vec![0, 7, 15, 23]);
+        assert_eq!(evenly_spaced(1, 4), vec![0]);
+        assert_eq!(evenly_spaced(40, 16).len(), 16);
+    }
 
     #[test]
     fn grids_are_sized_to_the_job() {
