@@ -82,7 +82,7 @@ fn load_path(
         .as_deref()
         .map(nerfpp::scene::nerfstudio::scene_similarity)
         .transpose()?;
-    Ok(nerfpp::scene::path::read_camera_file(
+    Ok(nerfpp::scene::camera_file::read_camera_file(
         path,
         dp.as_ref(),
         scene.as_ref(),

@@ -47,9 +47,9 @@ pub(crate) struct Inner {
     /// Valid bits of timestamps on the compute queue (0: no timestamp queries).
     pub timestamp_valid_bits: u32,
     /// Stage times being collected (None: profiling off).
-    pub profile: Mutex<Option<super::profile::Profile>>,
+    pub profile: Mutex<Option<super::timestamps::Profile>>,
     /// Submitted command buffers not yet retired.
-    pub in_flight: Mutex<Vec<super::profile::InFlight>>,
+    pub in_flight: Mutex<Vec<super::timestamps::InFlight>>,
     /// The first fault (timeout, device lost): once set, nothing the GPU may touch is freed.
     pub fault: Mutex<Option<String>>,
     /// Whether `fault` is set: every wait and submission checks it, without the lock.

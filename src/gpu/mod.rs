@@ -14,6 +14,8 @@ pub mod pipeline;
 pub mod pipeline_cache;
 pub mod profile;
 pub mod submit;
+pub mod timestamps;
+pub mod transfer;
 
 pub use adapter::{list_devices, CoopMatShape, DeviceInfo};
 pub use buffer::{Buffer, Memory};
@@ -21,6 +23,7 @@ pub use context::Context;
 pub use debug::process_validation_errors;
 pub use desc::{parse_bytes, ContextDesc, DEFAULT_TIMEOUT};
 pub use error::{GpuError, Result};
+pub use pipeline::grid;
 pub use pipeline::Pipeline;
-pub use profile::{Profile, StageTime};
-pub use submit::{grid, Recorder};
+pub use submit::Recorder;
+pub use timestamps::{Profile, StageTime};

@@ -140,7 +140,7 @@ impl Pipeline {
     /// The workgroup grid for `items` work items, `per_invocation` each, at the kernel's
     /// reflected local size.
     pub fn groups(&self, items: usize, per_invocation: u32) -> [u32; 3] {
-        super::submit::grid(items, self.kernel.local_size[0] * per_invocation.max(1))
+        grid(items, self.kernel.local_size[0] * per_invocation.max(1))
     }
 
     /// Drops the bindings the kernel does not declare (the compiler removes the ones a
@@ -173,4 +173,13 @@ impl Drop for Pipeline {
             dev.destroy_descriptor_set_layout(self.set_layout, None);
         }
     }
+}
+
+/// Workgroup grid for `items` work items of `per_group` each: x ≤ 65 535 (the guaranteed
+/// `maxComputeWorkGroupCount`, lavapipe's too), the rest in y. Kernels index
+/// `gl_WorkGroupID.y · gl_NumWorkGroups.x + gl_WorkGroupID.x`.
+pub fn grid(items: usize, per_group: u32) -> [u32; 3] {
+    let wgs = (items as u32).div_ceil(per_group).max(1);
+    let gx = wgs.min(crate::abi::render::MAX_GROUPS_X);
+    [gx, wgs.div_ceil(gx), 1]
 }

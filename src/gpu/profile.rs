@@ -7,48 +7,13 @@
 //! read, command buffer freed — once the timeline passes their value, so submitting never
 //! blocks the host.
 
-use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
 
 use ash::vk;
 
 use super::context::Context;
 use super::error::{Result, VkResultExt};
-
-/// GPU time of one stage, summed over every command filed under its label.
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct StageTime {
-    pub seconds: f64,
-    pub commands: u64,
-}
-
-/// Stage label → GPU time, for the work recorded since profiling was switched on.
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct Profile {
-    pub stages: BTreeMap<String, StageTime>,
-}
-
-impl Profile {
-    pub fn total_seconds(&self) -> f64 {
-        self.stages.values().map(|s| s.seconds).sum()
-    }
-}
-
-/// Timestamps of one command buffer: slot 0 before the first command, slot i + 1 after command i.
-pub(crate) struct Timestamps {
-    pub pool: vk::QueryPool,
-    pub labels: Vec<String>,
-}
-
-/// A submitted command buffer waiting for the timeline to pass `value`.
-pub(crate) struct InFlight {
-    pub value: u64,
-    pub cmd: vk::CommandBuffer,
-    pub timestamps: Option<Timestamps>,
-}
-
-/// Timestamp slots per command buffer (a render tile records a few dozen commands).
-pub(crate) const TIMESTAMP_CAPACITY: u32 = 1024;
+use super::timestamps::{InFlight, Profile};
 
 impl Context {
     /// Switches per-stage timestamp profiling on (clearing what was collected) or off.

@@ -12,16 +12,7 @@ use super::buffer::Buffer;
 use super::context::Context;
 use super::error::{GpuError, Result, VkResultExt};
 use super::pipeline::Pipeline;
-use super::profile::{InFlight, Timestamps, TIMESTAMP_CAPACITY};
-
-/// Workgroup grid for `items` work items of `per_group` each: x ≤ 65 535 (the guaranteed
-/// `maxComputeWorkGroupCount`, lavapipe's too), the rest in y. Kernels index
-/// `gl_WorkGroupID.y · gl_NumWorkGroups.x + gl_WorkGroupID.x`.
-pub fn grid(items: usize, per_group: u32) -> [u32; 3] {
-    let wgs = (items as u32).div_ceil(per_group).max(1);
-    let gx = wgs.min(crate::abi::render::MAX_GROUPS_X);
-    [gx, wgs.div_ceil(gx), 1]
-}
+use super::timestamps::{InFlight, Timestamps, TIMESTAMP_CAPACITY};
 
 /// A dispatch's workgroup grid: given, or read from a buffer on the device.
 #[derive(Clone, Copy)]

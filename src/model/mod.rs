@@ -3,6 +3,7 @@
 
 mod config;
 mod init;
+mod load;
 pub mod pth;
 mod weights;
 

@@ -20,4 +20,5 @@ pub mod renderer;
 pub mod train_layout;
 pub mod trainer;
 
-pub use renderer::{check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions, Renderer};
+pub use options::{check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions};
+pub use renderer::Renderer;

@@ -22,8 +22,8 @@ mod stream;
 mod workspace;
 use workspace::Workspace;
 
-pub use crate::nerf::options::*;
 use crate::nerf::options::{check_empty, check_grid, check_lattice, check_threshold};
+use crate::nerf::options::{check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions};
 
 /// The cooperative-matrix MLP's resources.
 struct CoopMlp {

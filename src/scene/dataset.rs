@@ -56,7 +56,7 @@ pub struct View {
     pub near: Option<f64>,
     pub far: Option<f64>,
     /// Lens distortion of the source image (removed when the image is written).
-    pub distortion: Option<super::formats::Distortion>,
+    pub distortion: Option<Distortion>,
 }
 
 impl View {
@@ -134,34 +134,6 @@ pub struct Dataset {
 }
 
 impl Dataset {
-    /// Reduces every view's name (as the capture gives it) to a safe file stem, unique within
-    /// its split ([`super::names::assign`]); the renames go to [`Dataset::view_names`] and a
-    /// warning. `source` is the file named in errors.
-    pub fn assign_names(&mut self, source: &Path) -> Result<(), DatasetError> {
-        for (split, views) in &mut self.splits {
-            let renamed = super::names::assign(views, source)?;
-            if renamed.is_empty() {
-                continue;
-            }
-            let shown: Vec<String> = renamed
-                .iter()
-                .take(4)
-                .map(|(n, r)| format!("`{r}` → {n}"))
-                .collect();
-            self.warnings.push(format!(
-                "split `{split}`: {} views share a file name with another view and are named after their path instead ({}{}); the mapping is in scene.json (`view_names`)",
-                renamed.len(),
-                shown.join(", "),
-                if renamed.len() > 4 { ", …" } else { "" }
-            ));
-            self.view_names
-                .entry(split.clone())
-                .or_default()
-                .extend(renamed);
-        }
-        Ok(())
-    }
-
     pub fn views(&self) -> impl Iterator<Item = (&str, &View)> {
         self.splits
             .iter()
@@ -304,5 +276,29 @@ impl View {
             intrinsics: k,
             ..self.clone()
         }
+    }
+}
+
+/// OpenCV radial-tangential distortion (k1, k2, p1, p2) of normalised coordinates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Distortion {
+    pub k1: f64,
+    pub k2: f64,
+    pub p1: f64,
+    pub p2: f64,
+}
+
+impl Distortion {
+    pub fn is_zero(&self) -> bool {
+        self.k1 == 0.0 && self.k2 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0
+    }
+    /// Distorted normalised coordinates of the ideal (undistorted) point (x, y).
+    pub fn apply(&self, x: f64, y: f64) -> (f64, f64) {
+        let r2 = x * x + y * y;
+        let radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
+        (
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        )
     }
 }

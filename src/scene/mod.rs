@@ -1,6 +1,7 @@
 //! Scenes: posed captures read from every common format into one [`dataset::Dataset`],
 //! normalised the NeRF++ way, written as the NeRF++ layout; 4x4 text matrices; geometry helpers.
 
+pub mod camera_file;
 pub mod dataset;
 pub mod formats;
 pub mod geometry;

@@ -14,7 +14,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use super::dataset::{invalid, DatasetError, View};
+use super::dataset::{invalid, Dataset, DatasetError, View};
 
 /// The longest stem: room for the longest suffix nerfpp adds (`_weights_sum.exr`, a temporary
 /// file's `.…-PID-R.tmp`) within the usual 255-byte limit of a file name.
@@ -174,6 +174,36 @@ pub fn assign(views: &mut [View], path: &Path) -> Result<Vec<(String, String)>, 
         v.name = n;
     }
     Ok(renamed)
+}
+
+impl Dataset {
+    /// Reduces every view's name (as the capture gives it) to a safe file stem, unique within
+    /// its split ([`assign`]); the renames go to [`Dataset::view_names`] and a
+    /// warning. `source` is the file named in errors.
+    pub fn assign_names(&mut self, source: &Path) -> Result<(), DatasetError> {
+        for (split, views) in &mut self.splits {
+            let renamed = assign(views, source)?;
+            if renamed.is_empty() {
+                continue;
+            }
+            let shown: Vec<String> = renamed
+                .iter()
+                .take(4)
+                .map(|(n, r)| format!("`{r}` → {n}"))
+                .collect();
+            self.warnings.push(format!(
+                "split `{split}`: {} views share a file name with another view and are named after their path instead ({}{}); the mapping is in scene.json (`view_names`)",
+                renamed.len(),
+                shown.join(", "),
+                if renamed.len() > 4 { ", …" } else { "" }
+            ));
+            self.view_names
+                .entry(split.clone())
+                .or_default()
+                .extend(renamed);
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -151,30 +151,6 @@ pub fn read_json(path: &std::path::Path) -> Result<Vec<View>, super::dataset::Da
     parse_json(&super::formats::read_text(path)?, path)
 }
 
-/// Reads a camera file of either kind: a nerfstudio camera path (taken back through
-/// `dataparser` and on through `scene` where given; with its own `fps`), or nerfpp's path JSON
-/// ([`parse_json`]), for which the two transforms are an error.
-pub fn read_camera_file(
-    path: &std::path::Path,
-    dataparser: Option<&super::nerfstudio::DataparserTransform>,
-    scene: Option<&super::dataset::Similarity>,
-) -> Result<(Vec<View>, Option<f64>), super::dataset::DatasetError> {
-    use super::dataset::invalid;
-    let v: serde_json::Value = serde_json::from_str(&super::formats::read_text(path)?)
-        .map_err(|e| invalid(path, format!("not JSON: {e}")))?;
-    if super::nerfstudio::is_camera_path(&v) {
-        let cp = super::nerfstudio::parse_camera_path(&v, path, dataparser, scene)?;
-        return Ok((cp.views, cp.fps));
-    }
-    if dataparser.is_some() || scene.is_some() {
-        return Err(invalid(
-            path,
-            "--path-transform / --path-scene apply to nerfstudio camera paths; this is not one",
-        ));
-    }
-    Ok((parse_value(&v, path)?, None))
-}
-
 /// Parses a camera-path JSON: `{"width": W, "height": H, "frames": [{"c2w": [16 numbers,
 /// row-major, OpenCV axes], "intrinsics": [16 numbers]?}, ...]}` (intrinsics default to a
 /// pinhole of focal W, centred). `path` names the file in errors.
@@ -189,7 +165,7 @@ pub fn parse_json(
 }
 
 /// [`parse_json`] of an already parsed value.
-fn parse_value(
+pub fn parse_value(
     v: &serde_json::Value,
     path: &std::path::Path,
 ) -> Result<Vec<View>, super::dataset::DatasetError> {

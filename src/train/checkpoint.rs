@@ -10,6 +10,7 @@ use crate::model::Model;
 use crate::nerf::trainer::Trainer;
 use crate::nerf::RenderError;
 
+use super::opt_err;
 use super::optim_file::OptimFile;
 use super::TrainConfig;
 use crate::nerf::occupancy::Occupancy;
@@ -57,13 +58,6 @@ pub struct Manifest {
     /// Paths relative to the run folder.
     pub model: String,
     pub optim: String,
-}
-
-pub(crate) fn opt_err(path: &Path, e: impl std::fmt::Display) -> RenderError {
-    RenderError::File {
-        path: path.to_path_buf(),
-        why: e.to_string(),
-    }
 }
 
 /// Writes a checkpoint: the step's model and optimizer files (each atomic), then the manifest

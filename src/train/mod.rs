@@ -437,6 +437,14 @@ impl TrainConfig {
     }
 }
 
+/// A run file that cannot be read, written or used: the error names it.
+pub(crate) fn opt_err(path: &std::path::Path, e: impl std::fmt::Display) -> RenderError {
+    RenderError::File {
+        path: path.to_path_buf(),
+        why: e.to_string(),
+    }
+}
+
 #[cfg(test)]
 mod schedule_tests {
     use super::*;

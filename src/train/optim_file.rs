@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::checkpoint::opt_err;
+use super::opt_err;
 use crate::nerf::occupancy::Occupancy;
 use crate::nerf::RenderError;
 

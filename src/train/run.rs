@@ -300,7 +300,7 @@ pub fn run(
     on_step: &mut dyn FnMut(&StepReport),
 ) -> Result<Model, RenderError> {
     use std::io::Write as _;
-    let io = |p: &Path, e: std::io::Error| super::checkpoint::opt_err(p, e);
+    let io = |p: &Path, e: std::io::Error| super::opt_err(p, e);
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     // One process per run folder: a second (a requeued job while the first still runs) is
     // refused before it touches anything. Held until the run returns.
@@ -309,7 +309,7 @@ pub fn run(
     cfg.validate()?;
     let has_checkpoint = paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
     if (has_checkpoint || paths.config.is_file()) && !opts.resume {
-        return Err(super::checkpoint::opt_err(&paths.dir, format!(
+        return Err(super::opt_err(&paths.dir, format!(
             "already holds a training run ({}): pass --resume to continue it, or train into another folder",
             if has_checkpoint { "a checkpoint" } else { "its train.json, no checkpoint yet" }
         )));

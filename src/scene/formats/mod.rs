@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+pub use super::dataset::Distortion;
 use super::dataset::{invalid, Dataset, DatasetError};
 
 pub mod blender;
@@ -229,28 +230,4 @@ pub(crate) fn split_every_8th(
         splits.insert("test".to_string(), test);
     }
     splits
-}
-
-/// OpenCV radial-tangential distortion (k1, k2, p1, p2) of normalised coordinates.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Distortion {
-    pub k1: f64,
-    pub k2: f64,
-    pub p1: f64,
-    pub p2: f64,
-}
-
-impl Distortion {
-    pub fn is_zero(&self) -> bool {
-        self.k1 == 0.0 && self.k2 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0
-    }
-    /// Distorted normalised coordinates of the ideal (undistorted) point (x, y).
-    pub fn apply(&self, x: f64, y: f64) -> (f64, f64) {
-        let r2 = x * x + y * y;
-        let radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
-        (
-            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
-            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
-        )
-    }
 }
