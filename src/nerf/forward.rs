@@ -16,14 +16,14 @@ use crate::nerf::params::net_index;
 pub struct ForwardPipes {
     pub sample_fg: Pipeline,
     pub sample_bg: Pipeline,
-    pub mlp_fg: Pipeline,
-    pub mlp_bg: Pipeline,
-    pub composite: Pipeline,
+    pub mlp_fwd_fg: Pipeline,
+    pub mlp_fwd_bg: Pipeline,
+    pub composite_fwd: Pipeline,
     /// The stages that leave samples out (the renderer's; the trainer evaluates every sample).
     pub cull: Option<CullPipes>,
     /// `lattice_fg`: a level's foreground σ from its density lattice (the renderer's, on
     /// first use).
-    pub lattice: Option<Pipeline>,
+    pub lattice_fg: Option<Pipeline>,
 }
 
 /// The pipelines of a level that leaves samples out: compaction, the indirect grid of the MLP
@@ -34,7 +34,7 @@ pub struct CullPipes {
     /// `march_fg`, `march_bg`.
     pub march: [Pipeline; 2],
     /// `dispatch_args`.
-    pub args: Pipeline,
+    pub dispatch_args: Pipeline,
 }
 
 impl CullPipes {
@@ -53,7 +53,7 @@ impl CullPipes {
                 Pipeline::new(ctx, k::MARCH_FG, &robust)?,
                 Pipeline::new(ctx, k::MARCH_BG, &robust)?,
             ],
-            args: Pipeline::new(ctx, k::DISPATCH_ARGS, &[])?,
+            dispatch_args: Pipeline::new(ctx, k::DISPATCH_ARGS, &[])?,
         })
     }
 }
@@ -306,8 +306,8 @@ pub fn record_level<'a>(
     // samples → encoding → MLP
     let total = n * n_s;
     let volumes = [
-        (&pipes.mlp_fg, io.fg_z, io.fg_raw, Volume::Fg, 0),
-        (&pipes.mlp_bg, io.bg_z, io.bg_raw, Volume::Bg, 1),
+        (&pipes.mlp_fwd_fg, io.fg_z, io.fg_raw, Volume::Fg, 0),
+        (&pipes.mlp_fwd_bg, io.bg_z, io.bg_raw, Volume::Bg, 1),
     ];
     let composite = |rec: &mut Recorder<'a>, skip_bg: bool| {
         let push = CompositePush {
@@ -317,7 +317,7 @@ pub fn record_level<'a>(
             skip_bg: u32::from(skip_bg),
         };
         rec.dispatch(
-            &pipes.composite,
+            &pipes.composite_fwd,
             &[
                 ("rays", io.rays),
                 ("far", io.far),
@@ -330,7 +330,7 @@ pub fn record_level<'a>(
                 ("bg_w", io.bg_w),
             ],
             &push,
-            pipes.composite.groups(n, 1),
+            pipes.composite_fwd.groups(n, 1),
         )
     };
     for (pipe, z, raw, volume, v) in volumes
@@ -345,7 +345,7 @@ pub fn record_level<'a>(
             ..Default::default()
         };
         if let (Volume::Fg, Some(lat)) = (volume, io.lattice) {
-            let Some(pipe) = pipes.lattice.as_ref() else {
+            let Some(pipe) = pipes.lattice_fg.as_ref() else {
                 return Err(GpuError::Layout {
                     kernel: "lattice_fg".into(),
                     reason: "a density lattice without its pipeline".into(),
@@ -448,7 +448,7 @@ pub fn record_level<'a>(
                 ..Default::default()
             };
             rec.dispatch(
-                &cp.args,
+                &cp.dispatch_args,
                 &[("live", live[v]), ("args", cio.args), ("stats", cio.stats)],
                 &apush,
                 [1, 1, 1],

@@ -139,16 +139,16 @@ impl Renderer {
                     ),
                 ],
             )?,
-            mlp_fg,
-            mlp_bg,
-            composite: Pipeline::new(
+            mlp_fwd_fg: mlp_fg,
+            mlp_fwd_bg: mlp_bg,
+            composite_fwd: Pipeline::new(
                 ctx,
                 k::COMPOSITE_FWD,
                 &composite_spec(&model.config, opts.numeric),
             )?,
             // Built on first use: an exact render never compacts.
             cull: None,
-            lattice: None,
+            lattice_fg: None,
         };
         Ok(Self {
             ctx: ctx.clone(),
@@ -250,8 +250,8 @@ impl Renderer {
             .flat_map(|l| l.sigma.iter().copied())
             .collect();
         let buf = Buffer::from_slice(&self.ctx, "density_lattice", &all)?;
-        if self.pipes.lattice.is_none() {
-            self.pipes.lattice = Some(Pipeline::new(&self.ctx, k::LATTICE_FG, &[])?);
+        if self.pipes.lattice_fg.is_none() {
+            self.pipes.lattice_fg = Some(Pipeline::new(&self.ctx, k::LATTICE_FG, &[])?);
         }
         self.lattices = Some((lattices, buf));
         Ok(())
@@ -310,8 +310,8 @@ impl Renderer {
             let mut bind: Vec<(&str, &Buffer)> =
                 vec![("rays", &rays), ("z", &z), ("raw", &raw), ("live", &z)];
             let pipe = match volume {
-                crate::model::Volume::Fg => &self.pipes.mlp_fg,
-                crate::model::Volume::Bg => &self.pipes.mlp_bg,
+                crate::model::Volume::Fg => &self.pipes.mlp_fwd_fg,
+                crate::model::Volume::Bg => &self.pipes.mlp_fwd_bg,
             };
             let per_group = self.mlp_params().bind(pipe, &mut bind);
             let mut rec = Recorder::new(ctx)?;

@@ -36,8 +36,8 @@ struct Pipes {
 /// The cooperative-matrix backward MLP: its kernels and the fp16 weight arena it reads,
 /// refreshed from the fp32 parameters by `pack_f16` at the start of every gradient pass.
 struct CoopBackward {
-    pack: Pipeline,
-    mlp_bwd: Pipeline,
+    pack_f16: Pipeline,
+    mlp_bwd_coopmat: Pipeline,
     w16: Buffer,
     /// fp32 arena float index of every fp16 element (`coopmat::source_map`).
     src: Buffer,
@@ -117,8 +117,8 @@ impl Trainer {
                 let (src, _, nets16) = crate::nerf::coopmat::source_map(model, s)?;
                 let spec = [("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)];
                 Some(CoopBackward {
-                    pack: Pipeline::new(ctx, k::PACK_F16, &[])?,
-                    mlp_bwd: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
+                    pack_f16: Pipeline::new(ctx, k::PACK_F16, &[])?,
+                    mlp_bwd_coopmat: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
                     w16: Buffer::new(
                         ctx,
                         "train.params_f16",
@@ -167,15 +167,15 @@ impl Trainer {
             forward: ForwardPipes {
                 sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
                 sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
-                mlp_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
-                mlp_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
-                composite: Pipeline::new(
+                mlp_fwd_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
+                mlp_fwd_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
+                composite_fwd: Pipeline::new(
                     ctx,
                     k::COMPOSITE_FWD,
                     &composite_spec(&model.config, numeric),
                 )?,
                 cull: None,
-                lattice: None,
+                lattice_fg: None,
             },
             backward: BackwardPipes {
                 composite_bwd: Pipeline::new(

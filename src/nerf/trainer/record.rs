@@ -131,6 +131,41 @@ impl Trainer {
             .collect())
     }
 
+    /// The training forward's options at level `m` of the chunk `part`.
+    fn level_options(&self, m: usize, part: &ChunkRange, seed: Option<u32>) -> LevelOptions {
+        let levels = self.config.cascade_samples.len();
+        LevelOptions {
+            perturb_seed: seed,
+            ray_base: part.first as u32,
+            background: true,
+            write_weights: true,
+            colour: true, // every level has its own loss, and the records need every layer
+            spent_below: 0.0,
+            stop_below: match self.stop {
+                Some((below, _)) if m + 1 == levels => below,
+                _ => 0.0,
+            },
+            segment: self.stop.map_or(1, |(_, seg)| seg),
+            adaptive: 0.0,
+        }
+    }
+
+    /// The weights the backward MLP reads: the fp16 arena where the cooperative-matrix
+    /// backward runs (only without compaction), else the fp32 parameters.
+    fn backward_weights(&self, uncompacted: bool) -> BackwardWeights<'_> {
+        match self.coop_bwd.as_ref().filter(|_| uncompacted) {
+            Some(c) => BackwardWeights::Coopmat {
+                pipe: &c.mlp_bwd_coopmat,
+                w16: &c.w16,
+                nets: &c.nets,
+            },
+            None => BackwardWeights::Portable {
+                params: &self.params,
+                nets: &self.nets,
+            },
+        }
+    }
+
     /// Records and submits the forward and backward passes of the rays `part` of one step
     /// (already uploaded to the workspace), adding their gradients to the arena (the first
     /// chunk overwrites it).
@@ -176,13 +211,13 @@ impl Trainer {
         if let (Some(c), 0, None) = (&self.coop_bwd, part.first, cull) {
             // The backward MLP's fp16 weights from the current parameters (once a step).
             rec.dispatch(
-                &c.pack,
+                &c.pack_f16,
                 &[("params", &self.params), ("src", &c.src), ("w16", &c.w16)],
                 &crate::abi::render::CountPush {
                     n: c.n16,
                     ..Default::default()
                 },
-                c.pack.groups(c.n16 as usize, 1),
+                c.pack_f16.groups(c.n16 as usize, 1),
             )?;
         }
         for m in 0..levels {
@@ -229,20 +264,7 @@ impl Trainer {
                 nets: &self.nets,
                 spt: self.fwd_spt,
             };
-            let level = LevelOptions {
-                perturb_seed: seed,
-                ray_base: part.first as u32,
-                background: true,
-                write_weights: true,
-                colour: true, // every level has its own loss, and the records need every layer
-                spent_below: 0.0,
-                stop_below: match self.stop {
-                    Some((below, _)) if m + 1 == levels => below,
-                    _ => 0.0,
-                },
-                segment: self.stop.map_or(1, |(_, seg)| seg),
-                adaptive: 0.0,
-            };
+            let level = self.level_options(m, part, seed);
             record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
             // Backward: the same list reversed.
             let grads_io = LevelGrads {
@@ -285,21 +307,16 @@ impl Trainer {
                         mask: [&c.mask[0], &c.mask[1]],
                         args: &c.args,
                         stats: &c.stats,
-                        args_pipe: &p.forward.cull.as_ref().expect("with the cull buffers").args,
+                        args_pipe: &p
+                            .forward
+                            .cull
+                            .as_ref()
+                            .expect("with the cull buffers")
+                            .dispatch_args,
                         stat: (2 * (levels + m)) as u32,
                     }),
             };
-            let weights = match self.coop_bwd.as_ref().filter(|_| cull.is_none()) {
-                Some(c) => BackwardWeights::Coopmat {
-                    pipe: &c.mlp_bwd,
-                    w16: &c.w16,
-                    nets: &c.nets,
-                },
-                None => BackwardWeights::Portable {
-                    params: &self.params,
-                    nets: &self.nets,
-                },
-            };
+            let weights = self.backward_weights(cull.is_none());
             record_level_backward(&mut rec, &p.backward, cfg, m, &grads_io, &weights)?;
         }
         rec.finish()?;

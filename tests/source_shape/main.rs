@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 
 use syn::visit::Visit;
 
+mod kernels;
+
 const MAX_FILE_LINES: usize = 600;
 const MAX_FN_LINES: usize = 120;
 
@@ -35,7 +37,7 @@ const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
     ("src/cli/train.rs", "run", 183),
     ("src/model/pth.rs", "read", 181),
     ("src/cli/demo.rs", "run", 174),
-    ("src/nerf/trainer/record.rs", "record_chunk", 171),
+    ("src/nerf/trainer/record.rs", "record_chunk", 153),
     (
         "tests/fuzz_structured/main.rs",
         "hostile_contents_in_valid_containers_are_errors_in_bounded_memory",
@@ -454,7 +456,7 @@ fn no_function_is_over_the_line_limit_and_the_long_ones_only_shrink() {
     // The count is read: this test's own longest function is counted.
     assert!(found
         .keys()
-        .any(|(f, n)| f == "tests/source_shape.rs" && n == "module_graph"));
+        .any(|(f, n)| f == "tests/source_shape/main.rs" && n == "module_graph"));
     let mut wrong = Vec::new();
     for ((file, name), &n) in &found {
         let allowed = LONG_FUNCTIONS
