@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod model;
 pub mod nerf;
 pub mod output;
+pub mod path_job;
 pub mod plot;
 pub mod rays;
 pub mod rays_json;

@@ -94,19 +94,16 @@ pub fn pareto_front(points: &[Point]) -> Vec<usize> {
     front
 }
 
-/// Draws `points` as a labelled scatter plot (x: seconds, log scale; y: `y_label`) into the
-/// PNG `path`, written atomically, with their Pareto front ([`pareto_front`]) as a line and
-/// point `chosen` (if any) in red. Returns whether text could be drawn (a font was found).
-/// Non-finite values are drawn at the top edge and labelled as such.
-pub fn scatter_png(
-    path: &Path,
-    title: &str,
-    y_label: &str,
-    points: &[Point],
-    chosen: Option<usize>,
-) -> Result<bool, PlotError> {
-    let err = draw_error(path);
-    let has_font = font();
+/// The axes of [`scatter_png`]: each point's x (seconds, at least 1e-6), the x range (log
+/// scale, a factor 1.5 of margin) and the y range of the finite values with its padding.
+struct ScatterAxes {
+    xs: Vec<f64>,
+    x: (f64, f64),
+    y: (f64, f64),
+    pad: f64,
+}
+
+fn scatter_axes(points: &[Point]) -> ScatterAxes {
     let finite: Vec<f64> = points
         .iter()
         .map(|p| p.value)
@@ -133,6 +130,33 @@ pub fn scatter_png(
     } else {
         (1e-3, 1.0)
     };
+    ScatterAxes {
+        xs,
+        x: (x0, x1),
+        y: (y0, y1),
+        pad,
+    }
+}
+
+/// Draws `points` as a labelled scatter plot (x: seconds, log scale; y: `y_label`) into the
+/// PNG `path`, written atomically, with their Pareto front ([`pareto_front`]) as a line and
+/// point `chosen` (if any) in red. Returns whether text could be drawn (a font was found).
+/// Non-finite values are drawn at the top edge and labelled as such.
+pub fn scatter_png(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    points: &[Point],
+    chosen: Option<usize>,
+) -> Result<bool, PlotError> {
+    let err = draw_error(path);
+    let has_font = font();
+    let ScatterAxes {
+        xs,
+        x: (x0, x1),
+        y: (y0, y1),
+        pad,
+    } = scatter_axes(points);
     let (w, h) = (1100u32, 700u32);
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     {
@@ -227,6 +251,52 @@ pub fn scatter_png(
     Ok(has_font)
 }
 
+/// The axes of [`curves_png`]: the finite points' x and y ranges, x from 0 at most, padded.
+fn curve_ranges(series: &[Series]) -> (f64, f64, f64, f64) {
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    let fold = |f: fn(&(f64, f64)) -> f64| {
+        pts.iter()
+            .map(f)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            })
+    };
+    let (mut x0, mut x1) = fold(|p| p.0);
+    let (mut y0, mut y1) = fold(|p| p.1);
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let (xpad, ypad) = (((x1 - x0) * 0.03).max(1e-3), ((y1 - y0) * 0.1).max(0.5));
+    let (x0, x1, y0, y1) = (x0.min(0.0), x1 + xpad, y0 - ypad, y1 + ypad);
+    (x0, x1, y0, y1)
+}
+
+/// The secondary curve's positive finite points and its log axis' range.
+fn secondary_points(secondary: Option<&Series>) -> (Vec<(f64, f64)>, (f64, f64)) {
+    let sec: Vec<(f64, f64)> = secondary
+        .map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite() && *y > 0.0)
+                .collect()
+        })
+        .unwrap_or_default();
+    let (s0, s1) = sec.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.1), b.max(p.1))
+    });
+    let (s0, s1) = if s0.is_finite() {
+        (s0 / 1.5, s1 * 1.5)
+    } else {
+        (1e-4, 1e-2)
+    };
+    (sec, (s0, s1))
+}
+
 /// One curve of [`curves_png`]: a label and its (x, y) points in order.
 #[derive(Clone, Debug)]
 pub struct Series {
@@ -248,25 +318,7 @@ pub fn curves_png(
 ) -> Result<bool, PlotError> {
     let err = draw_error(path);
     let has_font = font();
-    let pts: Vec<(f64, f64)> = series
-        .iter()
-        .flat_map(|s| s.points.iter().copied())
-        .filter(|(x, y)| x.is_finite() && y.is_finite())
-        .collect();
-    let fold = |f: fn(&(f64, f64)) -> f64| {
-        pts.iter()
-            .map(f)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(v), b.max(v))
-            })
-    };
-    let (mut x0, mut x1) = fold(|p| p.0);
-    let (mut y0, mut y1) = fold(|p| p.1);
-    if !x0.is_finite() {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
-    let (xpad, ypad) = (((x1 - x0) * 0.03).max(1e-3), ((y1 - y0) * 0.1).max(0.5));
-    let (x0, x1, y0, y1) = (x0.min(0.0), x1 + xpad, y0 - ypad, y1 + ypad);
+    let (x0, x1, y0, y1) = curve_ranges(series);
     let (w, h) = (1000u32, 600u32);
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     {
@@ -283,23 +335,7 @@ pub fn curves_png(
                 builder.right_y_label_area_size(70);
             }
         }
-        let sec: Vec<(f64, f64)> = secondary
-            .map(|s| {
-                s.points
-                    .iter()
-                    .copied()
-                    .filter(|(x, y)| x.is_finite() && y.is_finite() && *y > 0.0)
-                    .collect()
-            })
-            .unwrap_or_default();
-        let (s0, s1) = sec.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
-            (a.min(p.1), b.max(p.1))
-        });
-        let (s0, s1) = if s0.is_finite() {
-            (s0 / 1.5, s1 * 1.5)
-        } else {
-            (1e-4, 1e-2)
-        };
+        let (sec, (s0, s1)) = secondary_points(secondary);
         let mut chart = builder
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| err(e.to_string()))?

@@ -91,12 +91,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         ..Default::default()
     };
     let mut renderer = nerfpp::nerf::Renderer::new(&ctx, &model, &opts)?;
-    let truth: Vec<Vec<[f64; 3]>> = path.iter().map(|v| synth::render_view(v).0).collect();
-    for (v, gt) in path.iter().zip(&truth) {
-        let gfile = gt_dir.join(format!("{}.png", v.name));
-        nerfpp::image_io::write_png(&gfile, v.width, v.height, gt)
-            .with_context(|| format!("cannot write {}", gfile.display()))?;
-    }
+    let truth = write_truth(&path, &gt_dir)?;
     let t0 = Instant::now();
     let exact = render_pass(
         &mut renderer,
@@ -109,44 +104,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     // --fast: the probe spreads over the whole path, as `render --fast`'s does, and every
     // frame checks itself against exact pixels and falls back where its bound breaks the
     // budget (nerf::job), as `render --fast`'s frames do.
-    let cams: Vec<_> = path.iter().map(|v| v.camera()).collect();
-    let image_of = |i: usize| -> anyhow::Result<Vec<[f64; 3]>> { Ok(truth[i].clone()) };
-    let probe = super::probe_job(
-        &mut renderer,
-        &cams,
-        1e-4,
-        &opts,
-        nerfpp::nerf::fast::DEFAULT_MIN_PSNR,
-        Some(&image_of),
-    )?;
-    let plan = nerfpp::nerf::job::Plan {
-        chain: nerfpp::nerf::job::chain(probe.chosen, &probe, 1),
-        min_psnr: probe.min_psnr,
-        z: nerfpp::nerf::check::Z_95,
-        check_rays: None,
-        speedup: probe.speedup,
-    };
-    let mut ladder = nerfpp::nerf::job::Ladder::default();
-    let fast = render_pass(
-        &mut renderer,
-        &path,
-        &truth,
-        &fast_frames,
-        "fast",
-        &mut |r, i, v| {
-            let cam = v.camera();
-            let frame = nerfpp::nerf::job::Frame {
-                camera: &cam,
-                min_depth: 1e-4,
-                index: i,
-                name: &v.name,
-            };
-            let (out, mut rec) =
-                nerfpp::nerf::job::render_frame(r, &frame, &opts, &ladder.plan(&plan), &|_, _| {})?;
-            ladder.update(&plan, &mut rec);
-            Ok((out, Some(rec)))
-        },
-    )?;
+    let (fast, probe, plan) = fast_pass(&mut renderer, &path, &truth, &fast_frames, &opts)?;
     let checks: Vec<_> = fast.frames.iter().filter_map(|f| f.check.clone()).collect();
     let checked = nerfpp::nerf::job::summarise(&checks, plan.min_psnr, plan.z);
     // The picture: a few frames side by side, and the probe's quality against time.
@@ -183,21 +141,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         fast_frames.display()
     );
     println!("truth       {} (exact ray tracing)", gt_dir.display());
-    println!(
-        "{:<12} {:>11} {:>10} {:>12} {:>10} {:>8}  knobs",
-        "", "s/frame", "rays/s", "MLP evals", "PSNR", "SSIM"
-    );
-    for (name, p) in [("exact", &exact), ("--fast", &fast)] {
-        println!(
-            "{name:<12} {:>11.3} {:>10.0} {:>12.1} {:>10.2} {:>8.3}  {}",
-            p.seconds_per_frame,
-            p.rays_per_second,
-            p.mlp_evals_per_ray,
-            p.mean_psnr,
-            p.mean_ssim,
-            p.knobs
-        );
-    }
+    print_passes(&exact, &fast);
     println!(
         "--fast      {:.2}x the exact render's speed, {:+.3} dB against the ground truth ({:.1} s in all, probe {:.1} s)",
         exact.seconds_per_frame / fast.seconds_per_frame,
@@ -232,6 +176,83 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", json.display()))?;
     println!("summary     {}", json.display());
     Ok(())
+}
+
+/// The path's exact ray-traced ground truth, written to `dir` as PNGs.
+fn write_truth(
+    path: &[nerfpp::scene::dataset::View],
+    dir: &std::path::Path,
+) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
+    let truth: Vec<Vec<[f64; 3]>> = path.iter().map(|v| synth::render_view(v).0).collect();
+    for (v, gt) in path.iter().zip(&truth) {
+        let gfile = dir.join(format!("{}.png", v.name));
+        nerfpp::image_io::write_png(&gfile, v.width, v.height, gt)
+            .with_context(|| format!("cannot write {}", gfile.display()))?;
+    }
+    Ok(truth)
+}
+
+/// The `--fast` pass: a probe spanning the whole path (as `render --fast`'s does) picks the
+/// knobs, and every frame checks itself against exact pixels and falls back where its bound
+/// breaks the budget (nerf::job), as `render --fast`'s frames do.
+fn fast_pass(
+    renderer: &mut nerfpp::nerf::Renderer,
+    path: &[nerfpp::scene::dataset::View],
+    truth: &[Vec<[f64; 3]>],
+    dir: &std::path::Path,
+    opts: &nerfpp::nerf::RenderOptions,
+) -> anyhow::Result<(Pass, nerfpp::nerf::fast::Probe, nerfpp::nerf::job::Plan)> {
+    let cams: Vec<_> = path.iter().map(|v| v.camera()).collect();
+    let image_of = |i: usize| -> anyhow::Result<Vec<[f64; 3]>> { Ok(truth[i].clone()) };
+    let probe = super::probe_job(
+        renderer,
+        &cams,
+        1e-4,
+        opts,
+        nerfpp::nerf::fast::DEFAULT_MIN_PSNR,
+        Some(&image_of),
+    )?;
+    let plan = nerfpp::nerf::job::Plan {
+        chain: nerfpp::nerf::job::chain(probe.chosen, &probe, 1),
+        min_psnr: probe.min_psnr,
+        z: nerfpp::nerf::check::Z_95,
+        check_rays: None,
+        speedup: probe.speedup,
+    };
+    let mut ladder = nerfpp::nerf::job::Ladder::default();
+    let pass = render_pass(renderer, path, truth, dir, "fast", &mut |r, i, v| {
+        let cam = v.camera();
+        let frame = nerfpp::nerf::job::Frame {
+            camera: &cam,
+            min_depth: 1e-4,
+            index: i,
+            name: &v.name,
+        };
+        let (out, mut rec) =
+            nerfpp::nerf::job::render_frame(r, &frame, opts, &ladder.plan(&plan), &|_, _| {})?;
+        ladder.update(&plan, &mut rec);
+        Ok((out, Some(rec)))
+    })?;
+    Ok((pass, probe, plan))
+}
+
+/// The two passes side by side: seconds per frame, rays per second, MLP work, PSNR, SSIM.
+fn print_passes(exact: &Pass, fast: &Pass) {
+    println!(
+        "{:<12} {:>11} {:>10} {:>12} {:>10} {:>8}  knobs",
+        "", "s/frame", "rays/s", "MLP evals", "PSNR", "SSIM"
+    );
+    for (name, p) in [("exact", exact), ("--fast", fast)] {
+        println!(
+            "{name:<12} {:>11.3} {:>10.0} {:>12.1} {:>10.2} {:>8.3}  {}",
+            p.seconds_per_frame,
+            p.rays_per_second,
+            p.mlp_evals_per_ray,
+            p.mean_psnr,
+            p.mean_ssim,
+            p.knobs
+        );
+    }
 }
 
 /// The contact sheet of four frames spread over the path: exact | --fast | ground truth |

@@ -25,25 +25,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         Some(s) => super::parse_rgb("--background", s)?,
         None => model.config.background.colour().unwrap_or([1.0; 3]),
     };
-    let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
-    let mut views = ds.splits.get(&a.split).cloned().with_context(|| {
-        format!(
-            "{}: no split `{}` (has: {})",
-            a.data.display(),
-            a.split,
-            ds.splits.keys().cloned().collect::<Vec<_>>().join(", ")
-        )
-    })?;
-    views.retain(|v| v.image.is_some());
-    anyhow::ensure!(
-        !views.is_empty(),
-        "{}: split `{}` has no images to compare with",
-        a.data.display(),
-        a.split
-    );
-    if let Some(l) = a.limit {
-        views.truncate(l);
-    }
+    let views = eval_views(&a)?;
     let ctx = a.device.context()?;
     let mut opts = a.tuning.options(false, &model);
     opts.all_levels = false; // scores are the last level's
@@ -90,35 +72,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         "view", "PSNR", "SSIM", "PSNR(mask)", "SSIM(mask)", "s"
     );
     for v in &views {
-        let img = v.image.as_ref().expect("retained above");
-        let (w, h, gt) = formats::nerfpp::load_rgb(img, bgc)?;
-        anyhow::ensure!(
-            (w, h) == (v.width, v.height),
-            "{}: image is {w}x{h}, camera says {}x{}",
-            img.display(),
-            v.width,
-            v.height
-        );
-        anyhow::ensure!(
-            w >= nerfpp::metrics::SSIM_MIN_SIZE && h >= nerfpp::metrics::SSIM_MIN_SIZE,
-            "{}: image is {w}x{h}; SSIM needs at least {m}x{m} pixels",
-            img.display(),
-            m = nerfpp::metrics::SSIM_MIN_SIZE
-        );
-        let gt: Vec<[f64; 3]> = gt.iter().map(|p| p.map(f64::from)).collect();
-        let mask: Option<Vec<bool>> = match &v.mask {
-            Some(m) => {
-                let (mw, mh, px) = formats::nerfpp::load_rgb(m, [0.0; 3])?;
-                anyhow::ensure!(
-                    (mw, mh) == (w, h),
-                    "{}: mask is {mw}x{mh}, its image {} is {w}x{h}",
-                    m.display(),
-                    img.display()
-                );
-                Some(px.iter().map(|p| p[0] > 0.5).collect())
-            }
-            None => None,
-        };
+        let (w, h, gt, mask) = load_truth(v, bgc)?;
         let t = Instant::now();
         let out = r
             .render(&v.camera().rays(a.min_depth), &opts)
@@ -126,28 +80,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let secs = t.elapsed().as_secs_f64();
         evals += out.mlp_evals_per_ray() / views.len() as f64;
         let pred = &out.levels.last().expect("a level").rgb;
-        let (psnr, identical) = nerfpp::metrics::psnr_for_report(
-            nerfpp::metrics::psnr(pred, &gt, None).with_context(|| format!("view `{}`", v.name))?,
-        );
-        identical_views += usize::from(identical);
-        let ssim = nerfpp::metrics::ssim(pred, &gt, w, h, None)
+        let Scores {
+            psnr,
+            identical,
+            ssim,
+            psnr_masked: pm,
+            ssim_masked: sm,
+        } = scores(pred, &gt, mask.as_deref(), (w, h))
             .with_context(|| format!("view `{}`", v.name))?;
-        let (pm, sm) = match &mask {
-            Some(m) => (
-                Some(
-                    nerfpp::metrics::psnr_for_report(
-                        nerfpp::metrics::psnr(pred, &gt, Some(m))
-                            .with_context(|| format!("view `{}`", v.name))?,
-                    )
-                    .0,
-                ),
-                Some(
-                    nerfpp::metrics::ssim(pred, &gt, w, h, Some(m))
-                        .with_context(|| format!("view `{}`", v.name))?,
-                ),
-            ),
-            None => (None, None),
-        };
+        identical_views += usize::from(identical);
         pb.suspend(|| {
             let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
             println!(
@@ -158,19 +99,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             );
         });
         if let Some(dir) = &a.images {
-            let mut side = vec![[0.0; 3]; 3 * w * h];
-            for y in 0..h {
-                for x in 0..w {
-                    let i = y * w + x;
-                    side[y * 3 * w + x] = gt[i];
-                    side[y * 3 * w + w + x] = pred[i];
-                    side[y * 3 * w + 2 * w + x] =
-                        [0, 1, 2].map(|c| (4.0 * (pred[i][c] - gt[i][c]).abs()).min(1.0));
-                }
-            }
-            let p = dir.join(format!("{}.png", v.name));
-            nerfpp::image_io::write_png(&p, 3 * w, h, &side)
-                .with_context(|| format!("cannot write {}", p.display()))?;
+            write_side_by_side(&dir.join(format!("{}.png", v.name)), w, h, &gt, pred)?;
         }
         rows.push(serde_json::json!({"view": v.name, "psnr": psnr, "identical": identical, "ssim": ssim, "psnr_masked": pm, "ssim_masked": sm, "seconds": secs}));
         pb.inc(1);
@@ -207,4 +136,123 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", a.json.display()))?;
     println!("-> {}", a.json.display());
     Ok(())
+}
+
+/// The views of `--split` that have an image, at most `--limit` of them.
+fn eval_views(a: &EvalArgs) -> anyhow::Result<Vec<nerfpp::scene::dataset::View>> {
+    let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
+    let mut views = ds.splits.get(&a.split).cloned().with_context(|| {
+        format!(
+            "{}: no split `{}` (has: {})",
+            a.data.display(),
+            a.split,
+            ds.splits.keys().cloned().collect::<Vec<_>>().join(", ")
+        )
+    })?;
+    views.retain(|v| v.image.is_some());
+    anyhow::ensure!(
+        !views.is_empty(),
+        "{}: split `{}` has no images to compare with",
+        a.data.display(),
+        a.split
+    );
+    if let Some(l) = a.limit {
+        views.truncate(l);
+    }
+    Ok(views)
+}
+
+/// A view's image (composited on `bgc`) and mask, checked against its camera's size and
+/// SSIM's window.
+#[allow(clippy::type_complexity)]
+fn load_truth(
+    v: &nerfpp::scene::dataset::View,
+    bgc: [f32; 3],
+) -> anyhow::Result<(usize, usize, Vec<[f64; 3]>, Option<Vec<bool>>)> {
+    let img = v.image.as_ref().expect("retained above");
+    let (w, h, gt) = formats::nerfpp::load_rgb(img, bgc)?;
+    anyhow::ensure!(
+        (w, h) == (v.width, v.height),
+        "{}: image is {w}x{h}, camera says {}x{}",
+        img.display(),
+        v.width,
+        v.height
+    );
+    anyhow::ensure!(
+        w >= nerfpp::metrics::SSIM_MIN_SIZE && h >= nerfpp::metrics::SSIM_MIN_SIZE,
+        "{}: image is {w}x{h}; SSIM needs at least {m}x{m} pixels",
+        img.display(),
+        m = nerfpp::metrics::SSIM_MIN_SIZE
+    );
+    let gt: Vec<[f64; 3]> = gt.iter().map(|p| p.map(f64::from)).collect();
+    let mask: Option<Vec<bool>> = match &v.mask {
+        Some(m) => {
+            let (mw, mh, px) = formats::nerfpp::load_rgb(m, [0.0; 3])?;
+            anyhow::ensure!(
+                (mw, mh) == (w, h),
+                "{}: mask is {mw}x{mh}, its image {} is {w}x{h}",
+                m.display(),
+                img.display()
+            );
+            Some(px.iter().map(|p| p[0] > 0.5).collect())
+        }
+        None => None,
+    };
+    Ok((w, h, gt, mask))
+}
+
+/// `--images`: the truth, the render and their difference (x4) side by side.
+fn write_side_by_side(
+    p: &std::path::Path,
+    w: usize,
+    h: usize,
+    gt: &[[f64; 3]],
+    pred: &[[f64; 3]],
+) -> anyhow::Result<()> {
+    let mut side = vec![[0.0; 3]; 3 * w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            side[y * 3 * w + x] = gt[i];
+            side[y * 3 * w + w + x] = pred[i];
+            side[y * 3 * w + 2 * w + x] =
+                [0, 1, 2].map(|c| (4.0 * (pred[i][c] - gt[i][c]).abs()).min(1.0));
+        }
+    }
+    nerfpp::image_io::write_png(p, 3 * w, h, &side)
+        .with_context(|| format!("cannot write {}", p.display()))
+}
+
+/// A view's scores against its image.
+struct Scores {
+    psnr: f64,
+    /// The render equals the image exactly (PSNR +∞, counted at PSNR_IDENTICAL_DB).
+    identical: bool,
+    ssim: f64,
+    psnr_masked: Option<f64>,
+    ssim_masked: Option<f64>,
+}
+
+fn scores(
+    pred: &[[f64; 3]],
+    gt: &[[f64; 3]],
+    mask: Option<&[bool]>,
+    (w, h): (usize, usize),
+) -> anyhow::Result<Scores> {
+    use nerfpp::metrics::{psnr, psnr_for_report, ssim};
+    let (p, identical) = psnr_for_report(psnr(pred, gt, None)?);
+    let (pm, sm) = match mask {
+        Some(m) => (
+            Some(psnr_for_report(psnr(pred, gt, Some(m))?).0),
+            Some(ssim(pred, gt, w, h, Some(m))?),
+        ),
+        None => (None, None),
+    };
+    Ok(Scores {
+        psnr: p,
+        identical,
+        ssim: ssim(pred, gt, w, h, None)?,
+        psnr_masked: pm,
+        ssim_masked: sm,
+    })
 }

@@ -1,6 +1,8 @@
 //! `nerfpp render`: one view to a PNG, or a whole camera path to a folder of frames — tiled,
 //! outputs chosen by `--outputs`, frames written atomically, finished frames skipped on a re-run,
-//! `--shard K/N` for array jobs; a summary on stdout and in `render.json`.
+//! `--shard K/N` for array jobs; a summary on stdout and in `render.json`. The job itself (which
+//! frames, their files, the render loop and writer) is the library's [`nerfpp::path_job`]; this
+//! module parses, checks and prints.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,27 +15,10 @@ use super::render_plan::plan_job;
 use super::RenderArgs;
 use nerfpp::model::Model;
 use nerfpp::nerf::fast::Knobs;
-use nerfpp::output::LevelOutput;
+use nerfpp::path_job::{PathJob, OUTPUTS};
 use nerfpp::scene::dataset::View;
 use nerfpp::scene::formats::{self, ReadOptions};
 use nerfpp::scene::matrix_txt;
-
-pub const OUTPUTS: [&str; 6] = ["rgb", "depth", "fg", "bg", "bg_lambda", "weights_sum"];
-
-/// The files one frame's outputs go to.
-pub fn frame_files(dir: &Path, name: &str, outputs: &[String]) -> Vec<(String, PathBuf)> {
-    outputs
-        .iter()
-        .map(|o| {
-            let file = match o.as_str() {
-                "rgb" => format!("{name}.png"),
-                "fg" | "bg" => format!("{name}_{o}.png"),
-                _ => format!("{name}_{o}.exr"),
-            };
-            (o.clone(), dir.join(file))
-        })
-        .collect()
-}
 
 /// The most pixels one view may have (2^28: a 16k x 16k image). Larger sizes are a typo or a
 /// hostile camera file, and would allocate their rays on the host without bound.
@@ -168,6 +153,167 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
 
 fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     let src = args.path.clone().expect("path mode");
+    check_outputs(&args, &model)?;
+    let (mut views, path_fps) = load_path(&args, &src, &args.split)?;
+    let fps = args.fps.or(path_fps).unwrap_or(24.0);
+    anyhow::ensure!(
+        !views.is_empty(),
+        "{}: the path has no cameras",
+        src.display()
+    );
+    for v in &mut views {
+        let (w, h) = frame_size(&args, v)?;
+        *v = v.resized(w, h);
+    }
+    let (k, n) = shard_of(&args)?;
+    for v in &views {
+        // A name read from a path file never becomes a path unchecked.
+        nerfpp::scene::names::check(&v.name, &src)?;
+    }
+    // One process per output folder (shards of one job side by side, each shard once),
+    // held until the job ends.
+    let _lock = nerfpp::lock::FolderLock::shard(&args.out, k, n, "render")?;
+    // What the frames come from: a re-run with another model or other settings never keeps
+    // frames of the old one while render.json describes the new.
+    let key = FramesKey::new(&args, &model, &views)?;
+    let force = key.check(&args.out, &views, args.force)?;
+    key.write(&args.out)?;
+    let job = PathJob {
+        views: &views,
+        out: &args.out,
+        outputs: &args.outputs,
+        shard: (k, n),
+        force,
+        min_depth: args.min_depth,
+    };
+    let mine = job.mine().len();
+    let todo = job.todo();
+    let skipped = mine - todo.len();
+    job.remove_temp_files();
+    let ctx = args.device.context()?;
+    let mut opts = args.tuning.options(false, &model);
+    opts.all_levels = false; // every output is the last level's
+    opts.background = args
+        .outputs
+        .iter()
+        .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
+    let mut renderer = super::renderer(&ctx, &model, &opts)?;
+    let cams: Vec<nerfpp::rays::Camera> = todo.iter().map(|v| v.camera()).collect();
+    // --fast / --seconds-per-frame: a probe spanning this shard's frames picks the knob sets;
+    // every frame then checks itself against exact rays (nerf::job).
+    let base = opts.clone();
+    let (opts, plan, probe) = job_plan(&args, &mut renderer, &cams, opts)?;
+    ctx.reset_peak();
+    let bars = Bars::new(todo.len());
+    let report = job
+        .render(
+            &mut renderer,
+            &todo,
+            &opts,
+            plan.as_ref().map(|p| (p, &base)),
+            &bars,
+        )
+        .with_context(|| src.display().to_string())?;
+    bars.mp.clear().ok();
+    let secs = report.seconds;
+    let spf = if todo.is_empty() {
+        0.0
+    } else {
+        secs / todo.len() as f64
+    };
+    let rps = if secs > 0.0 {
+        report.rays as f64 / secs
+    } else {
+        0.0
+    };
+    let info = ctx.info();
+    println!("rendered {} frames ({} skipped as complete, shard {k}/{n}) in {secs:.1} s: {spf:.2} s/frame, {rps:.0} rays/s on {} ({})", todo.len(), skipped, info.name, info.driver);
+    println!(
+        "outputs {} -> {}; peak device memory {:.1} MiB",
+        args.outputs.join(","),
+        args.out.display(),
+        ctx.peak_bytes() as f64 / (1 << 20) as f64
+    );
+    // Per frame: the knobs kept, the estimated PSNR to exact with its bound, MLP work, seconds.
+    let check = plan
+        .as_ref()
+        .map(|p| nerfpp::nerf::job::summarise(&report.records, p.min_psnr, p.z));
+    if let Some(c) = &check {
+        println!(
+            "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest 95 % bound {}); the checks took {:.1} % of the time",
+            c.frames,
+            c.fell_back,
+            c.exact,
+            c.min_psnr_estimate.map_or("-".into(), |x| format!("{x:.2} dB")),
+            c.min_psnr_lower.map_or("-".into(), |x| format!("{x:.2} dB")),
+            100.0 * c.check_share
+        );
+    }
+    let summary = serde_json::json!({
+        "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
+        "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
+        "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
+        "mlp_evals_per_ray": report.mlp_evals_per_ray, "knobs": Knobs::of(&opts), "fast": probe,
+        "checked": check, "frames": report.records,
+    });
+    let name = if n > 1 {
+        format!("render.{k}of{n}.json")
+    } else {
+        "render.json".into()
+    };
+    nerfpp::io::write_atomic(
+        &args.out.join(name),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    if let Some(video) = &args.video {
+        write_video(&args, &views, video, fps)?;
+    }
+    Ok(())
+}
+
+/// The options the job starts with, its checked plan (None: every frame exactly) and the
+/// probe that made it: `--fast` / `--seconds-per-frame` probe knob sets on rays spanning the
+/// shard's frames; where no set pays, the job renders exactly and says so.
+fn job_plan(
+    args: &RenderArgs,
+    renderer: &mut nerfpp::nerf::Renderer,
+    cams: &[nerfpp::rays::Camera],
+    opts: nerfpp::nerf::RenderOptions,
+) -> anyhow::Result<(
+    nerfpp::nerf::RenderOptions,
+    Option<nerfpp::nerf::job::Plan>,
+    Option<nerfpp::nerf::fast::Probe>,
+)> {
+    Ok(match plan_job(args, renderer, cams, &opts)? {
+        None => (opts, None, None),
+        Some((plan, probe)) if plan.chain == [Knobs::exact()] => {
+            if args.seconds_per_frame.is_some() {
+                eprintln!("--seconds-per-frame: the exact render fits; rendering the job exactly");
+            } else {
+                eprintln!("--fast: no knob set pays on this job; rendering it exactly");
+            }
+            (Knobs::exact().apply(&opts), None, Some(probe))
+        }
+        Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), Some(probe)),
+    })
+}
+
+/// `--video`: the whole path's colour frames as H.264.
+fn write_video(args: &RenderArgs, views: &[View], video: &Path, fps: f64) -> anyhow::Result<()> {
+    let files: Vec<PathBuf> = views
+        .iter()
+        .map(|v| args.out.join(format!("{}.png", v.name)))
+        .collect();
+    let (frames, w, h) = nerfpp::video::encode(&files, video, fps)?;
+    println!(
+        "video: {frames} frames of {w}x{h} at {fps} fps -> {}",
+        video.display()
+    );
+    Ok(())
+}
+
+/// `--outputs`: known names, and no background output of a bounded model.
+fn check_outputs(args: &RenderArgs, model: &Model) -> anyhow::Result<()> {
     for o in &args.outputs {
         anyhow::ensure!(
             OUTPUTS.contains(&o.as_str()),
@@ -180,30 +326,31 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             args.model.display()
         );
     }
-    let (mut views, path_fps) = load_path(&args, &src, &args.split)?;
-    let fps = args.fps.or(path_fps).unwrap_or(24.0);
-    anyhow::ensure!(
-        !views.is_empty(),
-        "{}: the path has no cameras",
-        src.display()
-    );
-    for v in &mut views {
-        let (mut w, mut h) = (v.width, v.height);
-        if let Some(s) = args.scale {
-            anyhow::ensure!(s > 0.0, "--scale must be positive");
-            (w, h) = (
-                ((w as f64) * s).round().max(1.0) as usize,
-                ((h as f64) * s).round().max(1.0) as usize,
-            );
-        }
-        (w, h) = (args.width.unwrap_or(w), args.height.unwrap_or(h));
-        check_size(
-            w,
-            h,
-            &format!("camera `{}` (after --scale/--width/--height)", v.name),
-        )?;
-        *v = v.resized(w, h);
+    Ok(())
+}
+
+/// A path camera's frame size after `--scale`, `--width` and `--height`.
+fn frame_size(args: &RenderArgs, v: &View) -> anyhow::Result<(usize, usize)> {
+    let (mut w, mut h) = (v.width, v.height);
+    if let Some(s) = args.scale {
+        anyhow::ensure!(s > 0.0, "--scale must be positive");
+        (w, h) = (
+            ((w as f64) * s).round().max(1.0) as usize,
+            ((h as f64) * s).round().max(1.0) as usize,
+        );
     }
+    (w, h) = (args.width.unwrap_or(w), args.height.unwrap_or(h));
+    check_size(
+        w,
+        h,
+        &format!("camera `{}` (after --scale/--width/--height)", v.name),
+    )?;
+    Ok((w, h))
+}
+
+/// `--shard` (K/N, or `auto` from the scheduler's environment), checked against `--video`
+/// and `--fps`.
+fn shard_of(args: &RenderArgs) -> anyhow::Result<(usize, usize)> {
     if let Some(v) = &args.video {
         anyhow::ensure!(
             args.outputs.iter().any(|o| o == "rgb"),
@@ -227,301 +374,47 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
             video.display()
         );
     }
-    for v in &views {
-        // A name read from a path file never becomes a path unchecked.
-        nerfpp::scene::names::check(&v.name, &src)?;
-    }
-    // One process per output folder (shards of one job side by side, each shard once),
-    // held until the job ends.
-    let _lock = nerfpp::lock::FolderLock::shard(&args.out, k, n, "render")?;
-    // What the frames come from: a re-run with another model or other settings never keeps
-    // frames of the old one while render.json describes the new.
-    let key = FramesKey::new(&args, &model, &views)?;
-    let force = key.check(&args.out, &views, args.force)?;
-    key.write(&args.out)?;
-    let mine: Vec<&View> = views
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| i % n == k)
-        .map(|(_, v)| v)
-        .collect();
-    let todo: Vec<&View> = mine
-        .iter()
-        .copied()
-        .filter(|v| {
-            force
-                || !frame_files(&args.out, &v.name, &args.outputs)
-                    .iter()
-                    .all(|(_, p)| p.is_file())
-        })
-        .collect();
-    let skipped = mine.len() - todo.len();
-    // Temporary files a killed run left for this shard's frames (no other shard writes them).
-    for v in &mine {
-        for (_, p) in frame_files(&args.out, &v.name, &args.outputs) {
-            nerfpp::io::remove_temp_files_of(&p);
-        }
-    }
-    let ctx = args.device.context()?;
-    let mut opts = args.tuning.options(false, &model);
-    opts.all_levels = false; // every output is the last level's
-    opts.background = args
-        .outputs
-        .iter()
-        .any(|o| matches!(o.as_str(), "rgb" | "bg" | "bg_lambda"));
-    let mut renderer = super::renderer(&ctx, &model, &opts)?;
-    let cams: Vec<nerfpp::rays::Camera> = todo.iter().map(|v| v.camera()).collect();
-    // --fast / --seconds-per-frame: a probe spanning this shard's frames picks the knob sets;
-    // every frame then checks itself against exact rays (nerf::job).
-    let base = opts.clone();
-    let (opts, plan, probe) = match plan_job(&args, &mut renderer, &cams, &opts)? {
-        None => (opts, None, None),
-        Some((plan, probe)) if plan.chain == [Knobs::exact()] => {
-            if args.seconds_per_frame.is_some() {
-                eprintln!("--seconds-per-frame: the exact render fits; rendering the job exactly");
-            } else {
-                eprintln!("--fast: no knob set pays on this job; rendering it exactly");
-            }
-            (Knobs::exact().apply(&opts), None, Some(probe))
-        }
-        Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), Some(probe)),
-    };
-    let mut records: Vec<nerfpp::nerf::job::FrameRecord> = Vec::new();
-    let evals = std::cell::Cell::new(0.0f64);
-    ctx.reset_peak();
-    let mp = MultiProgress::new();
-    let all = mp.add(ProgressBar::new(todo.len() as u64));
-    all.set_style(
-        ProgressStyle::with_template(
-            "path  [{bar:40}] {pos}/{len} frames {elapsed_precise} ETA {eta}",
-        )
-        .expect("template")
-        .progress_chars("=> "),
-    );
-    let frame = mp.add(ProgressBar::new(1));
-    frame.set_style(
-        ProgressStyle::with_template("frame [{bar:40}] {pos}/{len} rays {per_sec}")
-            .expect("template")
-            .progress_chars("=> "),
-    );
-    let t0 = Instant::now();
-    let mut rays_total = 0usize;
-    // Frames are encoded and written on a second thread while the next one renders.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<(String, usize, usize, LevelOutput)>(1);
-    let out_dir = args.out.clone();
-    let outputs = args.outputs.clone();
-    std::thread::scope(|scope| -> anyhow::Result<()> {
-        let all_w = all.clone();
-        let writer = scope.spawn(move || -> anyhow::Result<()> {
-            for (name, w, h, l) in rx {
-                write_frame(&out_dir, &outputs, &name, w, h, &l)?;
-                all_w.inc(1);
-            }
-            Ok(())
-        });
-        let rendered = match &plan {
-            None => {
-                // One tile pipeline across all frames: the next frame's first tiles are uploaded while
-                // the GPU finishes this one; each finished frame goes to the writer thread.
-                let frames = todo.iter().map(|v| {
-                    let rays = v.camera().rays(args.min_depth);
-                    nerfpp::nerf::check_rays(&rays).map_err(|e| {
-                        nerfpp::nerf::RenderError::Option(format!(
-                            "{}: camera `{}`: {e}",
-                            src.display(),
-                            v.name
-                        ))
-                    })?;
-                    rays_total += rays.len();
-                    Ok(rays)
-                });
-                renderer
-                    .render_frames(
-                        frames,
-                        &opts,
-                        &|_, done, total| {
-                            frame.set_length(total as u64);
-                            frame.set_position(done as u64);
-                        },
-                        &mut |f, mut out| {
-                            evals.set(evals.get() + out.mlp_evals_per_ray() / todo.len() as f64);
-                            let v = &todo[f];
-                            let l = out.levels.pop().expect("at least one level");
-                            // A send fails only when the writer stopped (a failed write): stop rendering
-                            // at once; the writer's error is the one reported below.
-                            tx.send((v.name.clone(), v.width, v.height, l))
-                                .map_err(|_| {
-                                    nerfpp::nerf::RenderError::Option(
-                                        "the frame writer stopped".into(),
-                                    )
-                                })
-                        },
-                    )
-                    .map_err(anyhow::Error::from)
-            }
-            Some(plan) => {
-                let mut done = Ok(());
-                let mut ladder = nerfpp::nerf::job::Ladder::default();
-                for (f, v) in todo.iter().enumerate() {
-                    let this = ladder.plan(plan);
-                    let index = views.iter().position(|w| std::ptr::eq(w, *v)).unwrap_or(f);
-                    let spec = nerfpp::nerf::job::Frame {
-                        camera: &cams[f],
-                        min_depth: args.min_depth,
-                        index,
-                        name: &v.name,
-                    };
-                    let r = nerfpp::nerf::job::render_frame(
-                        &mut renderer,
-                        &spec,
-                        &base,
-                        &this,
-                        &|done, total| {
-                            frame.set_length(total as u64);
-                            frame.set_position(done as u64);
-                        },
-                    )
-                    .with_context(|| format!("{}: camera `{}`", src.display(), v.name));
-                    let (mut out, mut rec) = match r {
-                        Ok(x) => x,
-                        Err(e) => {
-                            done = Err(e);
-                            break;
-                        }
-                    };
-                    ladder.update(plan, &mut rec);
-                    let tried_more = rec.attempts.len() > 1;
-                    rays_total += v.width * v.height;
-                    evals.set(evals.get() + rec.mlp_evals_per_ray / todo.len() as f64);
-                    if tried_more {
-                        let tried: Vec<String> = rec.attempts[..rec.attempts.len() - 1]
-                            .iter()
-                            .map(|a| match a.estimate {
-                                Some(e) => format!(
-                                    "{} (estimated {:.2} dB, bound {:.2} dB)",
-                                    a.flags, e.psnr, e.psnr_lower
-                                ),
-                                None => a.flags.clone(),
-                            })
-                            .collect();
-                        mp.println(format!(
-                            "frame `{}`: under the {} dB budget with {}; rendered with {}",
-                            v.name,
-                            plan.min_psnr,
-                            tried.join(", then "),
-                            rec.flags
-                        ))
-                        .ok();
-                    }
-                    let Some(l) = out.levels.pop() else {
-                        done = Err(anyhow::anyhow!(
-                            "camera `{}`: the render returned no level",
-                            v.name
-                        ));
-                        break;
-                    };
-                    records.push(rec);
-                    if tx.send((v.name.clone(), v.width, v.height, l)).is_err() {
-                        // The writer stopped (a failed write): its error is the one reported.
-                        break;
-                    }
-                }
-                done
-            }
-        };
-        drop(tx);
-        let written = writer
-            .join()
-            .map_err(|_| anyhow::anyhow!("the frame writer thread panicked"))?;
-        written.and(rendered)
-    })?;
-    mp.clear().ok();
-    let secs = t0.elapsed().as_secs_f64();
-    let spf = if todo.is_empty() {
-        0.0
-    } else {
-        secs / todo.len() as f64
-    };
-    let rps = if secs > 0.0 {
-        rays_total as f64 / secs
-    } else {
-        0.0
-    };
-    let info = ctx.info();
-    println!("rendered {} frames ({} skipped as complete, shard {k}/{n}) in {secs:.1} s: {spf:.2} s/frame, {rps:.0} rays/s on {} ({})", todo.len(), skipped, info.name, info.driver);
-    println!(
-        "outputs {} -> {}; peak device memory {:.1} MiB",
-        args.outputs.join(","),
-        args.out.display(),
-        ctx.peak_bytes() as f64 / (1 << 20) as f64
-    );
-    // Per frame: the knobs kept, the estimated PSNR to exact with its bound, MLP work, seconds.
-    let check = plan
-        .as_ref()
-        .map(|p| nerfpp::nerf::job::summarise(&records, p.min_psnr, p.z));
-    if let Some(c) = &check {
-        println!(
-            "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest 95 % bound {}); the checks took {:.1} % of the time",
-            c.frames,
-            c.fell_back,
-            c.exact,
-            c.min_psnr_estimate.map_or("-".into(), |x| format!("{x:.2} dB")),
-            c.min_psnr_lower.map_or("-".into(), |x| format!("{x:.2} dB")),
-            100.0 * c.check_share
-        );
-    }
-    let summary = serde_json::json!({
-        "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
-        "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
-        "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
-        "mlp_evals_per_ray": evals.get(), "knobs": Knobs::of(&opts), "fast": probe,
-        "checked": check, "frames": records,
-    });
-    let name = if n > 1 {
-        format!("render.{k}of{n}.json")
-    } else {
-        "render.json".into()
-    };
-    nerfpp::io::write_atomic(
-        &args.out.join(name),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
-    if let Some(video) = &args.video {
-        let files: Vec<PathBuf> = views
-            .iter()
-            .map(|v| args.out.join(format!("{}.png", v.name)))
-            .collect();
-        let (frames, w, h) = nerfpp::video::encode(&files, video, fps)?;
-        println!(
-            "video: {frames} frames of {w}x{h} at {fps} fps -> {}",
-            video.display()
-        );
-    }
-    Ok(())
+    Ok((k, n))
 }
 
-/// Writes the requested outputs of one frame (each file atomically).
-fn write_frame(
-    dir: &Path,
-    outputs: &[String],
-    name: &str,
-    w: usize,
-    h: usize,
-    l: &LevelOutput,
-) -> anyhow::Result<()> {
-    let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<_>>();
-    for (o, file) in frame_files(dir, name, outputs) {
-        let res = match o.as_str() {
-            "rgb" => nerfpp::image_io::write_png(&file, w, h, &l.rgb),
-            "fg" => nerfpp::image_io::write_png(&file, w, h, &l.fg_rgb),
-            "bg" => nerfpp::image_io::write_png(&file, w, h, &l.bg_rgb),
-            "depth" => nerfpp::image_io::write_exr_channel(&file, w, h, "Z", &f32s(&l.fg_depth)),
-            "bg_lambda" => {
-                nerfpp::image_io::write_exr_channel(&file, w, h, "Y", &f32s(&l.bg_lambda))
-            }
-            _ => nerfpp::image_io::write_exr_channel(&file, w, h, "Y", &f32s(&l.fg_weights_sum)),
-        };
-        res.with_context(|| format!("cannot write {}", file.display()))?;
+/// The job's progress as two bars (frames of the path, rays of the frame) and notes above
+/// them.
+struct Bars {
+    mp: MultiProgress,
+    all: ProgressBar,
+    frame: ProgressBar,
+}
+
+impl Bars {
+    fn new(frames: usize) -> Self {
+        let mp = MultiProgress::new();
+        let all = mp.add(ProgressBar::new(frames as u64));
+        all.set_style(
+            ProgressStyle::with_template(
+                "path  [{bar:40}] {pos}/{len} frames {elapsed_precise} ETA {eta}",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
+        let frame = mp.add(ProgressBar::new(1));
+        frame.set_style(
+            ProgressStyle::with_template("frame [{bar:40}] {pos}/{len} rays {per_sec}")
+                .expect("template")
+                .progress_chars("=> "),
+        );
+        Self { mp, all, frame }
     }
-    Ok(())
+}
+
+impl nerfpp::path_job::Progress for Bars {
+    fn rays(&self, done: usize, total: usize) {
+        self.frame.set_length(total as u64);
+        self.frame.set_position(done as u64);
+    }
+    fn frame_written(&self) {
+        self.all.inc(1);
+    }
+    fn note(&self, line: &str) {
+        self.mp.println(line).ok();
+    }
 }

@@ -11,111 +11,7 @@ use nerfpp::train::{load_images, LoopOptions, TrainConfig};
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     // A resumed run starts from its own settings; flags and --config override them (and
     // nerfpp::train::run refuses what would change the run).
-    let paths = nerfpp::train::RunPaths::new(&a.out);
-    let saved = if a.resume && paths.config.is_file() {
-        nerfpp::train::saved_config(&paths)?
-    } else {
-        None
-    };
-    let mut cfg = if let Some(c) = saved {
-        if let Some(s) = a.schedule.map(nerfpp::train::Schedule::from) {
-            anyhow::ensure!(
-                s == c.schedule,
-                "--resume: the run in {} has schedule `{}`, not `{}` (leave --schedule out)",
-                a.out.display(),
-                c.schedule.name(),
-                s.name()
-            );
-        }
-        if let Some(p) = &a.preset {
-            anyhow::ensure!(
-                *p == c.preset,
-                "--resume: the run in {} is preset `{}`, not `{p}` (leave --preset out)",
-                a.out.display(),
-                c.preset
-            );
-        }
-        c
-    } else {
-        let name = a.preset.as_deref().unwrap_or("tiny");
-        let schedule = a
-            .schedule
-            .map(Into::into)
-            .unwrap_or(nerfpp::train::Schedule::Default);
-        TrainConfig::preset_with(name, schedule)
-            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
-    };
-    if let Some(p) = &a.config {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-        // Fields given in the file override the preset's.
-        let mut base = serde_json::to_value(&cfg)?;
-        let over: serde_json::Value =
-            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
-        let obj = over
-            .as_object()
-            .with_context(|| format!("{}: expected an object of config fields", p.display()))?;
-        for (k, v) in obj {
-            anyhow::ensure!(
-                base.get(k).is_some(),
-                "{}: unknown field `{k}`",
-                p.display()
-            );
-            base[k] = v.clone();
-        }
-        cfg = serde_json::from_value(base)
-            .with_context(|| format!("{}: invalid config", p.display()))?;
-    }
-    if let Some(v) = a.iters {
-        cfg.iters = v;
-    }
-    if let Some(v) = a.rays {
-        cfg.n_rand = v;
-    }
-    if let Some(v) = a.rays_from {
-        cfg.rays_from = v.into();
-    }
-    if let Some(v) = a.lr {
-        cfg.lr = v;
-    }
-    if let Some(v) = a.seed {
-        cfg.seed = v;
-    }
-    if let Some(v) = a.numeric.map(nerfpp::model::NumericMode::from) {
-        cfg.numeric = v;
-    }
-    if let Some(v) = a.checkpoint_every {
-        cfg.checkpoint_every = v;
-    }
-    if let Some(v) = a.eval_every {
-        cfg.eval_every = v;
-    }
-    if let Some(b) = &a.background {
-        cfg.model.background =
-            nerfpp::model::Background::Colour(super::parse_rgb("--background", b)?);
-        // A new bounded run trains with the occupancy grid unless a grid was asked for.
-        if !a.resume && a.grid.is_none() && cfg.grid.res == 0 {
-            cfg.grid = nerfpp::train::GridConfig::bounded_default();
-        }
-    }
-    if let Some(v) = a.grid {
-        cfg.grid.res = v;
-    }
-    if let Some(v) = a.early_stop {
-        cfg.early_stop = v;
-    }
-    if let Some(v) = a.segment {
-        cfg.segment = v;
-    }
-    if let Some(v) = a.grid_warmup {
-        cfg.grid.warmup = v;
-    }
-    if let Some(v) = a.grid_every {
-        cfg.grid.every = v;
-    }
-    if let Some(v) = a.grid_alpha {
-        cfg.grid.alpha = v;
-    }
+    let cfg = config(&a)?;
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
     ds.check_inside_sphere()?;
     let train = ds
@@ -189,5 +85,127 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         a.out.join("model.safetensors").display(),
         a.out.join("metrics.jsonl").display()
     );
+    Ok(())
+}
+
+/// The run's settings: the saved run's (`--resume`) or the preset's, then `--config`'s fields,
+/// then the flags.
+fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
+    let paths = nerfpp::train::RunPaths::new(&a.out);
+    let saved = if a.resume && paths.config.is_file() {
+        nerfpp::train::saved_config(&paths)?
+    } else {
+        None
+    };
+    let cfg = if let Some(c) = saved {
+        if let Some(s) = a.schedule.map(nerfpp::train::Schedule::from) {
+            anyhow::ensure!(
+                s == c.schedule,
+                "--resume: the run in {} has schedule `{}`, not `{}` (leave --schedule out)",
+                a.out.display(),
+                c.schedule.name(),
+                s.name()
+            );
+        }
+        if let Some(p) = &a.preset {
+            anyhow::ensure!(
+                *p == c.preset,
+                "--resume: the run in {} is preset `{}`, not `{p}` (leave --preset out)",
+                a.out.display(),
+                c.preset
+            );
+        }
+        c
+    } else {
+        let name = a.preset.as_deref().unwrap_or("tiny");
+        let schedule = a
+            .schedule
+            .map(Into::into)
+            .unwrap_or(nerfpp::train::Schedule::Default);
+        TrainConfig::preset_with(name, schedule)
+            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
+    };
+    let mut cfg = match &a.config {
+        Some(p) => with_config_file(cfg, p)?,
+        None => cfg,
+    };
+    apply_flags(&mut cfg, a)?;
+    Ok(cfg)
+}
+
+/// `--config`: the fields the file gives override `cfg`'s.
+fn with_config_file(cfg: TrainConfig, p: &std::path::Path) -> anyhow::Result<TrainConfig> {
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    // Fields given in the file override the preset's.
+    let mut base = serde_json::to_value(&cfg)?;
+    let over: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+    let obj = over
+        .as_object()
+        .with_context(|| format!("{}: expected an object of config fields", p.display()))?;
+    for (k, v) in obj {
+        anyhow::ensure!(
+            base.get(k).is_some(),
+            "{}: unknown field `{k}`",
+            p.display()
+        );
+        base[k] = v.clone();
+    }
+    serde_json::from_value(base).with_context(|| format!("{}: invalid config", p.display()))
+}
+
+/// The flags that override a setting.
+fn apply_flags(cfg: &mut TrainConfig, a: &TrainArgs) -> anyhow::Result<()> {
+    if let Some(v) = a.iters {
+        cfg.iters = v;
+    }
+    if let Some(v) = a.rays {
+        cfg.n_rand = v;
+    }
+    if let Some(v) = a.rays_from {
+        cfg.rays_from = v.into();
+    }
+    if let Some(v) = a.lr {
+        cfg.lr = v;
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = a.numeric.map(nerfpp::model::NumericMode::from) {
+        cfg.numeric = v;
+    }
+    if let Some(v) = a.checkpoint_every {
+        cfg.checkpoint_every = v;
+    }
+    if let Some(v) = a.eval_every {
+        cfg.eval_every = v;
+    }
+    if let Some(b) = &a.background {
+        cfg.model.background =
+            nerfpp::model::Background::Colour(super::parse_rgb("--background", b)?);
+        // A new bounded run trains with the occupancy grid unless a grid was asked for.
+        if !a.resume && a.grid.is_none() && cfg.grid.res == 0 {
+            cfg.grid = nerfpp::train::GridConfig::bounded_default();
+        }
+    }
+    if let Some(v) = a.grid {
+        cfg.grid.res = v;
+    }
+    if let Some(v) = a.early_stop {
+        cfg.early_stop = v;
+    }
+    if let Some(v) = a.segment {
+        cfg.segment = v;
+    }
+    if let Some(v) = a.grid_warmup {
+        cfg.grid.warmup = v;
+    }
+    if let Some(v) = a.grid_every {
+        cfg.grid.every = v;
+    }
+    if let Some(v) = a.grid_alpha {
+        cfg.grid.alpha = v;
+    }
     Ok(())
 }

@@ -68,50 +68,129 @@ pub(crate) struct Inner {
     pub pipelines_created: AtomicU64,
 }
 
+/// The debug messenger that feeds `canary` (validation errors, warnings, info), where the
+/// instance has the extension; a failure to create it is an error only with validation on.
+fn make_messenger(
+    entry: &ash::Entry,
+    instance: &ash::Instance,
+    desc: &ContextDesc,
+    canary: &ValidationCanary,
+) -> Result<Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>> {
+    let loader = ash::ext::debug_utils::Instance::new(entry, instance);
+    let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+        .message_severity(
+            vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
+        )
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+        )
+        .pfn_user_callback(Some(messenger_callback))
+        .user_data(canary as *const ValidationCanary as *mut std::ffi::c_void);
+    // SAFETY: the canary box outlives the messenger (destroyed first in Drop).
+    match unsafe { loader.create_debug_utils_messenger(&info, None) } {
+        Ok(m) => {
+            if desc.inject_validation_error {
+                let data = vk::DebugUtilsMessengerCallbackDataEXT::default()
+                    .message(c"injected by NERFPP_INJECT_VALIDATION_ERROR");
+                // SAFETY: the messenger was just created on this instance.
+                unsafe {
+                    loader.submit_debug_utils_message(
+                        vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+                        vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION,
+                        &data,
+                    )
+                };
+            }
+            Ok(Some((loader, m)))
+        }
+        Err(e) if desc.validation => Err(GpuError::from_vk("vkCreateDebugUtilsMessengerEXT", e)),
+        Err(_) => Ok(None),
+    }
+}
+
+/// The logical device: one compute queue of `queue_family`, push descriptors, timeline
+/// semaphores and (where listed) cooperative matrices and 16-bit storage.
+fn make_device(
+    instance: &ash::Instance,
+    physical: vk::PhysicalDevice,
+    info: &DeviceInfo,
+    queue_family: u32,
+) -> Result<ash::Device> {
+    let priorities = [1.0f32];
+    let queue_info = [vk::DeviceQueueCreateInfo::default()
+        .queue_family_index(queue_family)
+        .queue_priorities(&priorities)];
+    let mut ext_names: Vec<*const c_char> = vec![ash::khr::push_descriptor::NAME.as_ptr()];
+    if !info.cooperative_matrix.is_empty() {
+        ext_names.push(ash::khr::cooperative_matrix::NAME.as_ptr());
+    }
+    let mut f12 = vk::PhysicalDeviceVulkan12Features::default()
+        .timeline_semaphore(true)
+        .shader_float16(info.shader_float16)
+        .vulkan_memory_model(true)
+        .host_query_reset(true);
+    let mut f11 = vk::PhysicalDeviceVulkan11Features::default()
+        .storage_buffer16_bit_access(info.storage_16bit);
+    let base = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
+    let mut coop =
+        vk::PhysicalDeviceCooperativeMatrixFeaturesKHR::default().cooperative_matrix(true);
+    let mut dev_info = vk::DeviceCreateInfo::default()
+        .queue_create_infos(&queue_info)
+        .enabled_extension_names(&ext_names)
+        .enabled_features(&base)
+        .push_next(&mut f12)
+        .push_next(&mut f11);
+    if !info.cooperative_matrix.is_empty() {
+        dev_info = dev_info.push_next(&mut coop);
+    }
+    // SAFETY: every pointer in dev_info lives on this stack frame.
+    unsafe { instance.create_device(physical, &dev_info, None) }.vk("vkCreateDevice")
+}
+
+/// The pipeline cache, started from this device's file in the cache folder where it holds
+/// data for this device and driver, and that file.
+fn make_pipeline_cache(
+    device: &ash::Device,
+    info: &DeviceInfo,
+) -> Result<(vk::PipelineCache, Option<std::path::PathBuf>)> {
+    let key = super::pipeline_cache::CacheKey {
+        vendor_id: info.vendor_id,
+        device_id: info.device_id,
+        driver_version: info.driver_version,
+        uuid: info.pipeline_cache_uuid,
+    };
+    let cache_file = super::pipeline_cache::cache_dir().map(|d| d.join(key.file_name()));
+    let initial = cache_file
+        .as_deref()
+        .map(|p| super::pipeline_cache::load(p, &key))
+        .unwrap_or_default();
+    // SAFETY: valid device; the initial data was checked against this device's header.
+    let pipeline_cache = unsafe {
+        device.create_pipeline_cache(
+            &vk::PipelineCacheCreateInfo::default().initial_data(&initial),
+            None,
+        )
+    }
+    .or_else(|_| {
+        // A driver that rejects the data anyway: start empty.
+        // SAFETY: as above, without initial data.
+        unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) }
+    })
+    .vk("vkCreatePipelineCache")?;
+    Ok((pipeline_cache, cache_file))
+}
+
 impl Context {
     /// Creates the instance and device chosen by `desc`.
     pub fn new(desc: &ContextDesc) -> Result<Self> {
         let entry = load_entry()?;
         let instance = make_instance(&entry, desc.validation, desc.sync_validation)?;
         let canary = Box::<ValidationCanary>::default();
-        let debug = {
-            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
-            let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-                .message_severity(
-                    vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
-                        | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
-                        | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
-                )
-                .message_type(
-                    vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-                        | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
-                )
-                .pfn_user_callback(Some(messenger_callback))
-                .user_data(&*canary as *const ValidationCanary as *mut std::ffi::c_void);
-            // SAFETY: the canary box outlives the messenger (destroyed first in Drop).
-            match unsafe { loader.create_debug_utils_messenger(&info, None) } {
-                Ok(m) => {
-                    if desc.inject_validation_error {
-                        let data = vk::DebugUtilsMessengerCallbackDataEXT::default()
-                            .message(c"injected by NERFPP_INJECT_VALIDATION_ERROR");
-                        // SAFETY: the messenger was just created on this instance.
-                        unsafe {
-                            loader.submit_debug_utils_message(
-                                vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
-                                vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION,
-                                &data,
-                            )
-                        };
-                    }
-                    Some((loader, m))
-                }
-                Err(e) if desc.validation => {
-                    return Err(GpuError::from_vk("vkCreateDebugUtilsMessengerEXT", e))
-                }
-                Err(_) => None,
-            }
-        };
+        let debug = make_messenger(&entry, &instance, desc, &canary)?;
         // SAFETY: the instance is valid.
         let pds =
             unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
@@ -139,36 +218,7 @@ impl Context {
             .ok_or_else(|| GpuError::MissingFeature("a compute queue".into()))?
             as u32;
         let timestamp_valid_bits = families[queue_family as usize].timestamp_valid_bits;
-        let priorities = [1.0f32];
-        let queue_info = [vk::DeviceQueueCreateInfo::default()
-            .queue_family_index(queue_family)
-            .queue_priorities(&priorities)];
-        let mut ext_names: Vec<*const c_char> = vec![ash::khr::push_descriptor::NAME.as_ptr()];
-        if !info.cooperative_matrix.is_empty() {
-            ext_names.push(ash::khr::cooperative_matrix::NAME.as_ptr());
-        }
-        let mut f12 = vk::PhysicalDeviceVulkan12Features::default()
-            .timeline_semaphore(true)
-            .shader_float16(info.shader_float16)
-            .vulkan_memory_model(true)
-            .host_query_reset(true);
-        let mut f11 = vk::PhysicalDeviceVulkan11Features::default()
-            .storage_buffer16_bit_access(info.storage_16bit);
-        let base = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
-        let mut coop =
-            vk::PhysicalDeviceCooperativeMatrixFeaturesKHR::default().cooperative_matrix(true);
-        let mut dev_info = vk::DeviceCreateInfo::default()
-            .queue_create_infos(&queue_info)
-            .enabled_extension_names(&ext_names)
-            .enabled_features(&base)
-            .push_next(&mut f12)
-            .push_next(&mut f11);
-        if !info.cooperative_matrix.is_empty() {
-            dev_info = dev_info.push_next(&mut coop);
-        }
-        // SAFETY: every pointer in dev_info lives on this stack frame.
-        let device =
-            unsafe { instance.create_device(physical, &dev_info, None) }.vk("vkCreateDevice")?;
+        let device = make_device(&instance, physical, &info, queue_family)?;
         // SAFETY: the queue family/index were requested above.
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
         let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
@@ -195,30 +245,7 @@ impl Context {
         // SAFETY: valid device.
         let command_pool =
             unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
-        let key = super::pipeline_cache::CacheKey {
-            vendor_id: info.vendor_id,
-            device_id: info.device_id,
-            driver_version: info.driver_version,
-            uuid: info.pipeline_cache_uuid,
-        };
-        let cache_file = super::pipeline_cache::cache_dir().map(|d| d.join(key.file_name()));
-        let initial = cache_file
-            .as_deref()
-            .map(|p| super::pipeline_cache::load(p, &key))
-            .unwrap_or_default();
-        // SAFETY: valid device; the initial data was checked against this device's header.
-        let pipeline_cache = unsafe {
-            device.create_pipeline_cache(
-                &vk::PipelineCacheCreateInfo::default().initial_data(&initial),
-                None,
-            )
-        }
-        .or_else(|_| {
-            // A driver that rejects the data anyway: start empty.
-            // SAFETY: as above, without initial data.
-            unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) }
-        })
-        .vk("vkCreatePipelineCache")?;
+        let (pipeline_cache, cache_file) = make_pipeline_cache(&device, &info)?;
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.clone(),
             device: device.clone(),

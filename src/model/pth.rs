@@ -190,53 +190,9 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
             "holds no tensors: not a NeRF++ checkpoint",
         ));
     }
-    // Nothing is materialised beyond what the file holds. A view can declare more elements
-    // than its storage has (`expand` gives stride 0; `as_strided` overlaps), so the reader's
-    // own check (the view's reach within its storage) bounds nothing: the tensors' bytes must
-    // add up to at most the file's. A NeRF++ checkpoint stores every parameter and moment in
-    // a storage of its own, so a real one always passes; a view that repeats its storage
-    // beyond that is refused here, before any tensor is read.
-    {
-        let mut names: Vec<&String> = tensors.keys().collect();
-        names.sort();
-        let mut total: u64 = 0;
-        for name in names {
-            let t = &tensors[name];
-            let bytes = (t.num_elements() as u64).saturating_mul(t.dtype().size() as u64);
-            total = total.saturating_add(bytes);
-            if bytes > len || total > len {
-                return Err(format_err(
-                    path,
-                    format!(
-                        "`{name}` ({:?}, {bytes} bytes) takes the tensors past the file's {len} bytes: a view larger than its storage (an expanded or overlapping tensor) is not a NeRF++ checkpoint",
-                        t.shape()
-                    ),
-                ));
-            }
-        }
-    }
-    let read_f32 = |name: &str, t: &pytorch_reader::Tensor| -> Result<Vec<f32>, ModelError> {
-        if !matches!(t.dtype(), pytorch_reader::DType::F32) {
-            return Err(format_err(
-                path,
-                format!("`{name}` is {:?}, expected float32", t.dtype()),
-            ));
-        }
-        let bytes = t
-            .read()
-            .map_err(|e| format_err(path, format!("`{name}`: {e}")))?;
-        if bytes.len() != t.num_elements() * 4 {
-            return Err(format_err(
-                path,
-                format!(
-                    "`{name}`: {} bytes for {} elements",
-                    bytes.len(),
-                    t.num_elements()
-                ),
-            ));
-        }
-        Ok(bytemuck::pod_collect_to_vec(&bytes))
-    };
+    // Nothing is materialised beyond what the file holds (see check_reach).
+    check_reach(path, tensors.iter(), len)?;
+    let read_f32 = |name: &str, t: &pytorch_reader::Tensor| read_f32(path, name, t);
     // Sort the entries: nets, autoexposure, optimizer state; anything else is refused.
     let mut net: BTreeMap<String, (Vec<usize>, Vec<f32>)> = BTreeMap::new();
     let mut autoexpo: BTreeMap<String, BTreeMap<String, Vec<f32>>> = BTreeMap::new();
@@ -304,8 +260,81 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
         ));
     }
     // The model through the safetensors reader: one place checks names, shapes and values.
+    let meta = metadata(path, args.as_ref(), &autoexpo, &mut warnings)?;
+    let model = model_from(&net, &meta, path)?;
+    let adam = adam_state(&model, &optim, path)?;
+    Ok(OfficialCheckpoint {
+        model,
+        adam,
+        args,
+        warnings,
+    })
+}
+
+/// Nothing is materialised beyond what the file holds. A view can declare more elements than
+/// its storage has (`expand` gives stride 0; `as_strided` overlaps), so the reader's own check
+/// (the view's reach within its storage) bounds nothing: the tensors' bytes must add up to at
+/// most the file's `len`. A NeRF++ checkpoint stores every parameter and moment in a storage of
+/// its own, so a real one always passes; a view that repeats its storage beyond that is
+/// refused here, before any tensor is read.
+fn check_reach<'t>(
+    path: &Path,
+    tensors: impl Iterator<Item = (&'t String, &'t pytorch_reader::Tensor)>,
+    len: u64,
+) -> Result<(), ModelError> {
+    let mut sorted: Vec<(&String, &pytorch_reader::Tensor)> = tensors.collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    let mut total: u64 = 0;
+    for (name, t) in sorted {
+        let bytes = (t.num_elements() as u64).saturating_mul(t.dtype().size() as u64);
+        total = total.saturating_add(bytes);
+        if bytes > len || total > len {
+            return Err(format_err(
+                path,
+                format!(
+                    "`{name}` ({:?}, {bytes} bytes) takes the tensors past the file's {len} bytes: a view larger than its storage (an expanded or overlapping tensor) is not a NeRF++ checkpoint",
+                    t.shape()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A float32 tensor's values (any other dtype is refused).
+fn read_f32(path: &Path, name: &str, t: &pytorch_reader::Tensor) -> Result<Vec<f32>, ModelError> {
+    if !matches!(t.dtype(), pytorch_reader::DType::F32) {
+        return Err(format_err(
+            path,
+            format!("`{name}` is {:?}, expected float32", t.dtype()),
+        ));
+    }
+    let bytes = t
+        .read()
+        .map_err(|e| format_err(path, format!("`{name}`: {e}")))?;
+    if bytes.len() != t.num_elements() * 4 {
+        return Err(format_err(
+            path,
+            format!(
+                "`{name}`: {} bytes for {} elements",
+                bytes.len(),
+                t.num_elements()
+            ),
+        ));
+    }
+    Ok(bytemuck::pod_collect_to_vec(&bytes))
+}
+
+/// The safetensors metadata of the model read from `path`: its config from `args` (else a
+/// warning that it is inferred), the numeric mode, the source, the step, autoexposure.
+fn metadata(
+    path: &Path,
+    args: Option<&OfficialArgs>,
+    autoexpo: &BTreeMap<String, BTreeMap<String, Vec<f32>>>,
+    warnings: &mut Vec<String>,
+) -> Result<HashMap<String, String>, ModelError> {
     let mut meta: HashMap<String, String> = HashMap::new();
-    match &args {
+    match args {
         Some(a) => {
             meta.insert("config".into(), a.model_config_json()?);
         }
@@ -325,17 +354,10 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
     if !autoexpo.is_empty() {
         meta.insert(
             "autoexpo_params".into(),
-            serde_json::to_string(&autoexpo).expect("autoexposure serialises"),
+            serde_json::to_string(autoexpo).expect("autoexposure serialises"),
         );
     }
-    let model = model_from(&net, &meta, path)?;
-    let adam = adam_state(&model, &optim, path)?;
-    Ok(OfficialCheckpoint {
-        model,
-        adam,
-        args,
-        warnings,
-    })
+    Ok(meta)
 }
 
 /// The step in an official checkpoint's name (`model_009772.pth` → 9772).

@@ -30,6 +30,20 @@ pub enum RenderError {
         path: std::path::PathBuf,
         why: String,
     },
+    /// A frame of a job that could not be rendered, and why.
+    #[error("camera `{name}`: {cause}")]
+    Frame {
+        name: String,
+        cause: Box<RenderError>,
+    },
+    /// A render that returned no level (a model with no cascade level).
+    #[error("the render returned no level")]
+    NoLevel,
+    /// The frame writer of a job stopped (its own error says why).
+    #[error("the frame writer stopped")]
+    WriterStopped,
+    #[error("the frame writer thread panicked")]
+    WriterPanicked,
     #[error("{0}")]
     Option(String),
 }

@@ -9,10 +9,12 @@
 //! written atomically.
 
 mod checkpoint;
+mod curves;
 mod optim_file;
 mod run;
 
 pub use checkpoint::*;
+pub use curves::*;
 pub use optim_file::{load_grid, load_optimizer, optimizer_clock};
 pub use run::*;
 

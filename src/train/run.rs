@@ -13,6 +13,7 @@ use crate::scene::dataset::View;
 use super::checkpoint::{
     load_checkpoint, resume_config, save_checkpoint, saved_config, truncate_metrics, RunPaths,
 };
+use super::curves::draw_curves;
 use super::{dataset_sha256, RaySource, RunRecord, TrainConfig};
 
 /// One training image in memory.
@@ -137,103 +138,6 @@ pub struct LoopOptions {
     pub train_chunk: Option<usize>,
 }
 
-/// Draws `psnr.png` from `metrics.jsonl`: test PSNR and the last level's training PSNR
-/// against wall-clock seconds (resumed runs continue the clock of the run before). A plot that
-/// cannot be drawn is a warning, not a reason to stop training.
-pub fn draw_curves(metrics: &std::path::Path, png: &std::path::Path) {
-    if let Err(e) = try_draw_curves(metrics, png) {
-        log::warn!("cannot draw {}: {e}", png.display());
-    }
-}
-
-/// The curves of [`draw_curves`] over the run's wall-clock seconds.
-#[derive(Clone, Debug, Default)]
-pub struct Curves {
-    /// Training PSNR of the last level (the batch's), at most ~2,000 points.
-    pub train: Vec<(f64, f64)>,
-    pub test: Vec<(f64, f64)>,
-    /// The learning rate of each step (as `train`, thinned).
-    pub lr: Vec<(f64, f64)>,
-}
-
-/// Reads [`Curves`] from `metrics.jsonl`.
-pub fn read_curves(metrics: &std::path::Path) -> std::io::Result<Curves> {
-    use std::io::BufRead;
-    let f = std::fs::File::open(metrics)?;
-    let mut c = Curves::default();
-    let (mut offset, mut last) = (0.0, 0.0);
-    for line in std::io::BufReader::new(f).lines() {
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(&line?) else {
-            continue; // a half-written last line
-        };
-        let Some(secs) = v["seconds"].as_f64() else {
-            continue;
-        };
-        if secs < last {
-            offset += last; // a resumed run's clock starts again
-        }
-        last = secs;
-        let t = offset + secs;
-        if let Some(p) = v["psnr"]
-            .as_array()
-            .and_then(|a| a.last())
-            .and_then(|p| p.as_f64())
-        {
-            c.train.push((t, p));
-        }
-        if let Some(lr) = v["lr"].as_f64() {
-            c.lr.push((t, lr));
-        }
-        if let Some(p) = v["test_psnr"].as_f64() {
-            c.test.push((t, p));
-        }
-    }
-    // At most ~2,000 points per curve: the mean of each run of steps.
-    let thin = |pts: &[(f64, f64)]| -> Vec<(f64, f64)> {
-        let k = pts.len().div_ceil(2000).max(1);
-        pts.chunks(k)
-            .map(|c| {
-                let n = c.len() as f64;
-                (
-                    c.iter().map(|p| p.0).sum::<f64>() / n,
-                    c.iter().map(|p| p.1).sum::<f64>() / n,
-                )
-            })
-            .collect()
-    };
-    c.train = thin(&c.train);
-    c.lr = thin(&c.lr);
-    Ok(c)
-}
-
-fn try_draw_curves(metrics: &std::path::Path, png: &std::path::Path) -> Result<(), String> {
-    let c = read_curves(metrics).map_err(|e| format!("{}: {e}", metrics.display()))?;
-    let series = [
-        crate::plot::Series {
-            label: "training PSNR (last level, batch)".into(),
-            points: c.train,
-        },
-        crate::plot::Series {
-            label: "test PSNR".into(),
-            points: c.test,
-        },
-    ];
-    let lr = crate::plot::Series {
-        label: "learning rate".into(),
-        points: c.lr,
-    };
-    crate::plot::curves_png(
-        png,
-        "training",
-        "wall-clock seconds",
-        "PSNR (dB)",
-        &series,
-        Some(&lr),
-    )
-    .map_err(|e| e.to_string())?;
-    Ok(())
-}
-
 /// PSNR of a rendering of `view` against its image, with the current parameters, on the fixed
 /// subset of its pixels [`TEST_RAYS`] says (all of them for images of up to 4,096 pixels).
 pub fn test_psnr(
@@ -289,40 +193,36 @@ pub fn occupancy_of(
 /// Pixels of the held-out view a periodic test evaluation renders (every k-th, at most this).
 pub const TEST_RAYS: usize = 4096;
 
-/// Runs (or resumes) training into `dir` until `cfg.iters` or the time budget; returns the model.
-pub fn run(
+/// What a leg of a run (its start, or a resume) trains with.
+struct Leg {
+    /// The run's settings as this leg runs them (written to train.json).
+    cfg: TrainConfig,
+    /// At the checkpoint resumed (or the initial model), with its optimizer state and grid.
+    trainer: Trainer,
+    /// The run's training clock (seconds, test evaluations off it) at the checkpoint resumed.
+    clock_before: f64,
+}
+
+/// Starts a leg of the run in `paths`: the checkpoint and settings a resume continues (checked
+/// against what it is asked for), the trainer at that step, train.json rewritten for this leg.
+fn prepare(
     ctx: &crate::gpu::Context,
     cfg: &TrainConfig,
     images: &[TrainImage],
     test: Option<&TrainImage>,
-    dir: &Path,
+    paths: &RunPaths,
     opts: &LoopOptions,
-    on_step: &mut dyn FnMut(&StepReport),
-) -> Result<Model, RenderError> {
-    use std::io::Write as _;
+) -> Result<Leg, RenderError> {
     let io = |p: &Path, e: std::io::Error| super::opt_err(p, e);
-    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-    // One process per run folder: a second (a requeued job while the first still runs) is
-    // refused before it touches anything. Held until the run returns.
-    let _lock = crate::lock::FolderLock::exclusive(dir, "train")?;
-    let paths = RunPaths::new(dir);
-    cfg.validate()?;
-    let has_checkpoint = paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
-    if (has_checkpoint || paths.config.is_file()) && !opts.resume {
-        return Err(super::opt_err(&paths.dir, format!(
-            "already holds a training run ({}): pass --resume to continue it, or train into another folder",
-            if has_checkpoint { "a checkpoint" } else { "its train.json, no checkpoint yet" }
-        )));
-    }
     let checkpoint = if opts.resume {
-        load_checkpoint(&paths)?
+        load_checkpoint(paths)?
     } else {
         None
     };
     // A resumed run keeps the settings it was started with: train.json is the run's from the
     // moment it exists, checkpoint or not.
     let saved = if opts.resume {
-        saved_config(&paths)?
+        saved_config(paths)?
     } else {
         None
     };
@@ -396,7 +296,6 @@ pub fn run(
     if let Some((_, _, step)) = &state {
         log::info!("resuming {} at step {step}", paths.dir.display());
     }
-    let cfg = &cfg;
     if let Some(c) = opts.train_chunk {
         trainer.set_chunk(crate::nerf::trainer::TrainChunk::Fixed(c))?;
     }
@@ -408,6 +307,44 @@ pub fn run(
     // A resumed run continues with the grid its checkpoint was taken with.
     trainer.set_occupancy(resumed_grid)?;
     trainer.set_early_stop(cfg.early_stop as f32, cfg.segment)?;
+    Ok(Leg {
+        cfg,
+        trainer,
+        clock_before,
+    })
+}
+
+/// Runs (or resumes) training into `dir` until `cfg.iters` or the time budget; returns the model.
+pub fn run(
+    ctx: &crate::gpu::Context,
+    cfg: &TrainConfig,
+    images: &[TrainImage],
+    test: Option<&TrainImage>,
+    dir: &Path,
+    opts: &LoopOptions,
+    on_step: &mut dyn FnMut(&StepReport),
+) -> Result<Model, RenderError> {
+    use std::io::Write as _;
+    let io = |p: &Path, e: std::io::Error| super::opt_err(p, e);
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    // One process per run folder: a second (a requeued job while the first still runs) is
+    // refused before it touches anything. Held until the run returns.
+    let _lock = crate::lock::FolderLock::exclusive(dir, "train")?;
+    let paths = RunPaths::new(dir);
+    cfg.validate()?;
+    let has_checkpoint = paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
+    if (has_checkpoint || paths.config.is_file()) && !opts.resume {
+        return Err(super::opt_err(&paths.dir, format!(
+            "already holds a training run ({}): pass --resume to continue it, or train into another folder",
+            if has_checkpoint { "a checkpoint" } else { "its train.json, no checkpoint yet" }
+        )));
+    }
+    let Leg {
+        cfg,
+        mut trainer,
+        clock_before,
+    } = prepare(ctx, cfg, images, test, &paths, opts)?;
+    let cfg = &cfg;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)

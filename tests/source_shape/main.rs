@@ -22,21 +22,13 @@ const MAX_FN_LINES: usize = 120;
 const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
     ("build.rs", "reflect", 248),
     ("build.rs", "main", 142),
-    ("src/cli/render.rs", "render_path", 333),
-    ("src/cli/bench.rs", "knob_table", 328),
     ("src/nerf/forward.rs", "record_level", 239),
     ("src/reference/render.rs", "render_culled_flags", 219),
-    ("src/gpu/context.rs", "new", 206),
-    ("src/train/run.rs", "run", 196),
-    ("src/cli/eval.rs", "run", 189),
     (
         "tests/render_path/nerfstudio.rs",
         "nerfstudio_paths_split_folders_and_video",
         185,
     ),
-    ("src/cli/train.rs", "run", 183),
-    ("src/model/pth.rs", "read", 181),
-    ("src/cli/demo.rs", "run", 174),
     ("src/nerf/trainer/record.rs", "record_chunk", 153),
     (
         "tests/fuzz_structured/main.rs",
@@ -50,7 +42,6 @@ const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
         157,
     ),
     ("tests/common/formats.rs", "write_formats", 151),
-    ("src/cli/bench.rs", "run", 149),
     (
         "tests/cli/main.rs",
         "bad_input_is_a_clear_error_naming_the_file",
@@ -62,8 +53,6 @@ const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
         "no_user_file_panics_hangs_or_allocates_without_bound",
         133,
     ),
-    ("src/plot.rs", "curves_png", 132),
-    ("src/plot.rs", "scatter_png", 128),
     ("examples/check_error.rs", "main", 127),
     (
         "tests/train_loop.rs",
@@ -249,7 +238,7 @@ fn module_graph() -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
     for (me, n) in &names {
         for (name, path) in &n.reexports {
             if let Some(abs) = absolute(me, path) {
-                reexports.insert([me.as_slice(), &[name.clone()]].concat(), abs);
+                reexports.insert([me.as_slice(), std::slice::from_ref(name)].concat(), abs);
             }
         }
     }
