@@ -69,7 +69,7 @@ struct Reflection {
     bindings: Vec<(u32, u32, String, &'static str, bool)>,
     push_size: u32,
     local_size: [u32; 3],
-    structs: Vec<(String, u32, Vec<(String, u32)>)>,
+    structs: Vec<StructRow>,
     /// Specialisation constants: (name, SpecId).
     spec_constants: Vec<(String, u32)>,
     /// The struct type the push-constant block holds (`Push_ { X pc; }` → `X`).
@@ -98,90 +98,112 @@ fn reflection_words(words: &[u32]) -> Vec<u32> {
     out
 }
 
-fn reflect(words: &[u32]) -> Result<Reflection, String> {
-    let words = reflection_words(words);
-    let module: Module = rspirv::dr::load_words(&words).map_err(|e| e.to_string())?;
-    let mut names: HashMap<u32, String> = HashMap::new();
-    let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
-    for i in &module.debug_names {
-        match i.class.opcode {
-            Op::Name => {
-                if let (Operand::IdRef(id), Operand::LiteralString(s)) =
-                    (&i.operands[0], &i.operands[1])
-                {
-                    names.insert(*id, s.clone());
+/// The decorations of an id (or a struct member) with their first literal.
+type Decorations = Vec<(Decoration, Option<u32>)>;
+
+/// A module's names and decorations by id, and its types and constants by result id.
+struct Spirv<'m> {
+    names: HashMap<u32, String>,
+    member_names: HashMap<(u32, u32), String>,
+    decos: HashMap<u32, Decorations>,
+    member_decos: HashMap<(u32, u32), Decorations>,
+    types: HashMap<u32, &'m Instruction>,
+}
+
+impl<'m> Spirv<'m> {
+    fn new(module: &'m Module) -> Self {
+        let mut names: HashMap<u32, String> = HashMap::new();
+        let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
+        for i in &module.debug_names {
+            match i.class.opcode {
+                Op::Name => {
+                    if let (Operand::IdRef(id), Operand::LiteralString(s)) =
+                        (&i.operands[0], &i.operands[1])
+                    {
+                        names.insert(*id, s.clone());
+                    }
                 }
-            }
-            Op::MemberName => {
-                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::LiteralString(s)) =
-                    (&i.operands[0], &i.operands[1], &i.operands[2])
-                {
-                    member_names.insert((*id, *m), s.clone());
+                Op::MemberName => {
+                    if let (
+                        Operand::IdRef(id),
+                        Operand::LiteralBit32(m),
+                        Operand::LiteralString(s),
+                    ) = (&i.operands[0], &i.operands[1], &i.operands[2])
+                    {
+                        member_names.insert((*id, *m), s.clone());
+                    }
                 }
+                _ => {}
             }
-            _ => {}
+        }
+        let mut decos: HashMap<u32, Decorations> = HashMap::new();
+        let mut member_decos: HashMap<(u32, u32), Decorations> = HashMap::new();
+        for i in &module.annotations {
+            let lit = |k: usize| match i.operands.get(k) {
+                Some(Operand::LiteralBit32(v)) => Some(*v),
+                _ => None,
+            };
+            match i.class.opcode {
+                Op::Decorate => {
+                    if let (Operand::IdRef(id), Operand::Decoration(d)) =
+                        (&i.operands[0], &i.operands[1])
+                    {
+                        decos.entry(*id).or_default().push((*d, lit(2)));
+                    }
+                }
+                Op::MemberDecorate => {
+                    if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::Decoration(d)) =
+                        (&i.operands[0], &i.operands[1], &i.operands[2])
+                    {
+                        member_decos
+                            .entry((*id, *m))
+                            .or_default()
+                            .push((*d, lit(3)));
+                    }
+                }
+                _ => {}
+            }
+        }
+        let types: HashMap<u32, &Instruction> = module
+            .types_global_values
+            .iter()
+            .filter_map(|i| i.result_id.map(|id| (id, i)))
+            .collect();
+        Self {
+            names,
+            member_names,
+            decos,
+            member_decos,
+            types,
         }
     }
-    let mut decos: HashMap<u32, Vec<(Decoration, Option<u32>)>> = HashMap::new();
-    let mut member_decos: HashMap<(u32, u32), Vec<(Decoration, Option<u32>)>> = HashMap::new();
-    for i in &module.annotations {
-        let lit = |k: usize| match i.operands.get(k) {
-            Some(Operand::LiteralBit32(v)) => Some(*v),
-            _ => None,
-        };
-        match i.class.opcode {
-            Op::Decorate => {
-                if let (Operand::IdRef(id), Operand::Decoration(d)) =
-                    (&i.operands[0], &i.operands[1])
-                {
-                    decos.entry(*id).or_default().push((*d, lit(2)));
-                }
-            }
-            Op::MemberDecorate => {
-                if let (Operand::IdRef(id), Operand::LiteralBit32(m), Operand::Decoration(d)) =
-                    (&i.operands[0], &i.operands[1], &i.operands[2])
-                {
-                    member_decos
-                        .entry((*id, *m))
-                        .or_default()
-                        .push((*d, lit(3)));
-                }
-            }
-            _ => {}
-        }
-    }
-    let types: HashMap<u32, &Instruction> = module
-        .types_global_values
-        .iter()
-        .filter_map(|i| i.result_id.map(|id| (id, i)))
-        .collect();
-    let deco = |id: u32, d: Decoration| {
-        decos
+
+    fn deco(&self, id: u32, d: Decoration) -> Option<u32> {
+        self.decos
             .get(&id)
             .and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)))
-    };
-    let mdeco = |id: u32, m: u32, d: Decoration| {
-        member_decos
+    }
+
+    fn mdeco(&self, id: u32, m: u32, d: Decoration) -> Option<u32> {
+        self.member_decos
             .get(&(id, m))
             .and_then(|v| v.iter().find(|(x, _)| *x == d).map(|(_, v)| v.unwrap_or(1)))
-    };
-    let constant = |id: u32| -> Option<u32> {
-        types
+    }
+
+    fn constant(&self, id: u32) -> Option<u32> {
+        self.types
             .get(&id)
             .and_then(|i| match (i.class.opcode, i.operands.first()) {
                 (Op::Constant | Op::SpecConstant, Some(Operand::LiteralBit32(v))) => Some(*v),
                 _ => None,
             })
-    };
-    // Byte extent of a type under its explicit layout decorations.
-    fn size_of(
-        id: u32,
-        types: &HashMap<u32, &Instruction>,
-        mdeco: &dyn Fn(u32, u32, Decoration) -> Option<u32>,
-        deco: &dyn Fn(u32, Decoration) -> Option<u32>,
-        constant: &dyn Fn(u32) -> Option<u32>,
-    ) -> u32 {
-        let Some(t) = types.get(&id) else { return 0 };
+    }
+
+    /// Byte extent of a type under its explicit layout decorations.
+    fn size_of(&self, id: u32) -> u32 {
+        let Some(t) = self.types.get(&id) else {
+            return 0;
+        };
         let id_op = |k: usize| match t.operands.get(k) {
             Some(Operand::IdRef(v)) => *v,
             _ => 0,
@@ -197,12 +219,13 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
                     Some(Operand::LiteralBit32(n)) => *n,
                     _ => 1,
                 };
-                n * size_of(id_op(0), types, mdeco, deco, constant)
+                n * self.size_of(id_op(0))
             }
             Op::TypeArray => {
-                let stride = deco(id, Decoration::ArrayStride)
-                    .unwrap_or_else(|| size_of(id_op(0), types, mdeco, deco, constant));
-                stride * constant(id_op(1)).unwrap_or(0)
+                let stride = self
+                    .deco(id, Decoration::ArrayStride)
+                    .unwrap_or_else(|| self.size_of(id_op(0)));
+                stride * self.constant(id_op(1)).unwrap_or(0)
             }
             Op::TypeRuntimeArray => 0,
             Op::TypeStruct => (0..t.operands.len() as u32)
@@ -211,83 +234,133 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
                         Operand::IdRef(v) => *v,
                         _ => 0,
                     };
-                    mdeco(id, m, Decoration::Offset).unwrap_or(0)
-                        + size_of(mt, types, mdeco, deco, constant)
+                    self.mdeco(id, m, Decoration::Offset).unwrap_or(0) + self.size_of(mt)
                 })
                 .max()
                 .unwrap_or(0),
             _ => 0,
         }
     }
-    let sz = |id: u32| size_of(id, &types, &mdeco, &deco, &constant);
-    let mut r = Reflection::default();
-    for i in &module.types_global_values {
-        if i.class.opcode == Op::TypeStruct {
-            let id = i.result_id.expect("struct has an id");
-            let Some(name) = names.get(&id).filter(|n| !n.is_empty()) else {
-                continue;
-            };
-            let members: Vec<(String, u32)> = (0..i.operands.len() as u32)
-                .filter_map(|m| {
-                    Some((
-                        member_names.get(&(id, m))?.clone(),
-                        mdeco(id, m, Decoration::Offset)?,
-                    ))
-                })
-                .collect();
-            if members.len() == i.operands.len() {
-                r.structs.push((name.clone(), sz(id), members));
-            }
-        }
-        if i.class.opcode != Op::Variable {
-            continue;
-        }
+
+    /// A named struct whose every member has a name and an offset: (name, extent, members).
+    fn named_struct(&self, i: &Instruction) -> Option<StructRow> {
+        let id = i.result_id.expect("struct has an id");
+        let name = self.names.get(&id).filter(|n| !n.is_empty())?;
+        let members: Vec<(String, u32)> = (0..i.operands.len() as u32)
+            .filter_map(|m| {
+                Some((
+                    self.member_names.get(&(id, m))?.clone(),
+                    self.mdeco(id, m, Decoration::Offset)?,
+                ))
+            })
+            .collect();
+        (members.len() == i.operands.len()).then(|| (name.clone(), self.size_of(id), members))
+    }
+
+    /// A variable's push-constant block or buffer binding, into `r`.
+    fn variable(&self, i: &Instruction, r: &mut Reflection) -> Result<(), String> {
         let Some(Operand::StorageClass(sc)) = i.operands.first() else {
-            continue;
+            return Ok(());
         };
         let var = i.result_id.expect("variable has an id");
-        let ptr = types
+        let ptr = self
+            .types
             .get(&i.result_type.expect("variable has a type"))
             .expect("pointer type");
         let pointee = match ptr.operands.get(1) {
             Some(Operand::IdRef(v)) => *v,
-            _ => continue,
+            _ => return Ok(()),
         };
         match sc {
             StorageClass::PushConstant => {
-                r.push_size = sz(pointee);
-                r.push_struct = types
+                r.push_size = self.size_of(pointee);
+                r.push_struct = self
+                    .types
                     .get(&pointee)
                     .and_then(|st| match st.operands.first() {
-                        Some(Operand::IdRef(member)) => names.get(member).cloned(),
+                        Some(Operand::IdRef(member)) => self.names.get(member).cloned(),
                         _ => None,
                     })
                     .filter(|n| !n.is_empty());
             }
             StorageClass::StorageBuffer | StorageClass::Uniform => {
-                let st = types.get(&pointee).expect("block type");
+                let st = self.types.get(&pointee).expect("block type");
                 let n_members = st.operands.len() as u32;
-                let readonly = deco(var, Decoration::NonWritable).is_some()
-                    || (0..n_members).all(|m| mdeco(pointee, m, Decoration::NonWritable).is_some());
+                let readonly = self.deco(var, Decoration::NonWritable).is_some()
+                    || (0..n_members)
+                        .all(|m| self.mdeco(pointee, m, Decoration::NonWritable).is_some());
                 let kind = if *sc == StorageClass::Uniform
-                    && deco(pointee, Decoration::BufferBlock).is_none()
+                    && self.deco(pointee, Decoration::BufferBlock).is_none()
                 {
                     "Uniform"
                 } else {
                     "Storage"
                 };
-                let name = names
+                let name = self
+                    .names
                     .get(&var)
                     .filter(|n| !n.is_empty())
-                    .or_else(|| names.get(&pointee))
+                    .or_else(|| self.names.get(&pointee))
                     .cloned()
                     .unwrap_or_default();
-                let set = deco(var, Decoration::DescriptorSet).unwrap_or(0);
-                let binding = deco(var, Decoration::Binding)
+                let set = self.deco(var, Decoration::DescriptorSet).unwrap_or(0);
+                let binding = self
+                    .deco(var, Decoration::Binding)
                     .ok_or_else(|| format!("buffer `{name}` has no binding"))?;
                 r.bindings.push((set, binding, name, kind, readonly));
             }
             _ => {}
+        }
+        Ok(())
+    }
+
+    /// The workgroup size an execution mode states (literal, or by constant ids).
+    fn local_size(&self, i: &Instruction) -> Option<[u32; 3]> {
+        let Some(Operand::ExecutionMode(m)) = i.operands.get(1) else {
+            return None;
+        };
+        let lits: Vec<u32> = i.operands[2..]
+            .iter()
+            .filter_map(|o| match o {
+                Operand::LiteralBit32(v) => Some(*v),
+                _ => None,
+            })
+            .collect();
+        let ids: Vec<u32> = i.operands[2..]
+            .iter()
+            .filter_map(|o| match o {
+                Operand::IdRef(v) => Some(*v),
+                _ => None,
+            })
+            .collect();
+        match m {
+            rspirv::spirv::ExecutionMode::LocalSize if lits.len() == 3 => {
+                Some([lits[0], lits[1], lits[2]])
+            }
+            rspirv::spirv::ExecutionMode::LocalSizeId if ids.len() == 3 => {
+                Some([ids[0], ids[1], ids[2]].map(|id| self.constant(id).unwrap_or(0)))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// A struct's name, byte extent and (member, offset) list.
+type StructRow = (String, u32, Vec<(String, u32)>);
+
+fn reflect(words: &[u32]) -> Result<Reflection, String> {
+    let words = reflection_words(words);
+    let module: Module = rspirv::dr::load_words(&words).map_err(|e| e.to_string())?;
+    let spv = Spirv::new(&module);
+    let mut r = Reflection::default();
+    for i in &module.types_global_values {
+        if i.class.opcode == Op::TypeStruct {
+            if let Some(row) = spv.named_struct(i) {
+                r.structs.push(row);
+            }
+        }
+        if i.class.opcode == Op::Variable {
+            spv.variable(i, &mut r)?;
         }
     }
     r.bindings.sort_by_key(|b| (b.0, b.1));
@@ -297,8 +370,9 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
             Op::SpecConstant | Op::SpecConstantTrue | Op::SpecConstantFalse
         ) {
             let id = i.result_id.expect("constant has an id");
-            if let Some(spec_id) = deco(id, Decoration::SpecId) {
-                let name = names
+            if let Some(spec_id) = spv.deco(id, Decoration::SpecId) {
+                let name = spv
+                    .names
                     .get(&id)
                     .filter(|n| !n.is_empty())
                     .ok_or_else(|| format!("specialisation constant {spec_id} has no name"))?;
@@ -308,40 +382,8 @@ fn reflect(words: &[u32]) -> Result<Reflection, String> {
     }
     r.spec_constants.sort_by_key(|c| c.1);
     for i in &module.execution_modes {
-        if let Some(Operand::ExecutionMode(m)) = i.operands.get(1) {
-            let lits: Vec<u32> = i.operands[2..]
-                .iter()
-                .filter_map(|o| {
-                    if let Operand::LiteralBit32(v) = o {
-                        Some(*v)
-                    } else {
-                        None
-                    }
-                })
-                .collect();
-            let ids: Vec<u32> = i.operands[2..]
-                .iter()
-                .filter_map(|o| {
-                    if let Operand::IdRef(v) = o {
-                        Some(*v)
-                    } else {
-                        None
-                    }
-                })
-                .collect();
-            match m {
-                rspirv::spirv::ExecutionMode::LocalSize if lits.len() == 3 => {
-                    r.local_size = [lits[0], lits[1], lits[2]]
-                }
-                rspirv::spirv::ExecutionMode::LocalSizeId if ids.len() == 3 => {
-                    r.local_size = [
-                        constant(ids[0]).unwrap_or(0),
-                        constant(ids[1]).unwrap_or(0),
-                        constant(ids[2]).unwrap_or(0),
-                    ]
-                }
-                _ => {}
-            }
+        if let Some(size) = spv.local_size(i) {
+            r.local_size = size;
         }
     }
     Ok(r)
@@ -405,6 +447,83 @@ fn spirv_val(words: &[u32]) -> Result<(), String> {
     }
 }
 
+/// shaderc's options for permutation `p`: Vulkan 1.3, SPIR-V 1.6, optimised, warnings as
+/// errors, debug names (reflection reads them), its defines, includes from `glsl`.
+fn compile_options(p: &Permutation, glsl: &Path) -> shaderc::CompileOptions<'static> {
+    let mut opts = shaderc::CompileOptions::new().expect("shaderc options");
+    opts.set_target_env(
+        shaderc::TargetEnv::Vulkan,
+        shaderc::EnvVersion::Vulkan1_3 as u32,
+    );
+    opts.set_target_spirv(shaderc::SpirvVersion::V1_6);
+    opts.set_source_language(shaderc::SourceLanguage::GLSL);
+    opts.set_optimization_level(shaderc::OptimizationLevel::Performance);
+    opts.set_warnings_as_errors();
+    opts.set_generate_debug_info();
+    for (k, v) in &p.defines {
+        opts.add_macro_definition(k, v.as_deref());
+    }
+    let glsl_root = glsl.to_path_buf();
+    opts.set_include_callback(move |requested, ty, requester, _depth| {
+        let base = match ty {
+            shaderc::IncludeType::Relative => Path::new(requester)
+                .parent()
+                .map(Path::to_path_buf)
+                .unwrap_or_else(|| glsl_root.clone()),
+            shaderc::IncludeType::Standard => glsl_root.clone(),
+        };
+        let candidates = [base.join(requested), glsl_root.join(requested)];
+        for c in candidates {
+            if let Ok(content) = std::fs::read_to_string(&c) {
+                return Ok(shaderc::ResolvedInclude {
+                    resolved_name: c.display().to_string(),
+                    content,
+                });
+            }
+        }
+        Err(format!(
+            "include `{requested}` not found (searched relative to {requester} and glsl/)"
+        ))
+    });
+    opts
+}
+
+/// Kernel `p`'s row of the kernel table: its name, source, defines, SPIR-V file, push
+/// constants, local size, bindings, struct layouts and specialisation constants.
+fn table_entry(table: &mut String, p: &Permutation, root: &Path, spv: &Path, refl: &Reflection) {
+    let defines: Vec<String> = p
+        .defines
+        .iter()
+        .map(|(k, v)| match v {
+            Some(v) => format!("{k}={v}"),
+            None => k.clone(),
+        })
+        .collect();
+    writeln!(table, "    Kernel {{ name: {:?}, source: {:?}, defines: &{:?}, spirv: include_bytes!({:?}), push_constant_size: {}, local_size: {:?},", p.name, p.source.strip_prefix(root).unwrap_or(&p.source).display().to_string(), defines, spv.display().to_string(), refl.push_size, refl.local_size).ok();
+    writeln!(table, "        bindings: &[").ok();
+    for (set, binding, name, kind, ro) in &refl.bindings {
+        writeln!(table, "            Binding {{ set: {set}, binding: {binding}, name: {name:?}, kind: DescriptorKind::{kind}, readonly: {ro} }},").ok();
+    }
+    writeln!(table, "        ],\n        structs: &[").ok();
+    for (name, size, members) in &refl.structs {
+        writeln!(
+            table,
+            "            StructLayout {{ name: {name:?}, extent: {size}, members: &{members:?} }},"
+        )
+        .ok();
+    }
+    writeln!(
+        table,
+        "        ],\n        spec_constants: &{:?},\n        push_struct: {:?},\n    }},",
+        refl.spec_constants
+            .iter()
+            .map(|(n, i)| (n.as_str(), *i))
+            .collect::<Vec<_>>(),
+        refl.push_struct.as_deref()
+    )
+    .ok();
+}
+
 fn main() {
     let root =
         PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
@@ -442,41 +561,7 @@ fn main() {
                 continue;
             }
         };
-        let mut opts = shaderc::CompileOptions::new().expect("shaderc options");
-        opts.set_target_env(
-            shaderc::TargetEnv::Vulkan,
-            shaderc::EnvVersion::Vulkan1_3 as u32,
-        );
-        opts.set_target_spirv(shaderc::SpirvVersion::V1_6);
-        opts.set_source_language(shaderc::SourceLanguage::GLSL);
-        opts.set_optimization_level(shaderc::OptimizationLevel::Performance);
-        opts.set_warnings_as_errors();
-        opts.set_generate_debug_info();
-        for (k, v) in &p.defines {
-            opts.add_macro_definition(k, v.as_deref());
-        }
-        let glsl_root = glsl.clone();
-        opts.set_include_callback(move |requested, ty, requester, _depth| {
-            let base = match ty {
-                shaderc::IncludeType::Relative => Path::new(requester)
-                    .parent()
-                    .map(Path::to_path_buf)
-                    .unwrap_or_else(|| glsl_root.clone()),
-                shaderc::IncludeType::Standard => glsl_root.clone(),
-            };
-            let candidates = [base.join(requested), glsl_root.join(requested)];
-            for c in candidates {
-                if let Ok(content) = std::fs::read_to_string(&c) {
-                    return Ok(shaderc::ResolvedInclude {
-                        resolved_name: c.display().to_string(),
-                        content,
-                    });
-                }
-            }
-            Err(format!(
-                "include `{requested}` not found (searched relative to {requester} and glsl/)"
-            ))
-        });
+        let opts = compile_options(p, &glsl);
         let file_name = p.source.display().to_string();
         match compiler.compile_into_spirv(
             &src,
@@ -508,24 +593,7 @@ fn main() {
                         continue;
                     }
                 };
-                let defines: Vec<String> = p
-                    .defines
-                    .iter()
-                    .map(|(k, v)| match v {
-                        Some(v) => format!("{k}={v}"),
-                        None => k.clone(),
-                    })
-                    .collect();
-                writeln!(table, "    Kernel {{ name: {:?}, source: {:?}, defines: &{:?}, spirv: include_bytes!({:?}), push_constant_size: {}, local_size: {:?},", p.name, p.source.strip_prefix(&root).unwrap_or(&p.source).display().to_string(), defines, spv.display().to_string(), refl.push_size, refl.local_size).ok();
-                writeln!(table, "        bindings: &[").ok();
-                for (set, binding, name, kind, ro) in &refl.bindings {
-                    writeln!(table, "            Binding {{ set: {set}, binding: {binding}, name: {name:?}, kind: DescriptorKind::{kind}, readonly: {ro} }},").ok();
-                }
-                writeln!(table, "        ],\n        structs: &[").ok();
-                for (name, size, members) in &refl.structs {
-                    writeln!(table, "            StructLayout {{ name: {name:?}, extent: {size}, members: &{members:?} }},").ok();
-                }
-                writeln!(table, "        ],\n        spec_constants: &{:?},\n        push_struct: {:?},\n    }},", refl.spec_constants.iter().map(|(n, i)| (n.as_str(), *i)).collect::<Vec<_>>(), refl.push_struct.as_deref()).ok();
+                table_entry(&mut table, p, &root, &spv, &refl);
                 writeln!(
                     consts,
                     "    pub const {}: &Kernel = &super::KERNELS[{index}];",

@@ -64,9 +64,47 @@ fn main() {
             / total
     };
     println!("{}: {} — float PSNR {psnr:.2} dB, 8-bit {psnr8:.2} dB; the worst 1 % of pixels hold {:.0} % of the squared error, the worst 0.1 % {:.0} %", view.name, k.flags(), 100.0 * top(0.01), 100.0 * top(0.001));
-    // Proxies of where the error is, from the approximate render alone: the image's local
-    // contrast, and the coarse level's disagreement with the fine one.
-    let (w, h) = (cam.width, cam.height);
+    proxies(
+        &mut r,
+        &rays,
+        &k.apply(&base),
+        (cam.width, cam.height),
+        &fast,
+        &exact,
+        total,
+    );
+    for n in [256, 1024, 4096] {
+        let mut est = Vec::new();
+        for seed in 0..20 {
+            let at = check::stratified_pixels(cam.width, cam.height, n, seed);
+            let w: Vec<f64> = at.iter().map(|p| p.1).collect();
+            let ea: Vec<_> = at.iter().map(|p| fast[p.0]).collect();
+            let ee: Vec<_> = at.iter().map(|p| exact[p.0]).collect();
+            est.push(check::estimate(&ea, &ee, &w, rays.len(), check::Z_95));
+        }
+        let below = est.iter().filter(|e| e.psnr_lower > psnr).count();
+        let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
+        let (lo, hi) = est
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+                (a.min(e.psnr), b.max(e.psnr))
+            });
+        println!("  {n:>5} check rays, 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}); bound above the truth in {below}/20");
+    }
+}
+
+/// Proxies of where the error is, from the approximate render alone: the image's local
+/// contrast, and the coarse level's disagreement with the fine one; how much of the squared
+/// error (`total` in all) their top pixels hold.
+fn proxies(
+    r: &mut nerfpp::nerf::Renderer,
+    rays: &nerfpp::rays::Rays,
+    opts: &nerfpp::nerf::RenderOptions,
+    (w, h): (usize, usize),
+    fast: &[[f64; 3]],
+    exact: &[[f64; 3]],
+    total: f64,
+) {
     let contrast: Vec<f64> = (0..w * h)
         .map(|i| {
             let (u, v) = (i % w, i / w);
@@ -87,10 +125,10 @@ fn main() {
         .collect();
     let both = r
         .render(
-            &rays,
+            rays,
             &nerfpp::nerf::RenderOptions {
                 all_levels: true,
-                ..k.apply(&base)
+                ..opts.clone()
             },
         )
         .expect("levels");
@@ -102,7 +140,7 @@ fn main() {
         .collect();
     let err: Vec<f64> = fast
         .iter()
-        .zip(&exact)
+        .zip(exact)
         .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
         .collect();
     for (name, proxy) in [("contrast", &contrast), ("coarse-vs-fine", &cascade)] {
@@ -116,23 +154,5 @@ fn main() {
                 / total
         };
         println!("  {name}: its top 1 % of pixels hold {:.0} % of the squared error, top 2 % {:.0} %, top 5 % {:.0} %, top 10 % {:.0} %", 100.0 * held(0.01), 100.0 * held(0.02), 100.0 * held(0.05), 100.0 * held(0.10));
-    }
-    for n in [256, 1024, 4096] {
-        let mut est = Vec::new();
-        for seed in 0..20 {
-            let at = check::stratified_pixels(cam.width, cam.height, n, seed);
-            let w: Vec<f64> = at.iter().map(|p| p.1).collect();
-            let ea: Vec<_> = at.iter().map(|p| fast[p.0]).collect();
-            let ee: Vec<_> = at.iter().map(|p| exact[p.0]).collect();
-            est.push(check::estimate(&ea, &ee, &w, rays.len(), check::Z_95));
-        }
-        let below = est.iter().filter(|e| e.psnr_lower > psnr).count();
-        let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
-        let (lo, hi) = est
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
-                (a.min(e.psnr), b.max(e.psnr))
-            });
-        println!("  {n:>5} check rays, 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}); bound above the truth in {below}/20");
     }
 }

@@ -229,65 +229,9 @@ fn no_user_file_panics_hangs_or_allocates_without_bound() {
         original: std::fs::read(&path_json).expect("path"),
         parse: Box::new(|p| nerfpp::scene::path::read_json(p).is_ok()),
     });
-    // A model file.
-    let model = root.join("model.safetensors");
-    std::fs::copy(fixture("nerfnet_tiny.safetensors"), &model).expect("model");
-    targets.push(Target {
-        name: "model safetensors".into(),
-        file: model.clone(),
-        original: std::fs::read(&model).expect("model"),
-        parse: Box::new(|p| nerfpp::model::Model::load(p).is_ok()),
-    });
-    // Official checkpoints (both containers; the args.txt beside them), and an args.txt.
-    for name in ["model_000096.pth", "model_000096_legacy.pth"] {
-        let f = root.join(name);
-        std::fs::copy(fixture(&format!("official/{name}")), &f).expect("pth");
-        targets.push(Target {
-            name: format!("official {name}"),
-            file: f.clone(),
-            original: std::fs::read(&f).expect("pth"),
-            parse: Box::new(|p| nerfpp::model::pth::read(p, None).is_ok()),
-        });
-    }
-    let args = root.join("args.txt");
-    std::fs::copy(fixture("official/args.txt"), &args).expect("args");
-    let pth = root.join("model_000096.pth");
-    targets.push(Target {
-        name: "official args.txt".into(),
-        file: args.clone(),
-        original: std::fs::read(&args).expect("args"),
-        parse: Box::new(move |_| nerfpp::model::pth::read(&pth, None).is_ok()),
-    });
-    // A nerfstudio camera path and dataparser transform.
-    let ns = root.join("ns_path.json");
-    std::fs::write(
-        &ns,
-        nerfpp::scene::nerfstudio::camera_path_json(&ds.splits["camera_path"], 24.0, None)
-            .to_string(),
-    )
-    .expect("ns");
-    targets.push(Target {
-        name: "nerfstudio camera path".into(),
-        file: ns.clone(),
-        original: std::fs::read(&ns).expect("ns"),
-        parse: Box::new(|p| {
-            std::fs::read_to_string(p)
-                .ok()
-                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-                .filter(nerfpp::scene::nerfstudio::is_camera_path)
-                .map(|v| nerfpp::scene::nerfstudio::parse_camera_path(&v, p, None, None).is_ok())
-                .unwrap_or(false)
-        }),
-    });
-    let dp = root.join("dataparser_transforms.json");
-    std::fs::write(&dp, r#"{"transform": [[1.0, 0.0, 0.0, 0.1], [0.0, 0.0, -1.0, 0.2], [0.0, 1.0, 0.0, -0.3]], "scale": 0.25}"#)
-        .expect("dp");
-    targets.push(Target {
-        name: "nerfstudio dataparser transform".into(),
-        file: dp.clone(),
-        original: std::fs::read(&dp).expect("dp"),
-        parse: Box::new(|p| nerfpp::scene::nerfstudio::DataparserTransform::read(p).is_ok()),
-    });
+    // Model files: nerfpp's, official checkpoints, their args.txt.
+    targets.extend(model_targets(&root));
+    targets.extend(nerfstudio_targets(&root, &ds.splits["camera_path"]));
     // Ray JSON.
     let rays = root.join("rays.json");
     std::fs::write(
@@ -312,4 +256,72 @@ fn no_user_file_panics_hangs_or_allocates_without_bound() {
     });
     fuzz(targets, budget, seed);
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A model file, official checkpoints (both containers; the args.txt beside them), and an
+/// args.txt.
+fn model_targets(root: &Path) -> Vec<Target> {
+    let mut targets = Vec::new();
+    let model = root.join("model.safetensors");
+    std::fs::copy(fixture("nerfnet_tiny.safetensors"), &model).expect("model");
+    targets.push(Target {
+        name: "model safetensors".into(),
+        file: model.clone(),
+        original: std::fs::read(&model).expect("model"),
+        parse: Box::new(|p| nerfpp::model::Model::load(p).is_ok()),
+    });
+    for name in ["model_000096.pth", "model_000096_legacy.pth"] {
+        let f = root.join(name);
+        std::fs::copy(fixture(&format!("official/{name}")), &f).expect("pth");
+        targets.push(Target {
+            name: format!("official {name}"),
+            file: f.clone(),
+            original: std::fs::read(&f).expect("pth"),
+            parse: Box::new(|p| nerfpp::model::pth::read(p, None).is_ok()),
+        });
+    }
+    let args = root.join("args.txt");
+    std::fs::copy(fixture("official/args.txt"), &args).expect("args");
+    let pth = root.join("model_000096.pth");
+    targets.push(Target {
+        name: "official args.txt".into(),
+        file: args.clone(),
+        original: std::fs::read(&args).expect("args"),
+        parse: Box::new(move |_| nerfpp::model::pth::read(&pth, None).is_ok()),
+    });
+    targets
+}
+
+/// A nerfstudio camera path (of `path`) and dataparser transform.
+fn nerfstudio_targets(root: &Path, path: &[nerfpp::scene::dataset::View]) -> Vec<Target> {
+    let mut targets = Vec::new();
+    let ns = root.join("ns_path.json");
+    std::fs::write(
+        &ns,
+        nerfpp::scene::nerfstudio::camera_path_json(path, 24.0, None).to_string(),
+    )
+    .expect("ns");
+    targets.push(Target {
+        name: "nerfstudio camera path".into(),
+        file: ns.clone(),
+        original: std::fs::read(&ns).expect("ns"),
+        parse: Box::new(|p| {
+            std::fs::read_to_string(p)
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .filter(nerfpp::scene::nerfstudio::is_camera_path)
+                .map(|v| nerfpp::scene::nerfstudio::parse_camera_path(&v, p, None, None).is_ok())
+                .unwrap_or(false)
+        }),
+    });
+    let dp = root.join("dataparser_transforms.json");
+    std::fs::write(&dp, r#"{"transform": [[1.0, 0.0, 0.0, 0.1], [0.0, 0.0, -1.0, 0.2], [0.0, 1.0, 0.0, -0.3]], "scale": 0.25}"#)
+        .expect("dp");
+    targets.push(Target {
+        name: "nerfstudio dataparser transform".into(),
+        file: dp.clone(),
+        original: std::fs::read(&dp).expect("dp"),
+        parse: Box::new(|p| nerfpp::scene::nerfstudio::DataparserTransform::read(p).is_ok()),
+    });
+    targets
 }

@@ -318,36 +318,8 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
     // flat to 1e-5 over the emptied bins, and fp32 sample placement there is ill-conditioned:
     // its gradients part from the f64 twin's by ~1e-2 though both cull the same samples. So
     // the first case checks level 0's gradients, the second both levels'.)
-    let hashed = |words: usize, salt: u32| -> Vec<u32> {
-        (0..words as u32)
-            .map(|w| {
-                (0..32).fold(0u32, |acc, b| {
-                    let h = (w * 32 + b + salt)
-                        .wrapping_mul(2_654_435_761)
-                        .rotate_left(13);
-                    acc | (u32::from(h % 10 < 6) << b)
-                })
-            })
-            .collect()
-    };
     for culled in 0..levels {
-        let pick = |m: usize, words: usize, salt: u32| {
-            if m == culled {
-                hashed(words, salt)
-            } else {
-                vec![u32::MAX; words]
-            }
-        };
-        let grid = Occupancy {
-            res,
-            sigma_below: [1.0; 2],
-            levels: (0..levels)
-                .map(|m| pick(m, Occupancy::words_per_level(res), 0))
-                .collect(),
-            bg_levels: (0..levels)
-                .map(|m| pick(m, Occupancy::bg_words_per_level(4), 100))
-                .collect(),
-        };
+        let grid = hashed_grid(res, levels, culled);
         t.set_occupancy(Some(grid.clone())).expect("fits");
         let (l2, g2) = step(&mut t);
         let share = t.evaluated_share();
@@ -482,4 +454,39 @@ fn early_terminated_training_gradients_match_their_twin() {
         }
     }
     assert_no_validation_errors(&ctx);
+}
+
+/// A grid whose level `culled` has about 40 % of its cells cleared by a hash (fg and bg), the
+/// other levels full.
+fn hashed_grid(res: u32, levels: usize, culled: usize) -> nerfpp::nerf::occupancy::Occupancy {
+    use nerfpp::nerf::occupancy::Occupancy;
+    let hashed = |words: usize, salt: u32| -> Vec<u32> {
+        (0..words as u32)
+            .map(|w| {
+                (0..32).fold(0u32, |acc, b| {
+                    let h = (w * 32 + b + salt)
+                        .wrapping_mul(2_654_435_761)
+                        .rotate_left(13);
+                    acc | (u32::from(h % 10 < 6) << b)
+                })
+            })
+            .collect()
+    };
+    let pick = |m: usize, words: usize, salt: u32| {
+        if m == culled {
+            hashed(words, salt)
+        } else {
+            vec![u32::MAX; words]
+        }
+    };
+    Occupancy {
+        res,
+        sigma_below: [1.0; 2],
+        levels: (0..levels)
+            .map(|m| pick(m, Occupancy::words_per_level(res), 0))
+            .collect(),
+        bg_levels: (0..levels)
+            .map(|m| pick(m, Occupancy::bg_words_per_level(4), 100))
+            .collect(),
+    }
 }

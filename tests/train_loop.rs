@@ -278,70 +278,7 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
     let (train, test) = (&curves.train, &curves.test);
     assert_eq!((train.len(), test.len(), curves.lr.len()), (3, 2, 3));
     assert!(train.windows(2).all(|w| w[1].0 >= w[0].0), "{train:?}");
-    // Bad chunks and grids: clear errors naming the flag, before any step (this model's chunk
-    // quantum is 16 rays: 20 is not a multiple, 48 is but exceeds --rays 32).
-    for (flags, want) in [
-        (&["--train-chunk", "0"][..], "--train-chunk 0"),
-        (&["--train-chunk", "20"][..], "multiple of 16"),
-        (&["--train-chunk", "48"][..], "larger than"),
-        (&["--grid", "3"][..], "--grid 3"),
-        (
-            &["--grid", "16", "--grid-alpha", "1.5"][..],
-            "--grid-alpha 1.5",
-        ),
-        (&["--grid", "16", "--grid-every", "0"][..], "--grid-every 0"),
-    ] {
-        let mut args = vec!["--iters", "1"];
-        args.extend_from_slice(flags);
-        let out = tmp_dir("train", "cli_bad");
-        let st = nerfpp_cmd()
-            .args([
-                "train",
-                "--data",
-                root.join("scene").to_str().expect("utf8"),
-                "--out",
-                out.to_str().expect("utf8"),
-                "--config",
-                root.join("cfg.json").to_str().expect("utf8"),
-            ])
-            .args(&args)
-            .output()
-            .expect("runs");
-        let err = String::from_utf8_lossy(&st.stderr);
-        assert!(
-            !st.status.success() && err.contains(want) && !err.contains("panicked"),
-            "{flags:?}: {err}"
-        );
-        assert!(
-            !out.join("metrics.jsonl").exists()
-                || std::fs::read_to_string(out.join("metrics.jsonl"))
-                    .expect("reads")
-                    .is_empty(),
-            "{flags:?}: a step ran"
-        );
-        let _ = std::fs::remove_dir_all(&out);
-    }
-    std::fs::write(root.join("bad.json"), r#"{"n_rays": 3}"#).expect("cfg");
-    let st = nerfpp_cmd()
-        .args([
-            "train",
-            "--data",
-            root.join("scene").to_str().expect("utf8"),
-            "--out",
-            root.join("run2").to_str().expect("utf8"),
-            "--config",
-            root.join("bad.json").to_str().expect("utf8"),
-        ])
-        .output()
-        .expect("runs");
-    let err = String::from_utf8_lossy(&st.stderr);
-    assert!(
-        !st.status.success()
-            && err.contains("bad.json")
-            && err.contains("unknown field `n_rays`")
-            && !err.contains("panicked"),
-        "{err}"
-    );
+    bad_flags_are_clear_errors_before_any_step(&root);
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -445,4 +382,72 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     .expect("config");
     assert_eq!(saved.iters, 6, "the safe change is recorded");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Bad chunks and grids, and an unknown config field: clear errors naming the flag or the
+/// file, before any step (this model's chunk quantum is 16 rays: 20 is not a multiple, 48 is
+/// but exceeds --rays 32).
+fn bad_flags_are_clear_errors_before_any_step(root: &std::path::Path) {
+    for (flags, want) in [
+        (&["--train-chunk", "0"][..], "--train-chunk 0"),
+        (&["--train-chunk", "20"][..], "multiple of 16"),
+        (&["--train-chunk", "48"][..], "larger than"),
+        (&["--grid", "3"][..], "--grid 3"),
+        (
+            &["--grid", "16", "--grid-alpha", "1.5"][..],
+            "--grid-alpha 1.5",
+        ),
+        (&["--grid", "16", "--grid-every", "0"][..], "--grid-every 0"),
+    ] {
+        let mut args = vec!["--iters", "1"];
+        args.extend_from_slice(flags);
+        let out = tmp_dir("train", "cli_bad");
+        let st = nerfpp_cmd()
+            .args([
+                "train",
+                "--data",
+                root.join("scene").to_str().expect("utf8"),
+                "--out",
+                out.to_str().expect("utf8"),
+                "--config",
+                root.join("cfg.json").to_str().expect("utf8"),
+            ])
+            .args(&args)
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&st.stderr);
+        assert!(
+            !st.status.success() && err.contains(want) && !err.contains("panicked"),
+            "{flags:?}: {err}"
+        );
+        assert!(
+            !out.join("metrics.jsonl").exists()
+                || std::fs::read_to_string(out.join("metrics.jsonl"))
+                    .expect("reads")
+                    .is_empty(),
+            "{flags:?}: a step ran"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    std::fs::write(root.join("bad.json"), r#"{"n_rays": 3}"#).expect("cfg");
+    let st = nerfpp_cmd()
+        .args([
+            "train",
+            "--data",
+            root.join("scene").to_str().expect("utf8"),
+            "--out",
+            root.join("run2").to_str().expect("utf8"),
+            "--config",
+            root.join("bad.json").to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        !st.status.success()
+            && err.contains("bad.json")
+            && err.contains("unknown field `n_rays`")
+            && !err.contains("panicked"),
+        "{err}"
+    );
 }

@@ -133,7 +133,8 @@ pub struct CompactedBackward<'a> {
     pub stat: u32,
 }
 
-/// Records level `m`'s backward pass (after its forward in the same recorder).
+/// Records level `m`'s backward pass (after its forward in the same recorder): the forward's
+/// list reversed, one step per stage.
 pub fn record_level_backward<'a>(
     rec: &mut Recorder<'a>,
     pipes: &'a BackwardPipes,
@@ -142,10 +143,37 @@ pub fn record_level_backward<'a>(
     io: &LevelGrads<'a>,
     weights: &BackwardWeights<'a>,
 ) -> Result<(), GpuError> {
-    let n = io.n_rays;
     let n_s = cfg.samples_at(m);
-    let total = n * n_s;
     // composite_bwd: loss and ∂L/∂raw of both volumes.
+    record_composite_bwd(rec, pipes, io, n_s)?;
+    // A bounded scene has no background to carry back into.
+    for (vol, r) in [(Volume::Fg, &io.volumes[0]), (Volume::Bg, &io.volumes[1])]
+        .into_iter()
+        .take(cfg.volumes().len())
+    {
+        let net = net_index(m, vol) as u32;
+        let tp = TrainPush {
+            n_samples: (io.n_rays * n_s) as u32,
+            net,
+            samples_per_ray: n_s as u32,
+            rec_stride: r.rec,
+            grec_stride: r.grec_stride,
+            ..Default::default()
+        };
+        record_mlp_bwd(rec, pipes, io, weights, r, vol as usize, &tp)?;
+        record_wgrad(rec, pipes, io, r, vol as usize, &tp)?;
+    }
+    Ok(())
+}
+
+/// `composite_bwd`: the level's loss and ∂L/∂raw of both volumes.
+fn record_composite_bwd<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a BackwardPipes,
+    io: &LevelGrads<'a>,
+    n_s: usize,
+) -> Result<(), GpuError> {
+    let n = io.n_rays;
     let tp = TrainPush {
         n_rays: n as u32,
         n_samples: n_s as u32,
@@ -170,126 +198,133 @@ pub fn record_level_backward<'a>(
         ],
         &tp,
         pipes.composite_bwd.groups(n, 1),
-    )?;
-    // A bounded scene has no background to carry back into.
-    for (vol, r) in [(Volume::Fg, fg), (Volume::Bg, bg)]
-        .into_iter()
-        .take(cfg.volumes().len())
-    {
-        let net = net_index(m, vol) as u32;
-        let tp = TrainPush {
-            n_samples: total as u32,
-            net,
-            samples_per_ray: n_s as u32,
-            rec_stride: r.rec,
-            grec_stride: r.grec_stride,
-            ..Default::default()
-        };
-        // mlp_bwd: the same records in and out on either path; only the weights differ.
-        let (pipe, w, nets, per_group) = match *weights {
-            BackwardWeights::Coopmat { pipe, w16, nets } => {
-                (pipe, ("w16", w16), nets, BWD_COOPMAT_TILE)
-            }
-            BackwardWeights::Portable { params, nets } => (
-                &pipes.mlp_bwd,
-                ("params", params),
-                nets,
-                pipes.mlp_bwd.per_group(BWD_MLP_SPT),
-            ),
-        };
-        let mut bind = vec![
-            w,
-            ("nets", nets),
-            ("acts", r.acts),
-            ("d_raw", r.d_raw),
-            ("grec", r.grec),
-        ];
-        let v = vol as usize;
-        match &io.compacted {
-            Some(c) => {
-                // Only the samples the forward evaluated (its list), on a grid the device
-                // sizes from the list's length.
-                bind.push(("live", c.live[v]));
-                pipe.keep_declared(&mut bind);
-                let apush = ArgsPush {
-                    per_group,
-                    stat: c.stat + v as u32,
-                    ..Default::default()
-                };
-                rec.dispatch(
-                    c.args_pipe,
-                    &[("live", c.live[v]), ("args", c.args), ("stats", c.stats)],
-                    &apush,
-                    [1, 1, 1],
-                )?;
-                let tp = TrainPush { compacted: 1, ..tp };
-                rec.dispatch_indirect(pipe, &bind, &tp, c.args)?;
-            }
-            None => {
-                if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
-                    bind.push(("live", r.d_raw)); // not read (compacted = 0)
-                }
-                rec.dispatch(pipe, &bind, &tp, grid(total, per_group))?;
-            }
+    )
+}
+
+/// `mlp_bwd` (or `mlp_bwd_coopmat`) of volume `v`: the same records in and out on either
+/// path, only the weights differ; after a compacted forward only the samples it evaluated
+/// (its list), on a grid the device sizes from the list's length.
+fn record_mlp_bwd<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a BackwardPipes,
+    io: &LevelGrads<'a>,
+    weights: &BackwardWeights<'a>,
+    r: &VolumeRecords<'a>,
+    v: usize,
+    tp: &TrainPush,
+) -> Result<(), GpuError> {
+    let (pipe, w, nets, per_group) = match *weights {
+        BackwardWeights::Coopmat { pipe, w16, nets } => {
+            (pipe, ("w16", w16), nets, BWD_COOPMAT_TILE)
         }
-        // wgrad + wgrad_reduce per layer, over chunks of samples.
-        let desc = &io.nets_host[net as usize];
-        let chunk = wgrad_chunk_samples(r.rec, r.grec_stride);
-        let chunks = (total as u32).div_ceil(chunk);
-        for li in 0..(desc.n_base as usize + 4) {
-            let l = &desc.layers[li];
-            let elements = l.n_out.div_ceil(4) as usize * 4 * (l.n_in as usize + 1);
-            for first in (0..chunks).step_by(WGRAD_MAX_CHUNKS as usize) {
-                let tp = TrainPush {
-                    layer: li as u32,
-                    chunk_samples: chunk,
-                    chunk_first: first,
-                    chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
-                    accumulate: u32::from(first > 0 || io.accumulate),
-                    masked: u32::from(io.compacted.is_some()),
-                    ..tp
-                };
-                // The cooperative-matrix wgrad has no mask: a compacted level takes the
-                // portable one.
-                let coop = pipes
-                    .wgrad_coopmat
-                    .as_ref()
-                    .filter(|_| io.compacted.is_none());
-                let (wgrad, tiles) = match coop {
-                    Some(pipe) => (
-                        pipe,
-                        [
-                            (l.n_in + 1).div_ceil(WGRAD_COOPMAT_TILE[1]),
-                            l.n_out.div_ceil(WGRAD_COOPMAT_TILE[0]),
-                            tp.chunk_count,
-                        ],
-                    ),
-                    None => (
-                        &pipes.wgrad,
-                        [
-                            (l.n_in + 1).div_ceil(pipes.wgrad.per_group(WGRAD_COLUMNS_PER_LANE)),
-                            l.n_out.div_ceil(WGRAD_OUTPUTS),
-                            tp.chunk_count,
-                        ],
-                    ),
-                };
-                let mask = io.compacted.as_ref().map_or(r.grec, |c| c.mask[v]);
-                let mut bind = vec![
-                    ("nets", io.nets),
-                    ("acts", r.acts),
-                    ("grec", r.grec),
-                    ("part", io.wpart),
-                    ("mask", mask), // read where masked
-                ];
-                wgrad.keep_declared(&mut bind);
-                rec.dispatch(wgrad, &bind, &tp, tiles)?;
-                rec.dispatch(
-                    &pipes.wgrad_reduce,
-                    &[("nets", io.nets), ("part", io.wpart), ("grads", io.grads)],
-                    &tp,
-                    pipes.wgrad_reduce.groups(elements, 1),
-                )?;
+        BackwardWeights::Portable { params, nets } => (
+            &pipes.mlp_bwd,
+            ("params", params),
+            nets,
+            pipes.mlp_bwd.per_group(BWD_MLP_SPT),
+        ),
+    };
+    let mut bind = vec![
+        w,
+        ("nets", nets),
+        ("acts", r.acts),
+        ("d_raw", r.d_raw),
+        ("grec", r.grec),
+    ];
+    match &io.compacted {
+        Some(c) => {
+            bind.push(("live", c.live[v]));
+            pipe.keep_declared(&mut bind);
+            let apush = ArgsPush {
+                per_group,
+                stat: c.stat + v as u32,
+                ..Default::default()
+            };
+            rec.dispatch(
+                c.args_pipe,
+                &[("live", c.live[v]), ("args", c.args), ("stats", c.stats)],
+                &apush,
+                [1, 1, 1],
+            )?;
+            let tp = TrainPush {
+                compacted: 1,
+                ..*tp
+            };
+            rec.dispatch_indirect(pipe, &bind, &tp, c.args)
+        }
+        None => {
+            if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
+                bind.push(("live", r.d_raw)); // not read (compacted = 0)
             }
+            rec.dispatch(pipe, &bind, tp, grid(tp.n_samples as usize, per_group))
+        }
+    }
+}
+
+/// `wgrad` + `wgrad_reduce` of volume `v`, per layer, over chunks of samples. The
+/// cooperative-matrix wgrad has no mask: a compacted level takes the portable one.
+fn record_wgrad<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a BackwardPipes,
+    io: &LevelGrads<'a>,
+    r: &VolumeRecords<'a>,
+    v: usize,
+    tp: &TrainPush,
+) -> Result<(), GpuError> {
+    let desc = &io.nets_host[tp.net as usize];
+    let chunk = wgrad_chunk_samples(r.rec, r.grec_stride);
+    let chunks = tp.n_samples.div_ceil(chunk);
+    for li in 0..(desc.n_base as usize + 4) {
+        let l = &desc.layers[li];
+        let elements = l.n_out.div_ceil(4) as usize * 4 * (l.n_in as usize + 1);
+        for first in (0..chunks).step_by(WGRAD_MAX_CHUNKS as usize) {
+            let tp = TrainPush {
+                layer: li as u32,
+                chunk_samples: chunk,
+                chunk_first: first,
+                chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
+                accumulate: u32::from(first > 0 || io.accumulate),
+                masked: u32::from(io.compacted.is_some()),
+                ..*tp
+            };
+            let coop = pipes
+                .wgrad_coopmat
+                .as_ref()
+                .filter(|_| io.compacted.is_none());
+            let (wgrad, tiles) = match coop {
+                Some(pipe) => (
+                    pipe,
+                    [
+                        (l.n_in + 1).div_ceil(WGRAD_COOPMAT_TILE[1]),
+                        l.n_out.div_ceil(WGRAD_COOPMAT_TILE[0]),
+                        tp.chunk_count,
+                    ],
+                ),
+                None => (
+                    &pipes.wgrad,
+                    [
+                        (l.n_in + 1).div_ceil(pipes.wgrad.per_group(WGRAD_COLUMNS_PER_LANE)),
+                        l.n_out.div_ceil(WGRAD_OUTPUTS),
+                        tp.chunk_count,
+                    ],
+                ),
+            };
+            let mask = io.compacted.as_ref().map_or(r.grec, |c| c.mask[v]);
+            let mut bind = vec![
+                ("nets", io.nets),
+                ("acts", r.acts),
+                ("grec", r.grec),
+                ("part", io.wpart),
+                ("mask", mask), // read where masked
+            ];
+            wgrad.keep_declared(&mut bind);
+            rec.dispatch(wgrad, &bind, &tp, tiles)?;
+            rec.dispatch(
+                &pipes.wgrad_reduce,
+                &[("nets", io.nets), ("part", io.wpart), ("grads", io.grads)],
+                &tp,
+                pipes.wgrad_reduce.groups(elements, 1),
+            )?;
         }
     }
     Ok(())

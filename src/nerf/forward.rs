@@ -4,13 +4,14 @@
 //! the MLP evaluates) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
-use crate::abi::render::{
-    ArgsPush, CompositePush, CullPush, LatticePush, MarchPush, MlpPush, SamplePush, LIVE_IDS,
-};
+use crate::abi::render::{CompositePush, LatticePush, MlpPush, SamplePush};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
+
+mod culled;
+use culled::record_culled_mlp;
 
 /// The pipelines of one level's forward pass.
 pub struct ForwardPipes {
@@ -248,7 +249,34 @@ impl LevelOptions {
     }
 }
 
-/// Records level `m` for the `io.n_rays` rays.
+/// One volume's MLP at a level: its pipeline, where its samples' depths are and where its
+/// raw outputs go.
+#[derive(Clone, Copy)]
+pub(super) struct VolumeMlp<'a> {
+    pipe: &'a Pipeline,
+    z: &'a Buffer,
+    raw: &'a Buffer,
+    volume: Volume,
+    /// 0: fg, 1: bg (the index of the per-volume buffers and pipelines).
+    v: usize,
+}
+
+/// A level's sizes: its index, rays and samples per ray.
+#[derive(Clone, Copy)]
+pub(super) struct LevelSize {
+    m: usize,
+    n: usize,
+    n_s: usize,
+}
+
+impl LevelSize {
+    fn samples(&self) -> usize {
+        self.n * self.n_s
+    }
+}
+
+/// Records level `m` for the `io.n_rays` rays: one line per stage, a variant (the density
+/// lattice, the compacted MLP) swapping one of them.
 pub fn record_level<'a>(
     rec: &mut Recorder<'a>,
     pipes: &'a ForwardPipes,
@@ -258,13 +286,68 @@ pub fn record_level<'a>(
     mlp: &MlpParams<'a>,
     opts: LevelOptions,
 ) -> Result<(), GpuError> {
-    let n = io.n_rays;
-    let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
-    let n_s = cfg.samples_at(m);
+    let size = LevelSize {
+        m,
+        n: io.n_rays,
+        n_s: cfg.samples_at(m),
+    };
     let opts = LevelOptions {
         background: opts.background && cfg.background.is_nerf(),
         ..opts
     };
+    // rays → samples
+    record_samples(rec, pipes, cfg, io, &opts, size)?;
+    // samples → encoding → MLP
+    let volumes = [
+        VolumeMlp {
+            pipe: &pipes.mlp_fwd_fg,
+            z: io.fg_z,
+            raw: io.fg_raw,
+            volume: Volume::Fg,
+            v: 0,
+        },
+        VolumeMlp {
+            pipe: &pipes.mlp_fwd_bg,
+            z: io.bg_z,
+            raw: io.bg_raw,
+            volume: Volume::Bg,
+            v: 1,
+        },
+    ];
+    for vm in volumes
+        .into_iter()
+        .take(if opts.background { 2 } else { 1 })
+    {
+        let push = MlpPush {
+            n_samples: size.samples() as u32,
+            samples_per_ray: size.n_s as u32,
+            net: net_index(m, vm.volume) as u32,
+            colour: u32::from(opts.colour),
+            ..Default::default()
+        };
+        match (vm.volume, io.lattice) {
+            (Volume::Fg, Some(lat)) => record_lattice(rec, pipes, io, vm, lat, size)?,
+            _ if opts.culls(vm.volume, io.grid.is_some()) => {
+                record_culled_mlp(rec, pipes, io, mlp, &opts, vm, push, size)?
+            }
+            _ => record_mlp(rec, io, mlp, vm, &push, size)?,
+        }
+    }
+    // MLP → compositing
+    record_composite(rec, pipes, io, size, opts.write_weights, !opts.background)
+}
+
+/// rays → samples: `sample_fg`, and `sample_bg` where the background runs.
+fn record_samples<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a ForwardPipes,
+    cfg: &ModelConfig,
+    io: &LevelIo<'a>,
+    opts: &LevelOptions,
+    size: LevelSize,
+) -> Result<(), GpuError> {
+    let LevelSize { m, n, .. } = size;
+    let n_prev = if m == 0 { 0 } else { cfg.samples_at(m - 1) };
     let sp = SamplePush {
         n_rays: n as u32,
         level: m as u32,
@@ -276,7 +359,6 @@ pub fn record_level<'a>(
         adaptive: opts.adaptive,
     };
     let [fz_prev, fw_prev, bz_prev, bw_prev, out_prev] = io.prev;
-    // rays → samples
     rec.dispatch(
         &pipes.sample_fg,
         &[
@@ -303,188 +385,103 @@ pub fn record_level<'a>(
             pipes.sample_bg.groups(n, 1),
         )?;
     }
-    // samples → encoding → MLP
-    let total = n * n_s;
-    let volumes = [
-        (&pipes.mlp_fwd_fg, io.fg_z, io.fg_raw, Volume::Fg, 0),
-        (&pipes.mlp_fwd_bg, io.bg_z, io.bg_raw, Volume::Bg, 1),
-    ];
-    let composite = |rec: &mut Recorder<'a>, skip_bg: bool| {
-        let push = CompositePush {
-            n_rays: n as u32,
-            n_samples: n_s as u32,
-            write_weights: u32::from(opts.write_weights),
-            skip_bg: u32::from(skip_bg),
-        };
-        rec.dispatch(
-            &pipes.composite_fwd,
-            &[
-                ("rays", io.rays),
-                ("far", io.far),
-                ("fg_z", io.fg_z),
-                ("bg_z", io.bg_z),
-                ("fg_raw", io.fg_raw),
-                ("bg_raw", io.bg_raw),
-                ("result", io.out),
-                ("fg_w", io.fg_w),
-                ("bg_w", io.bg_w),
-            ],
-            &push,
-            pipes.composite_fwd.groups(n, 1),
-        )
+    Ok(())
+}
+
+/// MLP → compositing: `composite_fwd` (both volumes, Eq. 4; `skip_bg`: the foreground alone).
+pub(super) fn record_composite<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a ForwardPipes,
+    io: &LevelIo<'a>,
+    size: LevelSize,
+    write_weights: bool,
+    skip_bg: bool,
+) -> Result<(), GpuError> {
+    let push = CompositePush {
+        n_rays: size.n as u32,
+        n_samples: size.n_s as u32,
+        write_weights: u32::from(write_weights),
+        skip_bg: u32::from(skip_bg),
     };
-    for (pipe, z, raw, volume, v) in volumes
-        .into_iter()
-        .take(if opts.background { 2 } else { 1 })
-    {
-        let mut push = MlpPush {
-            n_samples: total as u32,
-            samples_per_ray: n_s as u32,
-            net: net_index(m, volume) as u32,
-            colour: u32::from(opts.colour),
-            ..Default::default()
-        };
-        if let (Volume::Fg, Some(lat)) = (volume, io.lattice) {
-            let Some(pipe) = pipes.lattice_fg.as_ref() else {
-                return Err(GpuError::Layout {
-                    kernel: "lattice_fg".into(),
-                    reason: "a density lattice without its pipeline".into(),
-                });
-            };
-            let lpush = LatticePush {
-                n_samples: total as u32,
-                samples_per_ray: n_s as u32,
-                res: lat.res,
-                first: lat.first,
-            };
-            rec.dispatch(
-                pipe,
-                &[
-                    ("rays", io.rays),
-                    ("z", z),
-                    ("raw", raw),
-                    ("lattice", lat.sigma),
-                ],
-                &lpush,
-                pipe.groups(total, 1),
-            )?;
-            continue;
-        }
-        let mut bind: Vec<(&'static str, &'a Buffer)> =
-            vec![("rays", io.rays), ("z", z), ("raw", raw)];
-        if let Some(acts) = io.acts {
-            bind.push(("acts", acts[v]));
-        }
-        if !opts.culls(volume, io.grid.is_some()) {
-            if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
-                bind.push(("live", z)); // not read (compacted = 0)
-            }
-            let per_group = mlp.bind(pipe, &mut bind);
-            rec.dispatch(pipe, &bind, &push, grid(total, per_group))?;
-            continue;
-        }
-        // Leaving samples out: per segment, compact the samples still needed into `live`,
-        // size the MLP's grid by their count on the device, evaluate them, and composite the
-        // segment into the rays' transmittance (early ray termination only).
-        let (Some(cp), Some(cio)) = (pipes.cull.as_ref(), io.cull_io) else {
-            return Err(GpuError::Layout {
-                kernel: pipe.kernel.name.into(),
-                reason: "samples left out without cull pipelines or their buffers".into(),
-            });
-        };
-        let live = cio.live;
-        let grid_ref = io.grid.map(|g| g[v]);
-        let spent = volume == Volume::Bg && opts.spent_below > 0.0;
-        let stop = opts.stop_below > 0.0;
-        let seg = if stop {
-            (opts.segment.max(1) as usize).min(n_s)
-        } else {
-            n_s
-        };
-        let mut cbind: Vec<(&str, &'a Buffer)> = vec![
+    rec.dispatch(
+        &pipes.composite_fwd,
+        &[
             ("rays", io.rays),
-            ("z", z),
-            ("raw", raw),
-            ("live", live[v]),
-            ("trans", cio.trans),
-            // Unused bindings get any buffer (the kernel does not read them then).
-            ("occ", grid_ref.map_or(live[v], |g| g.bits)),
-            ("mask", cio.mask.map_or(live[v], |m| m[v])),
-        ];
-        if volume == Volume::Bg {
-            if spent {
-                // The foreground's transmittance per ray, before the background runs.
-                composite(rec, true)?;
-            }
-            cbind.push(("spent", io.out));
-        }
-        cp.cull[v].keep_declared(&mut cbind);
-        if stop && volume == Volume::Fg {
-            rec.fill(cio.trans, (n * 4) as u64, 1.0f32.to_bits(), "march reset");
-        }
-        push.compacted = 1;
-        bind.push(("live", live[v]));
-        let per_group = mlp.bind(pipe, &mut bind);
-        for first in (0..n_s).step_by(seg) {
-            let len = seg.min(n_s - first);
-            rec.fill(live[v], (LIVE_IDS * 4) as u64, 0, "cull reset");
-            let cpush = CullPush {
-                n_samples: total as u32,
-                samples_per_ray: n_s as u32,
-                spent_below: if spent { opts.spent_below } else { 0.0 },
-                grid_res: grid_ref.map_or(0, |g| g.res),
-                grid_word: grid_ref.map_or(0, |g| g.word),
-                stop_below: opts.stop_below,
-                seg_first: first as u32,
-                seg_len: len as u32,
-                write_mask: u32::from(cio.mask.is_some()),
-                empty_intervals: u32::from(opts.adaptive > 0.0),
-                ..Default::default()
-            };
-            rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;
-            let apush = ArgsPush {
-                per_group,
-                stat: (2 * m + v) as u32,
-                ..Default::default()
-            };
-            rec.dispatch(
-                &cp.dispatch_args,
-                &[("live", live[v]), ("args", cio.args), ("stats", cio.stats)],
-                &apush,
-                [1, 1, 1],
-            )?;
-            rec.dispatch_indirect(pipe, &bind, &push, cio.args)?;
-            if stop && (first + len < n_s || (volume == Volume::Fg && opts.background)) {
-                let mpush = MarchPush {
-                    n_rays: n as u32,
-                    samples_per_ray: n_s as u32,
-                    seg_first: first as u32,
-                    seg_len: len as u32,
-                };
-                let mut mbind: Vec<(&str, &'a Buffer)> = vec![
-                    ("rays", io.rays),
-                    ("far", io.far),
-                    ("z", z),
-                    ("raw", raw),
-                    ("trans", cio.trans),
-                ];
-                cp.march[v].keep_declared(&mut mbind);
-                rec.dispatch(&cp.march[v], &mbind, &mpush, cp.march[v].groups(n, 1))?;
-            }
-        }
-        if cio.mask.is_some() && seg < n_s {
-            // Training: `live` holds the last segment's samples; the backward carries back
-            // every segment's, so gather them again from the masks the segments wrote.
-            rec.fill(live[v], (LIVE_IDS * 4) as u64, 0, "cull reset");
-            let cpush = CullPush {
-                n_samples: total as u32,
-                samples_per_ray: n_s as u32,
-                from_mask: 1,
-                ..Default::default()
-            };
-            rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(total, 1))?;
-        }
+            ("far", io.far),
+            ("fg_z", io.fg_z),
+            ("bg_z", io.bg_z),
+            ("fg_raw", io.fg_raw),
+            ("bg_raw", io.bg_raw),
+            ("result", io.out),
+            ("fg_w", io.fg_w),
+            ("bg_w", io.bg_w),
+        ],
+        &push,
+        pipes.composite_fwd.groups(size.n, 1),
+    )
+}
+
+/// The foreground's σ from a density lattice instead of its MLP (`lattice_fg`).
+fn record_lattice<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a ForwardPipes,
+    io: &LevelIo<'a>,
+    vm: VolumeMlp<'a>,
+    lat: LatticeRef<'a>,
+    size: LevelSize,
+) -> Result<(), GpuError> {
+    let Some(pipe) = pipes.lattice_fg.as_ref() else {
+        return Err(GpuError::Layout {
+            kernel: "lattice_fg".into(),
+            reason: "a density lattice without its pipeline".into(),
+        });
+    };
+    let total = size.samples();
+    let push = LatticePush {
+        n_samples: total as u32,
+        samples_per_ray: size.n_s as u32,
+        res: lat.res,
+        first: lat.first,
+    };
+    rec.dispatch(
+        pipe,
+        &[
+            ("rays", io.rays),
+            ("z", vm.z),
+            ("raw", vm.raw),
+            ("lattice", lat.sigma),
+        ],
+        &push,
+        pipe.groups(total, 1),
+    )
+}
+
+/// The bindings every MLP dispatch of a volume has: rays, depths, outputs, and (training) the
+/// activation records.
+pub(super) fn mlp_bindings<'a>(
+    io: &LevelIo<'a>,
+    vm: VolumeMlp<'a>,
+) -> Vec<(&'static str, &'a Buffer)> {
+    let mut bind = vec![("rays", io.rays), ("z", vm.z), ("raw", vm.raw)];
+    if let Some(acts) = io.acts {
+        bind.push(("acts", acts[vm.v]));
     }
-    // MLP → compositing
-    composite(rec, !opts.background)
+    bind
+}
+
+/// The MLP over every sample of the volume (`mlp_fwd_*`, one direct dispatch).
+fn record_mlp<'a>(
+    rec: &mut Recorder<'a>,
+    io: &LevelIo<'a>,
+    mlp: &MlpParams<'a>,
+    vm: VolumeMlp<'a>,
+    push: &MlpPush,
+    size: LevelSize,
+) -> Result<(), GpuError> {
+    let mut bind = mlp_bindings(io, vm);
+    if vm.pipe.kernel.bindings.iter().any(|b| b.name == "live") {
+        bind.push(("live", vm.z)); // not read (compacted = 0)
+    }
+    let per_group = mlp.bind(vm.pipe, &mut bind);
+    rec.dispatch(vm.pipe, &bind, push, grid(size.samples(), per_group))
 }

@@ -46,6 +46,117 @@ struct CoopBackward {
     n16: u32,
 }
 
+impl Pipes {
+    /// The trainer's kernels: the forward's `TRAIN` permutations at `tile`, the backward's,
+    /// Adam.
+    fn new(
+        ctx: &Context,
+        model: &Model,
+        numeric: NumericMode,
+        tile: MlpTile,
+        wgrad_coopmat: Option<Pipeline>,
+    ) -> Result<Self, RenderError> {
+        let off = [numeric.spec()];
+        let mlp_spec = [
+            ("SPT", tile.spt),
+            ("ACC_V", tile.acc),
+            ("KU", tile.unroll),
+            numeric.spec(),
+        ];
+        Ok(Pipes {
+            forward: ForwardPipes {
+                sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
+                sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
+                mlp_fwd_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
+                mlp_fwd_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
+                composite_fwd: Pipeline::new(
+                    ctx,
+                    k::COMPOSITE_FWD,
+                    &composite_spec(&model.config, numeric),
+                )?,
+                cull: None,
+                lattice_fg: None,
+            },
+            backward: BackwardPipes {
+                composite_bwd: Pipeline::new(
+                    ctx,
+                    k::COMPOSITE_BWD,
+                    &composite_spec(&model.config, numeric),
+                )?,
+                mlp_bwd: Pipeline::new(
+                    ctx,
+                    k::MLP_BWD,
+                    &[("SPT", BWD_MLP_SPT), ("ACC_V", BWD_MLP_ACC)],
+                )?,
+                wgrad: Pipeline::new(
+                    ctx,
+                    wgrad_kernel(ctx.info().subgroup_size),
+                    &[("OUTS", WGRAD_OUTPUTS), ("CPL", WGRAD_COLUMNS_PER_LANE)],
+                )?,
+                wgrad_coopmat,
+                wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
+            },
+            adam: Pipeline::new(ctx, k::ADAM, &[])?,
+        })
+    }
+}
+
+impl CoopBackward {
+    /// The cooperative-matrix backward MLP at `s`: its kernels, the fp16 arena (filled by
+    /// pack_f16 before every pass) and its map from the fp32 arena. The backward MLP's K
+    /// blocks run over a layer's outputs, padded to a multiple of N and K by the arena
+    /// (checked at every listed shape by reference::mlp_bwd_coopmat).
+    fn new(
+        ctx: &Context,
+        model: &Model,
+        s: crate::nerf::coopmat::Shape,
+    ) -> Result<Self, RenderError> {
+        let (src, _, nets16) = crate::nerf::coopmat::source_map(model, s)?;
+        let spec = [("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)];
+        Ok(CoopBackward {
+            pack_f16: Pipeline::new(ctx, k::PACK_F16, &[])?,
+            mlp_bwd_coopmat: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
+            w16: Buffer::new(
+                ctx,
+                "train.params_f16",
+                2 * src.len() as u64,
+                Memory::Device,
+            )?,
+            src: Buffer::from_slice(ctx, "train.f16_source", &src)?,
+            nets: Buffer::from_slice(ctx, "train.nets_f16", &nets16)?,
+            n16: src.len() as u32,
+        })
+    }
+}
+
+/// The cooperative-matrix weight gradient at `coop_shape`, where it fits the device.
+fn wgrad_coopmat(
+    ctx: &Context,
+    coop_shape: Option<crate::nerf::coopmat::Shape>,
+) -> Result<Option<Pipeline>, RenderError> {
+    // The weight gradient deals its sub-tiles to the workgroup's subgroups; a shape too
+    // fine for the device's widest subgroup keeps the portable wgrad.
+    let max_subgroup = ctx.info().max_subgroup_size.max(ctx.info().subgroup_size);
+    let wgrad_coop_shape =
+        coop_shape.filter(
+            |&s| match crate::nerf::coopmat::wgrad_refusal(s, max_subgroup) {
+                Some(why) => {
+                    log::info!("portable weight gradient: {why}");
+                    false
+                }
+                None => true,
+            },
+        );
+    Ok(match wgrad_coop_shape {
+        Some(s) => Some(Pipeline::new(
+            ctx,
+            k::WGRAD_COOPMAT,
+            &[("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)],
+        )?),
+        None => None,
+    })
+}
+
 pub struct Trainer {
     ctx: Context,
     template: Model,
@@ -112,92 +223,14 @@ impl Trainer {
         // The backward MLP's K blocks run over a layer's outputs, padded to a multiple of N and
         // K by the arena (checked at every listed shape by reference::mlp_bwd_coopmat).
         let coop_bwd = match coop_shape {
-            Some(s) => {
-                // The fp16 weights themselves come from pack_f16 before every pass.
-                let (src, _, nets16) = crate::nerf::coopmat::source_map(model, s)?;
-                let spec = [("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)];
-                Some(CoopBackward {
-                    pack_f16: Pipeline::new(ctx, k::PACK_F16, &[])?,
-                    mlp_bwd_coopmat: Pipeline::new(ctx, k::MLP_BWD_COOPMAT, &spec)?,
-                    w16: Buffer::new(
-                        ctx,
-                        "train.params_f16",
-                        2 * src.len() as u64,
-                        Memory::Device,
-                    )?,
-                    src: Buffer::from_slice(ctx, "train.f16_source", &src)?,
-                    nets: Buffer::from_slice(ctx, "train.nets_f16", &nets16)?,
-                    n16: src.len() as u32,
-                })
-            }
-            _ => None,
-        };
-        // The weight gradient deals its sub-tiles to the workgroup's subgroups; a shape too
-        // fine for the device's widest subgroup keeps the portable wgrad.
-        let max_subgroup = ctx.info().max_subgroup_size.max(ctx.info().subgroup_size);
-        let wgrad_coop_shape =
-            coop_shape.filter(
-                |&s| match crate::nerf::coopmat::wgrad_refusal(s, max_subgroup) {
-                    Some(why) => {
-                        log::info!("portable weight gradient: {why}");
-                        false
-                    }
-                    None => true,
-                },
-            );
-        let wgrad_coopmat = match wgrad_coop_shape {
-            Some(s) => Some(Pipeline::new(
-                ctx,
-                k::WGRAD_COOPMAT,
-                &[("CM_M", s.m), ("CM_N", s.n), ("CM_K", s.k)],
-            )?),
+            Some(shape) => Some(CoopBackward::new(ctx, model, shape)?),
             None => None,
         };
-        let off = [numeric.spec()];
+        let wgrad_coopmat = wgrad_coopmat(ctx, coop_shape)?;
         // The renderer's default tile shape for this driver (the grid of `mlp_fwd_train_*` is
         // derived from its samples per invocation).
         let tile = MlpTile::default_for(ctx.info());
-        let mlp_spec = [
-            ("SPT", tile.spt),
-            ("ACC_V", tile.acc),
-            ("KU", tile.unroll),
-            numeric.spec(),
-        ];
-        let pipes = Pipes {
-            forward: ForwardPipes {
-                sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
-                sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
-                mlp_fwd_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
-                mlp_fwd_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
-                composite_fwd: Pipeline::new(
-                    ctx,
-                    k::COMPOSITE_FWD,
-                    &composite_spec(&model.config, numeric),
-                )?,
-                cull: None,
-                lattice_fg: None,
-            },
-            backward: BackwardPipes {
-                composite_bwd: Pipeline::new(
-                    ctx,
-                    k::COMPOSITE_BWD,
-                    &composite_spec(&model.config, numeric),
-                )?,
-                mlp_bwd: Pipeline::new(
-                    ctx,
-                    k::MLP_BWD,
-                    &[("SPT", BWD_MLP_SPT), ("ACC_V", BWD_MLP_ACC)],
-                )?,
-                wgrad: Pipeline::new(
-                    ctx,
-                    wgrad_kernel(ctx.info().subgroup_size),
-                    &[("OUTS", WGRAD_OUTPUTS), ("CPL", WGRAD_COLUMNS_PER_LANE)],
-                )?,
-                wgrad_coopmat,
-                wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
-            },
-            adam: Pipeline::new(ctx, k::ADAM, &[])?,
-        };
+        let pipes = Pipes::new(ctx, model, numeric, tile, wgrad_coopmat)?;
         let zeros = vec![[0f32; 4]; arena.len()];
         let largest = nets
             .iter()

@@ -249,6 +249,44 @@ pub fn level_grads_mode(
     level_grads_culled(model, rays, target, mode, None)
 }
 
+/// A sample's colour, σ and the forward's cache (for the backward).
+type Cached = ([f64; 3], f64, Cache);
+
+/// The forward of every sample of a ray at a level that the forward twin evaluated (`eval`
+/// flags); None where it left a sample out (σ = 0, rgb = 0, no gradient).
+#[allow(clippy::type_complexity)]
+fn cached_forwards(
+    level: &crate::model::NerfNet,
+    cfg: &crate::model::ModelConfig,
+    robust: bool,
+    (o, d): ([f64; 3], [f64; 3]),
+    de: &[f64],
+    (fz, bz): (&[f64], &[f64]),
+    (fg_eval, bg_eval): (&[bool], &[bool]),
+) -> (Vec<Option<Cached>>, Vec<Option<Cached>>) {
+    let fg = fz
+        .iter()
+        .zip(fg_eval)
+        .map(|(&z, &eval)| {
+            let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+            eval.then(|| forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), de))
+        })
+        .collect();
+    let bg = bz
+        .iter()
+        .zip(bg_eval)
+        .map(|(&z, &eval)| {
+            let p4 = if robust {
+                sphere::depth2pts_outside_robust(o, d, z)
+            } else {
+                sphere::depth2pts_outside(o, d, z).0
+            };
+            eval.then(|| forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), de))
+        })
+        .collect();
+    (fg, bg)
+}
+
 /// [`level_grads_mode`] of a training step that leaves out the samples in clear cells of
 /// `grid` (every level): σ = 0 and rgb = 0 there (so the next level's samples follow the
 /// culled weights), and no gradient through them. The cell of a sample is decided as the
@@ -303,31 +341,15 @@ pub fn level_grads_cull(
             let (fz, bz, far) = (&lo.fg_z_vals[r], &lo.bg_z_vals[r], lo.fg_z_max[r]);
             // None: a sample left out (σ = 0, rgb = 0, no gradient).
             let [fg_eval, bg_eval] = &evaluated[m][r];
-            let fg: Vec<_> = fz
-                .iter()
-                .zip(fg_eval)
-                .map(|(&z, &eval)| {
-                    let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-                    eval.then(|| {
-                        forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), &de)
-                    })
-                })
-                .collect();
-            let bg: Vec<_> = bz
-                .iter()
-                .zip(bg_eval)
-                .map(|(&z, &eval)| {
-                    let p4 = if robust {
-                        sphere::depth2pts_outside_robust(o, d, z)
-                    } else {
-                        sphere::depth2pts_outside(o, d, z).0
-                    };
-                    eval.then(|| {
-                        forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), &de)
-                    })
-                })
-                .collect();
-            type Cached = ([f64; 3], f64, Cache);
+            let (fg, bg) = cached_forwards(
+                level,
+                cfg,
+                robust,
+                (o, d),
+                &de,
+                (fz, bz),
+                (fg_eval, bg_eval),
+            );
             let sigma = |x: &Option<Cached>| x.as_ref().map_or(0.0, |x| x.1);
             let colour = |x: &Option<Cached>| x.as_ref().map_or([0.0; 3], |x| x.0);
             let fs: Vec<f64> = fg.iter().map(sigma).collect();

@@ -139,6 +139,280 @@ pub fn render_culled(
 /// background (as `bg_z_vals`, ascending 1/r)].
 pub type Evaluated = Vec<Vec<[Vec<bool>; 2]>>;
 
+/// A level's depths after the previous level's: its importance samples drawn from `prev`'s
+/// weights of ray `r` (fg and bg), merged with the previous depths. `draws`: per-ray importance
+/// counts at this K (a subset of the exact render's u, the other slots repeating the first
+/// previous depth); None: all `n_new` of them.
+fn resample(
+    prev: &LevelOutput,
+    r: usize,
+    fg_z: &[f64],
+    bg_z: &[f64],
+    n_new: usize,
+    draws: Option<f64>,
+    robust: bool,
+) -> (Vec<f64>, Vec<f64>) {
+    // The u of the drawn samples: every stride-th of the exact render's.
+    let u = |c: f64| -> Vec<f64> {
+        let (count, stride, offset) = match draws {
+            Some(k) => adaptive_draws(k, c, n_new),
+            None => (n_new, 1, 0),
+        };
+        sample::torch_linspace_f32(0.0, 1.0, n_new)
+            .into_iter()
+            .skip(offset)
+            .step_by(stride)
+            .take(count)
+            .map(f64::from)
+            .collect()
+    };
+    let fw = &prev.fg_weights[r];
+    let fg_share: f64 = fw.iter().sum();
+    let uf = u(fg_share);
+    let mut fs = sample::sample_pdf(&sample::midpoints(fg_z), &fw[1..fw.len() - 1], &uf);
+    fs.resize(n_new, fg_z[0]);
+    // Official quirk: the flipped bg weights are paired with ascending bins; robust mode
+    // un-flips them first.
+    let mut bw = prev.bg_weights[r].clone();
+    let bg_share = prev.bg_lambda[r] * bw.iter().sum::<f64>();
+    let ub = u(bg_share);
+    if robust {
+        bw.reverse();
+    }
+    let mut bs = sample::sample_pdf(&sample::midpoints(bg_z), &bw[1..bw.len() - 1], &ub);
+    bs.resize(n_new, bg_z[0]);
+    (
+        sample::sorted_union(fg_z, &fs),
+        sample::sorted_union(bg_z, &bs),
+    )
+}
+
+/// Multiplies `t` by the foreground samples `range`'s factors of the transmittance (early ray
+/// termination), one after another.
+fn fg_factor(
+    t: &mut f64,
+    range: std::ops::Range<usize>,
+    fg_z: &[f64],
+    fg_sigma: &[f64],
+    far: f64,
+    d_norm: f64,
+    robust: bool,
+) {
+    let n_s = fg_z.len();
+    for j in range {
+        let next = if j + 1 < n_s { fg_z[j + 1] } else { far };
+        *t *= trans_factor(fg_sigma[j], d_norm * (next - fg_z[j]), robust);
+    }
+}
+
+/// Multiplies `t` by the background samples `range`'s factors of the transmittance (near to
+/// far: position j is `bg_z[n − 1 − j]`; early ray termination), one after another.
+fn bg_factor(
+    t: &mut f64,
+    range: std::ops::Range<usize>,
+    bg_z: &[f64],
+    bg_sigma: &[f64],
+    robust: bool,
+) {
+    let nb = bg_z.len();
+    for jj in range {
+        let ii = nb - 1 - jj;
+        let dist = if jj + 1 < nb {
+            bg_z[ii] - bg_z[ii - 1]
+        } else {
+            1e10
+        };
+        *t *= if robust && jj + 1 == nb {
+            if bg_sigma[ii] > 0.0 {
+                0.0
+            } else {
+                1.0
+            }
+        } else {
+            trans_factor(bg_sigma[ii], dist, robust)
+        };
+    }
+}
+
+/// Appends ray `r`'s results at a level to `out` (Eq. 4: fg + bg_lambda · bg).
+fn push_ray(
+    out: &mut LevelOutput,
+    f: composite::FgComposite,
+    b: composite::BgComposite,
+    far: f64,
+    fg_z: &[f64],
+    bg_z: &[f64],
+) {
+    let bg_rgb_l = [
+        b.rgb[0] * f.bg_lambda,
+        b.rgb[1] * f.bg_lambda,
+        b.rgb[2] * f.bg_lambda,
+    ];
+    out.rgb.push([
+        f.rgb[0] + bg_rgb_l[0],
+        f.rgb[1] + bg_rgb_l[1],
+        f.rgb[2] + bg_rgb_l[2],
+    ]);
+    out.fg_rgb.push(f.rgb);
+    out.bg_rgb.push(bg_rgb_l);
+    out.fg_depth.push(f.depth);
+    out.bg_depth.push(b.depth * f.bg_lambda);
+    out.bg_lambda.push(f.bg_lambda);
+    out.fg_z_max.push(far);
+    out.fg_z_vals.push(fg_z.to_vec());
+    out.bg_z_vals.push(bg_z.to_vec());
+    out.fg_weights.push(f.weights);
+    out.bg_weights.push(b.weights_flipped);
+}
+
+/// What a ray's samples at one level are evaluated with.
+#[derive(Clone, Copy)]
+struct Sampling<'a> {
+    cfg: &'a ModelConfig,
+    st: mlp::Storage,
+    cull: &'a Cull<'a>,
+    robust: bool,
+    m: usize,
+    /// Per-ray importance counts at this level (empty intervals get no MLP work).
+    adaptive: bool,
+    /// Early ray termination at this level, in segments of `seg` samples.
+    stop: bool,
+    seg: usize,
+    /// The last level (the coarse lattice applies before it).
+    last: bool,
+    o: [f64; 3],
+    d: [f64; 3],
+    /// The ray in f32, as the device forms its points for the grid and the lattice.
+    o32: [f32; 3],
+    d32: [f32; 3],
+    viewdir: [f64; 3],
+}
+
+/// The foreground samples of a ray (`fg_z` near to far): σ, rgb and whether each was
+/// evaluated — not where early ray termination's transmittance `t_dec` (updated per segment,
+/// the last segment's factors carried on into the background) is spent, where the coarse
+/// lattice gives σ, in an empty interval, or in a clear grid cell. `evals` counts the MLP
+/// evaluations.
+fn fg_samples(
+    at: &Sampling<'_>,
+    net: &MlpNet,
+    fg_z: &[f64],
+    (far, d_norm): (f64, f64),
+    t_dec: &mut f64,
+    evals: &mut u64,
+) -> (Vec<f64>, Vec<[f64; 3]>, Vec<bool>) {
+    let Sampling {
+        cfg,
+        st,
+        cull,
+        robust,
+        m,
+        last,
+        adaptive,
+        stop,
+        seg,
+        o,
+        d,
+        o32,
+        d32,
+        viewdir,
+    } = *at;
+    let n_s = fg_z.len();
+    let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
+    let mut fg_eval = Vec::with_capacity(n_s);
+    for (i, &z) in fg_z.iter().enumerate() {
+        if stop && i % seg == 0 && i > 0 {
+            fg_factor(t_dec, i - seg..i, fg_z, &fg_sigma, far, d_norm, robust);
+        }
+        // The device's point for the grid and the lattice: f32 multiply, then f32 add (not
+        // fused).
+        let z32 = z as f32;
+        let p32 = [0, 1, 2].map(|i| o32[i] + z32 * d32[i]);
+        let (rgb, sigma, evaluated) = if stop && *t_dec < cull.stop_below {
+            ([0.0; 3], 0.0, false)
+        } else if let Some(lat) = cull.coarse_lattice.get(m).filter(|_| !last) {
+            ([0.0; 3], lat.at(p32), false)
+        } else if adaptive && i + 1 < n_s && fg_z[i] == fg_z[i + 1] {
+            // An empty interval.
+            ([0.0; 3], 0.0, false)
+        } else if cull.grid.is_some_and(|g| !g.occupied(m, p32)) {
+            ([0.0; 3], 0.0, false)
+        } else {
+            let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
+            *evals += 1;
+            let (rgb, s) = eval(net, cfg, Volume::Fg, &p, viewdir, st);
+            (rgb, s, true)
+        };
+        fg_rgb.push(rgb);
+        fg_sigma.push(sigma);
+        fg_eval.push(evaluated);
+    }
+    if stop {
+        // The last segment's factors, carried into the background.
+        let first = (n_s - 1) / seg * seg;
+        fg_factor(t_dec, first..n_s, fg_z, &fg_sigma, far, d_norm, robust);
+    }
+    (fg_sigma, fg_rgb, fg_eval)
+}
+
+/// The background samples of a ray (`bg_z` ascending 1/r; near → far is descending 1/r, so
+/// position j along the ray is `bg_z[n − 1 − j]`): σ, rgb and whether each was evaluated.
+/// `skip`: none is (a bounded scene, or the background behind a spent foreground). `t_dec`:
+/// early ray termination's transmittance, carried on from the foreground; `evals` counts the
+/// MLP evaluations.
+fn bg_samples(
+    at: &Sampling<'_>,
+    net: &MlpNet,
+    bg_z: &[f64],
+    skip: bool,
+    t_dec: &mut f64,
+    evals: &mut u64,
+) -> (Vec<f64>, Vec<[f64; 3]>, Vec<bool>) {
+    let Sampling {
+        cfg,
+        st,
+        cull,
+        robust,
+        m,
+        adaptive,
+        stop,
+        seg,
+        o,
+        d,
+        viewdir,
+        ..
+    } = *at;
+    let nb = bg_z.len();
+    let (mut bg_sigma, mut bg_rgb) = (vec![0.0; nb], vec![[0.0; 3]; nb]);
+    let mut bg_eval = vec![false; nb];
+    for j in 0..nb {
+        let i = nb - 1 - j;
+        if stop && j % seg == 0 && j > 0 {
+            bg_factor(t_dec, j - seg..j, bg_z, &bg_sigma, robust);
+        }
+        let z = bg_z[i];
+        let p4 = if robust {
+            sphere::depth2pts_outside_robust(o, d, z)
+        } else {
+            sphere::depth2pts_outside(o, d, z).0
+        };
+        let empty = cull
+            .grid
+            .is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
+        // An empty interval: [bg_z[i − 1], bg_z[i]] in 1/r.
+        let empty = empty || (adaptive && i > 0 && bg_z[i] == bg_z[i - 1]);
+        if skip || empty || (stop && *t_dec < cull.stop_below) {
+            continue;
+        }
+        let (rgb, s) = eval(net, cfg, Volume::Bg, &p4, viewdir, st);
+        *evals += 1;
+        bg_rgb[i] = rgb;
+        bg_sigma[i] = s;
+        bg_eval[i] = true;
+    }
+    (bg_sigma, bg_rgb, bg_eval)
+}
+
 /// [`render_culled`], also returning which samples it evaluated (the training twin gives
 /// exactly those a gradient).
 pub fn render_culled_flags(
@@ -162,8 +436,7 @@ pub fn render_culled_flags(
         })
         .collect();
     for r in 0..rays.len() {
-        let o = to64(rays.origin[r]);
-        let d = to64(rays.dir[r]);
+        let (o, d) = (to64(rays.origin[r]), to64(rays.dir[r]));
         let near = rays.min_depth[r] as f64;
         let far = if robust {
             sphere::intersect_sphere_robust(o, d)
@@ -172,8 +445,7 @@ pub fn render_culled_flags(
         }
         .ok_or(TwinError::OutsideSphere { index: r })?;
         let d_norm = super::norm(d);
-        let viewdir = [d[0] / d_norm, d[1] / d_norm, d[2] / d_norm];
-
+        let viewdir = d.map(|x| x / d_norm);
         let n0 = cfg.cascade_samples[0];
         let mut fg_z = sample::fg_uniform(near, if robust { far.max(near) } else { far }, n0);
         let mut bg_z: Vec<f64> = sample::torch_linspace_f32(0.0, 1.0, n0)
@@ -184,89 +456,45 @@ pub fn render_culled_flags(
             let last = m + 1 == n_levels;
             let adaptive = last && m > 0 && cull.adaptive > 0.0;
             if m > 0 {
-                let prev = &levels[m - 1];
-                let n_new = cfg.cascade_samples[m];
-                // Per-ray importance counts: k drawn, the other slots repeat z_prev[0].
-                // The u of the drawn samples: every stride-th of the exact render's.
-                let u = |c: f64| -> Vec<f64> {
-                    let (count, stride, offset) = if adaptive {
-                        adaptive_draws(cull.adaptive, c, n_new)
-                    } else {
-                        (n_new, 1, 0)
-                    };
-                    sample::torch_linspace_f32(0.0, 1.0, n_new)
-                        .into_iter()
-                        .skip(offset)
-                        .step_by(stride)
-                        .take(count)
-                        .map(f64::from)
-                        .collect()
-                };
-                let fw = &prev.fg_weights[r];
-                let fg_share: f64 = fw.iter().sum();
-                let uf = u(fg_share);
-                let mut fs =
-                    sample::sample_pdf(&sample::midpoints(&fg_z), &fw[1..fw.len() - 1], &uf);
-                fs.resize(n_new, fg_z[0]);
-                // Official quirk: the flipped bg weights are paired with ascending bins; robust
-                // mode un-flips them first.
-                let mut bw = prev.bg_weights[r].clone();
-                let bg_share = prev.bg_lambda[r] * bw.iter().sum::<f64>();
-                let ub = u(bg_share);
-                if robust {
-                    bw.reverse();
-                }
-                let mut bs =
-                    sample::sample_pdf(&sample::midpoints(&bg_z), &bw[1..bw.len() - 1], &ub);
-                bs.resize(n_new, bg_z[0]);
-                fg_z = sample::sorted_union(&fg_z, &fs);
-                bg_z = sample::sorted_union(&bg_z, &bs);
+                let draws = adaptive.then_some(cull.adaptive);
+                (fg_z, bg_z) = resample(
+                    &levels[m - 1],
+                    r,
+                    &fg_z,
+                    &bg_z,
+                    cfg.cascade_samples[m],
+                    draws,
+                    robust,
+                );
             }
             let stop = last && cull.stop_below > 0.0;
             let seg = cull.segment.max(1);
+            let at = Sampling {
+                cfg,
+                st,
+                cull,
+                robust,
+                m,
+                last,
+                adaptive,
+                stop,
+                seg,
+                o,
+                d,
+                o32: rays.origin[r],
+                d32: rays.dir[r],
+                viewdir,
+            };
             // Early ray termination's transmittance in front of the current segment.
             let mut t_dec = 1.0f64;
-            let n_s = fg_z.len();
-            let (mut fg_sigma, mut fg_rgb) = (Vec::new(), Vec::new());
-            let mut fg_eval = Vec::with_capacity(n_s);
-            for (i, &z) in fg_z.iter().enumerate() {
-                if stop && i % seg == 0 && i > 0 {
-                    for j in i - seg..i {
-                        let next = if j + 1 < n_s { fg_z[j + 1] } else { far };
-                        t_dec *= trans_factor(fg_sigma[j], d_norm * (next - fg_z[j]), robust);
-                    }
-                }
-                // The device's point for the grid and the lattice: f32 multiply, then f32 add
-                // (not fused).
-                let (o32, d32, z32) = (rays.origin[r], rays.dir[r], z as f32);
-                let p32 = [0, 1, 2].map(|i| o32[i] + z32 * d32[i]);
-                let (rgb, sigma, evaluated) = if stop && t_dec < cull.stop_below {
-                    ([0.0; 3], 0.0, false)
-                } else if let Some(lat) = cull.coarse_lattice.get(m).filter(|_| !last) {
-                    ([0.0; 3], lat.at(p32), false)
-                } else if adaptive && i + 1 < n_s && fg_z[i] == fg_z[i + 1] {
-                    // An empty interval.
-                    ([0.0; 3], 0.0, false)
-                } else if cull.grid.is_some_and(|g| !g.occupied(m, p32)) {
-                    ([0.0; 3], 0.0, false)
-                } else {
-                    let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-                    evals[m][0] += 1;
-                    let (rgb, s) = eval(&level.fg, cfg, Volume::Fg, &p, viewdir, st);
-                    (rgb, s, true)
-                };
-                fg_rgb.push(rgb);
-                fg_sigma.push(sigma);
-                fg_eval.push(evaluated);
-            }
-            if stop {
-                // The last segment's factors, carried into the background.
-                let first = (n_s - 1) / seg * seg;
-                for j in first..n_s {
-                    let next = if j + 1 < n_s { fg_z[j + 1] } else { far };
-                    t_dec *= trans_factor(fg_sigma[j], d_norm * (next - fg_z[j]), robust);
-                }
-            }
+            let (fg_sigma, fg_rgb, fg_eval) = fg_samples(
+                &at,
+                &level.fg,
+                &fg_z,
+                (far, d_norm),
+                &mut t_dec,
+                &mut evals[m][0],
+            );
             let f = if robust {
                 composite::fg_robust(&fg_z, far, d_norm, &fg_sigma, &fg_rgb)
             } else {
@@ -274,51 +502,9 @@ pub fn render_culled_flags(
             };
             let spent =
                 m + 1 == n_levels && cull.spent_below > 0.0 && f.bg_lambda < cull.spent_below;
-            // Near → far is descending 1/r: position j along the ray is bg_z[n − 1 − j].
-            let nb = bg_z.len();
-            let (mut bg_sigma, mut bg_rgb) = (vec![0.0; nb], vec![[0.0; 3]; nb]);
-            let mut bg_eval = vec![false; nb];
-            for j in 0..nb {
-                let i = nb - 1 - j;
-                if stop && j % seg == 0 && j > 0 {
-                    for jj in j - seg..j {
-                        let ii = nb - 1 - jj;
-                        let dist = if jj + 1 < nb {
-                            bg_z[ii] - bg_z[ii - 1]
-                        } else {
-                            1e10
-                        };
-                        t_dec *= if robust && jj + 1 == nb {
-                            if bg_sigma[ii] > 0.0 {
-                                0.0
-                            } else {
-                                1.0
-                            }
-                        } else {
-                            trans_factor(bg_sigma[ii], dist, robust)
-                        };
-                    }
-                }
-                let z = bg_z[i];
-                let p4 = if robust {
-                    sphere::depth2pts_outside_robust(o, d, z)
-                } else {
-                    sphere::depth2pts_outside(o, d, z).0
-                };
-                let empty = cull
-                    .grid
-                    .is_some_and(|g| !g.bg_occupied(m, p4.map(|v| v as f32)));
-                // An empty interval: [bg_z[i − 1], bg_z[i]] in 1/r.
-                let empty = empty || (adaptive && i > 0 && bg_z[i] == bg_z[i - 1]);
-                if bounded.is_some() || spent || empty || (stop && t_dec < cull.stop_below) {
-                    continue;
-                }
-                let (rgb, s) = eval(&level.bg, cfg, Volume::Bg, &p4, viewdir, st);
-                evals[m][1] += 1;
-                bg_rgb[i] = rgb;
-                bg_sigma[i] = s;
-                bg_eval[i] = true;
-            }
+            let skip_bg = bounded.is_some() || spent;
+            let (bg_sigma, bg_rgb, bg_eval) =
+                bg_samples(&at, &level.bg, &bg_z, skip_bg, &mut t_dec, &mut evals[m][1]);
             let mut b = if robust {
                 composite::bg_robust(&bg_z, &bg_sigma, &bg_rgb)
             } else {
@@ -328,27 +514,7 @@ pub fn render_culled_flags(
                 // A bounded scene: the constant colour behind the foreground.
                 b.rgb = c.map(f64::from);
             }
-            let out = &mut levels[m];
-            let bg_rgb_l = [
-                b.rgb[0] * f.bg_lambda,
-                b.rgb[1] * f.bg_lambda,
-                b.rgb[2] * f.bg_lambda,
-            ];
-            out.rgb.push([
-                f.rgb[0] + bg_rgb_l[0],
-                f.rgb[1] + bg_rgb_l[1],
-                f.rgb[2] + bg_rgb_l[2],
-            ]);
-            out.fg_rgb.push(f.rgb);
-            out.bg_rgb.push(bg_rgb_l);
-            out.fg_depth.push(f.depth);
-            out.bg_depth.push(b.depth * f.bg_lambda);
-            out.bg_lambda.push(f.bg_lambda);
-            out.fg_z_max.push(far);
-            out.fg_z_vals.push(fg_z.clone());
-            out.bg_z_vals.push(bg_z.clone());
-            out.fg_weights.push(f.weights);
-            out.bg_weights.push(b.weights_flipped);
+            push_ray(&mut levels[m], f, b, far, &fg_z, &bg_z);
             flags[m].push([fg_eval, bg_eval]);
         }
     }

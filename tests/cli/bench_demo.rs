@@ -48,84 +48,14 @@ fn bench_knob_table_reports_error_next_to_time() {
     // The error-vs-time plot is a real PNG of the documented size.
     let plot = image::open(dir.join("knobs.png")).expect("plot PNG");
     assert_eq!((plot.width(), plot.height()), (1100, 700));
-    // Per-stage GPU times from timestamp queries: every dispatch of both levels is listed, and
-    // the stages account for the render's wall time (within the host share).
-    assert!(out.contains("GPU time per stage"), "{out}");
-    let stages = j_stages(&json);
-    for want in [
-        "L0 sample_fg",
-        "L0 mlp_fwd_fg",
-        "L0 mlp_fwd_bg",
-        "L1 mlp_fwd_fg",
-        "L1 composite_fwd",
-    ] {
-        let s = stages
-            .iter()
-            .find(|s| s["stage"] == want)
-            .unwrap_or_else(|| panic!("stage {want} missing: {stages:?}"));
-        assert!(s["seconds"].as_f64().expect("s") > 0.0, "{want}");
-    }
-    let share: f64 = stages
-        .iter()
-        .map(|s| s["share"].as_f64().expect("share"))
-        .sum();
-    assert!((share - 1.0).abs() < 0.05, "stage shares sum to {share}");
+    assert_stages(&out, &json);
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("bench.json")).expect("json");
     let rows = j["knobs"].as_array().expect("knobs");
     // (The tile rows — smallest, and the CPU and GPU defaults — leave out the device's own
     // default shape: the rows before them ran it.)
     assert_eq!(rows.len(), 27 + coop_rows);
-    // Per-ray importance counts: fewer fine samples evaluated than the exact last level's.
-    let exact_fine = |r: &serde_json::Value| {
-        let e = &r["mlp_evals_per_ray"];
-        e[e.as_array().expect("levels").len() - 1][0]
-            .as_f64()
-            .expect("fine fg")
-    };
-    let model_fine = exact_fine(
-        rows.iter()
-            .find(|r| r["knob"].as_str().expect("name").ends_with("(model)"))
-            .expect("model row"),
-    );
-    let counts: Vec<&serde_json::Value> = rows
-        .iter()
-        .filter(|r| {
-            r["knob"]
-                .as_str()
-                .expect("name")
-                .contains("per-ray importance counts")
-        })
-        .collect();
-    assert_eq!(counts.len(), 3);
-    for r in counts {
-        assert!(exact_fine(r) < model_fine, "{r} against {model_fine}");
-    }
-    // The coarse level's density lattice: no coarse foreground MLP work, the rest evaluated.
-    let lattice = rows
-        .iter()
-        .find(|r| {
-            r["knob"]
-                .as_str()
-                .expect("name")
-                .contains("density lattice")
-        })
-        .expect("density lattice row");
-    let evals = &lattice["mlp_evals_per_ray"];
-    assert_eq!(evals[0][0].as_f64(), Some(0.0), "{lattice}");
-    assert!(evals[1][0].as_f64().expect("fine fg") > 0.0, "{lattice}");
-    assert!(
-        lattice["psnr_to_exact"].as_f64().expect("psnr").is_finite(),
-        "{lattice}"
-    );
-    let fast = rows
-        .iter()
-        .find(|r| r["knob"].as_str().expect("name").starts_with("--fast"))
-        .expect("--fast row");
-    assert!(
-        fast["psnr_to_exact"].as_f64().expect("psnr") >= 40.0,
-        "{fast}"
-    );
+    assert_approximation_rows(rows);
     assert!(j["mlp_unroll"].as_u64().expect("unroll") >= 1, "{j}");
     // The arithmetic ceiling the MLP rate is read against, and the last-level-only rate.
     assert!(
@@ -268,4 +198,85 @@ fn demo_renders_the_path_and_evaluates_against_exact_ground_truth() {
     );
     image::open(dir.join("fast.png")).expect("quality against time");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Per-stage GPU times from timestamp queries: every dispatch of both levels is listed, and
+/// the stages account for the render's wall time (within the host share).
+fn assert_stages(out: &str, json: &std::path::Path) {
+    assert!(out.contains("GPU time per stage"), "{out}");
+    let stages = j_stages(json);
+    for want in [
+        "L0 sample_fg",
+        "L0 mlp_fwd_fg",
+        "L0 mlp_fwd_bg",
+        "L1 mlp_fwd_fg",
+        "L1 composite_fwd",
+    ] {
+        let s = stages
+            .iter()
+            .find(|s| s["stage"] == want)
+            .unwrap_or_else(|| panic!("stage {want} missing: {stages:?}"));
+        assert!(s["seconds"].as_f64().expect("s") > 0.0, "{want}");
+    }
+    let share: f64 = stages
+        .iter()
+        .map(|s| s["share"].as_f64().expect("share"))
+        .sum();
+    assert!((share - 1.0).abs() < 0.05, "stage shares sum to {share}");
+}
+
+/// The approximation rows: per-ray importance counts evaluate fewer fine samples than the
+/// model's exact last level; the density lattice leaves the coarse foreground MLP out; the
+/// `--fast` row stays within 40 dB of exact.
+fn assert_approximation_rows(rows: &[serde_json::Value]) {
+    // Per-ray importance counts: fewer fine samples evaluated than the exact last level's.
+    let exact_fine = |r: &serde_json::Value| {
+        let e = &r["mlp_evals_per_ray"];
+        e[e.as_array().expect("levels").len() - 1][0]
+            .as_f64()
+            .expect("fine fg")
+    };
+    let model_fine = exact_fine(
+        rows.iter()
+            .find(|r| r["knob"].as_str().expect("name").ends_with("(model)"))
+            .expect("model row"),
+    );
+    let counts: Vec<&serde_json::Value> = rows
+        .iter()
+        .filter(|r| {
+            r["knob"]
+                .as_str()
+                .expect("name")
+                .contains("per-ray importance counts")
+        })
+        .collect();
+    assert_eq!(counts.len(), 3);
+    for r in counts {
+        assert!(exact_fine(r) < model_fine, "{r} against {model_fine}");
+    }
+    // The coarse level's density lattice: no coarse foreground MLP work, the rest evaluated.
+    let lattice = rows
+        .iter()
+        .find(|r| {
+            r["knob"]
+                .as_str()
+                .expect("name")
+                .contains("density lattice")
+        })
+        .expect("density lattice row");
+    let evals = &lattice["mlp_evals_per_ray"];
+    assert_eq!(evals[0][0].as_f64(), Some(0.0), "{lattice}");
+    assert!(evals[1][0].as_f64().expect("fine fg") > 0.0, "{lattice}");
+    assert!(
+        lattice["psnr_to_exact"].as_f64().expect("psnr").is_finite(),
+        "{lattice}"
+    );
+    let fast = rows
+        .iter()
+        .find(|r| r["knob"].as_str().expect("name").starts_with("--fast"))
+        .expect("--fast row");
+    assert!(
+        fast["psnr_to_exact"].as_f64().expect("psnr") >= 40.0,
+        "{fast}"
+    );
 }

@@ -295,6 +295,17 @@ fn bad_input_is_a_clear_error_naming_the_file() {
     // The cause once, not once from the message and again from the error chain.
     assert_eq!(e.matches("os error 2").count(), 1, "cause repeated: {e}");
 
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A bad camera file (`render --intrinsics/--pose`): a clear error naming the file and line.
+#[test]
+fn bad_camera_files_are_a_clear_error_naming_the_file() {
+    let dir = tmp("bad_camera");
+    let model = fixture("nerfnet_tiny.safetensors");
+    let m = model.to_str().expect("utf8");
+    let out = dir.join("out.json");
+    let o = out.to_str().expect("utf8");
     let (k, p) = (dir.join("K.txt"), dir.join("pose.txt"));
     std::fs::write(&k, "6 0 4 0\n0 6 3 0\n0 0 1 0\n0 0 0 1\n").expect("K");
     std::fs::write(&p, "1 0 0 0\n0 1 x 0\n0 0 1 0\n0 0 0 1\n").expect("pose");

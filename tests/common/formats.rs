@@ -45,6 +45,81 @@ pub fn write_npy(path: &Path, n: usize, data: &[f64]) {
     std::fs::write(path, bytes).expect("write npy");
 }
 
+/// Writes `want` as a COLMAP model (text or binary) with its images.
+fn write_colmap(root: &Path, want: &[View], binary: bool) -> FormatFixture {
+    let d = root.join(if binary { "colmap_bin" } else { "colmap_txt" });
+    copy_images(want, &d.join("images"), ".png");
+    let sparse = d.join("sparse/0");
+    std::fs::create_dir_all(&sparse).expect("dir");
+    let k = &want[0].intrinsics;
+    let poses: Vec<([f64; 4], [f64; 3], String)> = want
+        .iter()
+        .map(|v| {
+            let w2c = rigid_inverse(&v.c2w);
+            (
+                rot_to_quat(&w2c),
+                [w2c[0][3], w2c[1][3], w2c[2][3]],
+                format!("{}.png", v.name),
+            )
+        })
+        .collect();
+    let files = if binary {
+        let mut cb = 1u64.to_le_bytes().to_vec();
+        cb.extend(1i32.to_le_bytes());
+        cb.extend(1i32.to_le_bytes()); // PINHOLE
+        cb.extend((want[0].width as u64).to_le_bytes());
+        cb.extend((want[0].height as u64).to_le_bytes());
+        for p in [k[0][0], k[1][1], k[0][2], k[1][2]] {
+            cb.extend(p.to_le_bytes());
+        }
+        std::fs::write(sparse.join("cameras.bin"), cb).expect("write");
+        let mut ib = (poses.len() as u64).to_le_bytes().to_vec();
+        for (i, (q, t, name)) in poses.iter().enumerate() {
+            ib.extend((i as i32 + 1).to_le_bytes());
+            q.iter().chain(t).for_each(|x| ib.extend(x.to_le_bytes()));
+            ib.extend(1i32.to_le_bytes());
+            ib.extend(name.as_bytes());
+            ib.push(0);
+            ib.extend(1u64.to_le_bytes());
+            ib.extend(1.5f64.to_le_bytes());
+            ib.extend(2.5f64.to_le_bytes());
+            ib.extend((-1i64).to_le_bytes());
+        }
+        std::fs::write(sparse.join("images.bin"), ib).expect("write");
+        vec![sparse.join("cameras.bin"), sparse.join("images.bin")]
+    } else {
+        std::fs::write(
+            sparse.join("cameras.txt"),
+            format!(
+                "# camera list\n1 PINHOLE {} {} {} {} {} {}\n",
+                want[0].width, want[0].height, k[0][0], k[1][1], k[0][2], k[1][2]
+            ),
+        )
+        .expect("write");
+        let mut t = String::from("# image list\n");
+        for (i, (q, tv, name)) in poses.iter().enumerate() {
+            t += &format!(
+                "{} {} {} {} {} {} {} {} 1 {name}\n1.5 2.5 -1\n",
+                i + 1,
+                q[0],
+                q[1],
+                q[2],
+                q[3],
+                tv[0],
+                tv[1],
+                tv[2]
+            );
+        }
+        std::fs::write(sparse.join("images.txt"), t).expect("write");
+        vec![sparse.join("cameras.txt"), sparse.join("images.txt")]
+    };
+    FormatFixture {
+        name: if binary { "colmap bin" } else { "colmap txt" },
+        dir: d,
+        camera_files: files,
+    }
+}
+
 /// Writes `want` (views with images) under `root` as cam_dict, Blender, instant-ngp (with one
 /// frame whose image is missing), LLFF and COLMAP text and binary.
 pub fn write_formats(root: &Path, want: &[View]) -> Vec<FormatFixture> {
@@ -123,78 +198,7 @@ pub fn write_formats(root: &Path, want: &[View]) -> Vec<FormatFixture> {
     });
 
     // COLMAP text and binary.
-    for binary in [false, true] {
-        let d = root.join(if binary { "colmap_bin" } else { "colmap_txt" });
-        copy_images(want, &d.join("images"), ".png");
-        let sparse = d.join("sparse/0");
-        std::fs::create_dir_all(&sparse).expect("dir");
-        let k = &want[0].intrinsics;
-        let poses: Vec<([f64; 4], [f64; 3], String)> = want
-            .iter()
-            .map(|v| {
-                let w2c = rigid_inverse(&v.c2w);
-                (
-                    rot_to_quat(&w2c),
-                    [w2c[0][3], w2c[1][3], w2c[2][3]],
-                    format!("{}.png", v.name),
-                )
-            })
-            .collect();
-        let files = if binary {
-            let mut cb = 1u64.to_le_bytes().to_vec();
-            cb.extend(1i32.to_le_bytes());
-            cb.extend(1i32.to_le_bytes()); // PINHOLE
-            cb.extend((want[0].width as u64).to_le_bytes());
-            cb.extend((want[0].height as u64).to_le_bytes());
-            for p in [k[0][0], k[1][1], k[0][2], k[1][2]] {
-                cb.extend(p.to_le_bytes());
-            }
-            std::fs::write(sparse.join("cameras.bin"), cb).expect("write");
-            let mut ib = (poses.len() as u64).to_le_bytes().to_vec();
-            for (i, (q, t, name)) in poses.iter().enumerate() {
-                ib.extend((i as i32 + 1).to_le_bytes());
-                q.iter().chain(t).for_each(|x| ib.extend(x.to_le_bytes()));
-                ib.extend(1i32.to_le_bytes());
-                ib.extend(name.as_bytes());
-                ib.push(0);
-                ib.extend(1u64.to_le_bytes());
-                ib.extend(1.5f64.to_le_bytes());
-                ib.extend(2.5f64.to_le_bytes());
-                ib.extend((-1i64).to_le_bytes());
-            }
-            std::fs::write(sparse.join("images.bin"), ib).expect("write");
-            vec![sparse.join("cameras.bin"), sparse.join("images.bin")]
-        } else {
-            std::fs::write(
-                sparse.join("cameras.txt"),
-                format!(
-                    "# camera list\n1 PINHOLE {} {} {} {} {} {}\n",
-                    want[0].width, want[0].height, k[0][0], k[1][1], k[0][2], k[1][2]
-                ),
-            )
-            .expect("write");
-            let mut t = String::from("# image list\n");
-            for (i, (q, tv, name)) in poses.iter().enumerate() {
-                t += &format!(
-                    "{} {} {} {} {} {} {} {} 1 {name}\n1.5 2.5 -1\n",
-                    i + 1,
-                    q[0],
-                    q[1],
-                    q[2],
-                    q[3],
-                    tv[0],
-                    tv[1],
-                    tv[2]
-                );
-            }
-            std::fs::write(sparse.join("images.txt"), t).expect("write");
-            vec![sparse.join("cameras.txt"), sparse.join("images.txt")]
-        };
-        out.push(FormatFixture {
-            name: if binary { "colmap bin" } else { "colmap txt" },
-            dir: d,
-            camera_files: files,
-        });
-    }
+    out.push(write_colmap(root, want, false));
+    out.push(write_colmap(root, want, true));
     out
 }

@@ -382,7 +382,17 @@ fn colmap_binary() -> impl Strategy<Value = (Vec<u8>, Vec<u8>)> {
 fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
     let dir = out_dir();
     let mut report = Vec::new();
+    report.extend(model_files(&dir));
+    report.push(official_checkpoints(&dir));
+    report.push(captures(&dir));
+    report.push(colmap_models(&dir));
+    eprintln!("structured fuzzing:\n  {}", report.join("\n  "));
+    let _ = std::fs::remove_dir_all(&dir);
+}
 
+/// Model files: hostile safetensors headers, and the real tensors under a hostile config.
+fn model_files(dir: &Path) -> Vec<String> {
+    let mut report = Vec::new();
     // Model files: hostile headers, and the real tensors under a hostile config.
     let file = dir.join("case.safetensors");
     let parse_model = |p: &Path| nerfpp::model::Model::load(p).is_ok();
@@ -419,7 +429,11 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
         run_case("model config", &file, &tiny_model_with(&real), &parse_model).expect("bounded")
     );
     report.push(format!("model configs: {} accepted", accepted.get()));
+    report
+}
 
+/// Official checkpoints: the fixture's pickle with hostile integers in its tensor records.
+fn official_checkpoints(dir: &Path) -> String {
     // Official checkpoints: the fixture's pickle with hostile integers in its tensor records.
     let (entries, pkl_at) = official_entries();
     let pkl = entries[pkl_at].1.clone();
@@ -465,11 +479,11 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
         &parse_pth
     )
     .expect("bounded"));
-    report.push(format!(
-        "official checkpoint pickles: {} accepted",
-        accepted.get()
-    ));
+    format!("official checkpoint pickles: {} accepted", accepted.get())
+}
 
+/// Captures (`cam_dict_norm.json`): every accepted view name is a plain, unique file stem.
+fn captures(dir: &Path) -> String {
     // Captures: every accepted view name is a plain, unique file stem.
     let cap = dir.join("camdict");
     std::fs::create_dir_all(&cap).expect("capture folder");
@@ -513,8 +527,11 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
             Ok(())
         })
         .unwrap();
-    report.push(format!("cam_dict_norm.json: {} accepted", accepted.get()));
+    format!("cam_dict_norm.json: {} accepted", accepted.get())
+}
 
+/// COLMAP binary models with hostile counts.
+fn colmap_models(dir: &Path) -> String {
     // COLMAP binary models.
     let col = dir.join("colmap");
     std::fs::create_dir_all(&col).expect("colmap folder");
@@ -543,7 +560,5 @@ fn hostile_contents_in_valid_containers_are_errors_in_bounded_memory() {
             Ok(())
         })
         .unwrap();
-    report.push(format!("COLMAP binary: {} accepted", accepted.get()));
-    eprintln!("structured fuzzing:\n  {}", report.join("\n  "));
-    let _ = std::fs::remove_dir_all(&dir);
+    format!("COLMAP binary: {} accepted", accepted.get())
 }

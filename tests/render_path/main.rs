@@ -69,34 +69,7 @@ fn outputs_tiles_resume_shards_and_memory() {
     scene(&data);
 
     // Output selection: exactly the requested files; fg-only runs no background pass.
-    let full = root.join("full");
-    let j = render(
-        &data,
-        &full,
-        &["--outputs", "rgb,fg,depth,weights_sum,bg,bg_lambda"],
-    );
-    assert_eq!(j["background_pass"], true);
-    assert_eq!(files(&full).len(), 6 * 6, "six outputs for six frames");
-    let fg = root.join("fg");
-    let j = render(&data, &fg, &["--outputs", "fg,depth"]);
-    assert_eq!(
-        j["background_pass"], false,
-        "no background pass when only foreground outputs are asked for"
-    );
-    assert_eq!(
-        files(&fg),
-        (0..6)
-            .flat_map(|i| [format!("{i:04}_depth.exr"), format!("{i:04}_fg.png")])
-            .collect::<Vec<_>>()
-    );
-    for i in 0..6 {
-        let f = format!("{i:04}_fg.png");
-        assert_eq!(
-            std::fs::read(fg.join(&f)).expect("fg"),
-            std::fs::read(full.join(&f)).expect("fg"),
-            "{f}: the fg output does not depend on the background pass"
-        );
-    }
+    let full = requested_outputs(&data, &root);
 
     // Tiling: 7-ray tiles give the same frames as whole-frame tiles.
     let tiled = root.join("tiled");
@@ -374,4 +347,38 @@ fn shards_from_slurm_and_kubernetes_cover_the_path() {
     );
     assert!(err.contains("--shard-count"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Output selection: exactly the requested files; fg-only runs no background pass. Returns
+/// the folder of the render with every output.
+fn requested_outputs(data: &Path, root: &Path) -> PathBuf {
+    let full = root.join("full");
+    let j = render(
+        data,
+        &full,
+        &["--outputs", "rgb,fg,depth,weights_sum,bg,bg_lambda"],
+    );
+    assert_eq!(j["background_pass"], true);
+    assert_eq!(files(&full).len(), 6 * 6, "six outputs for six frames");
+    let fg = root.join("fg");
+    let j = render(data, &fg, &["--outputs", "fg,depth"]);
+    assert_eq!(
+        j["background_pass"], false,
+        "no background pass when only foreground outputs are asked for"
+    );
+    assert_eq!(
+        files(&fg),
+        (0..6)
+            .flat_map(|i| [format!("{i:04}_depth.exr"), format!("{i:04}_fg.png")])
+            .collect::<Vec<_>>()
+    );
+    for i in 0..6 {
+        let f = format!("{i:04}_fg.png");
+        assert_eq!(
+            std::fs::read(fg.join(&f)).expect("fg"),
+            std::fs::read(full.join(&f)).expect("fg"),
+            "{f}: the fg output does not depend on the background pass"
+        );
+    }
+    full
 }

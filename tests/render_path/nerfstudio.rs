@@ -91,102 +91,10 @@ fn nerfstudio_paths_split_folders_and_video() {
         &[],
     );
     for (file, fps) in [(v.join("path.mp4"), "12/1"), (v2.clone(), "30/1")] {
-        let probe = std::process::Command::new("ffprobe")
-            .args([
-                "-v",
-                "error",
-                "-count_frames",
-                "-select_streams",
-                "v:0",
-                "-show_entries",
-                "stream=nb_read_frames,width,height,r_frame_rate,codec_name",
-                "-of",
-                "json",
-            ])
-            .arg(&file)
-            .output()
-            .expect("ffprobe runs (installed by .ci/install-deps)");
-        let p: serde_json::Value = serde_json::from_slice(&probe.stdout).expect("ffprobe json");
-        let s = &p["streams"][0];
-        assert_eq!(s["codec_name"], "h264", "{p}");
-        assert_eq!(s["nb_read_frames"], "4", "{p}");
-        assert_eq!(
-            (s["width"].as_u64(), s["height"].as_u64()),
-            (Some(16), Some(12)),
-            "{p}"
-        );
-        assert_eq!(s["r_frame_rate"], fps, "{p}");
+        assert_video(&file, 4, (16, 12), fps);
     }
     // Bad input: clear errors naming the file or flag.
-    let bad = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
-        let mut jj = j.clone();
-        edit(&mut jj);
-        let p = root.join(name);
-        std::fs::write(&p, jj.to_string()).expect("write");
-        run_err(
-            &refs(&os(&[
-                &"render",
-                &"--model",
-                &model,
-                &"--path",
-                &p,
-                &"--out",
-                &root.join("x"),
-            ])),
-            &[],
-        )
-    };
-    let e = bad("shear.json", &|j| {
-        j["camera_path"][1]["camera_to_world"][1] = serde_json::json!(0.7)
-    });
-    assert!(
-        e.contains("shear.json") && e.contains("camera_path[1]") && e.contains("rigid"),
-        "{e}"
-    );
-    for fov in [0.0, 180.0, -5.0] {
-        let e = bad("fov.json", &|j| {
-            j["camera_path"][0]["fov"] = serde_json::json!(fov)
-        });
-        assert!(e.contains("fov.json") && e.contains("fov"), "{e}");
-    }
-    let e = bad("fisheye.json", &|j| {
-        j["camera_type"] = serde_json::json!("fisheye")
-    });
-    assert!(e.contains("fisheye"), "{e}");
-    let e = run_err(
-        &refs(&os(&[
-            &"video",
-            &v,
-            &"--out",
-            &root.join("z.mp4"),
-            &"--fps",
-            &"0",
-        ])),
-        &[],
-    );
-    assert!(e.contains("--fps 0"), "{e}");
-    let e = run_err(
-        &refs(&os(&[&"video", &v, &"--out", &root.join("z.mp4")])),
-        &[("NERFPP_FFMPEG", "/nonexistent/ffmpeg")],
-    );
-    assert!(e.contains("apt-get install ffmpeg"), "{e}");
-    let e = run_err(
-        &refs(&os(&[
-            &"render",
-            &"--model",
-            &model,
-            &"--path",
-            &ns,
-            &"--out",
-            &root.join("y"),
-            &"--video",
-            &root.join("y.mp4"),
-            &"--shard",
-            &"0/2",
-        ])),
-        &[],
-    );
-    assert!(e.contains("nerfpp video"), "{e}");
+    bad_paths_are_clear_errors(&root, &model, &j, &v, &ns);
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -285,4 +193,114 @@ fn a_nerfstudio_viewer_export_reads_per_its_schema() {
     assert!((b.intrinsics[1][1] - 6.0 / (30f64.to_radians()).tan()).abs() < 1e-12);
     // The second camera looks along its OpenGL -z axis, world -x: its OpenCV z axis.
     assert_eq!([b.c2w[0][2], b.c2w[1][2], b.c2w[2][2]], [-1.0, 0.0, 0.0]);
+}
+
+/// `file` is an H.264 video of `frames` frames of `size` at `fps` (as ffprobe says it).
+fn assert_video(file: &Path, frames: u32, size: (u64, u64), fps: &str) {
+    let probe = std::process::Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-count_frames",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=nb_read_frames,width,height,r_frame_rate,codec_name",
+            "-of",
+            "json",
+        ])
+        .arg(file)
+        .output()
+        .expect("ffprobe runs (installed by .ci/install-deps)");
+    let p: serde_json::Value = serde_json::from_slice(&probe.stdout).expect("ffprobe json");
+    let s = &p["streams"][0];
+    assert_eq!(s["codec_name"], "h264", "{p}");
+    assert_eq!(s["nb_read_frames"], frames.to_string(), "{p}");
+    assert_eq!(
+        (s["width"].as_u64(), s["height"].as_u64()),
+        (Some(size.0), Some(size.1)),
+        "{p}"
+    );
+    assert_eq!(s["r_frame_rate"], fps, "{p}");
+}
+
+/// Hostile edits of the nerfstudio path `j` (a sheared pose, impossible fields of view, a
+/// fisheye camera), a bad frame rate, a missing ffmpeg and a sharded video: clear errors
+/// naming the file or flag.
+fn bad_paths_are_clear_errors(
+    root: &Path,
+    model: &Path,
+    j: &serde_json::Value,
+    v: &Path,
+    ns: &Path,
+) {
+    let bad = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut jj = j.clone();
+        edit(&mut jj);
+        let p = root.join(name);
+        std::fs::write(&p, jj.to_string()).expect("write");
+        run_err(
+            &refs(&os(&[
+                &"render",
+                &"--model",
+                &model,
+                &"--path",
+                &p,
+                &"--out",
+                &root.join("x"),
+            ])),
+            &[],
+        )
+    };
+    let e = bad("shear.json", &|j| {
+        j["camera_path"][1]["camera_to_world"][1] = serde_json::json!(0.7)
+    });
+    assert!(
+        e.contains("shear.json") && e.contains("camera_path[1]") && e.contains("rigid"),
+        "{e}"
+    );
+    for fov in [0.0, 180.0, -5.0] {
+        let e = bad("fov.json", &|j| {
+            j["camera_path"][0]["fov"] = serde_json::json!(fov)
+        });
+        assert!(e.contains("fov.json") && e.contains("fov"), "{e}");
+    }
+    let e = bad("fisheye.json", &|j| {
+        j["camera_type"] = serde_json::json!("fisheye")
+    });
+    assert!(e.contains("fisheye"), "{e}");
+    let e = run_err(
+        &refs(&os(&[
+            &"video",
+            &v,
+            &"--out",
+            &root.join("z.mp4"),
+            &"--fps",
+            &"0",
+        ])),
+        &[],
+    );
+    assert!(e.contains("--fps 0"), "{e}");
+    let e = run_err(
+        &refs(&os(&[&"video", &v, &"--out", &root.join("z.mp4")])),
+        &[("NERFPP_FFMPEG", "/nonexistent/ffmpeg")],
+    );
+    assert!(e.contains("apt-get install ffmpeg"), "{e}");
+    let e = run_err(
+        &refs(&os(&[
+            &"render",
+            &"--model",
+            &model,
+            &"--path",
+            &ns,
+            &"--out",
+            &root.join("y"),
+            &"--video",
+            &root.join("y.mp4"),
+            &"--shard",
+            &"0/2",
+        ])),
+        &[],
+    );
+    assert!(e.contains("nerfpp video"), "{e}");
 }

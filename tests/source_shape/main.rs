@@ -5,8 +5,7 @@
 //!   the module that defines the item; `#[cfg(test)]` code is left out);
 //! - no Rust file of the repository (tests, benches and examples included) is over
 //!   [`MAX_FILE_LINES`] lines;
-//! - no function is over [`MAX_FN_LINES`] lines, except those in [`LONG_FUNCTIONS`], each of
-//!   which may only shrink (an entry that grew, or that is no longer needed, fails the test).
+//! - no function (from `fn` to its closing brace) is over [`MAX_FN_LINES`] lines.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -17,60 +16,6 @@ mod kernels;
 
 const MAX_FILE_LINES: usize = 600;
 const MAX_FN_LINES: usize = 120;
-
-/// Functions still over [`MAX_FN_LINES`]: (file, function, lines at most). Shrink, never grow.
-const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
-    ("build.rs", "reflect", 248),
-    ("build.rs", "main", 142),
-    ("src/nerf/forward.rs", "record_level", 239),
-    ("src/reference/render.rs", "render_culled_flags", 219),
-    (
-        "tests/render_path/nerfstudio.rs",
-        "nerfstudio_paths_split_folders_and_video",
-        185,
-    ),
-    ("src/nerf/trainer/record.rs", "record_chunk", 153),
-    (
-        "tests/fuzz_structured/main.rs",
-        "hostile_contents_in_valid_containers_are_errors_in_bounded_memory",
-        168,
-    ),
-    ("src/nerf/backward.rs", "record_level_backward", 160),
-    (
-        "tests/cli/bench_demo.rs",
-        "bench_knob_table_reports_error_next_to_time",
-        157,
-    ),
-    ("tests/common/formats.rs", "write_formats", 151),
-    (
-        "tests/cli/main.rs",
-        "bad_input_is_a_clear_error_naming_the_file",
-        146,
-    ),
-    ("src/nerf/trainer.rs", "with_options", 139),
-    (
-        "tests/fuzz_readers.rs",
-        "no_user_file_panics_hangs_or_allocates_without_bound",
-        133,
-    ),
-    ("examples/check_error.rs", "main", 127),
-    (
-        "tests/train_loop.rs",
-        "train_cli_runs_resumes_and_rejects_bad_input",
-        125,
-    ),
-    (
-        "tests/train_gpu.rs",
-        "occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing",
-        125,
-    ),
-    (
-        "tests/render_path/main.rs",
-        "outputs_tiles_resume_shards_and_memory",
-        121,
-    ),
-    ("src/reference/backward.rs", "level_grads_cull", 121),
-];
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -432,7 +377,7 @@ impl<'ast> Visit<'ast> for Functions {
 }
 
 #[test]
-fn no_function_is_over_the_line_limit_and_the_long_ones_only_shrink() {
+fn no_function_is_over_the_line_limit() {
     let mut found: BTreeMap<(String, String), usize> = BTreeMap::new();
     for f in all_sources() {
         let mut fns = Functions::default();
@@ -446,31 +391,14 @@ fn no_function_is_over_the_line_limit_and_the_long_ones_only_shrink() {
     assert!(found
         .keys()
         .any(|(f, n)| f == "tests/source_shape/main.rs" && n == "module_graph"));
-    let mut wrong = Vec::new();
-    for ((file, name), &n) in &found {
-        let allowed = LONG_FUNCTIONS
-            .iter()
-            .find(|(f, m, _)| f == file && m == name)
-            .map(|e| e.2);
-        match allowed {
-            None if n > MAX_FN_LINES => wrong.push(format!(
-                "{file}: `{name}` has {n} lines (at most {MAX_FN_LINES})"
-            )),
-            Some(max) if n > max => wrong.push(format!(
-                "{file}: `{name}` grew to {n} lines (listed at {max}; split it)"
-            )),
-            Some(_) if n <= MAX_FN_LINES => wrong.push(format!(
-                "{file}: `{name}` is {n} lines now: take it out of LONG_FUNCTIONS"
-            )),
-            _ => {}
-        }
-    }
-    for (file, name, _) in LONG_FUNCTIONS {
-        if !found.contains_key(&(file.to_string(), name.to_string())) {
-            wrong.push(format!(
-                "{file}: `{name}` is gone: take it out of LONG_FUNCTIONS"
-            ));
-        }
-    }
-    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    let long: Vec<String> = found
+        .iter()
+        .filter(|(_, &n)| n > MAX_FN_LINES)
+        .map(|((file, name), n)| format!("{file}: `{name}` has {n} lines"))
+        .collect();
+    assert!(
+        long.is_empty(),
+        "over {MAX_FN_LINES} lines:\n{}",
+        long.join("\n")
+    );
 }

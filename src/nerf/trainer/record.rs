@@ -5,7 +5,7 @@ use super::chunk::{ChunkRange, TrainChunk, CHUNK_SECONDS};
 use super::workspace::TrainWorkspace;
 use super::Trainer;
 use crate::abi::render::RayIn;
-use crate::gpu::Recorder;
+use crate::gpu::{Buffer, Recorder};
 use crate::nerf::backward::{
     record_level_backward, BackwardWeights, CompactedBackward, LevelGrads, VolumeRecords,
 };
@@ -170,39 +170,9 @@ impl Trainer {
     /// (already uploaded to the workspace), adding their gradients to the arena (the first
     /// chunk overwrites it).
     fn record_chunk(&self, part: &ChunkRange, seed: Option<u32>) -> Result<(), RenderError> {
-        let ctx = &self.ctx;
-        let cfg = &self.config;
-        let levels = cfg.cascade_samples.len();
-        let n = part.len;
+        let levels = self.config.cascade_samples.len();
         let ws = self.ws.as_ref().expect("allocated by gradients");
-        let TrainWorkspace {
-            rays_b,
-            target_b,
-            far,
-            dummy,
-            fg_z,
-            bg_z,
-            fg_w,
-            bg_w,
-            fg_raw,
-            bg_raw,
-            d_fg,
-            d_bg,
-            acts_fg,
-            acts_bg,
-            gr_fg,
-            gr_bg,
-            out,
-            sq_err,
-            rec_fg,
-            rec_bg,
-            grec_fg,
-            grec_bg,
-            ..
-        } = ws;
-        let (rec_fg, rec_bg, grec_fg, grec_bg) = (*rec_fg, *rec_bg, *grec_fg, *grec_bg);
-        let p = &self.pipes;
-        let mut rec = Recorder::new(ctx)?;
+        let mut rec = Recorder::new(&self.ctx)?;
         // Buffers of the levels that leave samples out (a grid or early ray termination).
         let cull = ws.cull.as_ref();
         if let (Some(c), 0) = (cull, part.first) {
@@ -220,106 +190,148 @@ impl Trainer {
                 c.pack_f16.groups(c.n16 as usize, 1),
             )?;
         }
+        let mlp = MlpParams::Portable {
+            params: &self.params,
+            nets: &self.nets,
+            spt: self.fwd_spt,
+        };
+        let weights = self.backward_weights(cull.is_none());
         for m in 0..levels {
             // Forward, storing activations (the renderer's level, with records and jitter).
-            let prev = if m == 0 {
-                [dummy; 5]
-            } else {
-                [
-                    &fg_z[m - 1],
-                    &fg_w[m - 1],
-                    &bg_z[m - 1],
-                    &bg_w[m - 1],
-                    &out[m - 1],
-                ]
-            };
-            let io = LevelIo {
-                n_rays: n,
-                rays: rays_b,
-                far,
-                prev,
-                fg_z: &fg_z[m],
-                bg_z: &bg_z[m],
-                fg_w: &fg_w[m],
-                bg_w: &bg_w[m],
-                fg_raw: &fg_raw[m],
-                bg_raw: &bg_raw[m],
-                out: &out[m],
-                acts: Some([&acts_fg[m], &acts_bg[m]]),
-                grid: self
-                    .grid
-                    .as_ref()
-                    .map(|(g, bits)| GridRef::level(g, bits, m)),
-                lattice: None,
-                cull_io: cull.map(|c| CullIo {
-                    live: [&c.live[0], &c.live[1]],
-                    args: &c.args,
-                    trans: &c.trans,
-                    stats: &c.stats,
-                    mask: Some([&c.mask[0], &c.mask[1]]),
-                }),
-            };
-            let mlp = MlpParams::Portable {
-                params: &self.params,
-                nets: &self.nets,
-                spt: self.fwd_spt,
-            };
+            let io = self.level_io(ws, m, part.len);
             let level = self.level_options(m, part, seed);
-            record_level(&mut rec, &p.forward, cfg, m, &io, &mlp, level)?;
+            record_level(
+                &mut rec,
+                &self.pipes.forward,
+                &self.config,
+                m,
+                &io,
+                &mlp,
+                level,
+            )?;
             // Backward: the same list reversed.
-            let grads_io = LevelGrads {
-                n_rays: n,
-                loss_rays: part.batch,
-                accumulate: part.first > 0,
-                rays: rays_b,
-                far,
-                target: target_b,
-                fg_z: &fg_z[m],
-                bg_z: &bg_z[m],
-                fg_raw: &fg_raw[m],
-                bg_raw: &bg_raw[m],
-                out: &out[m],
-                sq_err: &sq_err[m],
-                volumes: [
-                    VolumeRecords {
-                        acts: &acts_fg[m],
-                        d_raw: &d_fg[m],
-                        grec: &gr_fg[m],
-                        rec: rec_fg,
-                        grec_stride: grec_fg,
-                    },
-                    VolumeRecords {
-                        acts: &acts_bg[m],
-                        d_raw: &d_bg[m],
-                        grec: &gr_bg[m],
-                        rec: rec_bg,
-                        grec_stride: grec_bg,
-                    },
-                ],
-                nets: &self.nets,
-                nets_host: &self.nets_host,
-                wpart: &self.wpart,
-                grads: &self.grads,
-                compacted: cull
-                    .filter(|_| self.level_culls(m))
-                    .map(|c| CompactedBackward {
-                        live: [&c.live[0], &c.live[1]],
-                        mask: [&c.mask[0], &c.mask[1]],
-                        args: &c.args,
-                        stats: &c.stats,
-                        args_pipe: &p
-                            .forward
-                            .cull
-                            .as_ref()
-                            .expect("with the cull buffers")
-                            .dispatch_args,
-                        stat: (2 * (levels + m)) as u32,
-                    }),
-            };
-            let weights = self.backward_weights(cull.is_none());
-            record_level_backward(&mut rec, &p.backward, cfg, m, &grads_io, &weights)?;
+            let grads = self.level_grads(ws, m, part);
+            record_level_backward(
+                &mut rec,
+                &self.pipes.backward,
+                &self.config,
+                m,
+                &grads,
+                &weights,
+            )?;
         }
         rec.finish()?;
         Ok(())
+    }
+
+    /// What the training forward of level `m` reads and writes in `ws` for `n` rays.
+    fn level_io<'a>(&'a self, ws: &'a TrainWorkspace, m: usize, n: usize) -> LevelIo<'a> {
+        let prev = if m == 0 {
+            [&ws.dummy; 5]
+        } else {
+            [
+                &ws.fg_z[m - 1],
+                &ws.fg_w[m - 1],
+                &ws.bg_z[m - 1],
+                &ws.bg_w[m - 1],
+                &ws.out[m - 1],
+            ]
+        };
+        LevelIo {
+            n_rays: n,
+            rays: &ws.rays_b,
+            far: &ws.far,
+            prev,
+            fg_z: &ws.fg_z[m],
+            bg_z: &ws.bg_z[m],
+            fg_w: &ws.fg_w[m],
+            bg_w: &ws.bg_w[m],
+            fg_raw: &ws.fg_raw[m],
+            bg_raw: &ws.bg_raw[m],
+            out: &ws.out[m],
+            acts: Some([&ws.acts_fg[m], &ws.acts_bg[m]]),
+            grid: self
+                .grid
+                .as_ref()
+                .map(|(g, bits)| GridRef::level(g, bits, m)),
+            lattice: None,
+            cull_io: ws.cull.as_ref().map(|c| CullIo {
+                live: [&c.live[0], &c.live[1]],
+                args: &c.args,
+                trans: &c.trans,
+                stats: &c.stats,
+                mask: Some([&c.mask[0], &c.mask[1]]),
+            }),
+        }
+    }
+
+    /// What the backward of level `m` reads and writes in `ws` for the chunk `part`: the
+    /// forward's buffers, the target, the records, the gradient arena, and the forward's
+    /// lists and masks where it left samples out.
+    fn level_grads<'a>(
+        &'a self,
+        ws: &'a TrainWorkspace,
+        m: usize,
+        part: &ChunkRange,
+    ) -> LevelGrads<'a> {
+        let levels = self.config.cascade_samples.len();
+        let volume =
+            |acts: &'a Buffer, d_raw: &'a Buffer, grec: &'a Buffer, rec, stride| VolumeRecords {
+                acts,
+                d_raw,
+                grec,
+                rec,
+                grec_stride: stride,
+            };
+        LevelGrads {
+            n_rays: part.len,
+            loss_rays: part.batch,
+            accumulate: part.first > 0,
+            rays: &ws.rays_b,
+            far: &ws.far,
+            target: &ws.target_b,
+            fg_z: &ws.fg_z[m],
+            bg_z: &ws.bg_z[m],
+            fg_raw: &ws.fg_raw[m],
+            bg_raw: &ws.bg_raw[m],
+            out: &ws.out[m],
+            sq_err: &ws.sq_err[m],
+            volumes: [
+                volume(
+                    &ws.acts_fg[m],
+                    &ws.d_fg[m],
+                    &ws.gr_fg[m],
+                    ws.rec_fg,
+                    ws.grec_fg,
+                ),
+                volume(
+                    &ws.acts_bg[m],
+                    &ws.d_bg[m],
+                    &ws.gr_bg[m],
+                    ws.rec_bg,
+                    ws.grec_bg,
+                ),
+            ],
+            nets: &self.nets,
+            nets_host: &self.nets_host,
+            wpart: &self.wpart,
+            grads: &self.grads,
+            compacted: ws.cull.as_ref().filter(|_| self.level_culls(m)).map(|c| {
+                CompactedBackward {
+                    live: [&c.live[0], &c.live[1]],
+                    mask: [&c.mask[0], &c.mask[1]],
+                    args: &c.args,
+                    stats: &c.stats,
+                    args_pipe: &self
+                        .pipes
+                        .forward
+                        .cull
+                        .as_ref()
+                        .expect("with the cull buffers")
+                        .dispatch_args,
+                    stat: (2 * (levels + m)) as u32,
+                }
+            }),
+        }
     }
 }
