@@ -61,7 +61,7 @@ struct SamplePush {
                          // first previous sample (empty intervals: no weight, no MLP work)
 };
 
-struct MlpPush {
+struct MlpFwdPush {
     uint n_samples;      // total samples in the batch (rays x samples per ray)
     uint samples_per_ray;
     uint net;            // index into nets[]
@@ -114,7 +114,7 @@ struct MarchPush {
 };
 
 // dispatch_args: the indirect dispatch of the MLP over a compacted list.
-struct ArgsPush {
+struct DispatchArgsPush {
     uint per_group;      // samples one MLP workgroup takes
     uint stat;           // index into stats[] the list's length is added to
     uint pad0;
@@ -122,21 +122,30 @@ struct ArgsPush {
 };
 
 // lattice_fg: a level's foreground σ from its density lattice.
-struct LatticePush {
+struct LatticeFgPush {
     uint n_samples;      // total samples in the batch
     uint samples_per_ray;
     uint res;            // lattice cells per axis ((res + 1)³ corner values)
     uint first;          // this level's first corner value in lattice[]
 };
 
-struct CompositePush {
+struct CompositeFwdPush {
     uint n_rays;
     uint n_samples;      // per ray, fg and bg alike
     uint write_weights;  // 1: write fg_w / bg_w (needed for the next level or debug output)
     uint skip_bg;        // 1: no background volume (nobody asked for it): bg_rgb = 0
 };
 
-struct CountPush {
+// bg_points: n sample points.
+struct BgPointsPush {
+    uint n;
+    uint pad0;
+    uint pad1;
+    uint pad2;
+};
+
+// pack_f16: n fp16 weights refreshed from the fp32 arena.
+struct PackF16Push {
     uint n;
     uint pad0;
     uint pad1;
@@ -173,7 +182,7 @@ struct AdamPush {
     uint pad0;
 };
 
-struct PeakPush {
+struct AluPeakPush {
     uint iters;           // rounds of UNROLL·CHAINS vec4 multiply-adds (alu_peak)
     float mul;            // the chains compute a ← a·mul + add
     float add;
@@ -194,7 +203,7 @@ struct PeakPush {
 #define MAX_UNROLLED_SPT 4
 #define MAX_UNROLLED_WEIGHTS 8192
 
-struct UnrolledPush {
+struct MlpUnrolledPush {
     uint n_weights;       // floats of the weight arena, copied into shared memory
     float phase;          // inputs x_i = sin((id + i)·1e-3 + phase)
     uint pad0;

@@ -11,7 +11,7 @@ layout(constant_id = 0) const uint UNROLL = 4;
 #define CHAINS 8u
 
 layout(std430, binding = 0) writeonly buffer Sink_ { vec4 v[]; } sink;
-layout(push_constant) uniform Push_ { PeakPush pc; };
+layout(push_constant) uniform Push_ { AluPeakPush pc; };
 
 void main() {
     uint id = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * 64u + gl_LocalInvocationID.x;

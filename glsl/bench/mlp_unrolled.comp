@@ -21,7 +21,7 @@ layout(constant_id = 3) const uint S = 1;       // samples per invocation, ≤ M
 
 layout(std430, binding = 0) readonly buffer Params_ { float v[]; } params;
 layout(std430, binding = 1) writeonly buffer Sink_ { vec4 v[]; } sink;
-layout(push_constant) uniform Push_ { UnrolledPush pc; };
+layout(push_constant) uniform Push_ { MlpUnrolledPush pc; };
 
 shared float wsh[MAX_UNROLLED_WEIGHTS];
 

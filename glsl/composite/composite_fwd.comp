@@ -28,7 +28,7 @@ layout(std430, binding = 5) readonly buffer BgRaw_ { vec4 v[]; } bg_raw;
 layout(std430, binding = 6) writeonly buffer Out_ { RayOut v[]; } result;
 layout(std430, binding = 7) writeonly buffer FgW_ { float v[]; } fg_w;
 layout(std430, binding = 8) writeonly buffer BgW_ { float v[]; } bg_w;
-layout(push_constant) uniform Push_ { CompositePush pc; };
+layout(push_constant) uniform Push_ { CompositeFwdPush pc; };
 
 void main() {
     uint r = gl_GlobalInvocationID.x;

@@ -29,7 +29,7 @@ layout(std430, binding = 1) readonly buffer Z_ { float v[]; } z;
 layout(std430, binding = 2) readonly buffer Params_ { vec4 v[]; } params;
 layout(std430, binding = 3) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 4) writeonly buffer Raw_ { vec4 v[]; } raw;
-layout(push_constant) uniform Push_ { MlpPush pc; };
+layout(push_constant) uniform Push_ { MlpFwdPush pc; };
 #ifdef TRAIN
 // Per-sample activation records for the backward pass (glsl/lib/train_record.glsl).
 layout(std430, binding = 5) writeonly buffer Acts_ { float v[]; } acts;

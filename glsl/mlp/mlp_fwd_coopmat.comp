@@ -43,7 +43,7 @@ layout(std430, binding = 4) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(std430, binding = 5) readonly buffer Bias_ { float v[]; } bias;
 // The samples to evaluate where pc.compacted (glsl/sample/cull.comp): count, then ids.
 layout(std430, binding = 6) readonly buffer Live_ { uint v[]; } live;
-layout(push_constant) uniform Push_ { MlpPush pc; };
+layout(push_constant) uniform Push_ { MlpFwdPush pc; };
 
 // Shared activations (fp16), one row per sample.
 const uint POS_PITCH = 96u + 8u;          // ≥ MAX_POS_EMBED padded to CM_K

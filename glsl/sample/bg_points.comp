@@ -11,7 +11,7 @@ layout(local_size_x = 64) in;
 #include "lib/spec.glsl"
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) writeonly buffer Pts_ { vec4 v[]; } pts;
-layout(push_constant) uniform Push_ { CountPush pc; };
+layout(push_constant) uniform Push_ { BgPointsPush pc; };
 
 void main() {
     uint i = gl_GlobalInvocationID.x;

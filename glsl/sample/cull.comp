@@ -3,7 +3,7 @@
 // where seg_len = 0), each tested once; the live ones are appended to `live` (count in
 // live[0], ids from live[LIVE_IDS], one atomic per subgroup), the others get raw = 0 (σ = 0,
 // rgb = 0: no weight, no colour) and no MLP work. The MLP kernels then take the list
-// (MlpPush.compacted). A sample is left out when
+// (MlpFwdPush.compacted). A sample is left out when
 //   cull_fg: its point o + z·d lies in a clear cell of the occupancy grid (known-empty space);
 //   cull_bg: its ray's foreground transmittance (spent[ray].rgb_lambda.w, from a foreground-only
 //            composite) is below spent_below — the background adds less than that to any output —

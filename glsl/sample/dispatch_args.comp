@@ -11,7 +11,7 @@ layout(local_size_x = 1) in;
 layout(std430, binding = 0) readonly buffer Live_ { uint v[]; } live;
 layout(std430, binding = 1) writeonly buffer Args_ { uint v[]; } args;
 layout(std430, binding = 2) buffer Stats_ { uint v[]; } stats;
-layout(push_constant) uniform Push_ { ArgsPush pc; };
+layout(push_constant) uniform Push_ { DispatchArgsPush pc; };
 
 void main() {
     uint n = live.v[0];

@@ -16,7 +16,7 @@ layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;
 layout(std430, binding = 1) readonly buffer Z_ { float v[]; } z;
 layout(std430, binding = 2) writeonly buffer Raw_ { vec4 v[]; } raw;
 layout(std430, binding = 3) readonly buffer Lattice_ { float v[]; } lattice;
-layout(push_constant) uniform Push_ { LatticePush pc; };
+layout(push_constant) uniform Push_ { LatticeFgPush pc; };
 
 void main() {
     uint wg = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;   // 2-D grid

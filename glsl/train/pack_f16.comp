@@ -13,7 +13,7 @@ layout(local_size_x = 64) in;
 layout(std430, binding = 0) readonly buffer Params_ { vec4 v[]; } params;
 layout(std430, binding = 1) readonly buffer Src_ { uint v[]; } src;
 layout(std430, binding = 2) writeonly buffer W16_ { float16_t v[]; } w16;
-layout(push_constant) uniform Push_ { CountPush pc; };
+layout(push_constant) uniform Push_ { PackF16Push pc; };
 
 void main() {
     uint e = gl_GlobalInvocationID.y * gl_NumWorkGroups.x * 64u + gl_GlobalInvocationID.x;

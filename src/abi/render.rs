@@ -64,7 +64,7 @@ pub struct SamplePush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct MlpPush {
+pub struct MlpFwdPush {
     pub n_samples: u32,
     pub samples_per_ray: u32,
     pub net: u32,
@@ -110,7 +110,7 @@ pub struct MarchPush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct ArgsPush {
+pub struct DispatchArgsPush {
     pub per_group: u32,
     pub stat: u32,
     pub pad0: u32,
@@ -119,7 +119,7 @@ pub struct ArgsPush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct LatticePush {
+pub struct LatticeFgPush {
     pub n_samples: u32,
     pub samples_per_ray: u32,
     pub res: u32,
@@ -128,7 +128,7 @@ pub struct LatticePush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct CompositePush {
+pub struct CompositeFwdPush {
     pub n_rays: u32,
     pub n_samples: u32,
     pub write_weights: u32,
@@ -137,7 +137,16 @@ pub struct CompositePush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct CountPush {
+pub struct BgPointsPush {
+    pub n: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct PackF16Push {
     pub n: u32,
     pub pad0: u32,
     pub pad1: u32,
@@ -178,7 +187,7 @@ pub struct AdamPush {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct PeakPush {
+pub struct AluPeakPush {
     pub iters: u32,
     pub mul: f32,
     pub add: f32,
@@ -202,7 +211,7 @@ pub const MAX_UNROLLED_WEIGHTS: usize = 8192;
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
-pub struct UnrolledPush {
+pub struct MlpUnrolledPush {
     pub n_weights: u32,
     pub phase: f32,
     pub pad0: u32,
@@ -215,7 +224,7 @@ push_constants!(
     [n_rays, level, n_prev, n_new, perturb, seed, ray_base, adaptive]
 );
 push_constants!(
-    MlpPush,
+    MlpFwdPush,
     [
         n_samples,
         samples_per_ray,
@@ -245,10 +254,14 @@ push_constants!(
     ]
 );
 push_constants!(MarchPush, [n_rays, samples_per_ray, seg_first, seg_len]);
-push_constants!(ArgsPush, [per_group, stat, pad0, pad1]);
-push_constants!(LatticePush, [n_samples, samples_per_ray, res, first]);
-push_constants!(CompositePush, [n_rays, n_samples, write_weights, skip_bg]);
-push_constants!(CountPush, [n, pad0, pad1, pad2]);
+push_constants!(DispatchArgsPush, [per_group, stat, pad0, pad1]);
+push_constants!(LatticeFgPush, [n_samples, samples_per_ray, res, first]);
+push_constants!(
+    CompositeFwdPush,
+    [n_rays, n_samples, write_weights, skip_bg]
+);
+push_constants!(BgPointsPush, [n, pad0, pad1, pad2]);
+push_constants!(PackF16Push, [n, pad0, pad1, pad2]);
 push_constants!(
     TrainPush,
     [
@@ -269,8 +282,8 @@ push_constants!(
     ]
 );
 push_constants!(AdamPush, [n, lr, beta1, beta2, eps, bias_c1, bias_c2, pad0]);
-push_constants!(PeakPush, [iters, mul, add, pad0]);
-push_constants!(UnrolledPush, [n_weights, phase, pad0, pad1]);
+push_constants!(AluPeakPush, [iters, mul, add, pad0]);
+push_constants!(MlpUnrolledPush, [n_weights, phase, pad0, pad1]);
 
 /// Every push-constant struct: (GLSL name, members, size), for the tests that check each
 /// against the SPIR-V and each kernel's push block against its twin.
@@ -281,16 +294,17 @@ pub const PUSH_STRUCTS: &[(&str, &[(&str, usize)], usize)] = {
     }
     &[
         row::<SamplePush>(),
-        row::<MlpPush>(),
+        row::<MlpFwdPush>(),
         row::<CullPush>(),
         row::<MarchPush>(),
-        row::<ArgsPush>(),
-        row::<LatticePush>(),
-        row::<CompositePush>(),
-        row::<CountPush>(),
+        row::<DispatchArgsPush>(),
+        row::<LatticeFgPush>(),
+        row::<CompositeFwdPush>(),
+        row::<BgPointsPush>(),
+        row::<PackF16Push>(),
         row::<TrainPush>(),
         row::<AdamPush>(),
-        row::<PeakPush>(),
-        row::<UnrolledPush>(),
+        row::<AluPeakPush>(),
+        row::<MlpUnrolledPush>(),
     ]
 };

@@ -47,8 +47,8 @@ impl AluPeak {
 
     /// One dispatch of `iters` rounds; returns its wall seconds.
     pub fn run(&self, ctx: &Context, iters: u32) -> Result<f64, GpuError> {
-        use crate::abi::render::PeakPush;
-        let push = PeakPush {
+        use crate::abi::render::AluPeakPush;
+        let push = AluPeakPush {
             iters,
             mul: ALU_PEAK_MUL,
             add: ALU_PEAK_ADD,
@@ -251,7 +251,7 @@ impl UnrolledProbe {
 
     /// One dispatch over every sample; returns its wall seconds.
     pub fn run(&self, ctx: &Context) -> Result<f64, GpuError> {
-        let push = crate::abi::render::UnrolledPush {
+        let push = crate::abi::render::MlpUnrolledPush {
             n_weights: self.shape.weights() as u32,
             phase: UNROLLED_PHASE,
             ..Default::default()

@@ -5,7 +5,7 @@
 //! `wgrad_reduce` (the chunks added up in order: deterministic) into the gradient arena. The
 //! f64 twin of every stage is `reference::backward`.
 
-use crate::abi::render::{ArgsPush, NetDesc, TrainPush};
+use crate::abi::render::{DispatchArgsPush, NetDesc, TrainPush};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
@@ -235,7 +235,7 @@ fn record_mlp_bwd<'a>(
         Some(c) => {
             bind.push(("live", c.live[v]));
             pipe.keep_declared(&mut bind);
-            let apush = ArgsPush {
+            let apush = DispatchArgsPush {
                 per_group,
                 stat: c.stat + v as u32,
                 ..Default::default()

@@ -4,7 +4,7 @@
 //! the MLP evaluates) → compositing (`composite_fwd`, Eq. 4). The trainer's variant
 //! stores activation records (the `TRAIN` kernels) and perturbs the samples.
 
-use crate::abi::render::{CompositePush, LatticePush, MlpPush, SamplePush};
+use crate::abi::render::{CompositeFwdPush, LatticeFgPush, MlpFwdPush, SamplePush};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
@@ -318,7 +318,7 @@ pub fn record_level<'a>(
         .into_iter()
         .take(if opts.background { 2 } else { 1 })
     {
-        let push = MlpPush {
+        let push = MlpFwdPush {
             n_samples: size.samples() as u32,
             samples_per_ray: size.n_s as u32,
             net: net_index(m, vm.volume) as u32,
@@ -397,7 +397,7 @@ pub(super) fn record_composite<'a>(
     write_weights: bool,
     skip_bg: bool,
 ) -> Result<(), GpuError> {
-    let push = CompositePush {
+    let push = CompositeFwdPush {
         n_rays: size.n as u32,
         n_samples: size.n_s as u32,
         write_weights: u32::from(write_weights),
@@ -437,7 +437,7 @@ fn record_lattice<'a>(
         });
     };
     let total = size.samples();
-    let push = LatticePush {
+    let push = LatticeFgPush {
         n_samples: total as u32,
         samples_per_ray: size.n_s as u32,
         res: lat.res,
@@ -475,7 +475,7 @@ fn record_mlp<'a>(
     io: &LevelIo<'a>,
     mlp: &MlpParams<'a>,
     vm: VolumeMlp<'a>,
-    push: &MlpPush,
+    push: &MlpFwdPush,
     size: LevelSize,
 ) -> Result<(), GpuError> {
     let mut bind = mlp_bindings(io, vm);

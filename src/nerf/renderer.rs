@@ -4,7 +4,7 @@
 //! the fine level samples from the coarse level's weights. fg and bg are two instances of the
 //! same stages, joined in `composite_fwd` via `bg_lambda`.
 
-use crate::abi::render::{MlpPush, RayIn, RayOut, LIVE_IDS};
+use crate::abi::render::{MlpFwdPush, RayIn, RayOut, LIVE_IDS};
 use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
@@ -299,7 +299,7 @@ impl Renderer {
                 })
                 .collect();
             rays.upload(&ray_in)?;
-            let push = MlpPush {
+            let push = MlpFwdPush {
                 n_samples: chunk.len() as u32,
                 samples_per_ray: 1,
                 net: crate::nerf::params::net_index(level, volume) as u32,
@@ -431,7 +431,7 @@ pub fn bg_points(
     rec.dispatch(
         &pipe,
         &[("rays", &rays), ("pts", &pts)],
-        &crate::abi::render::CountPush {
+        &crate::abi::render::BgPointsPush {
             n: items.len() as u32,
             ..Default::default()
         },

@@ -82,6 +82,13 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
             if k.source != glsl {
                 wrong.push(format!("`{name}`: its source is {}, not {glsl}", k.source));
             }
+            // One name: the push struct is the kernel's (stage's) name in CamelCase, but for
+            // the one block training's backward kernels share.
+            if push != "TrainPush" && !name.starts_with(&snake(push.trim_end_matches("Push"))) {
+                wrong.push(format!(
+                    "`{name}`: its push struct {push} is not named after it"
+                ));
+            }
             if k.push_struct != Some(push) {
                 wrong.push(format!(
                     "`{name}`: its push block holds {:?}, not {push}",
@@ -122,4 +129,16 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
         "docs/ARCHITECTURE.md, Kernels:\n{}",
         wrong.join("\n")
     );
+}
+
+/// `MlpFwd` → `mlp_fwd`, `PackF16` → `pack_f16`.
+fn snake(camel: &str) -> String {
+    let mut out = String::new();
+    for (i, c) in camel.chars().enumerate() {
+        if c.is_ascii_uppercase() && i > 0 {
+            out.push('_');
+        }
+        out.push(c.to_ascii_lowercase());
+    }
+    out
 }

@@ -2,7 +2,8 @@
 //! docs/ARCHITECTURE.md says:
 //! - the library's module import graph has no circles at any depth: with a module's submodules
 //!   counted as part of it, no module uses one that uses it (a `pub use` facade is followed to
-//!   the module that defines the item; `#[cfg(test)]` code is left out);
+//!   the module that defines the item; `#[cfg(test)]` code is left out), and `nerf` (the GPU
+//!   pipeline) uses nothing of `reference` (its twins);
 //! - no Rust file of the repository (tests, benches and examples included) is over
 //!   [`MAX_FILE_LINES`] lines;
 //! - no function (from `fn` to its closing brace) is over [`MAX_FN_LINES`] lines.
@@ -298,6 +299,20 @@ fn the_module_graph_has_no_circles_at_any_depth() {
     assert!(uses("nerf::renderer", "gpu"));
     assert!(uses("nerf::fast", "nerf::renderer"));
     assert!(!uses("gpu::buffer", "nerf"));
+    // The GPU pipeline never reaches into its CPU twins (they are what it is checked against).
+    let into_twins: Vec<String> = graph
+        .iter()
+        .filter(|(m, _)| m.first().is_some_and(|s| s == "nerf"))
+        .filter(|(_, uses)| {
+            uses.iter()
+                .any(|t| t.first().is_some_and(|s| s == "reference"))
+        })
+        .map(|(m, _)| m.join("::"))
+        .collect();
+    assert!(
+        into_twins.is_empty(),
+        "nerf modules that use reference: {into_twins:?}"
+    );
     let deepest = graph.keys().map(Vec::len).max().unwrap_or(1);
     for depth in 1..=deepest {
         let edges = at_depth(&graph, depth);

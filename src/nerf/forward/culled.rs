@@ -6,7 +6,7 @@ use super::{
     mlp_bindings, record_composite, ForwardPipes, LevelIo, LevelOptions, LevelSize, MlpParams,
     VolumeMlp,
 };
-use crate::abi::render::{ArgsPush, CullPush, MarchPush, MlpPush, LIVE_IDS};
+use crate::abi::render::{CullPush, DispatchArgsPush, MarchPush, MlpFwdPush, LIVE_IDS};
 use crate::gpu::{Buffer, GpuError, Recorder};
 use crate::model::Volume;
 
@@ -22,7 +22,7 @@ pub(super) fn record_culled_mlp<'a>(
     mlp: &MlpParams<'a>,
     opts: &LevelOptions,
     vm: VolumeMlp<'a>,
-    mut push: MlpPush,
+    mut push: MlpFwdPush,
     size: LevelSize,
 ) -> Result<(), GpuError> {
     let LevelSize { m, n, n_s } = size;
@@ -91,7 +91,7 @@ pub(super) fn record_culled_mlp<'a>(
             ..Default::default()
         };
         rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;
-        let apush = ArgsPush {
+        let apush = DispatchArgsPush {
             per_group,
             stat: (2 * m + v) as u32,
             ..Default::default()

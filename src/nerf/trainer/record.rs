@@ -183,7 +183,7 @@ impl Trainer {
             rec.dispatch(
                 &c.pack_f16,
                 &[("params", &self.params), ("src", &c.src), ("w16", &c.w16)],
-                &crate::abi::render::CountPush {
+                &crate::abi::render::PackF16Push {
                     n: c.n16,
                     ..Default::default()
                 },
