@@ -35,7 +35,7 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", cli::errors::describe(&e));
             if errors > 0 {
                 eprintln!(
                     "error: the Vulkan validation layer also reported {errors} error(s); the first: {}",

@@ -209,10 +209,10 @@ fn selection_falls_back_to_portable_and_forcing_coopmat_is_a_clear_error() {
             },
         )
         .err()
-        .expect("coopmat must fail without the extension")
-        .to_string();
+        .expect("coopmat must fail without the extension");
         assert!(
-            err.contains("--mlp coopmat") && err.contains(&ctx.info().name),
+            matches!(&err, nerfpp::nerf::RenderError::Setting { setting: nerfpp::nerf::Setting::Mlp, value, why }
+                if value == "coopmat" && why.contains(&ctx.info().name)),
             "{err}"
         );
     }

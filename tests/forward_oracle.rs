@@ -422,11 +422,11 @@ fn skipping_spent_rays_changes_outputs_by_less_than_the_threshold() {
         skip_spent: 1.5,
         ..exact.clone()
     };
-    let err = Renderer::new(&ctx, &model, &bad)
-        .err()
-        .expect("rejected")
-        .to_string();
-    assert!(err.contains("--skip-spent"), "{err}");
+    let err = Renderer::new(&ctx, &model, &bad).err().expect("rejected");
+    assert!(
+        matches!(&err, nerfpp::nerf::RenderError::Setting { setting: nerfpp::nerf::Setting::SkipSpent, value, .. } if value == "1.5"),
+        "{err}"
+    );
     drop(r);
     assert_no_validation_errors(&ctx);
 }

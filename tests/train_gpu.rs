@@ -255,13 +255,18 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
         eprintln!("{cfg}: quantum {q} rays, chunked gradients bit-identical");
         // Bad chunks: clear errors naming the flag.
         let err = |c: usize, t: &mut Trainer| {
-            t.set_chunk(TrainChunk::Fixed(c))
+            let e = t
+                .set_chunk(TrainChunk::Fixed(c))
                 .and_then(|_| t.check_batch(n))
-                .expect_err("a bad chunk")
-                .to_string()
+                .expect_err("a bad chunk");
+            assert!(
+                matches!(&e, nerfpp::nerf::RenderError::Setting { setting: nerfpp::nerf::Setting::TrainChunk, value, .. } if *value == c.to_string()),
+                "{e}"
+            );
+            e.to_string()
         };
         let e0 = err(0, &mut t);
-        assert!(e0.contains("--train-chunk 0"), "{e0}");
+        assert!(e0.contains("train_chunk 0"), "{e0}");
         if q > 1 {
             let e = err(q + 1, &mut t);
             assert!(
@@ -270,7 +275,10 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
             );
         }
         let e = err(n + q, &mut t);
-        assert!(e.contains("larger than") && e.contains("--rays"), "{e}");
+        assert!(
+            e.contains("larger than") && e.contains(&format!("{n} rays")),
+            "{e}"
+        );
     }
     assert_no_validation_errors(&ctx);
 }

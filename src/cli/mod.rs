@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 
 pub mod bench;
 pub mod demo;
+pub mod errors;
 pub mod eval;
 mod frames_key;
 pub mod import_model;

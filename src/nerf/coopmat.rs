@@ -13,7 +13,7 @@ use crate::abi::render::{LayerDesc, NetDesc, MAX_WIDTH};
 use crate::gpu::{CoopMatShape, DeviceInfo};
 use crate::model::{Model, Volume, REMAP_WIDTH};
 use crate::nerf::params::{net_index, Unsupported};
-use crate::nerf::MlpChoice;
+use crate::nerf::{MlpChoice, RenderError, Setting};
 
 /// Samples per workgroup the coopmat kernel can take (`TILE_M`, specialisation constant 5; the
 /// kernel holds up to 128, one sample per invocation), preferred first: each hidden layer's
@@ -139,7 +139,7 @@ pub struct Plan {
 /// Resolves `--mlp` on `info`'s device, for the renderer and the trainer alike: `Ok(None)` is
 /// the portable path (asked for, or `auto` where [`auto_shape`] declines), `Ok(Some(plan))` the
 /// cooperative-matrix one, and `Err` a forced `coopmat` the device cannot run, saying why.
-pub fn resolve(info: &DeviceInfo, choice: MlpChoice) -> Result<Option<Plan>, String> {
+pub fn resolve(info: &DeviceInfo, choice: MlpChoice) -> Result<Option<Plan>, RenderError> {
     let shape = match choice {
         MlpChoice::Portable => return Ok(None),
         MlpChoice::Auto => match auto_shape(info) {
@@ -151,20 +151,28 @@ pub fn resolve(info: &DeviceInfo, choice: MlpChoice) -> Result<Option<Plan>, Str
         },
         MlpChoice::Coopmat => {
             let s = choose_shape(info).ok_or_else(|| {
-                format!(
-                    "--mlp coopmat: device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape{}",
-                    info.name,
-                    if info.cooperative_matrix.is_empty() {
-                        " (VK_KHR_cooperative_matrix absent)"
-                    } else {
-                        ""
-                    }
+                RenderError::setting(
+                    Setting::Mlp,
+                    "coopmat",
+                    format!(
+                        "device `{}` offers no fp16×fp16→fp32 subgroup cooperative-matrix shape{}",
+                        info.name,
+                        if info.cooperative_matrix.is_empty() {
+                            " (VK_KHR_cooperative_matrix absent)"
+                        } else {
+                            ""
+                        }
+                    ),
                 )
             })?;
             if !(info.shader_float16 && info.storage_16bit) {
-                return Err(format!(
-                    "--mlp coopmat: device `{}` lacks shaderFloat16 or 16-bit storage",
-                    info.name
+                return Err(RenderError::setting(
+                    Setting::Mlp,
+                    "coopmat",
+                    format!(
+                        "device `{}` lacks shaderFloat16 or 16-bit storage",
+                        info.name
+                    ),
                 ));
             }
             s

@@ -15,7 +15,7 @@ pub use crate::nerf::probe_rays::{
     grid_for_job, path_probe, path_probe_pixels, probe_size, GRID_SHARE, MIN_PROBE_RAYS,
     PROBE_FRAMES, PROBE_RAYS, PROBE_SHARE,
 };
-use crate::nerf::{RenderError, RenderOptions, Renderer};
+use crate::nerf::{RenderError, RenderOptions, Renderer, Setting};
 use crate::rays::Rays;
 
 /// Default error budget: PSNR to the exact render, in dB. An error of RMS e on top of a render
@@ -33,9 +33,11 @@ pub const SPEED_TIE: f64 = 1.15;
 /// Checks an error budget (`--min-psnr`).
 pub fn check_budget(min_psnr: f64) -> Result<(), RenderError> {
     if !(min_psnr > 0.0 && min_psnr.is_finite()) {
-        return Err(RenderError::Option(format!(
-            "--min-psnr {min_psnr}: an error budget in dB of PSNR to the exact render, > 0 and finite"
-        )));
+        return Err(RenderError::setting(
+            Setting::MinPsnr,
+            min_psnr,
+            "an error budget in dB of PSNR to the exact render, > 0 and finite",
+        ));
     }
     Ok(())
 }
@@ -317,11 +319,11 @@ pub fn choose_with_truth(
     progress: &dyn Fn(usize, usize),
 ) -> Result<(RenderOptions, Probe), RenderError> {
     if truth.is_some_and(|t| t.len() != rays.len()) {
-        return Err(RenderError::Option(format!(
-            "the probe's ground truth holds {} colours for {} rays",
-            truth.map_or(0, <[_]>::len),
-            rays.len()
-        )));
+        return Err(RenderError::Mismatch {
+            what: "ground-truth colours of the probe's rays",
+            got: truth.map_or(0, <[_]>::len),
+            want: rays.len(),
+        });
     }
     let to_truth = |rgb: &[[f64; 3]]| -> Result<Option<f64>, RenderError> {
         truth

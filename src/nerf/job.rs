@@ -145,9 +145,7 @@ pub fn render_frame(
             return Ok((out, record));
         }
     }
-    Err(RenderError::Option(
-        "a checked render needs at least one knob set".into(),
-    ))
+    Err(RenderError::EmptyPlan)
 }
 
 /// The fallback chain after `first`: the probe's sets within the budget that measured milder

@@ -4,6 +4,7 @@
 //! occupancy grid's lattice points ([`crate::nerf::occupancy`]), so it costs no MLP work
 //! beyond the grid's.
 
+use crate::nerf::error::RenderError;
 use crate::nerf::occupancy::{cube_lattice, to_f32, touches_ball};
 
 /// A level's foreground σ on the corners of a `res³` lattice over [-1, 1]³, read by trilinear
@@ -27,14 +28,13 @@ pub struct DensityLattice {
 
 impl DensityLattice {
     /// The lattice of `points.res` from σ at `points.points` (in that order).
-    pub fn from_sigma(points: &FgLattice, sigma: &[f32]) -> Result<Self, String> {
+    pub fn from_sigma(points: &FgLattice, sigma: &[f32]) -> Result<Self, RenderError> {
         if sigma.len() != points.points.len() {
-            return Err(format!(
-                "density lattice {}: {} σ values for {} lattice points",
-                points.res,
-                sigma.len(),
-                points.points.len()
-            ));
+            return Err(RenderError::Mismatch {
+                what: "σ values for the density lattice's points",
+                got: sigma.len(),
+                want: points.points.len(),
+            });
         }
         let sigma = points
             .corner

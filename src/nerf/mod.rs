@@ -8,6 +8,7 @@ pub mod adam;
 pub mod backward;
 pub mod check;
 pub mod coopmat;
+pub mod error;
 pub mod fast;
 pub mod forward;
 pub mod job;
@@ -20,5 +21,6 @@ pub mod renderer;
 pub mod train_layout;
 pub mod trainer;
 
-pub use options::{check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions};
+pub use error::{RenderError, Setting};
+pub use options::{check_rays, BgPdf, MlpChoice, MlpTile, RenderOptions};
 pub use renderer::Renderer;

@@ -26,6 +26,7 @@
 //! MLP in [`crate::nerf::Renderer::occupancy`], the f64 twin in [`crate::reference::occupancy::twin_sigma`]).
 
 use crate::model::Volume;
+use crate::nerf::error::{RenderError, Setting};
 
 /// Foreground occupancy grids of every cascade level of one model.
 #[derive(Clone, Debug, PartialEq)]
@@ -83,35 +84,42 @@ pub fn cell(p: [f32; 3], res: u32) -> usize {
 
 impl Occupancy {
     /// Checks that the grids hold `levels` cascade levels of whole grids at their resolution.
-    pub fn check_fits(&self, levels: usize) -> Result<(), String> {
+    pub fn check_fits(&self, levels: usize) -> Result<(), RenderError> {
         let words = Self::words_per_level(self.res);
         let bg_words = Self::bg_words_per_level(self.bg_res());
         let fits = |l: &[Vec<u32>], w: usize| l.len() == levels && l.iter().all(|l| l.len() == w);
         if !fits(&self.levels, words) || !fits(&self.bg_levels, bg_words) {
-            return Err(format!(
-                "occupancy grids ({} + {} levels, {}³ fg and {}⁴ bg cells) do not fit this model's {levels} levels",
-                self.levels.len(),
-                self.bg_levels.len(),
-                self.res,
-                self.bg_res()
-            ));
+            return Err(RenderError::GridShape {
+                fg_levels: self.levels.len(),
+                bg_levels: self.bg_levels.len(),
+                res: self.res,
+                bg_res: self.bg_res(),
+                levels,
+            });
         }
         Ok(())
     }
 
     /// Checks that the device can hold the grids: each volume's words of every level in one
-    /// storage buffer within `maxStorageBufferRange` (`flag`: the option that set `res`).
-    pub fn check_device(&self, max_storage_buffer_range: u64, flag: &str) -> Result<(), String> {
+    /// storage buffer within `maxStorageBufferRange` (`setting`: the one that set `res`).
+    pub fn check_device(
+        &self,
+        max_storage_buffer_range: u64,
+        setting: Setting,
+    ) -> Result<(), RenderError> {
         let levels = self.levels.len().max(self.bg_levels.len()) as u64;
         let fg = levels * Self::words_per_level(self.res) as u64 * 4;
         let bg = levels * Self::bg_words_per_level(self.bg_res()) as u64 * 4;
         let largest = fg.max(bg);
         if largest > max_storage_buffer_range {
-            return Err(format!(
-                "{flag} {}: the occupancy grids take {:.1} MiB per volume, more than the device's maxStorageBufferRange ({:.1} MiB); use a smaller resolution",
+            return Err(RenderError::setting(
+                setting,
                 self.res,
-                largest as f64 / (1u64 << 20) as f64,
-                max_storage_buffer_range as f64 / (1u64 << 20) as f64
+                format!(
+                    "the occupancy grids take {:.1} MiB per volume, more than the device's maxStorageBufferRange ({:.1} MiB); use a smaller resolution",
+                    largest as f64 / (1u64 << 20) as f64,
+                    max_storage_buffer_range as f64 / (1u64 << 20) as f64
+                ),
             ));
         }
         Ok(())
@@ -413,12 +421,15 @@ mod tests {
             bg_levels: vec![vec![0; Occupancy::bg_words_per_level(bg_res_for(res))]; 2],
         };
         // 2 levels x 64³ bits = 64 KiB for the foreground.
-        let e = g.check_device(32 << 10, "--grid").expect_err("too large");
+        let e = g
+            .check_device(32 << 10, Setting::Grid)
+            .expect_err("too large");
         assert!(
-            e.contains("--grid 64") && e.contains("maxStorageBufferRange"),
+            matches!(&e, RenderError::Setting { setting: Setting::Grid, value, why }
+                if value == "64" && why.contains("maxStorageBufferRange")),
             "{e}"
         );
-        assert!(g.check_device(64 << 10, "--grid").is_ok());
+        assert!(g.check_device(64 << 10, Setting::Grid).is_ok());
     }
 
     #[test]

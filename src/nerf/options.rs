@@ -2,51 +2,11 @@
 //! approximations and their thresholds), the checks of those options and of the rays, and the
 //! renderer's errors.
 
-use crate::gpu::GpuError;
 use crate::model::NumericMode;
 use crate::nerf::occupancy::GRID_RES;
-use crate::nerf::params::Unsupported;
 use crate::rays::Rays;
 
-#[derive(Debug, thiserror::Error)]
-pub enum RenderError {
-    #[error(transparent)]
-    Gpu(#[from] GpuError),
-    #[error(transparent)]
-    Unsupported(#[from] Unsupported),
-    #[error("ray {index}: {reason}")]
-    BadRay { index: usize, reason: String },
-    #[error(transparent)]
-    Lock(#[from] crate::lock::LockError),
-    #[error(transparent)]
-    Metric(#[from] crate::metrics::MetricError),
-    /// A model file (its reader names the file and the tensor).
-    #[error(transparent)]
-    Model(#[from] crate::model::ModelError),
-    /// A file of a run (checkpoint, optimizer state, settings, manifest) that cannot be read,
-    /// written or used, and why.
-    #[error("{}: {why}", path.display())]
-    File {
-        path: std::path::PathBuf,
-        why: String,
-    },
-    /// A frame of a job that could not be rendered, and why.
-    #[error("camera `{name}`: {cause}")]
-    Frame {
-        name: String,
-        cause: Box<RenderError>,
-    },
-    /// A render that returned no level (a model with no cascade level).
-    #[error("the render returned no level")]
-    NoLevel,
-    /// The frame writer of a job stopped (its own error says why).
-    #[error("the frame writer stopped")]
-    WriterStopped,
-    #[error("the frame writer thread panicked")]
-    WriterPanicked,
-    #[error("{0}")]
-    Option(String),
-}
+pub use crate::nerf::error::{RenderError, Setting};
 
 /// Options of a forward render.
 #[derive(Clone, Debug)]
@@ -262,33 +222,35 @@ impl MlpTile {
         info: &crate::gpu::DeviceInfo,
     ) -> Result<Self, RenderError> {
         let d = Self::default_for(info);
-        let pick = |v: u32, default: u32, max: u32, flag: &str, what: &str| match v {
+        let pick = |v: u32, default: u32, max: u32, setting: Setting, what: &str| match v {
             0 => Ok(default),
             n if n <= max => Ok(n),
-            n => Err(RenderError::Option(format!(
-                "--{flag} {n}: {what} must be 1..={max}"
-            ))),
+            n => Err(RenderError::setting(
+                setting,
+                n,
+                format!("{what} must be 1..={max}"),
+            )),
         };
         Ok(Self {
             spt: pick(
                 opts.mlp_spt,
                 d.spt,
                 MAX_SAMPLES_PER_THREAD,
-                "mlp-spt",
+                Setting::MlpSpt,
                 "samples per invocation",
             )?,
             acc: pick(
                 opts.mlp_acc,
                 d.acc,
                 MAX_ACC_BLOCKS,
-                "mlp-acc",
+                Setting::MlpAcc,
                 "vec4 output blocks per tile",
             )?,
             unroll: pick(
                 opts.mlp_unroll,
                 d.unroll,
                 MAX_UNROLL,
-                "mlp-unroll",
+                Setting::MlpUnroll,
                 "inputs per unrolled chunk",
             )?,
         })
@@ -304,26 +266,30 @@ pub(crate) fn mesa_major(driver: &str) -> Option<u32> {
 /// Checks the leaving-out options: thresholds in range, a grid resolution the grid accepts.
 pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
     if !(0.0..1.0).contains(&opts.skip_spent) {
-        return Err(RenderError::Option(format!(
-            "--skip-spent {}: a transmittance threshold in [0, 1) (0 = exact)",
-            opts.skip_spent
-        )));
+        return Err(RenderError::setting(
+            Setting::SkipSpent,
+            opts.skip_spent,
+            "a transmittance threshold in [0, 1) (0 = exact)",
+        ));
     }
     check_early_stop(opts.stop_below, opts.segment)?;
-    check_threshold(opts.empty_below, "--empty-below")?;
+    check_threshold(opts.empty_below, Setting::EmptyBelow)?;
     if let Some(bg) = opts.empty_below_bg {
-        check_threshold(bg, "--empty-below-bg")?;
+        check_threshold(bg, Setting::EmptyBelowBg)?;
         if opts.empty_below == 0.0 {
-            return Err(RenderError::Option(format!(
-                "--empty-below-bg {bg} needs --empty-below (the grids are built where it is > 0)"
-            )));
+            return Err(RenderError::setting(
+                Setting::EmptyBelowBg,
+                bg,
+                "needs the foreground's threshold too (the grids are built where it is > 0)",
+            ));
         }
     }
     if !(opts.adaptive >= 0.0 && opts.adaptive.is_finite()) {
-        return Err(RenderError::Option(format!(
-            "--adaptive-samples {}: importance samples for a volume that gives a ray its whole colour, > 0 and finite (0 = off, every ray draws all of them)",
-            opts.adaptive
-        )));
+        return Err(RenderError::setting(
+            Setting::AdaptiveSamples,
+            opts.adaptive,
+            "importance samples for a volume that gives a ray its whole colour, > 0 and finite (0 = off, every ray draws all of them)",
+        ));
     }
     if opts.empty_below > 0.0 || opts.coarse_lattice {
         check_grid(opts.empty_grid)?;
@@ -335,8 +301,10 @@ pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
 /// no colour for them, so only where the last level alone is returned.
 pub(crate) fn check_lattice(opts: &RenderOptions) -> Result<(), RenderError> {
     if opts.coarse_lattice && opts.all_levels {
-        return Err(RenderError::Option(
-            "--coarse-lattice: the levels before the last take σ from a lattice and compute no colour, so it applies where only the last level is returned (render, eval, bench), not where every level is (render-rays)".into(),
+        return Err(RenderError::setting(
+            Setting::CoarseLattice,
+            "",
+            "the levels before the last take σ from a lattice and compute no colour, so it applies where only the last level is returned (render, eval, bench), not where every level is (render-rays)",
         ));
     }
     Ok(())
@@ -347,25 +315,31 @@ pub(crate) fn check_lattice(opts: &RenderOptions) -> Result<(), RenderError> {
 /// per segment.
 pub fn check_early_stop(stop_below: f32, segment: u32) -> Result<(), RenderError> {
     if !(0.0..1.0).contains(&stop_below) {
-        return Err(RenderError::Option(format!(
-            "--early-stop {stop_below}: a transmittance threshold ε in (0, 1) (0 = exact, no early stop)"
-        )));
+        return Err(RenderError::setting(
+            Setting::EarlyStop,
+            stop_below,
+            "a transmittance threshold ε in (0, 1) (0 = exact, no early stop)",
+        ));
     }
     let max_seg = crate::abi::render::MAX_SAMPLES as u32;
     if !(1..=max_seg).contains(&segment) {
-        return Err(RenderError::Option(format!(
-            "--segment {segment}: samples per ray and segment must be 1..={max_seg}"
-        )));
+        return Err(RenderError::setting(
+            Setting::Segment,
+            segment,
+            format!("samples per ray and segment must be 1..={max_seg}"),
+        ));
     }
     Ok(())
 }
 
 /// Checks an empty-space density threshold (σ below it counts as empty; 0 = exact).
-pub(crate) fn check_threshold(sigma_below: f32, flag: &str) -> Result<(), RenderError> {
+pub(crate) fn check_threshold(sigma_below: f32, setting: Setting) -> Result<(), RenderError> {
     if !(sigma_below >= 0.0 && sigma_below.is_finite()) {
-        return Err(RenderError::Option(format!(
-            "{flag} {sigma_below}: a density threshold ≥ 0 (0 = exact)"
-        )));
+        return Err(RenderError::setting(
+            setting,
+            sigma_below,
+            "a density threshold ≥ 0 (0 = exact)",
+        ));
     }
     Ok(())
 }
@@ -373,11 +347,15 @@ pub(crate) fn check_threshold(sigma_below: f32, flag: &str) -> Result<(), Render
 /// Checks an occupancy-grid resolution (cells per axis of the foreground grid).
 pub(crate) fn check_grid(res: u32) -> Result<(), RenderError> {
     if !GRID_RES.contains(&res) {
-        return Err(RenderError::Option(format!(
-            "--empty-grid {res}: cells per axis must be {}..={}",
-            GRID_RES.start(),
-            GRID_RES.end()
-        )));
+        return Err(RenderError::setting(
+            Setting::EmptyGrid,
+            res,
+            format!(
+                "cells per axis must be {}..={}",
+                GRID_RES.start(),
+                GRID_RES.end()
+            ),
+        ));
     }
     Ok(())
 }
@@ -461,6 +439,9 @@ mod tests {
             ..Default::default()
         };
         let err = MlpTile::resolve(&opts, &old).expect_err("out of range");
-        assert!(err.to_string().contains("--mlp-unroll 17"), "{err}");
+        assert!(
+            matches!(&err, RenderError::Setting { setting: Setting::MlpUnroll, value, .. } if value == "17"),
+            "{err}"
+        );
     }
 }

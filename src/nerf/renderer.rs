@@ -23,7 +23,9 @@ mod workspace;
 use workspace::Workspace;
 
 use crate::nerf::options::{check_empty, check_grid, check_lattice, check_threshold};
-use crate::nerf::options::{check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions};
+use crate::nerf::options::{
+    check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions, Setting,
+};
 
 /// The cooperative-matrix MLP's resources.
 struct CoopMlp {
@@ -174,8 +176,8 @@ impl Renderer {
         res: u32,
         sigma_below: [f32; 2],
     ) -> Result<&Occupancy, RenderError> {
-        check_threshold(sigma_below[0], "--empty-below")?;
-        check_threshold(sigma_below[1], "--empty-below-bg")?;
+        check_threshold(sigma_below[0], Setting::EmptyBelow)?;
+        check_threshold(sigma_below[1], Setting::EmptyBelowBg)?;
         check_grid(res)?;
         let fresh = !matches!(&self.occupancy, Some((o, _)) if o.res == res && o.sigma_below == sigma_below);
         if fresh {
@@ -197,19 +199,25 @@ impl Renderer {
         check_grid(res)?;
         let coarse = self.config.cascade_samples.len().saturating_sub(1);
         if coarse == 0 {
-            return Err(RenderError::Option(
-                "--coarse-lattice: this model has a single cascade level, so there is no coarse level whose σ a lattice could give".into(),
+            return Err(RenderError::setting(
+                Setting::CoarseLattice,
+                "",
+                "this model has a single cascade level, so there is no coarse level whose σ a lattice could give",
             ));
         }
         if !matches!(&self.lattices, Some((l, _)) if l.first().is_some_and(|l| l.res == res)) {
             let per_level = (res as u64 + 1).pow(3) * 4;
             let max = self.ctx.info().max_storage_buffer_range;
             if per_level * coarse as u64 > max {
-                return Err(RenderError::Option(format!(
-                    "--empty-grid {res}: the density lattices take {:.1} MiB, more than the device's maxStorageBufferRange ({:.1} MiB); use a smaller resolution",
-                    (per_level * coarse as u64) as f64 / (1u64 << 20) as f64,
-                    max as f64 / (1u64 << 20) as f64
-                )));
+                return Err(RenderError::setting(
+                    Setting::EmptyGrid,
+                    res,
+                    format!(
+                        "the density lattices take {:.1} MiB, more than the device's maxStorageBufferRange ({:.1} MiB); use a smaller resolution",
+                        (per_level * coarse as u64) as f64 / (1u64 << 20) as f64,
+                        max as f64 / (1u64 << 20) as f64
+                    ),
+                ));
             }
             let points = FgLattice::new(res);
             let mut sigma = GpuSigma {
@@ -219,7 +227,7 @@ impl Renderer {
             let lattices = (0..coarse)
                 .map(|m| {
                     let s = sigma.sigma(m, crate::model::Volume::Fg, &points.points)?;
-                    DensityLattice::from_sigma(&points, &s).map_err(RenderError::Option)
+                    DensityLattice::from_sigma(&points, &s)
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             self.set_density_lattices(lattices)?;
@@ -240,10 +248,12 @@ impl Renderer {
                 .iter()
                 .any(|l| l.res != res || l.sigma.len() != (res as usize + 1).pow(3))
         {
-            return Err(RenderError::Option(format!(
-                "{} density lattices do not fit this model's {coarse} levels before the last",
-                lattices.len()
-            )));
+            return Err(RenderError::Mismatch {
+                what:
+                    "density lattices (their resolution and corners) for the levels before the last",
+                got: lattices.len(),
+                want: coarse,
+            });
         }
         let all: Vec<f32> = lattices
             .iter()
@@ -260,10 +270,8 @@ impl Renderer {
     /// Uses `grid` (e.g. one built by the twin, or loaded) for renders with `empty_below > 0`
     /// whose resolution and threshold match it.
     pub fn set_occupancy(&mut self, grid: Occupancy) -> Result<(), RenderError> {
-        grid.check_fits(self.config.cascade_samples.len())
-            .map_err(RenderError::Option)?;
-        grid.check_device(self.ctx.info().max_storage_buffer_range, "--empty-grid")
-            .map_err(RenderError::Option)?;
+        grid.check_fits(self.config.cascade_samples.len())?;
+        grid.check_device(self.ctx.info().max_storage_buffer_range, Setting::EmptyGrid)?;
         let fg = Buffer::from_slice(&self.ctx, "occupancy.fg", &grid.words())?;
         let bg = Buffer::from_slice(&self.ctx, "occupancy.bg", &grid.bg_words())?;
         self.occupancy = Some((grid, [fg, bg]));
@@ -348,7 +356,7 @@ impl Renderer {
         choice: MlpChoice,
     ) -> Result<Option<CoopMlp>, RenderError> {
         use super::coopmat;
-        let Some(plan) = coopmat::resolve(ctx.info(), choice).map_err(RenderError::Option)? else {
+        let Some(plan) = coopmat::resolve(ctx.info(), choice)? else {
             return Ok(None);
         };
         let (w16, bias, nets) = match coopmat::pack(model, plan.shape) {

@@ -18,7 +18,7 @@ use crate::nerf::backward::{
 use crate::nerf::forward::{composite_spec, CullPipes, ForwardPipes};
 use crate::nerf::occupancy::Occupancy;
 use crate::nerf::params::{pack, unpack};
-use crate::nerf::{MlpChoice, MlpTile, RenderError};
+use crate::nerf::{MlpChoice, MlpTile, RenderError, Setting};
 
 mod chunk;
 mod record;
@@ -217,9 +217,7 @@ impl Trainer {
         mlp: MlpChoice,
     ) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
-        let coop_shape = crate::nerf::coopmat::resolve(ctx.info(), mlp)
-            .map_err(RenderError::Option)?
-            .map(|p| p.shape);
+        let coop_shape = crate::nerf::coopmat::resolve(ctx.info(), mlp)?.map(|p| p.shape);
         // The backward MLP's K blocks run over a layer's outputs, padded to a multiple of N and
         // K by the arena (checked at every listed shape by reference::mlp_bwd_coopmat).
         let coop_bwd = match coop_shape {
@@ -282,10 +280,8 @@ impl Trainer {
             self.grid = None;
             return Ok(());
         };
-        grid.check_fits(self.config.cascade_samples.len())
-            .map_err(RenderError::Option)?;
-        grid.check_device(self.ctx.info().max_storage_buffer_range, "--grid")
-            .map_err(RenderError::Option)?;
+        grid.check_fits(self.config.cascade_samples.len())?;
+        grid.check_device(self.ctx.info().max_storage_buffer_range, Setting::Grid)?;
         if self.pipes.forward.cull.is_none() {
             self.pipes.forward.cull = Some(CullPipes::new(&self.ctx, self.numeric)?);
         }
@@ -404,12 +400,15 @@ impl Trainer {
         step: u32,
     ) -> Result<(), RenderError> {
         if m.len() != self.arena_len || v.len() != self.arena_len {
-            return Err(RenderError::Option(format!(
-                "optimizer state has {} / {} entries, the model needs {}",
-                m.len(),
-                v.len(),
-                self.arena_len
-            )));
+            return Err(RenderError::Mismatch {
+                what: "optimizer state entries (first or second moments)",
+                got: if m.len() != self.arena_len {
+                    m.len()
+                } else {
+                    v.len()
+                },
+                want: self.arena_len,
+            });
         }
         self.adam_m.upload(m)?;
         self.adam_v.upload(v)?;

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::Model;
 use crate::nerf::trainer::Trainer;
-use crate::nerf::RenderError;
+use crate::nerf::{RenderError, Setting};
 
 use super::opt_err;
 use super::optim_file::OptimFile;
@@ -371,10 +371,14 @@ pub fn resume_config(
     ];
     for (name, a, b) in fixed {
         if a != b {
-            return Err(RenderError::Option(format!(
-                "--resume: {name} is {a} in {} but {b} was asked for; a resumed run keeps its settings (leave the flag out, or train into a new folder)",
-                saved_path.display()
-            )));
+            return Err(RenderError::setting(
+                Setting::Resume,
+                "",
+                format!(
+                    "{name} is {a} in {} but {b} was asked for; a resumed run keeps its settings (leave the flag out, or train into a new folder)",
+                    saved_path.display()
+                ),
+            ));
         }
     }
     let mut cfg = saved.clone();
@@ -408,11 +412,7 @@ pub fn import_official_run(
     dir: &Path,
     ckpt: &crate::model::pth::OfficialCheckpoint,
 ) -> Result<TrainConfig, RenderError> {
-    let adam = ckpt.adam.as_ref().ok_or_else(|| {
-        RenderError::Option(
-            "the checkpoint holds no optimizer state (optim_M) to continue from".into(),
-        )
-    })?;
+    let adam = ckpt.adam.as_ref().ok_or(RenderError::NoOptimizerState)?;
     let paths = RunPaths::new(dir);
     std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
     let _lock = crate::lock::FolderLock::exclusive(dir, "import-model --run")?;
@@ -454,8 +454,13 @@ pub fn import_official_run(
     cfg.validate()?;
     std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
     let pack = |m: &Model| -> Result<_, RenderError> { Ok(crate::nerf::params::pack(m)?.0) };
-    let step = u32::try_from(adam.step)
-        .map_err(|_| RenderError::Option(format!("Adam step {} is too large", adam.step)))?;
+    let step = u32::try_from(adam.step).map_err(|_| {
+        RenderError::setting(
+            Setting::Config("optimizer step"),
+            adam.step,
+            "too large for a step counter (at most 2^32 − 1)",
+        )
+    })?;
     let text = serde_json::to_string_pretty(&cfg).expect("config serialises");
     crate::io::write_atomic(&paths.config, text.as_bytes())
         .map_err(|e| opt_err(&paths.config, e))?;

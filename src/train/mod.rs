@@ -27,7 +27,7 @@ use crate::model::{ModelConfig, NumericMode};
 pub const DEFAULT_DECAY_TO: f64 = 0.1;
 /// The share of the run's horizon after which the default schedule starts to decay.
 pub const DEFAULT_DECAY_FROM: f64 = 0.5;
-use crate::nerf::RenderError;
+use crate::nerf::{RenderError, Setting};
 
 /// Everything a run is configured by (presets fill it; JSON and CLI flags override fields).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -102,20 +102,28 @@ impl RunRecord {
         path: &std::path::Path,
     ) -> Result<Option<String>, RenderError> {
         if saved.dataset_sha256 != now.dataset_sha256 {
-            return Err(RenderError::Option(format!(
-                "--resume: {} was trained on other cameras (dataset SHA-256 {}, this --data has {}): a resumed run keeps its data; train into a new folder",
-                path.display(),
-                saved.dataset_sha256,
-                now.dataset_sha256
-            )));
+            return Err(RenderError::setting(
+                Setting::Resume,
+                "",
+                format!(
+                    "{} was trained on other cameras (dataset SHA-256 {}, these have {}): a resumed run keeps its data; train into a new folder",
+                    path.display(),
+                    saved.dataset_sha256,
+                    now.dataset_sha256
+                ),
+            ));
         }
         if saved.mlp != now.mlp {
-            return Err(RenderError::Option(format!(
-                "--resume: {} trains on the `{}` MLP path but this device gives `{}`: pass --mlp to match, or train into a new folder",
-                path.display(),
-                saved.mlp,
-                now.mlp
-            )));
+            return Err(RenderError::setting(
+                Setting::Resume,
+                "",
+                format!(
+                    "{} trains on the `{}` MLP path but this device gives `{}`: ask for that MLP path, or train into a new folder",
+                    path.display(),
+                    saved.mlp,
+                    now.mlp
+                ),
+            ));
         }
         Ok((saved.device != now.device).then(|| {
             format!(
@@ -216,10 +224,11 @@ impl GridConfig {
 
     /// Checks the settings (flag names as the CLI has them).
     pub fn validate(&self) -> Result<(), RenderError> {
-        let bad = |flag: String, why: &str| Err(RenderError::Option(format!("{flag}: {why}")));
+        let bad = |s: Setting, v: String, why: &str| Err(RenderError::setting(s, v, why));
         if self.res > 0 && !crate::nerf::occupancy::GRID_RES.contains(&self.res) {
             return bad(
-                format!("--grid {}", self.res),
+                Setting::Grid,
+                self.res.to_string(),
                 &format!(
                     "cells per axis must be 0 (off) or within {:?}",
                     crate::nerf::occupancy::GRID_RES
@@ -228,13 +237,15 @@ impl GridConfig {
         }
         if self.every == 0 {
             return bad(
-                "--grid-every 0".into(),
+                Setting::GridEvery,
+                "0".into(),
                 "rebuild at least every N ≥ 1 steps",
             );
         }
         if !(self.alpha > 0.0 && self.alpha < 1.0) {
             return bad(
-                format!("--grid-alpha {}", self.alpha),
+                Setting::GridAlpha,
+                self.alpha.to_string(),
                 "the opacity threshold must lie in (0, 1)",
             );
         }
@@ -370,41 +381,63 @@ impl TrainConfig {
 
     /// Checks the settings a run cannot start with.
     pub fn validate(&self) -> Result<(), RenderError> {
-        let bad = |flag: &str, why: &str| Err(RenderError::Option(format!("{flag}: {why}")));
+        let bad = |s: Setting, v: String, why: &str| Err(RenderError::setting(s, v, why));
         if self.n_rand == 0 {
-            return bad("--rays 0", "a training step needs at least one ray");
+            return bad(
+                Setting::Rays,
+                "0".into(),
+                "a training step needs at least one ray",
+            );
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return bad(
-                &format!("--lr {}", self.lr),
+                Setting::Lr,
+                self.lr.to_string(),
                 "the learning rate must be a finite number > 0",
             );
         }
         if self.iters == 0 {
-            return bad("--iters 0", "at least one step");
+            return bad(Setting::Iters, "0".into(), "at least one step");
         }
         if !(self.lrate_decay_factor.is_finite() && self.lrate_decay_factor > 0.0)
             || !(self.lrate_decay_steps.is_finite() && self.lrate_decay_steps > 0.0)
         {
             return bad(
-                "lrate_decay_factor / lrate_decay_steps",
+                Setting::Config("lrate_decay_factor / lrate_decay_steps"),
+                String::new(),
                 "must be finite and > 0",
             );
         }
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
-            return bad("min_depth", "must be finite and ≥ 0");
+            return bad(
+                Setting::Config("min_depth"),
+                self.min_depth.to_string(),
+                "must be finite and ≥ 0",
+            );
         }
         if let LrDecay::Horizon { to, from } = self.lr_decay {
             if !(to.is_finite() && to > 0.0 && to <= 1.0) {
-                return bad("lr_decay.horizon.to", "must be in (0, 1]");
+                return bad(
+                    Setting::Config("lr_decay.horizon.to"),
+                    to.to_string(),
+                    "must be in (0, 1]",
+                );
             }
             if !(from.is_finite() && (0.0..1.0).contains(&from)) {
-                return bad("lr_decay.horizon.from", "must be in [0, 1)");
+                return bad(
+                    Setting::Config("lr_decay.horizon.from"),
+                    from.to_string(),
+                    "must be in [0, 1)",
+                );
             }
         }
         if let Some(m) = self.minutes {
             if !(m.is_finite() && m > 0.0) {
-                return bad(&format!("--minutes {m}"), "must be a finite number > 0");
+                return bad(
+                    Setting::Minutes,
+                    m.to_string(),
+                    "must be a finite number > 0",
+                );
             }
         }
         crate::nerf::options::check_early_stop(self.early_stop as f32, self.segment)?;

@@ -257,10 +257,10 @@ fn prepare(
     let (model, state) = match checkpoint {
         Some(c) => {
             if c.model.config != cfg.model {
-                return Err(RenderError::Option(format!(
-                    "{}: the checkpoint's architecture differs from the configuration",
-                    paths.dir.display()
-                )));
+                return Err(super::opt_err(
+                    &paths.dir,
+                    "the checkpoint's architecture differs from the configuration",
+                ));
             }
             truncate_metrics(&paths.metrics, c.step as u64)?;
             // The run folder is locked: temporary files in it are a killed writer's.

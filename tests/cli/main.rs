@@ -164,7 +164,7 @@ fn render_writes_a_png_of_the_requested_size() {
         (&["--early-stop", "1"][..], "--early-stop 1"),
         (
             &["--empty-below-bg", "1"][..],
-            "--empty-below-bg 1 needs --empty-below",
+            "--empty-below-bg 1: needs the foreground's threshold",
         ),
         (
             &["--empty-below", "0.5", "--empty-below-bg=-1"][..],

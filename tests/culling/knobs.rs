@@ -145,7 +145,16 @@ fn coarse_density_lattice_matches_its_twin() {
         ..o.clone()
     };
     let e = r.render(&rays, &every).expect_err("every level returned");
-    assert!(e.to_string().contains("--coarse-lattice"), "{e}");
+    assert!(
+        matches!(
+            &e,
+            nerfpp::nerf::RenderError::Setting {
+                setting: nerfpp::nerf::Setting::CoarseLattice,
+                ..
+            }
+        ),
+        "{e}"
+    );
     drop(r);
     assert_no_validation_errors(&ctx);
 }

@@ -223,7 +223,7 @@ fn counts_and_sizes_are_checked_against_the_device() {
         &[
             "--tile-rays 100000000",
             "maxStorageBufferRange",
-            "use --tile-rays ≤",
+            "use tiles of at most",
         ],
     );
     let o = render(&data, &root.join("a"), &["--tile-rays", "0"], &[]);

@@ -92,11 +92,10 @@ impl Renderer {
         sink: &mut dyn FnMut(usize, RenderOutput) -> Result<(), RenderError>,
     ) -> Result<(), RenderError> {
         if opts.numeric != self.numeric {
-            return Err(RenderError::Option(format!(
-                "renderer built for {} numerics, asked for {}",
-                self.numeric.name(),
-                opts.numeric.name()
-            )));
+            return Err(RenderError::Numerics {
+                built: self.numeric.name(),
+                asked: opts.numeric.name(),
+            });
         }
         check_empty(opts)?;
         check_lattice(opts)?;
@@ -107,13 +106,17 @@ impl Renderer {
             self.density_lattices(opts.empty_grid)?;
         }
         if opts.adaptive > 0.0 && self.config.cascade_samples.len() < 2 {
-            return Err(RenderError::Option(
-                "--adaptive-samples: this model has a single cascade level, so there are no importance samples to count per ray".into(),
+            return Err(RenderError::setting(
+                Setting::AdaptiveSamples,
+                opts.adaptive,
+                "this model has a single cascade level, so there are no importance samples to count per ray",
             ));
         }
         if opts.tile_rays == 0 {
-            return Err(RenderError::Option(
-                "--tile-rays 0: a tile needs at least one ray".into(),
+            return Err(RenderError::setting(
+                Setting::TileRays,
+                0,
+                "a tile needs at least one ray",
             ));
         }
         let live = leaves_out(opts, self.config.cascade_samples.len());

@@ -104,29 +104,41 @@ impl Renderer {
         let mib = |b: u128| b as f64 / (1u64 << 20) as f64;
         let fits = |limit: u128| (limit / (n_max * 16)).max(1);
         if largest > info.max_storage_buffer_range as u128 {
-            return Err(RenderError::Option(format!(
-                "--tile-rays {tile}: a tile's largest buffer ({name}: {tile} rays × {n_max} samples × 16 bytes = {:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use --tile-rays ≤ {}",
-                mib(largest),
-                mib(info.max_storage_buffer_range as u128),
-                fits(info.max_storage_buffer_range as u128)
-            )));
+            return Err(RenderError::setting(
+                Setting::TileRays,
+                tile,
+                format!(
+                    "a tile's largest buffer ({name}: {tile} rays × {n_max} samples × 16 bytes = {:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use tiles of at most {} rays",
+                    mib(largest),
+                    mib(info.max_storage_buffer_range as u128),
+                    fits(info.max_storage_buffer_range as u128)
+                ),
+            ));
         }
         let items = tile as u128 * n_max;
         let [gx, gy, _] = info.max_workgroup_count;
         let max_items = (gx.min(65_535) as u128 * gy as u128 * 64).min(i32::MAX as u128);
         if items > max_items {
-            return Err(RenderError::Option(format!(
-                "--tile-rays {tile}: {items} samples per dispatch exceed what the device can index ({max_items}: maxComputeWorkGroupCount {gx}x{gy} of 64, 31-bit indices); use --tile-rays ≤ {}",
-                max_items / n_max
-            )));
+            return Err(RenderError::setting(
+                Setting::TileRays,
+                tile,
+                format!(
+                    "{items} samples per dispatch exceed what the device can index ({max_items}: maxComputeWorkGroupCount {gx}x{gy} of 64, 31-bit indices); use tiles of at most {} rays",
+                    max_items / n_max
+                ),
+            ));
         }
         let heap = info.device_local_bytes as u128;
         if heap > 0 && 2 * total > heap {
-            return Err(RenderError::Option(format!(
-                "--tile-rays {tile}: two tile workspaces need {:.1} MiB, more than the device's {:.1} MiB of device-local memory; use a smaller --tile-rays",
-                mib(2 * total),
-                mib(heap)
-            )));
+            return Err(RenderError::setting(
+                Setting::TileRays,
+                tile,
+                format!(
+                    "two tile workspaces need {:.1} MiB, more than the device's {:.1} MiB of device-local memory; use smaller tiles",
+                    mib(2 * total),
+                    mib(heap)
+                ),
+            ));
         }
         Ok(())
     }

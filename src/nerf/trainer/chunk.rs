@@ -5,7 +5,7 @@ use super::workspace::{record_sizes, workspace_bytes};
 use super::Trainer;
 use crate::nerf::backward::wgrad_chunk_samples;
 use crate::nerf::params::net_index;
-use crate::nerf::RenderError;
+use crate::nerf::{RenderError, Setting};
 
 /// How a step's rays are split into chunks. Each chunk is its own submission; the gradient
 /// of a step is the same, bit for bit, whatever the split (the weight gradients' sample
@@ -123,7 +123,7 @@ impl Trainer {
     /// buffer of its workspace within the device's limits.
     pub fn check_chunk(&self, rays: usize) -> Result<(), RenderError> {
         let q = self.chunk_quantum();
-        let bad = |why: String| Err(RenderError::Option(format!("--train-chunk {rays}: {why}")));
+        let bad = |why: String| Err(RenderError::setting(Setting::TrainChunk, rays, why));
         if rays == 0 {
             return bad("a chunk needs at least one ray".into());
         }

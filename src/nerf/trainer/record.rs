@@ -10,21 +10,25 @@ use crate::nerf::backward::{
     record_level_backward, BackwardWeights, CompactedBackward, LevelGrads, VolumeRecords,
 };
 use crate::nerf::forward::{record_level, CullIo, GridRef, LevelIo, LevelOptions, MlpParams};
-use crate::nerf::{check_rays, RenderError};
+use crate::nerf::{check_rays, RenderError, Setting};
 use crate::rays::Rays;
 
 impl Trainer {
     /// Checks a step of `n` rays against the chunking: a fixed chunk may not exceed it.
     pub fn check_batch(&self, n: usize) -> Result<(), RenderError> {
         if n == 0 {
-            return Err(RenderError::Option(
-                "--rays 0: a training batch needs at least one ray".into(),
+            return Err(RenderError::setting(
+                Setting::Rays,
+                0,
+                "a training batch needs at least one ray",
             ));
         }
         match self.chunk {
-            TrainChunk::Fixed(c) if c > n => Err(RenderError::Option(format!(
-                "--train-chunk {c} is larger than the step's {n} rays (--rays): use at most {n}"
-            ))),
+            TrainChunk::Fixed(c) if c > n => Err(RenderError::setting(
+                Setting::TrainChunk,
+                c,
+                format!("larger than the step's {n} rays: use at most {n}"),
+            )),
             _ => Ok(()),
         }
     }
@@ -44,8 +48,10 @@ impl Trainer {
         assert_eq!(rays.len(), target.len(), "one target colour per ray");
         let n = rays.len();
         if n == 0 {
-            return Err(RenderError::Option(
-                "--rays 0: a training batch needs at least one ray".into(),
+            return Err(RenderError::setting(
+                Setting::Rays,
+                0,
+                "a training batch needs at least one ray",
             ));
         }
         let levels = self.config.cascade_samples.len();
