@@ -84,36 +84,36 @@ fn tiling_does_not_change_results() {
 fn bad_mlp_option_is_a_clear_error() {
     let Some(ctx) = gpu() else { return };
     let model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
-    let bad = |o: RenderOptions| {
-        Renderer::new(&ctx, &model, &o)
-            .err()
-            .expect("rejected")
-            .to_string()
-    };
+    use nerfpp::nerf::{RenderError, Setting};
+    let bad = |o: RenderOptions| Renderer::new(&ctx, &model, &o).err().expect("rejected");
     for (err, want) in [
         (
             bad(RenderOptions {
                 mlp_spt: 9,
                 ..Default::default()
             }),
-            ("--mlp-spt 9", "1..=8"),
+            (Setting::MlpSpt, "9", "1..=8"),
         ),
         (
             bad(RenderOptions {
                 mlp_acc: 9,
                 ..Default::default()
             }),
-            ("--mlp-acc 9", "1..=8"),
+            (Setting::MlpAcc, "9", "1..=8"),
         ),
         (
             bad(RenderOptions {
                 mlp_unroll: 17,
                 ..Default::default()
             }),
-            ("--mlp-unroll 17", "1..=16"),
+            (Setting::MlpUnroll, "17", "1..=16"),
         ),
     ] {
-        assert!(err.contains(want.0) && err.contains(want.1), "{err}");
+        assert!(
+            matches!(&err, RenderError::Setting { setting, value, why }
+                if *setting == want.0 && value == want.1 && why.contains(want.2)),
+            "{err}"
+        );
     }
     assert_no_validation_errors(&ctx);
 }

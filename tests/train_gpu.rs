@@ -452,13 +452,17 @@ fn early_terminated_training_gradients_match_their_twin() {
             named_grads(&t) == g0,
             "{mode:?}: early stop left a trace when off"
         );
-        for (bad, seg, flag) in [
-            (1.0, 4, "--early-stop 1"),
-            (-0.1, 4, "--early-stop -0.1"),
-            (0.5, 0, "--segment 0"),
+        use nerfpp::nerf::{RenderError, Setting};
+        for (bad, seg, setting, value) in [
+            (1.0, 4, Setting::EarlyStop, "1"),
+            (-0.1, 4, Setting::EarlyStop, "-0.1"),
+            (0.5, 0, Setting::Segment, "0"),
         ] {
-            let e = t.set_early_stop(bad, seg).expect_err("bad").to_string();
-            assert!(e.contains(flag), "{e}");
+            let e = t.set_early_stop(bad, seg).expect_err("bad");
+            assert!(
+                matches!(&e, RenderError::Setting { setting: s, value: v, .. } if *s == setting && v == value),
+                "{e}"
+            );
         }
     }
     assert_no_validation_errors(&ctx);

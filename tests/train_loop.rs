@@ -350,8 +350,9 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
         let mut other = cfg.clone();
         change(&mut other);
         let err = go(&other, "four", true).expect_err("changed setting refused");
+        // The setting named as the library names it (the CLI says `--resume`).
         assert!(
-            err.contains("--resume") && err.contains("train.json"),
+            err.starts_with("resume: ") && err.contains("train.json"),
             "{err}"
         );
     }
