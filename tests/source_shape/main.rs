@@ -331,7 +331,7 @@ fn the_module_graph_has_no_circles_at_any_depth() {
 
 /// Every Rust file of the repository that the size rules cover.
 fn all_sources() -> Vec<PathBuf> {
-    ["src", "tests", "benches", "examples", "build.rs"]
+    ["src", "tests", "benches", "examples", "build", "build.rs"]
         .iter()
         .flat_map(|d| {
             if d.ends_with(".rs") {
