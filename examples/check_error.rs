@@ -1,6 +1,7 @@
 //! How a frame's error to the exact render is spread, and what a checked render's estimate of
 //! it sees: float and 8-bit PSNR of one knob set on one camera, and the estimate from checks
-//! of several sizes.
+//! of several sizes, drawn as a job draws them (leaning on the approximate render's edges) and
+//! uniformly.
 //!
 //! `cargo run --example check_error -- MODEL DATA SPLIT FRAME "FLAGS"` where FLAGS are the
 //! knob set's as `render --fast` prints them (e.g. `--early-stop 0.01 --segment 8
@@ -73,23 +74,34 @@ fn main() {
         &exact,
         total,
     );
+    // The check as a job draws it (from the approximate render's edges), and a uniform draw
+    // of the same size, 20 draws each.
+    let level = r
+        .render(&rays, &k.apply(&base))
+        .expect("fast")
+        .levels
+        .remove(0);
+    let edges = check::edge_proxy(&level.rgb, &level.fg_weights_sum, cam.width, cam.height);
     for n in [256, 1024, 4096] {
-        let mut est = Vec::new();
-        for seed in 0..20 {
-            let at = check::stratified_pixels(cam.width, cam.height, n, seed);
-            let w: Vec<f64> = at.iter().map(|p| p.1).collect();
-            let ea: Vec<_> = at.iter().map(|p| fast[p.0]).collect();
-            let ee: Vec<_> = at.iter().map(|p| exact[p.0]).collect();
-            est.push(check::estimate(&ea, &ee, &w, rays.len(), check::Z_95));
+        for (name, proxy) in [("edges", &edges[..]), ("uniform", &[][..])] {
+            let est: Vec<check::Estimate> = (0..20)
+                .map(|seed| {
+                    let at = check::proxy_draws(cam.width, cam.height, n, proxy, seed);
+                    let ea: Vec<_> = at.draws.iter().map(|d| fast[d.pixel]).collect();
+                    let ee: Vec<_> = at.draws.iter().map(|d| exact[d.pixel]).collect();
+                    check::estimate(&ea, &ee, &at, rays.len(), check::Z_95)
+                })
+                .collect();
+            let above = est.iter().filter(|e| e.psnr_lower > psnr).count();
+            let within = est.iter().filter(|e| (e.psnr - psnr).abs() <= 1.0).count();
+            let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
+            let (lo, hi) = est
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+                    (a.min(e.psnr), b.max(e.psnr))
+                });
+            println!("  {n:>5} check rays ({name:>7}), 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}), within 1 dB in {within}/20; bound above the truth in {above}/20");
         }
-        let below = est.iter().filter(|e| e.psnr_lower > psnr).count();
-        let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
-        let (lo, hi) = est
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
-                (a.min(e.psnr), b.max(e.psnr))
-            });
-        println!("  {n:>5} check rays, 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}); bound above the truth in {below}/20");
     }
 }
 

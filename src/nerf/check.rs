@@ -1,21 +1,35 @@
-//! A frame's check: a stratified random subset of its pixels rendered exactly, and the
-//! frame's error to the exact render estimated from it, with a one-sided bound.
+//! A frame's check: a subset of its pixels rendered exactly, and the frame's error to the
+//! exact render estimated from it, with a one-sided bound.
 //!
-//! **The check.** A frame of N pixels is cut into n strata (a grid of ⌈√(n·w/h)⌉ columns by
-//! as many rows as fill n, equal-area up to rounding); one pixel per stratum is drawn with a
-//! generator keyed by the frame's index, so a re-run draws the same pixels. Those n rays are
-//! rendered exactly ([`crate::nerf::fast::Knobs::exact`]) and compared with the same pixels of the approximate
-//! frame: d_j = Σ_c (approx_c − exact_c)² / 3 is pixel j's squared error, and the frame's
-//! mean squared error to the exact render (over all N pixels, what [`crate::metrics::psnr`]
-//! measures against a full exact render) is estimated by m = mean d_j with standard error
-//! se = s/√n · √(1 − n/N) (s the sample standard deviation; the finite-population factor makes
-//! a subset of every pixel exact). That is the simple-random-sampling error, which
-//! stratification with one draw per stratum can only lower: the bound is conservative in
-//! that respect. It rests on the central limit theorem, i.e. on n being large for the tail of
-//! the d_j: an error confined to fewer pixels than about N/n (a thin edge) can be missed
-//! altogether, which no subset can rule out.
+//! **The draw** ([`proxy_draws`]). Squared errors to the exact render are not spread evenly:
+//! they sit on silhouettes and edges, often in a few dozen pixels of a frame. The check draws
+//! its n pixels with a density q_i that leans on where the approximate frame has edges
+//! ([`edge_proxy`]), mixed half and half with the uniform density so that no pixel is left
+//! unlikely ([`PROXY_SHARE`]); the pixels are laid along a Hilbert curve and cut into n strata
+//! of equal density, one pixel per stratum, drawn with a generator keyed by the frame, so a
+//! re-run draws the same pixels. Those pixels are rendered exactly
+//! ([`crate::nerf::fast::Knobs::exact`]) and compared with the same pixels of the
+//! approximate frame: d_j = Σ_c (approx_c − exact_c)² / 3 is pixel j's squared error.
+//!
+//! **The estimate** ([`estimate`]). The frame's mean squared error to the exact render (over
+//! all N pixels, what [`crate::metrics::psnr`] measures against a full exact render) is
+//! m = (1/n) Σ_j y_j with y_j = d_j / (N q_j): unbiased whatever the proxy (each stratum's
+//! draw, divided by its density, estimates the stratum's share). Its variance is estimated from
+//! the successive differences of neighbouring strata, v = Σ_k (y_k − y_{k−1})² / (2n(n − 1))
+//! (Wolter's estimator for one draw per stratum along a curve; it can only overstate the
+//! variance where neighbouring strata differ). The bound
+//! is −10·log10(m + D), D the margin of Johnson's (1978) modified t at z·√v
+//! ([`johnson_margin`]: squared errors are skewed to the right, and a mean of skewed draws
+//! falls below the truth more often than a normal one). It rests on the central limit theorem: an error confined to
+//! fewer pixels than the strata see (one thin edge that the proxy does not mark) can be
+//! missed altogether, which no subset can rule out.
 
-use crate::rays::{Camera, Rays};
+mod draw;
+
+pub use draw::{
+    edge_proxy, hilbert_order, proxy_draws, rays_at, stratified_pixels, CheckDraw, Draw,
+    PROXY_SHARE,
+};
 
 /// One-sided 95 % quantile of the standard normal distribution.
 pub const Z_95: f64 = 1.644_853_626_951_472_2;
@@ -35,65 +49,6 @@ pub const CHECK_SHARE: f64 = 0.05;
 pub fn check_rays_for(pixels: usize, speedup: f64) -> usize {
     let share = (CHECK_SHARE * pixels as f64 / speedup.max(1.0)).floor() as usize;
     share.clamp(MIN_CHECK_RAYS, MAX_CHECK_RAYS).min(pixels)
-}
-
-/// A 64-bit mix (splitmix64's finaliser): the pixel draws' generator.
-fn mix(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    x ^ (x >> 31)
-}
-
-/// About `n` distinct pixels of a `width`×`height` image, one per cell of a grid of
-/// ⌈√(n·w/h)⌉ columns and ⌈n/columns⌉ rows (so a few more than `n` where the grid does not
-/// divide it), drawn uniformly within each cell with `seed`: `(row-major index, weight)`, the
-/// weight being the cell's share of the image (cells differ by a pixel row or column, and a
-/// draw stands for its cell). Every pixel, each of weight 1/N, when `n` ≥ the image; none when
-/// `n` is 0. Sorted by pixel.
-pub fn stratified_pixels(width: usize, height: usize, n: usize, seed: u64) -> Vec<(usize, f64)> {
-    let total = width * height;
-    if n >= total {
-        return (0..total).map(|p| (p, 1.0 / total as f64)).collect();
-    }
-    if n == 0 {
-        return Vec::new();
-    }
-    // Columns × rows ≥ n, cells as square as the aspect allows, no more cells than pixels on
-    // either axis.
-    let cols = ((n as f64 * width as f64 / height as f64).sqrt().ceil() as usize).clamp(1, width);
-    let rows = n.div_ceil(cols).clamp(1, height);
-    let mut out = Vec::with_capacity(cols * rows);
-    let mut state = mix(seed);
-    let mut draw = |span: usize| {
-        state = mix(state);
-        // A multiply-shift draw in [0, span): bias below 2^-32 for the spans here.
-        (((state >> 32) * span as u64) >> 32) as usize
-    };
-    for r in 0..rows {
-        let (y0, y1) = (r * height / rows, (r + 1) * height / rows);
-        for c in 0..cols {
-            let (x0, x1) = (c * width / cols, (c + 1) * width / cols);
-            if x1 > x0 && y1 > y0 {
-                let (u, v) = (x0 + draw(x1 - x0), y0 + draw(y1 - y0));
-                out.push((v * width + u, ((x1 - x0) * (y1 - y0)) as f64 / total as f64));
-            }
-        }
-    }
-    out.sort_unstable_by_key(|p| p.0);
-    out
-}
-
-/// The rays of `camera` through `pixels` (row-major indices).
-pub fn rays_at(camera: &Camera, pixels: &[(usize, f64)], min_depth: f32) -> Rays {
-    let mut rays = Rays::default();
-    for &(p, _) in pixels {
-        let (o, d) = camera.ray(p % camera.width, p / camera.width);
-        rays.origin.push(o);
-        rays.dir.push(d);
-        rays.min_depth.push(min_depth);
-    }
-    rays
 }
 
 /// A frame's error to the exact render, estimated from a subset of its pixels.
@@ -121,134 +76,114 @@ fn db(mse: f64) -> f64 {
 }
 
 /// Estimates a frame's MSE to the exact render from `approx` and `exact` colours at the
-/// pixels of [`stratified_pixels`] (their `weights`, summing to 1) of a frame of `pixels`
-/// pixels (see the module doc), with bound multiplier `z`.
+/// pixels of `check` (in its order) of a frame of `pixels` pixels (see the module doc), with
+/// bound multiplier `z`.
 pub fn estimate(
     approx: &[[f64; 3]],
     exact: &[[f64; 3]],
-    weights: &[f64],
+    check: &CheckDraw,
     pixels: usize,
     z: f64,
 ) -> Estimate {
-    let n = approx.len().min(exact.len()).min(weights.len());
-    let d: Vec<f64> = approx
+    let n = approx.len().min(exact.len()).min(check.draws.len());
+    let total = pixels.max(1) as f64;
+    let y: Vec<f64> = approx
         .iter()
         .zip(exact)
-        .map(|(a, e)| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0)
+        .zip(&check.draws)
+        .map(|((a, e), d)| {
+            let sq = (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
+            sq / (total * d.q.max(f64::MIN_POSITIVE))
+        })
         .take(n)
         .collect();
-    let w = &weights[..n];
-    let wsum: f64 = w.iter().sum::<f64>().max(f64::MIN_POSITIVE);
-    // The weighted mean (each draw stands for its cell), and the variance of a weighted mean
-    // of independent draws, Σ w_j² (d_j − m)² · n/(n − 1), which one draw per stratum can
-    // only overstate.
-    let mean = d.iter().zip(w).map(|(x, w)| w * x).sum::<f64>() / wsum;
-    let bessel = if n > 1 {
-        n as f64 / (n - 1) as f64
-    } else {
-        0.0
-    };
-    let var_mean = d
-        .iter()
-        .zip(w)
-        .map(|(x, w)| (w / wsum).powi(2) * (x - mean).powi(2))
-        .sum::<f64>()
-        * bessel;
-    let fpc = (1.0 - n as f64 / pixels.max(n).max(1) as f64).max(0.0);
-    let se = (var_mean * fpc).sqrt();
-    // Squared errors are skewed to the right (most pixels near zero, a few large), and a mean
-    // of skewed draws falls below the truth more often than a normal one: Johnson's (1978)
-    // correction moves the bound up by μ₃ / (6 σ² n), μ₃ and σ² the draws' third and second
-    // central moments.
-    let moment = |k: i32| {
-        d.iter()
-            .zip(w)
-            .map(|(x, w)| w / wsum * (x - mean).powi(k))
-            .sum::<f64>()
-    };
+    let mean = y.iter().sum::<f64>() / n.max(1) as f64;
+    if check.census || n < 2 {
+        return Estimate {
+            rays: n,
+            mse: mean,
+            mse_se: 0.0,
+            psnr: db(mean),
+            psnr_lower: db(mean),
+        };
+    }
+    // Successive differences of neighbouring strata: E (y_k − y_{k−1})² = Var y_k + Var y_{k−1}
+    // + (their means' difference)², so Σ_k (y_k − y_{k−1})² / (2n(n − 1)) estimates the
+    // variance of the mean, overstating it by the strata's differences only.
+    let sd: f64 = y.windows(2).map(|p| (p[1] - p[0]).powi(2)).sum();
+    let se = (sd / (2 * n * (n - 1)) as f64).sqrt();
+    let moment = |k: i32| y.iter().map(|v| (v - mean).powi(k)).sum::<f64>() / n as f64;
     let (m2, m3) = (moment(2), moment(3));
-    let skew = if m2 > 0.0 && n > 2 {
-        (m3 / (6.0 * m2 * n as f64)).max(0.0) * fpc
-    } else {
-        0.0
-    };
     Estimate {
         rays: n,
         mse: mean,
         mse_se: se,
         psnr: db(mean),
-        psnr_lower: db(mean + skew + z * se),
+        psnr_lower: db(mean + johnson_margin(m2, m3, n, z * se)),
+    }
+}
+
+/// How far above the mean the upper bound of a mean of `n` right-skewed draws lies, from
+/// Johnson's (1978) modified t, t = ((x̄ − μ) + λ + κ(x̄ − μ)²)/se with λ = μ₃/(6σ²n) and
+/// κ = μ₃/(3σ⁴) (`m2`, `m3` the draws' second and third central moments; `zse` = z·se): the
+/// bound μ = x̄ + D solves κD² − D + λ + zse = 0 (its smaller root; where the quadratic has
+/// none, its vertex 1/(2κ), the largest margin the statistic is monotone to). A mean of
+/// right-skewed draws falls below the truth more often than a normal one; the margin grows with
+/// the skew. Left-skewed draws (μ₃ < 0; squared errors seldom are) get the normal margin.
+fn johnson_margin(m2: f64, m3: f64, n: usize, zse: f64) -> f64 {
+    if !(m2 > 0.0 && m3 > 0.0 && n > 2) {
+        return zse;
+    }
+    let lam = m3 / (6.0 * m2 * n as f64);
+    let kappa = m3 / (3.0 * m2 * m2);
+    let c = lam + zse;
+    let disc = 1.0 - 4.0 * kappa * c;
+    if disc > 0.0 {
+        (1.0 - disc.sqrt()) / (2.0 * kappa)
+    } else {
+        1.0 / (2.0 * kappa)
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::draw::mix;
     use super::*;
 
-    #[test]
-    fn strata_cover_the_image_with_distinct_pixels() {
-        for &(w, h, n) in &[
-            (96, 72, 256),
-            (1280, 720, 4096),
-            (7, 3, 5),
-            (1, 100, 10),
-            (10, 10, 100),
-            (10, 10, 1000),
-        ] {
-            let drawn = stratified_pixels(w, h, n, 3);
-            let p: Vec<usize> = drawn.iter().map(|d| d.0).collect();
-            assert!(
-                p.len() >= n.min(w * h) && p.len() <= n.min(w * h) + w,
-                "{w}x{h} n={n}: {}",
-                p.len()
-            );
-            let share: f64 = drawn.iter().map(|d| d.1).sum();
-            assert!((share - 1.0).abs() < 1e-12, "the cells tile the image");
-            assert!(p.windows(2).all(|x| x[0] < x[1]), "distinct, sorted");
-            assert!(p.iter().all(|&i| i < w * h));
-            // Every quarter of the image gets about a quarter of the draws (strata, not luck).
-            if n >= 64 && w >= 4 && h >= 4 {
-                for (qx, qy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                    let k = p
-                        .iter()
-                        .filter(|&&i| (i % w) * 2 / w == qx && (i / w) * 2 / h == qy)
-                        .count() as f64;
-                    assert!(
-                        (k / p.len() as f64 - 0.25).abs() < 0.08,
-                        "{w}x{h}: quarter ({qx},{qy}) has {k}"
-                    );
-                }
-            }
-        }
-        // The draw is keyed by the seed: the same frame draws the same pixels.
-        assert_eq!(
-            stratified_pixels(96, 72, 256, 5),
-            stratified_pixels(96, 72, 256, 5)
-        );
-        assert_ne!(
-            stratified_pixels(96, 72, 256, 5),
-            stratified_pixels(96, 72, 256, 6)
-        );
+    fn uniform(seed: &mut u64) -> f64 {
+        *seed = mix(*seed);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
     }
 
-    /// A synthetic frame: most pixels exact, an error concentrated in a region (the case a
-    /// first-frames probe misses), the whole frame's true MSE known.
-    fn frame(w: usize, h: usize, seed: u64) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    /// A synthetic frame whose true MSE is known. `Spread`: an error over a region (a quarter
+    /// of the image) and a little everywhere; `Edge`: two flat halves with an edge at x = w/3,
+    /// the error on the edge's two columns (0.3 % of the pixels hold most of it: a silhouette).
+    #[derive(Clone, Copy)]
+    enum Kind {
+        Spread,
+        Edge,
+    }
+
+    fn frame(w: usize, h: usize, kind: Kind, seed: u64) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
         let mut s = seed;
-        let mut next = || {
-            s = mix(s);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let exact: Vec<[f64; 3]> = (0..w * h).map(|_| [next(), next(), next()]).collect();
+        let exact: Vec<[f64; 3]> = (0..w * h)
+            .map(|i| match kind {
+                Kind::Spread => [uniform(&mut s), uniform(&mut s), uniform(&mut s)],
+                Kind::Edge => {
+                    let v = if i % w < w / 3 { 0.2 } else { 0.7 };
+                    [v, v * 0.9, v * 0.5]
+                }
+            })
+            .collect();
         let approx = exact
             .iter()
             .enumerate()
             .map(|(i, e)| {
                 let (u, v) = (i % w, i / w);
-                let err = if u > w / 2 && v > h / 3 {
-                    0.02 * (next() - 0.3)
-                } else {
-                    0.001 * (next() - 0.5)
+                let err = match kind {
+                    Kind::Spread if u > w / 2 && v > h / 3 => 0.02 * (uniform(&mut s) - 0.3),
+                    Kind::Edge if u + 1 == w / 3 || u == w / 3 => 0.05 * uniform(&mut s),
+                    _ => 0.001 * (uniform(&mut s) - 0.5),
                 };
                 [e[0] + err, e[1] - err, e[2] + 0.5 * err]
             })
@@ -256,53 +191,122 @@ mod tests {
         (approx, exact)
     }
 
+    fn true_psnr(approx: &[[f64; 3]], exact: &[[f64; 3]]) -> f64 {
+        let se: f64 = approx
+            .iter()
+            .zip(exact)
+            .map(|(a, e)| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>())
+            .sum();
+        -10.0 * (se / (3 * approx.len()) as f64).log10()
+    }
+
+    /// Trials of a 256-pixel check of a 96x72 frame: (bound covered, estimate within 1 dB,
+    /// mean of the MSE estimates over the true MSE).
+    fn trials(kind: Kind, with_proxy: bool, trials: u64) -> (usize, usize, f64) {
+        let (w, h) = (96, 72);
+        let (mut covered, mut within_1db, mut ratio) = (0, 0, 0.0);
+        for t in 0..trials {
+            let (approx, exact) = frame(w, h, kind, 1000 + t);
+            let truth = true_psnr(&approx, &exact);
+            let proxy = if with_proxy {
+                edge_proxy(&approx, &[], w, h)
+            } else {
+                Vec::new()
+            };
+            let check = proxy_draws(w, h, 256, &proxy, t);
+            let a: Vec<_> = check.draws.iter().map(|d| approx[d.pixel]).collect();
+            let e: Vec<_> = check.draws.iter().map(|d| exact[d.pixel]).collect();
+            let est = estimate(&a, &e, &check, w * h, Z_95);
+            covered += usize::from(est.psnr_lower <= truth);
+            let true_mse = 10f64.powf(-truth / 10.0);
+            within_1db += usize::from((est.psnr - truth).abs() <= 1.0);
+            ratio += est.mse / true_mse / trials as f64;
+        }
+        (covered, within_1db, ratio)
+    }
+
     #[test]
     fn the_bound_covers_the_true_error_at_its_confidence() {
-        let (w, h) = (96, 72);
-        let (mut covered, mut calibrated, mut within_1db, trials) = (0, 0, 0, 400);
-        for t in 0..trials {
-            let (approx, exact) = frame(w, h, 1000 + t);
-            let truth = -10.0 * {
-                let se: f64 = approx
-                    .iter()
-                    .zip(&exact)
-                    .map(|(a, e)| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>())
-                    .sum();
-                (se / (3 * w * h) as f64).log10()
-            };
-            let at = stratified_pixels(w, h, 256, t);
-            let a: Vec<_> = at.iter().map(|&(p, _)| approx[p]).collect();
-            let e: Vec<_> = at.iter().map(|&(p, _)| exact[p]).collect();
-            let wt: Vec<_> = at.iter().map(|&(_, w)| w).collect();
-            let est = estimate(&a, &e, &wt, w * h, Z_95);
-            covered += usize::from(est.psnr_lower <= truth);
-            // The standard error is calibrated: the two-sided 95 % interval holds the truth.
-            let true_mse = 10f64.powf(-truth / 10.0);
-            calibrated += usize::from((est.mse - true_mse).abs() <= 1.96 * est.mse_se);
-            within_1db += usize::from((est.psnr - truth).abs() <= 1.0);
+        let n = 400;
+        for (kind, proxy, name) in [
+            (Kind::Spread, true, "spread"),
+            (Kind::Edge, true, "edge"),
+            (Kind::Spread, false, "spread, uniform draw"),
+        ] {
+            let (covered, within, ratio) = trials(kind, proxy, n);
+            eprintln!("{name}: 256 of 6,912 pixels: bound covered {covered}/{n}, estimate within 1 dB {within}/{n}, mean estimate / truth {ratio:.3}");
+            // 95 %: at least 93 % of trials (400 trials: binomial sd ≈ 1.1 %).
+            assert!(
+                covered as f64 >= 0.93 * n as f64,
+                "{name}: bound covered {covered}/{n}"
+            );
+            // Unbiased: the mean of 400 estimates within a few of their standard errors.
+            assert!(
+                (ratio - 1.0).abs() < 0.05,
+                "{name}: mean estimate / truth {ratio}"
+            );
         }
-        // 95 %: at least 93 % of trials (400 trials: binomial sd ≈ 1.1 %).
+    }
+
+    /// The standard error is the estimate's or more: over many draws of one frame, the mean of
+    /// se² is at least the variance of the estimates, and close to it where neighbouring
+    /// strata are alike (the spread error; on the edge frame the differences between strata
+    /// on and off the edge add to it, which only makes the bound safer).
+    #[test]
+    fn the_standard_error_is_calibrated() {
+        let (w, h) = (96, 72);
+        for (kind, most) in [(Kind::Spread, 1.3), (Kind::Edge, 3.0)] {
+            let (approx, exact) = frame(w, h, kind, 7);
+            let proxy = edge_proxy(&approx, &[], w, h);
+            let t = 1000;
+            let (mut m1, mut m2, mut v) = (0.0, 0.0, 0.0);
+            for s in 0..t {
+                let c = proxy_draws(w, h, 256, &proxy, s);
+                let a: Vec<_> = c.draws.iter().map(|d| approx[d.pixel]).collect();
+                let e: Vec<_> = c.draws.iter().map(|d| exact[d.pixel]).collect();
+                let est = estimate(&a, &e, &c, w * h, Z_95);
+                m1 += est.mse / t as f64;
+                m2 += est.mse.powi(2) / t as f64;
+                v += est.mse_se.powi(2) / t as f64;
+            }
+            let emp = m2 - m1 * m1;
+            assert!(
+                v / emp > 0.85 && v / emp < most,
+                "mean se² {v:e} against the estimates' variance {emp:e}"
+            );
+        }
+    }
+
+    /// Where the error sits on an edge, the proxy's draw finds it: the estimate is within
+    /// 1 dB far more often than a uniform draw's of the same size, and it stays unbiased.
+    #[test]
+    fn drawing_along_edges_beats_a_uniform_draw_where_the_error_is_on_an_edge() {
+        let n = 200;
+        let (_, leaning, ratio) = trials(Kind::Edge, true, n);
+        let (_, flat, flat_ratio) = trials(Kind::Edge, false, n);
+        eprintln!("edge frame, 256 pixels: within 1 dB {leaning}/{n} with the proxy, {flat}/{n} uniform; mean estimate / truth {ratio:.3} and {flat_ratio:.3}");
         assert!(
-            covered as f64 >= 0.93 * trials as f64,
-            "one-sided bound covered {covered}/{trials}"
+            leaning as f64 >= 0.95 * n as f64,
+            "with the proxy: {leaning}/{n}"
         );
         assert!(
-            calibrated as f64 >= 0.93 * trials as f64,
-            "two-sided interval covered {calibrated}/{trials}"
+            leaning > flat + n as usize / 10,
+            "{leaning} vs {flat} of {n}"
         );
-        eprintln!("256 of 6,912 pixels: bound covered {covered}/{trials}, interval {calibrated}/{trials}, estimate within 1 dB {within_1db}/{trials}");
+        assert!((flat_ratio - 1.0).abs() < 0.1, "uniform: {flat_ratio}");
     }
 
     #[test]
     fn a_check_of_every_pixel_is_exact_and_an_identical_frame_is_capped() {
-        let (approx, exact) = frame(8, 6, 1);
-        let all = stratified_pixels(8, 6, 100, 0);
-        assert_eq!(all.len(), 48);
-        let wt: Vec<f64> = all.iter().map(|d| d.1).collect();
-        let est = estimate(&approx, &exact, &wt, 48, Z_95);
+        let (approx, exact) = frame(8, 6, Kind::Spread, 1);
+        let all = proxy_draws(8, 6, 100, &[], 0);
+        assert!(all.census);
+        assert_eq!(all.draws.len(), 48);
+        let est = estimate(&approx, &exact, &all, 48, Z_95);
         assert_eq!(est.mse_se, 0.0);
         assert_eq!(est.psnr, est.psnr_lower);
-        let same = estimate(&exact, &exact, &wt, 48, Z_95);
+        assert!((est.psnr - true_psnr(&approx, &exact)).abs() < 1e-9);
+        let same = estimate(&exact, &exact, &all, 48, Z_95);
         assert_eq!(same.psnr, crate::metrics::PSNR_IDENTICAL_DB);
     }
 

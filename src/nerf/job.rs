@@ -1,6 +1,6 @@
 //! A render job whose error budget holds frame by frame: every frame rendered with a set of
-//! approximations ([`Knobs`]) checks itself against the exact render on a stratified random
-//! subset of its pixels, and a frame whose bound falls below the budget is rendered again with
+//! approximations ([`Knobs`]) checks itself against the exact render on a random subset of its
+//! pixels (stratified over the image, leaning on the render's edges), and a frame whose bound falls below the budget is rendered again with
 //! the next milder set, ultimately exactly. The check (which pixels, how the frame's error is
 //! estimated from them, and its bound) is [`crate::nerf::check`]'s.
 //!
@@ -11,7 +11,7 @@
 //! record holds the estimate, the bound, the set used, the sets that failed before it, and
 //! the seconds of the frame and of its check.
 
-use crate::nerf::check::{check_rays_for, estimate, rays_at, stratified_pixels, Estimate};
+use crate::nerf::check::{check_rays_for, edge_proxy, estimate, proxy_draws, rays_at, Estimate};
 use crate::nerf::fast::Knobs;
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::RenderOutput;
@@ -74,8 +74,9 @@ pub struct Frame<'a> {
     pub name: &'a str,
 }
 
-/// Renders one frame under `plan`: the check's pixels exactly, then the frame with each knob
-/// set of the chain until one's bound holds (or the exact one renders it). Returns the kept
+/// Renders one frame under `plan`: the frame with each knob set of the chain, each render
+/// checked (its check's pixels drawn from it and rendered exactly), until one's bound holds
+/// (or the exact one renders it). Returns the kept
 /// render and the frame's record. `base` gives every other option.
 pub fn render_frame(
     r: &mut Renderer,
@@ -85,27 +86,10 @@ pub fn render_frame(
     progress: &dyn Fn(usize, usize),
 ) -> Result<(RenderOutput, FrameRecord), RenderError> {
     let cam = frame.camera;
-    let pixels = cam.width * cam.height;
     let rays = cam.rays(frame.min_depth);
     crate::nerf::check_rays(&rays)?;
-    let needs_check = plan.chain.iter().any(|k| *k != Knobs::exact());
-    let (exact_at, check_pixels, check_seconds) = if needs_check {
-        let n = plan
-            .check_rays
-            .unwrap_or_else(|| check_rays_for(pixels, plan.speedup))
-            .min(pixels);
-        let at = stratified_pixels(cam.width, cam.height, n, frame.index as u64);
-        let sub = rays_at(cam, &at, frame.min_depth);
-        let t = std::time::Instant::now();
-        let mut out = r.render(&sub, &Knobs::exact().apply(base))?;
-        let secs = t.elapsed().as_secs_f64();
-        let rgb = out.levels.pop().map(|l| l.rgb).unwrap_or_default();
-        (rgb, at, secs)
-    } else {
-        (Vec::new(), Vec::new(), 0.0)
-    };
     let mut attempts = Vec::new();
-    let mut seconds = 0.0;
+    let (mut seconds, mut check_seconds) = (0.0, 0.0);
     let last = plan.chain.len().saturating_sub(1);
     for (i, knobs) in plan.chain.iter().enumerate() {
         let opts = knobs.apply(base);
@@ -114,14 +98,15 @@ pub fn render_frame(
         let secs = t.elapsed().as_secs_f64();
         seconds += secs;
         let evals = out.mlp_evals_per_ray();
-        let exact = *knobs == Knobs::exact();
-        let est = (!exact).then(|| {
-            let rgb = &out.levels.last().map(|l| &l.rgb[..]).unwrap_or(&[]);
-            let approx: Vec<[f64; 3]> = check_pixels.iter().map(|&(p, _)| rgb[p]).collect();
-            let weights: Vec<f64> = check_pixels.iter().map(|&(_, w)| w).collect();
-            estimate(&approx, &exact_at, &weights, pixels, plan.z)
-        });
-        let accepted = exact || i == last || est.is_some_and(|e| e.psnr_lower >= plan.min_psnr);
+        let est = if *knobs == Knobs::exact() {
+            None
+        } else {
+            let t = std::time::Instant::now();
+            let est = check(r, frame, base, plan, &out, i)?;
+            check_seconds += t.elapsed().as_secs_f64();
+            Some(est)
+        };
+        let accepted = est.is_none_or(|e| i == last || e.psnr_lower >= plan.min_psnr);
         attempts.push(Attempt {
             knobs: *knobs,
             flags: knobs.flags(),
@@ -146,6 +131,34 @@ pub fn render_frame(
         }
     }
     Err(RenderError::EmptyPlan)
+}
+
+/// The check of one approximate render `out` of `frame` (its `attempt`-th): pixels drawn
+/// along the render's edges ([`edge_proxy`], [`proxy_draws`]; keyed by the frame and the
+/// attempt), rendered exactly, and the frame's error estimated from them.
+fn check(
+    r: &mut Renderer,
+    frame: &Frame<'_>,
+    base: &RenderOptions,
+    plan: &Plan,
+    out: &RenderOutput,
+    attempt: usize,
+) -> Result<Estimate, RenderError> {
+    let cam = frame.camera;
+    let pixels = cam.width * cam.height;
+    let level = out.levels.last().ok_or(RenderError::NoLevel)?;
+    let n = plan
+        .check_rays
+        .unwrap_or_else(|| check_rays_for(pixels, plan.speedup))
+        .min(pixels);
+    let proxy = edge_proxy(&level.rgb, &level.fg_weights_sum, cam.width, cam.height);
+    let seed = (frame.index as u64) << 8 | attempt as u64;
+    let drawn = proxy_draws(cam.width, cam.height, n, &proxy, seed);
+    let sub = rays_at(cam, drawn.draws.iter().map(|d| d.pixel), frame.min_depth);
+    let mut exact = r.render(&sub, &Knobs::exact().apply(base))?;
+    let exact = exact.levels.pop().ok_or(RenderError::NoLevel)?.rgb;
+    let approx: Vec<[f64; 3]> = drawn.draws.iter().map(|d| level.rgb[d.pixel]).collect();
+    Ok(estimate(&approx, &exact, &drawn, pixels, plan.z))
 }
 
 /// The fallback chain after `first`: the probe's sets within the budget that measured milder
@@ -256,7 +269,7 @@ pub fn summarise(records: &[FrameRecord], min_psnr: f64, z: f64) -> Summary {
         min_psnr_lower: min(|e| e.psnr_lower),
         check_share: if checks + frames > 0.0 { checks / (checks + frames) } else { 0.0 },
         guarantee: format!(
-            "every frame either rendered exactly or with an estimated PSNR to the exact render whose one-sided {:.0} % lower bound (normal approximation, z = {z:.3}, from a stratified random subset of its pixels rendered exactly) is ≥ {min_psnr} dB",
+            "every frame either rendered exactly or with an estimated PSNR to the exact render whose one-sided {:.0} % lower bound (normal approximation, z = {z:.3}, from a random subset of its pixels, stratified and leaning on the render's edges, rendered exactly) is ≥ {min_psnr} dB",
             100.0 * normal_cdf(z)
         ),
     }

@@ -66,7 +66,7 @@ pub fn grid_for_job(job_rays: usize, config: &crate::model::ModelConfig, max: u3
 pub fn path_probe(cameras: &[crate::rays::Camera], min_depth: f32, rays: usize) -> Rays {
     let mut out = Rays::default();
     for (f, at) in path_probe_pixels(cameras, rays) {
-        let r = crate::nerf::check::rays_at(&cameras[f], &at, min_depth);
+        let r = crate::nerf::check::rays_at(&cameras[f], at.iter().map(|p| p.0), min_depth);
         out.origin.extend(r.origin);
         out.dir.extend(r.dir);
         out.min_depth.extend(r.min_depth);
@@ -165,7 +165,7 @@ mod tests {
         // Its pixels (what a probe's ground truth is read at) give its rays, in its order.
         let mut dirs = Vec::new();
         for (f, at) in path_probe_pixels(&cams, 614) {
-            dirs.extend(crate::nerf::check::rays_at(&cams[f], &at, 1e-4).dir);
+            dirs.extend(crate::nerf::check::rays_at(&cams[f], at.iter().map(|p| p.0), 1e-4).dir);
         }
         assert_eq!(dirs, p.dir);
     }
