@@ -82,6 +82,33 @@ fn main() {
         .levels
         .remove(0);
     let edges = check::edge_proxy(&level.rgb, &level.fg_weights_sum, cam.width, cam.height);
+    // The job's own check (its size for this frame at the probe's usual speed-up of 1.7, and
+    // its second draw where the first is imprecise), 20 frames' keys.
+    let plan = nerfpp::nerf::job::Plan {
+        chain: vec![k, Knobs::exact()],
+        min_psnr: nerfpp::nerf::fast::DEFAULT_MIN_PSNR,
+        z: check::Z_95,
+        check_rays: None,
+        speedup: 1.7,
+    };
+    let out = r.render(&rays, &k.apply(&base)).expect("fast");
+    let est: Vec<check::Estimate> = (0..20)
+        .map(|index| {
+            let f = nerfpp::nerf::job::Frame {
+                camera: &cam,
+                min_depth: 1e-4,
+                index,
+                name: "",
+            };
+            nerfpp::nerf::job::check(&mut r, &f, &base, &plan, &out, 0).expect("check")
+        })
+        .collect();
+    let rays_used = est.iter().map(|e| e.rays).sum::<usize>() / est.len();
+    summarise(
+        &format!("job's check ({rays_used} rays on average)"),
+        &est,
+        psnr,
+    );
     for n in [256, 1024, 4096] {
         for (name, proxy) in [("edges", &edges[..]), ("uniform", &[][..])] {
             let est: Vec<check::Estimate> = (0..20)
@@ -92,17 +119,22 @@ fn main() {
                     check::estimate(&ea, &ee, &at, rays.len(), check::Z_95)
                 })
                 .collect();
-            let above = est.iter().filter(|e| e.psnr_lower > psnr).count();
-            let within = est.iter().filter(|e| (e.psnr - psnr).abs() <= 1.0).count();
-            let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
-            let (lo, hi) = est
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
-                    (a.min(e.psnr), b.max(e.psnr))
-                });
-            println!("  {n:>5} check rays ({name:>7}), 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}), within 1 dB in {within}/20; bound above the truth in {above}/20");
+            summarise(&format!("{n:>5} check rays ({name:>7})"), &est, psnr);
         }
     }
+}
+
+/// One line on 20 estimates of a frame whose PSNR to exact is `psnr`.
+fn summarise(what: &str, est: &[check::Estimate], psnr: f64) {
+    let above = est.iter().filter(|e| e.psnr_lower > psnr).count();
+    let within = est.iter().filter(|e| (e.psnr - psnr).abs() <= 1.0).count();
+    let mean = est.iter().map(|e| e.psnr).sum::<f64>() / est.len() as f64;
+    let (lo, hi) = est
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+            (a.min(e.psnr), b.max(e.psnr))
+        });
+    println!("  {what}, 20 draws: estimate {mean:.2} dB (range {lo:.2}..{hi:.2}), within 1 dB in {within}/20; bound above the truth in {above}/20");
 }
 
 /// Proxies of where the error is, from the approximate render alone: the image's local

@@ -7,6 +7,9 @@ use clap::Parser;
 fn main() -> std::process::ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let args = cli::Cli::parse();
+    // The plots' font: $NERFPP_FONT before the usual places.
+    let font = std::env::var_os("NERFPP_FONT").filter(|f| !f.is_empty());
+    nerfpp::plot::init_font(font.as_deref().map(std::path::Path::new));
     let result = match args.command {
         cli::Command::Demo(a) => cli::demo::run(a),
         cli::Command::Info(a) => cli::info::run(a),

@@ -1,7 +1,7 @@
 //! Error-against-time scatter plots (plotters, PNG), e.g. `nerfpp bench --knobs`' knob table.
 //!
-//! Text needs a TrueType font: the first of [`FONT_PATHS`] (or `$NERFPP_FONT`) that exists is
-//! registered with plotters; without one the plot is drawn without text and the caller is
+//! Text needs a TrueType font: the first of [`FONT_PATHS`] (or the one given to [`init_font`])
+//! that exists is registered with plotters; without one the plot is drawn without text and the caller is
 //! told so.
 
 use std::path::Path;
@@ -49,14 +49,16 @@ pub struct Point {
     pub value: f64,
 }
 
-pub(crate) fn font() -> bool {
-    static FONT: OnceLock<bool> = OnceLock::new();
+static FONT: OnceLock<bool> = OnceLock::new();
+
+/// Registers the plots' font with plotters: `path` first (where given), then [`FONT_PATHS`].
+/// Only the first call (or the first plot, which makes it with `None`) decides; returns whether
+/// a font was registered.
+pub fn init_font(path: Option<&Path>) -> bool {
     *FONT.get_or_init(|| {
-        let env = std::env::var("NERFPP_FONT").ok();
-        let candidates = env
-            .iter()
-            .map(String::as_str)
-            .chain(FONT_PATHS.iter().copied());
+        let candidates = path
+            .into_iter()
+            .chain(FONT_PATHS.iter().map(|p| Path::new(*p)));
         for p in candidates {
             if let Ok(bytes) = std::fs::read(p) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -67,6 +69,10 @@ pub(crate) fn font() -> bool {
         }
         false
     })
+}
+
+pub(crate) fn font() -> bool {
+    init_font(None)
 }
 
 /// The points no other point beats in both time and value (less or equal time and a higher

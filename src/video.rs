@@ -9,7 +9,7 @@ use std::process::{Command, Stdio};
 
 #[derive(Debug, thiserror::Error)]
 pub enum VideoError {
-    #[error("`{0}` not found: video output needs the ffmpeg program (Debian/Ubuntu: apt-get install ffmpeg; or set NERFPP_FFMPEG)")]
+    #[error("`{0}` not found: video output needs the ffmpeg program (Debian/Ubuntu: apt-get install ffmpeg)")]
     NoFfmpeg(String),
     #[error("--fps {0}: frames per second must be a number in (0, 1000]")]
     Fps(f64),
@@ -102,13 +102,6 @@ pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
     }
 }
 
-fn ffmpeg_program() -> String {
-    std::env::var("NERFPP_FFMPEG")
-        .ok()
-        .filter(|s| !s.is_empty())
-        .unwrap_or_else(|| "ffmpeg".into())
-}
-
 fn decode(path: &Path) -> Result<image::RgbImage, VideoError> {
     image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
@@ -125,16 +118,21 @@ fn decode(path: &Path) -> Result<image::RgbImage, VideoError> {
 }
 
 /// Encodes `frames` (PNGs of one size, in order) as an H.264 MP4 at `out`, `fps` frames per
-/// second; returns the frame count and size.
-pub fn encode(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(usize, u32, u32), VideoError> {
+/// second, with the ffmpeg executable `program` (a name on the PATH or a path); returns the
+/// frame count and size.
+pub fn encode(
+    frames: &[PathBuf],
+    out: &Path,
+    fps: f64,
+    program: &str,
+) -> Result<(usize, u32, u32), VideoError> {
     check_fps(fps)?;
     let first = frames
         .first()
         .ok_or_else(|| VideoError::NoFrames(out.parent().unwrap_or(Path::new(".")).into()))?;
     let (w, h) = decode(first)?.dimensions();
     let tmp = crate::io::temp_name(out);
-    let program = ffmpeg_program();
-    let mut child = Command::new(&program)
+    let mut child = Command::new(program)
         .args(["-hide_banner", "-loglevel", "error", "-nostdin", "-y"])
         .args([
             "-f",
@@ -162,9 +160,9 @@ pub fn encode(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(usize, u32, u
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| match e.kind() {
-            std::io::ErrorKind::NotFound => VideoError::NoFfmpeg(program.clone()),
+            std::io::ErrorKind::NotFound => VideoError::NoFfmpeg(program.to_string()),
             _ => VideoError::Io {
-                path: program.clone().into(),
+                path: program.into(),
                 cause: e,
             },
         })?;
@@ -200,7 +198,7 @@ pub fn encode(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(usize, u32, u
         let _ = child.kill();
     }
     let status = child.wait().map_err(|cause| VideoError::Io {
-        path: program.clone().into(),
+        path: program.into(),
         cause,
     })?;
     let stderr = err_reader.join().unwrap_or_default();

@@ -304,7 +304,7 @@ fn write_video(args: &RenderArgs, views: &[View], video: &Path, fps: f64) -> any
         .iter()
         .map(|v| args.out.join(format!("{}.png", v.name)))
         .collect();
-    let (frames, w, h) = nerfpp::video::encode(&files, video, fps)?;
+    let (frames, w, h) = super::video::encode(&files, video, fps)?;
     println!(
         "video: {frames} frames of {w}x{h} at {fps} fps -> {}",
         video.display()

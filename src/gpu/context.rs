@@ -151,11 +151,12 @@ fn make_device(
     unsafe { instance.create_device(physical, &dev_info, None) }.vk("vkCreateDevice")
 }
 
-/// The pipeline cache, started from this device's file in the cache folder where it holds
-/// data for this device and driver, and that file.
+/// The pipeline cache, started from this device's file in `cache_dir` where it holds data
+/// for this device and driver, and that file.
 fn make_pipeline_cache(
     device: &ash::Device,
     info: &DeviceInfo,
+    cache_dir: Option<&std::path::Path>,
 ) -> Result<(vk::PipelineCache, Option<std::path::PathBuf>)> {
     let key = super::pipeline_cache::CacheKey {
         vendor_id: info.vendor_id,
@@ -163,7 +164,7 @@ fn make_pipeline_cache(
         driver_version: info.driver_version,
         uuid: info.pipeline_cache_uuid,
     };
-    let cache_file = super::pipeline_cache::cache_dir().map(|d| d.join(key.file_name()));
+    let cache_file = cache_dir.map(|d| d.join(key.file_name()));
     let initial = cache_file
         .as_deref()
         .map(|p| super::pipeline_cache::load(p, &key))
@@ -245,7 +246,8 @@ impl Context {
         // SAFETY: valid device.
         let command_pool =
             unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
-        let (pipeline_cache, cache_file) = make_pipeline_cache(&device, &info)?;
+        let (pipeline_cache, cache_file) =
+            make_pipeline_cache(&device, &info, desc.pipeline_cache.as_deref())?;
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.clone(),
             device: device.clone(),

@@ -28,6 +28,9 @@ pub struct ContextDesc {
     /// Testing aid: send one validation-error message through the debug messenger when the
     /// device is created (as the layer would on a misuse), to check that it fails the command.
     pub inject_validation_error: bool,
+    /// The folder of the pipeline cache (one file per device and driver,
+    /// [`super::pipeline_cache`]); `None`: no cache.
+    pub pipeline_cache: Option<std::path::PathBuf>,
 }
 
 /// The default [`ContextDesc::timeout`].
@@ -48,8 +51,11 @@ pub fn parse_bytes(s: &str) -> Option<u64> {
 impl ContextDesc {
     /// Reads the environment: `NERFPP_DEVICE`, `NERFPP_VALIDATION` (1/true),
     /// `NERFPP_SYNC_VALIDATION` (on with validation unless 0), `NERFPP_DEVICE_MEMORY_LIMIT`
-    /// (bytes, K/M/G suffix), `NERFPP_GPU_TIMEOUT_S` and `NERFPP_INJECT_DEVICE_LOST` (a
-    /// submission number, for tests). A malformed value is an error naming the variable.
+    /// (bytes, K/M/G suffix), `NERFPP_GPU_TIMEOUT_S`, `NERFPP_INJECT_DEVICE_LOST` (a
+    /// submission number, for tests) and the pipeline cache's folder
+    /// ([`super::pipeline_cache::dir_from_env`]). A malformed value is an error naming the
+    /// variable. The only place the library reads the environment: a program that wants none
+    /// of it builds the description itself.
     pub fn from_env() -> Result<Self> {
         let var = |k: &str| std::env::var(k).ok().filter(|s| !s.is_empty());
         let bad = |k: &str, v: &str, want: &str| GpuError::Env {
@@ -105,6 +111,7 @@ impl ContextDesc {
         let inject_validation_error = flag("NERFPP_INJECT_VALIDATION_ERROR", false)?;
         Ok(Self {
             inject_validation_error,
+            pipeline_cache: super::pipeline_cache::dir_from_env(),
             device: var("NERFPP_DEVICE"),
             validation,
             sync_validation,
@@ -127,6 +134,7 @@ impl Default for ContextDesc {
             inject_device_lost: None,
             inject_lost_in_flight: None,
             inject_validation_error: false,
+            pipeline_cache: None,
         }
     }
 }

@@ -51,8 +51,10 @@ impl CacheKey {
     }
 }
 
-/// Where caches live, or `None` where the cache is off.
-pub fn cache_dir() -> Option<PathBuf> {
+/// Where caches live by the environment ([`super::ContextDesc::from_env`]): `None` where
+/// `NERFPP_PIPELINE_CACHE` is 0 or false, else `NERFPP_CACHE_DIR`, `$XDG_CACHE_HOME/nerfpp` or
+/// `~/.cache/nerfpp`.
+pub fn dir_from_env() -> Option<PathBuf> {
     if std::env::var("NERFPP_PIPELINE_CACHE")
         .is_ok_and(|v| v == "0" || v.eq_ignore_ascii_case("false"))
     {

@@ -51,6 +51,29 @@ pub fn check_rays_for(pixels: usize, speedup: f64) -> usize {
     share.clamp(MIN_CHECK_RAYS, MAX_CHECK_RAYS).min(pixels)
 }
 
+/// The relative standard error a check aims at: its estimate within ±1 dB of the truth at
+/// 95 % (two-sided), 1.96 · se/m ≤ 10^0.1 − 1.
+pub const TARGET_REL_SE: f64 = 0.132;
+/// The share of a frame's time a check may grow to when its first draw is less precise than
+/// [`TARGET_REL_SE`] (an error on a few pixels, which a small draw sees too seldom).
+pub const EXTENDED_CHECK_SHARE: f64 = 0.15;
+
+/// Pixels to add to a check whose first draw gave `first`, on a frame of `pixels` rendered
+/// `speedup` times faster than exactly: none where its relative standard error is within
+/// [`TARGET_REL_SE`] (or the frame matched exactly); else as many as the normal approximation
+/// says reach it (the standard error falls as 1/√n), within [`EXTENDED_CHECK_SHARE`] of the
+/// frame's time and [`MAX_CHECK_RAYS`] in all.
+pub fn extension_rays(first: &Estimate, pixels: usize, speedup: f64) -> usize {
+    if !(first.mse > 0.0 && first.mse_se / first.mse > TARGET_REL_SE) {
+        return 0;
+    }
+    let cap = ((EXTENDED_CHECK_SHARE * pixels as f64 / speedup.max(1.0)) as usize)
+        .min(MAX_CHECK_RAYS)
+        .min(pixels);
+    let want = (first.rays as f64 * (first.mse_se / first.mse / TARGET_REL_SE).powi(2)).ceil();
+    (want.min(cap as f64) as usize).saturating_sub(first.rays)
+}
+
 /// A frame's error to the exact render, estimated from a subset of its pixels.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Estimate {
@@ -85,20 +108,55 @@ pub fn estimate(
     pixels: usize,
     z: f64,
 ) -> Estimate {
-    let n = approx.len().min(exact.len()).min(check.draws.len());
+    estimate_parts(
+        &[Part {
+            approx,
+            exact,
+            check,
+        }],
+        pixels,
+        z,
+    )
+}
+
+/// One independent draw of a check and its colours ([`estimate_parts`]).
+#[derive(Clone, Copy)]
+pub struct Part<'a> {
+    pub approx: &'a [[f64; 3]],
+    pub exact: &'a [[f64; 3]],
+    pub check: &'a CheckDraw,
+}
+
+/// [`estimate`] over several independent draws of the same frame (a check extended with a
+/// second draw): the y_j of all of them averaged (each draw's mean is unbiased, so their
+/// mean weighted by size is), its variance Σ n_i² v_i / (Σ n_i)², the skew from all y_j.
+pub fn estimate_parts(parts: &[Part<'_>], pixels: usize, z: f64) -> Estimate {
     let total = pixels.max(1) as f64;
-    let y: Vec<f64> = approx
+    let ys: Vec<Vec<f64>> = parts
         .iter()
-        .zip(exact)
-        .zip(&check.draws)
-        .map(|((a, e), d)| {
-            let sq = (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
-            sq / (total * d.q.max(f64::MIN_POSITIVE))
+        .map(|p| {
+            p.approx
+                .iter()
+                .zip(p.exact)
+                .zip(&p.check.draws)
+                .map(|((a, e), d)| {
+                    let sq = (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
+                    sq / (total * d.q.max(f64::MIN_POSITIVE))
+                })
+                .collect()
         })
-        .take(n)
         .collect();
+    let census = parts
+        .iter()
+        .zip(&ys)
+        .find(|(p, y)| p.check.census && !y.is_empty());
+    let y: Vec<f64> = match census {
+        Some((_, y)) => y.clone(),
+        None => ys.concat(),
+    };
+    let n = y.len();
     let mean = y.iter().sum::<f64>() / n.max(1) as f64;
-    if check.census || n < 2 {
+    if census.is_some() || n < 2 {
         return Estimate {
             rays: n,
             mse: mean,
@@ -109,9 +167,18 @@ pub fn estimate(
     }
     // Successive differences of neighbouring strata: E (y_k − y_{k−1})² = Var y_k + Var y_{k−1}
     // + (their means' difference)², so Σ_k (y_k − y_{k−1})² / (2n(n − 1)) estimates the
-    // variance of the mean, overstating it by the strata's differences only.
-    let sd: f64 = y.windows(2).map(|p| (p[1] - p[0]).powi(2)).sum();
-    let se = (sd / (2 * n * (n - 1)) as f64).sqrt();
+    // variance of a draw's mean, overstating it by the strata's differences only; n_i² of
+    // that per draw, summed, over n² is the pooled mean's.
+    let var_n2: f64 = ys
+        .iter()
+        .filter(|y| y.len() >= 2)
+        .map(|y| {
+            let k = y.len();
+            let sd: f64 = y.windows(2).map(|p| (p[1] - p[0]).powi(2)).sum();
+            sd / (2 * k * (k - 1)) as f64 * (k * k) as f64
+        })
+        .sum();
+    let se = (var_n2 / (n * n) as f64).sqrt();
     let moment = |k: i32| y.iter().map(|v| (v - mean).powi(k)).sum::<f64>() / n as f64;
     let (m2, m3) = (moment(2), moment(3));
     Estimate {
@@ -308,6 +375,38 @@ mod tests {
         assert!((est.psnr - true_psnr(&approx, &exact)).abs() < 1e-9);
         let same = estimate(&exact, &exact, &all, 48, Z_95);
         assert_eq!(same.psnr, crate::metrics::PSNR_IDENTICAL_DB);
+    }
+
+    #[test]
+    fn an_imprecise_check_grows_towards_its_target_within_its_share() {
+        let est = |rays: usize, mse: f64, mse_se: f64| Estimate {
+            rays,
+            mse,
+            mse_se,
+            psnr: 0.0,
+            psnr_lower: 0.0,
+        };
+        let px = 1280 * 720;
+        assert_eq!(
+            extension_rays(&est(256, 1e-5, 1e-6), px, 2.0),
+            0,
+            "precise enough"
+        );
+        assert_eq!(extension_rays(&est(256, 0.0, 0.0), px, 2.0), 0, "exact");
+        // se/m = 2 × the target: four times the rays.
+        let r = extension_rays(&est(256, 1e-5, 2.0 * TARGET_REL_SE * 1e-5), px, 2.0);
+        assert!((767..=769).contains(&r), "{r}");
+        // Capped by the share of the frame's time, and by MAX_CHECK_RAYS.
+        let small = 96 * 72;
+        let r = extension_rays(&est(256, 1e-5, 1e-5), small, 1.6);
+        assert_eq!(
+            r,
+            (EXTENDED_CHECK_SHARE * small as f64 / 1.6) as usize - 256
+        );
+        assert_eq!(
+            extension_rays(&est(256, 1e-5, 1e-5), px, 1.0),
+            MAX_CHECK_RAYS - 256
+        );
     }
 
     #[test]

@@ -11,7 +11,10 @@
 //! record holds the estimate, the bound, the set used, the sets that failed before it, and
 //! the seconds of the frame and of its check.
 
-use crate::nerf::check::{check_rays_for, edge_proxy, estimate, proxy_draws, rays_at, Estimate};
+use crate::nerf::check::{
+    check_rays_for, edge_proxy, estimate_parts, extension_rays, proxy_draws, rays_at, CheckDraw,
+    Estimate, Part,
+};
 use crate::nerf::fast::Knobs;
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::RenderOutput;
@@ -135,8 +138,13 @@ pub fn render_frame(
 
 /// The check of one approximate render `out` of `frame` (its `attempt`-th): pixels drawn
 /// along the render's edges ([`edge_proxy`], [`proxy_draws`]; keyed by the frame and the
-/// attempt), rendered exactly, and the frame's error estimated from them.
-fn check(
+/// attempt), rendered exactly, and the frame's error estimated from them; where that
+/// estimate is less precise than the check aims at, a second draw adds to it
+/// ([`extension_rays`]; not where the plan fixes the check's size), an independent draw of
+/// the same density. (Leaning the second draw on the neighbourhoods of the first one's errors
+/// as well was measured and lost: on the official-trained built-in scene's test view 0049, 20
+/// checks of about 600 rays each came within 1 dB in 4 of 20 against 15 of 20.)
+pub fn check(
     r: &mut Renderer,
     frame: &Frame<'_>,
     base: &RenderOptions,
@@ -152,13 +160,44 @@ fn check(
         .unwrap_or_else(|| check_rays_for(pixels, plan.speedup))
         .min(pixels);
     let proxy = edge_proxy(&level.rgb, &level.fg_weights_sum, cam.width, cam.height);
-    let seed = (frame.index as u64) << 8 | attempt as u64;
-    let drawn = proxy_draws(cam.width, cam.height, n, &proxy, seed);
-    let sub = rays_at(cam, drawn.draws.iter().map(|d| d.pixel), frame.min_depth);
-    let mut exact = r.render(&sub, &Knobs::exact().apply(base))?;
-    let exact = exact.levels.pop().ok_or(RenderError::NoLevel)?.rgb;
-    let approx: Vec<[f64; 3]> = drawn.draws.iter().map(|d| level.rgb[d.pixel]).collect();
-    Ok(estimate(&approx, &exact, &drawn, pixels, plan.z))
+    let exact_opts = Knobs::exact().apply(base);
+    let mut draw = |n: usize, part: u64| -> Result<Drawn, RenderError> {
+        let seed = (frame.index as u64) << 16 | (attempt as u64) << 8 | part;
+        let drawn = proxy_draws(cam.width, cam.height, n, &proxy, seed);
+        let sub = rays_at(cam, drawn.draws.iter().map(|d| d.pixel), frame.min_depth);
+        let mut exact = r.render(&sub, &exact_opts)?;
+        let exact = exact.levels.pop().ok_or(RenderError::NoLevel)?.rgb;
+        let approx = drawn.draws.iter().map(|d| level.rgb[d.pixel]).collect();
+        Ok((drawn, approx, exact))
+    };
+    let first = draw(n, 0)?;
+    let est = estimate_parts(&[part(&first)], pixels, plan.z);
+    let more = if plan.check_rays.is_some() {
+        0
+    } else {
+        extension_rays(&est, pixels, plan.speedup)
+    };
+    if more == 0 {
+        return Ok(est);
+    }
+    let second = draw(more, 1)?;
+    Ok(estimate_parts(
+        &[part(&first), part(&second)],
+        pixels,
+        plan.z,
+    ))
+}
+
+/// A drawn check: its pixels, their approximate and their exact colours.
+type Drawn = (CheckDraw, Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// A drawn check as an estimate's part.
+fn part(d: &Drawn) -> Part<'_> {
+    Part {
+        approx: &d.1,
+        exact: &d.2,
+        check: &d.0,
+    }
 }
 
 /// The fallback chain after `first`: the probe's sets within the budget that measured milder

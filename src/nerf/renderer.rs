@@ -4,28 +4,22 @@
 //! the fine level samples from the coarse level's weights. fg and bg are two instances of the
 //! same stages, joined in `composite_fwd` via `bg_lambda`.
 
-use crate::abi::render::{MlpFwdPush, RayIn, RayOut, LIVE_IDS};
-use crate::gpu::{Buffer, Context, GpuError, Memory, Pipeline, Recorder};
+use crate::abi::render::{MlpFwdPush, RayIn};
+use crate::gpu::{Buffer, Context, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
-use crate::nerf::forward::{
-    composite_spec, record_level, CullIo, CullPipes, ForwardPipes, GridRef, LevelIo, LevelOptions,
-    MlpParams,
-};
+use crate::nerf::forward::{composite_spec, ForwardPipes, MlpParams};
 use crate::nerf::lattice::{DensityLattice, FgLattice};
 use crate::nerf::occupancy::{Occupancy, SigmaSource};
+use crate::nerf::options::{
+    check_empty, check_grid, check_threshold, BgPdf, MlpChoice, MlpTile, RenderError,
+    RenderOptions, Setting,
+};
 use crate::nerf::params::pack;
-use crate::output::{LevelOutput, RenderOutput};
-use crate::rays::Rays;
 
 mod stream;
 mod workspace;
 use workspace::Workspace;
-
-use crate::nerf::options::{check_empty, check_grid, check_lattice, check_threshold};
-use crate::nerf::options::{
-    check_rays, BgPdf, MlpChoice, MlpTile, RenderError, RenderOptions, Setting,
-};
 
 /// The cooperative-matrix MLP's resources.
 struct CoopMlp {

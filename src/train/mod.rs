@@ -13,10 +13,16 @@ mod curves;
 mod optim_file;
 mod run;
 
-pub use checkpoint::*;
-pub use curves::*;
+pub use checkpoint::{
+    import_official_run, load_checkpoint, resume_config, save_checkpoint, saved_config,
+    truncate_metrics, write_checkpoint, Checkpoint, Manifest, RunPaths,
+};
+pub use curves::{draw_curves, read_curves, Curves};
 pub use optim_file::{load_grid, load_optimizer, optimizer_clock};
-pub use run::*;
+pub use run::{
+    batch, init_model, load_images, occupancy_of, run, test_psnr, LoopOptions, StepReport,
+    TrainImage, TEST_RAYS,
+};
 
 use serde::{Deserialize, Serialize};
 

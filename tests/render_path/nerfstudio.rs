@@ -286,6 +286,7 @@ fn bad_paths_are_clear_errors(
         &[("NERFPP_FFMPEG", "/nonexistent/ffmpeg")],
     );
     assert!(e.contains("apt-get install ffmpeg"), "{e}");
+    assert!(e.contains("NERFPP_FFMPEG"), "{e}");
     let e = run_err(
         &refs(&os(&[
             &"render",

@@ -6,13 +6,17 @@
 //!   pipeline) uses nothing of `reference` (its twins);
 //! - no Rust file of the repository (tests, benches and examples included) is over
 //!   [`MAX_FILE_LINES`] lines;
-//! - no function (from `fn` to its closing brace) is over [`MAX_FN_LINES`] lines.
+//! - no function (from `fn` to its closing brace) is over [`MAX_FN_LINES`] lines;
+//! - library code names what it imports (imports.rs), and reads the environment in one
+//!   place (environment.rs).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use syn::visit::Visit;
 
+mod environment;
+mod imports;
 mod kernels;
 
 const MAX_FILE_LINES: usize = 600;

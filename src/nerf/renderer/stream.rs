@@ -2,8 +2,16 @@
 //! tile k − 1 while the GPU runs tile k, frame boundaries included; the workspaces are
 //! [`super::workspace`]'s), and the upload, dispatch list and read-back of one tile.
 
-use super::*;
+use super::Renderer;
+use crate::abi::render::{RayIn, RayOut};
+use crate::gpu::{Buffer, GpuError, Recorder};
 use crate::model::Volume;
+use crate::nerf::forward::{record_level, CullIo, CullPipes, GridRef, LevelIo, LevelOptions};
+use crate::nerf::options::{
+    check_empty, check_lattice, check_rays, RenderError, RenderOptions, Setting,
+};
+use crate::output::{LevelOutput, RenderOutput};
+use crate::rays::Rays;
 
 impl Renderer {
     /// Index of the first cascade level a render with `opts` returns.

@@ -1,7 +1,10 @@
 //! A tile's device buffers: the two workspaces the renderer streams tiles through, their sizes
 //! per tile, and the check of those sizes against the device's limits and memory.
 
-use super::*;
+use super::Renderer;
+use crate::abi::render::{RayIn, RayOut, LIVE_IDS};
+use crate::gpu::{Buffer, GpuError, Memory};
+use crate::nerf::options::{RenderError, Setting};
 
 /// Bytes of each buffer of a workspace (see [`Renderer::tile_sizes`]).
 pub(super) struct TileSizes {
