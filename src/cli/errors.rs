@@ -1,6 +1,7 @@
 //! The library's errors as the command line says them: every cause once (as anyhow's `{:#}`
 //! prints them), a setting named by the flag that sets it.
 
+use nerfpp::gpu::GpuError;
 use nerfpp::nerf::{RenderError, Setting};
 
 /// The flag that sets `s` (a configuration field no flag sets: its own name).
@@ -36,13 +37,35 @@ pub fn flag(s: Setting) -> &'static str {
 /// `e` and its causes, joined as `{:#}` joins them, with the library's settings named by
 /// their flags.
 pub fn describe(e: &anyhow::Error) -> String {
-    e.chain()
+    let text = e
+        .chain()
         .map(|c| match c.downcast_ref::<RenderError>() {
             Some(r) => render_error(r),
             None => c.to_string(),
         })
         .collect::<Vec<_>>()
-        .join(": ")
+        .join(": ");
+    let gpu = e.chain().find_map(|c| {
+        c.downcast_ref::<GpuError>()
+            .or(match c.downcast_ref::<RenderError>() {
+                Some(RenderError::Gpu(g)) => Some(g),
+                _ => None,
+            })
+    });
+    match gpu.and_then(gpu_advice) {
+        Some(advice) => format!("{text}. {advice}"),
+        None => text,
+    }
+}
+
+/// What a user can do about a GPU failure, in the command line's terms.
+fn gpu_advice(e: &GpuError) -> Option<&'static str> {
+    Some(match e {
+        GpuError::Timeout(_) => "NERFPP_GPU_TIMEOUT_S sets the limit; on a slow device use a smaller --tile-rays (render) or --train-chunk (train)",
+        GpuError::DeviceLost { .. } => "Re-run; if it recurs, use a smaller --tile-rays or --rays (shorter submissions), or another device (--device)",
+        GpuError::OutOfDeviceMemory { .. } => "Use a smaller --tile-rays (render, eval, bench) or --train-chunk (train), or another device (--device)",
+        _ => return None,
+    })
 }
 
 fn render_error(e: &RenderError) -> String {
@@ -90,5 +113,25 @@ mod tests {
         assert_eq!(describe(&framed), "camera `0003`: --resume: kept");
         let plain = anyhow::anyhow!("plain").context("outer");
         assert_eq!(describe(&plain), format!("{plain:#}"));
+    }
+
+    #[test]
+    fn a_gpu_failure_gets_the_command_lines_advice_and_the_library_says_none() {
+        let lost = GpuError::DeviceLost {
+            call: "vkQueueSubmit",
+        };
+        assert!(!lost.to_string().contains("--"), "{lost}");
+        let e = anyhow::Error::from(RenderError::Gpu(lost)).context("frame 0003");
+        let d = describe(&e);
+        assert!(
+            d.starts_with("frame 0003: the Vulkan device was lost in vkQueueSubmit"),
+            "{d}"
+        );
+        assert!(d.ends_with("or another device (--device)"), "{d}");
+        let t = anyhow::Error::from(GpuError::Timeout(std::time::Duration::from_secs(2)));
+        assert!(describe(&t).contains("NERFPP_GPU_TIMEOUT_S sets the limit"));
+        let m = GpuError::OutOfDeviceMemory { what: "x".into() };
+        assert!(!m.to_string().contains("--tile-rays"));
+        assert!(describe(&anyhow::Error::from(m)).contains("--tile-rays"));
     }
 }

@@ -27,11 +27,11 @@ pub enum GpuError {
     NoValidationLayer,
     #[error("kernel `{kernel}`: {reason}")]
     Layout { kernel: String, reason: String },
-    #[error("the GPU did not finish within {0:?} (NERFPP_GPU_TIMEOUT_S sets the limit); the work was abandoned and every buffer it could touch is left allocated until the process exits. On a slow device use a smaller --tile-rays (render) or --train-chunk (train)")]
+    #[error("the GPU did not finish within {0:?}; the work was abandoned and every buffer it could touch is left allocated until the process exits")]
     Timeout(std::time::Duration),
-    #[error("the Vulkan device was lost in {call} (driver crash, GPU reset or watchdog); nothing it could touch was freed. Re-run; if it recurs, use a smaller --tile-rays or --rays (shorter submissions), or another device (--device)")]
+    #[error("the Vulkan device was lost in {call} (driver crash, GPU reset or watchdog); nothing it could touch was freed")]
     DeviceLost { call: &'static str },
-    #[error("out of device memory: {what}. Use a smaller --tile-rays (render, eval, bench) or --train-chunk (train), or another device (--device)")]
+    #[error("out of device memory: {what}")]
     OutOfDeviceMemory { what: String },
     #[error("out of host memory in {call}")]
     OutOfHostMemory { call: &'static str },
