@@ -5,8 +5,9 @@
 //! estimated from them, and its bound) is [`crate::nerf::check`]'s.
 //!
 //! **The guarantee.** A frame is accepted when its lower bound
-//! PSNR_lo = −10·log10(m + z·se), z = [`crate::nerf::check::Z_95`] (one-sided 95 %), is at or above the budget:
-//! *every frame written has an estimated PSNR to the exact render ≥ the budget at 95 %
+//! PSNR_lo = −10·log10(m + D), D the skew-corrected margin at z·se, z =
+//! [`crate::nerf::check::Z_95`] (one-sided 95 %; see [`crate::nerf::check`]), is at or above
+//! the budget: *every frame written has an estimated PSNR to the exact render ≥ the budget at 95 %
 //! one-sided confidence under the normal approximation*, or was rendered exactly. The frame's
 //! record holds the estimate, the bound, the set used, the sets that failed before it, and
 //! the seconds of the frame and of its check.
