@@ -7,46 +7,13 @@ use std::path::Path;
 
 use syn::visit::Visit;
 
-use super::{flatten, is_cfg_test, parse, rs_files};
+use super::{is_cfg_test, parse, rs_files, Names};
 
-#[derive(Default)]
-struct Globs {
-    /// Modules the file declares (`mod name;` or inline): a path starting with one is ours.
-    local: Vec<String>,
-    found: Vec<String>,
-}
-
-impl<'ast> Visit<'ast> for Globs {
-    fn visit_item_mod(&mut self, m: &'ast syn::ItemMod) {
-        if !is_cfg_test(&m.attrs) {
-            syn::visit::visit_item_mod(self, m);
-        }
-    }
-    fn visit_item_fn(&mut self, f: &'ast syn::ItemFn) {
-        if !is_cfg_test(&f.attrs) {
-            syn::visit::visit_item_fn(self, f);
-        }
-    }
-    fn visit_item_use(&mut self, u: &'ast syn::ItemUse) {
-        if is_cfg_test(&u.attrs) {
-            return;
-        }
-        let mut items = Vec::new();
-        flatten(&u.tree, &mut Vec::new(), &mut items);
-        for (name, path) in items {
-            let ours = path.first().is_some_and(|s| {
-                s == "crate" || s == "super" || s == "self" || self.local.contains(s)
-            });
-            if name == "*" && ours {
-                self.found.push(format!("{}::*", path.join("::")));
-            }
-        }
-    }
-}
-
-fn globs_in(rel: &Path) -> Vec<String> {
-    let file = parse(rel);
-    let local = file
+/// The globs of `file` that import the crate's own modules (`crate::`, `super::`, `self::` or
+/// a module the file declares), outside `#[cfg(test)]` code: read from the module graph's
+/// own record of the file's `use` trees.
+fn globs_of(file: &syn::File) -> Vec<String> {
+    let local: Vec<String> = file
         .items
         .iter()
         .filter_map(|i| match i {
@@ -54,12 +21,21 @@ fn globs_in(rel: &Path) -> Vec<String> {
             _ => None,
         })
         .collect();
-    let mut g = Globs {
-        local,
-        found: Vec::new(),
-    };
-    g.visit_file(&file);
-    g.found
+    let mut names = Names::default();
+    names.visit_file(file);
+    names
+        .globs
+        .into_iter()
+        .filter(|path| {
+            path.first()
+                .is_some_and(|s| s == "crate" || s == "super" || s == "self" || local.contains(s))
+        })
+        .map(|path| format!("{}::*", path.join("::")))
+        .collect()
+}
+
+fn globs_in(rel: &Path) -> Vec<String> {
+    globs_of(&parse(rel))
 }
 
 #[test]
@@ -85,10 +61,5 @@ fn library_code_names_what_it_imports() {
 fn the_glob_rule_sees_a_glob() {
     let src = "mod inner; pub use inner::*; use plotters::prelude::*; fn f() { use super::*; }";
     let file: syn::File = syn::parse_str(src).expect("parses");
-    let mut g = Globs {
-        local: vec!["inner".into()],
-        found: Vec::new(),
-    };
-    g.visit_file(&file);
-    assert_eq!(g.found, vec!["inner::*", "super::*"]);
+    assert_eq!(globs_of(&file), vec!["inner::*", "super::*"]);
 }

@@ -77,11 +77,12 @@ fn module_of_file(rel: &Path) -> Vec<String> {
 }
 
 /// The paths a module names (`use` trees and `crate::`/`super::`/`self::` paths in code) and
-/// the items it re-exports (`pub use`: name → path).
+/// the items it re-exports (`pub use`: name → path), and the paths it imports by glob.
 #[derive(Default)]
 struct Names {
     paths: Vec<Vec<String>>,
     reexports: Vec<(String, Vec<String>)>,
+    globs: Vec<Vec<String>>,
 }
 
 fn flatten(tree: &syn::UseTree, prefix: &mut Vec<String>, out: &mut Vec<(String, Vec<String>)>) {
@@ -132,6 +133,9 @@ impl<'ast> Visit<'ast> for Names {
         flatten(&u.tree, &mut Vec::new(), &mut items);
         let public = !matches!(u.vis, syn::Visibility::Inherited);
         for (name, path) in items {
+            if name == "*" {
+                self.globs.push(path.clone());
+            }
             if public {
                 self.reexports.push((name, path.clone()));
             }
