@@ -31,9 +31,16 @@ fn run_ok(mut cmd: Command, what: &str) -> Duration {
     t.elapsed()
 }
 
-/// Starts `cmd` and SIGKILLs it after `delay` unless it finished first; returns whether it was
-/// killed (a finished run must have succeeded).
-fn run_and_kill(mut cmd: Command, delay: Duration, what: &str) -> bool {
+/// How a leg of a chain ended.
+enum Leg {
+    Killed,
+    /// It finished (and succeeded) before the kill, after this long.
+    Finished(Duration),
+}
+
+/// Starts `cmd` and SIGKILLs it after `delay` unless it finished first (a finished run must have
+/// succeeded).
+fn run_and_kill(mut cmd: Command, delay: Duration, what: &str) -> Leg {
     let mut child = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -48,12 +55,12 @@ fn run_and_kill(mut cmd: Command, delay: Duration, what: &str) -> bool {
                 let _ = e.read_to_string(&mut err);
             }
             assert!(status.success(), "{what} (not killed) failed: {err}");
-            return false;
+            return Leg::Finished(t.elapsed());
         }
         if t.elapsed() >= delay {
             child.kill().expect("SIGKILL");
             let _ = child.wait();
-            return true;
+            return Leg::Killed;
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -121,6 +128,34 @@ fn train_cmd(root: &Path, run: &Path, resume: bool) -> Command {
     c
 }
 
+/// Runs an uninterrupted `train` writing to `run`: how long until its first step was recorded,
+/// and how long it took in all.
+fn timed_train(mut cmd: Command, run: &Path) -> (Duration, Duration) {
+    let t = Instant::now();
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawns");
+    let mut startup = None;
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("waits") {
+            break s;
+        }
+        if startup.is_none()
+            && std::fs::metadata(run.join("metrics.jsonl"))
+                .map(|m| m.len() > 0)
+                .unwrap_or(false)
+        {
+            startup = Some(t.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    assert!(status.success(), "the uninterrupted run failed");
+    let whole = t.elapsed();
+    (startup.unwrap_or(whole / 2), whole)
+}
+
 fn metric_steps(run: &Path) -> Vec<u64> {
     std::fs::read_to_string(run.join("metrics.jsonl"))
         .expect("metrics")
@@ -142,31 +177,18 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
     synth_scene(&root.join("scene"), (16, 12), (4, 1, 1), 5);
     std::fs::write(root.join("cfg.json"), TRAIN_CFG).expect("cfg");
 
-    // The uninterrupted run, and how long its start-up and its whole run take.
+    // The uninterrupted run, and how long its start-up and its whole run take. It runs twice and
+    // the second is timed: the first also fills the driver's shader cache, which on lavapipe can
+    // make a cold start many times slower than every later one.
     let reference = root.join("reference");
-    let t = Instant::now();
-    let mut child = train_cmd(&root, &reference, false)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawns");
-    let mut startup = None;
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("waits") {
-            break s;
+    let (mut startup, mut whole) = (Duration::ZERO, Duration::ZERO);
+    for warm in [false, true] {
+        let _ = std::fs::remove_dir_all(&reference);
+        (startup, whole) = timed_train(train_cmd(&root, &reference, false), &reference);
+        if !warm {
+            eprintln!("cold: first step after {startup:?}, {TRAIN_ITERS} steps in {whole:?}");
         }
-        if startup.is_none()
-            && std::fs::metadata(reference.join("metrics.jsonl"))
-                .map(|m| m.len() > 0)
-                .unwrap_or(false)
-        {
-            startup = Some(t.elapsed());
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    assert!(status.success(), "the uninterrupted run failed");
-    let whole = t.elapsed();
-    let startup = startup.unwrap_or(whole / 2);
+    }
     let want = nerfpp::model::Model::load(&reference.join("model.safetensors")).expect("model");
     eprintln!("uninterrupted: first step after {startup:?}, {TRAIN_ITERS} steps in {whole:?}");
 
@@ -186,10 +208,17 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
             legs += 1;
             assert!(legs < 100, "the run never finished");
             let delay = uniform(&mut rng, startup / 2, whole + whole / 10);
-            if run_and_kill(train_cmd(&root, &run, true), delay, "train --resume") {
-                kills += 1;
-            } else {
-                break;
+            match run_and_kill(train_cmd(&root, &run, true), delay, "train --resume") {
+                Leg::Killed => kills += 1,
+                Leg::Finished(took) => {
+                    // A whole run that beat its kill: the CPU is quicker than when the reference
+                    // ran (the sibling test shares it), so later delays follow the quicker time.
+                    if legs == 1 && took < whole {
+                        startup = startup.mul_f64(took.as_secs_f64() / whole.as_secs_f64());
+                        whole = took;
+                    }
+                    break;
+                }
             }
         }
         let got = nerfpp::model::Model::load(&run.join("model.safetensors")).expect("model");
@@ -233,7 +262,10 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
     let data = root.join("scene");
     synth_scene(&data, (24, 18), (1, 1, 8), 2);
     let reference = root.join("reference");
-    let whole = run_ok(render_cmd(&data, &reference), "render");
+    // Timed on its second run, as the training reference is (the first fills shader caches).
+    run_ok(render_cmd(&data, &reference), "render");
+    let _ = std::fs::remove_dir_all(&reference);
+    let mut whole = run_ok(render_cmd(&data, &reference), "render");
     // The frames: not the summaries, the folder's lock or its record of the frames' source.
     let frames: Vec<String> = tree(&reference)
         .into_iter()
@@ -256,10 +288,15 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
             legs += 1;
             assert!(legs < 100, "the render never finished");
             let delay = uniform(&mut rng, whole / 10, whole);
-            if run_and_kill(render_cmd(&data, &out), delay, "render") {
-                kills += 1;
-            } else {
-                break;
+            match run_and_kill(render_cmd(&data, &out), delay, "render") {
+                Leg::Killed => kills += 1,
+                Leg::Finished(took) => {
+                    // As in the training chains: delays follow the quickest whole render seen.
+                    if legs == 1 {
+                        whole = whole.min(took);
+                    }
+                    break;
+                }
             }
         }
         no_temporaries(&out);
