@@ -114,11 +114,11 @@ impl FolderLock {
         let mut f = open(&folder)?;
         try_take(&mut f, dir, &folder, true)?;
         // What an unsharded job that is refused reads (shards hold the folder together).
-        stamp(&mut f, &format!("{what} --shard ?/{n}: shards of a job"));
+        stamp(&mut f, &format!("{what}, shards of a job of {n}"));
         let path = dir.join(format!(".nerfpp.shard-{k}-of-{n}.lock"));
         let mut s = open(&path)?;
         try_take(&mut s, dir, &path, false)?;
-        stamp(&mut s, &format!("{what} --shard {k}/{n}"));
+        stamp(&mut s, &format!("{what}, shard {k} of {n}"));
         Ok(Self { _files: vec![f, s] })
     }
 }
@@ -158,7 +158,7 @@ mod tests {
         let e = FolderLock::shard(&d, 0, 2, "render")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("--shard 0/2"), "{e}");
+        assert!(e.contains("render, shard 0 of 2"), "{e}");
         assert!(FolderLock::exclusive(&d, "render").is_err());
         drop(s0);
         let _again = FolderLock::shard(&d, 0, 2, "render").unwrap();

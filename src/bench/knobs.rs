@@ -214,7 +214,10 @@ impl Table<'_> {
             &crate::nerf::fast::candidates(base.empty_grid),
             &|_, _| {},
         )?;
-        let name = format!("--fast (≥ {budget} dB to exact): {}", probe.chosen_flags);
+        let name = format!(
+            "fast: the probe's choice (≥ {budget} dB to exact): {}",
+            probe.chosen_flags
+        );
         self.add(name, self.model, &o, Some(r))
     }
 

@@ -3,6 +3,7 @@
 
 use nerfpp::gpu::GpuError;
 use nerfpp::nerf::{RenderError, Setting};
+use nerfpp::scene::dataset::DatasetError;
 
 /// The flag that sets `s` (a configuration field no flag sets: its own name).
 pub fn flag(s: Setting) -> &'static str {
@@ -35,7 +36,8 @@ pub fn flag(s: Setting) -> &'static str {
 }
 
 /// `e` and its causes, joined as `{:#}` joins them, with the library's settings named by
-/// their flags.
+/// their flags, and what the command line offers to do about it (the library's messages name
+/// no flags).
 pub fn describe(e: &anyhow::Error) -> String {
     let text = e
         .chain()
@@ -45,16 +47,35 @@ pub fn describe(e: &anyhow::Error) -> String {
         })
         .collect::<Vec<_>>()
         .join(": ");
-    let gpu = e.chain().find_map(|c| {
-        c.downcast_ref::<GpuError>()
-            .or(match c.downcast_ref::<RenderError>() {
-                Some(RenderError::Gpu(g)) => Some(g),
-                _ => None,
-            })
-    });
-    match gpu.and_then(gpu_advice) {
+    match e.chain().find_map(advice) {
         Some(advice) => format!("{text}. {advice}"),
         None => text,
+    }
+}
+
+/// What a user can do about `e`, in the command line's terms.
+fn advice(e: &(dyn std::error::Error + 'static)) -> Option<&'static str> {
+    if let Some(g) = e.downcast_ref::<GpuError>() {
+        return gpu_advice(g);
+    }
+    if let Some(d) = e.downcast_ref::<DatasetError>() {
+        return Some(match d {
+            DatasetError::OutsideSphere { .. } => {
+                "Import the capture with --normalize (or a smaller --target-radius)"
+            }
+            DatasetError::UnknownFormat { .. } => "Name it with --format",
+            DatasetError::TransformOfNoCameraPath { .. } => {
+                "--path-transform and --path-scene apply to nerfstudio camera paths only"
+            }
+            _ => return None,
+        });
+    }
+    match e.downcast_ref::<RenderError>()? {
+        RenderError::Gpu(g) => gpu_advice(g),
+        RenderError::RunExists { .. } => {
+            Some("Pass --resume to continue it, or train into another folder")
+        }
+        _ => None,
     }
 }
 
@@ -116,7 +137,7 @@ mod tests {
     }
 
     #[test]
-    fn a_gpu_failure_gets_the_command_lines_advice_and_the_library_says_none() {
+    fn a_failure_gets_the_command_lines_advice_and_the_library_says_none() {
         let lost = GpuError::DeviceLost {
             call: "vkQueueSubmit",
         };
@@ -131,6 +152,21 @@ mod tests {
         let t = anyhow::Error::from(GpuError::Timeout(std::time::Duration::from_secs(2)));
         assert!(describe(&t).contains("NERFPP_GPU_TIMEOUT_S sets the limit"));
         let m = GpuError::OutOfDeviceMemory { what: "x".into() };
+        let run = RenderError::RunExists {
+            path: "runs/a".into(),
+            holds: "a checkpoint",
+        };
+        assert!(!run.to_string().contains("--"), "{run}");
+        assert_eq!(
+            describe(&anyhow::Error::from(run)),
+            "runs/a: already holds a training run (a checkpoint). Pass --resume to continue it, or train into another folder"
+        );
+        let unknown = DatasetError::UnknownFormat {
+            path: "scans/x".into(),
+        };
+        assert!(!unknown.to_string().contains("--"), "{unknown}");
+        assert!(describe(&anyhow::Error::from(unknown).context("import"))
+            .ends_with(". Name it with --format"));
         assert!(!m.to_string().contains("--tile-rays"));
         assert!(describe(&anyhow::Error::from(m)).contains("--tile-rays"));
     }

@@ -9,6 +9,9 @@ pub fn run(a: ImportModelArgs) -> anyhow::Result<()> {
     for w in &ckpt.warnings {
         eprintln!("warning: {w}");
     }
+    if a.args.is_none() && !ckpt.model.metadata.contains_key("config") {
+        eprintln!("note: --args names the run's args.txt where it is kept elsewhere");
+    }
     ckpt.model.save(&a.out)?;
     let c = &ckpt.model.config;
     println!(

@@ -339,7 +339,7 @@ fn metadata(
             meta.insert("config".into(), a.model_config_json()?);
         }
         None => warnings.push(format!(
-            "{}: no args.txt beside it (or --args): the architecture is inferred from the tensor shapes and the sample counts are defaults",
+            "{}: no args.txt beside it and none given: the architecture is inferred from the tensor shapes and the sample counts are defaults",
             path.display()
         )),
     }

@@ -145,7 +145,7 @@ pub fn resolve(info: &DeviceInfo, choice: MlpChoice) -> Result<Option<Plan>, Ren
         MlpChoice::Auto => match auto_shape(info) {
             Ok(s) => s,
             Err(why) => {
-                log::info!("--mlp auto: portable kernel ({why})");
+                log::info!("MLP path auto: portable kernel ({why})");
                 return Ok(None);
             }
         },

@@ -153,6 +153,12 @@ pub enum RenderError {
     #[error("the checkpoint holds no optimizer state (optim_M) to continue from")]
     NoOptimizerState,
     /// A checked render with no knob set to try.
+    /// A run folder that already holds a run, where none was asked to be continued.
+    #[error("{}: already holds a training run ({holds})", path.display())]
+    RunExists {
+        path: std::path::PathBuf,
+        holds: &'static str,
+    },
     #[error("a checked render needs at least one knob set")]
     EmptyPlan,
 }

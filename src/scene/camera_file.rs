@@ -18,10 +18,7 @@ pub fn read_camera_file(
         return Ok((cp.views, cp.fps));
     }
     if dataparser.is_some() || scene.is_some() {
-        return Err(invalid(
-            path,
-            "--path-transform / --path-scene apply to nerfstudio camera paths; this is not one",
-        ));
+        return Err(super::dataset::DatasetError::TransformOfNoCameraPath { path: path.into() });
     }
     Ok((super::path::parse_value(&v, path)?, None))
 }

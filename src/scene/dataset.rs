@@ -26,12 +26,16 @@ pub enum DatasetError {
     Invalid { path: PathBuf, reason: String },
     #[error(transparent)]
     Matrix(#[from] super::matrix_txt::MatrixError),
-    #[error("camera `{view}` of split `{split}` is at distance {radius:.4} from the origin, outside the unit sphere: NeRF++ needs every camera inside it; import with --normalize (or a smaller --target-radius)")]
+    #[error("camera `{view}` of split `{split}` is at distance {radius:.4} from the origin, outside the unit sphere: NeRF++ needs every camera inside it (normalize the scene into it on import)")]
     OutsideSphere {
         split: String,
         view: String,
         radius: f64,
     },
+    #[error("{}: cannot tell the capture format (no train/pose/, transforms*.json, poses_bounds.npy, cam_dict_norm.json or COLMAP cameras.{{txt,bin}})", path.display())]
+    UnknownFormat { path: PathBuf },
+    #[error("{}: a dataparser transform or scene similarity applies to nerfstudio camera paths; this is not one", path.display())]
+    TransformOfNoCameraPath { path: PathBuf },
 }
 
 pub fn invalid(path: &Path, reason: impl Into<String>) -> DatasetError {

@@ -384,7 +384,7 @@ pub fn resume_config(
     let mut cfg = saved.clone();
     let mut safe = |name: &str, a: u64, b: u64, slot: &mut u64| {
         if a != b {
-            notes.push(format!("--resume: {name} changed from {a} to {b}"));
+            notes.push(format!("resuming: {name} changed from {a} to {b}"));
             *slot = b;
         }
     };
@@ -415,7 +415,7 @@ pub fn import_official_run(
     let adam = ckpt.adam.as_ref().ok_or(RenderError::NoOptimizerState)?;
     let paths = RunPaths::new(dir);
     std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
-    let _lock = crate::lock::FolderLock::exclusive(dir, "import-model --run")?;
+    let _lock = crate::lock::FolderLock::exclusive(dir, "import-model (a run)")?;
     // Any trace of a run (its settings, a checkpoint of this nerfpp or an older one, a model)
     // is kept: the import never writes over a run.
     let legacy = paths.dir.join("optim.safetensors");

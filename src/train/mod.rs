@@ -133,7 +133,7 @@ impl RunRecord {
         }
         Ok((saved.device != now.device).then(|| {
             format!(
-                "--resume: {} was trained on `{}`, this is `{}`: the run continues, but no longer bit-identical to an uninterrupted one",
+                "resuming: {} was trained on `{}`, this is `{}`: the run continues, but no longer bit-identical to an uninterrupted one",
                 path.display(),
                 saved.device,
                 now.device

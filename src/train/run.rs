@@ -334,10 +334,14 @@ pub fn run(
     cfg.validate()?;
     let has_checkpoint = paths.manifest.is_file() || paths.dir.join("optim.safetensors").is_file();
     if (has_checkpoint || paths.config.is_file()) && !opts.resume {
-        return Err(super::opt_err(&paths.dir, format!(
-            "already holds a training run ({}): pass --resume to continue it, or train into another folder",
-            if has_checkpoint { "a checkpoint" } else { "its train.json, no checkpoint yet" }
-        )));
+        return Err(RenderError::RunExists {
+            path: paths.dir.clone(),
+            holds: if has_checkpoint {
+                "a checkpoint"
+            } else {
+                "its train.json, no checkpoint yet"
+            },
+        });
     }
     let Leg {
         cfg,

@@ -378,7 +378,7 @@ fn bad_input_is_a_clear_error() {
     ds.splits.get_mut("train").expect("train")[0].c2w[0][3] = 3.0;
     let e = ds.check_inside_sphere().expect_err("outside");
     assert!(
-        e.to_string().contains("`0001`") && e.to_string().contains("--normalize"),
+        e.to_string().contains("`0001`") && e.to_string().contains("normalize the scene"),
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&root);

@@ -7,8 +7,8 @@
 //! - no Rust file of the repository (tests, benches and examples included) is over
 //!   [`MAX_FILE_LINES`] lines;
 //! - no function (from `fn` to its closing brace) is over [`MAX_FN_LINES`] lines;
-//! - library code names what it imports (imports.rs), and reads the environment in one
-//!   place (environment.rs).
+//! - library code names what it imports (imports.rs), reads the environment in one
+//!   place (environment.rs), and its messages name no command-line flags (messages.rs).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -18,6 +18,7 @@ use syn::visit::Visit;
 mod environment;
 mod imports;
 mod kernels;
+mod messages;
 
 const MAX_FILE_LINES: usize = 600;
 const MAX_FN_LINES: usize = 120;

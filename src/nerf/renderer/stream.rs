@@ -140,7 +140,7 @@ impl Renderer {
             }
             self.ws.clear();
             log::warn!(
-                "out of device memory for tiles of {tile} rays ({e}); retrying with {} (--tile-rays sets it)",
+                "out of device memory for tiles of {tile} rays ({e}); retrying with {} (the tile_rays option sets it)",
                 tile / 2
             );
             tile /= 2;

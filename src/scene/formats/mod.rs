@@ -76,7 +76,7 @@ pub fn detect(src: &Path) -> Result<Format, DatasetError> {
     {
         Ok(Format::Colmap)
     } else {
-        Err(invalid(src, "cannot tell the capture format (no train/pose/, transforms*.json, poses_bounds.npy, cam_dict_norm.json or COLMAP cameras.{txt,bin}); pass --format"))
+        Err(super::dataset::DatasetError::UnknownFormat { path: src.into() })
     }
 }
 
