@@ -1,11 +1,14 @@
 //! Compiles every kernel permutation in `glsl/` to SPIR-V with shaderc and reflects each module
 //! into `OUT_DIR/kernels.rs`: bindings (set, binding, name, kind, readonly), push-constant size,
 //! local size and the member offsets of every named struct (checked against the Rust ABI structs
-//! by `tests/abi_layout.rs`). All compile errors are reported together.
+//! by `tests/abi_layout.rs`). All compile errors are reported together. The Rust twins of the
+//! ABI headers (`glsl/abi/*.glsl`) are generated from them into `OUT_DIR/abi_*.rs` (build/abi.rs).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+#[path = "build/abi.rs"]
+mod abi;
 #[path = "build/reflect.rs"]
 mod reflect;
 use reflect::{reflect, Reflection};
@@ -209,6 +212,20 @@ fn main() {
     walk(&glsl, &mut files);
     for f in &files {
         println!("cargo:rerun-if-changed={}", f.display());
+    }
+    // The Rust twins of the ABI headers (src/abi/*.rs include them).
+    for f in files
+        .iter()
+        .filter(|f| f.parent() == Some(&glsl.join("abi")))
+    {
+        let stem = f
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .expect("a header name");
+        let rel = format!("glsl/abi/{stem}.glsl");
+        let src = std::fs::read_to_string(f).unwrap_or_else(|e| panic!("{rel}: {e}"));
+        let rust = abi::generate(&src, &rel).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(out.join(format!("abi_{stem}.rs")), rust).expect("write the ABI twin");
     }
     let perms = match read_permutations(&glsl) {
         Ok(p) => p,

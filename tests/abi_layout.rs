@@ -1,5 +1,6 @@
-//! One source of truth per shader/host interface: every `#[repr(C)]` struct in `src/abi/` must
-//! have the member offsets and size the compiled SPIR-V declares (reflected by build.rs).
+//! One source of truth per shader/host interface: every `#[repr(C)]` struct of `src/abi/`
+//! (generated from the GLSL headers by build/abi.rs) must have the member offsets and size the
+//! compiled SPIR-V declares (reflected by build.rs): Rust's `repr(C)` and std430 agree.
 
 use std::mem::{offset_of, size_of};
 
@@ -60,14 +61,15 @@ fn abi_structs_match_spirv() {
         ]
     );
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
-    // The push-constant structs, from their one member list (`push_constants!` in src/abi).
+    // The push-constant structs, from their member lists (generated from the header).
     for (name, members, size) in PUSH_STRUCTS {
         check(name, *size, members);
     }
 }
 
-/// The limits both sides hard-code (`#define` in glsl/abi/render.glsl, `const` in src/abi/) are
-/// the same numbers, and the header defines no limit the host does not know.
+/// The limits the header defines (`#define` in glsl/abi/render.glsl) are the host's constants
+/// (generated from it by build/abi.rs; read here by a parse of their own), and the header
+/// defines no limit the host does not know.
 #[test]
 fn abi_constants_match_the_glsl_header() {
     let header = include_str!("../glsl/abi/render.glsl");
@@ -86,7 +88,7 @@ fn abi_constants_match_the_glsl_header() {
         ("MAX_LAYERS", MAX_LAYERS),
         ("MAX_SAMPLES", MAX_SAMPLES),
         ("LIVE_IDS", LIVE_IDS),
-        ("MAX_GROUPS_X", MAX_GROUPS_X as usize),
+        ("MAX_GROUPS_X", MAX_GROUPS_X),
         ("MAX_UNROLLED_WIDTH", MAX_UNROLLED_WIDTH),
         ("MAX_UNROLLED_SPT", MAX_UNROLLED_SPT),
         ("MAX_UNROLLED_WEIGHTS", MAX_UNROLLED_WEIGHTS),

@@ -15,15 +15,3 @@ impl PushConstants for () {
     const GLSL_NAME: &'static str = "";
     const MEMBERS: &'static [(&'static str, usize)] = &[];
 }
-
-/// Implements [`PushConstants`] for a struct named as its GLSL twin, listing every member.
-macro_rules! push_constants {
-    ($t:ident, [$($f:ident),* $(,)?]) => {
-        impl $crate::abi::PushConstants for $t {
-            const GLSL_NAME: &'static str = stringify!($t);
-            const MEMBERS: &'static [(&'static str, usize)] =
-                &[$((stringify!($f), std::mem::offset_of!($t, $f))),*];
-        }
-    };
-}
-pub(crate) use push_constants;

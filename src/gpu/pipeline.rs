@@ -180,6 +180,6 @@ impl Drop for Pipeline {
 /// `gl_WorkGroupID.y · gl_NumWorkGroups.x + gl_WorkGroupID.x`.
 pub fn grid(items: usize, per_group: u32) -> [u32; 3] {
     let wgs = (items as u32).div_ceil(per_group).max(1);
-    let gx = wgs.min(crate::abi::render::MAX_GROUPS_X);
+    let gx = wgs.min(crate::abi::render::MAX_GROUPS_X as u32);
     [gx, wgs.div_ceil(gx), 1]
 }

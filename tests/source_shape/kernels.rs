@@ -66,7 +66,11 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
             fields.entry(s).or_default().extend(fs);
         }
     }
-    let abi = items_of(Path::new("src/abi/render.rs"));
+    // The push structs (generated from glsl/abi/render.glsl into nerfpp::abi::render).
+    let abi: BTreeSet<&str> = nerfpp::abi::render::PUSH_STRUCTS
+        .iter()
+        .map(|(name, _, _)| *name)
+        .collect();
     let mut seen = BTreeSet::new();
     let mut wrong = Vec::new();
     for row in &rows {
@@ -96,8 +100,10 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
                 ));
             }
         }
-        if !abi.fields.contains_key(push) {
-            wrong.push(format!("{push}: no such struct in src/abi/render.rs"));
+        if !abi.contains(push) {
+            wrong.push(format!(
+                "{push}: no such push struct in glsl/abi/render.glsl"
+            ));
         }
         let pipeline_ok = match pipeline.strip_prefix("fn ") {
             Some(f) => fn_exists(f),
