@@ -152,23 +152,43 @@ struct PackF16Push {
     uint pad2;
 };
 
-// Training: per-ray loss gradient, the backward MLP, weight-gradient reduction, Adam.
-struct TrainPush {
-    uint n_rays;          // rays in this batch
-    uint n_samples;       // per ray (composite) or in total (mlp_bwd, wgrad)
-    uint net;             // index into nets[] (mlp_bwd, wgrad)
-    uint layer;           // layer index within the net (wgrad)
-    uint samples_per_ray; // (mlp_bwd)
+// Training's backward, one struct per stage (the trainer's chunk is its rays).
+// composite_bwd: the level's loss and its gradient to both volumes' raw outputs, per ray.
+struct CompositeBwdPush {
+    uint n_rays;          // rays in this chunk
+    uint n_samples;       // per ray, fg and bg alike
+    float loss_scale;     // 2 / (3 · rays in the whole batch): d mean((rgb − gt)²) / d rgb
+    uint pad0;
+};
+
+// mlp_bwd / mlp_bwd_coopmat: the backward MLP of one volume's samples, from their records.
+struct MlpBwdPush {
+    uint n_samples;       // in total (rays x samples per ray)
+    uint net;             // index into nets[]
+    uint compacted;       // 1 = the samples are the list live[LIVE_IDS ..][0 .. live[0])
+                          // the training forward evaluated (the others have no records); the
+                          // cooperative-matrix kernel runs uncompacted levels only
+    uint pad0;
+};
+
+// wgrad / wgrad_coopmat: one layer's weight gradient, split-K over chunks of samples.
+struct WgradPush {
+    uint n_samples;       // in total
+    uint net;             // index into nets[]
+    uint layer;           // layer index within the net
     uint rec_stride;      // floats per activation record
     uint grec_stride;     // floats per gradient record
-    float loss_scale;     // 2 / (3 · rays in the whole batch): d mean((rgb − gt)²) / d rgb
-    uint chunk_samples;   // wgrad: samples per chunk (split-K over samples)
-    uint chunk_first;     // wgrad: first chunk of this pass
-    uint chunk_count;     // wgrad: chunks in this pass (≤ the partial buffer's capacity)
-    uint accumulate;      // wgrad_reduce: 1 = add to the gradient arena, 0 = overwrite it
-    uint compacted;       // mlp_bwd: 1 = the samples are the list live[LIVE_IDS ..][0 .. live[0])
-                          // the training forward evaluated (the others have no records)
-    uint masked;          // wgrad: 1 = only samples with mask[s] != 0 (written by cull_*) count
+    uint chunk_samples;   // samples per chunk
+    uint chunk_first;     // first chunk of this pass
+    uint masked;          // 1 = only samples with mask[s] != 0 (written by cull_*) count (wgrad)
+};
+
+// wgrad_reduce: a pass's chunk partials summed into the gradient arena.
+struct WgradReducePush {
+    uint net;             // index into nets[]
+    uint layer;           // layer index within the net
+    uint chunk_count;     // chunks in this pass (≤ the partial buffer's capacity)
+    uint accumulate;      // 1 = add to the gradient arena, 0 = overwrite it
 };
 
 struct AdamPush {

@@ -32,7 +32,7 @@ layout(std430, binding = 7) readonly buffer Target_ { vec4 v[]; } target;
 layout(std430, binding = 8) writeonly buffer DFg_ { vec4 v[]; } d_fg;
 layout(std430, binding = 9) writeonly buffer DBg_ { vec4 v[]; } d_bg;
 layout(std430, binding = 10) writeonly buffer SqErr_ { float v[]; } sq_err;
-layout(push_constant) uniform Push_ { TrainPush pc; };
+layout(push_constant) uniform Push_ { CompositeBwdPush pc; };
 
 float alpha_buf[MAX_SAMPLES];
 float t_buf[MAX_SAMPLES];

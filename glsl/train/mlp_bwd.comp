@@ -21,7 +21,7 @@ layout(std430, binding = 3) readonly buffer DRaw_ { vec4 v[]; } d_raw;
 layout(std430, binding = 4) writeonly buffer Grads_ { float v[]; } grec;
 // The samples to carry back where pc.compacted: the training forward's list (count, then ids).
 layout(std430, binding = 5) readonly buffer Live_ { uint v[]; } live;
-layout(push_constant) uniform Push_ { TrainPush pc; };
+layout(push_constant) uniform Push_ { MlpBwdPush pc; };
 
 // Per-sample rows: dy (the gradient entering a layer's outputs, zero-padded to whole blocks)
 // and dx (its inputs' gradient; the widest input is a skip layer's or rgb0's).

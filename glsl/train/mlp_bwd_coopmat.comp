@@ -29,7 +29,7 @@ layout(std430, binding = 1) readonly buffer Nets_ { NetDesc v[]; } nets;   // fp
 layout(std430, binding = 2) readonly buffer Acts_ { float v[]; } acts;
 layout(std430, binding = 3) readonly buffer DRaw_ { vec4 v[]; } d_raw;
 layout(std430, binding = 4) writeonly buffer Grads_ { float v[]; } grec;
-layout(push_constant) uniform Push_ { TrainPush pc; };
+layout(push_constant) uniform Push_ { MlpBwdPush pc; };
 
 #include "lib/train_record.glsl"
 

@@ -26,7 +26,7 @@ layout(std430, binding = 1) readonly buffer Acts_ { float v[]; } acts;
 layout(std430, binding = 2) readonly buffer Grec_ { float v[]; } grec;
 layout(std430, binding = 3) writeonly buffer Part_ { float v[]; } part;
 layout(std430, binding = 4) readonly buffer Mask_ { uint v[]; } mask;   // where pc.masked
-layout(push_constant) uniform Push_ { TrainPush pc; };
+layout(push_constant) uniform Push_ { WgradPush pc; };
 
 #include "lib/train_record.glsl"
 

@@ -12,7 +12,7 @@ layout(local_size_x = 64) in;
 layout(std430, binding = 0) readonly buffer Nets_ { NetDesc v[]; } nets;
 layout(std430, binding = 1) readonly buffer Part_ { float v[]; } part;
 layout(std430, binding = 2) buffer GradArena_ { vec4 v[]; } grads;
-layout(push_constant) uniform Push_ { TrainPush pc; };
+layout(push_constant) uniform Push_ { WgradReducePush pc; };
 
 void main() {
     NetDesc net = nets.v[pc.net];

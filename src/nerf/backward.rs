@@ -5,7 +5,9 @@
 //! `wgrad_reduce` (the chunks added up in order: deterministic) into the gradient arena. The
 //! f64 twin of every stage is `reference::backward`.
 
-use crate::abi::render::{DispatchArgsPush, NetDesc, TrainPush};
+use crate::abi::render::{
+    CompositeBwdPush, DispatchArgsPush, MlpBwdPush, NetDesc, WgradPush, WgradReducePush,
+};
 use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
@@ -151,17 +153,13 @@ pub fn record_level_backward<'a>(
         .into_iter()
         .take(cfg.volumes().len())
     {
-        let net = net_index(m, vol) as u32;
-        let tp = TrainPush {
+        let mp = MlpBwdPush {
             n_samples: (io.n_rays * n_s) as u32,
-            net,
-            samples_per_ray: n_s as u32,
-            rec_stride: r.rec,
-            grec_stride: r.grec_stride,
+            net: net_index(m, vol) as u32,
             ..Default::default()
         };
-        record_mlp_bwd(rec, pipes, io, weights, r, vol as usize, &tp)?;
-        record_wgrad(rec, pipes, io, r, vol as usize, &tp)?;
+        record_mlp_bwd(rec, pipes, io, weights, r, vol as usize, &mp)?;
+        record_wgrad(rec, pipes, io, r, vol as usize, &mp)?;
     }
     Ok(())
 }
@@ -174,7 +172,7 @@ fn record_composite_bwd<'a>(
     n_s: usize,
 ) -> Result<(), GpuError> {
     let n = io.n_rays;
-    let tp = TrainPush {
+    let tp = CompositeBwdPush {
         n_rays: n as u32,
         n_samples: n_s as u32,
         loss_scale: 2.0 / (3.0 * io.loss_rays as f32),
@@ -211,7 +209,7 @@ fn record_mlp_bwd<'a>(
     weights: &BackwardWeights<'a>,
     r: &VolumeRecords<'a>,
     v: usize,
-    tp: &TrainPush,
+    mp: &MlpBwdPush,
 ) -> Result<(), GpuError> {
     let (pipe, w, nets, per_group) = match *weights {
         BackwardWeights::Coopmat { pipe, w16, nets } => {
@@ -246,17 +244,17 @@ fn record_mlp_bwd<'a>(
                 &apush,
                 [1, 1, 1],
             )?;
-            let tp = TrainPush {
+            let mp = MlpBwdPush {
                 compacted: 1,
-                ..*tp
+                ..*mp
             };
-            rec.dispatch_indirect(pipe, &bind, &tp, c.args)
+            rec.dispatch_indirect(pipe, &bind, &mp, c.args)
         }
         None => {
             if pipe.kernel.bindings.iter().any(|b| b.name == "live") {
                 bind.push(("live", r.d_raw)); // not read (compacted = 0)
             }
-            rec.dispatch(pipe, &bind, tp, grid(tp.n_samples as usize, per_group))
+            rec.dispatch(pipe, &bind, mp, grid(mp.n_samples as usize, per_group))
         }
     }
 }
@@ -269,23 +267,30 @@ fn record_wgrad<'a>(
     io: &LevelGrads<'a>,
     r: &VolumeRecords<'a>,
     v: usize,
-    tp: &TrainPush,
+    mp: &MlpBwdPush,
 ) -> Result<(), GpuError> {
-    let desc = &io.nets_host[tp.net as usize];
+    let desc = &io.nets_host[mp.net as usize];
     let chunk = wgrad_chunk_samples(r.rec, r.grec_stride);
-    let chunks = tp.n_samples.div_ceil(chunk);
+    let chunks = mp.n_samples.div_ceil(chunk);
     for li in 0..(desc.n_base as usize + 4) {
         let l = &desc.layers[li];
         let elements = l.n_out.div_ceil(4) as usize * 4 * (l.n_in as usize + 1);
         for first in (0..chunks).step_by(WGRAD_MAX_CHUNKS as usize) {
-            let tp = TrainPush {
+            let wp = WgradPush {
+                n_samples: mp.n_samples,
+                net: mp.net,
                 layer: li as u32,
+                rec_stride: r.rec,
+                grec_stride: r.grec_stride,
                 chunk_samples: chunk,
                 chunk_first: first,
+                masked: u32::from(io.compacted.is_some()),
+            };
+            let reduce = WgradReducePush {
+                net: mp.net,
+                layer: li as u32,
                 chunk_count: (chunks - first).min(WGRAD_MAX_CHUNKS),
                 accumulate: u32::from(first > 0 || io.accumulate),
-                masked: u32::from(io.compacted.is_some()),
-                ..*tp
             };
             let coop = pipes
                 .wgrad_coopmat
@@ -297,7 +302,7 @@ fn record_wgrad<'a>(
                     [
                         (l.n_in + 1).div_ceil(WGRAD_COOPMAT_TILE[1]),
                         l.n_out.div_ceil(WGRAD_COOPMAT_TILE[0]),
-                        tp.chunk_count,
+                        reduce.chunk_count,
                     ],
                 ),
                 None => (
@@ -305,7 +310,7 @@ fn record_wgrad<'a>(
                     [
                         (l.n_in + 1).div_ceil(pipes.wgrad.per_group(WGRAD_COLUMNS_PER_LANE)),
                         l.n_out.div_ceil(WGRAD_OUTPUTS),
-                        tp.chunk_count,
+                        reduce.chunk_count,
                     ],
                 ),
             };
@@ -318,11 +323,11 @@ fn record_wgrad<'a>(
                 ("mask", mask), // read where masked
             ];
             wgrad.keep_declared(&mut bind);
-            rec.dispatch(wgrad, &bind, &tp, tiles)?;
+            rec.dispatch(wgrad, &bind, &wp, tiles)?;
             rec.dispatch(
                 &pipes.wgrad_reduce,
                 &[("nets", io.nets), ("part", io.wpart), ("grads", io.grads)],
-                &tp,
+                &reduce,
                 pipes.wgrad_reduce.groups(elements, 1),
             )?;
         }

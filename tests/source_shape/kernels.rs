@@ -86,9 +86,8 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
             if k.source != glsl {
                 wrong.push(format!("`{name}`: its source is {}, not {glsl}", k.source));
             }
-            // One name: the push struct is the kernel's (stage's) name in CamelCase, but for
-            // the one block training's backward kernels share.
-            if push != "TrainPush" && !name.starts_with(&snake(push.trim_end_matches("Push"))) {
+            // One name: the push struct is the kernel's (stage's) name in CamelCase.
+            if !name.starts_with(&snake(push.trim_end_matches("Push"))) {
                 wrong.push(format!(
                     "`{name}`: its push struct {push} is not named after it"
                 ));
