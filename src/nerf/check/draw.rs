@@ -143,6 +143,25 @@ pub fn hilbert_order(width: usize, height: usize) -> Vec<usize> {
     px.into_iter().map(|p| p.1).collect()
 }
 
+/// [`hilbert_order`] of `width`×`height`, kept for the next call: a job checks every frame
+/// (and each frame's second draw, and each fallback's) at one resolution, and the curve
+/// (a sort of every pixel: 0.13 s at 1280x720 on this project's 2-core CPU) depends on
+/// nothing else. One curve is kept, whatever the resolutions asked for.
+fn curve(width: usize, height: usize) -> std::sync::Arc<[usize]> {
+    use std::sync::{Arc, Mutex};
+    type Kept = Option<(usize, usize, Arc<[usize]>)>;
+    static KEPT: Mutex<Kept> = Mutex::new(None);
+    let mut kept = KEPT.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    match &*kept {
+        Some((w, h, order)) if (*w, *h) == (width, height) => order.clone(),
+        _ => {
+            let order: Arc<[usize]> = hilbert_order(width, height).into();
+            *kept = Some((width, height, order.clone()));
+            order
+        }
+    }
+}
+
 /// One pixel of a check and the density it was drawn with (the densities of a frame's pixels
 /// sum to 1).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -174,7 +193,7 @@ pub fn proxy_draws(width: usize, height: usize, n: usize, proxy: &[f64], seed: u
             census: true,
         };
     }
-    let order = hilbert_order(width, height);
+    let order = curve(width, height);
     let p = |i: usize| proxy.get(i).copied().filter(|v| v.is_finite() && *v > 0.0);
     let sum: f64 = (0..total).filter_map(p).sum();
     let s = if sum > 0.0 { PROXY_SHARE } else { 0.0 };
@@ -182,7 +201,7 @@ pub fn proxy_draws(width: usize, height: usize, n: usize, proxy: &[f64], seed: u
         |i: usize| (1.0 - s) / total as f64 + s * p(i).unwrap_or(0.0) / sum.max(f64::MIN_POSITIVE);
     let mut running = Vec::with_capacity(total);
     let mut acc = 0.0;
-    for &i in &order {
+    for &i in order.iter() {
         acc += density(i);
         running.push(acc);
     }
@@ -253,6 +272,13 @@ mod tests {
             stratified_pixels(96, 72, 256, 5),
             stratified_pixels(96, 72, 256, 6)
         );
+    }
+
+    #[test]
+    fn the_kept_curve_is_the_resolutions_own() {
+        for (w, h) in [(96, 72), (7, 3), (96, 72), (72, 96), (96, 72)] {
+            assert_eq!(&*curve(w, h), &hilbert_order(w, h)[..], "{w}x{h}");
+        }
     }
 
     #[test]
