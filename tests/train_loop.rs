@@ -318,7 +318,10 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     );
     // A folder with a checkpoint is not overwritten by a run without --resume.
     let err = go(&cfg, "four", false).expect_err("refused");
-    assert!(err.contains("--resume"), "{err}");
+    assert!(
+        err.ends_with("already holds a training run (a checkpoint)"),
+        "{err}"
+    );
     // A manifest whose step does not match its files: refused, naming both steps.
     let tampered = root.join("four/checkpoint.json");
     let good = std::fs::read_to_string(&tampered).expect("manifest");

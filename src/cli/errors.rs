@@ -4,6 +4,7 @@
 use nerfpp::gpu::GpuError;
 use nerfpp::nerf::{RenderError, Setting};
 use nerfpp::scene::dataset::DatasetError;
+use nerfpp::video::VideoError;
 
 /// The flag that sets `s` (a configuration field no flag sets: its own name).
 pub fn flag(s: Setting) -> &'static str {
@@ -41,9 +42,17 @@ pub fn flag(s: Setting) -> &'static str {
 pub fn describe(e: &anyhow::Error) -> String {
     let text = e
         .chain()
-        .map(|c| match c.downcast_ref::<RenderError>() {
-            Some(r) => render_error(r),
-            None => c.to_string(),
+        .map(|c| {
+            if let Some(r) = c.downcast_ref::<RenderError>() {
+                return render_error(r);
+            }
+            match c.downcast_ref::<VideoError>() {
+                // A path file's own rate is checked where it is read: this one is the flag's.
+                Some(VideoError::Fps(v)) => {
+                    format!("--fps {v}: frames per second must be a number in (0, 1000]")
+                }
+                _ => c.to_string(),
+            }
         })
         .collect::<Vec<_>>()
         .join(": ");

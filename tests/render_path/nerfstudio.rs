@@ -280,7 +280,7 @@ fn bad_paths_are_clear_errors(
         ])),
         &[],
     );
-    assert!(e.contains("--fps 0"), "{e}");
+    assert!(e.contains("--fps 0: frames per second"), "{e}");
     let e = run_err(
         &refs(&os(&[&"video", &v, &"--out", &root.join("z.mp4")])),
         &[("NERFPP_FFMPEG", "/nonexistent/ffmpeg")],
