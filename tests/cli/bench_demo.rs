@@ -273,7 +273,12 @@ fn assert_approximation_rows(rows: &[serde_json::Value]) {
     );
     let fast = rows
         .iter()
-        .find(|r| r["knob"].as_str().expect("name").starts_with("--fast"))
+        .find(|r| {
+            r["knob"]
+                .as_str()
+                .expect("name")
+                .starts_with("fast: the probe's choice")
+        })
         .expect("--fast row");
     assert!(
         fast["psnr_to_exact"].as_f64().expect("psnr") >= 40.0,
