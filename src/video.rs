@@ -11,7 +11,7 @@ use std::process::{Command, Stdio};
 pub enum VideoError {
     #[error("`{0}` not found: video output needs the ffmpeg program (Debian/Ubuntu: apt-get install ffmpeg)")]
     NoFfmpeg(String),
-    #[error("{0} frames per second: must be a number in (0, 1000]")]
+    #[error("{0}: frames per second must be a number in (0, 1000]")]
     Fps(f64),
     #[error("{0}: no frames (NAME.png) to make a video of")]
     NoFrames(PathBuf),

@@ -66,6 +66,18 @@ fn run_and_kill(mut cmd: Command, delay: Duration, what: &str) -> Leg {
     }
 }
 
+/// Where a chain's first leg finished before its kill (`took`, a whole uninterrupted run), the
+/// CPU is quicker than when the reference ran (the sibling test shares it): the run's times
+/// (`whole`, and `startup` in proportion) follow the quicker run, so later kills land inside it.
+fn follow_quicker(took: Duration, whole: &mut Duration, startup: Option<&mut Duration>) {
+    if took < *whole {
+        if let Some(s) = startup {
+            *s = s.mul_f64(took.as_secs_f64() / whole.as_secs_f64());
+        }
+        *whole = took;
+    }
+}
+
 fn uniform(rng: &mut SplitMix64, lo: Duration, hi: Duration) -> Duration {
     let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
     lo + (hi.saturating_sub(lo)).mul_f64(u)
@@ -211,11 +223,8 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
             match run_and_kill(train_cmd(&root, &run, true), delay, "train --resume") {
                 Leg::Killed => kills += 1,
                 Leg::Finished(took) => {
-                    // A whole run that beat its kill: the CPU is quicker than when the reference
-                    // ran (the sibling test shares it), so later delays follow the quicker time.
-                    if legs == 1 && took < whole {
-                        startup = startup.mul_f64(took.as_secs_f64() / whole.as_secs_f64());
-                        whole = took;
+                    if legs == 1 {
+                        follow_quicker(took, &mut whole, Some(&mut startup));
                     }
                     break;
                 }
@@ -291,9 +300,8 @@ fn render_path_killed_anywhere_finishes_with_identical_frames() {
             match run_and_kill(render_cmd(&data, &out), delay, "render") {
                 Leg::Killed => kills += 1,
                 Leg::Finished(took) => {
-                    // As in the training chains: delays follow the quickest whole render seen.
                     if legs == 1 {
-                        whole = whole.min(took);
+                        follow_quicker(took, &mut whole, None);
                     }
                     break;
                 }

@@ -48,9 +48,7 @@ pub fn describe(e: &anyhow::Error) -> String {
             }
             match c.downcast_ref::<VideoError>() {
                 // A path file's own rate is checked where it is read: this one is the flag's.
-                Some(VideoError::Fps(v)) => {
-                    format!("--fps {v}: frames per second must be a number in (0, 1000]")
-                }
+                Some(VideoError::Fps(_)) => format!("--fps {c}"),
                 _ => c.to_string(),
             }
         })
