@@ -2,7 +2,7 @@
 //! presets with seeded random weights on the selected device: `cargo bench --bench train`.
 
 use nerfpp::gpu::{Context, ContextDesc};
-use nerfpp::nerf::trainer::{AdamConfig, Trainer};
+use nerfpp::nerf::train_step::{AdamConfig, Trainer};
 use nerfpp::train::TrainConfig;
 
 fn main() {

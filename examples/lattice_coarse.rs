@@ -7,7 +7,8 @@ use nerfpp::model::{Model, Volume};
 use nerfpp::nerf::lattice::{DensityLattice, FgLattice};
 use nerfpp::nerf::{RenderOptions, Renderer};
 use nerfpp::rays::Rays;
-use nerfpp::reference::render::{render_culled, Cull};
+use nerfpp::reference::cull::Cull;
+use nerfpp::reference::render::render_culled;
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
@@ -48,7 +49,7 @@ fn main() -> anyhow::Result<()> {
             min_depth: keep.iter().map(|&i| all.min_depth[i]).collect(),
         };
         let gt: Vec<[f64; 3]> = keep.iter().map(|&i| img.rgb[i].map(f64::from)).collect();
-        let st = nerfpp::reference::mlp::Storage::F64;
+        let st = nerfpp::reference::mlp_fwd::Storage::F64;
         let ex = render_culled(&model, &rays, mode, st, &Cull::default())?;
         let la = render_culled(
             &model,

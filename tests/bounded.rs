@@ -6,7 +6,7 @@
 mod common;
 use common::*;
 use nerfpp::model::{Background, Model, NumericMode};
-use nerfpp::nerf::trainer::Trainer;
+use nerfpp::nerf::train_step::Trainer;
 use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
 
 const COLOUR: [f32; 3] = [0.2, 0.5, 0.9];
@@ -50,8 +50,24 @@ fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins()
             mlp: MlpChoice::Portable,
             ..Default::default()
         };
+        // The model with a background first: its buffers, freed, hold background samples that
+        // the bounded render's may be allocated over.
+        Renderer::new(&ctx, &two, &opts)
+            .and_then(|mut r| r.render(&rays, &opts))
+            .expect("the unbounded model renders");
         let mut r = Renderer::new(&ctx, &loaded, &opts).expect("renderer");
         let out = r.render(&rays, &opts).expect("renders");
+        for (m, l) in out.levels.iter().enumerate() {
+            // No background pass: no background samples, zero depths and weights.
+            let rows = [&l.bg_z_vals, &l.bg_weights];
+            assert!(
+                rows.iter()
+                    .all(|v| v.len() == rays.len()
+                        && v.iter().all(|r| r.len() == loaded.config.samples_at(m)
+                            && r.iter().all(|x| *x == 0.0))),
+                "{mode:?} L{m}: a bounded scene's debug output has background samples"
+            );
+        }
         let twin = nerfpp::reference::render::render_mode(&loaded, &rays, mode).expect("twin");
         let twin_two = nerfpp::reference::render::render_mode(&two, &rays, mode).expect("twin");
         for (m, (gl, tl)) in out.levels.iter().zip(&twin.levels).enumerate() {

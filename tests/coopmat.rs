@@ -259,7 +259,7 @@ fn coopmat_forward_matches_portable_within_the_fp16_budget() {
             &model,
             &rays,
             NumericMode::Official,
-            nerfpp::reference::mlp::Storage::F16,
+            nerfpp::reference::mlp_fwd::Storage::F16,
         )
         .expect("twin");
         for m in 0..2 {
@@ -294,6 +294,14 @@ fn fp16_source_map_reproduces_the_packed_arena() {
             assert!(
                 map_bias == bias && map_nets == nets,
                 "{cfg} {sh}: same layout"
+            );
+            // The kernel's twin packs the same arena through the map.
+            let twin = nerfpp::reference::pack_f16::pack_f16(&flat, &map);
+            assert!(
+                twin.iter()
+                    .zip(&w16)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{cfg} {sh}: pack_f16's twin differs from the packed arena"
             );
             let mut copied = 0;
             for (e, (&src, w)) in map.iter().zip(&w16).enumerate() {

@@ -11,9 +11,9 @@ use common::*;
 use nerfpp::gpu::{CoopMatShape, DeviceInfo};
 use nerfpp::model::{MlpNet, Model, Volume};
 use nerfpp::nerf::coopmat::{choose_shape, pack, refusal, wgrad_refusal, Shape};
-use nerfpp::reference::backward::sample_grads;
-use nerfpp::reference::mlp::{forward_storage, Storage};
+use nerfpp::reference::mlp_bwd::sample_grads;
 use nerfpp::reference::mlp_bwd_coopmat::{self as bwd, SampleActs};
+use nerfpp::reference::mlp_fwd::{forward_storage, Storage};
 use nerfpp::reference::mlp_fwd_coopmat::{self as fwd, Arena, Layout};
 
 const fn sh(m: u32, n: u32, k: u32) -> Shape {
@@ -43,7 +43,7 @@ impl Rng {
 fn inputs(model: &Model, volume: Volume, n: usize, seed: u64) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let cfg = &model.config;
     let mut r = Rng(seed);
-    let enc = |x: &[f64], f| nerfpp::reference::encode::embed(x, f);
+    let enc = |x: &[f64], f| nerfpp::reference::mlp_fwd::embed(x, f);
     (0..n)
         .map(|_| {
             let p: Vec<f64> = (0..volume.input_dim()).map(|_| r.next()).collect();

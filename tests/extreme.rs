@@ -31,6 +31,23 @@ fn model_for(case: &str) -> Model {
     m
 }
 
+/// The cases robust mode renders (the rays nerfpp accepts): name, rays, model.
+fn robust_cases() -> Vec<(String, Rays, Model)> {
+    let ex = load_json("extreme.json");
+    ex["cases"]
+        .as_array()
+        .expect("cases")
+        .iter()
+        .filter_map(|case| {
+            let name = case["name"].as_str().expect("name");
+            let rays = rays_of(case);
+            nerfpp::nerf::check_rays(&rays)
+                .is_ok()
+                .then(|| (name.to_string(), rays, model_for(name)))
+        })
+        .collect()
+}
+
 fn rays_of(case: &serde_json::Value) -> Rays {
     json_rays(case, 1e-4)
 }
@@ -225,14 +242,8 @@ fn assert_sane(what: &str, l: &LevelOutput) {
 #[test]
 fn robust_mode_is_finite_bounded_and_matches_the_twin() {
     let Some(ctx) = gpu() else { return };
-    let ex = load_json("extreme.json");
-    for case in ex["cases"].as_array().expect("cases") {
-        let name = case["name"].as_str().expect("name");
-        let rays = rays_of(case);
-        if nerfpp::nerf::check_rays(&rays).is_err() {
-            continue;
-        }
-        let model = model_for(name);
+    for (name, rays, model) in robust_cases() {
+        let name = name.as_str();
         let got = render(&ctx, &model, &rays, NumericMode::Robust);
         let twin = nerfpp::reference::render::render_mode(&model, &rays, NumericMode::Robust)
             .expect("twin");
@@ -331,7 +342,8 @@ fn gpu_grads(
     rays: &Rays,
     numeric: NumericMode,
 ) -> Vec<(String, Vec<f64>)> {
-    let mut t = nerfpp::nerf::trainer::Trainer::with_numeric(ctx, model, numeric).expect("trainer");
+    let mut t =
+        nerfpp::nerf::train_step::Trainer::with_numeric(ctx, model, numeric).expect("trainer");
     let target = vec![[0.5f32, 0.25, 0.75]; rays.len()];
     let losses = t.gradients(rays, &target, None).expect("gradients");
     assert!(losses.iter().all(|l| l.is_finite()), "losses {losses:?}");
@@ -366,14 +378,8 @@ fn twin_grads(model: &Model, rays: &Rays, numeric: NumericMode) -> Vec<(String, 
 #[test]
 fn robust_gradients_are_finite_and_match_the_twin_on_extreme_cases() {
     let Some(ctx) = gpu() else { return };
-    let ex = load_json("extreme.json");
-    for case in ex["cases"].as_array().expect("cases") {
-        let name = case["name"].as_str().expect("name");
-        let rays = rays_of(case);
-        if nerfpp::nerf::check_rays(&rays).is_err() {
-            continue;
-        }
-        let model = model_for(name);
+    for (name, rays, model) in robust_cases() {
+        let name = name.as_str();
         let gpu = gpu_grads(&ctx, &model, &rays, NumericMode::Robust);
         let twin = twin_grads(&model, &rays, NumericMode::Robust);
         let mut worst = (0.0f64, String::new());

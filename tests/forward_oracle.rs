@@ -206,6 +206,39 @@ fn gpu_sphere_mapping_matches_official_where_finite() {
         failures.join("\n")
     );
     assert!(well > 1300, "{well} well-conditioned points checked");
+    // The robust mapping against its twin at the same well-conditioned points (f32 kernel,
+    // f64 twin; where the official f32 mapping is within 1e-6 of f64, as above) whose chord
+    // distance m = |o × d|/|d| is at most 0.999: the robust rotation angle asin(m) − asin(m/r)
+    // amplifies f32 rounding of m by 1/√(1 − m²), 22x there. (Near-tangent rays from origins
+    // near the sphere, m ≈ 0.99997, are off by up to 4e-5 in x', y', z' — see
+    // docs/ARCHITECTURE.md "Robust mode".)
+    let robust =
+        nerfpp::nerf::renderer::bg_points(&ctx, &items, nerfpp::model::NumericMode::Robust)
+            .expect("bg_points");
+    let (mut worst_robust, mut compared, mut near_tangent) = (0.0f64, 0, 0);
+    for ((g, (o, d, z)), (_, _, w32, w64)) in robust.iter().zip(&items).zip(&want) {
+        let finite = w32.iter().chain(w64).all(|v| v.is_finite());
+        let to64 = |v: &[f32; 3]| v.map(f64::from);
+        let m = nerfpp::reference::norm(nerfpp::reference::cross(to64(o), to64(d)))
+            / nerfpp::reference::norm(to64(d));
+        if !finite || max_abs(w32, w64) > 1e-6 || m > 0.999 {
+            near_tangent += usize::from(finite && max_abs(w32, w64) <= 1e-6);
+            continue;
+        }
+        let twin = nerfpp::reference::bg_points::bg_point(to64(o), to64(d), *z as f64, true);
+        let g64: Vec<f64> = g.iter().map(|v| *v as f64).collect();
+        worst_robust = worst_robust.max(max_abs(&g64, &twin));
+        compared += 1;
+    }
+    eprintln!("bg_points robust: worst |gpu − twin| {worst_robust:.2e} over {compared} points ({near_tangent} near-tangent left out)");
+    assert!(
+        compared + near_tangent == well && compared > 1300,
+        "{compared} points compared"
+    );
+    assert!(
+        worst_robust < 1e-5,
+        "robust bg_points: |gpu − twin| = {worst_robust:.2e}"
+    );
     assert_no_validation_errors(&ctx);
 }
 

@@ -4,7 +4,8 @@
 mod common;
 use common::*;
 use nerfpp::model::{Model, NumericMode};
-use nerfpp::reference::backward::{adam_step, level_grads, named_level_grads, AdamState};
+use nerfpp::reference::adam::{adam_step, AdamState};
+use nerfpp::reference::backward::{level_grads, named_level_grads};
 
 #[test]
 fn gradients_and_adam_step_match_the_official_iteration() {

@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use nerfpp::model::Model;
 use nerfpp::model::NumericMode;
-use nerfpp::nerf::trainer::{AdamConfig, Trainer};
+use nerfpp::nerf::train_step::{AdamConfig, Trainer};
 use nerfpp::nerf::MlpChoice;
 
 fn as_vec(v: &serde_json::Value) -> Vec<f64> {
@@ -158,6 +158,15 @@ fn coopmat_backward_matches_portable_within_the_fp16_budget() {
                 let stepped = t.model().expect("params");
                 let (want, _, _) = nerfpp::nerf::coopmat::pack(&stepped, shape).expect("pack");
                 let want: Vec<u16> = want.iter().map(|h| h.to_bits()).collect();
+                // And its twin, from the stepped fp32 arena through the source map.
+                let (arena, _) = nerfpp::nerf::params::pack(&stepped).expect("fp32 arena");
+                let flat: Vec<f32> = arena.iter().flatten().copied().collect();
+                let (map, _, _) = nerfpp::nerf::coopmat::source_map(&stepped, shape).expect("map");
+                let twin: Vec<u16> = nerfpp::reference::pack_f16::pack_f16(&flat, &map)
+                    .iter()
+                    .map(|h| h.to_bits())
+                    .collect();
+                assert!(twin == w16, "{cfg}: pack_f16 differs from its twin");
                 assert!(
                     w16 == want,
                     "{cfg}: the fp16 weights do not follow the Adam step"
@@ -203,7 +212,7 @@ fn coopmat_backward_matches_portable_within_the_fp16_budget() {
 /// Then the chunk's bad inputs: 0, not a multiple of the quantum, larger than the step.
 #[test]
 fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
-    use nerfpp::nerf::trainer::TrainChunk;
+    use nerfpp::nerf::train_step::TrainChunk;
     let Some(ctx) = gpu() else { return };
     let g = load_json("grad_tiny.json");
     let rays = json_rays(&g["rays"], 1e-4);
@@ -336,8 +345,8 @@ fn occupancy_guided_gradients_match_their_twin_and_a_full_grid_changes_nothing()
             &model,
             &rays,
             NumericMode::Robust,
-            nerfpp::reference::mlp::Storage::F64,
-            &nerfpp::reference::render::Cull {
+            nerfpp::reference::mlp_fwd::Storage::F64,
+            &nerfpp::reference::cull::Cull {
                 grid: Some(&grid),
                 segment: 1,
                 ..Default::default()
@@ -410,7 +419,7 @@ fn early_terminated_training_gradients_match_their_twin() {
         let l1 = t.gradients(&rays, &target, None).expect("gradients");
         let g1 = named_grads(&t);
         let evaluated = t.evaluated().to_vec();
-        let cull = nerfpp::reference::render::Cull {
+        let cull = nerfpp::reference::cull::Cull {
             stop_below: eps as f64,
             segment: segment as usize,
             ..Default::default()
@@ -419,7 +428,7 @@ fn early_terminated_training_gradients_match_their_twin() {
             &model,
             &rays,
             mode,
-            nerfpp::reference::mlp::Storage::F64,
+            nerfpp::reference::mlp_fwd::Storage::F64,
             &cull,
         )
         .expect("twin");

@@ -3,7 +3,7 @@
 mod common;
 use common::*;
 use nerfpp::model::Model;
-use nerfpp::reference::{encode, sample, sphere};
+use nerfpp::reference::{mlp_fwd, sample, sphere};
 
 #[test]
 fn twin_matches_official_render_tiny_and_paper() {
@@ -54,7 +54,7 @@ fn embedder_matches_the_oracle() {
     ] {
         for (x, want) in vec2(&e[inp]).iter().zip(vec2(&e[outp])) {
             let x32: Vec<f64> = x.iter().map(|v| *v as f32 as f64).collect();
-            let got = encode::embed(&x32, l);
+            let got = mlp_fwd::embed(&x32, l);
             assert!(
                 max_abs(&got, &want) < 1e-6,
                 "{inp}: {:.3e}",
@@ -120,7 +120,7 @@ fn sphere_mapping_matches_official_f64_where_finite() {
 #[test]
 fn fp16_storage_twin_stays_within_the_fp16_budget() {
     use nerfpp::model::NumericMode;
-    use nerfpp::reference::mlp::Storage;
+    use nerfpp::reference::mlp_fwd::Storage;
     for cfg in ["tiny", "paper"] {
         let oracle = load_json(&format!("oracle_{cfg}.json"));
         let model =
@@ -157,7 +157,7 @@ fn fp16_storage_twin_stays_within_the_fp16_budget() {
 #[test]
 fn fp16_storage_clamps_at_the_range_limit() {
     use nerfpp::model::NumericMode;
-    use nerfpp::reference::mlp::Storage;
+    use nerfpp::reference::mlp_fwd::Storage;
     let mut model = Model::load(&fixture("nerfnet_tiny.safetensors")).expect("model loads");
     for level in &mut model.levels {
         for net in [&mut level.fg, &mut level.bg] {

@@ -1,6 +1,6 @@
 //! The cooperative-matrix MLP path (glsl/mlp/mlp_fwd_coopmat.comp): which tile shape a device
 //! offers, and the fp16 parameter arena the kernel reads. Twin of its arithmetic:
-//! [`crate::reference::mlp::Storage::F16`].
+//! [`crate::reference::mlp_fwd::Storage::F16`].
 //!
 //! Arena layout (per net, per layer, in the order of [`crate::model::MlpNet::layers`]): weights
 //! fp16 `[n_out_pad][pitch]` row-major, where the pitch is the layer's input segments each padded

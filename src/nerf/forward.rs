@@ -9,6 +9,7 @@ use crate::gpu::{grid, Buffer, GpuError, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
+use crate::nerf::MlpTile;
 
 mod culled;
 use culled::record_culled_mlp;
@@ -25,6 +26,79 @@ pub struct ForwardPipes {
     /// `lattice_fg`: a level's foreground σ from its density lattice (the renderer's, on
     /// first use).
     pub lattice_fg: Option<Pipeline>,
+}
+
+/// Which fused-MLP kernels a level's forward runs (fg, bg: one source compiled twice).
+pub enum MlpKernels {
+    /// `mlp_fwd_*` at a tile shape; `train`: the `mlp_fwd_train_*` permutations, which store
+    /// every activation for the backward.
+    Portable { tile: MlpTile, train: bool },
+    /// `mlp_fwd_coopmat_*` at a cooperative-matrix shape, `tile_m` samples per workgroup.
+    Coopmat {
+        shape: crate::nerf::coopmat::Shape,
+        tile_m: u32,
+    },
+}
+
+impl ForwardPipes {
+    /// The forward's kernels of a model of `cfg` in `numeric`: sampling (the background's pdf
+    /// as `bg_pdf` says, else as the numeric mode does), the fused MLP of `mlp`, compositing.
+    /// The stages that leave samples out and the density lattice are built on first use.
+    pub fn new(
+        ctx: &crate::gpu::Context,
+        cfg: &ModelConfig,
+        numeric: crate::model::NumericMode,
+        mlp: MlpKernels,
+        bg_pdf: Option<crate::nerf::BgPdf>,
+    ) -> Result<Self, GpuError> {
+        let robust = numeric.spec();
+        let (mlp_fwd_fg, mlp_fwd_bg) = match mlp {
+            MlpKernels::Portable { tile, train } => {
+                let spec = [
+                    ("SPT", tile.spt),
+                    ("ACC_V", tile.acc),
+                    ("KU", tile.unroll),
+                    robust,
+                ];
+                let (fg, bg) = if train {
+                    (k::MLP_FWD_TRAIN_FG, k::MLP_FWD_TRAIN_BG)
+                } else {
+                    (k::MLP_FWD_FG, k::MLP_FWD_BG)
+                };
+                (
+                    Pipeline::new(ctx, fg, &spec)?,
+                    Pipeline::new(ctx, bg, &spec)?,
+                )
+            }
+            MlpKernels::Coopmat { shape, tile_m } => {
+                let spec = [
+                    ("CM_M", shape.m),
+                    ("CM_N", shape.n),
+                    ("CM_K", shape.k),
+                    ("TILE_M", tile_m),
+                    robust,
+                ];
+                (
+                    Pipeline::new(ctx, k::MLP_FWD_COOPMAT_FG, &spec)?,
+                    Pipeline::new(ctx, k::MLP_FWD_COOPMAT_BG, &spec)?,
+                )
+            }
+        };
+        let bg_pdf = match bg_pdf {
+            None => u32::MAX, // -1: as the numeric mode says
+            Some(crate::nerf::BgPdf::Mirrored) => 0,
+            Some(crate::nerf::BgPdf::Correct) => 1,
+        };
+        Ok(ForwardPipes {
+            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
+            sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &[robust, ("BG_PDF", bg_pdf)])?,
+            mlp_fwd_fg,
+            mlp_fwd_bg,
+            composite_fwd: Pipeline::new(ctx, k::COMPOSITE_FWD, &composite_spec(cfg, numeric))?,
+            cull: None,
+            lattice_fg: None,
+        })
+    }
 }
 
 /// The pipelines of a level that leaves samples out: compaction, the indirect grid of the MLP
@@ -234,7 +308,7 @@ pub struct LevelOptions {
     pub segment: u32,
     /// Per-ray importance counts (level > 0; 0: off, every ray draws all of the level's new
     /// samples): a volume's ray draws a subset of them, every s-th of the exact render's
-    /// ([`crate::reference::render::adaptive_draws`] of `c`), `c` its
+    /// ([`crate::reference::sample::adaptive_draws`] of `c`), `c` its
     /// share of the ray's colour at the previous level (fg: Σ w_fg; bg: bg_lambda·Σ w_bg); the unused slots repeat the ray's first previous sample, so their intervals are
     /// empty, and `cull_*` gives them no MLP work (which changes nothing: α = 0 there).
     pub adaptive: f32,

@@ -52,31 +52,6 @@ impl DensityLattice {
             sigma,
         })
     }
-
-    /// σ at `p` (f64 twin of the shader's interpolation; the cell and the fractions in f32 as
-    /// the shader computes them).
-    pub fn at(&self, p: [f32; 3]) -> f64 {
-        let r = self.res as usize;
-        let scale = 0.5 * self.res as f32;
-        let mut i = [0usize; 3];
-        let mut f = [0f64; 3];
-        for a in 0..3 {
-            let u = ((p[a] + 1.0) * scale).clamp(0.0, self.res as f32);
-            let c = (u.floor() as usize).min(r - 1);
-            i[a] = c;
-            f[a] = (u - c as f32) as f64;
-        }
-        let mut s = 0.0;
-        for k in 0..8 {
-            let c = [k & 1, k >> 1 & 1, k >> 2];
-            let w: f64 = (0..3)
-                .map(|a| if c[a] == 1 { f[a] } else { 1.0 - f[a] })
-                .product();
-            let id = ((i[2] + c[2]) * (r + 1) + i[1] + c[1]) * (r + 1) + i[0] + c[0];
-            s += w * self.sigma[id] as f64;
-        }
-        s
-    }
 }
 
 /// The foreground lattice of `res`: its points (corners and centres of the cells touching the
@@ -123,12 +98,15 @@ mod tests {
         );
         assert_eq!(lat.sigma[0], 0.0);
         for p in [[0.1f32, -0.33, 0.6], [0.0, 0.0, 0.0], [-0.7, 0.2, -0.05]] {
-            let v = lat.at(p);
+            let v = crate::reference::lattice_fg::sigma_at(&lat, p);
             let want = f([p[0], p[1], p[2], 0.0]);
             assert!((v - want).abs() < 1e-5, "{p:?}: {v} vs {want}");
         }
         // Points beyond the cube clamp to its border.
-        assert_eq!(lat.at([5.0, 0.0, 0.0]), lat.at([1.0, 0.0, 0.0]));
+        assert_eq!(
+            crate::reference::lattice_fg::sigma_at(&lat, [5.0, 0.0, 0.0]),
+            crate::reference::lattice_fg::sigma_at(&lat, [1.0, 0.0, 0.0])
+        );
         assert!(DensityLattice::from_sigma(&pts, &s[1..]).is_err());
     }
 }

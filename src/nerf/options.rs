@@ -54,7 +54,7 @@ pub struct RenderOptions {
     /// Per-ray importance counts in the last level (0, the default: off, every ray draws all
     /// of its importance samples): a volume's ray draws a subset of the level's `n` new
     /// samples, every s-th of the exact render's, between w and 2w of them for w =
-    /// ⌈adaptive·c⌉ (all where 2w > n; [`crate::reference::render::adaptive_draws`]), `c` the
+    /// ⌈adaptive·c⌉ (all where 2w > n; [`crate::reference::sample::adaptive_draws`]), `c` the
     /// volume's share of the ray's colour at the level before (foreground: its opacity Σ w;
     /// background: the foreground's transmittance `bg_lambda` times its own Σ w) — all of
     /// them for a volume that gives most of the colour, few for one that hardly colours the

@@ -8,12 +8,12 @@ use crate::abi::render::{MlpFwdPush, RayIn};
 use crate::gpu::{Buffer, Context, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
-use crate::nerf::forward::{composite_spec, ForwardPipes, MlpParams};
+use crate::nerf::forward::{ForwardPipes, MlpKernels, MlpParams};
 use crate::nerf::lattice::{DensityLattice, FgLattice};
 use crate::nerf::occupancy::{Occupancy, SigmaSource};
 use crate::nerf::options::{
-    check_empty, check_grid, check_threshold, BgPdf, MlpChoice, MlpTile, RenderError,
-    RenderOptions, Setting,
+    check_empty, check_grid, check_threshold, MlpChoice, MlpTile, RenderError, RenderOptions,
+    Setting,
 };
 use crate::nerf::params::pack;
 
@@ -88,64 +88,17 @@ impl Renderer {
     pub fn new(ctx: &Context, model: &Model, opts: &RenderOptions) -> Result<Self, RenderError> {
         let (arena, nets) = pack(model)?;
         let tile = MlpTile::resolve(opts, ctx.info())?;
-        let robust = opts.numeric.spec();
         check_empty(opts)?;
         let coop = Self::coop_mlp(ctx, model, opts.mlp)?;
-        let (mlp_fg, mlp_bg) = match &coop {
-            Some(c) => {
-                let spec = [
-                    ("CM_M", c.shape.m),
-                    ("CM_N", c.shape.n),
-                    ("CM_K", c.shape.k),
-                    ("TILE_M", c.tile_m),
-                    robust,
-                ];
-                (
-                    Pipeline::new(ctx, k::MLP_FWD_COOPMAT_FG, &spec)?,
-                    Pipeline::new(ctx, k::MLP_FWD_COOPMAT_BG, &spec)?,
-                )
-            }
-            None => {
-                let spec = [
-                    ("SPT", tile.spt),
-                    ("ACC_V", tile.acc),
-                    ("KU", tile.unroll),
-                    robust,
-                ];
-                (
-                    Pipeline::new(ctx, k::MLP_FWD_FG, &spec)?,
-                    Pipeline::new(ctx, k::MLP_FWD_BG, &spec)?,
-                )
-            }
+        let mlp = match &coop {
+            Some(c) => MlpKernels::Coopmat {
+                shape: c.shape,
+                tile_m: c.tile_m,
+            },
+            None => MlpKernels::Portable { tile, train: false },
         };
-        let pipes = ForwardPipes {
-            sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &[robust])?,
-            sample_bg: Pipeline::new(
-                ctx,
-                k::SAMPLE_BG,
-                &[
-                    robust,
-                    (
-                        "BG_PDF",
-                        match opts.bg_pdf {
-                            None => u32::MAX, // -1: as the numeric mode says
-                            Some(BgPdf::Mirrored) => 0,
-                            Some(BgPdf::Correct) => 1,
-                        },
-                    ),
-                ],
-            )?,
-            mlp_fwd_fg: mlp_fg,
-            mlp_fwd_bg: mlp_bg,
-            composite_fwd: Pipeline::new(
-                ctx,
-                k::COMPOSITE_FWD,
-                &composite_spec(&model.config, opts.numeric),
-            )?,
-            // Built on first use: an exact render never compacts.
-            cull: None,
-            lattice_fg: None,
-        };
+        // The compaction stages are built on first use: an exact render never compacts.
+        let pipes = ForwardPipes::new(ctx, &model.config, opts.numeric, mlp, opts.bg_pdf)?;
         Ok(Self {
             ctx: ctx.clone(),
             config: model.config.clone(),

@@ -11,37 +11,11 @@
 use super::composite_bwd::{
     bg_backward_official, bg_backward_robust, fg_backward_official, fg_backward_robust,
 };
-use super::{composite, encode, sphere, to64};
-use crate::model::{Linear, MlpNet, Model, ModelConfig, NerfNet, NumericMode, Volume};
+use super::mlp_bwd::{backward, forward_cached, Cache};
+use super::wgrad::MlpGrad;
+use super::{composite_fwd, mlp_fwd, to64};
+use crate::model::{MlpNet, Model, ModelConfig, NerfNet, NumericMode, Volume};
 use crate::rays::Rays;
-
-/// Gradients of one `nn.Linear`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct LinearGrad {
-    pub d_weight: Vec<f64>,
-    pub d_bias: Vec<f64>,
-}
-
-/// Gradients of one `MLPNet`, in the order of [`MlpNet::layers`].
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct MlpGrad {
-    pub layers: Vec<LinearGrad>,
-}
-
-impl MlpGrad {
-    pub fn zeros(net: &MlpNet) -> Self {
-        Self {
-            layers: net
-                .layers()
-                .iter()
-                .map(|l| LinearGrad {
-                    d_weight: vec![0.0; l.weight.len()],
-                    d_bias: vec![0.0; l.bias.len()],
-                })
-                .collect(),
-        }
-    }
-}
 
 /// Gradients of one level (`fg_net`, `bg_net`) and its loss.
 #[derive(Clone, Debug)]
@@ -49,186 +23,6 @@ pub struct LevelGrad {
     pub loss: f64,
     pub fg: MlpGrad,
     pub bg: MlpGrad,
-}
-
-struct Cache {
-    /// Input and pre-activation of every base layer.
-    base: Vec<(Vec<f64>, Vec<f64>)>,
-    h: Vec<f64>,
-    sigma_pre: f64,
-    rgb0_in: Vec<f64>,
-    rgb0_pre: Vec<f64>,
-    rgb2_in: Vec<f64>,
-    rgb: [f64; 3],
-}
-
-fn dense(l: &Linear, x: &[f64]) -> Vec<f64> {
-    (0..l.n_out)
-        .map(|o| {
-            l.bias[o] as f64
-                + l.weight[o * l.n_in..(o + 1) * l.n_in]
-                    .iter()
-                    .zip(x)
-                    .map(|(w, v)| *w as f64 * v)
-                    .sum::<f64>()
-        })
-        .collect()
-}
-
-fn relu(v: &[f64]) -> Vec<f64> {
-    v.iter().map(|x| x.max(0.0)).collect()
-}
-
-fn forward_cached(
-    net: &MlpNet,
-    cfg: &ModelConfig,
-    pe: &[f64],
-    de: &[f64],
-) -> ([f64; 3], f64, Cache) {
-    let mut base = Vec::new();
-    let mut h: Vec<f64> = Vec::new();
-    for l in 0..net.base.len() {
-        let x = if l == 0 {
-            pe.to_vec()
-        } else if cfg.skip_before(l) {
-            let mut c = pe.to_vec();
-            c.extend_from_slice(&h);
-            c
-        } else {
-            h.clone()
-        };
-        let z = dense(&net.base[l], &x);
-        h = relu(&z);
-        base.push((x, z));
-    }
-    let sigma_pre = dense(&net.sigma, &h)[0];
-    let mut rgb0_in = dense(&net.remap, &h);
-    rgb0_in.extend_from_slice(de);
-    let rgb0_pre = dense(&net.rgb0, &rgb0_in);
-    let rgb2_in = relu(&rgb0_pre);
-    let logits = dense(&net.rgb2, &rgb2_in);
-    let rgb = [0, 1, 2].map(|c| 1.0 / (1.0 + (-logits[c]).exp()));
-    (
-        rgb,
-        sigma_pre.abs(),
-        Cache {
-            base,
-            h,
-            sigma_pre,
-            rgb0_in,
-            rgb0_pre,
-            rgb2_in,
-            rgb,
-        },
-    )
-}
-
-/// Accumulates `dy ⊗ x` and `dy` into `g`; returns `Wᵀ dy`.
-fn dense_back(l: &Linear, g: &mut LinearGrad, x: &[f64], dy: &[f64]) -> Vec<f64> {
-    let mut dx = vec![0.0; l.n_in];
-    for o in 0..l.n_out {
-        if dy[o] == 0.0 {
-            continue;
-        }
-        g.d_bias[o] += dy[o];
-        let row = &l.weight[o * l.n_in..(o + 1) * l.n_in];
-        for i in 0..l.n_in {
-            g.d_weight[o * l.n_in + i] += dy[o] * x[i];
-            dx[i] += dy[o] * row[i] as f64;
-        }
-    }
-    dx
-}
-
-fn backward(
-    net: &MlpNet,
-    cfg: &ModelConfig,
-    volume: Volume,
-    c: &Cache,
-    d_rgb: [f64; 3],
-    d_sigma: f64,
-    g: &mut MlpGrad,
-) -> Vec<Vec<f64>> {
-    let nb = net.base.len();
-    let mut dys = vec![Vec::new(); nb + 4];
-    let (gi_sigma, gi_remap, gi_rgb0, gi_rgb2) = (nb, nb + 1, nb + 2, nb + 3);
-    let d_logits: Vec<f64> = (0..3)
-        .map(|k| d_rgb[k] * c.rgb[k] * (1.0 - c.rgb[k]))
-        .collect();
-    let d_h2 = dense_back(&net.rgb2, &mut g.layers[gi_rgb2], &c.rgb2_in, &d_logits);
-    let d_z0: Vec<f64> = d_h2
-        .iter()
-        .zip(&c.rgb0_pre)
-        .map(|(d, z)| if *z > 0.0 { *d } else { 0.0 })
-        .collect();
-    let d_in = dense_back(&net.rgb0, &mut g.layers[gi_rgb0], &c.rgb0_in, &d_z0);
-    dys[gi_rgb2] = d_logits;
-    dys[gi_rgb0] = d_z0;
-    dys[gi_remap] = d_in[..net.remap.n_out].to_vec();
-    let mut d_h = dense_back(
-        &net.remap,
-        &mut g.layers[gi_remap],
-        &c.h,
-        &d_in[..net.remap.n_out],
-    );
-    // torch: d|s|/ds = sign(s), 0 at 0.
-    let d_s = d_sigma
-        * if c.sigma_pre > 0.0 {
-            1.0
-        } else if c.sigma_pre < 0.0 {
-            -1.0
-        } else {
-            0.0
-        };
-    let d_h_sigma = dense_back(&net.sigma, &mut g.layers[gi_sigma], &c.h, &[d_s]);
-    dys[gi_sigma] = vec![d_s];
-    for (a, b) in d_h.iter_mut().zip(d_h_sigma) {
-        *a += b;
-    }
-    for l in (0..nb).rev() {
-        let (x, z) = &c.base[l];
-        let d_z: Vec<f64> = d_h
-            .iter()
-            .zip(z)
-            .map(|(d, z)| if *z > 0.0 { *d } else { 0.0 })
-            .collect();
-        let d_x = dense_back(&net.base[l], &mut g.layers[l], x, &d_z);
-        dys[l] = d_z;
-        if l == 0 {
-            break;
-        }
-        // The skip input is [pos, h]: the encoded position needs no gradient.
-        d_h = if cfg.skip_before(l) {
-            d_x[cfg.pos_embed_dim(volume)..].to_vec()
-        } else {
-            d_x
-        };
-    }
-    dys
-}
-
-/// One sample through one net: what the gradient pass reads of its forward
-/// ([`super::mlp_bwd_coopmat::SampleActs`]) and the gradient with respect to every layer's
-/// pre-activation (in the order of [`MlpNet::layers`]) from the upstream `(∂rgb, ∂σ)`.
-pub fn sample_grads(
-    net: &MlpNet,
-    cfg: &ModelConfig,
-    volume: Volume,
-    pe: &[f64],
-    de: &[f64],
-    d_rgb: [f64; 3],
-    d_sigma: f64,
-) -> (super::mlp_bwd_coopmat::SampleActs, Vec<Vec<f64>>) {
-    let (_, _, c) = forward_cached(net, cfg, pe, de);
-    let mut g = MlpGrad::zeros(net);
-    let dys = backward(net, cfg, volume, &c, d_rgb, d_sigma, &mut g);
-    let acts = super::mlp_bwd_coopmat::SampleActs {
-        base_h: c.base.iter().map(|(_, z)| relu(z)).collect(),
-        sigma_pre: c.sigma_pre,
-        z0: c.rgb2_in.clone(),
-        rgb: c.rgb,
-    };
-    (acts, dys)
 }
 
 /// One official training iteration's gradients (deterministic samples, official arithmetic):
@@ -269,19 +63,17 @@ fn cached_forwards(
         .zip(fg_eval)
         .map(|(&z, &eval)| {
             let p = [o[0] + z * d[0], o[1] + z * d[1], o[2] + z * d[2]];
-            eval.then(|| forward_cached(&level.fg, cfg, &encode::embed(&p, cfg.max_freq_log2), de))
+            eval.then(|| forward_cached(&level.fg, cfg, &mlp_fwd::embed(&p, cfg.max_freq_log2), de))
         })
         .collect();
     let bg = bz
         .iter()
         .zip(bg_eval)
         .map(|(&z, &eval)| {
-            let p4 = if robust {
-                sphere::depth2pts_outside_robust(o, d, z)
-            } else {
-                sphere::depth2pts_outside(o, d, z).0
-            };
-            eval.then(|| forward_cached(&level.bg, cfg, &encode::embed(&p4, cfg.max_freq_log2), de))
+            let p4 = super::bg_points::bg_point(o, d, z, robust);
+            eval.then(|| {
+                forward_cached(&level.bg, cfg, &mlp_fwd::embed(&p4, cfg.max_freq_log2), de)
+            })
         })
         .collect();
     (fg, bg)
@@ -299,7 +91,7 @@ pub fn level_grads_culled(
     mode: NumericMode,
     grid: Option<&crate::nerf::occupancy::Occupancy>,
 ) -> Vec<LevelGrad> {
-    let cull = super::render::Cull {
+    let cull = super::cull::Cull {
         grid,
         segment: 1,
         ..Default::default()
@@ -316,12 +108,12 @@ pub fn level_grads_cull(
     rays: &Rays,
     target: &[[f64; 3]],
     mode: NumericMode,
-    cull: &super::render::Cull,
+    cull: &super::cull::Cull,
 ) -> Vec<LevelGrad> {
     let robust = mode == NumericMode::Robust;
     let cfg = &model.config;
     let (fwd, evaluated) =
-        super::render::render_culled_flags(model, rays, mode, super::mlp::Storage::F64, cull)
+        super::render::render_culled_flags(model, rays, mode, mlp_fwd::Storage::F64, cull)
             .expect("rays inside the sphere");
     let n = rays.len() as f64;
     let bounded = cfg.background.colour().map(|c| c.map(f64::from));
@@ -337,7 +129,7 @@ pub fn level_grads_cull(
             let (o, d) = (to64(rays.origin[r]), to64(rays.dir[r]));
             let d_norm = super::norm(d);
             let vdir = [d[0] / d_norm, d[1] / d_norm, d[2] / d_norm];
-            let de = encode::embed(&vdir, cfg.max_freq_log2_viewdirs);
+            let de = mlp_fwd::embed(&vdir, cfg.max_freq_log2_viewdirs);
             let (fz, bz, far) = (&lo.fg_z_vals[r], &lo.bg_z_vals[r], lo.fg_z_max[r]);
             // None: a sample left out (σ = 0, rgb = 0, no gradient).
             let [fg_eval, bg_eval] = &evaluated[m][r];
@@ -358,13 +150,13 @@ pub fn level_grads_cull(
             let bc: Vec<[f64; 3]> = bg.iter().map(colour).collect();
             let (f, mut b) = if robust {
                 (
-                    composite::fg_robust(fz, far, d_norm, &fs, &fc),
-                    composite::bg_robust(bz, &bs, &bc),
+                    composite_fwd::fg_robust(fz, far, d_norm, &fs, &fc),
+                    composite_fwd::bg_robust(bz, &bs, &bc),
                 )
             } else {
                 (
-                    composite::fg(fz, far, d_norm, &fs, &fc),
-                    composite::bg(bz, &bs, &bc),
+                    composite_fwd::fg(fz, far, d_norm, &fs, &fc),
+                    composite_fwd::bg(bz, &bs, &bc),
                 )
             };
             if let Some(c) = bounded {
@@ -415,40 +207,6 @@ pub fn level_grads_cull(
         out.push(g);
     }
     out
-}
-
-/// torch.optim.Adam state of one tensor.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct AdamState {
-    pub m: Vec<f64>,
-    pub v: Vec<f64>,
-}
-
-/// One torch Adam step (`step` counts from 1): `m ← β1 m + (1−β1) g`, `v ← β2 v + (1−β2) g²`,
-/// `p ← p − lr/(1−β1^t) · m / (√v/√(1−β2^t) + ε)`.
-pub fn adam_step(
-    p: &mut [f32],
-    g: &[f64],
-    s: &mut AdamState,
-    step: u32,
-    lr: f64,
-    beta1: f64,
-    beta2: f64,
-    eps: f64,
-) {
-    if s.m.len() != p.len() {
-        *s = AdamState {
-            m: vec![0.0; p.len()],
-            v: vec![0.0; p.len()],
-        };
-    }
-    let (bc1, bc2) = (1.0 - beta1.powi(step as i32), 1.0 - beta2.powi(step as i32));
-    for i in 0..p.len() {
-        s.m[i] = beta1 * s.m[i] + (1.0 - beta1) * g[i];
-        s.v[i] = beta2 * s.v[i] + (1.0 - beta2) * g[i] * g[i];
-        let denom = s.v[i].sqrt() / bc2.sqrt() + eps;
-        p[i] = (p[i] as f64 - lr / bc1 * s.m[i] / denom) as f32;
-    }
 }
 
 /// The named parameters and gradients of one level, in the model file's order.

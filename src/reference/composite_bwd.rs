@@ -2,7 +2,7 @@
 //! the loss with respect to each sample's σ and the colour weights, official arithmetic and
 //! robust (see [`crate::reference::backward`]'s module doc for the rule).
 
-use super::{composite, HUGE_NUMBER, TINY_NUMBER};
+use super::{composite_fwd, HUGE_NUMBER, TINY_NUMBER};
 
 /// Per-sample upstream gradients of one volume's compositing: `(w_i, ∂L/∂σ_i)`, so that the
 /// colour head receives `g·w_i` and the density head `∂L/∂σ_i`. `g` is the (λ-scaled for bg)
@@ -118,7 +118,7 @@ pub fn fg_backward_robust(
         .map(|i| d_norm * (if i + 1 < n { z[i + 1] } else { far } - z[i]))
         .collect();
     let tau: Vec<f64> = (0..n)
-        .map(|i| composite::optical_depth(sigma[i], dist[i]))
+        .map(|i| composite_fwd::optical_depth(sigma[i], dist[i]))
         .collect();
     robust_backward(&tau, &dist, None, rgb, g, dot3(g, b))
 }
@@ -144,7 +144,7 @@ pub fn bg_backward_robust(
         })
         .collect();
     let tau: Vec<f64> = (0..n)
-        .map(|j| composite::optical_depth(sigma[n - 1 - j], dist[j]))
+        .map(|j| composite_fwd::optical_depth(sigma[n - 1 - j], dist[j]))
         .collect();
     let last_alpha = if sigma[0] > 0.0 { 1.0 } else { 0.0 };
     let c: Vec<[f64; 3]> = (0..n).map(|j| rgb[n - 1 - j]).collect();

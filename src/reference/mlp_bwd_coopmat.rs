@@ -7,7 +7,8 @@
 //! checks the tiles, the padding of the outputs (a multiple of both N and K) and the fp16 row
 //! scaling at any shape a driver lists. Rows are independent, as in the forward.
 
-use super::mlp_fwd_coopmat::{mma, to_f16, Arena, Layout};
+use super::mlp_fwd_coopmat::{mma, Arena, Layout};
+use super::pack_f16::to_f16;
 use crate::abi::render::MAX_WIDTH;
 use crate::nerf::coopmat::Shape;
 use half::f16;

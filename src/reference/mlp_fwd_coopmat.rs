@@ -2,19 +2,19 @@
 //! walk over M×N output tiles and K-wide input blocks of one subgroup shape, on the fp16 arena
 //! of [`crate::nerf::coopmat::pack`] (weights `[n_out_pad][pitch]`, each input segment padded
 //! to K, biases replicated over M rows), with fp16 operands and fp32 sums as the matrices
-//! hold them. The arithmetic's readable specification is [`super::mlp::forward_storage`] with
-//! [`super::mlp::Storage::F16`]; this file answers the other question — whether the tiles,
+//! hold them. The arithmetic's readable specification is [`super::mlp_fwd::forward_storage`] with
+//! [`super::mlp_fwd::Storage::F16`]; this file answers the other question — whether the tiles,
 //! pitches, padding and segment offsets reach every weight once and nothing else — at any shape
 //! a driver lists (NVIDIA 16x16x16 and 16x8x16, AMD 16x16x16, Intel 8x16x16, lavapipe 8x8x8),
 //! including those no CI device offers. Rows of a matrix product are independent, so one
 //! sample's outputs do not depend on the others in its tile; the walk still runs whole tiles of
 //! `tile_m` samples (the last one padded by repeating the last sample, as the kernel does).
 
+use super::pack_f16::{to_f16, F16_MAX};
 use crate::abi::render::{LayerDesc, NetDesc, MAX_WIDTH};
 use crate::nerf::coopmat::{Shape, MAX_DIR_PAD, MAX_POS_PAD};
 use half::f16;
 
-const F16_MAX: f32 = 65504.0;
 /// The kernel's shared-memory pitches (fp16 elements): a few spare columns per row.
 const POS_PITCH: usize = MAX_POS_PAD + 8;
 const DIR_PITCH: usize = MAX_DIR_PAD + 8;
@@ -59,11 +59,6 @@ pub fn mma(
             acc[r * n + c] = sum;
         }
     }
-}
-
-/// `x` as fp16, clamped to the finite range (lib/fp16.glsl `to_f16`).
-pub fn to_f16(x: f32) -> f16 {
-    f16::from_f32(x.clamp(-F16_MAX, F16_MAX))
 }
 
 fn pad(n: usize, to: u32) -> usize {

@@ -2,21 +2,36 @@
 //! (and the official code's semantics, see `docs/ARCHITECTURE.md` "Official semantics"), never from the GLSL.
 //! It is the readable specification and what every kernel test compares against.
 //!
-//! Data flow, one file per stage: [`crate::rays`] → [`sphere`] (far bound, inverted-sphere points) →
-//! [`sample`] (depths, importance sampling) → [`encode`] → [`mlp`] → [`composite`]; [`render`]
-//! strings them into the official two-level render.
+//! One file per kernel, named as the kernel (docs/ARCHITECTURE.md "Kernels"). Data flow:
+//! [`crate::rays`] → [`sample`] (depths, importance sampling; [`sphere`] the far bound,
+//! [`bg_points`] the inverted-sphere points) → [`cull`] (what is left out; [`dispatch_args`],
+//! [`lattice_fg`]) → [`mlp_fwd`] (encoding and MLP) → [`composite_fwd`] ([`march`]: early
+//! termination's transmittance); backward [`composite_bwd`] → [`mlp_bwd`] → [`wgrad`] →
+//! [`adam`]. [`render`] strings the forward stages into the official two-level render,
+//! [`backward`] the training step.
 
-pub mod backward;
-pub mod composite;
+// One file per kernel (stage), named as the kernel: glsl/<stage>/<name>.comp.
+pub mod adam;
+pub mod bg_points;
 pub mod composite_bwd;
-pub mod encode;
-pub mod mlp;
+pub mod composite_fwd;
+pub mod cull;
+pub mod dispatch_args;
+pub mod lattice_fg;
+pub mod march;
+pub mod mlp_bwd;
 pub mod mlp_bwd_coopmat;
+pub mod mlp_fwd;
 pub mod mlp_fwd_coopmat;
+pub mod pack_f16;
+pub mod sample;
+pub mod wgrad;
+// Shared geometry (glsl/lib/sphere.glsl's twin).
+pub mod sphere;
+// Compositions: the whole render, the whole training step, the grid build's σ source.
+pub mod backward;
 pub mod occupancy;
 pub mod render;
-pub mod sample;
-pub mod sphere;
 
 /// `TINY_NUMBER` of the official `utils.py`.
 pub const TINY_NUMBER: f64 = 1e-6;

@@ -2,7 +2,7 @@
 //! (`nerf::occupancy::Occupancy::build`), from the f64 MLP twin with the official arithmetic —
 //! the reference for the GPU evaluator (`nerf::Renderer::occupancy`).
 
-use super::{encode, mlp};
+use super::mlp_fwd;
 use crate::model::{Model, Volume};
 use crate::nerf::occupancy::SigmaSource;
 
@@ -21,7 +21,7 @@ pub fn twin_sigma(model: &Model) -> impl SigmaSource<Error = std::convert::Infal
             points: &[[f32; 4]],
         ) -> Result<Vec<f32>, Self::Error> {
             let (model, cfg) = (self.0, &self.0.config);
-            let de = encode::embed(&[0.0, 0.0, 1.0], cfg.max_freq_log2_viewdirs);
+            let de = mlp_fwd::embed(&[0.0, 0.0, 1.0], cfg.max_freq_log2_viewdirs);
             let (net, dim) = match volume {
                 Volume::Fg => (&model.levels[level].fg, 3),
                 Volume::Bg => (&model.levels[level].bg, 4),
@@ -30,9 +30,9 @@ pub fn twin_sigma(model: &Model) -> impl SigmaSource<Error = std::convert::Infal
                 .iter()
                 .map(|p| {
                     let pos: Vec<f64> = p[..dim].iter().map(|&v| v as f64).collect();
-                    let pe = encode::embed(&pos, cfg.max_freq_log2);
+                    let pe = mlp_fwd::embed(&pos, cfg.max_freq_log2);
                     debug_assert_eq!(pe.len(), cfg.pos_embed_dim(volume));
-                    mlp::forward(net, cfg, &pe, &de).1 as f32
+                    mlp_fwd::forward(net, cfg, &pe, &de).1 as f32
                 })
                 .collect())
         }

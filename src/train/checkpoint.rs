@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::model::Model;
-use crate::nerf::trainer::Trainer;
+use crate::nerf::train_step::Trainer;
 use crate::nerf::{RenderError, Setting};
 
 use super::opt_err;

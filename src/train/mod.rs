@@ -1,5 +1,5 @@
-//! Training: the run's settings ([`TrainConfig`]), the loop ([`run`]) and its checkpoints
-//! ([`checkpoint`]).
+//! The training run: its settings ([`TrainConfig`]), the loop ([`run`]) and its checkpoints
+//! ([`checkpoint`]); each step is [`crate::nerf::train_step`]'s.
 //!
 //! The official training loop (`ddp_train_nerf.py`) on the GPU trainer: each iteration picks a
 //! random training image and `n_rand` random pixels of it, renders both levels with the official
@@ -73,7 +73,7 @@ pub struct TrainConfig {
     pub grid: GridConfig,
     /// Early ray termination in the last level: a ray's samples behind the point where its
     /// transmittance fell below this get no MLP work, forward or backward
-    /// ([`crate::nerf::trainer::Trainer::set_early_stop`]); 0: off.
+    /// ([`crate::nerf::train_step::Trainer::set_early_stop`]); 0: off.
     #[serde(default)]
     pub early_stop: f64,
     /// Samples per ray and segment of early ray termination.
@@ -175,7 +175,7 @@ fn default_segment() -> u32 {
 /// of every level are rebuilt from the nets' own density (the renderer's grids:
 /// [`crate::nerf::occupancy`], σ at each cell's corners and centre, dilated by one cell) and
 /// the samples in clear cells get no forward or backward MLP work until the next rebuild
-/// ([`crate::nerf::trainer::Trainer::set_occupancy`]). A cell is clear when the opacity a ray
+/// ([`crate::nerf::train_step::Trainer::set_occupancy`]). A cell is clear when the opacity a ray
 /// would collect crossing it, α = 1 − exp(−σ·δ), stays below `alpha` (δ: the cell's edge,
 /// 2/res in the foreground, 1/bg_res of 1/r in the background).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

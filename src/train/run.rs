@@ -5,7 +5,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::model::{Model, SplitMix64};
-use crate::nerf::trainer::{AdamConfig, Trainer};
+use crate::nerf::train_step::{AdamConfig, Trainer};
 use crate::nerf::RenderError;
 use crate::rays::Rays;
 use crate::scene::dataset::View;
@@ -134,7 +134,7 @@ pub struct LoopOptions {
     /// MLP path of the weight gradients (`--mlp`; see [`Trainer::with_options`]).
     pub mlp: crate::nerf::MlpChoice,
     /// Rays per submission (`--train-chunk`; None: chosen from the device, see
-    /// [`crate::nerf::trainer::TrainChunk`]). Never changes the result.
+    /// [`crate::nerf::train_step::TrainChunk`]). Never changes the result.
     pub train_chunk: Option<usize>,
 }
 
@@ -297,7 +297,7 @@ fn prepare(
         log::info!("resuming {} at step {step}", paths.dir.display());
     }
     if let Some(c) = opts.train_chunk {
-        trainer.set_chunk(crate::nerf::trainer::TrainChunk::Fixed(c))?;
+        trainer.set_chunk(crate::nerf::train_step::TrainChunk::Fixed(c))?;
     }
     // The batch as asked for (a step draws min(n_rand, pixels) rays), against the device.
     trainer.check_batch(cfg.n_rand)?;

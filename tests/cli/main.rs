@@ -310,58 +310,33 @@ fn bad_camera_files_are_a_clear_error_naming_the_file() {
     std::fs::write(&k, "6 0 4 0\n0 6 3 0\n0 0 1 0\n0 0 0 1\n").expect("K");
     std::fs::write(&p, "1 0 0 0\n0 1 x 0\n0 0 1 0\n0 0 0 1\n").expect("pose");
     let (ks, ps) = (k.to_str().expect("utf8"), p.to_str().expect("utf8"));
-    let e = run_err(&[
-        "render",
-        "--model",
-        m,
-        "--intrinsics",
-        ks,
-        "--pose",
-        ps,
-        "--width",
-        "4",
-        "--height",
-        "4",
-        "--out",
-        o,
-    ]);
+    let render = || {
+        run_err(&[
+            "render",
+            "--model",
+            m,
+            "--intrinsics",
+            ks,
+            "--pose",
+            ps,
+            "--width",
+            "4",
+            "--height",
+            "4",
+            "--out",
+            o,
+        ])
+    };
+    let e = render();
     assert!(e.contains("pose.txt:2") && e.contains("`x`"), "{e}");
     std::fs::write(&p, "2 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").expect("pose");
-    let e = run_err(&[
-        "render",
-        "--model",
-        m,
-        "--intrinsics",
-        ks,
-        "--pose",
-        ps,
-        "--width",
-        "4",
-        "--height",
-        "4",
-        "--out",
-        o,
-    ]);
+    let e = render();
     assert!(
         e.contains("pose.txt") && e.contains("not a rotation"),
         "{e}"
     );
     std::fs::write(&p, "1 0 0 0\n0 1 0 0\n0 0 1 0\n").expect("pose");
-    let e = run_err(&[
-        "render",
-        "--model",
-        m,
-        "--intrinsics",
-        ks,
-        "--pose",
-        ps,
-        "--width",
-        "4",
-        "--height",
-        "4",
-        "--out",
-        o,
-    ]);
+    let e = render();
     assert!(e.contains("expected 16 numbers"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }

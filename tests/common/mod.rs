@@ -420,7 +420,7 @@ pub fn oracle_batch() -> (
 }
 
 /// The last gradient pass of `t`, by tensor name.
-pub fn named_gradients(t: &nerfpp::nerf::trainer::Trainer) -> Vec<(String, Vec<f32>)> {
+pub fn named_gradients(t: &nerfpp::nerf::train_step::Trainer) -> Vec<(String, Vec<f32>)> {
     t.gradient_tensors()
         .expect("download")
         .named_tensors()

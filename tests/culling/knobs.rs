@@ -116,7 +116,7 @@ fn coarse_density_lattice_matches_its_twin() {
         .sigma(0, Volume::Fg, &corners)
         .expect("twin σ");
     for (p, s) in corners.iter().zip(&twin_s) {
-        let l = lattices[0].at([p[0], p[1], p[2]]);
+        let l = nerfpp::reference::lattice_fg::sigma_at(&lattices[0], [p[0], p[1], p[2]]);
         assert!(
             (l - *s as f64).abs() <= 1e-4 * (1.0 + s.abs() as f64),
             "corner {p:?}: lattice σ {l}, twin σ {s}"
@@ -161,18 +161,14 @@ fn coarse_density_lattice_matches_its_twin() {
 
 /// Per-ray importance counts (`--adaptive-samples K`): the GPU's render equals its twin's (a
 /// ray draws a subset of its importance samples per volume, every s-th of the exact render's
-/// for ⌈K·c⌉·s ≤ n < 2·⌈K·c⌉·s (`reference::render::adaptive_draws`), the other slots repeat its first coarse
+/// for ⌈K·c⌉·s ≤ n < 2·⌈K·c⌉·s (`reference::sample::adaptive_draws`), the other slots repeat its first coarse
 /// sample and get no MLP work) to the forward oracle's tolerance on every ray whose count is
 /// not within fp32 reach of an integer, each ray draws the twin's count, the work is the
 /// twin's, and it is less than the exact render's.
 #[test]
 fn adaptive_sample_counts_match_their_twin() {
     let Some(ctx) = gpu() else { return };
-    let model = demo_model();
-    let rays = demo_rays(5);
-    let base = exact_options(&model);
-    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
-    let exact = r.render(&rays, &base).expect("renders");
+    let (model, rays, base, mut r, exact) = exact_render(&ctx);
     let last = exact.levels.len() - 1;
     let n_s = model.config.samples_at(last);
     let twin = |k: f64| {

@@ -13,8 +13,9 @@ use nerfpp::model::{Model, Volume};
 use nerfpp::nerf::occupancy::Occupancy;
 use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
 use nerfpp::rays::Rays;
+use nerfpp::reference::cull::Cull;
 use nerfpp::reference::occupancy::twin_sigma;
-use nerfpp::reference::render::{render_culled, Cull};
+use nerfpp::reference::render::render_culled;
 use nerfpp::reference::{sphere::depth2pts_outside, to64};
 
 /// The GPU's level `g` equals the twin's `t` on the rays `keep`, at the forward oracle's
@@ -59,7 +60,7 @@ fn twin_render(
         model,
         rays,
         opts.numeric,
-        nerfpp::reference::mlp::Storage::F64,
+        nerfpp::reference::mlp_fwd::Storage::F64,
         cull,
     )
     .expect("twin renders")
@@ -104,6 +105,25 @@ fn exact_options(model: &Model) -> RenderOptions {
         debug: true,
         ..Default::default()
     }
+}
+
+/// The demo model, every fifth ray of its view, the exact options, a renderer and the exact
+/// render: what the knob tests compare against.
+fn exact_render(
+    ctx: &nerfpp::gpu::Context,
+) -> (
+    Model,
+    Rays,
+    RenderOptions,
+    Renderer,
+    nerfpp::output::RenderOutput,
+) {
+    let model = demo_model();
+    let rays = demo_rays(5);
+    let base = exact_options(&model);
+    let mut r = Renderer::new(ctx, &model, &base).expect("renderer");
+    let exact = r.render(&rays, &base).expect("renders");
+    (model, rays, base, r, exact)
 }
 
 /// The GPU's σ probes equal the twin's (fg and bg nets), and the GPU's grids equal the twin's:
@@ -275,11 +295,7 @@ fn compaction_with_nothing_left_out_is_bit_identical() {
 #[test]
 fn early_termination_matches_its_twin_and_its_bound() {
     let Some(ctx) = gpu() else { return };
-    let model = demo_model();
-    let rays = demo_rays(5);
-    let base = exact_options(&model);
-    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
-    let exact = r.render(&rays, &base).expect("renders");
+    let (model, rays, base, mut r, exact) = exact_render(&ctx);
     let last = exact.levels.len() - 1;
     let n_s = model.config.samples_at(last);
     let twin = |eps: f64, segment: usize| {
@@ -384,11 +400,7 @@ fn early_termination_matches_its_twin_and_its_bound() {
 #[test]
 fn leaving_out_samples_matches_the_twin_of_the_approximation() {
     let Some(ctx) = gpu() else { return };
-    let model = demo_model();
-    let rays = demo_rays(5);
-    let base = exact_options(&model);
-    let mut r = Renderer::new(&ctx, &model, &base).expect("renderer");
-    let exact = r.render(&rays, &base).expect("renders");
+    let (model, rays, base, mut r, exact) = exact_render(&ctx);
     for (empty_below, skip_spent) in [(2.0f32, 0.0f32), (2.0, 0.05), (0.0, 0.05)] {
         let o = RenderOptions {
             empty_below,

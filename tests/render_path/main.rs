@@ -79,13 +79,12 @@ fn outputs_tiles_resume_shards_and_memory() {
         &["--outputs", "rgb,depth", "--tile-rays", "7"],
     );
     for i in 0..6 {
-        for f in [format!("{i:04}.png"), format!("{i:04}_depth.exr")] {
-            assert_eq!(
-                std::fs::read(tiled.join(&f)).expect("tiled"),
-                std::fs::read(full.join(&f)).expect("full"),
-                "{f}: tile size changes nothing"
-            );
-        }
+        same_files(
+            &tiled,
+            &full,
+            &[format!("{i:04}.png"), format!("{i:04}_depth.exr")],
+            "tile size changes nothing",
+        );
     }
 
     // Resume: complete frames are skipped; a deleted frame is re-rendered; --force redoes all.
@@ -129,11 +128,11 @@ fn outputs_tiles_resume_shards_and_memory() {
         "union of the shards is the path"
     );
     for i in 0..6 {
-        let f = format!("{i:04}.png");
-        assert_eq!(
-            std::fs::read(sh.join(&f)).expect("shard"),
-            std::fs::read(full.join(&f)).expect("full"),
-            "{f}"
+        same_files(
+            &sh,
+            &full,
+            &[format!("{i:04}.png")],
+            "a shard's frame is the path's",
         );
     }
 
@@ -381,4 +380,15 @@ fn requested_outputs(data: &Path, root: &Path) -> PathBuf {
         );
     }
     full
+}
+
+/// The files `names` of folder `a` are byte for byte those of folder `b`.
+fn same_files(a: &Path, b: &Path, names: &[String], why: &str) {
+    for f in names {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap_or_else(|e| panic!("{}: {e}", a.join(f).display())),
+            std::fs::read(b.join(f)).unwrap_or_else(|e| panic!("{}: {e}", b.join(f).display())),
+            "{f}: {why}"
+        );
+    }
 }

@@ -120,15 +120,37 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
                 ));
             }
         }
+        // One name: the first twin is in the file of the kernel's stage.
+        let first = twins.split(", ").next().unwrap_or_default();
+        if glsl.starts_with("glsl/bench/") {
+            if !first.starts_with("bench::probes::") {
+                wrong.push(format!(
+                    "{names}: a probe's twin stands beside it in bench::probes"
+                ));
+            }
+        } else {
+            for name in names.split(", ") {
+                match stage_of(name) {
+                    Some(stage) if first.starts_with(&format!("reference::{stage}::")) => {}
+                    stage => wrong.push(format!(
+                        "`{name}`: its first twin {first} is not in reference::{}",
+                        stage.unwrap_or("<no twin module named after it>")
+                    )),
+                }
+            }
+        }
     }
     for k in nerfpp::kernels::KERNELS {
         if !seen.contains(k.name) {
             wrong.push(format!("kernel `{}` has no row", k.name));
         }
     }
-    // The check reads what it checks: a twin that does not exist is found.
+    // The check reads what it checks: a twin that does not exist is found, and the stages.
     assert!(!fn_exists("reference::render::no_such_twin"));
     assert!(fn_exists("reference::render::render_culled"));
+    assert_eq!(stage_of("mlp_fwd_coopmat_bg"), Some("mlp_fwd_coopmat"));
+    assert_eq!(stage_of("wgrad_reduce"), Some("wgrad"));
+    assert_eq!(stage_of("render_everything"), None);
     assert!(
         wrong.is_empty(),
         "docs/ARCHITECTURE.md, Kernels:\n{}",
@@ -146,4 +168,28 @@ fn snake(camel: &str) -> String {
         out.push(c.to_ascii_lowercase());
     }
     out
+}
+
+/// The stage of kernel `name`: the longest module of `src/reference/` (a file of its own, not
+/// a composition of stages) whose name `name` is or starts with followed by `_`.
+fn stage_of(name: &str) -> Option<&'static str> {
+    // The compositions and shared geometry: files of reference/ that are no kernel's stage.
+    const NOT_STAGES: [&str; 5] = ["mod", "render", "backward", "occupancy", "sphere"];
+    static MODULES: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    let modules = MODULES.get_or_init(|| {
+        std::fs::read_dir(root().join("src/reference"))
+            .expect("src/reference")
+            .flatten()
+            .filter_map(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.strip_suffix(".rs").map(str::to_string)
+            })
+            .filter(|m| !NOT_STAGES.contains(&m.as_str()))
+            .collect()
+    });
+    modules
+        .iter()
+        .filter(|m| name == m.as_str() || name.starts_with(&format!("{m}_")))
+        .max_by_key(|m| m.len())
+        .map(String::as_str)
 }

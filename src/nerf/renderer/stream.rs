@@ -6,7 +6,8 @@ use super::Renderer;
 use crate::abi::render::{RayIn, RayOut};
 use crate::gpu::{Buffer, GpuError, Recorder};
 use crate::model::Volume;
-use crate::nerf::forward::{record_level, CullIo, CullPipes, GridRef, LevelIo, LevelOptions};
+use crate::nerf::forward::{record_level, CullPipes, GridRef, LevelIo, LevelOptions};
+use crate::nerf::level_buffers::ray_records;
 use crate::nerf::options::{
     check_empty, check_lattice, check_rays, RenderError, RenderOptions, Setting,
 };
@@ -244,15 +245,7 @@ impl Renderer {
         let n = rays.len();
         let cfg = self.config.clone();
         let levels = cfg.cascade_samples.len();
-        let ray_in: Vec<RayIn> = (0..n)
-            .map(|i| {
-                let (o, d) = (rays.origin[i], rays.dir[i]);
-                RayIn {
-                    origin_near: [o[0], o[1], o[2], rays.min_depth[i]],
-                    dir: [d[0], d[1], d[2], 0.0],
-                }
-            })
-            .collect();
+        let ray_in = ray_records(rays);
         let ws = &mut self.ws[slot];
         debug_assert!(
             ws.pending.is_none(),
@@ -260,20 +253,21 @@ impl Renderer {
         );
         match ws.rays_up.as_mut() {
             Some(up) => up.upload(&ray_in)?,
-            None => ws.rays.upload(&ray_in)?,
+            None => ws.buffers.rays.upload(&ray_in)?,
         }
         let ws = &self.ws[slot];
+        let b = &ws.buffers;
         let p = &self.pipes;
         let mut rec = Recorder::new(&self.ctx)?;
         if let Some(up) = &ws.rays_up {
             rec.copy(
                 up,
-                &ws.rays,
+                &b.rays,
                 (n * std::mem::size_of::<RayIn>()) as u64,
                 "upload",
             );
         }
-        if let Some(c) = &ws.cull {
+        if let Some(c) = &b.cull {
             rec.fill(&c.stats, c.stats.size(), 0, "stats reset");
         }
         let mlp = self.mlp_params();
@@ -283,37 +277,7 @@ impl Renderer {
             .flatten();
         for m in 0..levels {
             rec.stage(&format!("L{m}"));
-            let prev = if m == 0 {
-                [&ws.dummy; 5]
-            } else {
-                [
-                    &ws.fg_z[m - 1],
-                    &ws.fg_w[m - 1],
-                    &ws.bg_z[m - 1],
-                    &ws.bg_w[m - 1],
-                    &ws.out[m - 1],
-                ]
-            };
             let io = LevelIo {
-                n_rays: n,
-                rays: &ws.rays,
-                far: &ws.far,
-                prev,
-                fg_z: &ws.fg_z[m],
-                bg_z: &ws.bg_z[m],
-                fg_w: &ws.fg_w[m],
-                bg_w: &ws.bg_w[m],
-                fg_raw: &ws.fg_raw,
-                bg_raw: &ws.bg_raw,
-                out: &ws.out[m],
-                acts: None,
-                cull_io: ws.cull.as_ref().map(|c| CullIo {
-                    live: [&c.live[0], &c.live[1]],
-                    args: &c.args,
-                    trans: &c.trans,
-                    stats: &c.stats,
-                    mask: None,
-                }),
                 grid: grid.map(|(g, bits)| GridRef::level(g, bits, m)),
                 // Set above (`density_lattices`) wherever coarse_lattice is.
                 lattice: match &self.lattices {
@@ -326,6 +290,7 @@ impl Renderer {
                     }
                     _ => None,
                 },
+                ..b.io(m, n)
             };
             let level = level_options(opts, m, levels);
             record_level(&mut rec, p, &cfg, m, &io, &mlp, level)?;
@@ -335,7 +300,7 @@ impl Renderer {
         for (m, down) in ws.out_down.iter().enumerate().skip(first_out) {
             if let Some(down) = down {
                 let bytes = (n * std::mem::size_of::<RayOut>()) as u64;
-                rec.copy(&ws.out[m], down, bytes, "download");
+                rec.copy(&b.levels[m].out, down, bytes, "download");
             }
         }
         let value = rec.submit()?;
@@ -359,7 +324,7 @@ impl Renderer {
         let cfg = &self.config;
         let ws = &self.ws[slot];
         let levels = cfg.cascade_samples.len();
-        let counted: Option<Vec<u32>> = match &ws.cull {
+        let counted: Option<Vec<u32>> = match &ws.buffers.cull {
             Some(c) => Some(c.stats.download(2 * levels)?),
             None => None,
         };
@@ -381,7 +346,7 @@ impl Renderer {
         for m in first_out..cfg.cascade_samples.len() {
             let res: Vec<RayOut> = match &ws.out_down[m] {
                 Some(down) => down.download(n)?,
-                None => ws.out[m].download(n)?,
+                None => ws.buffers.levels[m].out.download(n)?,
             };
             let lo = &mut out.levels[m - first_out];
             for r in &res {
@@ -403,10 +368,18 @@ impl Renderer {
                         .collect())
                 };
                 lo.fg_z_max.extend(res.iter().map(|r| r.far_pad[0] as f64));
-                lo.fg_z_vals.extend(rows(&ws.fg_z[m])?);
-                lo.bg_z_vals.extend(rows(&ws.bg_z[m])?);
-                lo.fg_weights.extend(rows(&ws.fg_w[m])?);
-                lo.bg_weights.extend(rows(&ws.bg_w[m])?);
+                let l = &ws.buffers.levels[m];
+                lo.fg_z_vals.extend(rows(&l.fg_z)?);
+                lo.fg_weights.extend(rows(&l.fg_w)?);
+                if opts.background_pass(cfg) {
+                    lo.bg_z_vals.extend(rows(&l.bg_z)?);
+                    lo.bg_weights.extend(rows(&l.bg_w)?);
+                } else {
+                    // No background pass wrote them: no background samples.
+                    let zeros = vec![vec![0.0; n_s]; n];
+                    lo.bg_z_vals.extend(zeros.iter().cloned());
+                    lo.bg_weights.extend(zeros);
+                }
             }
         }
         Ok(Some(first + n))

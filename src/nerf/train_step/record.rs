@@ -4,12 +4,12 @@
 use super::chunk::{ChunkRange, TrainChunk, CHUNK_SECONDS};
 use super::workspace::TrainWorkspace;
 use super::Trainer;
-use crate::abi::render::RayIn;
 use crate::gpu::{Buffer, Recorder};
 use crate::nerf::backward::{
     record_level_backward, BackwardWeights, CompactedBackward, LevelGrads, VolumeRecords,
 };
-use crate::nerf::forward::{record_level, CullIo, GridRef, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::forward::{record_level, GridRef, LevelIo, LevelOptions, MlpParams};
+use crate::nerf::level_buffers::ray_records;
 use crate::nerf::{check_rays, RenderError, Setting};
 use crate::rays::Rays;
 
@@ -55,17 +55,7 @@ impl Trainer {
             ));
         }
         let levels = self.config.cascade_samples.len();
-        let ray_in: Vec<RayIn> = (0..n)
-            .map(|i| RayIn {
-                origin_near: [
-                    rays.origin[i][0],
-                    rays.origin[i][1],
-                    rays.origin[i][2],
-                    rays.min_depth[i],
-                ],
-                dir: [rays.dir[i][0], rays.dir[i][1], rays.dir[i][2], 0.0],
-            })
-            .collect();
+        let ray_in = ray_records(rays);
         let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
         // The workspace holds the largest chunk a step of this size records.
         let hold = match self.chunk {
@@ -76,7 +66,7 @@ impl Trainer {
         if self
             .ws
             .as_ref()
-            .map(|w| w.n != hold || w.cull.is_some() != culls)
+            .map(|w| w.buffers.n != hold || w.buffers.cull.is_some() != culls)
             .unwrap_or(true)
         {
             self.ws = None;
@@ -95,8 +85,8 @@ impl Trainer {
             let len = chunk.min(n - first);
             let t = std::time::Instant::now();
             let ws = self.ws.as_mut().expect("allocated above");
-            ws.rays_b.upload(&ray_in[first..first + len])?;
-            ws.target_b.upload(&tgt[first..first + len])?;
+            ws.buffers.rays.upload(&ray_in[first..first + len])?;
+            ws.target.upload(&tgt[first..first + len])?;
             let part = ChunkRange {
                 first,
                 len,
@@ -104,8 +94,8 @@ impl Trainer {
             };
             self.record_chunk(&part, seed)?;
             let ws = self.ws.as_ref().expect("allocated above");
-            for (m, e) in ws.sq_err.iter().enumerate() {
-                sq_err[m].extend(e.download::<f32>(len)?);
+            for (m, r) in ws.records.iter().enumerate() {
+                sq_err[m].extend(r.sq_err.download::<f32>(len)?);
             }
             if self.chunk == TrainChunk::Auto && len == chunk {
                 // Aim the next submission at CHUNK_SECONDS (at most 4x either way), from a
@@ -117,10 +107,11 @@ impl Trainer {
         }
         // What the forward evaluated (its lists' lengths, summed over the chunks).
         self.last_rays = n;
-        let counted: Option<Vec<u32>> = match &self.ws.as_ref().expect("allocated above").cull {
-            Some(c) => Some(c.stats.download(2 * levels)?),
-            None => None,
-        };
+        let counted: Option<Vec<u32>> =
+            match &self.ws.as_ref().expect("allocated above").buffers.cull {
+                Some(c) => Some(c.stats.download(2 * levels)?),
+                None => None,
+            };
         let vols = self.config.volumes().len();
         self.evaluated = (0..levels)
             .map(|m| match &counted {
@@ -180,7 +171,7 @@ impl Trainer {
         let ws = self.ws.as_ref().expect("allocated by gradients");
         let mut rec = Recorder::new(&self.ctx)?;
         // Buffers of the levels that leave samples out (a grid or early ray termination).
-        let cull = ws.cull.as_ref();
+        let cull = ws.buffers.cull.as_ref();
         if let (Some(c), 0) = (cull, part.first) {
             rec.fill(&c.stats, 16 * levels as u64, 0, "cull stats reset");
         }
@@ -230,44 +221,17 @@ impl Trainer {
         Ok(())
     }
 
-    /// What the training forward of level `m` reads and writes in `ws` for `n` rays.
+    /// What the training forward of level `m` reads and writes in `ws` for `n` rays: the
+    /// level layer's buffers, the activation records, the grid.
     fn level_io<'a>(&'a self, ws: &'a TrainWorkspace, m: usize, n: usize) -> LevelIo<'a> {
-        let prev = if m == 0 {
-            [&ws.dummy; 5]
-        } else {
-            [
-                &ws.fg_z[m - 1],
-                &ws.fg_w[m - 1],
-                &ws.bg_z[m - 1],
-                &ws.bg_w[m - 1],
-                &ws.out[m - 1],
-            ]
-        };
+        let [fg, bg] = &ws.records[m].acts;
         LevelIo {
-            n_rays: n,
-            rays: &ws.rays_b,
-            far: &ws.far,
-            prev,
-            fg_z: &ws.fg_z[m],
-            bg_z: &ws.bg_z[m],
-            fg_w: &ws.fg_w[m],
-            bg_w: &ws.bg_w[m],
-            fg_raw: &ws.fg_raw[m],
-            bg_raw: &ws.bg_raw[m],
-            out: &ws.out[m],
-            acts: Some([&ws.acts_fg[m], &ws.acts_bg[m]]),
+            acts: Some([fg, bg]),
             grid: self
                 .grid
                 .as_ref()
                 .map(|(g, bits)| GridRef::level(g, bits, m)),
-            lattice: None,
-            cull_io: ws.cull.as_ref().map(|c| CullIo {
-                live: [&c.live[0], &c.live[1]],
-                args: &c.args,
-                trans: &c.trans,
-                stats: &c.stats,
-                mask: Some([&c.mask[0], &c.mask[1]]),
-            }),
+            ..ws.buffers.io(m, n)
         }
     }
 
@@ -289,43 +253,35 @@ impl Trainer {
                 rec,
                 grec_stride: stride,
             };
+        let (b, r) = (&ws.buffers, &ws.records[m]);
+        let (l, [fg_raw, bg_raw]) = (&b.levels[m], b.raw(m));
+        let [rec_fg, rec_bg, grec_fg, grec_bg] = ws.rec;
         LevelGrads {
             n_rays: part.len,
             loss_rays: part.batch,
             accumulate: part.first > 0,
-            rays: &ws.rays_b,
-            far: &ws.far,
-            target: &ws.target_b,
-            fg_z: &ws.fg_z[m],
-            bg_z: &ws.bg_z[m],
-            fg_raw: &ws.fg_raw[m],
-            bg_raw: &ws.bg_raw[m],
-            out: &ws.out[m],
-            sq_err: &ws.sq_err[m],
+            rays: &b.rays,
+            far: &b.far,
+            target: &ws.target,
+            fg_z: &l.fg_z,
+            bg_z: &l.bg_z,
+            fg_raw,
+            bg_raw,
+            out: &l.out,
+            sq_err: &r.sq_err,
             volumes: [
-                volume(
-                    &ws.acts_fg[m],
-                    &ws.d_fg[m],
-                    &ws.gr_fg[m],
-                    ws.rec_fg,
-                    ws.grec_fg,
-                ),
-                volume(
-                    &ws.acts_bg[m],
-                    &ws.d_bg[m],
-                    &ws.gr_bg[m],
-                    ws.rec_bg,
-                    ws.grec_bg,
-                ),
+                volume(&r.acts[0], &r.d_raw[0], &r.grec[0], rec_fg, grec_fg),
+                volume(&r.acts[1], &r.d_raw[1], &r.grec[1], rec_bg, grec_bg),
             ],
             nets: &self.nets,
             nets_host: &self.nets_host,
             wpart: &self.wpart,
             grads: &self.grads,
-            compacted: ws.cull.as_ref().filter(|_| self.level_culls(m)).map(|c| {
+            compacted: b.cull.as_ref().filter(|_| self.level_culls(m)).map(|c| {
+                let [mask_fg, mask_bg] = c.mask.as_ref().expect("the trainer's masks");
                 CompactedBackward {
                     live: [&c.live[0], &c.live[1]],
-                    mask: [&c.mask[0], &c.mask[1]],
+                    mask: [mask_fg, mask_bg],
                     args: &c.args,
                     stats: &c.stats,
                     args_pipe: &self

@@ -1,4 +1,5 @@
-//! GPU gradients and optimisation. One iteration, per level m: the forward list of the renderer
+//! One training step on the device: gradients and the optimiser (the run around the steps —
+//! the loop, checkpoints, curves — is [`crate::train`]). One iteration, per level m: the forward list of the renderer
 //! ([`record_level`], with `mlp_fwd_train_*` storing every activation), then its mirror
 //! ([`record_level_backward`]) into the gradient arena; finally one Adam step over the arena
 //! ([`super::adam`]). This module holds the trainer, its pipelines and the parameter arenas;
@@ -15,7 +16,7 @@ use crate::nerf::backward::{
     wgrad_kernel, BackwardPipes, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE,
     WGRAD_MAX_CHUNKS, WGRAD_OUTPUTS,
 };
-use crate::nerf::forward::{composite_spec, CullPipes, ForwardPipes};
+use crate::nerf::forward::{composite_spec, CullPipes, ForwardPipes, MlpKernels};
 use crate::nerf::occupancy::Occupancy;
 use crate::nerf::params::{pack, unpack};
 use crate::nerf::{MlpChoice, MlpTile, RenderError, Setting};
@@ -56,27 +57,9 @@ impl Pipes {
         tile: MlpTile,
         wgrad_coopmat: Option<Pipeline>,
     ) -> Result<Self, RenderError> {
-        let off = [numeric.spec()];
-        let mlp_spec = [
-            ("SPT", tile.spt),
-            ("ACC_V", tile.acc),
-            ("KU", tile.unroll),
-            numeric.spec(),
-        ];
+        let mlp = MlpKernels::Portable { tile, train: true };
         Ok(Pipes {
-            forward: ForwardPipes {
-                sample_fg: Pipeline::new(ctx, k::SAMPLE_FG, &off)?,
-                sample_bg: Pipeline::new(ctx, k::SAMPLE_BG, &off)?,
-                mlp_fwd_fg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_FG, &mlp_spec)?,
-                mlp_fwd_bg: Pipeline::new(ctx, k::MLP_FWD_TRAIN_BG, &mlp_spec)?,
-                composite_fwd: Pipeline::new(
-                    ctx,
-                    k::COMPOSITE_FWD,
-                    &composite_spec(&model.config, numeric),
-                )?,
-                cull: None,
-                lattice_fg: None,
-            },
+            forward: ForwardPipes::new(ctx, &model.config, numeric, mlp, None)?,
             backward: BackwardPipes {
                 composite_bwd: Pipeline::new(
                     ctx,

@@ -1,5 +1,7 @@
-//! The official `MLPNet.forward` for one sample: ReLU base layers with the encoded position
-//! concatenated in front before the layer after each skip, `σ = |sigma_layer(h)|`,
+//! The twin of `mlp_fwd_*` (glsl/mlp/mlp_fwd.comp): the positional encoding γ^L (the official
+//! `Embedder`: `[x, sin(2⁰x), cos(2⁰x), …, sin(2^{L-1}x), cos(2^{L-1}x)]`, each block as wide
+//! as `x`) and the official `MLPNet.forward` for one sample: ReLU base layers with the encoded
+//! position concatenated in front before the layer after each skip, `σ = |sigma_layer(h)|`,
 //! `r = remap(h)` (256 wide, no activation), `rgb = sigmoid(rgb2(ReLU(rgb0([r, dir_embed]))))`.
 
 use crate::model::{Linear, MlpNet, ModelConfig};
@@ -83,4 +85,16 @@ pub fn forward_storage(
     let logits = dense_s(&net.rgb2, &hidden, false, st, false);
     let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
     ([sig(logits[0]), sig(logits[1]), sig(logits[2])], sigma)
+}
+
+/// Encodes `x` with `n_freqs` octaves; output width `x.len()·(1 + 2·n_freqs)`.
+pub fn embed(x: &[f64], n_freqs: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(x.len() * (1 + 2 * n_freqs));
+    out.extend_from_slice(x);
+    for k in 0..n_freqs {
+        let f = (1u64 << k) as f64;
+        out.extend(x.iter().map(|v| (v * f).sin()));
+        out.extend(x.iter().map(|v| (v * f).cos()));
+    }
+    out
 }

@@ -1,7 +1,7 @@
 //! How many rays one submission of the trainer records (a chunk): bounded by device memory
 //! and by a time per submission, rounded to the MLP tile, and the chunks of a batch.
 
-use super::workspace::{record_sizes, workspace_bytes};
+use super::workspace::{record_sizes, table};
 use super::Trainer;
 use crate::nerf::backward::wgrad_chunk_samples;
 use crate::nerf::params::net_index;
@@ -78,30 +78,16 @@ impl Trainer {
     }
 
     /// The largest chunk this device holds: its workspace within [`CHUNK_MEMORY`] (and a
-    /// quarter of the device-local heap), every buffer within `maxStorageBufferRange` and 31-bit
-    /// sample indices; a multiple of [`Trainer::chunk_quantum`].
+    /// quarter of the device-local heap), every buffer within `maxStorageBufferRange` and the
+    /// dispatches within the device's grid and 31-bit sample indices; a multiple of
+    /// [`Trainer::chunk_quantum`].
     pub fn chunk_cap(&self) -> usize {
         let info = self.ctx.info();
         let budget = CHUNK_MEMORY.min(info.device_local_bytes / 4).max(1);
-        let per_ray = workspace_bytes(&self.config, &self.nets_host, 1, true).max(1);
-        let (largest, n_max) = self.largest_record_per_ray();
-        let by_range = info.max_storage_buffer_range / largest.max(1);
-        let by_index = i32::MAX as u64 / n_max.max(1);
-        let q = self.chunk_quantum() as u64;
-        let rays = (budget / per_ray).min(by_range).min(by_index);
-        ((rays / q).max(1) * q) as usize
-    }
-
-    /// Bytes per ray of the largest single buffer (a record buffer of the last level), and the
-    /// last level's samples per ray.
-    pub(super) fn largest_record_per_ray(&self) -> (u64, u64) {
-        let levels = self.config.cascade_samples.len();
-        let n_max = self.config.samples_at(levels - 1) as u64;
-        let rec = record_sizes(&self.config, &self.nets_host)
-            .into_iter()
-            .max()
-            .unwrap_or(0) as u64;
-        (n_max * rec * 4, n_max)
+        let rays =
+            table(&self.config, &self.nets_host, true).max_rays(&self.config, info, budget, 1);
+        let q = self.chunk_quantum();
+        (rays / q).max(1) * q
     }
 
     pub(super) fn round_chunk(&self, rays: usize) -> usize {
@@ -138,32 +124,9 @@ impl Trainer {
                 "must be a multiple of {q} rays (this model's weight-gradient blocks), so that the gradient is the same as the whole step's; use {nearest}"
             ));
         }
-        let info = self.ctx.info();
-        let (largest, n_max) = self.largest_record_per_ray();
-        let limit = info.max_storage_buffer_range as u128;
-        if rays as u128 * largest as u128 > limit {
-            return bad(format!(
-                "its largest activation buffer ({:.1} MiB) exceeds the device's maxStorageBufferRange ({:.1} MiB); use at most {} rays",
-                (rays as u128 * largest as u128) as f64 / (1u64 << 20) as f64,
-                limit as f64 / (1u64 << 20) as f64,
-                ((limit / largest.max(1) as u128) as usize / q * q).max(q)
-            ));
-        }
-        if rays as u128 * n_max as u128 > i32::MAX as u128 {
-            return bad(format!(
-                "{} samples exceed 31-bit sample indices",
-                rays as u128 * n_max as u128
-            ));
-        }
-        let bytes = workspace_bytes(&self.config, &self.nets_host, rays, true);
-        if bytes > info.device_local_bytes {
-            return bad(format!(
-                "its buffers ({:.1} MiB) exceed the device's memory ({:.1} MiB)",
-                bytes as f64 / (1u64 << 20) as f64,
-                info.device_local_bytes as f64 / (1u64 << 20) as f64
-            ));
-        }
-        Ok(())
+        table(&self.config, &self.nets_host, true)
+            .check(&self.config, self.ctx.info(), rays, 1)
+            .or_else(|limit| bad(limit.in_multiples_of(q).describe("chunks")))
     }
 
     /// Rays per chunk the next step records with `n` rays.
@@ -180,7 +143,10 @@ impl Trainer {
     pub fn workspace_bytes(&self) -> u64 {
         self.ws
             .as_ref()
-            .map(|w| workspace_bytes(&self.config, &self.nets_host, w.n, w.cull.is_some()))
+            .map(|w| {
+                table(&self.config, &self.nets_host, w.buffers.cull.is_some())
+                    .bytes(&self.config, w.buffers.n)
+            })
             .unwrap_or(0)
     }
 }
