@@ -60,7 +60,7 @@ fn abi_structs_match_spirv() {
             dir_embed_dim
         ]
     );
-    layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_pad]);
+    layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_sums]);
     // The push-constant structs, from their member lists (generated from the header).
     for (name, members, size) in PUSH_STRUCTS {
         check(name, *size, members);

@@ -57,17 +57,7 @@ fn a_bounded_model_round_trips_and_its_forward_and_gradients_match_their_twins()
             .expect("the unbounded model renders");
         let mut r = Renderer::new(&ctx, &loaded, &opts).expect("renderer");
         let out = r.render(&rays, &opts).expect("renders");
-        for (m, l) in out.levels.iter().enumerate() {
-            // No background pass: no background samples, zero depths and weights.
-            let rows = [&l.bg_z_vals, &l.bg_weights];
-            assert!(
-                rows.iter()
-                    .all(|v| v.len() == rays.len()
-                        && v.iter().all(|r| r.len() == loaded.config.samples_at(m)
-                            && r.iter().all(|x| *x == 0.0))),
-                "{mode:?} L{m}: a bounded scene's debug output has background samples"
-            );
-        }
+        assert_no_background_samples(&out, &loaded.config, rays.len(), mode);
         let twin = nerfpp::reference::render::render_mode(&loaded, &rays, mode).expect("twin");
         let twin_two = nerfpp::reference::render::render_mode(&two, &rays, mode).expect("twin");
         for (m, (gl, tl)) in out.levels.iter().zip(&twin.levels).enumerate() {
@@ -248,4 +238,23 @@ fn train_background_makes_a_bounded_run_that_render_eval_and_bench_take() {
         String::from_utf8_lossy(&bench.stderr)
     );
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A render with no background pass has no background samples: its debug depths and weights
+/// are 0 (not whatever the device buffers held).
+fn assert_no_background_samples(
+    out: &nerfpp::output::RenderOutput,
+    cfg: &nerfpp::model::ModelConfig,
+    n: usize,
+    mode: NumericMode,
+) {
+    for (m, l) in out.levels.iter().enumerate() {
+        let rows = [&l.bg_z_vals, &l.bg_weights];
+        assert!(
+            rows.iter().all(|v| v.len() == n
+                && v.iter()
+                    .all(|r| r.len() == cfg.samples_at(m) && r.iter().all(|x| *x == 0.0))),
+            "{mode:?} L{m}: a bounded scene's debug output has background samples"
+        );
+    }
 }

@@ -400,7 +400,7 @@ fn last_level_only_equals_the_full_renders_last_level() {
     assert_no_validation_errors(&ctx);
 }
 
-/// `skip_spent: ε` leaves out the last level's background behind a spent foreground. On the
+/// `spent_below: ε` leaves out the last level's background behind a spent foreground. On the
 /// bundled model's view of the built-in scene (the object fills part of the frame): every output
 /// moves by less than ε, the foreground outputs not at all, and some rays really were skipped
 /// (their background is exactly 0, which no exact render gives them).
@@ -422,7 +422,7 @@ fn skipping_spent_rays_changes_outputs_by_less_than_the_threshold() {
     // < 1e-2 and 18 % < 0.1.)
     for eps in [1e-2f32, 0.1] {
         let o = RenderOptions {
-            skip_spent: eps,
+            spent_below: eps,
             ..exact.clone()
         };
         let b = r.render(&rays, &o).expect("renders").levels.remove(0);
@@ -436,28 +436,28 @@ fn skipping_spent_rays_changes_outputs_by_less_than_the_threshold() {
             ("bg_depth", a.bg_depth.clone(), b.bg_depth.clone()),
         ] {
             let d = max_abs(&x, &y);
-            assert!(d < e, "skip_spent {eps}: {what} moved by {d:.2e}");
+            assert!(d < e, "spent_below {eps}: {what} moved by {d:.2e}");
         }
         let skipped = (0..a.n_rays)
             .filter(|&i| b.bg_rgb[i] == [0.0; 3] && a.bg_rgb[i] != [0.0; 3])
             .count();
         eprintln!(
-            "skip_spent {eps}: {skipped} of {} rays skipped; rgb max |Δ| {:.2e}",
+            "spent_below {eps}: {skipped} of {} rays skipped; rgb max |Δ| {:.2e}",
             a.n_rays,
             max_abs(&flat3(&a.rgb), &flat3(&b.rgb))
         );
         if eps >= 0.1 {
-            assert!(skipped > 0, "skip_spent {eps}: no ray was left out");
+            assert!(skipped > 0, "spent_below {eps}: no ray was left out");
         }
     }
     // Out-of-range thresholds are a clear error.
     let bad = RenderOptions {
-        skip_spent: 1.5,
+        spent_below: 1.5,
         ..exact.clone()
     };
     let err = Renderer::new(&ctx, &model, &bad).err().expect("rejected");
     assert!(
-        matches!(&err, nerfpp::nerf::RenderError::Setting { setting: nerfpp::nerf::Setting::SkipSpent, value, .. } if value == "1.5"),
+        matches!(&err, nerfpp::nerf::RenderError::Setting { setting: nerfpp::nerf::Setting::SpentBelow, value, .. } if value == "1.5"),
         "{err}"
     );
     drop(r);

@@ -463,8 +463,8 @@ fn early_terminated_training_gradients_match_their_twin() {
         );
         use nerfpp::nerf::{RenderError, Setting};
         for (bad, seg, setting, value) in [
-            (1.0, 4, Setting::EarlyStop, "1"),
-            (-0.1, 4, Setting::EarlyStop, "-0.1"),
+            (1.0, 4, Setting::StopBelow, "1"),
+            (-0.1, 4, Setting::StopBelow, "-0.1"),
             (0.5, 0, Setting::Segment, "0"),
         ] {
             let e = t.set_early_stop(bad, seg).expect_err("bad");

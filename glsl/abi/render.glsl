@@ -42,7 +42,7 @@ struct RayOut {
     vec4 rgb_lambda;     // rgb = fg_rgb + bg_rgb, w = bg_lambda
     vec4 fg_rgb_depth;   // fg_rgb, w = fg_depth
     vec4 bg_rgb_depth;   // bg_rgb (times bg_lambda), w = bg_depth (times bg_lambda)
-    vec4 far_pad;        // x = fg far bound, y = Σ fg weights (fg opacity), z = Σ bg weights
+    vec4 far_sums;        // x = fg far bound, y = Σ fg weights (fg opacity), z = Σ bg weights
 };
 
 struct SamplePush {

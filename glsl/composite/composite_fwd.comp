@@ -103,6 +103,6 @@ void main() {
     o.rgb_lambda = vec4(fg_rgb + bg_rgb, bg_lambda);
     o.fg_rgb_depth = vec4(fg_rgb, fg_depth);
     o.bg_rgb_depth = vec4(bg_rgb, bg_depth);
-    o.far_pad = vec4(f, fg_wsum, bg_wsum, 0.0);
+    o.far_sums = vec4(f, fg_wsum, bg_wsum, 0.0);
     result.v[r] = o;
 }

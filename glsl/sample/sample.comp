@@ -106,9 +106,9 @@ void main() {
     if (pc.adaptive > 0.0) {
         RayOut po = prev_out.v[r];
 #ifdef VOLUME_BG
-        float c = po.rgb_lambda.w * po.far_pad.z;
+        float c = po.rgb_lambda.w * po.far_sums.z;
 #else
-        float c = po.far_pad.y;
+        float c = po.far_sums.y;
 #endif
         float want = c < 0.0 ? 0.0 : ceil(pc.adaptive * c);   // NaN stays NaN
         if (want < float(pc.n_new)) {   // NaN → all of them

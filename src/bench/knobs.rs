@@ -136,7 +136,7 @@ impl Table<'_> {
         let last = last_only(base);
         for eps in [1e-2f32, 1e-1] {
             let o = RenderOptions {
-                skip_spent: eps,
+                spent_below: eps,
                 ..last.clone()
             };
             self.add(

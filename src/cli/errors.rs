@@ -10,8 +10,8 @@ use nerfpp::video::VideoError;
 pub fn flag(s: Setting) -> &'static str {
     match s {
         Setting::TileRays => "--tile-rays",
-        Setting::SkipSpent => "--skip-spent",
-        Setting::EarlyStop => "--early-stop",
+        Setting::SpentBelow => "--skip-spent",
+        Setting::StopBelow => "--early-stop",
         Setting::Segment => "--segment",
         Setting::EmptyBelow => "--empty-below",
         Setting::EmptyBelowBg => "--empty-below-bg",

@@ -394,7 +394,7 @@ impl RenderTuning {
             tile_rays: self.tile_rays,
             debug,
             all_levels: true,
-            skip_spent: self.skip_spent,
+            spent_below: self.skip_spent,
             stop_below: self.early_stop,
             segment: self.segment,
             empty_below: self.empty_below,

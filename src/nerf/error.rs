@@ -9,8 +9,8 @@ use crate::nerf::params::Unsupported;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Setting {
     TileRays,
-    SkipSpent,
-    EarlyStop,
+    SpentBelow,
+    StopBelow,
     Segment,
     EmptyBelow,
     EmptyBelowBg,
@@ -41,8 +41,8 @@ impl Setting {
     pub fn name(self) -> &'static str {
         match self {
             Setting::TileRays => "tile_rays",
-            Setting::SkipSpent => "skip_spent",
-            Setting::EarlyStop => "stop_below",
+            Setting::SpentBelow => "spent_below",
+            Setting::StopBelow => "stop_below",
             Setting::Segment => "segment",
             Setting::EmptyBelow => "empty_below",
             Setting::EmptyBelowBg => "empty_below_bg",

@@ -24,7 +24,7 @@ pub struct RenderOptions {
     /// transmittance (`bg_lambda`) is below this get no background MLP work (`cull_bg` drops
     /// their samples), which changes every output by less than this value. 0 (the default):
     /// exact.
-    pub skip_spent: f32,
+    pub spent_below: f32,
     /// Early ray termination in the last level: its samples are evaluated in segments of
     /// `segment` per ray, near to far (foreground, then background), and a ray whose
     /// transmittance in front of a segment is below this gets no further MLP work (σ = 0 and
@@ -137,7 +137,7 @@ impl Default for RenderOptions {
             tile_rays: 4096,
             debug: false,
             all_levels: true,
-            skip_spent: 0.0,
+            spent_below: 0.0,
             stop_below: 0.0,
             segment: 16,
             empty_below: 0.0,
@@ -265,10 +265,10 @@ pub(crate) fn mesa_major(driver: &str) -> Option<u32> {
 
 /// Checks the leaving-out options: thresholds in range, a grid resolution the grid accepts.
 pub(crate) fn check_empty(opts: &RenderOptions) -> Result<(), RenderError> {
-    if !(0.0..1.0).contains(&opts.skip_spent) {
+    if !(0.0..1.0).contains(&opts.spent_below) {
         return Err(RenderError::setting(
-            Setting::SkipSpent,
-            opts.skip_spent,
+            Setting::SpentBelow,
+            opts.spent_below,
             "a transmittance threshold in [0, 1) (0 = exact)",
         ));
     }
@@ -316,7 +316,7 @@ pub(crate) fn check_lattice(opts: &RenderOptions) -> Result<(), RenderError> {
 pub fn check_early_stop(stop_below: f32, segment: u32) -> Result<(), RenderError> {
     if !(0.0..1.0).contains(&stop_below) {
         return Err(RenderError::setting(
-            Setting::EarlyStop,
+            Setting::StopBelow,
             stop_below,
             "a transmittance threshold ε in (0, 1) (0 = exact, no early stop)",
         ));

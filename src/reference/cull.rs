@@ -3,7 +3,7 @@
 
 use super::lattice_fg;
 
-/// Samples a render leaves out (the renderer's `empty_below` and `skip_spent`): σ = 0 and
+/// Samples a render leaves out (the renderer's `empty_below` and `spent_below`): σ = 0 and
 /// rgb = 0 there, everything else as the exact render.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cull<'a> {

@@ -1,4 +1,4 @@
-//! The twin of `mlp_bwd` (glsl/train/mlp_bwd.comp): one sample's backward through the official
+//! The twin of `mlp_bwd` (glsl/mlp/mlp_bwd.comp): one sample's backward through the official
 //! `MLPNet` — sigmoid, the rgb head, the view branch, remap, |σ| and the ReLU base layers with
 //! their skip — giving the gradient of every layer's pre-activation (the gradient record that
 //! the weight-gradient stage, [`super::wgrad`], sums over samples).

@@ -1,4 +1,4 @@
-//! Twin of the cooperative-matrix backward's *shape logic* (glsl/train/mlp_bwd_coopmat.comp):
+//! Twin of the cooperative-matrix backward's *shape logic* (glsl/mlp/mlp_bwd_coopmat.comp):
 //! per layer, the entering gradient dy of a tile of samples is held as fp16 rows, each row
 //! scaled by the power of two that maps its largest |value| to [2^13, 2^14), and
 //! `dx = dy · W` comes from M×N tiles of A = dy (K-wide blocks over the layer's padded outputs)

@@ -1,4 +1,4 @@
-//! The twin of the weight-gradient stage — `wgrad` (glsl/train/wgrad.comp, fp32),
+//! The twin of the weight-gradient stage — `wgrad` (glsl/mlp/wgrad.comp, fp32),
 //! `wgrad_coopmat` (its cooperative-matrix form) and `wgrad_reduce` (the sum of their
 //! per-chunk partial sums): every layer's `∂L/∂W = Σ_samples dy ⊗ x` and `∂L/∂b = Σ dy`, from
 //! the layer's input `x` and the gradient `dy` of its pre-activation that `mlp_bwd` leaves.

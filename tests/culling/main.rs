@@ -401,11 +401,11 @@ fn early_termination_matches_its_twin_and_its_bound() {
 fn leaving_out_samples_matches_the_twin_of_the_approximation() {
     let Some(ctx) = gpu() else { return };
     let (model, rays, base, mut r, exact) = exact_render(&ctx);
-    for (empty_below, skip_spent) in [(2.0f32, 0.0f32), (2.0, 0.05), (0.0, 0.05)] {
+    for (empty_below, spent_below) in [(2.0f32, 0.0f32), (2.0, 0.05), (0.0, 0.05)] {
         let o = RenderOptions {
             empty_below,
             empty_grid: 32,
-            skip_spent,
+            spent_below,
             ..base.clone()
         };
         let gpu = r.render(&rays, &o).expect("renders");
@@ -413,7 +413,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
             (empty_below > 0.0).then(|| r.occupancy(32, [empty_below; 2]).expect("grid").clone());
         let cull = Cull {
             grid: grid.as_ref(),
-            spent_below: skip_spent as f64,
+            spent_below: spent_below as f64,
             ..Default::default()
         };
         let twin = twin_render(&model, &rays, &base, &cull);
@@ -459,8 +459,8 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
                             })
                     })
                 });
-                let eps = skip_spent as f64;
-                let spent_differs = skip_spent > 0.0
+                let eps = spent_below as f64;
+                let spent_differs = spent_below > 0.0
                     && (gpu.levels[last].bg_lambda[i] < eps)
                         != (twin.levels[last].bg_lambda[i] < eps);
                 cell_differs || bg_differs || spent_differs
@@ -478,7 +478,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
                 &gpu.levels[m],
                 &twin.levels[m],
                 &keep,
-                &format!("empty_below {empty_below}, skip_spent {skip_spent}, level {m}"),
+                &format!("empty_below {empty_below}, spent_below {spent_below}, level {m}"),
             );
         }
         // How much was left out, and what it did to the last level (against the exact render).
@@ -488,7 +488,7 @@ fn leaving_out_samples_matches_the_twin_of_the_approximation() {
         let total = e.fg_weights.iter().map(Vec::len).sum::<usize>() as f64;
         let err = max_abs(&flat3(&e.rgb), &flat3(&g.rgb));
         eprintln!(
-            "empty_below {empty_below}, skip_spent {skip_spent}: {n_amb} rays decided differently; last level: {:.1} % more fg samples with zero weight, rgb max |Δ| to exact {err:.2e}",
+            "empty_below {empty_below}, spent_below {spent_below}: {n_amb} rays decided differently; last level: {:.1} % more fg samples with zero weight, rgb max |Δ| to exact {err:.2e}",
             100.0 * left_fg / total
         );
         if empty_below > 0.0 {

@@ -357,7 +357,7 @@ impl Renderer {
                 lo.fg_depth.push(r.fg_rgb_depth[3] as f64);
                 lo.bg_rgb.push(v(&r.bg_rgb_depth));
                 lo.bg_depth.push(r.bg_rgb_depth[3] as f64);
-                lo.fg_weights_sum.push(r.far_pad[1] as f64);
+                lo.fg_weights_sum.push(r.far_sums[1] as f64);
             }
             if opts.debug {
                 let n_s = cfg.samples_at(m);
@@ -367,7 +367,7 @@ impl Renderer {
                         .map(|c| c.iter().map(|x| *x as f64).collect())
                         .collect())
                 };
-                lo.fg_z_max.extend(res.iter().map(|r| r.far_pad[0] as f64));
+                lo.fg_z_max.extend(res.iter().map(|r| r.far_sums[0] as f64));
                 let l = &ws.buffers.levels[m];
                 lo.fg_z_vals.extend(rows(&l.fg_z)?);
                 lo.fg_weights.extend(rows(&l.fg_w)?);
@@ -403,7 +403,7 @@ fn level_options(opts: &RenderOptions, m: usize, levels: usize) -> LevelOptions 
         background: opts.background,
         write_weights: opts.debug || !last,
         colour: opts.all_levels || last,
-        spent_below: if last { opts.skip_spent } else { 0.0 },
+        spent_below: if last { opts.spent_below } else { 0.0 },
         stop_below: if last { opts.stop_below } else { 0.0 },
         segment: opts.segment,
         adaptive: if last && m > 0 { opts.adaptive } else { 0.0 },

@@ -1,4 +1,4 @@
-// mlp_bwd_coopmat: glsl/train/mlp_bwd.comp on cooperative matrices (fp16 A/B, fp32
+// mlp_bwd_coopmat: glsl/mlp/mlp_bwd.comp on cooperative matrices (fp16 A/B, fp32
 // accumulators): the same gradient record from the same activation record and (∂rgb, ∂σ).
 // One workgroup carries TILE_M samples through the whole backward network. Per layer, the
 // entering gradient dy (TILE_M × n_out) sits in shared memory as fp16 and dx = dy · W comes from

@@ -1,5 +1,5 @@
 // wgrad_coopmat: wgrad on cooperative matrices (VK_KHR_cooperative_matrix, fp16 A/B, fp32
-// accumulators). The same partial sums as glsl/train/wgrad.comp — workgroup (x, y, z) sums
+// accumulators). The same partial sums as glsl/mlp/wgrad.comp — workgroup (x, y, z) sums
 // chunk chunk_first + z of the samples for one tile of the layer into `part`, in wgrad's
 // chunk-major [n_out][n_in + 1] layout, so wgrad_reduce adds them up in order as before —
 // computed as dW_tile = dYᵀ · X: A = the tile's pre-activation gradients (TM outputs × KS samples),
