@@ -223,19 +223,14 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
     synth_scene(&root.join("scene"), (16, 12), (3, 1, 1), 1);
     let model = root.join("imported.safetensors");
     let run = root.join("run");
-    let st = nerfpp_cmd()
-        .arg("import-model")
-        .arg(official("model_000096.pth"))
-        .arg("--out")
-        .arg(&model)
-        .arg("--run")
-        .arg(&run)
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
+    succeeds(
+        nerfpp_cmd()
+            .arg("import-model")
+            .arg(official("model_000096.pth"))
+            .arg("--out")
+            .arg(&model)
+            .arg("--run")
+            .arg(&run),
     );
     assert_same_tensors(
         "import-model",
@@ -264,18 +259,13 @@ fn an_imported_official_run_resumes_with_its_adam_state() {
         "the official lrate and N_rand"
     );
     assert_eq!(cfg.numeric, nerfpp::model::NumericMode::Official);
-    let st = nerfpp_cmd()
-        .args(["train", "--data"])
-        .arg(root.join("scene"))
-        .arg("--out")
-        .arg(&run)
-        .args(["--resume", "--iters", "98", "--eval-every", "0"])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
+    succeeds(
+        nerfpp_cmd()
+            .args(["train", "--data"])
+            .arg(root.join("scene"))
+            .arg("--out")
+            .arg(&run)
+            .args(["--resume", "--iters", "98", "--eval-every", "0"]),
     );
     let m: nerfpp::train::Manifest = serde_json::from_str(
         &std::fs::read_to_string(run.join("checkpoint.json")).expect("manifest"),

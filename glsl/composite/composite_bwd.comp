@@ -1,5 +1,5 @@
 // composite_bwd: gradient of the per-level loss mean((rgb − gt)²) through both volumes'
-// compositing to per-sample (∂L/∂rgb, ∂L/∂σ). Twin: src/reference/backward.rs
+// compositing to per-sample (∂L/∂rgb, ∂L/∂σ). Twin: src/reference/composite_bwd.rs
 // (fg_/bg_backward_official, fg_/bg_backward_robust).
 // Official (TINY_NUMBER inside the cumprod, HUGE_NUMBER last bg interval):
 //   f_i = 1 − α_i + TINY, T'_i = Π_{j<i} f_j, w_i = α_i T'_i, λ = Π f_i, rgb = Σ w c + λ·B

@@ -1,5 +1,5 @@
 // composite_fwd: volume compositing of both volumes, joined by Eq. 4 (official NerfNet.forward).
-// Twin: src/reference/composite.rs.
+// Twin: src/reference/composite_fwd.rs.
 //   fg: dist_i = |d|·(z_{i+1} − z_i), last = |d|·(far − z_{N−1}); α = 1 − exp(−σ·dist);
 //       T = cumprod(1 − α + TINY); w_i = α_i·T_{i−1}; bg_lambda = T_{N−1}
 //   bg: flipped to near→far; dist in 1/r units, last = HUGE_NUMBER; same transmittance rule;

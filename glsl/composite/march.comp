@@ -7,7 +7,7 @@
 // its limit). Samples left out have σ = 0 (raw zeroed), a factor of 1 (+ TINY). trans starts at 1
 // for the foreground's first segment and runs on through the background, so that for cull_bg it
 // is bg_lambda times the background's transmittance so far.
-// Twin: src/reference/render.rs (`render_culled`, the `stop_below` decision).
+// Twin: src/reference/march.rs (`fg_factor`, `bg_factor`; the `stop_below` decision in cull.rs).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #include "abi/render.glsl"

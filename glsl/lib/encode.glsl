@@ -1,4 +1,4 @@
-// Positional encoding γ^L (official Embedder). Twin: src/reference/encode.rs.
+// Positional encoding γ^L (official Embedder). Twin: src/reference/mlp_fwd.rs (embed).
 // sin/cos of 2^k·x for k up to 9: the argument is exact in float32 (a power-of-two scale), and
 // is reduced modulo 2π with a two-constant Cody–Waite step before the hardware sin/cos, whose
 // accuracy is only specified on [-π, π].

@@ -17,8 +17,9 @@ float torch_linspace01(uint i, uint n) {
 }
 
 // Counter-based uniform random numbers in [0, 1): PCG hash of (seed, ray, index), so every
-// sample's number is reproducible and independent of the dispatch shape. Twin:
-// src/nerf/rng.rs (uniform).
+// sample's number is reproducible and independent of the dispatch shape. No CPU twin yet:
+// tests/train_gpu.rs checks its keying (a step recorded in chunks draws the whole step's
+// numbers, bit for bit), not the numbers themselves.
 uint pcg_hash(uint v) {
     uint state = v * 747796405u + 2891336453u;
     uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;

@@ -1,5 +1,6 @@
 // Per-sample training records of one net (float offsets), derived from its NetDesc only.
-// Twin: src/nerf/train_layout.rs (the same formulas; tests/train_gpu.rs checks GPU results).
+// Twin: rec_size / grec_size in src/nerf/train_step/workspace.rs (the same formulas;
+// tests/train_gpu.rs checks GPU results).
 //   activations: [pos_embed P | dir_embed D | h_0 .. h_{nb-1} (W each, post-ReLU) | r (256) |
 //                 z0 (W/2, post-ReLU rgb0) | sigma pre-activation (1) | rgb (3)]
 //   gradients:   [dpre_0 .. dpre_{nb-1} (W each) | dsigma_pre (1) | dr (256) | dz0 (W/2) | dlogits (3)]

@@ -4,7 +4,7 @@
 // carries SPT samples through the whole network with its rows in a private array, and the
 // products Wᵀ·dy go through the tile interface (tile_mac_t: one uniform weight vec4 and one dot
 // per block of four outputs, feeding SPT samples).
-// Twin: src/reference/backward.rs (backward).
+// Twin: src/reference/mlp_bwd.rs (sample_grads).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #include "abi/render.glsl"

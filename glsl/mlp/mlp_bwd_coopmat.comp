@@ -8,7 +8,8 @@
 // to [2^13, 2^14) and dx inherits the scale, which is divided out (exactly) before the ReLU
 // mask, the gradient record and the next layer's rescale; both operands are clamped to
 // ±65504. The σ head (one output) is a rank-1 fp32 update of dx.
-// Twin: src/reference/backward.rs (backward), through mlp_bwd (tests/train_gpu.rs compares).
+// Twin: src/reference/mlp_bwd_coopmat.rs (its tile walk) and src/reference/mlp_bwd.rs, through
+// mlp_bwd (tests/train_gpu.rs compares).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_cooperative_matrix : require

@@ -2,7 +2,7 @@
 // through the whole network — point → encoding → base layers (skip concat) → |σ| head,
 // remap → view branch → sigmoid rgb — with every activation in its own private array, one
 // dispatch for the whole network.
-// Twin: src/reference/mlp.rs (+ encode.rs; points from sphere.rs for bg).
+// Twin: src/reference/mlp_fwd.rs (encoding and MLP; bg points from bg_points.rs).
 // In:  rays [n_rays] RayIn; z [n_samples] (fg: ray parameter t; bg: 1/r); params: the arena
 //      in vec4 blocks (src/nerf/params.rs); nets [n_nets] NetDesc (offsets in vec4 units).
 // Out: raw [n_samples] vec4(rgb, sigma).

@@ -1,6 +1,6 @@
 // mlp_fwd_coopmat_fg / _bg: the fused NeRF MLP forward on cooperative matrices
 // (VK_KHR_cooperative_matrix, fp16 A/B, fp32 accumulators). Same network, inputs and outputs as
-// glsl/mlp/mlp_fwd.comp (twin: src/reference/mlp.rs); chosen at run time where the device lists
+// glsl/mlp/mlp_fwd.comp (twin: src/reference/mlp_fwd.rs); chosen at run time where the device lists
 // an fp16×fp16→fp32 subgroup shape (src/nerf/renderer.rs, `--mlp`).
 // One workgroup carries TILE_M samples through every layer; activations
 // stay in shared memory as fp16 (row pitch = padded width + 8 against bank conflicts); each

@@ -9,7 +9,7 @@
 // uniform (scalar loads, broadcast, each feeding CPL FMAs per lane) and the CPL activations per
 // lane and sample are the only per-lane loads, each feeding OUTS FMAs. Consecutive workgroups share a
 // chunk, so its records are read from cache by every tile instead of from memory.
-// Twin: src/reference/backward.rs (dense_back).
+// Twin: src/reference/wgrad.rs (accumulate).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_ballot : require

@@ -9,7 +9,7 @@
 // 1e-7 and less (below fp16's normal range), so each output row o of A is scaled by a power of
 // two (f16_row_scale of the row's largest |gradient| over the chunk, found by a first pass), and
 // row o of the sums is divided by it again; both operands are clamped to the fp16 range
-// (lib/fp16.glsl), so no Inf can appear. Twin: src/reference/backward.rs (dense_back), through
+// (lib/fp16.glsl), so no Inf can appear. Twin: src/reference/wgrad.rs (accumulate), through
 // wgrad (tests/train_gpu.rs compares the two kernels within the fp16 budget).
 #version 460
 #extension GL_GOOGLE_include_directive : require

@@ -2,7 +2,7 @@
 // gradient is deterministic) and writes them into the gradient arena in the parameter arena's
 // layout (four-output blocks; the padding outputs of the last block get 0), overwriting it or,
 // for the second and later passes over the chunks of one layer, adding to it.
-// Twin: src/reference/backward.rs (dense_back).
+// Twin: src/reference/wgrad.rs (accumulate).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #include "abi/render.glsl"

@@ -1,6 +1,6 @@
 // bg_points: the inverted-sphere points (x', y', z', 1/r) of given (ray, 1/r) pairs — the
 // mapping the background MLP evaluates, exposed for tests and debug output.
-// Twin: src/reference/sphere.rs (depth2pts_outside).
+// Twin: src/reference/bg_points.rs (bg_point; the mappings in sphere.rs).
 // In:  rays [n] RayIn with dir.w = 1/r.   Out: pts [n] vec4.
 #version 460
 #extension GL_GOOGLE_include_directive : require

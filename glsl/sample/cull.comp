@@ -14,7 +14,8 @@
 //            below stop_below.
 // With from_mask, nothing is tested: the list is of the samples whose mask is set (training
 // gathers the kept samples of every segment for the backward this way).
-// Twin: src/nerf/occupancy.rs (`occupied`) and src/reference/render.rs (`render_culled`).
+// Twin: src/reference/cull.rs (`fg_left_out`, `bg_left_out`), strung together by
+// src/reference/render.rs (`render_culled`).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_ballot : require

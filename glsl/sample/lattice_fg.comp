@@ -5,7 +5,7 @@
 //   u = clamp((p + 1)·(res/2), 0, res); i = min(⌊u⌋, res − 1); f = u − i;
 //   σ = Σ_{c ∈ {0,1}³} Π_a (c_a ? f_a : 1 − f_a) · lattice[i + c],
 // corner (ix, iy, iz) at (iz·(res + 1) + iy)·(res + 1) + ix.
-// Twin: src/nerf/occupancy.rs (`DensityLattice::at`).
+// Twin: src/reference/lattice_fg.rs (`sigma_at`).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #include "abi/render.glsl"

@@ -1,6 +1,6 @@
 // adam: torch.optim.Adam over the whole parameter arena (vec4 elements; padding has zero
 // gradient and stays zero): m ← β1 m + (1−β1) g, v ← β2 v + (1−β2) g²,
-// p ← p − lr/(1−β1^t) · m / (√v/√(1−β2^t) + ε). Twin: src/reference/backward.rs (adam_step).
+// p ← p − lr/(1−β1^t) · m / (√v/√(1−β2^t) + ε). Twin: src/reference/adam.rs (adam_step).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #include "abi/render.glsl"

@@ -1,6 +1,7 @@
 // pack_f16: refreshes the cooperative-matrix fp16 weight arena from the fp32 parameter arena
 // after an Adam step: w16[e] = fp16(params[src[e]]), 0 where src[e] = 0xFFFFFFFF (padding).
 // The map is src/nerf/coopmat.rs `source_map` (tested against `pack` in tests/coopmat.rs).
+// Twin: src/reference/pack_f16.rs (pack_f16).
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_float16 : require

@@ -8,6 +8,17 @@ use std::path::PathBuf;
 
 use serde_json::Value;
 
+/// Runs `cmd`, asserting that it succeeded (its stderr in the message); its output.
+pub fn succeeds(cmd: &mut std::process::Command) -> std::process::Output {
+    let out = cmd.output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// A fresh, empty temporary folder unique to this test process and `name`.
 pub fn tmp_dir(prefix: &str, name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("nerfpp-{prefix}-{}-{name}", std::process::id()));

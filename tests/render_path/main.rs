@@ -164,25 +164,17 @@ fn eval_writes_per_view_and_mean_metrics() {
     scene(&data);
     let json = root.join("eval.json");
     let model = fixture("nerfnet_tiny.safetensors");
-    let st = nerfpp_cmd()
-        .args([
-            "eval",
-            "--model",
-            model.to_str().expect("utf8"),
-            "--data",
-            data.to_str().expect("utf8"),
-            "--json",
-            json.to_str().expect("utf8"),
-            "--images",
-            root.join("img").to_str().expect("utf8"),
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeeds(nerfpp_cmd().args([
+        "eval",
+        "--model",
+        model.to_str().expect("utf8"),
+        "--data",
+        data.to_str().expect("utf8"),
+        "--json",
+        json.to_str().expect("utf8"),
+        "--images",
+        root.join("img").to_str().expect("utf8"),
+    ]));
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("eval.json")).expect("json");
     let views = j["views"].as_array().expect("views");
@@ -207,19 +199,14 @@ fn eval_writes_per_view_and_mean_metrics() {
     assert!(root.join("img/0000.png").is_file(), "side-by-side image");
     // --fast: the probe's sets against the views' images too, plotted beside the JSON.
     let fast_json = root.join("fast.json");
-    let st = nerfpp_cmd()
-        .args(["eval", "--fast", "--min-psnr", "30", "--model"])
-        .arg(&model)
-        .arg("--data")
-        .arg(&data)
-        .arg("--json")
-        .arg(&fast_json)
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
+    succeeds(
+        nerfpp_cmd()
+            .args(["eval", "--fast", "--min-psnr", "30", "--model"])
+            .arg(&model)
+            .arg("--data")
+            .arg(&data)
+            .arg("--json")
+            .arg(&fast_json),
     );
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&fast_json).expect("fast.json"))

@@ -8,23 +8,15 @@ fn import_cli_downscales_and_writes_scene_json() {
     let root = tmp("cli");
     scene(&root.join("synth"));
     let out = root.join("out");
-    let st = nerfpp_cmd()
-        .args([
-            "import",
-            root.join("synth").to_str().expect("utf8"),
-            "--out",
-            out.to_str().expect("utf8"),
-            "--downscale",
-            "2",
-            "--normalize",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeeds(nerfpp_cmd().args([
+        "import",
+        root.join("synth").to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "--downscale",
+        "2",
+        "--normalize",
+    ]));
     let ds = formats::read(&out, Format::Nerfpp, &ReadOptions::default()).expect("reads");
     let v = &ds.splits["train"][0];
     assert_eq!((v.width, v.height), (8, 6), "downscaled by 2");
@@ -51,24 +43,16 @@ fn import_cli_downscales_and_writes_scene_json() {
         String::from_utf8_lossy(&st.stderr)
     );
     assert!(out.join("cameras.png").is_file(), "camera plot written");
-    let st = nerfpp_cmd()
-        .args([
-            "path",
-            "orbit",
-            "--data",
-            out.to_str().expect("utf8"),
-            "--out",
-            root.join("path").to_str().expect("utf8"),
-            "--frames",
-            "10",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeeds(nerfpp_cmd().args([
+        "path",
+        "orbit",
+        "--data",
+        out.to_str().expect("utf8"),
+        "--out",
+        root.join("path").to_str().expect("utf8"),
+        "--frames",
+        "10",
+    ]));
     let p = formats::read(&root.join("path"), Format::Nerfpp, &ReadOptions::default())
         .expect("path reads");
     assert_eq!(p.splits["camera_path"].len(), 10);

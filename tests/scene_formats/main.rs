@@ -8,7 +8,7 @@ mod common;
 
 mod import_cli;
 use common::formats::{flat, write_npy};
-use common::nerfpp_cmd;
+use common::{nerfpp_cmd, succeeds};
 use std::path::{Path, PathBuf};
 
 use nerfpp::scene::dataset::{Dataset, View};
