@@ -34,9 +34,6 @@ pub struct Entry {
     /// Bytes on top, whatever the rays (a list's header, a fixed-size buffer).
     pub fixed: u64,
     pub memory: Memory,
-    /// Host staging of a device buffer, allocated only where that buffer is not host-mapped;
-    /// counted always.
-    pub staging: bool,
 }
 
 impl Entry {
@@ -48,7 +45,6 @@ impl Entry {
             bytes,
             fixed: 0,
             memory: Memory::Device,
-            staging: false,
         }
     }
 
@@ -88,8 +84,8 @@ pub struct Layout {
     /// Raw MLP outputs for every level (the backward reads each); else one buffer sized for
     /// the last level that every level writes in turn.
     pub raw_per_level: bool,
-    /// The background's buffers at full size; else token buffers (a bounded scene's trainer,
-    /// which neither evaluates nor reads them).
+    /// The background's buffers at full size; else token buffers (a bounded scene: no stage
+    /// evaluates or reads its background, and debug output reports none).
     pub background: bool,
     /// The buffers of a forward that leaves samples out.
     pub cull: Option<CullLayout>,
@@ -250,7 +246,8 @@ impl Table {
             .find(|(_, e)| e.name == name)
     }
 
-    /// Bytes of every buffer of a workspace for `n` rays (staging counted).
+    /// Bytes of every buffer of a workspace for `n` rays (host staging counted, whether or
+    /// not the device's buffers need it).
     pub fn bytes(&self, cfg: &ModelConfig, n: usize) -> u64 {
         self.entries
             .iter()

@@ -5,6 +5,7 @@
 use super::Renderer;
 use crate::abi::render::{RayIn, RayOut};
 use crate::gpu::{Buffer, GpuError, Memory};
+use crate::model::ModelConfig;
 use crate::nerf::level_buffers::{Alloc, CullLayout, Entry, Layout, LevelBuffers, Per, Table};
 use crate::nerf::options::{RenderError, Setting};
 
@@ -22,20 +23,17 @@ pub(super) struct Workspace {
 }
 
 /// The renderer's workspace table: the level layer with one raw-output buffer that every level
-/// writes in turn, full-size background buffers (its debug output reads them), the compaction
-/// buffers where `live` (their counts host-visible), and the host staging.
-pub(super) fn table(live: bool) -> Table {
+/// writes in turn, background buffers where the scene has a background network (`cfg`), the
+/// compaction buffers where `live` (their counts host-visible), and the host staging of the
+/// rays and results (allocated where the device buffers are not host-mapped).
+pub(super) fn table(cfg: &ModelConfig, live: bool) -> Table {
     let staging = |name, per, bytes, memory| Entry {
-        name,
-        per,
-        bytes,
-        fixed: 0,
         memory,
-        staging: true,
+        ..Entry::new(name, per, bytes)
     };
     Table::levels(&Layout {
         raw_per_level: false,
-        background: true,
+        background: cfg.background.is_nerf(),
         cull: live.then_some(CullLayout {
             masks: false,
             stats: Memory::Readback,
@@ -62,7 +60,7 @@ impl Renderer {
     /// `maxStorageBufferRange`, the per-sample dispatches against `maxComputeWorkGroupCount`
     /// and 32-bit sample indices, the two workspaces against the device-local heap.
     pub(super) fn check_tile(&self, tile: usize, live: bool) -> Result<(), RenderError> {
-        table(live)
+        table(&self.config, live)
             .check(&self.config, self.ctx.info(), tile, 2)
             .map_err(|limit| RenderError::setting(Setting::TileRays, tile, limit.describe("tiles")))
     }
@@ -89,7 +87,7 @@ impl Renderer {
         slot: usize,
         live: bool,
     ) -> Result<Workspace, GpuError> {
-        let table = table(live);
+        let table = table(&self.config, live);
         let suffix = format!("#{slot}");
         let mut alloc = Alloc::new(&self.ctx, &table, &self.config, tile, ("", &suffix));
         let buffers = LevelBuffers::new(&mut alloc)?;
