@@ -123,6 +123,7 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
         z: nerfpp::nerf::check::Z_95,
         check_rays: Some(512),
         speedup: 1.0,
+        design: Default::default(),
     };
     let mut records = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
@@ -199,6 +200,7 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
         z: nerfpp::nerf::check::Z_95,
         check_rays: None,
         speedup: 1.0,
+        design: Default::default(),
     };
     let frame = job::Frame {
         camera: &cam,
@@ -255,7 +257,7 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
     assert!(j["checked"]["guarantee"]
         .as_str()
         .expect("words")
-        .contains("95 %"));
+        .contains("99 %"));
     // A time budget: taken, and every frame still reports what it cost in error.
     let out = root.join("timed");
     let o = render_path_cmd(&data, &out)

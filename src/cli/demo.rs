@@ -215,9 +215,10 @@ fn fast_pass(
     let plan = nerfpp::nerf::job::Plan {
         chain: nerfpp::nerf::job::chain(probe.chosen, &probe, 1),
         min_psnr: probe.min_psnr,
-        z: nerfpp::nerf::check::Z_95,
+        z: nerfpp::nerf::check::BOUND_Z,
         check_rays: None,
         speedup: probe.speedup,
+        design: Default::default(),
     };
     let mut ladder = nerfpp::nerf::job::Ladder::default();
     let pass = render_pass(renderer, path, truth, dir, "fast", &mut |r, i, v| {

@@ -64,9 +64,10 @@ pub fn plan_job(
             } else {
                 budget
             },
-            z: check::Z_95,
+            z: check::BOUND_Z,
             check_rays: None,
             speedup,
+            design: Default::default(),
         },
         p,
     )))

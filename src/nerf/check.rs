@@ -28,11 +28,20 @@ mod draw;
 
 pub use draw::{
     edge_proxy, hilbert_order, proxy_draws, rays_at, stratified_pixels, CheckDraw, Draw,
-    PROXY_SHARE,
+    Population, PROXY_SHARE,
 };
 
 /// One-sided 95 % quantile of the standard normal distribution.
 pub const Z_95: f64 = 1.644_853_626_951_472_2;
+/// One-sided 99 % quantile of the standard normal distribution: a frame check's bound
+/// multiplier. A frame's squared errors sit in so few pixels that the normal approximation
+/// at 95 % is optimistic: over simulated checks (`examples/check_coverage.rs`, the probe's
+/// set) its bound covered the true error in 85 % of them on the official-trained built-in
+/// scene's test views, 96 % on nerfpp's own model of the scene; at 99 % in 91 % and 99.5 %.
+/// Where the density lattice puts the error in a dozen interior pixels that the draw's proxy
+/// does not mark, neither holds (79 % and 80 %): no multiplier makes up for pixels a draw
+/// never meets.
+pub const BOUND_Z: f64 = 2.326_347_874_040_841;
 
 /// Fewest pixels a frame's check takes (below that, the standard error is too coarse to
 /// hold a budget of 45 dB on frames that keep it by less than a few dB).
@@ -72,6 +81,99 @@ pub fn extension_rays(first: &Estimate, pixels: usize, speedup: f64) -> usize {
         .min(pixels);
     let want = (first.rays as f64 * (first.mse_se / first.mse / TARGET_REL_SE).powi(2)).ceil();
     (want.min(cap as f64) as usize).saturating_sub(first.rays)
+}
+
+/// How a frame's check draws its pixels ([`Population`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct CheckDesign {
+    /// The share of the draw density placed by [`edge_proxy`] (the rest is uniform).
+    pub proxy_share: f64,
+}
+
+impl Default for CheckDesign {
+    fn default() -> Self {
+        Self {
+            proxy_share: PROXY_SHARE,
+        }
+    }
+}
+
+impl CheckDesign {
+    /// One frame's check (`frame` the approximate render's last level, what the proxy reads):
+    /// `first` pixels drawn from the frame's population, rendered exactly by `exact_at` (the
+    /// colours of the pixels it is given, in order); then, where `grow` asks for more after
+    /// the first estimate, a second, independent draw of the same population (`seed` keys
+    /// both).
+    #[allow(clippy::too_many_arguments)]
+    pub fn run<E>(
+        &self,
+        (width, height): (usize, usize),
+        frame: &crate::output::LevelOutput,
+        first: usize,
+        grow: impl Fn(&Estimate) -> usize,
+        seed: u64,
+        z: f64,
+        mut exact_at: impl FnMut(&[usize]) -> Result<Vec<[f64; 3]>, E>,
+    ) -> Result<Estimate, E> {
+        let pixels = width * height;
+        let approx = &frame.rgb;
+        let proxy = edge_proxy(approx, &frame.fg_weights_sum, width, height);
+        let pop = Population::new(width, height, &proxy, self.proxy_share);
+        let mut take = |d: CheckDraw| -> Result<Drawn, E> {
+            let px: Vec<usize> = d.draws.iter().map(|d| d.pixel).collect();
+            let exact = exact_at(&px)?;
+            let approx = px.iter().map(|&p| approx[p]).collect();
+            Ok((d, approx, exact))
+        };
+        let one = take(pop.draw(first, seed))?;
+        let est = estimate_parts(&[part(&one)], pixels, z);
+        let more = grow(&est);
+        if more == 0 {
+            return Ok(est);
+        }
+        let two = take(pop.draw(more, seed | 1))?;
+        Ok(estimate_parts(&[part(&one), part(&two)], pixels, z))
+    }
+
+    /// [`CheckDesign::run`] as a job sizes it, on a frame of `size` rendered `speedup` times
+    /// faster than exactly, whose exact colours are already known (`exact`: a study of the
+    /// check itself, many draws of one frame without rendering any).
+    pub fn simulate(
+        &self,
+        size: (usize, usize),
+        frame: &crate::output::LevelOutput,
+        exact: &[[f64; 3]],
+        speedup: f64,
+        z: f64,
+        index: u64,
+    ) -> Estimate {
+        let pixels = size.0 * size.1;
+        let run = self.run::<std::convert::Infallible>(
+            size,
+            frame,
+            check_rays_for(pixels, speedup),
+            |e| extension_rays(e, pixels, speedup),
+            index << 16,
+            z,
+            |px| Ok(px.iter().map(|&p| exact[p]).collect()),
+        );
+        match run {
+            Ok(e) => e,
+            Err(never) => match never {},
+        }
+    }
+}
+
+/// A drawn check: its pixels, their approximate and their exact colours.
+type Drawn = (CheckDraw, Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// A drawn check as an estimate's part.
+fn part(d: &Drawn) -> Part<'_> {
+    Part {
+        approx: &d.1,
+        exact: &d.2,
+        check: &d.0,
+    }
 }
 
 /// A frame's error to the exact render, estimated from a subset of its pixels.
@@ -132,6 +234,7 @@ pub struct Part<'a> {
 /// mean weighted by size is), its variance Σ n_i² v_i / (Σ n_i)², the skew from all y_j.
 pub fn estimate_parts(parts: &[Part<'_>], pixels: usize, z: f64) -> Estimate {
     let total = pixels.max(1) as f64;
+    let sq = |a: &[f64; 3], e: &[f64; 3]| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
     let ys: Vec<Vec<f64>> = parts
         .iter()
         .map(|p| {
@@ -139,10 +242,7 @@ pub fn estimate_parts(parts: &[Part<'_>], pixels: usize, z: f64) -> Estimate {
                 .iter()
                 .zip(p.exact)
                 .zip(&p.check.draws)
-                .map(|((a, e), d)| {
-                    let sq = (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
-                    sq / (total * d.q.max(f64::MIN_POSITIVE))
-                })
+                .map(|((a, e), d)| sq(a, e) / (total * d.q.max(f64::MIN_POSITIVE)))
                 .collect()
         })
         .collect();
@@ -361,6 +461,47 @@ mod tests {
             "{leaning} vs {flat} of {n}"
         );
         assert!((flat_ratio - 1.0).abs() < 0.1, "uniform: {flat_ratio}");
+    }
+
+    /// The study's check is the job's: a first draw of the frame's population, and a second
+    /// independent one of the same population where the first is imprecise, pooled.
+    #[test]
+    fn a_simulated_check_is_the_first_draw_and_its_extension() {
+        let (w, h) = (96, 72);
+        let mut grown = 0;
+        for (kind, seed) in [(Kind::Edge, 3), (Kind::Spread, 4), (Kind::Edge, 5)] {
+            let (approx, exact) = frame(w, h, kind, seed);
+            let level = crate::output::LevelOutput {
+                rgb: approx.clone(),
+                ..Default::default()
+            };
+            let proxy = edge_proxy(&approx, &[], w, h);
+            let colours = |d: &CheckDraw, of: &[[f64; 3]]| -> Vec<[f64; 3]> {
+                d.draws.iter().map(|d| of[d.pixel]).collect()
+            };
+            for index in 0..4u64 {
+                let got = CheckDesign::default().simulate((w, h), &level, &exact, 1.7, Z_95, index);
+                let one = proxy_draws(w, h, check_rays_for(w * h, 1.7), &proxy, index << 16);
+                let (a1, e1) = (colours(&one, &approx), colours(&one, &exact));
+                let first = estimate(&a1, &e1, &one, w * h, Z_95);
+                let more = extension_rays(&first, w * h, 1.7);
+                let want = if more == 0 {
+                    first
+                } else {
+                    grown += 1;
+                    let two = proxy_draws(w, h, more, &proxy, index << 16 | 1);
+                    let (a2, e2) = (colours(&two, &approx), colours(&two, &exact));
+                    let part = |a, e, c| Part {
+                        approx: a,
+                        exact: e,
+                        check: c,
+                    };
+                    estimate_parts(&[part(&a1, &e1, &one), part(&a2, &e2, &two)], w * h, Z_95)
+                };
+                assert_eq!(got, want, "frame {seed}, check {index}");
+            }
+        }
+        assert!(grown > 0, "some first draws were imprecise and grew");
     }
 
     #[test]

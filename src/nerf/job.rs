@@ -6,16 +6,19 @@
 //!
 //! **The guarantee.** A frame is accepted when its lower bound
 //! PSNR_lo = −10·log10(m + D), D the skew-corrected margin at z·se, z =
-//! [`crate::nerf::check::Z_95`] (one-sided 95 %; see [`crate::nerf::check`]), is at or above
-//! the budget: *every frame written has an estimated PSNR to the exact render ≥ the budget at 95 %
-//! one-sided confidence under the normal approximation*, or was rendered exactly. The frame's
+//! [`crate::nerf::check::BOUND_Z`] (one-sided 99 % under the normal approximation; see
+//! [`crate::nerf::check`]), is at or above the budget: *every frame written has an estimated
+//! PSNR to the exact render ≥ the budget at one-sided 99 % confidence under the normal
+//! approximation*, or was rendered exactly. The normal approximation is optimistic where a
+//! frame's error sits in a few pixels: measured over simulated checks
+//! (`examples/check_coverage.rs`), that bound held in 91 % of them on the official-trained
+//! built-in scene's test views (95 % at z = 1.645: 85 %), 99.5 % on nerfpp's own model of the
+//! scene, and in about 80 % where the density lattice put the error in a dozen interior pixels
+//! that the draw's proxy does not mark (docs/PERFORMANCE.md). The frame's
 //! record holds the estimate, the bound, the set used, the sets that failed before it, and
 //! the seconds of the frame and of its check.
 
-use crate::nerf::check::{
-    check_rays_for, edge_proxy, estimate_parts, extension_rays, proxy_draws, rays_at, CheckDraw,
-    Estimate, Part,
-};
+use crate::nerf::check::{check_rays_for, extension_rays, rays_at, CheckDesign, Estimate};
 use crate::nerf::fast::Knobs;
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::RenderOutput;
@@ -66,6 +69,8 @@ pub struct Plan {
     pub check_rays: Option<usize>,
     /// The first set's speed-up over the exact render (sizes the check).
     pub speedup: f64,
+    /// How each frame's check draws its pixels.
+    pub design: CheckDesign,
 }
 
 /// One frame of a job: its camera and the near bound of its rays.
@@ -160,45 +165,27 @@ pub fn check(
         .check_rays
         .unwrap_or_else(|| check_rays_for(pixels, plan.speedup))
         .min(pixels);
-    let proxy = edge_proxy(&level.rgb, &level.fg_weights_sum, cam.width, cam.height);
     let exact_opts = Knobs::exact().apply(base);
-    let mut draw = |n: usize, part: u64| -> Result<Drawn, RenderError> {
-        let seed = (frame.index as u64) << 16 | (attempt as u64) << 8 | part;
-        let drawn = proxy_draws(cam.width, cam.height, n, &proxy, seed);
-        let sub = rays_at(cam, drawn.draws.iter().map(|d| d.pixel), frame.min_depth);
-        let mut exact = r.render(&sub, &exact_opts)?;
-        let exact = exact.levels.pop().ok_or(RenderError::NoLevel)?.rgb;
-        let approx = drawn.draws.iter().map(|d| level.rgb[d.pixel]).collect();
-        Ok((drawn, approx, exact))
-    };
-    let first = draw(n, 0)?;
-    let est = estimate_parts(&[part(&first)], pixels, plan.z);
-    let more = if plan.check_rays.is_some() {
-        0
-    } else {
-        extension_rays(&est, pixels, plan.speedup)
-    };
-    if more == 0 {
-        return Ok(est);
-    }
-    let second = draw(more, 1)?;
-    Ok(estimate_parts(
-        &[part(&first), part(&second)],
-        pixels,
+    let seed = (frame.index as u64) << 16 | (attempt as u64) << 8;
+    plan.design.run(
+        (cam.width, cam.height),
+        level,
+        n,
+        |est| {
+            if plan.check_rays.is_some() {
+                0
+            } else {
+                extension_rays(est, pixels, plan.speedup)
+            }
+        },
+        seed,
         plan.z,
-    ))
-}
-
-/// A drawn check: its pixels, their approximate and their exact colours.
-type Drawn = (CheckDraw, Vec<[f64; 3]>, Vec<[f64; 3]>);
-
-/// A drawn check as an estimate's part.
-fn part(d: &Drawn) -> Part<'_> {
-    Part {
-        approx: &d.1,
-        exact: &d.2,
-        check: &d.0,
-    }
+        |px| {
+            let sub = rays_at(cam, px.iter().copied(), frame.min_depth);
+            let mut exact = r.render(&sub, &exact_opts)?;
+            Ok(exact.levels.pop().ok_or(RenderError::NoLevel)?.rgb)
+        },
+    )
 }
 
 /// The fallback chain after `first`: the probe's sets within the budget that measured milder
@@ -349,6 +336,7 @@ mod tests {
             z: Z_95,
             check_rays: None,
             speedup: 2.0,
+            design: Default::default(),
         };
         let rec = |tries: usize| FrameRecord {
             name: String::new(),

@@ -67,7 +67,11 @@ pub fn rays_at(camera: &Camera, pixels: impl IntoIterator<Item = usize>, min_dep
 /// defensive mixture: whatever the proxy, a pixel's density is at least (1 − PROXY_SHARE)/N,
 /// so the estimate's variance is at most 1/(1 − PROXY_SHARE) = 2× a uniform draw's, and where
 /// the proxy points at the error it is far less (measured on the official-trained built-in
-/// scene's test views with the probe's set: 0.15–0.25× the uniform draw's variance).
+/// scene's test views with the probe's set: 0.15–0.25× the uniform draw's variance). A share
+/// of 0.9 was better there (bound at 95 % covering the truth in 93 % of 1,600 simulated checks
+/// against 85 %) but worse on nerfpp's own model of the scene (95.4 % against 96.2 %; within
+/// 1 dB 92 % against 97 %) and where the density lattice errs inside the object (77 % against
+/// 79 %): `examples/check_coverage.rs`, docs/PERFORMANCE.md.
 pub const PROXY_SHARE: f64 = 0.5;
 
 /// The largest absolute difference between `v` at each pixel and at its 8 neighbours.
@@ -178,49 +182,85 @@ pub struct CheckDraw {
     pub census: bool,
 }
 
-/// `n` pixels of a `width`×`height` frame for its check. Density q_i = (1 − s)/N + s·p_i/Σp
-/// ([`PROXY_SHARE`] s, `proxy` p ≥ 0, uniform where it sums to nothing); the pixels laid out
-/// along the Hilbert curve ([`hilbert_order`]) and cut into `n` strata of equal density, one
-/// pixel drawn per stratum (stratum k draws the pixel where the running density crosses
-/// (k + u_k)/n, u_k uniform from `seed`): probability-proportional-to-size sampling that is
-/// also stratified over the image. Every pixel where `n` ≥ the frame (`census`).
+/// `n` pixels of a `width`×`height` frame for its check, drawn by [`Population::draw`] from a
+/// population whose density puts [`PROXY_SHARE`] on `proxy`.
 pub fn proxy_draws(width: usize, height: usize, n: usize, proxy: &[f64], seed: u64) -> CheckDraw {
-    let total = width * height;
-    if n >= total {
-        let q = 1.0 / total.max(1) as f64;
-        return CheckDraw {
-            draws: (0..total).map(|pixel| Draw { pixel, q }).collect(),
-            census: true,
+    Population::new(width, height, proxy, PROXY_SHARE).draw(n, seed)
+}
+
+/// The pixels a frame's checks draw from, and with what density: q_i = (1 − s)/N + s·p_i/Σp
+/// (share s, proxy p ≥ 0, uniform where it sums to nothing), laid along the Hilbert curve
+/// ([`hilbert_order`]). Built once per frame: its first draw and a second one share it.
+pub struct Population {
+    /// The pixels in curve order and their running density.
+    order: std::sync::Arc<[usize]>,
+    running: Vec<f64>,
+    density: Vec<f64>,
+}
+
+impl Population {
+    pub fn new(width: usize, height: usize, proxy: &[f64], share: f64) -> Self {
+        let total = width * height;
+        let p = |i: usize| proxy.get(i).copied().filter(|v| v.is_finite() && *v > 0.0);
+        let sum: f64 = (0..total).filter_map(p).sum();
+        let s = if sum > 0.0 {
+            share.clamp(0.0, 1.0)
+        } else {
+            0.0
         };
+        let density: Vec<f64> = (0..total)
+            .map(|i| {
+                (1.0 - s) / total.max(1) as f64
+                    + s * p(i).unwrap_or(0.0) / sum.max(f64::MIN_POSITIVE)
+            })
+            .collect();
+        let order = curve(width, height);
+        let mut acc = 0.0;
+        let running = order
+            .iter()
+            .map(|&i| {
+                acc += density[i];
+                acc
+            })
+            .collect();
+        Self {
+            order,
+            running,
+            density,
+        }
     }
-    let order = curve(width, height);
-    let p = |i: usize| proxy.get(i).copied().filter(|v| v.is_finite() && *v > 0.0);
-    let sum: f64 = (0..total).filter_map(p).sum();
-    let s = if sum > 0.0 { PROXY_SHARE } else { 0.0 };
-    let density =
-        |i: usize| (1.0 - s) / total as f64 + s * p(i).unwrap_or(0.0) / sum.max(f64::MIN_POSITIVE);
-    let mut running = Vec::with_capacity(total);
-    let mut acc = 0.0;
-    for &i in order.iter() {
-        acc += density(i);
-        running.push(acc);
-    }
-    let mut state = mix(seed ^ 0x5eed_c4ec_0000_0000);
-    let draws = (0..n)
-        .map(|k| {
-            state = mix(state);
-            let u = (k as f64 + (state >> 11) as f64 / (1u64 << 53) as f64) / n as f64 * acc;
-            let at = running.partition_point(|&r| r <= u).min(total - 1);
-            let pixel = order[at];
-            Draw {
-                pixel,
-                q: density(pixel) / acc,
-            }
-        })
-        .collect();
-    CheckDraw {
-        draws,
-        census: false,
+
+    /// `n` strata of equal density over the frame, one pixel drawn per stratum (stratum k
+    /// draws the pixel where the running density crosses (k + u_k)/n, u_k uniform from
+    /// `seed`): probability-proportional-to-size sampling that is also stratified over the
+    /// image. Every pixel where `n` ≥ the frame (`census`).
+    pub fn draw(&self, n: usize, seed: u64) -> CheckDraw {
+        let total = self.order.len();
+        if n >= total {
+            let q = 1.0 / total.max(1) as f64;
+            return CheckDraw {
+                draws: (0..total).map(|pixel| Draw { pixel, q }).collect(),
+                census: true,
+            };
+        }
+        let acc = self.running.last().copied().unwrap_or(0.0);
+        let mut state = mix(seed ^ 0x5eed_c4ec_0000_0000);
+        let draws = (0..n)
+            .map(|k| {
+                state = mix(state);
+                let u = (k as f64 + (state >> 11) as f64 / (1u64 << 53) as f64) / n as f64 * acc;
+                let at = self.running.partition_point(|&r| r <= u).min(total - 1);
+                let pixel = self.order[at];
+                Draw {
+                    pixel,
+                    q: self.density[pixel] / acc,
+                }
+            })
+            .collect();
+        CheckDraw {
+            draws,
+            census: false,
+        }
     }
 }
 

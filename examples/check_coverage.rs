@@ -1,0 +1,178 @@
+//! How often a frame check's bound covers the truth and its estimate lands within 1 dB, over
+//! many draws, on every view of a split: each view is rendered once exactly and once with a
+//! knob set, and the check's draws are then simulated from the two full renders (a check's
+//! exact rays are the exact render's pixels bit for bit), so hundreds of checks cost no
+//! rendering. Prints one line per view and design, and the totals.
+//!
+//! `cargo run --example check_coverage -- MODEL DATA SPLIT "FLAGS" [TRIALS] [SPEEDUP]`, FLAGS as
+//! `render --fast` prints them, TRIALS draws per view (default 400), SPEEDUP the frame's
+//! speed-up that sizes the check (default 1.7, the probe's usual one on the built-in scene).
+
+use nerfpp::nerf::check::{self, CheckDesign};
+use nerfpp::nerf::fast::Knobs;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    if a.len() < 5 {
+        eprintln!("usage: check_coverage MODEL DATA SPLIT FLAGS [TRIALS] [SPEEDUP]");
+        std::process::exit(2);
+    }
+    let (model, data, split, flags) = (&a[1], &a[2], &a[3], &a[4]);
+    let trials: u64 = a.get(5).map_or(400, |s| s.parse().expect("TRIALS"));
+    let speedup: f64 = a.get(6).map_or(1.7, |s| s.parse().expect("SPEEDUP"));
+    let model = nerfpp::model::Model::load(std::path::Path::new(model)).expect("model");
+    let ds = nerfpp::scene::formats::read(
+        std::path::Path::new(data),
+        nerfpp::scene::formats::Format::Auto,
+        &Default::default(),
+    )
+    .expect("data");
+    let k = Knobs::from_flags(flags).expect("FLAGS as render --fast prints them");
+    let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
+    let base = nerfpp::nerf::RenderOptions {
+        all_levels: false,
+        numeric: model.numeric_mode(),
+        ..Default::default()
+    };
+    let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &base).expect("renderer");
+    let designs: Vec<(String, (CheckDesign, f64))> = std::env::var("DESIGNS")
+        .ok()
+        .map(|s| {
+            s.split(';')
+                .filter(|d| !d.is_empty())
+                .map(|d| (d.to_string(), parse(d)))
+                .collect()
+        })
+        .unwrap_or_else(|| vec![("default".into(), (CheckDesign::default(), check::BOUND_Z))]);
+    let budget = nerfpp::nerf::fast::DEFAULT_MIN_PSNR;
+    let mut totals = vec![(0usize, 0usize, 0usize, 0.0f64); designs.len()];
+    let limit: usize = std::env::var("LIMIT").map_or(usize::MAX, |v| v.parse().expect("LIMIT"));
+    let views = &ds.splits[split][..ds.splits[split].len().min(limit)];
+    for view in views {
+        let cam = view.camera();
+        let rays = cam.rays(1e-4);
+        let exact = r.render(&rays, &base).expect("exact").levels.remove(0);
+        let fast = r
+            .render(&rays, &k.apply(&base))
+            .expect("fast")
+            .levels
+            .remove(0);
+        let truth = nerfpp::metrics::psnr(&fast.rgb, &exact.rgb, None).expect("psnr");
+        let pixels = cam.width * cam.height;
+        if std::env::var("DIAG").is_ok() {
+            diagnose((cam.width, cam.height), &fast, &exact);
+        }
+        for (t, (name, (design, z))) in totals.iter_mut().zip(&designs) {
+            let (mut covered, mut within, mut rays_sum, mut false_accept) = (0, 0, 0, 0);
+            let mut gap = 0.0;
+            for index in 0..trials {
+                let est = design.simulate(
+                    (cam.width, cam.height),
+                    &fast,
+                    &exact.rgb,
+                    speedup,
+                    *z,
+                    index,
+                );
+                covered += usize::from(est.psnr_lower <= truth);
+                within += usize::from((est.psnr - truth).abs() <= 1.0);
+                rays_sum += est.rays;
+                gap += (est.psnr - est.psnr_lower) / trials as f64;
+                false_accept += usize::from(truth < budget && est.psnr_lower >= budget);
+            }
+            let share = rays_sum as f64 / trials as f64 / pixels as f64;
+            println!(
+                "{} {name}: truth {truth:.2} dB; bound covers {:.1} %, within 1 dB {:.1} %, {:.0} rays ({:.1} % of the pixels), bound {gap:.2} dB under the estimate{}",
+                view.name,
+                100.0 * covered as f64 / trials as f64,
+                100.0 * within as f64 / trials as f64,
+                rays_sum as f64 / trials as f64,
+                100.0 * share,
+                if truth < budget {
+                    format!(", accepted at {budget} dB in {false_accept} of {trials}")
+                } else {
+                    String::new()
+                }
+            );
+            t.0 += covered;
+            t.1 += within;
+            t.2 += trials as usize;
+            t.3 += share;
+        }
+    }
+    let views = views.len().max(1) as f64;
+    for ((name, _), t) in designs.iter().zip(&totals) {
+        println!(
+            "all {name}: bound covers {:.1} %, within 1 dB {:.1} %, {:.1} % of the pixels",
+            100.0 * t.0 as f64 / t.2 as f64,
+            100.0 * t.1 as f64 / t.2 as f64,
+            100.0 * t.3 / views
+        );
+    }
+}
+
+/// A design as `share=S,z=Z` (either part may be left out: the default's).
+fn parse(s: &str) -> (CheckDesign, f64) {
+    let mut d = CheckDesign::default();
+    let mut z = check::BOUND_Z;
+    for kv in s.split(',') {
+        match kv.split_once('=') {
+            Some(("share", v)) => d.proxy_share = v.parse().expect("share"),
+            Some(("z", v)) => z = v.parse().expect("z"),
+            _ if kv == "default" => {}
+            _ => panic!("DESIGNS: {kv}: share=S or z=Z"),
+        }
+    }
+    (d, z)
+}
+
+/// Where a frame's worst pixels sit against the check's proxy: each one's share of the
+/// squared error, its proxy's rank (0 = the most marked pixel), its opacity and position.
+fn diagnose(
+    (w, h): (usize, usize),
+    fast: &nerfpp::output::LevelOutput,
+    exact: &nerfpp::output::LevelOutput,
+) {
+    let proxy = nerfpp::nerf::check::edge_proxy(&fast.rgb, &fast.fg_weights_sum, w, h);
+    let d: Vec<f64> = fast
+        .rgb
+        .iter()
+        .zip(&exact.rgb)
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
+        .collect();
+    let total: f64 = d.iter().sum();
+    let mut by_p: Vec<usize> = (0..w * h).collect();
+    by_p.sort_by(|&a, &b| proxy[b].total_cmp(&proxy[a]));
+    let mut rank = vec![0; w * h];
+    for (r, &i) in by_p.iter().enumerate() {
+        rank[i] = r;
+    }
+    let mut by_d: Vec<usize> = (0..w * h).collect();
+    by_d.sort_by(|&a, &b| d[b].total_cmp(&d[a]));
+    for &i in &by_d[..12] {
+        println!(
+            "  pixel ({}, {}): {:.1} % of the error, proxy rank {} ({:.3}), opacity fast {:.3} exact {:.3}, bg_lambda {:.3}",
+            i % w,
+            i / w,
+            100.0 * d[i] / total,
+            rank[i],
+            proxy[i],
+            fast.fg_weights_sum[i],
+            exact.fg_weights_sum[i],
+            exact.bg_lambda[i]
+        );
+    }
+    let held = |share: f64| {
+        by_p[..(share * (w * h) as f64) as usize]
+            .iter()
+            .map(|&i| d[i])
+            .sum::<f64>()
+            / total
+    };
+    println!(
+        "  the proxy's top 1 / 5 / 20 % hold {:.0} / {:.0} / {:.0} % of the error",
+        100.0 * held(0.01),
+        100.0 * held(0.05),
+        100.0 * held(0.2)
+    );
+}
