@@ -162,7 +162,7 @@ for kind, extra in [("exact", []), ("fast", ["--fast"])]:
         if kind == "fast":
             note += f", kept {frames[0]['flags'] if frames else '?'}"
             if est:
-                note += f", estimated {est['psnr']:.1f} dB to exact (95 % bound {est['psnr_lower']:.1f})"
+                note += f", estimated {est['psnr']:.1f} dB to exact (lower bound {est['psnr_lower']:.1f})"
         row("frame", f"{fw}x{fh} {fcfg} {kind}", f"{note}; {fr.get('peak_device_bytes', 0) / 2**20:.0f} MiB peak ({secs:.1f} s with start-up)")
     except (OSError, ValueError, KeyError, TypeError, IndexError):
         row("frame", f"{fw}x{fh} {fcfg} {kind}", f"failed (exit {rc}, see frame_{kind}.txt)")

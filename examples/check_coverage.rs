@@ -1,8 +1,8 @@
 //! How often a frame check's bound covers the truth and its estimate lands within 1 dB, over
 //! many draws, on every view of a split: each view is rendered once exactly and once with a
 //! knob set, and the check's draws are then simulated from the two full renders (a check's
-//! exact rays are the exact render's pixels bit for bit), so hundreds of checks cost no
-//! rendering. Prints one line per view and design, and the totals.
+//! exact rays are the exact render's pixels bit for bit: `tests/render_job.rs` checks that the
+//! simulated check is the job's own), so hundreds of checks cost no rendering. Prints one line per view and design, and the totals.
 //!
 //! `cargo run --example check_coverage -- MODEL DATA SPLIT "FLAGS" [TRIALS] [SPEEDUP]`, FLAGS as
 //! `render --fast` prints them, TRIALS draws per view (default 400), SPEEDUP the frame's

@@ -276,3 +276,61 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("positive"));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// The study of the check (`CheckDesign::simulate`, `examples/check_coverage.rs`) draws its
+/// checks from one full exact render: it is the job's own check only where a check's exact
+/// rays render as the full frame's pixels, bit for bit. Checked on a frame with content at
+/// the size the study ran at, with the set that errs most (its first draws are imprecise, so
+/// a second draw joins them).
+#[test]
+fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
+    let Some(gpu) = gpu() else { return };
+    let model = official_model();
+    let base = options(&model);
+    let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
+    let cam = turning_path(3, 96, 72)[2].camera();
+    let exact = r
+        .render(&cam.rays(1e-4), &base)
+        .expect("exact")
+        .levels
+        .remove(0)
+        .rgb;
+    // The aggressive set's error is spread (its first draws suffice); the probe's usual set
+    // errs on a few silhouette pixels (they do not).
+    let usual = Knobs::from_flags(
+        "--early-stop 0.01 --segment 8 --empty-below 0.1 --empty-below-bg 2 --empty-grid 32 --adaptive-samples 32",
+    )
+    .expect("flags");
+    let mut grown = 0;
+    for k in [aggressive(), usual] {
+        let out = r.render(&cam.rays(1e-4), &k.apply(&base)).expect("fast");
+        let plan = job::Plan {
+            chain: vec![k, Knobs::exact()],
+            min_psnr: 45.0,
+            z: nerfpp::nerf::check::BOUND_Z,
+            check_rays: None,
+            speedup: 1.7,
+            design: Default::default(),
+        };
+        for index in 0..4 {
+            let frame = job::Frame {
+                camera: &cam,
+                min_depth: 1e-4,
+                index,
+                name: "frame",
+            };
+            let got = job::check(&mut r, &frame, &base, &plan, &out, 0).expect("check");
+            let want = plan.design.simulate(
+                (cam.width, cam.height),
+                &out.levels[0],
+                &exact,
+                plan.speedup,
+                plan.z,
+                index as u64,
+            );
+            assert_eq!(got, want, "{}: check {index}", k.flags());
+            grown += usize::from(got.rays > nerfpp::nerf::check::MIN_CHECK_RAYS);
+        }
+    }
+    assert!(grown > 0, "a second draw joined some of the checks");
+}

@@ -137,8 +137,11 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     if let Some(rec) = record {
         match rec.estimate {
             Some(e) => println!(
-                "checked: {}; estimated PSNR to exact {:.2} dB (95 % bound {:.2} dB, {} exact rays, {:.1} % of the time){}",
+                "checked: {}; estimated PSNR to exact {:.2} dB ({} bound {:.2} dB, {} exact rays, {:.1} % of the time){}",
                 rec.flags,
+                nerfpp::nerf::job::confidence_words(
+                    plan.as_ref().map_or(nerfpp::nerf::check::BOUND_Z, |(p, _)| p.z)
+                ),
                 e.psnr,
                 e.psnr_lower,
                 e.rays,
@@ -240,11 +243,12 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         .map(|p| nerfpp::nerf::job::summarise(&report.records, p.min_psnr, p.z));
     if let Some(c) = &check {
         println!(
-            "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest 95 % bound {}); the checks took {:.1} % of the time",
+            "checked: {} frames, {} fell back to a milder set ({} rendered exactly); lowest estimated PSNR to exact {} (lowest {} bound {}); the checks took {:.1} % of the time",
             c.frames,
             c.fell_back,
             c.exact,
             c.min_psnr_estimate.map_or("-".into(), |x| format!("{x:.2} dB")),
+            nerfpp::nerf::job::confidence_words(plan.as_ref().map_or(nerfpp::nerf::check::BOUND_Z, |p| p.z)),
             c.min_psnr_lower.map_or("-".into(), |x| format!("{x:.2} dB")),
             100.0 * c.check_share
         );

@@ -219,7 +219,7 @@ pub struct RenderTuning {
     /// level's density lattice, per-ray importance counts, combined); the fastest whose PSNR
     /// to the exact render is at least `--min-psnr` is used (the exact render where none is).
     /// `render --path` then checks every frame: a random subset of its pixels (stratified over
-    /// the image, leaning on the render's edges, where errors sit) is rendered exactly, and a frame whose estimated PSNR to exact has a 95 % lower bound
+    /// the image, leaning on the render's edges, where errors sit) is rendered exactly, and a frame whose estimated PSNR to exact has a 99 % lower bound
     /// under the budget is rendered again with a milder set, ultimately exactly; render.json
     /// holds each frame's knobs, estimate, bound and seconds. The probe's table goes to stderr
     /// and into the job's JSON summary. Overrides the knob flags above.

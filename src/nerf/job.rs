@@ -296,10 +296,15 @@ pub fn summarise(records: &[FrameRecord], min_psnr: f64, z: f64) -> Summary {
         min_psnr_lower: min(|e| e.psnr_lower),
         check_share: if checks + frames > 0.0 { checks / (checks + frames) } else { 0.0 },
         guarantee: format!(
-            "every frame either rendered exactly or with an estimated PSNR to the exact render whose one-sided {:.0} % lower bound (normal approximation, z = {z:.3}, from a random subset of its pixels, stratified and leaning on the render's edges, rendered exactly) is ≥ {min_psnr} dB",
-            100.0 * normal_cdf(z)
+            "every frame either rendered exactly or with an estimated PSNR to the exact render whose one-sided {} lower bound (normal approximation, z = {z:.3}, from a random subset of its pixels, stratified and leaning on the render's edges, rendered exactly) is ≥ {min_psnr} dB",
+            confidence_words(z)
         ),
     }
+}
+
+/// The one-sided confidence of a bound at `z` in words ("99 %"), as the reports print it.
+pub fn confidence_words(z: f64) -> String {
+    format!("{:.0} %", 100.0 * normal_cdf(z))
 }
 
 /// Φ(z), by the Abramowitz–Stegun 7.1.26 erf (|error| < 1.5e-7): for the report's words only.
