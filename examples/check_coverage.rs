@@ -2,11 +2,14 @@
 //! many draws, on every view of a split: each view is rendered once exactly and once with a
 //! knob set, and the check's draws are then simulated from the two full renders (a check's
 //! exact rays are the exact render's pixels bit for bit: `tests/render_job.rs` checks that the
-//! simulated check is the job's own), so hundreds of checks cost no rendering. Prints one line per view and design, and the totals.
+//! simulated check is the job's own), so hundreds of checks cost no rendering. Prints one line
+//! per view and design, and the totals.
 //!
 //! `cargo run --example check_coverage -- MODEL DATA SPLIT "FLAGS" [TRIALS] [SPEEDUP]`, FLAGS as
 //! `render --fast` prints them, TRIALS draws per view (default 400), SPEEDUP the frame's
 //! speed-up that sizes the check (default 1.7, the probe's usual one on the built-in scene).
+
+mod common;
 
 use nerfpp::nerf::check::{self, CheckDesign};
 use nerfpp::nerf::fast::Knobs;
@@ -20,20 +23,10 @@ fn main() {
     let (model, data, split, flags) = (&a[1], &a[2], &a[3], &a[4]);
     let trials: u64 = a.get(5).map_or(400, |s| s.parse().expect("TRIALS"));
     let speedup: f64 = a.get(6).map_or(1.7, |s| s.parse().expect("SPEEDUP"));
-    let model = nerfpp::model::Model::load(std::path::Path::new(model)).expect("model");
-    let ds = nerfpp::scene::formats::read(
-        std::path::Path::new(data),
-        nerfpp::scene::formats::Format::Auto,
-        &Default::default(),
-    )
-    .expect("data");
+    let (model, ds) = common::model_and_data(model, data);
     let k = Knobs::from_flags(flags).expect("FLAGS as render --fast prints them");
     let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
-    let base = nerfpp::nerf::RenderOptions {
-        all_levels: false,
-        numeric: model.numeric_mode(),
-        ..Default::default()
-    };
+    let base = common::exact_options(&model);
     let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &base).expect("renderer");
     let designs: Vec<(String, (CheckDesign, f64))> = std::env::var("DESIGNS")
         .ok()

@@ -7,6 +7,8 @@
 //! knob set's as `render --fast` prints them (e.g. `--early-stop 0.01 --segment 8
 //! --adaptive-samples 32`).
 
+mod common;
+
 use nerfpp::nerf::check;
 use nerfpp::nerf::fast::Knobs;
 
@@ -16,24 +18,14 @@ fn main() {
         eprintln!("usage: check_error MODEL DATA SPLIT FRAME FLAGS");
         std::process::exit(2);
     };
-    let model = nerfpp::model::Model::load(std::path::Path::new(model)).expect("model");
-    let ds = nerfpp::scene::formats::read(
-        std::path::Path::new(data),
-        nerfpp::scene::formats::Format::Auto,
-        &Default::default(),
-    )
-    .expect("data");
+    let (model, ds) = common::model_and_data(model, data);
     let view = ds.splits[split]
         .iter()
         .find(|v| &v.name == frame)
         .expect("frame");
     let k = Knobs::from_flags(flags).expect("FLAGS as render --fast prints them");
     let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
-    let base = nerfpp::nerf::RenderOptions {
-        all_levels: false,
-        numeric: model.numeric_mode(),
-        ..Default::default()
-    };
+    let base = common::exact_options(&model);
     let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &base).expect("renderer");
     let cam = view.camera();
     let rays = cam.rays(1e-4);

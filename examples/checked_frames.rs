@@ -10,6 +10,8 @@
 //!
 //! `cargo run --example checked_frames -- MODEL DATA SPLIT FAST_DIR`
 
+mod common;
+
 use nerfpp::nerf::fast::Knobs;
 
 fn main() {
@@ -18,23 +20,13 @@ fn main() {
         eprintln!("usage: checked_frames MODEL DATA SPLIT FAST_DIR");
         std::process::exit(2);
     };
-    let model = nerfpp::model::Model::load(std::path::Path::new(model)).expect("model");
-    let ds = nerfpp::scene::formats::read(
-        std::path::Path::new(data),
-        nerfpp::scene::formats::Format::Auto,
-        &Default::default(),
-    )
-    .expect("data");
+    let (model, ds) = common::model_and_data(model, data);
     let job: serde_json::Value = serde_json::from_slice(
         &std::fs::read(std::path::Path::new(dir).join("render.json")).expect("render.json"),
     )
     .expect("render.json parses");
     let ctx = nerfpp::gpu::Context::new(&Default::default()).expect("device");
-    let base = nerfpp::nerf::RenderOptions {
-        numeric: model.numeric_mode(),
-        all_levels: false,
-        ..Default::default()
-    };
+    let base = common::exact_options(&model);
     let mut r = nerfpp::nerf::Renderer::new(&ctx, &model, &base).expect("renderer");
     println!(
         "frame   measured  estimate  bound  error of the estimate  s exact  s kept + check  knobs"
