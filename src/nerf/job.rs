@@ -142,10 +142,11 @@ pub fn render_frame(
     Err(RenderError::EmptyPlan)
 }
 
-/// The check of one approximate render `out` of `frame` (its `attempt`-th): pixels drawn
-/// along the render's edges ([`edge_proxy`], [`proxy_draws`]; keyed by the frame and the
-/// attempt), rendered exactly, and the frame's error estimated from them; where that
-/// estimate is less precise than the check aims at, a second draw adds to it
+/// The check of one approximate render `out` of `frame` (its `attempt`-th, by
+/// [`CheckDesign::run`]): pixels drawn along the render's edges
+/// ([`crate::nerf::check::edge_proxy`]; keyed by the frame and the attempt), rendered exactly,
+/// and the frame's error estimated from them; where that estimate is less precise than the
+/// check aims at, a second draw adds to it
 /// ([`extension_rays`]; not where the plan fixes the check's size), an independent draw of
 /// the same density. (Leaning the second draw on the neighbourhoods of the first one's errors
 /// as well was measured and lost: on the official-trained built-in scene's test view 0049, 20
