@@ -82,7 +82,6 @@ fn main() {
         z: check::Z_95,
         check_rays: None,
         speedup: 1.7,
-        design: Default::default(),
     };
     let out = r.render(&rays, &k.apply(&base)).expect("fast");
     let est: Vec<check::Estimate> = (0..20)

@@ -123,7 +123,6 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
         z: nerfpp::nerf::check::Z_95,
         check_rays: Some(512),
         speedup: 1.0,
-        design: Default::default(),
     };
     let mut records = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
@@ -200,7 +199,6 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
         z: nerfpp::nerf::check::Z_95,
         check_rays: None,
         speedup: 1.0,
-        design: Default::default(),
     };
     let frame = job::Frame {
         camera: &cam,
@@ -310,7 +308,6 @@ fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
             z: nerfpp::nerf::check::BOUND_Z,
             check_rays: None,
             speedup: 1.7,
-            design: Default::default(),
         };
         for index in 0..4 {
             let frame = job::Frame {
@@ -320,7 +317,7 @@ fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
                 name: "frame",
             };
             let got = job::check(&mut r, &frame, &base, &plan, &out, 0).expect("check");
-            let want = plan.design.simulate(
+            let want = nerfpp::nerf::check::CheckDesign::default().simulate(
                 (cam.width, cam.height),
                 &out.levels[0],
                 &exact,

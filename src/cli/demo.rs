@@ -218,7 +218,6 @@ fn fast_pass(
         z: nerfpp::nerf::check::BOUND_Z,
         check_rays: None,
         speedup: probe.speedup,
-        design: Default::default(),
     };
     let mut ladder = nerfpp::nerf::job::Ladder::default();
     let pass = render_pass(renderer, path, truth, dir, "fast", &mut |r, i, v| {

@@ -67,7 +67,6 @@ pub fn plan_job(
             z: check::BOUND_Z,
             check_rays: None,
             speedup,
-            design: Default::default(),
         },
         p,
     )))

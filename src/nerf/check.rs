@@ -83,8 +83,9 @@ pub fn extension_rays(first: &Estimate, pixels: usize, speedup: f64) -> usize {
     (want.min(cap as f64) as usize).saturating_sub(first.rays)
 }
 
-/// How a frame's check draws its pixels ([`Population`]).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+/// How a frame's check draws its pixels ([`Population`]). A job checks with the default; the
+/// study of the check (`examples/check_coverage.rs`) compares others.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CheckDesign {
     /// The share of the draw density placed by [`edge_proxy`] (the rest is uniform).
     pub proxy_share: f64,
@@ -99,23 +100,27 @@ impl Default for CheckDesign {
 }
 
 impl CheckDesign {
-    /// One frame's check (`frame` the approximate render's last level, what the proxy reads):
-    /// `first` pixels drawn from the frame's population, rendered exactly by `exact_at` (the
-    /// colours of the pixels it is given, in order); then, where `grow` asks for more after
-    /// the first estimate, a second, independent draw of the same population (`seed` keys
-    /// both).
+    /// One frame's check (`frame` the approximate render's last level, what the proxy reads,
+    /// rendered `speedup` times faster than exactly): [`check_rays_for`] pixels (or `fixed`)
+    /// drawn from the frame's population, rendered exactly by `exact_at` (the colours of the
+    /// pixels it is given, in order); then, unless `fixed`, where the first estimate is less
+    /// precise than [`TARGET_REL_SE`], a second, independent draw of the same population of
+    /// [`extension_rays`] pixels (`seed` keys both).
     #[allow(clippy::too_many_arguments)]
     pub fn run<E>(
         &self,
         (width, height): (usize, usize),
         frame: &crate::output::LevelOutput,
-        first: usize,
-        grow: impl Fn(&Estimate) -> usize,
+        fixed: Option<usize>,
+        speedup: f64,
         seed: u64,
         z: f64,
         mut exact_at: impl FnMut(&[usize]) -> Result<Vec<[f64; 3]>, E>,
     ) -> Result<Estimate, E> {
         let pixels = width * height;
+        let first = fixed
+            .unwrap_or_else(|| check_rays_for(pixels, speedup))
+            .min(pixels);
         let approx = &frame.rgb;
         let proxy = edge_proxy(approx, &frame.fg_weights_sum, width, height);
         let pop = Population::new(width, height, &proxy, self.proxy_share);
@@ -127,7 +132,11 @@ impl CheckDesign {
         };
         let one = take(pop.draw(first, seed))?;
         let est = estimate_parts(&[part(&one)], pixels, z);
-        let more = grow(&est);
+        let more = if fixed.is_some() {
+            0
+        } else {
+            extension_rays(&est, pixels, speedup)
+        };
         if more == 0 {
             return Ok(est);
         }
@@ -147,12 +156,11 @@ impl CheckDesign {
         z: f64,
         index: u64,
     ) -> Estimate {
-        let pixels = size.0 * size.1;
         let run = self.run::<std::convert::Infallible>(
             size,
             frame,
-            check_rays_for(pixels, speedup),
-            |e| extension_rays(e, pixels, speedup),
+            None,
+            speedup,
             index << 16,
             z,
             |px| Ok(px.iter().map(|&p| exact[p]).collect()),
@@ -234,7 +242,6 @@ pub struct Part<'a> {
 /// mean weighted by size is), its variance Σ n_i² v_i / (Σ n_i)², the skew from all y_j.
 pub fn estimate_parts(parts: &[Part<'_>], pixels: usize, z: f64) -> Estimate {
     let total = pixels.max(1) as f64;
-    let sq = |a: &[f64; 3], e: &[f64; 3]| (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
     let ys: Vec<Vec<f64>> = parts
         .iter()
         .map(|p| {
@@ -242,7 +249,10 @@ pub fn estimate_parts(parts: &[Part<'_>], pixels: usize, z: f64) -> Estimate {
                 .iter()
                 .zip(p.exact)
                 .zip(&p.check.draws)
-                .map(|((a, e), d)| sq(a, e) / (total * d.q.max(f64::MIN_POSITIVE)))
+                .map(|((a, e), d)| {
+                    let sq = (0..3).map(|c| (a[c] - e[c]).powi(2)).sum::<f64>() / 3.0;
+                    sq / (total * d.q.max(f64::MIN_POSITIVE))
+                })
                 .collect()
         })
         .collect();

@@ -18,7 +18,7 @@
 //! record holds the estimate, the bound, the set used, the sets that failed before it, and
 //! the seconds of the frame and of its check.
 
-use crate::nerf::check::{check_rays_for, extension_rays, rays_at, CheckDesign, Estimate};
+use crate::nerf::check::{rays_at, CheckDesign, Estimate};
 use crate::nerf::fast::Knobs;
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::RenderOutput;
@@ -60,7 +60,7 @@ pub struct FrameRecord {
 
 /// A checked job's plan: the knob sets to try on each frame, first to last (the last one
 /// should be [`Knobs::exact`], which is accepted without a check), the budget in dB, `z`, and
-/// the pixels to check per frame (None: [`check_rays_for`] each frame).
+/// the pixels to check per frame (None: [`crate::nerf::check::check_rays_for`] each frame).
 #[derive(Clone, Debug)]
 pub struct Plan {
     pub chain: Vec<Knobs>,
@@ -69,8 +69,6 @@ pub struct Plan {
     pub check_rays: Option<usize>,
     /// The first set's speed-up over the exact render (sizes the check).
     pub speedup: f64,
-    /// How each frame's check draws its pixels.
-    pub design: CheckDesign,
 }
 
 /// One frame of a job: its camera and the near bound of its rays.
@@ -146,9 +144,8 @@ pub fn render_frame(
 /// [`CheckDesign::run`]): pixels drawn along the render's edges
 /// ([`crate::nerf::check::edge_proxy`]; keyed by the frame and the attempt), rendered exactly,
 /// and the frame's error estimated from them; where that estimate is less precise than the
-/// check aims at, a second draw adds to it
-/// ([`extension_rays`]; not where the plan fixes the check's size), an independent draw of
-/// the same density. (Leaning the second draw on the neighbourhoods of the first one's errors
+/// check aims at, a second draw adds to it ([`crate::nerf::check::extension_rays`]; not where
+/// the plan fixes the check's size), an independent draw of the same density. (Leaning the second draw on the neighbourhoods of the first one's errors
 /// as well was measured and lost: on the official-trained built-in scene's test view 0049, 20
 /// checks of about 600 rays each came within 1 dB in 4 of 20 against 15 of 20.)
 pub fn check(
@@ -160,25 +157,14 @@ pub fn check(
     attempt: usize,
 ) -> Result<Estimate, RenderError> {
     let cam = frame.camera;
-    let pixels = cam.width * cam.height;
     let level = out.levels.last().ok_or(RenderError::NoLevel)?;
-    let n = plan
-        .check_rays
-        .unwrap_or_else(|| check_rays_for(pixels, plan.speedup))
-        .min(pixels);
     let exact_opts = Knobs::exact().apply(base);
     let seed = (frame.index as u64) << 16 | (attempt as u64) << 8;
-    plan.design.run(
+    CheckDesign::default().run(
         (cam.width, cam.height),
         level,
-        n,
-        |est| {
-            if plan.check_rays.is_some() {
-                0
-            } else {
-                extension_rays(est, pixels, plan.speedup)
-            }
-        },
+        plan.check_rays,
+        plan.speedup,
         seed,
         plan.z,
         |px| {
@@ -342,7 +328,6 @@ mod tests {
             z: Z_95,
             check_rays: None,
             speedup: 2.0,
-            design: Default::default(),
         };
         let rec = |tries: usize| FrameRecord {
             name: String::new(),
