@@ -83,6 +83,12 @@ pub fn extension_rays(first: &Estimate, pixels: usize, speedup: f64) -> usize {
     (want.min(cap as f64) as usize).saturating_sub(first.rays)
 }
 
+/// The key of a frame's check: its frame's index and the attempt (the knob set tried), one
+/// seed for both of its draws ([`CheckDesign::run`]).
+pub fn check_seed(index: u64, attempt: u64) -> u64 {
+    index << 16 | attempt << 8
+}
+
 /// How a frame's check draws its pixels ([`Population`]). A job checks with the default; the
 /// study of the check (`examples/check_coverage.rs`) compares others.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -161,7 +167,7 @@ impl CheckDesign {
             frame,
             None,
             speedup,
-            index << 16,
+            check_seed(index, 0),
             z,
             |px| Ok(px.iter().map(|&p| exact[p]).collect()),
         );

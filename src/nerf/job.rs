@@ -18,7 +18,7 @@
 //! record holds the estimate, the bound, the set used, the sets that failed before it, and
 //! the seconds of the frame and of its check.
 
-use crate::nerf::check::{rays_at, CheckDesign, Estimate};
+use crate::nerf::check::{check_seed, rays_at, CheckDesign, Estimate};
 use crate::nerf::fast::Knobs;
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::RenderOutput;
@@ -145,9 +145,10 @@ pub fn render_frame(
 /// ([`crate::nerf::check::edge_proxy`]; keyed by the frame and the attempt), rendered exactly,
 /// and the frame's error estimated from them; where that estimate is less precise than the
 /// check aims at, a second draw adds to it ([`crate::nerf::check::extension_rays`]; not where
-/// the plan fixes the check's size), an independent draw of the same density. (Leaning the second draw on the neighbourhoods of the first one's errors
-/// as well was measured and lost: on the official-trained built-in scene's test view 0049, 20
-/// checks of about 600 rays each came within 1 dB in 4 of 20 against 15 of 20.)
+/// the plan fixes the check's size), an independent draw of the same density. (Leaning the
+/// second draw on the neighbourhoods of the first one's errors as well was measured and lost:
+/// on the official-trained built-in scene's test view 0049, 20 checks of about 600 rays each
+/// came within 1 dB in 4 of 20 against 15 of 20.)
 pub fn check(
     r: &mut Renderer,
     frame: &Frame<'_>,
@@ -159,7 +160,7 @@ pub fn check(
     let cam = frame.camera;
     let level = out.levels.last().ok_or(RenderError::NoLevel)?;
     let exact_opts = Knobs::exact().apply(base);
-    let seed = (frame.index as u64) << 16 | (attempt as u64) << 8;
+    let seed = check_seed(frame.index as u64, attempt as u64);
     CheckDesign::default().run(
         (cam.width, cam.height),
         level,
