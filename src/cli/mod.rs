@@ -114,7 +114,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub preset: Option<String>,
     /// The preset's rays per step and learning rate: `default` = what learned fastest per
-    /// second in nerfpp's measurements (tiny: 128 rays at lr 3e-3; small and paper: the
+    /// second in nerfpp's measurements (tiny: 64 rays at lr 3e-3; small and paper: the
     /// official values), `official` = the official loop (1,024 rays at 5e-4), for comparisons.
     /// --rays and --lr override either.
     #[arg(long, value_enum)]

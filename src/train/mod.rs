@@ -289,7 +289,7 @@ fn robust() -> NumericMode {
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
     /// The settings that learned fastest per second in nerfpp's measurements: each step's
-    /// rays drawn from every training image; tiny: 128 rays per step at lr 3e-3
+    /// rays drawn from every training image; tiny: 64 rays per step at lr 3e-3
     /// (docs/PERFORMANCE.md); small and paper keep the official rays and learning rate.
     Default,
     /// The official loop: 1,024 rays per step of one random image, at lr 5e-4
@@ -343,10 +343,11 @@ impl TrainConfig {
             "tiny" => (ModelConfig::tiny(), 5_000),
             _ => return None,
         };
-        // On mold_gold_cape (tiny, 128 px, 5 min, 2-core lavapipe) 128 rays at 3e-3 reached
-        // 15.20 dB; 64 rays 15.01, 256 rays 14.80 (at 5e-3: 14.89); docs/PERFORMANCE.md.
+        // tiny: at the same rays seen (a step's time is linear in its rays), 64 rays per step
+        // learned more than 128 on four real captures and the built-in scene; lr 5e-3 lost
+        // 4.3 dB on mary_rose where 3e-3 held. docs/PERFORMANCE.md, "Settings across captures".
         let (n_rand, lr) = match (schedule, name) {
-            (Schedule::Default, "tiny") => (128, 3e-3),
+            (Schedule::Default, "tiny") => (64, 3e-3),
             _ => (1024, 5e-4),
         };
         // Rays from every image learned faster per step and per second than one image's
@@ -495,7 +496,7 @@ mod schedule_tests {
         let tiny = TrainConfig::preset("tiny").expect("tiny");
         assert_eq!(
             (tiny.n_rand, tiny.lr, tiny.schedule),
-            (128, 3e-3, Schedule::Default)
+            (64, 3e-3, Schedule::Default)
         );
         let off = TrainConfig::preset_with("tiny", Schedule::Official).expect("tiny");
         assert_eq!((off.n_rand, off.lr), (1024, 5e-4));
