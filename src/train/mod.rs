@@ -350,8 +350,8 @@ impl TrainConfig {
             (Schedule::Default, "tiny") => (64, 3e-3),
             _ => (1024, 5e-4),
         };
-        // Rays from every image learned faster per step and per second than one image's
-        // (mold_gold_cape, 5 min: docs/PERFORMANCE.md).
+        // Rays from every image learned more than one image's on every real capture measured
+        // (docs/PERFORMANCE.md, "Settings across captures").
         let rays_from = match schedule {
             Schedule::Default => RaySource::All,
             Schedule::Official => RaySource::Image,
