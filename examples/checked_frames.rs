@@ -44,8 +44,12 @@ fn main() {
         let k = Knobs::from_flags(flags).expect("knob flags");
         let rays = view.camera().rays(1e-4);
         let (exact, s_exact) = timed(&mut r, &rays, &base);
-        let kept_opts = k.apply(&base);
-        let (kept, s_kept) = timed(&mut r, &rays, &kept_opts);
+        let t = std::time::Instant::now();
+        let (mut out, _) = k
+            .render(&mut r, &view.camera(), 1e-4, &base, &|_, _| {})
+            .expect("the kept set's render");
+        let kept = out.levels.pop().expect("a level").rgb;
+        let s_kept = t.elapsed().as_secs_f64();
         let checked = f["estimate"]["rays"].as_u64().unwrap_or(0) as usize;
         let s_check = if checked > 0 {
             let at = nerfpp::nerf::check::stratified_pixels(

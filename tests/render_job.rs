@@ -70,6 +70,7 @@ fn aggressive() -> Knobs {
         empty_grid: 32,
         coarse_lattice: true,
         adaptive: 8.0,
+        pixel_interp: 0.0,
     }
 }
 
@@ -186,6 +187,55 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
     assert!(records.last().expect("frames").fell_back || fast[fast.len() - 1] >= budget);
 }
 
+/// `--pixel-interp`: the two-pass render (the lattice, then the pixels whose neighbourhood is
+/// not smooth) is the twin applied to the full render with the same knobs, bit for bit in
+/// every per-ray output, and traces fewer rays; on a frame with content the default tolerance
+/// keeps the exact render's interpolation above the default budget.
+#[test]
+fn an_interpolated_frame_is_its_twin_of_the_full_render() {
+    use nerfpp::nerf::pixel_interp::{interpolate, lattice, DEFAULT_TOL};
+    let Some(gpu) = gpu() else { return };
+    let model = official_model();
+    let base = options(&model);
+    let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
+    let cam = turning_path(3, 48, 36)[2].camera();
+    let (w, h) = (cam.width, cam.height);
+    let usual = Knobs::from_flags(
+        "--early-stop 0.01 --segment 8 --empty-below 0.1 --empty-below-bg 2 --empty-grid 32 --adaptive-samples 32",
+    )
+    .expect("flags");
+    let exact = r.render(&cam.rays(1e-4), &base).expect("exact");
+    for k in [Knobs::exact(), usual] {
+        let full = r.render(&cam.rays(1e-4), &k.apply(&base)).expect("full");
+        let (out, traced) = k
+            .interpolated(DEFAULT_TOL)
+            .render(&mut r, &cam, 1e-4, &base, &|_, _| {})
+            .expect("interpolated");
+        let (twin, twin_traced) = interpolate(&full.levels[0], w, h, DEFAULT_TOL);
+        assert_eq!(out.levels.len(), 1);
+        assert_eq!(out.levels[0], twin, "{}: the render is its twin", k.flags());
+        assert_eq!(traced, twin_traced);
+        assert!(
+            traced > lattice(w, h).len() && traced < w * h,
+            "{}: {traced} of {} rays traced",
+            k.flags(),
+            w * h
+        );
+        assert!(out.mlp_evals_per_ray() < full.mlp_evals_per_ray());
+        let psnr = measured(&out.levels[0].rgb, &exact.levels[0].rgb);
+        eprintln!(
+            "{}: {traced} of {} rays, {:.1} → {:.1} MLP evaluations per pixel, {psnr:.2} dB to exact",
+            k.flags(),
+            w * h,
+            full.mlp_evals_per_ray(),
+            out.mlp_evals_per_ray()
+        );
+        if k == Knobs::exact() {
+            assert!(psnr >= nerfpp::nerf::fast::DEFAULT_MIN_PSNR, "{psnr:.2} dB");
+        }
+    }
+}
+
 #[test]
 fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
     let Some(gpu) = gpu() else { return };
@@ -252,6 +302,35 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
         }
     }
     assert_eq!(j["checked"]["frames"], 4);
+    // The first frame tries the probe's set interpolated first (nerf::job::chain).
+    assert!(
+        frames[0]["attempts"][0]["flags"]
+            .as_str()
+            .is_some_and(|f| f.contains("--pixel-interp 0.08")),
+        "{}",
+        frames[0]
+    );
+    // --pixel-interp alone: no probe, every frame interpolated and checked, none falling back.
+    let out = root.join("interp");
+    let o = render_path_cmd(&data, &out)
+        .args(["--pixel-interp", "0.05"])
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("render.json")).expect("render.json"))
+            .expect("json");
+    assert!(j["fast"].is_null(), "{j}");
+    for f in j["frames"].as_array().expect("per-frame records") {
+        assert_eq!(f["flags"], "--pixel-interp 0.05", "{f}");
+        assert!(f["estimate"]["psnr"].as_f64().is_some(), "{f}");
+        assert!(f["attempts"][0]["rays_traced"].as_u64().expect("traced") < 24 * 18);
+    }
+    let o = render_path_cmd(&data, &root.join("bad-tol"))
+        .args(["--pixel-interp", "2"])
+        .output()
+        .expect("runs");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("[0, 1]"));
     assert!(j["checked"]["guarantee"]
         .as_str()
         .expect("words")

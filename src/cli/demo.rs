@@ -213,7 +213,12 @@ fn fast_pass(
         Some(&image_of),
     )?;
     let plan = nerfpp::nerf::job::Plan {
-        chain: nerfpp::nerf::job::chain(probe.chosen, &probe, 1),
+        chain: nerfpp::nerf::job::chain(
+            probe.chosen,
+            &probe,
+            1,
+            nerfpp::nerf::pixel_interp::DEFAULT_TOL,
+        ),
         min_psnr: probe.min_psnr,
         z: nerfpp::nerf::check::BOUND_Z,
         check_rays: None,

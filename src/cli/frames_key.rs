@@ -36,6 +36,10 @@ impl FramesKey {
             "{tuning:?}|{:?}|{}|{:?}",
             model.config, args.min_depth, args.seconds_per_frame
         ));
+        if let Some(t) = args.pixel_interp {
+            // Appended only where given, so the keys of folders made before the flag hold.
+            h.update(format!("|pixel-interp {t}"));
+        }
         h.update(nerfpp::train::dataset_sha256(views));
         Ok(Self {
             model: args.model.display().to_string(),

@@ -313,6 +313,14 @@ fn positive(s: &str) -> Result<usize, String> {
     }
 }
 
+fn interp_tolerance(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        Ok(_) => Err("must be a tolerance in [0, 1] (colour and opacity span; 0: none)".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 fn positive_seconds(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
@@ -440,6 +448,15 @@ pub struct RenderArgs {
     /// that budget falls back to milder sets.
     #[arg(long, value_name = "S", value_parser = positive_seconds)]
     pub seconds_per_frame: Option<f64>,
+    /// Image-space interpolation: every other pixel of each row and column is rendered, and a
+    /// pixel between them is the mean of its two or four neighbours where they and the next
+    /// rendered pixels out span at most TOL in every colour channel and in foreground opacity
+    /// (elsewhere it is rendered too). Every frame is then checked against exact pixels and its
+    /// estimated PSNR to the exact render reported, as --fast's frames are. With --fast: the
+    /// tolerance its frames try first, falling back to the frame without it under the budget
+    /// (default 0.08; 0: none).
+    #[arg(long, value_name = "TOL", value_parser = interp_tolerance, conflicts_with = "seconds_per_frame")]
+    pub pixel_interp: Option<f32>,
     /// The number of shards of `--shard auto` where the scheduler does not say (Kubernetes:
     /// the Job's `completions`).
     #[arg(long, env = "NERFPP_SHARD_COUNT")]

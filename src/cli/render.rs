@@ -296,9 +296,9 @@ fn job_plan(
             } else {
                 eprintln!("--fast: no knob set pays on this job; rendering it exactly");
             }
-            (Knobs::exact().apply(&opts), None, Some(probe))
+            (Knobs::exact().apply(&opts), None, probe)
         }
-        Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), Some(probe)),
+        Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), probe),
     })
 }
 

@@ -5,17 +5,36 @@ use super::RenderArgs;
 
 /// With `--fast` or `--seconds-per-frame`: probes knob sets on rays spanning the job's frames
 /// (sized to about a tenth of the exact job) and returns the plan every frame follows — the
-/// first set, the milder fallbacks, the exact render — with the probe's figures. None: exact.
+/// first set (interpolated, `--pixel-interp`), the milder fallbacks, the exact render — with
+/// the probe's figures. With `--pixel-interp` alone: the job's knobs interpolated, every frame
+/// checked and none falling back (no probe). None: exact.
 pub fn plan_job(
     args: &RenderArgs,
     renderer: &mut nerfpp::nerf::Renderer,
     cams: &[nerfpp::rays::Camera],
     opts: &nerfpp::nerf::RenderOptions,
-) -> anyhow::Result<Option<(nerfpp::nerf::job::Plan, nerfpp::nerf::fast::Probe)>> {
+) -> anyhow::Result<Option<(nerfpp::nerf::job::Plan, Option<nerfpp::nerf::fast::Probe>)>> {
     use nerfpp::nerf::{check, fast, job};
     let time = args.seconds_per_frame;
-    if cams.is_empty() || !(args.tuning.fast() || time.is_some()) {
+    if cams.is_empty() {
         return Ok(None);
+    }
+    if !(args.tuning.fast() || time.is_some()) {
+        return Ok(match args.pixel_interp {
+            Some(tol) if tol > 0.0 => Some((
+                job::Plan {
+                    chain: vec![fast::Knobs::of(opts).interpolated(tol)],
+                    min_psnr: 0.0,
+                    z: check::BOUND_Z,
+                    check_rays: None,
+                    // Sizes the check: about the speed-up interpolation gives (half the
+                    // pixels rendered).
+                    speedup: 2.0,
+                },
+                None,
+            )),
+            _ => None,
+        });
     }
     let p = args
         .tuning
@@ -55,7 +74,10 @@ pub fn plan_job(
         .iter()
         .find(|r| r.knobs == first)
         .map_or(1.0, |r| r.speedup);
-    let chain = chain.unwrap_or_else(|| job::chain(first, &p, 1));
+    let interp = args
+        .pixel_interp
+        .unwrap_or(nerfpp::nerf::pixel_interp::DEFAULT_TOL);
+    let chain = chain.unwrap_or_else(|| job::chain(first, &p, 1, interp));
     Ok(Some((
         job::Plan {
             chain,
@@ -68,6 +90,6 @@ pub fn plan_job(
             check_rays: None,
             speedup,
         },
-        p,
+        Some(p),
     )))
 }

@@ -218,9 +218,10 @@ pub struct RenderTuning {
     /// exactly and with each knob set (early ray termination, known-empty space, the coarse
     /// level's density lattice, per-ray importance counts, combined); the fastest whose PSNR
     /// to the exact render is at least `--min-psnr` is used (the exact render where none is).
-    /// `render --path` then checks every frame: a random subset of its pixels (stratified over
+    /// `render` then checks every frame: a random subset of its pixels (stratified over
     /// the image, leaning on the render's edges, where errors sit) is rendered exactly, and a frame whose estimated PSNR to exact has a 99 % lower bound
-    /// under the budget is rendered again with a milder set, ultimately exactly; render.json
+    /// under the budget is rendered again with a milder set, ultimately exactly (its first try
+    /// is the set with `--pixel-interp`'s image-space interpolation on top); render.json
     /// holds each frame's knobs, estimate, bound and seconds. The probe's table goes to stderr
     /// and into the job's JSON summary. Overrides the knob flags above.
     #[arg(long)]

@@ -59,6 +59,10 @@ pub struct Knobs {
     pub coarse_lattice: bool,
     /// [`RenderOptions::adaptive`] (per-ray importance counts; 0: off).
     pub adaptive: f32,
+    /// Image-space interpolation's tolerance ([`crate::nerf::pixel_interp`]; 0: off): a
+    /// knob of a whole frame, not of a ray, so [`Knobs::render`] applies it and
+    /// [`Knobs::apply`] cannot.
+    pub pixel_interp: f32,
 }
 
 impl Knobs {
@@ -77,6 +81,43 @@ impl Knobs {
             empty_grid: opts.empty_grid,
             coarse_lattice: opts.coarse_lattice,
             adaptive: opts.adaptive,
+            pixel_interp: 0.0,
+        }
+    }
+
+    /// These knobs with image-space interpolation at `tol`.
+    pub fn interpolated(self, tol: f32) -> Knobs {
+        Knobs {
+            pixel_interp: tol,
+            ..self
+        }
+    }
+
+    /// `camera`'s frame rendered with these knobs over `base`: through
+    /// [`crate::nerf::pixel_interp::render`] where [`Knobs::pixel_interp`] is set, else one
+    /// render of its rays. Returns the render and the rays it traced.
+    pub fn render(
+        &self,
+        r: &mut Renderer,
+        camera: &crate::rays::Camera,
+        min_depth: f32,
+        base: &RenderOptions,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<(crate::output::RenderOutput, usize), RenderError> {
+        let opts = self.apply(base);
+        if self.pixel_interp > 0.0 {
+            crate::nerf::pixel_interp::render(
+                r,
+                camera,
+                min_depth,
+                &opts,
+                self.pixel_interp,
+                progress,
+            )
+        } else {
+            let rays = camera.rays(min_depth);
+            crate::nerf::check_rays(&rays)?;
+            Ok((r.render_with_progress(&rays, &opts, progress)?, rays.len()))
         }
     }
 
@@ -118,6 +159,9 @@ impl Knobs {
         if self.adaptive > 0.0 {
             f.push(format!("--adaptive-samples {}", self.adaptive));
         }
+        if self.pixel_interp > 0.0 {
+            f.push(format!("--pixel-interp {}", self.pixel_interp));
+        }
         if f.is_empty() {
             "exact".into()
         } else {
@@ -146,6 +190,7 @@ impl Knobs {
                 "--empty-below-bg" => k.empty_below_bg = v,
                 "--empty-grid" => k.empty_grid = v as u32,
                 "--adaptive-samples" => k.adaptive = v,
+                "--pixel-interp" => k.pixel_interp = v,
                 _ => return None,
             }
         }
@@ -169,6 +214,7 @@ pub fn candidates(empty_grid: u32) -> Vec<Knobs> {
         empty_grid,
         coarse_lattice: false,
         adaptive: 0.0,
+        pixel_interp: 0.0,
     };
     let lattice = |k: Knobs| Knobs {
         coarse_lattice: true,
@@ -485,7 +531,15 @@ mod tests {
     /// that are not knob flags do not.
     #[test]
     fn flags_read_back_to_their_knobs() {
-        for k in candidates(32).into_iter().chain([Knobs::exact()]) {
+        let interpolated = candidates(32)
+            .into_iter()
+            .chain([Knobs::exact()])
+            .map(|k| k.interpolated(0.08));
+        for k in candidates(32)
+            .into_iter()
+            .chain([Knobs::exact()])
+            .chain(interpolated)
+        {
             assert_eq!(Knobs::from_flags(&k.flags()), Some(k), "{}", k.flags());
         }
         assert_eq!(Knobs::from_flags("--early-stop"), None);

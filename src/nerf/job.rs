@@ -33,7 +33,11 @@ pub struct Attempt {
     pub estimate: Option<Estimate>,
     pub accepted: bool,
     pub seconds: f64,
+    /// MLP evaluations per pixel of the frame.
     pub mlp_evals_per_ray: f64,
+    /// The rays this render traced (fewer than the frame's pixels under
+    /// [`Knobs::pixel_interp`]).
+    pub rays_traced: usize,
 }
 
 /// What one frame of a checked job did.
@@ -92,24 +96,27 @@ pub fn render_frame(
     plan: &Plan,
     progress: &dyn Fn(usize, usize),
 ) -> Result<(RenderOutput, FrameRecord), RenderError> {
-    let cam = frame.camera;
-    let rays = cam.rays(frame.min_depth);
-    crate::nerf::check_rays(&rays)?;
     let mut attempts = Vec::new();
     let (mut seconds, mut check_seconds) = (0.0, 0.0);
     let last = plan.chain.len().saturating_sub(1);
     for (i, knobs) in plan.chain.iter().enumerate() {
-        let opts = knobs.apply(base);
         let t = std::time::Instant::now();
-        let out = r.render_with_progress(&rays, &opts, progress)?;
+        let (out, traced) = knobs.render(r, frame.camera, frame.min_depth, base, progress)?;
         let secs = t.elapsed().as_secs_f64();
         seconds += secs;
         let evals = out.mlp_evals_per_ray();
         let est = if *knobs == Knobs::exact() {
             None
         } else {
+            // The check is sized to a share of this render's time: one that traced fewer
+            // rays than the frame has pixels (interpolation) ran that much faster again.
+            let pixels = frame.camera.width * frame.camera.height;
+            let sized = Plan {
+                speedup: plan.speedup * pixels as f64 / traced.clamp(1, pixels) as f64,
+                ..plan.clone()
+            };
             let t = std::time::Instant::now();
-            let est = check(r, frame, base, plan, &out, i)?;
+            let est = check(r, frame, base, &sized, &out, i)?;
             check_seconds += t.elapsed().as_secs_f64();
             Some(est)
         };
@@ -121,6 +128,7 @@ pub fn render_frame(
             accepted,
             seconds: secs,
             mlp_evals_per_ray: evals,
+            rays_traced: traced,
         });
         if accepted {
             let record = FrameRecord {
@@ -176,33 +184,51 @@ pub fn check(
     )
 }
 
-/// The fallback chain after `first`: the probe's sets within the budget that measured milder
-/// than it (a higher PSNR to exact on the probe), the fastest of them first, then the exact
-/// render. At most `milder` sets are kept between `first` and exact.
-pub fn chain(first: Knobs, probe: &crate::nerf::fast::Probe, milder: usize) -> Vec<Knobs> {
+/// The chain a checked job's frames follow: `first`, then the probe's sets within the budget
+/// that measured milder than it (a higher PSNR to exact on the probe), the fastest of them
+/// first, then the exact render; at most `milder` sets between `first` and exact.
+///
+/// With image-space interpolation (`interp` > 0; [`crate::nerf::pixel_interp::DEFAULT_TOL`]
+/// by default), every one of those sets is tried interpolated, the exact render's included,
+/// and the exact render alone comes last: `first`+i, milder+i, exact+i, exact. The probe's
+/// scattered rays cannot measure interpolation, so each frame's check does. Measured on the
+/// official-trained built-in-scene model (docs/PERFORMANCE.md), interpolation costs 0.5–2.5 dB
+/// of PSNR to exact over the probe's sets and renders about half the pixels, so a set with it
+/// is faster than the same set without and about as close to exact as the next milder set
+/// without it: the exact render interpolated (56–60 dB, about half the exact time) stands
+/// where the mildest set alone stood.
+pub fn chain(
+    first: Knobs,
+    probe: &crate::nerf::fast::Probe,
+    milder: usize,
+    interp: f32,
+) -> Vec<Knobs> {
     let mut v = vec![first];
-    if first == Knobs::exact() {
-        return v;
+    if first != Knobs::exact() {
+        let first_psnr = probe
+            .rows
+            .iter()
+            .find(|r| r.knobs == first)
+            .map_or(f64::NEG_INFINITY, |r| r.psnr_to_exact);
+        let mut rows: Vec<&crate::nerf::fast::ProbeRow> = probe
+            .rows
+            .iter()
+            .filter(|r| {
+                r.within_budget
+                    && r.knobs != first
+                    && r.psnr_to_exact > first_psnr
+                    && r.speedup > 1.0
+                    && r.mlp_evals_per_ray < probe.exact_mlp_evals_per_ray
+            })
+            .collect();
+        rows.sort_by(|a, b| b.speedup.total_cmp(&a.speedup));
+        v.extend(rows.iter().take(milder).map(|r| r.knobs));
+        v.push(Knobs::exact());
     }
-    let first_psnr = probe
-        .rows
-        .iter()
-        .find(|r| r.knobs == first)
-        .map_or(f64::NEG_INFINITY, |r| r.psnr_to_exact);
-    let mut rows: Vec<&crate::nerf::fast::ProbeRow> = probe
-        .rows
-        .iter()
-        .filter(|r| {
-            r.within_budget
-                && r.knobs != first
-                && r.psnr_to_exact > first_psnr
-                && r.speedup > 1.0
-                && r.mlp_evals_per_ray < probe.exact_mlp_evals_per_ray
-        })
-        .collect();
-    rows.sort_by(|a, b| b.speedup.total_cmp(&a.speedup));
-    v.extend(rows.iter().take(milder).map(|r| r.knobs));
-    v.push(Knobs::exact());
+    if interp > 0.0 {
+        v = v.iter().map(|k| k.interpolated(interp)).collect();
+        v.push(Knobs::exact());
+    }
     v
 }
 
@@ -343,6 +369,7 @@ mod tests {
                     accepted: false,
                     seconds: 0.0,
                     mlp_evals_per_ray: 0.0,
+                    rays_traced: 0,
                 })
                 .collect(),
             fell_back: tries > 1,
@@ -360,6 +387,67 @@ mod tests {
             l.update(&plan, &mut rec(1));
         }
         assert_eq!(l.plan(&plan).chain, plan.chain);
+    }
+
+    #[test]
+    fn the_chain_tries_every_set_interpolated_then_exact() {
+        use crate::nerf::fast::{Probe, ProbeRow};
+        let k = |e: f32| Knobs {
+            early_stop: e,
+            segment: 8,
+            ..Knobs::exact()
+        };
+        let row = |knobs: Knobs, speedup: f64, psnr: f64| ProbeRow {
+            knobs,
+            flags: knobs.flags(),
+            seconds: 1.0 / speedup,
+            rays_per_s: speedup,
+            speedup,
+            psnr_to_exact: psnr,
+            psnr_to_truth: None,
+            max_abs_error: 0.0,
+            mlp_evals_per_ray: 100.0 / speedup,
+            grid_seconds: 0.0,
+            within_budget: psnr >= 45.0,
+        };
+        let probe = Probe {
+            rays: 100,
+            min_psnr: 45.0,
+            exact_seconds: 1.0,
+            exact_seconds_after: 1.0,
+            exact_rays_per_s: 100.0,
+            exact_mlp_evals_per_ray: 100.0,
+            exact_psnr_to_truth: None,
+            // Fastest first: 0.1 (chosen), 0.05 (milder, within budget), 0.2 (over budget).
+            rows: vec![
+                row(k(0.1), 2.0, 50.0),
+                row(k(0.05), 1.5, 55.0),
+                row(k(0.2), 3.0, 40.0),
+            ],
+            chosen: k(0.1),
+            chosen_flags: k(0.1).flags(),
+            speedup: 2.0,
+            probe_seconds: 1.0,
+        };
+        let t = 0.08;
+        assert_eq!(
+            chain(k(0.1), &probe, 1, 0.0),
+            vec![k(0.1), k(0.05), Knobs::exact()]
+        );
+        assert_eq!(
+            chain(k(0.1), &probe, 1, t),
+            vec![
+                k(0.1).interpolated(t),
+                k(0.05).interpolated(t),
+                Knobs::exact().interpolated(t),
+                Knobs::exact()
+            ]
+        );
+        assert_eq!(
+            chain(Knobs::exact(), &probe, 1, t),
+            vec![Knobs::exact().interpolated(t), Knobs::exact()]
+        );
+        assert_eq!(chain(Knobs::exact(), &probe, 1, 0.0), vec![Knobs::exact()]);
     }
 
     #[test]

@@ -17,6 +17,7 @@ pub mod level_buffers;
 pub mod occupancy;
 pub mod options;
 pub mod params;
+pub mod pixel_interp;
 pub mod probe_rays;
 pub mod renderer;
 pub mod train_step;
