@@ -74,6 +74,15 @@ fn aggressive() -> Knobs {
     }
 }
 
+/// The set the probe usually picks on the official-trained model's test views: early stop,
+/// the grids, per-ray importance counts at 32 (it errs on a few silhouette pixels).
+fn usual() -> Knobs {
+    Knobs::from_flags(
+        "--early-stop 0.01 --segment 8 --empty-below 0.1 --empty-below-bg 2 --empty-grid 32 --adaptive-samples 32",
+    )
+    .expect("flags")
+}
+
 #[test]
 fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
     let Some(gpu) = gpu() else { return };
@@ -200,12 +209,8 @@ fn an_interpolated_frame_is_its_twin_of_the_full_render() {
     let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
     let cam = turning_path(3, 48, 36)[2].camera();
     let (w, h) = (cam.width, cam.height);
-    let usual = Knobs::from_flags(
-        "--early-stop 0.01 --segment 8 --empty-below 0.1 --empty-below-bg 2 --empty-grid 32 --adaptive-samples 32",
-    )
-    .expect("flags");
     let exact = r.render(&cam.rays(1e-4), &base).expect("exact");
-    for k in [Knobs::exact(), usual] {
+    for k in [Knobs::exact(), usual()] {
         let full = r.render(&cam.rays(1e-4), &k.apply(&base)).expect("full");
         let (out, traced) = k
             .interpolated(DEFAULT_TOL)
@@ -374,12 +379,8 @@ fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
         .rgb;
     // The aggressive set's error is spread (its first draws suffice); the probe's usual set
     // errs on a few silhouette pixels (they do not).
-    let usual = Knobs::from_flags(
-        "--early-stop 0.01 --segment 8 --empty-below 0.1 --empty-below-bg 2 --empty-grid 32 --adaptive-samples 32",
-    )
-    .expect("flags");
     let mut grown = 0;
-    for k in [aggressive(), usual] {
+    for k in [aggressive(), usual()] {
         let out = r.render(&cam.rays(1e-4), &k.apply(&base)).expect("fast");
         let plan = job::Plan {
             chain: vec![k, Knobs::exact()],

@@ -453,8 +453,8 @@ pub struct RenderArgs {
     /// rendered pixels out span at most TOL in every colour channel and in foreground opacity
     /// (elsewhere it is rendered too). Every frame is then checked against exact pixels and its
     /// estimated PSNR to the exact render reported, as --fast's frames are. With --fast: the
-    /// tolerance its frames try first, falling back to the frame without it under the budget
-    /// (default 0.08; 0: none).
+    /// tolerance every knob set of its chain is tried with, a frame under the budget falling
+    /// back along them and last to the exact render without it (default 0.08; 0: none).
     #[arg(long, value_name = "TOL", value_parser = interp_tolerance, conflicts_with = "seconds_per_frame")]
     pub pixel_interp: Option<f32>,
     /// The number of shards of `--shard auto` where the scheduler does not say (Kubernetes:
