@@ -326,6 +326,13 @@ fn render_fast_records_every_frames_check_and_a_time_budget_is_taken() {
         serde_json::from_slice(&std::fs::read(out.join("render.json")).expect("render.json"))
             .expect("json");
     assert!(j["fast"].is_null(), "{j}");
+    // The job's knobs are the set its frames start with, interpolation included.
+    assert_eq!(
+        j["knobs"]["pixel_interp"].as_f64(),
+        Some(0.05f32 as f64),
+        "{}",
+        j["knobs"]
+    );
     for f in j["frames"].as_array().expect("per-frame records") {
         assert_eq!(f["flags"], "--pixel-interp 0.05", "{f}");
         assert!(f["estimate"]["psnr"].as_f64().is_some(), "{f}");

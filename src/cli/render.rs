@@ -257,7 +257,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
         "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
         "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
-        "mlp_evals_per_ray": report.mlp_evals_per_ray, "knobs": Knobs::of(&opts), "fast": probe,
+        "mlp_evals_per_ray": report.mlp_evals_per_ray, "knobs": plan.as_ref().map_or(Knobs::of(&opts), |p| p.chain[0]), "fast": probe,
         "checked": check, "frames": report.records,
     });
     let name = if n > 1 {
