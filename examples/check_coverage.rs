@@ -8,11 +8,17 @@
 //! `cargo run --example check_coverage -- MODEL DATA SPLIT "FLAGS" [TRIALS] [SPEEDUP]`, FLAGS as
 //! `render --fast` prints them, TRIALS draws per view (default 400), SPEEDUP the frame's
 //! speed-up that sizes the check (default 1.7, the probe's usual one on the built-in scene).
+//! An interpolated set (`--pixel-interp TOL` in FLAGS) is its twin's frame, the check sized to
+//! the rays it traced. Environment: `FIXED=N` checks N pixels in one draw instead of the job's
+//! sizing; `PROXIES=1` prints, per view, the share of the error on filled pixels and the
+//! relative standard error an unstratified draw of 360 pixels would have with each of several
+//! densities, the error itself (an oracle no check has) among them; `DIAG=1` the worst pixels.
 
 mod common;
 
 use nerfpp::nerf::check::{self, CheckDesign};
 use nerfpp::nerf::fast::Knobs;
+use nerfpp::nerf::pixel_interp::interpolate;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -39,6 +45,9 @@ fn main() {
         .unwrap_or_else(|| vec![("default".into(), (CheckDesign::default(), check::BOUND_Z))]);
     let budget = nerfpp::nerf::fast::DEFAULT_MIN_PSNR;
     let mut totals = vec![(0usize, 0usize, 0usize, 0.0f64); designs.len()];
+    let fixed: Option<usize> = std::env::var("FIXED")
+        .ok()
+        .map(|v| v.parse().expect("FIXED"));
     let limit: usize = std::env::var("LIMIT").map_or(usize::MAX, |v| v.parse().expect("LIMIT"));
     let views = &ds.splits[split][..ds.splits[split].len().min(limit)];
     for view in views {
@@ -50,23 +59,50 @@ fn main() {
             .expect("fast")
             .levels
             .remove(0);
+        // An interpolated set: its twin (the two-pass render bit for bit), and the check
+        // sized to the rays it traced, as a job sizes it.
+        let set = fast.clone();
+        let (fast, speedup) = if k.pixel_interp > 0.0 {
+            let (l, traced) = interpolate(&fast, cam.width, cam.height, k.pixel_interp);
+            let px = (cam.width * cam.height) as f64;
+            (l, speedup * px / traced.max(1) as f64)
+        } else {
+            (fast, speedup)
+        };
         let truth = nerfpp::metrics::psnr(&fast.rgb, &exact.rgb, None).expect("psnr");
         let pixels = cam.width * cam.height;
         if std::env::var("DIAG").is_ok() {
-            diagnose((cam.width, cam.height), &fast, &exact);
+            diagnose((cam.width, cam.height), &fast, &set, &exact);
+        }
+        if std::env::var("PROXIES").is_ok() {
+            proxies((cam.width, cam.height), &fast, &exact, k.pixel_interp, 360);
         }
         for (t, (name, (design, z))) in totals.iter_mut().zip(&designs) {
             let (mut covered, mut within, mut rays_sum, mut false_accept) = (0, 0, 0, 0);
             let mut gap = 0.0;
             for index in 0..trials {
-                let est = design.simulate(
-                    (cam.width, cam.height),
-                    &fast,
-                    &exact.rgb,
-                    speedup,
-                    *z,
-                    index,
-                );
+                let est = match fixed {
+                    // A check of a fixed size (no second draw): what a given size buys.
+                    Some(n) => design
+                        .run::<std::convert::Infallible>(
+                            (cam.width, cam.height),
+                            &fast,
+                            Some(n),
+                            speedup,
+                            check::check_seed(index, 0),
+                            *z,
+                            |px| Ok(px.iter().map(|&p| exact.rgb[p]).collect()),
+                        )
+                        .unwrap_or_else(|never| match never {}),
+                    None => design.simulate(
+                        (cam.width, cam.height),
+                        &fast,
+                        &exact.rgb,
+                        speedup,
+                        *z,
+                        index,
+                    ),
+                };
                 covered += usize::from(est.psnr_lower <= truth);
                 within += usize::from((est.psnr - truth).abs() <= 1.0);
                 rays_sum += est.rays;
@@ -124,6 +160,7 @@ fn parse(s: &str) -> (CheckDesign, f64) {
 fn diagnose(
     (w, h): (usize, usize),
     fast: &nerfpp::output::LevelOutput,
+    set: &nerfpp::output::LevelOutput,
     exact: &nerfpp::output::LevelOutput,
 ) {
     let proxy = nerfpp::nerf::check::edge_proxy(&fast.rgb, &fast.fg_weights_sum, w, h);
@@ -144,10 +181,11 @@ fn diagnose(
     by_d.sort_by(|&a, &b| d[b].total_cmp(&d[a]));
     for &i in &by_d[..12] {
         println!(
-            "  pixel ({}, {}): {:.1} % of the error, proxy rank {} ({:.3}), opacity fast {:.3} exact {:.3}, bg_lambda {:.3}",
+            "  pixel ({}, {}): {:.1} % of the error ({:.1} % without interpolation), proxy rank {} ({:.3}), opacity fast {:.3} exact {:.3}, bg_lambda {:.3}",
             i % w,
             i / w,
             100.0 * d[i] / total,
+            100.0 * (0..3).map(|c| (set.rgb[i][c] - exact.rgb[i][c]).powi(2)).sum::<f64>() / 3.0 / total,
             rank[i],
             proxy[i],
             fast.fg_weights_sum[i],
@@ -168,4 +206,89 @@ fn diagnose(
         100.0 * held(0.05),
         100.0 * held(0.2)
     );
+}
+
+/// The relative standard error of a check of `n` pixels drawn with density ∝ (1 − s)/N +
+/// s·p/Σp (no strata: an upper bound on the stratified draw's), for squared errors `d`.
+fn rel_se(d: &[f64], p: &[f64], s: f64, n: usize) -> f64 {
+    let nn = d.len() as f64;
+    let ps: f64 = p.iter().sum();
+    let m = d.iter().sum::<f64>() / nn;
+    let mut e2 = 0.0;
+    for (di, pi) in d.iter().zip(p) {
+        let q = (1.0 - s) / nn + if ps > 0.0 { s * pi / ps } else { s / nn };
+        e2 += di * di / (nn * nn * q);
+    }
+    ((e2 - m * m).max(0.0) / n as f64).sqrt() / m
+}
+
+fn proxies(
+    (w, h): (usize, usize),
+    fast: &nerfpp::output::LevelOutput,
+    exact: &nerfpp::output::LevelOutput,
+    tol: f32,
+    n: usize,
+) {
+    use nerfpp::nerf::pixel_interp::{decide, Fill};
+    let d: Vec<f64> = fast
+        .rgb
+        .iter()
+        .zip(&exact.rgb)
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
+        .collect();
+    let total: f64 = d.iter().sum();
+    let fills = decide(w, h, tol as f64, |p| (fast.rgb[p], fast.fg_weights_sum[p]));
+    let filled: f64 = fills
+        .iter()
+        .zip(&d)
+        .filter(|(f, _)| matches!(f, Fill::Mean(_)))
+        .map(|(_, d)| d)
+        .sum();
+    let edge = nerfpp::nerf::check::edge_proxy(&fast.rgb, &fast.fg_weights_sum, w, h);
+    let span: Vec<f64> = fills
+        .iter()
+        .enumerate()
+        .map(|(p, f)| match f {
+            Fill::Mean(c) => {
+                let mut s = 0.0f64;
+                for k in 0..4 {
+                    let v = |q: usize| {
+                        if k < 3 {
+                            fast.rgb[q][k]
+                        } else {
+                            fast.fg_weights_sum[q]
+                        }
+                    };
+                    let lo = c.iter().map(|&q| v(q)).fold(f64::INFINITY, f64::min);
+                    let hi = c.iter().map(|&q| v(q)).fold(f64::NEG_INFINITY, f64::max);
+                    s = s.max(hi - lo);
+                }
+                s
+            }
+            _ => edge[p],
+        })
+        .collect();
+    let sq = |v: &[f64]| v.iter().map(|x| x * x).collect::<Vec<_>>();
+    let sqrt_d: Vec<f64> = d.iter().map(|x| x.sqrt()).collect();
+    let uni = vec![1.0; w * h];
+    print!(
+        "  filled pixels hold {:.0} % of the error; rel se at {n}:",
+        100.0 * filled / total
+    );
+    for (name, p) in [
+        ("uniform", &uni),
+        ("edge", &edge),
+        ("edge²", &sq(&edge)),
+        ("span", &span),
+        ("span²", &sq(&span)),
+        ("√d", &sqrt_d),
+        ("d", &d),
+    ] {
+        print!(
+            " {name} {:.2}/{:.2}",
+            rel_se(&d, p, 0.5, n),
+            rel_se(&d, p, 0.8, n)
+        );
+    }
+    println!();
 }

@@ -40,8 +40,11 @@ pub enum Fill {
     /// Rendered in the second pass: its neighbourhood spans more than the tolerance.
     Render,
     /// The mean of these lattice pixels (two or four, row-major indices).
-    Mean(Vec<usize>),
+    Mean(Corners),
 }
+
+/// A filled pixel's corners: two or four, held inline (a 1280x720 frame has ~700,000 of them).
+pub type Corners = smallvec::SmallVec<[usize; 4]>;
 
 fn between(v: usize, n: usize) -> bool {
     v % 2 == 1 && v + 1 < n
@@ -67,8 +70,9 @@ pub fn decide(w: usize, h: usize, tol: f64, value: impl Fn(usize) -> ([f64; 3], 
         }
         let xs: &[usize] = &if bx { [x - 1, x + 1] } else { [x, x] }[..if bx { 2 } else { 1 }];
         let ys: &[usize] = &if by { [y - 1, y + 1] } else { [y, y] }[..if by { 2 } else { 1 }];
-        let mut corners = Vec::with_capacity(4);
-        let mut hood = Vec::with_capacity(12);
+        let mut corners = Corners::new();
+        // Corners and their next lattice pixels out: at most 4 + 4·2.
+        let mut hood = smallvec::SmallVec::<[usize; 12]>::new();
         for &cy in ys {
             for &cx in xs {
                 corners.push(cy * w + cx);
@@ -303,6 +307,9 @@ mod tests {
         assert_eq!(fills[1], Fill::Render);
         // (3, 1) has (0, 0) one step further out; (3, 3) does not.
         assert_eq!(fills[w + 3], Fill::Render);
-        assert_eq!(fills[3 * w + 3], Fill::Mean(vec![12, 14, 22, 24]));
+        assert_eq!(
+            fills[3 * w + 3],
+            Fill::Mean(Corners::from_slice(&[12, 14, 22, 24]))
+        );
     }
 }
