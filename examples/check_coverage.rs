@@ -155,8 +155,22 @@ fn parse(s: &str) -> (CheckDesign, f64) {
     (d, z)
 }
 
+/// Each pixel's squared error to the exact render, the mean over its channels (what a check's
+/// d_j is).
+fn squared_errors(
+    fast: &nerfpp::output::LevelOutput,
+    exact: &nerfpp::output::LevelOutput,
+) -> Vec<f64> {
+    fast.rgb
+        .iter()
+        .zip(&exact.rgb)
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
+        .collect()
+}
+
 /// Where a frame's worst pixels sit against the check's proxy: each one's share of the
-/// squared error, its proxy's rank (0 = the most marked pixel), its opacity and position.
+/// squared error (and without interpolation: `set`, the knob set's own render), its proxy's rank
+/// (0 = the most marked pixel), its opacity and position.
 fn diagnose(
     (w, h): (usize, usize),
     fast: &nerfpp::output::LevelOutput,
@@ -164,12 +178,8 @@ fn diagnose(
     exact: &nerfpp::output::LevelOutput,
 ) {
     let proxy = nerfpp::nerf::check::edge_proxy(&fast.rgb, &fast.fg_weights_sum, w, h);
-    let d: Vec<f64> = fast
-        .rgb
-        .iter()
-        .zip(&exact.rgb)
-        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
-        .collect();
+    let d = squared_errors(fast, exact);
+    let d_set = squared_errors(set, exact);
     let total: f64 = d.iter().sum();
     let mut by_p: Vec<usize> = (0..w * h).collect();
     by_p.sort_by(|&a, &b| proxy[b].total_cmp(&proxy[a]));
@@ -185,7 +195,7 @@ fn diagnose(
             i % w,
             i / w,
             100.0 * d[i] / total,
-            100.0 * (0..3).map(|c| (set.rgb[i][c] - exact.rgb[i][c]).powi(2)).sum::<f64>() / 3.0 / total,
+            100.0 * d_set[i] / total,
             rank[i],
             proxy[i],
             fast.fg_weights_sum[i],
@@ -230,12 +240,7 @@ fn proxies(
     n: usize,
 ) {
     use nerfpp::nerf::pixel_interp::{decide, Fill};
-    let d: Vec<f64> = fast
-        .rgb
-        .iter()
-        .zip(&exact.rgb)
-        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>() / 3.0)
-        .collect();
+    let d = squared_errors(fast, exact);
     let total: f64 = d.iter().sum();
     let fills = decide(w, h, tol as f64, |p| (fast.rgb[p], fast.fg_weights_sum[p]));
     let filled: f64 = fills
