@@ -92,7 +92,8 @@ fn main() {
                 index,
                 name: "",
             };
-            nerfpp::nerf::job::check(&mut r, &f, &base, &plan, &out, 0).expect("check")
+            nerfpp::nerf::job::check(&mut r, &f, &base, &plan, &out, cam.width * cam.height, 0)
+                .expect("check")
         })
         .collect();
     let rays_used = est.iter().map(|e| e.rays).sum::<usize>() / est.len();

@@ -403,7 +403,16 @@ fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
                 index,
                 name: "frame",
             };
-            let got = job::check(&mut r, &frame, &base, &plan, &out, 0).expect("check");
+            let got = job::check(
+                &mut r,
+                &frame,
+                &base,
+                &plan,
+                &out,
+                cam.width * cam.height,
+                0,
+            )
+            .expect("check");
             let want = nerfpp::nerf::check::CheckDesign::default().simulate(
                 (cam.width, cam.height),
                 &out.levels[0],

@@ -27,9 +27,10 @@ pub fn plan_job(
                     min_psnr: 0.0,
                     z: check::BOUND_Z,
                     check_rays: None,
-                    // Sizes the check: about the speed-up interpolation gives (half the
-                    // pixels rendered).
-                    speedup: 2.0,
+                    // The job's own knobs, unmeasured (no probe): no speed-up of their own.
+                    // Interpolation's share is the rays each frame leaves untraced, which
+                    // `job::check` sizes the check by.
+                    speedup: 1.0,
                 },
                 None,
             )),

@@ -71,7 +71,8 @@ pub struct Plan {
     pub min_psnr: f64,
     pub z: f64,
     pub check_rays: Option<usize>,
-    /// The first set's speed-up over the exact render (sizes the check).
+    /// The first set's speed-up over the exact render per ray traced (sizes the check, with
+    /// the rays an interpolated render leaves out: [`check`]).
     pub speedup: f64,
 }
 
@@ -108,15 +109,8 @@ pub fn render_frame(
         let est = if *knobs == Knobs::exact() {
             None
         } else {
-            // The check is sized to a share of this render's time: one that traced fewer
-            // rays than the frame has pixels (interpolation) ran that much faster again.
-            let pixels = frame.camera.width * frame.camera.height;
-            let sized = Plan {
-                speedup: plan.speedup * pixels as f64 / traced.clamp(1, pixels) as f64,
-                ..plan.clone()
-            };
             let t = std::time::Instant::now();
-            let est = check(r, frame, base, &sized, &out, i)?;
+            let est = check(r, frame, base, plan, &out, traced, i)?;
             check_seconds += t.elapsed().as_secs_f64();
             Some(est)
         };
@@ -157,15 +151,22 @@ pub fn render_frame(
 /// second draw on the neighbourhoods of the first one's errors as well was measured and lost:
 /// on the official-trained built-in scene's test view 0049, 20 checks of about 600 rays each
 /// came within 1 dB in 4 of 20 against 15 of 20.)
+///
+/// The check is sized to a share of this render's time: the plan's speed-up, and, where the
+/// render `traced` fewer rays than the frame has pixels (interpolation), that much faster
+/// again.
 pub fn check(
     r: &mut Renderer,
     frame: &Frame<'_>,
     base: &RenderOptions,
     plan: &Plan,
     out: &RenderOutput,
+    traced: usize,
     attempt: usize,
 ) -> Result<Estimate, RenderError> {
     let cam = frame.camera;
+    let pixels = cam.width * cam.height;
+    let speedup = plan.speedup * pixels as f64 / traced.clamp(1, pixels) as f64;
     let level = out.levels.last().ok_or(RenderError::NoLevel)?;
     let exact_opts = Knobs::exact().apply(base);
     let seed = check_seed(frame.index as u64, attempt as u64);
@@ -173,7 +174,7 @@ pub fn check(
         (cam.width, cam.height),
         level,
         plan.check_rays,
-        plan.speedup,
+        speedup,
         seed,
         plan.z,
         |px| {
