@@ -77,11 +77,13 @@ fn main() {
     // The job's own check (its size for this frame at the probe's usual speed-up of 1.7, and
     // its second draw where the first is imprecise), 20 frames' keys.
     let plan = nerfpp::nerf::job::Plan {
-        chain: vec![k, Knobs::exact()],
+        chain: vec![
+            nerfpp::nerf::job::Rung::new(k, 1.7),
+            nerfpp::nerf::job::Rung::exact(),
+        ],
         min_psnr: nerfpp::nerf::fast::DEFAULT_MIN_PSNR,
         z: check::Z_95,
         check_rays: None,
-        speedup: 1.7,
     };
     let out = r.render(&rays, &k.apply(&base)).expect("fast");
     let est: Vec<check::Estimate> = (0..20)

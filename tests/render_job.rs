@@ -128,11 +128,10 @@ fn every_kept_frame_holds_the_budget_against_a_separate_exact_render() {
         "the path's frames differ in error: {fast:.2?}"
     );
     let plan = job::Plan {
-        chain: vec![aggressive(), Knobs::exact()],
+        chain: vec![job::Rung::new(aggressive(), 1.0), job::Rung::exact()],
         min_psnr: budget,
         z: nerfpp::nerf::check::Z_95,
         check_rays: Some(512),
-        speedup: 1.0,
     };
     let mut records = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
@@ -249,11 +248,10 @@ fn a_plan_of_the_exact_render_alone_is_the_exact_render_without_a_check() {
     let mut r = Renderer::new(&gpu, &model, &base).expect("renderer");
     let cam = turning_path(3, 32, 24)[2].camera();
     let plan = job::Plan {
-        chain: vec![Knobs::exact()],
+        chain: vec![job::Rung::exact()],
         min_psnr: 45.0,
         z: nerfpp::nerf::check::Z_95,
         check_rays: None,
-        speedup: 1.0,
     };
     let frame = job::Frame {
         camera: &cam,
@@ -390,11 +388,10 @@ fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
     for k in [aggressive(), usual()] {
         let out = r.render(&cam.rays(1e-4), &k.apply(&base)).expect("fast");
         let plan = job::Plan {
-            chain: vec![k, Knobs::exact()],
+            chain: vec![job::Rung::new(k, 1.7), job::Rung::exact()],
             min_psnr: 45.0,
             z: nerfpp::nerf::check::BOUND_Z,
             check_rays: None,
-            speedup: 1.7,
         };
         for index in 0..4 {
             let frame = job::Frame {
@@ -417,7 +414,7 @@ fn a_simulated_check_is_the_jobs_check_on_a_rendered_frame() {
                 (cam.width, cam.height),
                 &out.levels[0],
                 &exact,
-                plan.speedup,
+                plan.chain[0].speedup,
                 plan.z,
                 index as u64,
             );

@@ -222,7 +222,6 @@ fn fast_pass(
         min_psnr: probe.min_psnr,
         z: nerfpp::nerf::check::BOUND_Z,
         check_rays: None,
-        speedup: probe.speedup,
     };
     let mut ladder = nerfpp::nerf::job::Ladder::default();
     let pass = render_pass(renderer, path, truth, dir, "fast", &mut |r, i, v| {

@@ -111,7 +111,7 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     let plan = plan_job(args, &mut r, std::slice::from_ref(&cam), &opts)?;
     let t = Instant::now();
     let (out, record) = match &plan {
-        Some((plan, _)) if plan.chain != [Knobs::exact()] => {
+        Some((plan, _)) if !plan.is_exact() => {
             let frame = nerfpp::nerf::job::Frame {
                 camera: &cam,
                 min_depth: args.min_depth,
@@ -257,7 +257,7 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
         "frames_rendered": todo.len(), "frames_skipped": skipped, "shard": [k, n], "seconds": secs, "seconds_per_frame": spf,
         "rays_per_second": rps, "device": info.name, "driver": info.driver, "outputs": args.outputs, "numeric": opts.numeric.name(),
         "samples": model.config.cascade_samples, "background_pass": opts.background_pass(&model.config), "tile_rays": opts.tile_rays, "peak_device_bytes": ctx.peak_bytes(),
-        "mlp_evals_per_ray": report.mlp_evals_per_ray, "knobs": plan.as_ref().map_or(Knobs::of(&opts), |p| p.chain[0]), "fast": probe,
+        "mlp_evals_per_ray": report.mlp_evals_per_ray, "knobs": plan.as_ref().map_or(Knobs::of(&opts), |p| p.first()), "fast": probe,
         "checked": check, "frames": report.records,
     });
     let name = if n > 1 {
@@ -290,7 +290,7 @@ fn job_plan(
 )> {
     Ok(match plan_job(args, renderer, cams, &opts)? {
         None => (opts, None, None),
-        Some((plan, probe)) if plan.chain == [Knobs::exact()] => {
+        Some((plan, probe)) if plan.is_exact() => {
             if args.seconds_per_frame.is_some() {
                 eprintln!("--seconds-per-frame: the exact render fits; rendering the job exactly");
             } else {
@@ -298,7 +298,7 @@ fn job_plan(
             }
             (Knobs::exact().apply(&opts), None, probe)
         }
-        Some((plan, probe)) => (plan.chain[0].apply(&opts), Some(plan), probe),
+        Some((plan, probe)) => (plan.first().apply(&opts), Some(plan), probe),
     })
 }
 

@@ -23,14 +23,13 @@ pub fn plan_job(
         return Ok(match args.pixel_interp {
             Some(tol) if tol > 0.0 => Some((
                 job::Plan {
-                    chain: vec![fast::Knobs::of(opts).interpolated(tol)],
-                    min_psnr: 0.0,
-                    z: check::BOUND_Z,
-                    check_rays: None,
                     // The job's own knobs, unmeasured (no probe): no speed-up of their own.
                     // Interpolation's share is the rays each frame leaves untraced, which
                     // `job::check` sizes the check by.
-                    speedup: 1.0,
+                    chain: vec![job::Rung::new(fast::Knobs::of(opts).interpolated(tol), 1.0)],
+                    min_psnr: 0.0,
+                    z: check::BOUND_Z,
+                    check_rays: None,
                 },
                 None,
             )),
@@ -58,7 +57,13 @@ pub fn plan_job(
             );
             // A time budget alone keeps its set on every frame (the frames' PSNR reported);
             // with --min-psnr, frames under it still fall back.
-            (k, args.tuning.min_psnr.is_none().then(|| vec![k]))
+            (
+                k,
+                args.tuning
+                    .min_psnr
+                    .is_none()
+                    .then(|| vec![job::Rung::probed(k, &p)]),
+            )
         }
     };
     if args.path.is_some() {
@@ -70,11 +75,6 @@ pub fn plan_job(
             super::tuning::PlotAgainst::Exact,
         )?;
     }
-    let speedup = p
-        .rows
-        .iter()
-        .find(|r| r.knobs == first)
-        .map_or(1.0, |r| r.speedup);
     let interp = args
         .pixel_interp
         .unwrap_or(nerfpp::nerf::pixel_interp::DEFAULT_TOL);
@@ -89,7 +89,6 @@ pub fn plan_job(
             },
             z: check::BOUND_Z,
             check_rays: None,
-            speedup,
         },
         Some(p),
     )))

@@ -62,18 +62,62 @@ pub struct FrameRecord {
     pub check_seconds: f64,
 }
 
-/// A checked job's plan: the knob sets to try on each frame, first to last (the last one
-/// should be [`Knobs::exact`], which is accepted without a check), the budget in dB, `z`, and
-/// the pixels to check per frame (None: [`crate::nerf::check::check_rays_for`] each frame).
+/// One knob set of a plan's chain and its speed-up over the exact render per ray traced,
+/// which sizes its renders' checks (with the rays an interpolated render leaves out:
+/// [`check`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rung {
+    pub knobs: Knobs,
+    pub speedup: f64,
+}
+
+impl Rung {
+    pub fn new(knobs: Knobs, speedup: f64) -> Rung {
+        Rung { knobs, speedup }
+    }
+
+    /// The exact render (speed-up 1, never checked).
+    pub fn exact() -> Rung {
+        Rung::new(Knobs::exact(), 1.0)
+    }
+
+    /// `knobs` at the speed-up the probe measured for their per-ray approximations (the
+    /// probe's rays cannot measure interpolation, so its tolerance is left out of the
+    /// lookup; the rays an interpolated frame leaves out size its check in [`check`]); 1 for
+    /// the exact render and for a set the probe did not measure.
+    pub fn probed(knobs: Knobs, probe: &crate::nerf::fast::Probe) -> Rung {
+        let per_ray = knobs.interpolated(0.0);
+        let speedup = probe
+            .rows
+            .iter()
+            .find(|r| r.knobs == per_ray && per_ray != Knobs::exact())
+            .map_or(1.0, |r| r.speedup);
+        Rung::new(knobs, speedup)
+    }
+}
+
+/// A checked job's plan: the knob sets to try on each frame, first to last, each with its
+/// speed-up (the last one should be [`Rung::exact`], which is accepted without a check), the
+/// budget in dB, `z`, and the pixels to check per frame (None:
+/// [`crate::nerf::check::check_rays_for`] each frame).
 #[derive(Clone, Debug)]
 pub struct Plan {
-    pub chain: Vec<Knobs>,
+    pub chain: Vec<Rung>,
     pub min_psnr: f64,
     pub z: f64,
     pub check_rays: Option<usize>,
-    /// The first set's speed-up over the exact render per ray traced (sizes the check, with
-    /// the rays an interpolated render leaves out: [`check`]).
-    pub speedup: f64,
+}
+
+impl Plan {
+    /// The knob set every frame starts with.
+    pub fn first(&self) -> Knobs {
+        self.chain.first().map_or(Knobs::exact(), |r| r.knobs)
+    }
+
+    /// Whether the plan is the exact render alone (nothing to check).
+    pub fn is_exact(&self) -> bool {
+        self.chain.iter().all(|r| r.knobs == Knobs::exact())
+    }
 }
 
 /// One frame of a job: its camera and the near bound of its rays.
@@ -100,7 +144,8 @@ pub fn render_frame(
     let mut attempts = Vec::new();
     let (mut seconds, mut check_seconds) = (0.0, 0.0);
     let last = plan.chain.len().saturating_sub(1);
-    for (i, knobs) in plan.chain.iter().enumerate() {
+    for (i, rung) in plan.chain.iter().enumerate() {
+        let knobs = &rung.knobs;
         let t = std::time::Instant::now();
         let (out, traced) = knobs.render(r, frame.camera, frame.min_depth, base, progress)?;
         let secs = t.elapsed().as_secs_f64();
@@ -152,9 +197,9 @@ pub fn render_frame(
 /// on the official-trained built-in scene's test view 0049, 20 checks of about 600 rays each
 /// came within 1 dB in 4 of 20 against 15 of 20.)
 ///
-/// The check is sized to a share of this render's time: the plan's speed-up, and, where the
-/// render `traced` fewer rays than the frame has pixels (interpolation), that much faster
-/// again.
+/// The check is sized to a share of this render's time: the speed-up of the plan's
+/// `attempt`-th rung (1 past its end), and, where the render `traced` fewer rays than the
+/// frame has pixels (interpolation), that much faster again.
 pub fn check(
     r: &mut Renderer,
     frame: &Frame<'_>,
@@ -166,7 +211,8 @@ pub fn check(
 ) -> Result<Estimate, RenderError> {
     let cam = frame.camera;
     let pixels = cam.width * cam.height;
-    let speedup = plan.speedup * pixels as f64 / traced.clamp(1, pixels) as f64;
+    let rung = plan.chain.get(attempt).map_or(1.0, |r| r.speedup);
+    let speedup = rung * pixels as f64 / traced.clamp(1, pixels) as f64;
     let level = out.levels.last().ok_or(RenderError::NoLevel)?;
     let exact_opts = Knobs::exact().apply(base);
     let seed = check_seed(frame.index as u64, attempt as u64);
@@ -187,7 +233,9 @@ pub fn check(
 
 /// The chain a checked job's frames follow: `first`, then the probe's sets within the budget
 /// that measured milder than it (a higher PSNR to exact on the probe), the fastest of them
-/// first, then the exact render; at most `milder` sets between `first` and exact.
+/// first, then the exact render; at most `milder` sets between `first` and exact. Each rung
+/// carries its own probe speed-up ([`Rung::probed`]), so a milder set's check is sized to
+/// that set's render, not to the first one's.
 ///
 /// With image-space interpolation (`interp` > 0; [`crate::nerf::pixel_interp::DEFAULT_TOL`]
 /// by default), every one of those sets is tried interpolated, the exact render's included,
@@ -203,7 +251,7 @@ pub fn chain(
     probe: &crate::nerf::fast::Probe,
     milder: usize,
     interp: f32,
-) -> Vec<Knobs> {
+) -> Vec<Rung> {
     let mut v = vec![first];
     if first != Knobs::exact() {
         let first_psnr = probe
@@ -230,7 +278,7 @@ pub fn chain(
         v = v.iter().map(|k| k.interpolated(interp)).collect();
         v.push(Knobs::exact());
     }
-    v
+    v.into_iter().map(|k| Rung::probed(k, probe)).collect()
 }
 
 /// Where along a plan's chain each frame starts. Frames of a path look alike, so a frame
@@ -261,7 +309,7 @@ impl Ladder {
         record.fell_back = record
             .attempts
             .last()
-            .is_some_and(|a| Some(&a.knobs) != plan.chain.first());
+            .is_some_and(|a| Some(a.knobs) != plan.chain.first().map(|r| r.knobs));
         let n = plan.chain.len();
         if n < 2 {
             return;
@@ -351,11 +399,14 @@ mod tests {
             ..Knobs::exact()
         };
         let plan = Plan {
-            chain: vec![k(0.1), k(0.01), Knobs::exact()],
+            chain: vec![
+                Rung::new(k(0.1), 2.0),
+                Rung::new(k(0.01), 1.5),
+                Rung::exact(),
+            ],
             min_psnr: 45.0,
             z: Z_95,
             check_rays: None,
-            speedup: 2.0,
         };
         let rec = |tries: usize| FrameRecord {
             name: String::new(),
@@ -382,7 +433,10 @@ mod tests {
         assert_eq!(l.plan(&plan).chain, plan.chain);
         // Down to exact: the next frame starts on the mildest approximate set, not exact.
         l.update(&plan, &mut rec(3));
-        assert_eq!(l.plan(&plan).chain, vec![k(0.01), Knobs::exact()]);
+        assert_eq!(
+            l.plan(&plan).chain,
+            vec![Rung::new(k(0.01), 1.5), Rung::exact()]
+        );
         // Kept there RETRY_AFTER times: one set faster again.
         for _ in 0..Ladder::RETRY_AFTER {
             l.update(&plan, &mut rec(1));
@@ -431,24 +485,29 @@ mod tests {
             probe_seconds: 1.0,
         };
         let t = 0.08;
+        // Every rung carries its own set's probe speed-up (interpolated: the set's per-ray
+        // speed-up; the exact render 1), not the first set's.
+        let r = Rung::new;
         assert_eq!(
             chain(k(0.1), &probe, 1, 0.0),
-            vec![k(0.1), k(0.05), Knobs::exact()]
+            vec![r(k(0.1), 2.0), r(k(0.05), 1.5), Rung::exact()]
         );
         assert_eq!(
             chain(k(0.1), &probe, 1, t),
             vec![
-                k(0.1).interpolated(t),
-                k(0.05).interpolated(t),
-                Knobs::exact().interpolated(t),
-                Knobs::exact()
+                r(k(0.1).interpolated(t), 2.0),
+                r(k(0.05).interpolated(t), 1.5),
+                r(Knobs::exact().interpolated(t), 1.0),
+                Rung::exact()
             ]
         );
         assert_eq!(
             chain(Knobs::exact(), &probe, 1, t),
-            vec![Knobs::exact().interpolated(t), Knobs::exact()]
+            vec![r(Knobs::exact().interpolated(t), 1.0), Rung::exact()]
         );
-        assert_eq!(chain(Knobs::exact(), &probe, 1, 0.0), vec![Knobs::exact()]);
+        assert_eq!(chain(Knobs::exact(), &probe, 1, 0.0), vec![Rung::exact()]);
+        // A set the probe did not measure counts as exact.
+        assert_eq!(Rung::probed(k(0.3), &probe), r(k(0.3), 1.0));
     }
 
     #[test]
