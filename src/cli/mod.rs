@@ -114,7 +114,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub preset: Option<String>,
     /// The preset's rays per step and learning rate: `default` = what learned fastest per
-    /// second in nerfpp's measurements (tiny: 64 rays at lr 3e-3; small and paper: the
+    /// second in nerfpp's measurements (tiny: 32 rays at lr 2e-3; small and paper: the
     /// official values), `official` = the official loop (1,024 rays at 5e-4), for comparisons.
     /// --rays and --lr override either.
     #[arg(long, value_enum)]
@@ -159,7 +159,8 @@ pub struct TrainArgs {
     /// Checkpoint (model + optimizer state, atomically) every K steps.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
-    /// Held-out test-view PSNR every K steps (0: never).
+    /// Held-out test-view PSNR every K steps (0: never; default 100, or every 6,400 rays
+    /// where a step has fewer than 64: tiny's 32-ray steps every 200).
     #[arg(long)]
     pub eval_every: Option<u64>,
     /// Backward path: `auto` takes the cooperative-matrix fp16 kernels (backward MLP and weight

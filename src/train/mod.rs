@@ -289,7 +289,7 @@ fn robust() -> NumericMode {
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
     /// The settings that learned fastest per second in nerfpp's measurements: each step's
-    /// rays drawn from every training image; tiny: 64 rays per step at lr 3e-3
+    /// rays drawn from every training image; tiny: 32 rays per step at lr 2e-3
     /// (docs/PERFORMANCE.md); small and paper keep the official rays and learning rate.
     Default,
     /// The official loop: 1,024 rays per step of one random image, at lr 5e-4
@@ -344,10 +344,11 @@ impl TrainConfig {
             _ => return None,
         };
         // tiny: at the same rays seen (a step's time is linear in its rays), 64 rays per step
-        // learned more than 128 on four real captures and the built-in scene; lr 5e-3 lost
-        // 4.3 dB on mary_rose where 3e-3 held. docs/PERFORMANCE.md, "Settings across captures".
+        // learned more than 128 on four real captures and the built-in scene, and 32 at lr
+        // 2e-3 more than 64 at 3e-3 on all of them; 32 at 3e-3 (and 64 at 5e-3) failed
+        // mary_rose. docs/PERFORMANCE.md, "Settings across captures".
         let (n_rand, lr) = match (schedule, name) {
-            (Schedule::Default, "tiny") => (64, 3e-3),
+            (Schedule::Default, "tiny") => (32, 2e-3),
             _ => (1024, 5e-4),
         };
         // Rays from every image learned more than one image's on every real capture measured
@@ -376,7 +377,9 @@ impl TrainConfig {
             minutes: None,
             seed: 777,
             checkpoint_every: 100,
-            eval_every: 100,
+            // Every 100 steps, or every 6,400 rays where steps are smaller (tiny's 32 rays:
+            // every 200), so small steps do not double the evaluations' share of the wall clock.
+            eval_every: (6_400 / n_rand as u64).max(100),
             min_depth: 1e-4,
             recorded: None,
             numeric: NumericMode::Robust,
@@ -496,7 +499,7 @@ mod schedule_tests {
         let tiny = TrainConfig::preset("tiny").expect("tiny");
         assert_eq!(
             (tiny.n_rand, tiny.lr, tiny.schedule),
-            (64, 3e-3, Schedule::Default)
+            (32, 2e-3, Schedule::Default)
         );
         let off = TrainConfig::preset_with("tiny", Schedule::Official).expect("tiny");
         assert_eq!((off.n_rand, off.lr), (1024, 5e-4));
