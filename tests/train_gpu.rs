@@ -5,6 +5,7 @@ mod common;
 use common::*;
 use nerfpp::model::Model;
 use nerfpp::model::NumericMode;
+use nerfpp::nerf::backward::BackwardTile;
 use nerfpp::nerf::train_step::{AdamConfig, Trainer};
 use nerfpp::nerf::MlpChoice;
 
@@ -209,6 +210,7 @@ fn coopmat_backward_matches_portable_within_the_fp16_budget() {
 /// index in the step, the loss is the step's mean, the weight gradients' sample blocks end at
 /// chunk boundaries and the chunks add up in order. Tiny at chunks of one quantum, three
 /// (the last chunk partial) and the automatic one; paper (a quantum of 1) at 1 and 2 rays.
+/// Both portable backward tiles give the same gradient bit for bit, too.
 /// Then the chunk's bad inputs: 0, not a multiple of the quantum, larger than the step.
 #[test]
 fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
@@ -225,7 +227,7 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
         let mut t = Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Auto)
             .expect("trainer");
         let q = t.chunk_quantum();
-        let mut step = |chunk: TrainChunk| {
+        let step = |t: &mut Trainer, chunk: TrainChunk| {
             t.set_chunk(chunk).expect("chunk");
             // The training sampling (perturbed depths, random u), so the stream's keying counts.
             let losses = t.gradients(&rays, target, Some(12345)).expect("gradients");
@@ -238,7 +240,7 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
                 .collect();
             (losses, bits)
         };
-        let (whole_loss, whole) = step(TrainChunk::Fixed(n));
+        let (whole_loss, whole) = step(&mut t, TrainChunk::Fixed(n));
         assert!(whole.iter().any(|b| *b != 0), "{cfg}: an all-zero gradient");
         let chunks: Vec<TrainChunk> = if cfg == "tiny" {
             assert!(q > 1 && n > 3 * q, "tiny's quantum {q} splits {n} rays");
@@ -251,7 +253,7 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
             vec![TrainChunk::Fixed(q), TrainChunk::Fixed(2 * q)]
         };
         for c in chunks {
-            let (loss, bits) = step(c);
+            let (loss, bits) = step(&mut t, c);
             assert_eq!(loss, whole_loss, "{cfg} at {c:?}: losses differ");
             let diff = bits.iter().zip(&whole).filter(|(a, b)| a != b).count();
             assert_eq!(
@@ -262,6 +264,16 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
             );
         }
         eprintln!("{cfg}: quantum {q} rays, chunked gradients bit-identical");
+        // Every portable backward tile sums each gradient in the same order.
+        let default = t.backward_tile();
+        for tile in [BackwardTile::NARROW, BackwardTile::WIDE] {
+            t.set_backward_tile(tile).expect("tile");
+            let (loss, bits) = step(&mut t, TrainChunk::Fixed(n));
+            assert_eq!(loss, whole_loss, "{cfg} at {tile:?}: losses differ");
+            let diff = bits.iter().zip(&whole).filter(|(a, b)| a != b).count();
+            assert_eq!(diff, 0, "{cfg} at {tile:?}: {diff} gradient values differ");
+        }
+        t.set_backward_tile(default).expect("tile");
         // Bad chunks: clear errors naming the flag.
         let err = |c: usize, t: &mut Trainer| {
             let e = t

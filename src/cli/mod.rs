@@ -595,5 +595,16 @@ mod help_tests {
             help.contains(&want),
             "`{want}` not in train --help:\n{help}"
         );
+        let r = nerfpp::train::EVAL_EVERY_RAYS;
+        let want = format!("every {},{:03} rays", r / 1000, r % 1000);
+        assert!(
+            help.contains(&want),
+            "`{want}` not in train --help:\n{help}"
+        );
+        let want = format!("32-ray steps every {}", r / 32);
+        assert!(
+            help.contains(&want),
+            "`{want}` not in train --help:\n{help}"
+        );
     }
 }

@@ -13,16 +13,55 @@ use crate::kernels::k;
 use crate::model::{ModelConfig, Volume};
 use crate::nerf::params::net_index;
 
-/// Samples per invocation of the fused backward MLP (its tiles: 16 inputs x this many samples).
-pub const BWD_MLP_SPT: u32 = 4;
-/// Vec4 blocks of inputs per backward tile (16 inputs).
-pub const BWD_MLP_ACC: u32 = 4;
-/// Outputs per wgrad workgroup (its specialisation constant `OUTS`): the FMAs each per-lane
-/// activation load feeds.
-pub const WGRAD_OUTPUTS: u32 = 16;
-/// Input columns per wgrad lane (specialisation constant `CPL`); a workgroup takes
-/// local size x CPL columns.
-pub const WGRAD_COLUMNS_PER_LANE: u32 = 4;
+/// The portable backward kernels' tiles (their specialisation constants): `mlp_bwd` carries
+/// `mlp_spt` samples x `4·mlp_acc` inputs per invocation (`SPT`, `ACC_V`), `wgrad` takes
+/// `wgrad_outs` outputs x `wgrad_cpl` input columns per lane (`OUTS`, `CPL`). Every tile sums
+/// each gradient in the same order, so every tile gives the same numbers bit for bit
+/// (tests/train_gpu.rs); only the speed differs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BackwardTile {
+    pub mlp_spt: u32,
+    pub mlp_acc: u32,
+    pub wgrad_outs: u32,
+    pub wgrad_cpl: u32,
+}
+
+impl BackwardTile {
+    /// The tile for a device. Measured with `cargo bench --bench train` (each kernel's GPU
+    /// time over the training forward's in the same run, a ratio the device's drifting speed
+    /// leaves alone; docs/PERFORMANCE.md):
+    ///
+    /// | device | tile | why |
+    /// |---|---|---|
+    /// | CPU, Mesa 25 llvmpipe (and other CPUs) | [`BackwardTile::WIDE`] | each uniform load (behind Mesa 25's bounds-check branch) feeds more work: tiny at 32 rays per step, mlp_bwd 1.14–1.37x the forward against 1.38–1.53x, wgrad 1.56–1.67x against 1.76–2.13x; small the same way; paper even |
+    /// | CPU, Mesa ≥ 26 llvmpipe; GPUs | [`BackwardTile::NARROW`] | on Mesa 26 the wide tile was slower (tiny: mlp_bwd 2.3–2.4x the forward against 1.7–1.8x, wgrad 3.8x against 3.0–3.4x); on GPUs not measured, so the tile they had |
+    pub fn default_for(info: &crate::gpu::DeviceInfo) -> Self {
+        if info.kind != "CPU" {
+            return Self::NARROW;
+        }
+        match crate::nerf::options::mesa_major(&info.driver) {
+            Some(major) if major >= 26 && info.driver.contains("llvmpipe") => Self::NARROW,
+            _ => Self::WIDE,
+        }
+    }
+
+    /// mlp_bwd 4 samples x 16 inputs; wgrad 16 outputs x 4 columns per lane.
+    pub const NARROW: Self = Self {
+        mlp_spt: 4,
+        mlp_acc: 4,
+        wgrad_outs: 16,
+        wgrad_cpl: 4,
+    };
+
+    /// mlp_bwd 8 samples x 8 inputs; wgrad 8 outputs x 8 columns per lane (a workgroup of 8
+    /// lanes takes 64 columns: a 64-input layer in one).
+    pub const WIDE: Self = Self {
+        mlp_spt: 8,
+        mlp_acc: 2,
+        wgrad_outs: 8,
+        wgrad_cpl: 8,
+    };
+}
 /// Chunks of samples per wgrad pass: the capacity of the partial-sum buffer (split-K).
 pub const WGRAD_MAX_CHUNKS: u32 = 64;
 /// Bytes of activation + gradient records per wgrad chunk: small enough that a chunk stays in
@@ -58,6 +97,8 @@ pub fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
 
 /// The backward kernels.
 pub struct BackwardPipes {
+    /// The tile `mlp_bwd` and `wgrad` were specialised for (their dispatch grids follow it).
+    pub tile: BackwardTile,
     pub composite_bwd: Pipeline,
     pub mlp_bwd: Pipeline,
     pub wgrad: Pipeline,
@@ -219,7 +260,7 @@ fn record_mlp_bwd<'a>(
             &pipes.mlp_bwd,
             ("params", params),
             nets,
-            pipes.mlp_bwd.per_group(BWD_MLP_SPT),
+            pipes.mlp_bwd.per_group(pipes.tile.mlp_spt),
         ),
     };
     let mut bind = vec![
@@ -308,8 +349,9 @@ fn record_wgrad<'a>(
                 None => (
                     &pipes.wgrad,
                     [
-                        (l.n_in + 1).div_ceil(pipes.wgrad.per_group(WGRAD_COLUMNS_PER_LANE)),
-                        l.n_out.div_ceil(WGRAD_OUTPUTS),
+                        // The weights' column tiles, then one of the bias gradients.
+                        l.n_in.div_ceil(pipes.wgrad.per_group(pipes.tile.wgrad_cpl)) + 1,
+                        l.n_out.div_ceil(pipes.tile.wgrad_outs),
                         reduce.chunk_count,
                     ],
                 ),

@@ -468,6 +468,11 @@ pub fn pick(rows: &[ProbeRow], exact_evals: f64) -> Option<&ProbeRow> {
 }
 
 impl Probe {
+    /// The row the probe measured for `knobs`, if it measured them.
+    pub fn row(&self, knobs: &Knobs) -> Option<&ProbeRow> {
+        self.rows.iter().find(|r| r.knobs == *knobs)
+    }
+
     /// The probe as a table (one line per knob set) and the choice.
     pub fn report(&self) -> String {
         let mut s = format!(

@@ -87,11 +87,10 @@ impl Rung {
     /// the exact render and for a set the probe did not measure.
     pub fn probed(knobs: Knobs, probe: &crate::nerf::fast::Probe) -> Rung {
         let per_ray = knobs.interpolated(0.0);
-        let speedup = probe
-            .rows
-            .iter()
-            .find(|r| r.knobs == per_ray && per_ray != Knobs::exact())
-            .map_or(1.0, |r| r.speedup);
+        let speedup = match per_ray == Knobs::exact() {
+            true => 1.0,
+            false => probe.row(&per_ray).map_or(1.0, |r| r.speedup),
+        };
         Rung::new(knobs, speedup)
     }
 }
@@ -114,9 +113,10 @@ impl Plan {
         self.chain.first().map_or(Knobs::exact(), |r| r.knobs)
     }
 
-    /// Whether the plan is the exact render alone (nothing to check).
+    /// Whether the plan is the exact render alone (nothing to check). An empty chain is not:
+    /// [`render_frame`] refuses it ([`RenderError::EmptyPlan`]).
     pub fn is_exact(&self) -> bool {
-        self.chain.iter().all(|r| r.knobs == Knobs::exact())
+        !self.chain.is_empty() && self.chain.iter().all(|r| r.knobs == Knobs::exact())
     }
 }
 
@@ -255,9 +255,7 @@ pub fn chain(
     let mut v = vec![first];
     if first != Knobs::exact() {
         let first_psnr = probe
-            .rows
-            .iter()
-            .find(|r| r.knobs == first)
+            .row(&first)
             .map_or(f64::NEG_INFINITY, |r| r.psnr_to_exact);
         let mut rows: Vec<&crate::nerf::fast::ProbeRow> = probe
             .rows

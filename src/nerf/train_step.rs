@@ -12,10 +12,7 @@ use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
 pub use crate::nerf::adam::AdamConfig;
 use crate::nerf::adam::{record_adam, AdamArena};
-use crate::nerf::backward::{
-    wgrad_kernel, BackwardPipes, BWD_MLP_ACC, BWD_MLP_SPT, WGRAD_COLUMNS_PER_LANE,
-    WGRAD_MAX_CHUNKS, WGRAD_OUTPUTS,
-};
+use crate::nerf::backward::{wgrad_kernel, BackwardPipes, BackwardTile, WGRAD_MAX_CHUNKS};
 use crate::nerf::forward::{composite_spec, CullPipes, ForwardPipes, MlpKernels};
 use crate::nerf::occupancy::Occupancy;
 use crate::nerf::params::{pack, unpack};
@@ -55,6 +52,7 @@ impl Pipes {
         model: &Model,
         numeric: NumericMode,
         tile: MlpTile,
+        bwd: BackwardTile,
         wgrad_coopmat: Option<Pipeline>,
     ) -> Result<Self, RenderError> {
         let mlp = MlpKernels::Portable { tile, train: true };
@@ -66,22 +64,29 @@ impl Pipes {
                     k::COMPOSITE_BWD,
                     &composite_spec(&model.config, numeric),
                 )?,
-                mlp_bwd: Pipeline::new(
-                    ctx,
-                    k::MLP_BWD,
-                    &[("SPT", BWD_MLP_SPT), ("ACC_V", BWD_MLP_ACC)],
-                )?,
-                wgrad: Pipeline::new(
-                    ctx,
-                    wgrad_kernel(ctx.info().subgroup_size),
-                    &[("OUTS", WGRAD_OUTPUTS), ("CPL", WGRAD_COLUMNS_PER_LANE)],
-                )?,
+                tile: bwd,
+                mlp_bwd: mlp_bwd_pipe(ctx, bwd)?,
+                wgrad: wgrad_pipe(ctx, bwd)?,
                 wgrad_coopmat,
                 wgrad_reduce: Pipeline::new(ctx, k::WGRAD_REDUCE, &[])?,
             },
             adam: Pipeline::new(ctx, k::ADAM, &[])?,
         })
     }
+}
+
+/// The portable backward MLP at `t`.
+fn mlp_bwd_pipe(ctx: &Context, t: BackwardTile) -> Result<Pipeline, GpuError> {
+    Pipeline::new(ctx, k::MLP_BWD, &[("SPT", t.mlp_spt), ("ACC_V", t.mlp_acc)])
+}
+
+/// The portable weight gradient at `t`, in the permutation of the device's subgroup size.
+fn wgrad_pipe(ctx: &Context, t: BackwardTile) -> Result<Pipeline, GpuError> {
+    Pipeline::new(
+        ctx,
+        wgrad_kernel(ctx.info().subgroup_size),
+        &[("OUTS", t.wgrad_outs), ("CPL", t.wgrad_cpl)],
+    )
 }
 
 impl CoopBackward {
@@ -211,7 +216,8 @@ impl Trainer {
         // The renderer's default tile shape for this driver (the grid of `mlp_fwd_train_*` is
         // derived from its samples per invocation).
         let tile = MlpTile::default_for(ctx.info());
-        let pipes = Pipes::new(ctx, model, numeric, tile, wgrad_coopmat)?;
+        let bwd = BackwardTile::default_for(ctx.info());
+        let pipes = Pipes::new(ctx, model, numeric, tile, bwd, wgrad_coopmat)?;
         let zeros = vec![[0f32; 4]; arena.len()];
         let largest = nets
             .iter()
@@ -346,6 +352,21 @@ impl Trainer {
             (true, false) => "cooperative matrix fp16 (fp32 sums): backward MLP",
             _ => "portable fp32",
         }
+    }
+
+    /// The portable backward kernels' tile ([`BackwardTile::default_for`] the device).
+    pub fn backward_tile(&self) -> BackwardTile {
+        self.pipes.backward.tile
+    }
+
+    /// Respecialises the portable backward kernels at `tile` (the gradient stays the same bit
+    /// for bit; tests and benchmarks compare tiles with it).
+    pub fn set_backward_tile(&mut self, tile: BackwardTile) -> Result<(), GpuError> {
+        let b = &mut self.pipes.backward;
+        b.mlp_bwd = mlp_bwd_pipe(&self.ctx, tile)?;
+        b.wgrad = wgrad_pipe(&self.ctx, tile)?;
+        b.tile = tile;
+        Ok(())
     }
 
     /// The gradients of the last [`Trainer::gradients`] call, as a model-shaped set of tensors.

@@ -329,6 +329,10 @@ fn official() -> Schedule {
     Schedule::Official
 }
 
+/// Rays between two default test evaluations: every 100 steps, or every this many rays where
+/// a step has fewer than 64 (`train --eval-every`'s help states it; a test checks).
+pub const EVAL_EVERY_RAYS: u64 = 6_400;
+
 impl TrainConfig {
     /// `paper` (the official config), `small`, `tiny` (CPU/CI), with the default schedule.
     pub fn preset(name: &str) -> Option<Self> {
@@ -377,9 +381,9 @@ impl TrainConfig {
             minutes: None,
             seed: 777,
             checkpoint_every: 100,
-            // Every 100 steps, or every 6,400 rays where steps are smaller (tiny's 32 rays:
-            // every 200), so small steps do not double the evaluations' share of the wall clock.
-            eval_every: (6_400 / n_rand as u64).max(100),
+            // Every 100 steps, or every EVAL_EVERY_RAYS rays where steps are smaller, so small
+            // steps do not double the evaluations' share of the wall clock.
+            eval_every: (EVAL_EVERY_RAYS / n_rand as u64).max(100),
             min_depth: 1e-4,
             recorded: None,
             numeric: NumericMode::Robust,
