@@ -122,7 +122,9 @@ pub struct TrainArgs {
     /// JSON object overriding config fields (see train.json of a run for the names).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Total iterations (stop there; a resumed run continues to it).
+    /// Total iterations (stop there; a resumed run continues to it). Default: the preset's
+    /// (tiny 5,000, small 50,000, paper 500,000), or no cap with --minutes (the deadline ends
+    /// the run).
     #[arg(long)]
     pub iters: Option<u64>,
     /// Training budget in minutes for the whole run (checkpoints, then stops; a resumed run

@@ -31,9 +31,15 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let ctx = a.device.context()?;
-    let pb = ProgressBar::new(cfg.iters);
+    // By steps, or (a time budget) by the training clock's seconds against the deadline.
+    let budget = a.minutes.or(cfg.minutes).map(|m| (m * 60.0).ceil() as u64);
+    let pb = ProgressBar::new(budget.unwrap_or(cfg.iters));
+    let template = match budget {
+        Some(_) => "{bar:30} {pos}/{len} s  {msg} [{elapsed_precise}]",
+        None => "{bar:30} {pos}/{len} {msg} [{elapsed_precise} ETA {eta}]",
+    };
     pb.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise} ETA {eta}]")
+        ProgressStyle::with_template(template)
             .expect("template")
             .progress_chars("=> "),
     );
@@ -58,7 +64,10 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             if r.test_psnr.is_some() {
                 last_test = r.test_psnr;
             }
-            pb.set_position(r.step);
+            pb.set_position(match budget {
+                Some(_) => r.clock as u64,
+                None => r.step,
+            });
             let levels: Vec<String> = r
                 .loss
                 .iter()
@@ -66,7 +75,10 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
                 .map(|(l, p)| format!("{l:.4}/{p:.2}dB"))
                 .collect();
             pb.set_message(format!(
-                "loss/PSNR {}  {:.0} rays/s{}",
+                "{}loss/PSNR {}  {:.0} rays/s{}",
+                budget
+                    .map(|_| format!("step {}  ", r.step))
+                    .unwrap_or_default(),
                 levels.join(" "),
                 r.rays_per_s,
                 last_test
@@ -122,8 +134,14 @@ fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
             .schedule
             .map(Into::into)
             .unwrap_or(nerfpp::train::Schedule::Default);
-        TrainConfig::preset_with(name, schedule)
-            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
+        let mut cfg = TrainConfig::preset_with(name, schedule)
+            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?;
+        // A time budget ends the run, not the preset's step count (which 32-ray steps reach
+        // long before fifteen minutes on a fast device); --iters or --config may still cap it.
+        if a.minutes.is_some() {
+            cfg.iters = nerfpp::train::NO_STEP_CAP;
+        }
+        cfg
     };
     let mut cfg = match &a.config {
         Some(p) => with_config_file(cfg, p)?,
@@ -208,4 +226,31 @@ fn apply_flags(cfg: &mut TrainConfig, a: &TrainArgs) -> anyhow::Result<()> {
         cfg.grid.alpha = v;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    fn iters(args: &[&str]) -> u64 {
+        // A new run: nothing is read from --out or --data.
+        let mut argv = vec!["nerfpp", "train", "--data", "d", "--out", "no-such-run"];
+        argv.extend_from_slice(args);
+        match super::super::Cli::parse_from(argv).command {
+            super::super::Command::Train(a) => super::config(&a).expect("config").iters,
+            _ => unreachable!("train"),
+        }
+    }
+
+    /// A time budget ends the run, not the preset's step count; --iters still caps it.
+    #[test]
+    fn minutes_without_iters_have_no_step_cap() {
+        let preset = nerfpp::train::TrainConfig::preset("tiny")
+            .expect("tiny")
+            .iters;
+        assert_eq!(iters(&[]), preset);
+        assert_eq!(iters(&["--minutes", "15"]), nerfpp::train::NO_STEP_CAP);
+        assert_eq!(iters(&["--minutes", "15", "--iters", "700"]), 700);
+        assert_eq!(iters(&["--iters", "700"]), 700);
+    }
 }

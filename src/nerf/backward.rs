@@ -33,15 +33,13 @@ impl BackwardTile {
     ///
     /// | device | tile | why |
     /// |---|---|---|
-    /// | CPU, Mesa 25 llvmpipe (and other CPUs) | [`BackwardTile::WIDE`] | each uniform load (behind Mesa 25's bounds-check branch) feeds more work: tiny at 32 rays per step, mlp_bwd 1.14–1.37x the forward against 1.38–1.53x, wgrad 1.56–1.67x against 1.76–2.13x; small the same way; paper even |
+    /// | CPU, Mesa 25 llvmpipe (and other CPUs) | [`BackwardTile::WIDE`] | each uniform load (behind Mesa 25's bounds-check branch) feeds more work: tiny at 32 rays per step, mlp_bwd 1.14–1.37x the forward against 1.38–1.80x, wgrad 1.56–1.67x against 1.76–2.13x; small the same way; paper even |
     /// | CPU, Mesa ≥ 26 llvmpipe; GPUs | [`BackwardTile::NARROW`] | on Mesa 26 the wide tile was slower (tiny: mlp_bwd 2.3–2.4x the forward against 1.7–1.8x, wgrad 3.8x against 3.0–3.4x); on GPUs not measured, so the tile they had |
     pub fn default_for(info: &crate::gpu::DeviceInfo) -> Self {
-        if info.kind != "CPU" {
-            return Self::NARROW;
-        }
-        match crate::nerf::options::mesa_major(&info.driver) {
-            Some(major) if major >= 26 && info.driver.contains("llvmpipe") => Self::NARROW,
-            _ => Self::WIDE,
+        use crate::nerf::options::CpuDriver;
+        match CpuDriver::of(info) {
+            Some(CpuDriver::Other) => Self::WIDE,
+            Some(CpuDriver::Llvmpipe26) | None => Self::NARROW,
         }
     }
 

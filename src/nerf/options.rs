@@ -187,12 +187,10 @@ impl MlpTile {
     /// The GPU row is reasoned, not measured (no GPU was available when it was set); every
     /// tile gives the same numbers (tests/forward_oracle.rs runs them on lavapipe).
     pub fn default_for(info: &crate::gpu::DeviceInfo) -> Self {
-        if info.kind != "CPU" {
-            return Self::GPU;
-        }
-        match mesa_major(&info.driver) {
-            Some(major) if major >= 26 && info.driver.contains("llvmpipe") => Self::CHUNKED,
-            _ => Self::LARGE,
+        match CpuDriver::of(info) {
+            None => Self::GPU,
+            Some(CpuDriver::Llvmpipe26) => Self::CHUNKED,
+            Some(CpuDriver::Other) => Self::LARGE,
         }
     }
 
@@ -258,6 +256,27 @@ impl MlpTile {
 }
 
 /// The major version in a driver string such as "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)".
+/// Which kind of CPU driver a device is, for the kernels' tile shapes (None: a GPU).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum CpuDriver {
+    /// Mesa ≥ 26 llvmpipe: fused multiply-adds, vector gathers.
+    Llvmpipe26,
+    /// Mesa 25 llvmpipe (bounds-checked scalar uniform loads) and any other CPU driver.
+    Other,
+}
+
+impl CpuDriver {
+    pub(crate) fn of(info: &crate::gpu::DeviceInfo) -> Option<CpuDriver> {
+        if info.kind != "CPU" {
+            return None;
+        }
+        Some(match mesa_major(&info.driver) {
+            Some(major) if major >= 26 && info.driver.contains("llvmpipe") => Self::Llvmpipe26,
+            _ => Self::Other,
+        })
+    }
+}
+
 pub(crate) fn mesa_major(driver: &str) -> Option<u32> {
     let rest = &driver[driver.find("Mesa ")? + 5..];
     rest.split('.').next()?.parse().ok()

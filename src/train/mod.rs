@@ -329,6 +329,9 @@ fn official() -> Schedule {
     Schedule::Official
 }
 
+/// `iters` of a run that a time budget ends (`train --minutes` without `--iters`): no step cap.
+pub const NO_STEP_CAP: u64 = u64::MAX;
+
 /// Rays between two default test evaluations: every 100 steps, or every this many rays where
 /// a step has fewer than 64 (`train --eval-every`'s help states it; a test checks).
 pub const EVAL_EVERY_RAYS: u64 = 6_400;

@@ -114,6 +114,9 @@ pub struct StepReport {
     /// Seconds the test evaluations of this leg took so far (off the `--minutes` clock;
     /// `seconds` is wall-clock and includes them).
     pub eval_seconds: f64,
+    /// The run's training clock after this step: every leg's seconds less their test
+    /// evaluations (what `--minutes` counts).
+    pub clock: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub test_psnr: Option<f64>,
 }
@@ -397,6 +400,7 @@ pub fn run(
             lr,
             rays_per_s: rays.len() as f64 / step_seconds,
             eval_seconds,
+            clock: clock_before + t0.elapsed().as_secs_f64() - eval_seconds,
             chunk,
             evaluated: trainer.evaluated_share(),
             test_psnr,
@@ -412,7 +416,7 @@ pub fn run(
             log.flush().map_err(|e| io(&paths.metrics, e))?;
             draw_curves(&paths.metrics, &paths.dir.join("psnr.png"));
         }
-        let clock = clock_before + t0.elapsed().as_secs_f64() - eval_seconds;
+        let clock = report.clock;
         let out_of_time = cfg.minutes.map(|m| clock >= m * 60.0).unwrap_or(false)
             || opts.stop_after.is_some_and(|n| done >= start + n);
         if done % cfg.checkpoint_every.max(1) == 0 || done == cfg.iters || out_of_time {
