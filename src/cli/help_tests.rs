@@ -1,8 +1,9 @@
 //! `train --help` against the settings it states.
 use clap::CommandFactory;
 
-/// `train --help` states the tiny preset's step settings; they are the preset's own
-/// (`TrainConfig::preset_with`), not a copy that can fall behind it.
+/// `train --help` states the tiny preset's step settings, the evaluation rule and every
+/// preset's step count; they are the presets' own (`TrainConfig::preset_with`), not a copy
+/// that can fall behind them.
 #[test]
 fn the_schedule_help_states_the_presets_own_settings() {
     let mut cmd = super::Cli::command();
@@ -28,9 +29,27 @@ fn the_schedule_help_states_the_presets_own_settings() {
         help.contains(&want),
         "`{want}` not in train --help:\n{help}"
     );
-    let want = format!("32-ray steps every {}", r / 32);
+    let want = format!("fewer than {}", r / 100);
     assert!(
         help.contains(&want),
         "`{want}` not in train --help:\n{help}"
     );
+    let want = format!("{}-ray steps every {}", tiny.n_rand, tiny.eval_every);
+    assert!(
+        help.contains(&want),
+        "`{want}` not in train --help:\n{help}"
+    );
+    // --iters states each preset's own step count.
+    let thousands = |n: u64| match n {
+        n if n >= 1000 => format!("{},{:03}", n / 1000, n % 1000),
+        n => n.to_string(),
+    };
+    for name in ["tiny", "small", "paper"] {
+        let p = nerfpp::train::TrainConfig::preset(name).expect("preset");
+        let want = format!("{name} {}", thousands(p.iters));
+        assert!(
+            help.contains(&want),
+            "`{want}` not in train --help:\n{help}"
+        );
+    }
 }

@@ -87,9 +87,10 @@ impl Rung {
     /// the exact render and for a set the probe did not measure.
     pub fn probed(knobs: Knobs, probe: &crate::nerf::fast::Probe) -> Rung {
         let per_ray = knobs.interpolated(0.0);
-        let speedup = match per_ray == Knobs::exact() {
-            true => 1.0,
-            false => probe.row(&per_ray).map_or(1.0, |r| r.speedup),
+        let speedup = if per_ray == Knobs::exact() {
+            1.0
+        } else {
+            probe.row(&per_ray).map_or(1.0, |r| r.speedup)
         };
         Rung::new(knobs, speedup)
     }

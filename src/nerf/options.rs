@@ -255,7 +255,6 @@ impl MlpTile {
     }
 }
 
-/// The major version in a driver string such as "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)".
 /// Which kind of CPU driver a device is, for the kernels' tile shapes (None: a GPU).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum CpuDriver {
@@ -277,6 +276,7 @@ impl CpuDriver {
     }
 }
 
+/// The major version in a driver string such as "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)".
 pub(crate) fn mesa_major(driver: &str) -> Option<u32> {
     let rest = &driver[driver.find("Mesa ")? + 5..];
     rest.split('.').next()?.parse().ok()
