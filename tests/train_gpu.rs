@@ -274,6 +274,21 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
             assert_eq!(diff, 0, "{cfg} at {tile:?}: {diff} gradient values differ");
         }
         t.set_backward_tile(default).expect("tile");
+        // A warm-up pass (other rays, another seed) leaves no trace in a fresh trainer: its
+        // first step is the whole step's, and its automatic chunk is the one it had.
+        let mut w = Trainer::with_options(&ctx, &model, NumericMode::Robust, MlpChoice::Auto)
+            .expect("trainer");
+        let auto = w.chunk_rays(usize::MAX);
+        w.warm_up(&rays.slice(n / 2, n), &target[n / 2..], Some(999))
+            .expect("warm-up");
+        assert_eq!(w.chunk_rays(usize::MAX), auto, "{cfg}: the chunk moved");
+        let (loss, bits) = step(&mut w, TrainChunk::Fixed(n));
+        assert_eq!(loss, whole_loss, "{cfg} after a warm-up: losses differ");
+        let diff = bits.iter().zip(&whole).filter(|(a, b)| a != b).count();
+        assert_eq!(
+            diff, 0,
+            "{cfg} after a warm-up: {diff} gradient values differ"
+        );
         // Bad chunks: clear errors naming the flag.
         let err = |c: usize, t: &mut Trainer| {
             let e = t

@@ -106,7 +106,7 @@ fn small_scene(root: &std::path::Path, seed: u64) {
 fn resume_reproduces_an_uninterrupted_run() {
     let Some(ctx) = gpu() else { return };
     let (root, images, mut cfg) = setup("resume");
-    cfg.iters = 6;
+    cfg.iters = Some(6);
     let straight = train_into(&ctx, &cfg, &images, &root.join("a"), false, &mut |_| {});
     // The same run stopped after 3 steps (as a kill after the step-3 checkpoint leaves it), then resumed.
     train_leg(
@@ -144,7 +144,7 @@ fn resume_reproduces_an_uninterrupted_run() {
 fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
     let Some(ctx) = gpu() else { return };
     let (root, images, mut cfg) = setup("resume_grid");
-    cfg.iters = 7;
+    cfg.iters = Some(7);
     cfg.grid = nerfpp::train::GridConfig {
         res: 8,
         warmup: 2,
@@ -202,7 +202,7 @@ fn resume_with_an_occupancy_grid_continues_with_the_checkpoints_grid() {
 fn training_lowers_the_loss_on_the_built_in_scene() {
     let Some(ctx) = gpu() else { return };
     let (root, images, mut cfg) = setup("loss");
-    cfg.iters = 60;
+    cfg.iters = Some(60);
     cfg.lr = 5e-3;
     // The gradients and Adam lower the loss (at a constant rate; the schedule is tested apart).
     cfg.lr_decay = nerfpp::train::LrDecay::Official;
@@ -303,9 +303,9 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
         .map(|_| ())
         .map_err(|e| e.to_string())
     };
-    cfg.iters = 3;
+    cfg.iters = Some(3);
     go(&cfg, "three", false).expect("run");
-    cfg.iters = 4;
+    cfg.iters = Some(4);
     go(&cfg, "four", false).expect("run");
     // One committed checkpoint: the manifest names the step's model and optimizer files.
     let m: nerfpp::train::Manifest = serde_json::from_str(
@@ -368,7 +368,7 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
             .expect("metrics");
         write!(f, "{{\"step\": 5, \"loss\": [1.0]}}\n{{\"step\": 6, \"lo").expect("write");
     }
-    cfg.iters = 6;
+    cfg.iters = Some(6);
     go(&cfg, "four", true).expect("resumes");
     let steps: Vec<u64> = std::fs::read_to_string(root.join("four/metrics.jsonl"))
         .expect("metrics")
@@ -384,7 +384,7 @@ fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
         &std::fs::read_to_string(root.join("four/train.json")).expect("train.json"),
     )
     .expect("config");
-    assert_eq!(saved.iters, 6, "the safe change is recorded");
+    assert_eq!(saved.iters, Some(6), "the safe change is recorded");
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -45,8 +45,8 @@ fn the_schedule_help_states_the_presets_own_settings() {
         n => n.to_string(),
     };
     for name in ["tiny", "small", "paper"] {
-        let p = nerfpp::train::TrainConfig::preset(name).expect("preset");
-        let want = format!("{name} {}", thousands(p.iters));
+        let steps = nerfpp::train::TrainConfig::preset_steps(name).expect("preset");
+        let want = format!("{name} {}", thousands(steps));
         assert!(
             help.contains(&want),
             "`{want}` not in train --help:\n{help}"

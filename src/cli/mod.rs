@@ -131,7 +131,9 @@ pub struct TrainArgs {
     /// continues the clock saved in its checkpoint, and keeps its recorded budget unless this
     /// is given again). The default schedule's learning rate decays towards this deadline
     /// (without it, towards --iters). The periodic test evaluations are off this clock
-    /// (metrics.jsonl: `seconds` is wall-clock, `eval_seconds` what the evaluations took).
+    /// (metrics.jsonl: `seconds` is wall-clock, `eval_seconds` what the evaluations took), and
+    /// so is the kernels' first dispatch before step 1 (a driver may compile them then:
+    /// lavapipe with a cold shader cache takes about a minute).
     #[arg(long)]
     pub minutes: Option<f64>,
     /// Continue from the run folder's last checkpoint with the run's own settings (train.json):

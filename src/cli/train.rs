@@ -33,7 +33,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let ctx = a.device.context()?;
     // By steps, or (a time budget) by the training clock's seconds against the deadline.
     let budget = a.minutes.or(cfg.minutes).map(|m| (m * 60.0).ceil() as u64);
-    let pb = ProgressBar::new(budget.unwrap_or(cfg.iters));
+    let pb = ProgressBar::new(budget.unwrap_or(cfg.step_cap()));
     let template = match budget {
         Some(_) => "{bar:30} {pos}/{len} s  {msg} [{elapsed_precise}]",
         None => "{bar:30} {pos}/{len} {msg} [{elapsed_precise} ETA {eta}]",
@@ -134,14 +134,10 @@ fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
             .schedule
             .map(Into::into)
             .unwrap_or(nerfpp::train::Schedule::Default);
-        let mut cfg = TrainConfig::preset_with(name, schedule)
-            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?;
-        // A time budget ends the run, not the preset's step count (which 32-ray steps reach
-        // long before fifteen minutes on a fast device); --iters or --config may still cap it.
-        if a.minutes.is_some() {
-            cfg.iters = nerfpp::train::NO_STEP_CAP;
-        }
-        cfg
+        // Its `iters` is the preset's horizon: no step cap with --minutes (the library's
+        // rule, TrainConfig::step_cap); --iters or --config may still give one.
+        TrainConfig::preset_with(name, schedule)
+            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
     };
     let mut cfg = match &a.config {
         Some(p) => with_config_file(cfg, p)?,
@@ -176,7 +172,7 @@ fn with_config_file(cfg: TrainConfig, p: &std::path::Path) -> anyhow::Result<Tra
 /// The flags that override a setting.
 fn apply_flags(cfg: &mut TrainConfig, a: &TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.iters {
-        cfg.iters = v;
+        cfg.iters = Some(v);
     }
     if let Some(v) = a.rays {
         cfg.n_rand = v;
@@ -232,12 +228,18 @@ fn apply_flags(cfg: &mut TrainConfig, a: &TrainArgs) -> anyhow::Result<()> {
 mod tests {
     use clap::Parser;
 
-    fn iters(args: &[&str]) -> u64 {
+    /// The step cap of a new run with these flags, its --minutes taken as `train::run` takes
+    /// them (the run's horizon).
+    fn step_cap(args: &[&str]) -> u64 {
         // A new run: nothing is read from --out or --data.
         let mut argv = vec!["nerfpp", "train", "--data", "d", "--out", "no-such-run"];
         argv.extend_from_slice(args);
         match super::super::Cli::parse_from(argv).command {
-            super::super::Command::Train(a) => super::config(&a).expect("config").iters,
+            super::super::Command::Train(a) => {
+                let mut cfg = super::config(&a).expect("config");
+                cfg.minutes = a.minutes;
+                cfg.step_cap()
+            }
             _ => unreachable!("train"),
         }
     }
@@ -245,12 +247,10 @@ mod tests {
     /// A time budget ends the run, not the preset's step count; --iters still caps it.
     #[test]
     fn minutes_without_iters_have_no_step_cap() {
-        let preset = nerfpp::train::TrainConfig::preset("tiny")
-            .expect("tiny")
-            .iters;
-        assert_eq!(iters(&[]), preset);
-        assert_eq!(iters(&["--minutes", "15"]), nerfpp::train::NO_STEP_CAP);
-        assert_eq!(iters(&["--minutes", "15", "--iters", "700"]), 700);
-        assert_eq!(iters(&["--iters", "700"]), 700);
+        let preset = nerfpp::train::TrainConfig::preset_steps("tiny").expect("tiny");
+        assert_eq!(step_cap(&[]), preset);
+        assert_eq!(step_cap(&["--minutes", "15"]), u64::MAX);
+        assert_eq!(step_cap(&["--minutes", "15", "--iters", "700"]), 700);
+        assert_eq!(step_cap(&["--iters", "700"]), 700);
     }
 }

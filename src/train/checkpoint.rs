@@ -382,13 +382,21 @@ pub fn resume_config(
         }
     }
     let mut cfg = saved.clone();
+    if saved.iters != requested.iters {
+        let show = |n: Option<u64>| n.map_or("the preset's horizon".to_string(), |n| n.to_string());
+        notes.push(format!(
+            "resuming: iters changed from {} to {}",
+            show(saved.iters),
+            show(requested.iters)
+        ));
+        cfg.iters = requested.iters;
+    }
     let mut safe = |name: &str, a: u64, b: u64, slot: &mut u64| {
         if a != b {
             notes.push(format!("resuming: {name} changed from {a} to {b}"));
             *slot = b;
         }
     };
-    safe("iters", saved.iters, requested.iters, &mut cfg.iters);
     safe(
         "checkpoint_every",
         saved.checkpoint_every,
@@ -450,7 +458,10 @@ pub fn import_official_run(
             cfg.lrate_decay_steps = v;
         }
     }
-    cfg.iters = cfg.iters.max(adam.step + 1);
+    // The official loop's tiny run length, or past the checkpoint's step (an official run
+    // has no time budget to end it).
+    let tiny = TrainConfig::preset_steps("tiny").expect("preset");
+    cfg.iters = Some(tiny.max(adam.step + 1));
     cfg.validate()?;
     std::fs::create_dir_all(dir).map_err(|e| opt_err(dir, e))?;
     let pack = |m: &Model| -> Result<_, RenderError> { Ok(crate::nerf::params::pack(m)?.0) };

@@ -49,7 +49,10 @@ pub struct TrainConfig {
     /// Where a step's rays come from (runs of an older nerfpp: one image, the official way).
     #[serde(default)]
     pub rays_from: RaySource,
-    pub iters: u64,
+    /// The step the run stops at. None (the presets'): the run's horizon decides — no step
+    /// cap with a time budget ([`Self::minutes`]: the deadline ends the run), else the preset's
+    /// step count ([`Self::preset_steps`]). See [`Self::step_cap`].
+    pub iters: Option<u64>,
     pub lr: f64,
     pub lrate_decay_factor: f64,
     pub lrate_decay_steps: f64,
@@ -329,9 +332,6 @@ fn official() -> Schedule {
     Schedule::Official
 }
 
-/// `iters` of a run that a time budget ends (`train --minutes` without `--iters`): no step cap.
-pub const NO_STEP_CAP: u64 = u64::MAX;
-
 /// Rays between two default test evaluations: every 100 steps, or every this many rays where
 /// a step has fewer than 64 (`train --eval-every`'s help states it; a test checks).
 pub const EVAL_EVERY_RAYS: u64 = 6_400;
@@ -344,10 +344,10 @@ impl TrainConfig {
 
     /// `preset` with the step settings of `schedule`.
     pub fn preset_with(name: &str, schedule: Schedule) -> Option<Self> {
-        let (model, iters) = match name {
-            "paper" => (ModelConfig::paper(), 500_000),
-            "small" => (ModelConfig::small(), 50_000),
-            "tiny" => (ModelConfig::tiny(), 5_000),
+        let model = match name {
+            "paper" => ModelConfig::paper(),
+            "small" => ModelConfig::small(),
+            "tiny" => ModelConfig::tiny(),
             _ => return None,
         };
         // tiny: at the same rays seen (a step's time is linear in its rays), 64 rays per step
@@ -370,7 +370,7 @@ impl TrainConfig {
             model,
             n_rand,
             rays_from,
-            iters,
+            iters: None,
             lr,
             lrate_decay_factor: 0.1,
             lrate_decay_steps: 50_000_000.0,
@@ -396,6 +396,29 @@ impl TrainConfig {
         })
     }
 
+    /// The steps of a preset's run without a time budget: paper 500,000, small 50,000, tiny
+    /// 5,000; None for a name that is not a preset.
+    pub fn preset_steps(name: &str) -> Option<u64> {
+        match name {
+            "paper" => Some(500_000),
+            "small" => Some(50_000),
+            "tiny" => Some(5_000),
+            _ => None,
+        }
+    }
+
+    /// The step count the run stops at: `iters` where given; else none with a time budget
+    /// (`u64::MAX`: the deadline ends the run, which 32-ray steps on a fast device would
+    /// otherwise outlast), else the preset's step count. [`Self::validate`] refuses a run with
+    /// neither (u64::MAX here).
+    pub fn step_cap(&self) -> u64 {
+        match (self.iters, self.minutes) {
+            (Some(n), _) => n,
+            (None, Some(_)) => u64::MAX,
+            (None, None) => Self::preset_steps(&self.preset).unwrap_or(u64::MAX),
+        }
+    }
+
     /// Checks the settings a run cannot start with.
     pub fn validate(&self) -> Result<(), RenderError> {
         let bad = |s: Setting, v: String, why: &str| Err(RenderError::setting(s, v, why));
@@ -413,8 +436,16 @@ impl TrainConfig {
                 "the learning rate must be a finite number > 0",
             );
         }
-        if self.iters == 0 {
-            return bad(Setting::Iters, "0".into(), "at least one step");
+        match (self.iters, self.minutes) {
+            (Some(0), _) => return bad(Setting::Iters, "0".into(), "at least one step"),
+            (None, None) if Self::preset_steps(&self.preset).is_none() => {
+                return bad(
+                    Setting::Iters,
+                    "none".into(),
+                    "a run that is not a preset's needs a step count or a time budget (minutes)",
+                )
+            }
+            _ => {}
         }
         if !(self.lrate_decay_factor.is_finite() && self.lrate_decay_factor > 0.0)
             || !(self.lrate_decay_steps.is_finite() && self.lrate_decay_steps > 0.0)
@@ -483,7 +514,7 @@ impl TrainConfig {
     pub fn progress(&self, step: u64, train_seconds: f64) -> f64 {
         let p = match self.minutes {
             Some(m) => train_seconds / (m * 60.0),
-            None => step as f64 / self.iters.max(1) as f64,
+            None => step as f64 / self.step_cap().max(1) as f64,
         };
         p.clamp(0.0, 1.0)
     }
@@ -498,79 +529,4 @@ pub(crate) fn opt_err(path: &std::path::Path, e: impl std::fmt::Display) -> Rend
 }
 
 #[cfg(test)]
-mod schedule_tests {
-    use super::*;
-
-    #[test]
-    fn the_default_schedule_is_the_measured_one_and_official_is_the_official_loop() {
-        let tiny = TrainConfig::preset("tiny").expect("tiny");
-        assert_eq!(
-            (tiny.n_rand, tiny.lr, tiny.schedule),
-            (32, 2e-3, Schedule::Default)
-        );
-        let off = TrainConfig::preset_with("tiny", Schedule::Official).expect("tiny");
-        assert_eq!((off.n_rand, off.lr), (1024, 5e-4));
-        for p in ["small", "paper"] {
-            let c = TrainConfig::preset(p).expect("preset");
-            assert_eq!(
-                (c.n_rand, c.lr),
-                (1024, 5e-4),
-                "{p}: not measured, official"
-            );
-        }
-        assert_eq!(tiny.grid, GridConfig::default());
-        assert_eq!(tiny.rays_from, RaySource::All);
-        assert_eq!(off.rays_from, RaySource::Image);
-        // A train.json of an older nerfpp (no schedule, no grid) reads as the official loop
-        // without a grid, as it ran.
-        let mut v = serde_json::to_value(&off).expect("serialises");
-        let o = v.as_object_mut().expect("object");
-        o.remove("schedule");
-        o.remove("grid");
-        o.remove("rays_from");
-        o.remove("lr_decay");
-        let old: TrainConfig = serde_json::from_value(v).expect("reads");
-        assert_eq!(old.schedule, Schedule::Official);
-        assert_eq!(old.lr_decay, LrDecay::Official);
-        assert_eq!(old.grid.res, 0);
-        assert_eq!(old.rays_from, RaySource::Image);
-    }
-
-    /// The default schedule decays to its horizon: over `iters` steps, or over `--minutes` of
-    /// training clock; the official one keeps the official (in effect constant) decay.
-    #[test]
-    fn the_learning_rate_decays_to_the_runs_horizon() {
-        let mut c = TrainConfig::preset("tiny").expect("tiny");
-        let (to, from) = (DEFAULT_DECAY_TO, DEFAULT_DECAY_FROM);
-        assert_eq!(c.lr_decay, LrDecay::Horizon { to, from });
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs();
-        // Halfway through the decaying part: lr · √to.
-        let mid = (from + 1.0) / 2.0;
-        assert!(close(c.lr_at(0, 0.0), c.lr));
-        assert!(close(c.lr_at((from * c.iters as f64) as u64, 0.0), c.lr));
-        assert!(close(
-            c.lr_at((mid * c.iters as f64) as u64, 0.0),
-            c.lr * to.sqrt()
-        ));
-        assert!(close(c.lr_at(c.iters, 0.0), c.lr * to));
-        assert!(
-            close(c.lr_at(10 * c.iters, 0.0), c.lr * to),
-            "held after the horizon"
-        );
-        // A time horizon: the clock decides, not the step.
-        c.minutes = Some(10.0);
-        assert!(close(c.lr_at(1, mid * 600.0), c.lr * to.sqrt()));
-        assert!(close(c.lr_at(c.iters, 0.0), c.lr));
-        assert!(close(c.lr_at(1, 600.0), c.lr * to));
-        c.lr_decay = LrDecay::Horizon { to: 0.0, from };
-        assert!(c.validate().is_err());
-        c.lr_decay = LrDecay::Horizon { to, from: 1.0 };
-        assert!(c.validate().is_err());
-        let off = TrainConfig::preset_with("tiny", Schedule::Official).expect("tiny");
-        assert_eq!(off.lr_decay, LrDecay::Official);
-        assert!(close(
-            off.lr_at(5000, 600.0),
-            off.lr * 0.1f64.powf(5000.0 / 5e7)
-        ));
-    }
-}
+mod schedule_tests;

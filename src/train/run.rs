@@ -310,6 +310,16 @@ fn prepare(
     // A resumed run continues with the grid its checkpoint was taken with.
     trainer.set_occupancy(resumed_grid)?;
     trainer.set_early_stop(cfg.early_stop as f32, cfg.segment)?;
+    // Off the run's clock: the kernels' first dispatch, which compiles them on some drivers
+    // (lavapipe with a cold shader cache: the tiny preset's first step took 79 s of a
+    // five-minute run on two cores).
+    let warm = std::time::Instant::now();
+    let (rays, target, seed) = batch(images, &cfg, trainer.step() as u64);
+    trainer.warm_up(&rays, &target, Some(seed))?;
+    log::info!(
+        "training kernels dispatched once in {:.1} s",
+        warm.elapsed().as_secs_f64()
+    );
     Ok(Leg {
         cfg,
         trainer,
@@ -317,7 +327,8 @@ fn prepare(
     })
 }
 
-/// Runs (or resumes) training into `dir` until `cfg.iters` or the time budget; returns the model.
+/// Runs (or resumes) training into `dir` until [`TrainConfig::step_cap`] or the time budget
+/// (`opts.minutes`, or the run's recorded one); returns the model.
 pub fn run(
     ctx: &crate::gpu::Context,
     cfg: &TrainConfig,
@@ -361,7 +372,8 @@ pub fn run(
     // Seconds of test evaluations in this leg: off the --minutes clock.
     let mut eval_seconds = 0.0;
     let start = trainer.step() as u64;
-    for step in start..cfg.iters {
+    let last = cfg.step_cap();
+    for step in start..last {
         let t = std::time::Instant::now();
         if cfg.grid.due(step) {
             let grid = occupancy_of(ctx, &trainer.model()?, &cfg.grid)?;
@@ -382,9 +394,7 @@ pub fn run(
         let step_seconds = t.elapsed().as_secs_f64();
         let te = std::time::Instant::now();
         let test_psnr = match test {
-            Some(img)
-                if cfg.eval_every > 0 && (done % cfg.eval_every == 0 || done == cfg.iters) =>
-            {
+            Some(img) if cfg.eval_every > 0 && (done % cfg.eval_every == 0 || done == last) => {
                 Some(test_psnr(ctx, &trainer.model()?, img, cfg.min_depth)?)
             }
             _ => None,
@@ -419,7 +429,7 @@ pub fn run(
         let clock = report.clock;
         let out_of_time = cfg.minutes.map(|m| clock >= m * 60.0).unwrap_or(false)
             || opts.stop_after.is_some_and(|n| done >= start + n);
-        if done % cfg.checkpoint_every.max(1) == 0 || done == cfg.iters || out_of_time {
+        if done % cfg.checkpoint_every.max(1) == 0 || done == last || out_of_time {
             save_checkpoint(&trainer, cfg, &paths, clock)?;
         }
         if out_of_time {

@@ -33,6 +33,25 @@ impl Trainer {
         }
     }
 
+    /// Records one gradient pass of the first rays of a batch (one chunk quantum of them) and
+    /// throws it away, so that every kernel of a step but Adam's has been dispatched once: some
+    /// drivers compile a kernel at its first dispatch (lavapipe: about a minute for the tiny
+    /// preset's, on two cores with a cold shader cache), which a timed run keeps off its clock.
+    /// Leaves no trace: the next [`Trainer::gradients`] overwrites the gradient arena and what
+    /// it reports, and the automatic chunk size is kept.
+    pub fn warm_up(
+        &mut self,
+        rays: &Rays,
+        target: &[[f32; 3]],
+        seed: Option<u32>,
+    ) -> Result<(), RenderError> {
+        let n = self.chunk_quantum().min(rays.len());
+        let chunk = self.auto_rays;
+        let done = self.gradients(&rays.slice(0, n), &target[..n], seed);
+        self.auto_rays = chunk;
+        done.map(|_| ())
+    }
+
     /// Fills the gradient arena for one batch (rays and their target colours); returns the
     /// loss of every level (`mean((rgb − gt)²)`). `seed`: `None` = deterministic sampling (as the
     /// oracle's gradient check); `Some(s)` = the official training sampling (perturbed level-0
