@@ -136,8 +136,10 @@ fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
             .unwrap_or(nerfpp::train::Schedule::Default);
         // Its `iters` is the preset's horizon: no step cap with --minutes (the library's
         // rule, TrainConfig::step_cap); --iters or --config may still give one.
-        TrainConfig::preset_with(name, schedule)
-            .with_context(|| format!("unknown preset `{name}` (tiny, small, paper)"))?
+        TrainConfig::preset_with(name, schedule).with_context(|| {
+            let names: Vec<&str> = nerfpp::train::PRESETS.iter().map(|p| p.0).collect();
+            format!("unknown preset `{name}` ({})", names.join(", "))
+        })?
     };
     let mut cfg = match &a.config {
         Some(p) => with_config_file(cfg, p)?,
@@ -242,6 +244,26 @@ mod tests {
             }
             _ => unreachable!("train"),
         }
+    }
+
+    /// An unknown preset is refused with the names of the presets there are.
+    #[test]
+    fn an_unknown_preset_names_the_presets() {
+        let argv = [
+            "nerfpp",
+            "train",
+            "--data",
+            "d",
+            "--out",
+            "no-such-run",
+            "--preset",
+            "huge",
+        ];
+        let super::super::Command::Train(a) = super::super::Cli::parse_from(argv).command else {
+            unreachable!("train")
+        };
+        let e = super::config(&a).expect_err("refused").to_string();
+        assert_eq!(e, "unknown preset `huge` (paper, small, tiny)");
     }
 
     /// A time budget ends the run, not the preset's step count; --iters still caps it.

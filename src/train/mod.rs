@@ -332,6 +332,13 @@ fn official() -> Schedule {
     Schedule::Official
 }
 
+/// The presets: name, architecture, and the steps of a run without a time budget.
+pub const PRESETS: [(&str, fn() -> ModelConfig, u64); 3] = [
+    ("paper", ModelConfig::paper, 500_000),
+    ("small", ModelConfig::small, 50_000),
+    ("tiny", ModelConfig::tiny, 5_000),
+];
+
 /// Rays between two default test evaluations: every 100 steps, or every this many rays where
 /// a step has fewer than 64 (`train --eval-every`'s help states it; a test checks).
 pub const EVAL_EVERY_RAYS: u64 = 6_400;
@@ -344,12 +351,8 @@ impl TrainConfig {
 
     /// `preset` with the step settings of `schedule`.
     pub fn preset_with(name: &str, schedule: Schedule) -> Option<Self> {
-        let model = match name {
-            "paper" => ModelConfig::paper(),
-            "small" => ModelConfig::small(),
-            "tiny" => ModelConfig::tiny(),
-            _ => return None,
-        };
+        let (_, model, _) = PRESETS.iter().find(|(n, _, _)| *n == name)?;
+        let model = model();
         // tiny: at the same rays seen (a step's time is linear in its rays), 64 rays per step
         // learned more than 128 on four real captures and the built-in scene, and 32 at lr
         // 2e-3 more than 64 at 3e-3 on all of them; 32 at 3e-3 (and 64 at 5e-3) failed
@@ -396,21 +399,19 @@ impl TrainConfig {
         })
     }
 
-    /// The steps of a preset's run without a time budget: paper 500,000, small 50,000, tiny
-    /// 5,000; None for a name that is not a preset.
+    /// The steps of a preset's run without a time budget ([`PRESETS`]); None for a name that
+    /// is not a preset.
     pub fn preset_steps(name: &str) -> Option<u64> {
-        match name {
-            "paper" => Some(500_000),
-            "small" => Some(50_000),
-            "tiny" => Some(5_000),
-            _ => None,
-        }
+        PRESETS
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map(|(_, _, steps)| *steps)
     }
 
     /// The step count the run stops at: `iters` where given; else none with a time budget
     /// (`u64::MAX`: the deadline ends the run, which 32-ray steps on a fast device would
-    /// otherwise outlast), else the preset's step count. [`Self::validate`] refuses a run with
-    /// neither (u64::MAX here).
+    /// otherwise outlast), else the preset's step count. A run that has none of the three is
+    /// refused by [`Self::validate`] (`u64::MAX` here).
     pub fn step_cap(&self) -> u64 {
         match (self.iters, self.minutes) {
             (Some(n), _) => n,
