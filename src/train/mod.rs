@@ -413,10 +413,15 @@ impl TrainConfig {
     /// otherwise outlast), else the preset's step count. A run that has none of the three is
     /// refused by [`Self::validate`] (`u64::MAX` here).
     pub fn step_cap(&self) -> u64 {
+        self.horizon_steps().unwrap_or(u64::MAX)
+    }
+
+    /// [`Self::step_cap`], or None where the settings give no horizon at all.
+    fn horizon_steps(&self) -> Option<u64> {
         match (self.iters, self.minutes) {
-            (Some(n), _) => n,
-            (None, Some(_)) => u64::MAX,
-            (None, None) => Self::preset_steps(&self.preset).unwrap_or(u64::MAX),
+            (Some(n), _) => Some(n),
+            (None, Some(_)) => Some(u64::MAX),
+            (None, None) => Self::preset_steps(&self.preset),
         }
     }
 
@@ -437,9 +442,9 @@ impl TrainConfig {
                 "the learning rate must be a finite number > 0",
             );
         }
-        match (self.iters, self.minutes) {
-            (Some(0), _) => return bad(Setting::Iters, "0".into(), "at least one step"),
-            (None, None) if Self::preset_steps(&self.preset).is_none() => {
+        match self.horizon_steps() {
+            Some(0) => return bad(Setting::Iters, "0".into(), "at least one step"),
+            None => {
                 return bad(
                     Setting::Iters,
                     "none".into(),
