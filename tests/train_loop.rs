@@ -282,6 +282,58 @@ fn train_cli_runs_resumes_and_rejects_bad_input() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// `train --minutes` without --preset measures the device and trains the preset its budget
+/// suits, saying so; the measurement follows the library's rule (`pick_for`), and on a CPU
+/// (no budget of minutes buys a larger preset PICK_RAYS rays there) it is tiny.
+#[test]
+fn a_time_budget_without_a_preset_picks_the_preset_for_the_device() {
+    let Some(ctx) = gpu() else { return };
+    let pick = nerfpp::train::pick_preset(&ctx, 15.0, nerfpp::nerf::MlpChoice::Auto).expect("pick");
+    assert!(
+        pick.macs_per_s > 0.0 && pick.probe_seconds > 0.0,
+        "{pick:?}"
+    );
+    assert_eq!(
+        pick.preset,
+        nerfpp::train::pick_for(pick.macs_per_s, 900.0).preset
+    );
+    if ctx.info().kind == "CPU" {
+        assert_eq!(pick.preset, "tiny", "{}", pick.describe());
+    }
+    let root = tmp_dir("train", "pick");
+    small_scene(&root, 9);
+    let run = root.join("run");
+    let out = nerfpp_cmd()
+        .args(["train", "--data"])
+        .arg(root.join("scene"))
+        .arg("--out")
+        .arg(&run)
+        .args(["--minutes", "0.01", "--eval-every", "0"])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let said = format!("preset `{}` for this budget", pick.preset);
+    assert!(stderr.contains(&said), "`{said}` not in:\n{stderr}");
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("train.json")).expect("train.json"))
+            .expect("json");
+    assert_eq!(saved["preset"], pick.preset);
+    // A resume keeps the run's preset: nothing is measured again.
+    let out = nerfpp_cmd()
+        .args(["train", "--data"])
+        .arg(root.join("scene"))
+        .arg("--out")
+        .arg(&run)
+        .args(["--minutes", "0.02", "--eval-every", "0", "--resume"])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("for this budget"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 #[test]
 fn a_checkpoint_is_one_unit_and_resume_keeps_the_run() {
     let Some(ctx) = gpu() else { return };

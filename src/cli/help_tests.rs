@@ -44,6 +44,15 @@ fn the_schedule_help_states_the_presets_own_settings() {
         n if n >= 1000 => format!("{},{:03}", n / 1000, n % 1000),
         n => n.to_string(),
     };
+    // --preset states the rays a budget must buy a larger preset (PICK_RAYS, in millions).
+    let want = format!(
+        "would see {:.0} million rays",
+        nerfpp::train::PICK_RAYS / 1e6
+    );
+    assert!(
+        help.contains(&want),
+        "`{want}` not in train --help:\n{help}"
+    );
     for name in ["tiny", "small", "paper"] {
         let steps = nerfpp::train::TrainConfig::preset_steps(name).expect("preset");
         let want = format!("{name} {}", thousands(steps));

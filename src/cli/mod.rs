@@ -110,7 +110,9 @@ pub struct TrainArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// tiny (4x64, γ6/γ2, 16+32), small (6x128, γ8/γ4, 32+64) or paper (8x256, γ10/γ4, 64+128).
-    /// Default tiny; a resumed run keeps its own.
+    /// Default tiny; with --minutes (and no --config) the preset the budget suits on this
+    /// device: a few seconds of training measure it, and the largest preset whose step would
+    /// see 10 million rays in the minutes is taken (tiny on a CPU). A resumed run keeps its own.
     #[arg(long)]
     pub preset: Option<String>,
     /// The preset's rays per step and learning rate: `default` = what learned fastest per

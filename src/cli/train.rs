@@ -11,7 +11,7 @@ use nerfpp::train::{load_images, LoopOptions, TrainConfig};
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     // A resumed run starts from its own settings; flags and --config override them (and
     // nerfpp::train::run refuses what would change the run).
-    let cfg = config(&a)?;
+    let mut cfg = config(&a, None)?;
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
     ds.check_inside_sphere()?;
     let train = ds
@@ -31,6 +31,15 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let ctx = a.device.context()?;
+    // A new run with a time budget and no --preset: the preset that budget suits here.
+    if let Some(minutes) = a.minutes.filter(|_| picks_preset(&a)) {
+        let pick = nerfpp::train::pick_preset(&ctx, minutes, a.mlp.into())
+            .context("measuring the device to pick a preset for --minutes")?;
+        eprintln!("{} (--preset names one)", pick.describe());
+        if pick.preset != cfg.preset {
+            cfg = config(&a, Some(pick.preset))?;
+        }
+    }
     // By steps, or (a time budget) by the training clock's seconds against the deadline.
     let budget = a.minutes.or(cfg.minutes).map(|m| (m * 60.0).ceil() as u64);
     let pb = ProgressBar::new(budget.unwrap_or(cfg.step_cap()));
@@ -100,9 +109,19 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The run's settings: the saved run's (`--resume`) or the preset's, then `--config`'s fields,
-/// then the flags.
-fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
+/// Whether the run's preset is picked for its budget: a new run (not one `--resume`
+/// continues) with neither `--preset` nor `--config` (whose fields may set the model).
+fn picks_preset(a: &TrainArgs) -> bool {
+    let resumed = a.resume && nerfpp::train::RunPaths::new(&a.out).config.is_file();
+    a.preset.is_none() && a.config.is_none() && !resumed
+}
+
+/// The preset of a new run that names none and has no time budget.
+const DEFAULT_PRESET: &str = "tiny";
+
+/// The run's settings: the saved run's (`--resume`) or the preset's (`preset`, else
+/// `--preset`, else [`DEFAULT_PRESET`]), then `--config`'s fields, then the flags.
+fn config(a: &TrainArgs, preset: Option<&str>) -> anyhow::Result<TrainConfig> {
     let paths = nerfpp::train::RunPaths::new(&a.out);
     let saved = if a.resume && paths.config.is_file() {
         nerfpp::train::saved_config(&paths)?
@@ -129,7 +148,7 @@ fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
         }
         c
     } else {
-        let name = a.preset.as_deref().unwrap_or("tiny");
+        let name = preset.or(a.preset.as_deref()).unwrap_or(DEFAULT_PRESET);
         let schedule = a
             .schedule
             .map(Into::into)
@@ -238,12 +257,30 @@ mod tests {
         argv.extend_from_slice(args);
         match super::super::Cli::parse_from(argv).command {
             super::super::Command::Train(a) => {
-                let mut cfg = super::config(&a).expect("config");
+                let mut cfg = super::config(&a, None).expect("config");
                 cfg.minutes = a.minutes;
                 cfg.step_cap()
             }
             _ => unreachable!("train"),
         }
+    }
+
+    /// A new run's preset is picked for its --minutes only where neither --preset nor
+    /// --config gives the model.
+    #[test]
+    fn only_a_new_run_that_names_no_preset_is_picked_one() {
+        let picks = |args: &[&str]| {
+            let mut argv = vec!["nerfpp", "train", "--data", "d", "--out", "no-such-run"];
+            argv.extend_from_slice(args);
+            match super::super::Cli::parse_from(argv).command {
+                super::super::Command::Train(a) => super::picks_preset(&a),
+                _ => unreachable!("train"),
+            }
+        };
+        assert!(picks(&["--minutes", "15"]));
+        assert!(picks(&["--minutes", "15", "--resume"]), "nothing to resume");
+        assert!(!picks(&["--minutes", "15", "--preset", "tiny"]));
+        assert!(!picks(&["--minutes", "15", "--config", "c.json"]));
     }
 
     /// An unknown preset is refused with the names of the presets there are.
@@ -262,7 +299,7 @@ mod tests {
         let super::super::Command::Train(a) = super::super::Cli::parse_from(argv).command else {
             unreachable!("train")
         };
-        let e = super::config(&a).expect_err("refused").to_string();
+        let e = super::config(&a, None).expect_err("refused").to_string();
         assert_eq!(e, "unknown preset `huge` (paper, small, tiny)");
     }
 

@@ -248,6 +248,19 @@ impl ModelConfig {
         let w = self.netwidth;
         w * REMAP_WIDTH + (REMAP_WIDTH + self.dir_embed_dim()) * (w / 2) + (w / 2) * 3
     }
+
+    /// Multiply-adds one ray costs a training step: every level's nets, colour included,
+    /// forward, and as many again each for the backward MLP and the weight gradients.
+    pub fn train_macs_per_ray(&self) -> usize {
+        let per_sample: usize = self
+            .volumes()
+            .iter()
+            .map(|&v| self.macs_sigma(v) + self.macs_colour())
+            .sum();
+        (0..self.cascade_samples.len())
+            .map(|m| 3 * per_sample * self.samples_at(m))
+            .sum()
+    }
 }
 
 /// The two volumes of NeRF++: inside the unit sphere and the inverted sphere outside it.

@@ -144,3 +144,42 @@ pub fn unpack(template: &Model, arena: &[[f32; 4]], nets: &[NetDesc]) -> Model {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{net_index, pack};
+    use crate::model::{Background, Model, ModelConfig};
+
+    /// The multiply-adds a training step is sized and a preset picked by
+    /// (`ModelConfig::train_macs_per_ray`) are the packed nets' weights, three times over.
+    #[test]
+    fn train_macs_per_ray_counts_the_packed_weights() {
+        let mut bounded = ModelConfig::tiny();
+        bounded.background = Background::Colour([1.0; 3]);
+        for cfg in [
+            ModelConfig::tiny(),
+            ModelConfig::small(),
+            ModelConfig::paper(),
+            bounded,
+        ] {
+            let (_, nets) = pack(&Model::random(cfg.clone(), 1)).expect("pack");
+            let counted: usize = (0..cfg.cascade_samples.len())
+                .map(|m| {
+                    let per_sample: usize = cfg
+                        .volumes()
+                        .iter()
+                        .map(|&v| {
+                            let d = &nets[net_index(m, v)];
+                            d.layers[..d.n_base as usize + 4]
+                                .iter()
+                                .map(|l| l.n_in as usize * l.n_out as usize)
+                                .sum::<usize>()
+                        })
+                        .sum();
+                    3 * per_sample * cfg.samples_at(m)
+                })
+                .sum();
+            assert_eq!(cfg.train_macs_per_ray(), counted, "{cfg:?}");
+        }
+    }
+}

@@ -382,32 +382,45 @@ pub fn resume_config(
         }
     }
     let mut cfg = saved.clone();
-    if saved.iters != requested.iters {
-        let show = |n: Option<u64>| n.map_or("the preset's horizon".to_string(), |n| n.to_string());
-        notes.push(format!(
-            "resuming: iters changed from {} to {}",
-            show(saved.iters),
-            show(requested.iters)
-        ));
-        cfg.iters = requested.iters;
-    }
-    let mut safe = |name: &str, a: u64, b: u64, slot: &mut u64| {
-        if a != b {
-            notes.push(format!("resuming: {name} changed from {a} to {b}"));
-            *slot = b;
+    // The settings a resume may change: each change is noted.
+    fn safe<T: PartialEq + Clone>(
+        notes: &mut Vec<String>,
+        name: &str,
+        requested: &T,
+        slot: &mut T,
+        show: impl Fn(&T) -> String,
+    ) {
+        if slot != requested {
+            notes.push(format!(
+                "resuming: {name} changed from {} to {}",
+                show(slot),
+                show(requested)
+            ));
+            *slot = requested.clone();
         }
-    };
+    }
+    let horizon = |n: &Option<u64>| n.map_or("the preset's horizon".to_string(), |n| n.to_string());
     safe(
+        &mut notes,
+        "iters",
+        &requested.iters,
+        &mut cfg.iters,
+        horizon,
+    );
+    let int = |n: &u64| n.to_string();
+    safe(
+        &mut notes,
         "checkpoint_every",
-        saved.checkpoint_every,
-        requested.checkpoint_every,
+        &requested.checkpoint_every,
         &mut cfg.checkpoint_every,
+        int,
     );
     safe(
+        &mut notes,
         "eval_every",
-        saved.eval_every,
-        requested.eval_every,
+        &requested.eval_every,
         &mut cfg.eval_every,
+        int,
     );
     Ok((cfg, notes))
 }

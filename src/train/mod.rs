@@ -11,6 +11,7 @@
 mod checkpoint;
 mod curves;
 mod optim_file;
+mod pick;
 mod run;
 
 pub use checkpoint::{
@@ -19,6 +20,7 @@ pub use checkpoint::{
 };
 pub use curves::{draw_curves, read_curves, Curves};
 pub use optim_file::{load_grid, load_optimizer, optimizer_clock};
+pub use pick::{pick_for, pick_preset, PresetPick, PICK_RAYS};
 pub use run::{
     batch, init_model, load_images, occupancy_of, run, test_psnr, LoopOptions, StepReport,
     TrainImage, TEST_RAYS,

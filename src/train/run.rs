@@ -312,14 +312,16 @@ fn prepare(
     trainer.set_early_stop(cfg.early_stop as f32, cfg.segment)?;
     // Off the run's clock: the kernels' first dispatch, which compiles them on some drivers
     // (lavapipe with a cold shader cache: the tiny preset's first step took 79 s of a
-    // five-minute run on two cores).
-    let warm = std::time::Instant::now();
-    let (rays, target, seed) = batch(images, &cfg, trainer.step() as u64);
-    trainer.warm_up(&rays, &target, Some(seed))?;
-    log::info!(
-        "training kernels dispatched once in {:.1} s",
-        warm.elapsed().as_secs_f64()
-    );
+    // five-minute run on two cores). A resumed run already at its step cap has no step to warm.
+    if (trainer.step() as u64) < cfg.step_cap() {
+        let warm = std::time::Instant::now();
+        let (rays, target, seed) = batch(images, &cfg, trainer.step() as u64);
+        trainer.warm_up(&rays, &target, Some(seed))?;
+        log::info!(
+            "training kernels dispatched once in {:.1} s",
+            warm.elapsed().as_secs_f64()
+        );
+    }
     Ok(Leg {
         cfg,
         trainer,

@@ -4,7 +4,6 @@
 use super::workspace::{record_sizes, table};
 use super::Trainer;
 use crate::nerf::backward::wgrad_chunk_samples;
-use crate::nerf::params::net_index;
 use crate::nerf::{RenderError, Setting};
 
 /// How a step's rays are split into chunks. Each chunk is its own submission; the gradient
@@ -39,23 +38,7 @@ impl Trainer {
 
     /// Multiply-adds one ray costs a training step (forward, backward MLP, weight gradients).
     pub(super) fn macs_per_ray(&self) -> f64 {
-        let cfg = &self.config;
-        (0..cfg.cascade_samples.len())
-            .map(|m| {
-                let per_sample: f64 = cfg
-                    .volumes()
-                    .iter()
-                    .map(|&v| {
-                        let d = &self.nets_host[net_index(m, v)];
-                        d.layers[..d.n_base as usize + 4]
-                            .iter()
-                            .map(|l| l.n_in as f64 * l.n_out as f64)
-                            .sum::<f64>()
-                    })
-                    .sum();
-                3.0 * per_sample * cfg.samples_at(m) as f64
-            })
-            .sum()
+        self.config.train_macs_per_ray() as f64
     }
 
     /// Rays a chunk is a multiple of (except a step's last): every level's weight-gradient
