@@ -3,13 +3,17 @@
 //! see in the budget, and take the largest preset that would see enough of them.
 //!
 //! The rule, [`pick_for`]: the largest preset whose budget buys it at least [`PICK_RAYS`]
-//! rays, else the smallest. A larger net learns more only once it has seen rays enough to use
-//! its capacity, and a step's time is linear in its multiply-adds (small trains 6.7x slower
-//! than tiny on a 2-core lavapipe; its multiply-adds per ray are 7.0x). On this machine class
-//! `small` at fifteen and sixty minutes learned less than `tiny` (docs/PERFORMANCE.md, "Which
-//! preset for a budget"), and `tiny` itself was still gaining about 0.5 dB per doubling of
-//! its rays at 400,000; [`PICK_RAYS`] is the rays of the official code's run of `tiny` on the
-//! built-in scene, the longest run of `tiny` there is a figure for.
+//! rays, else the smallest. Per ray seen, `small` learned more than `tiny` on the two
+//! captures measured, but in the same minutes it sees five times fewer rays (its
+//! multiply-adds per ray are 7.0x tiny's; on a 2-core lavapipe it made 890 steps to tiny's
+//! 4,538 in fifteen minutes), and `tiny` was still gaining about 0.5 dB per doubling of its
+//! rays at 400,000: so on this machine class `tiny` won at fifteen minutes on both captures
+//! and at sixty on the one measured (docs/PERFORMANCE.md, "Which preset for a budget").
+//! [`PICK_RAYS`] is the rays of the official code's run of `tiny` on the built-in scene, the
+//! longest run of `tiny` there is a figure for. Where `small` overtakes `tiny` was not
+//! measured (it needs a GPU): the threshold is where `tiny` has had the official run's
+//! rays, not a measured crossing. Predicting a preset's rate by its multiply-adds is
+//! conservative: `small`'s kernels did 1.4x more multiply-adds per second than `tiny`'s.
 
 use std::time::Instant;
 
