@@ -116,11 +116,8 @@ fn picks_preset(a: &TrainArgs) -> bool {
     a.preset.is_none() && a.config.is_none() && !resumed
 }
 
-/// The preset of a new run that names none and has no time budget.
-const DEFAULT_PRESET: &str = "tiny";
-
 /// The run's settings: the saved run's (`--resume`) or the preset's (`preset`, else
-/// `--preset`, else [`DEFAULT_PRESET`]), then `--config`'s fields, then the flags.
+/// `--preset`, else [`nerfpp::train::DEFAULT_PRESET`]), then `--config`'s fields, then the flags.
 fn config(a: &TrainArgs, preset: Option<&str>) -> anyhow::Result<TrainConfig> {
     let paths = nerfpp::train::RunPaths::new(&a.out);
     let saved = if a.resume && paths.config.is_file() {
@@ -148,7 +145,9 @@ fn config(a: &TrainArgs, preset: Option<&str>) -> anyhow::Result<TrainConfig> {
         }
         c
     } else {
-        let name = preset.or(a.preset.as_deref()).unwrap_or(DEFAULT_PRESET);
+        let name = preset
+            .or(a.preset.as_deref())
+            .unwrap_or(nerfpp::train::DEFAULT_PRESET);
         let schedule = a
             .schedule
             .map(Into::into)

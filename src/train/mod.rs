@@ -341,6 +341,10 @@ pub const PRESETS: [(&str, fn() -> ModelConfig, u64); 3] = [
     ("tiny", ModelConfig::tiny, 5_000),
 ];
 
+/// The preset of a run that names none: the smallest (the last of [`PRESETS`]), also what a
+/// time budget gets where it buys a larger one too few rays ([`pick_for`]).
+pub const DEFAULT_PRESET: &str = PRESETS[PRESETS.len() - 1].0;
+
 /// Rays between two default test evaluations: every 100 steps, or every this many rays where
 /// a step has fewer than 64 (`train --eval-every`'s help states it; a test checks).
 pub const EVAL_EVERY_RAYS: u64 = 6_400;

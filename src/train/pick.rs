@@ -17,7 +17,7 @@
 
 use std::time::Instant;
 
-use super::{init_model, TrainConfig, PRESETS};
+use super::{init_model, TrainConfig, DEFAULT_PRESET, PRESETS};
 use crate::gpu::Context;
 use crate::nerf::train_step::Trainer;
 use crate::nerf::{MlpChoice, RenderError};
@@ -80,12 +80,11 @@ pub fn pick_for(macs_per_s: f64, seconds: f64) -> PresetPick {
             (*name, macs_per_s.max(0.0) * seconds.max(0.0) / macs)
         })
         .collect();
-    let smallest = rays.last().map(|r| r.0).unwrap_or("tiny");
     let preset = rays
         .iter()
         .find(|(_, r)| *r >= PICK_RAYS)
         .map(|r| r.0)
-        .unwrap_or(smallest);
+        .unwrap_or(DEFAULT_PRESET);
     PresetPick {
         preset,
         macs_per_s,
@@ -100,8 +99,7 @@ pub fn pick_for(macs_per_s: f64, seconds: f64) -> PresetPick {
 /// ([`pick_for`]), on the MLP path the run would take (`mlp`, as [`super::LoopOptions::mlp`]).
 pub fn pick_preset(ctx: &Context, minutes: f64, mlp: MlpChoice) -> Result<PresetPick, RenderError> {
     let t0 = Instant::now();
-    let (name, _, _) = PRESETS[PRESETS.len() - 1];
-    let cfg = TrainConfig::preset(name).expect("a listed preset");
+    let cfg = TrainConfig::preset(DEFAULT_PRESET).expect("a listed preset");
     let mut trainer = Trainer::with_options(ctx, &init_model(&cfg), cfg.numeric, mlp)?;
     let timed = |trainer: &mut Trainer| -> Result<(usize, f64), RenderError> {
         let n = trainer.chunk_rays(usize::MAX);
