@@ -290,7 +290,7 @@ fn a_time_budget_without_a_preset_picks_the_preset_for_the_device() {
     let Some(ctx) = gpu() else { return };
     let pick = nerfpp::train::pick_preset(&ctx, 15.0, nerfpp::nerf::MlpChoice::Auto).expect("pick");
     assert!(
-        pick.macs_per_s > 0.0 && pick.probe_seconds > 0.0,
+        pick.macs_per_s > 0.0 && pick.probe_seconds.is_some_and(|s| s > 0.0),
         "{pick:?}"
     );
     assert_eq!(

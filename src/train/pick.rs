@@ -37,8 +37,9 @@ pub struct PresetPick {
     /// Each preset (largest first, as [`PRESETS`]) with the rays its step would see in the
     /// budget at that rate.
     pub rays: Vec<(&'static str, f64)>,
-    /// Wall-clock seconds the probe took (off the run's clock).
-    pub probe_seconds: f64,
+    /// Wall-clock seconds the probe took (off the run's clock); `None` for the rule alone
+    /// ([`pick_for`]), which measures nothing.
+    pub probe_seconds: Option<f64>,
 }
 
 impl PresetPick {
@@ -49,11 +50,14 @@ impl PresetPick {
             .iter()
             .map(|(n, r)| format!("{n} {}", human(*r)))
             .collect();
+        let probe = self
+            .probe_seconds
+            .map(|s| format!(" (probe {s:.1} s)"))
+            .unwrap_or_default();
         format!(
-            "preset `{}` for this budget: the device trains {:.1} G multiply-adds/s (probe {:.1} s), so the budget buys {} rays; a larger preset is picked once it buys {}",
+            "preset `{}` for this budget: the device trains {:.1} G multiply-adds/s{probe}, so the budget buys {} rays; a larger preset is picked once it buys {}",
             self.preset,
             self.macs_per_s / 1e9,
-            self.probe_seconds,
             rays.join(", "),
             human(PICK_RAYS)
         )
@@ -89,7 +93,7 @@ pub fn pick_for(macs_per_s: f64, seconds: f64) -> PresetPick {
         preset,
         macs_per_s,
         rays,
-        probe_seconds: 0.0,
+        probe_seconds: None,
     }
 }
 
@@ -116,9 +120,10 @@ pub fn pick_preset(ctx: &Context, minutes: f64, mlp: MlpChoice) -> Result<Preset
     timed(&mut trainer)?;
     let (n, seconds) = timed(&mut trainer)?;
     let macs_per_s = n as f64 * cfg.model.train_macs_per_ray() as f64 / seconds.max(1e-9);
-    let mut pick = pick_for(macs_per_s, minutes * 60.0);
-    pick.probe_seconds = t0.elapsed().as_secs_f64();
-    Ok(pick)
+    Ok(PresetPick {
+        probe_seconds: Some(t0.elapsed().as_secs_f64()),
+        ..pick_for(macs_per_s, minutes * 60.0)
+    })
 }
 
 #[cfg(test)]
@@ -156,5 +161,15 @@ mod tests {
         );
         assert!((p.rays[1].1 - PICK_RAYS).abs() < 1e-3 * PICK_RAYS);
         assert!(p.describe().contains("preset `small`"), "{}", p.describe());
+        assert!(!p.describe().contains("probe"), "{}", p.describe());
+        let probed = super::PresetPick {
+            probe_seconds: Some(4.9),
+            ..p
+        };
+        assert!(
+            probed.describe().contains("(probe 4.9 s)"),
+            "{}",
+            probed.describe()
+        );
     }
 }
