@@ -8,7 +8,8 @@
 //! multiply-adds per ray are 7.0x tiny's; on a 2-core lavapipe it made 890 steps to tiny's
 //! 4,538 in fifteen minutes), and `tiny` was still gaining about 0.5 dB per doubling of its
 //! rays at 400,000: so on this machine class `tiny` won at fifteen minutes on both captures
-//! and at sixty on the one measured (docs/PERFORMANCE.md, "Which preset for a budget").
+//! and at sixty on both (fern +2.10 dB, mary_rose +0.76 dB; docs/PERFORMANCE.md, "Which
+//! preset for a budget").
 //! [`PICK_RAYS`] is the rays of the official code's run of `tiny` on the built-in scene, the
 //! longest run of `tiny` there is a figure for. Where `small` overtakes `tiny` was not
 //! measured (it needs a GPU): the threshold is where `tiny` has had the official run's
