@@ -112,15 +112,20 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
 /// Whether the run's preset is picked for its budget: a new run (not one `--resume`
 /// continues) with neither `--preset` nor `--config` (whose fields may set the model).
 fn picks_preset(a: &TrainArgs) -> bool {
-    let resumed = a.resume && nerfpp::train::RunPaths::new(&a.out).config.is_file();
-    a.preset.is_none() && a.config.is_none() && !resumed
+    a.preset.is_none() && a.config.is_none() && !continues_a_run(a)
+}
+
+/// Whether `--resume` finds a run to continue in `--out` (its train.json); without one a
+/// `--resume` run starts new.
+fn continues_a_run(a: &TrainArgs) -> bool {
+    a.resume && nerfpp::train::RunPaths::new(&a.out).config.is_file()
 }
 
 /// The run's settings: the saved run's (`--resume`) or the preset's (`preset`, else
 /// `--preset`, else [`nerfpp::train::DEFAULT_PRESET`]), then `--config`'s fields, then the flags.
 fn config(a: &TrainArgs, preset: Option<&str>) -> anyhow::Result<TrainConfig> {
     let paths = nerfpp::train::RunPaths::new(&a.out);
-    let saved = if a.resume && paths.config.is_file() {
+    let saved = if continues_a_run(a) {
         nerfpp::train::saved_config(&paths)?
     } else {
         None
