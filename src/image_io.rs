@@ -53,3 +53,64 @@ pub fn write_exr_channel(
         .map_err(|e| std::io::Error::other(e.to_string()))?;
     crate::io::write_atomic(path, encoded.get_ref())
 }
+
+/// The most pixels of images one command decodes and holds ([`set_image_pixel_budget`] changes it):
+/// 2^27, about 134 million (12 bytes each as linear RGB, 1.5 GiB). A training set is checked
+/// against it from the images' headers before any is decoded; every image on its own too.
+pub const DEFAULT_IMAGE_PIXELS: u64 = 1 << 27;
+
+/// The most bytes an image file may have.
+pub const MAX_IMAGE_FILE_BYTES: u64 = 1 << 30;
+
+static PIXEL_BUDGET: std::sync::atomic::AtomicU64 =
+    std::sync::atomic::AtomicU64::new(DEFAULT_IMAGE_PIXELS);
+
+/// The pixel budget in force ([`DEFAULT_IMAGE_PIXELS`] unless a program set another).
+pub fn image_pixel_budget() -> u64 {
+    PIXEL_BUDGET.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Sets the pixel budget for this process (at least 1 pixel).
+pub fn set_image_pixel_budget(pixels: u64) {
+    PIXEL_BUDGET.store(pixels.max(1), std::sync::atomic::Ordering::Relaxed);
+}
+
+fn reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>, String> {
+    let (f, len) = crate::io::bounded::open_regular(path).map_err(|e| e.to_string())?;
+    if len > MAX_IMAGE_FILE_BYTES {
+        return Err(format!(
+            "{len} bytes: over the {MAX_IMAGE_FILE_BYTES} bytes an image file may have"
+        ));
+    }
+    image::ImageReader::new(std::io::BufReader::new(f))
+        .with_guessed_format()
+        .map_err(|e| e.to_string())
+}
+
+/// An image file's width and height from its header (a regular file; nothing decoded).
+pub fn image_dimensions(path: &Path) -> Result<(u32, u32), String> {
+    reader(path)?
+        .into_dimensions()
+        .map_err(|e| format!("unreadable image: {e}"))
+}
+
+/// Decodes an image file (a regular file of at most [`MAX_IMAGE_FILE_BYTES`], at most
+/// [`image_pixel_budget`] pixels, checked from its header before decoding; the decoder's own
+/// allocations bounded likewise).
+pub fn read_image(path: &Path) -> Result<image::DynamicImage, String> {
+    let (w, h) = image_dimensions(path)?;
+    let (px, budget) = (w as u64 * h as u64, image_pixel_budget());
+    if px > budget {
+        return Err(format!(
+            "{w}x{h} is {px} pixels, over the image budget of {budget} pixels"
+        ));
+    }
+    let mut r = reader(path)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(w);
+    limits.max_image_height = Some(h);
+    // Four 16-bit channels, with room for the decoder's own rows.
+    limits.max_alloc = Some(px * 8 + (64 << 20));
+    r.limits(limits);
+    r.decode().map_err(|e| format!("unreadable image: {e}"))
+}

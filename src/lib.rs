@@ -11,6 +11,7 @@
 pub mod abi;
 pub mod bench;
 pub mod contact_sheet;
+pub mod frames_record;
 pub mod gpu;
 pub mod image_io;
 pub mod io;

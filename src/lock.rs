@@ -20,6 +20,8 @@ pub const LOCK_FILE: &str = ".nerfpp.lock";
 pub enum LockError {
     #[error("{dir} is in use by another nerfpp process ({holder}); wait for it to finish, or use another folder")]
     Held { dir: PathBuf, holder: String },
+    #[error("{0}: not a nerfpp lock file (its content is someone else's); it is left as it is: remove it, or use another folder")]
+    Foreign(PathBuf),
     #[error("{path}: cannot lock: {cause}")]
     Io {
         path: PathBuf,
@@ -33,17 +35,21 @@ pub struct FolderLock {
     _files: Vec<File>,
 }
 
+/// Opens (creating) a lock file: never through a symbolic link, never a file with another name
+/// (`crate::io::owned`), and never one whose content is not a lock's (`pid N, nerfpp …`, or
+/// empty), which is left untouched rather than stamped over.
 fn open(path: &Path) -> Result<File, LockError> {
-    std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(path)
-        .map_err(|cause| LockError::Io {
-            path: path.into(),
-            cause,
-        })
+    let io = |cause| LockError::Io {
+        path: path.into(),
+        cause,
+    };
+    let mut f = crate::io::owned::open_rw(path).map_err(io)?;
+    let mut head = String::new();
+    let read = (&mut f).take(4096).read_to_string(&mut head);
+    if read.is_err() || !(head.is_empty() || head.starts_with("pid ")) {
+        return Err(LockError::Foreign(path.into()));
+    }
+    Ok(f)
 }
 
 /// Who holds the lock in `f`, as its holder wrote it.
@@ -123,6 +129,57 @@ impl FolderLock {
     }
 }
 
+/// The shards of jobs in `dir` that run now (their shard lock is held), as `(k, n)`, leaving
+/// out `mine`. Asked under the folder's [`RecordLock`], which every shard holds while it takes
+/// its shard lock, so that no shard is starting meanwhile (the probe takes each free lock for a
+/// moment).
+pub fn running_shards(dir: &Path, mine: (usize, usize)) -> Vec<(usize, usize)> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut running = Vec::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some((k, n)) = name
+            .strip_prefix(".nerfpp.shard-")
+            .and_then(|r| r.strip_suffix(".lock"))
+            .and_then(|r| r.split_once("-of-"))
+            .and_then(|(k, n)| Some((k.parse().ok()?, n.parse().ok()?)))
+        else {
+            continue;
+        };
+        if (k, n) == mine {
+            continue;
+        }
+        let Ok(f) = crate::io::owned::open_rw(&e.path()) else {
+            continue;
+        };
+        if matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)) {
+            running.push((k, n));
+        }
+    }
+    running.sort();
+    running
+}
+
+/// A lock on one file of a folder, held only while a record in it is read and rewritten
+/// (`frames.json` of a render folder that shards share): taken exclusively, waiting for the
+/// other holder, which holds it for milliseconds.
+#[derive(Debug)]
+pub struct RecordLock {
+    _file: File,
+}
+
+impl RecordLock {
+    /// Waits for and takes `dir/NAME` (created if missing; the same checks as a folder lock).
+    pub fn wait(dir: &Path, name: &str) -> Result<Self, LockError> {
+        let path = dir.join(name);
+        let f = open(&path)?;
+        f.lock().map_err(|cause| LockError::Io { path, cause })?;
+        Ok(Self { _file: f })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,6 +204,27 @@ mod tests {
         assert!(FolderLock::shard(&d, 0, 2, "render").is_err());
         drop(a);
         let _b = FolderLock::exclusive(&d, "render").unwrap();
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_lock_file_that_is_a_link_or_someone_elses_file_is_refused_and_left_alone() {
+        let d = dir("foreign");
+        std::fs::create_dir_all(&d).unwrap();
+        let victim = d.join("notes.txt");
+        std::fs::write(&victim, b"my notes").unwrap();
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(&victim, d.join(LOCK_FILE)).unwrap();
+            let e = FolderLock::exclusive(&d, "train").unwrap_err().to_string();
+            assert!(e.contains("symbolic link"), "{e}");
+            std::fs::remove_file(d.join(LOCK_FILE)).unwrap();
+        }
+        std::fs::write(d.join(LOCK_FILE), b"someone's data").unwrap();
+        let e = FolderLock::exclusive(&d, "train").unwrap_err().to_string();
+        assert!(e.contains("not a nerfpp lock file"), "{e}");
+        assert_eq!(std::fs::read(d.join(LOCK_FILE)).unwrap(), b"someone's data");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"my notes");
         let _ = std::fs::remove_dir_all(&d);
     }
 

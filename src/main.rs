@@ -7,6 +7,14 @@ use clap::Parser;
 fn main() -> std::process::ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let args = cli::Cli::parse();
+    // The image budget: $NERFPP_IMAGE_PIXELS where it is a positive number.
+    if let Some(n) = std::env::var("NERFPP_IMAGE_PIXELS")
+        .ok()
+        .and_then(|s| s.trim().replace('_', "").parse::<u64>().ok())
+        .filter(|&n| n > 0)
+    {
+        nerfpp::image_io::set_image_pixel_budget(n);
+    }
     // The plots' font: $NERFPP_FONT before the usual places.
     let font = std::env::var_os("NERFPP_FONT").filter(|f| !f.is_empty());
     nerfpp::plot::init_font(font.as_deref().map(std::path::Path::new));

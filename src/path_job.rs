@@ -80,6 +80,10 @@ pub struct PathJob<'a> {
     pub force: bool,
     /// The near bound of every ray.
     pub min_depth: f32,
+    /// The folder's frames record ([`crate::frames_record`]): a frame is finished only where it
+    /// records it, and each frame written is recorded. `None`: a frame is finished where its
+    /// files exist (a caller that keeps no record).
+    pub record: Option<&'a crate::frames_record::FramesRecord>,
 }
 
 /// How a job reports its progress (the CLI draws bars; a library caller may ignore it).
@@ -123,12 +127,16 @@ impl<'a> PathJob<'a> {
             .collect()
     }
 
-    /// This shard's frames still to render: all with `force`, else those missing a file.
+    /// This shard's frames still to render: all with `force`, else those the record does not
+    /// have as finished with these outputs, or missing a file.
     pub fn todo(&self) -> Vec<&'a View> {
         self.mine()
             .into_iter()
             .filter(|v| {
                 self.force
+                    || self
+                        .record
+                        .is_some_and(|r| !r.is_finished(&v.name, self.outputs))
                     || !frame_files(self.out, &v.name, self.outputs)
                         .iter()
                         .all(|(_, p)| p.is_file())
@@ -165,6 +173,13 @@ impl<'a> PathJob<'a> {
             let writer = scope.spawn(move || -> Result<(), RenderError> {
                 for (name, size, l) in rx {
                     write_frame(self.out, self.outputs, &name, size, &l)?;
+                    if let Some(r) = self.record {
+                        r.finish(&name, self.outputs)
+                            .map_err(|e| RenderError::File {
+                                path: self.out.join(crate::frames_record::FRAMES_RECORD),
+                                why: e.to_string(),
+                            })?;
+                    }
                     progress.frame_written();
                 }
                 Ok(())

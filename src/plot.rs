@@ -60,7 +60,7 @@ pub fn init_font(path: Option<&Path>) -> bool {
             .into_iter()
             .chain(FONT_PATHS.iter().map(|p| Path::new(*p)));
         for p in candidates {
-            if let Ok(bytes) = std::fs::read(p) {
+            if let Ok(bytes) = crate::io::bounded::read(p, 64 << 20) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
                 if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
                     return true;

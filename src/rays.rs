@@ -38,7 +38,61 @@ pub struct Camera {
     pub c2w: [[f64; 4]; 4],
 }
 
+/// The most a pixel's camera-space direction `(x, y, 1)` may lean: `|x|, |y| ≤ 1000`, a field
+/// of view under 179.9°. A larger value comes from a focal length that is zero, absurdly small or
+/// not finite, and would give ray directions whose squared length overflows in f32.
+pub const MAX_RAY_SLOPE: f64 = 1000.0;
+
+/// The least the image's corner rays must lean: `1e-6`, a field of view of 0.0001°; below it
+/// the focal length is absurdly large and every ray of the image is the same in f32.
+pub const MIN_RAY_SLOPE: f64 = 1e-6;
+
 impl Camera {
+    /// Checks that every ray of the image is well defined: `fx`, `fy` positive and finite, `s`,
+    /// `cx`, `cy` finite, each pixel's direction within [`MAX_RAY_SLOPE`] (the corners bound
+    /// them: the direction is affine in the pixel), and the pose finite. Says what is wrong.
+    pub fn check(&self) -> Result<(), String> {
+        let k = &self.intrinsics;
+        let (fx, s, cx, fy, cy) = (k[0][0], k[0][1], k[0][2], k[1][1], k[1][2]);
+        if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
+            return Err(format!(
+                "focal length fx = {fx}, fy = {fy}: must be positive and finite"
+            ));
+        }
+        if !(s.is_finite() && cx.is_finite() && cy.is_finite()) {
+            return Err(format!(
+                "principal point ({cx}, {cy}) or skew {s} is not finite"
+            ));
+        }
+        if self.c2w.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("the pose is not finite".into());
+        }
+        let mut widest = 0f64;
+        for (u, v) in [
+            (0.0, 0.0),
+            (self.width as f64, 0.0),
+            (0.0, self.height as f64),
+            (self.width as f64, self.height as f64),
+        ] {
+            let yc = (v - cy) / fy;
+            let xc = (u - cx - s * yc) / fx;
+            widest = widest.max(xc.abs()).max(yc.abs());
+            if !(xc.abs() <= MAX_RAY_SLOPE && yc.abs() <= MAX_RAY_SLOPE) {
+                return Err(format!(
+                    "focal length fx = {fx}, fy = {fy} with principal point ({cx}, {cy}) gives the corner pixel ({u}, {v}) a direction ({xc:.3e}, {yc:.3e}, 1): over the {MAX_RAY_SLOPE} a {}x{} view may lean (a field of view of 179.9°); the focal length is degenerate",
+                    self.width, self.height
+                ));
+            }
+        }
+        if widest < MIN_RAY_SLOPE {
+            return Err(format!(
+                "focal length fx = {fx}, fy = {fy} on a {}x{} view gives a field of view under 0.0001°: every ray is the same; the focal length is degenerate",
+                self.width, self.height
+            ));
+        }
+        Ok(())
+    }
+
     /// All rays of the image, computed in f64 and rounded to f32.
     pub fn rays(&self, min_depth: f32) -> Rays {
         let mut rays = Rays::default();

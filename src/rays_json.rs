@@ -125,7 +125,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Rays, RaysJsonError> {
 }
 
 pub fn load(path: &Path) -> Result<Rays, RaysJsonError> {
-    let text = std::fs::read_to_string(path).map_err(|cause| RaysJsonError::Io {
+    let text = crate::io::bounded::read_text(path).map_err(|cause| RaysJsonError::Io {
         path: path.into(),
         cause,
     })?;

@@ -15,6 +15,15 @@ pub enum VideoError {
     Fps(f64),
     #[error("{0}: no frames (NAME.png) to make a video of")]
     NoFrames(PathBuf),
+    #[error("{0}")]
+    Record(String),
+    #[error("{dir}: {count} of the job's {of} frames are not finished ({names}); render them first (every shard of a sharded job), then make the video")]
+    Missing {
+        dir: PathBuf,
+        count: usize,
+        of: usize,
+        names: String,
+    },
     #[error("{path}: {reason}")]
     Frame { path: PathBuf, reason: String },
     #[error("ffmpeg failed ({status}) writing {out}: {stderr}")]
@@ -39,81 +48,48 @@ pub fn check_fps(fps: f64) -> Result<(), VideoError> {
     }
 }
 
-/// The colour frames of a render folder in order: `NAME.png`, leaving out the `NAME_fg.png` /
-/// `NAME_bg.png` outputs and hidden (temporary) files.
-pub fn rgb_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
-    let entries = std::fs::read_dir(dir).map_err(|cause| VideoError::Io {
-        path: dir.into(),
-        cause,
-    })?;
-    let mut frames: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            let name = p
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            name.ends_with(".png")
-                && !name.starts_with('.')
-                && !name.ends_with("_fg.png")
-                && !name.ends_with("_bg.png")
-                && p.is_file()
-        })
+/// The colour frames of a render folder's job, in path order: the frames its record
+/// (`frames.json`, [`crate::frames_record`]) lists, each finished with a colour image
+/// (`NAME.png`); frames not finished are an error naming them. Nothing else in the folder
+/// (plots, older frames of a longer path, other outputs) is taken.
+pub fn job_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
+    let (names, done) = crate::frames_record::recorded_frames(dir)
+        .map_err(|e| VideoError::Record(e.to_string()))?;
+    let missing: Vec<&String> = names
+        .iter()
+        .zip(&done)
+        .filter(|(n, d)| !**d || !dir.join(format!("{n}.png")).is_file())
+        .map(|(n, _)| n)
         .collect();
-    frames.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
-    Ok(frames)
-}
-
-/// Natural order: runs of digits compare as numbers (`r_2` before `r_10`), the rest as text;
-/// equal numbers with more leading zeros come after, so the order is total.
-pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
-    use std::cmp::Ordering;
-    let (mut x, mut y) = (a.as_bytes(), b.as_bytes());
-    loop {
-        match (x.first(), y.first()) {
-            (None, None) => return Ordering::Equal,
-            (None, _) => return Ordering::Less,
-            (_, None) => return Ordering::Greater,
-            (Some(p), Some(q)) if p.is_ascii_digit() && q.is_ascii_digit() => {
-                let run = |s: &[u8]| s.iter().take_while(|c| c.is_ascii_digit()).count();
-                let (n, m) = (run(x), run(y));
-                let (dx, dy) = (&x[..n], &y[..m]);
-                let zx = dx.iter().take_while(|&&c| c == b'0').count();
-                let zy = dy.iter().take_while(|&&c| c == b'0').count();
-                let (vx, vy) = (&dx[zx..], &dy[zy..]);
-                let ord = vx
-                    .len()
-                    .cmp(&vy.len())
-                    .then_with(|| vx.cmp(vy))
-                    .then_with(|| zx.cmp(&zy));
-                if ord != Ordering::Equal {
-                    return ord;
-                }
-                (x, y) = (&x[n..], &y[m..]);
-            }
-            (Some(p), Some(q)) => {
-                if p != q {
-                    return p.cmp(q);
-                }
-                (x, y) = (&x[1..], &y[1..]);
-            }
-        }
+    if names.is_empty() {
+        return Err(VideoError::NoFrames(dir.into()));
     }
+    if !missing.is_empty() {
+        let shown: Vec<&str> = missing.iter().take(8).map(|s| s.as_str()).collect();
+        return Err(VideoError::Missing {
+            dir: dir.into(),
+            count: missing.len(),
+            of: names.len(),
+            names: format!(
+                "{}{}",
+                shown.join(", "),
+                if missing.len() > shown.len() {
+                    ", …"
+                } else {
+                    ""
+                }
+            ),
+        });
+    }
+    Ok(names.iter().map(|n| dir.join(format!("{n}.png"))).collect())
 }
 
 fn decode(path: &Path) -> Result<image::RgbImage, VideoError> {
-    image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
-        .map_err(|cause| VideoError::Io {
-            path: path.into(),
-            cause,
-        })?
-        .decode()
+    crate::image_io::read_image(path)
         .map(|i| i.to_rgb8())
-        .map_err(|e| VideoError::Frame {
+        .map_err(|reason| VideoError::Frame {
             path: path.into(),
-            reason: format!("cannot decode: {e}"),
+            reason,
         })
 }
 
@@ -219,41 +195,4 @@ pub fn encode(
         let _ = std::fs::remove_file(&tmp);
     }
     done.map(|()| (frames.len(), w, h))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::natural_cmp;
-
-    #[test]
-    fn frames_sort_in_natural_order() {
-        let mut v = vec![
-            "r_10.png",
-            "r_2.png",
-            "r_1.png",
-            "a.png",
-            "r_02.png",
-            "r_100.png",
-            "b10.png",
-            "b9.png",
-        ];
-        v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(
-            v,
-            [
-                "a.png",
-                "b9.png",
-                "b10.png",
-                "r_1.png",
-                "r_2.png",
-                "r_02.png",
-                "r_10.png",
-                "r_100.png"
-            ]
-        );
-        // Zero-padded names keep their plain order.
-        let mut p: Vec<String> = (0..120).rev().map(|i| format!("{i:05}.png")).collect();
-        p.sort_by(|a, b| natural_cmp(a, b));
-        assert!(p.windows(2).all(|w| w[0] < w[1]));
-    }
 }

@@ -249,7 +249,11 @@ fn train_killed_anywhere_resumes_to_the_same_parameters() {
             "chain {chains}: metrics.jsonl holds each step once"
         );
         no_temporaries(&run);
-        let ckpts = tree(&run.join("checkpoints"));
+        // One committed checkpoint, beside the record of the files the run wrote.
+        let ckpts: Vec<_> = tree(&run.join("checkpoints"))
+            .into_iter()
+            .filter(|f| f != "written.json")
+            .collect();
         assert_eq!(ckpts.len(), 2, "one committed checkpoint: {ckpts:?}");
     }
     eprintln!("{kills} kills over {chains} runs: every run resumed bit-identically");

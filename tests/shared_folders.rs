@@ -8,50 +8,15 @@ mod common;
 use common::*;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn fails_with(o: &Output, want: &[&str]) {
-    let err = stderr(o);
-    assert!(
-        !o.status.success(),
-        "expected a failure, got success: {err}"
-    );
-    assert!(!err.contains("panicked"), "a panic, not an error: {err}");
-    for w in want {
-        assert!(err.contains(w), "`{w}` missing from: {err}");
-    }
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "failed: {}", stderr(o));
-}
-
-const CFG: &str = r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0, "checkpoint_every": 1}"#;
-
 fn train(root: &Path, data: &Path, run: &Path, extra: &[&str]) -> Command {
-    let mut c = nerfpp_cmd();
-    c.arg("train")
-        .arg("--data")
-        .arg(data)
-        .arg("--out")
-        .arg(run)
-        .arg("--config")
-        .arg(root.join("cfg.json"))
-        .args(extra);
-    c
+    train_cmd(root, data, run, extra)
 }
 
 fn setup(name: &str) -> (PathBuf, PathBuf) {
-    let root = tmp_dir("shared", name);
-    let data = root.join("scene");
-    synth_scene(&data, (16, 12), (3, 1, 4), 4);
-    std::fs::write(root.join("cfg.json"), CFG).expect("cfg");
-    (root, data)
+    small_scene("shared", name)
 }
 
 /// Waits until `path` exists (a process started), at most `limit`.
@@ -132,7 +97,7 @@ fn a_resume_before_the_first_checkpoint_keeps_the_runs_settings_and_checks_its_d
     let run = root.join("run");
     std::fs::write(
         root.join("cfg.json"),
-        CFG.replace("\"checkpoint_every\": 1", "\"checkpoint_every\": 1000"),
+        SMALL_TRAIN_CFG.replace("\"checkpoint_every\": 1", "\"checkpoint_every\": 1000"),
     )
     .expect("cfg");
     // Lost on an early submission: train.json exists, no checkpoint does.
@@ -298,10 +263,10 @@ fn view_names_stay_inside_the_output_folder_and_never_collide() {
     let escape = outside.join("escaped");
     let src = root.join("capture");
     let names = [
-        escape.to_str().expect("utf8"),
+        // Sorted first: the every-8th test view, so that the colliding pair below is in train.
+        "0/0000.png",
         "a/0001.png",
         "b/0001.png",
-        "../../sneaky.png",
         "c/0002.png",
         "d/0003.png",
         "e/0004.png",
@@ -349,6 +314,28 @@ fn view_names_stay_inside_the_output_folder_and_never_collide() {
         "{scene}"
     );
     assert!(String::from_utf8_lossy(&o.stdout).contains("a_0001") || stderr(&o).contains("a_0001"));
+    // A key that is absolute or climbs out of the capture is refused, naming it, and nothing
+    // is written anywhere.
+    for hostile in [escape.to_str().expect("utf8"), "../../sneaky.png"] {
+        let cap = root.join("hostile");
+        let _ = std::fs::remove_dir_all(&cap);
+        camdict_capture(&cap, &["ok.png", hostile]);
+        let o = nerfpp_cmd()
+            .arg("import")
+            .arg(&cap)
+            .arg("--out")
+            .arg(root.join("hostile_out"))
+            .arg("--no-normalize")
+            .output()
+            .expect("runs");
+        fails_with(&o, &[hostile, "not a path inside the capture"]);
+        assert!(files_below(&outside).is_empty());
+        assert!(!root.join("hostile_out").exists());
+        assert!(
+            !root.join("sneaky.txt").exists()
+                && !root.parent().expect("tmp").join("sneaky.txt").exists()
+        );
+    }
     // A name with nothing left is refused, naming the entry.
     let bad = root.join("bad");
     camdict_capture(&bad, &["ok.png", "sub/.."]);

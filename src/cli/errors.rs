@@ -74,8 +74,22 @@ fn advice(e: &(dyn std::error::Error + 'static)) -> Option<&'static str> {
             DatasetError::TransformOfNoCameraPath { .. } => {
                 "--path-transform and --path-scene apply to nerfstudio camera paths only"
             }
+            DatasetError::OverImageBudget { .. } => {
+                "Downscale the capture (nerfpp import --downscale N), use fewer views, or raise the budget with NERFPP_IMAGE_PIXELS=N"
+            }
             _ => return None,
         });
+    }
+    if let Some(f) = e.downcast_ref::<nerfpp::frames_record::FramesError>() {
+        return match f {
+            nerfpp::frames_record::FramesError::OtherKey { .. } => Some("Pass --force (or --overwrite) to render them again with this model and these settings, or render into another folder"),
+            _ => None,
+        };
+    }
+    if let Some(nerfpp::io::staged::StagedError::NotEmpty(_)) =
+        e.downcast_ref::<nerfpp::io::staged::StagedError>()
+    {
+        return Some("Pass --overwrite to replace it whole, or write to another folder");
     }
     match e.downcast_ref::<RenderError>()? {
         RenderError::Gpu(g) => gpu_advice(g),

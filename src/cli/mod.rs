@@ -244,6 +244,11 @@ pub struct ImportArgs {
     /// Background colour RGBA images are composited on: white, black or r,g,b in [0, 1].
     #[arg(long, default_value = "1,1,1")]
     pub background: String,
+    /// Replace OUT if it exists and is not empty: its whole content goes, and the new folder
+    /// takes its place in one rename once it is complete (without this flag such an OUT is an
+    /// error; nothing is ever merged into older output).
+    #[arg(long, visible_alias = "force")]
+    pub overwrite: bool,
 }
 
 #[derive(Args, Debug)]
@@ -287,6 +292,11 @@ pub struct PathArgs {
     /// Frames per second recorded in a nerfstudio camera path.
     #[arg(long, default_value_t = 24.0)]
     pub fps: f64,
+    /// Replace OUT if it exists (a folder that is not empty, or the nerfstudio file): its whole content goes, and the new folder
+    /// takes its place in one rename once it is complete (without this flag such an OUT is an
+    /// error; nothing is ever merged into older output).
+    #[arg(long, visible_alias = "force")]
+    pub overwrite: bool,
 }
 
 #[derive(Args, Debug)]
@@ -309,6 +319,11 @@ pub struct SynthArgs {
     pub path: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Replace OUT if it exists and is not empty: its whole content goes, and the new folder
+    /// takes its place in one rename once it is complete (without this flag such an OUT is an
+    /// error; nothing is ever merged into older output).
+    #[arg(long, visible_alias = "force")]
+    pub overwrite: bool,
 }
 
 /// A count that must be at least 1 (a flag's value parser).

@@ -4,13 +4,12 @@
 //! frames, their files, the render loop and writer) is the library's [`nerfpp::path_job`]; this
 //! module parses, checks and prints.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::Context as _;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
-use super::frames_key::FramesKey;
 use super::render_plan::plan_job;
 use super::RenderArgs;
 use nerfpp::model::Model;
@@ -75,9 +74,10 @@ fn load_path(
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
-    let model = args.tuning.with_samples(Model::load(&args.model)?)?;
+    let loaded = Model::load_hashed(&args.model)?;
+    let model = args.tuning.with_samples(loaded.model)?;
     match (&args.path, &args.intrinsics, &args.pose) {
-        (Some(_), _, _) => render_path(args, model),
+        (Some(_), _, _) => render_path(args, model, loaded.sha256),
         (None, Some(k), Some(p)) => render_view(&args, &model, k, p),
         _ => anyhow::bail!("give --intrinsics and --pose (one view) or --path (a camera path)"),
     }
@@ -101,6 +101,8 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
         intrinsics: k,
         c2w,
     };
+    cam.check()
+        .map_err(|why| anyhow::anyhow!("{}: {why}", kp.display()))?;
     let rays = cam.rays(args.min_depth);
     nerfpp::nerf::check_rays(&rays).with_context(|| format!("camera {}", pp.display()))?;
     let ctx = args.device.context()?;
@@ -154,7 +156,7 @@ fn render_view(args: &RenderArgs, model: &Model, kp: &Path, pp: &Path) -> anyhow
     Ok(())
 }
 
-fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
+fn render_path(args: RenderArgs, model: Model, model_sha256: String) -> anyhow::Result<()> {
     let src = args.path.clone().expect("path mode");
     check_outputs(&args, &model)?;
     let (mut views, path_fps) = load_path(&args, &src, &args.split)?;
@@ -167,27 +169,25 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     for v in &mut views {
         let (w, h) = frame_size(&args, v)?;
         *v = v.resized(w, h);
+        // Every camera of the path, whatever file it came from, at the size rendered.
+        v.camera()
+            .check()
+            .map_err(|why| anyhow::anyhow!("{}: frame `{}`: {why}", src.display(), v.name))?;
     }
     let (k, n) = shard_of(&args)?;
     for v in &views {
         // A name read from a path file never becomes a path unchecked.
         nerfpp::scene::names::check(&v.name, &src)?;
     }
-    // One process per output folder (shards of one job side by side, each shard once),
-    // held until the job ends.
-    let _lock = nerfpp::lock::FolderLock::shard(&args.out, k, n, "render")?;
-    // What the frames come from: a re-run with another model or other settings never keeps
-    // frames of the old one while render.json describes the new.
-    let key = FramesKey::new(&args, &model, &views)?;
-    let force = key.check(&args.out, &views, args.force)?;
-    key.write(&args.out)?;
+    let record = begin_record(&args, &model, model_sha256, &views, (k, n))?;
     let job = PathJob {
         views: &views,
         out: &args.out,
         outputs: &args.outputs,
         shard: (k, n),
-        force,
+        force: args.force,
         min_depth: args.min_depth,
+        record: Some(&record),
     };
     let mine = job.mine().len();
     let todo = job.todo();
@@ -275,6 +275,33 @@ fn render_path(args: RenderArgs, model: Model) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What the frames come from, frame by frame, and one process per output folder (shards of one
+/// job side by side, each shard once), held until the job ends: a re-run with another model or
+/// other settings never keeps frames of the old one while render.json describes the new.
+fn begin_record(
+    args: &RenderArgs,
+    model: &Model,
+    model_sha256: String,
+    views: &[View],
+    shard: (usize, usize),
+) -> anyhow::Result<nerfpp::frames_record::FramesRecord> {
+    let key = super::frames_key::key(args, model, model_sha256, views);
+    let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
+    Ok(nerfpp::frames_record::FramesRecord::begin(
+        &args.out,
+        key,
+        &names,
+        shard,
+        args.force,
+        &|name| {
+            nerfpp::path_job::frame_files(&args.out, name, &args.outputs)
+                .into_iter()
+                .map(|(_, p)| p)
+                .collect()
+        },
+    )?)
+}
+
 /// The options the job starts with, its checked plan (None: every frame exactly) and the
 /// probe that made it: `--fast` / `--seconds-per-frame` probe knob sets on rays spanning the
 /// shard's frames; where no set pays, the job renders exactly and says so.
@@ -304,10 +331,9 @@ fn job_plan(
 
 /// `--video`: the whole path's colour frames as H.264.
 fn write_video(args: &RenderArgs, views: &[View], video: &Path, fps: f64) -> anyhow::Result<()> {
-    let files: Vec<PathBuf> = views
-        .iter()
-        .map(|v| args.out.join(format!("{}.png", v.name)))
-        .collect();
+    // The job's frames as its record has them (all finished: this job rendered its own).
+    let files = nerfpp::video::job_frames(&args.out)?;
+    debug_assert_eq!(files.len(), views.len());
     let (frames, w, h) = super::video::encode(&files, video, fps)?;
     println!(
         "video: {frames} frames of {w}x{h} at {fps} fps -> {}",

@@ -1,6 +1,8 @@
 //! `render --fast` / `--seconds-per-frame`: the probe over the job and the plan every frame
 //! follows (`nerf::job`); its quality-against-time plot is `tuning::write_probe_plot`.
 
+use anyhow::Context as _;
+
 use super::RenderArgs;
 
 /// With `--fast` or `--seconds-per-frame`: probes knob sets on rays spanning the job's frames
@@ -67,8 +69,13 @@ pub fn plan_job(
         }
     };
     if args.path.is_some() {
+        // Plots live in a folder of their own: a frame is never named like one, and `video`
+        // never takes one for a frame.
+        let plots = args.out.join("plots");
+        nerfpp::io::owned::create_dir(&plots)
+            .with_context(|| format!("cannot create {}", plots.display()))?;
         super::tuning::write_probe_plot(
-            &args.out.join("fast.png"),
+            &plots.join("fast.png"),
             &p,
             frame_rays,
             first,

@@ -1,5 +1,7 @@
 //! `nerfpp import`, `inspect`, `path` and `synth`: captures in, NeRF++ layouts out.
 
+use std::path::Path;
+
 use anyhow::Context as _;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -19,7 +21,58 @@ fn bar(total: usize, what: &str) -> ProgressBar {
     pb
 }
 
+/// Refuses an `out` that is, or holds, the folder a command reads (`src`): replacing it would
+/// remove the command's own input.
+fn not_over_source(out: &Path, src: &Path, what: &str) -> anyhow::Result<()> {
+    let canon = |p: &Path| std::fs::canonicalize(p).ok();
+    if let (Some(o), Some(s)) = (canon(out), canon(src)) {
+        anyhow::ensure!(
+            !s.starts_with(&o),
+            "--out {} is {what} {} or holds it: write to a folder of its own",
+            out.display(),
+            src.display()
+        );
+    }
+    Ok(())
+}
+
+/// Refuses an `out` that holds a file the command reads (an image, a mask): replacing `out`
+/// would remove it.
+fn not_over_inputs(out: &Path, ds: &Dataset) -> anyhow::Result<()> {
+    let Ok(o) = std::fs::canonicalize(out) else {
+        return Ok(()); // a new folder holds nothing yet
+    };
+    for (_, v) in ds.views() {
+        for f in [&v.image, &v.mask].into_iter().flatten() {
+            if std::fs::canonicalize(f).is_ok_and(|f| f.starts_with(&o)) {
+                anyhow::bail!(
+                    "--out {} holds {}, which this command reads: write to a folder of its own",
+                    out.display(),
+                    f.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes a whole output folder: refused where `out` exists and is not empty unless
+/// `overwrite`; `write` fills a fresh folder beside it, which then takes `out`'s place
+/// (`nerfpp::io::staged`): nothing is merged into older output, and a killed command leaves
+/// the old folder as it was.
+fn write_folder<T>(
+    out: &Path,
+    overwrite: bool,
+    write: impl FnOnce(&Path) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    let staged = nerfpp::io::staged::StagedDir::begin(out, overwrite)?;
+    let t = write(staged.path())?;
+    staged.commit()?;
+    Ok(t)
+}
+
 pub fn import(a: ImportArgs) -> anyhow::Result<()> {
+    not_over_source(&a.out, &a.src, "the capture")?;
     anyhow::ensure!(a.downscale >= 1, "--downscale must be ≥ 1");
     let opts = ReadOptions {
         downscale: a.downscale,
@@ -43,10 +96,16 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
         );
     }
     ds.check_inside_sphere()?;
+    not_over_inputs(&a.out, &ds)?;
     let total: usize = ds.splits.values().map(Vec::len).sum();
     let pb = bar(total, "import");
-    formats::nerfpp::write(&ds, &a.out, opts.background, &|d, _| {
-        pb.set_position(d as u64)
+    write_folder(&a.out, a.overwrite, |dir| {
+        Ok(formats::nerfpp::write(
+            &ds,
+            dir,
+            opts.background,
+            &|d, _| pb.set_position(d as u64),
+        )?)
     })?;
     pb.finish_and_clear();
     for w in &ds.warnings {
@@ -174,7 +233,9 @@ pub fn inspect(a: InspectArgs) -> anyhow::Result<()> {
 }
 
 pub fn path(a: PathArgs) -> anyhow::Result<()> {
+    not_over_source(&a.out, &a.data, "the dataset")?;
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
+    not_over_inputs(&a.out, &ds)?;
     let reference = ds
         .splits
         .get("train")
@@ -212,6 +273,16 @@ pub fn path(a: PathArgs) -> anyhow::Result<()> {
         nerfpp::video::check_fps(a.fps)?;
         let json =
             nerfpp::scene::nerfstudio::camera_path_json(&out.splits["camera_path"], a.fps, None);
+        anyhow::ensure!(
+            a.out.file_name().is_some_and(|n| n != "scene.json"),
+            "{}: a camera path is never written as a dataset's scene.json",
+            a.out.display()
+        );
+        anyhow::ensure!(
+            a.overwrite || std::fs::symlink_metadata(&a.out).is_err(),
+            "{}: exists; pass --overwrite to replace it, or write to another file",
+            a.out.display()
+        );
         nerfpp::io::write_atomic(&a.out, serde_json::to_string_pretty(&json)?.as_bytes())
             .with_context(|| format!("cannot write {}", a.out.display()))?;
         println!(
@@ -221,7 +292,9 @@ pub fn path(a: PathArgs) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    formats::nerfpp::write(&out, &a.out, [1.0; 3], &|_, _| {})?;
+    write_folder(&a.out, a.overwrite, |dir| {
+        Ok(formats::nerfpp::write(&out, dir, [1.0; 3], &|_, _| {})?)
+    })?;
     println!(
         "{} camera_path frames -> {}",
         a.frames,
@@ -244,7 +317,11 @@ pub fn synth(a: SynthArgs) -> anyhow::Result<()> {
         "--width, --height and --train must be positive"
     );
     let pb = bar(a.train + a.test, "synth");
-    let ds = nerfpp::scene::synth::write(&opts, &a.out, &|d, _| pb.set_position(d as u64))?;
+    let ds = write_folder(&a.out, a.overwrite, |dir| {
+        Ok(nerfpp::scene::synth::write(&opts, dir, &|d, _| {
+            pb.set_position(d as u64)
+        })?)
+    })?;
     pb.finish_and_clear();
     print!("{}", summary(&ds));
     println!("built-in scene (seed {}) -> {}", a.seed, a.out.display());

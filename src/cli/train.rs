@@ -174,8 +174,8 @@ fn config(a: &TrainArgs, preset: Option<&str>) -> anyhow::Result<TrainConfig> {
 
 /// `--config`: the fields the file gives override `cfg`'s.
 fn with_config_file(cfg: TrainConfig, p: &std::path::Path) -> anyhow::Result<TrainConfig> {
-    let text =
-        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    let text = nerfpp::io::bounded::read_text(p)
+        .with_context(|| format!("cannot read {}", p.display()))?;
     // Fields given in the file override the preset's.
     let mut base = serde_json::to_value(&cfg)?;
     let over: serde_json::Value =

@@ -4,12 +4,7 @@ use super::VideoArgs;
 
 /// `nerfpp video`: a render folder's colour frames to an MP4.
 pub fn run(a: VideoArgs) -> anyhow::Result<()> {
-    let frames = nerfpp::video::rgb_frames(&a.frames)?;
-    anyhow::ensure!(
-        !frames.is_empty(),
-        "{}: no colour frames (NAME.png) in the folder",
-        a.frames.display()
-    );
+    let frames = nerfpp::video::job_frames(&a.frames)?;
     let (n, w, h) = encode(&frames, &a.out, a.fps)?;
     println!(
         "{n} frames of {w}x{h} at {} fps -> {}",

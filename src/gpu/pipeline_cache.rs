@@ -81,7 +81,7 @@ pub fn load(path: &std::path::Path, key: &CacheKey) -> Vec<u8> {
         log::warn!("pipeline cache {}: {len} bytes, ignored", path.display());
         return Vec::new();
     }
-    match std::fs::read(path) {
+    match crate::io::bounded::read(path, MAX_CACHE_BYTES) {
         Ok(data) => match key.matches(&data) {
             Ok(()) => data,
             Err(why) => {

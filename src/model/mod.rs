@@ -9,4 +9,5 @@ mod weights;
 
 pub use config::{Background, ModelConfig, NumericMode, Volume, REMAP_WIDTH};
 pub use init::SplitMix64;
+pub use load::{hex, LoadedModel};
 pub use weights::{Linear, MlpNet, Model, ModelError, NerfNet};

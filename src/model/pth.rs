@@ -41,7 +41,7 @@ impl OfficialArgs {
                 format!("{} bytes: not an args.txt", meta.len()),
             ));
         }
-        let text = std::fs::read_to_string(path).map_err(|cause| ModelError::Io {
+        let text = crate::io::bounded::read_text(path).map_err(|cause| ModelError::Io {
             path: path.into(),
             cause,
         })?;
@@ -157,18 +157,33 @@ pub fn looks_like_safetensors(head: &[u8]) -> bool {
 /// Reads an official checkpoint. `args`: the `args.txt` to take the architecture from; `None`
 /// looks for one beside the checkpoint and infers from the shapes without it.
 pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, ModelError> {
-    let len = std::fs::metadata(path)
-        .map_err(|cause| ModelError::Io {
-            path: path.into(),
-            cause,
-        })?
-        .len();
+    read_as(path, path, args)
+}
+
+/// The length of the checkpoint at `open` (named `path`): a regular file (a FIFO or a device is
+/// refused here, never handed to the reader) of at most [`MAX_PTH_BYTES`].
+fn checkpoint_len(open: &Path, path: &Path) -> Result<u64, ModelError> {
+    let (_, len) = crate::io::bounded::open_regular(open).map_err(|cause| ModelError::Io {
+        path: path.into(),
+        cause,
+    })?;
     if len > MAX_PTH_BYTES {
         return Err(format_err(
             path,
             format!("{len} bytes: larger than any NeRF++ checkpoint"),
         ));
     }
+    Ok(len)
+}
+
+/// [`read`] of the file opened at `open` (an open file's own name, `/proc/self/fd/N`), named
+/// `path` in errors and looked for `args.txt` beside.
+pub(crate) fn read_as(
+    open: &Path,
+    path: &Path,
+    args: Option<&Path>,
+) -> Result<OfficialCheckpoint, ModelError> {
+    let len = checkpoint_len(open, path)?;
     let mut warnings = Vec::new();
     let args = match args {
         Some(a) => Some(OfficialArgs::read(a)?),
@@ -181,7 +196,7 @@ pub fn read(path: &Path, args: Option<&Path>) -> Result<OfficialCheckpoint, Mode
             }
         }
     };
-    let reader = pytorch_reader::PytorchReader::new(path)
+    let reader = pytorch_reader::PytorchReader::new(open)
         .map_err(|e| format_err(path, format!("not a readable PyTorch checkpoint: {e}")))?;
     let tensors = reader.tensors();
     if tensors.is_empty() {

@@ -36,6 +36,15 @@ pub enum DatasetError {
     UnknownFormat { path: PathBuf },
     #[error("{}: a dataparser transform or scene similarity applies to nerfstudio camera paths; this is not one", path.display())]
     TransformOfNoCameraPath { path: PathBuf },
+    /// Images over the pixel budget ([`crate::image_io::image_pixel_budget`]), found from
+    /// their headers before anything is decoded.
+    #[error("{}: {what} {pixels} pixels, over the image budget of {budget} pixels (12 bytes each in memory): nothing was decoded", path.display())]
+    OverImageBudget {
+        path: PathBuf,
+        what: String,
+        pixels: u64,
+        budget: u64,
+    },
 }
 
 pub fn invalid(path: &Path, reason: impl Into<String>) -> DatasetError {
@@ -244,6 +253,9 @@ impl Dataset {
                 let at = v.image.clone().unwrap_or_else(|| source.join(&v.name));
                 super::matrix_txt::check_pose(&v.c2w, &at)?;
                 super::matrix_txt::check_intrinsics(&v.intrinsics, &at)?;
+                v.camera()
+                    .check()
+                    .map_err(|why| invalid(&at, format!("view `{}`: {why}", v.name)))?;
             }
         }
         Ok(())

@@ -65,7 +65,7 @@ pub fn parse(text: &str, path: &Path) -> Result<[[f64; 4]; 4], MatrixError> {
 }
 
 pub fn load(path: &Path) -> Result<[[f64; 4]; 4], MatrixError> {
-    let text = std::fs::read_to_string(path).map_err(|cause| MatrixError::Io {
+    let text = crate::io::bounded::read_text(path).map_err(|cause| MatrixError::Io {
         path: path.into(),
         cause,
     })?;

@@ -12,6 +12,9 @@ use crate::nerf::{RenderError, Setting};
 
 use super::opt_err;
 use super::optim_file::OptimFile;
+#[cfg(test)]
+use super::written::is_checkpoint_name;
+use super::written::{self, file_name_in};
 use super::TrainConfig;
 use crate::nerf::occupancy::Occupancy;
 
@@ -25,6 +28,9 @@ pub struct RunPaths {
     pub metrics: PathBuf,
     pub manifest: PathBuf,
     pub checkpoints: PathBuf,
+    /// `checkpoints/written.json`: the checkpoint files this run wrote and has not removed
+    /// (recorded before each is written), the only ones it ever deletes.
+    pub written: PathBuf,
 }
 
 impl RunPaths {
@@ -36,6 +42,7 @@ impl RunPaths {
             metrics: dir.join("metrics.jsonl"),
             manifest: dir.join("checkpoint.json"),
             checkpoints: dir.join("checkpoints"),
+            written: dir.join("checkpoints").join("written.json"),
         }
     }
 
@@ -92,7 +99,26 @@ pub fn write_checkpoint(
     (step, train_seconds): (u32, f64),
     grid: Option<&Occupancy>,
 ) -> Result<(), RenderError> {
-    std::fs::create_dir_all(&paths.checkpoints).map_err(|e| opt_err(&paths.checkpoints, e))?;
+    // Never a linked folder: the files written and removed there stay inside the run folder.
+    crate::io::owned::create_dir(&paths.checkpoints).map_err(|e| opt_err(&paths.checkpoints, e))?;
+    // Recorded before they are written: a run killed half-way removes them at its next
+    // checkpoint, and no file it did not write is ever removed.
+    let mut written = written::read(&paths.written);
+    if written.is_empty() {
+        if let Some(m) = committed_manifest(paths) {
+            written.extend([m.model, m.optim].iter().filter_map(|p| file_name_in(p)));
+        }
+    }
+    for f in [paths.model_at(step), paths.optim_at(step)] {
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if !written.contains(&name) {
+            written.push(name);
+        }
+    }
+    written::write(&paths.written, &written)?;
     let mut meta = std::collections::HashMap::new();
     meta.insert("step".to_string(), step.to_string());
     // The run's training clock, which the horizon schedule and --minutes continue from.
@@ -167,38 +193,26 @@ fn publish_model(src: &Path, dst: &Path) -> Result<(), RenderError> {
         return Ok(());
     }
     let _ = std::fs::remove_file(&tmp);
-    let bytes = std::fs::read(src).map_err(|e| opt_err(src, e))?;
+    let bytes = crate::io::bounded::read(src, crate::io::bounded::MAX_BINARY_BYTES)
+        .map_err(|e| opt_err(src, e))?;
     crate::io::write_atomic(dst, &bytes).map_err(|e| opt_err(dst, e))
 }
 
-/// Whether `name` is a checkpoint file nerfpp writes: `model_STEP.safetensors` or
-/// `optim_STEP.safetensors`, STEP eight digits ([`RunPaths::model_at`]).
-fn is_checkpoint_name(name: &str) -> bool {
-    ["model_", "optim_"].iter().any(|p| {
-        name.strip_prefix(p)
-            .and_then(|r| r.strip_suffix(".safetensors"))
-            .is_some_and(|d| d.len() == 8 && d.bytes().all(|b| b.is_ascii_digit()))
-    })
+/// The committed manifest, where there is a readable one.
+fn committed_manifest(paths: &RunPaths) -> Option<Manifest> {
+    let text = crate::io::bounded::read_text(&paths.manifest).ok()?;
+    serde_json::from_str(&text).ok()
 }
 
-/// Removes the checkpoint files of older steps (those the manifest does not name), and
-/// temporary files a killed write left. Only names nerfpp itself produces are removed: a file a
-/// user put in `checkpoints/` stays.
+/// Removes the checkpoint files this run recorded as written that the manifest no longer
+/// names (older steps, a killed write's), and temporary files a killed write left
+/// ([`written::remove_unkept`]).
 fn remove_stale(paths: &RunPaths, keep: &Manifest) {
-    let keep: Vec<PathBuf> = [&keep.model, &keep.optim]
+    let keep: Vec<String> = [&keep.model, &keep.optim]
         .iter()
-        .map(|p| paths.dir.join(p))
+        .filter_map(|p| file_name_in(p))
         .collect();
-    if let Ok(entries) = std::fs::read_dir(&paths.checkpoints) {
-        for e in entries.flatten() {
-            let p = e.path();
-            let ours = e.file_name().to_str().is_some_and(is_checkpoint_name)
-                && e.file_type().is_ok_and(|t| t.is_file());
-            if ours && !keep.contains(&p) {
-                let _ = std::fs::remove_file(&p);
-            }
-        }
-    }
+    written::remove_unkept(&paths.checkpoints, &paths.written, &keep);
     crate::io::remove_temp_files(&paths.dir);
     crate::io::remove_temp_files(&paths.checkpoints);
 }
@@ -208,7 +222,8 @@ pub fn saved_config(paths: &RunPaths) -> Result<Option<TrainConfig>, RenderError
     if !paths.config.is_file() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(&paths.config).map_err(|e| opt_err(&paths.config, e))?;
+    let text =
+        crate::io::bounded::read_text(&paths.config).map_err(|e| opt_err(&paths.config, e))?;
     serde_json::from_str(&text)
         .map(Some)
         .map_err(|e| opt_err(&paths.config, format!("not a training configuration: {e}")))
@@ -231,8 +246,8 @@ pub struct Checkpoint {
 /// (`model.safetensors` + `optim.safetensors`, no manifest) is read when both files agree.
 pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderError> {
     let (model_path, optim_path, step) = if paths.manifest.is_file() {
-        let text =
-            std::fs::read_to_string(&paths.manifest).map_err(|e| opt_err(&paths.manifest, e))?;
+        let text = crate::io::bounded::read_text(&paths.manifest)
+            .map_err(|e| opt_err(&paths.manifest, e))?;
         let m: Manifest = serde_json::from_str(&text)
             .map_err(|e| opt_err(&paths.manifest, format!("not a checkpoint manifest: {e}")))?;
         let inside = |p: &str| -> Result<PathBuf, RenderError> {
@@ -287,9 +302,10 @@ pub fn load_checkpoint(paths: &RunPaths) -> Result<Option<Checkpoint>, RenderErr
 /// Keeps the lines of `metrics.jsonl` up to `step` (a killed run appended steps past its last
 /// checkpoint, and may have left half a line): rewritten atomically.
 pub fn truncate_metrics(path: &Path, step: u64) -> Result<(), RenderError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+    // The log is the run's own: a link or someone's file there is refused, not replaced.
+    let text = match crate::io::owned::read_own_text(path) {
+        Ok(Some(t)) => t,
+        Ok(None) => return Ok(()),
         Err(e) => return Err(opt_err(path, e)),
     };
     let mut kept = String::with_capacity(text.len());

@@ -23,10 +23,10 @@ pub struct Curves {
 /// Reads [`Curves`] from `metrics.jsonl`.
 pub fn read_curves(metrics: &std::path::Path) -> std::io::Result<Curves> {
     use std::io::BufRead;
-    let f = std::fs::File::open(metrics)?;
+    let f = std::io::Cursor::new(crate::io::bounded::read_text(metrics)?);
     let mut c = Curves::default();
     let (mut offset, mut last) = (0.0, 0.0);
-    for line in std::io::BufReader::new(f).lines() {
+    for line in f.lines() {
         let Ok(v) = serde_json::from_str::<serde_json::Value>(&line?) else {
             continue; // a half-written last line
         };

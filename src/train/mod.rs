@@ -13,6 +13,7 @@ mod curves;
 mod optim_file;
 mod pick;
 mod run;
+mod written;
 
 pub use checkpoint::{
     import_official_run, load_checkpoint, resume_config, save_checkpoint, saved_config,
@@ -167,10 +168,7 @@ pub fn dataset_sha256<'a>(
     hex(&h.finalize())
 }
 
-/// Lower-case hex of `bytes`.
-pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
+pub use crate::model::hex;
 
 fn default_segment() -> u32 {
     16

@@ -16,7 +16,8 @@ pub(super) struct OptimFile<'p> {
 
 impl<'p> OptimFile<'p> {
     pub(super) fn read(path: &'p Path) -> Result<Self, RenderError> {
-        let bytes = std::fs::read(path).map_err(|e| opt_err(path, e))?;
+        let bytes = crate::io::bounded::read(path, crate::io::bounded::MAX_BINARY_BYTES)
+            .map_err(|e| opt_err(path, e))?;
         let (_, meta) =
             safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| opt_err(path, e))?;
         let meta = meta.metadata().clone().unwrap_or_default();

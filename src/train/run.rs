@@ -365,11 +365,9 @@ pub fn run(
         clock_before,
     } = prepare(ctx, cfg, images, test, &paths, opts)?;
     let cfg = &cfg;
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&paths.metrics)
-        .map_err(|e| io(&paths.metrics, e))?;
+    // Appended in place: never through a link, never a file with another name.
+    let mut log =
+        crate::io::owned::open_append(&paths.metrics).map_err(|e| io(&paths.metrics, e))?;
     let t0 = std::time::Instant::now();
     // Seconds of test evaluations in this leg: off the --minutes clock.
     let mut eval_seconds = 0.0;
@@ -444,11 +442,28 @@ pub fn run(
     Ok(trainer.model()?)
 }
 
-/// Loads the images of `views` (alpha composited on `background`).
+/// Loads the images of `views` (alpha composited on `background`). Their pixels together must
+/// fit the image budget ([`crate::image_io::image_pixel_budget`]), checked from the files'
+/// headers before any image is decoded.
 pub fn load_images(
     views: &[View],
     background: [f32; 3],
 ) -> Result<Vec<TrainImage>, crate::scene::dataset::DatasetError> {
+    let budget = crate::image_io::image_pixel_budget();
+    let mut total = 0u64;
+    for p in views.iter().filter_map(|v| v.image.as_ref()) {
+        let (w, h) = crate::image_io::image_dimensions(p)
+            .map_err(|e| crate::scene::dataset::invalid(p, e))?;
+        total = total.saturating_add(w as u64 * h as u64);
+        if total > budget {
+            return Err(crate::scene::dataset::DatasetError::OverImageBudget {
+                path: p.clone(),
+                what: "the training images up to this one hold".into(),
+                pixels: total,
+                budget,
+            });
+        }
+    }
     views
         .iter()
         .filter(|v| v.image.is_some())

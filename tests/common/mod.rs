@@ -19,6 +19,67 @@ pub fn succeeds(cmd: &mut std::process::Command) -> std::process::Output {
     out
 }
 
+/// A command's stderr as text.
+pub fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Asserts that a command failed with an error (not a panic, not a signal) whose text holds
+/// each of `want`.
+pub fn fails_with(o: &std::process::Output, want: &[&str]) {
+    let err = stderr(o);
+    assert!(
+        !o.status.success(),
+        "expected a failure, got success: {err}"
+    );
+    assert!(!err.contains("panicked"), "a panic, not an error: {err}");
+    assert!(
+        o.status.code().is_some_and(|c| c < 128),
+        "ended by a signal or above 128 ({:?}): {err}",
+        o.status
+    );
+    for w in want {
+        assert!(err.contains(w), "`{w}` missing from: {err}");
+    }
+}
+
+/// Asserts that a command succeeded (its stderr in the message).
+pub fn ok(o: &std::process::Output) {
+    assert!(o.status.success(), "failed: {}", stderr(o));
+}
+
+/// A training configuration small enough for a few steps a second on lavapipe.
+pub const SMALL_TRAIN_CFG: &str = r#"{"model": {"netdepth": 2, "netwidth": 16, "max_freq_log2": 4, "max_freq_log2_viewdirs": 2, "cascade_samples": [8, 8], "skips": [4]}, "n_rand": 32, "eval_every": 0, "checkpoint_every": 1}"#;
+
+/// A folder `tmp_dir(prefix, name)` with the built-in scene at 16x12 (3 train, 1 test, 4
+/// camera-path views) in `scene/` and [`SMALL_TRAIN_CFG`] in `cfg.json`: (the folder, the scene).
+pub fn small_scene(prefix: &str, name: &str) -> (PathBuf, PathBuf) {
+    let root = tmp_dir(prefix, name);
+    let data = root.join("scene");
+    synth_scene(&data, (16, 12), (3, 1, 4), 4);
+    std::fs::write(root.join("cfg.json"), SMALL_TRAIN_CFG).expect("cfg");
+    (root, data)
+}
+
+/// `nerfpp train` of `data` into `run` with the configuration `root/cfg.json`.
+pub fn train_cmd(
+    root: &std::path::Path,
+    data: &std::path::Path,
+    run: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Command {
+    let mut c = nerfpp_cmd();
+    c.arg("train")
+        .arg("--data")
+        .arg(data)
+        .arg("--out")
+        .arg(run)
+        .arg("--config")
+        .arg(root.join("cfg.json"))
+        .args(extra);
+    c
+}
+
 /// A fresh, empty temporary folder unique to this test process and `name`.
 pub fn tmp_dir(prefix: &str, name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("nerfpp-{prefix}-{}-{name}", std::process::id()));

@@ -318,8 +318,16 @@ fn a_failed_frame_write_stops_the_path_and_names_the_file() {
         .expect("out")
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        // The folder's lock and the record of what its frames come from precede any frame.
-        .filter(|n| !["0000.png", ".nerfpp.lock", "frames.json"].contains(&n.as_str()))
+        // The folder's locks and the record of what its frames come from precede any frame.
+        .filter(|n| {
+            ![
+                "0000.png",
+                ".nerfpp.lock",
+                ".nerfpp.frames.lock",
+                "frames.json",
+            ]
+            .contains(&n.as_str())
+        })
         .collect();
     assert!(
         later.is_empty(),

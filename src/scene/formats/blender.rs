@@ -31,7 +31,7 @@ fn read_file(
             .get("file_path")
             .and_then(|v| v.as_str())
             .ok_or_else(|| invalid(path, format!("`{}` missing", key("file_path"))))?;
-        let Some(image) = find_image(&dir.join(fp)) else {
+        let Some(image) = find_image(&super::inside(dir, fp, path, &key("file_path"))?) else {
             warnings.push(format!(
                 "{}: frame {i} ({fp}): image missing, skipped",
                 path.display()
@@ -108,7 +108,7 @@ fn read_file(
         } else {
             fp.to_string()
         };
-        views.push(View {
+        let view = View {
             name,
             image: Some(image),
             mask: None,
@@ -119,7 +119,11 @@ fn read_file(
             near: None,
             far: None,
             distortion: (!d.is_zero()).then_some(d),
-        });
+        };
+        view.camera()
+            .check()
+            .map_err(|why| invalid(path, format!("frame {i} ({fp}): {why}")))?;
+        views.push(view);
     }
     Ok(views)
 }

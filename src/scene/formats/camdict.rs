@@ -48,6 +48,7 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_else(|| name.clone());
+        super::inside(&dir, name, &path, &format!("key `{name}`"))?;
         let image = ["image", "images", "rgb"].iter().find_map(|d| {
             find_image(&dir.join(d).join(name)).or_else(|| find_image(&dir.join(d).join(&stem)))
         });

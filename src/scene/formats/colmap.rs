@@ -142,13 +142,37 @@ fn parse_text(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetError>
         let camera: i64 = w[8]
             .parse()
             .map_err(|_| bad("camera id is not an integer"))?;
+        let name = w[9..].join(" ");
+        // Each image line is followed by its POINTS2D line (`X Y POINT3D_ID` triples; empty
+        // for an image without points): checked, so that a file without them is an error,
+        // not every second image taken for a points line.
+        match lines.next() {
+            None => {
+                return Err(bad(&format!(
+                    "image `{name}` has no POINTS2D line after it (COLMAP writes one per image, empty if it has no points)"
+                )))
+            }
+            Some((pl, points)) => {
+                let t: Vec<&str> = points.split_whitespace().collect();
+                let numeric = t.iter().all(|x| x.parse::<f64>().is_ok());
+                if t.len() % 3 != 0 || !numeric {
+                    return Err(invalid(
+                        &ip,
+                        format!(
+                            "line {}: expected the POINTS2D line of image `{name}` (line {}): `X Y POINT3D_ID` triples, or an empty line; every image line must be followed by its POINTS2D line",
+                            pl + 1,
+                            ln + 1
+                        ),
+                    ));
+                }
+            }
+        }
         imgs.push(Img {
-            name: w[9..].join(" "),
+            name,
             q: [nums[0], nums[1], nums[2], nums[3]],
             t: [nums[4], nums[5], nums[6]],
             camera,
         });
-        lines.next(); // the POINTS2D line
     }
     Ok((cams, imgs))
 }
@@ -195,10 +219,7 @@ impl Reader<'_> {
 
 fn parse_binary(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetError> {
     let cp = dir.join("cameras.bin");
-    let bytes = std::fs::read(&cp).map_err(|cause| DatasetError::Io {
-        path: cp.clone(),
-        cause,
-    })?;
+    let bytes = super::read_binary(&cp)?;
     let mut r = Reader {
         b: &bytes,
         at: 0,
@@ -216,10 +237,7 @@ fn parse_binary(dir: &Path) -> Result<(HashMap<i64, Cam>, Vec<Img>), DatasetErro
         cams.insert(id, make_cam(&cp, id, model, width, height, &params)?);
     }
     let ip = dir.join("images.bin");
-    let bytes = std::fs::read(&ip).map_err(|cause| DatasetError::Io {
-        path: ip.clone(),
-        cause,
-    })?;
+    let bytes = super::read_binary(&ip)?;
     let mut r = Reader {
         b: &bytes,
         at: 0,
@@ -296,7 +314,12 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
             w2c[i][..3].copy_from_slice(&r[i]);
             w2c[i][3] = img.t[i];
         }
-        let image = find_image(&image_dir.join(&img.name));
+        let image = find_image(&super::inside(
+            &image_dir,
+            &img.name,
+            &model_dir,
+            &format!("image `{}`", img.name),
+        )?);
         let s = f as f64;
         views.push(View {
             // The name as the file has it: `formats::read` reduces it to a safe, unique stem.

@@ -33,10 +33,7 @@ fn check_npy_sizes(bytes: &[u8]) -> Result<(), String> {
 }
 
 fn read_npy(path: &Path) -> Result<(Vec<u64>, Vec<f64>), DatasetError> {
-    let bytes = std::fs::read(path).map_err(|cause| DatasetError::Io {
-        path: path.into(),
-        cause,
-    })?;
+    let bytes = super::read_binary(path)?;
     check_npy_sizes(&bytes).map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .map_err(|e| invalid(path, format!("not a .npy file: {e}")))?;
@@ -161,6 +158,12 @@ pub fn read(src: &Path, opts: &ReadOptions) -> Result<Dataset, DatasetError> {
         let r = &data[i * 17..(i + 1) * 17];
         let m = |row: usize, col: usize| r[row * 5 + col];
         let (h, w, focal) = (m(0, 4), m(1, 4), m(2, 4));
+        if !([h, w, focal].iter().all(|v| v.is_finite() && *v > 0.0)) {
+            return Err(invalid(
+                &npy,
+                format!("row {i}: hwf {h} {w} {focal}: height, width and focal length must be positive and finite (a degenerate camera)"),
+            ));
+        }
         let (iw, ih) = image_size(&image)?;
         // hwf describe the full-resolution images; scale to the files at hand.
         let s = iw as f64 / w;

@@ -112,22 +112,24 @@ pub fn read(src: &Path, format: Format, opts: &ReadOptions) -> Result<Dataset, D
 
 /// The most bytes a text file of a capture or camera path may have (a bound on what an
 /// untrusted file makes us read).
-pub const MAX_TEXT_BYTES: u64 = 256 << 20;
+pub const MAX_TEXT_BYTES: u64 = crate::io::bounded::MAX_TEXT_BYTES;
 
-/// Reads a text file of a capture (camera files, JSON), refusing one over [`MAX_TEXT_BYTES`].
+/// Reads a text file of a capture (camera files, JSON): a regular file of at most
+/// [`MAX_TEXT_BYTES`] (`crate::io::bounded`).
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    let io = |cause| DatasetError::Io {
+    crate::io::bounded::read_text(path).map_err(|cause| DatasetError::Io {
         path: path.into(),
         cause,
-    };
-    let len = std::fs::metadata(path).map_err(io)?.len();
-    if len > MAX_TEXT_BYTES {
-        return Err(invalid(
-            path,
-            format!("{len} bytes: too large for a camera file"),
-        ));
-    }
-    std::fs::read_to_string(path).map_err(io)
+    })
+}
+
+/// Reads a binary file of a capture (COLMAP `.bin`, `.npy`): a regular file of at most
+/// [`MAX_TEXT_BYTES`].
+pub(crate) fn read_binary(path: &Path) -> Result<Vec<u8>, DatasetError> {
+    crate::io::bounded::read(path, MAX_TEXT_BYTES).map_err(|cause| DatasetError::Io {
+        path: path.into(),
+        cause,
+    })
 }
 
 pub(crate) fn json_num(v: &serde_json::Value, path: &Path, key: &str) -> Result<f64, DatasetError> {
@@ -172,9 +174,36 @@ pub(crate) fn json_mat4(
 
 /// Width and height of an image file, read from its header.
 pub(crate) fn image_size(path: &Path) -> Result<(usize, usize), DatasetError> {
-    let (w, h) = image::image_dimensions(path)
-        .map_err(|e| invalid(path, format!("unreadable image: {e}")))?;
+    let (w, h) = crate::image_io::image_dimensions(path).map_err(|e| invalid(path, e))?;
     Ok((w as usize, h as usize))
+}
+
+/// `dir/rel` for a path `rel` that a capture file (`file`) names in its entry `entry`: refused
+/// where `rel` is absolute, names a drive, or climbs out of `dir` with `..` (a capture's images
+/// stay inside the capture), naming the entry. `.` components and a `./` prefix are fine.
+pub(crate) fn inside(
+    dir: &Path,
+    rel: &str,
+    file: &Path,
+    entry: &str,
+) -> Result<PathBuf, DatasetError> {
+    use std::path::Component;
+    let p = Path::new(rel);
+    let bad = p
+        .components()
+        .any(|c| !matches!(c, Component::Normal(_) | Component::CurDir))
+        || rel.contains('\0')
+        // A Windows drive or UNC prefix read on another system, and backslash climbs.
+        || rel.starts_with('\\')
+        || rel.split(['/', '\\']).any(|c| c == "..")
+        || rel.get(1..2) == Some(":");
+    if bad {
+        return Err(invalid(
+            file,
+            format!("{entry}: `{rel}` is not a path inside the capture ({}); an image path must be relative, without `..`", dir.display()),
+        ));
+    }
+    Ok(dir.join(p))
 }
 
 /// `base` as given, or with one of the usual image extensions appended.

@@ -203,20 +203,71 @@ fn mat_text(m: &[[f64; 4]; 4]) -> String {
         + "\n"
 }
 
-/// Loads an RGB(A) image as linear [0, 1] floats, compositing alpha over `background`.
+/// Loads an RGB(A) image as linear [0, 1] floats, compositing alpha over `background`. Decoded
+/// within the pixel budget ([`crate::image_io::read_image`]) and converted without an f32 RGBA
+/// copy: each 8- or 16-bit sample goes through a table of the image crate's own conversion
+/// (`to_rgba32f`) for the image's colour type, so the values are the same bit for bit.
 pub fn load_rgb(
     path: &Path,
     background: [f32; 3],
 ) -> Result<(usize, usize, Vec<[f32; 3]>), DatasetError> {
-    let img = image::open(path)
-        .map_err(|e| invalid(path, format!("unreadable image: {e}")))?
-        .to_rgba32f();
+    use image::DynamicImage as D;
+    let (iw, ih) = crate::image_io::image_dimensions(path).map_err(|e| invalid(path, e))?;
+    let budget = crate::image_io::image_pixel_budget();
+    if iw as u64 * ih as u64 > budget {
+        return Err(DatasetError::OverImageBudget {
+            path: path.into(),
+            what: format!("the image is {iw}x{ih},"),
+            pixels: iw as u64 * ih as u64,
+            budget,
+        });
+    }
+    let img = crate::image_io::read_image(path).map_err(|e| invalid(path, e))?;
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let px = img.pixels().map(|p| {
+    let composite = |p: [f32; 4]| {
         let a = p[3];
         [0, 1, 2].map(|c| p[c] * a + background[c] * (1.0 - a))
-    });
-    Ok((w, h, px.collect()))
+    };
+    // Per channel: the table's entry of that channel's sample.
+    let pick = |t: &[[f32; 4]], s: [usize; 4]| [t[s[0]][0], t[s[1]][1], t[s[2]][2], t[s[3]][3]];
+    let px: Vec<[f32; 3]> = match &img {
+        D::ImageLuma8(_) | D::ImageLumaA8(_) | D::ImageRgb8(_) | D::ImageRgba8(_) => {
+            let t = sample_table(&img, 256);
+            img.into_rgba8()
+                .pixels()
+                .map(|p| composite(pick(&t, p.0.map(usize::from))))
+                .collect()
+        }
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
+            let t = sample_table(&img, 65536);
+            img.into_rgba16()
+                .pixels()
+                .map(|p| composite(pick(&t, p.0.map(usize::from))))
+                .collect()
+        }
+        _ => img.to_rgba32f().pixels().map(|p| composite(p.0)).collect(),
+    };
+    Ok((w, h, px))
+}
+
+/// `to_rgba32f` of every sample value `0..n` in `like`'s colour type: a row whose pixel `i`
+/// has every channel `i`, converted (entry `i`: what channel c of a pixel with sample `i` in
+/// channel c becomes; the alpha of a type without alpha at the top value).
+fn sample_table(like: &image::DynamicImage, n: u32) -> Vec<[f32; 4]> {
+    use image::DynamicImage as D;
+    use image::{ImageBuffer, Luma, LumaA, Rgb, Rgba};
+    let (b, s) = (|i: u32| i as u8, |i: u32| i as u16);
+    let row: D = match like {
+        D::ImageLuma8(_) => ImageBuffer::from_fn(n, 1, |i, _| Luma([b(i)])).into(),
+        D::ImageLumaA8(_) => ImageBuffer::from_fn(n, 1, |i, _| LumaA([b(i); 2])).into(),
+        D::ImageRgb8(_) => ImageBuffer::from_fn(n, 1, |i, _| Rgb([b(i); 3])).into(),
+        D::ImageRgba8(_) => ImageBuffer::from_fn(n, 1, |i, _| Rgba([b(i); 4])).into(),
+        D::ImageLuma16(_) => ImageBuffer::from_fn(n, 1, |i, _| Luma([s(i)])).into(),
+        D::ImageLumaA16(_) => ImageBuffer::from_fn(n, 1, |i, _| LumaA([s(i); 2])).into(),
+        D::ImageRgb16(_) => ImageBuffer::from_fn(n, 1, |i, _| Rgb([s(i); 3])).into(),
+        _ => ImageBuffer::from_fn(n, 1, |i, _| Rgba([s(i); 4])).into(),
+    };
+    row.to_rgba32f().pixels().map(|p| p.0).collect()
 }
 
 /// Removes lens distortion: output pixel (u, v) samples the source at the distorted position of
@@ -393,4 +444,83 @@ pub fn write(
         &out.join("scene.json"),
         &serde_json::to_string_pretty(&scene).expect("scene.json serialises"),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What `load_rgb` computed before it converted through tables: `to_rgba32f`, composited.
+    fn through_f32(path: &Path, bg: [f32; 3]) -> Vec<[f32; 3]> {
+        image::open(path)
+            .unwrap()
+            .to_rgba32f()
+            .pixels()
+            .map(|p| [0, 1, 2].map(|c| p[c] * p[3] + bg[c] * (1.0 - p[3])))
+            .collect()
+    }
+
+    #[test]
+    fn images_load_bit_for_bit_as_through_an_f32_copy() {
+        let dir = std::env::temp_dir().join(format!("nerfpp-load-rgb-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let bg = [0.2, 0.7, 1.0];
+        let v = |x: u32, y: u32, c: u32| ((x * 37 + y * 101 + c * 53) % 256) as u8;
+        let w16 = |x: u32, y: u32, c: u32| ((x * 7919 + y * 104729 + c * 15485863) % 65536) as u16;
+        let images: Vec<(&str, image::DynamicImage)> = vec![
+            (
+                "rgba8.png",
+                image::RgbaImage::from_fn(23, 17, |x, y| {
+                    image::Rgba([0, 1, 2, 3].map(|c| v(x, y, c)))
+                })
+                .into(),
+            ),
+            (
+                "rgb8.png",
+                image::RgbImage::from_fn(23, 17, |x, y| image::Rgb([0, 1, 2].map(|c| v(x, y, c))))
+                    .into(),
+            ),
+            (
+                "luma8.png",
+                image::GrayImage::from_fn(23, 17, |x, y| image::Luma([v(x, y, 0)])).into(),
+            ),
+            (
+                "lumaa8.png",
+                image::GrayAlphaImage::from_fn(23, 17, |x, y| {
+                    image::LumaA([v(x, y, 0), v(x, y, 3)])
+                })
+                .into(),
+            ),
+            (
+                "rgba16.png",
+                image::ImageBuffer::<image::Rgba<u16>, _>::from_fn(23, 17, |x, y| {
+                    image::Rgba([0, 1, 2, 3].map(|c| w16(x, y, c)))
+                })
+                .into(),
+            ),
+            (
+                "luma16.png",
+                image::ImageBuffer::<image::Luma<u16>, _>::from_fn(23, 17, |x, y| {
+                    image::Luma([w16(x, y, 0)])
+                })
+                .into(),
+            ),
+        ];
+        for (name, img) in images {
+            let p = dir.join(name);
+            img.save(&p).unwrap();
+            let (w, h, px) = load_rgb(&p, bg).unwrap();
+            assert_eq!((w, h), (23, 17));
+            let want = through_f32(&p, bg);
+            assert!(
+                px.iter()
+                    .flatten()
+                    .map(|x| x.to_bits())
+                    .eq(want.iter().flatten().map(|x| x.to_bits())),
+                "{name}: not bit-identical"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -1,6 +1,11 @@
+//! File input and output: [`bounded`] reads, [`owned`] in-place files, [`staged`] output folders.
 //! File output helpers: everything nerfpp writes goes through [`write_atomic`] (or
 //! [`write_atomic_with`] for encoders that stream), so a killed run never leaves a half-written
 //! file under the final name, and a file that was renamed into place survives a power loss.
+
+pub mod bounded;
+pub mod owned;
+pub mod staged;
 
 use std::hash::{BuildHasher, Hasher};
 use std::io::Write;
@@ -11,7 +16,7 @@ static COUNTER: AtomicU64 = AtomicU64::new(0);
 
 /// A number nobody can predict: std's per-process random hash keys over a counter and the
 /// clock. Temporary names carry it, so a link planted at a guessed name is never met.
-fn unpredictable() -> u64 {
+pub(crate) fn unpredictable() -> u64 {
     let mut h = std::collections::hash_map::RandomState::new().build_hasher();
     h.write_u64(COUNTER.fetch_add(1, Ordering::Relaxed));
     if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
@@ -20,7 +25,8 @@ fn unpredictable() -> u64 {
     h.finish()
 }
 
-fn parent(path: &Path) -> &Path {
+/// The folder holding `path` (`.` for a bare name).
+pub(crate) fn parent_of(path: &Path) -> &Path {
     path.parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."))
@@ -34,7 +40,7 @@ pub fn temp_name(path: &Path) -> PathBuf {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    parent(path).join(format!(
+    parent_of(path).join(format!(
         ".{name}.{}-{}.tmp",
         std::process::id(),
         unpredictable()
@@ -81,7 +87,7 @@ fn is_temp_of(file_name: &str, target: Option<&str>) -> bool {
 
 /// fsyncs the directory holding `path`, so a rename into it is durable.
 pub fn sync_dir(path: &Path) -> std::io::Result<()> {
-    std::fs::File::open(parent(path))?.sync_all()
+    std::fs::File::open(parent_of(path))?.sync_all()
 }
 
 /// Writes `path` through a temporary file in the same directory: `write` fills it, then fsync,
@@ -129,12 +135,16 @@ pub fn remove_temp_files_of(target: &Path) {
     let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
         return;
     };
-    remove_matching(parent(target), Some(&name));
+    remove_matching(parent_of(target), Some(&name));
 }
 
 /// Removes every temporary file of [`write_atomic`] in `dir` (for a folder with one writer,
-/// such as a training run's).
+/// such as a training run's). Nothing is removed through a `dir` that is a symbolic link: the
+/// writer's own folder is never one.
 pub fn remove_temp_files(dir: &Path) {
+    if std::fs::symlink_metadata(dir).is_ok_and(|m| m.file_type().is_symlink()) {
+        return;
+    }
     remove_matching(dir, None);
 }
 
