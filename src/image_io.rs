@@ -94,23 +94,58 @@ pub fn image_dimensions(path: &Path) -> Result<(u32, u32), String> {
         .map_err(|e| format!("unreadable image: {e}"))
 }
 
+/// Why an image could not be had.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    /// Not a readable image file (not a regular file, too large a file, a bad header or data).
+    #[error("{0}")]
+    Read(String),
+    /// Over [`image_pixel_budget`], found from the header: nothing was decoded.
+    #[error(
+        "the image is {width}x{height}, {pixels} pixels, over the image budget of {budget} pixels"
+    )]
+    OverBudget {
+        width: u32,
+        height: u32,
+        pixels: u64,
+        budget: u64,
+    },
+}
+
+/// Bounds on what the decoder allocates: four 16-bit channels of `pixels`, with room for its
+/// own rows.
+fn decoder_limits(pixels: u64, size: Option<(u32, u32)>) -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(pixels.saturating_mul(8).saturating_add(64 << 20));
+    if let Some((w, h)) = size {
+        limits.max_image_width = Some(w);
+        limits.max_image_height = Some(h);
+    }
+    limits
+}
+
 /// Decodes an image file (a regular file of at most [`MAX_IMAGE_FILE_BYTES`], at most
 /// [`image_pixel_budget`] pixels, checked from its header before decoding; the decoder's own
-/// allocations bounded likewise).
-pub fn read_image(path: &Path) -> Result<image::DynamicImage, String> {
-    let (w, h) = image_dimensions(path)?;
-    let (px, budget) = (w as u64 * h as u64, image_pixel_budget());
-    if px > budget {
-        return Err(format!(
-            "{w}x{h} is {px} pixels, over the image budget of {budget} pixels"
-        ));
+/// allocations bounded likewise). The file is opened and its header read once.
+pub fn read_image(path: &Path) -> Result<image::DynamicImage, ImageError> {
+    use image::ImageDecoder as _;
+    let budget = image_pixel_budget();
+    let mut r = reader(path).map_err(ImageError::Read)?;
+    r.limits(decoder_limits(budget, None));
+    let unreadable = |e: image::ImageError| ImageError::Read(format!("unreadable image: {e}"));
+    let mut decoder = r.into_decoder().map_err(unreadable)?;
+    let (width, height) = decoder.dimensions();
+    let pixels = width as u64 * height as u64;
+    if pixels > budget {
+        return Err(ImageError::OverBudget {
+            width,
+            height,
+            pixels,
+            budget,
+        });
     }
-    let mut r = reader(path)?;
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(w);
-    limits.max_image_height = Some(h);
-    // Four 16-bit channels, with room for the decoder's own rows.
-    limits.max_alloc = Some(px * 8 + (64 << 20));
-    r.limits(limits);
-    r.decode().map_err(|e| format!("unreadable image: {e}"))
+    decoder
+        .set_limits(decoder_limits(pixels, Some((width, height))))
+        .map_err(unreadable)?;
+    image::DynamicImage::from_decoder(decoder).map_err(unreadable)
 }

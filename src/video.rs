@@ -15,8 +15,8 @@ pub enum VideoError {
     Fps(f64),
     #[error("{0}: no frames (NAME.png) to make a video of")]
     NoFrames(PathBuf),
-    #[error("{0}")]
-    Record(String),
+    #[error(transparent)]
+    Record(#[from] crate::frames_record::FramesError),
     #[error("{dir}: {count} of the job's {of} frames are not finished ({names}); render them first (every shard of a sharded job), then make the video")]
     Missing {
         dir: PathBuf,
@@ -53,8 +53,7 @@ pub fn check_fps(fps: f64) -> Result<(), VideoError> {
 /// (`NAME.png`); frames not finished are an error naming them. Nothing else in the folder
 /// (plots, older frames of a longer path, other outputs) is taken.
 pub fn job_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
-    let (names, done) = crate::frames_record::recorded_frames(dir)
-        .map_err(|e| VideoError::Record(e.to_string()))?;
+    let (names, done) = crate::frames_record::recorded_frames(dir)?;
     let missing: Vec<&String> = names
         .iter()
         .zip(&done)
@@ -87,9 +86,9 @@ pub fn job_frames(dir: &Path) -> Result<Vec<PathBuf>, VideoError> {
 fn decode(path: &Path) -> Result<image::RgbImage, VideoError> {
     crate::image_io::read_image(path)
         .map(|i| i.to_rgb8())
-        .map_err(|reason| VideoError::Frame {
+        .map_err(|e| VideoError::Frame {
             path: path.into(),
-            reason,
+            reason: e.to_string(),
         })
 }
 

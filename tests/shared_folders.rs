@@ -369,17 +369,7 @@ fn a_rerender_with_another_model_never_keeps_the_old_frames() {
         String::from_utf8_lossy(&again.stdout)
     );
     // Another model into the same folder: refused without --force.
-    let other = || {
-        let mut c = nerfpp_cmd();
-        c.arg("render")
-            .arg("--model")
-            .arg(fixture("official/model.safetensors"))
-            .arg("--path")
-            .arg(&data)
-            .arg("--out")
-            .arg(&out);
-        c
-    };
+    let other = || render_path_cmd_with(&fixture("official/model.safetensors"), &data, &out);
     fails_with(
         &other().output().expect("runs"),
         &["another model", "--force"],

@@ -21,37 +21,30 @@ fn bar(total: usize, what: &str) -> ProgressBar {
     pb
 }
 
-/// Refuses an `out` that is, or holds, the folder a command reads (`src`): replacing it would
-/// remove the command's own input.
-fn not_over_source(out: &Path, src: &Path, what: &str) -> anyhow::Result<()> {
-    let canon = |p: &Path| std::fs::canonicalize(p).ok();
-    if let (Some(o), Some(s)) = (canon(out), canon(src)) {
-        anyhow::ensure!(
-            !s.starts_with(&o),
-            "--out {} is {what} {} or holds it: write to a folder of its own",
-            out.display(),
-            src.display()
-        );
-    }
-    Ok(())
-}
-
-/// Refuses an `out` that holds a file the command reads (an image, a mask): replacing `out`
-/// would remove it.
-fn not_over_inputs(out: &Path, ds: &Dataset) -> anyhow::Result<()> {
+/// Refuses an `out` that is, or holds, what a command reads: the folder `src` (`what`, the
+/// capture or the dataset) or any image or mask of `ds`. Replacing `out` would remove the
+/// command's own input.
+fn not_over_inputs(out: &Path, src: &Path, what: &str, ds: &Dataset) -> anyhow::Result<()> {
     let Ok(o) = std::fs::canonicalize(out) else {
         return Ok(()); // a new folder holds nothing yet
     };
-    for (_, v) in ds.views() {
-        for f in [&v.image, &v.mask].into_iter().flatten() {
-            if std::fs::canonicalize(f).is_ok_and(|f| f.starts_with(&o)) {
-                anyhow::bail!(
-                    "--out {} holds {}, which this command reads: write to a folder of its own",
-                    out.display(),
-                    f.display()
-                );
-            }
-        }
+    let inside = |p: &Path| std::fs::canonicalize(p).is_ok_and(|p| p.starts_with(&o));
+    anyhow::ensure!(
+        !inside(src),
+        "--out {} is {what} {} or holds it: write to a folder of its own",
+        out.display(),
+        src.display()
+    );
+    let views = ds.views().map(|(_, v)| v);
+    if let Some(f) = views
+        .flat_map(|v| [&v.image, &v.mask].into_iter().flatten())
+        .find(|f| inside(f))
+    {
+        anyhow::bail!(
+            "--out {} holds {}, which this command reads: write to a folder of its own",
+            out.display(),
+            f.display()
+        );
     }
     Ok(())
 }
@@ -72,7 +65,6 @@ fn write_folder<T>(
 }
 
 pub fn import(a: ImportArgs) -> anyhow::Result<()> {
-    not_over_source(&a.out, &a.src, "the capture")?;
     anyhow::ensure!(a.downscale >= 1, "--downscale must be ≥ 1");
     let opts = ReadOptions {
         downscale: a.downscale,
@@ -96,7 +88,7 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
         );
     }
     ds.check_inside_sphere()?;
-    not_over_inputs(&a.out, &ds)?;
+    not_over_inputs(&a.out, &a.src, "the capture", &ds)?;
     let total: usize = ds.splits.values().map(Vec::len).sum();
     let pb = bar(total, "import");
     write_folder(&a.out, a.overwrite, |dir| {
@@ -233,9 +225,8 @@ pub fn inspect(a: InspectArgs) -> anyhow::Result<()> {
 }
 
 pub fn path(a: PathArgs) -> anyhow::Result<()> {
-    not_over_source(&a.out, &a.data, "the dataset")?;
     let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
-    not_over_inputs(&a.out, &ds)?;
+    not_over_inputs(&a.out, &a.data, "the dataset", &ds)?;
     let reference = ds
         .splits
         .get("train")

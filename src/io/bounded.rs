@@ -74,6 +74,12 @@ pub fn open_regular(path: &Path) -> std::io::Result<(File, u64)> {
 /// Reads all of `path` (a regular file, at most `limit` bytes).
 pub fn read(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     let (f, len) = open_regular(path)?;
+    read_open(f, len, limit)
+}
+
+/// Reads all of an open file of `len` bytes (as its `fstat` said), at most `limit` bytes (a file
+/// that grows while it is read is refused too).
+pub fn read_open(f: File, len: u64, limit: u64) -> std::io::Result<Vec<u8>> {
     if len > limit {
         return Err(too_large(len, limit));
     }
@@ -85,23 +91,15 @@ pub fn read(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// Reads all of `path` as UTF-8 text (a regular file, at most [`MAX_TEXT_BYTES`]).
-pub fn read_text(path: &Path) -> std::io::Result<String> {
-    String::from_utf8(read(path, MAX_TEXT_BYTES)?)
+/// `bytes` as UTF-8 text.
+pub fn utf8(bytes: Vec<u8>) -> std::io::Result<String> {
+    String::from_utf8(bytes)
         .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"))
 }
 
-/// Reads the first bytes of `path` (a regular file) into `buf`; returns how many were read.
-pub fn read_head(path: &Path, buf: &mut [u8]) -> std::io::Result<usize> {
-    let (mut f, _) = open_regular(path)?;
-    let mut n = 0;
-    while n < buf.len() {
-        match f.read(&mut buf[n..])? {
-            0 => break,
-            k => n += k,
-        }
-    }
-    Ok(n)
+/// Reads all of `path` as UTF-8 text (a regular file, at most [`MAX_TEXT_BYTES`]).
+pub fn read_text(path: &Path) -> std::io::Result<String> {
+    utf8(read(path, MAX_TEXT_BYTES)?)
 }
 
 /// [`read_text`], `None` where the file does not exist.

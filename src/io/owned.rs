@@ -11,8 +11,8 @@ fn refuse(why: String) -> std::io::Error {
     std::io::Error::new(std::io::ErrorKind::InvalidInput, why)
 }
 
-/// Checks that an opened file is nerfpp's to write: a regular file with one name.
-fn check_own(f: &File) -> std::io::Result<()> {
+/// Checks that an opened file is nerfpp's to write: a regular file with one name; its length.
+fn check_own(f: &File) -> std::io::Result<u64> {
     let m = f.metadata()?;
     if !m.is_file() {
         return Err(refuse(
@@ -29,7 +29,7 @@ fn check_own(f: &File) -> std::io::Result<()> {
             )));
         }
     }
-    Ok(())
+    Ok(m.len())
 }
 
 fn link_error(e: std::io::Error) -> std::io::Error {
@@ -81,22 +81,14 @@ pub fn open_append(path: &Path) -> std::io::Result<File> {
 /// does not exist; refused where it is a link, not a regular file or a file with another name
 /// (what nerfpp then writes there would replace someone's file), and bounded.
 pub fn read_own_text(path: &Path) -> std::io::Result<Option<String>> {
-    use std::io::Read as _;
     let f = match options().read(true).open(path) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(link_error(e)),
     };
-    check_own(&f)?;
-    let limit = super::bounded::MAX_TEXT_BYTES;
-    let mut bytes = Vec::new();
-    f.take(limit + 1).read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > limit {
-        return Err(refuse(format!("over the {limit} bytes of a log")));
-    }
-    String::from_utf8(bytes)
-        .map(Some)
-        .map_err(|_| refuse("not UTF-8 text".into()))
+    let len = check_own(&f)?;
+    let bytes = super::bounded::read_open(f, len, super::bounded::MAX_TEXT_BYTES)?;
+    super::bounded::utf8(bytes).map(Some)
 }
 
 /// Creates the folder `dir` (and its parents) if missing, refusing a `dir` that is a symbolic

@@ -38,12 +38,6 @@ impl Model {
         };
         let (mut f, len) = crate::io::bounded::open_regular(path).map_err(io)?;
         let limit = crate::io::bounded::MAX_BINARY_BYTES.min(super::pth::MAX_PTH_BYTES);
-        if len > limit {
-            return Err(io(std::io::Error::new(
-                std::io::ErrorKind::FileTooLarge,
-                format!("{len} bytes: larger than any model nerfpp reads ({limit} bytes)"),
-            )));
-        }
         let mut head = [0u8; 9];
         let mut n = 0;
         while n < head.len() {
@@ -54,11 +48,16 @@ impl Model {
         }
         f.rewind().map_err(io)?;
         if super::pth::looks_like_safetensors(&head[..n]) {
-            let mut bytes = Vec::with_capacity(len as usize);
-            f.take(limit + 1).read_to_end(&mut bytes).map_err(io)?;
+            let bytes = crate::io::bounded::read_open(f, len, limit).map_err(io)?;
             let sha256 = hex(&sha2::Sha256::digest(&bytes));
             let model = Self::from_bytes(&bytes, path)?;
             return Ok(LoadedModel { model, sha256 });
+        }
+        if len > limit {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::FileTooLarge,
+                format!("{len} bytes: larger than any model nerfpp reads ({limit} bytes)"),
+            )));
         }
         let mut h = sha2::Sha256::new();
         std::io::copy(&mut (&mut f).take(limit + 1), &mut h).map_err(io)?;

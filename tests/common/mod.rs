@@ -108,10 +108,19 @@ pub fn synth_scene(
 
 /// `nerfpp render` of the camera path `path` with the tiny fixture model into `out`.
 pub fn render_path_cmd(path: &std::path::Path, out: &std::path::Path) -> std::process::Command {
+    render_path_cmd_with(&fixture("nerfnet_tiny.safetensors"), path, out)
+}
+
+/// `nerfpp render` of the camera path `path` with `model` into `out`.
+pub fn render_path_cmd_with(
+    model: &std::path::Path,
+    path: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Command {
     let mut c = nerfpp_cmd();
     c.arg("render")
         .arg("--model")
-        .arg(fixture("nerfnet_tiny.safetensors"))
+        .arg(model)
         .arg("--path")
         .arg(path)
         .arg("--out")

@@ -3,16 +3,9 @@
 
 use super::*;
 
+/// The render of the path with another model (the official checkpoint's weights).
 fn other_model(data: &Path, out: &Path) -> std::process::Command {
-    let mut c = nerfpp_cmd();
-    c.arg("render")
-        .arg("--model")
-        .arg(fixture("official/model.safetensors"))
-        .arg("--path")
-        .arg(data)
-        .arg("--out")
-        .arg(out);
-    c
+    render_path_cmd_with(&fixture("official/model.safetensors"), data, out)
 }
 
 /// `nerfpp video DIR --out VIDEO`.

@@ -211,18 +211,22 @@ pub fn load_rgb(
     path: &Path,
     background: [f32; 3],
 ) -> Result<(usize, usize, Vec<[f32; 3]>), DatasetError> {
+    use crate::image_io::ImageError;
     use image::DynamicImage as D;
-    let (iw, ih) = crate::image_io::image_dimensions(path).map_err(|e| invalid(path, e))?;
-    let budget = crate::image_io::image_pixel_budget();
-    if iw as u64 * ih as u64 > budget {
-        return Err(DatasetError::OverImageBudget {
-            path: path.into(),
-            what: format!("the image is {iw}x{ih},"),
-            pixels: iw as u64 * ih as u64,
+    let img = crate::image_io::read_image(path).map_err(|e| match e {
+        ImageError::OverBudget {
+            width,
+            height,
+            pixels,
             budget,
-        });
-    }
-    let img = crate::image_io::read_image(path).map_err(|e| invalid(path, e))?;
+        } => DatasetError::OverImageBudget {
+            path: path.into(),
+            what: format!("the image is {width}x{height},"),
+            pixels,
+            budget,
+        },
+        ImageError::Read(why) => invalid(path, why),
+    })?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let composite = |p: [f32; 4]| {
         let a = p[3];
