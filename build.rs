@@ -9,6 +9,10 @@ use std::path::{Path, PathBuf};
 
 #[path = "build/abi.rs"]
 mod abi;
+#[path = "build/compiler.rs"]
+mod compiler;
+#[path = "build/pinned.rs"]
+mod pinned;
 #[path = "build/reflect.rs"]
 mod reflect;
 use reflect::{reflect, Reflection};
@@ -67,67 +71,36 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-// The SPIR-V validator (`spirv-val`) of the SPIRV-Tools that shaderc's source build links into
-// this build script (libshaderc_combined): every kernel is validated for Vulkan 1.3.
-#[repr(C)]
-struct SpvPosition {
-    line: usize,
-    column: usize,
-    index: usize,
-}
-#[repr(C)]
-struct SpvDiagnostic {
-    position: SpvPosition,
-    error: *const std::os::raw::c_char,
-    is_text_source: bool,
-}
-/// `SPV_ENV_VULKAN_1_3` of `spv_target_env` (libspirv.h).
-const SPV_ENV_VULKAN_1_3: i32 = 25;
-extern "C" {
-    fn spvContextCreate(env: i32) -> *mut std::ffi::c_void;
-    fn spvContextDestroy(ctx: *mut std::ffi::c_void);
-    fn spvValidateBinary(
-        ctx: *const std::ffi::c_void,
-        words: *const u32,
-        num_words: usize,
-        diagnostic: *mut *mut SpvDiagnostic,
-    ) -> i32;
-    fn spvDiagnosticDestroy(diagnostic: *mut SpvDiagnostic);
+/// The options [`compile_options`] sets, in words (what a pinned kernel records).
+fn options_words(optimize: bool) -> String {
+    let level = if optimize { "performance" } else { "zero" };
+    format!("vulkan1.3 spirv1.6 {level} werror debug-info")
 }
 
-/// Runs the SPIR-V validator over one module; `Err` carries its message.
-fn spirv_val(words: &[u32]) -> Result<(), String> {
-    // SAFETY: plain C API; the context and diagnostic are created and destroyed here, `words`
-    // outlives the call.
-    unsafe {
-        let ctx = spvContextCreate(SPV_ENV_VULKAN_1_3);
-        if ctx.is_null() {
-            return Err("spvContextCreate failed".into());
-        }
-        let mut diag: *mut SpvDiagnostic = std::ptr::null_mut();
-        let r = spvValidateBinary(ctx, words.as_ptr(), words.len(), &mut diag);
-        let msg = if diag.is_null() || (*diag).error.is_null() {
-            format!("spvValidateBinary returned {r}")
-        } else {
-            std::ffi::CStr::from_ptr((*diag).error)
-                .to_string_lossy()
-                .into_owned()
-        };
-        if !diag.is_null() {
-            spvDiagnosticDestroy(diag);
-        }
-        spvContextDestroy(ctx);
-        if r == 0 {
-            Ok(())
-        } else {
-            Err(msg)
-        }
-    }
+/// Kernels an older shaderc may not know the extension of: pinned from the source build.
+const PINNED_EXTENSION: &str = "GL_KHR_cooperative_matrix";
+
+/// A permutation's defines as `NAME` / `NAME=VALUE` words.
+fn define_words(p: &Permutation) -> String {
+    p.defines
+        .iter()
+        .map(|(k, v)| match v {
+            Some(v) => format!("{k}={v}"),
+            None => k.clone(),
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// shaderc's options for permutation `p`: Vulkan 1.3, SPIR-V 1.6, optimised, warnings as
-/// errors, debug names (reflection reads them), its defines, includes from `glsl`.
-fn compile_options(p: &Permutation, glsl: &Path) -> shaderc::CompileOptions<'static> {
+/// errors, debug names (reflection reads them), its defines, includes from `glsl` (each
+/// recorded in `included`, relative to `glsl`).
+fn compile_options(
+    p: &Permutation,
+    glsl: &Path,
+    included: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+    optimize: bool,
+) -> shaderc::CompileOptions<'static> {
     let mut opts = shaderc::CompileOptions::new().expect("shaderc options");
     opts.set_target_env(
         shaderc::TargetEnv::Vulkan,
@@ -135,7 +108,11 @@ fn compile_options(p: &Permutation, glsl: &Path) -> shaderc::CompileOptions<'sta
     );
     opts.set_target_spirv(shaderc::SpirvVersion::V1_6);
     opts.set_source_language(shaderc::SourceLanguage::GLSL);
-    opts.set_optimization_level(shaderc::OptimizationLevel::Performance);
+    opts.set_optimization_level(if optimize {
+        shaderc::OptimizationLevel::Performance
+    } else {
+        shaderc::OptimizationLevel::Zero
+    });
     opts.set_warnings_as_errors();
     opts.set_generate_debug_info();
     for (k, v) in &p.defines {
@@ -153,6 +130,18 @@ fn compile_options(p: &Permutation, glsl: &Path) -> shaderc::CompileOptions<'sta
         let candidates = [base.join(requested), glsl_root.join(requested)];
         for c in candidates {
             if let Ok(content) = std::fs::read_to_string(&c) {
+                if let Ok(rel) = c.canonicalize().map(|c| {
+                    let root = glsl_root
+                        .canonicalize()
+                        .unwrap_or_else(|_| glsl_root.clone());
+                    c.strip_prefix(&root).map(|r| r.display().to_string())
+                }) {
+                    let rel = rel.unwrap_or_else(|_| c.display().to_string());
+                    let mut inc = included.lock().expect("include list");
+                    if !inc.contains(&rel) {
+                        inc.push(rel);
+                    }
+                }
                 return Ok(shaderc::ResolvedInclude {
                     resolved_name: c.display().to_string(),
                     content,
@@ -202,6 +191,88 @@ fn table_entry(table: &mut String, p: &Permutation, root: &Path, spv: &Path, ref
     .ok();
 }
 
+/// Kernel `p`'s SPIR-V, validated, and whether it is the pinned one (`build/pinned.rs`): what
+/// `compiler` makes of it, or, where this shaderc predates [`PINNED_EXTENSION`], the SPIR-V
+/// pinned from the sources as they are. With `pin`, a kernel that needs the extension is
+/// pinned anew; without, its pin is checked to follow the sources.
+fn spirv_of(
+    compiler: &shaderc::Compiler,
+    p: &Permutation,
+    root: &Path,
+    glsl: &Path,
+    origin: &str,
+    (pin, optimize): (bool, bool),
+) -> Result<(Vec<u8>, bool), String> {
+    let src = std::fs::read_to_string(&p.source)
+        .map_err(|e| format!("{} ({}): {e}", p.source.display(), p.name))?;
+    let included = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let opts = compile_options(p, glsl, included.clone(), optimize);
+    let file_name = p.source.display().to_string();
+    let pins = src.contains(PINNED_EXTENSION);
+    let artifact = match compiler.compile_into_spirv(
+        &src,
+        shaderc::ShaderKind::Compute,
+        &file_name,
+        "main",
+        Some(&opts),
+    ) {
+        Err(e) if pins && pinned::is_unsupported_extension(&e.to_string()) => {
+            // It was validated when pinned (this shaderc's validator may not know the
+            // extension either).
+            return pinned::load(root, glsl, &p.name)
+                .map(|bytes| (bytes, true))
+                .map_err(|why| {
+                    format!(
+                        "kernel `{}` ({file_name}): {origin} does not support {PINNED_EXTENSION} ({e}), and {why}",
+                        p.name
+                    )
+                });
+        }
+        Err(e) => return Err(format!("kernel `{}` ({}):\n{e}", p.name, file_name)),
+        Ok(a) => a,
+    };
+    if artifact.get_num_warnings() > 0 {
+        return Err(format!(
+            "kernel `{}`: warnings:\n{}",
+            p.name,
+            artifact.get_warning_messages()
+        ));
+    }
+    let bytes = if optimize {
+        artifact.as_binary_u8().to_vec()
+    } else {
+        compiler::optimise_unfused(artifact.as_binary_u8())
+            .map_err(|e| format!("kernel `{}`: {e}", p.name))?
+    };
+    let bytes = compiler::local_size_literal(&bytes);
+    compiler::spirv_val(&compiler::words(&bytes))
+        .map_err(|e| format!("kernel `{}`: spirv-val: {e}", p.name))?;
+    if pins && pin {
+        let rel_source = p
+            .source
+            .strip_prefix(glsl)
+            .unwrap_or(&p.source)
+            .display()
+            .to_string();
+        let inputs = pinned::Inputs {
+            files: std::iter::once(rel_source)
+                .chain(included.lock().expect("include list").iter().cloned())
+                .collect(),
+            settings: format!(
+                "defines [{}] options [{}]",
+                define_words(p),
+                options_words(optimize)
+            ),
+        };
+        pinned::save(root, glsl, &p.name, &bytes, &inputs)
+            .map_err(|e| format!("kernel `{}`: cannot pin: {e}", p.name))?;
+    } else if pins {
+        // The pin an older shaderc builds from must follow the sources.
+        pinned::load(root, glsl, &p.name).map_err(|why| format!("kernel `{}`: its SPIR-V pinned for shaderc without {PINNED_EXTENSION} is out of date: {why}", p.name))?;
+    }
+    Ok((bytes, false))
+}
+
 fn main() {
     let root =
         PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
@@ -241,59 +312,45 @@ fn main() {
         }
     }
     let compiler = shaderc::Compiler::new().expect("shaderc compiler");
+    let optimize = !compiler::optimiser_fuses(&compiler);
+    let origin = compiler::shaderc_origin();
+    let pin = std::env::var_os("NERFPP_PIN_SPIRV").is_some();
+    let mut from_pins: Vec<String> = Vec::new();
     let mut table = String::new();
     let mut consts = String::new();
     writeln!(table, "pub static KERNELS: &[Kernel] = &[").ok();
     let mut index = 0usize;
     for p in &perms {
-        let src = match std::fs::read_to_string(&p.source) {
-            Ok(s) => s,
+        let (bytes, pinned) = match spirv_of(&compiler, p, &root, &glsl, &origin, (pin, optimize)) {
+            Ok(x) => x,
             Err(e) => {
-                errors.push(format!("{} ({}): {e}", p.source.display(), p.name));
+                errors.push(e);
                 continue;
             }
         };
-        let opts = compile_options(p, &glsl);
-        let file_name = p.source.display().to_string();
-        match compiler.compile_into_spirv(
-            &src,
-            shaderc::ShaderKind::Compute,
-            &file_name,
-            "main",
-            Some(&opts),
-        ) {
-            Err(e) => errors.push(format!("kernel `{}` ({}):\n{e}", p.name, file_name)),
-            Ok(artifact) => {
-                if artifact.get_num_warnings() > 0 {
-                    errors.push(format!(
-                        "kernel `{}`: warnings:\n{}",
-                        p.name,
-                        artifact.get_warning_messages()
-                    ));
-                }
-                let words = artifact.as_binary();
-                if let Err(e) = spirv_val(words) {
-                    errors.push(format!("kernel `{}`: spirv-val: {e}", p.name));
-                    continue;
-                }
-                let spv = out.join(format!("{}.spv", p.name));
-                std::fs::write(&spv, artifact.as_binary_u8()).expect("write SPIR-V to OUT_DIR");
-                let refl = match reflect(words) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        errors.push(format!("kernel `{}`: reflection failed: {e}", p.name));
-                        continue;
-                    }
-                };
-                table_entry(&mut table, p, &root, &spv, &refl);
-                writeln!(
-                    consts,
-                    "    pub const {}: &Kernel = &super::KERNELS[{index}];",
-                    p.name.to_uppercase()
-                )
-                .ok();
-                index += 1;
+        let words: Vec<u32> = bytes
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let spv = out.join(format!("{}.spv", p.name));
+        std::fs::write(&spv, &bytes).expect("write SPIR-V to OUT_DIR");
+        let refl = match reflect(&words) {
+            Ok(r) => r,
+            Err(e) => {
+                errors.push(format!("kernel `{}`: reflection failed: {e}", p.name));
+                continue;
             }
+        };
+        table_entry(&mut table, p, &root, &spv, &refl);
+        writeln!(
+            consts,
+            "    pub const {}: &Kernel = &super::KERNELS[{index}];",
+            p.name.to_uppercase()
+        )
+        .ok();
+        index += 1;
+        if pinned {
+            from_pins.push(p.name.clone());
         }
     }
     writeln!(table, "];\n\n/// One constant per kernel permutation, named after it.\npub mod k {{\n    use super::Kernel;\n{consts}}}").ok();
@@ -306,4 +363,24 @@ fn main() {
         panic!("{} shader error(s); see above", errors.len());
     }
     std::fs::write(out.join("kernels.rs"), table).expect("write kernel table");
+    let unoptimised = if optimize {
+        ""
+    } else {
+        ", optimised by spirv-opt less `simplify-instructions` (this shaderc's optimiser fuses a * b + c into fma, which would change the float32 rounding the kernels follow)"
+    };
+    let pinned_words = if from_pins.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; {} taken as pinned in build/pinned/ ({}: this shaderc lacks {PINNED_EXTENSION}; their sources are unchanged since they were pinned)",
+            from_pins.len(),
+            from_pins.join(", ")
+        )
+    };
+    println!(
+        "cargo:warning=nerfpp: {} kernels compiled with {origin}{unoptimised}{pinned_words}",
+        index - from_pins.len()
+    );
+    println!("cargo:rerun-if-env-changed=NERFPP_PIN_SPIRV");
+    println!("cargo:rerun-if-changed=build/pinned");
 }

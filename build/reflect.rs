@@ -21,11 +21,15 @@ pub struct Reflection {
 
 /// The module-level part of a SPIR-V module that reflection reads (header, names, decorations,
 /// types, globals — everything before the first OpFunction), without the instructions that
-/// rspirv 0.12's grammar does not know (OpTypeCooperativeMatrixKHR). The module itself is
-/// validated whole by `spirv_val`.
+/// rspirv 0.12's grammar does not know (OpTypeCooperativeMatrixKHR) and without the source text
+/// and line instructions of the debug information (an older glslang cuts the source text into
+/// pieces that need not be whole UTF-8, which rspirv refuses). The module itself is validated
+/// whole by `spirv_val`.
 fn reflection_words(words: &[u32]) -> Vec<u32> {
     const OP_FUNCTION: u32 = 54;
     const OP_TYPE_COOPERATIVE_MATRIX_KHR: u32 = 4456;
+    // OpSourceContinued, OpSource, OpSourceExtension, OpString, OpLine, OpModuleProcessed.
+    const DEBUG_SOURCE: [u32; 6] = [2, 3, 4, 7, 8, 330];
     let mut out = words[..5.min(words.len())].to_vec();
     let mut i = 5;
     while i < words.len() {
@@ -33,7 +37,7 @@ fn reflection_words(words: &[u32]) -> Vec<u32> {
         if len == 0 || op == OP_FUNCTION {
             break;
         }
-        if op != OP_TYPE_COOPERATIVE_MATRIX_KHR {
+        if op != OP_TYPE_COOPERATIVE_MATRIX_KHR && !DEBUG_SOURCE.contains(&op) {
             out.extend_from_slice(&words[i..(i + len).min(words.len())]);
         }
         i += len;

@@ -142,12 +142,13 @@ void main() {
     for (uint j = 0u; j < n && !BOUNDED; j++) {
         uint i = n - 1u - j;
         float dist = j + 1u < n ? bg_z.v[base + i] - bg_z.v[base + i - 1u] : HUGE_NUMBER;
-        float a = 1.0 - exp(-bg_raw.v[base + i].w * dist);
+        float e = exp(-bg_raw.v[base + i].w * dist);
+        float a = 1.0 - e;
         alpha_buf[j] = a;
         t_buf[j] = t_excl;
         dist_buf[j] = dist;
         bsum += a * t_excl * bg_raw.v[base + i].xyz;
-        t_excl *= 1.0 - a + TINY_NUMBER;
+        t_excl *= e + TINY_NUMBER;   // 1 − α + TINY (OFFICIAL_FACTOR, lib/sphere.glsl)
     }
     // Foreground forward quantities.
     float d_norm = length(rays.v[r].dir.xyz);
@@ -160,11 +161,12 @@ void main() {
         float zi = fg_z.v[base + i];
         float next = i + 1u < n ? fg_z.v[base + i + 1u] : f;
         float dist = d_norm * (next - zi);
-        float a = 1.0 - exp(-fg_raw.v[base + i].w * dist);
+        float e = exp(-fg_raw.v[base + i].w * dist);
+        float a = 1.0 - e;
         fa[i] = a;
         ft[i] = t_excl;
         fd[i] = dist;
-        t_excl *= 1.0 - a + TINY_NUMBER;
+        t_excl *= e + TINY_NUMBER;   // 1 − α + TINY (OFFICIAL_FACTOR, lib/sphere.glsl)
     }
     float lambda = t_excl;
     float d_lambda = dot(g, bsum);
@@ -174,7 +176,7 @@ void main() {
         vec4 rs = fg_raw.v[base + i];
         float w = fa[i] * ft[i];
         float gc = dot(g, rs.xyz);
-        float d_alpha = gc * ft[i] - (suffix + d_lambda * lambda) / (1.0 - fa[i] + TINY_NUMBER);
+        float d_alpha = gc * ft[i] - (suffix + d_lambda * lambda) / (ONE_PLUS_TINY - fa[i]);
         suffix += gc * w;
         float d_sigma = d_alpha * fd[i] * exp(-rs.w * fd[i]);
         d_fg.v[base + i] = vec4(g * w, d_sigma);
@@ -188,7 +190,7 @@ void main() {
         vec4 rs = bg_raw.v[base + i];
         float w = alpha_buf[j] * t_buf[j];
         float gc = dot(gb, rs.xyz);
-        float d_alpha = gc * t_buf[j] - suffix / (1.0 - alpha_buf[j] + TINY_NUMBER);
+        float d_alpha = gc * t_buf[j] - suffix / (ONE_PLUS_TINY - alpha_buf[j]);
         suffix += gc * w;
         float e = exp(-rs.w * dist_buf[j]);
         float d_sigma = e > 0.0 ? d_alpha * dist_buf[j] * e : 0.0;   // last interval: 1e10·0

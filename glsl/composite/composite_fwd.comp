@@ -56,9 +56,10 @@ void main() {
             w = alpha * exp(-tau_sum);
             tau_sum += tau;
         } else {
-            alpha = 1.0 - exp(-rs.w * dist);
+            float e = exp(-rs.w * dist);
+            alpha = 1.0 - e;
             w = alpha * t_excl;
-            t_excl *= 1.0 - alpha + TINY_NUMBER;
+            t_excl *= e + TINY_NUMBER;   // 1 − α + TINY (see OFFICIAL_FACTOR in lib/sphere.glsl)
         }
         if (pc.write_weights != 0u) fg_w.v[base + i] = w;
         fg_wsum += w;
@@ -86,9 +87,10 @@ void main() {
             tau_sum += tau;
         } else {
             float dist = j + 1u < n ? zi - bg_z.v[base + i - 1u] : HUGE_NUMBER;
-            alpha = 1.0 - exp(-rs.w * dist);
+            float e = exp(-rs.w * dist);
+            alpha = 1.0 - e;
             w = alpha * t_excl;
-            t_excl *= 1.0 - alpha + TINY_NUMBER;
+            t_excl *= e + TINY_NUMBER;   // 1 − α + TINY (see OFFICIAL_FACTOR in lib/sphere.glsl)
         }
         if (pc.write_weights != 0u) bg_w.v[base + j] = w;
         bg_wsum += w;

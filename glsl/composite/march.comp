@@ -43,7 +43,7 @@ void main() {
         if (ROBUST) {
             t *= last ? (sigma > 0.0 ? 0.0 : 1.0) : exp(-optical_depth(sigma, dist));
         } else {
-            t *= 1.0 - (1.0 - exp(-sigma * dist)) + TINY_NUMBER;
+            t *= exp(-sigma * dist) + TINY_NUMBER;   // OFFICIAL_FACTOR (lib/sphere.glsl)
         }
 #else
         float zi = z.v[base + j];
@@ -53,7 +53,7 @@ void main() {
         if (ROBUST) {
             t *= exp(-optical_depth(sigma, dist));
         } else {
-            t *= 1.0 - (1.0 - exp(-sigma * dist)) + TINY_NUMBER;
+            t *= exp(-sigma * dist) + TINY_NUMBER;   // OFFICIAL_FACTOR (lib/sphere.glsl)
         }
 #endif
     }

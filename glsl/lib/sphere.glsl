@@ -5,6 +5,13 @@
 
 const float TINY_NUMBER = 1e-6;
 const float HUGE_NUMBER = 1e10;
+// OFFICIAL_FACTOR: the official transmittance factor 1 − α + TINY, α = 1 − e, e = exp(−σδ), is
+// written e + TINY where e is at hand, and (1 + TINY) − α where only α is: in float32 the
+// literal 1 − (1 − e) loses up to half an ulp of 1 (6e-8) to cancellation, which the official
+// gradients are measurably further from (tests/train_gpu.rs: 7x on the worst tensor). The
+// optimiser of the shaderc built from source made these rewrites itself; written out, every
+// shaderc compiles the same arithmetic.
+const float ONE_PLUS_TINY = 1.0 + TINY_NUMBER;
 
 // asin to ~1 ulp on [-1, 1]. Drivers may lower GLSL asin to a short polynomial (NIR's is
 // accurate to ~1e-5 only); this is the classic single-precision minimax form: |x| ≤ 0.5 directly,

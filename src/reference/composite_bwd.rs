@@ -34,11 +34,12 @@ pub fn fg_backward_official(
     for i in 0..n {
         let next = if i + 1 < n { z[i + 1] } else { far };
         let dist = d_norm * (next - z[i]);
-        let a = 1.0 - (-sigma[i] * dist).exp();
+        let e = (-sigma[i] * dist).exp();
+        let a = 1.0 - e;
         alphas.push(a);
         texcl.push(t_excl);
         dists.push(dist);
-        t_excl *= 1.0 - a + TINY_NUMBER;
+        t_excl *= e + TINY_NUMBER; // OFFICIAL_FACTOR, glsl/lib/sphere.glsl
     }
     let lambda = t_excl;
     let mut out = CompositeGrad {
@@ -50,7 +51,7 @@ pub fn fg_backward_official(
         let w = alphas[i] * texcl[i];
         let gc = dot3(g, rgb[i]);
         let d_alpha =
-            gc * texcl[i] - (suffix + d_lambda * lambda) / (1.0 - alphas[i] + TINY_NUMBER);
+            gc * texcl[i] - (suffix + d_lambda * lambda) / ((1.0 + TINY_NUMBER) - alphas[i]);
         suffix += gc * w;
         out.w[i] = w;
         out.d_sigma[i] = d_alpha * dists[i] * (-sigma[i] * dists[i]).exp();
@@ -76,11 +77,12 @@ pub fn bg_backward_official(
         } else {
             HUGE_NUMBER
         };
-        let a = 1.0 - (-sigma[i] * dist).exp();
+        let e = (-sigma[i] * dist).exp();
+        let a = 1.0 - e;
         alphas.push(a);
         texcl.push(t_excl);
         dists.push(dist);
-        t_excl *= 1.0 - a + TINY_NUMBER;
+        t_excl *= e + TINY_NUMBER; // OFFICIAL_FACTOR, glsl/lib/sphere.glsl
     }
     let mut out = CompositeGrad {
         w: vec![0.0; n],
@@ -91,7 +93,7 @@ pub fn bg_backward_official(
         let i = n - 1 - j;
         let w = alphas[j] * texcl[j];
         let gc = dot3(gb, rgb[i]);
-        let d_alpha = gc * texcl[j] - suffix / (1.0 - alphas[j] + TINY_NUMBER);
+        let d_alpha = gc * texcl[j] - suffix / ((1.0 + TINY_NUMBER) - alphas[j]);
         suffix += gc * w;
         let d_sigma = d_alpha * dists[j] * (-sigma[i] * dists[j]).exp();
         out.w[i] = w;

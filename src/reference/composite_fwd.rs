@@ -24,14 +24,15 @@ pub fn fg(z: &[f64], far: f64, d_norm: f64, sigma: &[f64], rgb: &[[f64; 3]]) -> 
     for i in 0..n {
         let next = if i + 1 < n { z[i + 1] } else { far };
         let dist = d_norm * (next - z[i]);
-        let alpha = 1.0 - (-sigma[i] * dist).exp();
+        let e = (-sigma[i] * dist).exp();
+        let alpha = 1.0 - e;
         let w = alpha * t_excl;
         weights.push(w);
         for c in 0..3 {
             out_rgb[c] += w * rgb[i][c];
         }
         depth += w * z[i];
-        t_excl *= 1.0 - alpha + TINY_NUMBER;
+        t_excl *= e + TINY_NUMBER; // 1 − α + TINY as the kernel writes it (OFFICIAL_FACTOR)
     }
     FgComposite {
         weights,
@@ -66,14 +67,15 @@ pub fn bg(z: &[f64], sigma: &[f64], rgb: &[[f64; 3]]) -> BgComposite {
         } else {
             HUGE_NUMBER
         };
-        let alpha = 1.0 - (-sigma[i] * dist).exp();
+        let e = (-sigma[i] * dist).exp();
+        let alpha = 1.0 - e;
         let w = alpha * t_excl;
         weights_flipped.push(w);
         for c in 0..3 {
             out_rgb[c] += w * rgb[i][c];
         }
         depth += w * z[i];
-        t_excl *= 1.0 - alpha + TINY_NUMBER;
+        t_excl *= e + TINY_NUMBER; // 1 − α + TINY as the kernel writes it (OFFICIAL_FACTOR)
     }
     BgComposite {
         weights_flipped,

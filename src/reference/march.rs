@@ -13,7 +13,8 @@ pub fn trans_factor(sigma: f64, dist: f64, robust: bool) -> f64 {
         };
         (-tau).exp()
     } else {
-        1.0 - (1.0 - (-sigma * dist).exp()) + 1e-6
+        // 1 − (1 − e) + TINY as the kernel writes it: e + TINY (OFFICIAL_FACTOR).
+        (-sigma * dist).exp() + 1e-6
     }
 }
 
