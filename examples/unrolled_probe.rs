@@ -1,5 +1,5 @@
 //! What llvmpipe does with an MLP that has no control flow (glsl/bench/mlp_unrolled.comp,
-//! README "Performance"): pipeline-creation and first-dispatch (JIT) seconds, then the best of
+//! docs/PERFORMANCE.md): pipeline-creation and first-dispatch (JIT) seconds, then the best of
 //! three timed runs in GFLOP/s, and the largest error against the f64 twin.
 //! `cargo run --release --example unrolled_probe -- [N_IN WIDTH DEPTH SPT [SAMPLES]]`
 //! (default 39 64 2 1 131072). Set `MESA_SHADER_CACHE_DISABLE=true` to time the compile.

@@ -8,7 +8,8 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::plot::{draw_error, font, write_png, PlotError};
+use crate::plot::layout::{fit_line, text};
+use crate::plot::{draw_error, font, write_png, Drawn, PlotError};
 
 /// One row: its tiles (each `width`×`height` linear RGB in [0, 1], row-major) and a caption.
 #[derive(Clone, Debug)]
@@ -27,20 +28,24 @@ pub fn difference(a: &[[f64; 3]], b: &[[f64; 3]], gain: f64) -> Vec<[f64; 3]> {
 }
 
 const PAD: u32 = 8;
-const HEADER: u32 = 28;
+/// The title's band, then the column titles' (together the header).
+const TITLE: u32 = 30;
+const HEADER: u32 = TITLE + 26;
 const CAPTION: u32 = 24;
 
-/// Draws `rows` under the column titles `columns` into the PNG `path`, written atomically:
-/// tiles of `width`×`height` scaled by `scale` (≥ 1). Every row needs one tile per column, of
-/// that size. Returns whether text could be drawn (a font was found).
+/// Draws `rows` under `title` and the column titles `columns` into the PNG `path`, written
+/// atomically: tiles of `width`×`height` scaled by `scale` (≥ 1). Every row needs one tile per
+/// column, of that size. Texts shrink to fit the sheet's width (cut short with an ellipsis at
+/// 10 points). Returns what was drawn (whether there is text: a font was found; every text's box).
 pub fn write(
     path: &Path,
+    title: &str,
     columns: &[&str],
     rows: &[Row],
     width: usize,
     height: usize,
     scale: u32,
-) -> Result<bool, PlotError> {
+) -> Result<Drawn, PlotError> {
     let err = draw_error(path);
     let scale = scale.max(1);
     for (i, r) in rows.iter().enumerate() {
@@ -78,28 +83,31 @@ pub fn write(
             }
         }
     }
-    let has_font = font();
-    if has_font {
+    let mut drawn = Drawn {
+        width: w,
+        height: h,
+        has_font: font(),
+        ..Default::default()
+    };
+    if drawn.has_font {
         let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-        let style = ("sans-serif", 16).into_font();
-        for (ci, title) in columns.iter().enumerate() {
+        let full = w - 2 * PAD;
+        let (t, z) = fit_line(&root, title, full, &[18, 16, 14, 12, 10]);
+        text(&root, &mut drawn, &t, (PAD as i32, 6), z, BLACK).map_err(&err)?;
+        for (ci, column) in columns.iter().enumerate() {
             let x = (PAD + ci as u32 * (tw + PAD)) as i32;
-            root.draw(&Text::new(title.to_string(), (x, 6), style.clone()))
-                .map_err(|e| err(e.to_string()))?;
+            let (t, z) = fit_line(&root, column, tw, &[16, 14, 12, 10]);
+            text(&root, &mut drawn, &t, (x, TITLE as i32 + 4), z, BLACK).map_err(&err)?;
         }
         for (ri, row) in rows.iter().enumerate() {
             let y = (HEADER + ri as u32 * (th + CAPTION + PAD) + th + 4) as i32;
-            root.draw(&Text::new(
-                row.caption.clone(),
-                (PAD as i32, y),
-                ("sans-serif", 14).into_font(),
-            ))
-            .map_err(|e| err(e.to_string()))?;
+            let (t, z) = fit_line(&root, &row.caption, full, &[14, 13, 12, 11, 10]);
+            text(&root, &mut drawn, &t, (PAD as i32, y), z, BLACK).map_err(&err)?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
     write_png(path, w, h, rgb)?;
-    Ok(has_font)
+    Ok(drawn)
 }
 
 #[cfg(test)]
@@ -121,7 +129,7 @@ mod tests {
             tiles: vec![red.clone(), blue.clone()],
             caption: "frame 0".into(),
         };
-        write(&path, &["a", "b"], &[row.clone(), row], w, h, 4).expect("drawn");
+        write(&path, "t", &["a", "b"], &[row.clone(), row], w, h, 4).expect("drawn");
         let img = image::open(&path).expect("a PNG").to_rgb8();
         let (tw, th) = (w as u32 * 4, h as u32 * 4);
         assert_eq!(img.width(), PAD + 2 * (tw + PAD));
@@ -138,7 +146,7 @@ mod tests {
             tiles: vec![red],
             caption: String::new(),
         };
-        let e = write(&path, &["a", "b"], &[bad], w, h, 4).unwrap_err();
+        let e = write(&path, "t", &["a", "b"], &[bad], w, h, 4).unwrap_err();
         assert!(e.to_string().contains("row 0"), "{e}");
         std::fs::remove_dir_all(&dir).expect("cleaned up");
         assert_eq!(

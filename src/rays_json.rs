@@ -1,5 +1,5 @@
 //! The `render-rays` input format: `{"ray_o": [[x,y,z],…], "ray_d": [[x,y,z],…],
-//! "min_depth": 1e-4 | [..]}` (min_depth optional, default 1e-4). See README "Formats and conventions".
+//! "min_depth": 1e-4 | [..]}` (min_depth optional, default 1e-4). See docs/USAGE.md, "Formats and conventions".
 
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,5 @@
 // mlp_unrolled: a probe of what llvmpipe does with an MLP that has no control flow at all
-// (`examples/unrolled_probe.rs`; README "Performance"). Every loop is unrolled at pipeline
+// (`examples/unrolled_probe.rs`; docs/PERFORMANCE.md). Every loop is unrolled at pipeline
 // creation (the architecture is in specialisation constants), so activations are SSA values and
 // the weights, copied once per workgroup into shared memory, are read outside any loop: plain
 // scalar loads with no bounds check and no execution mask. Not a renderer kernel: its price is

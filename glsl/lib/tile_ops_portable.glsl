@@ -41,7 +41,7 @@ void tile_step(inout vec4 acc[TILE_ACC], uint w[ACC_V], uint i, uint in_row) {
 // iteration, so accumulating a whole chunk in SSA values makes that one masked write per chunk
 // instead of per input. It pays where the accumulators also fit in registers (a small tile,
 // e.g. 4 samples x 8 outputs at KU 8 on Mesa 26); Mesa 25's bounds-checked scalar weight loads
-// favour the large tile at KU 1 (README "Performance").
+// favour the large tile at KU 1 (docs/PERFORMANCE.md).
 void tile_mac(inout vec4 acc[TILE_ACC], LayerDesc L, uint ob, uint col0, uint in_row, uint n) {
     uint blocks = (L.n_out + 3u) / 4u;
     uint w[ACC_V];

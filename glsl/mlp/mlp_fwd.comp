@@ -21,7 +21,7 @@ layout(constant_id = 1) const uint ACC_V = 1;
 // Inputs per unrolled chunk of the multiply-add loop (lib/tile_ops_portable.glsl, tile_mac).
 layout(constant_id = 2) const uint KU = 1;
 #define TILE_KU KU
-// Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
+// Numeric mode: false = official arithmetic, true = robust (see docs/USAGE.md, "Numeric modes").
 #include "lib/spec.glsl"
 
 layout(std430, binding = 0) readonly buffer Rays_ { RayIn v[]; } rays;

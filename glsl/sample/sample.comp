@@ -20,7 +20,7 @@
 #include "lib/sample_pdf.glsl"
 
 layout(local_size_x = 64) in;
-// Numeric mode: false = official arithmetic, true = robust (see README "Numeric modes").
+// Numeric mode: false = official arithmetic, true = robust (see docs/USAGE.md, "Numeric modes").
 #include "lib/spec.glsl"
 // Background importance pdf: -1 as the numeric mode says (official: mirrored, robust: correct),
 // 0 mirrored (the official quirk), 1 correctly ordered — to measure the quirk on its own.

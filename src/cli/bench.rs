@@ -139,21 +139,37 @@ fn knobs_with_plot(
             label: r.knob.clone(),
             seconds: r.seconds,
             value: r.psnr_to_reference,
+            within_budget: None,
         })
         .collect();
     let title = format!(
-        "{}: error vs time per knob, {}x{} frame",
+        "{}: each speed knob's PSNR to the fp32 exact render against its seconds per {}x{} frame",
         ctx.info().name,
         args.knob_width,
         args.knob_height
     );
-    let text = nerfpp::plot::scatter_png(
+    let budget = args
+        .tuning
+        .min_psnr
+        .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
+    let label = format!("{budget} dB");
+    let drawn = nerfpp::plot::scatter_png(
         &args.plot,
-        &title,
-        "PSNR to fp32 reference (dB)",
-        &points,
-        None,
+        &nerfpp::plot::Scatter {
+            title: &title,
+            x_label: "seconds per frame",
+            y_label: "PSNR to the fp32 exact render (dB)",
+            points: &points,
+            chosen: None,
+            budget_line: Some(nerfpp::plot::Budget {
+                value: budget,
+                label: &label,
+                meaning: "the PSNR to exact that --fast holds every frame to (--min-psnr)",
+            }),
+            outside_budget: None,
+        },
     )?;
+    let text = drawn.has_font;
     println!(
         "plot        {}{}",
         args.plot.display(),

@@ -112,10 +112,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     write_sheet(&sheet, &path, &truth, &exact, &fast)?;
     let plot = a.out.join("fast.png");
     let v0 = &path[0];
+    let subject =
+        super::tuning::plot_subject(a.model.as_deref(), &ctx.info().name, (v0.width, v0.height));
     super::tuning::write_probe_plot(
         &plot,
         &probe,
-        v0.width * v0.height,
+        (v0.width * v0.height, &subject),
         probe.chosen,
         super::tuning::PlotAgainst::Truth,
     )?;
@@ -293,15 +295,23 @@ fn write_sheet(
         });
     }
     let (w, h) = (path[0].width, path[0].height);
-    let text = contact_sheet::write(
+    let title = format!(
+        "the built-in scene's camera path, {} of {} frames at {}x{}: the exact render, --fast, the exact ray-traced truth, and their difference",
+        rows.len(),
+        path.len(),
+        path[0].width,
+        path[0].height
+    );
+    let drawn = contact_sheet::write(
         file,
+        &title,
         &["exact", "--fast", "ground truth", "|fast - exact| x50"],
         &rows,
         w,
         h,
         (400 / w.max(1)).clamp(1, 8) as u32,
     )?;
-    if !text {
+    if !drawn.has_font {
         eprintln!(
             "{}: no TrueType font found: drawn without text (set NERFPP_FONT)",
             file.display()

@@ -45,10 +45,12 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     if let Some(p) = &probe {
         let plot = fast_plot_path(&a.json);
         let v = &views[0];
+        let subject =
+            super::tuning::plot_subject(Some(&a.model), &ctx.info().name, (v.width, v.height));
         super::tuning::write_probe_plot(
             &plot,
             p,
-            v.width * v.height,
+            (v.width * v.height, &subject),
             p.chosen,
             super::tuning::PlotAgainst::Truth,
         )?;

@@ -59,8 +59,8 @@ pub enum Command {
     Path(PathArgs),
     /// Generate the built-in scene: exact ray-traced 360° unbounded scene with depth and masks.
     Synth(SynthArgs),
-    /// Assemble the colour frames of a render folder (NAME.png, in name order) into an H.264
-    /// MP4 through ffmpeg, streaming one frame at a time (e.g. after sharded renders).
+    /// Assemble the colour frames a render folder's frames.json lists as finished, in path
+    /// order, into an H.264 MP4 through ffmpeg, one frame at a time (e.g. after sharded renders).
     Video(VideoArgs),
     /// Convert an official NeRF++ checkpoint (model_NNNNNN.pth) to a nerfpp model file, and
     /// optionally into a run folder that `train --resume` continues with its Adam state.
@@ -592,3 +592,5 @@ pub struct BenchArgs {
 
 #[cfg(test)]
 mod help_tests;
+#[cfg(test)]
+mod reference_tests;

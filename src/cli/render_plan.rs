@@ -74,10 +74,16 @@ pub fn plan_job(
         let plots = args.out.join("plots");
         nerfpp::io::owned::create_dir(&plots)
             .with_context(|| format!("cannot create {}", plots.display()))?;
+        let device = renderer.context().info().name.clone();
+        let subject = super::tuning::plot_subject(
+            Some(&args.model),
+            &device,
+            (cams[0].width, cams[0].height),
+        );
         super::tuning::write_probe_plot(
             &plots.join("fast.png"),
             &p,
-            frame_rays,
+            (frame_rays, &subject),
             first,
             super::tuning::PlotAgainst::Exact,
         )?;

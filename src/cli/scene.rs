@@ -147,51 +147,32 @@ pub fn summary(ds: &Dataset) -> String {
 }
 
 /// Top and side views of the camera centres and viewing directions against the unit sphere.
-fn plot(ds: &Dataset, path: &std::path::Path) -> anyhow::Result<()> {
-    let (s, pad) = (320usize, 10usize);
-    let (w, h) = (2 * s + 3 * pad, s + 2 * pad);
-    let mut img = vec![[1.0f64; 3]; w * h];
-    let mut dot = |x: f64, y: f64, ox: usize, c: [f64; 3], r: i64| {
-        let (px, py) = (
-            ox as f64 + (x * 0.45 + 0.5) * s as f64,
-            pad as f64 + (y * 0.45 + 0.5) * s as f64,
+fn plot(ds: &Dataset, path: &std::path::Path, dir: &std::path::Path) -> anyhow::Result<()> {
+    let marks: Vec<nerfpp::plot::CameraMark> = ds
+        .views()
+        .map(|(split, v)| nerfpp::plot::CameraMark {
+            split: split.to_string(),
+            centre: centre(&v.c2w),
+            forward: [v.c2w[0][2], v.c2w[1][2], v.c2w[2][2]],
+        })
+        .collect();
+    let name = dir.file_name().map_or_else(
+        || dir.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let title = format!(
+        "cameras of {name}: {} views, in the scene's units (the unit sphere is the foreground)",
+        marks.len()
+    );
+    let drawn = nerfpp::plot::cameras_png(path, &title, &marks)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    if !drawn.has_font {
+        eprintln!(
+            "{}: no TrueType font found: drawn without text (set NERFPP_FONT)",
+            path.display()
         );
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let (xx, yy) = (px as i64 + dx, py as i64 + dy);
-                if xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h {
-                    img[yy as usize * w + xx as usize] = c;
-                }
-            }
-        }
-    };
-    for (ox, (a, b)) in [(pad, (0usize, 2usize)), (2 * pad + s, (0, 1))] {
-        for i in 0..720 {
-            let t = i as f64 / 720.0 * std::f64::consts::TAU;
-            dot(t.cos(), t.sin(), ox, [0.6, 0.6, 0.6], 0);
-        }
-        for (split, v) in ds.views() {
-            let c = centre(&v.c2w);
-            let col = match split {
-                "train" => [0.1, 0.3, 0.9],
-                "test" => [0.9, 0.2, 0.1],
-                _ => [0.1, 0.7, 0.2],
-            };
-            for k in 0..12 {
-                let t = k as f64 * 0.01;
-                dot(
-                    c[a] + t * v.c2w[a][2],
-                    c[b] + t * v.c2w[b][2],
-                    ox,
-                    [0.3, 0.3, 0.3],
-                    0,
-                );
-            }
-            dot(c[a], c[b], ox, col, 2);
-        }
     }
-    nerfpp::image_io::write_png(path, w, h, &img)
-        .with_context(|| format!("cannot write {}", path.display()))
+    Ok(())
 }
 
 pub fn inspect(a: InspectArgs) -> anyhow::Result<()> {
@@ -216,9 +197,9 @@ pub fn inspect(a: InspectArgs) -> anyhow::Result<()> {
         println!("warning: {w}");
     }
     let png = a.plot.unwrap_or_else(|| a.dir.join("cameras.png"));
-    plot(&ds, &png)?;
+    plot(&ds, &png, &a.dir)?;
     println!(
-        "camera plot (top: x-z, side: x-y; blue train, red test, green path) -> {}",
+        "camera plot (from above: x-z, from the side: x-y; blue train, red test, green path) -> {}",
         png.display()
     );
     Ok(())

@@ -72,6 +72,25 @@ pub fn probe_job(
     Ok(p)
 }
 
+/// A plot title's subject: the model file's name (None: the bundled model), the device, the
+/// frame size.
+pub fn plot_subject(
+    model: Option<&std::path::Path>,
+    device: &str,
+    (w, h): (usize, usize),
+) -> String {
+    let name = model.map_or_else(
+        || "the bundled model".into(),
+        |m| {
+            m.file_name().map_or_else(
+                || m.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            )
+        },
+    );
+    format!("{name} on {device}, {w}x{h}")
+}
+
 /// What a probe plot's quality axis measures against.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PlotAgainst {
@@ -84,15 +103,17 @@ pub enum PlotAgainst {
 /// The probe's quality-against-time plot: PSNR (to the exact render or to the images, as
 /// `against` says) against the seconds a frame of `frame_rays` rays takes at each set's
 /// probe rate, the exact render a point of its own, the Pareto front drawn, `first` (the
-/// job's set) in red.
+/// job's set) in red, the budget drawn (a line on the PSNR-to-exact axis; hollow markers for
+/// the sets outside it otherwise); `subject` (model, device, frame size) in the title.
 pub fn write_probe_plot(
     path: &std::path::Path,
     p: &nerfpp::nerf::fast::Probe,
-    frame_rays: usize,
+    (frame_rays, subject): (usize, &str),
     first: nerfpp::nerf::fast::Knobs,
     against: PlotAgainst,
 ) -> anyhow::Result<()> {
     use nerfpp::nerf::fast::Knobs;
+    use nerfpp::plot::{Budget, Point, Scatter};
     let rate = p.exact_rays_per_s.max(1e-9);
     let truth = against == PlotAgainst::Truth;
     anyhow::ensure!(
@@ -100,17 +121,18 @@ pub fn write_probe_plot(
         "{}: the probe has no ground truth to plot against",
         path.display()
     );
-    let mut points = vec![nerfpp::plot::Point {
-        label: "exact".into(),
+    let mut points = vec![Point {
+        label: "exact render".into(),
         seconds: frame_rays as f64 / rate,
         value: if truth {
             p.exact_psnr_to_truth.unwrap_or(f64::NAN)
         } else {
             f64::INFINITY
         },
+        within_budget: None,
     }];
     points.extend(p.rows.iter().map(|r| {
-        nerfpp::plot::Point {
+        Point {
             label: r
                 .flags
                 .replace("--", "")
@@ -122,6 +144,7 @@ pub fn write_probe_plot(
             } else {
                 r.psnr_to_exact
             },
+            within_budget: Some(r.within_budget),
         }
     }));
     let chosen = if first == Knobs::exact() {
@@ -129,28 +152,49 @@ pub fn write_probe_plot(
     } else {
         p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1)
     };
+    let budget_label = format!("budget {} dB", p.min_psnr);
+    let outside = format!(
+        "outside the budget: under {} dB PSNR to the exact render on the probe",
+        p.min_psnr
+    );
     let (title, y) = if truth {
         (
-            format!(
-                "probe: PSNR to the images vs seconds per view (budget {} dB to exact)",
-                p.min_psnr
-            ),
+            format!("{subject}: the probe's knob sets, PSNR to the images against seconds per view ({} probe rays)", p.rays),
             "PSNR to the images on the probe's pixels (dB)",
         )
     } else {
         (
-            format!(
-                "probe: PSNR to exact vs seconds per frame (budget {} dB)",
-                p.min_psnr
-            ),
+            format!("{subject}: the probe's knob sets, PSNR to the exact render against seconds per frame ({} probe rays)", p.rays),
             "PSNR to the exact render (dB)",
         )
     };
-    let text = nerfpp::plot::scatter_png(path, &title, y, &points, chosen)?;
+    let scatter = Scatter {
+        title: &title,
+        x_label: if truth {
+            "seconds per view"
+        } else {
+            "seconds per frame"
+        },
+        y_label: y,
+        points: &points,
+        chosen: chosen.map(|c| {
+            (
+                c,
+                "the set the job starts with (the fastest within the budget)",
+            )
+        }),
+        budget_line: (!truth).then_some(Budget {
+            value: p.min_psnr,
+            label: &budget_label,
+            meaning: "the PSNR to the exact render every frame must keep",
+        }),
+        outside_budget: Some(&outside),
+    };
+    let drawn = nerfpp::plot::scatter_png(path, &scatter)?;
     eprintln!(
         "quality against time: {}{}",
         path.display(),
-        if text {
+        if drawn.has_font {
             ""
         } else {
             " (no TrueType font found: drawn without text; set NERFPP_FONT)"
@@ -189,7 +233,7 @@ pub struct RenderTuning {
     #[arg(long, default_value_t = 0)]
     pub mlp_unroll: u32,
     /// Numeric mode: `official` reproduces the official code's arithmetic and quirks, `robust`
-    /// fixes what is broken (README "Numeric modes"). Default: the model's metadata
+    /// fixes what is broken (docs/USAGE.md, "Numeric modes"). Default: the model's metadata
     /// `numeric_mode`, else `official`.
     #[arg(long, value_enum)]
     pub numeric: Option<NumericArg>,

@@ -6,7 +6,7 @@
 pub enum NumericArg {
     /// The official PyTorch code's arithmetic, quirks included.
     Official,
-    /// Principled where the official arithmetic breaks (README "Numeric modes").
+    /// Principled where the official arithmetic breaks (docs/USAGE.md, "Numeric modes").
     Robust,
 }
 

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Which arithmetic the renderer follows (see the README, "Numeric modes").
+/// Which arithmetic the renderer follows (see docs/USAGE.md, "Numeric modes").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum NumericMode {

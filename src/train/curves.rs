@@ -86,11 +86,17 @@ fn try_draw_curves(metrics: &std::path::Path, png: &std::path::Path) -> Result<(
         label: "learning rate".into(),
         points: c.lr,
     };
+    let run = png
+        .parent()
+        .and_then(|d| d.file_name())
+        .map_or_else(|| "the run".into(), |n| n.to_string_lossy().into_owned());
+    let title = format!(
+        "training {run}: test PSNR (a fixed subset of the first held-out view) and training PSNR against wall-clock seconds"
+    );
     crate::plot::curves_png(
         png,
-        "training",
-        "wall-clock seconds",
-        "PSNR (dB)",
+        &title,
+        ("wall-clock seconds of training", "PSNR (dB)"),
         &series,
         Some(&lr),
     )
