@@ -157,7 +157,7 @@ fn legend_entries(s: &Scatter<'_>) -> Vec<(Option<RGBColor>, String)> {
 /// Draws `s` into the PNG `path`, written atomically; returns what was drawn (whether there
 /// is text: a font was found; every text's box; the tick labels).
 pub fn scatter_png(path: &Path, s: &Scatter<'_>) -> Result<Drawn, PlotError> {
-    super::picture(path, (1200, 720), |root, drawn| draw(root, s, drawn))
+    super::picture(path, (1100, 700), |root, drawn| draw(root, s, drawn))
 }
 
 fn draw(root: &layout::Area<'_>, s: &Scatter<'_>, drawn: &mut Drawn) -> Result<(), String> {
