@@ -76,7 +76,7 @@ pub fn curves_png(
     series: &[Series],
     secondary: Option<&Series>,
 ) -> Result<Drawn, PlotError> {
-    super::picture(path, (1100, 660), |root, drawn| {
+    super::picture(path, (1000, 600), |root, drawn| {
         draw(root, drawn, title, (x_label, y_label), series, secondary)
     })
 }
