@@ -328,10 +328,7 @@ fn main() {
                 continue;
             }
         };
-        let words: Vec<u32> = bytes
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let words = compiler::words(&bytes);
         let spv = out.join(format!("{}.spv", p.name));
         std::fs::write(&spv, &bytes).expect("write SPIR-V to OUT_DIR");
         let refl = match reflect(&words) {

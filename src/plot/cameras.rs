@@ -62,19 +62,8 @@ fn draw(
         "the unit sphere (foreground)".into(),
     ));
     entries.push((None, "lines: viewing directions".into()));
-    let legend_w = 260;
     let (_, body) = root.split_vertically(top);
-    let (w, h) = root.dim_in_pixel();
-    let (panels, legend) = body.split_horizontally(w - legend_w);
-    if has_font {
-        layout::legend(
-            &legend,
-            drawn,
-            &entries,
-            (4, 30),
-            (legend_w - 12, h - top - 40),
-        )?;
-    }
+    let panels = layout::side_legend(root, &body, drawn, &entries, top)?;
     let extent = cameras
         .iter()
         .map(|c| c.centre.iter().fold(0.0f64, |m, v| m.max(v.abs())))

@@ -190,6 +190,36 @@ pub(crate) fn legend(
     Ok(())
 }
 
+/// Splits `body` (below the title at `top`) into the plot area and a legend panel on the right
+/// as wide as its widest entry (240 pixels to two fifths of the picture), draws `entries` there
+/// where there is a font, and returns the plot area.
+pub(crate) fn side_legend<'a>(
+    root: &Area<'a>,
+    body: &Area<'a>,
+    drawn: &mut Drawn,
+    entries: &[(Option<RGBColor>, String)],
+    top: u32,
+) -> Result<Area<'a>, String> {
+    let (w, h) = root.dim_in_pixel();
+    let widest = entries
+        .iter()
+        .map(|(_, t)| measure(root, t, 14).0 + 30)
+        .max()
+        .unwrap_or(0);
+    let legend_w = widest.clamp(240, w * 2 / 5);
+    let (plot_area, panel) = body.split_horizontally(w - legend_w);
+    if drawn.has_font {
+        legend(
+            &panel,
+            drawn,
+            entries,
+            (4, 24),
+            (legend_w - 12, h - top - 34),
+        )?;
+    }
+    Ok(plot_area)
+}
+
 /// Draws `chart`'s mesh numbered at its axes' ticks (labels by `fmt`, axis names `desc`; no
 /// text or grid without a font) and returns the x and y tick labels as drawn.
 pub(crate) fn numbered_mesh<X, Y>(

@@ -162,7 +162,6 @@ pub fn scatter_png(path: &Path, s: &Scatter<'_>) -> Result<Drawn, PlotError> {
 
 fn draw(root: &layout::Area<'_>, s: &Scatter<'_>, drawn: &mut Drawn) -> Result<(), String> {
     let has_font = drawn.has_font;
-    let (w, h) = root.dim_in_pixel();
     let top = if has_font {
         layout::title(root, drawn, s.title)?
     } else {
@@ -170,22 +169,7 @@ fn draw(root: &layout::Area<'_>, s: &Scatter<'_>, drawn: &mut Drawn) -> Result<(
     };
     let (_, body) = root.split_vertically(top);
     let entries = legend_entries(s);
-    let widest = entries
-        .iter()
-        .map(|(_, t)| layout::measure(root, t, 14).0 + 30)
-        .max()
-        .unwrap_or(0);
-    let legend_w = widest.clamp(240, w * 2 / 5);
-    let (plot_area, legend) = body.split_horizontally(w - legend_w);
-    if has_font {
-        layout::legend(
-            &legend,
-            drawn,
-            &entries,
-            (4, 24),
-            (legend_w - 12, h - top - 34),
-        )?;
-    }
+    let plot_area = layout::side_legend(root, &body, drawn, &entries, top)?;
     let Axes {
         xs,
         x: (x0, x1),
