@@ -273,12 +273,44 @@ fn spirv_of(
     Ok((bytes, false))
 }
 
+/// The commit the crate is built from, as `NERFPP_COMMIT` (benchmark reports state it); none
+/// outside a git checkout. The build runs again when the checkout's HEAD moves.
+fn commit(root: &Path) {
+    let git = root.join(".git");
+    if let Ok(head) = std::fs::read_to_string(git.join("HEAD")) {
+        println!("cargo:rerun-if-changed={}", git.join("HEAD").display());
+        if let Some(r) = head.trim().strip_prefix("ref: ") {
+            // A missing file would run the build every time: a packed ref lives in packed-refs.
+            let loose = git.join(r);
+            let file = if loose.is_file() {
+                loose
+            } else {
+                git.join("packed-refs")
+            };
+            if file.is_file() {
+                println!("cargo:rerun-if-changed={}", file.display());
+            }
+        }
+    }
+    let out = std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(root)
+        .output();
+    if let Some(o) = out.ok().filter(|o| o.status.success()) {
+        let c = String::from_utf8_lossy(&o.stdout).trim().to_string();
+        if !c.is_empty() {
+            println!("cargo:rustc-env=NERFPP_COMMIT={c}");
+        }
+    }
+}
+
 fn main() {
     let root =
         PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let glsl = root.join("glsl");
     let out = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     println!("cargo:rerun-if-changed=glsl");
+    commit(&root);
     let mut files = Vec::new();
     walk(&glsl, &mut files);
     for f in &files {

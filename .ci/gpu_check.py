@@ -172,6 +172,20 @@ if os.path.exists(f"{G}/frame_psnr"):
     m = re.search(r"worst frame: (\S+) dB", text)
     row("frame", "--fast vs exact, measured PSNR (8-bit frames)", f"{m[1]} dB" if m else f"exit {rc}")
 
+# 6. The benchmark suite's report (bench --suite), the format `bench --compare` puts beside
+# another machine's (docs/PERFORMANCE.md, "Comparing machines"); kept in $OUT.
+js = os.path.join(OUT, "bench_suite.json")
+rc, text, _ = run("bench_suite", [f"{G}/nerfpp", "bench", "--suite", "--repeats", str(S["repeats"]),
+                                  "--json", js], limit=600)
+try:
+    rep = json.load(open(js))
+    for r in rep["results"]:
+        extra = f", {r['psnr_to_exact']:.1f} dB to exact" if r.get("psnr_to_exact") is not None else ""
+        gf = f", {r['mlp_gflops']:.0f} GFLOP/s" if r.get("mlp_gflops") is not None else ""
+        row("suite", r["name"], f"{r['rays_per_second']:.0f} rays/s{gf}, {r['seconds_per_frame']:.3f} s per 1280x720{extra}")
+except (OSError, ValueError, KeyError, TypeError):
+    row("suite", "bench --suite", f"failed (exit {rc}, see bench_suite.txt)")
+
 row("memory", "peak device memory (bench, frames)", f"{peak / 2**20:.0f} MiB")
 try:
     import resource

@@ -15,13 +15,14 @@ pub mod frames_record;
 pub mod gpu;
 pub mod image_io;
 pub mod io;
+pub mod job;
 pub mod kernels;
 pub mod lock;
 pub mod metrics;
 pub mod model;
 pub mod nerf;
 pub mod output;
-pub mod path_job;
+
 pub mod plot;
 pub mod rays;
 pub mod rays_json;

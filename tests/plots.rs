@@ -294,3 +294,41 @@ fn the_contact_sheet_fits_its_title_and_captions() {
         d.texts
     );
 }
+
+/// `bench --compare`'s chart: a bar per report and case on a numbered log axis, the cases
+/// named left of their groups, each bar's value at its end, the legend naming the machines.
+#[test]
+fn the_comparison_chart_numbers_its_axis_and_names_cases_and_machines() {
+    let path = out("compare");
+    let cases: Vec<String> = ["tiny exact", "tiny fast", "paper exact", "paper fast"]
+        .map(String::from)
+        .to_vec();
+    let series = vec![
+        (
+            "mesa25: llvmpipe (LLVM 15.0.6, 256 bits), llvmpipe Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)".to_string(),
+            vec![2647.0, 5056.0, 25.0, 286.0],
+        ),
+        (
+            "mesa26: llvmpipe (LLVM 19.1.7, 256 bits), llvmpipe Mesa 26.2.0 (LLVM 19.1.7)".to_string(),
+            vec![3120.0, 6010.0, 41.0, 330.0],
+        ),
+    ];
+    let d = plot::bars_png(
+        &path,
+        &plot::Bars {
+            title: "nerfpp-render-suite v1: rays per second of each case, two reports side by side (the last level, as a render returns it)",
+            value_label: "rays per second (log scale)",
+            cases: &cases,
+            series: &series,
+        },
+    )
+    .expect("drawn");
+    check_picture(&path, &d);
+    numbered("rays per second", &d.x_ticks, 3);
+    for c in &cases {
+        has_text(&d, c);
+    }
+    has_text(&d, "mesa26: llvmpipe");
+    has_text(&d, "2647");
+    has_text(&d, "41");
+}

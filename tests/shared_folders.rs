@@ -136,6 +136,11 @@ fn a_resume_before_the_first_checkpoint_keeps_the_runs_settings_and_checks_its_d
     // What the run depends on is recorded.
     let rec = &cfg["recorded"];
     assert!(rec["mlp"].is_string() && rec["device"].is_string(), "{cfg}");
+    // And the driver with its version (lavapipe's: `llvmpipe Mesa 25.0.7 …`).
+    assert!(
+        rec["driver"].as_str().is_some_and(|d| !d.is_empty()),
+        "{cfg}"
+    );
     assert_eq!(
         rec["dataset_sha256"].as_str().map(str::len),
         Some(64),

@@ -13,5 +13,6 @@ pub use probes::{
     ALU_PEAK_INVOCATIONS, ALU_PEAK_MUL,
 };
 pub use stages::{
-    forward, macs_per_ray_with, print_stage_rows, stage_rows, timing_camera, StageRow, Throughput,
+    forward, forward_kept, macs_per_ray_with, print_stage_rows, stage_rows, timing_camera,
+    StageRow, Throughput,
 };

@@ -85,7 +85,18 @@ pub fn forward(
     opts: &RenderOptions,
     repeats: usize,
 ) -> Result<Throughput, RenderError> {
-    renderer.render(rays, opts)?;
+    forward_kept(renderer, model, rays, opts, repeats).map(|(t, _)| t)
+}
+
+/// [`forward`], with the warm-up's output (every timed render gives the same).
+pub fn forward_kept(
+    renderer: &mut Renderer,
+    model: &Model,
+    rays: &Rays,
+    opts: &RenderOptions,
+    repeats: usize,
+) -> Result<(Throughput, crate::output::RenderOutput), RenderError> {
+    let out = renderer.render(rays, opts)?;
     let mut times = Vec::new();
     for _ in 0..repeats.max(1) {
         let t = Instant::now();
@@ -99,13 +110,14 @@ pub fn forward(
         * (0..c.cascade_samples.len())
             .map(|m| c.samples_at(m))
             .sum::<usize>();
-    Ok(Throughput {
+    let t = Throughput {
         rays: rays.len(),
         seconds,
         rays_per_s: rays.len() as f64 / seconds,
         mlp_evals_per_ray: evals,
         mlp_gflops: 2.0 * macs_per_ray_with(model, opts) as f64 * rays.len() as f64 / seconds / 1e9,
-    })
+    };
+    Ok((t, out))
 }
 
 /// One row of the per-stage table: GPU time of one stage over one timed piece of work.

@@ -1,67 +1,100 @@
-//! `nerfpp bench`: forward throughput, with the device and the weights' origin stated.
+//! `nerfpp bench`: the library's render benchmark ([`nerfpp::job::bench::Bench`]) from the
+//! flags, printed with the device and the weights' origin stated, and its JSON; `--suite` and
+//! `--compare` are [`super::bench_suite`].
 
 use anyhow::Context as _;
 
 use super::BenchArgs;
-use nerfpp::model::{Model, ModelConfig};
+use nerfpp::job::bench::{Bench, BenchReport};
+use nerfpp::job::Event;
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let (model, origin) = match &args.model {
-        Some(p) => (Model::load(p)?, format!("model {}", p.display())),
-        None => {
-            let cfg = match args.preset.as_str() {
-                "tiny" => ModelConfig::tiny(),
-                "paper" => ModelConfig::paper(),
-                other => anyhow::bail!("unknown preset `{other}` (tiny, paper)"),
-            };
-            (
-                Model::random(cfg, 0),
-                format!("preset {} with seeded random weights (seed 0)", args.preset),
-            )
-        }
+    if !args.compare.is_empty() {
+        return super::bench_suite::compare(&args);
+    }
+    if args.suite {
+        return super::bench_suite::suite(&args);
+    }
+    let job = Bench {
+        model: args.model.clone(),
+        preset: args.preset.clone(),
+        rays: args.rays,
+        repeats: args.repeats,
+        frame: (args.width, args.height),
+        knobs: args.knobs.then_some((args.knob_width, args.knob_height)),
+        plot: args.plot.clone(),
+        tuning: args.tuning.settings(),
     };
-    let model = args.tuning.with_samples(model)?;
     let ctx = args.device.context()?;
-    let opts = args.tuning.options(false, &model);
-    let mut renderer = super::renderer(&ctx, &model, &opts)?;
-    let side = (args.rays as f64).sqrt().ceil() as usize;
-    let mut rays = nerfpp::bench::timing_camera(side, side).rays(1e-4);
-    rays = rays.slice(0, args.rays.min(rays.len()));
-    // Every level returned; the coarse levels' density lattice applies where only the last is.
-    let all_opts = nerfpp::nerf::RenderOptions {
-        coarse_lattice: false,
-        ..opts.clone()
+    let printed = Printed {
+        plot: std::sync::Mutex::new(None),
     };
-    let t = nerfpp::bench::forward(&mut renderer, &model, &rays, &all_opts, args.repeats)?;
-    // What `render`, `eval` and camera paths run: the same last level, earlier levels σ only.
-    let last_opts = nerfpp::nerf::RenderOptions {
-        all_levels: false,
-        ..opts.clone()
-    };
-    let t_last = nerfpp::bench::forward(&mut renderer, &model, &rays, &last_opts, args.repeats)?;
-    let frame_rays = args.width * args.height;
-    let frame_s = frame_rays as f64 / t.rays_per_s;
-    let info = ctx.info();
+    let b = job.run(&ctx, &printed)?;
+    print_report(&b, args.peak_tflops);
+    if !b.knobs.is_empty() {
+        print_knobs(&b, &job);
+    }
+    if let Some(line) = printed.plot.into_inner().expect("the plot line's lock") {
+        println!("{line}");
+    }
+    if let Some(path) = &args.json {
+        let (w, h, frame_s) = b.frame;
+        let info = &b.device;
+        let v = serde_json::json!({
+            "knobs": b.knobs,
+            "stages": b.stages.as_ref().map_or(&[][..], |(rows, _)| &rows[..]),
+            "device": info.name, "driver": info.driver, "weights": b.origin, "config": b.config,
+            "mlp_path": b.mlp.path, "mlp_coopmat_shape": b.mlp.coopmat_shape, "mlp_samples_per_invocation": b.mlp.samples_per_invocation,
+            "mlp_outputs_per_tile": b.mlp.outputs_per_tile, "mlp_unroll": b.mlp.unroll, "throughput": b.throughput, "throughput_last_level": b.last_level,
+            "alu_ceiling": b.ceiling, "frame": {"width": w, "height": h, "seconds_extrapolated": frame_s},
+            "peak_device_bytes": b.peak_device_bytes, "peak_tflops_given": args.peak_tflops,
+        });
+        nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The benchmark's events: the knob plot's line kept for stdout under the table, the rest on
+/// stderr.
+struct Printed {
+    plot: std::sync::Mutex<Option<String>>,
+}
+
+impl nerfpp::job::Progress for Printed {
+    fn event(&self, e: &Event<'_>) {
+        match e {
+            Event::Plot { path, has_font } => {
+                *self.plot.lock().expect("the plot line's lock") = Some(format!(
+                    "plot        {}{}",
+                    path.display(),
+                    super::progress::no_font(*has_font)
+                ))
+            }
+            e => super::progress::say(e),
+        }
+    }
+}
+
+fn print_report(b: &BenchReport, peak_tflops: Option<f64>) {
+    let (t, t_last) = (&b.throughput, &b.last_level);
+    let info = &b.device;
     println!("device      {} ({}, {})", info.name, info.kind, info.driver);
-    println!("weights     {origin}");
+    println!("weights     {}", b.origin);
     println!(
         "config      {}x{}, samples {:?}, {} MLP evaluations per ray",
-        model.config.netdepth,
-        model.config.netwidth,
-        model.config.cascade_samples,
-        t.mlp_evals_per_ray
+        b.config.netdepth, b.config.netwidth, b.config.cascade_samples, t.mlp_evals_per_ray
     );
-    let tile = renderer.mlp_shape();
-    println!("MLP path    {}", renderer.mlp_path());
+    println!("MLP path    {}", b.mlp.path);
     println!(
         "timed       {} rays, median of {} after a warm-up: {:.3} s",
-        t.rays, args.repeats, t.seconds
+        t.rays, b.repeats, t.seconds
     );
     println!(
         "throughput  {:.0} rays/s, {:.1} GFLOP/s in the MLPs{}",
         t.rays_per_s,
         t.mlp_gflops,
-        match args.peak_tflops {
+        match peak_tflops {
             Some(p) => format!(
                 " = {:.3} TFLOP/s, {:.1}% of the given {p} TFLOP/s fp16 peak",
                 t.mlp_gflops / 1e3,
@@ -76,168 +109,46 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         t_last.rays_per_s,
         t_last.rays_per_s / t.rays_per_s,
         t_last.mlp_gflops,
-        if opts.coarse_lattice {
+        if b.coarse_lattice {
             "their foreground σ from the density lattice, the throughput line without it"
         } else {
             "same last-level result"
         }
     );
-    let ceiling = nerfpp::bench::alu_ceiling(&ctx)?;
     println!(
         "ceiling     {:.1} GFLOP/s fp32 multiply-add in registers (alu_peak, unroll {}): the MLPs reach {:.0}% of it",
-        ceiling.gflops,
-        ceiling.unroll,
-        100.0 * t.mlp_gflops / ceiling.gflops
+        b.ceiling.gflops,
+        b.ceiling.unroll,
+        100.0 * t.mlp_gflops / b.ceiling.gflops
     );
-    println!(
-        "frame       {}x{}: {:.1} s (extrapolated from the timed rays)",
-        args.width, args.height, frame_s
-    );
+    let (w, h, frame_s) = b.frame;
+    println!("frame       {w}x{h}: {frame_s:.1} s (extrapolated from the timed rays)");
     println!(
         "peak device memory {:.1} MiB",
-        ctx.peak_bytes() as f64 / (1 << 20) as f64
+        b.peak_device_bytes as f64 / (1 << 20) as f64
     );
-    let stages = stage_table(
-        &ctx,
-        &mut renderer,
-        &rays,
-        if opts.coarse_lattice {
-            &last_opts
-        } else {
-            &all_opts
-        },
-    )?;
-    let knobs = if args.knobs {
-        knobs_with_plot(&ctx, &model, &args)?
-    } else {
-        Vec::new()
-    };
-    if let Some(path) = &args.json {
-        let v = serde_json::json!({
-            "knobs": knobs,
-            "stages": stages,
-            "device": info.name, "driver": info.driver, "weights": origin, "config": model.config,
-            "mlp_path": renderer.mlp_path(), "mlp_coopmat_shape": renderer.coopmat_shape(), "mlp_samples_per_invocation": tile.spt, "mlp_outputs_per_tile": 4 * tile.acc, "mlp_unroll": tile.unroll, "throughput": t, "throughput_last_level": t_last, "alu_ceiling": ceiling, "frame": {"width": args.width, "height": args.height, "seconds_extrapolated": frame_s},
-            "peak_device_bytes": ctx.peak_bytes(), "peak_tflops_given": args.peak_tflops,
-        });
-        nerfpp::io::write_atomic(path, serde_json::to_string_pretty(&v)?.as_bytes())
-            .with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(())
-}
-
-/// `--knobs`: the knob table and its plot (error against time per knob).
-fn knobs_with_plot(
-    ctx: &nerfpp::gpu::Context,
-    model: &Model,
-    args: &BenchArgs,
-) -> anyhow::Result<Vec<nerfpp::bench::KnobRow>> {
-    let rows = knob_table(ctx, model, args)?;
-    let points: Vec<nerfpp::plot::Point> = rows
-        .iter()
-        .map(|r| nerfpp::plot::Point {
-            label: r.knob.clone(),
-            seconds: r.seconds,
-            value: r.psnr_to_reference,
-            within_budget: None,
-        })
-        .collect();
-    let title = format!(
-        "{}: each speed knob's PSNR to the fp32 exact render against its seconds per {}x{} frame",
-        ctx.info().name,
-        args.knob_width,
-        args.knob_height
-    );
-    let budget = args
-        .tuning
-        .min_psnr
-        .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
-    let label = format!("{budget} dB");
-    let drawn = nerfpp::plot::scatter_png(
-        &args.plot,
-        &nerfpp::plot::Scatter {
-            title: &title,
-            x_label: "seconds per frame",
-            y_label: "PSNR to the fp32 exact render (dB)",
-            points: &points,
-            chosen: None,
-            budget_line: Some(nerfpp::plot::Budget {
-                value: budget,
-                label: &label,
-                meaning: "the PSNR to exact that --fast holds every frame to (--min-psnr)",
-            }),
-            outside_budget: None,
-        },
-    )?;
-    let text = drawn.has_font;
-    println!(
-        "plot        {}{}",
-        args.plot.display(),
-        if text {
-            ""
-        } else {
-            " (no TrueType font found: drawn without text; set NERFPP_FONT)"
+    match &b.stages {
+        Err(why) => println!("stages      not timed: {why}"),
+        Ok((rows, wall)) => {
+            println!();
+            println!(
+                "GPU time per stage (timestamp queries, one render of the timed rays, {wall:.3} s wall):"
+            );
+            nerfpp::bench::print_stage_rows(rows);
+            println!();
         }
-    );
-    Ok(rows)
-}
-
-/// Renders the timed rays once more with timestamp queries on and prints GPU time per stage
-/// (ray setup and sampling, MLP per volume and level, compositing, transfers), plus the host
-/// time around them. Devices without timestamps get a note instead.
-fn stage_table(
-    ctx: &nerfpp::gpu::Context,
-    renderer: &mut nerfpp::nerf::Renderer,
-    rays: &nerfpp::rays::Rays,
-    opts: &nerfpp::nerf::RenderOptions,
-) -> anyhow::Result<Vec<nerfpp::bench::StageRow>> {
-    if let Err(e) = ctx.set_profiling(true) {
-        println!("stages      not timed: {e}");
-        return Ok(Vec::new());
     }
-    let t = std::time::Instant::now();
-    let r = renderer.render(rays, opts);
-    let wall = t.elapsed().as_secs_f64();
-    let profile = ctx.profile()?.unwrap_or_default();
-    ctx.set_profiling(false)?;
-    r?;
-    println!();
-    println!(
-        "GPU time per stage (timestamp queries, one render of the timed rays, {:.3} s wall):",
-        wall
-    );
-    let rows = nerfpp::bench::stage_rows(&profile, wall);
-    nerfpp::bench::print_stage_rows(&rows);
-    println!();
-    Ok(rows)
 }
 
-/// Measures and prints the knob table (`--knobs`).
-fn knob_table(
-    ctx: &nerfpp::gpu::Context,
-    model: &Model,
-    args: &BenchArgs,
-) -> anyhow::Result<Vec<nerfpp::bench::KnobRow>> {
-    let base = args.tuning.options(false, model);
-    let budget = args
-        .tuning
-        .min_psnr
-        .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
-    let rows = nerfpp::bench::knob_table(
-        ctx,
-        model,
-        &base,
-        (args.knob_width, args.knob_height),
-        budget,
-    )?;
+/// The knob table (`--knobs`).
+fn print_knobs(b: &BenchReport, job: &Bench) {
+    let (w, h) = job.knobs.unwrap_or_default();
+    let numeric = b.numeric;
     println!();
     println!(
-        "knob table: {}x{} frame, reference = {} numerics with {:?} samples (4x), fp32",
-        args.knob_width,
-        args.knob_height,
-        base.numeric.name(),
-        model
-            .config
+        "knob table: {w}x{h} frame, reference = {} numerics with {:?} samples (4x), fp32",
+        numeric.name(),
+        b.config
             .cascade_samples
             .iter()
             .map(|n| n * 4)
@@ -247,7 +158,7 @@ fn knob_table(
         "{:<44} {:>9} {:>10} {:>12} {:>13} {:>10} {:>17}",
         "knob", "seconds", "rays/s", "PSNR to ref", "PSNR to exact", "max |Δ|", "MLP evals fg/bg"
     );
-    for r in &rows {
+    for r in &b.knobs {
         let evals: (f64, f64) = r
             .mlp_evals_per_ray
             .iter()
@@ -264,5 +175,4 @@ fn knob_table(
             evals.1
         );
     }
-    Ok(rows)
 }

@@ -2,6 +2,7 @@
 //! prints them), a setting named by the flag that sets it.
 
 use nerfpp::gpu::GpuError;
+use nerfpp::job::JobError;
 use nerfpp::nerf::{RenderError, Setting};
 use nerfpp::scene::dataset::DatasetError;
 use nerfpp::video::VideoError;
@@ -32,6 +33,13 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::GridEvery => "--grid-every",
         Setting::GridAlpha => "--grid-alpha",
         Setting::Resume => "--resume",
+        Setting::Samples => "--samples",
+        Setting::Outputs => "--outputs",
+        Setting::Size => "--width/--height",
+        Setting::Scale => "--scale",
+        Setting::Shard => "--shard",
+        Setting::Frames => "--frames",
+        Setting::Preset => "--preset",
         Setting::Config(field) => field,
     }
 }
@@ -43,6 +51,9 @@ pub fn describe(e: &anyhow::Error) -> String {
     let text = e
         .chain()
         .map(|c| {
+            if let Some(j) = c.downcast_ref::<JobError>() {
+                return job_error(j);
+            }
             if let Some(r) = c.downcast_ref::<RenderError>() {
                 return render_error(r);
             }
@@ -60,8 +71,20 @@ pub fn describe(e: &anyhow::Error) -> String {
     }
 }
 
+/// A job's error with its settings named by their flags.
+fn job_error(e: &JobError) -> String {
+    match e {
+        JobError::In { what, cause } => format!("{what}: {}", job_error(cause)),
+        JobError::Render(r) => render_error(r),
+        other => other.to_string(),
+    }
+}
+
 /// What a user can do about `e`, in the command line's terms.
 fn advice(e: &(dyn std::error::Error + 'static)) -> Option<&'static str> {
+    if let Some(j) = e.downcast_ref::<JobError>() {
+        return j.layer().and_then(advice);
+    }
     if let Some(g) = e.downcast_ref::<GpuError>() {
         return gpu_advice(g);
     }

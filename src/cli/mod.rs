@@ -6,14 +6,14 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 pub mod bench;
+mod bench_suite;
 pub mod demo;
 pub mod errors;
 pub mod eval;
-mod frames_key;
 pub mod import_model;
 pub mod info;
+mod progress;
 pub mod render;
-mod render_plan;
 pub mod render_rays;
 pub mod scene;
 mod shard;
@@ -22,9 +22,10 @@ mod tuning;
 pub mod values;
 pub mod video;
 
+use values::{interp_tolerance, positive, positive_seconds};
 pub use values::{parse_rgb, FormatArg, MlpArg, NumericArg, PathFormat, RaySourceArg, ScheduleArg};
 
-pub use tuning::{probe_job, renderer, RenderTuning};
+pub use tuning::RenderTuning;
 
 #[derive(Parser, Debug)]
 #[command(name = "nerfpp", version, about = "NeRF++ on Vulkan: render, evaluate and benchmark NeRF++ models on any Vulkan device (lavapipe included)", long_about = None)]
@@ -326,31 +327,6 @@ pub struct SynthArgs {
     pub overwrite: bool,
 }
 
-/// A count that must be at least 1 (a flag's value parser).
-fn positive(s: &str) -> Result<usize, String> {
-    match s.trim().parse::<usize>() {
-        Ok(n) if n >= 1 => Ok(n),
-        Ok(_) => Err("must be at least 1".into()),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-fn interp_tolerance(s: &str) -> Result<f32, String> {
-    match s.parse::<f32>() {
-        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
-        Ok(_) => Err("must be a tolerance in [0, 1] (colour and opacity span; 0: none)".into()),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-fn positive_seconds(s: &str) -> Result<f64, String> {
-    match s.trim().parse::<f64>() {
-        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
-        Ok(_) => Err("must be a positive, finite number of seconds".into()),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
 /// Which Vulkan device to use and whether to validate.
 #[derive(Args, Debug, Clone)]
 pub struct DeviceArgs {
@@ -564,9 +540,26 @@ pub struct BenchArgs {
     pub width: usize,
     #[arg(long, default_value_t = 720)]
     pub height: usize,
-    /// Also write the results as JSON here.
+    /// Also write the results as JSON here (with --suite: the report, default
+    /// bench_suite.json).
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Run the fixed suite that compares machines instead: the official-trained tiny model of
+    /// the built-in scene and a paper-configuration model (seeded random weights), each exact
+    /// and with --fast, on the same rays of the built-in scene's camera path; prints a table and
+    /// writes one self-describing JSON report (device, driver, nerfpp version and commit, MLP
+    /// path and tile, GFLOP/s and share of the device's multiply-add ceiling, rays/s, seconds
+    /// per 1280x720 frame, PSNR to exact). A few minutes on a CPU.
+    #[arg(long, conflicts_with_all = ["model", "knobs", "compare"])]
+    pub suite: bool,
+    /// Put two or more --suite reports side by side: a markdown table on stdout and a bar chart
+    /// (--chart). Reports of different suites (or versions, or cases) are an error naming the
+    /// difference. Opens no device.
+    #[arg(long, num_args = 2.., value_name = "REPORT.json")]
+    pub compare: Vec<PathBuf>,
+    /// Where --compare draws its bar chart (PNG).
+    #[arg(long, default_value = "bench_compare.png")]
+    pub chart: PathBuf,
     /// Also time every speed knob (samples per level, last level only, tile size, MLP tile shape,
     /// numeric mode) on one frame, with its error against the dense fp32 reference (4x the
     /// samples per level).

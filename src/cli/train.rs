@@ -5,41 +5,35 @@ use anyhow::Context as _;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::TrainArgs;
-use nerfpp::scene::formats::{self, ReadOptions};
-use nerfpp::train::{load_images, LoopOptions, TrainConfig};
+use nerfpp::train::{LoopOptions, TrainConfig};
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     // A resumed run starts from its own settings; flags and --config override them (and
     // nerfpp::train::run refuses what would change the run).
-    let mut cfg = config(&a, None)?;
-    let ds = formats::read(&a.data, formats::Format::Auto, &ReadOptions::default())?;
-    ds.check_inside_sphere()?;
-    let train = ds
-        .splits
-        .get("train")
-        .with_context(|| format!("{}: no `train` split", a.data.display()))?;
-    // RGBA images over the colour a bounded scene's foreground is composited on.
-    let backdrop = cfg.model.background.colour().unwrap_or([1.0; 3]);
-    let images = load_images(train, backdrop)?;
-    anyhow::ensure!(
-        !images.is_empty(),
-        "{}: the train split has no images",
-        a.data.display()
-    );
-    let test = match ds.splits.get("test") {
-        Some(t) if !t.is_empty() => load_images(&t[..1], backdrop)?.pop(),
-        _ => None,
+    let mut job = nerfpp::job::Training {
+        data: a.data.clone(),
+        out: a.out.clone(),
+        config: config(&a, None)?,
+        options: LoopOptions {
+            minutes: a.minutes,
+            stop_after: None,
+            resume: a.resume,
+            mlp: a.mlp.into(),
+            train_chunk: a.train_chunk,
+        },
     };
+    let data = job.images()?;
     let ctx = a.device.context()?;
     // A new run with a time budget and no --preset: the preset that budget suits here.
     if let Some(minutes) = a.minutes.filter(|_| picks_preset(&a)) {
         let pick = nerfpp::train::pick_preset(&ctx, minutes, a.mlp.into())
             .context("measuring the device to pick a preset for --minutes")?;
         eprintln!("{} (--preset names one)", pick.describe());
-        if pick.preset != cfg.preset {
-            cfg = config(&a, Some(pick.preset))?;
+        if pick.preset != job.config.preset {
+            job.config = config(&a, Some(pick.preset))?;
         }
     }
+    let cfg = &job.config;
     // By steps, or (a time budget) by the training clock's seconds against the deadline.
     let budget = a.minutes.or(cfg.minutes).map(|m| (m * 60.0).ceil() as u64);
     let pb = ProgressBar::new(budget.unwrap_or(cfg.step_cap()));
@@ -55,47 +49,33 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let mut last_test = None;
     let mut last_step = 0u64;
-    let model = nerfpp::train::run(
-        &ctx,
-        &cfg,
-        &images,
-        test.as_ref(),
-        &a.out,
-        &LoopOptions {
-            minutes: a.minutes,
-            stop_after: None,
-            resume: a.resume,
-            mlp: a.mlp.into(),
-            train_chunk: a.train_chunk,
-        },
-        &mut |r| {
-            last_step = r.step;
-            if r.test_psnr.is_some() {
-                last_test = r.test_psnr;
-            }
-            pb.set_position(match budget {
-                Some(_) => r.clock as u64,
-                None => r.step,
-            });
-            let levels: Vec<String> = r
-                .loss
-                .iter()
-                .zip(&r.psnr)
-                .map(|(l, p)| format!("{l:.4}/{p:.2}dB"))
-                .collect();
-            pb.set_message(format!(
-                "{}loss/PSNR {}  {:.0} rays/s{}",
-                budget
-                    .map(|_| format!("step {}  ", r.step))
-                    .unwrap_or_default(),
-                levels.join(" "),
-                r.rays_per_s,
-                last_test
-                    .map(|t| format!("  test {t:.2} dB"))
-                    .unwrap_or_default()
-            ));
-        },
-    )?;
+    let model = job.run(&ctx, &data, &mut |r| {
+        last_step = r.step;
+        if r.test_psnr.is_some() {
+            last_test = r.test_psnr;
+        }
+        pb.set_position(match budget {
+            Some(_) => r.clock as u64,
+            None => r.step,
+        });
+        let levels: Vec<String> = r
+            .loss
+            .iter()
+            .zip(&r.psnr)
+            .map(|(l, p)| format!("{l:.4}/{p:.2}dB"))
+            .collect();
+        pb.set_message(format!(
+            "{}loss/PSNR {}  {:.0} rays/s{}",
+            budget
+                .map(|_| format!("step {}  ", r.step))
+                .unwrap_or_default(),
+            levels.join(" "),
+            r.rays_per_s,
+            last_test
+                .map(|t| format!("  test {t:.2} dB"))
+                .unwrap_or_default()
+        ));
+    })?;
     pb.finish_and_clear();
     drop(model);
     println!(

@@ -1,216 +1,10 @@
 //! The flags that tune a render (`RenderTuning`: batching, MLP path and tile, the knobs that
-//! leave samples out, `--fast`), shared by render, eval, bench and demo; the renderer they
-//! build; and the `--fast` probe of a job.
+//! leave samples out, `--fast`), shared by render, eval, bench and demo, and the library's
+//! settings they make ([`nerfpp::job::RenderTuning`]).
 
 use clap::Args;
 
 use super::{MlpArg, NumericArg};
-
-/// A job's ground truth, frame by frame: the image of frame `i` (row-major linear colours of
-/// its camera's size). Only the probed frames are asked for.
-pub type Truth<'a> = &'a dyn Fn(usize) -> anyhow::Result<Vec<[f64; 3]>>;
-
-/// The probe of a job of `cams` (see [`nerfpp::nerf::fast`]): every knob set, with grids
-/// sized to the job, on rays spanning its frames (about a tenth of the exact job), against
-/// the exact render, under a budget of `budget` dB, and against the frames' images where
-/// `truth` gives them; the table goes to stderr.
-pub fn probe_job(
-    renderer: &mut nerfpp::nerf::Renderer,
-    cams: &[nerfpp::rays::Camera],
-    min_depth: f32,
-    opts: &nerfpp::nerf::RenderOptions,
-    budget: f64,
-    truth: Option<Truth<'_>>,
-) -> anyhow::Result<nerfpp::nerf::fast::Probe> {
-    use anyhow::Context as _;
-    use nerfpp::nerf::fast;
-    fast::check_budget(budget)?;
-    let job_rays: usize = cams.iter().map(|c| c.width * c.height).sum();
-    // Grids sized to the job (their build is a fixed cost a short job cannot carry).
-    let grid = fast::grid_for_job(job_rays, renderer.config(), opts.empty_grid);
-    let knobs = fast::candidates(grid);
-    let n_rays = fast::probe_size(job_rays, knobs.len());
-    let rays = fast::path_probe(cams, min_depth, n_rays);
-    nerfpp::nerf::check_rays(&rays).context("the probe's rays")?;
-    // The probed pixels' ground truth, in the probe's order.
-    let truth = match truth {
-        Some(image_of) => {
-            let mut t = Vec::with_capacity(rays.len());
-            for (f, at) in fast::path_probe_pixels(cams, n_rays) {
-                let img = image_of(f)?;
-                anyhow::ensure!(
-                    img.len() == cams[f].width * cams[f].height,
-                    "frame {f}: its image has {} pixels, its camera {}x{}",
-                    img.len(),
-                    cams[f].width,
-                    cams[f].height
-                );
-                t.extend(at.iter().map(|&(p, _)| img[p]));
-            }
-            Some(t)
-        }
-        None => None,
-    };
-    eprintln!(
-        "--fast: probing {} knob sets on {} rays from {} of the {} frames (about {:.0} % of the exact job), budget ≥ {budget} dB PSNR to the exact render ...",
-        knobs.len(),
-        rays.len(),
-        cams.len().min(fast::PROBE_FRAMES),
-        cams.len(),
-        100.0 * (knobs.len() + 2) as f64 * rays.len() as f64 / job_rays.max(1) as f64
-    );
-    let (_, p) = fast::choose_with_truth(
-        renderer,
-        &rays,
-        truth.as_deref(),
-        opts,
-        budget,
-        &knobs,
-        &probe_progress,
-    )?;
-    eprintln!("{}", p.report());
-    Ok(p)
-}
-
-/// A plot title's subject: the model file's name (None: the bundled model), the device, the
-/// frame size.
-pub fn plot_subject(
-    model: Option<&std::path::Path>,
-    device: &str,
-    (w, h): (usize, usize),
-) -> String {
-    let name = model.map_or_else(
-        || "the bundled model".into(),
-        |m| {
-            m.file_name().map_or_else(
-                || m.display().to_string(),
-                |n| n.to_string_lossy().into_owned(),
-            )
-        },
-    );
-    format!("{name} on {device}, {w}x{h}")
-}
-
-/// What a probe plot's quality axis measures against.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PlotAgainst {
-    /// The exact render (`render --fast`): the exact render at the top.
-    Exact,
-    /// The probed views' images (`eval --fast`, `demo`): the exact render among the points.
-    Truth,
-}
-
-/// The probe's quality-against-time plot: PSNR (to the exact render or to the images, as
-/// `against` says) against the seconds a frame of `frame_rays` rays takes at each set's
-/// probe rate, the exact render a point of its own, the Pareto front drawn, `first` (the
-/// job's set) in red, the budget drawn (a line on the PSNR-to-exact axis; hollow markers for
-/// the sets outside it otherwise); `subject` (model, device, frame size) in the title.
-pub fn write_probe_plot(
-    path: &std::path::Path,
-    p: &nerfpp::nerf::fast::Probe,
-    (frame_rays, subject): (usize, &str),
-    first: nerfpp::nerf::fast::Knobs,
-    against: PlotAgainst,
-) -> anyhow::Result<()> {
-    use nerfpp::nerf::fast::Knobs;
-    use nerfpp::plot::{Budget, Point, Scatter};
-    let rate = p.exact_rays_per_s.max(1e-9);
-    let truth = against == PlotAgainst::Truth;
-    anyhow::ensure!(
-        !truth || p.exact_psnr_to_truth.is_some(),
-        "{}: the probe has no ground truth to plot against",
-        path.display()
-    );
-    let mut points = vec![Point {
-        label: "exact render".into(),
-        seconds: frame_rays as f64 / rate,
-        value: if truth {
-            p.exact_psnr_to_truth.unwrap_or(f64::NAN)
-        } else {
-            f64::INFINITY
-        },
-        within_budget: None,
-    }];
-    points.extend(p.rows.iter().map(|r| {
-        Point {
-            label: r
-                .flags
-                .replace("--", "")
-                .replace("empty-below", "empty")
-                .replace("adaptive-samples", "adaptive"),
-            seconds: frame_rays as f64 / (rate * r.speedup.max(1e-9)),
-            value: if truth {
-                r.psnr_to_truth.unwrap_or(f64::NAN)
-            } else {
-                r.psnr_to_exact
-            },
-            within_budget: Some(r.within_budget),
-        }
-    }));
-    let chosen = if first == Knobs::exact() {
-        Some(0)
-    } else {
-        p.rows.iter().position(|r| r.knobs == first).map(|i| i + 1)
-    };
-    let budget_label = format!("budget {} dB", p.min_psnr);
-    let outside = format!(
-        "outside the budget: under {} dB PSNR to the exact render on the probe",
-        p.min_psnr
-    );
-    let (title, y) = if truth {
-        (
-            format!("{subject}: the probe's knob sets, PSNR to the images against seconds per view ({} probe rays)", p.rays),
-            "PSNR to the images on the probe's pixels (dB)",
-        )
-    } else {
-        (
-            format!("{subject}: the probe's knob sets, PSNR to the exact render against seconds per frame ({} probe rays)", p.rays),
-            "PSNR to the exact render (dB)",
-        )
-    };
-    let scatter = Scatter {
-        title: &title,
-        x_label: if truth {
-            "seconds per view"
-        } else {
-            "seconds per frame"
-        },
-        y_label: y,
-        points: &points,
-        chosen: chosen.map(|c| {
-            (
-                c,
-                "the set the job starts with (the fastest within the budget)",
-            )
-        }),
-        budget_line: (!truth).then_some(Budget {
-            value: p.min_psnr,
-            label: &budget_label,
-            meaning: "the PSNR to the exact render every frame must keep",
-        }),
-        outside_budget: Some(&outside),
-    };
-    let drawn = nerfpp::plot::scatter_png(path, &scatter)?;
-    eprintln!(
-        "quality against time: {}{}",
-        path.display(),
-        if drawn.has_font {
-            ""
-        } else {
-            " (no TrueType font found: drawn without text; set NERFPP_FONT)"
-        }
-    );
-    Ok(())
-}
-
-/// A probe's progress on stderr: `knob set i/n`, then a newline.
-pub fn probe_progress(i: usize, n: usize) {
-    if i < n {
-        eprint!("\r  knob set {}/{n} ", i + 1);
-    } else {
-        eprintln!();
-    }
-}
 
 /// How the forward renderer batches work.
 #[derive(Args, Debug, Clone)]
@@ -317,147 +111,88 @@ pub struct RenderTuning {
     pub samples: Option<Vec<usize>>,
 }
 
-/// A renderer for `opts`, with its occupancy grids built up front (and said so on stderr)
-/// where `--empty-below` asks for them, so that the build is not hidden in the first frame.
-pub fn renderer(
-    ctx: &nerfpp::gpu::Context,
-    model: &nerfpp::model::Model,
-    opts: &nerfpp::nerf::RenderOptions,
-) -> anyhow::Result<nerfpp::nerf::Renderer> {
-    let mut r = nerfpp::nerf::Renderer::new(ctx, model, opts)?;
-    if opts.empty_below > 0.0 {
-        let t = std::time::Instant::now();
-        let [a_fg, a_bg] =
-            nerfpp::nerf::occupancy::cell_opacity(opts.empty_thresholds(), opts.empty_grid);
-        eprintln!(
-            "building occupancy grids ({}³ fg, {}⁴ bg cells, σ < {} fg, {} bg: opacity α < {a_fg:.2e} over a fg cell edge, {a_bg:.2e} over a bg 1/r bin) ...",
-            opts.empty_grid,
-            nerfpp::nerf::occupancy::bg_res_for(opts.empty_grid),
-            opts.empty_thresholds()[0],
-            opts.empty_thresholds()[1]
-        );
-        let g = r.occupancy(opts.empty_grid, opts.empty_thresholds())?;
-        let last = g.levels.len() - 1;
-        eprintln!(
-            "occupancy grids built in {:.1} s: last level {:.0} % of the fg cells, {:.0} % of the bg cells occupied",
-            t.elapsed().as_secs_f64(),
-            100.0 * g.occupied_fraction(last),
-            100.0 * g.bg_occupied_fraction(last)
-        );
-    }
-    if opts.coarse_lattice {
-        let t = std::time::Instant::now();
-        eprintln!(
-            "building the coarse levels' density lattices ({}³ cells) ...",
-            opts.empty_grid
-        );
-        r.density_lattices(opts.empty_grid)?;
-        eprintln!(
-            "density lattices built in {:.1} s",
-            t.elapsed().as_secs_f64()
-        );
-    }
-    Ok(r)
-}
-
 impl RenderTuning {
-    /// `model` with the sample counts of `--samples`, where given.
-    pub fn with_samples(
-        &self,
-        mut model: nerfpp::model::Model,
-    ) -> anyhow::Result<nerfpp::model::Model> {
-        if let Some(s) = &self.samples {
-            let levels = model.config.cascade_samples.len();
-            let list = s
-                .iter()
-                .map(|n| n.to_string())
-                .collect::<Vec<_>>()
-                .join(",");
-            anyhow::ensure!(
-                s.len() == levels,
-                "--samples {list}: the model has {levels} cascade levels, so give {levels} counts"
-            );
-            model.config.cascade_samples = s.clone();
-            // What every model file must satisfy, and what the fused kernels hold.
-            model
-                .config
-                .validate()
-                .map_err(|e| anyhow::anyhow!("--samples {list}: {e}"))?;
-            nerfpp::nerf::params::descriptors(&model)
-                .map_err(|e| anyhow::anyhow!("--samples {list}: {e}"))?;
-        }
-        Ok(model)
-    }
-
-    /// Whether `--fast` (or `--min-psnr`) asks for a probe.
-    pub fn fast(&self) -> bool {
-        self.fast || self.min_psnr.is_some()
-    }
-
-    /// With `--fast`: probes the knob sets on rays spanning `cams` (against `truth` too, where
-    /// given) and returns the chosen options and the figures (see [`RenderTuning::probe`]);
-    /// else `opts` as they are.
-    pub fn choose(
-        &self,
-        renderer: &mut nerfpp::nerf::Renderer,
-        cams: &[nerfpp::rays::Camera],
-        min_depth: f32,
-        opts: nerfpp::nerf::RenderOptions,
-        truth: Option<Truth<'_>>,
-    ) -> anyhow::Result<(
-        nerfpp::nerf::RenderOptions,
-        Option<nerfpp::nerf::fast::Probe>,
-    )> {
-        if !self.fast() || cams.is_empty() {
-            return Ok((opts, None));
-        }
-        let p = self.probe(renderer, cams, min_depth, &opts, truth)?;
-        Ok((p.chosen.apply(&opts), Some(p)))
-    }
-
-    /// The probe of a job of `cams` under `--min-psnr` (see [`probe_job`]).
-    pub fn probe(
-        &self,
-        renderer: &mut nerfpp::nerf::Renderer,
-        cams: &[nerfpp::rays::Camera],
-        min_depth: f32,
-        opts: &nerfpp::nerf::RenderOptions,
-        truth: Option<Truth<'_>>,
-    ) -> anyhow::Result<nerfpp::nerf::fast::Probe> {
-        let budget = self
-            .min_psnr
-            .unwrap_or(nerfpp::nerf::fast::DEFAULT_MIN_PSNR);
-        probe_job(renderer, cams, min_depth, opts, budget, truth)
-    }
-
-    pub fn options(
-        &self,
-        debug: bool,
-        model: &nerfpp::model::Model,
-    ) -> nerfpp::nerf::RenderOptions {
-        nerfpp::nerf::RenderOptions {
+    /// The library's settings these flags make.
+    pub fn settings(&self) -> nerfpp::job::RenderTuning {
+        nerfpp::job::RenderTuning {
             tile_rays: self.tile_rays,
-            debug,
-            all_levels: true,
-            spent_below: self.skip_spent,
-            stop_below: self.early_stop,
+            mlp_spt: self.mlp_spt,
+            mlp_acc: self.mlp_acc,
+            mlp_unroll: self.mlp_unroll,
+            numeric: self.numeric.map(Into::into),
+            mlp: self.mlp.into(),
+            skip_spent: self.skip_spent,
+            early_stop: self.early_stop,
             segment: self.segment,
+            fast: self.fast,
+            min_psnr: self.min_psnr,
             empty_below: self.empty_below,
             empty_below_bg: self.empty_below_bg,
             empty_grid: self.empty_grid,
             coarse_lattice: self.coarse_lattice,
-            adaptive: self.adaptive_samples,
-            mlp_spt: self.mlp_spt,
-            mlp_acc: self.mlp_acc,
-            mlp_unroll: self.mlp_unroll,
-            numeric: self
-                .numeric
-                .map(Into::into)
-                .unwrap_or_else(|| model.numeric_mode()),
-            // A bounded scene has no background volume.
-            background: model.config.background.is_nerf(),
-            mlp: self.mlp.into(),
-            bg_pdf: None,
+            adaptive_samples: self.adaptive_samples,
+            samples: self.samples.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser as _;
+
+    #[derive(clap::Parser)]
+    struct Flags {
+        #[command(flatten)]
+        tuning: super::RenderTuning,
+    }
+
+    /// No flag given: the library's defaults, and the same debug text (the frames key hashes
+    /// it), flag for field.
+    #[test]
+    fn the_flags_defaults_are_the_librarys() {
+        let flags = Flags::parse_from(["nerfpp"]).tuning;
+        assert_eq!(flags.settings(), nerfpp::job::RenderTuning::default());
+        let set = Flags::parse_from([
+            "nerfpp",
+            "--tile-rays",
+            "7",
+            "--mlp-spt",
+            "2",
+            "--mlp-acc",
+            "3",
+            "--mlp-unroll",
+            "4",
+            "--numeric",
+            "robust",
+            "--mlp",
+            "portable",
+            "--skip-spent",
+            "0.5",
+            "--early-stop",
+            "0.25",
+            "--segment",
+            "8",
+            "--fast",
+            "--min-psnr",
+            "40",
+            "--empty-below",
+            "0.1",
+            "--empty-below-bg",
+            "0.2",
+            "--empty-grid",
+            "64",
+            "--coarse-lattice",
+            "--adaptive-samples",
+            "32",
+            "--samples",
+            "8,16",
+        ])
+        .tuning;
+        let text = format!("{set:?}");
+        assert_eq!(format!("{:?}", set.settings()), text);
+        assert!(
+            text.contains("numeric: Some(Robust)") && text.contains("samples: Some([8, 16])"),
+            "{text}"
+        );
     }
 }

@@ -122,3 +122,30 @@ pub enum PathFormat {
     Nerfpp,
     Nerfstudio,
 }
+
+/// A count that must be at least 1 (a flag's value parser).
+pub(super) fn positive(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        Ok(_) => Err("must be at least 1".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A tolerance in [0, 1] (`--pixel-interp`).
+pub(super) fn interp_tolerance(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        Ok(_) => Err("must be a tolerance in [0, 1] (colour and opacity span; 0: none)".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A positive, finite number of seconds (`--seconds-per-frame`).
+pub(super) fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+        Ok(_) => Err("must be a positive, finite number of seconds".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}

@@ -32,6 +32,20 @@ pub enum Setting {
     GridAlpha,
     /// Continuing a run (what it was started with must hold).
     Resume,
+    /// Samples per cascade level of a render (the model's own unless given).
+    Samples,
+    /// The outputs of a path job's frames.
+    Outputs,
+    /// A single view's width and height.
+    Size,
+    /// The scale of a path's frame sizes.
+    Scale,
+    /// Which shard of an array job a process renders.
+    Shard,
+    /// How many frames of its path the demo renders.
+    Frames,
+    /// The model preset of a benchmark.
+    Preset,
     /// A field of a training configuration that no flag sets.
     Config(&'static str),
 }
@@ -63,6 +77,13 @@ impl Setting {
             Setting::GridEvery => "grid.every",
             Setting::GridAlpha => "grid.alpha",
             Setting::Resume => "resume",
+            Setting::Samples => "samples",
+            Setting::Outputs => "outputs",
+            Setting::Size => "width/height",
+            Setting::Scale => "scale",
+            Setting::Shard => "shard",
+            Setting::Frames => "frames",
+            Setting::Preset => "preset",
             Setting::Config(field) => field,
         }
     }

@@ -104,16 +104,7 @@ fn draw(
     if let Some(s) = secondary {
         entries.push((Some(GREY), format!("{} (right axis, log scale)", s.label)));
     }
-    let legend_h = if has_font {
-        22 * entries.len() as u32 + 6
-    } else {
-        0
-    };
-    let (head, body) = root.split_vertically(top + legend_h);
-    if has_font {
-        let (w, _) = root.dim_in_pixel();
-        layout::legend(&head, drawn, &entries, (60, top as i32), (w - 80, legend_h))?;
-    }
+    let body = layout::top_legend(root, drawn, top, &entries)?;
     let (x0, x1, y0, y1) = curve_ranges(series);
     let (sec, (s0, s1)) = secondary_points(secondary);
     let (x_ticks, y_ticks, st_v) = (

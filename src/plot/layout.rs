@@ -190,6 +190,27 @@ pub(crate) fn legend(
     Ok(())
 }
 
+/// A legend of `entries` across the picture under its title (at `top`), one line each where
+/// there is a font; returns the area below it.
+pub(crate) fn top_legend<'a>(
+    root: &Area<'a>,
+    drawn: &mut Drawn,
+    top: u32,
+    entries: &[(Option<RGBColor>, String)],
+) -> Result<Area<'a>, String> {
+    let legend_h = if drawn.has_font {
+        22 * entries.len() as u32 + 6
+    } else {
+        0
+    };
+    let (head, body) = root.split_vertically(top + legend_h);
+    if drawn.has_font {
+        let (w, _) = root.dim_in_pixel();
+        legend(&head, drawn, entries, (60, top as i32), (w - 80, legend_h))?;
+    }
+    Ok(body)
+}
+
 /// Splits `body` (below the title at `top`) into the plot area and a legend panel on the right
 /// as wide as its widest entry (240 pixels to two fifths of the picture), draws `entries` there
 /// where there is a font, and returns the plot area.

@@ -1,5 +1,5 @@
 //! The pictures nerfpp writes (plotters, PNG): error against time ([`scatter`]: the probe's
-//! and the knob table's), curves against time ([`curves`]: a training run's PSNR), the cameras
+//! and the knob table's), benchmark reports side by side ([`bars`]), curves against time ([`curves`]: a training run's PSNR), the cameras
 //! of a capture ([`cameras`]), and the pieces they share: numbered axes ([`ticks`]), titles and
 //! legends measured to fit the picture ([`Drawn`], what a test reads back).
 //!
@@ -7,12 +7,14 @@
 //! that exists is registered with plotters; without one the plot is drawn without text and the caller is
 //! told so.
 
+mod bars;
 mod cameras;
 mod curves;
 pub(crate) mod layout;
 mod scatter;
 pub mod ticks;
 
+pub use bars::{bars_png, Bars};
 pub use cameras::{cameras_png, CameraMark};
 pub use curves::{curves_png, Series};
 pub use layout::{Drawn, TextBox};

@@ -100,11 +100,29 @@ pub struct RunRecord {
     pub mlp: String,
     /// The device's name; another device gives other roundings.
     pub device: String,
+    /// The device's driver and its version (`llvmpipe Mesa 26.2.6-1 (LLVM 22.1.8)`); another
+    /// driver's compiler may round otherwise too. Empty in runs of an older nerfpp.
+    #[serde(default)]
+    pub driver: String,
     /// SHA-256 of the training and held-out cameras (names, sizes, intrinsics, poses) in order.
     pub dataset_sha256: String,
 }
 
 impl RunRecord {
+    /// The record of a run on `device` whose gradients take the `mlp` path, on `views`.
+    pub fn of<'a>(
+        device: &crate::gpu::DeviceInfo,
+        mlp: String,
+        views: impl IntoIterator<Item = &'a crate::scene::dataset::View>,
+    ) -> Self {
+        RunRecord {
+            mlp,
+            device: device.name.clone(),
+            driver: device.driver.clone(),
+            dataset_sha256: dataset_sha256(views),
+        }
+    }
+
     /// Whether a run recorded as `saved` may continue as `now`: another MLP path or dataset is an
     /// error (the run would no longer be the one it resumes); another device is allowed, with
     /// the returned warning that the continuation is no longer bit-identical.
@@ -137,12 +155,16 @@ impl RunRecord {
                 ),
             ));
         }
-        Ok((saved.device != now.device).then(|| {
+        let driver_moved = !saved.driver.is_empty() && saved.driver != now.driver;
+        Ok((saved.device != now.device || driver_moved).then(|| {
+            let (was, is) = if saved.device != now.device {
+                (&saved.device, &now.device)
+            } else {
+                (&saved.driver, &now.driver)
+            };
             format!(
-                "resuming: {} was trained on `{}`, this is `{}`: the run continues, but no longer bit-identical to an uninterrupted one",
+                "resuming: {} was trained on `{was}`, this is `{is}`: the run continues, but no longer bit-identical to an uninterrupted one",
                 path.display(),
-                saved.device,
-                now.device
             )
         }))
     }

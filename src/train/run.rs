@@ -14,7 +14,7 @@ use super::checkpoint::{
     load_checkpoint, resume_config, save_checkpoint, saved_config, truncate_metrics, RunPaths,
 };
 use super::curves::draw_curves;
-use super::{dataset_sha256, RaySource, RunRecord, TrainConfig};
+use super::{RaySource, RunRecord, TrainConfig};
 
 /// One training image in memory.
 pub struct TrainImage {
@@ -281,11 +281,8 @@ fn prepare(
     };
     let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
     // What the run depends on besides its settings; a resume must match it.
-    let record = RunRecord {
-        mlp: trainer.backward_path().to_string(),
-        device: ctx.info().name.clone(),
-        dataset_sha256: dataset_sha256(images.iter().chain(test).map(|i| &i.view)),
-    };
+    let views = images.iter().chain(test).map(|i| &i.view);
+    let record = RunRecord::of(ctx.info(), trainer.backward_path().to_string(), views);
     if let Some(saved) = saved.as_ref().and_then(|s| s.recorded.as_ref()) {
         if let Some(w) = RunRecord::check_resume(saved, &record, &paths.config)? {
             log::warn!("{w}");

@@ -1,4 +1,5 @@
-//! The presets' schedules, the step cap and the learning rate over the run's horizon.
+//! The presets' schedules, the step cap, the learning rate over the run's horizon, and what a
+//! resume checks of the run's record.
 
 use super::{
     GridConfig, LrDecay, RaySource, Schedule, TrainConfig, DEFAULT_DECAY_FROM, DEFAULT_DECAY_TO,
@@ -111,4 +112,36 @@ fn a_time_budget_lifts_the_presets_step_cap() {
     v["iters"] = 5_000.into();
     let old: TrainConfig = serde_json::from_value(v).expect("reads");
     assert_eq!((old.iters, old.step_cap()), (Some(5_000), 5_000));
+}
+
+/// A resume on another device or driver goes on with a warning naming both; another MLP path
+/// or dataset is refused; a run recorded before drivers were (no driver) is not warned of.
+#[test]
+fn a_resume_checks_what_the_run_was_recorded_on() {
+    let rec = |device: &str, driver: &str, mlp: &str, data: &str| super::RunRecord {
+        mlp: mlp.into(),
+        device: device.into(),
+        driver: driver.into(),
+        dataset_sha256: data.into(),
+    };
+    let p = std::path::Path::new("run/train.json");
+    let saved = rec("llvmpipe", "Mesa 25.0.7", "portable", "d");
+    let check = |now| super::RunRecord::check_resume(&saved, &now, p);
+    assert_eq!(
+        check(rec("llvmpipe", "Mesa 25.0.7", "portable", "d")).unwrap(),
+        None
+    );
+    let w = check(rec("llvmpipe", "Mesa 26.2.6", "portable", "d"))
+        .unwrap()
+        .expect("a warning");
+    assert!(w.contains("`Mesa 25.0.7`, this is `Mesa 26.2.6`"), "{w}");
+    let w = check(rec("H100", "NVIDIA 580", "portable", "d"))
+        .unwrap()
+        .expect("a warning");
+    assert!(w.contains("`llvmpipe`, this is `H100`"), "{w}");
+    assert!(check(rec("llvmpipe", "Mesa 25.0.7", "coopmat 8x8x8", "d")).is_err());
+    assert!(check(rec("llvmpipe", "Mesa 25.0.7", "portable", "e")).is_err());
+    let old = rec("llvmpipe", "", "portable", "d");
+    let now = rec("llvmpipe", "Mesa 26.2.6", "portable", "d");
+    assert_eq!(super::RunRecord::check_resume(&old, &now, p).unwrap(), None);
 }

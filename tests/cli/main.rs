@@ -5,6 +5,7 @@
 mod common;
 
 mod bench_demo;
+mod bench_suite;
 use common::*;
 use std::path::PathBuf;
 use std::process::Command;

@@ -7,6 +7,7 @@
 //! - no Rust file of the repository (tests, benches and examples included) is over
 //!   [`MAX_FILE_LINES`] lines;
 //! - no function (from `fn` to its closing brace) is over [`MAX_FN_LINES`] lines;
+//! - the command line holds no job logic (cli.rs);
 //! - library code names what it imports (imports.rs), reads the environment in one
 //!   place (environment.rs), and its messages name no command-line flags (messages.rs).
 
@@ -15,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 use syn::visit::Visit;
 
+mod cli;
 mod environment;
 mod imports;
 mod kernels;

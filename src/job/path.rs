@@ -1,5 +1,4 @@
-//! A camera path rendered to a folder of frames: the library's render job, which the CLI's
-//! `render --path` fills from its flags, and another program from a struct. It owns which
+//! A camera path rendered to a folder of frames, the core of [`super::render::PathRender`]. It owns which
 //! frames a shard renders and which are already complete (a re-run keeps finished frames, a
 //! killed run's temporary files are removed), the files each frame's outputs go to (each written
 //! atomically), and the render loop: exactly, through one tile pipeline across all frames, or
@@ -7,13 +6,13 @@
 //! exact rays and falls back to a milder knob set where its bound misses the budget). Frames are
 //! encoded and written on a second thread while the next one renders.
 //!
-//! What the job leaves to its caller: reading the path, the folder lock and the frames record
-//! (what the frames were made from), the probe that makes the plan, printing, `render.json` and
-//! the video.
+//! What it leaves to [`super::render`]: reading the path, the folder lock and the frames record
+//! (what the frames were made from), the probe that makes the plan and `render.json`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use super::progress::Progress;
 use crate::nerf::job::{render_frame, Frame, FrameRecord, Ladder, Plan};
 use crate::nerf::{RenderError, RenderOptions, Renderer};
 use crate::output::LevelOutput;
@@ -85,20 +84,6 @@ pub struct PathJob<'a> {
     /// files exist (a caller that keeps no record).
     pub record: Option<&'a crate::frames_record::FramesRecord>,
 }
-
-/// How a job reports its progress (the CLI draws bars; a library caller may ignore it).
-pub trait Progress: Sync {
-    /// Rays of the frame being rendered: `done` of `total`.
-    fn rays(&self, _done: usize, _total: usize) {}
-    /// A frame's files were written.
-    fn frame_written(&self) {}
-    /// A line for the user (a frame that fell back to a milder knob set).
-    fn note(&self, _line: &str) {}
-}
-
-/// Progress nobody watches.
-pub struct Quiet;
-impl Progress for Quiet {}
 
 /// What a job did.
 #[derive(Debug, Default)]
