@@ -78,7 +78,7 @@ fn render_path(args: &RenderArgs, path: &Path) -> anyhow::Result<()> {
     let bars = Bars::new();
     let done = job.run(&ctx, &bars)?;
     bars.mp.clear().ok();
-    let (k, n) = done.shard;
+    let (k, n) = shard;
     println!(
         "rendered {} frames ({} skipped as complete, shard {k}/{n}) in {:.1} s: {:.2} s/frame, {:.0} rays/s on {} ({})",
         done.rendered, done.skipped, done.seconds, done.seconds_per_frame, done.rays_per_second, done.device, done.driver

@@ -59,6 +59,20 @@ pub struct MlpPath {
     pub unroll: u32,
 }
 
+impl MlpPath {
+    /// The path and tile `r` runs.
+    pub fn of(r: &crate::nerf::Renderer) -> Self {
+        let tile = r.mlp_shape();
+        MlpPath {
+            path: r.mlp_path(),
+            coopmat_shape: r.coopmat_shape().map(|s| s.to_string()),
+            samples_per_invocation: tile.spt,
+            outputs_per_tile: 4 * tile.acc,
+            unroll: tile.unroll,
+        }
+    }
+}
+
 /// What the benchmark measured.
 #[derive(Debug)]
 pub struct BenchReport {
@@ -158,20 +172,13 @@ impl Bench {
             }
             None => Vec::new(),
         };
-        let tile = r.mlp_shape();
         Ok(BenchReport {
             device: ctx.info().clone(),
             origin,
             config: model.config.clone(),
             numeric: opts.numeric,
             repeats: self.repeats,
-            mlp: MlpPath {
-                path: r.mlp_path(),
-                coopmat_shape: r.coopmat_shape().map(|s| format!("{s:?}")),
-                samples_per_invocation: tile.spt,
-                outputs_per_tile: 4 * tile.acc,
-                unroll: tile.unroll,
-            },
+            mlp: MlpPath::of(&r),
             throughput: t,
             last_level: t_last,
             coarse_lattice: opts.coarse_lattice,

@@ -29,6 +29,14 @@ use super::JobError;
 /// The model the official code trained on the built-in scene.
 pub const DEMO_MODEL: &[u8] = include_bytes!("../../assets/official_synth96_tiny.safetensors");
 
+/// [`DEMO_MODEL`] as a model.
+pub fn bundled_model() -> Result<Model, JobError> {
+    Ok(Model::from_bytes(
+        DEMO_MODEL,
+        Path::new("assets/official_synth96_tiny.safetensors"),
+    )?)
+}
+
 /// The demo's settings; `Default` is the command line's (`nerfpp-demo`, every frame, the
 /// bundled model in its own numeric mode).
 #[derive(Clone, Debug)]
@@ -116,10 +124,7 @@ impl Demo {
     ) -> Result<DemoSummary, JobError> {
         let model = match &self.model {
             Some(p) => Model::load(p)?,
-            None => Model::from_bytes(
-                DEMO_MODEL,
-                Path::new("assets/official_synth96_tiny.safetensors"),
-            )?,
+            None => bundled_model()?,
         };
         let numeric = self.numeric.unwrap_or_else(|| model.numeric_mode());
         let scene = synth::cameras(&SynthOptions::default());

@@ -93,7 +93,6 @@ pub struct PathSummary {
     pub rendered: usize,
     /// Frames of the shard already complete.
     pub skipped: usize,
-    pub shard: (usize, usize),
     pub seconds: f64,
     pub seconds_per_frame: f64,
     pub rays_per_second: f64,
@@ -204,7 +203,6 @@ impl PathRender {
             path_fps,
             rendered: todo.len(),
             skipped,
-            shard: self.shard,
             seconds: secs,
             seconds_per_frame: spf,
             rays_per_second: rps,
@@ -452,8 +450,6 @@ impl ViewRender {
 /// What a single view's render did.
 #[derive(Debug)]
 pub struct ViewSummary {
-    pub width: usize,
-    pub height: usize,
     pub seconds: f64,
     pub rays_per_second: f64,
     pub device: String,
@@ -528,8 +524,6 @@ impl ViewRender {
         crate::image_io::write_png(&self.out, w, h, &fine.rgb)
             .map_err(JobError::write(&self.out))?;
         Ok(ViewSummary {
-            width: w,
-            height: h,
             seconds,
             rays_per_second: rays.len() as f64 / seconds,
             device: ctx.info().name.clone(),

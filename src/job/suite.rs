@@ -139,10 +139,7 @@ fn model_of(case: &Case) -> Result<Model, JobError> {
     Ok(if case.name.starts_with("paper") {
         Model::random(ModelConfig::paper(), 0)
     } else {
-        Model::from_bytes(
-            super::demo::DEMO_MODEL,
-            Path::new("assets/official_synth96_tiny.safetensors"),
-        )?
+        super::demo::bundled_model()?
     })
 }
 
@@ -168,19 +165,13 @@ fn timed_rays(cams: &[crate::rays::Camera], n: usize) -> Rays {
         all.min_depth.extend(r.min_depth);
     }
     let s = (all.len() / n.max(1)).max(1);
-    let pick =
-        |v: &Vec<_>| -> Vec<_> { v.iter().skip(s / 2).step_by(s).take(n).copied().collect() };
+    fn pick<T: Copy>(v: &[T], s: usize, n: usize) -> Vec<T> {
+        v.iter().skip(s / 2).step_by(s).take(n).copied().collect()
+    }
     Rays {
-        origin: pick(&all.origin),
-        dir: pick(&all.dir),
-        min_depth: all
-            .min_depth
-            .iter()
-            .skip(s / 2)
-            .step_by(s)
-            .take(n)
-            .copied()
-            .collect(),
+        origin: pick(&all.origin, s, n),
+        dir: pick(&all.dir, s, n),
+        min_depth: pick(&all.min_depth, s, n),
     }
 }
 
@@ -237,17 +228,10 @@ pub fn run(
             exact_rgb = Some(rgb);
         }
         let exact = case.mode == "exact";
-        let tile = r.mlp_shape();
         results.push(CaseResult {
             name: case.name.clone(),
             knobs,
-            mlp: MlpPath {
-                path: r.mlp_path(),
-                coopmat_shape: r.coopmat_shape().map(|s| s.to_string()),
-                samples_per_invocation: tile.spt,
-                outputs_per_tile: 4 * tile.acc,
-                unroll: tile.unroll,
-            },
+            mlp: MlpPath::of(&r),
             seconds: t.seconds,
             rays_per_second: t.rays_per_s,
             mlp_gflops: exact.then_some(t.mlp_gflops),
