@@ -18,6 +18,17 @@ fn main() -> std::process::ExitCode {
     // The plots' font: $NERFPP_FONT before the usual places.
     let font = std::env::var_os("NERFPP_FONT").filter(|f| !f.is_empty());
     nerfpp::plot::init_font(font.as_deref().map(std::path::Path::new));
+    // A command that runs Vulkan work goes to the fastest lavapipe where there is no GPU.
+    if !matches!(
+        args.command,
+        cli::Command::Import(_)
+            | cli::Command::Inspect(_)
+            | cli::Command::Path(_)
+            | cli::Command::Synth(_)
+            | cli::Command::Video(_)
+    ) {
+        cli::lavapipe::run_on_newest();
+    }
     let result = match args.command {
         cli::Command::Demo(a) => cli::demo::run(a),
         cli::Command::Info(a) => cli::info::run(a),

@@ -62,7 +62,7 @@ fn abi_structs_match_spirv() {
     );
     layout!(RayOut, [rgb_lambda, fg_rgb_depth, bg_rgb_depth, far_sums]);
     // The push-constant structs, from their member lists (generated from the header).
-    for (name, members, size) in PUSH_STRUCTS {
+    for (name, members, size) in PUSH_STRUCTS.iter().chain(nerfpp::abi::layer::PUSH_STRUCTS) {
         check(name, *size, members);
     }
 }
@@ -194,6 +194,7 @@ fn every_push_block_has_a_rust_twin_with_the_same_members() {
         };
         let (_, members, _) = PUSH_STRUCTS
             .iter()
+            .chain(nerfpp::abi::layer::PUSH_STRUCTS)
             .find(|(n, _, _)| *n == name)
             .unwrap_or_else(|| panic!("{}: push struct {name} has no PushConstants type", k.name));
         let layout = k.struct_layout(name).expect("reflected");
@@ -258,4 +259,23 @@ fn barriers_separate_dependent_commands_only() {
     rec.finish().expect("runs");
     assert_eq!(c.download::<u32>(16).expect("c"), vec![3; 16]);
     assert_eq!(b.download::<u32>(16).expect("b"), vec![1; 16]);
+}
+
+/// The layered MLP's header (glsl/abi/layer.glsl) defines the limits the host uses.
+#[test]
+fn layer_abi_constants_match_the_glsl_header() {
+    let header = include_str!("../glsl/abi/layer.glsl");
+    let defines: Vec<(&str, usize)> = header
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.strip_prefix("#define ")?.split_whitespace();
+            let (name, value) = (w.next()?, w.next()?);
+            Some((name, value.trim_end_matches('u').parse().ok()?))
+        })
+        .collect();
+    assert_eq!(
+        defines,
+        [("MAX_SLICE_ARGS", nerfpp::abi::layer::MAX_SLICE_ARGS)],
+        "every limit of glsl/abi/layer.glsl, as the host has it"
+    );
 }

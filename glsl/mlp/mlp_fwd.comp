@@ -48,6 +48,7 @@ float act[SPT * ROWS];
 uint sids[SPT];
 
 #include "lib/tile_ops_portable.glsl"
+#include "lib/mlp_input.glsl"
 #ifdef TRAIN
 #include "lib/train_record.glsl"
 // Copies rows [row, row + n) of every sample of this invocation into its record at `off`.
@@ -91,17 +92,9 @@ void main() {
     for (uint s = 0u; s < SPT; s++) {
         uint sid = SAMPLE_ID(first + s * WG);   // lanes past the end redo the last sample
         sids[s] = sid;
-        uint ray = sid / pc.samples_per_ray;
-        vec3 o = rays.v[ray].origin_near.xyz;
-        vec3 d = rays.v[ray].dir.xyz;
-        float zs = z.v[sid];
-#ifdef VOLUME_BG
-        vec4 pos = ROBUST ? depth2pts_outside_robust(o, d, zs) : depth2pts_outside(o, d, zs);
-#else
-        vec4 pos = vec4(o + zs * d, 0.0);
-#endif
-        if (pc.direct != 0u) pos = rays.v[ray].origin_near;   // the raw position itself
-        vec3 vdir = d / length(d);
+        vec4 pos;
+        vec3 vdir;
+        mlp_input(sid, pc.samples_per_ray, pc.direct != 0u, pos, vdir);
         for (uint e = 0u; e < net.pos_embed_dim; e++)
             act[s * ROWS + POS_ROW + e] = embed_entry(pos[e % net.pos_dim], e / net.pos_dim);
         for (uint e = 0u; e < net.dir_embed_dim; e++)

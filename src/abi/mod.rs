@@ -1,5 +1,6 @@
 //! `#[repr(C)]` Pod structs shared with the shaders: one Rust file per `glsl/abi/*.glsl` header.
 
+pub mod layer;
 pub mod render;
 
 /// A push-constant struct: the name of its GLSL twin and its member offsets, which

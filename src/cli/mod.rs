@@ -12,6 +12,7 @@ pub mod errors;
 pub mod eval;
 pub mod import_model;
 pub mod info;
+pub mod lavapipe;
 mod progress;
 pub mod render;
 pub mod render_rays;

@@ -75,12 +75,16 @@ impl From<RaySourceArg> for nerfpp::train::RaySource {
 /// `--mlp` ([`nerfpp::nerf::MlpChoice`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum MlpArg {
-    /// Cooperative matrices where the device has a usable fp16 shape, else portable.
+    /// Cooperative matrices where the device has a usable fp16 shape, else layered on Mesa
+    /// 26+ lavapipe, else portable.
     Auto,
     /// Plain fp32 FMA loops (runs everywhere, lavapipe included).
     Portable,
     /// VK_KHR_cooperative_matrix (fp16 operands, fp32 sums); an error without a usable shape.
     Coopmat,
+    /// fp32, one straight-line dispatch per layer (same numbers as portable; the default on
+    /// Mesa 26+ lavapipe).
+    Layered,
 }
 
 impl From<MlpArg> for nerfpp::nerf::MlpChoice {
@@ -89,6 +93,7 @@ impl From<MlpArg> for nerfpp::nerf::MlpChoice {
             MlpArg::Auto => Self::Auto,
             MlpArg::Portable => Self::Portable,
             MlpArg::Coopmat => Self::Coopmat,
+            MlpArg::Layered => Self::Layered,
         }
     }
 }

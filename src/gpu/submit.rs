@@ -18,7 +18,8 @@ use super::timestamps::{InFlight, Timestamps, TIMESTAMP_CAPACITY};
 #[derive(Clone, Copy)]
 enum Grid<'a> {
     Direct([u32; 3]),
-    Indirect(&'a Buffer),
+    /// The `VkDispatchIndirectCommand` at this byte offset of the buffer.
+    Indirect(&'a Buffer, u64),
 }
 
 /// Checks the Rust push-constant type `P` against the kernel's reflected push block: the same
@@ -202,17 +203,30 @@ impl<'a> Recorder<'a> {
         push: &P,
         args: &'a Buffer,
     ) -> Result<()> {
-        if args.size() < 12 {
+        self.dispatch_indirect_at(pipeline, buffers, push, args, 0)
+    }
+
+    /// Like [`Self::dispatch_indirect`], with the grid at byte `offset` of `args` (a multiple
+    /// of 4).
+    pub fn dispatch_indirect_at<P: crate::abi::PushConstants>(
+        &mut self,
+        pipeline: &Pipeline,
+        buffers: &[(&str, &'a Buffer)],
+        push: &P,
+        args: &'a Buffer,
+        offset: u64,
+    ) -> Result<()> {
+        if !offset.is_multiple_of(4) || args.size() < offset + 12 {
             return Err(GpuError::Layout {
                 kernel: pipeline.kernel.name.into(),
                 reason: format!(
-                    "indirect arguments `{}` hold {} bytes, not 12",
+                    "indirect arguments `{}` hold {} bytes, no 12 at offset {offset}",
                     args.name(),
                     args.size()
                 ),
             });
         }
-        self.record_dispatch(pipeline, buffers, push, Grid::Indirect(args))
+        self.record_dispatch(pipeline, buffers, push, Grid::Indirect(args, offset))
     }
 
     fn record_dispatch<P: crate::abi::PushConstants>(
@@ -286,7 +300,7 @@ impl<'a> Recorder<'a> {
                 ),
             });
         }
-        if let Grid::Indirect(args) = groups {
+        if let Grid::Indirect(args, _) = groups {
             buf_reads.push(args.raw);
         }
         self.order(&buf_reads, &buf_writes);
@@ -312,12 +326,14 @@ impl<'a> Recorder<'a> {
             }
             match groups {
                 Grid::Direct([x, y, z]) => dev.cmd_dispatch(self.cmd, x, y, z),
-                Grid::Indirect(args) => dev.cmd_dispatch_indirect(self.cmd, args.raw, 0),
+                Grid::Indirect(args, offset) => {
+                    dev.cmd_dispatch_indirect(self.cmd, args.raw, offset)
+                }
             }
         }
         self.timestamp(k.name);
         self.used.extend(buffers.iter().map(|(_, b)| *b));
-        if let Grid::Indirect(args) = groups {
+        if let Grid::Indirect(args, _) = groups {
             self.used.push(args);
         }
         Ok(())

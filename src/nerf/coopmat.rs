@@ -141,7 +141,7 @@ pub struct Plan {
 /// cooperative-matrix one, and `Err` a forced `coopmat` the device cannot run, saying why.
 pub fn resolve(info: &DeviceInfo, choice: MlpChoice) -> Result<Option<Plan>, RenderError> {
     let shape = match choice {
-        MlpChoice::Portable => return Ok(None),
+        MlpChoice::Portable | MlpChoice::Layered => return Ok(None),
         MlpChoice::Auto => match auto_shape(info) {
             Ok(s) => s,
             Err(why) => {

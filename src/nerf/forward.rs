@@ -12,7 +12,9 @@ use crate::nerf::params::net_index;
 use crate::nerf::MlpTile;
 
 mod culled;
+mod layered;
 use culled::record_culled_mlp;
+pub use layered::LayeredMlp;
 
 /// The pipelines of one level's forward pass.
 pub struct ForwardPipes {
@@ -26,6 +28,9 @@ pub struct ForwardPipes {
     /// `lattice_fg`: a level's foreground σ from its density lattice (the renderer's, on
     /// first use).
     pub lattice_fg: Option<Pipeline>,
+    /// The layered MLP, where it replaces `mlp_fwd_*` for the levels (the renderer's on a CPU
+    /// driver that keeps straight-line code straight; the σ probes keep the fused kernel).
+    pub layered: Option<LayeredMlp>,
 }
 
 /// Which fused-MLP kernels a level's forward runs (fg, bg: one source compiled twice).
@@ -97,6 +102,7 @@ impl ForwardPipes {
             composite_fwd: Pipeline::new(ctx, k::COMPOSITE_FWD, &composite_spec(cfg, numeric))?,
             cull: None,
             lattice_fg: None,
+            layered: None,
         })
     }
 }
@@ -404,7 +410,7 @@ pub fn record_level<'a>(
             _ if opts.culls(vm.volume, io.grid.is_some()) => {
                 record_culled_mlp(rec, pipes, io, mlp, &opts, vm, push, size)?
             }
-            _ => record_mlp(rec, io, mlp, vm, &push, size)?,
+            _ => record_mlp(rec, pipes, io, mlp, vm, &push, size)?,
         }
     }
     // MLP → compositing
@@ -546,16 +552,35 @@ pub(super) fn mlp_bindings<'a>(
 /// The MLP over every sample of the volume (`mlp_fwd_*`, one direct dispatch).
 fn record_mlp<'a>(
     rec: &mut Recorder<'a>,
+    pipes: &'a ForwardPipes,
     io: &LevelIo<'a>,
     mlp: &MlpParams<'a>,
     vm: VolumeMlp<'a>,
     push: &MlpFwdPush,
     size: LevelSize,
 ) -> Result<(), GpuError> {
+    if let Some(l) = layered(pipes, mlp, io) {
+        return l
+            .0
+            .record(rec, l.1, l.2, [io.rays, vm.z, vm.raw], vm.v, push, None);
+    }
     let mut bind = mlp_bindings(io, vm);
     if vm.pipe.kernel.bindings.iter().any(|b| b.name == "live") {
         bind.push(("live", vm.z)); // not read (compacted = 0)
     }
     let per_group = mlp.bind(vm.pipe, &mut bind);
     rec.dispatch(vm.pipe, &bind, push, grid(size.samples(), per_group))
+}
+
+/// The layered MLP and the fp32 arena it reads, where the level runs it (not for training's
+/// records, which only the fused kernel writes).
+pub(super) fn layered<'a>(
+    pipes: &'a ForwardPipes,
+    mlp: &MlpParams<'a>,
+    io: &LevelIo<'a>,
+) -> Option<(&'a LayeredMlp, &'a Buffer, &'a Buffer)> {
+    match (&pipes.layered, mlp, io.acts) {
+        (Some(l), MlpParams::Portable { params, nets, .. }, None) => Some((l, params, nets)),
+        _ => None,
+    }
 }

@@ -106,6 +106,23 @@ pub enum MlpChoice {
     /// VK_KHR_cooperative_matrix, fp16 weights and activations, fp32 accumulators; an error
     /// where the device has no usable shape.
     Coopmat,
+    /// fp32, one straight-line dispatch per layer over slices of samples (the same numbers
+    /// as `Portable`); the default on Mesa ≥ 26 llvmpipe, where it is 2-3x faster.
+    Layered,
+}
+
+impl MlpChoice {
+    /// Whether the levels run the layered MLP on `info` (where no cooperative-matrix path was
+    /// chosen): asked for, or by default on a CPU driver that keeps straight-line code
+    /// straight (Mesa ≥ 26 llvmpipe; Mesa 25 unrolls it into minutes of compile and runs it
+    /// slower than the fused kernel, docs/PERFORMANCE.md).
+    pub fn layered(self, info: &crate::gpu::DeviceInfo) -> bool {
+        match self {
+            MlpChoice::Layered => true,
+            MlpChoice::Auto => CpuDriver::of(info) == Some(CpuDriver::Llvmpipe26),
+            MlpChoice::Portable | MlpChoice::Coopmat => false,
+        }
+    }
 }
 
 impl RenderOptions {

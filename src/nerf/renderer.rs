@@ -8,7 +8,7 @@ use crate::abi::render::{MlpFwdPush, RayIn};
 use crate::gpu::{Buffer, Context, Memory, Pipeline, Recorder};
 use crate::kernels::k;
 use crate::model::{Model, ModelConfig, NumericMode};
-use crate::nerf::forward::{ForwardPipes, MlpKernels, MlpParams};
+use crate::nerf::forward::{ForwardPipes, LayeredMlp, MlpKernels, MlpParams};
 use crate::nerf::lattice::{DensityLattice, FgLattice};
 use crate::nerf::occupancy::{Occupancy, SigmaSource};
 use crate::nerf::options::{
@@ -98,7 +98,10 @@ impl Renderer {
             None => MlpKernels::Portable { tile, train: false },
         };
         // The compaction stages are built on first use: an exact render never compacts.
-        let pipes = ForwardPipes::new(ctx, &model.config, opts.numeric, mlp, opts.bg_pdf)?;
+        let mut pipes = ForwardPipes::new(ctx, &model.config, opts.numeric, mlp, opts.bg_pdf)?;
+        if coop.is_none() && opts.mlp.layered(ctx.info()) {
+            pipes.layered = Some(LayeredMlp::new(ctx, &nets, opts.numeric)?);
+        }
         Ok(Self {
             ctx: ctx.clone(),
             config: model.config.clone(),
@@ -331,6 +334,12 @@ impl Renderer {
                 "cooperative matrix fp16 ({} tiles, fp32 accumulators, {} samples per workgroup)",
                 c.shape, c.tile_m
             ),
+            None if self.pipes.layered.is_some() => self
+                .pipes
+                .layered
+                .as_ref()
+                .map(LayeredMlp::describe)
+                .unwrap_or_default(),
             None => format!(
                 "portable fp32, {} samples per invocation, {} outputs per tile, inputs unrolled by {}",
                 self.mlp.spt,

@@ -1,5 +1,7 @@
 //! The twin of `dispatch_args` (glsl/sample/dispatch_args.comp): the workgroup grid of the
-//! fused MLP over a compacted list of `live` samples, for an indirect dispatch.
+//! fused MLP over a compacted list of `live` samples, for an indirect dispatch; and of
+//! `dispatch_args_slices` (glsl/sample/dispatch_args_slices.comp): the layered MLP's grids over
+//! the slices of such a list.
 
 use crate::abi::render::MAX_GROUPS_X;
 
@@ -9,6 +11,25 @@ pub fn dispatch_args(live: u32, per_group: u32) -> [u32; 3] {
     let groups = live.div_ceil(per_group);
     let gx = groups.clamp(1, MAX_GROUPS_X as u32);
     [gx, if groups == 0 { 0 } else { groups.div_ceil(gx) }, 1]
+}
+
+/// The grids of slices `slice0 .. slice0 + n_slices` of a list of `live` samples, each slice
+/// `slice_tiles` tiles of 64: for every slice and every x extent of `gx`, `(gx, tiles, 1)` with
+/// `tiles` the slice's ⌈remaining samples / 64⌉ (0 past the list's end), slice by slice.
+pub fn slices(
+    live: u32,
+    slice0: u32,
+    n_slices: u32,
+    slice_tiles: u32,
+    gx: &[u32],
+) -> Vec<[u32; 3]> {
+    (slice0..slice0 + n_slices)
+        .flat_map(|s| {
+            let rest = live.saturating_sub(s * slice_tiles * 64);
+            let tiles = rest.div_ceil(64).min(slice_tiles);
+            gx.iter().map(move |&x| [x, tiles, 1])
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ mod common;
 
 mod bench_demo;
 mod bench_suite;
+mod lavapipe;
 use common::*;
 use std::path::PathBuf;
 use std::process::Command;

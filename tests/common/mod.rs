@@ -430,6 +430,12 @@ pub fn nerfpp_cmd() -> std::process::Command {
         "NERFPP_VALIDATION",
         std::env::var("NERFPP_VALIDATION").unwrap_or_else(|_| "1".into()),
     );
+    // The CLI runs on the driver the in-process tests run on (the binary would otherwise move
+    // itself to a prepared newer lavapipe; tests/cli/lavapipe.rs checks that on its own).
+    c.env(
+        "NERFPP_LAVAPIPE",
+        std::env::var("NERFPP_LAVAPIPE").unwrap_or_else(|_| "system".into()),
+    );
     c
 }
 
@@ -508,4 +514,22 @@ pub fn named_gradients(t: &nerfpp::nerf::train_step::Trainer) -> Vec<(String, Ve
         .into_iter()
         .map(|(n, _, d)| (n, d.to_vec()))
         .collect()
+}
+
+/// Whether `ctx`'s driver runs the layered MLP by default (Mesa ≥ 26 llvmpipe; Mesa 25 takes
+/// minutes to compile it); where not, records the skip of `what` (a failure under
+/// NERFPP_REQUIRE_LAYERED=1, which the newer-lavapipe leg of CI sets).
+pub fn has_layered_driver(ctx: &nerfpp::gpu::Context, what: &str) -> bool {
+    if nerfpp::nerf::MlpChoice::Auto.layered(ctx.info()) {
+        return true;
+    }
+    skip(
+        "NERFPP_REQUIRE_LAYERED",
+        &format!(
+            "{} ({}): not a driver the layered MLP is for; {what} not run",
+            ctx.info().name,
+            ctx.info().driver
+        ),
+    );
+    false
 }

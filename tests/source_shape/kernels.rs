@@ -66,9 +66,10 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
             fields.entry(s).or_default().extend(fs);
         }
     }
-    // The push structs (generated from glsl/abi/render.glsl into nerfpp::abi::render).
+    // The push structs (generated from glsl/abi/*.glsl into nerfpp::abi).
     let abi: BTreeSet<&str> = nerfpp::abi::render::PUSH_STRUCTS
         .iter()
+        .chain(nerfpp::abi::layer::PUSH_STRUCTS)
         .map(|(name, _, _)| *name)
         .collect();
     let mut seen = BTreeSet::new();
@@ -100,9 +101,7 @@ fn every_kernel_has_one_row_naming_its_source_pipeline_push_struct_and_twin() {
             }
         }
         if !abi.contains(push) {
-            wrong.push(format!(
-                "{push}: no such push struct in glsl/abi/render.glsl"
-            ));
+            wrong.push(format!("{push}: no such push struct in glsl/abi/"));
         }
         let pipeline_ok = match pipeline.strip_prefix("fn ") {
             Some(f) => fn_exists(f),

@@ -2,9 +2,10 @@
 //! foreground's background, early ray termination, per-ray importance counts): the kernels
 //! `cull_*`, `dispatch_args`, the MLP's indirect dispatch and `march_*`, per segment.
 
+use super::layered::Compacted;
 use super::{
-    mlp_bindings, record_composite, ForwardPipes, LevelIo, LevelOptions, LevelSize, MlpParams,
-    VolumeMlp,
+    layered, mlp_bindings, record_composite, ForwardPipes, LevelIo, LevelOptions, LevelSize,
+    MlpParams, VolumeMlp,
 };
 use crate::abi::render::{CullPush, DispatchArgsPush, MarchPush, MlpFwdPush, LIVE_IDS};
 use crate::gpu::{Buffer, GpuError, Recorder};
@@ -91,18 +92,15 @@ pub(super) fn record_culled_mlp<'a>(
             ..Default::default()
         };
         rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(n * len, 1))?;
-        let apush = DispatchArgsPush {
+        let stat = (2 * m + v) as u32;
+        let list = ListMlp {
+            push: &push,
+            bind: &bind,
             per_group,
-            stat: (2 * m + v) as u32,
-            ..Default::default()
+            stat,
+            max: n * len,
         };
-        rec.dispatch(
-            &cp.dispatch_args,
-            &[("live", live[v]), ("args", cio.args), ("stats", cio.stats)],
-            &apush,
-            [1, 1, 1],
-        )?;
-        rec.dispatch_indirect(pipe, &bind, &push, cio.args)?;
+        record_list_mlp(rec, pipes, cp, io, mlp, vm, cio, list)?;
         if stop && (first + len < n_s || (volume == Volume::Fg && opts.background)) {
             let mpush = MarchPush {
                 n_rays: n as u32,
@@ -134,4 +132,55 @@ pub(super) fn record_culled_mlp<'a>(
         rec.dispatch(&cp.cull[v], &cbind, &cpush, cp.cull[v].groups(total, 1))?;
     }
     Ok(())
+}
+
+/// What the MLP over one segment's compacted list is dispatched with.
+struct ListMlp<'p, 'a> {
+    push: &'p MlpFwdPush,
+    bind: &'p [(&'static str, &'a Buffer)],
+    per_group: u32,
+    /// Index into `stats` the list's length is added to.
+    stat: u32,
+    /// Most samples the list can hold (the segment's).
+    max: usize,
+}
+
+/// The MLP over a segment's compacted list: the layered MLP, which sizes its own grids on the
+/// device, or `dispatch_args` and the fused kernel's indirect dispatch.
+#[allow(clippy::too_many_arguments)]
+fn record_list_mlp<'a>(
+    rec: &mut Recorder<'a>,
+    pipes: &'a ForwardPipes,
+    cp: &'a super::CullPipes,
+    io: &LevelIo<'a>,
+    mlp: &MlpParams<'a>,
+    vm: VolumeMlp<'a>,
+    cio: super::CullIo<'a>,
+    list: ListMlp<'_, 'a>,
+) -> Result<(), GpuError> {
+    let live = cio.live[vm.v];
+    if let Some((l, params, nets)) = layered(pipes, mlp, io) {
+        let c = Compacted {
+            live,
+            stats: cio.stats,
+            stat: list.stat,
+        };
+        let lp = MlpFwdPush {
+            n_samples: list.max as u32,
+            ..*list.push
+        };
+        return l.record(rec, params, nets, [io.rays, vm.z, vm.raw], vm.v, &lp, Some(c));
+    }
+    let apush = DispatchArgsPush {
+        per_group: list.per_group,
+        stat: list.stat,
+        ..Default::default()
+    };
+    rec.dispatch(
+        &cp.dispatch_args,
+        &[("live", live), ("args", cio.args), ("stats", cio.stats)],
+        &apush,
+        [1, 1, 1],
+    )?;
+    rec.dispatch_indirect(vm.pipe, list.bind, list.push, cio.args)
 }
