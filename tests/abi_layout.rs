@@ -73,14 +73,7 @@ fn abi_structs_match_spirv() {
 #[test]
 fn abi_constants_match_the_glsl_header() {
     let header = include_str!("../glsl/abi/render.glsl");
-    let defines: Vec<(&str, usize)> = header
-        .lines()
-        .filter_map(|l| {
-            let mut w = l.strip_prefix("#define ")?.split_whitespace();
-            let (name, value) = (w.next()?, w.next()?);
-            Some((name, value.trim_end_matches('u').parse().ok()?))
-        })
-        .collect();
+    let defines = header_defines(header);
     let rust = [
         ("MAX_WIDTH", MAX_WIDTH),
         ("MAX_POS_EMBED", MAX_POS_EMBED),
@@ -265,17 +258,22 @@ fn barriers_separate_dependent_commands_only() {
 #[test]
 fn layer_abi_constants_match_the_glsl_header() {
     let header = include_str!("../glsl/abi/layer.glsl");
-    let defines: Vec<(&str, usize)> = header
+    let defines = header_defines(header);
+    assert_eq!(
+        defines,
+        [("MAX_SLICE_ARGS", nerfpp::abi::layer::MAX_SLICE_ARGS)],
+        "every limit of glsl/abi/layer.glsl, as the host has it"
+    );
+}
+
+/// The integer `#define`s of a GLSL header (name, value), parsed on their own.
+fn header_defines(header: &str) -> Vec<(&str, usize)> {
+    header
         .lines()
         .filter_map(|l| {
             let mut w = l.strip_prefix("#define ")?.split_whitespace();
             let (name, value) = (w.next()?, w.next()?);
             Some((name, value.trim_end_matches('u').parse().ok()?))
         })
-        .collect();
-    assert_eq!(
-        defines,
-        [("MAX_SLICE_ARGS", nerfpp::abi::layer::MAX_SLICE_ARGS)],
-        "every limit of glsl/abi/layer.glsl, as the host has it"
-    );
+        .collect()
 }

@@ -12,20 +12,6 @@ use nerfpp::nerf::occupancy::Occupancy;
 use nerfpp::nerf::{MlpChoice, RenderOptions, Renderer};
 use nerfpp::rays::Rays;
 
-/// Every `step`-th ray of the built-in scene's first camera-path view.
-fn demo_rays(step: usize) -> Rays {
-    let scene = nerfpp::scene::synth::cameras(&nerfpp::scene::synth::SynthOptions::default());
-    let all = scene.splits["camera_path"][0].camera().rays(1e-4);
-    fn every<T: Copy>(v: &[T], step: usize) -> Vec<T> {
-        v.iter().step_by(step).copied().collect()
-    }
-    Rays {
-        origin: every(&all.origin, step),
-        dir: every(&all.dir, step),
-        min_depth: every(&all.min_depth, step),
-    }
-}
-
 /// Renders `rays` with the fused kernel and with the layered one under `opts` and asserts
 /// that every output is the same bit for bit; returns the layered renderer's MLP path.
 fn same(ctx: &TestGpu, model: &Model, rays: &Rays, opts: &RenderOptions, what: &str) -> String {

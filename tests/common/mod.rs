@@ -533,3 +533,17 @@ pub fn has_layered_driver(ctx: &nerfpp::gpu::Context, what: &str) -> bool {
     );
     false
 }
+
+/// Every `step`-th ray of the built-in scene's first camera-path view.
+pub fn demo_rays(step: usize) -> nerfpp::rays::Rays {
+    let scene = nerfpp::scene::synth::cameras(&nerfpp::scene::synth::SynthOptions::default());
+    let all = scene.splits["camera_path"][0].camera().rays(1e-4);
+    fn every<T: Copy>(v: &[T], step: usize) -> Vec<T> {
+        v.iter().step_by(step).copied().collect()
+    }
+    nerfpp::rays::Rays {
+        origin: every(&all.origin, step),
+        dir: every(&all.dir, step),
+        min_depth: every(&all.min_depth, step),
+    }
+}

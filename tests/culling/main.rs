@@ -83,20 +83,6 @@ fn demo_model() -> Model {
     Model::load(&demo_model_path()).expect("demo model")
 }
 
-/// Every `step`-th ray of the built-in scene's first camera-path view.
-fn demo_rays(step: usize) -> Rays {
-    let scene = nerfpp::scene::synth::cameras(&nerfpp::scene::synth::SynthOptions::default());
-    let all = scene.splits["camera_path"][0].camera().rays(1e-4);
-    fn every<T: Copy>(v: &[T], step: usize) -> Vec<T> {
-        v.iter().step_by(step).copied().collect()
-    }
-    Rays {
-        origin: every(&all.origin, step),
-        dir: every(&all.dir, step),
-        min_depth: every(&all.min_depth, step),
-    }
-}
-
 /// The exact render of `model` in its own numeric mode, with the debug outputs (sample depths
 /// and weights) that the twin comparisons read.
 fn exact_options(model: &Model) -> RenderOptions {

@@ -169,7 +169,15 @@ fn record_list_mlp<'a>(
             n_samples: list.max as u32,
             ..*list.push
         };
-        return l.record(rec, params, nets, [io.rays, vm.z, vm.raw], vm.v, &lp, Some(c));
+        return l.record(
+            rec,
+            params,
+            nets,
+            [io.rays, vm.z, vm.raw],
+            vm.v,
+            &lp,
+            Some(c),
+        );
     }
     let apush = DispatchArgsPush {
         per_group: list.per_group,
