@@ -187,19 +187,18 @@ fn selection_falls_back_to_portable_and_forcing_coopmat_is_a_clear_error() {
         "{}",
         auto.mlp_path()
     );
+    // Without a cooperative-matrix path: the layered MLP where it is the driver's default
+    // (Mesa ≥ 26 llvmpipe), else the fused portable kernel.
+    let fallback = if MlpChoice::Auto.layered(ctx.info()) {
+        "layered"
+    } else {
+        "portable"
+    };
     if !auto_coop {
-        assert!(
-            auto.mlp_path().starts_with("portable"),
-            "{}",
-            auto.mlp_path()
-        );
+        assert!(auto.mlp_path().starts_with(fallback), "{}", auto.mlp_path());
     }
     if choose_shape(ctx.info()).is_none() {
-        assert!(
-            auto.mlp_path().starts_with("portable"),
-            "{}",
-            auto.mlp_path()
-        );
+        assert!(auto.mlp_path().starts_with(fallback), "{}", auto.mlp_path());
         let err = Renderer::new(
             &ctx,
             &model,
