@@ -41,9 +41,7 @@ pub fn run(args: InfoArgs) -> anyhow::Result<()> {
         );
         println!("  push descriptors     {}", d.push_descriptor);
         if d.cooperative_matrix.is_empty() {
-            println!(
-                "  cooperative matrix   none (VK_KHR_cooperative_matrix absent): portable MLP path"
-            );
+            println!("  cooperative matrix   none (VK_KHR_cooperative_matrix absent)");
         } else {
             println!(
                 "  cooperative matrix   {} shapes:",
@@ -59,13 +57,17 @@ pub fn run(args: InfoArgs) -> anyhow::Result<()> {
                     s.m, s.n, s.k, s.a, s.b, s.c, s.result, s.scope
                 );
             }
-            match nerfpp::nerf::coopmat::auto_shape(d) {
-                Ok(shape) => {
-                    println!("  MLP path (--mlp auto) cooperative matrix fp16, {shape} tiles")
-                }
-                Err(why) => println!("  MLP path (--mlp auto) portable fp32 ({why})"),
-            }
         }
+        // What `--mlp auto` runs here: cooperative matrices where usable, else the layered MLP
+        // where it is the driver's default, else the fused portable kernel.
+        let path = match nerfpp::nerf::coopmat::auto_shape(d) {
+            Ok(shape) => format!("cooperative matrix fp16, {shape} tiles"),
+            Err(_) if nerfpp::nerf::MlpChoice::Auto.layered(d) => {
+                "layered fp32 (one straight-line dispatch per layer: this driver's default)".into()
+            }
+            Err(why) => format!("portable fp32 ({why})"),
+        };
+        println!("  MLP path (--mlp auto) {path}");
         let t = nerfpp::nerf::MlpTile::default_for(d);
         println!(
             "  portable MLP tile    {} samples x {} outputs, inputs unrolled by {} (--mlp-spt, --mlp-acc, --mlp-unroll)",

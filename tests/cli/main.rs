@@ -370,6 +370,8 @@ fn info_names_the_driver_and_its_mlp_tile() {
         tile.unroll
     );
     assert!(text.contains("driver") && text.contains(&want), "{text}");
+    // The path `--mlp auto` runs, named on every device.
+    assert!(text.contains("MLP path (--mlp auto) "), "{text}");
 }
 
 /// `train --mlp coopmat` and `render --mlp coopmat` end to end with the validation layer on,
