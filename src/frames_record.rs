@@ -93,8 +93,11 @@ fn read_record(dir: &Path) -> Result<Option<Record>, FramesError> {
     .transpose()
 }
 
+/// Rewrites the record; the caller holds the record lock. Every writer of the record holds it,
+/// so a temporary file of the record found here is one a killed writer left: it goes.
 fn write_record(dir: &Path, r: &Record) -> Result<(), FramesError> {
     let path = dir.join(FRAMES_RECORD);
+    crate::io::remove_temp_files_of(&path);
     let text = serde_json::to_string_pretty(r).expect("the record serialises");
     crate::io::write_atomic(&path, text.as_bytes()).map_err(|e| FramesError::File {
         path,
@@ -258,4 +261,32 @@ pub fn recorded_frames(dir: &Path) -> Result<(Vec<String>, Vec<bool>), FramesErr
         .map(|f| r.done.get(f).is_some_and(|o| o.iter().any(|x| x == "rgb")))
         .collect();
     Ok((r.frames, done))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_killed_writers_temporary_record_is_removed_by_the_next_writer() {
+        let dir = std::env::temp_dir().join(format!("nerfpp-frames-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let key = FramesKey {
+            model: "m".into(),
+            model_sha256: "a".repeat(64),
+            settings_sha256: "b".repeat(64),
+        };
+        let names = vec!["00000".to_string()];
+        let none = |_: &str| Vec::new();
+        drop(FramesRecord::begin(&dir, key.clone(), &names, (0, 1), false, &none).unwrap());
+        // What a kill -9 in the middle of write_atomic leaves.
+        let left = crate::io::temp_name(&dir.join(FRAMES_RECORD));
+        std::fs::write(&left, b"{ half a record").unwrap();
+        let job = FramesRecord::begin(&dir, key, &names, (0, 1), false, &none).unwrap();
+        assert!(!left.exists(), "{} left in place", left.display());
+        job.finish("00000", &["rgb".to_string()]).unwrap();
+        assert_eq!(recorded_frames(&dir).unwrap(), (names, vec![true]));
+        drop(job);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -129,9 +129,21 @@ impl<'a> PathJob<'a> {
             .collect()
     }
 
-    /// Removes the temporary files a killed run left for this shard's frames (no other shard
-    /// writes them).
+    /// The file this shard's summary goes to: `render.json`, or `render.KofN.json` for shard k
+    /// of n.
+    pub fn summary_file(&self) -> PathBuf {
+        let (k, n) = self.shard;
+        self.out.join(if n > 1 {
+            format!("render.{k}of{n}.json")
+        } else {
+            "render.json".into()
+        })
+    }
+
+    /// Removes the temporary files a killed run left for this shard's frames and its summary
+    /// (no other shard writes them).
     pub fn remove_temp_files(&self) {
+        crate::io::remove_temp_files_of(&self.summary_file());
         for v in self.mine() {
             for (_, p) in frame_files(self.out, &v.name, self.outputs) {
                 crate::io::remove_temp_files_of(&p);

@@ -190,12 +190,7 @@ impl PathRender {
             "mlp_evals_per_ray": report.mlp_evals_per_ray, "knobs": plan.as_ref().map_or(Knobs::of(&opts), |p| p.first()), "fast": probe,
             "checked": check, "frames": report.records,
         });
-        let name = if n > 1 {
-            format!("render.{k}of{n}.json")
-        } else {
-            "render.json".into()
-        };
-        let json = self.out.join(name);
+        let json = job.summary_file();
         let text = serde_json::to_string_pretty(&summary).expect("a JSON value");
         crate::io::write_atomic(&json, text.as_bytes()).map_err(JobError::write(&json))?;
         Ok(PathSummary {
