@@ -76,6 +76,19 @@ fn layered_equals_fused_bit_for_bit() {
     // The default picks the layered path on this driver.
     let r = Renderer::new(&ctx, &model, &RenderOptions::default()).expect("renderer");
     assert!(r.mlp_path().starts_with("layered"), "{}", r.mlp_path());
+    // What bench reports of it: one sample per invocation, 16 outputs (the tiny model's layers
+    // are wider than 16), the widest input unrolled whole: the view layer's (the 256-wide
+    // remap and the direction's encoding; the tiny model has no wider skip layer).
+    let p = nerfpp::job::bench::MlpPath::of(&r);
+    let cfg = &model.config;
+    let view_layer = nerfpp::model::REMAP_WIDTH + cfg.dir_embed_dim();
+    assert!(cfg.volumes().iter().all(|&v| (0..cfg.netdepth)
+        .all(|l| cfg.base_in_dim(v, l) <= view_layer)));
+    assert_eq!(
+        (p.samples_per_invocation, p.outputs_per_tile, p.unroll),
+        (1, 16, view_layer as u32),
+        "{p:?}"
+    );
 }
 
 #[test]

@@ -51,24 +51,32 @@ impl Default for Bench {
 /// The MLP path and tile a benchmark ran.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
 pub struct MlpPath {
-    /// The path in words (portable fp32 or cooperative matrices, with the shape).
+    /// The path in words (portable fp32, layered fp32 or cooperative matrices, with the shape).
     pub path: String,
     pub coopmat_shape: Option<String>,
+    /// Samples one invocation computes (the layered MLP: 1).
     pub samples_per_invocation: u32,
+    /// Outputs one invocation accumulates (the fused tile's, or a layered dispatch's).
     pub outputs_per_tile: u32,
+    /// Inputs unrolled per step of the loop (the layered MLP: its widest layer, unrolled whole).
     pub unroll: u32,
 }
 
 impl MlpPath {
-    /// The path and tile `r` runs.
+    /// The path and tile `r` runs: the fused kernel's tile, or where the layered MLP runs, its
+    /// one sample per invocation, its outputs per invocation and its inputs unrolled whole.
     pub fn of(r: &crate::nerf::Renderer) -> Self {
         let tile = r.mlp_shape();
+        let (spt, outs, unroll) = match r.layered() {
+            Some(l) => (1, l.outputs_per_invocation(), l.widest_input()),
+            None => (tile.spt, 4 * tile.acc, tile.unroll),
+        };
         MlpPath {
             path: r.mlp_path(),
             coopmat_shape: r.coopmat_shape().map(|s| s.to_string()),
-            samples_per_invocation: tile.spt,
-            outputs_per_tile: 4 * tile.acc,
-            unroll: tile.unroll,
+            samples_per_invocation: spt,
+            outputs_per_tile: outs,
+            unroll,
         }
     }
 }

@@ -29,7 +29,9 @@ pub struct ForwardPipes {
     /// first use).
     pub lattice_fg: Option<Pipeline>,
     /// The layered MLP, where it replaces `mlp_fwd_*` for the levels (the renderer's on a CPU
-    /// driver that keeps straight-line code straight; the σ probes keep the fused kernel).
+    /// driver that keeps straight-line code straight). It comes beside the fused kernels, not as
+    /// an [`MlpKernels`] choice instead of them: the σ probes and training's activation records
+    /// still run `mlp_fwd_*`.
     pub layered: Option<LayeredMlp>,
 }
 

@@ -327,26 +327,26 @@ impl Renderer {
         }))
     }
 
-    /// The fused-MLP path in use, in words (for `info`/`bench`).
+    /// The MLP path in use, in words (for `info`/`bench`).
     pub fn mlp_path(&self) -> String {
-        match &self.coop {
-            Some(c) => format!(
+        match (&self.coop, self.layered()) {
+            (Some(c), _) => format!(
                 "cooperative matrix fp16 ({} tiles, fp32 accumulators, {} samples per workgroup)",
                 c.shape, c.tile_m
             ),
-            None if self.pipes.layered.is_some() => self
-                .pipes
-                .layered
-                .as_ref()
-                .map(LayeredMlp::describe)
-                .unwrap_or_default(),
-            None => format!(
+            (None, Some(l)) => l.describe(),
+            (None, None) => format!(
                 "portable fp32, {} samples per invocation, {} outputs per tile, inputs unrolled by {}",
                 self.mlp.spt,
                 4 * self.mlp.acc,
                 self.mlp.unroll
             ),
         }
+    }
+
+    /// The layered MLP, where it runs the levels instead of the fused kernel.
+    pub fn layered(&self) -> Option<&LayeredMlp> {
+        self.pipes.layered.as_ref()
     }
 
     /// The cooperative-matrix tile shape in use, if any.

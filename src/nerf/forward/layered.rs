@@ -33,12 +33,15 @@ struct LayerSpec {
     relu: bool,
 }
 
-/// One dense layer of one net: its pipeline's constants, its push constants and the grid's x.
+/// One dense layer of one net: its pipeline's constants, its push constants and the grid's x;
+/// `pipe` and `slot` (set by [`LayeredMlp::new`]) index its pipeline and its grid width.
 #[derive(Clone, Copy, Debug)]
 struct Step {
     spec: LayerSpec,
     push: MlpFwdLayerPush,
     gx: u32,
+    pipe: usize,
+    slot: u32,
 }
 
 /// The rows of a tile: encoded position at 0, then the direction, two hidden buffers, σ, rgb.
@@ -117,6 +120,8 @@ fn step(
             ..Default::default()
         },
         gx: d.n_out.div_ceil(4).div_ceil(blocks),
+        pipe: 0,
+        slot: 0,
     })
 }
 
@@ -160,11 +165,14 @@ pub struct LayeredMlp {
     encode: [Pipeline; 2],
     head: Pipeline,
     slice_args: Pipeline,
-    layers: BTreeMap<LayerSpec, Pipeline>,
+    /// One `mlp_fwd_layer` pipeline per distinct [`LayerSpec`] ([`Step::pipe`]).
+    layers: Vec<Pipeline>,
     nets: Vec<NetSteps>,
     rows: Rows,
-    /// The distinct grid x extents of the dispatches (1 first: encoding and head).
-    gx: Vec<u32>,
+    /// The distinct grid x extents of the dispatches (1 first, slot 0: encoding and head),
+    /// padded with zeros to `dispatch_args_slices`'s eight.
+    gx: [u32; 8],
+    n_gx: u32,
     x: Buffer,
     args: Buffer,
 }
@@ -173,32 +181,47 @@ impl LayeredMlp {
     /// The layered MLP of the nets `nets` (the arena's descriptors, [`crate::nerf::params`]).
     pub fn new(ctx: &Context, nets: &[NetDesc], numeric: NumericMode) -> Result<Self, GpuError> {
         let rows = Rows::of(nets);
-        let steps = nets
+        let mut steps = nets
             .iter()
             .map(|n| net_steps(n, &rows))
             .collect::<Result<Vec<_>, _>>()?;
-        let mut layers = BTreeMap::new();
+        let mut specs: BTreeMap<LayerSpec, usize> = BTreeMap::new();
+        let mut layers = Vec::new();
         let mut gx = vec![1];
-        for s in steps.iter().flat_map(|n| n.sigma.iter().chain(&n.colour)) {
-            if !layers.contains_key(&s.spec) {
-                let spec = [
-                    ("N0", s.spec.n0),
-                    ("N1", s.spec.n1),
-                    ("BLOCKS", s.spec.blocks),
-                    ("RELU", u32::from(s.spec.relu)),
-                ];
-                layers.insert(s.spec, Pipeline::new(ctx, k::MLP_FWD_LAYER, &spec)?);
-            }
-            if !gx.contains(&s.gx) {
-                gx.push(s.gx);
-            }
+        for s in steps
+            .iter_mut()
+            .flat_map(|n| n.sigma.iter_mut().chain(&mut n.colour))
+        {
+            s.pipe = match specs.get(&s.spec) {
+                Some(&i) => i,
+                None => {
+                    let spec = [
+                        ("N0", s.spec.n0),
+                        ("N1", s.spec.n1),
+                        ("BLOCKS", s.spec.blocks),
+                        ("RELU", u32::from(s.spec.relu)),
+                    ];
+                    layers.push(Pipeline::new(ctx, k::MLP_FWD_LAYER, &spec)?);
+                    specs.insert(s.spec, layers.len() - 1);
+                    layers.len() - 1
+                }
+            };
+            s.slot = match gx.iter().position(|&x| x == s.gx) {
+                Some(i) => i as u32,
+                None => {
+                    gx.push(s.gx);
+                    gx.len() as u32 - 1
+                }
+            };
         }
-        if gx.len() > 8 {
+        let mut gx8 = [0u32; 8];
+        if gx.len() > gx8.len() {
             return Err(GpuError::Layout {
                 kernel: k::DISPATCH_ARGS_SLICES.name.into(),
                 reason: format!("{} distinct grid widths, at most 8", gx.len()),
             });
         }
+        gx8[..gx.len()].copy_from_slice(&gx);
         let tile = k::MLP_FWD_LAYER.local_size[0];
         let floats = (SLICE_TILES * tile * rows.total) as u64;
         let robust = [numeric.spec()];
@@ -212,7 +235,8 @@ impl LayeredMlp {
             layers,
             nets: steps,
             rows,
-            gx,
+            gx: gx8,
+            n_gx: gx.len() as u32,
             x: Buffer::new(ctx, "layered.x", floats * 4, Memory::Device)?,
             args: Buffer::new(
                 ctx,
@@ -257,7 +281,7 @@ impl LayeredMlp {
         let slice = self.slice();
         let n_slices = fwd.n_samples.max(1).div_ceil(slice);
         let live = compacted.as_ref().map_or(z, |c| c.live);
-        let n_gx = self.gx.len() as u32;
+        let n_gx = self.n_gx;
         let batch = (MAX_SLICE_ARGS as u32 / n_gx).max(1);
         let compacted_flag = u32::from(compacted.is_some());
         let mut ep = MlpFwdEncodePush {
@@ -282,23 +306,19 @@ impl LayeredMlp {
             let first = s * slice;
             ep.first = first;
             hp.first = first;
-            // The grid of dispatch extent `gx` for this slice.
-            let grid = |gx: u32| -> Grid {
+            // This slice's grid of the dispatch extent in `slot`.
+            let grid = |slot: u32| -> Grid {
                 match &compacted {
                     None => {
                         let tiles = (fwd.n_samples - first).div_ceil(64).min(SLICE_TILES);
-                        Grid::Direct([gx, tiles, 1])
+                        Grid::Direct([self.gx[slot as usize], tiles, 1])
                     }
-                    Some(_) => {
-                        let g = self.gx.iter().position(|&x| x == gx).unwrap_or(0) as u32;
-                        Grid::At(((s % batch) * n_gx + g) as u64 * 12)
-                    }
+                    Some(_) => Grid::At(((s % batch) * n_gx + slot) as u64 * 12),
                 }
             };
             if let (Some(c), 0) = (&compacted, s % batch) {
                 let n = batch.min(n_slices - s);
-                let mut gxs = [0u32; 8];
-                gxs[..self.gx.len()].copy_from_slice(&self.gx);
+                let gxs = self.gx;
                 let ap = DispatchArgsSlicesPush {
                     slice0: s,
                     n_slices: n,
@@ -321,9 +341,9 @@ impl LayeredMlp {
                 ("live", live),
                 ("x", &self.x),
             ];
-            self.dispatch(rec, enc, &bind, &ep, grid(1))?;
+            self.dispatch(rec, enc, &bind, &ep, grid(0))?;
             for st in &steps {
-                let pipe = &self.layers[&st.spec];
+                let pipe = &self.layers[st.pipe];
                 let push = MlpFwdLayerPush {
                     rows: self.rows.total,
                     ..st.push
@@ -333,11 +353,11 @@ impl LayeredMlp {
                     pipe,
                     &[("params", params), ("x", &self.x)],
                     &push,
-                    grid(st.gx),
+                    grid(st.slot),
                 )?;
             }
             let bind = [("x", &self.x), ("live", live), ("raw", raw)];
-            self.dispatch(rec, &self.head, &bind, &hp, grid(1))?;
+            self.dispatch(rec, &self.head, &bind, &hp, grid(0))?;
         }
         Ok(())
     }
@@ -354,6 +374,20 @@ impl LayeredMlp {
             Grid::Direct(g) => rec.dispatch(pipe, bind, push, g),
             Grid::At(offset) => rec.dispatch_indirect_at(pipe, bind, push, &self.args, offset),
         }
+    }
+
+    /// Outputs one invocation of `mlp_fwd_layer` computes (its widest layer's).
+    pub fn outputs_per_invocation(&self) -> u32 {
+        self.steps().map(|s| 4 * s.spec.blocks).max().unwrap_or(0)
+    }
+
+    /// The widest input of a layer: every one of its multiply-adds is one straight line.
+    pub fn widest_input(&self) -> u32 {
+        self.steps().map(|s| s.spec.n0 + s.spec.n1).max().unwrap_or(0)
+    }
+
+    fn steps(&self) -> impl Iterator<Item = &Step> {
+        self.nets.iter().flat_map(|n| n.sigma.iter().chain(&n.colour))
     }
 
     /// The MLP path in words (for `info`/`bench`).
