@@ -38,7 +38,11 @@ fn same(ctx: &TestGpu, model: &Model, rays: &Rays, opts: &RenderOptions, what: &
 #[test]
 fn layered_equals_fused_bit_for_bit() {
     let Some(ctx) = gpu() else { return };
-    if !has_layered_driver(&ctx, "the layered MLP against the fused kernel") {
+    if !has_layered_driver(
+        &ctx,
+        "layered_equals_fused_bit_for_bit",
+        "the layered MLP against the fused kernel",
+    ) {
         return;
     }
     // The official-trained tiny model on 1,383 rays: 48 fine samples per ray, so the fine
@@ -73,17 +77,26 @@ fn layered_equals_fused_bit_for_bit() {
         ..Default::default()
     };
     same(&ctx, &paper, &demo_rays(97), &opts, "paper");
-    // The default picks the layered path on this driver.
-    let r = Renderer::new(&ctx, &model, &RenderOptions::default()).expect("renderer");
-    assert!(r.mlp_path().starts_with("layered"), "{}", r.mlp_path());
+    // The default picks the layered path on a CPU driver it is for.
+    if MlpChoice::Auto.layered(ctx.info()) {
+        let r = Renderer::new(&ctx, &model, &RenderOptions::default()).expect("renderer");
+        assert!(r.mlp_path().starts_with("layered"), "{}", r.mlp_path());
+    }
+    let layered = RenderOptions {
+        mlp: MlpChoice::Layered,
+        ..Default::default()
+    };
+    let r = Renderer::new(&ctx, &model, &layered).expect("renderer");
     // What bench reports of it: one sample per invocation, 16 outputs (the tiny model's layers
     // are wider than 16), the widest input unrolled whole: the view layer's (the 256-wide
     // remap and the direction's encoding; the tiny model has no wider skip layer).
     let p = nerfpp::job::bench::MlpPath::of(&r);
     let cfg = &model.config;
     let view_layer = nerfpp::model::REMAP_WIDTH + cfg.dir_embed_dim();
-    assert!(cfg.volumes().iter().all(|&v| (0..cfg.netdepth)
-        .all(|l| cfg.base_in_dim(v, l) <= view_layer)));
+    assert!(cfg
+        .volumes()
+        .iter()
+        .all(|&v| (0..cfg.netdepth).all(|l| cfg.base_in_dim(v, l) <= view_layer)));
     assert_eq!(
         (p.samples_per_invocation, p.outputs_per_tile, p.unroll),
         (1, 16, view_layer as u32),
@@ -94,7 +107,11 @@ fn layered_equals_fused_bit_for_bit() {
 #[test]
 fn layered_compacted_equals_fused_bit_for_bit() {
     let Some(ctx) = gpu() else { return };
-    if !has_layered_driver(&ctx, "the compacted layered MLP against the fused kernel") {
+    if !has_layered_driver(
+        &ctx,
+        "layered_compacted_equals_fused_bit_for_bit",
+        "the compacted layered MLP against the fused kernel",
+    ) {
         return;
     }
     let model = Model::load(&demo_model_path()).expect("demo model");

@@ -7,34 +7,10 @@
 //! `VK_DRIVER_FILES` is the user's choice and is kept too. `info`, `bench`, `render.json` and
 //! `train.json` name the driver that ran.
 
-use std::ffi::OsString;
-use std::path::{Path, PathBuf};
+use nerfpp::gpu::NewerMesa;
 
 /// Set in the environment of the process run through the newer Mesa (so it does not try again).
 const ACTIVE: &str = "NERFPP_LAVAPIPE_ACTIVE";
-
-/// The prepared newer Mesa: its root and ICD file.
-struct Prepared {
-    lib: PathBuf,
-    icd: PathBuf,
-    layers: PathBuf,
-}
-
-fn prepared() -> Option<Prepared> {
-    let dir = match std::env::var_os("NERFPP_MESA_NEXT").filter(|d| !d.is_empty()) {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(std::env::var_os("HOME")?).join(".cache/nerfpp-mesa-next"),
-    };
-    // `ready` holds the pin it was made from; the files below exist once it is written.
-    std::fs::metadata(dir.join("ready")).ok()?;
-    let root = dir.join("root");
-    let p = Prepared {
-        lib: root.join("usr/lib/x86_64-linux-gnu"),
-        icd: dir.join("lvp_icd.json"),
-        layers: root.join("usr/share/vulkan/explicit_layer.d"),
-    };
-    (p.lib.join("ld-linux-x86-64.so.2").is_file() && p.icd.is_file()).then_some(p)
-}
 
 /// Why the system's driver stays, or None where the newer lavapipe should run.
 fn reason_to_stay() -> Option<String> {
@@ -73,7 +49,9 @@ fn reason_to_stay() -> Option<String> {
 /// the module's docs); returns where it stays (nothing prepared, a GPU, a choice, or a failed
 /// exec, which is logged).
 pub fn run_on_newest() {
-    let Some(p) = prepared() else { return };
+    let Some(p) = NewerMesa::prepared() else {
+        return;
+    };
     if let Some(why) = reason_to_stay() {
         log::info!("lavapipe: the system's driver ({why})");
         return;
@@ -81,23 +59,14 @@ pub fn run_on_newest() {
     let Ok(exe) = std::env::current_exe() else {
         return;
     };
-    let err = exec(&p, &exe, std::env::args_os().skip(1).collect());
+    use std::os::unix::process::CommandExt as _;
+    let err = p
+        .command(&exe)
+        .args(std::env::args_os().skip(1))
+        .env(ACTIVE, "1")
+        .exec();
     log::warn!(
         "lavapipe: could not run on the newer Mesa in {} ({err}); the system's driver instead",
         p.lib.display()
     );
-}
-
-fn exec(p: &Prepared, exe: &Path, args: Vec<OsString>) -> std::io::Error {
-    use std::os::unix::process::CommandExt as _;
-    std::process::Command::new(p.lib.join("ld-linux-x86-64.so.2"))
-        .arg("--library-path")
-        .arg(&p.lib)
-        .arg(exe)
-        .args(args)
-        .env("VK_DRIVER_FILES", &p.icd)
-        .env("VK_ICD_FILENAMES", &p.icd)
-        .env("VK_LAYER_PATH", &p.layers)
-        .env(ACTIVE, "1")
-        .exec()
 }

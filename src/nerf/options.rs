@@ -286,17 +286,11 @@ impl CpuDriver {
         if info.kind != "CPU" {
             return None;
         }
-        Some(match mesa_major(&info.driver) {
+        Some(match crate::gpu::mesa_major(&info.driver) {
             Some(major) if major >= 26 && info.driver.contains("llvmpipe") => Self::Llvmpipe26,
             _ => Self::Other,
         })
     }
-}
-
-/// The major version in a driver string such as "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)".
-pub(crate) fn mesa_major(driver: &str) -> Option<u32> {
-    let rest = &driver[driver.find("Mesa ")? + 5..];
-    rest.split('.').next()?.parse().ok()
 }
 
 /// Checks the leaving-out options: thresholds in range, a grid resolution the grid accepts.
@@ -432,6 +426,7 @@ mod tests {
     fn mlp_tile_defaults_follow_the_driver() {
         let old = "llvmpipe Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)";
         let new = "llvmpipe Mesa 26.2.6-1 (LLVM 22.1.0)";
+        let mesa_major = crate::gpu::mesa_major;
         assert_eq!(mesa_major(old), Some(25));
         assert_eq!(mesa_major(new), Some(26));
         assert_eq!(mesa_major("NVIDIA 580.95.05"), None);

@@ -24,11 +24,7 @@ fn info_driver(env: &[(&str, Option<&str>)]) -> String {
 #[test]
 fn info_runs_on_the_newest_prepared_lavapipe() {
     let Some(ctx) = gpu() else { return };
-    let home = std::env::var_os("HOME").map(std::path::PathBuf::from);
-    let dir = std::env::var_os("NERFPP_MESA_NEXT")
-        .map(std::path::PathBuf::from)
-        .or_else(|| home.map(|h| h.join(".cache/nerfpp-mesa-next")));
-    if !dir.is_some_and(|d| d.join("ready").is_file()) {
+    if nerfpp::gpu::NewerMesa::prepared().is_none() {
         skip(
             "NERFPP_REQUIRE_GPU",
             "the newer lavapipe is not prepared (.ci/install-deps prepares it)",
@@ -43,13 +39,7 @@ fn info_runs_on_the_newest_prepared_lavapipe() {
     }
     let system = info_driver(&[("NERFPP_LAVAPIPE", Some("system"))]);
     let newest = info_driver(&[("NERFPP_LAVAPIPE", None)]);
-    let major = |l: &str| -> u32 {
-        let rest = &l[l.find("Mesa ").expect("Mesa") + 5..];
-        rest.split('.')
-            .next()
-            .and_then(|m| m.parse().ok())
-            .expect("a version")
-    };
+    let major = |l: &str| nerfpp::gpu::mesa_major(l).expect("a Mesa version");
     if nerfpp::nerf::MlpChoice::Auto.layered(ctx.info()) {
         // The system's lavapipe is current: it stays.
         assert_eq!(newest, system);

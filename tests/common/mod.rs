@@ -516,23 +516,59 @@ pub fn named_gradients(t: &nerfpp::nerf::train_step::Trainer) -> Vec<(String, Ve
         .collect()
 }
 
-/// Whether `ctx`'s driver runs the layered MLP by default (Mesa ≥ 26 llvmpipe; Mesa 25 takes
-/// minutes to compile it); where not, records the skip of `what` (a failure under
-/// NERFPP_REQUIRE_LAYERED=1, which the newer-lavapipe leg of CI sets).
-pub fn has_layered_driver(ctx: &nerfpp::gpu::Context, what: &str) -> bool {
-    if nerfpp::nerf::MlpChoice::Auto.layered(ctx.info()) {
+/// Whether test `test` (its name, for `--exact`) of the layered MLP goes on here: on a GPU,
+/// or on a CPU driver that runs the layered MLP by default (Mesa ≥ 26 llvmpipe; Mesa 25 takes
+/// minutes to compile it). On an older lavapipe with the newer one prepared, the test runs
+/// again whole on that one (a failure there fails it here); else the skip of `what` is
+/// recorded (a failure under NERFPP_REQUIRE_GPU=1 or NERFPP_REQUIRE_LAYERED=1, which CI sets).
+pub fn has_layered_driver(ctx: &nerfpp::gpu::Context, test: &str, what: &str) -> bool {
+    if ctx.info().kind != "CPU" || nerfpp::nerf::MlpChoice::Auto.layered(ctx.info()) {
         return true;
     }
+    let here = format!("{} ({})", ctx.info().name, ctx.info().driver);
+    // On an older lavapipe, the test runs again, whole, on the prepared newer one.
+    if std::env::var_os(ON_NEWER_MESA).is_none() {
+        if let Some(mesa) = nerfpp::gpu::NewerMesa::prepared() {
+            let exe = std::env::current_exe().expect("the test binary");
+            let out = mesa
+                .command(&exe)
+                .args(["--exact", test, "--nocapture", "--test-threads=1"])
+                .env(ON_NEWER_MESA, "1")
+                .env("NERFPP_REQUIRE_LAYERED", "1")
+                .env("NERFPP_REQUIRE_GPU", "1")
+                .output()
+                .expect("run the test on the newer lavapipe");
+            let text = String::from_utf8_lossy(&out.stdout).into_owned()
+                + &String::from_utf8_lossy(&out.stderr);
+            assert!(
+                out.status.success() && text.contains("1 passed"),
+                "{test} on the newer lavapipe in {} ({}):\n{text}",
+                mesa.lib.display(),
+                out.status
+            );
+            eprintln!(
+                "{here}: {what} ran on the newer lavapipe in {}",
+                mesa.lib.display()
+            );
+            return false;
+        }
+    }
+    // Where the suite must run every check (CI), a driver the layered MLP is not for and no
+    // newer lavapipe prepared is a failure.
+    let required = if env_flag("NERFPP_REQUIRE_LAYERED") {
+        "NERFPP_REQUIRE_LAYERED"
+    } else {
+        "NERFPP_REQUIRE_GPU"
+    };
     skip(
-        "NERFPP_REQUIRE_LAYERED",
-        &format!(
-            "{} ({}): not a driver the layered MLP is for; {what} not run",
-            ctx.info().name,
-            ctx.info().driver
-        ),
+        required,
+        &format!("{here}: not a driver the layered MLP is for, and no newer lavapipe prepared (.ci/install-deps prepares it); {what} not run"),
     );
     false
 }
+
+/// Set in a test run again on the newer lavapipe by [`has_layered_driver`].
+const ON_NEWER_MESA: &str = "NERFPP_TEST_ON_NEWER_MESA";
 
 /// Every `step`-th ray of the built-in scene's first camera-path view.
 pub fn demo_rays(step: usize) -> nerfpp::rays::Rays {

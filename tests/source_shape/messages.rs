@@ -9,8 +9,9 @@ use proc_macro2::{Delimiter, TokenStream, TokenTree};
 use super::{root, rs_files};
 
 /// Library files allowed to spell flags: a knob set's command-line form, which `render.json`
-/// records as the set's name (`Knobs::flags`, `Knobs::from_flags`).
-const ALLOWED: &[&str] = &["src/nerf/fast.rs"];
+/// records as the set's name (`Knobs::flags`, `Knobs::from_flags`); the command line of
+/// another program (the newer Mesa's dynamic loader, `NewerMesa::command`).
+const ALLOWED: &[&str] = &["src/nerf/fast.rs", "src/gpu/newer_mesa.rs"];
 
 /// Whether `text` holds a flag: `--` and a lower-case letter, not inside a longer run of dashes
 /// or a word.

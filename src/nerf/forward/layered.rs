@@ -383,11 +383,16 @@ impl LayeredMlp {
 
     /// The widest input of a layer: every one of its multiply-adds is one straight line.
     pub fn widest_input(&self) -> u32 {
-        self.steps().map(|s| s.spec.n0 + s.spec.n1).max().unwrap_or(0)
+        self.steps()
+            .map(|s| s.spec.n0 + s.spec.n1)
+            .max()
+            .unwrap_or(0)
     }
 
     fn steps(&self) -> impl Iterator<Item = &Step> {
-        self.nets.iter().flat_map(|n| n.sigma.iter().chain(&n.colour))
+        self.nets
+            .iter()
+            .flat_map(|n| n.sigma.iter().chain(&n.colour))
     }
 
     /// The MLP path in words (for `info`/`bench`).
