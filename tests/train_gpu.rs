@@ -208,8 +208,9 @@ fn coopmat_backward_matches_portable_within_the_fp16_budget() {
 /// A step recorded in chunks of rays (`--train-chunk`) gives the gradient of the whole step bit
 /// for bit, and the same losses: the training sampling's random stream is keyed by the ray's
 /// index in the step, the loss is the step's mean, the weight gradients' sample blocks end at
-/// chunk boundaries and the chunks add up in order. Tiny at chunks of one quantum, three
-/// (the last chunk partial) and the automatic one; paper (a quantum of 1) at 1 and 2 rays.
+/// chunk boundaries and the chunks add up in order. Tiny (128 rays) at chunks of one quantum,
+/// three (the last chunk partial) and the automatic one; paper (6 rays, a quantum of 2) at 2
+/// and 4 rays (the last chunk partial).
 /// Both portable backward tiles give the same gradient bit for bit, too.
 /// Then the chunk's bad inputs: 0, not a multiple of the quantum, larger than the step.
 #[test]
@@ -217,10 +218,21 @@ fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
     use nerfpp::nerf::train_step::TrainChunk;
     let Some(ctx) = gpu() else { return };
     let g = load_json("grad_tiny.json");
-    let rays = json_rays(&g["rays"], 1e-4);
+    // The oracle's rays four times over (each copy is sampled apart: the stream is keyed by
+    // the ray's index), so that tiny's quantum (32 rays) splits the step into several chunks.
+    let once = json_rays(&g["rays"], 1e-4);
+    let rays = nerfpp::rays::Rays {
+        origin: once.origin.repeat(4),
+        dir: once.dir.repeat(4),
+        min_depth: once.min_depth.repeat(4),
+    };
     let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let target: Vec<[f32; 3]> = vec3(&g["rgb_target"]).iter().map(f).collect();
-    for (cfg, n) in [("tiny", rays.len()), ("paper", 5)] {
+    let target: Vec<[f32; 3]> = vec3(&g["rgb_target"])
+        .iter()
+        .map(f)
+        .collect::<Vec<_>>()
+        .repeat(4);
+    for (cfg, n) in [("tiny", rays.len()), ("paper", 6)] {
         let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
         let rays = rays.slice(0, n);
         let target = &target[..n];

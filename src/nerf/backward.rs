@@ -62,10 +62,12 @@ impl BackwardTile {
 }
 /// Chunks of samples per wgrad pass: the capacity of the partial-sum buffer (split-K).
 pub const WGRAD_MAX_CHUNKS: u32 = 64;
-/// Bytes of activation + gradient records per wgrad chunk: small enough that a chunk stays in
-/// a CPU core's L2 while every tile of the layer reads it (measured on llvmpipe: reading each
-/// sample's records once per tile straight from memory made wgrad 2x slower).
-const WGRAD_CHUNK_BYTES: usize = 512 << 10;
+/// Bytes of activation + gradient records per wgrad chunk (at most 1024 samples). Each chunk
+/// leaves one partial sum per weight for `wgrad_reduce` to add, so small chunks trade cache
+/// locality for reduce work: on llvmpipe (2 cores, training step + Adam, three rounds side by
+/// side, docs/PERFORMANCE.md) 4 MiB against 512 KiB gave tiny at 1024 rays +15-49 % on Mesa 25
+/// and no change on Mesa 26, paper at 64 rays +0-60 % on Mesa 25 and +33-80 % on Mesa 26.
+const WGRAD_CHUNK_BYTES: usize = 4 << 20;
 /// Samples per mlp_bwd_coopmat workgroup (its `TILE_M`, from the ABI header).
 pub const BWD_COOPMAT_TILE: u32 = crate::abi::render::BWD_COOPMAT_TILE_M as u32;
 /// Outputs × input columns of one wgrad_coopmat workgroup (its `TM`, `TN`, from the ABI header).
@@ -84,12 +86,18 @@ pub fn wgrad_kernel(subgroup_size: u32) -> &'static crate::kernels::Kernel {
     }
 }
 
-/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample: a power of two
-/// (so that a training step split into chunks of rays splits at block boundaries, see
-/// `Trainer::chunk_quantum`).
-pub fn wgrad_chunk_samples(rec: u32, grec: u32) -> u32 {
+/// Rays' worth of samples a wgrad chunk holds at most: a level of few samples per ray (8)
+/// keeps a chunk quantum of 16 rays instead of 128.
+const WGRAD_CHUNK_RAYS: usize = 16;
+
+/// Samples per wgrad chunk for records of `rec` + `grec` floats per sample at a level of
+/// `samples_per_ray` samples per ray: a power of two (so that a training step split into chunks
+/// of rays splits at block boundaries, see `Trainer::chunk_quantum`).
+pub fn wgrad_chunk_samples(rec: u32, grec: u32, samples_per_ray: usize) -> u32 {
     let per_sample = 4 * (rec as usize + grec as usize);
-    let s = (WGRAD_CHUNK_BYTES / per_sample).clamp(16, 1024) as u32;
+    let s = (WGRAD_CHUNK_BYTES / per_sample)
+        .min(WGRAD_CHUNK_RAYS * samples_per_ray)
+        .clamp(16, 1024) as u32;
     1 << (31 - s.leading_zeros())
 }
 
@@ -198,7 +206,7 @@ pub fn record_level_backward<'a>(
             ..Default::default()
         };
         record_mlp_bwd(rec, pipes, io, weights, r, vol as usize, &mp)?;
-        record_wgrad(rec, pipes, io, r, vol as usize, &mp)?;
+        record_wgrad(rec, pipes, io, r, vol as usize, &mp, n_s)?;
     }
     Ok(())
 }
@@ -307,9 +315,10 @@ fn record_wgrad<'a>(
     r: &VolumeRecords<'a>,
     v: usize,
     mp: &MlpBwdPush,
+    samples_per_ray: usize,
 ) -> Result<(), GpuError> {
     let desc = &io.nets_host[mp.net as usize];
-    let chunk = wgrad_chunk_samples(r.rec, r.grec_stride);
+    let chunk = wgrad_chunk_samples(r.rec, r.grec_stride, samples_per_ray);
     let chunks = mp.n_samples.div_ceil(chunk);
     for li in 0..(desc.n_base as usize + 4) {
         let l = &desc.layers[li];

@@ -53,7 +53,7 @@ impl Trainer {
                 .into_iter()
                 .take(cfg.volumes().len())
             {
-                let block = wgrad_chunk_samples(r, g) as usize;
+                let block = wgrad_chunk_samples(r, g, cfg.samples_at(m)) as usize;
                 q = q.max(block / gcd(block, cfg.samples_at(m)));
             }
         }
