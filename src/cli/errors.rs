@@ -26,6 +26,8 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::MlpUnroll => "--mlp-unroll",
         Setting::Rays => "--rays",
         Setting::TrainChunk => "--train-chunk",
+        Setting::SumGroups => "--sum-groups",
+        Setting::Devices => "--devices",
         Setting::Lr => "--lr",
         Setting::Iters => "--iters",
         Setting::Minutes => "--minutes",

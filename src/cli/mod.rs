@@ -8,6 +8,7 @@ use clap::{Args, Parser, Subcommand};
 pub mod bench;
 mod bench_suite;
 pub mod demo;
+mod devices;
 pub mod errors;
 pub mod eval;
 pub mod import_model;
@@ -185,6 +186,24 @@ pub struct TrainArgs {
     /// May change on --resume.
     #[arg(long, value_name = "RAYS")]
     pub train_chunk: Option<usize>,
+    /// Devices every step is spread over (data-parallel): indices or names as `nerfpp info`
+    /// lists them, comma-separated (one named twice is two logical devices on it), or `all`.
+    /// Each step's gradient is summed in --sum-groups groups, so the model is the same, bit for
+    /// bit, on any number of devices of one kind, and a run may resume on another number. The
+    /// first device holds the optimiser and renders the test views. Default: --device alone.
+    #[arg(
+        long,
+        env = "NERFPP_DEVICES",
+        value_name = "LIST",
+        conflicts_with = "device"
+    )]
+    pub devices: Option<String>,
+    /// Groups a step's rays are cut into, each group's gradient summed from zero and the groups
+    /// added in order (the sum --devices spreads; each device takes whole groups, in proportion
+    /// to its measured speed). Default: 1, or the number of --devices for a new run. Recorded
+    /// in train.json; a resume keeps it. At most --rays over the model's weight-gradient block.
+    #[arg(long, value_name = "N")]
+    pub sum_groups: Option<usize>,
     /// A bounded scene: no background network; the foreground is composited over this constant
     /// colour (white, black or r,g,b in [0, 1]), and RGBA training images over the same colour.
     /// Such a run also trains with the occupancy grid unless --grid says otherwise (64³ from step
@@ -338,18 +357,6 @@ pub struct DeviceArgs {
     /// Enable the Khronos validation layer (needs vulkan-validationlayers).
     #[arg(long, env = "NERFPP_VALIDATION", global = true, action = clap::ArgAction::SetTrue, value_parser = clap::builder::BoolishValueParser::new())]
     pub validation: bool,
-}
-
-impl DeviceArgs {
-    pub fn context(&self) -> anyhow::Result<nerfpp::gpu::Context> {
-        use anyhow::Context as _;
-        // The fault-handling variables (memory limit, timeout, injection) come from the
-        // environment; the flags override device and validation.
-        let mut desc = nerfpp::gpu::ContextDesc::from_env()?;
-        desc.device = self.device.clone();
-        desc.validation = self.validation;
-        nerfpp::gpu::Context::new(&desc).context("cannot open the Vulkan device")
-    }
 }
 
 #[derive(Args, Debug)]

@@ -23,7 +23,15 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         },
     };
     let data = job.images()?;
-    let ctx = a.device.context()?;
+    let ctxs = match &a.devices {
+        Some(list) => a.device.contexts(list)?,
+        None => vec![a.device.context()?],
+    };
+    let ctx = ctxs[0].clone();
+    // A new run on several devices sums its steps in one group per device unless told.
+    if a.sum_groups.is_none() && !continues_a_run(&a) && job.config.sum_groups == 1 {
+        job.config.sum_groups = ctxs.len();
+    }
     // A new run with a time budget and no --preset: the preset that budget suits here.
     if let Some(minutes) = a.minutes.filter(|_| picks_preset(&a)) {
         let pick = nerfpp::train::pick_preset(&ctx, minutes, a.mlp.into())
@@ -49,7 +57,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let mut last_test = None;
     let mut last_step = 0u64;
-    let model = job.run(&ctx, &data, &mut |r| {
+    let model = job.run_on(&ctxs, &data, &mut |r| {
         last_step = r.step;
         if r.test_psnr.is_some() {
             last_test = r.test_psnr;
@@ -178,6 +186,9 @@ fn with_config_file(cfg: TrainConfig, p: &std::path::Path) -> anyhow::Result<Tra
 fn apply_flags(cfg: &mut TrainConfig, a: &TrainArgs) -> anyhow::Result<()> {
     if let Some(v) = a.iters {
         cfg.iters = Some(v);
+    }
+    if let Some(v) = a.sum_groups {
+        cfg.sum_groups = v;
     }
     if let Some(v) = a.rays {
         cfg.n_rand = v;

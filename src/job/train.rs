@@ -76,4 +76,23 @@ impl Training {
             on_step,
         )?)
     }
+
+    /// [`Training::run`] with every step spread over `ctxs` (the first holds the optimiser;
+    /// see [`crate::train::run_on`]).
+    pub fn run_on(
+        &self,
+        ctxs: &[crate::gpu::Context],
+        (images, test): &(Vec<TrainImage>, Option<TrainImage>),
+        on_step: &mut dyn FnMut(&StepReport),
+    ) -> Result<Model, JobError> {
+        Ok(crate::train::run_on(
+            ctxs,
+            &self.config,
+            images,
+            test.as_ref(),
+            &self.out,
+            &self.options,
+            on_step,
+        )?)
+    }
 }

@@ -24,6 +24,10 @@ pub enum Setting {
     MlpUnroll,
     Rays,
     TrainChunk,
+    /// Groups a data-parallel step is cut into (the gradient sum's definition).
+    SumGroups,
+    /// The devices a step is spread over.
+    Devices,
     Lr,
     Iters,
     Minutes,
@@ -70,6 +74,8 @@ impl Setting {
             Setting::MlpUnroll => "mlp_unroll",
             Setting::Rays => "n_rand",
             Setting::TrainChunk => "train_chunk",
+            Setting::SumGroups => "sum_groups",
+            Setting::Devices => "devices",
             Setting::Lr => "lr",
             Setting::Iters => "iters",
             Setting::Minutes => "minutes",

@@ -8,6 +8,7 @@ pub mod adam;
 pub mod backward;
 pub mod check;
 pub mod coopmat;
+pub mod data_parallel;
 pub mod error;
 pub mod fast;
 pub mod forward;

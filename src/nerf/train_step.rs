@@ -23,6 +23,7 @@ mod record;
 mod workspace;
 
 pub use chunk::{TrainChunk, CHUNK_MEMORY, CHUNK_SECONDS};
+pub use record::RangePass;
 use workspace::TrainWorkspace;
 
 struct Pipes {
@@ -318,16 +319,22 @@ impl Trainer {
     /// The share of the last step's samples its forward evaluated (1 without a grid).
     pub fn evaluated_share(&self) -> f64 {
         let evaluated = self.evaluated.iter().flatten().sum::<u64>() as f64;
-        let held = self.config.volumes().len()
-            * self.last_rays
-            * (0..self.config.cascade_samples.len())
-                .map(|m| self.config.samples_at(m))
-                .sum::<usize>();
+        let held = self.held_samples(self.last_rays);
         if held == 0 {
             1.0
         } else {
             evaluated / held as f64
         }
+    }
+
+    /// Samples a step of `rays` rays holds over every level and volume (all evaluated without
+    /// a grid).
+    pub fn held_samples(&self, rays: usize) -> usize {
+        self.config.volumes().len()
+            * rays
+            * (0..self.config.cascade_samples.len())
+                .map(|m| self.config.samples_at(m))
+                .sum::<usize>()
     }
 
     /// The cooperative-matrix backward's fp16 weight arena as of the last gradient pass (raw
@@ -376,6 +383,43 @@ impl Trainer {
             &self.grads.download::<[f32; 4]>(self.arena_len)?,
             &self.nets_host,
         ))
+    }
+
+    /// The gradient arena as it stands (the fp32 arena layout, [`Trainer::model`]'s order).
+    pub fn gradient_arena(&self) -> Result<Vec<[f32; 4]>, GpuError> {
+        self.grads.download(self.arena_len)
+    }
+
+    /// Replaces the gradient arena (a step's gradient added up elsewhere, for
+    /// [`Trainer::adam_step`]).
+    pub fn set_gradient_arena(&mut self, grads: &[[f32; 4]]) -> Result<(), RenderError> {
+        self.check_arena(grads.len(), "gradient arena entries")?;
+        Ok(self.grads.upload(grads)?)
+    }
+
+    /// The parameter arena as it stands.
+    pub fn param_arena(&self) -> Result<Vec<[f32; 4]>, GpuError> {
+        self.params.download(self.arena_len)
+    }
+
+    /// Replaces the parameters (another device's after its Adam step); the step count follows.
+    pub fn set_param_arena(&mut self, params: &[[f32; 4]], step: u32) -> Result<(), RenderError> {
+        self.check_arena(params.len(), "parameter arena entries")?;
+        self.params.upload(params)?;
+        self.step = step;
+        Ok(())
+    }
+
+    fn check_arena(&self, got: usize, what: &'static str) -> Result<(), RenderError> {
+        if got == self.arena_len {
+            Ok(())
+        } else {
+            Err(RenderError::Mismatch {
+                what,
+                got,
+                want: self.arena_len,
+            })
+        }
     }
 
     /// The current parameters.

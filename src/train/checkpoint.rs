@@ -337,8 +337,13 @@ pub fn resume_config(
     saved_path: &Path,
 ) -> Result<(TrainConfig, Vec<String>), RenderError> {
     let mut notes = Vec::new();
-    let fixed: [(&str, String, String); 11] = [
+    let fixed: [(&str, String, String); 12] = [
         ("preset", saved.preset.clone(), requested.preset.clone()),
+        (
+            "sum_groups",
+            saved.sum_groups.to_string(),
+            requested.sum_groups.to_string(),
+        ),
         (
             "model",
             format!("{:?}", saved.model),

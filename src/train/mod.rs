@@ -12,6 +12,7 @@ mod checkpoint;
 mod curves;
 mod optim_file;
 mod pick;
+mod report;
 mod run;
 mod written;
 
@@ -23,7 +24,7 @@ pub use curves::{draw_curves, read_curves, Curves};
 pub use optim_file::{load_grid, load_optimizer, optimizer_clock};
 pub use pick::{pick_for, pick_preset, PresetPick, PICK_RAYS};
 pub use run::{
-    batch, init_model, load_images, occupancy_of, run, test_psnr, LoopOptions, StepReport,
+    batch, init_model, load_images, occupancy_of, run, run_on, test_psnr, LoopOptions, StepReport,
     TrainImage, TEST_RAYS,
 };
 
@@ -85,6 +86,12 @@ pub struct TrainConfig {
     /// Samples per ray and segment of early ray termination.
     #[serde(default = "default_segment")]
     pub segment: u32,
+    /// Groups a step's rays are cut into, each group's gradient summed from zero and the
+    /// groups added in order: the sum a data-parallel run spreads over its devices
+    /// ([`crate::nerf::data_parallel`]), so a run's model depends on this, not on how many
+    /// devices ran it. 1 (runs of an older nerfpp): the whole step, one device.
+    #[serde(default = "one_group", skip_serializing_if = "is_one_group")]
+    pub sum_groups: usize,
     /// What the run depends on beyond these settings, recorded when it starts (runs of an
     /// older nerfpp: nothing); a resume checks it ([`RunRecord::check_resume`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -191,6 +198,14 @@ pub fn dataset_sha256<'a>(
 }
 
 pub use crate::model::hex;
+
+fn one_group() -> usize {
+    1
+}
+
+fn is_one_group(n: &usize) -> bool {
+    *n == 1
+}
 
 fn default_segment() -> u32 {
     16
@@ -422,6 +437,7 @@ impl TrainConfig {
             grid: GridConfig::default(),
             early_stop: 0.0,
             segment: default_segment(),
+            sum_groups: 1,
         })
     }
 
@@ -454,6 +470,13 @@ impl TrainConfig {
     /// Checks the settings a run cannot start with.
     pub fn validate(&self) -> Result<(), RenderError> {
         let bad = |s: Setting, v: String, why: &str| Err(RenderError::setting(s, v, why));
+        if self.sum_groups == 0 {
+            return bad(
+                Setting::SumGroups,
+                "0".into(),
+                "a step is at least one group",
+            );
+        }
         if self.n_rand == 0 {
             return bad(
                 Setting::Rays,

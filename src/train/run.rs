@@ -2,11 +2,10 @@
 
 use std::path::Path;
 
-use serde::Serialize;
-
 use crate::model::{Model, SplitMix64};
-use crate::nerf::train_step::{AdamConfig, Trainer};
-use crate::nerf::RenderError;
+use crate::nerf::data_parallel::DataParallel;
+use crate::nerf::train_step::AdamConfig;
+use crate::nerf::{RenderError, Setting};
 use crate::rays::Rays;
 use crate::scene::dataset::View;
 
@@ -14,6 +13,7 @@ use super::checkpoint::{
     load_checkpoint, resume_config, save_checkpoint, saved_config, truncate_metrics, RunPaths,
 };
 use super::curves::draw_curves;
+pub use super::report::{LoopOptions, StepReport};
 use super::{RaySource, RunRecord, TrainConfig};
 
 /// One training image in memory.
@@ -98,49 +98,6 @@ pub fn init_model(cfg: &TrainConfig) -> Model {
     m
 }
 
-/// What one iteration reports (also one line of `metrics.jsonl`).
-#[derive(Clone, Debug, Serialize)]
-pub struct StepReport {
-    pub step: u64,
-    pub seconds: f64,
-    pub loss: Vec<f64>,
-    pub psnr: Vec<f64>,
-    pub lr: f64,
-    pub rays_per_s: f64,
-    /// Rays per submission of this step ([`Trainer::chunk_rays`]).
-    pub chunk: usize,
-    /// Share of the step's samples its forward evaluated (below 1 with an occupancy grid).
-    pub evaluated: f64,
-    /// Seconds the test evaluations of this leg took so far (off the `--minutes` clock;
-    /// `seconds` is wall-clock and includes them).
-    pub eval_seconds: f64,
-    /// The run's training clock after this step: every leg's seconds less their test
-    /// evaluations (what `--minutes` counts).
-    pub clock: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub test_psnr: Option<f64>,
-}
-
-/// How long to run.
-#[derive(Clone, Debug, Default)]
-pub struct LoopOptions {
-    /// Stop once the run has trained this many minutes (checkpointing first): wall-clock time
-    /// less the periodic test evaluations, summed over the run's legs (the clock is saved in
-    /// each checkpoint); the learning rate of [`super::LrDecay::Horizon`] decays to it. A
-    /// resume without it keeps the run's recorded horizon.
-    pub minutes: Option<f64>,
-    /// Stop this leg after this many steps (checkpointing first), as a scheduler's time slice
-    /// or a kill after that checkpoint would: the run's horizon stays its `iters`.
-    pub stop_after: Option<u64>,
-    /// Continue from `model.safetensors` + `optim.safetensors` in the run folder.
-    pub resume: bool,
-    /// MLP path of the weight gradients (`--mlp`; see [`Trainer::with_options`]).
-    pub mlp: crate::nerf::MlpChoice,
-    /// Rays per submission (`--train-chunk`; None: chosen from the device, see
-    /// [`crate::nerf::train_step::TrainChunk`]). Never changes the result.
-    pub train_chunk: Option<usize>,
-}
-
 /// PSNR of a rendering of `view` against its image, with the current parameters, on the fixed
 /// subset of its pixels [`TEST_RAYS`] says (all of them for images of up to 4,096 pixels).
 pub fn test_psnr(
@@ -200,8 +157,9 @@ pub const TEST_RAYS: usize = 4096;
 struct Leg {
     /// The run's settings as this leg runs them (written to train.json).
     cfg: TrainConfig,
-    /// At the checkpoint resumed (or the initial model), with its optimizer state and grid.
-    trainer: Trainer,
+    /// At the checkpoint resumed (or the initial model), with its optimizer state and grid,
+    /// on every device of the run.
+    trainer: DataParallel,
     /// The run's training clock (seconds, test evaluations off it) at the checkpoint resumed.
     clock_before: f64,
 }
@@ -209,7 +167,7 @@ struct Leg {
 /// Starts a leg of the run in `paths`: the checkpoint and settings a resume continues (checked
 /// against what it is asked for), the trainer at that step, train.json rewritten for this leg.
 fn prepare(
-    ctx: &crate::gpu::Context,
+    ctxs: &[crate::gpu::Context],
     cfg: &TrainConfig,
     images: &[TrainImage],
     test: Option<&TrainImage>,
@@ -279,10 +237,16 @@ fn prepare(
             (init_model(&cfg), None)
         }
     };
-    let mut trainer = Trainer::with_options(ctx, &model, cfg.numeric, opts.mlp)?;
+    let ctx = &ctxs[0];
+    let devices: Vec<&crate::gpu::Context> = ctxs.iter().collect();
+    let mut trainer = DataParallel::new(&devices, &model, cfg.numeric, opts.mlp, cfg.sum_groups)?;
     // What the run depends on besides its settings; a resume must match it.
     let views = images.iter().chain(test).map(|i| &i.view);
-    let record = RunRecord::of(ctx.info(), trainer.backward_path().to_string(), views);
+    let record = RunRecord::of(
+        ctx.info(),
+        trainer.primary().backward_path().to_string(),
+        views,
+    );
     if let Some(saved) = saved.as_ref().and_then(|s| s.recorded.as_ref()) {
         if let Some(w) = RunRecord::check_resume(saved, &record, &paths.config)? {
             log::warn!("{w}");
@@ -297,7 +261,7 @@ fn prepare(
         log::info!("resuming {} at step {step}", paths.dir.display());
     }
     if let Some(c) = opts.train_chunk {
-        trainer.set_chunk(crate::nerf::train_step::TrainChunk::Fixed(c))?;
+        trainer.for_each(|t| t.set_chunk(crate::nerf::train_step::TrainChunk::Fixed(c)))?;
     }
     // The batch as asked for (a step draws min(n_rand, pixels) rays), against the device.
     trainer.check_batch(cfg.n_rand)?;
@@ -306,24 +270,33 @@ fn prepare(
     }
     // A resumed run continues with the grid its checkpoint was taken with.
     trainer.set_occupancy(resumed_grid)?;
-    trainer.set_early_stop(cfg.early_stop as f32, cfg.segment)?;
-    // Off the run's clock: the kernels' first dispatch, which compiles them on some drivers
-    // (lavapipe with a cold shader cache: the tiny preset's first step took 79 s of a
-    // five-minute run on two cores). A resumed run already at its step cap has no step to warm.
-    if (trainer.step() as u64) < cfg.step_cap() {
-        let warm = std::time::Instant::now();
-        let (rays, target, seed) = batch(images, &cfg, trainer.step() as u64);
-        trainer.warm_up(&rays, &target, Some(seed))?;
-        log::info!(
-            "training kernels dispatched once in {:.1} s",
-            warm.elapsed().as_secs_f64()
-        );
-    }
+    trainer.for_each(|t| t.set_early_stop(cfg.early_stop as f32, cfg.segment))?;
+    warm_up(&mut trainer, images, &cfg)?;
     Ok(Leg {
         cfg,
         trainer,
         clock_before,
     })
+}
+
+/// Off the run's clock: the kernels' first dispatch on every device, which compiles them on
+/// some drivers (lavapipe with a cold shader cache: the tiny preset's first step took 79 s of
+/// a five-minute run on two cores). A resumed run already at its step cap has no step to warm.
+fn warm_up(
+    trainer: &mut DataParallel,
+    images: &[TrainImage],
+    cfg: &TrainConfig,
+) -> Result<(), RenderError> {
+    if (trainer.step() as u64) < cfg.step_cap() {
+        let warm = std::time::Instant::now();
+        let (rays, target, seed) = batch(images, cfg, trainer.step() as u64);
+        trainer.for_each(|t| t.warm_up(&rays, &target, Some(seed)))?;
+        log::info!(
+            "training kernels dispatched once in {:.1} s",
+            warm.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
 }
 
 /// Runs (or resumes) training into `dir` until [`TrainConfig::step_cap`] or the time budget
@@ -337,7 +310,34 @@ pub fn run(
     opts: &LoopOptions,
     on_step: &mut dyn FnMut(&StepReport),
 ) -> Result<Model, RenderError> {
+    run_on(
+        std::slice::from_ref(ctx),
+        cfg,
+        images,
+        test,
+        dir,
+        opts,
+        on_step,
+    )
+}
+
+/// [`run`] with every step spread over `ctxs` (data-parallel, [`DataParallel`]): the run's
+/// [`TrainConfig::sum_groups`] define its sums, so the same run on any number of these
+/// devices, resumed on any other number, gives the same model bit for bit. The first device
+/// holds the Adam state and renders the test evaluations.
+pub fn run_on(
+    ctxs: &[crate::gpu::Context],
+    cfg: &TrainConfig,
+    images: &[TrainImage],
+    test: Option<&TrainImage>,
+    dir: &Path,
+    opts: &LoopOptions,
+    on_step: &mut dyn FnMut(&StepReport),
+) -> Result<Model, RenderError> {
     use std::io::Write as _;
+    let ctx = ctxs.first().ok_or_else(|| {
+        RenderError::setting(Setting::Devices, "", "a run needs at least one device")
+    })?;
     let io = |p: &Path, e: std::io::Error| super::opt_err(p, e);
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     // One process per run folder: a second (a requeued job while the first still runs) is
@@ -360,7 +360,7 @@ pub fn run(
         cfg,
         mut trainer,
         clock_before,
-    } = prepare(ctx, cfg, images, test, &paths, opts)?;
+    } = prepare(ctxs, cfg, images, test, &paths, opts)?;
     let cfg = &cfg;
     // Appended in place: never through a link, never a file with another name.
     let mut log =
@@ -373,11 +373,11 @@ pub fn run(
     for step in start..last {
         let t = std::time::Instant::now();
         if cfg.grid.due(step) {
-            let grid = occupancy_of(ctx, &trainer.model()?, &cfg.grid)?;
+            let grid = occupancy_of(ctx, &trainer.primary().model()?, &cfg.grid)?;
             trainer.set_occupancy(Some(grid))?;
         }
         let (rays, target, seed) = batch(images, cfg, step);
-        let chunk = trainer.chunk_rays(rays.len());
+        let chunk = trainer.primary().chunk_rays(rays.len());
         let loss = trainer.gradients(&rays, &target, Some(seed))?;
         let lr = cfg.lr_at(
             step,
@@ -392,7 +392,12 @@ pub fn run(
         let te = std::time::Instant::now();
         let test_psnr = match test {
             Some(img) if cfg.eval_every > 0 && (done % cfg.eval_every == 0 || done == last) => {
-                Some(test_psnr(ctx, &trainer.model()?, img, cfg.min_depth)?)
+                Some(test_psnr(
+                    ctx,
+                    &trainer.primary().model()?,
+                    img,
+                    cfg.min_depth,
+                )?)
             }
             _ => None,
         };
@@ -410,6 +415,8 @@ pub fn run(
             clock: clock_before + t0.elapsed().as_secs_f64() - eval_seconds,
             chunk,
             evaluated: trainer.evaluated_share(),
+            exchange: (ctxs.len() > 1 || cfg.sum_groups > 1)
+                .then(|| trainer.last_times().exchange_s / step_seconds),
             test_psnr,
         };
         writeln!(
@@ -427,16 +434,16 @@ pub fn run(
         let out_of_time = cfg.minutes.map(|m| clock >= m * 60.0).unwrap_or(false)
             || opts.stop_after.is_some_and(|n| done >= start + n);
         if done % cfg.checkpoint_every.max(1) == 0 || done == last || out_of_time {
-            save_checkpoint(&trainer, cfg, &paths, clock)?;
+            save_checkpoint(trainer.primary(), cfg, &paths, clock)?;
         }
         if out_of_time {
             break;
         }
     }
     if trainer.step() as u64 == start {
-        save_checkpoint(&trainer, cfg, &paths, clock_before)?;
+        save_checkpoint(trainer.primary(), cfg, &paths, clock_before)?;
     }
-    Ok(trainer.model()?)
+    Ok(trainer.primary().model()?)
 }
 
 /// Loads the images of `views` (alpha composited on `background`). Their pixels together must

@@ -347,11 +347,16 @@ pub fn skip(required: &str, what: &str) {
 /// Without a device (or without the validation layer) the test is skipped loudly, unless
 /// NERFPP_REQUIRE_GPU=1 (set by CI), where it fails.
 pub fn gpu() -> Option<TestGpu> {
+    gpu_with(|_| {})
+}
+
+/// [`gpu`] with `edit` applied to the context's description (a fault injected on one device).
+pub fn gpu_with(edit: impl FnOnce(&mut nerfpp::gpu::ContextDesc)) -> Option<TestGpu> {
     let _ = env_logger::builder().is_test(true).try_init();
     let validation = std::env::var("NERFPP_VALIDATION")
         .map(|v| v != "0")
         .unwrap_or(true);
-    let desc = nerfpp::gpu::ContextDesc {
+    let mut desc = nerfpp::gpu::ContextDesc {
         device: std::env::var("NERFPP_DEVICE").ok(),
         validation,
         sync_validation: std::env::var("NERFPP_SYNC_VALIDATION")
@@ -359,6 +364,7 @@ pub fn gpu() -> Option<TestGpu> {
             .unwrap_or(true),
         ..Default::default()
     };
+    edit(&mut desc);
     match nerfpp::gpu::Context::new(&desc) {
         Ok(ctx) => Some(TestGpu(ctx)),
         Err(e) => {

@@ -136,6 +136,8 @@ impl Trainer {
 
 /// The rays `first .. first + len` of a step of `batch` rays.
 pub(super) struct ChunkRange {
+    /// First ray of the range this chunk belongs to (its gradient is summed from zero there).
+    pub(super) start: usize,
     pub(super) first: usize,
     pub(super) len: usize,
     pub(super) batch: usize,

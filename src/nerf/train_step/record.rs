@@ -63,16 +63,35 @@ impl Trainer {
         target: &[[f32; 3]],
         seed: Option<u32>,
     ) -> Result<Vec<f64>, RenderError> {
+        let n = rays.len();
+        let pass = self.range_gradients(rays, target, seed, 0..n)?;
+        Ok(pass.losses(n))
+    }
+
+    /// The gradient of the rays `range` of the step `rays` alone, summed from zero into the
+    /// gradient arena as [`Trainer::gradients`] sums the whole step (the same chunks, the
+    /// random stream keyed by the ray's index in the step, the loss the step's mean): a range
+    /// of several, added up in order, is how a step is spread over devices
+    /// ([`crate::nerf::data_parallel`]). `range` starts at a multiple of
+    /// [`Trainer::chunk_quantum`].
+    pub fn range_gradients(
+        &mut self,
+        rays: &Rays,
+        target: &[[f32; 3]],
+        seed: Option<u32>,
+        range: std::ops::Range<usize>,
+    ) -> Result<RangePass, RenderError> {
         check_rays(rays)?;
         assert_eq!(rays.len(), target.len(), "one target colour per ray");
         let n = rays.len();
-        if n == 0 {
+        if n == 0 || range.is_empty() {
             return Err(RenderError::setting(
                 Setting::Rays,
                 0,
                 "a training batch needs at least one ray",
             ));
         }
+        assert!(range.end <= n, "the range lies in the step");
         let levels = self.config.cascade_samples.len();
         let ray_in = ray_records(rays);
         let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
@@ -97,16 +116,17 @@ impl Trainer {
                 culls,
             )?);
         }
-        let mut sq_err: Vec<Vec<f32>> = vec![Vec::with_capacity(n); levels];
-        let mut first = 0;
-        while first < n {
+        let mut sq_err: Vec<Vec<f32>> = vec![Vec::with_capacity(range.len()); levels];
+        let mut first = range.start;
+        while first < range.end {
             let chunk = self.chunk_rays(n);
-            let len = chunk.min(n - first);
+            let len = chunk.min(range.end - first);
             let t = std::time::Instant::now();
             let ws = self.ws.as_mut().expect("allocated above");
             ws.buffers.rays.upload(&ray_in[first..first + len])?;
             ws.target.upload(&tgt[first..first + len])?;
             let part = ChunkRange {
+                start: range.start,
                 first,
                 len,
                 batch: n,
@@ -125,7 +145,7 @@ impl Trainer {
             first += len;
         }
         // What the forward evaluated (its lists' lengths, summed over the chunks).
-        self.last_rays = n;
+        self.last_rays = range.len();
         let counted: Option<Vec<u32>> =
             match &self.ws.as_ref().expect("allocated above").buffers.cull {
                 Some(c) => Some(c.stats.download(2 * levels)?),
@@ -136,15 +156,15 @@ impl Trainer {
             .map(|m| match &counted {
                 Some(st) if self.level_culls(m) => [st[2 * m] as u64, st[2 * m + 1] as u64],
                 _ => {
-                    let all = (self.config.samples_at(m) * n) as u64;
+                    let all = (self.config.samples_at(m) * range.len()) as u64;
                     [all, if vols == 2 { all } else { 0 }]
                 }
             })
             .collect();
-        Ok(sq_err
-            .iter()
-            .map(|v| v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64)
-            .collect())
+        Ok(RangePass {
+            sq_err,
+            evaluated: self.evaluated.clone(),
+        })
     }
 
     /// The training forward's options at level `m` of the chunk `part`.
@@ -191,11 +211,12 @@ impl Trainer {
         let mut rec = Recorder::new(&self.ctx)?;
         // Buffers of the levels that leave samples out (a grid or early ray termination).
         let cull = ws.buffers.cull.as_ref();
-        if let (Some(c), 0) = (cull, part.first) {
+        let opens_range = part.first == part.start;
+        if let (Some(c), true) = (cull, opens_range) {
             rec.fill(&c.stats, 16 * levels as u64, 0, "cull stats reset");
         }
-        if let (Some(c), 0, None) = (&self.coop_bwd, part.first, cull) {
-            // The backward MLP's fp16 weights from the current parameters (once a step).
+        if let (Some(c), true, None) = (&self.coop_bwd, opens_range, cull) {
+            // The backward MLP's fp16 weights from the current parameters (once a range).
             rec.dispatch(
                 &c.pack_f16,
                 &[("params", &self.params), ("src", &c.src), ("w16", &c.w16)],
@@ -278,7 +299,7 @@ impl Trainer {
         LevelGrads {
             n_rays: part.len,
             loss_rays: part.batch,
-            accumulate: part.first > 0,
+            accumulate: part.first > part.start,
             rays: &b.rays,
             far: &b.far,
             target: &ws.target,
@@ -314,5 +335,24 @@ impl Trainer {
                 }
             }),
         }
+    }
+}
+
+/// What one [`Trainer::range_gradients`] pass leaves besides the gradient arena.
+#[derive(Clone, Debug)]
+pub struct RangePass {
+    /// Per level, each ray's squared error summed over its channels (the loss's terms).
+    pub sq_err: Vec<Vec<f32>>,
+    /// Samples the forward evaluated, per level and volume.
+    pub evaluated: Vec<[u64; 2]>,
+}
+
+impl RangePass {
+    /// Every level's loss over a step of `n` rays whose squared errors are these, in order.
+    pub fn losses(&self, n: usize) -> Vec<f64> {
+        self.sq_err
+            .iter()
+            .map(|v| v.iter().map(|x| *x as f64).sum::<f64>() / (3 * n) as f64)
+            .collect()
     }
 }
