@@ -9,19 +9,9 @@ use nerfpp::nerf::data_parallel::DataParallel;
 use nerfpp::nerf::train_step::AdamConfig;
 use nerfpp::nerf::MlpChoice;
 
-/// The oracle's rays four times over (128 rays: four of the tiny fixture's 32-ray quanta) and
-/// their targets.
+/// The oracle's rays four times over (128 rays: four of the tiny fixture's 32-ray quanta).
 fn batch() -> (nerfpp::rays::Rays, Vec<[f32; 3]>) {
-    let g = load_json("grad_tiny.json");
-    let once = json_rays(&g["rays"], 1e-4);
-    let rays = nerfpp::rays::Rays {
-        origin: once.origin.repeat(4),
-        dir: once.dir.repeat(4),
-        min_depth: once.min_depth.repeat(4),
-    };
-    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let target = vec3(&g["rgb_target"]).iter().map(f).collect::<Vec<_>>();
-    (rays, target.repeat(4))
+    oracle_training_batch(4)
 }
 
 /// Three steps (gradients and Adam) on `devices`; the losses of every step, the parameters

@@ -217,21 +217,9 @@ fn coopmat_backward_matches_portable_within_the_fp16_budget() {
 fn chunked_steps_give_the_whole_steps_gradient_bit_for_bit() {
     use nerfpp::nerf::train_step::TrainChunk;
     let Some(ctx) = gpu() else { return };
-    let g = load_json("grad_tiny.json");
-    // The oracle's rays four times over (each copy is sampled apart: the stream is keyed by
-    // the ray's index), so that tiny's quantum (32 rays) splits the step into several chunks.
-    let once = json_rays(&g["rays"], 1e-4);
-    let rays = nerfpp::rays::Rays {
-        origin: once.origin.repeat(4),
-        dir: once.dir.repeat(4),
-        min_depth: once.min_depth.repeat(4),
-    };
-    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-    let target: Vec<[f32; 3]> = vec3(&g["rgb_target"])
-        .iter()
-        .map(f)
-        .collect::<Vec<_>>()
-        .repeat(4);
+    // The oracle's rays four times over, so that tiny's quantum (32 rays) splits the step
+    // into several chunks.
+    let (rays, target) = oracle_training_batch(4);
     for (cfg, n) in [("tiny", rays.len()), ("paper", 6)] {
         let model = Model::load(&fixture(&format!("nerfnet_{cfg}.safetensors"))).expect("model");
         let rays = rays.slice(0, n);

@@ -63,18 +63,10 @@ impl Training {
     pub fn run(
         &self,
         ctx: &crate::gpu::Context,
-        (images, test): &(Vec<TrainImage>, Option<TrainImage>),
+        data: &(Vec<TrainImage>, Option<TrainImage>),
         on_step: &mut dyn FnMut(&StepReport),
     ) -> Result<Model, JobError> {
-        Ok(crate::train::run(
-            ctx,
-            &self.config,
-            images,
-            test.as_ref(),
-            &self.out,
-            &self.options,
-            on_step,
-        )?)
+        self.run_on(std::slice::from_ref(ctx), data, on_step)
     }
 
     /// [`Training::run`] with every step spread over `ctxs` (the first holds the optimiser;

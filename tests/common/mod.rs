@@ -189,6 +189,21 @@ pub fn json_rays(v: &Value, min_depth: f32) -> nerfpp::rays::Rays {
     }
 }
 
+/// The gradient oracle's rays (`grad_tiny.json`) and target colours, `copies` times over (each
+/// copy is sampled apart in training: the random stream is keyed by the ray's index).
+pub fn oracle_training_batch(copies: usize) -> (nerfpp::rays::Rays, Vec<[f32; 3]>) {
+    let g = load_json("grad_tiny.json");
+    let once = json_rays(&g["rays"], 1e-4);
+    let rays = nerfpp::rays::Rays {
+        origin: once.origin.repeat(copies),
+        dir: once.dir.repeat(copies),
+        min_depth: once.min_depth.repeat(copies),
+    };
+    let f = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let target = vec3(&g["rgb_target"]).iter().map(f).collect::<Vec<_>>();
+    (rays, target.repeat(copies))
+}
+
 /// Max |a - b| over matching entries.
 pub fn max_abs(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "length mismatch");
