@@ -1,6 +1,6 @@
 //! `nerfpp train --devices`: a run spread over two logical devices (one device named twice) is
 //! bit-identical to the run on one device with the same `--sum-groups`, also when it resumes
-//! on the other number of devices; the optimiser state too.
+//! on the other number of devices or after a device was lost; the optimiser state too.
 
 mod common;
 use common::*;
@@ -84,6 +84,42 @@ fn two_devices_train_as_one_device_with_the_same_groups_and_resume_across_counts
             .expect("resume"),
     );
     assert_same_state(&one, &mixed, "resumed on one device");
+    // A device lost mid-step (injected on both: the first to reach its sixth submission loses
+    // it) ends the run with a clear error and keeps the committed checkpoint, which resumes to
+    // the uninterrupted run's state.
+    let lost = root.join("lost");
+    ok(
+        &train_cmd(&root, &data, &lost, &["--iters", "2", "--devices", "0,0"])
+            .output()
+            .expect("train"),
+    );
+    fails_with(
+        &train_cmd(
+            &root,
+            &data,
+            &lost,
+            &["--iters", "10", "--resume", "--devices", "0,0"],
+        )
+        .env("NERFPP_INJECT_DEVICE_LOST", "after:6")
+        .output()
+        .expect("train"),
+        &["device was lost"],
+    );
+    ok(
+        &train_cmd(&root, &data, &lost, &["--iters", "10", "--resume"])
+            .output()
+            .expect("resume"),
+    );
+    let straight = root.join("straight");
+    ok(&train_cmd(
+        &root,
+        &data,
+        &straight,
+        &["--iters", "10", "--sum-groups", "2"],
+    )
+    .output()
+    .expect("train"));
+    assert_same_state(&straight, &lost, "resumed after a lost device");
     // A resume cannot change the sum; a bad list is a clear error.
     fails_with(
         &train_cmd(
