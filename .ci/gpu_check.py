@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The cooperative-matrix GPU check (run by .ci/gpu-check): one pass over the prepared binaries
 in .gpu/ that prints one summary table — device and shapes, coopmat vs portable vs twin
-agreement, forward and training throughput at tiny and paper on both MLP paths, a measured
+agreement, forward and training throughput at tiny and paper on both MLP paths, data-parallel
+training (two sum groups on one device, on the device named twice, on every device), a measured
 1280x720 paper-config frame (exact and --fast, PSNR between them), peak memory — into
 $OUT/summary.md, with every command's output beside it. Each step has a time limit so the whole
 check answers in one run under 8 minutes on a GPU.
@@ -141,6 +142,43 @@ for preset in ["tiny", "paper"]:
             row("training", f"{preset} --mlp {mlp}", f"{statistics.median(r):.0f} rays/s ({rec})")
         except (OSError, ValueError, KeyError):
             row("training", f"{preset} --mlp {mlp}", f"failed (exit {rc}, see train_{preset}_{mlp}.txt)")
+
+# 4b. Data-parallel training (train --devices): one device with two sum groups, the device
+# named twice (two logical devices) and every device of the machine (`all`), each with the
+# same two groups: rays/s, the exchange's share of the step, and whether the model is the
+# one-device run's bit for bit (the tensors' bytes of model.safetensors).
+def tensors(path):
+    """A safetensors file's tensors: name -> bytes (its metadata left out)."""
+    b = open(path, "rb").read()
+    n = int.from_bytes(b[:8], "little")
+    head = json.loads(b[8:8 + n])
+    return {k: b[8 + n + v["data_offsets"][0]:8 + n + v["data_offsets"][1]]
+            for k, v in head.items() if k != "__metadata__"}
+
+
+dp_rays = "64" if DRY else "1024"
+base = None
+for label, flags in [("one device, --sum-groups 2", []), ("--devices 0,0", ["--devices", "0,0"]),
+                     ("--devices all", ["--devices", "all"])]:
+    name = "train_dp_" + re.sub(r"[^a-z0-9]+", "_", label).strip("_")
+    d = os.path.join(OUT, name)
+    rc, text, _ = run(name, [
+        f"{G}/nerfpp", "train", "--data", scene, "--out", d, "--preset", "tiny" if DRY else "paper",
+        "--rays", dp_rays, "--iters", str(S["train_iters"] // 2 or 1), "--eval-every", "0",
+        "--checkpoint-every", "1000", "--sum-groups", "2"] + flags)
+    try:
+        m = [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
+        r = [x["rays_per_s"] for x in m[2:] or m[-1:]]
+        x = [x.get("exchange") or 0.0 for x in m[2:] or m[-1:]]
+        t = tensors(os.path.join(d, "model.safetensors"))
+        base = base or t
+        same = "the same model" if t == base else "A DIFFERENT MODEL"
+        row("training", f"{'tiny' if DRY else 'paper'} {label}",
+            f"{statistics.median(r):.0f} rays/s, exchange {100 * statistics.median(x):.2f} % of the step, {same}")
+        if t != base:
+            failed.append(f"{name} (not bit-identical to one device)")
+    except (OSError, ValueError, KeyError):
+        row("training", f"{'tiny' if DRY else 'paper'} {label}", f"failed (exit {rc}, see {name}.txt)")
 
 # 5. A measured paper-config frame, exact and --fast, and the PSNR between them.
 fw, fh = S["frame"]
