@@ -50,9 +50,11 @@ fn two_devices_train_as_one_device_with_the_same_groups_and_resume_across_counts
     let one = root.join("one");
     let two = root.join("two");
     let mixed = root.join("mixed");
-    // Two devices: a new run sums in two groups (16 + 16 of the 32 rays).
+    // Two devices: a new run sums in two groups (16 + 16 of the 32 rays). --devices takes the
+    // place of a NERFPP_DEVICE in the environment.
     ok(
         &train_cmd(&root, &data, &two, &["--iters", "4", "--devices", "0,0"])
+            .env("NERFPP_DEVICE", "0")
             .output()
             .expect("train"),
     );

@@ -190,13 +190,9 @@ pub struct TrainArgs {
     /// lists them, comma-separated (one named twice is two logical devices on it), or `all`.
     /// Each step's gradient is summed in --sum-groups groups, so the model is the same, bit for
     /// bit, on any number of devices of one kind, and a run may resume on another number. The
-    /// first device holds the optimiser and renders the test views. Default: --device alone.
-    #[arg(
-        long,
-        env = "NERFPP_DEVICES",
-        value_name = "LIST",
-        conflicts_with = "device"
-    )]
+    /// first device holds the optimiser and renders the test views. Takes the place of
+    /// --device (and NERFPP_DEVICE). Default: --device alone.
+    #[arg(long, env = "NERFPP_DEVICES", value_name = "LIST")]
     pub devices: Option<String>,
     /// Groups a step's rays are cut into, each group's gradient summed from zero and the groups
     /// added in order (the sum --devices spreads; each device takes whole groups, in proportion
