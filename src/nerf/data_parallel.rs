@@ -195,8 +195,7 @@ impl DataParallel {
             };
             return Ok(losses);
         }
-        self.check_batch(n)?;
-        let ranges = group_ranges(n, self.groups, self.devices[0].chunk_quantum())?;
+        let ranges = self.ranges(n)?;
         let dealt = deal(self.groups, &self.speed);
         type Out = Result<(Vec<(RangePass, Vec<[f32; 4]>)>, f64, f64), RenderError>;
         let outs: Vec<Out> = std::thread::scope(|s| {
@@ -281,12 +280,7 @@ impl DataParallel {
 
     /// The share of the last step's samples its forward evaluated (1 without a grid).
     pub fn evaluated_share(&self) -> f64 {
-        let held = self.devices[0].held_samples(self.last_rays);
-        if held == 0 {
-            1.0
-        } else {
-            self.evaluated.iter().flatten().sum::<u64>() as f64 / held as f64
-        }
+        self.devices[0].evaluated_share_of(&self.evaluated, self.last_rays)
     }
 
     /// Adam steps taken so far.
@@ -296,11 +290,17 @@ impl DataParallel {
 
     /// Checks a step of `n` rays against the chunking and the groups.
     pub fn check_batch(&self, n: usize) -> Result<(), RenderError> {
-        self.devices[0].check_batch(n)?;
         if self.groups > 1 || self.devices.len() > 1 {
-            group_ranges(n, self.groups, self.devices[0].chunk_quantum())?;
+            self.ranges(n).map(|_| ())
+        } else {
+            self.devices[0].check_batch(n)
         }
-        Ok(())
+    }
+
+    /// The groups of a step of `n` rays, checked against the chunking.
+    fn ranges(&self, n: usize) -> Result<Vec<Range<usize>>, RenderError> {
+        self.devices[0].check_batch(n)?;
+        group_ranges(n, self.groups, self.devices[0].chunk_quantum())
     }
 
     /// One Adam step on the first device; its parameters then reach every other device.

@@ -318,23 +318,22 @@ impl Trainer {
 
     /// The share of the last step's samples its forward evaluated (1 without a grid).
     pub fn evaluated_share(&self) -> f64 {
-        let evaluated = self.evaluated.iter().flatten().sum::<u64>() as f64;
-        let held = self.held_samples(self.last_rays);
-        if held == 0 {
-            1.0
-        } else {
-            evaluated / held as f64
-        }
+        self.evaluated_share_of(&self.evaluated, self.last_rays)
     }
 
-    /// Samples a step of `rays` rays holds over every level and volume (all evaluated without
-    /// a grid).
-    pub fn held_samples(&self, rays: usize) -> usize {
-        self.config.volumes().len()
+    /// The share of the samples of `rays` rays that `evaluated` (per level and volume) counts
+    /// (1 for no rays).
+    pub fn evaluated_share_of(&self, evaluated: &[[u64; 2]], rays: usize) -> f64 {
+        let held = self.config.volumes().len()
             * rays
             * (0..self.config.cascade_samples.len())
                 .map(|m| self.config.samples_at(m))
-                .sum::<usize>()
+                .sum::<usize>();
+        if held == 0 {
+            1.0
+        } else {
+            evaluated.iter().flatten().sum::<u64>() as f64 / held as f64
+        }
     }
 
     /// The cooperative-matrix backward's fp16 weight arena as of the last gradient pass (raw

@@ -81,7 +81,6 @@ impl Trainer {
         seed: Option<u32>,
         range: std::ops::Range<usize>,
     ) -> Result<RangePass, RenderError> {
-        check_rays(rays)?;
         assert_eq!(rays.len(), target.len(), "one target colour per ray");
         let n = rays.len();
         if n == 0 || range.is_empty() {
@@ -91,10 +90,23 @@ impl Trainer {
                 "a training batch needs at least one ray",
             ));
         }
-        assert!(range.end <= n, "the range lies in the step");
+        if range.end > n {
+            return Err(RenderError::setting(
+                Setting::Rays,
+                format!("{}..{}", range.start, range.end),
+                format!("the range of rays lies outside the step's {n}"),
+            ));
+        }
+        // Only this range's rays are checked and converted (a step spread over devices passes
+        // each its own ranges of the same rays).
+        let mine = rays.slice(range.start, range.end);
+        check_rays(&mine)?;
         let levels = self.config.cascade_samples.len();
-        let ray_in = ray_records(rays);
-        let tgt: Vec<[f32; 4]> = target.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+        let ray_in = ray_records(&mine);
+        let tgt: Vec<[f32; 4]> = target[range.clone()]
+            .iter()
+            .map(|t| [t[0], t[1], t[2], 0.0])
+            .collect();
         // The workspace holds the largest chunk a step of this size records.
         let hold = match self.chunk {
             TrainChunk::Fixed(c) => c.min(n),
@@ -123,8 +135,9 @@ impl Trainer {
             let len = chunk.min(range.end - first);
             let t = std::time::Instant::now();
             let ws = self.ws.as_mut().expect("allocated above");
-            ws.buffers.rays.upload(&ray_in[first..first + len])?;
-            ws.target.upload(&tgt[first..first + len])?;
+            let at = first - range.start;
+            ws.buffers.rays.upload(&ray_in[at..at + len])?;
+            ws.target.upload(&tgt[at..at + len])?;
             let part = ChunkRange {
                 start: range.start,
                 first,
